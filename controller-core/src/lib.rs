@@ -1,0 +1,48 @@
+//! # controller-core
+//!
+//! The deployable half of the toolkit: `#![no_std]`, no allocation, never panics.
+//!
+//! * [`scalar`]: the [`Real`] scalar trait (f32 on the target, f64 on the host).
+//! * [`problem`]: the [`Problem`] trait every model implements: dynamics, costs,
+//!   the Hamiltonian's control gradient, bounds, and the derivatives the trainer's
+//!   discrete adjoint needs.
+//! * [`models`]: the quadrotor and the multi-bicycle problems of PROBLEMS.md.
+//! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ on fixed-size
+//!   storage.
+//! * [`fixed_point`]: the projected gradient-ascent solve of u* = Π_U(u + α∇_u𝓗).
+#![no_std]
+#![deny(missing_docs)]
+#![cfg_attr(
+    not(test),
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::indexing_slicing,
+        clippy::panic,
+        clippy::unreachable,
+        clippy::todo,
+        clippy::unimplemented
+    )
+)]
+
+#[cfg(feature = "encode")]
+extern crate alloc;
+
+pub mod blob;
+pub mod controller;
+pub mod fixed_point;
+pub mod models;
+pub mod problem;
+pub mod scalar;
+pub mod value_net;
+
+pub use blob::{Blob, BlobError, BlobHeader, GradientMode, Provenance};
+pub use controller::{
+    Bicycles20Controller, Bicycles5Controller, ControlError, ControlOutput, Controller,
+    QuadrotorController, WarmStart,
+};
+pub use fixed_point::{fixed_point, FixedPointReport, FixedPointSettings, Termination};
+pub use models::{Bicycles, ProblemModel, Quadrotor};
+pub use problem::{DimensionError, Problem};
+pub use scalar::Real;
+pub use value_net::{NetworkError, NetworkShape, ValueGradient, ValueNetwork};

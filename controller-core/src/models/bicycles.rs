@@ -1,0 +1,678 @@
+//! N kinematic bicycles swapping places on a circle (PROBLEMS.md), n = 4N, m = 2N.
+//!
+//! Per bicycle `i`, state `(x, y, ψ, v)` and control `(δ, a)`:
+//!
+//! ```text
+//! dx/dt = v cosψ,   dy/dt = v sinψ,   dψ/dt = (v/K) tan δ,   dv/dt = a
+//! L = ½‖u‖² + q Σ_i ‖z_i − z_i^ref(t)‖² + α_W Σ_{i<j} exp(−‖pos_i − pos_j‖²/(2r²))
+//! G = α_G Σ_i ‖pos_i − g_i‖²,   |δ| ≤ δ_max,   |a| ≤ a_max
+//! ```
+//!
+//! The full state is the bicycles' blocks in order, `z = (x₀, y₀, ψ₀, v₀, x₁, …)`, the
+//! control likewise `u = (δ₀, a₀, δ₁, …)`. With `c_i = p_{ψ,i} v_i / K`:
+//! `∂𝓗/∂δ_i = −δ_i − c_i sec²δ_i` and `∂𝓗/∂a_i = −a_i − p_{v,i}`; the Hessian in u is
+//! diagonal, `diag(−1 − 2 c_i sec²δ_i tan δ_i, −1)`. The δ-equation is transcendental:
+//! this is the paper's implicit Hamiltonian.
+//!
+//! Layout "circle swap": start `s_i = R(cos θ_i, sin θ_i)`, `θ_i = 2πi/N`, goal
+//! `g_i = R(cos(θ_i + π + π/(4N)), sin(θ_i + π + π/(4N)))`; the reference moves on the
+//! straight line from `s_i` to `g_i` at constant speed `‖g_i − s_i‖/T` with heading
+//! `atan2(g_i − s_i)`.
+//!
+//! The number of bicycles is a run-time field, so the trainer and the simulator take
+//! any N; the layout is recomputed from `i` and `N` where it is needed (a few
+//! trigonometric calls per bicycle), which keeps the model free of allocation.
+
+use serde::{Deserialize, Serialize};
+
+use crate::problem::{check_len, DimensionError, Problem};
+use crate::scalar::Real;
+
+/// State entries per bicycle: (x, y, ψ, v).
+pub const BICYCLE_STATE_DIM: usize = 4;
+/// Control entries per bicycle: (δ, a).
+pub const BICYCLE_CONTROL_DIM: usize = 2;
+
+/// The multi-bicycle problem; every constant of PROBLEMS.md is a field with that
+/// default (N = 5).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Bicycles<S> {
+    /// Number of bicycles N (default 5).
+    pub count: usize,
+    /// Wheelbase K (default 0.5).
+    pub wheelbase: S,
+    /// Steering bound δ_max in rad (default 0.5).
+    pub steer_max: S,
+    /// Acceleration bound a_max (default 2.0).
+    pub accel_max: S,
+    /// Radius R of the circle of starts and goals (default 2).
+    pub radius: S,
+    /// Tracking weight q (default 1).
+    pub tracking_weight: S,
+    /// Interaction weight α_W (default 1).
+    pub interaction_weight: S,
+    /// Interaction length scale r (default 0.25).
+    pub interaction_radius: S,
+    /// Terminal weight α_G (default 10).
+    pub terminal_weight: S,
+    /// Standard deviation of every initial-state coordinate about the reference
+    /// (default 0.05).
+    pub initial_std: S,
+    /// Horizon T (default 4).
+    pub horizon: S,
+    /// Time steps nt (default 60).
+    pub steps: usize,
+}
+
+impl<S: Real> Default for Bicycles<S> {
+    fn default() -> Self {
+        Self::new(5)
+    }
+}
+
+/// Start, goal and reference of one bicycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lane<S> {
+    /// Start position s_i.
+    pub start: [S; 2],
+    /// Goal position g_i.
+    pub goal: [S; 2],
+    /// Reference heading atan2(g_i − s_i).
+    pub heading: S,
+    /// Reference speed ‖g_i − s_i‖ / T.
+    pub speed: S,
+}
+
+impl<S: Real> Lane<S> {
+    /// The reference state (x, y, ψ, v) at time t.
+    pub fn reference(&self, t: S, horizon: S) -> [S; BICYCLE_STATE_DIM] {
+        let s = t / horizon;
+        [
+            self.start[0] + s * (self.goal[0] - self.start[0]),
+            self.start[1] + s * (self.goal[1] - self.start[1]),
+            self.heading,
+            self.speed,
+        ]
+    }
+}
+
+impl<S: Real> Bicycles<S> {
+    /// The problem of PROBLEMS.md with `count` bicycles and every other constant at
+    /// its default.
+    pub fn new(count: usize) -> Self {
+        Self {
+            count,
+            wheelbase: S::HALF,
+            steer_max: S::HALF,
+            accel_max: S::TWO,
+            radius: S::TWO,
+            tracking_weight: S::ONE,
+            interaction_weight: S::ONE,
+            interaction_radius: S::from_f64(0.25),
+            terminal_weight: S::from_f64(10.0),
+            initial_std: S::from_f64(0.05),
+            horizon: S::from_f64(4.0),
+            steps: 60,
+        }
+    }
+
+    /// The same problem in another scalar type.
+    pub fn cast<T: Real>(&self) -> Bicycles<T> {
+        let c = |x: S| T::from_f64(x.to_f64());
+        Bicycles {
+            count: self.count,
+            wheelbase: c(self.wheelbase),
+            steer_max: c(self.steer_max),
+            accel_max: c(self.accel_max),
+            radius: c(self.radius),
+            tracking_weight: c(self.tracking_weight),
+            interaction_weight: c(self.interaction_weight),
+            interaction_radius: c(self.interaction_radius),
+            terminal_weight: c(self.terminal_weight),
+            initial_std: c(self.initial_std),
+            horizon: c(self.horizon),
+            steps: self.steps,
+        }
+    }
+
+    /// Start, goal and reference of bicycle `i` (any `i`; meaningful for `i < N`).
+    pub fn lane(&self, i: usize) -> Lane<S> {
+        let n = S::from_usize(self.count.max(1));
+        let theta = S::TWO * S::PI * S::from_usize(i) / n;
+        let turn = theta + S::PI + S::PI / (S::from_f64(4.0) * n);
+        let start = [self.radius * theta.cos(), self.radius * theta.sin()];
+        let goal = [self.radius * turn.cos(), self.radius * turn.sin()];
+        let (dx, dy) = (goal[0] - start[0], goal[1] - start[1]);
+        Lane {
+            start,
+            goal,
+            heading: dy.atan2(dx),
+            speed: (dx * dx + dy * dy).sqrt() / self.horizon,
+        }
+    }
+
+    fn n(&self) -> usize {
+        self.count.saturating_mul(BICYCLE_STATE_DIM)
+    }
+    fn m(&self) -> usize {
+        self.count.saturating_mul(BICYCLE_CONTROL_DIM)
+    }
+
+    fn check_z(&self, what: &'static str, z: &[S]) -> Result<(), DimensionError> {
+        check_len(what, z, self.n())
+    }
+    fn check_u(&self, what: &'static str, u: &[S]) -> Result<(), DimensionError> {
+        check_len(what, u, self.m())
+    }
+
+    /// `1/(2r²)`, the interaction kernel's scale.
+    fn kernel_scale(&self) -> S {
+        S::ONE / (S::TWO * self.interaction_radius.sq())
+    }
+
+    /// `sec²δ`.
+    fn sec2(delta: S) -> S {
+        S::ONE / delta.cos().sq()
+    }
+
+    /// The smallest distance between two bicycles' positions in state `z` (∞ for one
+    /// bicycle), for reports.
+    pub fn min_pairwise_distance(&self, z: &[S]) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        let mut best = S::from_f64(f64::INFINITY);
+        for (i, zi) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
+            for zj in z.chunks_exact(BICYCLE_STATE_DIM).skip(i + 1) {
+                best = best.min(dist_sq(zi, zj).sqrt());
+            }
+        }
+        Ok(best)
+    }
+}
+
+/// `(xᵢ − xⱼ, yᵢ − yⱼ)` of two bicycle blocks.
+#[inline]
+fn delta_pos<S: Real>(zi: &[S], zj: &[S]) -> (S, S) {
+    match (zi, zj) {
+        ([xi, yi, ..], [xj, yj, ..]) => (*xi - *xj, *yi - *yj),
+        _ => (S::ZERO, S::ZERO),
+    }
+}
+
+#[inline]
+fn dist_sq<S: Real>(zi: &[S], zj: &[S]) -> S {
+    let (dx, dy) = delta_pos(zi, zj);
+    dx * dx + dy * dy
+}
+
+/// Splits one bicycle block into its four entries (the caller has checked lengths via
+/// `chunks_exact`).
+#[inline]
+fn block<S: Real>(b: &[S]) -> [S; 4] {
+    match b {
+        [x, y, psi, v] => [*x, *y, *psi, *v],
+        _ => [S::ZERO; 4],
+    }
+}
+
+#[inline]
+fn pair<S: Real>(b: &[S]) -> [S; 2] {
+    match b {
+        [a, c] => [*a, *c],
+        _ => [S::ZERO; 2],
+    }
+}
+
+impl<S: Real> Problem<S> for Bicycles<S> {
+    fn state_dim(&self) -> usize {
+        self.n()
+    }
+    fn control_dim(&self) -> usize {
+        self.m()
+    }
+    fn horizon(&self) -> S {
+        self.horizon
+    }
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn dynamics(&self, _t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        self.check_z("out", out)?;
+        let k = self.wheelbase;
+        for ((zb, ub), ob) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM))
+        {
+            let [_, _, psi, v] = block(zb);
+            let [delta, a] = pair(ub);
+            ob.copy_from_slice(&[v * psi.cos(), v * psi.sin(), v / k * delta.tan(), a]);
+        }
+        Ok(())
+    }
+
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        let control = S::HALF * crate::scalar::norm_sq(u);
+        let mut tracking = S::ZERO;
+        for (i, zb) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
+            let r = self.lane(i).reference(t, self.horizon);
+            tracking += zb
+                .iter()
+                .zip(&r)
+                .fold(S::ZERO, |acc, (&a, &b)| acc + (a - b).sq());
+        }
+        let scale = self.kernel_scale();
+        let mut interaction = S::ZERO;
+        for (i, zi) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
+            for zj in z.chunks_exact(BICYCLE_STATE_DIM).skip(i + 1) {
+                interaction += (-dist_sq(zi, zj) * scale).exp();
+            }
+        }
+        Ok(control + self.tracking_weight * tracking + self.interaction_weight * interaction)
+    }
+
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        let mut d = S::ZERO;
+        for (i, zb) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
+            let g = self.lane(i).goal;
+            let [x, y, _, _] = block(zb);
+            d += (x - g[0]).sq() + (y - g[1]).sq();
+        }
+        Ok(self.terminal_weight * d)
+    }
+
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        if j >= self.m() {
+            return None;
+        }
+        let b = if j % BICYCLE_CONTROL_DIM == 0 {
+            self.steer_max
+        } else {
+            self.accel_max
+        };
+        Some((-b, b))
+    }
+
+    fn project(&self, u: &mut [S]) -> Result<(), DimensionError> {
+        self.check_u("u", u)?;
+        for ub in u.chunks_exact_mut(BICYCLE_CONTROL_DIM) {
+            if let [delta, a] = ub {
+                *delta = delta.clamp_to(-self.steer_max, self.steer_max);
+                *a = a.clamp_to(-self.accel_max, self.accel_max);
+            }
+        }
+        Ok(())
+    }
+
+    fn hamiltonian_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        // The cache has m entries, the size of `out`: compute it there, then evaluate
+        // in place (each bicycle's pair is read before it is overwritten).
+        self.check_u("out", out)?;
+        self.prepare_hamiltonian(t, z, p, out)?;
+        self.check_u("u", u)?;
+        for (ub, ob) in u
+            .chunks_exact(BICYCLE_CONTROL_DIM)
+            .zip(out.chunks_exact_mut(BICYCLE_CONTROL_DIM))
+        {
+            let [delta, a] = pair(ub);
+            let [c, p_v] = pair(ob);
+            ob.copy_from_slice(&[-delta - c * Self::sec2(delta), -a - p_v]);
+        }
+        Ok(())
+    }
+
+    fn hamiltonian_cache_len(&self) -> usize {
+        self.m()
+    }
+
+    fn prepare_hamiltonian(
+        &self,
+        _t: S,
+        z: &[S],
+        p: &[S],
+        cache: &mut [S],
+    ) -> Result<(), DimensionError> {
+        // Per bicycle (c_i, p_v,i) with c_i = p_ψ,i v_i / K:
+        // ∂𝓗/∂δ_i = −δ_i − c_i sec²δ_i, ∂𝓗/∂a_i = −a_i − p_v,i.
+        self.check_z("z", z)?;
+        self.check_z("p", p)?;
+        self.check_u("cache", cache)?;
+        for ((zb, pb), cb) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(p.chunks_exact(BICYCLE_STATE_DIM))
+            .zip(cache.chunks_exact_mut(BICYCLE_CONTROL_DIM))
+        {
+            let [_, _, _, v] = block(zb);
+            let [_, _, p_psi, p_v] = block(pb);
+            cb.copy_from_slice(&[p_psi * v / self.wheelbase, p_v]);
+        }
+        Ok(())
+    }
+
+    fn hamiltonian_grad_u_cached(
+        &self,
+        cache: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_u("cache", cache)?;
+        self.check_u("u", u)?;
+        self.check_u("out", out)?;
+        for ((cb, ub), ob) in cache
+            .chunks_exact(BICYCLE_CONTROL_DIM)
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_CONTROL_DIM))
+        {
+            let [c, p_v] = pair(cb);
+            let [delta, a] = pair(ub);
+            ob.copy_from_slice(&[-delta - c * Self::sec2(delta), -a - p_v]);
+        }
+        Ok(())
+    }
+
+    fn dynamics_vjp_z(
+        &self,
+        _t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        self.check_z("lambda", lambda)?;
+        self.check_z("out", out)?;
+        for (((zb, ub), lb), ob) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(lambda.chunks_exact(BICYCLE_STATE_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM))
+        {
+            let [_, _, psi, v] = block(zb);
+            let [delta, _] = pair(ub);
+            let [lx, ly, lpsi, _] = block(lb);
+            let (s, c) = (psi.sin(), psi.cos());
+            ob.copy_from_slice(&[
+                S::ZERO,
+                S::ZERO,
+                v * (c * ly - s * lx),
+                c * lx + s * ly + lpsi * delta.tan() / self.wheelbase,
+            ]);
+        }
+        Ok(())
+    }
+
+    fn dynamics_vjp_u(
+        &self,
+        _t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        self.check_z("lambda", lambda)?;
+        self.check_u("out", out)?;
+        for (((zb, ub), lb), ob) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(lambda.chunks_exact(BICYCLE_STATE_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_CONTROL_DIM))
+        {
+            let [_, _, _, v] = block(zb);
+            let [delta, _] = pair(ub);
+            let [_, _, lpsi, lv] = block(lb);
+            ob.copy_from_slice(&[lpsi * v * Self::sec2(delta) / self.wheelbase, lv]);
+        }
+        Ok(())
+    }
+
+    fn dynamics_jvp_u(
+        &self,
+        _t: S,
+        z: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        self.check_u("w", w)?;
+        self.check_z("out", out)?;
+        for (((zb, ub), wb), ob) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(w.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM))
+        {
+            let [_, _, _, v] = block(zb);
+            let [delta, _] = pair(ub);
+            let [w_delta, w_a] = pair(wb);
+            ob.copy_from_slice(&[
+                S::ZERO,
+                S::ZERO,
+                v * Self::sec2(delta) / self.wheelbase * w_delta,
+                w_a,
+            ]);
+        }
+        Ok(())
+    }
+
+    fn running_cost_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        self.check_z("out", out)?;
+        let two_q = S::TWO * self.tracking_weight;
+        for (i, (zb, ob)) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM))
+            .enumerate()
+        {
+            let r = self.lane(i).reference(t, self.horizon);
+            for ((o, &zi), &ri) in ob.iter_mut().zip(zb).zip(&r) {
+                *o = two_q * (zi - ri);
+            }
+        }
+        // Interaction: ∂/∂pos_i of α_W exp(−‖pos_i − pos_j‖²/(2r²)) is
+        // −α_W e_ij (pos_i − pos_j)/r², and the opposite for pos_j. Each pair is
+        // evaluated once; `split_at_mut` gives both blocks without indexing.
+        let scale = self.kernel_scale();
+        let k = S::TWO * scale * self.interaction_weight;
+        for i in 0..self.count {
+            let split = (i + 1) * BICYCLE_STATE_DIM;
+            let (head, tail) = out.split_at_mut(split.min(out.len()));
+            let (Some(oi), Some(zi)) = (
+                head.get_mut(i * BICYCLE_STATE_DIM..),
+                z.get(i * BICYCLE_STATE_DIM..split),
+            ) else {
+                continue;
+            };
+            let z_tail = z.get(split..).unwrap_or(&[]);
+            for (oj, zj) in tail
+                .chunks_exact_mut(BICYCLE_STATE_DIM)
+                .zip(z_tail.chunks_exact(BICYCLE_STATE_DIM))
+            {
+                let (dx, dy) = delta_pos(zi, zj);
+                let e = k * (-(dx * dx + dy * dy) * scale).exp();
+                if let ([oxi, oyi, ..], [oxj, oyj, ..]) = (&mut *oi, oj) {
+                    *oxi -= e * dx;
+                    *oyi -= e * dy;
+                    *oxj += e * dx;
+                    *oyj += e * dy;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn running_cost_grad_u(
+        &self,
+        _t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        self.check_u("out", out)?;
+        out.copy_from_slice(u);
+        Ok(())
+    }
+
+    fn terminal_cost_grad(&self, z: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_z("out", out)?;
+        let k = S::TWO * self.terminal_weight;
+        for (i, (zb, ob)) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM))
+            .enumerate()
+        {
+            let g = self.lane(i).goal;
+            let [x, y, _, _] = block(zb);
+            ob.copy_from_slice(&[k * (x - g[0]), k * (y - g[1]), S::ZERO, S::ZERO]);
+        }
+        Ok(())
+    }
+
+    fn hamiltonian_grad_u_vjp_z(
+        &self,
+        _t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        // g_δ = −δ − p_ψ v sec²δ / K depends on z through v only; g_a not at all.
+        self.check_z("z", z)?;
+        self.check_z("p", p)?;
+        self.check_u("u", u)?;
+        self.check_u("w", w)?;
+        self.check_z("out", out)?;
+        for ((pb, ub), (wb, ob)) in p
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(
+                w.chunks_exact(BICYCLE_CONTROL_DIM)
+                    .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM)),
+            )
+        {
+            let [_, _, p_psi, _] = block(pb);
+            let [delta, _] = pair(ub);
+            let [w_delta, _] = pair(wb);
+            ob.copy_from_slice(&[
+                S::ZERO,
+                S::ZERO,
+                S::ZERO,
+                -p_psi * Self::sec2(delta) / self.wheelbase * w_delta,
+            ]);
+        }
+        Ok(())
+    }
+
+    fn hamiltonian_hess_uu(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        let m = self.m();
+        check_len("out", out, m.saturating_mul(m))?;
+        out.fill(S::ZERO);
+        // The diagonal is written into the first m entries, then moved into place
+        // from the back so that no entry is overwritten before it is read.
+        self.hamiltonian_hess_uu_diag(t, z, p, u, out.get_mut(..m).unwrap_or(&mut []))?;
+        for j in (0..m).rev() {
+            let d = out.get(j).copied().unwrap_or(S::ZERO);
+            if let Some(x) = out.get_mut(j) {
+                *x = S::ZERO;
+            }
+            if let Some(x) = out.get_mut(j * m + j) {
+                *x = d;
+            }
+        }
+        Ok(())
+    }
+
+    fn hessian_is_diagonal(&self) -> bool {
+        true
+    }
+
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        _t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_z("p", p)?;
+        self.check_u("u", u)?;
+        self.check_u("out", out)?;
+        for (((zb, pb), ub), ob) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(p.chunks_exact(BICYCLE_STATE_DIM))
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_CONTROL_DIM))
+        {
+            let [_, _, _, v] = block(zb);
+            let [_, _, p_psi, _] = block(pb);
+            let [delta, _] = pair(ub);
+            let c = p_psi * v / self.wheelbase;
+            ob.copy_from_slice(&[
+                -S::ONE - S::TWO * c * Self::sec2(delta) * delta.tan(),
+                -S::ONE,
+            ]);
+        }
+        Ok(())
+    }
+
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        self.check_z("out", out)?;
+        for (i, ob) in out.chunks_exact_mut(BICYCLE_STATE_DIM).enumerate() {
+            let lane = self.lane(i);
+            ob.copy_from_slice(&[lane.start[0], lane.start[1], lane.heading, lane.speed]);
+        }
+        Ok(())
+    }
+
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        self.check_z("out", out)?;
+        out.fill(self.initial_std);
+        Ok(())
+    }
+
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        let mut d = S::ZERO;
+        for (i, zb) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
+            let g = self.lane(i).goal;
+            let [x, y, _, _] = block(zb);
+            d += (x - g[0]).sq() + (y - g[1]).sq();
+        }
+        Ok((d / S::from_usize(self.count.max(1))).sqrt())
+    }
+}

@@ -1,0 +1,204 @@
+//! The benchmark problems of PROBLEMS.md, and [`ProblemModel`], the one type that
+//! holds either (for tools that load a blob of any kind).
+
+mod bicycles;
+mod quadrotor;
+
+pub use bicycles::{Bicycles, Lane, BICYCLE_CONTROL_DIM, BICYCLE_STATE_DIM};
+pub use quadrotor::{Quadrotor, QUADROTOR_CONTROL_DIM, QUADROTOR_STATE_DIM};
+
+use serde::{Deserialize, Serialize};
+
+use crate::problem::{DimensionError, Problem};
+use crate::scalar::Real;
+
+/// Which benchmark problem, with all its constants.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ProblemModel<S> {
+    /// The quadrotor (n = 12, m = 4).
+    Quadrotor(Quadrotor<S>),
+    /// N bicycles (n = 4N, m = 2N).
+    Bicycles(Bicycles<S>),
+}
+
+impl<S: Real> ProblemModel<S> {
+    /// The same problem in another scalar type.
+    pub fn cast<T: Real>(&self) -> ProblemModel<T> {
+        match self {
+            Self::Quadrotor(q) => ProblemModel::Quadrotor(q.cast()),
+            Self::Bicycles(b) => ProblemModel::Bicycles(b.cast()),
+        }
+    }
+
+    /// A short name: `"quadrotor"` or `"bicycles"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Quadrotor(_) => "quadrotor",
+            Self::Bicycles(_) => "bicycles",
+        }
+    }
+}
+
+/// Forwards a [`Problem`] method to the model inside a [`ProblemModel`].
+macro_rules! dispatch {
+    ($self:ident, $model:ident => $e:expr) => {
+        match $self {
+            ProblemModel::Quadrotor($model) => $e,
+            ProblemModel::Bicycles($model) => $e,
+        }
+    };
+}
+
+impl<S: Real> Problem<S> for ProblemModel<S> {
+    fn state_dim(&self) -> usize {
+        dispatch!(self, m => m.state_dim())
+    }
+    fn control_dim(&self) -> usize {
+        dispatch!(self, m => m.control_dim())
+    }
+    fn horizon(&self) -> S {
+        dispatch!(self, m => m.horizon())
+    }
+    fn steps(&self) -> usize {
+        dispatch!(self, m => Problem::<S>::steps(m))
+    }
+    fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.dynamics(t, z, u, out))
+    }
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        dispatch!(self, m => m.running_cost(t, z, u))
+    }
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+        dispatch!(self, m => m.terminal_cost(z))
+    }
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        dispatch!(self, m => m.control_bounds(j))
+    }
+    fn project(&self, u: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.project(u))
+    }
+    fn hamiltonian_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_grad_u(t, z, p, u, out))
+    }
+    fn hamiltonian_cache_len(&self) -> usize {
+        dispatch!(self, m => Problem::<S>::hamiltonian_cache_len(m))
+    }
+    fn prepare_hamiltonian(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        cache: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.prepare_hamiltonian(t, z, p, cache))
+    }
+    fn hamiltonian_grad_u_cached(
+        &self,
+        cache: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_grad_u_cached(cache, u, out))
+    }
+    fn dynamics_vjp_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.dynamics_vjp_z(t, z, u, lambda, out))
+    }
+    fn dynamics_vjp_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.dynamics_vjp_u(t, z, u, lambda, out))
+    }
+    fn dynamics_jvp_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.dynamics_jvp_u(t, z, u, w, out))
+    }
+    fn running_cost_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.running_cost_grad_z(t, z, u, out))
+    }
+    fn running_cost_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.running_cost_grad_u(t, z, u, out))
+    }
+    fn terminal_cost_grad(&self, z: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.terminal_cost_grad(z, out))
+    }
+    fn hamiltonian_grad_u_vjp_z(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_grad_u_vjp_z(t, z, p, u, w, out))
+    }
+    fn hamiltonian_hess_uu(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_hess_uu(t, z, p, u, out))
+    }
+    fn hessian_is_diagonal(&self) -> bool {
+        dispatch!(self, m => Problem::<S>::hessian_is_diagonal(m))
+    }
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_hess_uu_diag(t, z, p, u, out))
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.initial_mean(out))
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.initial_std(out))
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        dispatch!(self, m => m.target_error(z))
+    }
+}

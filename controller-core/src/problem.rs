@@ -1,0 +1,257 @@
+//! The optimal control problem interface shared by the trainer, the controller and the
+//! simulator.
+//!
+//! A problem is `min_u ∫₀ᵀ L(t, z, u) dt + G(z(T))` subject to `ż = f(t, z, u)`,
+//! `u ∈ U` (a box). With the paper's sign convention the Hamiltonian is
+//!
+//! ```text
+//! 𝓗(t, z, p, u) = −⟨p, f(t, z, u)⟩ − L(t, z, u)
+//! g(z, p, u)    := ∇_u𝓗 = −(∂_u f)ᵀ p − ∇_u L
+//! ```
+//!
+//! and the optimal control maximises 𝓗 over `U` with `p = ∇_zφ(t, z)`.
+//!
+//! Every method works on length-checked slices so that one definition serves the
+//! trainer (any number of bicycles, chosen at run time), the controller (sizes fixed at
+//! compile time, see [`crate::Controller`]) and the simulator's plant. A slice of the
+//! wrong length gives [`DimensionError`], never a panic. Output slices are overwritten,
+//! not accumulated into.
+//!
+//! Besides the primal quantities, the trait carries the derivatives that the trainer's
+//! discrete adjoint needs (DESIGN.md, "The method, discretized"). Each is checked
+//! against central finite differences of the primal methods by one generic test
+//! (`tests/derivatives.rs`).
+
+use crate::scalar::Real;
+
+/// A slice had the wrong length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DimensionError {
+    /// Which argument (`"z"`, `"u"`, `"p"`, …).
+    pub what: &'static str,
+    /// The length the problem requires.
+    pub expected: usize,
+    /// The length that was passed.
+    pub found: usize,
+}
+
+impl core::fmt::Display for DimensionError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "`{}` has length {}, the problem needs {}",
+            self.what, self.found, self.expected
+        )
+    }
+}
+
+impl core::error::Error for DimensionError {}
+
+/// Checks that `x` has length `expected`.
+#[inline]
+pub fn check_len<S>(what: &'static str, x: &[S], expected: usize) -> Result<(), DimensionError> {
+    if x.len() == expected {
+        Ok(())
+    } else {
+        Err(DimensionError {
+            what,
+            expected,
+            found: x.len(),
+        })
+    }
+}
+
+/// An optimal control problem with a box-constrained control.
+///
+/// Notation: `n = state_dim()`, `m = control_dim()`. Arguments named `z`, `lambda`
+/// and `p` have length `n`; `u` and `w` have length `m`.
+pub trait Problem<S: Real> {
+    /// State dimension n.
+    fn state_dim(&self) -> usize;
+    /// Control dimension m.
+    fn control_dim(&self) -> usize;
+    /// Horizon T.
+    fn horizon(&self) -> S;
+    /// Number of time steps nt of the training discretization (h = T / nt).
+    fn steps(&self) -> usize;
+
+    /// Dynamics `f(t, z, u)` into `out` (length n).
+    fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError>;
+    /// Running cost `L(t, z, u)`.
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError>;
+    /// Terminal cost `G(z)`.
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError>;
+
+    /// Lower and upper bound of control coordinate `j` (±∞ where unbounded; `None`
+    /// when `j ≥ m`).
+    fn control_bounds(&self, j: usize) -> Option<(S, S)>;
+
+    /// Projects `u` onto the box U in place.
+    fn project(&self, u: &mut [S]) -> Result<(), DimensionError> {
+        check_len("u", u, self.control_dim())?;
+        for (j, uj) in u.iter_mut().enumerate() {
+            if let Some((lo, hi)) = self.control_bounds(j) {
+                *uj = uj.clamp_to(lo, hi);
+            }
+        }
+        Ok(())
+    }
+
+    /// `g = ∇_u𝓗(t, z, p, u) = −(∂_u f)ᵀ p − ∇_u L` into `out` (length m).
+    fn hamiltonian_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+
+    /// Entries of the cache that [`Problem::prepare_hamiltonian`] fills; at most m.
+    /// The default, 0, means "no cache": the fixed-point loop then calls
+    /// [`Problem::hamiltonian_grad_u`] at every iteration.
+    fn hamiltonian_cache_len(&self) -> usize {
+        0
+    }
+
+    /// Fills `cache` (length [`Problem::hamiltonian_cache_len`]) with what ∇_u𝓗 needs of
+    /// (t, z, p): the fixed-point loop calls this once per solve and then only
+    /// [`Problem::hamiltonian_grad_u_cached`] per iteration. For the quadrotor that is
+    /// b = (∂_u f)ᵀp, whose trigonometric functions would otherwise be evaluated at every
+    /// iteration (on a Cortex-M4F, libm's sinf and cosf run in soft double precision).
+    fn prepare_hamiltonian(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        cache: &mut [S],
+    ) -> Result<(), DimensionError> {
+        let _ = (t, z, p);
+        check_len("cache", cache, self.hamiltonian_cache_len())
+    }
+
+    /// `g = ∇_u𝓗(t, z, p, u)` into `out` (length m) from the cache filled by
+    /// [`Problem::prepare_hamiltonian`] for the same (t, z, p): bit-identical to
+    /// [`Problem::hamiltonian_grad_u`]. Only called when the cache is not empty; the
+    /// default (for problems without a cache) reports an empty cache as an error.
+    fn hamiltonian_grad_u_cached(
+        &self,
+        cache: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        let _ = (u, out);
+        Err(DimensionError {
+            what: "cache",
+            expected: 1,
+            found: cache.len(),
+        })
+    }
+
+    /// `(∂_z f)ᵀ λ` into `out` (length n).
+    fn dynamics_vjp_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `(∂_u f)ᵀ λ` into `out` (length m).
+    fn dynamics_vjp_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `(∂_u f) w` into `out` (length n).
+    fn dynamics_jvp_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `∇_z L` into `out` (length n).
+    fn running_cost_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `∇_u L` into `out` (length m).
+    fn running_cost_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `∇G` into `out` (length n).
+    fn terminal_cost_grad(&self, z: &[S], out: &mut [S]) -> Result<(), DimensionError>;
+    /// `(∂_z g)ᵀ w` into `out` (length n), g = ∇_u𝓗 at (t, z, p, u).
+    #[allow(clippy::too_many_arguments)]
+    fn hamiltonian_grad_u_vjp_z(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `∂_u g = ∇²_uu𝓗` into `out` (m × m, row-major).
+    fn hamiltonian_hess_uu(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+    /// `true` when `∇²_uu𝓗` is diagonal for every argument (the controls decouple), so
+    /// that [`Problem::hamiltonian_hess_uu_diag`] is the whole Hessian.
+    fn hessian_is_diagonal(&self) -> bool {
+        false
+    }
+    /// The diagonal of `∇²_uu𝓗` into `out` (length m). For problems whose
+    /// [`Problem::hessian_is_diagonal`] is `true` this is the whole Hessian, and the
+    /// exact implicit gradient needs only it (no m × m storage).
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError>;
+
+    /// Mean of the initial-state distribution ρ into `out` (length n).
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError>;
+    /// Per-coordinate standard deviation of ρ (independent normals) into `out`.
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError>;
+
+    /// Distance of a final state from the problem's goal, for reports (quadrotor: the
+    /// position error; bicycles: the root-mean-square position error over bicycles).
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError>;
+
+    /// The Hamiltonian `𝓗(t, z, p, u) = −⟨p, f⟩ − L` (used by tests and diagnostics;
+    /// needs n scratch, passed as `f_scratch`).
+    fn hamiltonian(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        f_scratch: &mut [S],
+    ) -> Result<S, DimensionError> {
+        check_len("p", p, self.state_dim())?;
+        self.dynamics(t, z, u, f_scratch)?;
+        let l = self.running_cost(t, z, u)?;
+        Ok(-crate::scalar::dot(p, f_scratch) - l)
+    }
+}

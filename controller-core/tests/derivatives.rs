@@ -1,0 +1,360 @@
+//! Every derivative a model provides, checked against central finite differences of
+//! the model's own primal methods, by one generic test run for every model.
+
+use controller_core::models::{Bicycles, ProblemModel, Quadrotor};
+use controller_core::Problem;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Relative error allowed between an analytic derivative and central differences.
+const TOL: f64 = 1e-6;
+/// Finite-difference step.
+const H: f64 = 1e-6;
+
+/// A random evaluation point for a problem.
+struct Point {
+    t: f64,
+    z: Vec<f64>,
+    u: Vec<f64>,
+    p: Vec<f64>,
+    lambda: Vec<f64>,
+    w: Vec<f64>,
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let diff: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let scale: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt().max(1e-8);
+    diff / scale
+}
+
+/// Central-difference gradient of a scalar function of a vector.
+fn fd_grad(x: &[f64], f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    (0..x.len())
+        .map(|i| {
+            let mut xp = x.to_vec();
+            let mut xm = x.to_vec();
+            let h = H * x[i].abs().max(1.0);
+            xp[i] += h;
+            xm[i] -= h;
+            (f(&xp) - f(&xm)) / (2.0 * h)
+        })
+        .collect()
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn assert_close(what: &str, model: &str, analytic: &[f64], fd: &[f64]) {
+    let e = rel_err(analytic, fd);
+    assert!(
+        e <= TOL,
+        "{model}: {what} relative error {e:.3e} > {TOL:e}\n analytic {analytic:?}\n fd       {fd:?}"
+    );
+}
+
+fn check_derivatives<P: Problem<f64>>(model: &str, problem: &P, point: &Point) {
+    let n = problem.state_dim();
+    let m = problem.control_dim();
+    let Point {
+        t,
+        z,
+        u,
+        p,
+        lambda,
+        w,
+    } = point;
+    let t = *t;
+    let mut out_n = vec![0.0; n];
+    let mut out_m = vec![0.0; m];
+    let f_of = |z: &[f64], u: &[f64]| {
+        let mut f = vec![0.0; n];
+        problem.dynamics(t, z, u, &mut f).unwrap();
+        f
+    };
+    let g_of = |z: &[f64], u: &[f64]| {
+        let mut g = vec![0.0; m];
+        problem.hamiltonian_grad_u(t, z, p, u, &mut g).unwrap();
+        g
+    };
+
+    problem.dynamics_vjp_z(t, z, u, lambda, &mut out_n).unwrap();
+    let fd = fd_grad(z, |z| dot(lambda, &f_of(z, u)));
+    assert_close("(∂_z f)ᵀλ", model, &out_n, &fd);
+
+    problem.dynamics_vjp_u(t, z, u, lambda, &mut out_m).unwrap();
+    let fd = fd_grad(u, |u| dot(lambda, &f_of(z, u)));
+    assert_close("(∂_u f)ᵀλ", model, &out_m, &fd);
+
+    problem.dynamics_jvp_u(t, z, u, w, &mut out_n).unwrap();
+    let shifted = |s: f64| -> Vec<f64> { u.iter().zip(w).map(|(a, b)| a + s * b).collect() };
+    let fd: Vec<f64> = f_of(z, &shifted(H))
+        .iter()
+        .zip(f_of(z, &shifted(-H)))
+        .map(|(a, b)| (a - b) / (2.0 * H))
+        .collect();
+    assert_close("(∂_u f)w", model, &out_n, &fd);
+
+    problem.running_cost_grad_z(t, z, u, &mut out_n).unwrap();
+    let fd = fd_grad(z, |z| problem.running_cost(t, z, u).unwrap());
+    assert_close("∇_z L", model, &out_n, &fd);
+
+    problem.running_cost_grad_u(t, z, u, &mut out_m).unwrap();
+    let fd = fd_grad(u, |u| problem.running_cost(t, z, u).unwrap());
+    assert_close("∇_u L", model, &out_m, &fd);
+
+    problem.terminal_cost_grad(z, &mut out_n).unwrap();
+    let fd = fd_grad(z, |z| problem.terminal_cost(z).unwrap());
+    assert_close("∇G", model, &out_n, &fd);
+
+    problem.hamiltonian_grad_u(t, z, p, u, &mut out_m).unwrap();
+    let mut scratch = vec![0.0; n];
+    let fd = fd_grad(u, |u| {
+        let mut s = vec![0.0; n];
+        problem.hamiltonian(t, z, p, u, &mut s).unwrap()
+    });
+    assert_close("∇_u𝓗", model, &out_m, &fd);
+    // 𝓗 itself against its definition.
+    let h = problem.hamiltonian(t, z, p, u, &mut scratch).unwrap();
+    let h_def = -dot(p, &f_of(z, u)) - problem.running_cost(t, z, u).unwrap();
+    assert!((h - h_def).abs() <= 1e-12 * h_def.abs().max(1.0));
+
+    problem
+        .hamiltonian_grad_u_vjp_z(t, z, p, u, w, &mut out_n)
+        .unwrap();
+    let fd = fd_grad(z, |z| dot(w, &g_of(z, u)));
+    assert_close("(∂_z g)ᵀw", model, &out_n, &fd);
+
+    let mut hess = vec![0.0; m * m];
+    problem.hamiltonian_hess_uu(t, z, p, u, &mut hess).unwrap();
+    let mut fd_hess = vec![0.0; m * m];
+    for j in 0..m {
+        let mut up = u.clone();
+        let mut um = u.clone();
+        up[j] += H;
+        um[j] -= H;
+        let (gp, gm) = (g_of(z, &up), g_of(z, &um));
+        for i in 0..m {
+            fd_hess[i * m + j] = (gp[i] - gm[i]) / (2.0 * H);
+        }
+    }
+    assert_close("∂_u g", model, &hess, &fd_hess);
+
+    problem
+        .hamiltonian_hess_uu_diag(t, z, p, u, &mut out_m)
+        .unwrap();
+    let diag: Vec<f64> = (0..m).map(|i| hess[i * m + i]).collect();
+    assert_close("diag ∂_u g", model, &out_m, &diag);
+    if problem.hessian_is_diagonal() {
+        let off: f64 = (0..m * m)
+            .filter(|k| k / m != k % m)
+            .map(|k| fd_hess[k].abs())
+            .sum();
+        assert!(
+            off <= 1e-6,
+            "{model}: claims a diagonal Hessian, off-diagonal mass {off}"
+        );
+    }
+}
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, lo: f64, hi: f64) -> Vec<f64> {
+    (0..n).map(|_| rng.random_range(lo..hi)).collect()
+}
+
+fn quadrotor_point(rng: &mut ChaCha8Rng) -> Point {
+    Point {
+        t: rng.random_range(0.0..5.0),
+        z: uniform(rng, 12, -1.5, 1.5),
+        u: uniform(rng, 4, -0.7, 0.7),
+        p: uniform(rng, 12, -1.0, 1.0),
+        lambda: uniform(rng, 12, -1.0, 1.0),
+        w: uniform(rng, 4, -1.0, 1.0),
+    }
+}
+
+fn bicycles_point(rng: &mut ChaCha8Rng, count: usize) -> Point {
+    // Positions within a unit box, so that the interaction terms are not negligible.
+    let mut z = Vec::new();
+    let mut u = Vec::new();
+    for _ in 0..count {
+        z.extend([
+            rng.random_range(-0.4..0.4),
+            rng.random_range(-0.4..0.4),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(0.3..2.0),
+        ]);
+        u.extend([rng.random_range(-0.45..0.45), rng.random_range(-1.8..1.8)]);
+    }
+    Point {
+        t: rng.random_range(0.0..4.0),
+        z,
+        u,
+        p: uniform(rng, 4 * count, -1.0, 1.0),
+        lambda: uniform(rng, 4 * count, -1.0, 1.0),
+        w: uniform(rng, 2 * count, -1.0, 1.0),
+    }
+}
+
+#[test]
+fn quadrotor_derivatives_match_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let q = Quadrotor::<f64>::default();
+    for _ in 0..50 {
+        check_derivatives("quadrotor", &q, &quadrotor_point(&mut rng));
+    }
+    // Non-default constants take part in every derivative.
+    let q = Quadrotor {
+        mass: 0.8,
+        gravity: 9.81,
+        beta: 0.3,
+        terminal_weight: 2.5,
+        ..Quadrotor::default()
+    };
+    for _ in 0..20 {
+        check_derivatives("quadrotor (modified)", &q, &quadrotor_point(&mut rng));
+    }
+}
+
+#[test]
+fn bicycle_derivatives_match_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    for count in [1, 2, 3, 5] {
+        let b = Bicycles::<f64>::new(count);
+        for _ in 0..20 {
+            check_derivatives("bicycles", &b, &bicycles_point(&mut rng, count));
+        }
+    }
+    let b = Bicycles {
+        wheelbase: 0.7,
+        tracking_weight: 0.5,
+        interaction_weight: 3.0,
+        interaction_radius: 0.4,
+        terminal_weight: 4.0,
+        ..Bicycles::new(4)
+    };
+    for _ in 0..20 {
+        check_derivatives("bicycles (modified)", &b, &bicycles_point(&mut rng, 4));
+    }
+}
+
+#[test]
+fn problem_model_dispatch_matches_the_models() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let point = quadrotor_point(&mut rng);
+    let any = ProblemModel::Quadrotor(Quadrotor::<f64>::default());
+    check_derivatives("ProblemModel::Quadrotor", &any, &point);
+    let point = bicycles_point(&mut rng, 3);
+    let any = ProblemModel::Bicycles(Bicycles::<f64>::new(3));
+    check_derivatives("ProblemModel::Bicycles", &any, &point);
+}
+
+#[test]
+fn wrong_lengths_are_errors_not_panics() {
+    let q = Quadrotor::<f64>::default();
+    let mut out = [0.0; 12];
+    let e = q
+        .dynamics(0.0, &[0.0; 11], &[0.0; 4], &mut out)
+        .unwrap_err();
+    assert_eq!((e.what, e.expected, e.found), ("z", 12, 11));
+    assert!(q.running_cost(0.0, &[0.0; 12], &[0.0; 5]).is_err());
+    assert!(q.terminal_cost_grad(&[0.0; 12], &mut [0.0; 3]).is_err());
+    let b = Bicycles::<f64>::new(3);
+    assert!(b
+        .dynamics(0.0, &[0.0; 12], &[0.0; 5], &mut [0.0; 12])
+        .is_err());
+    assert!(b
+        .running_cost_grad_z(0.0, &[0.0; 11], &[0.0; 6], &mut [0.0; 12])
+        .is_err());
+    assert!(b
+        .hamiltonian_hess_uu(0.0, &[0.0; 12], &[0.0; 12], &[0.0; 6], &mut [0.0; 35])
+        .is_err());
+    assert!(b.project(&mut [0.0; 7]).is_err());
+}
+
+#[test]
+fn circle_swap_layout_matches_problems_md() {
+    let n = 5;
+    let b = Bicycles::<f64>::new(n);
+    for i in 0..n {
+        let lane = b.lane(i);
+        let th = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+        assert!((lane.start[0] - 2.0 * th.cos()).abs() < 1e-12);
+        assert!((lane.start[1] - 2.0 * th.sin()).abs() < 1e-12);
+        let tg = th + std::f64::consts::PI + std::f64::consts::PI / (4.0 * n as f64);
+        assert!((lane.goal[0] - 2.0 * tg.cos()).abs() < 1e-12);
+        assert!((lane.goal[1] - 2.0 * tg.sin()).abs() < 1e-12);
+        // Every reference passes within R sin(π/(8N)) of the centre at t = T/2.
+        let mid = lane.reference(2.0, 4.0);
+        let d = (mid[0].powi(2) + mid[1].powi(2)).sqrt();
+        assert!(d <= 2.0 * (std::f64::consts::PI / (8.0 * n as f64)).sin() + 1e-12);
+        // The reference starts at the start and ends at the goal.
+        let end = lane.reference(4.0, 4.0);
+        assert!((end[0] - lane.goal[0]).abs() < 1e-12 && (end[1] - lane.goal[1]).abs() < 1e-12);
+    }
+    let mut mean = vec![0.0; 4 * n];
+    b.initial_mean(&mut mean).unwrap();
+    let mut f = vec![0.0; 4 * n];
+    // At the mean initial state with zero control, each bicycle moves towards its goal.
+    b.dynamics(0.0, &mean, &vec![0.0; 2 * n], &mut f).unwrap();
+    for i in 0..n {
+        let lane = b.lane(i);
+        let dir = [lane.goal[0] - lane.start[0], lane.goal[1] - lane.start[1]];
+        assert!(f[4 * i] * dir[0] + f[4 * i + 1] * dir[1] > 0.0);
+    }
+}
+
+#[test]
+fn f32_and_f64_models_agree() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let q64 = Quadrotor::<f64>::default();
+    let q32: Quadrotor<f32> = q64.cast();
+    for _ in 0..100 {
+        let pt = quadrotor_point(&mut rng);
+        let mut g64 = [0.0f64; 4];
+        let mut g32 = [0.0f32; 4];
+        q64.hamiltonian_grad_u(pt.t, &pt.z, &pt.p, &pt.u, &mut g64)
+            .unwrap();
+        let c = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+        q32.hamiltonian_grad_u(pt.t as f32, &c(&pt.z), &c(&pt.p), &c(&pt.u), &mut g32)
+            .unwrap();
+        let g32: Vec<f64> = g32.iter().map(|&x| x as f64).collect();
+        assert!(rel_err(&g32, &g64) < 1e-5);
+    }
+}
+
+/// The cached ∇_u𝓗 of the fixed-point loop is bit-identical to the direct one.
+#[test]
+fn cached_hamiltonian_gradient_is_identical() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let check = |problem: &dyn Problem<f64>, pt: &Point| {
+        let m = problem.control_dim();
+        let len = problem.hamiltonian_cache_len();
+        assert!(len <= m, "the cache must fit in m entries");
+        let mut cache = vec![0.0; len];
+        problem
+            .prepare_hamiltonian(pt.t, &pt.z, &pt.p, &mut cache)
+            .unwrap();
+        let mut a = vec![0.0; m];
+        let mut b = vec![0.0; m];
+        problem
+            .hamiltonian_grad_u(pt.t, &pt.z, &pt.p, &pt.u, &mut a)
+            .unwrap();
+        problem
+            .hamiltonian_grad_u_cached(&cache, &pt.u, &mut b)
+            .unwrap();
+        assert_eq!(a, b);
+    };
+    for _ in 0..50 {
+        check(&Quadrotor::<f64>::default(), &quadrotor_point(&mut rng));
+        check(&Bicycles::<f64>::new(4), &bicycles_point(&mut rng, 4));
+        check(
+            &ProblemModel::Bicycles(Bicycles::<f64>::new(2)),
+            &bicycles_point(&mut rng, 2),
+        );
+    }
+}

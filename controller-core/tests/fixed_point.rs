@@ -1,0 +1,347 @@
+//! The fixed-point solver against the oracles of PROBLEMS.md.
+
+use controller_core::fixed_point::{
+    fixed_point, fixed_point_observed, scratch_len, FixedPointSettings, StopRule, Termination,
+};
+use controller_core::models::{Bicycles, Quadrotor};
+use controller_core::Problem;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The principal branch W₀ of the Lambert W function for x ≥ 0 (Halley's iteration),
+/// written independently of the solver.
+fn lambert_w0(x: f64) -> f64 {
+    let mut w = (1.0 + x).ln();
+    for _ in 0..100 {
+        let e = w.exp();
+        let f = w * e - x;
+        let step = f / (e * (w + 1.0) - (w + 2.0) * f / (2.0 * w + 2.0));
+        w -= step;
+        if step.abs() < 1e-16 * (1.0 + w.abs()) {
+            break;
+        }
+    }
+    w
+}
+
+/// Costate p at z = 0 that gives b = (∂_u f)ᵀp equal to `b` (thrust direction (0, 0, 1)).
+fn costate_for(q: &Quadrotor<f64>, b: [f64; 4]) -> [f64; 12] {
+    let mut p = [0.0; 12];
+    p[8] = b[0] * q.mass;
+    p[9] = b[1];
+    p[10] = b[2];
+    p[11] = b[3];
+    p
+}
+
+fn tight(mut s: FixedPointSettings<f64>) -> FixedPointSettings<f64> {
+    s.tol = 1e-12;
+    s.max_iter = 20_000;
+    s
+}
+
+#[test]
+fn lambert_w_is_right() {
+    for x in [0.0, 1e-3, 0.5, 1.0, 10.0, 200.0] {
+        let w = lambert_w0(x);
+        assert!((w * w.exp() - x).abs() <= 1e-13 * x.max(1.0));
+    }
+}
+
+#[test]
+fn quadrotor_matches_the_lambert_w_oracle() {
+    let q = Quadrotor::<f64>::default();
+    let settings = tight(FixedPointSettings::quadrotor());
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let z = [0.0; 12];
+    let mut worst: f64 = 0.0;
+    for k in 0..=60 {
+        // ‖b‖ log-spaced from 0.01 to 20.
+        let norm = 0.01 * (2000.0f64).powf(k as f64 / 60.0);
+        let dir: Vec<f64> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let dn = dir.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let b = [0, 1, 2, 3].map(|i| norm * dir[i] / dn);
+        let p = costate_for(&q, b);
+        // The model must see the b we built.
+        let got = q.control_gain(&z, &p).unwrap();
+        assert!(got.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-14));
+
+        let beta = q.beta;
+        let rho = (lambert_w0(norm * norm / (2.0 * beta)) / (2.0 * beta)).sqrt();
+        let oracle = b.map(|bi| -rho * bi / norm);
+
+        let mut u = [0.0; 4];
+        let mut scratch = [0.0; scratch_len(4)];
+        let report = fixed_point(&q, 0.0, &z, &p, &mut u, &settings, &mut scratch).unwrap();
+        assert_eq!(
+            report.termination,
+            Termination::Converged,
+            "‖b‖ = {norm}: {report:?}"
+        );
+        let err = u
+            .iter()
+            .zip(&oracle)
+            .map(|(a, o)| (a - o).abs())
+            .fold(0.0, f64::max);
+        worst = worst.max(err);
+        assert!(err <= 1e-9, "‖b‖ = {norm}: |u − u*| = {err:e} ({report:?})");
+        // α = 0.1 contracts only while ‖b‖ ≲ 6: beyond, the safeguard must have acted.
+        if norm > 8.0 {
+            assert!(report.halvings > 0, "‖b‖ = {norm}: no halving ({report:?})");
+        }
+    }
+    println!("quadrotor: worst |u − u*| over ‖b‖ ∈ [0.01, 20] = {worst:.2e}");
+}
+
+/// Root of δ + c sec²δ = 0 on (−π/2, π/2) by bisection (unique for |c| < ~0.2 in the box).
+fn steering_root(c: f64, lo: f64, hi: f64) -> Option<f64> {
+    let f = |d: f64| d + c / d.cos().powi(2);
+    let (mut a, mut b) = (lo, hi);
+    if f(a) * f(b) > 0.0 {
+        return None;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (a + b);
+        if f(a) * f(mid) <= 0.0 {
+            b = mid;
+        } else {
+            a = mid;
+        }
+    }
+    Some(0.5 * (a + b))
+}
+
+/// Costate for bicycle 0 giving c = p_ψ v / K and p_v, at speed v.
+fn bicycle_case(b: &Bicycles<f64>, c: f64, p_v: f64, v: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut z = vec![0.0; 4];
+    z[3] = v;
+    let mut p = vec![0.0; 4];
+    p[2] = c * b.wheelbase / v;
+    p[3] = p_v;
+    (z, p)
+}
+
+#[test]
+fn bicycle_interior_steering_matches_bisection() {
+    let b = Bicycles::<f64>::new(1);
+    let settings = tight(FixedPointSettings::bicycles());
+    for &c in &[-0.2, -0.1, -0.03, 0.0, 0.01, 0.07, 0.15, 0.2] {
+        for &p_v in &[-3.0, -1.0, 0.0, 0.5, 2.5] {
+            let (z, p) = bicycle_case(&b, c, p_v, 1.3);
+            let mut u = [0.0; 2];
+            let mut scratch = [0.0; scratch_len(2)];
+            let report = fixed_point(&b, 0.0, &z, &p, &mut u, &settings, &mut scratch).unwrap();
+            assert_eq!(report.termination, Termination::Converged, "c = {c}");
+            let delta = steering_root(c, -b.steer_max, b.steer_max).expect("interior root");
+            let accel = (-p_v).clamp(-b.accel_max, b.accel_max);
+            assert!(
+                (u[0] - delta).abs() <= 1e-9,
+                "c = {c}: δ = {} vs {delta}",
+                u[0]
+            );
+            assert!(
+                (u[1] - accel).abs() <= 1e-9,
+                "p_v = {p_v}: a = {} vs {accel}",
+                u[1]
+            );
+        }
+    }
+}
+
+/// KKT conditions of max over |δ| ≤ δ_max of −c tan δ − ½δ² (derivative d(δ) = −δ − c sec²δ).
+fn kkt_holds(c: f64, delta: f64, delta_max: f64, tol: f64) -> bool {
+    let d = -delta - c / delta.cos().powi(2);
+    if (delta - delta_max).abs() <= 1e-12 {
+        d >= -tol // at the upper bound the derivative points out of the box (or is 0)
+    } else if (delta + delta_max).abs() <= 1e-12 {
+        d <= tol
+    } else {
+        delta.abs() < delta_max && d.abs() <= tol
+    }
+}
+
+#[test]
+fn bicycle_large_costates_reach_kkt_points_or_bounds() {
+    let b = Bicycles::<f64>::new(1);
+    let settings = tight(FixedPointSettings::bicycles());
+    let mut saw_bound = 0;
+    for &c in &[-5.0, -2.0, -0.9, -0.5, -0.3, 0.3, 0.5, 0.9, 2.0, 5.0] {
+        let (z, p) = bicycle_case(&b, c, 7.0, 0.8);
+        let mut u = [0.0; 2];
+        let mut scratch = [0.0; scratch_len(2)];
+        let report = fixed_point(&b, 0.0, &z, &p, &mut u, &settings, &mut scratch).unwrap();
+        assert_eq!(
+            report.termination,
+            Termination::Converged,
+            "c = {c}: {report:?}"
+        );
+        assert!(
+            kkt_holds(c, u[0], b.steer_max, 1e-9),
+            "c = {c}: δ = {} is no KKT point",
+            u[0]
+        );
+        // p_v = 7 asks for a = −7: the acceleration sits on its bound.
+        assert_eq!(u[1], -b.accel_max);
+        if (u[0].abs() - b.steer_max).abs() < 1e-12 {
+            saw_bound += 1;
+        }
+    }
+    assert!(
+        saw_bound >= 4,
+        "large |c| should put the steering on its bound"
+    );
+}
+
+#[test]
+fn non_finite_inputs_give_the_fallback_not_a_panic() {
+    let q = Quadrotor::<f64>::default();
+    let settings = FixedPointSettings::quadrotor();
+    let mut scratch = [0.0; scratch_len(4)];
+    let mut p = [0.0; 12];
+    p[8] = f64::NAN;
+    let mut u = [0.3, 0.0, 0.0, 0.0];
+    let r = fixed_point(&q, 0.0, &[0.0; 12], &p, &mut u, &settings, &mut scratch).unwrap();
+    assert_eq!(r.termination, Termination::NonFinite);
+    assert_eq!(u, [0.3, 0.0, 0.0, 0.0], "finite warm start is the fallback");
+    let mut u = [f64::INFINITY, 0.0, 0.0, 0.0];
+    let mut z = [0.0; 12];
+    z[4] = f64::NAN;
+    let r = fixed_point(&q, 0.0, &z, &[0.0; 12], &mut u, &settings, &mut scratch).unwrap();
+    assert_eq!(r.termination, Termination::NonFinite);
+    assert_eq!(u, [0.0; 4]);
+    // A NaN warm start with finite data is repaired and the solve converges.
+    let mut u = [f64::NAN; 4];
+    let r = fixed_point(
+        &q,
+        0.0,
+        &[0.0; 12],
+        &[0.1; 12],
+        &mut u,
+        &settings,
+        &mut scratch,
+    )
+    .unwrap();
+    assert_eq!(r.termination, Termination::Converged);
+    // Bicycles: an infinite costate (sec² blows up the map) still terminates.
+    let b = Bicycles::<f64>::new(2);
+    let mut u = [0.0; 4];
+    let mut s = [0.0; scratch_len(4)];
+    let p = [0.0, 0.0, 1e308, 1e308, 0.0, 0.0, -1e308, 0.0];
+    let z = [0.0, 0.0, 0.0, 1e10, 1.0, 1.0, 0.0, 1e10];
+    let r = fixed_point(
+        &b,
+        0.0,
+        &z,
+        &p,
+        &mut u,
+        &FixedPointSettings::bicycles(),
+        &mut s,
+    )
+    .unwrap();
+    assert!(u.iter().all(|x| x.is_finite()));
+    assert!(u[0].abs() <= b.steer_max && u[1].abs() <= b.accel_max);
+    assert!(r.iterations <= 1000);
+    // Invalid settings.
+    let bad = FixedPointSettings {
+        step_size: -1.0,
+        ..settings
+    };
+    let mut u = [0.0; 4];
+    let r = fixed_point(&q, 0.0, &[0.0; 12], &[0.0; 12], &mut u, &bad, &mut scratch).unwrap();
+    assert_eq!(r.termination, Termination::NonFinite);
+}
+
+#[test]
+fn iteration_limit_is_reported_and_bounds_the_work() {
+    let q = Quadrotor::<f64>::default();
+    let settings = FixedPointSettings {
+        max_iter: 3,
+        tol: 1e-14,
+        ..FixedPointSettings::quadrotor()
+    };
+    let p = costate_for(&q, [2.0, 1.0, -1.0, 0.5]);
+    let mut u = [0.0; 4];
+    let mut scratch = [0.0; scratch_len(4)];
+    let r = fixed_point(&q, 0.0, &[0.0; 12], &p, &mut u, &settings, &mut scratch).unwrap();
+    assert_eq!(r.termination, Termination::IterationLimit);
+    assert_eq!(r.iterations, 3);
+    assert!(r.residual > settings.tol);
+}
+
+#[test]
+fn exact_iteration_count_and_observer_records() {
+    let q = Quadrotor::<f64>::default();
+    let settings = FixedPointSettings::quadrotor();
+    // Large ‖b‖: α = 0.1 overshoots, so the safeguard must reject steps.
+    let p = costate_for(&q, [15.0, -4.0, 3.0, 2.0]);
+    let mut u = [0.0; 4];
+    let mut scratch = [0.0; scratch_len(4)];
+    let mut seen = Vec::new();
+    let r = fixed_point_observed(
+        &q,
+        0.0,
+        &[0.0; 12],
+        &p,
+        &mut u,
+        &settings,
+        StopRule::Exactly(40),
+        &mut scratch,
+        &mut |it| seen.push((it.index, it.control.to_vec(), it.step_size, it.accepted)),
+    )
+    .unwrap();
+    assert_eq!(r.iterations, 40);
+    assert_eq!(seen.len(), 40);
+    assert!(seen.iter().any(|s| !s.3), "expected a rejected step");
+    // Replaying the records reproduces the final control exactly.
+    let mut v = [0.0; 4];
+    let mut g = [0.0; 4];
+    for (j, (index, before, alpha, accepted)) in seen.iter().enumerate() {
+        assert_eq!(*index as usize, j);
+        assert_eq!(&v[..], &before[..]);
+        if *accepted {
+            q.hamiltonian_grad_u(0.0, &[0.0; 12], &p, &v, &mut g)
+                .unwrap();
+            for k in 0..4 {
+                v[k] += alpha * g[k];
+            }
+        }
+    }
+    assert_eq!(v, u);
+    // The halved step sizes never grow and stay powers of two below α.
+    assert!(seen.windows(2).all(|w| w[1].2 <= w[0].2));
+    assert_eq!(
+        r.step_size,
+        seen.last().unwrap().2 * if seen.last().unwrap().3 { 1.0 } else { 0.5 }
+    );
+}
+
+#[test]
+fn f32_solve_agrees_with_f64() {
+    let q = Quadrotor::<f64>::default();
+    let q32: Quadrotor<f32> = q.cast();
+    let p = costate_for(&q, [1.5, -0.3, 0.2, 0.4]);
+    let mut u = [0.0; 4];
+    let mut scratch = [0.0; scratch_len(4)];
+    fixed_point(
+        &q,
+        0.0,
+        &[0.0; 12],
+        &p,
+        &mut u,
+        &tight(FixedPointSettings::quadrotor()),
+        &mut scratch,
+    )
+    .unwrap();
+    let p32 = p.map(|x| x as f32);
+    let mut u32_ = [0.0f32; 4];
+    let mut s32 = [0.0f32; scratch_len(4)];
+    let s = FixedPointSettings::<f32> {
+        tol: 1e-5,
+        ..FixedPointSettings::quadrotor()
+    };
+    let r = fixed_point(&q32, 0.0, &[0.0; 12], &p32, &mut u32_, &s, &mut s32).unwrap();
+    assert_eq!(r.termination, Termination::Converged);
+    for k in 0..4 {
+        assert!((u32_[k] as f64 - u[k]).abs() <= 1e-4 * u[k].abs().max(1e-2));
+    }
+}

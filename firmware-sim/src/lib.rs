@@ -1,0 +1,12 @@
+//! # firmware-sim
+//!
+//! Closes the loop between an exported controller and a plant model:
+//!
+//! * software in the loop ([`sim`]): controller-core's controller in f32, built from the
+//!   blob, against the same problem model in f64, under the [`scenario`]s;
+//! * processor in the loop: the same controller code as a bare-metal Cortex-M4F image
+//!   (`firmware-sim/firmware`) under QEMU.
+
+pub mod figures;
+pub mod scenario;
+pub mod sim;

@@ -1,0 +1,249 @@
+//! Atomic file output: a file is either its old content or its complete new content.
+//!
+//! Every output of the trainer (metrics, summary, checkpoint, weights, figures, states)
+//! goes through [`write_atomic`], so that a run interrupted at any instant (Ctrl-C, a
+//! killed CI job, a full disk) never leaves a truncated file behind. In particular a
+//! checkpoint that `--resume` reads is always a complete one.
+//!
+//! The recipe is the classic one: write a temporary file *in the same directory* (a rename
+//! is atomic only within one file system), `fsync` it, rename it over the target, then
+//! `fsync` the directory so that the rename itself survives a power cut. On any error the
+//! temporary file is removed and the target is left as it was.
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use serde::Serialize;
+
+/// Why an output file could not be written. The target file is unchanged in every case.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    /// A file-system operation failed.
+    #[error("could not write {}: {source}; check that the directory exists, is writable and that the disk is not full", path.display())]
+    Io {
+        /// The target file (not the temporary).
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: io::Error,
+    },
+    /// The value could not be serialized (for example a path that is not valid UTF-8).
+    #[error("could not serialize the content of {}: {msg}", path.display())]
+    Serialize {
+        /// The target file.
+        path: PathBuf,
+        /// What the serializer reported.
+        msg: String,
+    },
+}
+
+/// Distinguishes temporaries created by several threads of one process at the same time.
+static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// The temporary file name used for `path`: hidden, in the same directory, unique per
+/// process and call, ending in `.tmp` (ignored by the repository's `.gitignore`).
+fn temp_path_for(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "output".to_owned());
+    let unique = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    let temp_name = format!(".{name}.{}-{unique}.tmp", std::process::id());
+    path.with_file_name(temp_name)
+}
+
+/// Writes `bytes` to `path` atomically: readers see either the old file or the complete
+/// new one, never a prefix.
+///
+/// The parent directory must exist. On error the temporary file is removed and the target
+/// is untouched.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    let io_err = |source| WriteError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let temp = temp_path_for(path);
+    // `create_new` refuses to follow or clobber anything that already has this name.
+    let result = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&temp)
+        .and_then(|mut file| {
+            file.write_all(bytes)?;
+            file.sync_all()
+        });
+    if let Err(e) = result {
+        // Best effort: the temporary may not even exist if `open` failed.
+        let _ = fs::remove_file(&temp);
+        return Err(io_err(e));
+    }
+    if let Err(e) = fs::rename(&temp, path) {
+        let _ = fs::remove_file(&temp);
+        return Err(io_err(e));
+    }
+    sync_parent_dir(path);
+    Ok(())
+}
+
+/// Flushes the directory entry of `path` so that the rename is durable. Only meaningful
+/// (and only possible) on Unix; failures are ignored because the data itself is already
+/// safely in the renamed file and some file systems refuse to sync directories.
+fn sync_parent_dir(path: &Path) {
+    #[cfg(unix)]
+    {
+        let parent = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        if let Ok(dir) = File::open(parent) {
+            let _ = dir.sync_all();
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+    }
+}
+
+/// Serializes `value` as pretty-printed JSON (with a final newline) and writes it
+/// atomically. Serialization happens completely in memory first, so a value that fails to
+/// serialize leaves the target untouched and creates no temporary file.
+///
+/// Floats are written in their shortest round-trip form; read them back with a
+/// `serde_json` built with `float_roundtrip` (the workspace's setting) to get the exact
+/// bits. Non-finite floats are written as `null` by `serde_json`: types that may hold them
+/// use [`crate::checkpoint::float_serde`].
+pub fn write_json_atomic<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<(), WriteError> {
+    let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| WriteError::Serialize {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    })?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes)
+}
+
+/// Like [`write_json_atomic`] but compact (one line): for large machine-read files such as
+/// checkpoints, where pretty-printing only costs space.
+pub fn write_json_compact_atomic<T: Serialize + ?Sized>(
+    path: &Path,
+    value: &T,
+) -> Result<(), WriteError> {
+    let mut bytes = serde_json::to_vec(value).map_err(|e| WriteError::Serialize {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    })?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes)
+}
+
+/// Creates `dir` and its parents if needed, with an error that names the directory.
+pub fn ensure_dir(dir: &Path) -> Result<(), WriteError> {
+    fs::create_dir_all(dir).map_err(|source| WriteError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A value whose serialization always fails, to simulate a serializer error halfway.
+    struct Unserializable;
+
+    impl Serialize for Unserializable {
+        fn serialize<S: serde::Serializer>(&self, _s: S) -> Result<S::Ok, S::Error> {
+            Err(serde::ser::Error::custom("deliberate failure"))
+        }
+    }
+
+    fn dir_entries(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn writes_and_replaces_content_without_leftovers() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out.txt");
+        write_atomic(&target, b"first").unwrap();
+        assert_eq!(fs::read(&target).unwrap(), b"first");
+        write_atomic(&target, b"second, longer").unwrap();
+        assert_eq!(fs::read(&target).unwrap(), b"second, longer");
+        assert_eq!(dir_entries(dir.path()), vec!["out.txt".to_owned()]);
+    }
+
+    #[test]
+    fn failed_serialization_leaves_existing_file_untouched() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("summary.json");
+        fs::write(&target, b"{\"old\": true}\n").unwrap();
+        let err = write_json_atomic(&target, &Unserializable).unwrap_err();
+        assert!(matches!(err, WriteError::Serialize { .. }), "{err}");
+        assert!(err.to_string().contains("deliberate failure"));
+        assert_eq!(fs::read(&target).unwrap(), b"{\"old\": true}\n");
+        assert_eq!(dir_entries(dir.path()), vec!["summary.json".to_owned()]);
+    }
+
+    #[test]
+    fn failed_rename_removes_the_temporary_and_keeps_the_target() {
+        let dir = tempfile::tempdir().unwrap();
+        // A non-empty directory as the target: the temporary can be written, the rename
+        // over it must fail.
+        let target = dir.path().join("blocked");
+        fs::create_dir(&target).unwrap();
+        fs::write(target.join("keep"), b"x").unwrap();
+        let err = write_atomic(&target, b"data").unwrap_err();
+        assert!(matches!(err, WriteError::Io { .. }));
+        assert!(err.to_string().contains("blocked"));
+        assert_eq!(dir_entries(dir.path()), vec!["blocked".to_owned()]);
+        assert_eq!(fs::read(target.join("keep")).unwrap(), b"x");
+    }
+
+    #[test]
+    fn missing_directory_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("no/such/dir/file.json");
+        let err = write_json_atomic(&target, &[1.0f64, 2.0]).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("file.json") && msg.contains("directory exists"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn json_round_trips_floats_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("x.json");
+        let values = vec![
+            0.1f64,
+            1.0 / 3.0,
+            1e-300,
+            6.02214076e23,
+            -2.5e-8,
+            f64::MIN_POSITIVE,
+        ];
+        write_json_atomic(&target, &values).unwrap();
+        let back: Vec<f64> = serde_json::from_slice(&fs::read(&target).unwrap()).unwrap();
+        assert_eq!(
+            values.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            back.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn ensure_dir_creates_nested_directories() {
+        let dir = tempfile::tempdir().unwrap();
+        let nested = dir.path().join("a/b/figures");
+        ensure_dir(&nested).unwrap();
+        assert!(nested.is_dir());
+        ensure_dir(&nested).unwrap();
+    }
+}

@@ -1,0 +1,1739 @@
+//! The command line: argument structs (clap derive), the resolved run configuration and
+//! its validation.
+//!
+//! Flags that are omitted take the paper's training presets (PROBLEMS.md, "Training
+//! presets") and the problem constants of PROBLEMS.md. [`TrainArgs::resolve`] turns the
+//! flags into one [`TrainConfig`] that records every resolved value; that value goes into
+//! `summary.json` and the checkpoint, so a run is fully described by its outputs.
+//!
+//! Every check that can fail on user input produces a [`CliError::Usage`] that names the
+//! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
+//!
+//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench` and `sample`; their bodies are
+//! in [`crate::commands`].
+
+use std::f64::consts::FRAC_PI_2;
+use std::ffi::OsString;
+use std::path::PathBuf;
+
+use clap::error::ErrorKind;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use serde::{Deserialize, Serialize};
+
+use crate::commands;
+use crate::error::CliError;
+use crate::optim::{Adam, ReduceLrOnPlateau, Schedule};
+use crate::states::validation_seed;
+
+// ---------------------------------------------------------------------------------------
+// Defaults (PROBLEMS.md). Public so that other tools and tests use the same numbers.
+// ---------------------------------------------------------------------------------------
+
+/// Quadrotor mass M.
+pub const QUAD_MASS: f64 = 0.5;
+/// Quadrotor gravity g.
+pub const QUAD_GRAVITY: f64 = 1.0;
+/// Quadrotor running-cost exponent β in L = exp(β‖u‖²).
+pub const QUAD_BETA: f64 = 1.0;
+/// Quadrotor terminal weight α_G.
+pub const QUAD_TERMINAL_WEIGHT: f64 = 1.0;
+/// Quadrotor target state (2, 2, 2, 0, …, 0).
+pub const QUAD_TARGET: [f64; 12] = [2.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+/// Quadrotor initial std of position and angles.
+pub const QUAD_INIT_STD: f64 = 0.1;
+/// Quadrotor state dimension.
+pub const QUAD_STATE_DIM: usize = 12;
+/// Quadrotor control dimension.
+pub const QUAD_CONTROL_DIM: usize = 4;
+
+/// Bicycle wheelbase K.
+pub const BIKE_WHEELBASE: f64 = 0.5;
+/// Bicycle steering bound δ_max (rad).
+pub const BIKE_DELTA_MAX: f64 = 0.5;
+/// Bicycle acceleration bound a_max.
+pub const BIKE_ACCEL_MAX: f64 = 2.0;
+/// Radius R of the circle-swap layout.
+pub const BIKE_RADIUS: f64 = 2.0;
+/// Tracking weight q.
+pub const BIKE_TRACKING_WEIGHT: f64 = 1.0;
+/// Interaction weight α_W.
+pub const BIKE_INTERACTION_WEIGHT: f64 = 1.0;
+/// Interaction radius r.
+pub const BIKE_INTERACTION_RADIUS: f64 = 0.25;
+/// Bicycles' terminal weight α_G.
+pub const BIKE_TERMINAL_WEIGHT: f64 = 10.0;
+/// Bicycles' initial std of position, heading and speed.
+pub const BIKE_INIT_STD: f64 = 0.05;
+/// Default number of bicycles.
+pub const BIKE_DEFAULT_COUNT: usize = 5;
+/// Largest accepted number of bicycles.
+pub const BIKE_MAX_COUNT: usize = 1000;
+
+/// Default network width (the paper's 128 units).
+pub const DEFAULT_WIDTH: usize = 128;
+/// Default network depth nTh (the paper's 4 layers).
+pub const DEFAULT_DEPTH: usize = 4;
+/// Upper bound of the default rank r = min(10, n + 1).
+pub const DEFAULT_RANK_CAP: usize = 10;
+/// Default validation-set size.
+pub const DEFAULT_VAL_SIZE: usize = 500;
+/// Default seed.
+pub const DEFAULT_SEED: u64 = 0;
+/// Default checkpoint interval (epochs).
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 10;
+/// Default number of fixed-point iterations differentiated through in `--mode unrolled`.
+/// Not fixed by the paper: memory grows linearly with it.
+pub const DEFAULT_UNROLL_K: usize = 100;
+/// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
+pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);
+/// Default tolerance of the `optimal` trajectory solver.
+pub const DEFAULT_OPTIMAL_TOL: f64 = 1e-8;
+/// Default iteration cap of the `optimal` trajectory solver.
+pub const DEFAULT_OPTIMAL_MAX_ITERS: usize = 2000;
+
+// ---------------------------------------------------------------------------------------
+// Value enums
+// ---------------------------------------------------------------------------------------
+
+/// Which benchmark problem.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProblemKind {
+    /// Quadrotor with exponential running cost (n = 12, m = 4).
+    Quadrotor,
+    /// N bicycles swapping places on a circle (n = 4N, m = 2N).
+    Bicycles,
+}
+
+/// How the gradient of the loss with respect to the network parameters is computed.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GradMode {
+    /// Jacobian-free backpropagation: differentiate one application of T at the fixed point.
+    #[default]
+    Jfb,
+    /// Exact implicit-function gradient (solves a linear system per sample and step).
+    Implicit,
+    /// Backpropagate through K fixed-point iterations (memory grows with K).
+    Unrolled,
+}
+
+/// Learning-rate schedule.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SchedulerKind {
+    /// Keep the learning rate fixed.
+    Constant,
+    /// Multiply the learning rate by --plateau-factor when the training loss stops improving.
+    Plateau,
+}
+
+// ---------------------------------------------------------------------------------------
+// Argument structs
+// ---------------------------------------------------------------------------------------
+
+/// Top-level command line.
+#[derive(Parser, Debug)]
+#[command(
+    name = "host-trainer",
+    version,
+    about = "Train optimal feedback controllers (neural value function, control = fixed point of a projected gradient-ascent map on the Hamiltonian) and export them for Cortex-M.",
+    long_about = "Train optimal feedback controllers with Jacobian-free backpropagation.\n\n\
+        The controller is u(t, z) = fixed point of T(u) = Π_U(u + α ∇_u H(t, z, ∇_z φ(t, z), u)), \
+        where φ is a neural value function trained end to end on the trajectory cost of the \
+        problem (PROBLEMS.md). Omitted flags take the paper's presets.\n\n\
+        Exit codes: 0 success, 1 runtime failure, 2 bad flags or bad input files.",
+    after_help = "Examples:\n  host-trainer train --problem quadrotor --out runs/quad\n  host-trainer train --problem bicycles --bicycles 20 --mode jfb --out runs/b20\n  host-trainer sample --problem bicycles --count 100 --seed 1 --out states.csv"
+)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+// Parsed once per process: the size difference between the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Train a controller; writes metrics.csv, summary.json, weights.json, controller.blob
+    /// and figures/loss.png to --out.
+    Train(TrainArgs),
+    /// Compute the loss gradient of trained weights on a set of states (for checking the
+    /// gradient modes against each other).
+    Grad(GradArgs),
+    /// Evaluate trained weights: closed-loop trajectory cost of each state of a states file.
+    Eval(EvalArgs),
+    /// Solve the open-loop optimal control problem from each state of a states file (the
+    /// reference the learned controller is compared with).
+    Optimal(OptimalArgs),
+    /// Measure the speed of the training kernels on this machine.
+    Bench(BenchArgs),
+    /// Draw initial states from the problem's initial distribution into a states file.
+    Sample(SampleArgs),
+}
+
+/// The problem and its constants (PROBLEMS.md). Constants of the other problem are
+/// rejected rather than ignored.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Problem")]
+pub struct ProblemArgs {
+    /// Optimal control problem (PROBLEMS.md).
+    #[arg(long, value_enum)]
+    pub problem: ProblemKind,
+
+    /// Number of bicycles N (1 to 1000; bicycles only). State dimension n = 4N. [default: 5]
+    #[arg(long, value_name = "N")]
+    pub bicycles: Option<usize>,
+
+    /// Time horizon T, in seconds. [default: quadrotor 5, bicycles 4]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub horizon: Option<f64>,
+
+    /// Number of time steps nt of the forward-Euler rollout (step h = T/nt).
+    /// [default: quadrotor 250, bicycles 60]
+    #[arg(long, value_name = "STEPS")]
+    pub nt: Option<usize>,
+
+    /// Terminal-cost weight α_G in G = α_G ‖·‖². [default: quadrotor 1, bicycles 10]
+    #[arg(long, value_name = "WEIGHT", allow_negative_numbers = true)]
+    pub terminal_weight: Option<f64>,
+
+    /// Standard deviation of the initial-state distribution: quadrotor position and Euler
+    /// angles (velocities start at 0) [default: 0.1]; bicycles position, heading and speed
+    /// around the circle-swap start [default: 0.05].
+    #[arg(long, value_name = "STD", allow_negative_numbers = true)]
+    pub init_std: Option<f64>,
+
+    /// Quadrotor mass M (thrust/M is the linear acceleration). [default: 0.5]
+    #[arg(
+        long,
+        value_name = "MASS",
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub mass: Option<f64>,
+
+    /// Quadrotor gravitational acceleration g. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "ACCEL",
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub gravity: Option<f64>,
+
+    /// Quadrotor running-cost exponent β in L = exp(β‖u‖²); must be > 0. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "BETA",
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub beta: Option<f64>,
+
+    /// Quadrotor target state, 12 comma-separated values (x,y,z,ψ,θ,φ,vx,vy,vz,vψ,vθ,vφ).
+    /// [default: 2,2,2,0,0,0,0,0,0,0,0,0]
+    #[arg(
+        long,
+        value_name = "Z0,..,Z11",
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub target: Option<Vec<f64>>,
+
+    /// Bicycle wheelbase K (dψ/dt = (v/K) tan δ). [default: 0.5]
+    #[arg(
+        long,
+        value_name = "LENGTH",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub wheelbase: Option<f64>,
+
+    /// Steering bound δ_max in radians, |δ| ≤ δ_max < π/2. [default: 0.5]
+    #[arg(
+        long,
+        value_name = "RAD",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub delta_max: Option<f64>,
+
+    /// Acceleration bound a_max, |a| ≤ a_max. [default: 2.0]
+    #[arg(
+        long,
+        value_name = "ACCEL",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub accel_max: Option<f64>,
+
+    /// Radius R of the circle on which the bicycles start and end. [default: 2.0]
+    #[arg(
+        long,
+        value_name = "LENGTH",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub radius: Option<f64>,
+
+    /// Weight q of the reference-tracking term of the running cost. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "WEIGHT",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub tracking_weight: Option<f64>,
+
+    /// Weight α_W of the pairwise collision-avoidance term. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "WEIGHT",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub interaction_weight: Option<f64>,
+
+    /// Length scale r of the collision-avoidance term exp(−d²/(2r²)). [default: 0.25]
+    #[arg(
+        long,
+        value_name = "LENGTH",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub interaction_radius: Option<f64>,
+}
+
+/// Value-network architecture.
+#[derive(Args, Debug, Clone, Default)]
+#[command(next_help_heading = "Network")]
+pub struct NetworkArgs {
+    /// Width of the residual network (units per layer). [default: 128]
+    #[arg(long, value_name = "UNITS")]
+    pub width: Option<usize>,
+
+    /// Depth nTh of the residual network (number of layers, ≥ 2). [default: 4]
+    #[arg(long, value_name = "LAYERS")]
+    pub depth: Option<usize>,
+
+    /// Rank r of the quadratic term ½ sᵀ(AᵀA)s, 1 ≤ r ≤ n + 1. [default: min(10, n + 1)]
+    #[arg(long, value_name = "R")]
+    pub rank: Option<usize>,
+}
+
+/// Fixed-point solver of the control (u* = T(u*)).
+#[derive(Args, Debug, Clone, Default)]
+#[command(next_help_heading = "Fixed-point solver")]
+pub struct SolverArgs {
+    /// Step size α of T(u) = Π_U(u + α ∇_u H); halved per sample by the safeguard where a
+    /// step does not reduce the residual. [default: 0.1]
+    #[arg(long, value_name = "STEP", allow_negative_numbers = true)]
+    pub alpha: Option<f64>,
+
+    /// Convergence tolerance on the residual ‖T(u) − u‖/α. [default: quadrotor 1e-3,
+    /// bicycles 1e-4]
+    #[arg(long, value_name = "TOL", allow_negative_numbers = true)]
+    pub tol: Option<f64>,
+
+    /// Iteration cap per (sample, time step); solves that reach it are counted in the
+    /// metrics (max_iter_hits). [default: quadrotor 500, bicycles 1000]
+    #[arg(long, value_name = "ITERS")]
+    pub max_iter: Option<usize>,
+}
+
+/// Gradient mode.
+#[derive(Args, Debug, Clone, Default)]
+#[command(next_help_heading = "Gradient")]
+pub struct GradientArgs {
+    /// Gradient mode: jfb (Jacobian-free backpropagation, the paper's method), implicit
+    /// (exact implicit-function gradient) or unrolled (backpropagation through the
+    /// iterations). [default: jfb]
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub mode: Option<GradMode>,
+
+    /// Number K of fixed-point iterations differentiated through (--mode unrolled only;
+    /// memory grows linearly with K). [default: 100]
+    #[arg(long, value_name = "K")]
+    pub unroll_k: Option<usize>,
+}
+
+/// `train`: flags of a training run.
+#[derive(Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Problem and constants.
+    #[command(flatten)]
+    pub problem: ProblemArgs,
+
+    /// Network architecture.
+    #[command(flatten)]
+    pub network: NetworkArgs,
+
+    /// Fixed-point solver.
+    #[command(flatten)]
+    pub solver: SolverArgs,
+
+    /// Gradient mode.
+    #[command(flatten)]
+    pub gradient: GradientArgs,
+
+    /// Number of epochs (one pass over the training set = one Adam step with the default
+    /// training-set size). [default: quadrotor 600, bicycles 150, 20 bicycles 1500]
+    #[arg(long, value_name = "N", help_heading = "Training")]
+    pub epochs: Option<u64>,
+
+    /// Number of initial states in the (fixed) training set, all used in each epoch.
+    /// [default: quadrotor 50, bicycles 300, 20 bicycles 200]
+    #[arg(long, value_name = "STATES", help_heading = "Training")]
+    pub batch: Option<usize>,
+
+    /// Adam learning rate. [default: quadrotor 1e-3, bicycles 1e-2, 20 bicycles 5e-3]
+    #[arg(
+        long,
+        value_name = "RATE",
+        allow_negative_numbers = true,
+        help_heading = "Training"
+    )]
+    pub lr: Option<f64>,
+
+    /// Seed of the training set and the network initialisation; the whole run is
+    /// reproducible from it. [default: 0]
+    #[arg(long, value_name = "SEED", help_heading = "Training")]
+    pub seed: Option<u64>,
+
+    /// Number of validation states (scored each epoch, never trained on). [default: 500]
+    #[arg(long, value_name = "STATES", help_heading = "Training")]
+    pub val_size: Option<usize>,
+
+    /// Seed of the validation set. [default: --seed XOR 0x5EED00007A11DA7E]
+    #[arg(long, value_name = "SEED", help_heading = "Training")]
+    pub val_seed: Option<u64>,
+
+    /// Learning-rate schedule. [default: quadrotor constant, bicycles plateau]
+    #[arg(long, value_enum, value_name = "KIND", help_heading = "Training")]
+    pub scheduler: Option<SchedulerKind>,
+
+    /// Plateau schedule: multiply the learning rate by this factor (0 < f < 1) when the
+    /// training loss has not improved by 1e-4 (relative) for more than --plateau-patience
+    /// epochs. [default: 0.5]
+    #[arg(
+        long,
+        value_name = "FACTOR",
+        allow_negative_numbers = true,
+        help_heading = "Training"
+    )]
+    pub plateau_factor: Option<f64>,
+
+    /// Plateau schedule: epochs without improvement tolerated before reducing. [default: 10]
+    #[arg(long, value_name = "EPOCHS", help_heading = "Training")]
+    pub plateau_patience: Option<u64>,
+
+    /// Plateau schedule: the learning rate never goes below this. [default: 1e-8]
+    #[arg(
+        long,
+        value_name = "RATE",
+        allow_negative_numbers = true,
+        help_heading = "Training"
+    )]
+    pub min_lr: Option<f64>,
+
+    /// Write DIR/checkpoint.json every N epochs (and after the last); 0 disables
+    /// checkpoints (and so --resume).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_CHECKPOINT_EVERY, help_heading = "Run")]
+    pub checkpoint_every: u64,
+
+    /// Every N epochs also compute the implicit gradient and report its cosine with the
+    /// JFB gradient (the paper's descent-direction check); 0 = never.
+    #[arg(long, value_name = "N", default_value_t = 0, help_heading = "Run")]
+    pub cosine_every: u64,
+
+    /// Worker threads; 0 = one per CPU core (rayon's default).
+    #[arg(long, value_name = "N", default_value_t = 0, help_heading = "Run")]
+    pub threads: usize,
+
+    /// Draw no progress bar (for scripts and CI; it is also hidden when stderr is not a
+    /// terminal).
+    #[arg(long, help_heading = "Run")]
+    pub quiet: bool,
+
+    /// Continue the run in --out from its checkpoint. Give the same flags as the original
+    /// run (only --epochs, --checkpoint-every, --threads and --quiet may change); the result
+    /// is the same as that of an uninterrupted run.
+    #[arg(long, help_heading = "Run")]
+    pub resume: bool,
+
+    /// Output directory (created if needed): metrics.csv, summary.json, weights.json,
+    /// controller.blob, checkpoint.json, figures/loss.png.
+    #[arg(long, value_name = "DIR", help_heading = "Run")]
+    pub out: PathBuf,
+}
+
+/// `grad`: flags of a gradient computation.
+#[derive(Args, Debug, Clone)]
+pub struct GradArgs {
+    /// Trained weights (DIR/weights.json of a training run); they also fix the problem.
+    #[arg(long, value_name = "FILE")]
+    pub weights: PathBuf,
+
+    /// Initial states (CSV with header z0,…,z{n-1}).
+    #[arg(long, value_name = "FILE")]
+    pub states: PathBuf,
+
+    /// Gradient mode.
+    #[command(flatten)]
+    pub gradient: GradientArgs,
+
+    /// Solver settings (override those stored with the weights).
+    #[command(flatten)]
+    pub solver: SolverArgs,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Output JSON file: loss and gradient.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `eval`: flags of a closed-loop evaluation.
+#[derive(Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// Trained weights (DIR/weights.json of a training run); they also fix the problem.
+    #[arg(long, value_name = "FILE")]
+    pub weights: PathBuf,
+
+    /// Initial states (CSV with header z0,…,z{n-1}).
+    #[arg(long, value_name = "FILE")]
+    pub states: PathBuf,
+
+    /// Solver settings (override those stored with the weights).
+    #[command(flatten)]
+    pub solver: SolverArgs,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Output CSV file: one row of costs per state, in input order.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `optimal`: flags of the open-loop reference solve.
+#[derive(Args, Debug, Clone)]
+pub struct OptimalArgs {
+    /// Problem and constants.
+    #[command(flatten)]
+    pub problem: ProblemArgs,
+
+    /// Initial states (CSV with header z0,…,z{n-1}).
+    #[arg(long, value_name = "FILE")]
+    pub states: PathBuf,
+
+    /// Stopping tolerance of the trajectory optimizer (gradient norm).
+    #[arg(long, value_name = "TOL", default_value_t = DEFAULT_OPTIMAL_TOL, allow_negative_numbers = true)]
+    pub tol: f64,
+
+    /// Iteration cap of the trajectory optimizer.
+    #[arg(long, value_name = "ITERS", default_value_t = DEFAULT_OPTIMAL_MAX_ITERS)]
+    pub max_iters: usize,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Output CSV file: optimal cost per state, in input order.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `bench`: flags of the benchmark.
+#[derive(Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// A short run (seconds instead of minutes), for smoke tests.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// `sample`: flags of the initial-state sampler.
+#[derive(Args, Debug, Clone)]
+pub struct SampleArgs {
+    /// Problem and constants (the initial distribution depends on them).
+    #[command(flatten)]
+    pub problem: ProblemArgs,
+
+    /// Number of states to draw.
+    #[arg(long, value_name = "N")]
+    pub count: usize,
+
+    /// Seed; the same seed gives the same states.
+    #[arg(long, value_name = "SEED")]
+    pub seed: u64,
+
+    /// Output CSV file (header z0,…,z{n-1}, one state per row).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+// ---------------------------------------------------------------------------------------
+// Resolved configuration
+// ---------------------------------------------------------------------------------------
+
+/// Quadrotor constants (PROBLEMS.md, "Quadrotor").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QuadrotorConfig {
+    /// Mass M.
+    pub mass: f64,
+    /// Gravity g.
+    pub gravity: f64,
+    /// Running-cost exponent β.
+    pub beta: f64,
+    /// Terminal weight α_G.
+    pub terminal_weight: f64,
+    /// Target state (12 values).
+    pub target: Vec<f64>,
+    /// Initial std of z[0..6].
+    pub init_std: f64,
+    /// Horizon T (s).
+    pub horizon: f64,
+    /// Time steps nt.
+    pub nt: usize,
+}
+
+/// Multi-bicycle constants (PROBLEMS.md, "Multi-bicycle").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BicyclesConfig {
+    /// Number of bicycles N.
+    pub count: usize,
+    /// Wheelbase K.
+    pub wheelbase: f64,
+    /// Steering bound δ_max (rad).
+    pub delta_max: f64,
+    /// Acceleration bound a_max.
+    pub accel_max: f64,
+    /// Circle radius R.
+    pub radius: f64,
+    /// Tracking weight q.
+    pub tracking_weight: f64,
+    /// Interaction weight α_W.
+    pub interaction_weight: f64,
+    /// Interaction radius r.
+    pub interaction_radius: f64,
+    /// Terminal weight α_G.
+    pub terminal_weight: f64,
+    /// Initial std of position, heading and speed.
+    pub init_std: f64,
+    /// Horizon T (s).
+    pub horizon: f64,
+    /// Time steps nt.
+    pub nt: usize,
+}
+
+/// A fully specified problem instance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ProblemConfig {
+    /// The quadrotor.
+    Quadrotor(QuadrotorConfig),
+    /// N bicycles.
+    Bicycles(BicyclesConfig),
+}
+
+impl ProblemConfig {
+    /// The quadrotor with the constants of PROBLEMS.md.
+    pub fn default_quadrotor() -> Self {
+        ProblemConfig::Quadrotor(QuadrotorConfig {
+            mass: QUAD_MASS,
+            gravity: QUAD_GRAVITY,
+            beta: QUAD_BETA,
+            terminal_weight: QUAD_TERMINAL_WEIGHT,
+            target: QUAD_TARGET.to_vec(),
+            init_std: QUAD_INIT_STD,
+            horizon: 5.0,
+            nt: 250,
+        })
+    }
+
+    /// `count` bicycles with the constants of PROBLEMS.md.
+    pub fn default_bicycles(count: usize) -> Self {
+        ProblemConfig::Bicycles(BicyclesConfig {
+            count,
+            wheelbase: BIKE_WHEELBASE,
+            delta_max: BIKE_DELTA_MAX,
+            accel_max: BIKE_ACCEL_MAX,
+            radius: BIKE_RADIUS,
+            tracking_weight: BIKE_TRACKING_WEIGHT,
+            interaction_weight: BIKE_INTERACTION_WEIGHT,
+            interaction_radius: BIKE_INTERACTION_RADIUS,
+            terminal_weight: BIKE_TERMINAL_WEIGHT,
+            init_std: BIKE_INIT_STD,
+            horizon: 4.0,
+            nt: 60,
+        })
+    }
+
+    /// Which problem.
+    pub fn kind(&self) -> ProblemKind {
+        match self {
+            ProblemConfig::Quadrotor(_) => ProblemKind::Quadrotor,
+            ProblemConfig::Bicycles(_) => ProblemKind::Bicycles,
+        }
+    }
+
+    /// State dimension n.
+    pub fn state_dim(&self) -> usize {
+        match self {
+            ProblemConfig::Quadrotor(_) => QUAD_STATE_DIM,
+            ProblemConfig::Bicycles(b) => 4 * b.count,
+        }
+    }
+
+    /// Control dimension m.
+    pub fn control_dim(&self) -> usize {
+        match self {
+            ProblemConfig::Quadrotor(_) => QUAD_CONTROL_DIM,
+            ProblemConfig::Bicycles(b) => 2 * b.count,
+        }
+    }
+
+    /// Horizon T in seconds.
+    pub fn horizon(&self) -> f64 {
+        match self {
+            ProblemConfig::Quadrotor(q) => q.horizon,
+            ProblemConfig::Bicycles(b) => b.horizon,
+        }
+    }
+
+    /// Number of time steps nt.
+    pub fn nt(&self) -> usize {
+        match self {
+            ProblemConfig::Quadrotor(q) => q.nt,
+            ProblemConfig::Bicycles(b) => b.nt,
+        }
+    }
+
+    /// Time step h = T / nt.
+    pub fn step(&self) -> f64 {
+        self.horizon() / self.nt() as f64
+    }
+
+    /// Short human description, e.g. `quadrotor` or `5 bicycles`.
+    pub fn describe(&self) -> String {
+        match self {
+            ProblemConfig::Quadrotor(_) => "quadrotor".to_owned(),
+            ProblemConfig::Bicycles(b) if b.count == 1 => "1 bicycle".to_owned(),
+            ProblemConfig::Bicycles(b) => format!("{} bicycles", b.count),
+        }
+    }
+}
+
+/// Value-network architecture.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetworkConfig {
+    /// Width W.
+    pub width: usize,
+    /// Depth nTh.
+    pub depth: usize,
+    /// Rank r of A.
+    pub rank: usize,
+}
+
+/// Fixed-point solver settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SolverConfig {
+    /// Step size α.
+    pub alpha: f64,
+    /// Residual tolerance.
+    pub tol: f64,
+    /// Iteration cap.
+    pub max_iter: usize,
+}
+
+/// Gradient settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GradientConfig {
+    /// Gradient mode.
+    pub mode: GradMode,
+    /// Iterations differentiated through (`Some` exactly for `unrolled`).
+    pub unroll_k: Option<usize>,
+    /// Epoch interval of the JFB/implicit cosine, 0 = never.
+    pub cosine_every: u64,
+}
+
+/// Learning-rate schedule settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SchedulerConfig {
+    /// Constant learning rate.
+    Constant,
+    /// ReduceLROnPlateau on the training loss.
+    Plateau {
+        /// Reduction factor.
+        factor: f64,
+        /// Patience in epochs.
+        patience: u64,
+        /// Floor of the learning rate.
+        min_lr: f64,
+    },
+}
+
+impl SchedulerConfig {
+    /// The paper's plateau schedule (factor 0.5, patience 10, min 1e-8).
+    pub fn plateau_default() -> Self {
+        let (factor, patience, min_lr) = PLATEAU_DEFAULTS;
+        SchedulerConfig::Plateau {
+            factor,
+            patience,
+            min_lr,
+        }
+    }
+
+    /// A fresh schedule state for this configuration.
+    pub fn build(&self) -> Schedule {
+        match *self {
+            SchedulerConfig::Constant => Schedule::Constant,
+            SchedulerConfig::Plateau {
+                factor,
+                patience,
+                min_lr,
+            } => Schedule::Plateau(ReduceLrOnPlateau::new(factor, patience, min_lr)),
+        }
+    }
+}
+
+/// Optimization and bookkeeping settings of a training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingConfig {
+    /// Number of epochs.
+    pub epochs: u64,
+    /// Training-set size (one batch per epoch).
+    pub batch: usize,
+    /// Initial learning rate.
+    pub lr: f64,
+    /// Training seed (training set, initialisation).
+    pub seed: u64,
+    /// Validation-set size.
+    pub val_size: usize,
+    /// Validation seed.
+    pub val_seed: u64,
+    /// Schedule.
+    pub scheduler: SchedulerConfig,
+    /// Checkpoint interval in epochs, 0 = never.
+    pub checkpoint_every: u64,
+    /// Worker threads, 0 = rayon's default.
+    pub threads: usize,
+}
+
+/// Everything that determines a training run, with every default resolved.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// The problem instance.
+    pub problem: ProblemConfig,
+    /// The network architecture.
+    pub network: NetworkConfig,
+    /// The fixed-point solver.
+    pub solver: SolverConfig,
+    /// The gradient mode.
+    pub gradient: GradientConfig,
+    /// Optimization and bookkeeping.
+    pub training: TrainingConfig,
+}
+
+impl TrainConfig {
+    /// Configuration fields that may differ between a checkpoint and the run resuming it:
+    /// they do not change the numbers computed (the epoch count only says when to stop).
+    pub const RESUME_MAY_DIFFER: &'static [&'static str] = &[
+        "training.epochs",
+        "training.checkpoint_every",
+        "training.threads",
+    ];
+
+    /// A fresh Adam optimizer with this run's learning rate.
+    pub fn adam(&self, n_params: usize) -> Adam {
+        Adam::new(n_params, self.training.lr)
+    }
+
+    /// A fresh schedule for this run.
+    pub fn schedule(&self) -> Schedule {
+        self.training.scheduler.build()
+    }
+}
+
+/// The paper's training preset for a problem (PROBLEMS.md, "Training presets").
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preset {
+    /// Epochs.
+    pub epochs: u64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Schedule.
+    pub scheduler: SchedulerConfig,
+    /// Batch (training-set size).
+    pub batch: usize,
+    /// Fixed-point solver.
+    pub solver: SolverConfig,
+}
+
+/// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
+/// preset, every other N uses the 5-bicycle one).
+pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
+    match kind {
+        ProblemKind::Quadrotor => Preset {
+            epochs: 600,
+            lr: 1e-3,
+            scheduler: SchedulerConfig::Constant,
+            batch: 50,
+            solver: SolverConfig {
+                alpha: 0.1,
+                tol: 1e-3,
+                max_iter: 500,
+            },
+        },
+        ProblemKind::Bicycles => {
+            let solver = SolverConfig {
+                alpha: 0.1,
+                tol: 1e-4,
+                max_iter: 1000,
+            };
+            if bicycles == 20 {
+                Preset {
+                    epochs: 1500,
+                    lr: 5e-3,
+                    scheduler: SchedulerConfig::plateau_default(),
+                    batch: 200,
+                    solver,
+                }
+            } else {
+                Preset {
+                    epochs: 150,
+                    lr: 1e-2,
+                    scheduler: SchedulerConfig::plateau_default(),
+                    batch: 300,
+                    solver,
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Validation helpers
+// ---------------------------------------------------------------------------------------
+
+/// "--flag VALUE is not valid: REQUIREMENT; HINT".
+fn invalid(flag: &str, value: impl std::fmt::Display, requirement: &str, hint: &str) -> CliError {
+    CliError::Usage(format!(
+        "--{flag} {value} is not valid: {requirement}; {hint}"
+    ))
+}
+
+fn omit_hint(flag: &str) -> String {
+    format!("omit --{flag} to use the default")
+}
+
+/// A finite number > 0.
+fn positive(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be a finite number greater than 0"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// A finite number ≥ 0.
+fn non_negative(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be a finite number ≥ 0"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// Any finite number.
+fn finite(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be a finite number"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// An integer ≥ `min`.
+fn at_least<T: PartialOrd + std::fmt::Display + Copy>(
+    flag: &str,
+    what: &str,
+    v: T,
+    min: T,
+) -> Result<T, CliError> {
+    if v >= min {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be at least {min}"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// Rejects flags that belong to another problem, naming them.
+fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<(), CliError> {
+    let foreign: Vec<String> = given
+        .iter()
+        .filter(|(_, present)| *present)
+        .map(|(flag, _)| format!("--{flag}"))
+        .collect();
+    if foreign.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::Usage(format!(
+            "{} {} not apply to --problem {problem}; remove {} or choose the problem {} belong{} to",
+            foreign.join(", "),
+            if foreign.len() == 1 { "does" } else { "do" },
+            if foreign.len() == 1 { "it" } else { "them" },
+            if foreign.len() == 1 { "it" } else { "they" },
+            if foreign.len() == 1 { "s" } else { "" },
+        )))
+    }
+}
+
+impl ProblemArgs {
+    /// Number of bicycles (validated), or `None` for the quadrotor.
+    fn bicycle_count(&self) -> Result<Option<usize>, CliError> {
+        match self.problem {
+            ProblemKind::Quadrotor => Ok(None),
+            ProblemKind::Bicycles => {
+                let n = self.bicycles.unwrap_or(BIKE_DEFAULT_COUNT);
+                if (1..=BIKE_MAX_COUNT).contains(&n) {
+                    Ok(Some(n))
+                } else {
+                    Err(invalid(
+                        "bicycles",
+                        n,
+                        &format!("the number of bicycles must be between 1 and {BIKE_MAX_COUNT}"),
+                        "the paper uses 5 and 20",
+                    ))
+                }
+            }
+        }
+    }
+
+    /// The problem instance: the flags given, PROBLEMS.md's constants for the rest.
+    pub fn resolve(&self) -> Result<ProblemConfig, CliError> {
+        let horizon = self
+            .horizon
+            .map(|v| positive("horizon", "the time horizon T", v))
+            .transpose()?;
+        let nt = self
+            .nt
+            .map(|v| at_least("nt", "the number of time steps", v, 1))
+            .transpose()?;
+        let terminal_weight = self
+            .terminal_weight
+            .map(|v| non_negative("terminal-weight", "the terminal weight", v))
+            .transpose()?;
+        let init_std = self
+            .init_std
+            .map(|v| non_negative("init-std", "the initial standard deviation", v))
+            .transpose()?;
+        match self.problem {
+            ProblemKind::Quadrotor => {
+                reject_foreign(
+                    "quadrotor",
+                    &[
+                        ("bicycles", self.bicycles.is_some()),
+                        ("wheelbase", self.wheelbase.is_some()),
+                        ("delta-max", self.delta_max.is_some()),
+                        ("accel-max", self.accel_max.is_some()),
+                        ("radius", self.radius.is_some()),
+                        ("tracking-weight", self.tracking_weight.is_some()),
+                        ("interaction-weight", self.interaction_weight.is_some()),
+                        ("interaction-radius", self.interaction_radius.is_some()),
+                    ],
+                )?;
+                let ProblemConfig::Quadrotor(mut q) = ProblemConfig::default_quadrotor() else {
+                    unreachable!("default_quadrotor returns a quadrotor")
+                };
+                if let Some(v) = self.mass {
+                    q.mass = positive("mass", "the mass M", v)?;
+                }
+                if let Some(v) = self.gravity {
+                    q.gravity = finite("gravity", "the gravity g", v)?;
+                }
+                if let Some(v) = self.beta {
+                    q.beta = positive(
+                        "beta",
+                        "the cost exponent β (needed for a unique maximiser)",
+                        v,
+                    )?;
+                }
+                if let Some(t) = &self.target {
+                    if t.len() != QUAD_STATE_DIM {
+                        return Err(CliError::Usage(format!(
+                            "--target has {} values but the quadrotor state has {QUAD_STATE_DIM}; give 12 comma-separated numbers, e.g. --target 2,2,2,0,0,0,0,0,0,0,0,0",
+                            t.len()
+                        )));
+                    }
+                    if let Some(i) = t.iter().position(|v| !v.is_finite()) {
+                        return Err(CliError::Usage(format!(
+                            "--target value {} (z{i}) is not a finite number; give 12 finite comma-separated numbers",
+                            t[i]
+                        )));
+                    }
+                    q.target = t.clone();
+                }
+                if let Some(v) = terminal_weight {
+                    q.terminal_weight = v;
+                }
+                if let Some(v) = init_std {
+                    q.init_std = v;
+                }
+                if let Some(v) = horizon {
+                    q.horizon = v;
+                }
+                if let Some(v) = nt {
+                    q.nt = v;
+                }
+                Ok(ProblemConfig::Quadrotor(q))
+            }
+            ProblemKind::Bicycles => {
+                reject_foreign(
+                    "bicycles",
+                    &[
+                        ("mass", self.mass.is_some()),
+                        ("gravity", self.gravity.is_some()),
+                        ("beta", self.beta.is_some()),
+                        ("target", self.target.is_some()),
+                    ],
+                )?;
+                let count = self.bicycle_count()?.unwrap_or(BIKE_DEFAULT_COUNT);
+                let ProblemConfig::Bicycles(mut b) = ProblemConfig::default_bicycles(count) else {
+                    unreachable!("default_bicycles returns bicycles")
+                };
+                if let Some(v) = self.wheelbase {
+                    b.wheelbase = positive("wheelbase", "the wheelbase K", v)?;
+                }
+                if let Some(v) = self.delta_max {
+                    if !(v.is_finite() && v > 0.0 && v < FRAC_PI_2) {
+                        return Err(invalid(
+                            "delta-max",
+                            v,
+                            "the steering bound must lie strictly between 0 and π/2 ≈ 1.5708 rad (tan δ has a pole at π/2)",
+                            &omit_hint("delta-max"),
+                        ));
+                    }
+                    b.delta_max = v;
+                }
+                if let Some(v) = self.accel_max {
+                    b.accel_max = positive("accel-max", "the acceleration bound", v)?;
+                }
+                if let Some(v) = self.radius {
+                    b.radius = positive("radius", "the circle radius R", v)?;
+                }
+                if let Some(v) = self.tracking_weight {
+                    b.tracking_weight =
+                        non_negative("tracking-weight", "the tracking weight q", v)?;
+                }
+                if let Some(v) = self.interaction_weight {
+                    b.interaction_weight =
+                        non_negative("interaction-weight", "the interaction weight α_W", v)?;
+                }
+                if let Some(v) = self.interaction_radius {
+                    b.interaction_radius =
+                        positive("interaction-radius", "the interaction radius r", v)?;
+                }
+                if let Some(v) = terminal_weight {
+                    b.terminal_weight = v;
+                }
+                if let Some(v) = init_std {
+                    b.init_std = v;
+                }
+                if let Some(v) = horizon {
+                    b.horizon = v;
+                }
+                if let Some(v) = nt {
+                    b.nt = v;
+                }
+                Ok(ProblemConfig::Bicycles(b))
+            }
+        }
+    }
+}
+
+/// Solver flags that were given, validated (for tools that start from stored settings).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SolverOverrides {
+    /// Step size α, if given.
+    pub alpha: Option<f64>,
+    /// Tolerance, if given.
+    pub tol: Option<f64>,
+    /// Iteration cap, if given.
+    pub max_iter: Option<usize>,
+}
+
+impl SolverOverrides {
+    /// `base` with the given values replaced.
+    pub fn apply(&self, base: &SolverConfig) -> SolverConfig {
+        SolverConfig {
+            alpha: self.alpha.unwrap_or(base.alpha),
+            tol: self.tol.unwrap_or(base.tol),
+            max_iter: self.max_iter.unwrap_or(base.max_iter),
+        }
+    }
+}
+
+impl SolverArgs {
+    /// Validates the given flags without filling in defaults.
+    pub fn overrides(&self) -> Result<SolverOverrides, CliError> {
+        Ok(SolverOverrides {
+            alpha: self
+                .alpha
+                .map(|v| positive("alpha", "the fixed-point step size α", v))
+                .transpose()?,
+            tol: self
+                .tol
+                .map(|v| positive("tol", "the fixed-point tolerance", v))
+                .transpose()?,
+            max_iter: self
+                .max_iter
+                .map(|v| at_least("max-iter", "the iteration cap", v, 1))
+                .transpose()?,
+        })
+    }
+
+    /// The solver settings: the flags given, `preset` for the rest.
+    pub fn resolve(&self, preset: &SolverConfig) -> Result<SolverConfig, CliError> {
+        Ok(self.overrides()?.apply(preset))
+    }
+}
+
+impl GradientArgs {
+    /// The gradient settings (with `cosine_every`, which only `train` has).
+    pub fn resolve(&self, cosine_every: u64) -> Result<GradientConfig, CliError> {
+        let mode = self.mode.unwrap_or_default();
+        let unroll_k =
+            match (mode, self.unroll_k) {
+                (GradMode::Unrolled, k) => Some(at_least(
+                    "unroll-k",
+                    "the number of unrolled iterations",
+                    k.unwrap_or(DEFAULT_UNROLL_K),
+                    1,
+                )?),
+                (_, Some(_)) => return Err(CliError::Usage(
+                    "--unroll-k only applies to --mode unrolled; remove it or add --mode unrolled"
+                        .to_owned(),
+                )),
+                (_, None) => None,
+            };
+        Ok(GradientConfig {
+            mode,
+            unroll_k,
+            cosine_every,
+        })
+    }
+}
+
+impl NetworkArgs {
+    /// The architecture for a state of dimension `n`.
+    pub fn resolve(&self, n: usize) -> Result<NetworkConfig, CliError> {
+        let width = at_least(
+            "width",
+            "the network width",
+            self.width.unwrap_or(DEFAULT_WIDTH),
+            1,
+        )?;
+        let depth = at_least(
+            "depth",
+            "the network depth nTh (the residual layers are scaled by 1/(nTh − 1))",
+            self.depth.unwrap_or(DEFAULT_DEPTH),
+            2,
+        )?;
+        let max_rank = n + 1;
+        let rank = self.rank.unwrap_or(DEFAULT_RANK_CAP.min(max_rank));
+        if !(1..=max_rank).contains(&rank) {
+            return Err(invalid(
+                "rank",
+                rank,
+                &format!(
+                    "the rank r of A must be between 1 and n + 1 = {max_rank} for this problem"
+                ),
+                &omit_hint("rank"),
+            ));
+        }
+        Ok(NetworkConfig { width, depth, rank })
+    }
+}
+
+impl TrainArgs {
+    /// The complete run configuration: flags, then presets, then PROBLEMS.md constants.
+    pub fn resolve(&self) -> Result<TrainConfig, CliError> {
+        let problem = self.problem.resolve()?;
+        let bicycles = match &problem {
+            ProblemConfig::Bicycles(b) => b.count,
+            ProblemConfig::Quadrotor(_) => 0,
+        };
+        let preset = preset(problem.kind(), bicycles);
+        let network = self.network.resolve(problem.state_dim())?;
+        let solver = self.solver.resolve(&preset.solver)?;
+        let gradient = self.gradient.resolve(self.cosine_every)?;
+
+        let epochs = at_least(
+            "epochs",
+            "the number of epochs",
+            self.epochs.unwrap_or(preset.epochs),
+            1,
+        )?;
+        let batch = at_least(
+            "batch",
+            "the training-set size",
+            self.batch.unwrap_or(preset.batch),
+            1,
+        )?;
+        let lr = positive("lr", "the learning rate", self.lr.unwrap_or(preset.lr))?;
+        let seed = self.seed.unwrap_or(DEFAULT_SEED);
+        let val_size = at_least(
+            "val-size",
+            "the validation-set size",
+            self.val_size.unwrap_or(DEFAULT_VAL_SIZE),
+            1,
+        )?;
+        let val_seed = self.val_seed.unwrap_or_else(|| validation_seed(seed));
+        let scheduler = self.resolve_scheduler(&preset)?;
+        Ok(TrainConfig {
+            problem,
+            network,
+            solver,
+            gradient,
+            training: TrainingConfig {
+                epochs,
+                batch,
+                lr,
+                seed,
+                val_size,
+                val_seed,
+                scheduler,
+                checkpoint_every: self.checkpoint_every,
+                threads: self.threads,
+            },
+        })
+    }
+
+    fn resolve_scheduler(&self, preset: &Preset) -> Result<SchedulerConfig, CliError> {
+        let kind = self.scheduler.unwrap_or(match preset.scheduler {
+            SchedulerConfig::Constant => SchedulerKind::Constant,
+            SchedulerConfig::Plateau { .. } => SchedulerKind::Plateau,
+        });
+        let plateau_flags = [
+            ("plateau-factor", self.plateau_factor.is_some()),
+            ("plateau-patience", self.plateau_patience.is_some()),
+            ("min-lr", self.min_lr.is_some()),
+        ];
+        match kind {
+            SchedulerKind::Constant => {
+                let given: Vec<String> = plateau_flags
+                    .iter()
+                    .filter(|f| f.1)
+                    .map(|f| format!("--{}", f.0))
+                    .collect();
+                if given.is_empty() {
+                    Ok(SchedulerConfig::Constant)
+                } else {
+                    Err(CliError::Usage(format!(
+                        "{} only apply with --scheduler plateau, but this run uses a constant learning rate{}; add --scheduler plateau or remove them",
+                        given.join(", "),
+                        if self.scheduler.is_none() {
+                            " (the preset of this problem)"
+                        } else {
+                            ""
+                        }
+                    )))
+                }
+            }
+            SchedulerKind::Plateau => {
+                let (f0, p0, m0) = PLATEAU_DEFAULTS;
+                let factor = self.plateau_factor.unwrap_or(f0);
+                if !(factor.is_finite() && factor > 0.0 && factor < 1.0) {
+                    return Err(invalid(
+                        "plateau-factor",
+                        factor,
+                        "the reduction factor must lie strictly between 0 and 1",
+                        "the presets use 0.5",
+                    ));
+                }
+                let min_lr = non_negative(
+                    "min-lr",
+                    "the learning-rate floor",
+                    self.min_lr.unwrap_or(m0),
+                )?;
+                Ok(SchedulerConfig::Plateau {
+                    factor,
+                    patience: self.plateau_patience.unwrap_or(p0),
+                    min_lr,
+                })
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Entry point
+// ---------------------------------------------------------------------------------------
+
+/// Parses the process arguments and runs the command (called by the binary).
+pub fn main() -> Result<(), CliError> {
+    main_from(std::env::args_os())
+}
+
+/// Parses `args` (the first is the program name) and runs the command.
+///
+/// `--help` and `--version` print to stdout and succeed; every parse error becomes a
+/// [`CliError::Usage`] carrying clap's message (without its `error: ` prefix, which the
+/// binary adds).
+pub fn main_from<I, T>(args: I) -> Result<(), CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = parse_from(args)?;
+    match cli {
+        Some(cli) => dispatch(cli.command),
+        None => Ok(()),
+    }
+}
+
+/// Parses `args`; `Ok(None)` when help or the version was printed.
+pub fn parse_from<I, T>(args: I) -> Result<Option<Cli>, CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    match Cli::try_parse_from(args) {
+        Ok(cli) => Ok(Some(cli)),
+        Err(e) => match e.kind() {
+            ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+                // A closed stdout (e.g. `| head`) is not worth an error.
+                let _ = e.print();
+                Ok(None)
+            }
+            ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+                let _ = e.print();
+                Err(CliError::Usage(
+                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample (see --help)"
+                        .to_owned(),
+                ))
+            }
+            _ => {
+                let text = e.render().to_string();
+                let text = text.trim_end();
+                let text = text.strip_prefix("error: ").unwrap_or(text);
+                Err(CliError::Usage(text.to_owned()))
+            }
+        },
+    }
+}
+
+/// Runs one subcommand.
+pub fn dispatch(command: Command) -> Result<(), CliError> {
+    match command {
+        Command::Train(a) => commands::run_train(a),
+        Command::Grad(a) => commands::run_grad(a),
+        Command::Eval(a) => commands::run_eval(a),
+        Command::Optimal(a) => commands::run_optimal(a),
+        Command::Bench(a) => commands::run_bench(a),
+        Command::Sample(a) => commands::run_sample(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn train(args: &str) -> Result<TrainConfig, CliError> {
+        let argv = format!("host-trainer train {args} --out /tmp/x");
+        let cli = Cli::try_parse_from(argv.split_whitespace())
+            .map_err(|e| CliError::usage(e.to_string()))?;
+        match cli.command {
+            Command::Train(a) => a.resolve(),
+            _ => unreachable!(),
+        }
+    }
+
+    fn usage_msg(args: &str) -> String {
+        match train(args) {
+            Err(CliError::Usage(m)) => m,
+            other => panic!("expected a usage error for `{args}`, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn clap_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn quadrotor_preset() {
+        let c = train("--problem quadrotor").unwrap();
+        assert_eq!(c.training.epochs, 600);
+        assert_eq!(c.training.lr, 1e-3);
+        assert_eq!(c.training.batch, 50);
+        assert_eq!(c.training.scheduler, SchedulerConfig::Constant);
+        assert_eq!(c.problem.nt(), 250);
+        assert_eq!(c.problem.horizon(), 5.0);
+        assert_eq!(
+            c.solver,
+            SolverConfig {
+                alpha: 0.1,
+                tol: 1e-3,
+                max_iter: 500
+            }
+        );
+        assert_eq!(
+            c.network,
+            NetworkConfig {
+                width: 128,
+                depth: 4,
+                rank: 10
+            }
+        );
+        assert_eq!(c.gradient.mode, GradMode::Jfb);
+        assert_eq!(c.gradient.unroll_k, None);
+        assert_eq!(c.training.val_size, 500);
+        assert_eq!(c.training.val_seed, validation_seed(0));
+        assert_eq!(c.training.checkpoint_every, 10);
+        assert_eq!(c.problem, ProblemConfig::default_quadrotor());
+    }
+
+    #[test]
+    fn bicycle_presets() {
+        let c = train("--problem bicycles").unwrap();
+        assert_eq!(c.problem.state_dim(), 20);
+        assert_eq!(c.problem.control_dim(), 10);
+        assert_eq!(
+            (c.training.epochs, c.training.lr, c.training.batch),
+            (150, 1e-2, 300)
+        );
+        assert_eq!(c.training.scheduler, SchedulerConfig::plateau_default());
+        assert_eq!((c.problem.horizon(), c.problem.nt()), (4.0, 60));
+        assert_eq!(
+            c.solver,
+            SolverConfig {
+                alpha: 0.1,
+                tol: 1e-4,
+                max_iter: 1000
+            }
+        );
+
+        let c = train("--problem bicycles --bicycles 20").unwrap();
+        assert_eq!(
+            (c.training.epochs, c.training.lr, c.training.batch),
+            (1500, 5e-3, 200)
+        );
+        assert_eq!(c.problem.state_dim(), 80);
+        assert_eq!(c.network.rank, 10);
+
+        let c = train("--problem bicycles --bicycles 7").unwrap();
+        assert_eq!(
+            (c.training.epochs, c.training.lr, c.training.batch),
+            (150, 1e-2, 300)
+        );
+
+        // Small problems cap the default rank at n + 1.
+        let c = train("--problem bicycles --bicycles 1").unwrap();
+        assert_eq!(c.network.rank, 5);
+    }
+
+    #[test]
+    fn flags_override_presets() {
+        let c = train(
+            "--problem quadrotor --epochs 3 --lr 0.01 --batch 8 --seed 9 --val-seed 4 --width 16 --depth 3 --rank 2 \
+             --alpha 0.05 --tol 1e-6 --max-iter 50 --nt 20 --horizon 1.5 --mode unrolled --unroll-k 7 \
+             --scheduler plateau --plateau-patience 3 --mass 1.5 --gravity -9.81 --target 1,0,0,0,0,0,0,0,0,0,0,-1",
+        )
+        .unwrap();
+        assert_eq!(c.training.epochs, 3);
+        assert_eq!(c.training.seed, 9);
+        assert_eq!(c.training.val_seed, 4);
+        assert_eq!(
+            c.network,
+            NetworkConfig {
+                width: 16,
+                depth: 3,
+                rank: 2
+            }
+        );
+        assert_eq!(c.gradient.unroll_k, Some(7));
+        assert_eq!(
+            c.training.scheduler,
+            SchedulerConfig::Plateau {
+                factor: 0.5,
+                patience: 3,
+                min_lr: 1e-8
+            }
+        );
+        match &c.problem {
+            ProblemConfig::Quadrotor(q) => {
+                assert_eq!(q.mass, 1.5);
+                assert_eq!(q.gravity, -9.81);
+                assert_eq!(q.target[11], -1.0);
+                assert_eq!((q.horizon, q.nt), (1.5, 20));
+            }
+            _ => panic!(),
+        }
+        assert_eq!(c.problem.step(), 1.5 / 20.0);
+    }
+
+    #[test]
+    fn unrolled_mode_gets_a_default_k() {
+        let c = train("--problem quadrotor --mode unrolled").unwrap();
+        assert_eq!(c.gradient.unroll_k, Some(DEFAULT_UNROLL_K));
+    }
+
+    #[test]
+    fn invalid_numbers_are_named() {
+        let m = usage_msg("--problem quadrotor --epochs 0");
+        assert!(m.contains("--epochs 0") && m.contains("at least 1"), "{m}");
+        let m = usage_msg("--problem quadrotor --alpha -1");
+        assert!(
+            m.contains("--alpha -1") && m.contains("greater than 0"),
+            "{m}"
+        );
+        let m = usage_msg("--problem quadrotor --tol nan");
+        assert!(m.contains("--tol NaN"), "{m}");
+        let m = usage_msg("--problem quadrotor --lr inf");
+        assert!(m.contains("--lr inf"), "{m}");
+        let m = usage_msg("--problem quadrotor --depth 1");
+        assert!(m.contains("--depth 1"), "{m}");
+        let m = usage_msg("--problem quadrotor --rank 14");
+        assert!(m.contains("n + 1 = 13"), "{m}");
+        let m = usage_msg("--problem bicycles --bicycles 1001");
+        assert!(m.contains("between 1 and 1000"), "{m}");
+        let m = usage_msg("--problem bicycles --bicycles 0");
+        assert!(m.contains("--bicycles 0"), "{m}");
+        let m = usage_msg("--problem bicycles --delta-max 1.6");
+        assert!(m.contains("π/2"), "{m}");
+        let m = usage_msg("--problem bicycles --plateau-factor 1");
+        assert!(m.contains("strictly between 0 and 1"), "{m}");
+        let m = usage_msg("--problem quadrotor --target 1,2,3");
+        assert!(m.contains("3 values") && m.contains("12"), "{m}");
+        let m = usage_msg("--problem bicycles --init-std -0.1");
+        assert!(m.contains("--init-std -0.1"), "{m}");
+    }
+
+    #[test]
+    fn flags_of_the_other_problem_are_rejected() {
+        let m = usage_msg("--problem quadrotor --bicycles 5 --radius 3");
+        assert!(
+            m.contains("--bicycles, --radius do not apply to --problem quadrotor"),
+            "{m}"
+        );
+        let m = usage_msg("--problem bicycles --mass 1");
+        assert!(
+            m.contains("--mass does not apply to --problem bicycles"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn inconsistent_schedule_and_mode_flags_are_rejected() {
+        let m = usage_msg("--problem quadrotor --plateau-patience 3");
+        assert!(
+            m.contains("--scheduler plateau") && m.contains("preset"),
+            "{m}"
+        );
+        let m = usage_msg("--problem bicycles --scheduler constant --min-lr 1e-6");
+        assert!(m.contains("--min-lr"), "{m}");
+        let m = usage_msg("--problem quadrotor --unroll-k 5");
+        assert!(m.contains("--mode unrolled"), "{m}");
+    }
+
+    #[test]
+    fn config_round_trips_through_json() {
+        let c = train("--problem bicycles --bicycles 3 --mode unrolled").unwrap();
+        let json = serde_json::to_string(&c).unwrap();
+        assert!(json.contains("\"kind\":\"bicycles\""), "{json}");
+        assert!(json.contains("\"mode\":\"unrolled\""), "{json}");
+        let back: TrainConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn schedules_are_built_from_the_config() {
+        let c = train("--problem bicycles --plateau-factor 0.25 --plateau-patience 2").unwrap();
+        match c.schedule() {
+            Schedule::Plateau(p) => {
+                assert_eq!((p.factor, p.patience, p.min_lr), (0.25, 2, 1e-8));
+                assert_eq!(p.threshold, 1e-4);
+                assert_eq!(p.cooldown, 0);
+            }
+            Schedule::Constant => panic!("expected plateau"),
+        }
+        assert_eq!(c.adam(3).lr, 1e-2);
+    }
+
+    #[test]
+    fn solver_overrides_keep_unset_values() {
+        let args = SolverArgs {
+            alpha: None,
+            tol: Some(1e-9),
+            max_iter: None,
+        };
+        let base = SolverConfig {
+            alpha: 0.1,
+            tol: 1e-3,
+            max_iter: 500,
+        };
+        assert_eq!(
+            args.resolve(&base).unwrap(),
+            SolverConfig {
+                alpha: 0.1,
+                tol: 1e-9,
+                max_iter: 500
+            }
+        );
+        let bad = SolverArgs {
+            alpha: Some(0.0),
+            tol: None,
+            max_iter: None,
+        };
+        assert!(bad.overrides().is_err());
+    }
+
+    #[test]
+    fn help_and_version_succeed_and_parse_errors_are_usage_errors() {
+        assert!(matches!(
+            parse_from(["host-trainer", "--version"]),
+            Ok(None)
+        ));
+        match parse_from(["host-trainer", "train", "--problem", "plane", "--out", "x"]) {
+            Err(CliError::Usage(m)) => {
+                assert!(m.contains("invalid value 'plane'"), "{m}");
+                assert!(!m.starts_with("error:"), "{m}");
+            }
+            other => panic!("{other:?}"),
+        }
+        match parse_from(["host-trainer", "train", "--problem", "quadrotor"]) {
+            Err(CliError::Usage(m)) => assert!(m.contains("--out"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+    }
+}

@@ -1,0 +1,49 @@
+//! # host-trainer
+//!
+//! Trains optimal feedback controllers on the host, in f64: a neural value function φ_θ,
+//! the control u(t, z) = fixed point of the projected gradient-ascent map
+//! T(u) = Π_U(u + α∇_u𝓗(t, z, ∇_zφ_θ(t, z), u)), trained end to end on the trajectory
+//! cost with Jacobian-free backpropagation (see `DESIGN.md` and `PROBLEMS.md`), and exports
+//! them for the `controller-core` crate that runs on Cortex-M.
+//!
+//! This crate is both a library (everything below) and the `host-trainer` binary, whose
+//! `main` only installs the [`alloc_counter::CountingAlloc`] global allocator and calls
+//! [`cli::main`].
+//!
+//! ## Modules
+//!
+//! | module | what it holds |
+//! |---|---|
+//! | [`cli`] | the command line (clap), presets, the resolved [`cli::TrainConfig`] and its validation |
+//! | [`commands`] | the bodies of the subcommands and run-directory helpers |
+//! | [`error`] | [`error::CliError`] and the exit codes |
+//! | [`optim`] | Adam and the learning-rate schedules, bit-compatible with PyTorch |
+//! | [`states`] | initial-state CSV files and reproducible sampling |
+//! | [`checkpoint`] | resumable checkpoints, exact f64 round trips |
+//! | [`metrics`] | `metrics.csv`, `summary.json`, the run-directory layout |
+//! | [`atomic`] | atomic file writes, used by every output |
+//! | [`alloc_counter`] | the counting global allocator (peak heap per epoch) |
+//! | [`plot`] | the four-panel loss figure and comparison plots (PNG) |
+//! | [`progress`] | the epoch progress bar |
+//! | [`network`] | batched f64 passes of the value network: ∇_zφ and the second-order pass |
+//! | [`engine`] | rollout, discrete adjoint, the three gradient modes, the loss, the open-loop reference, the epoch benchmark |
+//!
+//! Outputs are deterministic: no hash-map iteration order reaches a file, and every random
+//! draw comes from a seeded ChaCha8 generator.
+
+pub mod alloc_counter;
+pub mod atomic;
+pub mod checkpoint;
+pub mod cli;
+pub mod commands;
+pub mod engine;
+pub mod error;
+pub mod export;
+pub mod metrics;
+pub mod network;
+pub mod optim;
+pub mod plot;
+pub mod progress;
+pub mod states;
+
+pub use error::CliError;

@@ -1,0 +1,21 @@
+//! The `host-trainer` binary: installs the counting allocator (for the peak-heap metric)
+//! and runs the command line. Errors are printed as one `error: …` message on stderr, with
+//! exit code 2 for bad flags or input files and 1 for runtime failures.
+
+use std::process::ExitCode;
+
+use host_trainer::alloc_counter::CountingAlloc;
+
+/// Every allocation of the process is counted, so `peak_heap_bytes` is exact.
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+fn main() -> ExitCode {
+    match host_trainer::cli::main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(1))
+        }
+    }
+}

@@ -1,0 +1,330 @@
+//! The one general matrix product of the trainer, `C ← α A B + β C`, on strided views
+//! of plain slices.
+//!
+//! The kernel is `matrixmultiply::dgemm` (single-threaded: parallelism comes from rayon
+//! over chunks of the batch, see `toolchain.md`). Its interface is a raw pointer plus
+//! strides; this module is the only place that calls it, and it checks every dimension
+//! and stride against the slice lengths first, so that the rest of the trainer works
+//! with safe, checked views.
+
+use thiserror::Error;
+
+/// A matrix view did not fit its slice, or the factors of a product do not conform.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
+pub enum GemmError {
+    /// A view with these dimensions and strides reaches beyond its slice.
+    #[error(
+        "matrix view {rows}×{cols} with strides ({row_stride}, {col_stride}) needs more \
+         than the {len} elements of its slice"
+    )]
+    OutOfBounds {
+        /// Rows of the view.
+        rows: usize,
+        /// Columns of the view.
+        cols: usize,
+        /// Distance between consecutive rows.
+        row_stride: usize,
+        /// Distance between consecutive columns.
+        col_stride: usize,
+        /// Length of the slice.
+        len: usize,
+    },
+    /// Two distinct elements of the output view would share one slice element.
+    #[error("output view {rows}×{cols} with strides ({row_stride}, {col_stride}) overlaps itself")]
+    SelfOverlap {
+        /// Rows of the view.
+        rows: usize,
+        /// Columns of the view.
+        cols: usize,
+        /// Distance between consecutive rows.
+        row_stride: usize,
+        /// Distance between consecutive columns.
+        col_stride: usize,
+    },
+    /// `A` is m×k, `B` is k'×n and `C` is m'×n' with k ≠ k', m ≠ m' or n ≠ n'.
+    #[error("non-conforming product: A is {a_rows}×{a_cols}, B is {b_rows}×{b_cols}, C is {c_rows}×{c_cols}")]
+    Shape {
+        /// Rows of A.
+        a_rows: usize,
+        /// Columns of A.
+        a_cols: usize,
+        /// Rows of B.
+        b_rows: usize,
+        /// Columns of B.
+        b_cols: usize,
+        /// Rows of C.
+        c_rows: usize,
+        /// Columns of C.
+        c_cols: usize,
+    },
+}
+
+/// Dimensions and strides of a matrix view: element (i, j) lives at
+/// `i·row_stride + j·col_stride`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Layout {
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+}
+
+impl Layout {
+    /// Index of the last element + 1, or `None` on overflow; 0 for an empty view.
+    fn extent(&self) -> Option<usize> {
+        if self.rows == 0 || self.cols == 0 {
+            return Some(0);
+        }
+        let last = (self.rows - 1)
+            .checked_mul(self.row_stride)?
+            .checked_add((self.cols - 1).checked_mul(self.col_stride)?)?;
+        last.checked_add(1)
+    }
+
+    fn check(&self, len: usize) -> Result<(), GemmError> {
+        match self.extent() {
+            Some(e) if e <= len && self.fits_isize() => Ok(()),
+            _ => Err(GemmError::OutOfBounds {
+                rows: self.rows,
+                cols: self.cols,
+                row_stride: self.row_stride,
+                col_stride: self.col_stride,
+                len,
+            }),
+        }
+    }
+
+    fn fits_isize(&self) -> bool {
+        isize::try_from(self.row_stride).is_ok() && isize::try_from(self.col_stride).is_ok()
+    }
+
+    /// `true` when (i, j) ↦ i·rs + j·cs is injective on the view. Sufficient condition
+    /// (the one every dense layout meets): one stride is at least the full extent of the
+    /// other dimension.
+    fn is_injective(&self) -> bool {
+        if self.rows <= 1 && self.cols <= 1 {
+            return true;
+        }
+        if self.rows <= 1 {
+            return self.col_stride >= 1;
+        }
+        if self.cols <= 1 {
+            return self.row_stride >= 1;
+        }
+        (self.row_stride >= 1 && self.col_stride >= self.rows.saturating_mul(self.row_stride))
+            || (self.col_stride >= 1
+                && self.row_stride >= self.cols.saturating_mul(self.col_stride))
+    }
+}
+
+/// A read-only strided matrix view of a slice.
+#[derive(Clone, Copy, Debug)]
+pub struct MatRef<'a> {
+    data: &'a [f64],
+    layout: Layout,
+}
+
+impl<'a> MatRef<'a> {
+    /// A view with explicit strides (element (i, j) at `i·row_stride + j·col_stride`).
+    pub fn new(
+        data: &'a [f64],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+        col_stride: usize,
+    ) -> Result<Self, GemmError> {
+        let layout = Layout {
+            rows,
+            cols,
+            row_stride,
+            col_stride,
+        };
+        layout.check(data.len())?;
+        Ok(Self { data, layout })
+    }
+
+    /// A dense row-major `rows × cols` view (a weight matrix of the parameter vector).
+    pub fn row_major(data: &'a [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+        Self::new(data, rows, cols, cols, 1)
+    }
+
+    /// A dense column-major `rows × cols` view (a batch: one sample per column).
+    pub fn col_major(data: &'a [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+        Self::new(data, rows, cols, 1, rows)
+    }
+
+    /// The transposed view (no copy).
+    pub fn t(self) -> Self {
+        Self {
+            data: self.data,
+            layout: Layout {
+                rows: self.layout.cols,
+                cols: self.layout.rows,
+                row_stride: self.layout.col_stride,
+                col_stride: self.layout.row_stride,
+            },
+        }
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.layout.rows
+    }
+
+    /// Number of columns.
+    pub fn cols(&self) -> usize {
+        self.layout.cols
+    }
+}
+
+/// A mutable strided matrix view of a slice (distinct elements never alias).
+#[derive(Debug)]
+pub struct MatMut<'a> {
+    data: &'a mut [f64],
+    layout: Layout,
+}
+
+impl<'a> MatMut<'a> {
+    /// A view with explicit strides; fails if it leaves the slice or overlaps itself.
+    pub fn new(
+        data: &'a mut [f64],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+        col_stride: usize,
+    ) -> Result<Self, GemmError> {
+        let layout = Layout {
+            rows,
+            cols,
+            row_stride,
+            col_stride,
+        };
+        layout.check(data.len())?;
+        if !layout.is_injective() {
+            return Err(GemmError::SelfOverlap {
+                rows,
+                cols,
+                row_stride,
+                col_stride,
+            });
+        }
+        Ok(Self { data, layout })
+    }
+
+    /// A dense row-major `rows × cols` view.
+    pub fn row_major(data: &'a mut [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+        Self::new(data, rows, cols, cols, 1)
+    }
+
+    /// A dense column-major `rows × cols` view.
+    pub fn col_major(data: &'a mut [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+        Self::new(data, rows, cols, 1, rows)
+    }
+}
+
+/// `C ← α A B + β C`.
+///
+/// With β = 0 the previous contents of C are ignored (never read), so C may hold
+/// anything, NaN included. Fails without touching C when the shapes do not conform.
+pub fn gemm(alpha: f64, a: MatRef<'_>, b: MatRef<'_>, beta: f64, c: MatMut<'_>) -> Result<(), GemmError> {
+    let (m, k, n) = (a.layout.rows, a.layout.cols, b.layout.cols);
+    if b.layout.rows != k || c.layout.rows != m || c.layout.cols != n {
+        return Err(GemmError::Shape {
+            a_rows: m,
+            a_cols: k,
+            b_rows: b.layout.rows,
+            b_cols: n,
+            c_rows: c.layout.rows,
+            c_cols: c.layout.cols,
+        });
+    }
+    if m == 0 || n == 0 {
+        return Ok(());
+    }
+    // Strides fit in isize: checked when the views were built.
+    let s = |x: usize| x as isize;
+    // SAFETY: every view was checked at construction to lie inside its slice
+    // (`Layout::check`: the largest index (rows−1)·rs + (cols−1)·cs is below the slice
+    // length, with no overflow, and both strides fit in isize), and `c` was checked to be
+    // injective, so dgemm reads only inside `a.data` and `b.data` and writes only inside
+    // `c.data`, each C element through exactly one index. `c.data` is borrowed mutably, so
+    // it cannot alias `a.data` or `b.data`. For k = 0 dgemm reads no A or B element (it
+    // only scales C by β). matrixmultiply promises that with β = 0 it never reads C.
+    unsafe {
+        matrixmultiply::dgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.data.as_ptr(),
+            s(a.layout.row_stride),
+            s(a.layout.col_stride),
+            b.data.as_ptr(),
+            s(b.layout.row_stride),
+            s(b.layout.col_stride),
+            beta,
+            c.data.as_mut_ptr(),
+            s(c.layout.row_stride),
+            s(c.layout.col_stride),
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Reference product, element by element.
+    fn naive(a: &MatRef<'_>, b: &MatRef<'_>) -> Vec<f64> {
+        let (m, k, n) = (a.rows(), a.cols(), b.cols());
+        let at = |v: &MatRef<'_>, i: usize, j: usize| {
+            v.data[i * v.layout.row_stride + j * v.layout.col_stride]
+        };
+        let mut out = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                out[j * m + i] = (0..k).map(|l| at(a, i, l) * at(b, l, j)).sum();
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn matches_naive_product_for_mixed_layouts() {
+        let a_data: Vec<f64> = (0..35).map(|x| (x as f64 * 0.37).sin()).collect();
+        let b_data: Vec<f64> = (0..77).map(|x| (x as f64 * 0.11).cos()).collect();
+        let a = MatRef::row_major(&a_data, 5, 7).unwrap();
+        let b = MatRef::col_major(&b_data, 7, 11).unwrap();
+        let mut c = vec![f64::NAN; 55];
+        gemm(1.0, a, b, 0.0, MatMut::col_major(&mut c, 5, 11).unwrap()).unwrap();
+        let want = naive(&a, &b);
+        for (x, y) in c.iter().zip(&want) {
+            assert!((x - y).abs() < 1e-13);
+        }
+        // Accumulation with a transposed factor: C ← 2·(Bᵀ)ᵀ… uses the same data.
+        let bt = MatRef::row_major(&b_data, 11, 7).unwrap().t();
+        let mut c2 = want.clone();
+        gemm(2.0, a, bt, 1.0, MatMut::col_major(&mut c2, 5, 11).unwrap()).unwrap();
+        let want2 = naive(&a, &bt);
+        for ((x, y), z) in c2.iter().zip(&want).zip(&want2) {
+            assert!((x - (y + 2.0 * z)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn rejects_bad_views_and_shapes() {
+        let d = vec![0.0; 10];
+        assert!(MatRef::row_major(&d, 3, 4).is_err());
+        assert!(MatRef::new(&d, 2, 2, 0, 0).is_ok());
+        let mut e = vec![0.0; 10];
+        assert!(matches!(
+            MatMut::new(&mut e, 2, 2, 0, 1),
+            Err(GemmError::SelfOverlap { .. })
+        ));
+        let a = MatRef::row_major(&d, 2, 5).unwrap();
+        let b = MatRef::row_major(&d, 2, 5).unwrap();
+        let c = MatMut::row_major(&mut e, 2, 5).unwrap();
+        assert!(matches!(gemm(1.0, a, b, 0.0, c), Err(GemmError::Shape { .. })));
+    }
+}

@@ -1,0 +1,734 @@
+//! PNG figures: the four-panel loss figure of a run, and general line and band plots for
+//! comparing experiments.
+//!
+//! Figures are drawn with `plotters` into an in-memory RGB buffer, encoded to PNG in memory
+//! and written with [`crate::atomic::write_atomic`], so a figure on disk is never half
+//! written. Text uses DejaVu Sans, embedded in the binary (`assets/DejaVuSans.ttf`, Bitstream
+//! Vera licence, see `assets/DejaVuSans-LICENSE.txt`) and registered once with plotters:
+//! figures look the same on every machine and do not depend on system fonts.
+//!
+//! Non-finite points are skipped (a diverged epoch leaves a gap instead of breaking the
+//! axes); on a log axis, non-positive values are skipped too. Colours follow a fixed
+//! palette in series order, so figures are deterministic.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::atomic::{write_atomic, WriteError};
+use crate::metrics::EpochMetrics;
+
+/// The embedded font (DejaVu Sans).
+pub static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Size of the four-panel loss figure, in pixels.
+pub const LOSS_FIGURE_SIZE: (u32, u32) = (1600, 1200);
+/// Size of single-panel figures, in pixels.
+pub const FIGURE_SIZE: (u32, u32) = (1000, 700);
+
+/// The palette (matplotlib's "tab10"), used in series order.
+pub const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// A figure could not be produced.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// Drawing or encoding failed.
+    #[error("cannot draw the figure {}: {msg}", path.display())]
+    Draw {
+        /// The figure's target path.
+        path: PathBuf,
+        /// What went wrong.
+        msg: String,
+    },
+    /// Writing the PNG failed.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
+/// Axis labels and options of a single-panel figure.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Axes {
+    /// Title above the plot (may be empty).
+    pub title: String,
+    /// Label of the x axis, with units.
+    pub x_label: String,
+    /// Label of the y axis, with units.
+    pub y_label: String,
+    /// Logarithmic y axis (non-positive values are then left out).
+    pub log_y: bool,
+}
+
+/// A named curve of a line plot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LineSeries {
+    /// Legend entry.
+    pub name: String,
+    /// (x, y) points, drawn in order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A named mean curve with a shaded min–max band (for example over seeds).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandSeries {
+    /// Legend entry.
+    pub name: String,
+    /// x values.
+    pub x: Vec<f64>,
+    /// Mean at each x.
+    pub mean: Vec<f64>,
+    /// Lower edge of the band at each x.
+    pub min: Vec<f64>,
+    /// Upper edge of the band at each x.
+    pub max: Vec<f64>,
+}
+
+/// Registers the embedded font with plotters, once per process. Plotters panics when it
+/// draws text without a font, so every figure calls this first.
+fn ensure_font() -> Result<(), String> {
+    static RESULT: OnceLock<Result<(), String>> = OnceLock::new();
+    RESULT
+        .get_or_init(|| {
+            // Register the families plotters may ask for, all mapped to the one face.
+            for family in ["sans-serif", "serif", "monospace"] {
+                plotters::style::register_font(family, FontStyle::Normal, FONT_BYTES)
+                    .map_err(|_| "the embedded font could not be loaded".to_owned())?;
+            }
+            Ok(())
+        })
+        .clone()
+}
+
+/// Tick label: plain decimals in [1e-3, 1e5), otherwise one-decimal scientific notation.
+fn format_tick(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".to_owned()
+    } else if (1e-3..1e5).contains(&a) {
+        let s = format!("{v:.4}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        s.to_owned()
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
+/// One curve of a panel after filtering: line points and optional band (x, lo, hi).
+struct Curve {
+    name: String,
+    color: RGBColor,
+    points: Vec<(f64, f64)>,
+    band: Vec<(f64, f64, f64)>,
+}
+
+/// A panel's labels and the curves on it.
+struct Panel {
+    axes: Axes,
+    curves: Vec<Curve>,
+}
+
+/// Keeps the drawable points: finite, and positive on a log axis.
+fn keep(log_y: bool) -> impl Fn(f64, f64) -> bool {
+    move |x, y| x.is_finite() && y.is_finite() && (!log_y || y > 0.0)
+}
+
+/// Padded data range; a degenerate (single-value) range is widened so the axis is valid.
+fn padded_range(min: f64, max: f64, log: bool) -> Range<f64> {
+    if log {
+        if max <= min {
+            return min / 2.0..max * 2.0;
+        }
+        let pad = (max / min).powf(0.05);
+        min / pad..max * pad
+    } else {
+        if max <= min {
+            let w = if min == 0.0 { 1.0 } else { min.abs() * 0.1 };
+            return min - w..max + w;
+        }
+        let pad = (max - min) * 0.05;
+        min - pad..max + pad
+    }
+}
+
+/// Tick positions of a log axis over [lo, hi] (lo > 0): labelled ("bold") ticks at
+/// 1, 2, 5 × 10ᵏ when the range spans at most two decades, at powers of ten otherwise
+/// (every few decades for very wide ranges); light grid lines at 1…9 × 10ᵏ. Plotters' own
+/// choice labels only the powers of ten, which leaves a typical loss curve (one decade or
+/// two) with a single label.
+fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+    let k0 = lo.log10().floor() as i32;
+    let k1 = hi.log10().ceil() as i32;
+    let decades = (k1 - k0).max(1);
+    let in_range = |v: f64| v >= lo && v <= hi;
+    let at = |m: f64, k: i32| m * 10f64.powi(k);
+    let mantissas: &[f64] = if decades <= 2 {
+        &[1.0, 2.0, 5.0]
+    } else {
+        &[1.0]
+    };
+    let stride = (decades + 7) / 8;
+    let mut bold: Vec<f64> = (k0..=k1)
+        .filter(|k| (k - k0) % stride == 0)
+        .flat_map(|k| mantissas.iter().map(move |&m| at(m, k)))
+        .filter(|&v| in_range(v))
+        .collect();
+    let light: Vec<f64> = if decades <= 6 {
+        (k0..=k1)
+            .flat_map(|k| (1..=9).map(move |m| at(f64::from(m), k)))
+            .filter(|&v| in_range(v))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    if bold.len() < 2 {
+        // A narrow range inside one decade: label the light ticks instead.
+        bold = light.clone();
+    }
+    if bold.len() < 2 {
+        bold = vec![lo, hi];
+    }
+    (bold, light)
+}
+
+fn min_max(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    values.fold(None, |acc, v| match acc {
+        None => Some((v, v)),
+        Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
+    })
+}
+
+/// The drawing area a figure is rendered into (an in-memory RGB bitmap).
+pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// Draws one panel into `area`.
+fn draw_panel(area: &Area<'_>, panel: &Panel) -> Result<(), String> {
+    let xs = panel.curves.iter().flat_map(|c| {
+        c.points
+            .iter()
+            .map(|p| p.0)
+            .chain(c.band.iter().map(|b| b.0))
+    });
+    let ys = panel.curves.iter().flat_map(|c| {
+        c.points
+            .iter()
+            .map(|p| p.1)
+            .chain(c.band.iter().flat_map(|b| [b.1, b.2]))
+    });
+    let (Some((x0, x1)), Some((y0, y1))) = (min_max(xs), min_max(ys)) else {
+        // Nothing drawable: show the title and say so, rather than fail the whole figure.
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.axes.title, ("sans-serif", 22))
+            .margin(10)
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                "no data",
+                (0.42, 0.5),
+                ("sans-serif", 24),
+            )))
+            .map_err(|e| e.to_string())?;
+        return Ok(());
+    };
+    let x_range = padded_range(x0, x1, false);
+    let y_range = padded_range(y0, y1, panel.axes.log_y);
+    if panel.axes.log_y {
+        let (bold, light) = log_ticks(y_range.start, y_range.end);
+        let y_spec = y_range
+            .log_scale()
+            .with_key_points(bold)
+            .with_light_points(light);
+        draw_chart(area, panel, x_range, y_spec)
+    } else {
+        draw_chart(area, panel, x_range, y_range)
+    }
+}
+
+/// The part of [`draw_panel`] that depends on the y coordinate type (linear or log).
+fn draw_chart<Y>(
+    area: &Area<'_>,
+    panel: &Panel,
+    x_range: Range<f64>,
+    y_spec: Y,
+) -> Result<(), String>
+where
+    Y: AsRangedCoord<Value = f64>,
+    Y::CoordDescType: ValueFormatter<f64>,
+{
+    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.axes.title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x_range, y_spec)
+        .map_err(err)?;
+    let tick = |v: &f64| format_tick(*v);
+    chart
+        .configure_mesh()
+        .x_desc(panel.axes.x_label.as_str())
+        .y_desc(panel.axes.y_label.as_str())
+        .x_labels(7)
+        .y_labels(7)
+        .max_light_lines(4)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .draw()
+        .map_err(err)?;
+    // Bands first, so that every mean line is drawn on top of every band.
+    for curve in &panel.curves {
+        if curve.band.len() >= 2 {
+            let mut outline: Vec<(f64, f64)> = curve.band.iter().map(|b| (b.0, b.2)).collect();
+            outline.extend(curve.band.iter().rev().map(|b| (b.0, b.1)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    outline,
+                    curve.color.mix(0.2).filled(),
+                )))
+                .map_err(err)?;
+        }
+    }
+    let mut labelled = false;
+    for curve in &panel.curves {
+        let color = curve.color;
+        let style = color.stroke_width(2);
+        let series = chart
+            .draw_series(plotters::series::LineSeries::new(
+                curve.points.iter().copied(),
+                style,
+            ))
+            .map_err(err)?;
+        if !curve.name.is_empty() {
+            labelled = true;
+            series.label(curve.name.as_str()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+        }
+        // A single point draws no line: mark it so it is visible.
+        if curve.points.len() == 1 {
+            chart
+                .draw_series(
+                    curve
+                        .points
+                        .iter()
+                        .map(|&p| Circle::new(p, 4, color.filled())),
+                )
+                .map_err(err)?;
+        }
+    }
+    if labelled {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.5))
+            .label_font(("sans-serif", 15))
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Renders a figure of `size` pixels with `draw` and returns the PNG bytes.
+fn render_png(
+    size: (u32, u32),
+    draw: impl FnOnce(&Area<'_>) -> Result<(), String>,
+) -> Result<Vec<u8>, String> {
+    ensure_font()?;
+    let (w, h) = size;
+    let mut rgb = vec![0u8; w as usize * h as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        draw(&root)?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    let mut png = Vec::new();
+    use image::ImageEncoder;
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&rgb, w, h, image::ColorType::Rgb8)
+        .map_err(|e| format!("PNG encoding failed: {e}"))?;
+    Ok(png)
+}
+
+/// Renders and writes atomically.
+/// Renders a figure of `size` pixels with `draw` (fonts registered, white background)
+/// and writes it to `path` as PNG, atomically. For figures the helpers here do not cover.
+pub fn write_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area<'_>) -> Result<(), String>,
+) -> Result<(), PlotError> {
+    let png = render_png(size, draw).map_err(|msg| PlotError::Draw {
+        path: path.to_path_buf(),
+        msg,
+    })?;
+    write_atomic(path, &png)?;
+    Ok(())
+}
+
+fn line_curve(
+    name: &str,
+    color: RGBColor,
+    log_y: bool,
+    points: impl Iterator<Item = (f64, f64)>,
+) -> Curve {
+    let keep = keep(log_y);
+    Curve {
+        name: name.to_owned(),
+        color,
+        points: points.filter(|&(x, y)| keep(x, y)).collect(),
+        band: Vec::new(),
+    }
+}
+
+/// Whether every finite loss of the rows is positive, so a log axis shows all of them.
+fn losses_positive(rows: &[EpochMetrics]) -> bool {
+    rows.iter()
+        .flat_map(|r| [r.train_loss, r.val_loss])
+        .filter(|v| v.is_finite())
+        .all(|v| v > 0.0)
+}
+
+/// The paper's four panels in one PNG (2 × 2): training and validation loss against
+/// epoch, against cumulative wall time and against cumulative work units, and the peak
+/// heap per epoch in MiB. The loss axes are logarithmic when every finite loss is positive.
+pub fn loss_figure(rows: &[EpochMetrics], path: &Path) -> Result<(), PlotError> {
+    let log_y = losses_positive(rows);
+    let loss_panel = |title: &str, x_label: &str, x: fn(&EpochMetrics) -> f64| Panel {
+        axes: Axes {
+            title: title.to_owned(),
+            x_label: x_label.to_owned(),
+            y_label: "loss (mean trajectory cost)".to_owned(),
+            log_y,
+        },
+        curves: vec![
+            line_curve(
+                "train",
+                PALETTE[0],
+                log_y,
+                rows.iter().map(|r| (x(r), r.train_loss)),
+            ),
+            line_curve(
+                "validation",
+                PALETTE[1],
+                log_y,
+                rows.iter().map(|r| (x(r), r.val_loss)),
+            ),
+        ],
+    };
+    let measured = rows.iter().any(|r| r.peak_heap_bytes > 0);
+    let panels = [
+        loss_panel("Loss vs epoch", "epoch", |r| r.epoch as f64),
+        loss_panel("Loss vs wall time", "wall time (s)", |r| r.wall_time_s),
+        loss_panel("Loss vs work units", "work units (VJPs through T)", |r| {
+            r.work_units as f64
+        }),
+        Panel {
+            axes: Axes {
+                title: if measured {
+                    "Peak heap per epoch".to_owned()
+                } else {
+                    "Peak heap per epoch (not measured)".to_owned()
+                },
+                x_label: "epoch".to_owned(),
+                y_label: "peak heap (MiB)".to_owned(),
+                log_y: false,
+            },
+            curves: vec![line_curve(
+                "",
+                PALETTE[2],
+                false,
+                rows.iter()
+                    .map(|r| (r.epoch as f64, r.peak_heap_bytes as f64 / (1024.0 * 1024.0))),
+            )],
+        },
+    ];
+    write_png(path, LOSS_FIGURE_SIZE, |root| {
+        for (area, panel) in root.split_evenly((2, 2)).iter().zip(&panels) {
+            draw_panel(area, panel)?;
+        }
+        Ok(())
+    })
+}
+
+/// A single-panel figure of several named series, each a mean curve with a shaded
+/// min–max band. Points where the mean, min or max is not finite (or not positive on a
+/// log axis) are left out.
+///
+/// # Errors
+/// [`PlotError::Draw`] if a series' vectors do not all have the same length.
+pub fn band_figure(series: &[BandSeries], axes: &Axes, path: &Path) -> Result<(), PlotError> {
+    if let Some(s) = series
+        .iter()
+        .find(|s| s.mean.len() != s.x.len() || s.min.len() != s.x.len() || s.max.len() != s.x.len())
+    {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            msg: format!(
+                "series `{}` has {} x values but {} means, {} minima and {} maxima",
+                s.name,
+                s.x.len(),
+                s.mean.len(),
+                s.min.len(),
+                s.max.len()
+            ),
+        });
+    }
+    let keep = keep(axes.log_y);
+    let curves = series
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let color = PALETTE[i % PALETTE.len()];
+            let rows = (0..s.x.len()).map(|j| (s.x[j], s.mean[j], s.min[j], s.max[j]));
+            Curve {
+                name: s.name.clone(),
+                color,
+                points: rows
+                    .clone()
+                    .map(|r| (r.0, r.1))
+                    .filter(|&(x, y)| keep(x, y))
+                    .collect(),
+                band: rows
+                    .filter(|r| keep(r.0, r.2) && keep(r.0, r.3))
+                    .map(|r| (r.0, r.2, r.3))
+                    .collect(),
+            }
+        })
+        .collect();
+    let panel = Panel {
+        axes: axes.clone(),
+        curves,
+    };
+    write_png(path, FIGURE_SIZE, |root| draw_panel(root, &panel))
+}
+
+/// A single-panel figure of several named line series, with a legend.
+pub fn line_figure(series: &[LineSeries], axes: &Axes, path: &Path) -> Result<(), PlotError> {
+    let curves = series
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            line_curve(
+                &s.name,
+                PALETTE[i % PALETTE.len()],
+                axes.log_y,
+                s.points.iter().copied(),
+            )
+        })
+        .collect();
+    let panel = Panel {
+        axes: axes.clone(),
+        curves,
+    };
+    write_png(path, FIGURE_SIZE, |root| draw_panel(root, &panel))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Checks the PNG signature and IHDR, decodes the image and returns (width, height,
+    /// number of distinct colours).
+    fn inspect_png(path: &Path) -> (u32, u32, usize) {
+        let bytes = std::fs::read(path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
+        assert_eq!(&bytes[12..16], b"IHDR");
+        let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+        let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+            .unwrap()
+            .to_rgb8();
+        assert_eq!((img.width(), img.height()), (w, h));
+        let mut colours: Vec<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+        colours.sort_unstable();
+        colours.dedup();
+        (w, h, colours.len())
+    }
+
+    fn rows(n: u64) -> Vec<EpochMetrics> {
+        (1..=n)
+            .map(|e| EpochMetrics {
+                epoch: e,
+                train_loss: 10.0 * (-(e as f64) / 10.0).exp() + 0.1,
+                val_loss: 11.0 * (-(e as f64) / 10.0).exp() + 0.12,
+                lr: 1e-3,
+                wall_time_s: 0.3 * e as f64,
+                work_units: 12_500 * e,
+                network_passes: 3 * e,
+                peak_heap_bytes: (20 + e % 3) << 20,
+                fp_iters_mean: 9.0,
+                fp_iters_max: 30,
+                max_iter_hits: 0,
+                cosine_jfb_implicit: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn loss_figure_is_a_valid_non_uniform_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("loss.png");
+        loss_figure(&rows(40), &path).unwrap();
+        let (w, h, colours) = inspect_png(&path);
+        assert_eq!((w, h), LOSS_FIGURE_SIZE);
+        // White background, axes, text (anti-aliased) and three colours of curves.
+        assert!(colours > 20, "only {colours} colours");
+        // Nothing but the figure in the directory (the temporary is gone).
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn loss_figure_copes_with_degenerate_data() {
+        let dir = tempfile::tempdir().unwrap();
+        // One epoch, a NaN loss, a zero loss (no log axis) and no heap measurement.
+        let mut r = rows(2);
+        r[0].train_loss = f64::NAN;
+        r[1].val_loss = 0.0;
+        r.iter_mut().for_each(|x| x.peak_heap_bytes = 0);
+        loss_figure(&r, &dir.path().join("a.png")).unwrap();
+        loss_figure(&rows(1), &dir.path().join("b.png")).unwrap();
+        loss_figure(&[], &dir.path().join("c.png")).unwrap();
+        for name in ["a.png", "b.png", "c.png"] {
+            let (_, _, colours) = inspect_png(&dir.path().join(name));
+            assert!(colours > 2, "{name}: {colours} colours");
+        }
+    }
+
+    #[test]
+    fn band_figure_renders_bands_and_log_axis() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bands.png");
+        let x: Vec<f64> = (0..50).map(|i| i as f64).collect();
+        let series: Vec<BandSeries> = ["jfb", "implicit", "unrolled"]
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let mean: Vec<f64> = x
+                    .iter()
+                    .map(|t| (k as f64 + 1.0) * (-t / 20.0).exp())
+                    .collect();
+                BandSeries {
+                    name: name.to_string(),
+                    x: x.clone(),
+                    min: mean.iter().map(|m| m * 0.8).collect(),
+                    max: mean.iter().map(|m| m * 1.25).collect(),
+                    mean,
+                }
+            })
+            .collect();
+        let axes = Axes {
+            title: "Training loss over 5 seeds".into(),
+            x_label: "epoch".into(),
+            y_label: "loss".into(),
+            log_y: true,
+        };
+        band_figure(&series, &axes, &path).unwrap();
+        let (w, h, colours) = inspect_png(&path);
+        assert_eq!((w, h), FIGURE_SIZE);
+        assert!(colours > 20);
+    }
+
+    #[test]
+    fn band_figure_rejects_ragged_series() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.png");
+        let s = BandSeries {
+            name: "a".into(),
+            x: vec![0.0, 1.0],
+            mean: vec![1.0],
+            min: vec![0.0, 0.0],
+            max: vec![2.0, 2.0],
+        };
+        let err = band_figure(&[s], &Axes::default(), &path).unwrap_err();
+        assert!(err
+            .to_string()
+            .contains("series `a` has 2 x values but 1 means"));
+        assert!(!path.exists());
+    }
+
+    #[test]
+    fn line_figure_renders() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("lines.png");
+        let series = vec![
+            LineSeries {
+                name: "sin".into(),
+                points: (0..100)
+                    .map(|i| (i as f64 / 10.0, (i as f64 / 10.0).sin()))
+                    .collect(),
+            },
+            LineSeries {
+                name: "cos".into(),
+                points: (0..100)
+                    .map(|i| (i as f64 / 10.0, (i as f64 / 10.0).cos()))
+                    .collect(),
+            },
+        ];
+        let axes = Axes {
+            title: String::new(),
+            x_label: "t (s)".into(),
+            y_label: "value".into(),
+            log_y: false,
+        };
+        line_figure(&series, &axes, &path).unwrap();
+        let (_, _, colours) = inspect_png(&path);
+        assert!(colours > 20);
+    }
+
+    #[test]
+    fn tick_labels_are_compact() {
+        assert_eq!(format_tick(0.0), "0");
+        assert_eq!(format_tick(12500.0), "12500");
+        assert_eq!(format_tick(0.25), "0.25");
+        assert_eq!(format_tick(2.0), "2");
+        assert_eq!(format_tick(1e-5), "1.0e-5");
+        assert_eq!(format_tick(2.5e6), "2.5e6");
+    }
+
+    #[test]
+    fn log_ticks_label_more_than_powers_of_ten() {
+        let (bold, light) = log_ticks(1.5, 60.0);
+        assert_eq!(bold, vec![2.0, 5.0, 10.0, 20.0, 50.0]);
+        assert!(light.contains(&3.0) && light.contains(&40.0));
+        let (bold, _) = log_ticks(1e-9, 1e3);
+        assert!(bold.len() <= 9 && bold.len() >= 4, "{bold:?}");
+        let (bold, _) = log_ticks(3.1, 3.9);
+        assert_eq!(bold, vec![3.1, 3.9]);
+        let (bold, _) = log_ticks(2.5, 8.5);
+        assert_eq!(bold.len(), 6);
+    }
+
+    #[test]
+    fn ranges_are_never_empty() {
+        let r = padded_range(3.0, 3.0, false);
+        assert!(r.start < 3.0 && r.end > 3.0);
+        let r = padded_range(0.0, 0.0, false);
+        assert!(r.start < 0.0 && r.end > 0.0);
+        let r = padded_range(1e-3, 1e-3, true);
+        assert!(r.start > 0.0 && r.start < 1e-3 && r.end > 1e-3);
+    }
+}

@@ -1,0 +1,556 @@
+//! Sets of initial states: the CSV file format and reproducible sampling.
+//!
+//! **File format** (PROBLEMS.md, "Files of states"): a header `z0,z1,…,z{n−1}` and one
+//! state per row, in the problem's state order. Every cell must be a finite number.
+//! Readers check the header names, the column count against the problem's n and every
+//! value, and report errors with the file, the line, the column and what to do. Per-state
+//! results of the tools keep the row order.
+//!
+//! **Sampling**: [`sample_states`] draws from independent normals with a
+//! [`rand_chacha::ChaCha8Rng`] seeded from a `u64`, so a set is reproducible from its
+//! seed (with these crate versions: `rand_chacha` 0.9, `rand_distr` 0.5). The training set
+//! and the validation set of a run are drawn with different seeds: the training set with
+//! the run's `--seed`, the validation set with `--val-seed`, which defaults to
+//! [`validation_seed`]`(seed)` = `seed ^ VALIDATION_SEED_SALT`.
+//!
+//! **Layout in memory**: a [`StateSet`] stores its states row-major, one state after the
+//! other. Read as a column-major n × count matrix, that is exactly the batch layout of the
+//! trainer (one sample per column), so no transposition is needed.
+
+use std::fmt;
+use std::fs;
+use std::io;
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use crate::atomic::{write_atomic, WriteError};
+
+/// XOR-ed into the training seed to get the default validation seed, so that the two sets
+/// are independent draws while both follow from the one `--seed` ("5EED" for seed, "7A11DA7E"
+/// for validate).
+pub const VALIDATION_SEED_SALT: u64 = 0x5EED_0000_7A11_DA7E;
+
+/// The default validation-set seed for a run with training seed `seed`.
+pub fn validation_seed(seed: u64) -> u64 {
+    seed ^ VALIDATION_SEED_SALT
+}
+
+/// A set of states of dimension `dim`, stored row-major (state after state).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StateSet {
+    dim: usize,
+    data: Vec<f64>,
+}
+
+impl StateSet {
+    /// An empty set of `dim`-dimensional states.
+    pub fn new(dim: usize) -> Self {
+        Self {
+            dim,
+            data: Vec::new(),
+        }
+    }
+
+    /// A set from row-major data; `None` if `data.len()` is not a multiple of `dim` (or
+    /// `dim` is zero).
+    pub fn from_flat(dim: usize, data: Vec<f64>) -> Option<Self> {
+        (dim > 0 && data.len() % dim == 0).then_some(Self { dim, data })
+    }
+
+    /// A set from individual states; `None` if they do not all have length `dim`.
+    pub fn from_rows(dim: usize, rows: &[Vec<f64>]) -> Option<Self> {
+        if dim == 0 || rows.iter().any(|r| r.len() != dim) {
+            return None;
+        }
+        Some(Self {
+            dim,
+            data: rows.concat(),
+        })
+    }
+
+    /// Appends a state.
+    ///
+    /// # Panics
+    /// If `state.len() != self.dim()` (a programming error).
+    pub fn push(&mut self, state: &[f64]) {
+        assert_eq!(state.len(), self.dim, "state has the wrong dimension");
+        self.data.extend_from_slice(state);
+    }
+
+    /// State dimension n.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Number of states.
+    pub fn len(&self) -> usize {
+        self.data.len().checked_div(self.dim).unwrap_or(0)
+    }
+
+    /// True when the set holds no state.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// State `i`, or `None` past the end.
+    pub fn get(&self, i: usize) -> Option<&[f64]> {
+        self.data.get(i * self.dim..(i + 1) * self.dim)
+    }
+
+    /// Iterates over the states in order.
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = &[f64]> + '_ {
+        self.data.chunks_exact(self.dim.max(1))
+    }
+
+    /// The row-major data (= the column-major n × len batch matrix).
+    pub fn as_flat(&self) -> &[f64] {
+        &self.data
+    }
+
+    /// Consumes the set, returning the row-major data.
+    pub fn into_flat(self) -> Vec<f64> {
+        self.data
+    }
+
+    /// The states as separate vectors.
+    pub fn to_rows(&self) -> Vec<Vec<f64>> {
+        self.iter().map(<[f64]>::to_vec).collect()
+    }
+}
+
+/// The header cells of a states file of dimension `n`: `z0 … z{n−1}`.
+pub fn header(n: usize) -> Vec<String> {
+    (0..n).map(|i| format!("z{i}")).collect()
+}
+
+/// What is wrong with a states file.
+#[derive(Debug)]
+pub enum StatesErrorKind {
+    /// The file could not be opened or read.
+    Io(io::Error),
+    /// The file has no header line.
+    Empty,
+    /// The header is not `z0,…,z{n−1}`.
+    BadHeader {
+        /// The header cells found.
+        found: Vec<String>,
+        /// The expected dimension, if known.
+        expected_dim: Option<usize>,
+    },
+    /// A row does not have one cell per state coordinate.
+    ColumnCount {
+        /// 1-based line number in the file.
+        line: u64,
+        /// 1-based index of the state (data row).
+        row: usize,
+        /// Number of cells found.
+        found: usize,
+        /// Number expected (n).
+        expected: usize,
+    },
+    /// A cell is not a number, or not a finite one.
+    BadValue {
+        /// 1-based line number in the file.
+        line: u64,
+        /// 1-based index of the state (data row).
+        row: usize,
+        /// 0-based coordinate index (the column `z{column}`).
+        column: usize,
+        /// The cell text.
+        value: String,
+    },
+    /// The header is there but no state follows.
+    NoStates,
+    /// The CSV structure itself is broken (for example invalid UTF-8 or unbalanced
+    /// quotes).
+    Csv(String),
+}
+
+/// A states file could not be read or written; [`fmt::Display`] gives a complete message.
+#[derive(Debug)]
+pub struct StatesError {
+    /// The file.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub kind: StatesErrorKind,
+}
+
+impl fmt::Display for StatesErrorKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        const FORMAT: &str = "a states file has a header z0,z1,…,z{n-1} and one state per row";
+        match self {
+            StatesErrorKind::Io(e) => write!(
+                f,
+                "cannot read the states file: {e}; check the path (create one with `host-trainer sample`)"
+            ),
+            StatesErrorKind::Empty => write!(f, "the file is empty; {FORMAT}"),
+            StatesErrorKind::BadHeader { found, expected_dim } => {
+                let shown = found.join(",");
+                match expected_dim {
+                    Some(n) if found.len() != *n => write!(
+                        f,
+                        "the header has {} columns (`{shown}`) but this problem has n = {n} state coordinates; expected `{}`. Was the file made for another problem or number of bicycles?",
+                        found.len(),
+                        header(*n).join(",")
+                    ),
+                    Some(n) => write!(
+                        f,
+                        "the header `{shown}` should be `{}`; {FORMAT}",
+                        header(*n).join(",")
+                    ),
+                    None => write!(f, "the header `{shown}` is not z0,z1,…; {FORMAT}"),
+                }
+            }
+            StatesErrorKind::ColumnCount {
+                line,
+                row,
+                found,
+                expected,
+            } => write!(
+                f,
+                "line {line} (state {row}) has {found} values but the header has {expected} columns; every row needs one value per state coordinate"
+            ),
+            StatesErrorKind::BadValue {
+                line,
+                row,
+                column,
+                value,
+            } => write!(
+                f,
+                "line {line} (state {row}), column {} (z{column}): `{value}` is not a finite number; every cell must be a decimal number such as 0.25 or -1e-3",
+                column + 1
+            ),
+            StatesErrorKind::NoStates => {
+                write!(f, "the file has a header but no states; add at least one row")
+            }
+            StatesErrorKind::Csv(msg) => write!(f, "not a valid CSV file: {msg}"),
+        }
+    }
+}
+
+impl fmt::Display for StatesError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.kind)
+    }
+}
+
+impl std::error::Error for StatesError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match &self.kind {
+            StatesErrorKind::Io(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+/// Reads a states file whose states must have dimension `n` (the problem's).
+pub fn read_states(path: &Path, n: usize) -> Result<StateSet, StatesError> {
+    read_impl(path, Some(n))
+}
+
+/// Reads a states file, taking the dimension from its header (for tools that learn n from
+/// another input, e.g. a weights file, and check it afterwards).
+pub fn read_states_any_dim(path: &Path) -> Result<StateSet, StatesError> {
+    read_impl(path, None)
+}
+
+/// Parses states from CSV text (`path` only names the source in errors).
+pub fn parse_states(path: &Path, text: &[u8], n: Option<usize>) -> Result<StateSet, StatesError> {
+    let err = |kind| StatesError {
+        path: path.to_path_buf(),
+        kind,
+    };
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        // Row lengths are checked here, with a better message than the csv crate's.
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text);
+    let mut records = reader.records();
+    let header_record = match records.next() {
+        None => return Err(err(StatesErrorKind::Empty)),
+        Some(r) => r.map_err(|e| err(StatesErrorKind::Csv(e.to_string())))?,
+    };
+    let found: Vec<String> = header_record
+        .iter()
+        // A UTF-8 byte-order mark (spreadsheet exports) is not part of the name.
+        .map(|s| s.trim_start_matches('\u{feff}').to_owned())
+        .collect();
+    let dim = n.unwrap_or(found.len());
+    if dim == 0 || found != header(dim) {
+        return Err(err(StatesErrorKind::BadHeader {
+            found,
+            expected_dim: n,
+        }));
+    }
+    let mut set = StateSet::new(dim);
+    let mut state = vec![0.0; dim];
+    for (i, record) in records.enumerate() {
+        let record = record.map_err(|e| err(StatesErrorKind::Csv(e.to_string())))?;
+        let line = record.position().map_or(i as u64 + 2, |p| p.line());
+        // A blank line (for example a trailing one) is skipped, not a short row.
+        if record.len() == 1 && record.get(0) == Some("") {
+            continue;
+        }
+        let row = set.len() + 1;
+        if record.len() != dim {
+            return Err(err(StatesErrorKind::ColumnCount {
+                line,
+                row,
+                found: record.len(),
+                expected: dim,
+            }));
+        }
+        for (column, (cell, slot)) in record.iter().zip(state.iter_mut()).enumerate() {
+            match cell.parse::<f64>() {
+                Ok(v) if v.is_finite() => *slot = v,
+                _ => {
+                    return Err(err(StatesErrorKind::BadValue {
+                        line,
+                        row,
+                        column,
+                        value: cell.to_owned(),
+                    }))
+                }
+            }
+        }
+        set.push(&state);
+    }
+    if set.is_empty() {
+        return Err(err(StatesErrorKind::NoStates));
+    }
+    Ok(set)
+}
+
+fn read_impl(path: &Path, n: Option<usize>) -> Result<StateSet, StatesError> {
+    let text = fs::read(path).map_err(|e| StatesError {
+        path: path.to_path_buf(),
+        kind: StatesErrorKind::Io(e),
+    })?;
+    parse_states(path, &text, n)
+}
+
+/// The CSV text of a states file for `states` (header and one line per state, numbers in
+/// shortest round-trip form).
+pub fn states_csv(states: &StateSet) -> Vec<u8> {
+    let mut out = header(states.dim()).join(",");
+    out.push('\n');
+    for state in states.iter() {
+        let cells: Vec<String> = state.iter().map(|v| format!("{v:?}")).collect();
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    out.into_bytes()
+}
+
+/// Writes a states file atomically. Reading it back gives the exact same values.
+pub fn write_states(path: &Path, states: &StateSet) -> Result<(), WriteError> {
+    write_atomic(path, &states_csv(states))
+}
+
+/// The normal distribution given to [`sample_states`] is not valid.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid initial-state distribution: {0}")]
+pub struct InvalidDistribution(pub String);
+
+/// Draws `count` states with independent coordinates zᵢ ~ N(`mean[i]`, `std[i]`²).
+///
+/// Draw order: state after state, coordinate after coordinate, one standard-normal draw
+/// each (also for coordinates with std 0, so that the stream does not depend on which
+/// coordinates are random). The same arguments give the same states on every machine.
+pub fn sample_states(
+    mean: &[f64],
+    std: &[f64],
+    count: usize,
+    seed: u64,
+) -> Result<StateSet, InvalidDistribution> {
+    if mean.is_empty() {
+        return Err(InvalidDistribution("the state dimension is 0".to_owned()));
+    }
+    if mean.len() != std.len() {
+        return Err(InvalidDistribution(format!(
+            "{} means but {} standard deviations",
+            mean.len(),
+            std.len()
+        )));
+    }
+    if let Some(i) = mean.iter().position(|m| !m.is_finite()) {
+        return Err(InvalidDistribution(format!("mean of z{i} is {}", mean[i])));
+    }
+    if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s >= 0.0)) {
+        return Err(InvalidDistribution(format!(
+            "standard deviation of z{i} is {} (must be finite and ≥ 0)",
+            std[i]
+        )));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let dim = mean.len();
+    let mut data = Vec::with_capacity(dim * count);
+    for _ in 0..count {
+        for (m, s) in mean.iter().zip(std) {
+            let z: f64 = rng.sample(StandardNormal);
+            data.push(m + s * z);
+        }
+    }
+    Ok(StateSet { dim, data })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_tmp(text: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("states.csv");
+        fs::write(&path, text).unwrap();
+        (dir, path)
+    }
+
+    #[test]
+    fn write_then_read_is_exact() {
+        let set = sample_states(&[1.0, -2.0, 0.0], &[0.1, 0.5, 0.0], 20, 42).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.csv");
+        write_states(&path, &set).unwrap();
+        let text = fs::read_to_string(&path).unwrap();
+        assert!(text.starts_with("z0,z1,z2\n"));
+        let back = read_states(&path, 3).unwrap();
+        assert_eq!(back, set);
+        assert_eq!(read_states_any_dim(&path).unwrap(), set);
+    }
+
+    #[test]
+    fn sampling_is_reproducible_and_seed_dependent() {
+        let a = sample_states(&[0.0; 4], &[1.0; 4], 100, 7).unwrap();
+        let b = sample_states(&[0.0; 4], &[1.0; 4], 100, 7).unwrap();
+        let c = sample_states(&[0.0; 4], &[1.0; 4], 100, validation_seed(7)).unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert_ne!(validation_seed(7), 7);
+        assert_eq!(a.len(), 100);
+        assert_eq!(a.dim(), 4);
+    }
+
+    #[test]
+    fn sampling_has_the_requested_moments() {
+        let mean = [2.0, -1.0, 0.5];
+        let std = [0.1, 2.0, 0.0];
+        let set = sample_states(&mean, &std, 20_000, 1).unwrap();
+        for i in 0..3 {
+            let xs: Vec<f64> = set.iter().map(|s| s[i]).collect();
+            let m = xs.iter().sum::<f64>() / xs.len() as f64;
+            let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64;
+            // Standard error of the mean is std/√20000 < 0.015·std.
+            assert!(
+                (m - mean[i]).abs() <= 0.05 * std[i] + 1e-12,
+                "mean z{i} = {m}"
+            );
+            assert!(
+                (var.sqrt() - std[i]).abs() <= 0.03 * std[i] + 1e-12,
+                "std z{i}"
+            );
+        }
+        // A zero std gives exactly the mean.
+        assert!(set.iter().all(|s| s[2] == 0.5));
+    }
+
+    #[test]
+    fn invalid_distributions_are_rejected() {
+        assert!(sample_states(&[0.0, 0.0], &[1.0], 1, 0).is_err());
+        assert!(sample_states(&[0.0], &[-1.0], 1, 0).is_err());
+        assert!(sample_states(&[f64::NAN], &[1.0], 1, 0).is_err());
+        assert!(sample_states(&[], &[], 1, 0).is_err());
+    }
+
+    #[test]
+    fn wrong_column_count_in_header_names_the_dimension() {
+        let (_d, path) = write_tmp("z0,z1,z2\n1,2,3\n");
+        let msg = read_states(&path, 12).unwrap_err().to_string();
+        assert!(msg.contains("states.csv"), "{msg}");
+        assert!(msg.contains("3 columns") && msg.contains("n = 12"), "{msg}");
+    }
+
+    #[test]
+    fn wrong_header_names_are_reported() {
+        let (_d, path) = write_tmp("x,y\n1,2\n");
+        let msg = read_states(&path, 2).unwrap_err().to_string();
+        assert!(msg.contains("`x,y` should be `z0,z1`"), "{msg}");
+    }
+
+    #[test]
+    fn short_row_names_line_and_state() {
+        let (_d, path) = write_tmp("z0,z1\n1,2\n3\n");
+        let err = read_states(&path, 2).unwrap_err();
+        match err.kind {
+            StatesErrorKind::ColumnCount {
+                line,
+                row,
+                found,
+                expected,
+            } => assert_eq!((line, row, found, expected), (3, 2, 1, 2)),
+            ref other => panic!("unexpected {other}"),
+        }
+        assert!(err.to_string().contains("line 3 (state 2) has 1 values"));
+    }
+
+    #[test]
+    fn non_finite_and_non_numeric_cells_name_the_column() {
+        for (cell, shown) in [
+            ("nan", "`nan`"),
+            ("inf", "`inf`"),
+            ("abc", "`abc`"),
+            ("", "``"),
+        ] {
+            let (_d, path) = write_tmp(&format!("z0,z1\n1,2\n3,{cell}\n"));
+            let msg = read_states(&path, 2).unwrap_err().to_string();
+            assert!(msg.contains("line 3 (state 2), column 2 (z1)"), "{msg}");
+            assert!(msg.contains(shown), "{msg}");
+        }
+    }
+
+    #[test]
+    fn empty_and_header_only_files_are_errors() {
+        let (_d, path) = write_tmp("");
+        assert!(matches!(
+            read_states(&path, 2).unwrap_err().kind,
+            StatesErrorKind::Empty
+        ));
+        let (_d, path) = write_tmp("z0,z1\n");
+        assert!(matches!(
+            read_states(&path, 2).unwrap_err().kind,
+            StatesErrorKind::NoStates
+        ));
+    }
+
+    #[test]
+    fn missing_file_says_how_to_make_one() {
+        let msg = read_states(Path::new("/no/such/states.csv"), 2)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("/no/such/states.csv") && msg.contains("sample"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn tolerates_spaces_bom_and_trailing_blank_line() {
+        let (_d, path) = write_tmp("\u{feff}z0, z1\n 1.5 , -2e-3\n\n");
+        let set = read_states(&path, 2).unwrap();
+        assert_eq!(set.to_rows(), vec![vec![1.5, -2e-3]]);
+    }
+
+    #[test]
+    fn state_set_accessors() {
+        let set = StateSet::from_rows(2, &[vec![1.0, 2.0], vec![3.0, 4.0]]).unwrap();
+        assert_eq!(set.len(), 2);
+        assert_eq!(set.get(1), Some(&[3.0, 4.0][..]));
+        assert_eq!(set.get(2), None);
+        assert_eq!(set.as_flat(), &[1.0, 2.0, 3.0, 4.0]);
+        assert!(StateSet::from_rows(2, &[vec![1.0]]).is_none());
+        assert!(StateSet::from_flat(3, vec![0.0; 4]).is_none());
+    }
+}

@@ -1,0 +1,358 @@
+//! The `host-trainer` binary as a user meets it: help texts, exit codes, and the messages
+//! for bad flags and bad files (exit code 2, one clear `error:` line, never a panic).
+
+use std::fs;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Asserts exit code 2 with an `error:` message containing every one of `needles`.
+fn assert_usage_error(args: &[&str], needles: &[&str]) -> String {
+    let o = run(args);
+    let err = stderr(&o);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{args:?}: status {:?}, stderr:\n{err}",
+        o.status
+    );
+    assert!(err.contains("error:"), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: expected `{n}` in:\n{err}");
+    }
+    err
+}
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().expect("temporary paths are UTF-8")
+}
+
+#[test]
+fn help_lists_the_subcommands_and_explains_flags() {
+    let o = run(&["--help"]);
+    assert!(o.status.success());
+    let out = stdout(&o);
+    for sub in ["train", "grad", "eval", "optimal", "bench", "sample"] {
+        assert!(out.contains(sub), "missing {sub} in:\n{out}");
+    }
+    assert!(out.contains("Exit codes"), "{out}");
+
+    let o = run(&["train", "--help"]);
+    assert!(o.status.success());
+    let out = stdout(&o);
+    for needle in [
+        "--epochs",
+        "--lr",
+        "--mode",
+        "--horizon <SECONDS>",
+        "Quadrotor constants",
+        "Bicycle constants",
+        "--delta-max <RAD>",
+        "quadrotor 600, bicycles 150",
+        "--resume",
+        "--quiet",
+    ] {
+        assert!(
+            out.contains(needle),
+            "missing `{needle}` in train --help:\n{out}"
+        );
+    }
+}
+
+#[test]
+fn version_succeeds() {
+    let o = run(&["--version"]);
+    assert!(o.status.success());
+    assert!(stdout(&o).contains("host-trainer"));
+}
+
+#[test]
+fn no_subcommand_is_a_usage_error() {
+    assert_usage_error(&[], &["subcommand"]);
+}
+
+#[test]
+fn invalid_numbers_exit_with_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = path_str(&out);
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--epochs",
+            "0",
+            "--out",
+            out,
+        ],
+        &["--epochs 0", "at least 1"],
+    );
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--alpha",
+            "-1",
+            "--out",
+            out,
+        ],
+        &["--alpha -1", "greater than 0"],
+    );
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--tol",
+            "nan",
+            "--out",
+            out,
+        ],
+        &["--tol NaN", "finite"],
+    );
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "bicycles",
+            "--bicycles",
+            "1001",
+            "--out",
+            out,
+        ],
+        &["between 1 and 1000"],
+    );
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--epochs",
+            "ten",
+            "--out",
+            out,
+        ],
+        &["invalid value 'ten'"],
+    );
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--wheelbase",
+            "1",
+            "--out",
+            out,
+        ],
+        &["--wheelbase does not apply"],
+    );
+    // Nothing was created for a rejected run.
+    assert!(!dir.path().join("run").exists());
+}
+
+#[test]
+fn missing_and_unknown_flags_exit_with_code_2() {
+    assert_usage_error(&["train", "--problem", "quadrotor"], &["--out"]);
+    assert_usage_error(
+        &["train", "--problem", "plane", "--out", "x"],
+        &["invalid value 'plane'", "quadrotor"],
+    );
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--out",
+            "x",
+            "--colour",
+            "red",
+        ],
+        &["--colour"],
+    );
+}
+
+#[test]
+fn sample_writes_a_reproducible_states_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("nested/a.csv");
+    let b = dir.path().join("b.csv");
+    let c = dir.path().join("c.csv");
+    for (path, seed) in [(&a, "3"), (&b, "3"), (&c, "4")] {
+        let o = run(&[
+            "sample",
+            "--problem",
+            "quadrotor",
+            "--count",
+            "5",
+            "--seed",
+            seed,
+            "--out",
+            path_str(path),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let text = fs::read_to_string(&a).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 6);
+    assert_eq!(lines[0], "z0,z1,z2,z3,z4,z5,z6,z7,z8,z9,z10,z11");
+    // Velocities start at rest.
+    assert!(
+        lines[1].ends_with(",0.0,0.0,0.0,0.0,0.0,0.0"),
+        "{}",
+        lines[1]
+    );
+    assert_eq!(text, fs::read_to_string(&b).unwrap());
+    assert_ne!(text, fs::read_to_string(&c).unwrap());
+
+    let d = dir.path().join("d.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "bicycles",
+        "--bicycles",
+        "20",
+        "--count",
+        "2",
+        "--seed",
+        "0",
+        "--out",
+        path_str(&d),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = fs::read_to_string(&d).unwrap();
+    assert_eq!(text.lines().next().unwrap().split(',').count(), 80);
+    assert!(text.lines().next().unwrap().ends_with("z79"));
+
+    assert_usage_error(
+        &[
+            "sample",
+            "--problem",
+            "quadrotor",
+            "--count",
+            "0",
+            "--seed",
+            "1",
+            "--out",
+            path_str(&d),
+        ],
+        &["--count 0"],
+    );
+}
+
+#[test]
+fn bad_states_files_exit_with_code_2_and_say_where() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.csv");
+    let err = assert_usage_error(
+        &[
+            "optimal",
+            "--problem",
+            "quadrotor",
+            "--states",
+            path_str(&missing),
+            "--out",
+            "o.csv",
+        ],
+        &["missing.csv", "cannot read"],
+    );
+    assert!(err.contains("sample"), "{err}");
+
+    let wrong_cols = dir.path().join("wrong.csv");
+    fs::write(&wrong_cols, "z0,z1,z2,z3\n0,0,0,0\n").unwrap();
+    assert_usage_error(
+        &[
+            "optimal",
+            "--problem",
+            "quadrotor",
+            "--states",
+            path_str(&wrong_cols),
+            "--out",
+            "o.csv",
+        ],
+        &["wrong.csv", "4 columns", "n = 12"],
+    );
+
+    let bad_value = dir.path().join("bad.csv");
+    fs::write(&bad_value, "z0,z1,z2,z3\n0,0,0,0\n0,1,inf,0\n").unwrap();
+    assert_usage_error(
+        &[
+            "grad",
+            "--weights",
+            path_str(&bad_value),
+            "--states",
+            path_str(&bad_value),
+            "--out",
+            "g.json",
+        ],
+        &["bad.csv", "line 3 (state 2), column 3 (z2)", "`inf`"],
+    );
+
+    let weights = dir.path().join("weights.json");
+    assert_usage_error(
+        &[
+            "eval",
+            "--weights",
+            path_str(&weights),
+            "--states",
+            path_str(&bad_value),
+            "--out",
+            "c.csv",
+        ],
+        &["weights.json", "cannot read the weights file"],
+    );
+}
+
+#[test]
+fn resume_and_output_directory_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    fs::create_dir(&out).unwrap();
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--resume",
+            "--out",
+            path_str(&out),
+        ],
+        &["no checkpoint found", "without --resume"],
+    );
+    fs::write(
+        out.join("checkpoint.json"),
+        "{\"format_version\": 1, \"config\"",
+    )
+    .unwrap();
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--resume",
+            "--out",
+            path_str(&out),
+        ],
+        &["checkpoint.json", "not a valid checkpoint"],
+    );
+    assert_usage_error(
+        &["train", "--problem", "quadrotor", "--out", path_str(&out)],
+        &["already holds a training run", "--resume"],
+    );
+}
