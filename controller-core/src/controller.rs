@@ -1,0 +1,483 @@
+//! The deployable controller: a blob's weights and header, checked against the
+//! compiled problem and network shape, and the control law
+//!
+//! ```text
+//! p  = ∇_zφ_θ(t, z)                                  (one network gradient)
+//! u* = fixed point of T(u) = Π_U(u + α ∇_u𝓗(t, z, p, u)),  u⁰ = previous control or 0
+//! ```
+//!
+//! [`Controller`] has every dimension as a const parameter, so all storage is on the
+//! stack (the network's scratch, p, and the solver's `4m` scratch) and nothing is
+//! allocated. Built from a blob with [`Controller::from_blob`] (f32, weights borrowed in
+//! place, e.g. from flash) or from a header and a parameter slice with
+//! [`Controller::from_parts`] (any scalar; the host's f64 reference).
+//!
+//! Loading checks the blob against the compiled controller and fails with a specific
+//! [`BlobError`]: [`BlobError::ShapeMismatch`] for another network shape,
+//! [`BlobError::ProblemMismatch`] for another problem kind,
+//! [`BlobError::DimensionMismatch`] for another n or m (e.g. a 5-bicycle blob in a
+//! 20-bicycle controller), [`BlobError::InvalidCompiledShape`] when `D ≠ N + 1`.
+//!
+//! # Example
+//!
+//! A small quadrotor controller (the deployed ones are [`QuadrotorController`],
+//! [`Bicycles5Controller`] and [`Bicycles20Controller`]), from a blob written on the host:
+//!
+//! ```
+//! use controller_core::blob::{encode, AlignedBytes, BlobHeader, GradientMode, Provenance};
+//! use controller_core::controller::{Controller, WarmStart};
+//! use controller_core::{FixedPointSettings, ProblemModel, Quadrotor, Termination};
+//!
+//! // n = 12, m = 4, d = 13, width 8, depth 2, rank 3.
+//! type Small<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 2, 3>;
+//!
+//! // Host: a header and weights (here made up) into a blob.
+//! let header = BlobHeader::new(
+//!     ProblemModel::Quadrotor(Quadrotor::default()),
+//!     Small::SHAPE,
+//!     FixedPointSettings::quadrotor(),
+//!     Provenance { seed: 1, epochs: 0, mode: GradientMode::Jfb, final_loss: 0.0 },
+//! )?;
+//! let weights: Vec<f32> = (0..header.payload.len)
+//!     .map(|i| 0.05 * ((i % 7) as f32 - 3.0))
+//!     .collect();
+//! let file: Vec<u8> = encode(&header, &weights)?;
+//!
+//! // Target: the blob in aligned memory (firmware: `include_blob!`), read in place.
+//! let blob = AlignedBytes::from(file);
+//! let controller = Small::from_blob(&blob)?;
+//! let mut warm = WarmStart::new();
+//! let out = controller.control(0.0, &[0.1; 12], &mut warm)?;
+//! assert_eq!(out.termination, Termination::Converged);
+//! assert!(out.residual < 1e-3);
+//! // The next call starts from this control.
+//! assert_eq!(warm.get(), Some(&out.u));
+//!
+//! // A blob for another problem is rejected with a specific error.
+//! let err = controller_core::controller::Bicycles5Controller::from_blob(&blob).unwrap_err();
+//! assert!(matches!(err, controller_core::blob::BlobError::ShapeMismatch { .. }));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! In firmware:
+//!
+//! ```ignore
+//! static BLOB: &[u8] = controller_core::include_blob!("../../quadrotor.blob");
+//! let controller = QuadrotorController::from_blob(BLOB)?;   // once, at start-up
+//! let mut warm = WarmStart::new();
+//! loop {
+//!     let out = controller.control(t, &z, &mut warm)?;      // every control period
+//!     apply(out.u);
+//! }
+//! ```
+
+use core::fmt;
+
+use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
+use crate::fixed_point::{fixed_point, FixedPointSettings, Termination};
+use crate::models::{Bicycles, ProblemModel, Quadrotor};
+use crate::problem::{DimensionError, Problem};
+use crate::scalar::{all_finite, Real};
+use crate::value_net::{NetworkError, NetworkShape, ValueNetwork};
+
+/// Builds a compiled problem type from a blob header's [`ProblemModel`], rejecting
+/// the wrong kind.
+pub trait FromProblemModel<S: Real>: Problem<S> + Sized {
+    /// The kind this type accepts, for [`BlobError::ProblemMismatch`].
+    const KIND: &'static str;
+
+    /// The problem with the header's constants converted to `S`, or
+    /// [`BlobError::ProblemMismatch`] for another kind.
+    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError>;
+}
+
+impl<S: Real> FromProblemModel<S> for Quadrotor<S> {
+    const KIND: &'static str = "quadrotor";
+
+    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError> {
+        match model {
+            ProblemModel::Quadrotor(q) => Ok(q.cast()),
+            other => Err(BlobError::ProblemMismatch {
+                expected: Self::KIND,
+                found: other.name(),
+            }),
+        }
+    }
+}
+
+impl<S: Real> FromProblemModel<S> for Bicycles<S> {
+    const KIND: &'static str = "bicycles";
+
+    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError> {
+        match model {
+            ProblemModel::Bicycles(b) => Ok(b.cast()),
+            other => Err(BlobError::ProblemMismatch {
+                expected: Self::KIND,
+                found: other.name(),
+            }),
+        }
+    }
+}
+
+/// Any kind (the dimensions are still checked against the controller's N and M).
+impl<S: Real> FromProblemModel<S> for ProblemModel<S> {
+    const KIND: &'static str = "any problem";
+
+    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError> {
+        Ok(model.cast())
+    }
+}
+
+/// The previous control, from which the next solve starts (u⁰).
+///
+/// Empty at first and after [`reset`](Self::reset): the solve then starts from u⁰ = 0.
+/// [`Controller::control`] stores every control whose solve did not end in
+/// [`Termination::NonFinite`], so a bad measurement does not poison the next start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WarmStart<S, const M: usize> {
+    u: [S; M],
+    valid: bool,
+}
+
+impl<S: Real, const M: usize> WarmStart<S, M> {
+    /// An empty warm start (u⁰ = 0).
+    pub fn new() -> Self {
+        Self {
+            u: [S::ZERO; M],
+            valid: false,
+        }
+    }
+
+    /// A warm start holding `u`.
+    pub fn from_control(u: [S; M]) -> Self {
+        Self { u, valid: true }
+    }
+
+    /// Forgets the stored control (e.g. at the start of a new episode).
+    pub fn reset(&mut self) {
+        *self = Self::new();
+    }
+
+    /// Stores `u` as the next start.
+    pub fn set(&mut self, u: [S; M]) {
+        self.u = u;
+        self.valid = true;
+    }
+
+    /// The stored control, if any.
+    pub fn get(&self) -> Option<&[S; M]> {
+        self.valid.then_some(&self.u)
+    }
+
+    /// u⁰: the stored control, or zeros.
+    fn start(&self) -> [S; M] {
+        if self.valid {
+            self.u
+        } else {
+            [S::ZERO; M]
+        }
+    }
+}
+
+impl<S: Real, const M: usize> Default for WarmStart<S, M> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// One control computation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlOutput<S, const M: usize> {
+    /// The control u (in U). With [`Termination::NonFinite`]: the fallback, the
+    /// projected warm start if it is finite, else Π_U(0).
+    pub u: [S; M],
+    /// Why the solve stopped.
+    pub termination: Termination,
+    /// Fixed-point iterations (accepted and rejected steps).
+    pub iterations: u32,
+    /// Final residual r(u) = ‖T(u) − u‖/α (∞ for [`Termination::NonFinite`]).
+    pub residual: S,
+    /// φ_θ(t, z) (NaN for [`Termination::NonFinite`]).
+    pub value: S,
+    /// How often the safeguard halved α.
+    pub halvings: u32,
+}
+
+/// A failure of [`Controller::control`]. Neither can happen with the built-in models
+/// (their dimensions are checked when the controller is built); they exist so that a
+/// [`Problem`] implementation that reports an error is passed on instead of panicking.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControlError {
+    /// The problem rejected a slice length.
+    Dimension(DimensionError),
+    /// The network rejected its input for a reason other than non-finiteness.
+    Network(NetworkError),
+}
+
+impl fmt::Display for ControlError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Dimension(e) => write!(f, "control: {e}"),
+            Self::Network(e) => write!(f, "control: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for ControlError {}
+
+impl From<DimensionError> for ControlError {
+    fn from(e: DimensionError) -> Self {
+        Self::Dimension(e)
+    }
+}
+
+/// The deployable controller.
+///
+/// `S` scalar, `P` the compiled problem type ([`Quadrotor`], [`Bicycles`] or
+/// [`ProblemModel`]), `N` = n, `M` = m, `D` = n + 1, `W` width, `NTH` depth, `R` rank of
+/// the value network. Holds the problem (constants from the blob), the network borrowing
+/// the weights, the solver settings and the header.
+#[derive(Clone, Debug)]
+pub struct Controller<
+    'a,
+    S,
+    P,
+    const N: usize,
+    const M: usize,
+    const D: usize,
+    const W: usize,
+    const NTH: usize,
+    const R: usize,
+> {
+    problem: P,
+    network: ValueNetwork<'a, S, D, W, NTH, R>,
+    settings: FixedPointSettings<S>,
+    header: BlobHeader,
+}
+
+/// The quadrotor with the paper's network (4 × 128, rank 10), f32.
+pub type QuadrotorController<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 128, 4, 10>;
+/// 5 bicycles with the paper's network (4 × 128, rank 10), f32.
+pub type Bicycles5Controller<'a> = Controller<'a, f32, Bicycles<f32>, 20, 10, 21, 128, 4, 10>;
+/// 20 bicycles with the paper's network (4 × 128, rank 10), f32.
+pub type Bicycles20Controller<'a> = Controller<'a, f32, Bicycles<f32>, 80, 40, 81, 128, 4, 10>;
+
+impl<
+        'a,
+        P: FromProblemModel<f32>,
+        const N: usize,
+        const M: usize,
+        const D: usize,
+        const W: usize,
+        const NTH: usize,
+        const R: usize,
+    > Controller<'a, f32, P, N, M, D, W, NTH, R>
+{
+    /// Decodes a blob ([`Blob::decode`]), checks it against the compiled shapes and
+    /// borrows its weights in place (no copy). `bytes` must start at a 4-byte aligned
+    /// address ([`BlobError::Misaligned`] otherwise): use
+    /// [`include_blob!`](crate::include_blob) in firmware, `AlignedBytes` on the host.
+    pub fn from_blob(bytes: &'a [u8]) -> Result<Self, BlobError> {
+        let blob = Blob::decode(bytes)?;
+        let (problem, settings) = Self::check_header(blob.header())?;
+        let weights = blob.weights()?;
+        let network = Self::build_network(weights)?;
+        Ok(Self {
+            problem,
+            network,
+            settings,
+            header: blob.into_header(),
+        })
+    }
+}
+
+impl<
+        'a,
+        S: Real,
+        P: Problem<S>,
+        const N: usize,
+        const M: usize,
+        const D: usize,
+        const W: usize,
+        const NTH: usize,
+        const R: usize,
+    > Controller<'a, S, P, N, M, D, W, NTH, R>
+{
+    /// The compiled network shape.
+    pub const SHAPE: NetworkShape = ValueNetwork::<'a, S, D, W, NTH, R>::SHAPE;
+
+    /// A controller from a header and a parameter slice (borrowed, in
+    /// [`NetworkShape`]'s order), in any scalar type: the same checks as
+    /// [`from_blob`](Controller::from_blob) without the byte-level ones.
+    pub fn from_parts(header: BlobHeader, params: &'a [S]) -> Result<Self, BlobError>
+    where
+        P: FromProblemModel<S>,
+    {
+        let (problem, settings) = Self::check_header(&header)?;
+        let network = Self::build_network(params)?;
+        Ok(Self {
+            problem,
+            network,
+            settings,
+            header,
+        })
+    }
+
+    /// Checks the header against the compiled controller, in this order: the const
+    /// parameters themselves, the header alone ([`BlobHeader::validate`]), the network
+    /// shape, the problem kind, n and m, then the constants and settings converted to S.
+    fn check_header(header: &BlobHeader) -> Result<(P, FixedPointSettings<S>), BlobError>
+    where
+        P: FromProblemModel<S>,
+    {
+        if D != N.saturating_add(1) || M == 0 || Self::SHAPE.validate().is_err() {
+            return Err(BlobError::InvalidCompiledShape);
+        }
+        header.validate()?;
+        if header.network != Self::SHAPE {
+            return Err(BlobError::ShapeMismatch {
+                compiled: Self::SHAPE,
+                blob: header.network,
+            });
+        }
+        let problem = P::from_model(&header.problem)?;
+        let dim = |what, expected, found| {
+            if expected == found {
+                Ok(())
+            } else {
+                Err(BlobError::DimensionMismatch {
+                    what,
+                    expected,
+                    found,
+                })
+            }
+        };
+        dim("state dimension n (compiled N)", N, problem.state_dim())?;
+        dim("control dimension m (compiled M)", M, problem.control_dim())?;
+        // The f64 header was validated; the S conversion must not overflow or vanish.
+        validate_model(&header.problem.cast::<S>())?;
+        let settings = header.solver.cast::<S>();
+        if !settings.is_valid() {
+            return Err(BlobError::InvalidHeader {
+                reason: "solver settings are not representable in the controller's scalar type",
+            });
+        }
+        Ok((problem, settings))
+    }
+
+    fn build_network(params: &'a [S]) -> Result<ValueNetwork<'a, S, D, W, NTH, R>, BlobError> {
+        let expected = Self::SHAPE
+            .param_count()
+            .ok_or(BlobError::InvalidCompiledShape)?;
+        if params.len() != expected {
+            return Err(BlobError::PayloadLength {
+                expected,
+                found: params.len(),
+            });
+        }
+        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+            return Err(BlobError::NonFiniteWeight { index });
+        }
+        ValueNetwork::new(params).map_err(|e| match e {
+            NetworkError::ParameterCount { expected, found } => {
+                BlobError::PayloadLength { expected, found }
+            }
+            NetworkError::NonFinite => BlobError::NonFiniteWeight { index: 0 },
+            _ => BlobError::InvalidCompiledShape,
+        })
+    }
+
+    /// The control at (t, z), starting the fixed-point solve from `warm`.
+    ///
+    /// One [`ValueNetwork::value_gradient`] gives p = ∇_zφ; then
+    /// [`fixed_point`] runs from u⁰ = the warm start (0 when empty) with the blob's
+    /// settings; on return `warm` holds the new control (unless the result is
+    /// [`Termination::NonFinite`]). Non-finite t or z, or a network result that
+    /// overflows, give the fallback control with [`Termination::NonFinite`], never a
+    /// panic. Stack use: the network's
+    /// [`SCRATCH_BYTES`](ValueNetwork::SCRATCH_BYTES) plus (N + 5M) scalars (the solver's
+    /// [`scratch_len`](crate::fixed_point::scratch_len)`(M)` = 5M of them).
+    pub fn control(
+        &self,
+        t: S,
+        z: &[S; N],
+        warm: &mut WarmStart<S, M>,
+    ) -> Result<ControlOutput<S, M>, ControlError> {
+        let mut p = [S::ZERO; N];
+        let value = match self.network.value_gradient(t, z, &mut p) {
+            Ok(vg) => vg.value,
+            Err(NetworkError::NonFinite | NetworkError::NonFiniteResult) => {
+                return self.fallback(warm);
+            }
+            Err(e) => return Err(ControlError::Network(e)),
+        };
+        let mut u = warm.start();
+        let mut scratch = [[S::ZERO; M]; 5];
+        // 5M entries: exactly `scratch_len(M)`.
+        let scratch = scratch.as_flattened_mut();
+        let report = fixed_point(&self.problem, t, z, &p, &mut u, &self.settings, scratch)?;
+        let finite = report.termination != Termination::NonFinite;
+        if finite {
+            warm.set(u);
+        }
+        Ok(ControlOutput {
+            u,
+            termination: report.termination,
+            iterations: report.iterations,
+            residual: report.residual,
+            value: if finite { value } else { S::from_f64(f64::NAN) },
+            halvings: report.halvings,
+        })
+    }
+
+    /// [`control`](Self::control) from u⁰ = 0, without a warm start.
+    pub fn control_cold(&self, t: S, z: &[S; N]) -> Result<ControlOutput<S, M>, ControlError> {
+        self.control(t, z, &mut WarmStart::new())
+    }
+
+    /// The fallback for non-finite inputs: the projected warm start if finite, else
+    /// Π_U(0) (as [`fixed_point`] does).
+    fn fallback(&self, warm: &WarmStart<S, M>) -> Result<ControlOutput<S, M>, ControlError> {
+        let mut u = warm.start();
+        if !all_finite(&u) {
+            u = [S::ZERO; M];
+        }
+        self.problem.project(&mut u)?;
+        if !all_finite(&u) {
+            u = [S::ZERO; M];
+        }
+        Ok(ControlOutput {
+            u,
+            termination: Termination::NonFinite,
+            iterations: 0,
+            residual: S::from_f64(f64::INFINITY),
+            value: S::from_f64(f64::NAN),
+            halvings: 0,
+        })
+    }
+
+    /// The problem, with the blob's constants.
+    pub fn problem(&self) -> &P {
+        &self.problem
+    }
+
+    /// The value network (borrowing the weights).
+    pub fn network(&self) -> &ValueNetwork<'a, S, D, W, NTH, R> {
+        &self.network
+    }
+
+    /// The solver settings, in `S`.
+    pub fn settings(&self) -> &FixedPointSettings<S> {
+        &self.settings
+    }
+
+    /// The blob's header (problem constants, shape, solver, provenance).
+    pub fn header(&self) -> &BlobHeader {
+        &self.header
+    }
+
+    /// The parameter slice (in flash, for a controller from a blob).
+    pub fn params(&self) -> &'a [S] {
+        self.network.params()
+    }
+}

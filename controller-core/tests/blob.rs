@@ -1,0 +1,566 @@
+//! The weight blob: round trips, the documented layout, and one concrete malformed input
+//! for every `BlobError` variant.
+
+mod common;
+
+use common::{assemble, fix_crc, header_for, random_params, recrc, to_f32};
+use controller_core::blob::{
+    crc32, encode, AlignedBytes, Blob, BlobError, BlobHeader, ControlBound, GradientMode, MAGIC,
+    MIN_BLOB_LEN,
+};
+use controller_core::controller::Controller;
+use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
+
+type SmallQuad<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>;
+/// Three bicycles have the same n + 1 = 13 as the quadrotor, so the same network shape.
+type SmallBikes<'a> = Controller<'a, f32, Bicycles<f32>, 12, 6, 13, 8, 3, 4>;
+/// Any problem kind with n = 12, m = 6.
+type AnyN12M6<'a> = Controller<'a, f32, ProblemModel<f32>, 12, 6, 13, 8, 3, 4>;
+
+fn quad_header() -> BlobHeader {
+    header_for(
+        ProblemModel::Quadrotor(Quadrotor::default()),
+        8,
+        3,
+        4,
+        FixedPointSettings::quadrotor(),
+    )
+}
+
+fn bikes_header() -> BlobHeader {
+    header_for(
+        ProblemModel::Bicycles(Bicycles::new(3)),
+        8,
+        3,
+        4,
+        FixedPointSettings::bicycles(),
+    )
+}
+
+fn weights(h: &BlobHeader) -> Vec<f32> {
+    to_f32(&random_params(&h.network, 5, 1.0))
+}
+
+fn quad_blob() -> Vec<u8> {
+    let h = quad_header();
+    encode(&h, &weights(&h)).unwrap()
+}
+
+fn decode_err(bytes: &[u8]) -> BlobError {
+    Blob::decode(bytes).unwrap_err()
+}
+
+#[test]
+fn round_trip_keeps_header_and_weights() {
+    for h in [quad_header(), bikes_header()] {
+        let w = weights(&h);
+        let bytes = AlignedBytes::from(encode(&h, &w).unwrap());
+        assert_eq!(bytes.len() % 4, 0);
+        let blob = Blob::decode(&bytes).unwrap();
+        assert_eq!(blob.header(), &h);
+        assert_eq!(blob.payload_offset() % 4, 0);
+        assert_eq!(blob.payload_offset() + 4 * w.len() + 4, bytes.len());
+        // Zero copy: the weights are the payload bytes themselves.
+        let in_place = blob.weights().unwrap();
+        assert_eq!(in_place, &w[..]);
+        assert_eq!(
+            in_place.as_ptr() as usize,
+            bytes.as_ptr() as usize + blob.payload_offset()
+        );
+        assert!(blob.weight_iter().eq(w.iter().copied()));
+    }
+}
+
+#[test]
+fn layout_is_the_documented_one() {
+    let h = bikes_header();
+    let w = weights(&h);
+    let bytes = encode(&h, &w).unwrap();
+    assert_eq!(&bytes[..4], b"JFBC");
+    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 1);
+    let header = postcard::to_allocvec(&h).unwrap();
+    assert_eq!(&bytes[6..6 + header.len()], &header[..]);
+    let offset = (6 + header.len()).div_ceil(4) * 4;
+    assert!(bytes[6 + header.len()..offset].iter().all(|&b| b == 0));
+    for (i, x) in w.iter().enumerate() {
+        assert_eq!(&bytes[offset + 4 * i..offset + 4 * i + 4], &x.to_le_bytes());
+    }
+    let end = bytes.len() - 4;
+    assert_eq!(end, offset + 4 * w.len());
+    assert_eq!(
+        u32::from_le_bytes(bytes[end..].try_into().unwrap()),
+        crc32(&bytes[..end])
+    );
+    // The header starts with the problem's variant index (1 = Bicycles), then N = 3.
+    assert_eq!(&bytes[6..8], &[1, 3]);
+    // The bicycles' bound pattern is (δ, a).
+    assert_eq!(
+        h.bounds.as_slice(),
+        &[
+            ControlBound {
+                lower: Some(-0.5),
+                upper: Some(0.5)
+            },
+            ControlBound {
+                lower: Some(-2.0),
+                upper: Some(2.0)
+            }
+        ]
+    );
+    assert_eq!(quad_header().bounds.len(), 4);
+    assert!(quad_header()
+        .bounds
+        .iter()
+        .all(|b| b.lower.is_none() && b.upper.is_none()));
+}
+
+#[test]
+fn crc_is_zlibs() {
+    // zlib.crc32(b"The quick brown fox jumps over the lazy dog") == 0x414FA339
+    assert_eq!(
+        crc32(b"The quick brown fox jumps over the lazy dog"),
+        0x414F_A339
+    );
+    assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+}
+
+#[test]
+fn every_gradient_mode_round_trips() {
+    for mode in [
+        GradientMode::Jfb,
+        GradientMode::Implicit,
+        GradientMode::Unrolled { k: 300 },
+    ] {
+        let mut h = quad_header();
+        h.provenance.mode = mode;
+        h.provenance.seed = u64::MAX;
+        let bytes = AlignedBytes::from(encode(&h, &weights(&h)).unwrap());
+        assert_eq!(Blob::decode(&bytes).unwrap().header().provenance.mode, mode);
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// One malformed input per error variant.
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn truncated() {
+    let good = quad_blob();
+    // Shorter than the fixed parts.
+    for len in [0, 3, 5, MIN_BLOB_LEN - 1] {
+        let mut b = good[..len].to_vec();
+        if len >= 6 {
+            b[4..6].copy_from_slice(&1u16.to_le_bytes());
+        }
+        assert!(
+            matches!(decode_err(&b), BlobError::Truncated { needed: MIN_BLOB_LEN, found } if found == len),
+            "{len}"
+        );
+    }
+    // A file cut short: the header declares more bytes than there are.
+    let cut = &good[..good.len() - 100];
+    assert_eq!(
+        decode_err(cut),
+        BlobError::Truncated {
+            needed: good.len(),
+            found: good.len() - 100
+        }
+    );
+    // Even with a valid CRC over the shorter content.
+    let cut = recrc(good[..good.len() - 100].to_vec());
+    assert_eq!(
+        decode_err(&cut),
+        BlobError::Truncated {
+            needed: good.len(),
+            found: good.len() - 96
+        }
+    );
+}
+
+#[test]
+fn bad_magic() {
+    let mut b = quad_blob();
+    b[3] = b'D';
+    assert_eq!(decode_err(&b), BlobError::BadMagic { found: *b"JFBD" });
+    assert!(matches!(
+        decode_err(b"PK\x03\x04 zip file"),
+        BlobError::BadMagic { .. }
+    ));
+}
+
+#[test]
+fn unsupported_version() {
+    let mut b = quad_blob();
+    b[4..6].copy_from_slice(&2u16.to_le_bytes());
+    let b = fix_crc(b);
+    assert_eq!(decode_err(&b), BlobError::UnsupportedVersion { found: 2 });
+}
+
+#[test]
+fn checksum_mismatch() {
+    let good = quad_blob();
+    let blob = Blob::decode(&good).unwrap();
+    let stored = u32::from_le_bytes(good[good.len() - 4..].try_into().unwrap());
+    // A flipped bit in a weight, in the header, in the CRC itself.
+    for pos in [blob.payload_offset() + 17, 9, good.len() - 1] {
+        let mut b = good.clone();
+        b[pos] ^= 0x10;
+        match decode_err(&b) {
+            BlobError::ChecksumMismatch {
+                stored: s,
+                computed,
+            } => {
+                assert_ne!(s, computed);
+                if pos < good.len() - 4 {
+                    assert_eq!(s, stored);
+                }
+            }
+            e => panic!("flip at {pos}: {e:?}"),
+        }
+    }
+}
+
+#[test]
+fn header_undecodable() {
+    let good = quad_blob();
+    // An unknown problem variant (index 7).
+    let mut b = good.clone();
+    b[6] = 7;
+    assert_eq!(decode_err(&fix_crc(b)), BlobError::HeaderUndecodable);
+    // A varint that never ends, then the CRC.
+    let mut b = b"JFBC\x01\x00".to_vec();
+    b.extend([0xFF; 12]);
+    assert_eq!(decode_err(&recrc(b)), BlobError::HeaderUndecodable);
+    // Nothing at all between version and CRC.
+    assert_eq!(
+        decode_err(&recrc(b"JFBC\x01\x00".to_vec())),
+        BlobError::HeaderUndecodable
+    );
+}
+
+#[test]
+fn invalid_padding() {
+    // Choose a seed whose varint length leaves padding after the header.
+    let mut h = quad_header();
+    let (seed, pad) = (0..8u32)
+        .map(|k| 1u64 << (7 * k))
+        .find_map(|seed| {
+            h.provenance.seed = seed;
+            let len = 6 + postcard::to_allocvec(&h).unwrap().len();
+            (len % 4 != 0).then_some((seed, len))
+        })
+        .unwrap();
+    h.provenance.seed = seed;
+    let mut b = encode(&h, &weights(&h)).unwrap();
+    assert!(Blob::decode(&b).is_ok());
+    b[pad] = 0xAA;
+    assert_eq!(decode_err(&fix_crc(b)), BlobError::InvalidPadding);
+}
+
+#[test]
+fn invalid_header() {
+    let base = quad_header();
+    let w = weights(&base);
+    type Edit = Box<dyn Fn(&mut BlobHeader)>;
+    let cases: Vec<(&str, Edit)> = vec![
+        ("step size 0", Box::new(|h| h.solver.step_size = 0.0)),
+        ("negative tol", Box::new(|h| h.solver.tol = -1.0)),
+        ("NaN step", Box::new(|h| h.solver.step_size = f64::NAN)),
+        ("width 0", Box::new(|h| h.network.width = 0)),
+        (
+            "NaN mass",
+            Box::new(|h| {
+                if let ProblemModel::Quadrotor(q) = &mut h.problem {
+                    q.mass = f64::NAN;
+                }
+            }),
+        ),
+        (
+            "zero horizon",
+            Box::new(|h| {
+                if let ProblemModel::Quadrotor(q) = &mut h.problem {
+                    q.horizon = 0.0;
+                }
+            }),
+        ),
+        (
+            "infinite target",
+            Box::new(|h| {
+                if let ProblemModel::Quadrotor(q) = &mut h.problem {
+                    q.target[3] = f64::INFINITY;
+                }
+            }),
+        ),
+        (
+            "NaN final loss",
+            Box::new(|h| h.provenance.final_loss = f64::NAN),
+        ),
+        ("wrong bounds", Box::new(|h| h.bounds[0].upper = Some(1.0))),
+    ];
+    for (what, edit) in cases {
+        let mut h = base.clone();
+        edit(&mut h);
+        assert!(
+            matches!(
+                decode_err(&assemble(&h, &w)),
+                BlobError::InvalidHeader { .. }
+            ),
+            "{what}"
+        );
+        assert!(
+            matches!(encode(&h, &w), Err(BlobError::InvalidHeader { .. })),
+            "{what}"
+        );
+    }
+    // Bicycle constants out of their domain.
+    let bikes = bikes_header();
+    let wb = weights(&bikes);
+    for edit in [
+        (|b: &mut Bicycles<f64>| b.steer_max = 1.6) as fn(&mut Bicycles<f64>),
+        |b| b.wheelbase = -0.5,
+        |b| b.interaction_radius = 0.0,
+        |b| b.steps = 0,
+    ] {
+        let mut h = bikes.clone();
+        if let ProblemModel::Bicycles(b) = &mut h.problem {
+            edit(b);
+        }
+        assert!(matches!(
+            decode_err(&assemble(&h, &wb)),
+            BlobError::InvalidHeader { .. }
+        ));
+    }
+}
+
+#[test]
+fn payload_length() {
+    // The header declares one weight more than the shape has (and the payload has it).
+    let mut h = quad_header();
+    let expected = h.payload.len as usize;
+    h.payload.len += 1;
+    let mut w = weights(&quad_header());
+    w.push(0.0);
+    assert_eq!(
+        decode_err(&assemble(&h, &w)),
+        BlobError::PayloadLength {
+            expected,
+            found: expected + 1
+        }
+    );
+    // Encoding with the wrong number of weights.
+    let h = quad_header();
+    assert!(matches!(
+        encode(&h, &w),
+        Err(BlobError::PayloadLength { .. })
+    ));
+}
+
+#[test]
+fn trailing_bytes() {
+    let good = quad_blob();
+    // Junk after a complete blob (e.g. flash padding).
+    let mut b = good.clone();
+    b.extend([0xFF; 8]);
+    assert_eq!(
+        decode_err(&b),
+        BlobError::TrailingBytes {
+            expected: good.len(),
+            found: good.len() + 8
+        }
+    );
+    // Extra bytes covered by a valid CRC.
+    let mut body = good[..good.len() - 4].to_vec();
+    body.extend([0; 4]);
+    assert_eq!(
+        decode_err(&recrc(body)),
+        BlobError::TrailingBytes {
+            expected: good.len(),
+            found: good.len() + 4
+        }
+    );
+}
+
+#[test]
+fn dimension_mismatch() {
+    // Header n disagrees with its problem.
+    let mut h = quad_header();
+    h.state_dim = 13;
+    let w = weights(&h);
+    assert!(matches!(
+        decode_err(&assemble(&h, &w)),
+        BlobError::DimensionMismatch {
+            expected: 12,
+            found: 13,
+            ..
+        }
+    ));
+    // Network input dimension ≠ n + 1.
+    let mut h = quad_header();
+    h.network.input_dim = 14;
+    h.payload.len = h.network.param_count().unwrap() as u32;
+    let w = to_f32(&random_params(&h.network, 1, 1.0));
+    assert!(matches!(
+        decode_err(&assemble(&h, &w)),
+        BlobError::DimensionMismatch {
+            expected: 13,
+            found: 14,
+            ..
+        }
+    ));
+    // A quadrotor blob (m = 4) in a controller compiled for n = 12, m = 6.
+    let bytes = AlignedBytes::from(quad_blob());
+    assert!(matches!(
+        AnyN12M6::from_blob(&bytes).unwrap_err(),
+        BlobError::DimensionMismatch {
+            expected: 6,
+            found: 4,
+            ..
+        }
+    ));
+}
+
+#[test]
+fn problem_mismatch() {
+    let bytes = AlignedBytes::from(quad_blob());
+    assert_eq!(
+        SmallBikes::from_blob(&bytes).unwrap_err(),
+        BlobError::ProblemMismatch {
+            expected: "bicycles",
+            found: "quadrotor"
+        }
+    );
+    let h = bikes_header();
+    let bikes = AlignedBytes::from(encode(&h, &weights(&h)).unwrap());
+    assert_eq!(
+        SmallQuad::from_blob(&bikes).unwrap_err(),
+        BlobError::ProblemMismatch {
+            expected: "quadrotor",
+            found: "bicycles"
+        }
+    );
+    assert!(SmallBikes::from_blob(&bikes).is_ok());
+}
+
+#[test]
+fn shape_mismatch() {
+    let bytes = AlignedBytes::from(quad_blob());
+    match controller_core::QuadrotorController::from_blob(&bytes).unwrap_err() {
+        BlobError::ShapeMismatch { compiled, blob } => {
+            assert_eq!(compiled, NetworkShape::paper(12));
+            assert_eq!(blob.width, 8);
+        }
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn non_finite_weight() {
+    let h = quad_header();
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let mut w = weights(&h);
+        w[123] = bad;
+        assert_eq!(
+            decode_err(&assemble(&h, &w)),
+            BlobError::NonFiniteWeight { index: 123 }
+        );
+        assert_eq!(
+            encode(&h, &w),
+            Err(BlobError::NonFiniteWeight { index: 123 })
+        );
+    }
+    // from_parts with f64 parameters.
+    let mut p = random_params(&h.network, 5, 1.0);
+    p[7] = f64::NAN;
+    assert_eq!(
+        Controller::<f64, Quadrotor<f64>, 12, 4, 13, 8, 3, 4>::from_parts(h.clone(), &p)
+            .unwrap_err(),
+        BlobError::NonFiniteWeight { index: 7 }
+    );
+    // Parameters of the wrong length for from_parts.
+    assert!(matches!(
+        Controller::<f64, Quadrotor<f64>, 12, 4, 13, 8, 3, 4>::from_parts(h, &p[1..]).unwrap_err(),
+        BlobError::PayloadLength { .. }
+    ));
+}
+
+#[test]
+fn misaligned() {
+    let good = quad_blob();
+    // Copy the blob one byte past an aligned address.
+    let mut buf = AlignedBytes::from(
+        std::iter::once(0u8)
+            .chain(good.iter().copied())
+            .collect::<Vec<u8>>(),
+    );
+    let shifted = &buf[1..];
+    assert_eq!(shifted.as_ptr() as usize % 4, 1);
+    // It decodes (and reads by value) fine, but cannot be borrowed as &[f32].
+    let blob = Blob::decode(shifted).unwrap();
+    assert_eq!(blob.weight_iter().len(), quad_header().payload.len as usize);
+    assert!(matches!(blob.weights(), Err(BlobError::Misaligned { address }) if address % 4 == 1));
+    assert!(matches!(
+        SmallQuad::from_blob(shifted).unwrap_err(),
+        BlobError::Misaligned { .. }
+    ));
+    buf = AlignedBytes::from(good);
+    assert!(SmallQuad::from_blob(&buf).is_ok());
+}
+
+#[test]
+fn invalid_compiled_shape() {
+    let bytes = AlignedBytes::from(quad_blob());
+    // D must be N + 1.
+    assert_eq!(
+        Controller::<f32, Quadrotor<f32>, 12, 4, 14, 8, 3, 4>::from_blob(&bytes).unwrap_err(),
+        BlobError::InvalidCompiledShape
+    );
+    // Width 0.
+    assert_eq!(
+        Controller::<f32, Quadrotor<f32>, 12, 4, 13, 0, 3, 4>::from_blob(&bytes).unwrap_err(),
+        BlobError::InvalidCompiledShape
+    );
+}
+
+#[test]
+fn constants_that_overflow_f32_are_rejected_by_an_f32_controller() {
+    let mut h = quad_header();
+    if let ProblemModel::Quadrotor(q) = &mut h.problem {
+        q.mass = 1e300;
+    }
+    let bytes = AlignedBytes::from(assemble(&h, &weights(&h)));
+    // Valid in f64 …
+    assert!(Blob::decode(&bytes).is_ok());
+    // … but not in f32.
+    assert!(matches!(
+        SmallQuad::from_blob(&bytes).unwrap_err(),
+        BlobError::InvalidHeader { .. }
+    ));
+    let mut h = quad_header();
+    h.solver.step_size = 1e-300;
+    let bytes = AlignedBytes::from(assemble(&h, &weights(&h)));
+    assert!(matches!(
+        SmallQuad::from_blob(&bytes).unwrap_err(),
+        BlobError::InvalidHeader { .. }
+    ));
+}
+
+#[test]
+fn errors_display() {
+    let e = BlobError::ChecksumMismatch {
+        stored: 1,
+        computed: 2,
+    };
+    assert!(e.to_string().contains("checksum"));
+    assert_eq!(MAGIC, *b"JFBC");
+}
+
+#[test]
+fn include_blob_aligns() {
+    static BLOB: &[u8] = controller_core::include_blob!("../../tests/fixtures/quadrotor_w8.blob");
+    assert_eq!(BLOB.as_ptr() as usize % 4, 0);
+    let c = SmallQuad::from_blob(BLOB).unwrap();
+    assert_eq!(
+        c.params().as_ptr() as usize,
+        BLOB.as_ptr() as usize + Blob::decode(BLOB).unwrap().payload_offset()
+    );
+}

@@ -1,0 +1,611 @@
+//! Export of trained weights: the controller blob and `weights.json`.
+//!
+//! * The **blob** (`controller_core::blob`, layout in `docs/blob-format.md`) is what the
+//!   controller loads: header + f32 weights + CRC. [`write_blob`] rounds the f64
+//!   parameters to f32 (rejecting values that overflow f32); [`read_blob`] decodes a
+//!   blob from bytes at any alignment and returns the weights widened to f64 (exact).
+//! * **`weights.json`** (layout in `docs/weights-format.md`) holds the same header and
+//!   the f64 parameters tensor by tensor, for inspection and for other tools:
+//!
+//!   ```json
+//!   { "format": "jfb-weights", "version": 1, "header": { … },
+//!     "tensors": [ { "name": "K0", "shape": [W, d], "data": [ … row-major … ] }, … ] }
+//!   ```
+//!
+//!   Floats are written in their shortest round-trip form and read with serde_json's
+//!   `float_roundtrip`, so f64 parameters survive a round trip bit for bit. Reading
+//!   validates everything (format, version, header, tensor names, shapes, counts,
+//!   finiteness) and reports the first problem as an [`ExportError`].
+//!
+//! The parameter order is `controller_core::NetworkShape`'s (`K0, b0, K1, b1, …, w, A,
+//! c, b`); a flat parameter vector converts to and from the tensors with
+//! [`WeightsFile::new`] and [`WeightsFile::params`].
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use controller_core::blob::{self, AlignedBytes, Blob, BlobError, BlobHeader};
+use controller_core::value_net::{Tensor, TensorInfo};
+use serde::{Deserialize, Serialize};
+
+use crate::atomic::{write_atomic, WriteError};
+
+/// The value of `weights.json`'s `"format"`.
+pub const WEIGHTS_FORMAT: &str = "jfb-weights";
+/// The `weights.json` version this module writes and reads.
+pub const WEIGHTS_VERSION: u32 = 1;
+
+/// Why weights could not be exported or imported.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The text is not JSON of the `weights.json` structure (with serde's position).
+    #[error("not a valid weights.json: {0}")]
+    Json(#[from] serde_json::Error),
+    /// `"format"` is not `"jfb-weights"`.
+    #[error("weights.json: \"format\" is {found:?}, expected \"jfb-weights\"")]
+    Format {
+        /// The value found.
+        found: String,
+    },
+    /// An unsupported `"version"`.
+    #[error("weights.json: version {found} is not supported (this build reads version 1)")]
+    Version {
+        /// The version found.
+        found: u32,
+    },
+    /// The header is invalid, or a blob could not be decoded or encoded.
+    #[error("{0}")]
+    Blob(#[from] BlobError),
+    /// Not the number of tensors the header's network shape has.
+    #[error("weights.json: {found} tensors, the network needs {expected} (K0, b0, …, w, A, c, b)")]
+    TensorCount {
+        /// 2·nTh + 4.
+        expected: usize,
+        /// Tensors found.
+        found: usize,
+    },
+    /// A tensor out of order or misnamed.
+    #[error("weights.json: tensor {index} is named {found:?}, expected {expected:?}")]
+    TensorName {
+        /// Position in `"tensors"`.
+        index: usize,
+        /// The name the order requires.
+        expected: String,
+        /// The name found.
+        found: String,
+    },
+    /// A tensor's `"shape"` is not the one the network shape implies.
+    #[error("weights.json: tensor {name} has shape {found:?}, expected {expected:?}")]
+    TensorShape {
+        /// Tensor name.
+        name: String,
+        /// The required shape.
+        expected: Vec<usize>,
+        /// The shape found.
+        found: Vec<usize>,
+    },
+    /// A tensor's `"data"` does not have as many values as its shape.
+    #[error("weights.json: tensor {name} has {found} values, its shape needs {expected}")]
+    TensorLength {
+        /// Tensor name.
+        name: String,
+        /// Product of the shape.
+        expected: usize,
+        /// Values found.
+        found: usize,
+    },
+    /// A flat parameter vector of the wrong length.
+    #[error("{found} parameters given, the network needs {expected}")]
+    ParamCount {
+        /// The shape's parameter count.
+        expected: usize,
+        /// Values given.
+        found: usize,
+    },
+    /// A parameter is NaN or ±∞.
+    #[error("parameter {index} ({tensor}) is not finite")]
+    NonFinite {
+        /// Index in the flat parameter vector.
+        index: usize,
+        /// The tensor it belongs to.
+        tensor: String,
+    },
+    /// A parameter is finite in f64 but overflows f32.
+    #[error("parameter {index} = {value:e} does not fit in f32 (the blob's element type)")]
+    F32Overflow {
+        /// Index in the flat parameter vector.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// A file could not be read.
+    #[error("could not read {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file could not be written.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
+/// One tensor of `weights.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TensorData {
+    /// `K0`, `b0`, …, `w`, `A`, `c` or `b`.
+    pub name: String,
+    /// `[rows, cols]` for `K{l}` and `A`, `[len]` for the vectors, `[1]` for `b`.
+    pub shape: Vec<usize>,
+    /// The values, row-major.
+    pub data: Vec<f64>,
+}
+
+/// The content of `weights.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WeightsFile {
+    /// Always [`WEIGHTS_FORMAT`].
+    pub format: String,
+    /// Always [`WEIGHTS_VERSION`].
+    pub version: u32,
+    /// The blob header (problem, shape, solver, provenance, payload length).
+    pub header: BlobHeader,
+    /// The tensors in parameter order.
+    pub tensors: Vec<TensorData>,
+}
+
+/// The JSON shape of a tensor: matrices `[rows, cols]`, vectors `[len]`, `b` `[1]`.
+fn json_shape(info: &TensorInfo) -> Vec<usize> {
+    match info.name {
+        Tensor::K(_) | Tensor::A => vec![info.rows, info.cols],
+        _ => vec![info.len()],
+    }
+}
+
+/// The tensors of a validated header's network, in order.
+fn tensor_infos(header: &BlobHeader) -> Result<Vec<TensorInfo>, ExportError> {
+    header.validate()?;
+    Ok(header
+        .network
+        .tensors()
+        .map_err(|_| BlobError::InvalidHeader {
+            reason: "network shape",
+        })?
+        .collect())
+}
+
+/// Checks a flat parameter vector against a validated header: length and finiteness.
+fn check_params(header: &BlobHeader, params: &[f64]) -> Result<Vec<TensorInfo>, ExportError> {
+    let infos = tensor_infos(header)?;
+    let expected = header.payload.len as usize;
+    if params.len() != expected {
+        return Err(ExportError::ParamCount {
+            expected,
+            found: params.len(),
+        });
+    }
+    if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+        let tensor = infos
+            .iter()
+            .find(|t| t.range().contains(&index))
+            .map(|t| t.name.to_string())
+            .unwrap_or_default();
+        return Err(ExportError::NonFinite { index, tensor });
+    }
+    Ok(infos)
+}
+
+impl WeightsFile {
+    /// The file for `header` and the flat parameter vector `params` (NetworkShape
+    /// order), after checking both.
+    pub fn new(header: &BlobHeader, params: &[f64]) -> Result<Self, ExportError> {
+        let infos = check_params(header, params)?;
+        let tensors = infos
+            .iter()
+            .map(|info| TensorData {
+                name: info.name.to_string(),
+                shape: json_shape(info),
+                data: params[info.range()].to_vec(),
+            })
+            .collect();
+        Ok(Self {
+            format: WEIGHTS_FORMAT.to_owned(),
+            version: WEIGHTS_VERSION,
+            header: header.clone(),
+            tensors,
+        })
+    }
+
+    /// Checks the file: format, version, header, and every tensor's name, shape, value
+    /// count and finiteness against the header's network shape.
+    pub fn validate(&self) -> Result<(), ExportError> {
+        self.params().map(|_| ())
+    }
+
+    /// The flat parameter vector (NetworkShape order), after [`validate`](Self::validate)'s
+    /// checks.
+    pub fn params(&self) -> Result<Vec<f64>, ExportError> {
+        if self.format != WEIGHTS_FORMAT {
+            return Err(ExportError::Format {
+                found: self.format.clone(),
+            });
+        }
+        if self.version != WEIGHTS_VERSION {
+            return Err(ExportError::Version {
+                found: self.version,
+            });
+        }
+        let infos = tensor_infos(&self.header)?;
+        if self.tensors.len() != infos.len() {
+            return Err(ExportError::TensorCount {
+                expected: infos.len(),
+                found: self.tensors.len(),
+            });
+        }
+        let mut params = Vec::with_capacity(self.header.payload.len as usize);
+        for (index, (info, tensor)) in infos.iter().zip(&self.tensors).enumerate() {
+            let name = info.name.to_string();
+            if tensor.name != name {
+                return Err(ExportError::TensorName {
+                    index,
+                    expected: name,
+                    found: tensor.name.clone(),
+                });
+            }
+            let shape = json_shape(info);
+            if tensor.shape != shape {
+                return Err(ExportError::TensorShape {
+                    name,
+                    expected: shape,
+                    found: tensor.shape.clone(),
+                });
+            }
+            if tensor.data.len() != info.len() {
+                return Err(ExportError::TensorLength {
+                    name,
+                    expected: info.len(),
+                    found: tensor.data.len(),
+                });
+            }
+            params.extend_from_slice(&tensor.data);
+        }
+        check_params(&self.header, &params)?;
+        Ok(params)
+    }
+
+    /// Parses and validates `weights.json` text.
+    pub fn from_json(text: &str) -> Result<Self, ExportError> {
+        let file: Self = serde_json::from_str(text)?;
+        file.validate()?;
+        Ok(file)
+    }
+
+    /// The JSON text: the header pretty-printed, each tensor on one line (its data
+    /// compact), a final newline. Any JSON reader accepts it; floats are shortest
+    /// round-trip.
+    pub fn to_json(&self) -> Result<String, ExportError> {
+        let header = serde_json::to_string_pretty(&self.header)?;
+        let mut out = String::new();
+        out.push_str("{\n");
+        let _ = writeln!(
+            out,
+            "  \"format\": {},",
+            serde_json::to_string(&self.format)?
+        );
+        let _ = writeln!(out, "  \"version\": {},", self.version);
+        let _ = writeln!(out, "  \"header\": {},", header.replace('\n', "\n  "));
+        out.push_str("  \"tensors\": [");
+        for (i, t) in self.tensors.iter().enumerate() {
+            out.push_str(if i == 0 { "\n" } else { ",\n" });
+            let _ = write!(
+                out,
+                "    {{\"name\": {}, \"shape\": {}, \"data\": {}}}",
+                serde_json::to_string(&t.name)?,
+                serde_json::to_string(&t.shape)?,
+                serde_json::to_string(&t.data)?
+            );
+        }
+        out.push_str("\n  ]\n}\n");
+        Ok(out)
+    }
+}
+
+/// `weights.json` text for `header` and `params`.
+pub fn weights_to_json(header: &BlobHeader, params: &[f64]) -> Result<String, ExportError> {
+    WeightsFile::new(header, params)?.to_json()
+}
+
+/// The header and the flat parameter vector from `weights.json` text, validated.
+pub fn weights_from_json(text: &str) -> Result<(BlobHeader, Vec<f64>), ExportError> {
+    let file: WeightsFile = serde_json::from_str(text)?;
+    let params = file.params()?;
+    Ok((file.header, params))
+}
+
+/// Rounds the parameters to f32 (to nearest), rejecting non-finite values and values
+/// that overflow f32.
+pub fn params_to_f32(params: &[f64]) -> Result<Vec<f32>, ExportError> {
+    params
+        .iter()
+        .enumerate()
+        .map(|(index, &value)| {
+            let x = value as f32;
+            if !value.is_finite() {
+                Err(ExportError::NonFinite {
+                    index,
+                    tensor: String::new(),
+                })
+            } else if !x.is_finite() {
+                Err(ExportError::F32Overflow { index, value })
+            } else {
+                Ok(x)
+            }
+        })
+        .collect()
+}
+
+/// A blob for `header` and the f64 parameters (rounded to f32).
+pub fn write_blob(header: &BlobHeader, params: &[f64]) -> Result<Vec<u8>, ExportError> {
+    check_params(header, params)?;
+    let weights = params_to_f32(params)?;
+    Ok(blob::encode(header, &weights)?)
+}
+
+/// Decodes a blob (any alignment) into its header and its weights widened to f64.
+pub fn read_blob(bytes: &[u8]) -> Result<(BlobHeader, Vec<f64>), ExportError> {
+    let blob = Blob::decode(bytes)?;
+    let params = blob.weight_iter().map(f64::from).collect();
+    Ok((blob.into_header(), params))
+}
+
+/// `weights.json` text for a blob's header and weights (exact: f32 values widened).
+pub fn blob_to_json(bytes: &[u8]) -> Result<String, ExportError> {
+    let (header, params) = read_blob(bytes)?;
+    weights_to_json(&header, &params)
+}
+
+/// A blob from `weights.json` text.
+pub fn json_to_blob(text: &str) -> Result<Vec<u8>, ExportError> {
+    let (header, params) = weights_from_json(text)?;
+    write_blob(&header, &params)
+}
+
+/// Writes `weights.json` atomically.
+pub fn save_weights_json(
+    path: &Path,
+    header: &BlobHeader,
+    params: &[f64],
+) -> Result<(), ExportError> {
+    let text = weights_to_json(header, params)?;
+    Ok(write_atomic(path, text.as_bytes())?)
+}
+
+/// Reads and validates `weights.json`.
+pub fn load_weights_json(path: &Path) -> Result<(BlobHeader, Vec<f64>), ExportError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ExportError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    weights_from_json(&text)
+}
+
+/// Writes a blob atomically.
+pub fn save_blob(path: &Path, header: &BlobHeader, params: &[f64]) -> Result<(), ExportError> {
+    let bytes = write_blob(header, params)?;
+    Ok(write_atomic(path, &bytes)?)
+}
+
+/// Reads a blob file into 4-byte aligned memory, ready for `Controller::from_blob`
+/// (not decoded yet).
+pub fn load_blob_file(path: &Path) -> Result<AlignedBytes, ExportError> {
+    let bytes = std::fs::read(path).map_err(|source| ExportError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(AlignedBytes::from(bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use controller_core::blob::{GradientMode, Provenance};
+    use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
+
+    fn header(problem: ProblemModel<f64>, width: usize, depth: usize, rank: usize) -> BlobHeader {
+        let n = controller_core::Problem::<f64>::state_dim(&problem);
+        BlobHeader::new(
+            problem,
+            NetworkShape {
+                input_dim: n + 1,
+                width,
+                depth,
+                rank,
+            },
+            FixedPointSettings::bicycles(),
+            Provenance {
+                seed: 9,
+                epochs: 3,
+                mode: GradientMode::Unrolled { k: 7 },
+                final_loss: 1.25,
+            },
+        )
+        .unwrap()
+    }
+
+    /// Deterministic parameters with awkward f64 values (not representable in f32).
+    fn params(n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|i| ((i as f64 * 0.618_033_988_749_894_9).fract() - 0.5) * 1.0e-1 / 3.0)
+            .collect()
+    }
+
+    fn quad() -> BlobHeader {
+        header(ProblemModel::Quadrotor(Quadrotor::default()), 5, 3, 2)
+    }
+
+    #[test]
+    fn json_round_trip_is_exact() {
+        for h in [
+            quad(),
+            header(ProblemModel::Bicycles(Bicycles::new(2)), 3, 1, 1),
+        ] {
+            let p = params(h.payload.len as usize);
+            let text = weights_to_json(&h, &p).unwrap();
+            let (h2, p2) = weights_from_json(&text).unwrap();
+            assert_eq!(h2, h);
+            assert_eq!(
+                p2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                p.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            );
+            // Any JSON reader sees the documented structure.
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+            assert_eq!(v["format"], "jfb-weights");
+            assert_eq!(v["version"], 1);
+            let names: Vec<_> = v["tensors"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|t| t["name"].as_str().unwrap().to_owned())
+                .collect();
+            let depth = h.network.depth;
+            let mut expected = vec![];
+            for l in 0..depth {
+                expected.push(format!("K{l}"));
+                expected.push(format!("b{l}"));
+            }
+            expected.extend(["w", "A", "c", "b"].map(String::from));
+            assert_eq!(names, expected);
+            assert_eq!(
+                v["tensors"][0]["shape"],
+                serde_json::json!([h.network.width, h.network.input_dim])
+            );
+            assert_eq!(v["tensors"][0]["data"][1].as_f64().unwrap(), p[1]);
+            let last = v["tensors"].as_array().unwrap().last().unwrap().clone();
+            assert_eq!(last["shape"], serde_json::json!([1]));
+        }
+    }
+
+    #[test]
+    fn blob_round_trip_rounds_to_f32() {
+        let h = quad();
+        let p = params(h.payload.len as usize);
+        let bytes = write_blob(&h, &p).unwrap();
+        let (h2, p2) = read_blob(&bytes).unwrap();
+        assert_eq!(h2, h);
+        for (a, b) in p.iter().zip(&p2) {
+            assert_eq!(*b, f64::from(*a as f32));
+        }
+        // blob → JSON → blob is the identity on bytes.
+        let json = blob_to_json(&bytes).unwrap();
+        assert_eq!(json_to_blob(&json).unwrap(), bytes);
+        // An unaligned copy still decodes (read_blob does not need alignment).
+        let mut shifted = vec![0u8];
+        shifted.extend_from_slice(&bytes);
+        assert_eq!(read_blob(&shifted[1..]).unwrap().1, p2);
+    }
+
+    fn edit(text: &str, f: impl FnOnce(&mut serde_json::Value)) -> String {
+        let mut v: serde_json::Value = serde_json::from_str(text).unwrap();
+        f(&mut v);
+        serde_json::to_string(&v).unwrap()
+    }
+
+    #[test]
+    fn reading_rejects_each_malformation() {
+        let h = quad();
+        let p = params(h.payload.len as usize);
+        let text = weights_to_json(&h, &p).unwrap();
+        let err = |t: String| weights_from_json(&t).unwrap_err();
+
+        assert!(matches!(err("{".into()), ExportError::Json(_)));
+        assert!(matches!(
+            err(edit(&text, |v| v["format"] = "npz".into())),
+            ExportError::Format { .. }
+        ));
+        assert!(matches!(
+            err(edit(&text, |v| v["version"] = 2.into())),
+            ExportError::Version { found: 2 }
+        ));
+        assert!(matches!(
+            err(edit(&text, |v| v["header"]["solver"]["step_size"] =
+                (-1.0).into())),
+            ExportError::Blob(BlobError::InvalidHeader { .. })
+        ));
+        assert!(matches!(
+            err(edit(&text, |v| {
+                v["tensors"].as_array_mut().unwrap().pop();
+            })),
+            ExportError::TensorCount { .. }
+        ));
+        assert!(matches!(
+            err(edit(&text, |v| v["tensors"][1]["name"] = "K1".into())),
+            ExportError::TensorName { index: 1, .. }
+        ));
+        assert!(matches!(
+            err(edit(&text, |v| v["tensors"][0]["shape"] =
+                serde_json::json!([13, 5]))),
+            ExportError::TensorShape { .. }
+        ));
+        assert!(matches!(
+            err(edit(&text, |v| {
+                v["tensors"][2]["data"]
+                    .as_array_mut()
+                    .unwrap()
+                    .push(0.5.into());
+            })),
+            ExportError::TensorLength { .. }
+        ));
+        // NaN cannot be written in JSON; null is a type error, 1e999 is out of range.
+        assert!(matches!(
+            err(edit(&text, |v| v["tensors"][0]["data"][3] =
+                serde_json::Value::Null)),
+            ExportError::Json(_)
+        ));
+        assert!(matches!(
+            err(text.replacen("\"data\": [", "\"data\": [1e999, ", 1)),
+            ExportError::Json(_) | ExportError::TensorLength { .. }
+        ));
+    }
+
+    #[test]
+    fn writing_rejects_bad_parameters() {
+        let h = quad();
+        let mut p = params(h.payload.len as usize);
+        assert!(matches!(
+            weights_to_json(&h, &p[1..]),
+            Err(ExportError::ParamCount { .. })
+        ));
+        p[h.network.width * h.network.input_dim] = f64::NAN; // first entry of b0
+        match weights_to_json(&h, &p) {
+            Err(ExportError::NonFinite { tensor, .. }) => assert_eq!(tensor, "b0"),
+            other => panic!("{other:?}"),
+        }
+        p[h.network.width * h.network.input_dim] = 1e300;
+        assert!(matches!(
+            write_blob(&h, &p),
+            Err(ExportError::F32Overflow { .. })
+        ));
+    }
+
+    #[test]
+    fn files_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let h = quad();
+        let p = params(h.payload.len as usize);
+        let json = dir.path().join("weights.json");
+        let blob_path = dir.path().join("controller.blob");
+        save_weights_json(&json, &h, &p).unwrap();
+        save_blob(&blob_path, &h, &p).unwrap();
+        assert_eq!(load_weights_json(&json).unwrap(), (h.clone(), p));
+        let bytes = load_blob_file(&blob_path).unwrap();
+        assert_eq!(bytes.as_ptr() as usize % 4, 0);
+        let blob = Blob::decode(&bytes).unwrap();
+        assert_eq!(blob.weights().unwrap().len(), h.payload.len as usize);
+        assert!(matches!(
+            load_blob_file(&dir.path().join("missing.blob")),
+            Err(ExportError::Read { .. })
+        ));
+    }
+}

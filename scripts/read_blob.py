@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""Read a controller weight blob (docs/blob-format.md): header, weights, CRC check.
+
+usage: read_blob.py BLOB [--json]     (standard library only)
+"""
+import json, struct, sys, zlib
+
+U, F = "varint", "f64"  # postcard: integers are LEB128 varints, f64 is 8 bytes LE
+QUADROTOR = [("mass", F), ("gravity", F), ("beta", F), ("terminal_weight", F),
+             ("target", ("array", F, 12)), ("initial_std", F), ("horizon", F), ("steps", U)]
+BICYCLES = [("count", U)] + [(k, F) for k in (
+    "wheelbase", "steer_max", "accel_max", "radius", "tracking_weight", "interaction_weight",
+    "interaction_radius", "terminal_weight", "initial_std", "horizon")] + [("steps", U)]
+HEADER = [  # BlobHeader's fields in order; enums are a varint variant index, then the content
+    ("problem", ("enum", [("Quadrotor", QUADROTOR), ("Bicycles", BICYCLES)])),
+    ("state_dim", U), ("control_dim", U),
+    ("network", [("input_dim", U), ("width", U), ("depth", U), ("rank", U)]),
+    ("activation", ("enum", [("LogCosh", None)])),
+    ("solver", [("step_size", F), ("tol", F), ("max_iter", U), ("max_halvings", U)]),
+    ("bounds", ("seq", [("lower", ("option", F)), ("upper", ("option", F))])),
+    ("provenance", [("seed", U), ("epochs", U), ("mode", ("enum", [
+        ("Jfb", None), ("Implicit", None), ("Unrolled", [("k", U)])])), ("final_loss", F)]),
+    ("payload", [("element", ("enum", [("F32Le", None)])), ("len", U)]),
+]
+
+
+def read(buf, pos, kind):
+    """Decode one postcard value of `kind` at buf[pos]; returns (value, next position)."""
+    if kind == U:
+        value = shift = 0
+        while True:
+            byte = buf[pos]
+            pos += 1
+            value |= (byte & 0x7F) << shift
+            shift += 7
+            if byte < 0x80:
+                return value, pos
+    if kind == F:
+        return struct.unpack_from("<d", buf, pos)[0], pos + 8
+    if isinstance(kind, list):  # struct: the fields in order, nothing else
+        out = {}
+        for name, field in kind:
+            out[name], pos = read(buf, pos, field)
+        return out, pos
+    tag = kind[0]
+    if tag == "array":  # fixed-size array: the elements, no length
+        items = []
+        for _ in range(kind[2]):
+            item, pos = read(buf, pos, kind[1])
+            items.append(item)
+        return items, pos
+    if tag == "seq":  # sequence: varint length, then the elements
+        n, pos = read(buf, pos, U)
+        return read(buf, pos, ("array", kind[1], n))
+    if tag == "option":  # one byte 0 (None) or 1 (Some) before the value
+        return (None, pos + 1) if buf[pos] == 0 else read(buf, pos + 1, kind[1])
+    index, pos = read(buf, pos, U)  # enum
+    name, content = kind[1][index]
+    if content is None:
+        return name, pos
+    value, pos = read(buf, pos, content)
+    return {name: value}, pos
+
+
+def main():
+    blob = open(sys.argv[1], "rb").read()
+    if blob[:4] != b"JFBC":
+        sys.exit("not a controller blob (magic)")
+    (version,) = struct.unpack_from("<H", blob, 4)
+    if version != 1:
+        sys.exit(f"unsupported version {version}")
+    (crc,) = struct.unpack_from("<I", blob, len(blob) - 4)
+    if zlib.crc32(blob[:-4]) != crc:
+        sys.exit("checksum mismatch")
+    header, end = read(blob, 6, HEADER)
+    offset = (end + 3) // 4 * 4  # zero padding to a multiple of 4
+    n = header["payload"]["len"]
+    if offset + 4 * n + 4 != len(blob):
+        sys.exit("length does not match the header")
+    weights = list(struct.unpack_from(f"<{n}f", blob, offset))
+    if "--json" in sys.argv[2:]:
+        json.dump({"version": version, "header": header, "payload_offset": offset,
+                   "crc32": crc, "weights": weights}, sys.stdout)
+        return
+    print(f"version {version}, header {end - 6} bytes, payload at {offset}, crc32 ok")
+    for key, value in header.items():
+        print(f"  {key}: {value}")
+    print(f"  weights[:4] = {weights[:4]}")
+
+
+if __name__ == "__main__":
+    main()
