@@ -80,6 +80,9 @@ use crate::problem::{DimensionError, Problem};
 use crate::scalar::{all_finite, Real};
 use crate::value_net::{NetworkError, NetworkShape, ValueNetwork};
 
+mod runtime;
+pub use runtime::{RuntimeControlReport, RuntimeController};
+
 /// Builds a compiled problem type from a blob header's [`ProblemModel`], rejecting
 /// the wrong kind.
 pub trait FromProblemModel<S: Real>: Problem<S> + Sized {

@@ -487,3 +487,60 @@ fn problem_errors_are_passed_on() {
         ControlError::Dimension(broken())
     );
 }
+
+/// The run-time-shaped controller (host tools) against the compiled one (firmware),
+/// on the committed fixtures: same controls to f32 rounding, same status.
+#[test]
+fn runtime_controller_matches_the_compiled_one() {
+    use controller_core::blob::AlignedBytes;
+    use controller_core::controller::{Controller, RuntimeController, WarmStart};
+    use controller_core::models::ProblemModel;
+    use controller_core::{Bicycles, Quadrotor};
+
+    let load = |name: &str| {
+        let path = format!("{}/../tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+        AlignedBytes::from(std::fs::read(path).unwrap())
+    };
+    let q = load("quadrotor_w8.blob");
+    let fixed =
+        Controller::<f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>::from_blob(q.as_bytes()).unwrap();
+    let runtime = RuntimeController::<f32, ProblemModel<f32>>::from_blob(q.as_bytes()).unwrap();
+    let mut scratch = vec![0.0f32; runtime.scratch_len()];
+    let mut warm = WarmStart::new();
+    let mut u = [0.0f32; 4];
+    for k in 0..50 {
+        let z: [f32; 12] = core::array::from_fn(|i| 0.05 * ((k * 7 + i * 3) % 11) as f32 - 0.25);
+        let t = 0.1 * k as f32;
+        let a = fixed.control(t, &z, &mut warm).unwrap();
+        let b = runtime.control(t, &z, &mut u, &mut scratch).unwrap();
+        assert_eq!(a.termination, b.termination);
+        for (x, y) in a.u.iter().zip(&u) {
+            assert!((x - y).abs() <= 1e-4 * x.abs().max(1e-2), "{x} vs {y}");
+        }
+    }
+    let b3 = load("bicycles3_w8.blob");
+    let fixed =
+        Controller::<f32, Bicycles<f32>, 12, 6, 13, 8, 3, 4>::from_blob(b3.as_bytes()).unwrap();
+    let runtime = RuntimeController::<f32, Bicycles<f32>>::from_blob(b3.as_bytes()).unwrap();
+    let mut scratch = vec![0.0f32; runtime.scratch_len()];
+    let mut mean = vec![0.0f32; 12];
+    runtime.problem().initial_mean(&mut mean).unwrap();
+    let z: [f32; 12] = mean.try_into().unwrap();
+    let a = fixed.control_cold(0.0, &z).unwrap();
+    let mut u = [0.0f32; 6];
+    let b = runtime.control(0.0, &z, &mut u, &mut scratch).unwrap();
+    assert_eq!(a.termination, b.termination);
+    for (x, y) in a.u.iter().zip(&u) {
+        assert!((x - y).abs() <= 1e-4 * x.abs().max(1e-2));
+    }
+    // Wrong lengths and non-finite states are values, not panics.
+    assert!(runtime.control(0.0, &z[1..], &mut u, &mut scratch).is_err());
+    assert!(runtime.control(0.0, &z, &mut u, &mut scratch[1..]).is_err());
+    let mut bad = z;
+    bad[3] = f32::NAN;
+    let r = runtime.control(0.0, &bad, &mut u, &mut scratch).unwrap();
+    assert_eq!(r.termination, controller_core::Termination::NonFinite);
+    assert!(u.iter().all(|x| x.is_finite()));
+    // A quadrotor blob is not a bicycles controller.
+    assert!(RuntimeController::<f32, Bicycles<f32>>::from_blob(q.as_bytes()).is_err());
+}

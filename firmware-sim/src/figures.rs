@@ -62,7 +62,10 @@ fn path_panel(
     };
     let ((x0, x1), (y0, y1)) = equal_aspect(bb);
     let mut chart = ChartBuilder::on(area)
-        .caption(format!("{} – {} projection", labels.0, labels.1), ("sans-serif", 22))
+        .caption(
+            format!("{} – {} projection", labels.0, labels.1),
+            ("sans-serif", 22),
+        )
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
@@ -70,6 +73,7 @@ fn path_panel(
         .map_err(err)?;
     chart
         .configure_mesh()
+        .light_line_style(WHITE)
         .x_desc(labels.0)
         .y_desc(labels.1)
         .draw()
@@ -77,16 +81,27 @@ fn path_panel(
     for (i, t) in trajs.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         chart
-            .draw_series(LineSeries::new(t.states.iter().map(|s| (s[a], s[b])), color.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                t.states.iter().map(|s| (s[a], s[b])),
+                color.stroke_width(2),
+            ))
             .map_err(err)?;
         if let Some(s) = t.states.first() {
             chart
-                .draw_series(std::iter::once(Circle::new((s[a], s[b]), 5, color.filled())))
+                .draw_series(std::iter::once(Circle::new(
+                    (s[a], s[b]),
+                    5,
+                    color.filled(),
+                )))
                 .map_err(err)?;
         }
     }
     chart
-        .draw_series(std::iter::once(Cross::new((target[a], target[b]), 9, BLACK.stroke_width(3))))
+        .draw_series(std::iter::once(Cross::new(
+            (target[a], target[b]),
+            9,
+            BLACK.stroke_width(3),
+        )))
         .map_err(err)?
         .label("target")
         .legend(|(x, y)| Cross::new((x, y), 6, BLACK.stroke_width(2)));
@@ -119,6 +134,7 @@ fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<
         .map_err(err)?;
     chart
         .configure_mesh()
+        .light_line_style(WHITE)
         .x_desc("time t")
         .y_desc("control")
         .draw()
@@ -127,12 +143,17 @@ fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<
         let color = PALETTE[j % PALETTE.len()];
         chart
             .draw_series(LineSeries::new(
-                traj.controls.iter().zip(&traj.times).map(|(u, &t)| (t, u[j])),
+                traj.controls
+                    .iter()
+                    .zip(&traj.times)
+                    .map(|(u, &t)| (t, u[j])),
                 color.stroke_width(2),
             ))
             .map_err(err)?
             .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -145,7 +166,11 @@ fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<
 
 /// The quadrotor figure: x–y, x–z and y–z projections of every drawn path with the
 /// target, and the first trajectory's controls over time.
-pub fn quadrotor_figure(trajs: &[Trajectory], target: &[f64], path: &Path) -> Result<(), PlotError> {
+pub fn quadrotor_figure(
+    trajs: &[Trajectory],
+    target: &[f64],
+    path: &Path,
+) -> Result<(), PlotError> {
     let trajs = &trajs[..trajs.len().min(MAX_DRAWN)];
     write_png(path, (1600, 1200), |root| {
         let panels = root.split_evenly((2, 2));
@@ -168,7 +193,10 @@ pub fn bicycles_figure(
     path: &Path,
 ) -> Result<(), PlotError> {
     let ProblemModel::Bicycles(b) = model else {
-        return Err(PlotError::Draw { path: path.to_path_buf(), msg: "not a bicycles problem".into() });
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            msg: "not a bicycles problem".into(),
+        });
     };
     let trajs = &trajs[..trajs.len().min(MAX_DRAWN)];
     let count = b.count;
@@ -176,15 +204,26 @@ pub fn bicycles_figure(
         let lanes: Vec<_> = (0..count).map(|i| b.lane(i)).collect();
         let pts = trajs
             .iter()
-            .flat_map(|t| t.states.iter().flat_map(|s| s.chunks_exact(4).map(|c| (c[0], c[1]))))
-            .chain(lanes.iter().flat_map(|l| [(l.start[0], l.start[1]), (l.goal[0], l.goal[1])]));
+            .flat_map(|t| {
+                t.states
+                    .iter()
+                    .flat_map(|s| s.chunks_exact(4).map(|c| (c[0], c[1])))
+            })
+            .chain(
+                lanes
+                    .iter()
+                    .flat_map(|l| [(l.start[0], l.start[1]), (l.goal[0], l.goal[1])]),
+            );
         let Some(bb) = bounds(pts) else {
             return Ok(());
         };
         let ((x0, x1), (y0, y1)) = equal_aspect(bb);
         let mut chart = ChartBuilder::on(root)
             .caption(
-                format!("{count} bicycles: closed-loop paths ({} initial states)", trajs.len()),
+                format!(
+                    "{count} bicycles: closed-loop paths ({} initial states)",
+                    trajs.len()
+                ),
                 ("sans-serif", 26),
             )
             .margin(15)
@@ -192,7 +231,13 @@ pub fn bicycles_figure(
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
-        chart.configure_mesh().x_desc("x").y_desc("y").draw().map_err(err)?;
+        chart
+            .configure_mesh()
+            .light_line_style(WHITE)
+            .x_desc("x")
+            .y_desc("y")
+            .draw()
+            .map_err(err)?;
         for (i, lane) in lanes.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             chart
@@ -218,17 +263,25 @@ pub fn bicycles_figure(
         for (i, lane) in lanes.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             chart
-                .draw_series(std::iter::once(Circle::new((lane.start[0], lane.start[1]), 7, color.filled())))
+                .draw_series(std::iter::once(Circle::new(
+                    (lane.start[0], lane.start[1]),
+                    7,
+                    color.filled(),
+                )))
                 .map_err(err)?;
             chart
-                .draw_series(std::iter::once(Cross::new((lane.goal[0], lane.goal[1]), 9, color.stroke_width(3))))
+                .draw_series(std::iter::once(Cross::new(
+                    (lane.goal[0], lane.goal[1]),
+                    9,
+                    color.stroke_width(3),
+                )))
                 .map_err(err)?;
         }
         chart
             .draw_series(std::iter::once(Circle::new((x0, y0), 0, WHITE)))
             .map_err(err)?
-            .label("● start   ✕ goal   thin line: reference")
-            .legend(|(x, y)| Circle::new((x, y), 5, BLACK.filled()));
+            .label("start: dot, goal: cross, reference: thin line")
+            .legend(|(x, y)| EmptyElement::at((x, y)));
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)

@@ -7,6 +7,10 @@
 //! * processor in the loop: the same controller code as a bare-metal Cortex-M4F image
 //!   (`firmware-sim/firmware`) under QEMU.
 
+pub mod cli;
 pub mod figures;
+pub mod pil;
+pub mod policy;
+pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -1,0 +1,180 @@
+//! The controller with its shapes chosen at run time, for host tools.
+//!
+//! [`Controller`](super::Controller) fixes n, m and the network shape at compile time,
+//! as firmware does. The simulator, the inspector and the trainer's checks load blobs of
+//! any shape, so they use [`RuntimeController`]: the same checks when it is built, the
+//! same network mathematics ([`RuntimeValueNetwork`]) and the same fixed-point solve,
+//! with the working memory passed in by the caller (still no allocation here).
+
+use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
+use crate::fixed_point::{fixed_point, scratch_len, FixedPointSettings, Termination};
+use crate::problem::{check_len, Problem};
+use crate::scalar::{all_finite, Real};
+use crate::value_net::{NetworkError, RuntimeValueNetwork};
+
+use super::{ControlError, FromProblemModel};
+
+/// What one [`RuntimeController::control`] call did (the control itself is written
+/// into the caller's slice).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RuntimeControlReport<S> {
+    /// Why the solve stopped.
+    pub termination: Termination,
+    /// Fixed-point iterations (accepted and rejected steps).
+    pub iterations: u32,
+    /// Final residual (∞ for [`Termination::NonFinite`]).
+    pub residual: S,
+    /// φ_θ(t, z) (NaN for [`Termination::NonFinite`]).
+    pub value: S,
+    /// How often the safeguard halved α.
+    pub halvings: u32,
+}
+
+/// A controller of run-time shape (see the module docs).
+#[derive(Clone, Debug)]
+pub struct RuntimeController<'a, S, P> {
+    problem: P,
+    network: RuntimeValueNetwork<'a, S>,
+    settings: FixedPointSettings<S>,
+    header: BlobHeader,
+}
+
+impl<'a, P: FromProblemModel<f32>> RuntimeController<'a, f32, P> {
+    /// Decodes a blob and borrows its weights in place (`bytes` 4-byte aligned, as for
+    /// [`Controller::from_blob`](super::Controller::from_blob)).
+    pub fn from_blob(bytes: &'a [u8]) -> Result<Self, BlobError> {
+        let blob = Blob::decode(bytes)?;
+        let weights = blob.weights()?;
+        Self::from_parts(blob.into_header(), weights)
+    }
+}
+
+impl<'a, S: Real, P: FromProblemModel<S>> RuntimeController<'a, S, P> {
+    /// A controller from a header and a parameter slice in [`crate::value_net::NetworkShape`]'s
+    /// order, in any scalar type.
+    pub fn from_parts(header: BlobHeader, params: &'a [S]) -> Result<Self, BlobError> {
+        header.validate()?;
+        let problem = P::from_model(&header.problem)?;
+        let n = problem.state_dim();
+        if header.network.input_dim != n.saturating_add(1) {
+            return Err(BlobError::DimensionMismatch {
+                what: "network input dimension (n + 1)",
+                expected: n.saturating_add(1),
+                found: header.network.input_dim,
+            });
+        }
+        validate_model(&header.problem.cast::<S>())?;
+        let settings = header.solver.cast::<S>();
+        if !settings.is_valid() {
+            return Err(BlobError::InvalidHeader {
+                reason: "solver settings are not representable in the controller's scalar type",
+            });
+        }
+        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+            return Err(BlobError::NonFiniteWeight { index });
+        }
+        let network = RuntimeValueNetwork::new(header.network, params).map_err(|e| match e {
+            NetworkError::ParameterCount { expected, found } => {
+                BlobError::PayloadLength { expected, found }
+            }
+            NetworkError::NonFinite => BlobError::NonFiniteWeight { index: 0 },
+            _ => BlobError::InvalidHeader {
+                reason: "unusable network shape",
+            },
+        })?;
+        Ok(Self {
+            problem,
+            network,
+            settings,
+            header,
+        })
+    }
+}
+
+impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
+    /// State dimension n.
+    pub fn state_dim(&self) -> usize {
+        self.problem.state_dim()
+    }
+
+    /// Control dimension m.
+    pub fn control_dim(&self) -> usize {
+        self.problem.control_dim()
+    }
+
+    /// Scratch entries [`control`](Self::control) needs: p (n), the network's scratch
+    /// and the solver's.
+    pub fn scratch_len(&self) -> usize {
+        self.state_dim()
+            .saturating_add(RuntimeValueNetwork::<S>::scratch_len(&self.network.shape()))
+            .saturating_add(scratch_len(self.control_dim()))
+    }
+
+    /// The control at (t, z) into `u`, which holds the warm start on entry (zeros for
+    /// u⁰ = 0). Non-finite t or z give the fallback (the projected warm start if finite,
+    /// else Π_U(0)) with [`Termination::NonFinite`], never a panic.
+    pub fn control(
+        &self,
+        t: S,
+        z: &[S],
+        u: &mut [S],
+        scratch: &mut [S],
+    ) -> Result<RuntimeControlReport<S>, ControlError> {
+        let n = self.state_dim();
+        check_len("z", z, n)?;
+        check_len("u", u, self.control_dim())?;
+        check_len("scratch", scratch, self.scratch_len())?;
+        let (p, rest) = scratch.split_at_mut(n);
+        let (net_scratch, solver_scratch) =
+            rest.split_at_mut(RuntimeValueNetwork::<S>::scratch_len(&self.network.shape()));
+        let value = match self.network.value_gradient(t, z, p, net_scratch) {
+            Ok(vg) => vg.value,
+            Err(NetworkError::NonFinite | NetworkError::NonFiniteResult) => {
+                if !all_finite(u) {
+                    u.fill(S::ZERO);
+                }
+                self.problem.project(u)?;
+                if !all_finite(u) {
+                    u.fill(S::ZERO);
+                }
+                return Ok(RuntimeControlReport {
+                    termination: Termination::NonFinite,
+                    iterations: 0,
+                    residual: S::from_f64(f64::INFINITY),
+                    value: S::from_f64(f64::NAN),
+                    halvings: 0,
+                });
+            }
+            Err(e) => return Err(ControlError::Network(e)),
+        };
+        let report = fixed_point(&self.problem, t, z, p, u, &self.settings, solver_scratch)?;
+        let finite = report.termination != Termination::NonFinite;
+        Ok(RuntimeControlReport {
+            termination: report.termination,
+            iterations: report.iterations,
+            residual: report.residual,
+            value: if finite { value } else { S::from_f64(f64::NAN) },
+            halvings: report.halvings,
+        })
+    }
+
+    /// The problem, with the blob's constants.
+    pub fn problem(&self) -> &P {
+        &self.problem
+    }
+
+    /// The value network.
+    pub fn network(&self) -> &RuntimeValueNetwork<'a, S> {
+        &self.network
+    }
+
+    /// The solver settings.
+    pub fn settings(&self) -> &FixedPointSettings<S> {
+        &self.settings
+    }
+
+    /// The blob header.
+    pub fn header(&self) -> &BlobHeader {
+        &self.header
+    }
+}

@@ -1,0 +1,589 @@
+//! The `firmware-sim` command line: `simulate`, `inspect`, `pil` and `quickstart`.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use controller_core::blob::Blob;
+use controller_core::models::ProblemModel;
+use controller_core::Problem;
+use host_trainer::atomic::{ensure_dir, write_json_atomic};
+use host_trainer::error::CliError;
+use host_trainer::states::{read_states, sample_states, StateSet};
+use serde::Serialize;
+
+use crate::figures;
+use crate::pil;
+use crate::policy::LoadedBlob;
+use crate::report::{self, Report, Stats};
+use crate::scenario::{MismatchParameter, Scenario};
+use crate::sim::{ClosedLoop, StateResult, Trajectory};
+
+/// Software- and processor-in-the-loop checks of exported controllers.
+#[derive(Debug, Parser)]
+#[command(name = "firmware-sim", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Closed-loop simulation of a blob's controller (f32, as on the target) against the
+    /// problem's plant (f64), under a scenario.
+    Simulate(SimulateArgs),
+    /// Print a blob's header (problem, network, solver, provenance).
+    Inspect(InspectArgs),
+    /// Build the blob into the Cortex-M4F image, run it under QEMU and compare it with the
+    /// host simulation; report instructions per step, flash, RAM and stack.
+    Pil(PilArgs),
+}
+
+/// Which scenario, on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ScenarioKind {
+    /// The training discretization exactly.
+    Nominal,
+    /// RK4 plant with sub-steps (`--substeps`).
+    Rk4,
+    /// Gaussian measurement noise (`--sigma`, `--noise-seed`).
+    Noise,
+    /// Constant unmodelled accelerations (`--accel`, `--torque`).
+    Disturbance,
+    /// A plant constant off by a fraction (`--parameter`, `--fraction`).
+    Mismatch,
+    /// Tighter actuator limits (`--fraction` of the bounds, `--limit` for unbounded).
+    Saturation,
+}
+
+/// Scenario parameters.
+#[derive(Debug, Clone, Args)]
+pub struct ScenarioArgs {
+    /// Test condition of the closed loop.
+    #[arg(long, value_enum, default_value_t = ScenarioKind::Nominal)]
+    pub scenario: ScenarioKind,
+    /// rk4: RK4 sub-steps per control step.
+    #[arg(long, default_value_t = 8)]
+    pub substeps: u32,
+    /// noise: standard deviation of the measurement noise, per state coordinate.
+    #[arg(long, default_value_t = 0.01)]
+    pub sigma: f64,
+    /// noise: seed of the noise sequence.
+    #[arg(long, default_value_t = 0)]
+    pub noise_seed: u64,
+    /// disturbance: constant linear acceleration (quadrotor: on vx and vy; bicycles: on
+    /// every speed).
+    #[arg(long, default_value_t = 0.05)]
+    pub accel: f64,
+    /// disturbance: constant angular acceleration (quadrotor: every angular rate;
+    /// bicycles: every heading rate).
+    #[arg(long, default_value_t = 0.0)]
+    pub torque: f64,
+    /// mismatch: which plant constant is off (mass, gravity: quadrotor; wheelbase:
+    /// bicycles). Default: mass for the quadrotor, wheelbase for the bicycles.
+    #[arg(long, value_enum)]
+    pub parameter: Option<MismatchParameter>,
+    /// mismatch: relative error of the plant constant (0.1 = 10% more); saturation:
+    /// bounded controls are clipped to this fraction of their bounds.
+    #[arg(long)]
+    pub fraction: Option<f64>,
+    /// saturation: |u_j| limit for unbounded controls (the quadrotor).
+    #[arg(long, default_value_t = 1.0)]
+    pub limit: f64,
+}
+
+impl ScenarioArgs {
+    /// The scenario for `model`, validated.
+    pub fn resolve(&self, model: &ProblemModel<f64>) -> Result<Scenario, CliError> {
+        let quad = matches!(model, ProblemModel::Quadrotor(_));
+        let s = match self.scenario {
+            ScenarioKind::Nominal => Scenario::Nominal,
+            ScenarioKind::Rk4 => Scenario::Rk4 {
+                substeps: self.substeps,
+            },
+            ScenarioKind::Noise => Scenario::Noise {
+                sigma: self.sigma,
+                seed: self.noise_seed,
+            },
+            ScenarioKind::Disturbance => Scenario::Disturbance {
+                accel: self.accel,
+                torque: self.torque,
+            },
+            ScenarioKind::Mismatch => Scenario::Mismatch {
+                parameter: self.parameter.unwrap_or(if quad {
+                    MismatchParameter::Mass
+                } else {
+                    MismatchParameter::Wheelbase
+                }),
+                fraction: self.fraction.unwrap_or(0.1),
+            },
+            ScenarioKind::Saturation => Scenario::Saturation {
+                fraction: self.fraction.unwrap_or(0.8),
+                limit: self.limit,
+            },
+        };
+        s.validate(model)
+            .map_err(|e| CliError::usage(e.to_string()))?;
+        Ok(s)
+    }
+}
+
+/// `simulate` arguments.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// The controller blob (`controller.blob` of a training run).
+    #[arg(long)]
+    pub blob: PathBuf,
+    /// Initial states, one per row (header z0,z1,…); per-state results keep the order.
+    #[arg(long, conflicts_with = "samples")]
+    pub states: Option<PathBuf>,
+    /// Or: this many initial states drawn from the problem's initial distribution.
+    #[arg(long)]
+    pub samples: Option<usize>,
+    /// Seed of the drawn initial states.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Scenario.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Output directory (report.json, per_state.csv, trajectories.csv, figures/).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print nothing but errors.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `inspect` arguments.
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// The controller blob.
+    #[arg(long)]
+    pub blob: PathBuf,
+    /// Print the header as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `pil` arguments.
+#[derive(Debug, Args)]
+pub struct PilArgs {
+    /// The controller blob.
+    #[arg(long)]
+    pub blob: PathBuf,
+    /// Initial state: row `--index` of this CSV (default: the mean of the problem's
+    /// initial distribution).
+    #[arg(long)]
+    pub states: Option<PathBuf>,
+    /// Row of `--states` to run.
+    #[arg(long, default_value_t = 0)]
+    pub index: usize,
+    /// Control steps to run (default: the problem's nt).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Largest accepted relative difference between the target's and the host's
+    /// states, max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞).
+    #[arg(long, default_value_t = 1e-4)]
+    pub tolerance: f64,
+    /// QEMU time limit in seconds.
+    #[arg(long, default_value_t = 300)]
+    pub timeout: u64,
+    /// Output directory (pil.json, pil.log).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Parses the process arguments and runs the command.
+pub fn main() -> Result<(), CliError> {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+                print!("{e}");
+                return Ok(());
+            }
+            let msg = e.to_string();
+            return Err(CliError::usage(
+                msg.trim_start_matches("error: ").trim_end().to_owned(),
+            ));
+        }
+    };
+    match cli.command {
+        Command::Simulate(a) => simulate(&a).map(|_| ()),
+        Command::Inspect(a) => inspect(&a),
+        Command::Pil(a) => run_pil(&a).map(|_| ()),
+    }
+}
+
+/// Reads a blob file and checks that it decodes into a controller.
+pub fn load_blob(path: &Path) -> Result<LoadedBlob, CliError> {
+    let bytes = std::fs::read(path).map_err(|e| {
+        CliError::input(
+            path,
+            format!("cannot read the blob: {e} (pass the controller.blob of a training run)"),
+        )
+    })?;
+    LoadedBlob::new(bytes)
+        .map_err(|e| CliError::input(path, format!("not a usable controller blob: {e}")))
+}
+
+fn initial_states(model: &ProblemModel<f64>, args: &SimulateArgs) -> Result<StateSet, CliError> {
+    let n = model.state_dim();
+    match (&args.states, args.samples) {
+        (Some(path), _) => Ok(read_states(path, n)?),
+        (None, Some(0)) => Err(CliError::usage("--samples must be at least 1")),
+        (None, Some(count)) => {
+            let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
+            model
+                .initial_mean(&mut mean)
+                .map_err(|e| CliError::runtime(e.to_string()))?;
+            model
+                .initial_std(&mut std)
+                .map_err(|e| CliError::runtime(e.to_string()))?;
+            sample_states(&mean, &std, count, args.seed)
+                .map_err(|e| CliError::runtime(e.to_string()))
+        }
+        (None, None) => Err(CliError::usage(
+            "give the initial states: --states FILE.csv, or --samples N [--seed S]",
+        )),
+    }
+}
+
+/// Runs every initial state through the closed loop.
+pub fn run_states(
+    blob: &LoadedBlob,
+    model: ProblemModel<f64>,
+    scenario: Scenario,
+    states: &StateSet,
+) -> Result<(Vec<Trajectory>, Vec<StateResult>), CliError> {
+    let lp = ClosedLoop::new(model, scenario);
+    let mut policy = blob
+        .policy()
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let mut trajs = Vec::with_capacity(states.len());
+    let mut results = Vec::with_capacity(states.len());
+    for (i, z0) in states.iter().enumerate() {
+        let (t, r) = lp
+            .run(&mut policy, i, z0)
+            .map_err(|e| CliError::runtime(e.to_string()))?;
+        trajs.push(t);
+        results.push(r);
+    }
+    Ok((trajs, results))
+}
+
+/// `simulate`: returns the report it wrote.
+pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
+    let blob = load_blob(&args.blob)?;
+    let controller = blob
+        .controller()
+        .map_err(|e| CliError::input(&args.blob, e.to_string()))?;
+    let header = controller.header().clone();
+    let model = header.problem;
+    let scenario = args.scenario.resolve(&model)?;
+    let states = initial_states(&model, args)?;
+    ensure_dir(&args.out)?;
+    let (trajs, results) = run_states(&blob, model, scenario, &states)?;
+    let report = Report::new(&args.blob, header, scenario, &results, &trajs);
+    report.write(&args.out)?;
+    report::write_per_state(&args.out, &results)?;
+    report::write_trajectories(&args.out, &trajs)?;
+    let fig_dir = args.out.join("figures");
+    ensure_dir(&fig_dir)?;
+    let fig = match &model {
+        ProblemModel::Quadrotor(q) => {
+            let path = fig_dir.join("quadrotor.png");
+            figures::quadrotor_figure(&trajs, &q.target, &path)?;
+            path
+        }
+        ProblemModel::Bicycles(_) => {
+            let path = fig_dir.join("bicycles.png");
+            figures::bicycles_figure(&trajs, &model, &path)?;
+            path
+        }
+    };
+    if !args.quiet {
+        print_summary(&report, &args.out, &fig);
+    }
+    Ok(report)
+}
+
+fn print_summary(r: &Report, out: &Path, fig: &Path) {
+    println!(
+        "{} ({} states, scenario {}): cost {:.4} mean, {:.4} median; target error {:.4} mean",
+        r.header.problem.name(),
+        r.states,
+        r.scenario.name(),
+        r.cost.mean,
+        r.cost.median,
+        r.target_error.mean
+    );
+    if let Some(d) = &r.min_pairwise_distance {
+        println!(
+            "  closest approach of two bicycles: {:.4} (min over states), {:.4} mean",
+            d.min, d.mean
+        );
+    }
+    println!(
+        "  fixed point: {:.1} iterations per step (max {}), {} steps at max_iter, bounds active in {:.1}% of steps",
+        r.iterations_mean,
+        r.iterations_max,
+        r.max_iter_steps,
+        100.0 * r.active_bound_share
+    );
+    println!(
+        "  controller latency on this host: median {:.1} µs, max {:.1} µs",
+        r.latency_ns.median as f64 / 1e3,
+        r.latency_ns.max as f64 / 1e3
+    );
+    println!(
+        "  wrote {}/report.json, per_state.csv, trajectories.csv and {}",
+        out.display(),
+        fig.display()
+    );
+}
+
+/// `inspect`.
+pub fn inspect(args: &InspectArgs) -> Result<(), CliError> {
+    let bytes = std::fs::read(&args.blob)
+        .map_err(|e| CliError::input(&args.blob, format!("cannot read the blob: {e}")))?;
+    let blob = Blob::decode(&bytes)
+        .map_err(|e| CliError::input(&args.blob, format!("not a valid controller blob: {e}")))?;
+    let h = blob.header();
+    if args.json {
+        let s = serde_json::to_string_pretty(h).map_err(|e| CliError::runtime(e.to_string()))?;
+        println!("{s}");
+        return Ok(());
+    }
+    println!(
+        "blob          {} ({} bytes, format version {})",
+        args.blob.display(),
+        bytes.len(),
+        controller_core::blob::FORMAT_VERSION
+    );
+    println!(
+        "problem       {} (n = {}, m = {})",
+        h.problem.name(),
+        h.state_dim,
+        h.control_dim
+    );
+    match &h.problem {
+        ProblemModel::Quadrotor(q) => println!(
+            "  constants   mass {}, gravity {}, beta {}, terminal weight {}, target {:?}",
+            q.mass, q.gravity, q.beta, q.terminal_weight, q.target
+        ),
+        ProblemModel::Bicycles(b) => println!(
+            "  constants   {} bicycles, wheelbase {}, |δ| ≤ {}, |a| ≤ {}, radius {}, q {}, α_W {}, r {}, α_G {}",
+            b.count, b.wheelbase, b.steer_max, b.accel_max, b.radius, b.tracking_weight,
+            b.interaction_weight, b.interaction_radius, b.terminal_weight
+        ),
+    }
+    println!(
+        "  horizon     T = {}, nt = {} (h = {})",
+        h.problem.horizon(),
+        h.problem.steps(),
+        h.problem.horizon() / h.problem.steps() as f64
+    );
+    println!(
+        "network       width {}, depth {}, rank {}, input {} ({:?}), {} parameters ({:?})",
+        h.network.width,
+        h.network.depth,
+        h.network.rank,
+        h.network.input_dim,
+        h.activation,
+        h.payload.len,
+        h.payload.element
+    );
+    println!(
+        "solver        α = {}, tol = {}, max_iter = {}, max halvings = {}",
+        h.solver.step_size, h.solver.tol, h.solver.max_iter, h.solver.max_halvings
+    );
+    println!(
+        "provenance    seed {}, {} epochs, mode {}, final loss {}",
+        h.provenance.seed, h.provenance.epochs, h.provenance.mode, h.provenance.final_loss
+    );
+    Ok(())
+}
+
+/// What `pil` reports (`pil.json`).
+#[derive(Debug, Serialize)]
+pub struct PilReport {
+    /// The blob.
+    pub blob: String,
+    /// Problem name.
+    pub problem: String,
+    /// n, m.
+    pub dims: (usize, usize),
+    /// Network (width, depth, rank).
+    pub network: (usize, usize, usize),
+    /// Control steps run.
+    pub steps: usize,
+    /// Instructions per control step.
+    pub instructions_per_step: Stats,
+    /// Instructions of the first step (cold start).
+    pub first_step_instructions: u64,
+    /// Instructions to load the blob (decode, CRC, finiteness).
+    pub load_instructions: u64,
+    /// Fixed-point iterations per step.
+    pub iterations_per_step: Stats,
+    /// Flash and static RAM.
+    pub footprint: pil::Footprint,
+    /// Stack high-water mark, bytes.
+    pub stack_bytes: u64,
+    /// max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞).
+    pub max_relative_state_difference: f64,
+    /// The tolerance it was checked against.
+    pub tolerance: f64,
+    /// Cost on the target and on the host.
+    pub cost_target: f64,
+    /// Cost of the host SIL run.
+    pub cost_host: f64,
+}
+
+/// `pil`: returns the report it wrote; fails when the target and the host disagree.
+pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
+    let blob = load_blob(&args.blob)?;
+    let controller = blob
+        .controller()
+        .map_err(|e| CliError::input(&args.blob, e.to_string()))?;
+    let header = controller.header().clone();
+    let model = header.problem;
+    let n = model.state_dim();
+    let z0 = match &args.states {
+        Some(path) => {
+            let set = read_states(path, n)?;
+            set.get(args.index)
+                .ok_or_else(|| {
+                    CliError::usage(format!(
+                        "--index {} but {} has {} states",
+                        args.index,
+                        path.display(),
+                        set.len()
+                    ))
+                })?
+                .to_vec()
+        }
+        None => {
+            let mut mean = vec![0.0; n];
+            model
+                .initial_mean(&mut mean)
+                .map_err(|e| CliError::runtime(e.to_string()))?;
+            mean
+        }
+    };
+    let steps = args.steps.unwrap_or(model.steps());
+    if steps == 0 || steps > model.steps() {
+        return Err(CliError::usage(format!(
+            "--steps must be between 1 and the problem's nt = {}",
+            model.steps()
+        )));
+    }
+    if !(args.tolerance > 0.0) {
+        return Err(CliError::usage("--tolerance must be a positive number"));
+    }
+    ensure_dir(&args.out)?;
+
+    // Target.
+    let target_dir = args.out.join("firmware-target");
+    let elf = pil::build_firmware(&args.blob, &z0, steps, &target_dir)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    host_trainer::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
+    let run = pil::parse_output(&text).map_err(|e| CliError::runtime(e.to_string()))?;
+    let blob_len = std::fs::metadata(&args.blob).map(|m| m.len()).unwrap_or(0);
+    let footprint = pil::footprint(&elf, blob_len).map_err(|e| CliError::runtime(e.to_string()))?;
+
+    // Host: the same controller code in f32, nominal scenario, the whole horizon (the
+    // target ran the first `steps` of it with the same step h).
+    let lp = ClosedLoop::new(model, Scenario::Nominal);
+    let mut policy = blob
+        .policy()
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let (sil, sil_result) = lp
+        .run(&mut policy, 0, &z0)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+
+    if run.steps.len() != steps || run.n != n {
+        return Err(CliError::runtime(format!(
+            "the firmware ran {} steps of a problem with n = {}, expected {steps} and {n}",
+            run.steps.len(),
+            run.n
+        )));
+    }
+    let mut worst: f64 = 0.0;
+    let mut compare = |a: &[f64], b: &[f64]| {
+        let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+        let d = a
+            .iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        worst = worst.max(if d.is_finite() {
+            d / scale
+        } else {
+            f64::INFINITY
+        });
+    };
+    for (step, z_host) in run.steps.iter().zip(&sil.states) {
+        compare(&step.state, z_host);
+    }
+    if let Some(z_host) = sil.states.get(steps) {
+        compare(&run.final_state, z_host);
+    }
+    let report = PilReport {
+        blob: args.blob.display().to_string(),
+        problem: run.problem.clone(),
+        dims: (run.n, run.m),
+        network: (
+            header.network.width,
+            header.network.depth,
+            header.network.rank,
+        ),
+        steps,
+        instructions_per_step: Stats::of(run.steps.iter().map(|s| s.instructions as f64)),
+        first_step_instructions: run.steps.first().map_or(0, |s| s.instructions),
+        load_instructions: run.load_instructions,
+        iterations_per_step: Stats::of(run.steps.iter().map(|s| s.iterations as f64)),
+        footprint,
+        stack_bytes: run.stack_bytes,
+        max_relative_state_difference: worst,
+        tolerance: args.tolerance,
+        cost_target: run.cost,
+        cost_host: if steps == model.steps() {
+            sil_result.cost
+        } else {
+            f64::NAN
+        },
+    };
+    write_json_atomic(&args.out.join("pil.json"), &report)?;
+    println!(
+        "PIL {} (n = {}, m = {}, network {}×{} rank {}), {} steps on a Cortex-M4F (QEMU mps2-an386):",
+        report.problem, n, run.m, report.network.1, report.network.0, report.network.2, steps
+    );
+    println!(
+        "  instructions per control step: median {:.0}, mean {:.0}, max {:.0} (first step {})",
+        report.instructions_per_step.median,
+        report.instructions_per_step.mean,
+        report.instructions_per_step.max,
+        report.first_step_instructions
+    );
+    println!(
+        "  flash {} B (blob {} B), static RAM {} B, stack high-water {} B",
+        footprint.flash_bytes, footprint.blob_bytes, footprint.static_ram_bytes, run.stack_bytes
+    );
+    println!(
+        "  target vs host states: max relative difference {:.2e} (tolerance {:.0e}); cost {:.6} on the target, {:.6} on the host",
+        worst, args.tolerance, run.cost, report.cost_host
+    );
+    if !(worst <= args.tolerance) {
+        return Err(CliError::runtime(format!(
+            "the target and the host disagree: relative state difference {worst:.3e} > {:.1e} (see {}/pil.log)",
+            args.tolerance,
+            args.out.display()
+        )));
+    }
+    Ok(report)
+}

@@ -1,0 +1,130 @@
+//! The exported controller as a simulator [`Policy`]: controller-core's controller in
+//! f32, built from the blob, exactly as firmware runs it (the shapes are read from the
+//! blob, so any exported blob can be simulated).
+
+use controller_core::blob::{AlignedBytes, BlobError};
+use controller_core::controller::RuntimeController;
+use controller_core::models::ProblemModel;
+use controller_core::Termination;
+
+use crate::sim::{Policy, StepInfo};
+
+/// A blob loaded into aligned memory, from which [`BlobPolicy`]s borrow their weights.
+pub struct LoadedBlob {
+    bytes: AlignedBytes,
+}
+
+impl LoadedBlob {
+    /// Copies `bytes` into aligned memory and checks that it decodes into a controller.
+    pub fn new(bytes: Vec<u8>) -> Result<Self, BlobError> {
+        let loaded = Self {
+            bytes: AlignedBytes::from(bytes),
+        };
+        loaded.controller()?;
+        Ok(loaded)
+    }
+
+    /// The raw bytes.
+    pub fn as_bytes(&self) -> &[u8] {
+        self.bytes.as_bytes()
+    }
+
+    /// A controller borrowing the weights in place.
+    pub fn controller(&self) -> Result<RuntimeController<'_, f32, ProblemModel<f32>>, BlobError> {
+        RuntimeController::from_blob(self.bytes.as_bytes())
+    }
+
+    /// A fresh policy (its own warm start and scratch memory).
+    pub fn policy(&self) -> Result<BlobPolicy<'_>, BlobError> {
+        BlobPolicy::new(self.controller()?)
+    }
+}
+
+/// The f32 controller with its warm start, converting the f64 plant state.
+pub struct BlobPolicy<'a> {
+    controller: RuntimeController<'a, f32, ProblemModel<f32>>,
+    z: Vec<f32>,
+    u: Vec<f32>,
+    warm: Vec<f32>,
+    warm_valid: bool,
+    scratch: Vec<f32>,
+}
+
+impl<'a> BlobPolicy<'a> {
+    /// Wraps a controller.
+    pub fn new(
+        controller: RuntimeController<'a, f32, ProblemModel<f32>>,
+    ) -> Result<Self, BlobError> {
+        let (n, m) = (controller.state_dim(), controller.control_dim());
+        let scratch = vec![0.0; controller.scratch_len()];
+        Ok(Self {
+            controller,
+            z: vec![0.0; n],
+            u: vec![0.0; m],
+            warm: vec![0.0; m],
+            warm_valid: false,
+            scratch,
+        })
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &RuntimeController<'a, f32, ProblemModel<f32>> {
+        &self.controller
+    }
+}
+
+impl Policy for BlobPolicy<'_> {
+    fn state_dim(&self) -> usize {
+        self.z.len()
+    }
+
+    fn control_dim(&self) -> usize {
+        self.u.len()
+    }
+
+    fn reset(&mut self) {
+        self.warm.fill(0.0);
+        self.warm_valid = false;
+    }
+
+    fn control(&mut self, t: f64, z: &[f64], u: &mut [f64]) -> StepInfo {
+        for (a, &b) in self.z.iter_mut().zip(z) {
+            *a = b as f32;
+        }
+        // The warm start is the previous control, as in `Controller::control`; a
+        // non-finite step does not replace it.
+        if self.warm_valid {
+            self.u.copy_from_slice(&self.warm);
+        } else {
+            self.u.fill(0.0);
+        }
+        let report = self
+            .controller
+            .control(t as f32, &self.z, &mut self.u, &mut self.scratch);
+        let info = match report {
+            Ok(r) => StepInfo {
+                iterations: r.iterations,
+                termination: r.termination,
+                residual: r.residual as f64,
+            },
+            // Only a dimension error can get here, and the simulator checks dimensions
+            // before it runs: report it as a non-finite step with the zero control.
+            Err(_) => {
+                self.u.fill(0.0);
+                StepInfo {
+                    iterations: 0,
+                    termination: Termination::NonFinite,
+                    residual: f64::INFINITY,
+                }
+            }
+        };
+        if info.termination != Termination::NonFinite {
+            self.warm.copy_from_slice(&self.u);
+            self.warm_valid = true;
+        }
+        for (a, &b) in u.iter_mut().zip(&self.u) {
+            *a = b as f64;
+        }
+        info
+    }
+}
