@@ -675,6 +675,44 @@ impl ProblemConfig {
         })
     }
 
+    /// The controller-core model with these constants: the one definition of the
+    /// problem that the engine, the blob and the simulator use.
+    pub fn to_model(&self) -> controller_core::models::ProblemModel<f64> {
+        use controller_core::models::{Bicycles, ProblemModel, Quadrotor};
+        match self {
+            ProblemConfig::Quadrotor(q) => {
+                let mut target = [0.0; QUAD_STATE_DIM];
+                for (t, &v) in target.iter_mut().zip(&q.target) {
+                    *t = v;
+                }
+                ProblemModel::Quadrotor(Quadrotor {
+                    mass: q.mass,
+                    gravity: q.gravity,
+                    beta: q.beta,
+                    terminal_weight: q.terminal_weight,
+                    target,
+                    initial_std: q.init_std,
+                    horizon: q.horizon,
+                    steps: q.nt,
+                })
+            }
+            ProblemConfig::Bicycles(b) => ProblemModel::Bicycles(Bicycles {
+                count: b.count,
+                wheelbase: b.wheelbase,
+                steer_max: b.delta_max,
+                accel_max: b.accel_max,
+                radius: b.radius,
+                tracking_weight: b.tracking_weight,
+                interaction_weight: b.interaction_weight,
+                interaction_radius: b.interaction_radius,
+                terminal_weight: b.terminal_weight,
+                initial_std: b.init_std,
+                horizon: b.horizon,
+                steps: b.nt,
+            }),
+        }
+    }
+
     /// Which problem.
     pub fn kind(&self) -> ProblemKind {
         match self {

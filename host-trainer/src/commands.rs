@@ -26,7 +26,6 @@
 //! - [`run_eval`], [`run_optimal`]: per-state costs in input order, written atomically.
 //! - [`run_bench`]: the kernel benchmarks.
 
-use std::f64::consts::{PI, TAU};
 use std::path::Path;
 
 use crate::atomic::ensure_dir;
@@ -34,6 +33,10 @@ use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
 use crate::cli::{
     BenchArgs, EvalArgs, GradArgs, OptimalArgs, ProblemConfig, SampleArgs, TrainArgs, TrainConfig,
 };
+use controller_core::Problem;
+
+use crate::engine::optimal::{open_loop_optimum, OpenLoopSettings, OpenLoopTermination};
+use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE};
 use crate::states::{read_states, read_states_any_dim, sample_states, write_states, StateSet};
@@ -45,40 +48,18 @@ fn not_wired(command: &str) -> CliError {
     ))
 }
 
-/// The mean and standard deviation of each state coordinate under the problem's initial
-/// distribution ρ (PROBLEMS.md):
-///
-/// - quadrotor: mean 0; std `init_std` (0.1) for position and Euler angles z[0..6], 0 for
-///   the velocities z[6..12];
-/// - bicycles: for bicycle i of N, θᵢ = 2πi/N, start sᵢ = R(cos θᵢ, sin θᵢ), goal
-///   gᵢ = R(cos(θᵢ + π + π/(4N)), sin(θᵢ + π + π/(4N))); mean (sᵢ, atan2(gᵢ − sᵢ),
-///   ‖gᵢ − sᵢ‖/T), std `init_std` (0.05) for each of the four.
-///
-/// (To be replaced by the model's own method in controller-core once it has one.)
+/// Mean and per-coordinate standard deviation of the problem's initial distribution ρ
+/// (independent normals), from the controller-core model (PROBLEMS.md): quadrotor, mean
+/// 0 and std `init_std` for position and angles, 0 for the velocities; bicycles, the
+/// start, reference heading and speed of each bicycle with std `init_std`.
 pub fn initial_distribution(problem: &ProblemConfig) -> (Vec<f64>, Vec<f64>) {
-    match problem {
-        ProblemConfig::Quadrotor(q) => {
-            let mean = vec![0.0; 12];
-            let std = (0..12)
-                .map(|i| if i < 6 { q.init_std } else { 0.0 })
-                .collect();
-            (mean, std)
-        }
-        ProblemConfig::Bicycles(b) => {
-            let n = b.count as f64;
-            let mut mean = Vec::with_capacity(4 * b.count);
-            for i in 0..b.count {
-                let theta = TAU * i as f64 / n;
-                let (sx, sy) = (b.radius * theta.cos(), b.radius * theta.sin());
-                let phi = theta + PI + PI / (4.0 * n);
-                let (gx, gy) = (b.radius * phi.cos(), b.radius * phi.sin());
-                let (dx, dy) = (gx - sx, gy - sy);
-                mean.extend_from_slice(&[sx, sy, dy.atan2(dx), dx.hypot(dy) / b.horizon]);
-            }
-            let std = vec![b.init_std; 4 * b.count];
-            (mean, std)
-        }
-    }
+    let model = problem.to_model();
+    let n = model.state_dim();
+    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
+    // The slices have the model's own length, so these cannot fail.
+    let _ = model.initial_mean(&mut mean);
+    let _ = model.initial_std(&mut std);
+    (mean, std)
 }
 
 /// Draws `count` initial states of `problem` from `seed` (see [`initial_distribution`]).
@@ -158,18 +139,79 @@ pub fn load_resume_checkpoint(
     Ok(ckpt)
 }
 
-/// `train`: checks the flags, the output directory and (with `--resume`) the checkpoint.
+/// `train`: checks the flags, the output directory and (with `--resume`) the
+/// checkpoint, then trains and exports (see [`crate::training`]).
 pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
     let config = args.resolve()?;
     check_run_dir(&args.out, args.resume)?;
-    let _resume = if args.resume {
+    let resume = if args.resume {
         Some(load_resume_checkpoint(&args.out, &config)?)
     } else {
         None
     };
     configure_threads(config.training.threads)?;
-    // ---- Engine: replace from here (see the module documentation). ----
-    Err(not_wired("train"))
+    if resume.is_none() {
+        create_run_dir(&args.out)?;
+    }
+    let outcome = crate::training::train(&config, &args.out, resume, args.quiet)?;
+    if !args.quiet {
+        if let Some(last) = outcome.metrics.last() {
+            eprintln!(
+                "trained the {} for {} epochs in {:.1} s: train loss {:.6}, validation loss {:.6}",
+                config.problem.describe(),
+                last.epoch,
+                last.wall_time_s,
+                last.train_loss,
+                last.val_loss
+            );
+        }
+        eprintln!(
+            "wrote {}/metrics.csv, summary.json, weights.json, controller.blob and figures/loss.png",
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Loads `weights.json` and the states (checked against the weights' n).
+fn load_weights_and_states(
+    weights: &Path,
+    states: &Path,
+) -> Result<(controller_core::blob::BlobHeader, Vec<f64>, StateSet), CliError> {
+    let (header, params) = crate::export::load_weights_json(weights)
+        .map_err(|e| CliError::input(weights, e.to_string()))?;
+    let n = header.state_dim as usize;
+    let set = read_states_any_dim(states)?;
+    if set.dim() != n {
+        return Err(CliError::input(
+            states,
+            format!(
+                "has states of dimension {}, but the weights are for a {} with n = {n}",
+                set.dim(),
+                header.problem.name()
+            ),
+        ));
+    }
+    Ok((header, params, set))
+}
+
+/// The solver settings of a header with the command line's overrides.
+fn solver_settings(
+    header: &controller_core::blob::BlobHeader,
+    args: &crate::cli::SolverArgs,
+) -> Result<controller_core::fixed_point::FixedPointSettings<f64>, CliError> {
+    let o = args.overrides()?;
+    let mut s = header.solver;
+    if let Some(a) = o.alpha {
+        s.step_size = a;
+    }
+    if let Some(t) = o.tol {
+        s.tol = t;
+    }
+    if let Some(k) = o.max_iter {
+        s.max_iter = u32::try_from(k).map_err(|_| CliError::usage("--max-iter is too large"))?;
+    }
+    Ok(s)
 }
 
 /// Checks that a weights file exists and is readable (its content is the engine's).
@@ -187,31 +229,97 @@ fn check_readable(path: &Path, what: &str) -> Result<(), CliError> {
     }
 }
 
-/// `grad`: checks the flags, the weights file and the states file.
+/// `grad`: the loss and its gradient for given weights and initial states, in the
+/// tensor layout of `weights.json`.
 pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
-    let _solver = args.solver.overrides()?;
-    let _gradient = args.gradient.resolve(0)?;
+    let gradient = args.gradient.resolve(0)?;
     check_readable(
         &args.weights,
         "weights file (DIR/weights.json of a training run)",
     )?;
-    let _states = read_states_any_dim(&args.states)?;
     configure_threads(args.threads)?;
-    // ---- Engine: load the weights, check `_states.dim()` against them, compute. ----
-    Err(not_wired("grad"))
+    let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
+    let settings = solver_settings(&header, &args.solver)?;
+    let mode = crate::training::engine_mode(gradient.mode, gradient.unroll_k);
+    let engine = Engine::new(
+        &header.problem,
+        header.network,
+        &params,
+        EngineConfig::new(mode, settings),
+    )
+    .map_err(|e| CliError::runtime(e.to_string()))?;
+    let lg = engine
+        .loss_and_gradient(states.as_flat())
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let tensors = crate::export::weights_to_json(&header, &lg.gradient)
+        .map_err(|e| CliError::runtime(format!("cannot lay out the gradient: {e}")))?;
+    let tensors: serde_json::Value =
+        serde_json::from_str(&tensors).map_err(|e| CliError::runtime(e.to_string()))?;
+    let doc = serde_json::json!({
+        "format": "jfb-gradient",
+        "version": 1,
+        "mode": mode.name(),
+        "states": states.len(),
+        "loss": lg.loss,
+        "costs": lg.costs,
+        "work_units": lg.counters.work_units,
+        "tensors": tensors.get("tensors").cloned().unwrap_or(serde_json::Value::Null),
+    });
+    crate::atomic::write_json_atomic(&args.out, &doc)?;
+    eprintln!(
+        "loss {:.10} over {} states ({} gradient); wrote {}",
+        lg.loss,
+        states.len(),
+        mode.name(),
+        args.out.display()
+    );
+    Ok(())
 }
 
-/// `eval`: checks the flags, the weights file and the states file.
+/// `eval`: the closed-loop cost J of each initial state under the training
+/// discretization, with the deployed control law (u_k = u*_k, each solve warm-started
+/// from the previous step's control, as the controller does).
 pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
-    let _solver = args.solver.overrides()?;
     check_readable(
         &args.weights,
         "weights file (DIR/weights.json of a training run)",
     )?;
-    let _states = read_states_any_dim(&args.states)?;
     configure_threads(args.threads)?;
-    // ---- Engine: load the weights, check `_states.dim()` against them, evaluate. ----
-    Err(not_wired("eval"))
+    let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
+    let settings = solver_settings(&header, &args.solver)?;
+    let costs = evaluate_costs(&header, &params, &states, settings)?;
+    let mut csv = String::from("index,cost\n");
+    for (i, c) in costs.iter().enumerate() {
+        csv.push_str(&format!("{i},{c:?}\n"));
+    }
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ensure_dir(parent)?;
+    }
+    crate::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    let mean = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
+    eprintln!(
+        "mean closed-loop cost {mean:.6} over {} states; wrote {}",
+        costs.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Closed-loop costs with the deployed control law (see [`run_eval`]).
+pub fn evaluate_costs(
+    header: &controller_core::blob::BlobHeader,
+    params: &[f64],
+    states: &StateSet,
+    settings: controller_core::fixed_point::FixedPointSettings<f64>,
+) -> Result<Vec<f64>, CliError> {
+    let mut config = EngineConfig::new(GradientMode::Implicit, settings);
+    config.warm_start = WarmStart::PreviousStep;
+    let engine = Engine::new(&header.problem, header.network, params, config)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    Ok(engine
+        .loss_only(states.as_flat())
+        .map_err(|e| CliError::runtime(e.to_string()))?
+        .costs)
 }
 
 /// `optimal`: checks the flags and reads the states with the problem's dimension.
@@ -229,10 +337,45 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
                 .to_owned(),
         ));
     }
-    let _states = read_states(&args.states, problem.state_dim())?;
+    let states = read_states(&args.states, problem.state_dim())?;
     configure_threads(args.threads)?;
-    // ---- Engine: solve from each state, write per-state costs in input order. ----
-    Err(not_wired("optimal"))
+    let model = problem.to_model();
+    let settings = OpenLoopSettings {
+        tolerance: args.tol,
+        max_iter: args.max_iters,
+        ..OpenLoopSettings::default()
+    };
+    let rows = states.to_rows();
+    let solutions: Vec<_> = {
+        use rayon::prelude::*;
+        rows.par_iter()
+            .map(|x0| open_loop_optimum(&model, x0, None, &settings))
+            .collect::<Result<_, _>>()
+            .map_err(|e| CliError::runtime(e.to_string()))?
+    };
+    let mut csv = String::from("index,cost,projected_gradient_norm,iterations,termination\n");
+    for (i, s) in solutions.iter().enumerate() {
+        csv.push_str(&format!(
+            "{i},{:?},{:?},{},{:?}\n",
+            s.cost, s.projected_gradient_norm, s.iterations, s.termination
+        ));
+    }
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ensure_dir(parent)?;
+    }
+    crate::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    let mean = solutions.iter().map(|s| s.cost).sum::<f64>() / solutions.len().max(1) as f64;
+    let unconverged = solutions
+        .iter()
+        .filter(|s| s.termination == OpenLoopTermination::IterationLimit)
+        .count();
+    eprintln!(
+        "mean open-loop optimal cost {mean:.6} over {} states ({unconverged} stopped at --max-iters before the tolerance {:e}); wrote {}",
+        solutions.len(),
+        args.tol,
+        args.out.display()
+    );
+    Ok(())
 }
 
 /// `bench`.
@@ -270,6 +413,7 @@ pub fn run_sample(args: SampleArgs) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::{PI, TAU};
 
     #[test]
     fn quadrotor_distribution_matches_problems_md() {

@@ -45,5 +45,6 @@ pub mod optim;
 pub mod plot;
 pub mod progress;
 pub mod states;
+pub mod training;
 
 pub use error::CliError;

@@ -1,0 +1,293 @@
+//! The training run: epochs of Adam on the engine's loss and gradient, with metrics,
+//! checkpoints, resume, and the exports at the end.
+//!
+//! One epoch is one pass over the fixed training set (one batch, so one Adam step, as
+//! in the paper), in this order, which is PyTorch's:
+//!
+//! 1. loss and gradient at the current parameters (the configured gradient mode);
+//! 2. the validation loss at the same parameters (reporting only);
+//! 3. every `cosine_every` epochs, the cosine between the jfb and implicit gradients;
+//! 4. one Adam step, then one schedule step on the training loss;
+//! 5. `metrics.csv` rewritten, and every `checkpoint_every` epochs a checkpoint.
+//!
+//! Everything that determines the numbers is in the checkpoint (parameters, Adam
+//! moments and step, schedule state), and the training and validation sets are
+//! regenerated from their seeds, so a resumed run ends with the same weights, bit for
+//! bit, as an uninterrupted one.
+
+use std::path::Path;
+use std::time::Instant;
+
+use controller_core::blob::{BlobHeader, GradientMode as BlobMode, Provenance};
+use controller_core::fixed_point::FixedPointSettings;
+use controller_core::models::ProblemModel;
+use controller_core::{NetworkShape, Problem};
+
+use crate::alloc_counter;
+use crate::atomic::ensure_dir;
+use crate::checkpoint::{Checkpoint, Counters as RunCounters, CHECKPOINT_FORMAT_VERSION};
+use crate::cli::{GradMode, TrainConfig};
+use crate::commands::sample_initial_states;
+use crate::engine::{cosine, initial_parameters, Engine, EngineConfig, GradientMode};
+use crate::error::CliError;
+use crate::export;
+use crate::metrics::{self, EpochMetrics, OutputPaths, Summary};
+use crate::plot;
+use crate::progress::EpochProgress;
+use crate::states::StateSet;
+
+/// Everything derived from a [`TrainConfig`] that the engine needs.
+#[derive(Clone, Debug)]
+pub struct Setup {
+    /// The problem model (controller-core's).
+    pub model: ProblemModel<f64>,
+    /// The network shape.
+    pub shape: NetworkShape,
+    /// The fixed-point settings.
+    pub fixed_point: FixedPointSettings<f64>,
+    /// The gradient mode of the run.
+    pub mode: GradientMode,
+}
+
+impl Setup {
+    /// Resolves `config` into the engine's types.
+    pub fn new(config: &TrainConfig) -> Result<Self, CliError> {
+        let model = config.problem.to_model();
+        let n = model.state_dim();
+        let shape = NetworkShape {
+            input_dim: n + 1,
+            width: config.network.width,
+            depth: config.network.depth,
+            rank: config.network.rank,
+        };
+        shape
+            .validate()
+            .map_err(|e| CliError::usage(format!("the network shape is not usable: {e}")))?;
+        let fixed_point = FixedPointSettings {
+            step_size: config.solver.alpha,
+            tol: config.solver.tol,
+            max_iter: u32::try_from(config.solver.max_iter)
+                .map_err(|_| CliError::usage("--max-iter is too large"))?,
+            max_halvings: 20,
+        };
+        Ok(Self {
+            model,
+            shape,
+            fixed_point,
+            mode: engine_mode(config.gradient.mode, config.gradient.unroll_k),
+        })
+    }
+
+    /// The engine settings for `mode`.
+    pub fn engine_config(&self, mode: GradientMode) -> EngineConfig {
+        EngineConfig::new(mode, self.fixed_point)
+    }
+
+    /// The blob header for trained `params`.
+    pub fn header(&self, seed: u64, epochs: u64, final_loss: f64) -> Result<BlobHeader, CliError> {
+        let provenance = Provenance {
+            seed,
+            epochs: u32::try_from(epochs).unwrap_or(u32::MAX),
+            mode: blob_mode(self.mode),
+            final_loss: if final_loss.is_finite() {
+                final_loss
+            } else {
+                f64::MAX
+            },
+        };
+        BlobHeader::new(self.model, self.shape, self.fixed_point, provenance)
+            .map_err(|e| CliError::runtime(format!("cannot describe the trained controller: {e}")))
+    }
+}
+
+/// The engine's mode for the command line's.
+pub fn engine_mode(mode: GradMode, unroll_k: Option<usize>) -> GradientMode {
+    match mode {
+        GradMode::Jfb => GradientMode::Jfb,
+        GradMode::Implicit => GradientMode::Implicit,
+        GradMode::Unrolled => GradientMode::Unrolled {
+            iterations: unroll_k.map_or(crate::cli::DEFAULT_UNROLL_K as u32, |k| k as u32),
+        },
+    }
+}
+
+/// The blob's provenance mode for the engine's.
+pub fn blob_mode(mode: GradientMode) -> BlobMode {
+    match mode {
+        GradientMode::Jfb => BlobMode::Jfb,
+        GradientMode::Implicit => BlobMode::Implicit,
+        GradientMode::Unrolled { iterations } => BlobMode::Unrolled { k: iterations },
+    }
+}
+
+/// What a finished run produced.
+#[derive(Clone, Debug)]
+pub struct TrainOutcome {
+    /// The trained parameters.
+    pub params: Vec<f64>,
+    /// One row per epoch (including resumed ones).
+    pub metrics: Vec<EpochMetrics>,
+    /// Where the outputs are.
+    pub outputs: OutputPaths,
+    /// The validation set (for follow-up evaluations on the same states).
+    pub validation: StateSet,
+}
+
+fn engine_err(e: impl std::fmt::Display) -> CliError {
+    CliError::runtime(format!("training failed: {e}"))
+}
+
+/// Runs (or, with `resume`, continues) a training run into `out`.
+pub fn train(
+    config: &TrainConfig,
+    out: &Path,
+    resume: Option<Checkpoint<TrainConfig>>,
+    quiet: bool,
+) -> Result<TrainOutcome, CliError> {
+    let setup = Setup::new(config)?;
+    let t = &config.training;
+    ensure_dir(out)?;
+    ensure_dir(&out.join(metrics::FIGURES_DIR))?;
+    let train_set = sample_initial_states(&config.problem, t.batch, t.seed)?;
+    let val_set = sample_initial_states(&config.problem, t.val_size, t.val_seed)?;
+
+    let resumed_from = resume.as_ref().map(|c| c.epoch);
+    let (mut params, mut adam, mut schedule, mut rows, mut totals) = match resume {
+        Some(c) => (c.params, c.adam, c.schedule, c.metrics, c.counters),
+        None => {
+            let params = initial_parameters(setup.shape, t.seed).map_err(engine_err)?;
+            let n = params.len();
+            (
+                params,
+                config.adam(n),
+                config.schedule(),
+                Vec::new(),
+                RunCounters::default(),
+            )
+        }
+    };
+    let start_epoch = resumed_from.unwrap_or(0);
+    let progress = EpochProgress::new(t.epochs, start_epoch, quiet);
+    let train_cfg = setup.engine_config(setup.mode);
+    let val_cfg = train_cfg;
+    let save_checkpoint =
+        |epoch: u64, params: &[f64], adam, schedule, rows: &[EpochMetrics], totals: RunCounters| {
+            let ckpt = Checkpoint {
+                format_version: CHECKPOINT_FORMAT_VERSION,
+                config: config.clone(),
+                epoch,
+                params: params.to_vec(),
+                adam,
+                schedule,
+                metrics: rows.to_vec(),
+                counters: totals,
+                extra: serde_json::Value::Null,
+            };
+            ckpt.save(out).map_err(CliError::from)
+        };
+
+    for epoch in start_epoch + 1..=t.epochs {
+        alloc_counter::reset_peak();
+        let clock = Instant::now();
+        let engine =
+            Engine::new(&setup.model, setup.shape, &params, train_cfg).map_err(engine_err)?;
+        let lg = engine
+            .loss_and_gradient(train_set.as_flat())
+            .map_err(engine_err)?;
+        if !lg.loss.is_finite() || !lg.gradient.iter().all(|g| g.is_finite()) {
+            return Err(CliError::runtime(format!(
+                "training diverged at epoch {epoch}: the training loss is {} (the last checkpoint, if any, is intact); try a smaller --lr or --alpha",
+                lg.loss
+            )));
+        }
+        let val_engine =
+            Engine::new(&setup.model, setup.shape, &params, val_cfg).map_err(engine_err)?;
+        let val = val_engine
+            .loss_only(val_set.as_flat())
+            .map_err(engine_err)?;
+        let cosine_jfb_implicit =
+            if config.gradient.cosine_every > 0 && epoch % config.gradient.cosine_every == 0 {
+                let other = |mode| -> Result<Vec<f64>, CliError> {
+                    if mode == setup.mode {
+                        return Ok(lg.gradient.clone());
+                    }
+                    let e = Engine::new(
+                        &setup.model,
+                        setup.shape,
+                        &params,
+                        setup.engine_config(mode),
+                    )
+                    .map_err(engine_err)?;
+                    Ok(e.loss_and_gradient(train_set.as_flat())
+                        .map_err(engine_err)?
+                        .gradient)
+                };
+                cosine(&other(GradientMode::Jfb)?, &other(GradientMode::Implicit)?)
+            } else {
+                None
+            };
+        let lr = adam.lr;
+        adam.step(&mut params, &lg.gradient);
+        schedule.step_adam(lg.loss, &mut adam);
+        let c = &lg.counters;
+        totals.wall_time_s += clock.elapsed().as_secs_f64();
+        totals.work_units += c.work_units;
+        totals.network_passes += c.network_passes();
+        rows.push(EpochMetrics {
+            epoch,
+            train_loss: lg.loss,
+            val_loss: val.loss,
+            lr,
+            wall_time_s: totals.wall_time_s,
+            work_units: totals.work_units,
+            network_passes: totals.network_passes,
+            peak_heap_bytes: alloc_counter::peak_bytes() as u64,
+            fp_iters_mean: c.mean_fixed_point_iterations(),
+            fp_iters_max: c.max_fixed_point_iterations as u64,
+            max_iter_hits: c.iteration_limit_hits,
+            cosine_jfb_implicit,
+        });
+        metrics::write_metrics_csv(out, &rows)?;
+        progress.epoch_done(epoch, lg.loss, adam.lr);
+        if t.checkpoint_every > 0 && (epoch % t.checkpoint_every == 0 || epoch == t.epochs) {
+            save_checkpoint(
+                epoch,
+                &params,
+                adam.clone(),
+                schedule.clone(),
+                &rows,
+                totals.clone(),
+            )?;
+        }
+    }
+    progress.finish(match rows.last() {
+        Some(r) => format!(
+            "done: train loss {:.6}, validation loss {:.6}",
+            r.train_loss, r.val_loss
+        ),
+        None => "done".to_owned(),
+    });
+
+    // Exports.
+    let final_loss = rows.last().map_or(f64::NAN, |r| r.train_loss);
+    let header = setup.header(t.seed, t.epochs, final_loss)?;
+    let mut outputs = OutputPaths::in_dir(out);
+    export::save_weights_json(&out.join(metrics::WEIGHTS_FILE), &header, &params)
+        .map_err(|e| CliError::runtime(format!("cannot write weights.json: {e}")))?;
+    export::save_blob(&out.join(metrics::BLOB_FILE), &header, &params)
+        .map_err(|e| CliError::runtime(format!("cannot write controller.blob: {e}")))?;
+    if let Some(path) = &outputs.loss_figure {
+        plot::loss_figure(&rows, path)?;
+    }
+    if t.checkpoint_every == 0 {
+        outputs.checkpoint = None;
+    }
+    metrics::write_metrics_csv(out, &rows)?;
+    Summary::from_rows(config.clone(), &rows, resumed_from, outputs.clone()).write(out)?;
+    Ok(TrainOutcome {
+        params,
+        metrics: rows,
+        outputs,
+        validation: val_set,
+    })
+}
