@@ -444,6 +444,12 @@ pub struct TrainArgs {
     #[arg(long, value_name = "N", default_value_t = DEFAULT_CHECKPOINT_EVERY, help_heading = "Run")]
     pub checkpoint_every: u64,
 
+    /// Score the validation set every N epochs (and at the last); the other epochs' rows
+    /// of metrics.csv have val_loss NaN. Validation of 500 states costs more than the
+    /// training step itself, so long runs use 10.
+    #[arg(long, value_name = "N", default_value_t = 1, help_heading = "Run")]
+    pub val_every: u64,
+
     /// Every N epochs also compute the implicit gradient and report its cosine with the
     /// JFB gradient (the paper's descent-direction check); 0 = never.
     #[arg(long, value_name = "N", default_value_t = 0, help_heading = "Run")]
@@ -861,8 +867,15 @@ pub struct TrainingConfig {
     pub scheduler: SchedulerConfig,
     /// Checkpoint interval in epochs, 0 = never.
     pub checkpoint_every: u64,
+    /// Validation interval in epochs (≥ 1; the last epoch is always validated).
+    #[serde(default = "one")]
+    pub val_every: u64,
     /// Worker threads, 0 = rayon's default.
     pub threads: usize,
+}
+
+fn one() -> u64 {
+    1
 }
 
 /// Everything that determines a training run, with every default resolved.
@@ -886,6 +899,7 @@ impl TrainConfig {
     pub const RESUME_MAY_DIFFER: &'static [&'static str] = &[
         "training.epochs",
         "training.checkpoint_every",
+        "training.val_every",
         "training.threads",
     ];
 
@@ -1370,6 +1384,7 @@ impl TrainArgs {
                 val_seed,
                 scheduler,
                 checkpoint_every: self.checkpoint_every,
+                val_every: at_least("val-every", "the validation interval", self.val_every as usize, 1)? as u64,
                 threads: self.threads,
             },
         })

@@ -5,7 +5,8 @@
 //! in the paper), in this order, which is PyTorch's:
 //!
 //! 1. loss and gradient at the current parameters (the configured gradient mode);
-//! 2. the validation loss at the same parameters (reporting only);
+//! 2. every `val_every` epochs and at the last, the validation loss at the same
+//!    parameters (reporting only; NaN in the other rows);
 //! 3. every `cosine_every` epochs, the cosine between the jfb and implicit gradients;
 //! 4. one Adam step, then one schedule step on the training loss;
 //! 5. `metrics.csv` rewritten, and every `checkpoint_every` epochs a checkpoint.
@@ -200,11 +201,13 @@ pub fn train(
                 lg.loss
             )));
         }
-        let val_engine =
-            Engine::new(&setup.model, setup.shape, &params, val_cfg).map_err(engine_err)?;
-        let val = val_engine
-            .loss_only(val_set.as_flat())
-            .map_err(engine_err)?;
+        let val_loss = if epoch % t.val_every.max(1) == 0 || epoch == t.epochs {
+            let val_engine =
+                Engine::new(&setup.model, setup.shape, &params, val_cfg).map_err(engine_err)?;
+            val_engine.loss_only(val_set.as_flat()).map_err(engine_err)?.loss
+        } else {
+            f64::NAN
+        };
         let cosine_jfb_implicit =
             if config.gradient.cosine_every > 0 && epoch % config.gradient.cosine_every == 0 {
                 let other = |mode| -> Result<Vec<f64>, CliError> {
@@ -236,7 +239,7 @@ pub fn train(
         rows.push(EpochMetrics {
             epoch,
             train_loss: lg.loss,
-            val_loss: val.loss,
+            val_loss,
             lr,
             wall_time_s: totals.wall_time_s,
             work_units: totals.work_units,

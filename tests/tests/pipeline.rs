@@ -1,0 +1,158 @@
+//! End to end: train a small quadrotor controller, export it, load the blob into the
+//! f32 controller, simulate it, and compare with the trainer's own evaluation.
+
+use std::path::Path;
+
+use controller_core::models::ProblemModel;
+use controller_core::Problem;
+use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use host_trainer::cli::{parse_from, Command};
+use host_trainer::commands::evaluate_costs;
+use host_trainer::export::{load_weights_json, save_blob};
+use host_trainer::states::{read_states, write_states};
+
+/// Trains with the given command-line flags (after `train`) into `out`.
+fn train(out: &Path, flags: &[&str]) {
+    let mut args = vec!["host-trainer", "train", "--quiet", "--out"];
+    let out_s = out.to_str().unwrap();
+    args.push(out_s);
+    args.extend_from_slice(flags);
+    let Some(cli) = parse_from(args).unwrap() else {
+        panic!("no command parsed")
+    };
+    let Command::Train(a) = cli.command else {
+        panic!("not a train command")
+    };
+    let config = a.resolve().unwrap();
+    host_trainer::training::train(&config, out, None, true).unwrap();
+}
+
+fn scenario(kind: ScenarioKind) -> ScenarioArgs {
+    ScenarioArgs {
+        scenario: kind,
+        substeps: 8,
+        sigma: 0.01,
+        noise_seed: 0,
+        accel: 0.05,
+        torque: 0.0,
+        parameter: None,
+        fraction: None,
+        limit: 1.0,
+    }
+}
+
+const SMALL_QUADROTOR: &[&str] = &[
+    "--problem", "quadrotor", "--epochs", "12", "--width", "16", "--depth", "3", "--batch", "16",
+    "--val-size", "8", "--lr", "0.01", "--seed", "3",
+];
+
+#[test]
+fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    train(&run, SMALL_QUADROTOR);
+    for f in ["metrics.csv", "summary.json", "weights.json", "controller.blob", "figures/loss.png"] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let (header, params) = load_weights_json(&run.join("weights.json")).unwrap();
+    let ProblemModel::Quadrotor(_) = header.problem else {
+        panic!("not a quadrotor")
+    };
+
+    // The same states for everything: drawn from the problem's distribution.
+    let states_path = dir.path().join("states.csv");
+    let model = header.problem;
+    let (mut mean, mut std) = (vec![0.0; 12], vec![0.0; 12]);
+    model.initial_mean(&mut mean).unwrap();
+    model.initial_std(&mut std).unwrap();
+    let states = host_trainer::states::sample_states(&mean, &std, 6, 99).unwrap();
+    write_states(&states_path, &states).unwrap();
+    let states = read_states(&states_path, 12).unwrap();
+
+    let sim = |blob: &Path, out: &Path| {
+        simulate(&SimulateArgs {
+            blob: blob.to_path_buf(),
+            states: Some(states_path.clone()),
+            samples: None,
+            seed: 0,
+            scenario: scenario(ScenarioKind::Nominal),
+            out: out.to_path_buf(),
+            quiet: true,
+        })
+        .unwrap()
+    };
+    let trained = sim(&run.join("controller.blob"), &dir.path().join("sim"));
+
+    // The untrained controller: the initial parameters of the same seed, exported alike.
+    let shape = header.network;
+    let init = host_trainer::engine::initial_parameters(shape, 3).unwrap();
+    let untrained_blob = dir.path().join("untrained.blob");
+    save_blob(&untrained_blob, &header, &init).unwrap();
+    let untrained = sim(&untrained_blob, &dir.path().join("sim0"));
+    assert!(
+        trained.cost.mean < untrained.cost.mean,
+        "training did not help: {} vs {}",
+        trained.cost.mean,
+        untrained.cost.mean
+    );
+
+    // SIL nominal (f32 controller) against the trainer's f64 evaluation, per state.
+    let eval = evaluate_costs(&header, &params, &states, header.solver).unwrap();
+    let per_state = std::fs::read_to_string(dir.path().join("sim/per_state.csv")).unwrap();
+    let sil: Vec<f64> = per_state
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(sil.len(), eval.len());
+    for (i, (a, b)) in sil.iter().zip(&eval).enumerate() {
+        let rel = (a - b).abs() / b.abs();
+        assert!(rel <= 1e-3, "state {i}: SIL cost {a} vs eval {b} (relative {rel:.2e})");
+    }
+
+    // A perturbed scenario runs on the same blob and reports finite figures.
+    let rk4 = simulate(&SimulateArgs {
+        blob: run.join("controller.blob"),
+        states: Some(states_path.clone()),
+        samples: None,
+        seed: 0,
+        scenario: scenario(ScenarioKind::Rk4),
+        out: dir.path().join("rk4"),
+        quiet: true,
+    })
+    .unwrap();
+    assert_eq!(rk4.finite_trajectories, 6);
+    assert!(dir.path().join("sim/figures/quadrotor.png").is_file());
+}
+
+#[test]
+fn resumed_training_ends_with_the_same_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let flags = |epochs: &'static str| -> Vec<&'static str> {
+        vec![
+            "--problem", "bicycles", "--bicycles", "2", "--epochs", epochs, "--width", "8", "--depth",
+            "2", "--batch", "6", "--val-size", "4", "--nt", "12", "--checkpoint-every", "2", "--seed",
+            "11",
+        ]
+    };
+    let straight = dir.path().join("straight");
+    train(&straight, &flags("5"));
+    let resumed = dir.path().join("resumed");
+    train(&resumed, &flags("2"));
+    // Continue the 2-epoch run to 5 epochs from its checkpoint.
+    let mut args = vec!["host-trainer", "train", "--quiet", "--resume", "--out", resumed.to_str().unwrap()];
+    args.extend_from_slice(&flags("5"));
+    let Some(cli) = parse_from(args).unwrap() else { panic!() };
+    let Command::Train(a) = cli.command else { panic!() };
+    host_trainer::commands::run_train(a).unwrap();
+    let a = std::fs::read(straight.join("weights.json")).unwrap();
+    let b = std::fs::read(resumed.join("weights.json")).unwrap();
+    assert!(a == b, "resumed weights differ from the uninterrupted run");
+    let ma = std::fs::read_to_string(straight.join("metrics.csv")).unwrap();
+    let mb = std::fs::read_to_string(resumed.join("metrics.csv")).unwrap();
+    // Same losses epoch by epoch (the wall-time column differs).
+    let losses = |m: &str| -> Vec<String> {
+        m.lines().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect()
+    };
+    assert_eq!(losses(&ma), losses(&mb));
+}
