@@ -39,6 +39,29 @@ pub enum Command {
     /// Build the blob into the Cortex-M4F image, run it under QEMU and compare it with the
     /// host simulation; report instructions per step, flash, RAM and stack.
     Pil(PilArgs),
+    /// The whole pipeline on the quadrotor preset: train with JFB, export, simulate the
+    /// blob nominally and with a 10% heavier plant, and summarize.
+    Quickstart(QuickstartArgs),
+}
+
+/// `quickstart` arguments.
+#[derive(Debug, Args)]
+pub struct QuickstartArgs {
+    /// Output directory (train/, states.csv, sil-nominal/, sil-mismatch/).
+    #[arg(long, default_value = "runs/quickstart")]
+    pub out: PathBuf,
+    /// Training epochs (the paper's preset: 600).
+    #[arg(long, default_value_t = 600)]
+    pub epochs: u64,
+    /// Initial states simulated.
+    #[arg(long, default_value_t = 100)]
+    pub samples: usize,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Which scenario, on the command line.
@@ -215,6 +238,7 @@ pub fn main() -> Result<(), CliError> {
         Command::Simulate(a) => simulate(&a).map(|_| ()),
         Command::Inspect(a) => inspect(&a),
         Command::Pil(a) => run_pil(&a).map(|_| ()),
+        Command::Quickstart(a) => quickstart(&a),
     }
 }
 
@@ -481,7 +505,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
             model.steps()
         )));
     }
-    if !(args.tolerance > 0.0) {
+    if args.tolerance.is_nan() || args.tolerance <= 0.0 {
         return Err(CliError::usage("--tolerance must be a positive number"));
     }
     ensure_dir(&args.out)?;
@@ -578,7 +602,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         "  target vs host states: max relative difference {:.2e} (tolerance {:.0e}); cost {:.6} on the target, {:.6} on the host",
         worst, args.tolerance, run.cost, report.cost_host
     );
-    if !(worst <= args.tolerance) {
+    if worst.is_nan() || worst > args.tolerance {
         return Err(CliError::runtime(format!(
             "the target and the host disagree: relative state difference {worst:.3e} > {:.1e} (see {}/pil.log)",
             args.tolerance,
@@ -586,4 +610,112 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         )));
     }
     Ok(report)
+}
+
+/// `quickstart`: train, export, simulate, summarize.
+pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
+    use host_trainer::cli::{parse_from, Command as TrainCommand};
+    let train_dir = args.out.join("train");
+    let epochs = args.epochs.to_string();
+    let seed = args.seed.to_string();
+    let train_argv = [
+        "host-trainer",
+        "train",
+        "--problem",
+        "quadrotor",
+        "--mode",
+        "jfb",
+        "--epochs",
+        &epochs,
+        "--seed",
+        &seed,
+        "--val-every",
+        "10",
+        "--out",
+    ];
+    let mut argv: Vec<std::ffi::OsString> = train_argv.iter().map(Into::into).collect();
+    argv.push(train_dir.clone().into_os_string());
+    if args.quiet {
+        argv.push("--quiet".into());
+    }
+    let Some(cli) = parse_from(argv)? else {
+        return Ok(());
+    };
+    let TrainCommand::Train(train_args) = cli.command else {
+        return Err(CliError::runtime(
+            "internal: the quickstart did not build a train command",
+        ));
+    };
+    println!(
+        "1/3 training the quadrotor preset with JFB ({} epochs) into {}",
+        args.epochs,
+        train_dir.display()
+    );
+    host_trainer::commands::run_train(train_args)?;
+
+    let blob = train_dir.join(host_trainer::metrics::BLOB_FILE);
+    let states_path = args.out.join("states.csv");
+    let loaded = load_blob(&blob)?;
+    let controller = loaded
+        .controller()
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let model = controller.header().problem;
+    let n = model.state_dim();
+    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
+    model
+        .initial_mean(&mut mean)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    model
+        .initial_std(&mut std)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let states = sample_states(&mean, &std, args.samples, args.seed.wrapping_add(1_000))
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    host_trainer::states::write_states(&states_path, &states)?;
+
+    let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, CliError> {
+        let scenario = ScenarioArgs {
+            scenario: kind,
+            substeps: 8,
+            sigma: 0.01,
+            noise_seed: 0,
+            accel: 0.05,
+            torque: 0.0,
+            parameter: Some(MismatchParameter::Mass),
+            fraction: Some(0.1),
+            limit: 1.0,
+        };
+        simulate(&SimulateArgs {
+            blob: blob.clone(),
+            states: Some(states_path.clone()),
+            samples: None,
+            seed: 0,
+            scenario,
+            out: args.out.join(dir),
+            quiet: true,
+        })
+    };
+    println!(
+        "2/3 simulating the exported f32 controller on {} initial states",
+        args.samples
+    );
+    let nominal = sim(ScenarioKind::Nominal, "sil-nominal")?;
+    println!("3/3 simulating with a 10% heavier plant (mismatch)");
+    let mismatch = sim(ScenarioKind::Mismatch, "sil-mismatch")?;
+    println!();
+    println!("summary ({} initial states)", args.samples);
+    for (name, r) in [("nominal", &nominal), ("mass +10%", &mismatch)] {
+        println!(
+            "  {name:<10} cost {:>9.4} mean  target error {:.4} mean, {:.4} max  controller latency {:.1} µs median, {:.1} µs max",
+            r.cost.mean,
+            r.target_error.mean,
+            r.target_error.max,
+            r.latency_ns.median as f64 / 1e3,
+            r.latency_ns.max as f64 / 1e3
+        );
+    }
+    println!(
+        "outputs: {}/train (metrics.csv, controller.blob, figures/loss.png), sil-nominal/ and sil-mismatch/ (report.json, figures/quadrotor.png)",
+        args.out.display()
+    );
+    Ok(())
 }

@@ -239,10 +239,8 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
                 .map_err(|_| bad("not a number"))
         };
         match f.next() {
-            Some("JFB-PIL") => {
-                if f.next() != Some("1") {
-                    return Err(bad("unknown protocol version"));
-                }
+            Some("JFB-PIL") if f.next() != Some("1") => {
+                return Err(bad("unknown protocol version"));
             }
             Some("PROBLEM") => {
                 run.problem = f.next().ok_or_else(|| bad("missing name"))?.to_owned();

@@ -1,30 +1,17 @@
-//! The bodies of the subcommands, and the run-directory helpers the training engine uses.
+//! The bodies of the subcommands, and the run-directory helpers.
 //!
-//! `sample` is complete. `train`, `grad`, `eval`, `optimal` and `bench` validate their
-//! flags and inputs (so that bad input already gets its clear message and exit code 2)
-//! and then return [`CliError::Runtime`] "not wired yet": the training engine
-//! (`src/engine/`, `src/network/`) replaces the marked tail of each body.
+//! - [`run_train`]: checks the flags, the run directory and (with `--resume`) the
+//!   checkpoint, then [`crate::training::train`].
+//! - [`run_grad`]: loss and gradient for given weights and states, laid out as
+//!   `weights.json`.
+//! - [`run_eval`]: closed-loop cost per state with the deployed control law.
+//! - [`run_optimal`]: the open-loop optimum per state (the reference of how far the
+//!   learned feedback is from optimal).
+//! - [`run_bench`]: seconds per epoch against the GEMM bound.
+//! - [`run_sample`]: initial states drawn from the problem's distribution.
 //!
-//! What the engine plugs in, per command:
-//!
-//! - [`run_train`]: after the checks, with `config` (a [`TrainConfig`]) and `resume`
-//!   (`Option<Checkpoint<TrainConfig>>`):
-//!   1. [`create_run_dir`]; the training set = [`sample_initial_states`]`(&config.problem,
-//!      batch, seed)`, the validation set = the same with `val_size` and `val_seed`;
-//!   2. per epoch: [`reset_peak`](crate::alloc_counter::reset_peak), the epoch, an
-//!      [`EpochMetrics`](crate::metrics::EpochMetrics) row with
-//!      [`peak_bytes`](crate::alloc_counter::peak_bytes),
-//!      [`Schedule::step_adam`](crate::optim::Schedule::step_adam),
-//!      [`write_metrics_csv`](crate::metrics::write_metrics_csv),
-//!      [`EpochProgress::epoch_done`](crate::progress::EpochProgress::epoch_done), and every
-//!      `checkpoint_every` epochs (and after the last) [`Checkpoint::save`];
-//!   3. at the end: `weights.json`, `controller.blob`,
-//!      [`loss_figure`](crate::plot::loss_figure) to `figures/loss.png`, and
-//!      [`Summary::write`](crate::metrics::Summary::write).
-//! - [`run_grad`]: load the weights, check `states.dim()` against them, compute and write
-//!   the gradient with [`write_json_atomic`](crate::atomic::write_json_atomic).
-//! - [`run_eval`], [`run_optimal`]: per-state costs in input order, written atomically.
-//! - [`run_bench`]: the kernel benchmarks.
+//! Bad flags and files give a [`CliError`] of the usage or input class (exit code 2)
+//! before any work starts.
 
 use std::path::Path;
 
@@ -40,13 +27,6 @@ use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE};
 use crate::states::{read_states, read_states_any_dim, sample_states, write_states, StateSet};
-
-/// The error of a command whose engine is not plugged in yet.
-fn not_wired(command: &str) -> CliError {
-    CliError::Runtime(format!(
-        "`{command}` is not wired yet: the training engine is still being written (the flags and inputs were checked and are valid)"
-    ))
-}
 
 /// Mean and per-coordinate standard deviation of the problem's initial distribution ρ
 /// (independent normals), from the controller-core model (PROBLEMS.md): quadrotor, mean
@@ -178,10 +158,12 @@ fn load_weights_and_states(
     weights: &Path,
     states: &Path,
 ) -> Result<(controller_core::blob::BlobHeader, Vec<f64>, StateSet), CliError> {
+    // The states first: a malformed states file is reported as such even when the
+    // weights are bad too.
+    let set = read_states_any_dim(states)?;
     let (header, params) = crate::export::load_weights_json(weights)
         .map_err(|e| CliError::input(weights, e.to_string()))?;
     let n = header.state_dim as usize;
-    let set = read_states_any_dim(states)?;
     if set.dim() != n {
         return Err(CliError::input(
             states,
@@ -378,11 +360,21 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// `bench`.
+/// `bench`: seconds per epoch of the quadrotor preset against the bound set by this
+/// machine's GEMM throughput (DESIGN.md, "Performance model"); prints the figures and
+/// writes them as JSON to `--out` when given.
 pub fn run_bench(args: BenchArgs) -> Result<(), CliError> {
-    let _quick = args.quick;
-    // ---- Engine: the kernel benchmarks. ----
-    Err(not_wired("bench"))
+    use crate::engine::bench::{bench_epoch, BenchSettings};
+    let mut settings = BenchSettings::quadrotor_preset();
+    if args.quick {
+        // Smoke test: the same shapes, a tenth of the batch, one timed epoch.
+        settings.batch = 5;
+        settings.epochs = 1;
+    }
+    let report = bench_epoch(&controller_core::Quadrotor::<f64>::default(), &settings)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    println!("{report}");
+    Ok(())
 }
 
 /// `sample`: draws `--count` initial states of the problem from `--seed` and writes them

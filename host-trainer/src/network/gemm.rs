@@ -226,7 +226,13 @@ impl<'a> MatMut<'a> {
 ///
 /// With β = 0 the previous contents of C are ignored (never read), so C may hold
 /// anything, NaN included. Fails without touching C when the shapes do not conform.
-pub fn gemm(alpha: f64, a: MatRef<'_>, b: MatRef<'_>, beta: f64, c: MatMut<'_>) -> Result<(), GemmError> {
+pub fn gemm(
+    alpha: f64,
+    a: MatRef<'_>,
+    b: MatRef<'_>,
+    beta: f64,
+    c: MatMut<'_>,
+) -> Result<(), GemmError> {
     let (m, k, n) = (a.layout.rows, a.layout.cols, b.layout.cols);
     if b.layout.rows != k || c.layout.rows != m || c.layout.cols != n {
         return Err(GemmError::Shape {
@@ -325,6 +331,9 @@ mod tests {
         let a = MatRef::row_major(&d, 2, 5).unwrap();
         let b = MatRef::row_major(&d, 2, 5).unwrap();
         let c = MatMut::row_major(&mut e, 2, 5).unwrap();
-        assert!(matches!(gemm(1.0, a, b, 0.0, c), Err(GemmError::Shape { .. })));
+        assert!(matches!(
+            gemm(1.0, a, b, 0.0, c),
+            Err(GemmError::Shape { .. })
+        ));
     }
 }

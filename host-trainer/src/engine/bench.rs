@@ -1,0 +1,282 @@
+//! The epoch benchmark behind the `bench` subcommand: the time of one training epoch
+//! (loss and gradient) against the bound that the machine's GEMM throughput sets.
+//!
+//! # The bound (DESIGN.md, "Performance model")
+//!
+//! Per (sample, step) the gradient pass costs M = 2·d·W + 2·(nTh−1)·W² multiply-adds
+//! (d = n + 1) and the second-order pass about 3M, so an epoch of B samples and nt steps
+//! is about F = 2 · 4M · B · nt floating-point operations (10.2 GFLOP for the quadrotor
+//! preset: B = 50, nt = 250, W = 128, nTh = 4). With G the measured single-thread GEMM
+//! throughput for the same shapes (W × W times W × c, c = the chunk's columns) and P
+//! parallel workers (threads, at most the number of chunks), no implementation can beat
+//! F / (P·G); [`BenchReport::fraction`] is that bound divided by the measured epoch time.
+
+use std::time::Instant;
+
+use controller_core::fixed_point::FixedPointSettings;
+use controller_core::{NetworkShape, Problem};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use super::{Counters, Engine, EngineConfig, EngineError, GradientMode, DEFAULT_CHUNK_SIZE};
+use crate::network::gemm::{gemm, MatMut, MatRef};
+use crate::network::init::initial_parameters;
+
+/// What to time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BenchSettings {
+    /// Initial states per epoch (B).
+    pub batch: usize,
+    /// Network width W.
+    pub width: usize,
+    /// Network depth nTh.
+    pub depth: usize,
+    /// Rank r of A (`None`: min(10, n + 1)).
+    pub rank: Option<usize>,
+    /// Timed epochs (the report gives the fastest and the mean).
+    pub epochs: usize,
+    /// Seed of θ₀ and of the initial states.
+    pub seed: u64,
+    /// Gradient mode and solver settings.
+    pub mode: GradientMode,
+    /// The fixed-point settings.
+    pub fixed_point: FixedPointSettings<f64>,
+    /// Samples per chunk.
+    pub chunk_size: usize,
+}
+
+impl BenchSettings {
+    /// The quadrotor preset of PROBLEMS.md: B = 50, W = 128, nTh = 4, jfb, the quadrotor's
+    /// fixed-point settings, 3 timed epochs.
+    pub fn quadrotor_preset() -> Self {
+        Self {
+            batch: 50,
+            width: 128,
+            depth: 4,
+            rank: None,
+            epochs: 3,
+            seed: 0,
+            mode: GradientMode::Jfb,
+            fixed_point: FixedPointSettings::quadrotor(),
+            chunk_size: DEFAULT_CHUNK_SIZE,
+        }
+    }
+}
+
+/// The measurements.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchReport {
+    /// B.
+    pub batch: usize,
+    /// nt.
+    pub steps: usize,
+    /// The network shape.
+    pub shape: NetworkShape,
+    /// Rayon threads available.
+    pub threads: usize,
+    /// Parallel workers that can be busy: min(threads, chunks).
+    pub workers: usize,
+    /// Fastest epoch (s).
+    pub epoch_seconds: f64,
+    /// Mean epoch (s).
+    pub mean_epoch_seconds: f64,
+    /// F, the epoch's floating-point operations by the performance model.
+    pub model_flops: f64,
+    /// F / fastest epoch, in GFLOP/s.
+    pub achieved_gflops: f64,
+    /// Single-thread GEMM throughput for W × W · W × c, c = chunk columns (GFLOP/s).
+    pub gemm_gflops: f64,
+    /// Single-thread GEMM throughput for W × W · W × 2c (the second-order pass's shape).
+    pub gemm_gflops_double: f64,
+    /// Single-thread GEMM throughput for W × W · W × B (the whole batch in one product).
+    pub gemm_gflops_batch: f64,
+    /// The bound F / (workers · gemm_gflops) in seconds.
+    pub bound_seconds: f64,
+    /// bound_seconds / epoch_seconds (1 = at the GEMM bound; the target is ≥ 1/3).
+    pub fraction: f64,
+    /// The epoch's loss (a sanity check that it did real work).
+    pub loss: f64,
+    /// Counters of the last epoch.
+    pub counters: Counters,
+}
+
+impl std::fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = self.shape;
+        writeln!(
+            f,
+            "epoch: B = {}, nt = {}, W = {}, nTh = {}, d = {}; {} threads, {} busy",
+            self.batch, self.steps, s.width, s.depth, s.input_dim, self.threads, self.workers
+        )?;
+        writeln!(
+            f,
+            "time: {:.3} s/epoch (fastest), {:.3} s mean; {:.2} GFLOP by the model, {:.1} GFLOP/s achieved",
+            self.epoch_seconds,
+            self.mean_epoch_seconds,
+            self.model_flops * 1e-9,
+            self.achieved_gflops
+        )?;
+        writeln!(
+            f,
+            "GEMM (1 thread): {:.1} GFLOP/s at {}×{}·{}×c (c = chunk), {:.1} at 2c, {:.1} at B",
+            self.gemm_gflops,
+            s.width,
+            s.width,
+            s.width,
+            self.gemm_gflops_double,
+            self.gemm_gflops_batch
+        )?;
+        write!(
+            f,
+            "bound: {:.3} s/epoch; fraction of the GEMM bound {:.2} ({:.1}× the bound); fixed point: mean {:.1}, max {} iterations",
+            self.bound_seconds,
+            self.fraction,
+            1.0 / self.fraction,
+            self.counters.mean_fixed_point_iterations(),
+            self.counters.max_fixed_point_iterations
+        )
+    }
+}
+
+/// Floating-point operations of one epoch by DESIGN.md's model: 2 · 4M · B · nt with
+/// M = 2·d·W + 2·(nTh−1)·W².
+pub fn model_flops(shape: NetworkShape, batch: usize, steps: usize) -> f64 {
+    let (d, w, l) = (
+        shape.input_dim as f64,
+        shape.width as f64,
+        shape.depth.saturating_sub(1) as f64,
+    );
+    let m = 2.0 * d * w + 2.0 * l * w * w;
+    2.0 * 4.0 * m * batch as f64 * steps as f64
+}
+
+/// Best-of single-thread GEMM throughput (GFLOP/s) of a row-major W × W matrix times a
+/// column-major W × c batch, the shape of every residual layer.
+pub fn gemm_throughput(width: usize, cols: usize) -> f64 {
+    let a: Vec<f64> = (0..width * width)
+        .map(|i| ((i % 17) as f64 - 8.0) * 0.01)
+        .collect();
+    let b: Vec<f64> = (0..width * cols)
+        .map(|i| ((i % 13) as f64 - 6.0) * 0.01)
+        .collect();
+    let mut c = vec![0.0; width * cols];
+    let flops = 2.0 * (width * width * cols) as f64;
+    let reps = ((2e8 / flops) as usize).clamp(20, 100_000);
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let start = Instant::now();
+        for _ in 0..reps {
+            let ok = MatRef::row_major(&a, width, width).and_then(|ar| {
+                let br = MatRef::col_major(&b, width, cols)?;
+                gemm(1.0, ar, br, 0.0, MatMut::col_major(&mut c, width, cols)?)
+            });
+            if ok.is_err() {
+                return f64::NAN;
+            }
+        }
+        best = best.min(start.elapsed().as_secs_f64() / reps as f64);
+        std::hint::black_box(&c);
+    }
+    flops / best * 1e-9
+}
+
+/// Times `settings.epochs` epochs of loss + gradient on `problem` and compares them with
+/// the GEMM bound. Runs on the current rayon pool.
+pub fn bench_epoch<P: Problem<f64> + Sync>(
+    problem: &P,
+    settings: &BenchSettings,
+) -> Result<BenchReport, EngineError> {
+    let n = problem.state_dim();
+    let shape = NetworkShape {
+        input_dim: n + 1,
+        width: settings.width,
+        depth: settings.depth,
+        rank: settings.rank.unwrap_or((n + 1).min(10)),
+    };
+    if settings.batch == 0 || settings.epochs == 0 {
+        return Err(EngineError::Settings(
+            "bench needs a batch and at least one epoch",
+        ));
+    }
+    let theta = initial_parameters(shape, settings.seed)?;
+    let states = sample_states(problem, settings.batch, settings.seed)?;
+    let config = EngineConfig {
+        chunk_size: settings.chunk_size,
+        ..EngineConfig::new(settings.mode, settings.fixed_point)
+    };
+    let engine = Engine::new(problem, shape, &theta, config)?;
+
+    // One untimed epoch warms caches and the thread pool.
+    let mut last = engine.loss_and_gradient(&states)?;
+    let mut times = Vec::with_capacity(settings.epochs);
+    for _ in 0..settings.epochs {
+        let start = Instant::now();
+        last = engine.loss_and_gradient(&states)?;
+        times.push(start.elapsed().as_secs_f64());
+    }
+    let epoch_seconds = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let mean_epoch_seconds = times.iter().sum::<f64>() / times.len() as f64;
+
+    let chunk_cols = settings.chunk_size.min(settings.batch);
+    let chunks = settings.batch.div_ceil(settings.chunk_size.max(1));
+    let threads = rayon::current_num_threads();
+    let workers = threads.min(chunks).max(1);
+    let gemm_gflops = gemm_throughput(settings.width, chunk_cols);
+    let gemm_gflops_double = gemm_throughput(settings.width, 2 * chunk_cols);
+    let gemm_gflops_batch = gemm_throughput(settings.width, settings.batch);
+    let model = model_flops(shape, settings.batch, problem.steps());
+    let bound_seconds = model / (workers as f64 * gemm_gflops * 1e9);
+    Ok(BenchReport {
+        batch: settings.batch,
+        steps: problem.steps(),
+        shape,
+        threads,
+        workers,
+        epoch_seconds,
+        mean_epoch_seconds,
+        model_flops: model,
+        achieved_gflops: model / epoch_seconds * 1e-9,
+        gemm_gflops,
+        gemm_gflops_double,
+        gemm_gflops_batch,
+        bound_seconds,
+        fraction: bound_seconds / epoch_seconds,
+        loss: last.loss,
+        counters: last.counters,
+    })
+}
+
+/// B states from ρ (mean + std · N(0, 1) per coordinate), seeded.
+fn sample_states<P: Problem<f64>>(
+    problem: &P,
+    batch: usize,
+    seed: u64,
+) -> Result<Vec<f64>, EngineError> {
+    let n = problem.state_dim();
+    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
+    problem.initial_mean(&mut mean)?;
+    problem.initial_std(&mut std)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f57_a7e5);
+    let normal = Normal::new(0.0, 1.0).map_err(|_| EngineError::Settings("normal distribution"))?;
+    let mut out = Vec::with_capacity(batch * n);
+    for _ in 0..batch {
+        for (m, s) in mean.iter().zip(&std) {
+            out.push(m + s * normal.sample(&mut rng));
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use controller_core::Quadrotor;
+
+    #[test]
+    fn model_matches_design_figure() {
+        // DESIGN.md: "about 10 GFLOP" for the quadrotor preset.
+        let f = model_flops(NetworkShape::paper(12), 50, 250);
+        assert!((f * 1e-9 - 10.16).abs() < 0.01, "{f}");
+    }
+}

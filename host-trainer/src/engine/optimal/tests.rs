@@ -1,0 +1,177 @@
+//! The open-loop reference: its gradient against finite differences, and the discrete
+//! maximum condition at the solution, checked with the problem's own derivatives on the
+//! returned trajectory and costates.
+
+use controller_core::{Bicycles, Problem, Quadrotor};
+
+use super::*;
+
+fn initial_state<P: Problem<f64>>(problem: &P, offset: f64) -> Vec<f64> {
+    let mut x0 = vec![0.0; problem.state_dim()];
+    problem.initial_mean(&mut x0).unwrap();
+    for (i, x) in x0.iter_mut().enumerate() {
+        *x += offset * ((i as f64) * 1.7).sin();
+    }
+    x0
+}
+
+fn check_shooting_gradient<P: Problem<f64>>(problem: &P, x0: &[f64]) {
+    let (m, nt) = (problem.control_dim(), problem.steps());
+    let u: Vec<f64> = (0..nt * m)
+        .map(|i| 0.3 * ((i as f64) * 0.9).cos())
+        .collect();
+    let mut sweep = Sweep::new(nt, problem.state_dim(), m);
+    let mut grad = vec![0.0; nt * m];
+    sweep.cost_and_gradient(problem, x0, &u, &mut grad).unwrap();
+    let mut fd = vec![0.0; nt * m];
+    let mut v = u.clone();
+    for i in 0..nt * m {
+        let h = 1e-6;
+        v[i] = u[i] + h;
+        let up = sweep.cost(problem, x0, &v).unwrap();
+        v[i] = u[i] - h;
+        let down = sweep.cost(problem, x0, &v).unwrap();
+        v[i] = u[i];
+        fd[i] = (up - down) / (2.0 * h);
+    }
+    let err = grad
+        .iter()
+        .zip(&fd)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / fd.iter().map(|b| b * b).sum::<f64>().sqrt();
+    println!("shooting gradient vs FD: relative error {err:.2e}");
+    assert!(err < 1e-7, "{err:e}");
+}
+
+#[test]
+fn shooting_gradient_matches_finite_differences() {
+    let q = Quadrotor {
+        steps: 6,
+        ..Quadrotor::default()
+    };
+    check_shooting_gradient(&q, &initial_state(&q, 0.2));
+    let b = Bicycles {
+        steps: 6,
+        ..Bicycles::new(3)
+    };
+    check_shooting_gradient(&b, &initial_state(&b, 0.05));
+}
+
+/// Recomputes the trajectory, the costates and q_k = ∇_u L + (∂_u f)ᵀλ_{k+1} from the
+/// problem's methods, checks that they agree with the solution, and returns the worst
+/// violation of the maximum condition and the number of active coordinates.
+fn maximum_condition<P: Problem<f64>>(
+    problem: &P,
+    x0: &[f64],
+    sol: &OpenLoopSolution,
+) -> (f64, usize) {
+    let (n, m, nt) = (problem.state_dim(), problem.control_dim(), problem.steps());
+    let h = problem.horizon() / nt as f64;
+    let (mut z, mut f) = (x0.to_vec(), vec![0.0; n]);
+    let mut cost = 0.0;
+    for k in 0..nt {
+        let t = k as f64 * h;
+        let u = &sol.controls[k * m..(k + 1) * m];
+        for (a, b) in z.iter().zip(&sol.states[k * n..(k + 1) * n]) {
+            assert!((a - b).abs() <= 1e-12 * (1.0 + a.abs()));
+        }
+        problem.dynamics(t, &z, u, &mut f).unwrap();
+        cost += h * problem.running_cost(t, &z, u).unwrap();
+        for (zj, fj) in z.iter_mut().zip(&f) {
+            *zj += h * fj;
+        }
+    }
+    cost += problem.terminal_cost(&z).unwrap();
+    assert!((cost - sol.cost).abs() <= 1e-12 * cost.abs());
+
+    let mut lam = vec![0.0; n];
+    problem.terminal_cost_grad(&z, &mut lam).unwrap();
+    let (mut a, mut c, mut q, mut l) = (vec![0.0; n], vec![0.0; n], vec![0.0; m], vec![0.0; m]);
+    let (mut worst, mut active) = (0.0f64, 0);
+    for k in (0..nt).rev() {
+        let t = k as f64 * h;
+        let zk = &sol.states[k * n..(k + 1) * n];
+        let u = &sol.controls[k * m..(k + 1) * m];
+        for (x, y) in lam.iter().zip(&sol.costates[(k + 1) * n..(k + 2) * n]) {
+            assert!((x - y).abs() <= 1e-10 * (1.0 + x.abs()));
+        }
+        problem.dynamics_vjp_u(t, zk, u, &lam, &mut q).unwrap();
+        problem.running_cost_grad_u(t, zk, u, &mut l).unwrap();
+        for (j, (qj, lj)) in q.iter().zip(&l).enumerate() {
+            let qj = qj + lj;
+            let (lo, hi) = problem.control_bounds(j).unwrap();
+            let violation = if u[j] <= lo {
+                active += 1;
+                (-qj).max(0.0) // at the lower bound the cost must not decrease upward
+            } else if u[j] >= hi {
+                active += 1;
+                qj.max(0.0)
+            } else {
+                qj.abs()
+            };
+            worst = worst.max(violation);
+        }
+        problem.dynamics_vjp_z(t, zk, u, &lam, &mut a).unwrap();
+        problem.running_cost_grad_z(t, zk, u, &mut c).unwrap();
+        for ((lj, aj), cj) in lam.iter_mut().zip(&a).zip(&c) {
+            *lj += h * (aj + cj);
+        }
+    }
+    (worst, active)
+}
+
+#[test]
+fn open_loop_optimum_satisfies_the_discrete_maximum_condition() {
+    let settings = OpenLoopSettings::default();
+    let q = Quadrotor::default();
+    let x0 = initial_state(&q, 0.1);
+    let sol = open_loop_optimum(&q, &x0, None, &settings).unwrap();
+    let (worst, _) = maximum_condition(&q, &x0, &sol);
+    println!(
+        "quadrotor: J = {:.10}, {} iterations, {:?}, projected gradient {:.1e}, max |∇_u L + (∂_u f)ᵀλ| = {worst:.1e}",
+        sol.cost, sol.iterations, sol.termination, sol.projected_gradient_norm
+    );
+    assert_eq!(sol.termination, OpenLoopTermination::Converged);
+    assert!(worst <= 1e-7);
+
+    let b = Bicycles::new(3);
+    let mut x0 = initial_state(&b, 0.05);
+    // Bicycle 0 starts slow and turned away: it needs the full acceleration and steering.
+    x0[2] += 1.0;
+    x0[3] = 0.0;
+    let sol = open_loop_optimum(&b, &x0, None, &settings).unwrap();
+    let (worst, active) = maximum_condition(&b, &x0, &sol);
+    println!(
+        "3 bicycles: J = {:.10}, {} iterations, {:?}, projected gradient {:.1e}, worst violation {worst:.1e}, {active} active bounds",
+        sol.cost, sol.iterations, sol.termination, sol.projected_gradient_norm
+    );
+    assert_eq!(sol.termination, OpenLoopTermination::Converged);
+    assert!(worst <= 1e-7);
+    assert!(
+        active > 0,
+        "no bound active: the sign condition is not exercised"
+    );
+}
+
+#[test]
+fn warm_start_is_projected_and_improved() {
+    let b = Bicycles::new(3);
+    let x0 = initial_state(&b, 0.05);
+    let (m, nt) = (b.control_dim(), b.steps());
+    // A warm start outside the box: it is projected first.
+    let warm = vec![3.0; nt * m];
+    let mut sweep = Sweep::new(nt, b.state_dim(), m);
+    let mut projected = warm.clone();
+    b.project(&mut projected[..m]).unwrap();
+    let projected: Vec<f64> = (0..nt).flat_map(|_| projected[..m].to_vec()).collect();
+    let start_cost = sweep.cost(&b, &x0, &projected).unwrap();
+    let sol = open_loop_optimum(&b, &x0, Some(&warm), &OpenLoopSettings::default()).unwrap();
+    assert!(sol.cost < start_cost);
+    assert!(sol
+        .controls
+        .chunks_exact(m)
+        .all(|u| u[0].abs() <= 0.5 && u[1].abs() <= 2.0));
+    assert!(open_loop_optimum(&b, &x0, Some(&warm[1..]), &OpenLoopSettings::default()).is_err());
+}

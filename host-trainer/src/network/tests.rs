@@ -1,0 +1,246 @@
+//! The batched passes against controller-core's single-sample network (gradient pass)
+//! and against central finite differences of the gradient pass (second-order pass).
+
+use controller_core::ValueNetwork;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+
+const D: usize = 13;
+const W: usize = 8;
+const NTH: usize = 3;
+const R: usize = 4;
+const N: usize = D - 1;
+
+fn shape() -> NetworkShape {
+    ValueNetwork::<f64, D, W, NTH, R>::SHAPE
+}
+
+/// Every parameter random (biases, c and b too, so that every path is exercised).
+fn random_params(shape: NetworkShape, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..shape.param_count().unwrap())
+        .map(|_| rng.random_range(-0.8..0.8))
+        .collect()
+}
+
+fn random_batch(cols: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let times = (0..cols).map(|_| rng.random_range(0.0..2.0)).collect();
+    let states = (0..cols * N).map(|_| rng.random_range(-1.5..1.5)).collect();
+    (times, states)
+}
+
+fn gradient(
+    net: &BatchNetwork<'_>,
+    times: &[f64],
+    states: &[f64],
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let cols = times.len();
+    let mut ws = NetworkWorkspace::new(net.shape(), cols).unwrap();
+    let (mut gz, mut td, mut v) = (vec![0.0; N * cols], vec![0.0; cols], vec![0.0; cols]);
+    net.value_gradient(
+        times,
+        states,
+        &mut ws,
+        GradientOutput {
+            grad_z: &mut gz,
+            time_derivative: &mut td,
+            value: Some(&mut v),
+        },
+    )
+    .unwrap();
+    (gz, td, v)
+}
+
+#[test]
+fn gradient_pass_matches_single_sample_network() {
+    let params = random_params(shape(), 1);
+    let net = BatchNetwork::new(shape(), &params).unwrap();
+    let single = ValueNetwork::<f64, D, W, NTH, R>::new(&params).unwrap();
+    let cols = 7;
+    let (times, states) = random_batch(cols, 2);
+    let (gz, td, v) = gradient(&net, &times, &states);
+    let mut worst: f64 = 0.0;
+    for b in 0..cols {
+        let mut g1 = [0.0; N];
+        let z = &states[b * N..(b + 1) * N];
+        let r = single.value_gradient(times[b], z, &mut g1).unwrap();
+        let scale = 1.0 + r.value.abs();
+        worst = worst.max((r.value - v[b]).abs() / scale);
+        worst = worst.max((r.time_derivative - td[b]).abs() / scale);
+        for (x, y) in g1.iter().zip(&gz[b * N..(b + 1) * N]) {
+            worst = worst.max((x - y).abs() / scale);
+        }
+    }
+    println!("gradient pass vs ValueNetwork: max error {worst:.2e}");
+    assert!(worst <= 1e-12, "max error {worst:e}");
+}
+
+#[test]
+fn gradient_pass_handles_depth_one_and_partial_batches() {
+    type Net1 = ValueNetwork<'static, f64, 4, 5, 1, 2>;
+    let shape = Net1::SHAPE;
+    let params = random_params(shape, 3);
+    let net = BatchNetwork::new(shape, &params).unwrap();
+    let single = ValueNetwork::<f64, 4, 5, 1, 2>::new(&params).unwrap();
+    let times = [0.3, 1.1];
+    let states = [0.1, -0.2, 0.3, 0.5, 0.4, -0.6];
+    // A workspace larger than the batch is fine.
+    let mut ws = NetworkWorkspace::new(shape, 5).unwrap();
+    let (mut gz, mut td, mut v) = ([0.0; 6], [0.0; 2], [0.0; 2]);
+    net.value_gradient(
+        &times,
+        &states,
+        &mut ws,
+        GradientOutput {
+            grad_z: &mut gz,
+            time_derivative: &mut td,
+            value: Some(&mut v),
+        },
+    )
+    .unwrap();
+    for b in 0..2 {
+        let mut g1 = [0.0; 3];
+        let r = single
+            .value_gradient(times[b], &states[3 * b..3 * b + 3], &mut g1)
+            .unwrap();
+        assert!((r.value - v[b]).abs() < 1e-13);
+        for (x, y) in g1.iter().zip(&gz[3 * b..3 * b + 3]) {
+            assert!((x - y).abs() < 1e-13);
+        }
+    }
+}
+
+/// ψ(θ, z) = Σ_b ⟨p̄_b, ∇_zφ_θ(t_b, z_b)⟩ from the gradient pass.
+fn psi(params: &[f64], times: &[f64], states: &[f64], pbar: &[f64]) -> f64 {
+    let net = BatchNetwork::new(shape(), params).unwrap();
+    let (gz, _, _) = gradient(&net, times, states);
+    gz.iter().zip(pbar).map(|(a, b)| a * b).sum()
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let diff: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let norm: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
+    diff / norm.max(1e-300)
+}
+
+#[test]
+fn second_order_pass_matches_finite_differences() {
+    let params = random_params(shape(), 4);
+    let net = BatchNetwork::new(shape(), &params).unwrap();
+    let cols = 3;
+    let (times, states) = random_batch(cols, 5);
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let pbar: Vec<f64> = (0..cols * N).map(|_| rng.random_range(-1.0..1.0)).collect();
+
+    let mut ws = NetworkWorkspace::new(shape(), cols).unwrap();
+    let mut grad = vec![0.5; params.len()]; // accumulates onto what is there
+    let mut hvp = vec![f64::NAN; cols * N]; // overwritten
+    net.second_order(&times, &states, &pbar, &mut ws, &mut grad, &mut hvp)
+        .unwrap();
+    for g in &mut grad {
+        *g -= 0.5;
+    }
+
+    // θ, tensor by tensor.
+    let eps_rel = 1e-6;
+    let mut fd = vec![0.0; params.len()];
+    for (i, fdi) in fd.iter_mut().enumerate() {
+        let h = eps_rel * (1.0 + params[i].abs());
+        let mut p = params.clone();
+        p[i] = params[i] + h;
+        let up = psi(&p, &times, &states, &pbar);
+        p[i] = params[i] - h;
+        let down = psi(&p, &times, &states, &pbar);
+        *fdi = (up - down) / (2.0 * h);
+    }
+    let layout = ParamLayout::new(shape()).unwrap();
+    for info in layout.tensors() {
+        let e = rel_err(&grad[info.range()], &fd[info.range()]);
+        println!(
+            "second-order pass, ∇_θ {}: relative error {e:.2e}",
+            info.name
+        );
+        // b does not enter ∇_zφ: both are exactly zero.
+        if info.name == Tensor::B {
+            assert!(grad[info.range()].iter().all(|&x| x == 0.0));
+            continue;
+        }
+        assert!(e <= 1e-6, "tensor {}: {e:e}", info.name);
+    }
+
+    // z: ∇²_zzφ p̄ per column.
+    let mut fd_z = vec![0.0; cols * N];
+    for (i, fdi) in fd_z.iter_mut().enumerate() {
+        let h = eps_rel * (1.0 + states[i].abs());
+        let mut z = states.clone();
+        z[i] = states[i] + h;
+        let up = psi(&params, &times, &z, &pbar);
+        z[i] = states[i] - h;
+        let down = psi(&params, &times, &z, &pbar);
+        *fdi = (up - down) / (2.0 * h);
+    }
+    let e = rel_err(&hvp, &fd_z);
+    println!("second-order pass, ∇²_zzφ·p̄: relative error {e:.2e}");
+    assert!(e <= 1e-6, "{e:e}");
+}
+
+#[test]
+fn rejects_mismatched_inputs() {
+    let params = random_params(shape(), 1);
+    assert!(matches!(
+        BatchNetwork::new(shape(), &params[1..]),
+        Err(BatchNetworkError::Network(
+            NetworkError::ParameterCount { .. }
+        ))
+    ));
+    let mut bad = params.clone();
+    bad[3] = f64::NAN;
+    assert!(BatchNetwork::new(shape(), &bad).is_err());
+    let net = BatchNetwork::new(shape(), &params).unwrap();
+    let mut ws = NetworkWorkspace::new(shape(), 1).unwrap();
+    let (times, states) = random_batch(2, 1);
+    let (mut gz, mut td, mut v) = (vec![0.0; 2 * N], vec![0.0; 2], vec![0.0; 2]);
+    let r = net.value_gradient(
+        &times,
+        &states,
+        &mut ws,
+        GradientOutput {
+            grad_z: &mut gz,
+            time_derivative: &mut td,
+            value: Some(&mut v),
+        },
+    );
+    assert!(matches!(r, Err(BatchNetworkError::Capacity { .. })));
+}
+
+#[test]
+fn skipping_the_value_changes_nothing_else() {
+    let params = random_params(shape(), 9);
+    let net = BatchNetwork::new(shape(), &params).unwrap();
+    let cols = 4;
+    let (times, states) = random_batch(cols, 10);
+    let (gz, td, _) = gradient(&net, &times, &states);
+    let mut ws = NetworkWorkspace::new(shape(), cols).unwrap();
+    let (mut gz2, mut td2) = (vec![0.0; N * cols], vec![0.0; cols]);
+    net.value_gradient(
+        &times,
+        &states,
+        &mut ws,
+        GradientOutput {
+            grad_z: &mut gz2,
+            time_derivative: &mut td2,
+            value: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(gz, gz2);
+    assert_eq!(td, td2);
+}

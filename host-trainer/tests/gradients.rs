@@ -1,0 +1,374 @@
+//! Each gradient mode against central finite differences of its own loss (DESIGN.md,
+//! "Verification that cannot be fooled"), on the quadrotor and on three bicycles, for
+//! every parameter tensor:
+//!
+//! * `implicit`: the loss with u_k = u*_k solved to tol 1e-12;
+//! * `jfb`: the loss with u_k = Π(u*_k + α_k g(z_k, p_k, u*_k)), the u*_k and α_k frozen
+//!   at the unperturbed θ;
+//! * `unrolled`: the loss with exactly K safeguarded iterations from u⁰ = 0.
+//!
+//! Also the cosine between the jfb and implicit gradients at initialisation (printed;
+//! asserted positive only), and the open-loop reference's optimality conditions.
+
+use controller_core::fixed_point::FixedPointSettings;
+use controller_core::value_net::Tensor;
+use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
+use host_trainer::engine::{cosine, Engine, EngineConfig, GradientMode, LossGradient};
+use host_trainer::network::init::initial_parameters;
+use host_trainer::network::ParamLayout;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// Relative FD step: h_i = FD_STEP · max(1, |θ_i|).
+const FD_STEP: f64 = 1e-6;
+/// Required ‖g − g_fd‖ / ‖g_fd‖ per tensor.
+const TOLERANCE: f64 = 1e-5;
+
+fn shape(n: usize) -> NetworkShape {
+    NetworkShape {
+        input_dim: n + 1,
+        width: 7,
+        depth: 3,
+        rank: 4,
+    }
+}
+
+/// θ₀ of PROBLEMS.md plus a small perturbation, so that biases, c and b are non-zero
+/// and K₂ ≠ K₁ (every code path carries weight).
+fn parameters(shape: NetworkShape, seed: u64, spread: f64) -> Vec<f64> {
+    let mut theta = initial_parameters(shape, seed).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 1000);
+    for x in &mut theta {
+        *x += rng.random_range(-spread..spread);
+    }
+    theta
+}
+
+/// Initial states: the problem's mean plus `scale` × N(0, 1) on the coordinates that
+/// ρ randomises.
+fn states<P: Problem<f64>>(problem: &P, batch: usize, seed: u64, scale: f64) -> Vec<f64> {
+    let n = problem.state_dim();
+    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
+    problem.initial_mean(&mut mean).unwrap();
+    problem.initial_std(&mut std).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let mut out = Vec::with_capacity(batch * n);
+    for _ in 0..batch {
+        for j in 0..n {
+            let spread = if std[j] > 0.0 { scale } else { 0.0 };
+            out.push(mean[j] + spread * normal.sample(&mut rng));
+        }
+    }
+    out
+}
+
+fn quadrotor() -> Quadrotor<f64> {
+    Quadrotor {
+        steps: 8,
+        horizon: 0.8,
+        ..Quadrotor::default()
+    }
+}
+
+fn bicycles() -> Bicycles<f64> {
+    Bicycles {
+        steps: 8,
+        horizon: 0.8,
+        ..Bicycles::new(3)
+    }
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let diff = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let norm = b.iter().map(|y| y * y).sum::<f64>().sqrt();
+    diff / norm
+}
+
+/// Central differences of `loss` at `theta`, entry by entry.
+fn finite_differences(theta: &[f64], loss: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    let mut th = theta.to_vec();
+    (0..theta.len())
+        .map(|i| {
+            let h = FD_STEP * theta[i].abs().max(1.0);
+            th[i] = theta[i] + h;
+            let up = loss(&th);
+            th[i] = theta[i] - h;
+            let down = loss(&th);
+            th[i] = theta[i];
+            (up - down) / (2.0 * h)
+        })
+        .collect()
+}
+
+/// Compares `analytic` with `fd` tensor by tensor; prints and returns the worst error.
+fn compare(label: &str, shape: NetworkShape, analytic: &[f64], fd: &[f64]) -> f64 {
+    let layout = ParamLayout::new(shape).unwrap();
+    let mut worst: f64 = 0.0;
+    let mut line = format!("{label}:");
+    for info in layout.tensors() {
+        let (a, f) = (&analytic[info.range()], &fd[info.range()]);
+        if info.name == Tensor::B {
+            // φ's constant does not enter ∇_zφ: the exact gradient is 0.
+            assert!(a.iter().all(|&x| x == 0.0), "{label}: ∂/∂b = {a:?}");
+            assert!(f.iter().all(|x| x.abs() < 1e-9), "{label}: FD ∂/∂b = {f:?}");
+            continue;
+        }
+        let e = rel_err(a, f);
+        line.push_str(&format!(" {}={e:.1e}", info.name));
+        worst = worst.max(e);
+        assert!(
+            e <= TOLERANCE,
+            "{label}: tensor {} relative error {e:e}",
+            info.name
+        );
+    }
+    println!("{line}  (worst {worst:.2e})");
+    worst
+}
+
+/// On a problem with bounds, some control coordinates must be active and some free, so
+/// that the masks D matter (the quadrotor has U = R⁴: nothing to check).
+fn assert_mixed_masks<P: Problem<f64>>(label: &str, problem: &P, x0: &[f64], active: u64) {
+    let bounded = (0..problem.control_dim()).any(|j| {
+        problem
+            .control_bounds(j)
+            .is_some_and(|(lo, hi)| lo.is_finite() || hi.is_finite())
+    });
+    let total = (x0.len() / problem.state_dim() * problem.steps() * problem.control_dim()) as u64;
+    if bounded {
+        assert!(
+            0 < active && active < total,
+            "{label}: {active} of {total} coordinates active"
+        );
+    } else {
+        assert_eq!(active, 0);
+    }
+}
+
+fn gradient<P: Problem<f64> + Sync>(
+    problem: &P,
+    shape: NetworkShape,
+    theta: &[f64],
+    x0: &[f64],
+    config: EngineConfig,
+) -> LossGradient {
+    Engine::new(problem, shape, theta, config)
+        .unwrap()
+        .loss_and_gradient(x0)
+        .unwrap()
+}
+
+fn check_implicit<P: Problem<f64> + Sync>(
+    label: &str,
+    problem: &P,
+    base: FixedPointSettings<f64>,
+    x0: &[f64],
+    seed: u64,
+) {
+    let n = problem.state_dim();
+    let shape = shape(n);
+    let theta = parameters(shape, seed, 0.05);
+    let settings = FixedPointSettings {
+        tol: 1e-12,
+        max_iter: 20_000,
+        ..base
+    };
+    let config = EngineConfig::new(GradientMode::Implicit, settings);
+    let g = gradient(problem, shape, &theta, x0, config);
+    let c = g.counters;
+    println!(
+        "{label}: implicit, {} solves, mean {:.0} / max {} iterations, {} active coordinates",
+        c.fixed_point_solves,
+        c.mean_fixed_point_iterations(),
+        c.max_fixed_point_iterations,
+        c.active_coordinates
+    );
+    assert_eq!(
+        c.iteration_limit_hits, 0,
+        "fixed points not converged to 1e-12"
+    );
+    assert_eq!(c.non_finite_solves + c.singular_systems, 0);
+    let fd = finite_differences(&theta, |th| {
+        Engine::new(problem, shape, th, config)
+            .unwrap()
+            .loss_only(x0)
+            .unwrap()
+            .loss
+    });
+    compare(&format!("{label} implicit"), shape, &g.gradient, &fd);
+}
+
+fn check_jfb<P: Problem<f64> + Sync>(
+    label: &str,
+    problem: &P,
+    settings: FixedPointSettings<f64>,
+    x0: &[f64],
+    seed: u64,
+) -> u64 {
+    let n = problem.state_dim();
+    let shape = shape(n);
+    let theta = parameters(shape, seed, 0.05);
+    let config = EngineConfig::new(GradientMode::Jfb, settings);
+    let engine = Engine::new(problem, shape, &theta, config).unwrap();
+    let g = engine.loss_and_gradient(x0).unwrap();
+    let frozen = engine.record_fixed_points(x0).unwrap();
+    // The frozen loss at θ is the jfb loss itself.
+    let at_theta = engine
+        .loss_with_frozen_fixed_points(x0, &frozen)
+        .unwrap()
+        .loss;
+    assert_eq!(at_theta.to_bits(), g.loss.to_bits());
+    let fd = finite_differences(&theta, |th| {
+        Engine::new(problem, shape, th, config)
+            .unwrap()
+            .loss_with_frozen_fixed_points(x0, &frozen)
+            .unwrap()
+            .loss
+    });
+    compare(&format!("{label} jfb"), shape, &g.gradient, &fd);
+    g.counters.active_coordinates
+}
+
+fn check_unrolled<P: Problem<f64> + Sync>(
+    label: &str,
+    problem: &P,
+    settings: FixedPointSettings<f64>,
+    iterations: u32,
+    x0: &[f64],
+    seed: u64,
+) {
+    let n = problem.state_dim();
+    let shape = shape(n);
+    let theta = parameters(shape, seed, 0.05);
+    let config = EngineConfig::new(GradientMode::Unrolled { iterations }, settings);
+    let g = gradient(problem, shape, &theta, x0, config);
+    let c = g.counters;
+    let samples_steps = (x0.len() / n * problem.steps()) as u64;
+    println!(
+        "{label}: unrolled K = {iterations}, α = {}, {} halvings, {} active coordinates, {} work units",
+        settings.step_size, c.step_halvings, c.active_coordinates, c.work_units
+    );
+    assert!(c.step_halvings > 0, "the safeguard never halved α");
+    assert_mixed_masks(label, problem, x0, c.active_coordinates);
+    assert_eq!(c.work_units, u64::from(iterations) * samples_steps);
+    let fd = finite_differences(&theta, |th| {
+        Engine::new(problem, shape, th, config)
+            .unwrap()
+            .loss_only(x0)
+            .unwrap()
+            .loss
+    });
+    compare(&format!("{label} unrolled"), shape, &g.gradient, &fd);
+}
+
+#[test]
+fn implicit_gradient_matches_finite_differences() {
+    let q = quadrotor();
+    check_implicit(
+        "quadrotor",
+        &q,
+        FixedPointSettings::quadrotor(),
+        &states(&q, 3, 1, 0.5),
+        11,
+    );
+    let b = bicycles();
+    check_implicit(
+        "3 bicycles",
+        &b,
+        FixedPointSettings::bicycles(),
+        &states(&b, 3, 2, 0.1),
+        12,
+    );
+}
+
+#[test]
+fn jfb_gradient_matches_finite_differences_of_the_frozen_loss() {
+    let q = quadrotor();
+    check_jfb(
+        "quadrotor",
+        &q,
+        FixedPointSettings::quadrotor(),
+        &states(&q, 3, 3, 0.5),
+        13,
+    );
+    let b = bicycles();
+    let x0 = states(&b, 4, 4, 0.1);
+    let active = check_jfb("3 bicycles", &b, FixedPointSettings::bicycles(), &x0, 14);
+    // Some controls on the bounds, some free: the masks D are exercised.
+    println!("3 bicycles jfb: {active} control coordinates active");
+    assert_mixed_masks("3 bicycles jfb", &b, &x0, active);
+}
+
+#[test]
+fn unrolled_gradient_matches_finite_differences() {
+    // α large enough that the first steps do not decrease the residual: the safeguard
+    // halves it (asserted inside), and the backward pass goes through rejected steps.
+    let q = quadrotor();
+    let settings = FixedPointSettings {
+        step_size: 1.5,
+        ..FixedPointSettings::quadrotor()
+    };
+    check_unrolled("quadrotor", &q, settings, 12, &states(&q, 3, 5, 0.5), 15);
+    let b = bicycles();
+    let settings = FixedPointSettings {
+        step_size: 2.5,
+        ..FixedPointSettings::bicycles()
+    };
+    check_unrolled("3 bicycles", &b, settings, 10, &states(&b, 3, 6, 0.1), 16);
+}
+
+#[test]
+fn jfb_and_implicit_gradients_align_at_initialisation() {
+    fn report<P: Problem<f64> + Sync>(
+        label: &str,
+        problem: &P,
+        settings: FixedPointSettings<f64>,
+        seed: u64,
+    ) {
+        let n = problem.state_dim();
+        let shape = NetworkShape {
+            input_dim: n + 1,
+            width: 16,
+            depth: 3,
+            rank: (n + 1).min(10),
+        };
+        let theta = initial_parameters(shape, seed).unwrap();
+        let x0 = states(problem, 8, seed, 1.0);
+        let jfb = gradient(
+            problem,
+            shape,
+            &theta,
+            &x0,
+            EngineConfig::new(GradientMode::Jfb, settings),
+        );
+        let imp = gradient(
+            problem,
+            shape,
+            &theta,
+            &x0,
+            EngineConfig::new(GradientMode::Implicit, settings),
+        );
+        let c = cosine(&jfb.gradient, &imp.gradient).unwrap();
+        println!("{label}: cos(jfb, implicit) at initialisation = {c:.4}");
+        assert!(c > 0.0);
+    }
+    report(
+        "quadrotor",
+        &Quadrotor::default(),
+        FixedPointSettings::quadrotor(),
+        21,
+    );
+    report(
+        "3 bicycles",
+        &Bicycles::new(3),
+        FixedPointSettings::bicycles(),
+        22,
+    );
+}
