@@ -271,7 +271,6 @@ fn sample_states<P: Problem<f64>>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use controller_core::Quadrotor;
 
     #[test]
     fn model_matches_design_figure() {
