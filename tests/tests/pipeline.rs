@@ -42,8 +42,22 @@ fn scenario(kind: ScenarioKind) -> ScenarioArgs {
 }
 
 const SMALL_QUADROTOR: &[&str] = &[
-    "--problem", "quadrotor", "--epochs", "12", "--width", "16", "--depth", "3", "--batch", "16",
-    "--val-size", "8", "--lr", "0.01", "--seed", "3",
+    "--problem",
+    "quadrotor",
+    "--epochs",
+    "12",
+    "--width",
+    "16",
+    "--depth",
+    "3",
+    "--batch",
+    "16",
+    "--val-size",
+    "8",
+    "--lr",
+    "0.01",
+    "--seed",
+    "3",
 ];
 
 #[test]
@@ -51,7 +65,13 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
     train(&run, SMALL_QUADROTOR);
-    for f in ["metrics.csv", "summary.json", "weights.json", "controller.blob", "figures/loss.png"] {
+    for f in [
+        "metrics.csv",
+        "summary.json",
+        "weights.json",
+        "controller.blob",
+        "figures/loss.png",
+    ] {
         assert!(run.join(f).is_file(), "{f} missing");
     }
     let (header, params) = load_weights_json(&run.join("weights.json")).unwrap();
@@ -107,7 +127,10 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
     assert_eq!(sil.len(), eval.len());
     for (i, (a, b)) in sil.iter().zip(&eval).enumerate() {
         let rel = (a - b).abs() / b.abs();
-        assert!(rel <= 1e-3, "state {i}: SIL cost {a} vs eval {b} (relative {rel:.2e})");
+        assert!(
+            rel <= 1e-3,
+            "state {i}: SIL cost {a} vs eval {b} (relative {rel:.2e})"
+        );
     }
 
     // A perturbed scenario runs on the same blob and reports finite figures.
@@ -130,8 +153,25 @@ fn resumed_training_ends_with_the_same_weights() {
     let dir = tempfile::tempdir().unwrap();
     let flags = |epochs: &'static str| -> Vec<&'static str> {
         vec![
-            "--problem", "bicycles", "--bicycles", "2", "--epochs", epochs, "--width", "8", "--depth",
-            "2", "--batch", "6", "--val-size", "4", "--nt", "12", "--checkpoint-every", "2", "--seed",
+            "--problem",
+            "bicycles",
+            "--bicycles",
+            "2",
+            "--epochs",
+            epochs,
+            "--width",
+            "8",
+            "--depth",
+            "2",
+            "--batch",
+            "6",
+            "--val-size",
+            "4",
+            "--nt",
+            "12",
+            "--checkpoint-every",
+            "2",
+            "--seed",
             "11",
         ]
     };
@@ -140,10 +180,21 @@ fn resumed_training_ends_with_the_same_weights() {
     let resumed = dir.path().join("resumed");
     train(&resumed, &flags("2"));
     // Continue the 2-epoch run to 5 epochs from its checkpoint.
-    let mut args = vec!["host-trainer", "train", "--quiet", "--resume", "--out", resumed.to_str().unwrap()];
+    let mut args = vec![
+        "host-trainer",
+        "train",
+        "--quiet",
+        "--resume",
+        "--out",
+        resumed.to_str().unwrap(),
+    ];
     args.extend_from_slice(&flags("5"));
-    let Some(cli) = parse_from(args).unwrap() else { panic!() };
-    let Command::Train(a) = cli.command else { panic!() };
+    let Some(cli) = parse_from(args).unwrap() else {
+        panic!()
+    };
+    let Command::Train(a) = cli.command else {
+        panic!()
+    };
     host_trainer::commands::run_train(a).unwrap();
     let a = std::fs::read(straight.join("weights.json")).unwrap();
     let b = std::fs::read(resumed.join("weights.json")).unwrap();
@@ -152,7 +203,9 @@ fn resumed_training_ends_with_the_same_weights() {
     let mb = std::fs::read_to_string(resumed.join("metrics.csv")).unwrap();
     // Same losses epoch by epoch (the wall-time column differs).
     let losses = |m: &str| -> Vec<String> {
-        m.lines().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect()
+        m.lines()
+            .map(|l| l.split(',').take(4).collect::<Vec<_>>().join(","))
+            .collect()
     };
     assert_eq!(losses(&ma), losses(&mb));
 }
