@@ -62,6 +62,8 @@ pub trait Real:
     fn ln(self) -> Self;
     /// ln(1 + x), accurate for small x.
     fn ln_1p(self) -> Self;
+    /// eˣ − 1, accurate for small x.
+    fn expm1(self) -> Self;
     /// Hyperbolic tangent.
     fn tanh(self) -> Self;
     /// Sine.
@@ -102,11 +104,43 @@ pub trait Real:
     fn sq(self) -> Self {
         self * self
     }
+
+    /// (σ(x), tanh x) for the value network's activation σ(x) = ln(eˣ + e⁻ˣ): what
+    /// [`log_cosh_with_derivative`](crate::value_net::log_cosh_with_derivative) returns.
+    ///
+    /// The default (used by f64) takes one `expm1` and one `ln_1p` from libm. f32
+    /// overrides it with an inlined rational evaluation that costs about a fifth of
+    /// libm's `expm1f` + `log1pf` on a Cortex-M4 and is as accurate (see
+    /// `value_net::log_cosh_tanh_f32`); it is plain Rust, so the host and the target
+    /// compute the same bits.
+    #[inline]
+    fn log_cosh_tanh(self) -> (Self, Self) {
+        crate::value_net::log_cosh_tanh_libm(self)
+    }
+
+    /// `Some(v)` when `Self` is `f32`, else `None`: lets generic code hand f32 data to
+    /// f32-only kernels (the value network's Cortex-M assembly) without `unsafe` or
+    /// `TypeId`. Monomorphised to a constant, so the test costs nothing.
+    #[doc(hidden)]
+    #[inline]
+    fn as_f32_slice(v: &[Self]) -> Option<&[f32]> {
+        let _ = v;
+        None
+    }
+
+    /// The `&mut` form of [`as_f32_slice`](Self::as_f32_slice).
+    #[doc(hidden)]
+    #[inline]
+    fn as_f32_slice_mut(v: &mut [Self]) -> Option<&mut [f32]> {
+        let _ = v;
+        None
+    }
 }
 
 macro_rules! impl_real {
-    ($t:ty, $exp:path, $ln:path, $ln1p:path, $tanh:path, $sin:path, $cos:path, $tan:path,
-     $atan2:path, $sqrt:path, $fabs:path, $fmax:path, $fmin:path, $pi:expr) => {
+    ($t:ty, $exp:path, $ln:path, $ln1p:path, $expm1:path, $tanh:path, $sin:path, $cos:path,
+     $tan:path, $atan2:path, $sqrt:path, $fabs:path, $fmax:path, $fmin:path, $pi:expr,
+     { $($extra:item)* }) => {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -134,6 +168,10 @@ macro_rules! impl_real {
             #[inline]
             fn ln_1p(self) -> Self {
                 $ln1p(self)
+            }
+            #[inline]
+            fn expm1(self) -> Self {
+                $expm1(self)
             }
             #[inline]
             fn tanh(self) -> Self {
@@ -175,6 +213,7 @@ macro_rules! impl_real {
             fn min(self, other: Self) -> Self {
                 $fmin(self, other)
             }
+            $($extra)*
         }
     };
 }
@@ -184,6 +223,7 @@ impl_real!(
     libm::expf,
     libm::logf,
     libm::log1pf,
+    libm::expm1f,
     libm::tanhf,
     libm::sinf,
     libm::cosf,
@@ -193,13 +233,28 @@ impl_real!(
     libm::fabsf,
     libm::fmaxf,
     libm::fminf,
-    core::f32::consts::PI
+    core::f32::consts::PI,
+    {
+        #[inline(always)]
+        fn log_cosh_tanh(self) -> (Self, Self) {
+            crate::value_net::log_cosh_tanh_f32(self)
+        }
+        #[inline(always)]
+        fn as_f32_slice(v: &[Self]) -> Option<&[f32]> {
+            Some(v)
+        }
+        #[inline(always)]
+        fn as_f32_slice_mut(v: &mut [Self]) -> Option<&mut [f32]> {
+            Some(v)
+        }
+    }
 );
 impl_real!(
     f64,
     libm::exp,
     libm::log,
     libm::log1p,
+    libm::expm1,
     libm::tanh,
     libm::sin,
     libm::cos,
@@ -209,7 +264,8 @@ impl_real!(
     libm::fabs,
     libm::fmax,
     libm::fmin,
-    core::f64::consts::PI
+    core::f64::consts::PI,
+    {}
 );
 
 /// Dot product of two slices over their common length.

@@ -53,11 +53,20 @@
 //! # Performance
 //!
 //! For the quadrotor (d = 13, W = 128, nTh = 4) one [`ValueNetwork::value_gradient`] is
-//! about 2·d·W + 2·(nTh−1)·W² ≈ 1.0·10⁵ multiply-adds, all in two small private kernels
-//! (a four-row dot-product matrix–vector product and a column-strip transposed product)
-//! that load each weight exactly once, plus 4·W evaluations of σ and tanh that share
-//! one exponential each. [`ValueNetwork::gradient`] skips the last layer's σ when the
-//! value is not needed.
+//! about 2·d·W + 2·(nTh−1)·W² ≈ 1.0·10⁵ multiply-adds, all in two private kernels (y = K x
+//! and y += Kᵀ v) that load each weight exactly once, plus 4·W evaluations of σ and tanh
+//! that share one exponential each. [`ValueNetwork::gradient`] skips the last layer's σ
+//! when the value is not needed.
+//!
+//! For f32 on ARM hard-float targets (the Cortex-M4F firmware) the two kernels are
+//! inline assembly: 8-row blocks, multi-register loads (VLDM) of 12 weights at a time
+//! and VMLA.F32, 1.13 instructions per multiply-add; f32 σ and tanh are a short
+//! rational evaluation instead of libm (about 59 instructions per unit for both). One
+//! f32 quadrotor `gradient` costs 148 k instructions on a Cortex-M4 (was 441 k with
+//! `-C target-cpu=cortex-m4`, 335 k without), 3.6 KiB of stack; see
+//! `docs/perf/cortex-m4.md`. The assembly rounds exactly like the portable kernels, so
+//! the host and the target give the same bits; [`check_f32_kernels`] checks that on
+//! the device.
 
 use core::fmt;
 
@@ -135,34 +144,28 @@ impl fmt::Display for NetworkError {
 // Activation
 // ---------------------------------------------------------------------------------------
 
-/// Below this |x|, tanh is taken from libm; above it, from the e^{−2|x|} that σ needs
-/// anyway (saves one libm call per unit). At |x| ≥ 0.55, e^{−2|x|} ≤ 1/3, so
-/// (1 − e)/(1 + e) has no cancellation and is accurate to a few ulps; below it the
-/// subtraction would lose digits. 0.55 ≈ ln(3)/2 is also where libm's tanh switches
-/// formulas.
-const TANH_FROM_EXP_ABOVE: f64 = 0.55;
-
 /// The activation σ(x) = log(eˣ + e⁻ˣ) = |x| + ln(1 + e^{−2|x|}).
 ///
 /// Evaluated in the stable form: e^{−2|x|} ∈ (0, 1] never overflows, so σ is finite for
 /// every finite x and equals |x| to rounding once |x| exceeds about 9 (f32) or 19 (f64).
 /// σ(x) = ln cosh x + ln 2 ≥ ln 2. NaN gives NaN.
 ///
-/// This is the one definition used by the controller and the trainer.
+/// This is the one definition used by the controller and the trainer. It is the first
+/// output of [`Real::log_cosh_tanh`] (see [`log_cosh_with_derivative`] for how each
+/// precision evaluates it).
 #[inline]
 pub fn log_cosh_activation<S: Real>(x: S) -> S {
-    let ax = x.abs();
-    ax + (-(ax + ax)).exp().ln_1p()
+    x.log_cosh_tanh().0
 }
 
 /// σ'(x) = tanh x, the derivative of [`log_cosh_activation`].
 ///
-/// Computed as in [`log_cosh_with_derivative`] (bit-identical to its second output);
-/// agrees with libm's tanh to a few ulps. NaN gives NaN.
+/// Bit-identical to the second output of [`log_cosh_with_derivative`]; agrees with
+/// libm's tanh to a few ulps (full relative accuracy down to the smallest |x|). NaN
+/// gives NaN.
 #[inline]
 pub fn log_cosh_derivative<S: Real>(x: S) -> S {
-    let ax = x.abs();
-    tanh_from_exp(x, ax, (-(ax + ax)).exp())
+    x.log_cosh_tanh().1
 }
 
 /// σ''(x) = 1 − tanh² x = sech² x, the second derivative of [`log_cosh_activation`].
@@ -180,29 +183,109 @@ pub fn log_cosh_second_derivative<S: Real>(x: S) -> S {
 /// (σ(x), σ'(x)) from a single exponential: bit-identical to
 /// ([`log_cosh_activation`]`(x)`, [`log_cosh_derivative`]`(x)`).
 ///
-/// The network's forward pass needs both at every unit; sharing e^{−2|x|} saves one
-/// transcendental function per unit.
+/// Both come from m = e^{−2|x|} − 1 ∈ (−1, 0], computed once:
+///
+/// ```text
+/// tanh |x| = −m / (2 + m),     σ(x) = |x| + ln(1 + e^{−2|x|}) = |x| + ln(2 + m)
+/// ```
+///
+/// −m/(2+m) has no cancellation at any |x| (m itself is an `expm1`), so tanh keeps full
+/// relative accuracy as x → 0. f64 takes m from libm's `expm1` and the logarithm from
+/// `log1p`. f32 (the controller on the target, where this runs 4·W times per control
+/// step) uses `log_cosh_tanh_f32`: the same formulas with m and the logarithm from short
+/// rational approximations, about 50 instructions for both outputs on a Cortex-M4
+/// against about 110 for libm's `expm1f` + `log1pf`, and as accurate (the tests bound
+/// both precisions against f64 references). When only one output is used, the compiler
+/// drops the other's arithmetic.
 #[inline]
 pub fn log_cosh_with_derivative<S: Real>(x: S) -> (S, S) {
-    let ax = x.abs();
-    let e = (-(ax + ax)).exp();
-    (ax + e.ln_1p(), tanh_from_exp(x, ax, e))
+    x.log_cosh_tanh()
 }
 
-/// tanh x given |x| and e = e^{−2|x|}.
+/// The portable (σ(x), tanh x): one libm `expm1` and one `log1p`. The default of
+/// [`Real::log_cosh_tanh`], used by f64.
 #[inline]
-fn tanh_from_exp<S: Real>(x: S, ax: S, e: S) -> S {
-    // NaN fails the comparison and goes to the second branch, which propagates it.
-    let t = if ax < S::from_f64(TANH_FROM_EXP_ABOVE) {
-        ax.tanh()
-    } else {
-        (S::ONE - e) / (S::ONE + e)
-    };
-    if x < S::ZERO {
+pub(crate) fn log_cosh_tanh_libm<S: Real>(x: S) -> (S, S) {
+    let ax = x.abs();
+    // m = e^{−2|x|} − 1 ∈ (−1, 0]; NaN stays NaN through every step below.
+    let m = (-(ax + ax)).expm1();
+    let t = -m / (S::TWO + m);
+    // 1 + m = e^{−2|x|}: exact for m ≤ −½, one rounding (≤ ulp(1)/2 absolute) above,
+    // which σ ≥ ln 2 absorbs.
+    let sigma = ax + (S::ONE + m).ln_1p();
+    // t ≥ 0 up to the sign of a zero; tanh is odd, and tanh(±0) = ±0.
+    let t = if x < S::ZERO {
         -t
-    } else {
+    } else if x > S::ZERO {
         t
-    }
+    } else {
+        x
+    };
+    (sigma, t)
+}
+
+/// Above this |x|, f32's σ(x) = |x| and tanh x = ±1 exactly, and the evaluation clamps
+/// its exponent here: e^{−2·9.5} ≈ 5.6·10⁻⁹ is below half an ulp of 1 (2⁻²⁵) and of
+/// |x|, and tanh x rounds to ±1 in f32 from |x| ≈ 9.02 on.
+const F32_SATURATION: f32 = 9.5;
+
+/// (σ(x), tanh x) in f32 without libm: [`Real::log_cosh_tanh`] for f32.
+///
+/// 1. y = −2·min(|x|, 9.5) = k ln 2 + r with k = round(y / ln 2) ∈ [−28, 0] (by the
+///    1.5·2²³ rounding trick, which also leaves k in the low mantissa bits) and
+///    |r| ≤ ln 2 / 2 (+ rounding).
+/// 2. e^r − 1 = 2rO/(E − rO), the [3/3] Padé form with E = 1 + e₁r², O = ½ + o₁r²
+///    (coefficients tuned for the interval: relative error 6·10⁻⁹ before rounding).
+/// 3. m = e^y − 1 = 2^k (e^r − 1) + (2^k − 1), with 2^k built from k's bits; for k = 0
+///    (|x| < 0.17) this is e^r − 1 itself, so small arguments keep full relative
+///    accuracy.
+/// 4. tanh |x| = −m/(2 + m); ln(1 + e) with e = 1 + m as 2 atanh(u), u = e/(2 + e) ∈
+///    [0, ⅓], by an odd polynomial u(2 + u²P(u²)) with a degree-3 minimax P (absolute
+///    error 2·10⁻⁹).
+///
+/// Measured against f64 references (tests): σ within 2 ulps, tanh within 3 ulps over
+/// the whole range; σ(x) = |x| and tanh x = ±1 exactly for |x| ≥ 9.5; NaN gives NaN.
+/// Plain f32 arithmetic (Rust never fuses it), so the host and the target agree bit for
+/// bit.
+#[inline(always)]
+pub(crate) fn log_cosh_tanh_f32(x: f32) -> (f32, f32) {
+    /// 1.5·2²³: adding it rounds a float of magnitude < 2²² to an integer.
+    const ROUND: f32 = 12_582_912.0;
+    /// O = ½ + O1·r², E = 1 + E1·r² (Padé: 1/120 and 1/10).
+    const O1: f32 = 0.008_333_358;
+    const E1: f32 = 0.100_000_165;
+    /// ln(1 + e) = u (2 + u² (L0 + u² (L1 + u² (L2 + u² L3)))) (Taylor: 2/3, 2/5, 2/7, 2/9).
+    const L0: f32 = 0.666_662_7;
+    const L1: f32 = 0.400_282_95;
+    const L2: f32 = 0.279_065_37;
+    const L3: f32 = 0.284_292_34;
+
+    let ax = x.abs();
+    // NaN fails the comparison and flows through every step, so both outputs are NaN.
+    let a = if ax > F32_SATURATION {
+        F32_SATURATION
+    } else {
+        ax
+    };
+    let y = -2.0 * a;
+    let big = y * core::f32::consts::LOG2_E + ROUND;
+    let kf = big - ROUND;
+    let r = y - kf * core::f32::consts::LN_2;
+    let r2 = r * r;
+    let ro = r * (0.5 + r2 * O1);
+    let q = (ro + ro) / ((1.0 + r2 * E1) - ro);
+    // big = 1.5·2²³ + k, so its bits are 0x4B40_0000 + k and (bits << 23) = k << 23
+    // (mod 2³²): adding 1.0's bits gives 2^k (normal: k ≥ −28).
+    let scale = f32::from_bits((big.to_bits() << 23).wrapping_add(0x3f80_0000));
+    let m = q * scale + (scale - 1.0);
+    let t = m / (-2.0 - m);
+    let e = 1.0 + m;
+    let u = e / (2.0 + e);
+    let u2 = u * u;
+    let l = u * (2.0 + u2 * (L0 + u2 * (L1 + u2 * (L2 + u2 * L3))));
+    // t ≥ 0 up to the sign of a zero; give it x's sign (tanh(±0) = ±0).
+    let t = f32::from_bits((t.to_bits() & 0x7fff_ffff) | (x.to_bits() & 0x8000_0000));
+    (ax + l, t)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -460,37 +543,44 @@ impl core::iter::FusedIterator for Tensors {}
 // ---------------------------------------------------------------------------------------
 //
 // The two products below are where the time goes (≈ 10⁵ multiply-adds per gradient for
-// the quadrotor). Both take the matrix as a flat row-major slice (it may live in flash),
-// load each weight exactly once, and have no bounds checks in their inner loops:
-// * `matvec` (y = K x): four rows per pass with four independent dot-product
+// the quadrotor). Both take the matrix as a flat row-major slice (it may live in flash)
+// and load each weight exactly once. `matvec` and `matvec_t_acc` dispatch on the scalar
+// type: f32 on an ARM hard-float target goes to the assembly in `arm` (below), every
+// other case to the portable Rust kernels `portable_matvec` / `portable_matvec_t_acc`.
+// Both forms sum in the same order with the same roundings (the assembly uses VMLA,
+// which rounds the product and then the sum exactly like `a*b + c`), so on the target
+// the two are bit-identical, and so are the host and the target; `check_f32_kernels`
+// verifies that on the device.
+//
+// Portable kernels:
+// * `portable_matvec` (y = K x): four rows per pass with four independent dot-product
 //   accumulators, so each x value is loaded once per four weights.
-// * `matvec_t_acc` (y += Kᵀ v): strips of 16 columns whose 16 sums stay in registers
-//   while the strip walks down all rows (see its doc for why not a row axpy).
+// * `portable_matvec_t_acc` (y += Kᵀ v): strips of 16 columns whose 16 sums stay in
+//   registers while the strip walks down all rows (see its doc for why not a row axpy).
 // The inner loops run over `chunks_exact` of every stream and match the chunks as
 // fixed-size slice patterns, so LLVM sees constant offsets (immediate-offset loads, one
 // address update per stream per step). Plain `a*b + c` rather than `mul_add`: libm's
-// fma is a slow software routine; the target's VMLA/VFMA takes `a*b + c` directly when
-// LLVM is allowed to use it.
+// fma is a slow software routine.
 //
 // Addressing on ARMv7-M: VLDR only has an immediate offset of ±1020 bytes. With W = 128
 // (f32) a row is 512 bytes, so rows 0 and 1 of a block are reachable from one base but
 // rows 2 and 3 are not, and when LLVM knows the stride it materialises a separate
-// address for nearly every weight of rows 2 and 3 (measured: 2.9 instructions per
-// multiply-add in `matvec`). Passing rows 2–3 through `core::hint::black_box` makes
-// them a second base pointer (a few instructions per block of four rows, not per
-// weight). `black_box` only affects code generation, never the result.
+// address for nearly every weight of rows 2 and 3. Passing rows 2–3 through
+// `core::hint::black_box` makes them a second base pointer (a few instructions per
+// block of four rows, not per weight). `black_box` only affects code generation, never
+// the result.
 //
-// Measured on thumbv7em-none-eabihf (rustc 1.95, opt-level 3, QEMU instruction count,
-// one f32 quadrotor `value_gradient`, 340k instructions in total): `matvec` 2.48 and
-// `matvec_t_acc` 2.24 instructions per multiply-add over the 128 × 128 layers; the
-// rest is σ/tanh (libm exp, log1p, tanh: ≈ 75k) and the activation loops (≈ 22k). The
-// floor of this scalar-load form is about 2.25 for `matvec` (one VLDR per weight, one
-// VMLA, a quarter of an x load); going lower needs multi-register loads (VLDM), which
-// LLVM does not form here.
+// What the portable kernels cost on a Cortex-M4 (QEMU instruction counts, one f32
+// quadrotor `gradient`; docs/perf/cortex-m4.md): with `-C target-cpu=cortex-m4` LLVM
+// emits VLDR + VMUL + VADD per multiply-add, 3.5 (`matvec`) and 3.2 (`matvec_t_acc`)
+// instructions per multiply-add over the 128 × 128 layers; for the generic
+// thumbv7em CPU it fuses VMUL + VADD into VMLA, 2.5 and 2.2. The assembly reaches
+// 1.13 and 1.14 with either setting.
 //
 // The matrix slice must hold ROWS·COLS elements; the callers guarantee exactly that
 // (the parameter slice is split by `ValueNetwork::new`). A shorter slice would leave
-// some outputs unwritten but can never panic.
+// some outputs unwritten but can never panic (nor, on the assembly path, read out of
+// bounds: every block is taken with a checked `get`).
 
 /// Four rows of a matrix.
 type Rows4<'a, S> = (&'a [S], &'a [S], &'a [S], &'a [S]);
@@ -530,9 +620,57 @@ fn dot_row<S: Real>(row: &[S], x: &[S]) -> S {
     acc
 }
 
-/// y = K x with K: ROWS × COLS, row-major.
-#[inline(never)]
+/// y = K x with K: ROWS × COLS, row-major: the assembly for f32 on ARM hard-float
+/// targets, [`portable_matvec`] otherwise (bit-identical results).
+#[inline(always)]
 fn matvec<S: Real, const ROWS: usize, const COLS: usize>(
+    k: &[S],
+    x: &[S; COLS],
+    y: &mut [S; ROWS],
+) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    if arm::supports(COLS) {
+        if let (Some(k), Some(x), Some(y)) = (
+            S::as_f32_slice(k),
+            S::as_f32_slice(x),
+            S::as_f32_slice_mut(y),
+        ) {
+            if let (Ok(x), Ok(y)) = (<&[f32; COLS]>::try_from(x), <&mut [f32; ROWS]>::try_from(y)) {
+                arm::matvec(k, x, y);
+                return;
+            }
+        }
+    }
+    portable_matvec(k, x, y);
+}
+
+/// y ← y + Kᵀ v with K: ROWS × COLS, row-major: the assembly for f32 on ARM hard-float
+/// targets, [`portable_matvec_t_acc`] otherwise (bit-identical results).
+#[inline(always)]
+fn matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
+    k: &[S],
+    v: &[S; ROWS],
+    y: &mut [S; COLS],
+) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    if arm::supports(COLS) {
+        if let (Some(k), Some(v), Some(y)) = (
+            S::as_f32_slice(k),
+            S::as_f32_slice(v),
+            S::as_f32_slice_mut(y),
+        ) {
+            if let (Ok(v), Ok(y)) = (<&[f32; ROWS]>::try_from(v), <&mut [f32; COLS]>::try_from(y)) {
+                arm::matvec_t_acc(k, v, y);
+                return;
+            }
+        }
+    }
+    portable_matvec_t_acc(k, v, y);
+}
+
+/// y = K x with K: ROWS × COLS, row-major (portable Rust).
+#[inline(never)]
+fn portable_matvec<S: Real, const ROWS: usize, const COLS: usize>(
     k: &[S],
     x: &[S; COLS],
     y: &mut [S; ROWS],
@@ -623,7 +761,7 @@ fn column_strip<S: Real, const N: usize>(k: &[S], cols: usize, col0: usize, v: &
     }
 }
 
-/// y ← y + Kᵀ v with K: ROWS × COLS, row-major.
+/// y ← y + Kᵀ v with K: ROWS × COLS, row-major (portable Rust).
 ///
 /// Computed by strips of columns rather than as an axpy of each row into y: a strip of
 /// 16 columns keeps its 16 sums in registers while it walks down all the rows, so per
@@ -634,7 +772,7 @@ fn column_strip<S: Real, const N: usize>(k: &[S], cols: usize, col0: usize, v: &
 /// for every four rows; this form costs 2.2.) Narrower strips take the last COLS % 16
 /// columns.
 #[inline(never)]
-fn matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
+fn portable_matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
     k: &[S],
     v: &[S; ROWS],
     y: &mut [S; COLS],
@@ -660,6 +798,1385 @@ fn matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
         column_strip::<S, 1>(k, COLS, col0, v, y);
         col0 += 1;
     }
+}
+
+/// The f32 kernels for ARM hard-float targets (Cortex-M4F/M7/M33, Cortex-R, ARMv7-A):
+/// inline assembly with multi-register loads (VLDM) and VMLA.F32.
+///
+/// # Selection
+///
+/// Compiled when `target_arch = "arm"` and `target_abi = "eabihf"`, i.e. for
+/// `thumbv7em-none-eabihf` with or without `-C target-cpu=cortex-m4`, and for every
+/// other hard-float ARM target. Stable Rust exposes no ARM FPU `target_feature`, but
+/// the hard-float ABI implies a VFP unit with the 32 single-precision registers, VLDM,
+/// VSTM, VPUSH and VMLA.F32 (all VFP versions have them; VFMA would need VFPv4). The
+/// dispatchers [`matvec`](super::matvec) and [`matvec_t_acc`](super::matvec_t_acc) come
+/// here for f32 (via [`Real::as_f32_slice`]); f64 and every other target use the
+/// portable kernels.
+///
+/// # Why VMLA and not VFMA
+///
+/// Both are one instruction (and 3 cycles on a Cortex-M4). VMLA rounds the product and
+/// then the sum, exactly like Rust's `a*b + c`, so these kernels give the same bits as
+/// the portable ones, the host simulator the same bits as the target, and
+/// [`check_f32_kernels`](super::check_f32_kernels) can compare exactly. (Replacing
+/// `vmla.f32` by `vfma.f32` in the macros below would give fused rounding instead, on
+/// VFPv4 and later only.)
+///
+/// # Shape of the code
+///
+/// One `asm!` block handles one block of 8 rows: a loop of two steps of 12 columns per
+/// iteration (per step one VLDM of 12 x or y values, one VLDM of 12 weights per row,
+/// 96 VMLA), then at most one more 12-column step, one of 8, one of 4 and three of 1
+/// column, chosen by `.if` on `const` operands (`Split`). Leftover rows (ROWS mod 8)
+/// are done in Rust. Every instruction is written out (no assembler `.macro`/`.rept`):
+/// LLVM sizes an inline-asm block by counting its lines, and an underestimate let the
+/// constant-island pass put a literal pool out of reach (seen as "out of range
+/// pc-relative fixup value" without `-C target-cpu`); `.if` sections that are not
+/// assembled only make the estimate larger, which is safe.
+/// The 8 rows have 8 row pointers that walk along the rows with write-back, so no
+/// address arithmetic is spent inside the loop.
+///
+/// * `matvec` (y = K x): the 8 dot products accumulate in s0–s7 (zeroed from a zero
+///   core register), x in s8–s19, weights in s20–s31; y is stored once per block.
+/// * `matvec_t_acc` (y += Kᵀ v): a row-block axpy. The 8 v_i of the block sit in
+///   s12–s19; for each 12-column step y is loaded into s0–s11, the 8 rows' weights are
+///   multiplied into it, and it is stored back, so y costs one VLDM and one VSTM per
+///   96 multiply-adds. Per column the sums run over the rows in order, as in the
+///   portable column strips.
+///
+/// Stable Rust cannot name FP registers as asm operands on this target (the `sreg`
+/// class requires the `vfp2` feature, which includes double precision), so the blocks
+/// cannot declare them clobbered: each saves d0–d15 (= s0–s31) with one VPUSH and
+/// restores them with one VPOP (128 bytes of stack, 2 instructions per 8-row block).
+///
+/// # Soundness
+///
+/// The assembly reads exactly 8·COLS weights through the 8 row pointers of a block
+/// slice whose length was checked to be 8·COLS, COLS values of x (an `&[f32; COLS]`;
+/// COLS = 12·steps + 4·fours + ones, the const operands below), and reads/writes 8
+/// values of y or v (`&[f32; 8]` / `&mut [f32; 8]`), or COLS values of y
+/// (`&mut [f32; COLS]`). f32 slices are 4-byte aligned, as VLDM/VSTM require. Nothing
+/// else is touched except the stack (VPUSH/VPOP, balanced) and the condition flags
+/// (`subs`, declared by not using `preserves_flags`). All of this is fixed by the
+/// const generics and the checked lengths, so no input from outside (weights, state)
+/// can make the assembly misbehave; non-finite values only propagate as in Rust.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+mod arm {
+    use super::dot_row;
+
+    /// Rows per `asm!` block.
+    const BLOCK: usize = 8;
+    /// Columns per step of the inner loop.
+    const STEP: usize = 12;
+
+    /// How the assembly walks `cols` columns: `pairs` loop iterations of two 12-column
+    /// steps, then `odd` (0 or 1) more 12-column step, `eight` (0/1) 8-column step,
+    /// `four` (0/1) 4-column step and `ones` (0–3) single columns.
+    struct Split {
+        pairs: usize,
+        odd: usize,
+        eight: usize,
+        four: usize,
+        ones: usize,
+    }
+
+    impl Split {
+        const fn of(cols: usize) -> Split {
+            let rem = cols % STEP;
+            Split {
+                pairs: cols / STEP / 2,
+                odd: cols / STEP % 2,
+                eight: rem / 8,
+                four: rem % 8 / 4,
+                ones: rem % 4,
+            }
+        }
+
+        /// The number of columns the steps cover.
+        const fn covered(&self) -> usize {
+            2 * STEP * self.pairs + STEP * self.odd + 8 * self.eight + 4 * self.four + self.ones
+        }
+    }
+
+    /// Whether the assembly handles `cols` columns: at least 1, a loop count that fits
+    /// the `movw` immediate, and steps that cover exactly `cols` columns (what the
+    /// SAFETY arguments rely on; true by construction, checked anyway, at compile time
+    /// since `cols` is a const generic).
+    pub(super) const fn supports(cols: usize) -> bool {
+        let split = Split::of(cols);
+        cols > 0 && split.pairs <= 0xffff && split.covered() == cols
+    }
+
+    /// y = K x (see the module doc).
+    #[inline(never)]
+    pub(super) fn matvec<const ROWS: usize, const COLS: usize>(
+        k: &[f32],
+        x: &[f32; COLS],
+        y: &mut [f32; ROWS],
+    ) {
+        let full = ROWS / BLOCK;
+        for b in 0..full {
+            let r0 = b * BLOCK;
+            let block = k.get(r0 * COLS..(r0 + BLOCK) * COLS);
+            let yb = y
+                .get_mut(r0..r0 + BLOCK)
+                .and_then(|yb| <&mut [f32; BLOCK]>::try_from(yb).ok());
+            if let (Some(block), Some(yb)) = (block, yb) {
+                block_matvec(block, x, yb);
+            }
+        }
+        for i in full * BLOCK..ROWS {
+            if let (Some(row), Some(yi)) = (k.get(i * COLS..(i + 1) * COLS), y.get_mut(i)) {
+                *yi = dot_row(row, x);
+            }
+        }
+    }
+
+    /// y ← y + Kᵀ v (see the module doc).
+    #[inline(never)]
+    pub(super) fn matvec_t_acc<const ROWS: usize, const COLS: usize>(
+        k: &[f32],
+        v: &[f32; ROWS],
+        y: &mut [f32; COLS],
+    ) {
+        let full = ROWS / BLOCK;
+        for b in 0..full {
+            let r0 = b * BLOCK;
+            let block = k.get(r0 * COLS..(r0 + BLOCK) * COLS);
+            let vb = v
+                .get(r0..r0 + BLOCK)
+                .and_then(|vb| <&[f32; BLOCK]>::try_from(vb).ok());
+            if let (Some(block), Some(vb)) = (block, vb) {
+                block_matvec_t_acc(block, vb, y);
+            }
+        }
+        for i in full * BLOCK..ROWS {
+            if let (Some(row), Some(&vi)) = (k.get(i * COLS..(i + 1) * COLS), v.get(i)) {
+                for (yj, &w) in y.iter_mut().zip(row) {
+                    *yj += w * vi;
+                }
+            }
+        }
+    }
+
+    /// y = K x for one block of 8 rows (`block` = the 8 rows, 8·COLS weights).
+    #[inline(always)]
+    fn block_matvec<const COLS: usize>(block: &[f32], x: &[f32; COLS], y: &mut [f32; BLOCK]) {
+        if block.len() != BLOCK * COLS || !supports(COLS) {
+            return;
+        }
+        let p = block.as_ptr();
+        // SAFETY: see the module doc. Row r of the block starts at p + r·COLS and the
+        // assembly reads COLS = `Split::of(COLS).covered()` floats (see `supports`) from
+        // each row pointer (all inside `block`, whose length was just checked), as many
+        // from x (an `&[f32; COLS]`), and writes 8 floats to y. s0–s31 are saved and
+        // restored; the flags are clobbered (no `preserves_flags`); the stack use
+        // (VPUSH/VPOP) is balanced.
+        unsafe {
+            core::arch::asm!(
+                "vpush {{d0-d15}}",
+                "movs {n}, #0",
+                "vmov s0, s1, {n}, {n}",
+                "vmov s2, s3, {n}, {n}",
+                "vmov s4, s5, {n}, {n}",
+                "vmov s6, s7, {n}, {n}",
+                ".if {pairs}",
+                "movw {n}, #{pairs}",
+                "2:",
+                // Loop: two steps of 12 columns per iteration.
+                "vldmia {x}!, {{s8-s19}}",
+                "vldmia {p0}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s8",
+                "vmla.f32 s0, s21, s9",
+                "vmla.f32 s0, s22, s10",
+                "vmla.f32 s0, s23, s11",
+                "vmla.f32 s0, s24, s12",
+                "vmla.f32 s0, s25, s13",
+                "vmla.f32 s0, s26, s14",
+                "vmla.f32 s0, s27, s15",
+                "vmla.f32 s0, s28, s16",
+                "vmla.f32 s0, s29, s17",
+                "vmla.f32 s0, s30, s18",
+                "vmla.f32 s0, s31, s19",
+                "vldmia {p1}!, {{s20-s31}}",
+                "vmla.f32 s1, s20, s8",
+                "vmla.f32 s1, s21, s9",
+                "vmla.f32 s1, s22, s10",
+                "vmla.f32 s1, s23, s11",
+                "vmla.f32 s1, s24, s12",
+                "vmla.f32 s1, s25, s13",
+                "vmla.f32 s1, s26, s14",
+                "vmla.f32 s1, s27, s15",
+                "vmla.f32 s1, s28, s16",
+                "vmla.f32 s1, s29, s17",
+                "vmla.f32 s1, s30, s18",
+                "vmla.f32 s1, s31, s19",
+                "vldmia {p2}!, {{s20-s31}}",
+                "vmla.f32 s2, s20, s8",
+                "vmla.f32 s2, s21, s9",
+                "vmla.f32 s2, s22, s10",
+                "vmla.f32 s2, s23, s11",
+                "vmla.f32 s2, s24, s12",
+                "vmla.f32 s2, s25, s13",
+                "vmla.f32 s2, s26, s14",
+                "vmla.f32 s2, s27, s15",
+                "vmla.f32 s2, s28, s16",
+                "vmla.f32 s2, s29, s17",
+                "vmla.f32 s2, s30, s18",
+                "vmla.f32 s2, s31, s19",
+                "vldmia {p3}!, {{s20-s31}}",
+                "vmla.f32 s3, s20, s8",
+                "vmla.f32 s3, s21, s9",
+                "vmla.f32 s3, s22, s10",
+                "vmla.f32 s3, s23, s11",
+                "vmla.f32 s3, s24, s12",
+                "vmla.f32 s3, s25, s13",
+                "vmla.f32 s3, s26, s14",
+                "vmla.f32 s3, s27, s15",
+                "vmla.f32 s3, s28, s16",
+                "vmla.f32 s3, s29, s17",
+                "vmla.f32 s3, s30, s18",
+                "vmla.f32 s3, s31, s19",
+                "vldmia {p4}!, {{s20-s31}}",
+                "vmla.f32 s4, s20, s8",
+                "vmla.f32 s4, s21, s9",
+                "vmla.f32 s4, s22, s10",
+                "vmla.f32 s4, s23, s11",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s4, s25, s13",
+                "vmla.f32 s4, s26, s14",
+                "vmla.f32 s4, s27, s15",
+                "vmla.f32 s4, s28, s16",
+                "vmla.f32 s4, s29, s17",
+                "vmla.f32 s4, s30, s18",
+                "vmla.f32 s4, s31, s19",
+                "vldmia {p5}!, {{s20-s31}}",
+                "vmla.f32 s5, s20, s8",
+                "vmla.f32 s5, s21, s9",
+                "vmla.f32 s5, s22, s10",
+                "vmla.f32 s5, s23, s11",
+                "vmla.f32 s5, s24, s12",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s5, s26, s14",
+                "vmla.f32 s5, s27, s15",
+                "vmla.f32 s5, s28, s16",
+                "vmla.f32 s5, s29, s17",
+                "vmla.f32 s5, s30, s18",
+                "vmla.f32 s5, s31, s19",
+                "vldmia {p6}!, {{s20-s31}}",
+                "vmla.f32 s6, s20, s8",
+                "vmla.f32 s6, s21, s9",
+                "vmla.f32 s6, s22, s10",
+                "vmla.f32 s6, s23, s11",
+                "vmla.f32 s6, s24, s12",
+                "vmla.f32 s6, s25, s13",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s6, s27, s15",
+                "vmla.f32 s6, s28, s16",
+                "vmla.f32 s6, s29, s17",
+                "vmla.f32 s6, s30, s18",
+                "vmla.f32 s6, s31, s19",
+                "vldmia {p7}!, {{s20-s31}}",
+                "vmla.f32 s7, s20, s8",
+                "vmla.f32 s7, s21, s9",
+                "vmla.f32 s7, s22, s10",
+                "vmla.f32 s7, s23, s11",
+                "vmla.f32 s7, s24, s12",
+                "vmla.f32 s7, s25, s13",
+                "vmla.f32 s7, s26, s14",
+                "vmla.f32 s7, s27, s15",
+                "vmla.f32 s7, s28, s16",
+                "vmla.f32 s7, s29, s17",
+                "vmla.f32 s7, s30, s18",
+                "vmla.f32 s7, s31, s19",
+                "vldmia {x}!, {{s8-s19}}",
+                "vldmia {p0}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s8",
+                "vmla.f32 s0, s21, s9",
+                "vmla.f32 s0, s22, s10",
+                "vmla.f32 s0, s23, s11",
+                "vmla.f32 s0, s24, s12",
+                "vmla.f32 s0, s25, s13",
+                "vmla.f32 s0, s26, s14",
+                "vmla.f32 s0, s27, s15",
+                "vmla.f32 s0, s28, s16",
+                "vmla.f32 s0, s29, s17",
+                "vmla.f32 s0, s30, s18",
+                "vmla.f32 s0, s31, s19",
+                "vldmia {p1}!, {{s20-s31}}",
+                "vmla.f32 s1, s20, s8",
+                "vmla.f32 s1, s21, s9",
+                "vmla.f32 s1, s22, s10",
+                "vmla.f32 s1, s23, s11",
+                "vmla.f32 s1, s24, s12",
+                "vmla.f32 s1, s25, s13",
+                "vmla.f32 s1, s26, s14",
+                "vmla.f32 s1, s27, s15",
+                "vmla.f32 s1, s28, s16",
+                "vmla.f32 s1, s29, s17",
+                "vmla.f32 s1, s30, s18",
+                "vmla.f32 s1, s31, s19",
+                "vldmia {p2}!, {{s20-s31}}",
+                "vmla.f32 s2, s20, s8",
+                "vmla.f32 s2, s21, s9",
+                "vmla.f32 s2, s22, s10",
+                "vmla.f32 s2, s23, s11",
+                "vmla.f32 s2, s24, s12",
+                "vmla.f32 s2, s25, s13",
+                "vmla.f32 s2, s26, s14",
+                "vmla.f32 s2, s27, s15",
+                "vmla.f32 s2, s28, s16",
+                "vmla.f32 s2, s29, s17",
+                "vmla.f32 s2, s30, s18",
+                "vmla.f32 s2, s31, s19",
+                "vldmia {p3}!, {{s20-s31}}",
+                "vmla.f32 s3, s20, s8",
+                "vmla.f32 s3, s21, s9",
+                "vmla.f32 s3, s22, s10",
+                "vmla.f32 s3, s23, s11",
+                "vmla.f32 s3, s24, s12",
+                "vmla.f32 s3, s25, s13",
+                "vmla.f32 s3, s26, s14",
+                "vmla.f32 s3, s27, s15",
+                "vmla.f32 s3, s28, s16",
+                "vmla.f32 s3, s29, s17",
+                "vmla.f32 s3, s30, s18",
+                "vmla.f32 s3, s31, s19",
+                "vldmia {p4}!, {{s20-s31}}",
+                "vmla.f32 s4, s20, s8",
+                "vmla.f32 s4, s21, s9",
+                "vmla.f32 s4, s22, s10",
+                "vmla.f32 s4, s23, s11",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s4, s25, s13",
+                "vmla.f32 s4, s26, s14",
+                "vmla.f32 s4, s27, s15",
+                "vmla.f32 s4, s28, s16",
+                "vmla.f32 s4, s29, s17",
+                "vmla.f32 s4, s30, s18",
+                "vmla.f32 s4, s31, s19",
+                "vldmia {p5}!, {{s20-s31}}",
+                "vmla.f32 s5, s20, s8",
+                "vmla.f32 s5, s21, s9",
+                "vmla.f32 s5, s22, s10",
+                "vmla.f32 s5, s23, s11",
+                "vmla.f32 s5, s24, s12",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s5, s26, s14",
+                "vmla.f32 s5, s27, s15",
+                "vmla.f32 s5, s28, s16",
+                "vmla.f32 s5, s29, s17",
+                "vmla.f32 s5, s30, s18",
+                "vmla.f32 s5, s31, s19",
+                "vldmia {p6}!, {{s20-s31}}",
+                "vmla.f32 s6, s20, s8",
+                "vmla.f32 s6, s21, s9",
+                "vmla.f32 s6, s22, s10",
+                "vmla.f32 s6, s23, s11",
+                "vmla.f32 s6, s24, s12",
+                "vmla.f32 s6, s25, s13",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s6, s27, s15",
+                "vmla.f32 s6, s28, s16",
+                "vmla.f32 s6, s29, s17",
+                "vmla.f32 s6, s30, s18",
+                "vmla.f32 s6, s31, s19",
+                "vldmia {p7}!, {{s20-s31}}",
+                "vmla.f32 s7, s20, s8",
+                "vmla.f32 s7, s21, s9",
+                "vmla.f32 s7, s22, s10",
+                "vmla.f32 s7, s23, s11",
+                "vmla.f32 s7, s24, s12",
+                "vmla.f32 s7, s25, s13",
+                "vmla.f32 s7, s26, s14",
+                "vmla.f32 s7, s27, s15",
+                "vmla.f32 s7, s28, s16",
+                "vmla.f32 s7, s29, s17",
+                "vmla.f32 s7, s30, s18",
+                "vmla.f32 s7, s31, s19",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                ".endif",
+                ".if {odd}",
+                // One more step of 12 columns.
+                "vldmia {x}!, {{s8-s19}}",
+                "vldmia {p0}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s8",
+                "vmla.f32 s0, s21, s9",
+                "vmla.f32 s0, s22, s10",
+                "vmla.f32 s0, s23, s11",
+                "vmla.f32 s0, s24, s12",
+                "vmla.f32 s0, s25, s13",
+                "vmla.f32 s0, s26, s14",
+                "vmla.f32 s0, s27, s15",
+                "vmla.f32 s0, s28, s16",
+                "vmla.f32 s0, s29, s17",
+                "vmla.f32 s0, s30, s18",
+                "vmla.f32 s0, s31, s19",
+                "vldmia {p1}!, {{s20-s31}}",
+                "vmla.f32 s1, s20, s8",
+                "vmla.f32 s1, s21, s9",
+                "vmla.f32 s1, s22, s10",
+                "vmla.f32 s1, s23, s11",
+                "vmla.f32 s1, s24, s12",
+                "vmla.f32 s1, s25, s13",
+                "vmla.f32 s1, s26, s14",
+                "vmla.f32 s1, s27, s15",
+                "vmla.f32 s1, s28, s16",
+                "vmla.f32 s1, s29, s17",
+                "vmla.f32 s1, s30, s18",
+                "vmla.f32 s1, s31, s19",
+                "vldmia {p2}!, {{s20-s31}}",
+                "vmla.f32 s2, s20, s8",
+                "vmla.f32 s2, s21, s9",
+                "vmla.f32 s2, s22, s10",
+                "vmla.f32 s2, s23, s11",
+                "vmla.f32 s2, s24, s12",
+                "vmla.f32 s2, s25, s13",
+                "vmla.f32 s2, s26, s14",
+                "vmla.f32 s2, s27, s15",
+                "vmla.f32 s2, s28, s16",
+                "vmla.f32 s2, s29, s17",
+                "vmla.f32 s2, s30, s18",
+                "vmla.f32 s2, s31, s19",
+                "vldmia {p3}!, {{s20-s31}}",
+                "vmla.f32 s3, s20, s8",
+                "vmla.f32 s3, s21, s9",
+                "vmla.f32 s3, s22, s10",
+                "vmla.f32 s3, s23, s11",
+                "vmla.f32 s3, s24, s12",
+                "vmla.f32 s3, s25, s13",
+                "vmla.f32 s3, s26, s14",
+                "vmla.f32 s3, s27, s15",
+                "vmla.f32 s3, s28, s16",
+                "vmla.f32 s3, s29, s17",
+                "vmla.f32 s3, s30, s18",
+                "vmla.f32 s3, s31, s19",
+                "vldmia {p4}!, {{s20-s31}}",
+                "vmla.f32 s4, s20, s8",
+                "vmla.f32 s4, s21, s9",
+                "vmla.f32 s4, s22, s10",
+                "vmla.f32 s4, s23, s11",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s4, s25, s13",
+                "vmla.f32 s4, s26, s14",
+                "vmla.f32 s4, s27, s15",
+                "vmla.f32 s4, s28, s16",
+                "vmla.f32 s4, s29, s17",
+                "vmla.f32 s4, s30, s18",
+                "vmla.f32 s4, s31, s19",
+                "vldmia {p5}!, {{s20-s31}}",
+                "vmla.f32 s5, s20, s8",
+                "vmla.f32 s5, s21, s9",
+                "vmla.f32 s5, s22, s10",
+                "vmla.f32 s5, s23, s11",
+                "vmla.f32 s5, s24, s12",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s5, s26, s14",
+                "vmla.f32 s5, s27, s15",
+                "vmla.f32 s5, s28, s16",
+                "vmla.f32 s5, s29, s17",
+                "vmla.f32 s5, s30, s18",
+                "vmla.f32 s5, s31, s19",
+                "vldmia {p6}!, {{s20-s31}}",
+                "vmla.f32 s6, s20, s8",
+                "vmla.f32 s6, s21, s9",
+                "vmla.f32 s6, s22, s10",
+                "vmla.f32 s6, s23, s11",
+                "vmla.f32 s6, s24, s12",
+                "vmla.f32 s6, s25, s13",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s6, s27, s15",
+                "vmla.f32 s6, s28, s16",
+                "vmla.f32 s6, s29, s17",
+                "vmla.f32 s6, s30, s18",
+                "vmla.f32 s6, s31, s19",
+                "vldmia {p7}!, {{s20-s31}}",
+                "vmla.f32 s7, s20, s8",
+                "vmla.f32 s7, s21, s9",
+                "vmla.f32 s7, s22, s10",
+                "vmla.f32 s7, s23, s11",
+                "vmla.f32 s7, s24, s12",
+                "vmla.f32 s7, s25, s13",
+                "vmla.f32 s7, s26, s14",
+                "vmla.f32 s7, s27, s15",
+                "vmla.f32 s7, s28, s16",
+                "vmla.f32 s7, s29, s17",
+                "vmla.f32 s7, s30, s18",
+                "vmla.f32 s7, s31, s19",
+                ".endif",
+                ".if {eight}",
+                // 8 columns.
+                "vldmia {x}!, {{s8-s15}}",
+                "vldmia {p0}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s8",
+                "vmla.f32 s0, s21, s9",
+                "vmla.f32 s0, s22, s10",
+                "vmla.f32 s0, s23, s11",
+                "vmla.f32 s0, s24, s12",
+                "vmla.f32 s0, s25, s13",
+                "vmla.f32 s0, s26, s14",
+                "vmla.f32 s0, s27, s15",
+                "vldmia {p1}!, {{s20-s27}}",
+                "vmla.f32 s1, s20, s8",
+                "vmla.f32 s1, s21, s9",
+                "vmla.f32 s1, s22, s10",
+                "vmla.f32 s1, s23, s11",
+                "vmla.f32 s1, s24, s12",
+                "vmla.f32 s1, s25, s13",
+                "vmla.f32 s1, s26, s14",
+                "vmla.f32 s1, s27, s15",
+                "vldmia {p2}!, {{s20-s27}}",
+                "vmla.f32 s2, s20, s8",
+                "vmla.f32 s2, s21, s9",
+                "vmla.f32 s2, s22, s10",
+                "vmla.f32 s2, s23, s11",
+                "vmla.f32 s2, s24, s12",
+                "vmla.f32 s2, s25, s13",
+                "vmla.f32 s2, s26, s14",
+                "vmla.f32 s2, s27, s15",
+                "vldmia {p3}!, {{s20-s27}}",
+                "vmla.f32 s3, s20, s8",
+                "vmla.f32 s3, s21, s9",
+                "vmla.f32 s3, s22, s10",
+                "vmla.f32 s3, s23, s11",
+                "vmla.f32 s3, s24, s12",
+                "vmla.f32 s3, s25, s13",
+                "vmla.f32 s3, s26, s14",
+                "vmla.f32 s3, s27, s15",
+                "vldmia {p4}!, {{s20-s27}}",
+                "vmla.f32 s4, s20, s8",
+                "vmla.f32 s4, s21, s9",
+                "vmla.f32 s4, s22, s10",
+                "vmla.f32 s4, s23, s11",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s4, s25, s13",
+                "vmla.f32 s4, s26, s14",
+                "vmla.f32 s4, s27, s15",
+                "vldmia {p5}!, {{s20-s27}}",
+                "vmla.f32 s5, s20, s8",
+                "vmla.f32 s5, s21, s9",
+                "vmla.f32 s5, s22, s10",
+                "vmla.f32 s5, s23, s11",
+                "vmla.f32 s5, s24, s12",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s5, s26, s14",
+                "vmla.f32 s5, s27, s15",
+                "vldmia {p6}!, {{s20-s27}}",
+                "vmla.f32 s6, s20, s8",
+                "vmla.f32 s6, s21, s9",
+                "vmla.f32 s6, s22, s10",
+                "vmla.f32 s6, s23, s11",
+                "vmla.f32 s6, s24, s12",
+                "vmla.f32 s6, s25, s13",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s6, s27, s15",
+                "vldmia {p7}!, {{s20-s27}}",
+                "vmla.f32 s7, s20, s8",
+                "vmla.f32 s7, s21, s9",
+                "vmla.f32 s7, s22, s10",
+                "vmla.f32 s7, s23, s11",
+                "vmla.f32 s7, s24, s12",
+                "vmla.f32 s7, s25, s13",
+                "vmla.f32 s7, s26, s14",
+                "vmla.f32 s7, s27, s15",
+                ".endif",
+                ".if {four}",
+                // 4 columns.
+                "vldmia {x}!, {{s8-s11}}",
+                "vldmia {p0}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s8",
+                "vmla.f32 s0, s21, s9",
+                "vmla.f32 s0, s22, s10",
+                "vmla.f32 s0, s23, s11",
+                "vldmia {p1}!, {{s20-s23}}",
+                "vmla.f32 s1, s20, s8",
+                "vmla.f32 s1, s21, s9",
+                "vmla.f32 s1, s22, s10",
+                "vmla.f32 s1, s23, s11",
+                "vldmia {p2}!, {{s20-s23}}",
+                "vmla.f32 s2, s20, s8",
+                "vmla.f32 s2, s21, s9",
+                "vmla.f32 s2, s22, s10",
+                "vmla.f32 s2, s23, s11",
+                "vldmia {p3}!, {{s20-s23}}",
+                "vmla.f32 s3, s20, s8",
+                "vmla.f32 s3, s21, s9",
+                "vmla.f32 s3, s22, s10",
+                "vmla.f32 s3, s23, s11",
+                "vldmia {p4}!, {{s20-s23}}",
+                "vmla.f32 s4, s20, s8",
+                "vmla.f32 s4, s21, s9",
+                "vmla.f32 s4, s22, s10",
+                "vmla.f32 s4, s23, s11",
+                "vldmia {p5}!, {{s20-s23}}",
+                "vmla.f32 s5, s20, s8",
+                "vmla.f32 s5, s21, s9",
+                "vmla.f32 s5, s22, s10",
+                "vmla.f32 s5, s23, s11",
+                "vldmia {p6}!, {{s20-s23}}",
+                "vmla.f32 s6, s20, s8",
+                "vmla.f32 s6, s21, s9",
+                "vmla.f32 s6, s22, s10",
+                "vmla.f32 s6, s23, s11",
+                "vldmia {p7}!, {{s20-s23}}",
+                "vmla.f32 s7, s20, s8",
+                "vmla.f32 s7, s21, s9",
+                "vmla.f32 s7, s22, s10",
+                "vmla.f32 s7, s23, s11",
+                ".endif",
+                ".if {ones} >= 1",
+                // Single column 1 of up to 3.
+                "vldmia {x}!, {{s8}}",
+                "vldmia {p0}!, {{s20}}",
+                "vmla.f32 s0, s20, s8",
+                "vldmia {p1}!, {{s20}}",
+                "vmla.f32 s1, s20, s8",
+                "vldmia {p2}!, {{s20}}",
+                "vmla.f32 s2, s20, s8",
+                "vldmia {p3}!, {{s20}}",
+                "vmla.f32 s3, s20, s8",
+                "vldmia {p4}!, {{s20}}",
+                "vmla.f32 s4, s20, s8",
+                "vldmia {p5}!, {{s20}}",
+                "vmla.f32 s5, s20, s8",
+                "vldmia {p6}!, {{s20}}",
+                "vmla.f32 s6, s20, s8",
+                "vldmia {p7}!, {{s20}}",
+                "vmla.f32 s7, s20, s8",
+                ".endif",
+                ".if {ones} >= 2",
+                // Single column 2 of up to 3.
+                "vldmia {x}!, {{s8}}",
+                "vldmia {p0}!, {{s20}}",
+                "vmla.f32 s0, s20, s8",
+                "vldmia {p1}!, {{s20}}",
+                "vmla.f32 s1, s20, s8",
+                "vldmia {p2}!, {{s20}}",
+                "vmla.f32 s2, s20, s8",
+                "vldmia {p3}!, {{s20}}",
+                "vmla.f32 s3, s20, s8",
+                "vldmia {p4}!, {{s20}}",
+                "vmla.f32 s4, s20, s8",
+                "vldmia {p5}!, {{s20}}",
+                "vmla.f32 s5, s20, s8",
+                "vldmia {p6}!, {{s20}}",
+                "vmla.f32 s6, s20, s8",
+                "vldmia {p7}!, {{s20}}",
+                "vmla.f32 s7, s20, s8",
+                ".endif",
+                ".if {ones} >= 3",
+                // Single column 3 of up to 3.
+                "vldmia {x}!, {{s8}}",
+                "vldmia {p0}!, {{s20}}",
+                "vmla.f32 s0, s20, s8",
+                "vldmia {p1}!, {{s20}}",
+                "vmla.f32 s1, s20, s8",
+                "vldmia {p2}!, {{s20}}",
+                "vmla.f32 s2, s20, s8",
+                "vldmia {p3}!, {{s20}}",
+                "vmla.f32 s3, s20, s8",
+                "vldmia {p4}!, {{s20}}",
+                "vmla.f32 s4, s20, s8",
+                "vldmia {p5}!, {{s20}}",
+                "vmla.f32 s5, s20, s8",
+                "vldmia {p6}!, {{s20}}",
+                "vmla.f32 s6, s20, s8",
+                "vldmia {p7}!, {{s20}}",
+                "vmla.f32 s7, s20, s8",
+                ".endif",
+                "vstmia {y}, {{s0-s7}}",
+                "vpop {{d0-d15}}",
+                p0 = inout(reg) p => _,
+                p1 = inout(reg) p.wrapping_add(COLS) => _,
+                p2 = inout(reg) p.wrapping_add(2 * COLS) => _,
+                p3 = inout(reg) p.wrapping_add(3 * COLS) => _,
+                p4 = inout(reg) p.wrapping_add(4 * COLS) => _,
+                p5 = inout(reg) p.wrapping_add(5 * COLS) => _,
+                p6 = inout(reg) p.wrapping_add(6 * COLS) => _,
+                p7 = inout(reg) p.wrapping_add(7 * COLS) => _,
+                x = inout(reg) x.as_ptr() => _,
+                y = in(reg) y.as_mut_ptr(),
+                n = out(reg) _,
+                pairs = const Split::of(COLS).pairs,
+                odd = const Split::of(COLS).odd,
+                eight = const Split::of(COLS).eight,
+                four = const Split::of(COLS).four,
+                ones = const Split::of(COLS).ones,
+            );
+        }
+    }
+
+    /// y ← y + (8 rows of K)ᵀ v for one block of 8 rows (`block` = 8·COLS weights).
+    #[inline(always)]
+    fn block_matvec_t_acc<const COLS: usize>(block: &[f32], v: &[f32; BLOCK], y: &mut [f32; COLS]) {
+        if block.len() != BLOCK * COLS || !supports(COLS) {
+            return;
+        }
+        let p = block.as_ptr();
+        // SAFETY: see the module doc. Row r of the block starts at p + r·COLS and the
+        // assembly reads COLS floats from each row pointer (all inside `block`, whose
+        // length was just checked), 8 floats from v, and reads and writes the COLS
+        // floats of y, in steps of 12, 8, 4 and 1 as in `block_matvec`. s0–s31 are
+        // saved and restored; the flags are clobbered; the stack use is balanced.
+        unsafe {
+            core::arch::asm!(
+                "vpush {{d0-d15}}",
+                "vldmia {vn}, {{s12-s19}}",
+                ".if {pairs}",
+                "movw {vn}, #{pairs}",
+                "2:",
+                // Loop: two steps of 12 columns per iteration.
+                "vldmia {y}, {{s0-s11}}",
+                "vldmia {p0}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s12",
+                "vmla.f32 s1, s21, s12",
+                "vmla.f32 s2, s22, s12",
+                "vmla.f32 s3, s23, s12",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s5, s25, s12",
+                "vmla.f32 s6, s26, s12",
+                "vmla.f32 s7, s27, s12",
+                "vmla.f32 s8, s28, s12",
+                "vmla.f32 s9, s29, s12",
+                "vmla.f32 s10, s30, s12",
+                "vmla.f32 s11, s31, s12",
+                "vldmia {p1}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s13",
+                "vmla.f32 s1, s21, s13",
+                "vmla.f32 s2, s22, s13",
+                "vmla.f32 s3, s23, s13",
+                "vmla.f32 s4, s24, s13",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s6, s26, s13",
+                "vmla.f32 s7, s27, s13",
+                "vmla.f32 s8, s28, s13",
+                "vmla.f32 s9, s29, s13",
+                "vmla.f32 s10, s30, s13",
+                "vmla.f32 s11, s31, s13",
+                "vldmia {p2}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s14",
+                "vmla.f32 s1, s21, s14",
+                "vmla.f32 s2, s22, s14",
+                "vmla.f32 s3, s23, s14",
+                "vmla.f32 s4, s24, s14",
+                "vmla.f32 s5, s25, s14",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s7, s27, s14",
+                "vmla.f32 s8, s28, s14",
+                "vmla.f32 s9, s29, s14",
+                "vmla.f32 s10, s30, s14",
+                "vmla.f32 s11, s31, s14",
+                "vldmia {p3}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s15",
+                "vmla.f32 s1, s21, s15",
+                "vmla.f32 s2, s22, s15",
+                "vmla.f32 s3, s23, s15",
+                "vmla.f32 s4, s24, s15",
+                "vmla.f32 s5, s25, s15",
+                "vmla.f32 s6, s26, s15",
+                "vmla.f32 s7, s27, s15",
+                "vmla.f32 s8, s28, s15",
+                "vmla.f32 s9, s29, s15",
+                "vmla.f32 s10, s30, s15",
+                "vmla.f32 s11, s31, s15",
+                "vldmia {p4}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s16",
+                "vmla.f32 s1, s21, s16",
+                "vmla.f32 s2, s22, s16",
+                "vmla.f32 s3, s23, s16",
+                "vmla.f32 s4, s24, s16",
+                "vmla.f32 s5, s25, s16",
+                "vmla.f32 s6, s26, s16",
+                "vmla.f32 s7, s27, s16",
+                "vmla.f32 s8, s28, s16",
+                "vmla.f32 s9, s29, s16",
+                "vmla.f32 s10, s30, s16",
+                "vmla.f32 s11, s31, s16",
+                "vldmia {p5}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s17",
+                "vmla.f32 s1, s21, s17",
+                "vmla.f32 s2, s22, s17",
+                "vmla.f32 s3, s23, s17",
+                "vmla.f32 s4, s24, s17",
+                "vmla.f32 s5, s25, s17",
+                "vmla.f32 s6, s26, s17",
+                "vmla.f32 s7, s27, s17",
+                "vmla.f32 s8, s28, s17",
+                "vmla.f32 s9, s29, s17",
+                "vmla.f32 s10, s30, s17",
+                "vmla.f32 s11, s31, s17",
+                "vldmia {p6}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s18",
+                "vmla.f32 s1, s21, s18",
+                "vmla.f32 s2, s22, s18",
+                "vmla.f32 s3, s23, s18",
+                "vmla.f32 s4, s24, s18",
+                "vmla.f32 s5, s25, s18",
+                "vmla.f32 s6, s26, s18",
+                "vmla.f32 s7, s27, s18",
+                "vmla.f32 s8, s28, s18",
+                "vmla.f32 s9, s29, s18",
+                "vmla.f32 s10, s30, s18",
+                "vmla.f32 s11, s31, s18",
+                "vldmia {p7}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s19",
+                "vmla.f32 s1, s21, s19",
+                "vmla.f32 s2, s22, s19",
+                "vmla.f32 s3, s23, s19",
+                "vmla.f32 s4, s24, s19",
+                "vmla.f32 s5, s25, s19",
+                "vmla.f32 s6, s26, s19",
+                "vmla.f32 s7, s27, s19",
+                "vmla.f32 s8, s28, s19",
+                "vmla.f32 s9, s29, s19",
+                "vmla.f32 s10, s30, s19",
+                "vmla.f32 s11, s31, s19",
+                "vstmia {y}!, {{s0-s11}}",
+                "vldmia {y}, {{s0-s11}}",
+                "vldmia {p0}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s12",
+                "vmla.f32 s1, s21, s12",
+                "vmla.f32 s2, s22, s12",
+                "vmla.f32 s3, s23, s12",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s5, s25, s12",
+                "vmla.f32 s6, s26, s12",
+                "vmla.f32 s7, s27, s12",
+                "vmla.f32 s8, s28, s12",
+                "vmla.f32 s9, s29, s12",
+                "vmla.f32 s10, s30, s12",
+                "vmla.f32 s11, s31, s12",
+                "vldmia {p1}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s13",
+                "vmla.f32 s1, s21, s13",
+                "vmla.f32 s2, s22, s13",
+                "vmla.f32 s3, s23, s13",
+                "vmla.f32 s4, s24, s13",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s6, s26, s13",
+                "vmla.f32 s7, s27, s13",
+                "vmla.f32 s8, s28, s13",
+                "vmla.f32 s9, s29, s13",
+                "vmla.f32 s10, s30, s13",
+                "vmla.f32 s11, s31, s13",
+                "vldmia {p2}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s14",
+                "vmla.f32 s1, s21, s14",
+                "vmla.f32 s2, s22, s14",
+                "vmla.f32 s3, s23, s14",
+                "vmla.f32 s4, s24, s14",
+                "vmla.f32 s5, s25, s14",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s7, s27, s14",
+                "vmla.f32 s8, s28, s14",
+                "vmla.f32 s9, s29, s14",
+                "vmla.f32 s10, s30, s14",
+                "vmla.f32 s11, s31, s14",
+                "vldmia {p3}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s15",
+                "vmla.f32 s1, s21, s15",
+                "vmla.f32 s2, s22, s15",
+                "vmla.f32 s3, s23, s15",
+                "vmla.f32 s4, s24, s15",
+                "vmla.f32 s5, s25, s15",
+                "vmla.f32 s6, s26, s15",
+                "vmla.f32 s7, s27, s15",
+                "vmla.f32 s8, s28, s15",
+                "vmla.f32 s9, s29, s15",
+                "vmla.f32 s10, s30, s15",
+                "vmla.f32 s11, s31, s15",
+                "vldmia {p4}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s16",
+                "vmla.f32 s1, s21, s16",
+                "vmla.f32 s2, s22, s16",
+                "vmla.f32 s3, s23, s16",
+                "vmla.f32 s4, s24, s16",
+                "vmla.f32 s5, s25, s16",
+                "vmla.f32 s6, s26, s16",
+                "vmla.f32 s7, s27, s16",
+                "vmla.f32 s8, s28, s16",
+                "vmla.f32 s9, s29, s16",
+                "vmla.f32 s10, s30, s16",
+                "vmla.f32 s11, s31, s16",
+                "vldmia {p5}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s17",
+                "vmla.f32 s1, s21, s17",
+                "vmla.f32 s2, s22, s17",
+                "vmla.f32 s3, s23, s17",
+                "vmla.f32 s4, s24, s17",
+                "vmla.f32 s5, s25, s17",
+                "vmla.f32 s6, s26, s17",
+                "vmla.f32 s7, s27, s17",
+                "vmla.f32 s8, s28, s17",
+                "vmla.f32 s9, s29, s17",
+                "vmla.f32 s10, s30, s17",
+                "vmla.f32 s11, s31, s17",
+                "vldmia {p6}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s18",
+                "vmla.f32 s1, s21, s18",
+                "vmla.f32 s2, s22, s18",
+                "vmla.f32 s3, s23, s18",
+                "vmla.f32 s4, s24, s18",
+                "vmla.f32 s5, s25, s18",
+                "vmla.f32 s6, s26, s18",
+                "vmla.f32 s7, s27, s18",
+                "vmla.f32 s8, s28, s18",
+                "vmla.f32 s9, s29, s18",
+                "vmla.f32 s10, s30, s18",
+                "vmla.f32 s11, s31, s18",
+                "vldmia {p7}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s19",
+                "vmla.f32 s1, s21, s19",
+                "vmla.f32 s2, s22, s19",
+                "vmla.f32 s3, s23, s19",
+                "vmla.f32 s4, s24, s19",
+                "vmla.f32 s5, s25, s19",
+                "vmla.f32 s6, s26, s19",
+                "vmla.f32 s7, s27, s19",
+                "vmla.f32 s8, s28, s19",
+                "vmla.f32 s9, s29, s19",
+                "vmla.f32 s10, s30, s19",
+                "vmla.f32 s11, s31, s19",
+                "vstmia {y}!, {{s0-s11}}",
+                "subs {vn}, {vn}, #1",
+                "bne 2b",
+                ".endif",
+                ".if {odd}",
+                // One more step of 12 columns.
+                "vldmia {y}, {{s0-s11}}",
+                "vldmia {p0}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s12",
+                "vmla.f32 s1, s21, s12",
+                "vmla.f32 s2, s22, s12",
+                "vmla.f32 s3, s23, s12",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s5, s25, s12",
+                "vmla.f32 s6, s26, s12",
+                "vmla.f32 s7, s27, s12",
+                "vmla.f32 s8, s28, s12",
+                "vmla.f32 s9, s29, s12",
+                "vmla.f32 s10, s30, s12",
+                "vmla.f32 s11, s31, s12",
+                "vldmia {p1}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s13",
+                "vmla.f32 s1, s21, s13",
+                "vmla.f32 s2, s22, s13",
+                "vmla.f32 s3, s23, s13",
+                "vmla.f32 s4, s24, s13",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s6, s26, s13",
+                "vmla.f32 s7, s27, s13",
+                "vmla.f32 s8, s28, s13",
+                "vmla.f32 s9, s29, s13",
+                "vmla.f32 s10, s30, s13",
+                "vmla.f32 s11, s31, s13",
+                "vldmia {p2}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s14",
+                "vmla.f32 s1, s21, s14",
+                "vmla.f32 s2, s22, s14",
+                "vmla.f32 s3, s23, s14",
+                "vmla.f32 s4, s24, s14",
+                "vmla.f32 s5, s25, s14",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s7, s27, s14",
+                "vmla.f32 s8, s28, s14",
+                "vmla.f32 s9, s29, s14",
+                "vmla.f32 s10, s30, s14",
+                "vmla.f32 s11, s31, s14",
+                "vldmia {p3}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s15",
+                "vmla.f32 s1, s21, s15",
+                "vmla.f32 s2, s22, s15",
+                "vmla.f32 s3, s23, s15",
+                "vmla.f32 s4, s24, s15",
+                "vmla.f32 s5, s25, s15",
+                "vmla.f32 s6, s26, s15",
+                "vmla.f32 s7, s27, s15",
+                "vmla.f32 s8, s28, s15",
+                "vmla.f32 s9, s29, s15",
+                "vmla.f32 s10, s30, s15",
+                "vmla.f32 s11, s31, s15",
+                "vldmia {p4}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s16",
+                "vmla.f32 s1, s21, s16",
+                "vmla.f32 s2, s22, s16",
+                "vmla.f32 s3, s23, s16",
+                "vmla.f32 s4, s24, s16",
+                "vmla.f32 s5, s25, s16",
+                "vmla.f32 s6, s26, s16",
+                "vmla.f32 s7, s27, s16",
+                "vmla.f32 s8, s28, s16",
+                "vmla.f32 s9, s29, s16",
+                "vmla.f32 s10, s30, s16",
+                "vmla.f32 s11, s31, s16",
+                "vldmia {p5}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s17",
+                "vmla.f32 s1, s21, s17",
+                "vmla.f32 s2, s22, s17",
+                "vmla.f32 s3, s23, s17",
+                "vmla.f32 s4, s24, s17",
+                "vmla.f32 s5, s25, s17",
+                "vmla.f32 s6, s26, s17",
+                "vmla.f32 s7, s27, s17",
+                "vmla.f32 s8, s28, s17",
+                "vmla.f32 s9, s29, s17",
+                "vmla.f32 s10, s30, s17",
+                "vmla.f32 s11, s31, s17",
+                "vldmia {p6}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s18",
+                "vmla.f32 s1, s21, s18",
+                "vmla.f32 s2, s22, s18",
+                "vmla.f32 s3, s23, s18",
+                "vmla.f32 s4, s24, s18",
+                "vmla.f32 s5, s25, s18",
+                "vmla.f32 s6, s26, s18",
+                "vmla.f32 s7, s27, s18",
+                "vmla.f32 s8, s28, s18",
+                "vmla.f32 s9, s29, s18",
+                "vmla.f32 s10, s30, s18",
+                "vmla.f32 s11, s31, s18",
+                "vldmia {p7}!, {{s20-s31}}",
+                "vmla.f32 s0, s20, s19",
+                "vmla.f32 s1, s21, s19",
+                "vmla.f32 s2, s22, s19",
+                "vmla.f32 s3, s23, s19",
+                "vmla.f32 s4, s24, s19",
+                "vmla.f32 s5, s25, s19",
+                "vmla.f32 s6, s26, s19",
+                "vmla.f32 s7, s27, s19",
+                "vmla.f32 s8, s28, s19",
+                "vmla.f32 s9, s29, s19",
+                "vmla.f32 s10, s30, s19",
+                "vmla.f32 s11, s31, s19",
+                "vstmia {y}!, {{s0-s11}}",
+                ".endif",
+                ".if {eight}",
+                // 8 columns.
+                "vldmia {y}, {{s0-s7}}",
+                "vldmia {p0}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s12",
+                "vmla.f32 s1, s21, s12",
+                "vmla.f32 s2, s22, s12",
+                "vmla.f32 s3, s23, s12",
+                "vmla.f32 s4, s24, s12",
+                "vmla.f32 s5, s25, s12",
+                "vmla.f32 s6, s26, s12",
+                "vmla.f32 s7, s27, s12",
+                "vldmia {p1}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s13",
+                "vmla.f32 s1, s21, s13",
+                "vmla.f32 s2, s22, s13",
+                "vmla.f32 s3, s23, s13",
+                "vmla.f32 s4, s24, s13",
+                "vmla.f32 s5, s25, s13",
+                "vmla.f32 s6, s26, s13",
+                "vmla.f32 s7, s27, s13",
+                "vldmia {p2}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s14",
+                "vmla.f32 s1, s21, s14",
+                "vmla.f32 s2, s22, s14",
+                "vmla.f32 s3, s23, s14",
+                "vmla.f32 s4, s24, s14",
+                "vmla.f32 s5, s25, s14",
+                "vmla.f32 s6, s26, s14",
+                "vmla.f32 s7, s27, s14",
+                "vldmia {p3}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s15",
+                "vmla.f32 s1, s21, s15",
+                "vmla.f32 s2, s22, s15",
+                "vmla.f32 s3, s23, s15",
+                "vmla.f32 s4, s24, s15",
+                "vmla.f32 s5, s25, s15",
+                "vmla.f32 s6, s26, s15",
+                "vmla.f32 s7, s27, s15",
+                "vldmia {p4}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s16",
+                "vmla.f32 s1, s21, s16",
+                "vmla.f32 s2, s22, s16",
+                "vmla.f32 s3, s23, s16",
+                "vmla.f32 s4, s24, s16",
+                "vmla.f32 s5, s25, s16",
+                "vmla.f32 s6, s26, s16",
+                "vmla.f32 s7, s27, s16",
+                "vldmia {p5}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s17",
+                "vmla.f32 s1, s21, s17",
+                "vmla.f32 s2, s22, s17",
+                "vmla.f32 s3, s23, s17",
+                "vmla.f32 s4, s24, s17",
+                "vmla.f32 s5, s25, s17",
+                "vmla.f32 s6, s26, s17",
+                "vmla.f32 s7, s27, s17",
+                "vldmia {p6}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s18",
+                "vmla.f32 s1, s21, s18",
+                "vmla.f32 s2, s22, s18",
+                "vmla.f32 s3, s23, s18",
+                "vmla.f32 s4, s24, s18",
+                "vmla.f32 s5, s25, s18",
+                "vmla.f32 s6, s26, s18",
+                "vmla.f32 s7, s27, s18",
+                "vldmia {p7}!, {{s20-s27}}",
+                "vmla.f32 s0, s20, s19",
+                "vmla.f32 s1, s21, s19",
+                "vmla.f32 s2, s22, s19",
+                "vmla.f32 s3, s23, s19",
+                "vmla.f32 s4, s24, s19",
+                "vmla.f32 s5, s25, s19",
+                "vmla.f32 s6, s26, s19",
+                "vmla.f32 s7, s27, s19",
+                "vstmia {y}!, {{s0-s7}}",
+                ".endif",
+                ".if {four}",
+                // 4 columns.
+                "vldmia {y}, {{s0-s3}}",
+                "vldmia {p0}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s12",
+                "vmla.f32 s1, s21, s12",
+                "vmla.f32 s2, s22, s12",
+                "vmla.f32 s3, s23, s12",
+                "vldmia {p1}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s13",
+                "vmla.f32 s1, s21, s13",
+                "vmla.f32 s2, s22, s13",
+                "vmla.f32 s3, s23, s13",
+                "vldmia {p2}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s14",
+                "vmla.f32 s1, s21, s14",
+                "vmla.f32 s2, s22, s14",
+                "vmla.f32 s3, s23, s14",
+                "vldmia {p3}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s15",
+                "vmla.f32 s1, s21, s15",
+                "vmla.f32 s2, s22, s15",
+                "vmla.f32 s3, s23, s15",
+                "vldmia {p4}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s16",
+                "vmla.f32 s1, s21, s16",
+                "vmla.f32 s2, s22, s16",
+                "vmla.f32 s3, s23, s16",
+                "vldmia {p5}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s17",
+                "vmla.f32 s1, s21, s17",
+                "vmla.f32 s2, s22, s17",
+                "vmla.f32 s3, s23, s17",
+                "vldmia {p6}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s18",
+                "vmla.f32 s1, s21, s18",
+                "vmla.f32 s2, s22, s18",
+                "vmla.f32 s3, s23, s18",
+                "vldmia {p7}!, {{s20-s23}}",
+                "vmla.f32 s0, s20, s19",
+                "vmla.f32 s1, s21, s19",
+                "vmla.f32 s2, s22, s19",
+                "vmla.f32 s3, s23, s19",
+                "vstmia {y}!, {{s0-s3}}",
+                ".endif",
+                ".if {ones} >= 1",
+                // Single column 1 of up to 3.
+                "vldmia {y}, {{s0}}",
+                "vldmia {p0}!, {{s20}}",
+                "vmla.f32 s0, s20, s12",
+                "vldmia {p1}!, {{s20}}",
+                "vmla.f32 s0, s20, s13",
+                "vldmia {p2}!, {{s20}}",
+                "vmla.f32 s0, s20, s14",
+                "vldmia {p3}!, {{s20}}",
+                "vmla.f32 s0, s20, s15",
+                "vldmia {p4}!, {{s20}}",
+                "vmla.f32 s0, s20, s16",
+                "vldmia {p5}!, {{s20}}",
+                "vmla.f32 s0, s20, s17",
+                "vldmia {p6}!, {{s20}}",
+                "vmla.f32 s0, s20, s18",
+                "vldmia {p7}!, {{s20}}",
+                "vmla.f32 s0, s20, s19",
+                "vstmia {y}!, {{s0}}",
+                ".endif",
+                ".if {ones} >= 2",
+                // Single column 2 of up to 3.
+                "vldmia {y}, {{s0}}",
+                "vldmia {p0}!, {{s20}}",
+                "vmla.f32 s0, s20, s12",
+                "vldmia {p1}!, {{s20}}",
+                "vmla.f32 s0, s20, s13",
+                "vldmia {p2}!, {{s20}}",
+                "vmla.f32 s0, s20, s14",
+                "vldmia {p3}!, {{s20}}",
+                "vmla.f32 s0, s20, s15",
+                "vldmia {p4}!, {{s20}}",
+                "vmla.f32 s0, s20, s16",
+                "vldmia {p5}!, {{s20}}",
+                "vmla.f32 s0, s20, s17",
+                "vldmia {p6}!, {{s20}}",
+                "vmla.f32 s0, s20, s18",
+                "vldmia {p7}!, {{s20}}",
+                "vmla.f32 s0, s20, s19",
+                "vstmia {y}!, {{s0}}",
+                ".endif",
+                ".if {ones} >= 3",
+                // Single column 3 of up to 3.
+                "vldmia {y}, {{s0}}",
+                "vldmia {p0}!, {{s20}}",
+                "vmla.f32 s0, s20, s12",
+                "vldmia {p1}!, {{s20}}",
+                "vmla.f32 s0, s20, s13",
+                "vldmia {p2}!, {{s20}}",
+                "vmla.f32 s0, s20, s14",
+                "vldmia {p3}!, {{s20}}",
+                "vmla.f32 s0, s20, s15",
+                "vldmia {p4}!, {{s20}}",
+                "vmla.f32 s0, s20, s16",
+                "vldmia {p5}!, {{s20}}",
+                "vmla.f32 s0, s20, s17",
+                "vldmia {p6}!, {{s20}}",
+                "vmla.f32 s0, s20, s18",
+                "vldmia {p7}!, {{s20}}",
+                "vmla.f32 s0, s20, s19",
+                "vstmia {y}!, {{s0}}",
+                ".endif",
+                "vpop {{d0-d15}}",
+                p0 = inout(reg) p => _,
+                p1 = inout(reg) p.wrapping_add(COLS) => _,
+                p2 = inout(reg) p.wrapping_add(2 * COLS) => _,
+                p3 = inout(reg) p.wrapping_add(3 * COLS) => _,
+                p4 = inout(reg) p.wrapping_add(4 * COLS) => _,
+                p5 = inout(reg) p.wrapping_add(5 * COLS) => _,
+                p6 = inout(reg) p.wrapping_add(6 * COLS) => _,
+                p7 = inout(reg) p.wrapping_add(7 * COLS) => _,
+                vn = inout(reg) v.as_ptr() => _,
+                y = inout(reg) y.as_mut_ptr() => _,
+                pairs = const Split::of(COLS).pairs,
+                odd = const Split::of(COLS).odd,
+                eight = const Split::of(COLS).eight,
+                four = const Split::of(COLS).four,
+                ones = const Split::of(COLS).ones,
+            );
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Kernel self-check
+// ---------------------------------------------------------------------------------------
+
+/// A disagreement found by [`check_f32_kernels`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KernelMismatch {
+    /// `"matvec"` (y = K x) or `"matvec_t_acc"` (y += Kᵀ v).
+    pub kernel: &'static str,
+    /// Rows of the matrix of the failing case.
+    pub rows: usize,
+    /// Columns of the matrix of the failing case.
+    pub cols: usize,
+    /// Index of the first output that differs.
+    pub index: usize,
+}
+
+impl fmt::Display for KernelMismatch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "value network kernel self-check: {} {}x{} differs from the portable kernel at output {}",
+            self.kernel, self.rows, self.cols, self.index
+        )
+    }
+}
+
+/// Checks the f32 matrix kernels that [`ValueNetwork`] uses on this target against the
+/// portable Rust kernels, bit for bit.
+///
+/// On ARM hard-float targets (the firmware) the dispatched kernels are the inline
+/// assembly (VLDM + VMLA.F32), which is designed to round exactly like the portable
+/// code; this runs both on deterministic pseudo-random data for 18 matrix shapes that
+/// cover every path of the assembly (column counts 1 … 128 exercising the 24-column
+/// loop, the 12-, 8-, 4- and 1-column steps, and row counts with and without leftover
+/// rows) and reports the first difference. Elsewhere both sides are the portable code
+/// and it returns `Ok` (host tests still run it).
+///
+/// Meant for the firmware's power-on self-test: it allocates nothing, uses about 5 KiB
+/// of stack and about 0.27 M instructions on a Cortex-M4 (the portable side is most of
+/// that).
+pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
+    check_kernel_case::<8, 1>()?;
+    check_kernel_case::<9, 2>()?;
+    check_kernel_case::<16, 3>()?;
+    check_kernel_case::<8, 4>()?;
+    check_kernel_case::<10, 5>()?;
+    check_kernel_case::<15, 7>()?;
+    check_kernel_case::<8, 8>()?;
+    check_kernel_case::<17, 11>()?;
+    check_kernel_case::<8, 12>()?;
+    check_kernel_case::<24, 13>()?;
+    check_kernel_case::<13, 20>()?;
+    check_kernel_case::<16, 24>()?;
+    check_kernel_case::<9, 25>()?;
+    check_kernel_case::<8, 31>()?;
+    check_kernel_case::<11, 36>()?;
+    check_kernel_case::<8, 44>()?;
+    check_kernel_case::<16, 47>()?;
+    check_kernel_case::<8, 128>()?;
+    Ok(())
+}
+
+/// Largest ROWS·COLS of the self-check cases.
+const CHECK_MAX: usize = 1024;
+
+/// Deterministic test values in ±[2⁻³, 2³), varied in sign and magnitude.
+fn fill_check_values(out: &mut [f32], seed: u32) {
+    let mut state = seed.wrapping_mul(2_654_435_761).wrapping_add(12_345);
+    for (i, v) in out.iter_mut().enumerate() {
+        state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        let unit = (state >> 8) as f32 / 16_777_216.0 - 0.5; // [−½, ½)
+        let scale = [0.25f32, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+        *v = unit * scale.get(i % scale.len()).copied().unwrap_or(1.0);
+    }
+}
+
+fn first_difference(a: &[f32], b: &[f32]) -> Option<usize> {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x.to_bits() != y.to_bits())
+}
+
+fn check_kernel_case<const ROWS: usize, const COLS: usize>() -> Result<(), KernelMismatch> {
+    let mut storage = [0.0f32; CHECK_MAX];
+    let Some(k) = storage.get_mut(..ROWS * COLS) else {
+        return Ok(());
+    };
+    fill_check_values(k, (ROWS * 1000 + COLS) as u32);
+    let k: &[f32] = k;
+    let mismatch = |kernel, index| KernelMismatch {
+        kernel,
+        rows: ROWS,
+        cols: COLS,
+        index,
+    };
+
+    let mut x = [0.0f32; COLS];
+    fill_check_values(&mut x, 1 + COLS as u32);
+    // NaN first, so that an output the kernel forgot to write is a difference.
+    let mut fast = [f32::NAN; ROWS];
+    let mut portable = [f32::NAN; ROWS];
+    matvec::<f32, ROWS, COLS>(k, &x, &mut fast);
+    portable_matvec::<f32, ROWS, COLS>(k, &x, &mut portable);
+    if let Some(i) = first_difference(&fast, &portable) {
+        return Err(mismatch("matvec", i));
+    }
+
+    let mut v = [0.0f32; ROWS];
+    fill_check_values(&mut v, 2 + ROWS as u32);
+    let mut fast = [0.0f32; COLS];
+    fill_check_values(&mut fast, 3 + COLS as u32);
+    let mut portable = fast;
+    matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut fast);
+    portable_matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut portable);
+    if let Some(i) = first_difference(&fast, &portable) {
+        return Err(mismatch("matvec_t_acc", i));
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------
@@ -867,26 +2384,26 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
         let step = Self::residual_step();
 
         // Forward, keeping tanh(a_i) of every layer for the backward pass (a_i itself is
-        // not needed again: σ' = tanh is all the reverse pass uses). The last layer's
-        // h is only needed for the value.
-        let mut pre = [S::ZERO; W];
+        // not needed again: σ' = tanh is all the reverse pass uses). Each layer's
+        // matrix product writes K_i h into that layer's tanh row, and the activation
+        // loop turns it into tanh(K_i h + b_i) in place. The last layer's h is only
+        // needed for the value.
         let mut h = [S::ZERO; W];
         let mut tanh = [[S::ZERO; W]; NTH];
         let (tanh0, tanh_residual) = match tanh.split_first_mut() {
             Some(split) => split,
             None => return Err(NetworkError::InvalidShape),
         };
-        matvec::<S, W, D>(self.k0, &s, &mut pre);
+        matvec::<S, W, D>(self.k0, &s, tanh0);
         if WITH_VALUE || NTH > 1 {
-            for (((hj, tj), &aj), &bj) in h.iter_mut().zip(tanh0.iter_mut()).zip(&pre).zip(self.b0)
-            {
-                let (sigma, tau) = log_cosh_with_derivative(aj + bj);
+            for ((hj, tj), &bj) in h.iter_mut().zip(tanh0.iter_mut()).zip(self.b0) {
+                let (sigma, tau) = log_cosh_with_derivative(*tj + bj);
                 *hj = sigma;
                 *tj = tau;
             }
         } else {
-            for ((tj, &aj), &bj) in tanh0.iter_mut().zip(&pre).zip(self.b0) {
-                *tj = log_cosh_derivative(aj + bj);
+            for (tj, &bj) in tanh0.iter_mut().zip(self.b0) {
+                *tj = log_cosh_derivative(*tj + bj);
             }
         }
         for (layer, ((k, bias), tanh_i)) in self
@@ -894,19 +2411,17 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
             .zip(tanh_residual.iter_mut())
             .enumerate()
         {
-            matvec::<S, W, W>(k, &h, &mut pre);
+            matvec::<S, W, W>(k, &h, tanh_i);
             // `layer` counts from 0 for K₁, so the last residual layer is NTH − 2.
             if WITH_VALUE || layer + 2 < NTH {
-                for (((hj, tj), &aj), &bj) in
-                    h.iter_mut().zip(tanh_i.iter_mut()).zip(&pre).zip(bias)
-                {
-                    let (sigma, tau) = log_cosh_with_derivative(aj + bj);
+                for ((hj, tj), &bj) in h.iter_mut().zip(tanh_i.iter_mut()).zip(bias) {
+                    let (sigma, tau) = log_cosh_with_derivative(*tj + bj);
                     *hj += step * sigma;
                     *tj = tau;
                 }
             } else {
-                for ((tj, &aj), &bj) in tanh_i.iter_mut().zip(&pre).zip(bias) {
-                    *tj = log_cosh_derivative(aj + bj);
+                for (tj, &bj) in tanh_i.iter_mut().zip(bias) {
+                    *tj = log_cosh_derivative(*tj + bj);
                 }
             }
         }
@@ -918,19 +2433,20 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
             S::ZERO
         };
 
-        // Backward. g = ∂φ/∂h_i, starting from ∂φ/∂h_{nTh−1} = w. `pre` is reused for
-        // the cotangent of the pre-activations.
+        // Backward. g = ∂φ/∂h_i, starting from ∂φ/∂h_{nTh−1} = w. h is free now and
+        // holds the cotangent u of the pre-activations.
+        let u = &mut h;
         let mut g = [S::ZERO; W];
         for (gj, &wj) in g.iter_mut().zip(self.w) {
             *gj = wj;
         }
         for ((k, _bias), tanh_i) in self.residual_layers().rev().zip(tanh_residual.iter().rev()) {
-            for ((uj, &gj), &tj) in pre.iter_mut().zip(&g).zip(tanh_i) {
+            for ((uj, &gj), &tj) in u.iter_mut().zip(&g).zip(tanh_i) {
                 *uj = step * (tj * gj);
             }
-            matvec_t_acc::<S, W, W>(k, &pre, &mut g);
+            matvec_t_acc::<S, W, W>(k, u, &mut g);
         }
-        for ((uj, &gj), &tj) in pre.iter_mut().zip(&g).zip(tanh0.iter()) {
+        for ((uj, &gj), &tj) in u.iter_mut().zip(&g).zip(tanh0.iter()) {
             *uj = tj * gj;
         }
         // ∇_sφ = c + K₀ᵀ u₀ + Aᵀ(A s).
@@ -938,7 +2454,7 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
         for (gs, &cj) in grad_s.iter_mut().zip(self.c) {
             *gs = cj;
         }
-        matvec_t_acc::<S, W, D>(self.k0, &pre, &mut grad_s);
+        matvec_t_acc::<S, W, D>(self.k0, u, &mut grad_s);
         matvec_t_acc::<S, R, D>(self.a, &as_, &mut grad_s);
 
         let (time_derivative, grad_state) = match grad_s.split_last() {

@@ -544,3 +544,34 @@ fn runtime_controller_matches_the_compiled_one() {
     // A quadrotor blob is not a bicycles controller.
     assert!(RuntimeController::<f32, Bicycles<f32>>::from_blob(q.as_bytes()).is_err());
 }
+
+/// Replacing the solver settings takes effect and refuses invalid ones.
+#[test]
+fn solver_settings_can_be_tightened_but_not_broken() {
+    use controller_core::blob::AlignedBytes;
+    use controller_core::controller::{Controller, WarmStart};
+    use controller_core::{FixedPointSettings, Quadrotor};
+    let path = format!(
+        "{}/../tests/fixtures/quadrotor_w8.blob",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let bytes = AlignedBytes::from(std::fs::read(path).unwrap());
+    let mut c =
+        Controller::<f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>::from_blob(bytes.as_bytes()).unwrap();
+    let z = [0.1f32; 12];
+    let loose = c.control(0.0, &z, &mut WarmStart::new()).unwrap();
+    let tight = FixedPointSettings {
+        tol: 1e-6,
+        max_iter: 5000,
+        ..*c.settings()
+    };
+    c.set_settings(tight).unwrap();
+    let strict = c.control(0.0, &z, &mut WarmStart::new()).unwrap();
+    assert!(strict.residual < 1e-5 && strict.iterations > loose.iterations);
+    let bad = FixedPointSettings {
+        step_size: 0.0,
+        ..tight
+    };
+    assert!(c.set_settings(bad).is_err());
+    assert_eq!(c.settings().tol, 1e-6);
+}

@@ -818,6 +818,60 @@ mod value_net {
         let expected = 4.0 * (-2.0 * x).exp();
         assert!((log_cosh_second_derivative(x) - expected).abs() <= 1e-12 * expected);
     }
+
+    /// The f32 activation (a rational evaluation, not libm: see `log_cosh_with_derivative`)
+    /// over a dense sample of all f32 in [0, 10] (every 61st representable value, about
+    /// 18 million, and their negatives), in ulps of the f64 reference rounded to f32.
+    /// Measured maxima: σ 2.9 ulps, tanh 4.5 ulps (near |x| = 0.06); the bounds leave a
+    /// little room. Also: exact oddness/evenness, signed zeros, saturation.
+    #[test]
+    fn f32_activation_error_in_ulps() {
+        fn ulp(v: f64) -> f64 {
+            let f = (v as f32).abs();
+            f64::from(f32::from_bits(f.to_bits() + 1)) - f64::from(f)
+        }
+        let (mut worst_sigma, mut worst_tanh) = (0.0f64, 0.0f64);
+        let end = 10.0f32.to_bits();
+        let mut bits = 0u32;
+        while bits <= end {
+            let x = f32::from_bits(bits);
+            let (s, t) = log_cosh_with_derivative(x);
+            let xd = f64::from(x);
+            let s_ref = xd.cosh().ln() + std::f64::consts::LN_2;
+            let t_ref = xd.tanh();
+            worst_sigma = worst_sigma.max((f64::from(s) - s_ref).abs() / ulp(s_ref));
+            if t_ref != 0.0 {
+                worst_tanh = worst_tanh.max((f64::from(t) - t_ref).abs() / ulp(t_ref));
+            }
+            let (sn, tn) = log_cosh_with_derivative(-x);
+            assert_eq!(sn.to_bits(), s.to_bits(), "σ even at {x}");
+            assert_eq!(tn.to_bits(), (-t).to_bits(), "tanh odd at {x}");
+            bits += 61;
+        }
+        assert!(worst_sigma <= 3.5, "σ: {worst_sigma} ulps");
+        assert!(worst_tanh <= 5.0, "tanh: {worst_tanh} ulps");
+        // tanh(±0) = ±0, σ(0) = ln 2 rounded.
+        assert_eq!(log_cosh_derivative(0.0f32).to_bits(), 0.0f32.to_bits());
+        assert_eq!(log_cosh_derivative(-0.0f32).to_bits(), (-0.0f32).to_bits());
+        assert_eq!(log_cosh_derivative(-0.0f64).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(log_cosh_activation(0.0f32), std::f32::consts::LN_2);
+        // Saturation: exactly |x| and ±1 from 9.5 on, and already at the first f32 whose
+        // tanh rounds to 1.
+        for x in [9.02f32, 9.5, 9.6, 20.0, 1e10, f32::MAX, f32::INFINITY] {
+            assert_eq!(log_cosh_with_derivative(x), (x, 1.0));
+            assert_eq!(log_cosh_with_derivative(-x), (x, -1.0));
+        }
+        let (a, b) = log_cosh_with_derivative(f32::NAN);
+        assert!(a.is_nan() && b.is_nan());
+    }
+
+    /// The self-check the firmware runs at start-up (on the host both sides are the
+    /// portable kernels, so this checks that it runs and is consistent; the ARM
+    /// assembly is compared under QEMU by scripts/perf/kernel-harness).
+    #[test]
+    fn kernel_self_check_passes() {
+        assert_eq!(controller_core::value_net::check_f32_kernels(), Ok(()));
+    }
 }
 
 /// The run-time-shaped network against the const-generic one, value and gradient, for

@@ -13,7 +13,7 @@ use host_trainer::states::{read_states, sample_states, StateSet};
 use serde::Serialize;
 
 use crate::figures;
-use crate::pil;
+use crate::pil::{self, PilStep};
 use crate::policy::LoadedBlob;
 use crate::report::{self, Report, Stats};
 use crate::scenario::{MismatchParameter, Scenario};
@@ -207,7 +207,8 @@ pub struct PilArgs {
     #[arg(long)]
     pub steps: Option<usize>,
     /// Largest accepted relative difference between the target's and the host's
-    /// states, max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞).
+    /// states, max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞), with the solver
+    /// converged to f32 precision on both sides (the firmware's reference pass).
     #[arg(long, default_value_t = 1e-4)]
     pub tolerance: f64,
     /// QEMU time limit in seconds.
@@ -455,10 +456,18 @@ pub struct PilReport {
     pub iterations_per_step: Stats,
     /// Flash and static RAM.
     pub footprint: pil::Footprint,
-    /// Stack high-water mark, bytes.
+    /// Stack high-water mark of the control calls, bytes.
     pub stack_bytes: u64,
-    /// max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞).
+    /// Stack high-water mark of the whole image (with its semihosting output), bytes.
+    pub stack_total_bytes: u64,
+    /// max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞), both with the solver
+    /// converged to `reference_solver` (the check).
     pub max_relative_state_difference: f64,
+    /// The reference pass's solver tolerance and iteration cap.
+    pub reference_solver: (f64, u32),
+    /// The same difference with the blob's own settings (for information: the stopping
+    /// point of a loose tolerance depends on the last bit of the arithmetic).
+    pub deployed_state_difference: f64,
     /// The tolerance it was checked against.
     pub tolerance: f64,
     /// Cost on the target and on the host.
@@ -530,33 +539,51 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
     let (sil, sil_result) = lp
         .run(&mut policy, 0, &z0)
         .map_err(|e| CliError::runtime(e.to_string()))?;
+    let (tol, max_iter) = run.reference_settings;
+    policy
+        .set_tolerance(tol as f32, max_iter)
+        .map_err(|e| CliError::runtime(format!("the firmware's reference settings: {e}")))?;
+    let (sil_ref, _) = lp
+        .run(&mut policy, 0, &z0)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
 
-    if run.steps.len() != steps || run.n != n {
+    if run.steps.len() != steps || run.reference_steps.len() != steps || run.n != n {
         return Err(CliError::runtime(format!(
-            "the firmware ran {} steps of a problem with n = {}, expected {steps} and {n}",
+            "the firmware ran {} and {} steps of a problem with n = {}, expected {steps} and {n}",
             run.steps.len(),
+            run.reference_steps.len(),
             run.n
         )));
     }
-    let mut worst: f64 = 0.0;
-    let mut compare = |a: &[f64], b: &[f64]| {
-        let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
-        let d = a
-            .iter()
-            .zip(b)
-            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-        worst = worst.max(if d.is_finite() {
-            d / scale
-        } else {
-            f64::INFINITY
-        });
+    // max over steps of ‖z_target − z_host‖∞ / max(1, ‖z_host‖∞).
+    let difference = |target: &[PilStep], target_final: &[f64], host: &[Vec<f64>]| {
+        let mut worst: f64 = 0.0;
+        let mut compare = |a: &[f64], b: &[f64]| {
+            let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+            let d = a
+                .iter()
+                .zip(b)
+                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+            worst = worst.max(if d.is_finite() {
+                d / scale
+            } else {
+                f64::INFINITY
+            });
+        };
+        for (step, z_host) in target.iter().zip(host) {
+            compare(&step.state, z_host);
+        }
+        if let Some(z_host) = host.get(target.len()) {
+            compare(target_final, z_host);
+        }
+        worst
     };
-    for (step, z_host) in run.steps.iter().zip(&sil.states) {
-        compare(&step.state, z_host);
-    }
-    if let Some(z_host) = sil.states.get(steps) {
-        compare(&run.final_state, z_host);
-    }
+    let worst = difference(
+        &run.reference_steps,
+        &run.reference_final_state,
+        &sil_ref.states,
+    );
+    let deployed_difference = difference(&run.steps, &run.final_state, &sil.states);
     let report = PilReport {
         blob: args.blob.display().to_string(),
         problem: run.problem.clone(),
@@ -573,7 +600,10 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         iterations_per_step: Stats::of(run.steps.iter().map(|s| s.iterations as f64)),
         footprint,
         stack_bytes: run.stack_bytes,
+        stack_total_bytes: run.stack_total_bytes,
         max_relative_state_difference: worst,
+        reference_solver: run.reference_settings,
+        deployed_state_difference: deployed_difference,
         tolerance: args.tolerance,
         cost_target: run.cost,
         cost_host: if steps == model.steps() {
@@ -595,12 +625,16 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         report.first_step_instructions
     );
     println!(
-        "  flash {} B (blob {} B), static RAM {} B, stack high-water {} B",
-        footprint.flash_bytes, footprint.blob_bytes, footprint.static_ram_bytes, run.stack_bytes
+        "  flash {} B (blob {} B), static RAM {} B, stack high-water {} B for the controller ({} B for the whole image with its output)",
+        footprint.flash_bytes, footprint.blob_bytes, footprint.static_ram_bytes, run.stack_bytes, run.stack_total_bytes
     );
     println!(
-        "  target vs host states: max relative difference {:.2e} (tolerance {:.0e}); cost {:.6} on the target, {:.6} on the host",
-        worst, args.tolerance, run.cost, report.cost_host
+        "  target vs host states, solver converged to tol {:.0e}: max relative difference {:.2e} (tolerance {:.0e})",
+        tol, worst, args.tolerance
+    );
+    println!(
+        "  with the blob's own solver settings: max relative difference {:.2e}; cost {:.6} on the target, {:.6} on the host",
+        deployed_difference, run.cost, report.cost_host
     );
     if worst.is_nan() || worst > args.tolerance {
         return Err(CliError::runtime(format!(

@@ -44,8 +44,18 @@ pub struct PilRun {
     pub final_state: Vec<f64>,
     /// Closed-loop cost J computed on the target.
     pub cost: f64,
-    /// Stack high-water mark in bytes.
+    /// Stack high-water mark of the control calls, in bytes.
     pub stack_bytes: u64,
+    /// Stack high-water mark of the whole program (with semihosting output), in bytes.
+    pub stack_total_bytes: u64,
+    /// The reference pass's solver tolerance and iteration cap.
+    pub reference_settings: (f64, u32),
+    /// The reference pass (the solver converged to f32 precision).
+    pub reference_steps: Vec<PilStep>,
+    /// Final state of the reference pass.
+    pub reference_final_state: Vec<f64>,
+    /// Cost of the reference pass.
+    pub reference_cost: f64,
 }
 
 /// Flash and RAM footprint of the image (from `size`-style section totals).
@@ -104,6 +114,9 @@ pub fn build_firmware(
     target_dir: &Path,
 ) -> Result<PathBuf, PilError> {
     let blob = std::fs::canonicalize(blob)?;
+    // Cargo runs in the firmware directory: a relative target directory would be
+    // resolved there, not here.
+    let target_dir = &std::path::absolute(target_dir)?;
     let z0: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let output = Command::new(cargo)
@@ -225,8 +238,14 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
         final_state: Vec::new(),
         cost: f64::NAN,
         stack_bytes: 0,
+        stack_total_bytes: 0,
+        reference_settings: (f64::NAN, 0),
+        reference_steps: Vec::new(),
+        reference_final_state: Vec::new(),
+        reference_cost: f64::NAN,
     };
     let mut saw_end = false;
+    let mut saw_selfcheck = false;
     for (i, line) in text.lines().enumerate() {
         let bad = |msg: &str| PilError::Parse {
             line: i + 1,
@@ -247,8 +266,9 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
                 run.n = num(f.next())? as usize;
                 run.m = num(f.next())? as usize;
             }
+            Some("SELFCHECK") => saw_selfcheck = f.next() == Some("ok"),
             Some("LOAD") => run.load_instructions = num(f.next())? as u64,
-            Some("STEP") => {
+            Some(tag @ ("STEP" | "REF")) => {
                 let k = num(f.next())? as usize;
                 let instructions = num(f.next())? as u64;
                 let iterations = num(f.next())? as u32;
@@ -264,15 +284,30 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
                 if values.len() != run.n + run.m {
                     return Err(bad("wrong number of values"));
                 }
-                run.steps.push(PilStep {
+                let step = PilStep {
                     k,
                     instructions,
                     iterations,
                     termination,
                     state: values[..run.n].to_vec(),
                     control: values[run.n..].to_vec(),
-                });
+                };
+                if tag == "STEP" {
+                    run.steps.push(step);
+                } else {
+                    run.reference_steps.push(step);
+                }
             }
+            Some("REFERENCE") => {
+                run.reference_settings = (num(f.next())?, num(f.next())? as u32);
+            }
+            Some("REFFINAL") => {
+                run.reference_final_state = f
+                    .map(|s| s.parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| bad("not a number"))?;
+            }
+            Some("REFCOST") => run.reference_cost = num(f.next())?,
             Some("FINAL") => {
                 run.final_state = f
                     .map(|s| s.parse::<f64>())
@@ -281,9 +316,16 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
             }
             Some("COST") => run.cost = num(f.next())?,
             Some("STACK") => run.stack_bytes = num(f.next())? as u64,
+            Some("STACKTOTAL") => run.stack_total_bytes = num(f.next())? as u64,
             Some("END") => saw_end = true,
             _ => {}
         }
+    }
+    if !saw_selfcheck {
+        return Err(PilError::Parse {
+            line: 0,
+            msg: "the firmware did not report a passing kernel self-check".into(),
+        });
     }
     if !saw_end {
         return Err(PilError::Parse {
@@ -347,10 +389,12 @@ mod tests {
 
     #[test]
     fn parses_the_protocol_and_rejects_broken_output() {
-        let text = "JFB-PIL 1\nPROBLEM quadrotor 2 1 2\nLOAD 400\n\
+        let text = "JFB-PIL 1\nSELFCHECK ok\nPROBLEM quadrotor 2 1 2\nLOAD 400\n\
                     STEP 0 1200 3 converged 1e-6 0.5 -1 2\n\
                     STEP 1 1160 2 converged 2e-6 0.4 -0.9 1.5\n\
-                    FINAL 0.3 -0.8\nCOST 4.5e0\nSTACK 4096\nEND\n";
+                    FINAL 0.3 -0.8\nCOST 4.5e0\nREFERENCE 1e-6 5000\n\
+                    REF 0 1300 9 converged 1e-7 0.5 -1 2.1\nREFFINAL 0.2 -0.7\nREFCOST 4.4\n\
+                    STACK 4096\nEND\n";
         let run = parse_output(text).unwrap();
         assert_eq!((run.n, run.m, run.steps.len()), (2, 1, 2));
         assert_eq!(run.steps[1].state, vec![0.4, -0.9]);
@@ -364,5 +408,6 @@ mod tests {
         assert!(parse_output(&text.replace("END\n", "")).is_err());
         assert!(parse_output(&text.replace("0.4 -0.9 1.5", "0.4 1.5")).is_err());
         assert!(parse_output(&text.replace("JFB-PIL 1", "JFB-PIL 9")).is_err());
+        assert!(parse_output(&text.replace("SELFCHECK ok\n", "")).is_err());
     }
 }

@@ -71,6 +71,16 @@ impl<'a> BlobPolicy<'a> {
     pub fn controller(&self) -> &RuntimeController<'a, f32, ProblemModel<f32>> {
         &self.controller
     }
+
+    /// Replaces the solver's tolerance and iteration cap (the blob's α is kept).
+    pub fn set_tolerance(&mut self, tol: f32, max_iter: u32) -> Result<(), BlobError> {
+        let s = controller_core::FixedPointSettings {
+            tol,
+            max_iter,
+            ..*self.controller.settings()
+        };
+        self.controller.set_settings(s)
+    }
 }
 
 impl Policy for BlobPolicy<'_> {

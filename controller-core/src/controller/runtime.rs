@@ -173,6 +173,20 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
         &self.settings
     }
 
+    /// Replaces the blob's solver settings (for example a tighter tolerance for a
+    /// reference run); invalid settings (α ≤ 0, tol < 0, non-finite) are refused with
+    /// [`BlobError::InvalidHeader`] and leave the controller unchanged.
+    pub fn set_settings(&mut self, settings: FixedPointSettings<S>) -> Result<(), BlobError> {
+        if !settings.is_valid() {
+            return Err(BlobError::InvalidHeader {
+                reason:
+                    "solver settings: the step size must be positive and the tolerance non-negative",
+            });
+        }
+        self.settings = settings;
+        Ok(())
+    }
+
     /// The blob header.
     pub fn header(&self) -> &BlobHeader {
         &self.header

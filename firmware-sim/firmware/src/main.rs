@@ -11,12 +11,18 @@
 //!
 //! ```text
 //! JFB-PIL 1
+//! SELFCHECK ok
 //! PROBLEM <name> <n> <m> <steps>
 //! LOAD <instructions>
+//! STACK <bytes>   (stack used by the control calls, beyond the caller's frames)
 //! STEP <k> <instructions> <iterations> <termination> <residual> <z_0 … z_{n−1}> <u_0 … u_{m−1}>
 //! FINAL <z_0 … z_{n−1}>
 //! COST <J>
-//! STACK <bytes>
+//! REFERENCE <tol> <max_iter>
+//! REF <k> … (as STEP, with the solver converged to `tol`)
+//! REFFINAL <z_0 … z_{n−1}>
+//! REFCOST <J>
+//! STACKTOTAL <bytes>
 //! END
 //! ```
 //!
@@ -29,7 +35,7 @@
 use core::ptr::addr_of_mut;
 
 use controller_core::controller::WarmStart;
-use controller_core::fixed_point::Termination;
+use controller_core::fixed_point::{FixedPointSettings, Termination};
 use controller_core::Problem;
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_rt::{entry, exception, ExceptionFrame};
@@ -45,6 +51,10 @@ static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/c
 
 /// Instructions per SysTick tick under `-icount shift=0` on mps2-an386.
 const INSTRUCTIONS_PER_TICK: u32 = 40;
+/// Solver tolerance of the reference pass (f32 precision).
+const REFERENCE_TOL: f32 = 1e-6;
+/// Iteration cap of the reference pass.
+const REFERENCE_MAX_ITER: u32 = 5_000;
 /// Fill pattern of the unused stack.
 const PAINT: u32 = 0x5AFE_C0DE;
 
@@ -106,6 +116,13 @@ fn main() -> ! {
     cp.SYST.clear_current();
     cp.SYST.enable_counter();
 
+    // The Cortex-M4F assembly kernels against the portable ones, bit for bit, on every
+    // code path (about 0.27 M instructions, once).
+    if controller_core::value_net::check_f32_kernels().is_err() {
+        fail("the f32 kernel self-check failed");
+    }
+    // Paint again: the stack high-water mark is the controller's, not the self-check's.
+    paint_stack();
     let t0 = SYST::get_current();
     let controller = match Ctrl::from_blob(BLOB) {
         Ok(c) => c,
@@ -113,11 +130,59 @@ fn main() -> ! {
     };
     let load = elapsed(t0);
     let plant = controller.header().problem;
-    let h = plant.horizon() / plant.steps() as f64;
     hprintln!("JFB-PIL 1");
+    hprintln!("SELFCHECK ok");
     hprintln!("PROBLEM {} {} {} {}", plant.name(), N, M, STEPS);
     hprintln!("LOAD {}", load);
 
+    // The controller's own stack: one cold and one warm control call on a freshly
+    // painted stack, before any formatting code (core::fmt's float printing needs
+    // kilobytes of stack of its own) has run.
+    paint_stack();
+    let control_stack = {
+        let mut z32 = [0.0f32; N];
+        for (a, b) in z32.iter_mut().zip(&INITIAL_STATE) {
+            *a = *b as f32;
+        }
+        let mut warm = WarmStart::<f32, M>::new();
+        // What the caller's frames already use (measured at the call site) is not the
+        // controller's.
+        let top = core::ptr::addr_of!(_stack_start) as usize;
+        let in_use = top - cortex_m::register::msp::read() as usize;
+        let _ = controller.control(0.0, core::hint::black_box(&z32), &mut warm);
+        let _ = controller.control(0.0, core::hint::black_box(&z32), &mut warm);
+        stack_high_water().saturating_sub(in_use)
+    };
+    hprintln!("STACK {}", control_stack);
+    // Pass 1, the blob's solver settings: what a deployment does, timed.
+    closed_loop(&controller, "STEP", "FINAL", "COST");
+    // Pass 2, the solver converged to f32 precision: comparing these states with the
+    // host's tests the arithmetic, not where two slightly different roundings happened
+    // to stop the iteration (with tol = 1e-3 that alone moves u by ~1e-3).
+    let mut reference = controller.clone();
+    let tight = FixedPointSettings {
+        tol: REFERENCE_TOL,
+        max_iter: REFERENCE_MAX_ITER,
+        ..*controller.settings()
+    };
+    if reference.set_settings(tight).is_err() {
+        fail("the reference settings were refused");
+    }
+    hprintln!("REFERENCE {:e} {}", REFERENCE_TOL, REFERENCE_MAX_ITER);
+    closed_loop(&reference, "REF", "REFFINAL", "REFCOST");
+    hprintln!("STACKTOTAL {}", stack_high_water());
+    hprintln!("END");
+    debug::exit(debug::EXIT_SUCCESS);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// Runs the closed loop from [`INITIAL_STATE`] for [`STEPS`] steps, printing one
+/// `step_tag` record per step, then `final_tag` and `cost_tag`.
+fn closed_loop(controller: &Ctrl, step_tag: &str, final_tag: &str, cost_tag: &str) {
+    let plant = controller.header().problem;
+    let h = plant.horizon() / plant.steps() as f64;
     let mut z = INITIAL_STATE;
     let mut z32 = [0.0f32; N];
     let mut f = [0.0f64; N];
@@ -133,7 +198,7 @@ fn main() -> ! {
         // so the wrapping difference of two readings is exact.
         let start = SYST::get_current();
         let out = controller.control(t as f32, &z32, &mut warm);
-        let cost_instr = elapsed(start);
+        let instructions = elapsed(start);
         let Ok(out) = out else { fail("control failed") };
         for (a, b) in u.iter_mut().zip(&out.u) {
             *a = *b as f64;
@@ -144,9 +209,10 @@ fn main() -> ! {
             Termination::NonFinite => "nonfinite",
         };
         hprint!(
-            "STEP {} {} {} {} {:e}",
+            "{} {} {} {} {} {:e}",
+            step_tag,
             k,
-            cost_instr,
+            instructions,
             out.iterations,
             term,
             out.residual as f64
@@ -163,16 +229,10 @@ fn main() -> ! {
         }
     }
     cost += plant.terminal_cost(&z).unwrap_or(f64::NAN);
-    hprint!("FINAL");
+    hprint!("{}", final_tag);
     print_row(&z);
     hprintln!();
-    hprintln!("COST {:e}", cost);
-    hprintln!("STACK {}", stack_high_water());
-    hprintln!("END");
-    debug::exit(debug::EXIT_SUCCESS);
-    loop {
-        cortex_m::asm::wfi();
-    }
+    hprintln!("{} {:e}", cost_tag, cost);
 }
 
 /// Reports a fatal condition and ends the QEMU run with a failure code.
