@@ -225,9 +225,9 @@ impl_real!(
     libm::log1pf,
     libm::expm1f,
     libm::tanhf,
-    libm::sinf,
-    libm::cosf,
-    libm::tanf,
+    sin_f32,
+    cos_f32,
+    tan_f32,
     libm::atan2f,
     libm::sqrtf,
     libm::fabsf,
@@ -268,6 +268,54 @@ impl_real!(
     {}
 );
 
+/// |x| up to which the f32 trigonometric functions use the short polynomials below.
+const TRIG_POLY_LIMIT: f32 = core::f32::consts::FRAC_PI_4;
+
+/// sin x for f32. libm's `sinf` evaluates its kernel in double precision, which a
+/// Cortex-M4F (single-precision FPU) runs in software: about a thousand instructions a
+/// call. The models call sin, cos and tan on angles and steering angles that are small
+/// (the bicycles' |δ| ≤ δ_max = 0.5, in every fixed-point iteration), so for
+/// |x| ≤ π/4 a degree-9 Taylor polynomial in f32 (truncation error below 2e-9, i.e. well
+/// under half an ulp) is used; larger or non-finite x go to libm.
+#[inline]
+fn sin_f32(x: f32) -> f32 {
+    if libm::fabsf(x) <= TRIG_POLY_LIMIT {
+        let z = x * x;
+        if z == 0.0 {
+            // sin(±0) = ±0 (the sum below would turn −0 into +0).
+            return x;
+        }
+        let p = -1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362_880.0)));
+        x + x * z * p
+    } else {
+        libm::sinf(x)
+    }
+}
+
+/// cos x for f32: a degree-10 Taylor polynomial for |x| ≤ π/4 (see [`sin_f32`]).
+#[inline]
+fn cos_f32(x: f32) -> f32 {
+    if libm::fabsf(x) <= TRIG_POLY_LIMIT {
+        let z = x * x;
+        1.0 + z
+            * (-0.5
+                + z * (1.0 / 24.0
+                    + z * (-1.0 / 720.0 + z * (1.0 / 40_320.0 + z * (-1.0 / 3_628_800.0)))))
+    } else {
+        libm::cosf(x)
+    }
+}
+
+/// tan x for f32: sin/cos of the polynomials for |x| ≤ π/4 (see [`sin_f32`]).
+#[inline]
+fn tan_f32(x: f32) -> f32 {
+    if libm::fabsf(x) <= TRIG_POLY_LIMIT {
+        sin_f32(x) / cos_f32(x)
+    } else {
+        libm::tanf(x)
+    }
+}
+
 /// Dot product of two slices over their common length.
 #[inline]
 pub fn dot<S: Real>(a: &[S], b: &[S]) -> S {
@@ -300,6 +348,38 @@ mod tests {
             .clamp_to(S::ZERO, S::ONE)
             .to_f64()
             .is_nan());
+    }
+
+    /// The f32 polynomials against f64 libm: sin and cos within 1.5 ulps, tan (a
+    /// quotient of the two) within 3, on [−π/4, π/4]; libm's own results outside.
+    #[test]
+    fn f32_trigonometry_is_accurate() {
+        let ulps = |a: f32, b: f64| {
+            let ulp = (b.abs() as f32).max(f32::MIN_POSITIVE);
+            let ulp = f32::from_bits(ulp.to_bits() + 1) - ulp;
+            ((a as f64 - b).abs() / ulp as f64) as f32
+        };
+        let mut worst = [0.0f32; 3];
+        for i in 0..=200_000 {
+            let x = -core::f32::consts::FRAC_PI_4
+                + (i as f32) * (core::f32::consts::FRAC_PI_2 / 200_000.0);
+            let xd = x as f64;
+            worst[0] = worst[0].max(ulps(Real::sin(x), libm::sin(xd)));
+            worst[1] = worst[1].max(ulps(Real::cos(x), libm::cos(xd)));
+            worst[2] = worst[2].max(ulps(Real::tan(x), libm::tan(xd)));
+        }
+        assert!(
+            worst[0] <= 1.5 && worst[1] <= 1.5 && worst[2] <= 3.0,
+            "worst errors in ulps (sin, cos, tan): {worst:?}"
+        );
+        for x in [1.0f32, -2.5, 10.0, 1e5] {
+            assert_eq!(Real::sin(x), libm::sinf(x));
+            assert_eq!(Real::cos(x), libm::cosf(x));
+            assert_eq!(Real::tan(x), libm::tanf(x));
+        }
+        assert!(Real::sin(f32::NAN).is_nan() && Real::cos(f32::INFINITY).is_nan());
+        assert_eq!(Real::sin(0.0f32).to_bits(), 0.0f32.to_bits());
+        assert_eq!(Real::sin(-0.0f32).to_bits(), (-0.0f32).to_bits());
     }
 
     #[test]

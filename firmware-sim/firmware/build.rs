@@ -1,18 +1,10 @@
-//! Embeds the controller blob and generates the compiled shapes from its header.
-//!
-//! * `JFB_BLOB`: path of the blob to embed (default: the committed quadrotor fixture).
-//! * `JFB_INITIAL_STATE`: comma-separated initial state of the closed-loop run
-//!   (default: the mean of the problem's initial distribution).
-//! * `JFB_STEPS`: number of control steps (default: the problem's nt).
-//!
-//! The controller is generic over its shapes (n, m, width, depth, rank); this script
-//! reads them from the blob so that any exported blob can be run without editing code.
+//! Embeds the controller blob and generates the compiled shapes from its header (see
+//! `shape_gen.rs`), and puts `memory.x` on the linker path.
 
 use std::{env, fs, path::PathBuf};
 
-use controller_core::blob::Blob;
-use controller_core::models::ProblemModel;
-use controller_core::Problem;
+#[path = "shape_gen.rs"]
+mod shape_gen;
 
 fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
@@ -22,71 +14,6 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=build.rs");
-    println!("cargo:rerun-if-env-changed=JFB_BLOB");
-    println!("cargo:rerun-if-env-changed=JFB_INITIAL_STATE");
-    println!("cargo:rerun-if-env-changed=JFB_STEPS");
-
-    let blob_path = env::var_os("JFB_BLOB")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| manifest.join("../../tests/fixtures/quadrotor_w8.blob"));
-    println!("cargo:rerun-if-changed={}", blob_path.display());
-    let bytes = fs::read(&blob_path).unwrap_or_else(|e| {
-        panic!(
-            "cannot read the blob {}: {e} (set JFB_BLOB)",
-            blob_path.display()
-        )
-    });
-    let blob = Blob::decode(&bytes).unwrap_or_else(|e| {
-        panic!(
-            "{} is not a valid controller blob: {e}",
-            blob_path.display()
-        )
-    });
-    let h = blob.header();
-    let (model_type, n, m) = match &h.problem {
-        ProblemModel::Quadrotor(_) => ("controller_core::Quadrotor<f32>", 12usize, 4usize),
-        ProblemModel::Bicycles(b) => ("controller_core::Bicycles<f32>", 4 * b.count, 2 * b.count),
-    };
-    let mut z0 = vec![0.0f64; n];
-    h.problem
-        .initial_mean(&mut z0)
-        .expect("n matches the problem");
-    if let Ok(s) = env::var("JFB_INITIAL_STATE") {
-        let v: Vec<f64> = s
-            .split(',')
-            .map(|x| {
-                x.trim()
-                    .parse::<f64>()
-                    .expect("JFB_INITIAL_STATE: comma-separated numbers")
-            })
-            .collect();
-        assert_eq!(
-            v.len(),
-            n,
-            "JFB_INITIAL_STATE has {} entries, the problem has n = {n}",
-            v.len()
-        );
-        z0 = v;
-    }
-    let steps: usize = env::var("JFB_STEPS")
-        .ok()
-        .map(|s| s.parse().expect("JFB_STEPS: a whole number"))
-        .unwrap_or(h.problem.steps());
-    let net = h.network;
-    fs::copy(&blob_path, out.join("controller.blob")).expect("copy the blob");
-    let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
-    let code = format!(
-        "/// The compiled problem type.\npub type Model = {model_type};\n\
-         /// The controller type for the embedded blob.\n\
-         pub type Ctrl = controller_core::Controller<'static, f32, Model, {n}, {m}, {d}, {w}, {nth}, {r}>;\n\
-         /// State dimension.\npub const N: usize = {n};\n/// Control dimension.\npub const M: usize = {m};\n\
-         /// Control steps of the run.\npub const STEPS: usize = {steps};\n\
-         /// Initial state of the run.\npub static INITIAL_STATE: [f64; {n}] = [{z0}];\n",
-        d = net.input_dim,
-        w = net.width,
-        nth = net.depth,
-        r = net.rank,
-        z0 = z0s.join(", "),
-    );
-    fs::write(out.join("shape.rs"), code).expect("write shape.rs");
+    println!("cargo:rerun-if-changed=shape_gen.rs");
+    shape_gen::generate(&manifest.join("../../tests/fixtures/quadrotor_w8.blob"));
 }

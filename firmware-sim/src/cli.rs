@@ -519,42 +519,39 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
     }
     ensure_dir(&args.out)?;
 
-    // Target.
-    let target_dir = args.out.join("firmware-target");
-    let elf = pil::build_firmware(&args.blob, &z0, steps, &target_dir)
+    // The target under QEMU, and its host twin: the same closed-loop code and the same
+    // compiled controller type, built for this machine.
+    let target_dir = args.out.join("build");
+    let elf = pil::build(pil::Build::Firmware, &args.blob, &z0, steps, &target_dir)
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let twin = pil::build(pil::Build::HostTwin, &args.blob, &z0, steps, &target_dir)
         .map_err(|e| CliError::runtime(e.to_string()))?;
     let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))
         .map_err(|e| CliError::runtime(e.to_string()))?;
     host_trainer::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
     let run = pil::parse_output(&text).map_err(|e| CliError::runtime(e.to_string()))?;
+    let host_text = pil::run_host_twin(&twin).map_err(|e| CliError::runtime(e.to_string()))?;
+    host_trainer::atomic::write_atomic(&args.out.join("host.log"), host_text.as_bytes())?;
+    let host = pil::parse_output(&host_text).map_err(|e| CliError::runtime(e.to_string()))?;
     let blob_len = std::fs::metadata(&args.blob).map(|m| m.len()).unwrap_or(0);
     let footprint = pil::footprint(&elf, blob_len).map_err(|e| CliError::runtime(e.to_string()))?;
-
-    // Host: the same controller code in f32, nominal scenario, the whole horizon (the
-    // target ran the first `steps` of it with the same step h).
-    let lp = ClosedLoop::new(model, Scenario::Nominal);
-    let mut policy = blob
-        .policy()
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    let (sil, sil_result) = lp
-        .run(&mut policy, 0, &z0)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    let (tol, max_iter) = run.reference_settings;
-    policy
-        .set_tolerance(tol as f32, max_iter)
-        .map_err(|e| CliError::runtime(format!("the firmware's reference settings: {e}")))?;
-    let (sil_ref, _) = lp
-        .run(&mut policy, 0, &z0)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-
-    if run.steps.len() != steps || run.reference_steps.len() != steps || run.n != n {
-        return Err(CliError::runtime(format!(
-            "the firmware ran {} and {} steps of a problem with n = {}, expected {steps} and {n}",
-            run.steps.len(),
-            run.reference_steps.len(),
-            run.n
-        )));
+    let (tol, _) = run.reference_settings;
+    for (who, r) in [("firmware", &run), ("host twin", &host)] {
+        if r.steps.len() != steps || r.reference_steps.len() != steps || r.n != n {
+            return Err(CliError::runtime(format!(
+                "the {who} ran {} and {} steps of a problem with n = {}, expected {steps} and {n}",
+                r.steps.len(),
+                r.reference_steps.len(),
+                r.n
+            )));
+        }
     }
+    let states =
+        |steps: &[PilStep]| -> Vec<Vec<f64>> { steps.iter().map(|s| s.state.clone()).collect() };
+    let mut host_ref = states(&host.reference_steps);
+    host_ref.push(host.reference_final_state.clone());
+    let mut host_dep = states(&host.steps);
+    host_dep.push(host.final_state.clone());
     // max over steps of ‖z_target − z_host‖∞ / max(1, ‖z_host‖∞).
     let difference = |target: &[PilStep], target_final: &[f64], host: &[Vec<f64>]| {
         let mut worst: f64 = 0.0;
@@ -578,12 +575,8 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         }
         worst
     };
-    let worst = difference(
-        &run.reference_steps,
-        &run.reference_final_state,
-        &sil_ref.states,
-    );
-    let deployed_difference = difference(&run.steps, &run.final_state, &sil.states);
+    let worst = difference(&run.reference_steps, &run.reference_final_state, &host_ref);
+    let deployed_difference = difference(&run.steps, &run.final_state, &host_dep);
     let report = PilReport {
         blob: args.blob.display().to_string(),
         problem: run.problem.clone(),
@@ -606,11 +599,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         deployed_state_difference: deployed_difference,
         tolerance: args.tolerance,
         cost_target: run.cost,
-        cost_host: if steps == model.steps() {
-            sil_result.cost
-        } else {
-            f64::NAN
-        },
+        cost_host: host.cost,
     };
     write_json_atomic(&args.out.join("pil.json"), &report)?;
     println!(

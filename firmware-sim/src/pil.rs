@@ -104,32 +104,57 @@ pub fn firmware_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware")
 }
 
-/// Builds the image for `blob` with the initial state `z0` and `steps` control steps;
-/// returns the path of the ELF file. The build uses its own target directory under
-/// `target_dir`, so concurrent runs with different blobs do not overwrite each other.
-pub fn build_firmware(
+/// Where the host twin lives (`firmware-sim/pil-host`).
+pub fn host_twin_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("pil-host")
+}
+
+/// Which build of the closed loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Build {
+    /// The Cortex-M4F image (thumbv7em-none-eabihf), run under QEMU.
+    Firmware,
+    /// The host twin: the same closed-loop code and controller type, for this machine.
+    HostTwin,
+}
+
+/// Builds the image (or its host twin) for `blob` with the initial state `z0` and
+/// `steps` control steps; returns the path of the executable. The build uses its own
+/// target directory under `target_dir`, so concurrent runs with different blobs do
+/// not overwrite each other.
+pub fn build(
+    which: Build,
     blob: &Path,
     z0: &[f64],
     steps: usize,
     target_dir: &Path,
 ) -> Result<PathBuf, PilError> {
     let blob = std::fs::canonicalize(blob)?;
-    // Cargo runs in the firmware directory: a relative target directory would be
+    // Cargo runs in the crate's directory: a relative target directory would be
     // resolved there, not here.
     let target_dir = &std::path::absolute(target_dir)?;
     let z0: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let output = Command::new(cargo)
-        .current_dir(firmware_dir())
-        .args([
-            "build",
-            "--release",
-            "--quiet",
-            "--target",
-            "thumbv7em-none-eabihf",
-            "--target-dir",
-        ])
-        .arg(target_dir)
+    let (dir, target, exe) = match which {
+        Build::Firmware => (
+            firmware_dir(),
+            Some("thumbv7em-none-eabihf"),
+            target_dir.join("thumbv7em-none-eabihf/release/jfb-firmware"),
+        ),
+        Build::HostTwin => (
+            host_twin_dir(),
+            None,
+            target_dir.join("release/jfb-pil-host"),
+        ),
+    };
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(dir)
+        .args(["build", "--release", "--quiet", "--target-dir"])
+        .arg(target_dir);
+    if let Some(t) = target {
+        cmd.args(["--target", t]);
+    }
+    let output = cmd
         .env("JFB_BLOB", &blob)
         .env("JFB_INITIAL_STATE", z0.join(","))
         .env("JFB_STEPS", steps.to_string())
@@ -150,7 +175,23 @@ pub fn build_firmware(
         }
         return Err(PilError::Build(msg));
     }
-    Ok(target_dir.join("thumbv7em-none-eabihf/release/jfb-firmware"))
+    Ok(exe)
+}
+
+/// Runs the host twin and returns its standard output.
+pub fn run_host_twin(exe: &Path) -> Result<String, PilError> {
+    let out = Command::new(exe).stdin(Stdio::null()).output()?;
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    if let Some(line) = text.lines().find(|l| l.starts_with("ERROR")) {
+        return Err(PilError::Run(format!("host twin: {line}")));
+    }
+    if !out.status.success() {
+        return Err(PilError::Run(format!(
+            "the host twin exited with {}",
+            out.status
+        )));
+    }
+    Ok(text)
 }
 
 /// Runs the image under QEMU (with a time limit) and returns its standard output.

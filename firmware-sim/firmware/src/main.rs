@@ -35,13 +35,12 @@
 use core::ptr::addr_of_mut;
 
 use controller_core::controller::WarmStart;
-use controller_core::fixed_point::{FixedPointSettings, Termination};
-use controller_core::Problem;
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::{debug, hprint, hprintln};
 use panic_semihosting as _;
 
+mod closed_loop;
 mod shape {
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
@@ -51,10 +50,6 @@ static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/c
 
 /// Instructions per SysTick tick under `-icount shift=0` on mps2-an386.
 const INSTRUCTIONS_PER_TICK: u32 = 40;
-/// Solver tolerance of the reference pass (f32 precision).
-const REFERENCE_TOL: f32 = 1e-6;
-/// Iteration cap of the reference pass.
-const REFERENCE_MAX_ITER: u32 = 5_000;
 /// Fill pattern of the unused stack.
 const PAINT: u32 = 0x5AFE_C0DE;
 
@@ -99,9 +94,25 @@ fn stack_high_water() -> usize {
     }
 }
 
-fn print_row(values: &[f64]) {
-    for v in values {
-        hprint!(" {:e}", v);
+/// SysTick as an instruction clock (see the module docs).
+struct SysTickClock;
+
+impl closed_loop::Clock for SysTickClock {
+    fn start(&self) -> u32 {
+        SYST::get_current()
+    }
+    fn instructions_since(&self, start: u32) -> u32 {
+        elapsed(start)
+    }
+}
+
+/// Semihosting standard output as a `core::fmt::Write`.
+struct Semihosting;
+
+impl core::fmt::Write for Semihosting {
+    fn write_str(&mut self, s: &str) -> core::fmt::Result {
+        hprint!("{}", s);
+        Ok(())
     }
 }
 
@@ -154,85 +165,16 @@ fn main() -> ! {
         stack_high_water().saturating_sub(in_use)
     };
     hprintln!("STACK {}", control_stack);
-    // Pass 1, the blob's solver settings: what a deployment does, timed.
-    closed_loop(&controller, "STEP", "FINAL", "COST");
-    // Pass 2, the solver converged to f32 precision: comparing these states with the
-    // host's tests the arithmetic, not where two slightly different roundings happened
-    // to stop the iteration (with tol = 1e-3 that alone moves u by ~1e-3).
-    let mut reference = controller.clone();
-    let tight = FixedPointSettings {
-        tol: REFERENCE_TOL,
-        max_iter: REFERENCE_MAX_ITER,
-        ..*controller.settings()
-    };
-    if reference.set_settings(tight).is_err() {
-        fail("the reference settings were refused");
+    // The deployed pass (timed), then the reference pass the host compares with.
+    if let Err(msg) = closed_loop::both_passes(&controller, &SysTickClock, &mut Semihosting) {
+        fail(msg);
     }
-    hprintln!("REFERENCE {:e} {}", REFERENCE_TOL, REFERENCE_MAX_ITER);
-    closed_loop(&reference, "REF", "REFFINAL", "REFCOST");
     hprintln!("STACKTOTAL {}", stack_high_water());
     hprintln!("END");
     debug::exit(debug::EXIT_SUCCESS);
     loop {
         cortex_m::asm::wfi();
     }
-}
-
-/// Runs the closed loop from [`INITIAL_STATE`] for [`STEPS`] steps, printing one
-/// `step_tag` record per step, then `final_tag` and `cost_tag`.
-fn closed_loop(controller: &Ctrl, step_tag: &str, final_tag: &str, cost_tag: &str) {
-    let plant = controller.header().problem;
-    let h = plant.horizon() / plant.steps() as f64;
-    let mut z = INITIAL_STATE;
-    let mut z32 = [0.0f32; N];
-    let mut f = [0.0f64; N];
-    let mut u = [0.0f64; M];
-    let mut warm = WarmStart::<f32, M>::new();
-    let mut cost = 0.0f64;
-    for k in 0..STEPS {
-        let t = k as f64 * h;
-        for (a, b) in z32.iter_mut().zip(&z) {
-            *a = *b as f32;
-        }
-        // SysTick wraps every 2^24 ticks (671 M instructions), far more than one step,
-        // so the wrapping difference of two readings is exact.
-        let start = SYST::get_current();
-        let out = controller.control(t as f32, &z32, &mut warm);
-        let instructions = elapsed(start);
-        let Ok(out) = out else { fail("control failed") };
-        for (a, b) in u.iter_mut().zip(&out.u) {
-            *a = *b as f64;
-        }
-        let term = match out.termination {
-            Termination::Converged => "converged",
-            Termination::IterationLimit => "limit",
-            Termination::NonFinite => "nonfinite",
-        };
-        hprint!(
-            "{} {} {} {} {} {:e}",
-            step_tag,
-            k,
-            instructions,
-            out.iterations,
-            term,
-            out.residual as f64
-        );
-        print_row(&z);
-        print_row(&u);
-        hprintln!();
-        cost += h * plant.running_cost(t, &z, &u).unwrap_or(f64::NAN);
-        if plant.dynamics(t, &z, &u, &mut f).is_err() {
-            fail("plant dimension mismatch");
-        }
-        for (zi, fi) in z.iter_mut().zip(&f) {
-            *zi += h * fi;
-        }
-    }
-    cost += plant.terminal_cost(&z).unwrap_or(f64::NAN);
-    hprint!("{}", final_tag);
-    print_row(&z);
-    hprintln!();
-    hprintln!("{} {:e}", cost_tag, cost);
 }
 
 /// Reports a fatal condition and ends the QEMU run with a failure code.

@@ -1,0 +1,86 @@
+//! Generates the compiled controller type and the run's constants from a blob header.
+//! Shared by the firmware's and the host twin's build scripts (`#[path]`-included), so
+//! both compile exactly the same controller.
+//!
+//! * `JFB_BLOB`: path of the blob to embed (default: the committed quadrotor fixture).
+//! * `JFB_INITIAL_STATE`: comma-separated initial state of the closed-loop run
+//!   (default: the mean of the problem's initial distribution).
+//! * `JFB_STEPS`: number of control steps (default: the problem's nt).
+
+use std::{env, fs, path::Path, path::PathBuf};
+
+use controller_core::blob::Blob;
+use controller_core::models::ProblemModel;
+use controller_core::Problem;
+
+/// Writes `OUT_DIR/controller.blob` and `OUT_DIR/shape.rs`; `default_blob` is used when
+/// `JFB_BLOB` is not set.
+pub fn generate(default_blob: &Path) {
+    let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
+    println!("cargo:rerun-if-env-changed=JFB_BLOB");
+    println!("cargo:rerun-if-env-changed=JFB_INITIAL_STATE");
+    println!("cargo:rerun-if-env-changed=JFB_STEPS");
+    let blob_path = env::var_os("JFB_BLOB")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| default_blob.to_path_buf());
+    println!("cargo:rerun-if-changed={}", blob_path.display());
+    let bytes = fs::read(&blob_path).unwrap_or_else(|e| {
+        panic!(
+            "cannot read the blob {}: {e} (set JFB_BLOB)",
+            blob_path.display()
+        )
+    });
+    let blob = Blob::decode(&bytes).unwrap_or_else(|e| {
+        panic!(
+            "{} is not a valid controller blob: {e}",
+            blob_path.display()
+        )
+    });
+    let h = blob.header();
+    let (model_type, n, m) = match &h.problem {
+        ProblemModel::Quadrotor(_) => ("controller_core::Quadrotor<f32>", 12usize, 4usize),
+        ProblemModel::Bicycles(b) => ("controller_core::Bicycles<f32>", 4 * b.count, 2 * b.count),
+    };
+    let mut z0 = vec![0.0f64; n];
+    h.problem
+        .initial_mean(&mut z0)
+        .expect("n matches the problem");
+    if let Ok(s) = env::var("JFB_INITIAL_STATE") {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| {
+                x.trim()
+                    .parse::<f64>()
+                    .expect("JFB_INITIAL_STATE: comma-separated numbers")
+            })
+            .collect();
+        assert_eq!(
+            v.len(),
+            n,
+            "JFB_INITIAL_STATE has {} entries, the problem has n = {n}",
+            v.len()
+        );
+        z0 = v;
+    }
+    let steps: usize = env::var("JFB_STEPS")
+        .ok()
+        .map(|s| s.parse().expect("JFB_STEPS: a whole number"))
+        .unwrap_or(h.problem.steps());
+    let net = h.network;
+    fs::copy(&blob_path, out.join("controller.blob")).expect("copy the blob");
+    let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
+    let code = format!(
+        "/// The compiled problem type.\npub type Model = {model_type};\n\
+         /// The controller type for the embedded blob.\n\
+         pub type Ctrl = controller_core::Controller<'static, f32, Model, {n}, {m}, {d}, {w}, {nth}, {r}>;\n\
+         /// State dimension.\npub const N: usize = {n};\n/// Control dimension.\npub const M: usize = {m};\n\
+         /// Control steps of the run.\npub const STEPS: usize = {steps};\n\
+         /// Initial state of the run.\npub static INITIAL_STATE: [f64; {n}] = [{z0}];\n",
+        d = net.input_dim,
+        w = net.width,
+        nth = net.depth,
+        r = net.rank,
+        z0 = z0s.join(", "),
+    );
+    fs::write(out.join("shape.rs"), code).expect("write shape.rs");
+}
