@@ -171,6 +171,9 @@ pub enum Command {
     Bench(BenchArgs),
     /// Draw initial states from the problem's initial distribution into a states file.
     Sample(SampleArgs),
+    /// Run an experiment (several seeds and gradient modes, figures and result tables);
+    /// rerun the same command to resume it.
+    Experiment(crate::experiment::ExperimentArgs),
 }
 
 /// The problem and its constants (PROBLEMS.md). Constants of the other problem are
@@ -1384,7 +1387,12 @@ impl TrainArgs {
                 val_seed,
                 scheduler,
                 checkpoint_every: self.checkpoint_every,
-                val_every: at_least("val-every", "the validation interval", self.val_every as usize, 1)? as u64,
+                val_every: at_least(
+                    "val-every",
+                    "the validation interval",
+                    self.val_every as usize,
+                    1,
+                )? as u64,
                 threads: self.threads,
             },
         })
@@ -1513,6 +1521,7 @@ pub fn dispatch(command: Command) -> Result<(), CliError> {
         Command::Optimal(a) => commands::run_optimal(a),
         Command::Bench(a) => commands::run_bench(a),
         Command::Sample(a) => commands::run_sample(a),
+        Command::Experiment(a) => crate::experiment::run_experiment(a),
     }
 }
 

@@ -26,6 +26,7 @@
 //! | [`plot`] | the four-panel loss figure and comparison plots (PNG) |
 //! | [`progress`] | the epoch progress bar |
 //! | [`network`] | batched f64 passes of the value network: ∇_zφ and the second-order pass |
+//! | [`experiment`] | `host-trainer experiment`: the paper's experiments, scaling, cosine and fixed-point studies, with figures and tables |
 //! | [`engine`] | rollout, discrete adjoint, the three gradient modes, the loss, the open-loop reference, the epoch benchmark |
 //!
 //! Outputs are deterministic: no hash-map iteration order reaches a file, and every random
@@ -38,6 +39,7 @@ pub mod cli;
 pub mod commands;
 pub mod engine;
 pub mod error;
+pub mod experiment;
 pub mod export;
 pub mod metrics;
 pub mod network;

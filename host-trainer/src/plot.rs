@@ -547,6 +547,93 @@ pub fn line_figure(series: &[LineSeries], axes: &Axes, path: &Path) -> Result<()
     write_png(path, FIGURE_SIZE, |root| draw_panel(root, &panel))
 }
 
+/// One panel of [`band_panels_figure`]: its axes and its band series.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandPanel {
+    /// Labels and options of the panel.
+    pub axes: Axes,
+    /// The series (mean curve with min–max band each).
+    pub series: Vec<BandSeries>,
+}
+
+/// Curves of band series, filtered for `log_y` (see [`band_figure`]).
+fn band_curves(series: &[BandSeries], log_y: bool, path: &Path) -> Result<Vec<Curve>, PlotError> {
+    if let Some(s) = series
+        .iter()
+        .find(|s| s.mean.len() != s.x.len() || s.min.len() != s.x.len() || s.max.len() != s.x.len())
+    {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            msg: format!(
+                "series `{}` has {} x values but {} means, {} minima and {} maxima",
+                s.name,
+                s.x.len(),
+                s.mean.len(),
+                s.min.len(),
+                s.max.len()
+            ),
+        });
+    }
+    let keep = keep(log_y);
+    Ok(series
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let rows = (0..s.x.len()).map(|j| (s.x[j], s.mean[j], s.min[j], s.max[j]));
+            Curve {
+                name: s.name.clone(),
+                color: PALETTE[i % PALETTE.len()],
+                points: rows
+                    .clone()
+                    .map(|r| (r.0, r.1))
+                    .filter(|&(x, y)| keep(x, y))
+                    .collect(),
+                band: rows
+                    .filter(|r| keep(r.0, r.2) && keep(r.0, r.3))
+                    .map(|r| (r.0, r.2, r.3))
+                    .collect(),
+            }
+        })
+        .collect())
+}
+
+/// A multi-panel figure of band series (mean curve and shaded min–max band per series,
+/// for example over seeds), `grid` = (rows, columns) of panels filled row by row, 800 ×
+/// 600 pixels per panel. The same series order gives the same colour in every panel.
+///
+/// # Errors
+/// [`PlotError::Draw`] if a series' vectors do not all have the same length or there
+/// are more panels than grid cells.
+pub fn band_panels_figure(
+    panels: &[BandPanel],
+    grid: (usize, usize),
+    path: &Path,
+) -> Result<(), PlotError> {
+    let (rows, cols) = (grid.0.max(1), grid.1.max(1));
+    if panels.len() > rows * cols {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            msg: format!("{} panels do not fit a {rows} × {cols} grid", panels.len()),
+        });
+    }
+    let drawn: Vec<Panel> = panels
+        .iter()
+        .map(|p| {
+            Ok(Panel {
+                axes: p.axes.clone(),
+                curves: band_curves(&p.series, p.axes.log_y, path)?,
+            })
+        })
+        .collect::<Result<_, PlotError>>()?;
+    let size = (800 * cols as u32, 600 * rows as u32);
+    write_png(path, size, |root| {
+        for (area, panel) in root.split_evenly((rows, cols)).iter().zip(&drawn) {
+            draw_panel(area, panel)?;
+        }
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

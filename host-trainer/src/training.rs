@@ -204,7 +204,10 @@ pub fn train(
         let val_loss = if epoch % t.val_every.max(1) == 0 || epoch == t.epochs {
             let val_engine =
                 Engine::new(&setup.model, setup.shape, &params, val_cfg).map_err(engine_err)?;
-            val_engine.loss_only(val_set.as_flat()).map_err(engine_err)?.loss
+            val_engine
+                .loss_only(val_set.as_flat())
+                .map_err(engine_err)?
+                .loss
         } else {
             f64::NAN
         };
