@@ -9,7 +9,7 @@
 //! Every check that can fail on user input produces a [`CliError::Usage`] that names the
 //! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
 //!
-//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench` and `sample`; their bodies are
+//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench`, `sample` and `experiment`; their bodies are
 //! in [`crate::commands`].
 
 use std::f64::consts::FRAC_PI_2;
@@ -1498,7 +1498,7 @@ where
             ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
                 let _ = e.print();
                 Err(CliError::Usage(
-                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample (see --help)"
+                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, experiment (see --help)"
                         .to_owned(),
                 ))
             }
