@@ -844,9 +844,16 @@ impl<const N: usize> AlignedBlob<N> {
 /// ready for [`Controller::from_blob`](crate::controller::Controller::from_blob).
 /// The path is relative to the file that invokes the macro, as for `include_bytes!`.
 ///
-/// ```ignore
-/// static BLOB: &[u8] = controller_core::include_blob!("../quadrotor.blob");
-/// let controller = QuadrotorController::from_blob(BLOB)?;
+/// ```
+/// use controller_core::{Controller, Quadrotor};
+///
+/// static BLOB: &[u8] = controller_core::include_blob!(concat!(
+///     env!("CARGO_MANIFEST_DIR"),
+///     "/../tests/fixtures/quadrotor_w8.blob"
+/// ));
+/// assert_eq!(BLOB.as_ptr() as usize % 4, 0);
+/// let controller = Controller::<f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>::from_blob(BLOB)?;
+/// # Ok::<(), controller_core::blob::BlobError>(())
 /// ```
 #[macro_export]
 macro_rules! include_blob {

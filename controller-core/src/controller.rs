@@ -61,14 +61,25 @@
 //!
 //! In firmware:
 //!
-//! ```ignore
-//! static BLOB: &[u8] = controller_core::include_blob!("../../quadrotor.blob");
+//! ```
+//! # use controller_core::controller::{Controller, WarmStart};
+//! # use controller_core::Quadrotor;
+//! # type QuadrotorController<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>;
+//! # let read_state = |_k: usize| [0.1f32; 12];
+//! # let apply = |_u: [f32; 4]| {};
+//! // (with the paper's network this is `controller::QuadrotorController`)
+//! static BLOB: &[u8] = controller_core::include_blob!(concat!(
+//!     env!("CARGO_MANIFEST_DIR"),
+//!     "/../tests/fixtures/quadrotor_w8.blob"
+//! ));
 //! let controller = QuadrotorController::from_blob(BLOB)?;   // once, at start-up
 //! let mut warm = WarmStart::new();
-//! loop {
-//!     let out = controller.control(t, &z, &mut warm)?;      // every control period
+//! for k in 0..10 {
+//!     let t = 0.02 * k as f32;
+//!     let out = controller.control(t, &read_state(k), &mut warm)?; // every control period
 //!     apply(out.u);
 //! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 use core::fmt;

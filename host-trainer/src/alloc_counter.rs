@@ -5,10 +5,16 @@
 //! process-wide counters: the bytes currently allocated and the largest value that count
 //! has reached since the last [`reset_peak`]. It only counts when a binary registers it:
 //!
-//! ```ignore
+//! ```
 //! #[global_allocator]
 //! static ALLOC: host_trainer::alloc_counter::CountingAlloc =
 //!     host_trainer::alloc_counter::CountingAlloc;
+//!
+//! fn main() {
+//!     host_trainer::alloc_counter::reset_peak();
+//!     let v = vec![0u8; 1 << 20];
+//!     assert!(host_trainer::alloc_counter::peak_bytes() >= v.len());
+//! }
 //! ```
 //!
 //! The `host-trainer` binary does this. In a program that does not (for example the unit
