@@ -1,15 +1,24 @@
 //! # controller-core
 //!
-//! The deployable half of the toolkit: `#![no_std]`, no allocation, never panics.
+//! The deployable half of the toolkit: `#![no_std]`, no allocation, never panics
+//! (errors are values; the crate denies `unwrap`, `expect`, panicking indexing and
+//! `panic!` outside tests).
 //!
 //! * [`scalar`]: the [`Real`] scalar trait (f32 on the target, f64 on the host).
 //! * [`problem`]: the [`Problem`] trait every model implements: dynamics, costs,
 //!   the Hamiltonian's control gradient, bounds, and the derivatives the trainer's
 //!   discrete adjoint needs.
 //! * [`models`]: the quadrotor and the multi-bicycle problems of PROBLEMS.md.
-//! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ on fixed-size
-//!   storage.
-//! * [`fixed_point`]: the projected gradient-ascent solve of u* = Π_U(u + α∇_u𝓗).
+//! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ, on fixed-size
+//!   storage ([`ValueNetwork`]) or with a run-time shape
+//!   ([`value_net::RuntimeValueNetwork`]).
+//! * [`mod@fixed_point`]: the safeguarded projected gradient-ascent solve of
+//!   u* = Π_U(u + α∇_u𝓗).
+//! * [`blob`]: the versioned, checksummed weight blob, decoded in place.
+//! * [`controller`]: the [`Controller`] that ties them together: one ∇_zφ, then the
+//!   bounded fixed-point loop, with a termination status on every control.
+//!
+//! See [`controller`] for a complete example from blob to control.
 #![no_std]
 #![deny(missing_docs)]
 #![cfg_attr(

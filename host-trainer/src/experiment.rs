@@ -354,7 +354,7 @@ pub enum RunStatus {
     },
 }
 
-/// A run after [`run_or_resume`].
+/// A run after it was trained, resumed or found finished.
 #[derive(Clone, Debug)]
 pub struct RunResult {
     /// The run.
