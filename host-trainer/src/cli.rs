@@ -453,6 +453,12 @@ pub struct TrainArgs {
     #[arg(long, value_name = "N", default_value_t = 1, help_heading = "Run")]
     pub val_every: u64,
 
+    /// Samples per parallel chunk of the batch. Results do not depend on the number of
+    /// threads, but they do depend on this (the order of the floating-point sums), so it
+    /// is recorded with the run.
+    #[arg(long, value_name = "N", default_value_t = crate::engine::DEFAULT_CHUNK_SIZE, help_heading = "Run")]
+    pub chunk_size: usize,
+
     /// Every N epochs also compute the implicit gradient and report its cosine with the
     /// JFB gradient (the paper's descent-direction check); 0 = never.
     #[arg(long, value_name = "N", default_value_t = 0, help_heading = "Run")]
@@ -873,12 +879,19 @@ pub struct TrainingConfig {
     /// Validation interval in epochs (≥ 1; the last epoch is always validated).
     #[serde(default = "one")]
     pub val_every: u64,
+    /// Samples per parallel chunk (the results depend on it, not on the thread count).
+    #[serde(default = "default_chunk_size")]
+    pub chunk_size: usize,
     /// Worker threads, 0 = rayon's default.
     pub threads: usize,
 }
 
 fn one() -> u64 {
     1
+}
+
+fn default_chunk_size() -> usize {
+    crate::engine::DEFAULT_CHUNK_SIZE
 }
 
 /// Everything that determines a training run, with every default resolved.
@@ -1393,6 +1406,7 @@ impl TrainArgs {
                     self.val_every as usize,
                     1,
                 )? as u64,
+                chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)?,
                 threads: self.threads,
             },
         })

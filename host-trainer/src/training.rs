@@ -48,6 +48,8 @@ pub struct Setup {
     pub fixed_point: FixedPointSettings<f64>,
     /// The gradient mode of the run.
     pub mode: GradientMode,
+    /// Samples per parallel chunk.
+    pub chunk_size: usize,
 }
 
 impl Setup {
@@ -76,12 +78,16 @@ impl Setup {
             shape,
             fixed_point,
             mode: engine_mode(config.gradient.mode, config.gradient.unroll_k),
+            chunk_size: config.training.chunk_size,
         })
     }
 
     /// The engine settings for `mode`.
     pub fn engine_config(&self, mode: GradientMode) -> EngineConfig {
-        EngineConfig::new(mode, self.fixed_point)
+        EngineConfig {
+            chunk_size: self.chunk_size,
+            ..EngineConfig::new(mode, self.fixed_point)
+        }
     }
 
     /// The blob header for trained `params`.
