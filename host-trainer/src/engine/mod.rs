@@ -50,7 +50,7 @@
 //! therefore bit-identical for any number of threads.
 
 pub mod bench;
-mod linalg;
+pub(crate) mod linalg;
 pub mod optimal;
 mod rollout;
 

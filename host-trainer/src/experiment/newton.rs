@@ -77,41 +77,11 @@ pub fn newton_kind<P: Problem<f64> + ?Sized>(problem: &P) -> NewtonKind {
     }
 }
 
-/// Solves `a x = b` in place (a: k × k row-major, destroyed; b becomes x) by Gaussian
-/// elimination with partial pivoting; `false` when `a` is singular or not finite.
+/// Solves `a x = b` in place with the engine's dense solve (a: k × k row-major,
+/// destroyed; b becomes x); `false` when `a` is singular to working precision or the
+/// solution is not finite.
 fn solve_dense(a: &mut [f64], k: usize, b: &mut [f64]) -> bool {
-    for col in 0..k {
-        let (piv, best) = (col..k)
-            .map(|r| (r, a[r * k + col].abs()))
-            .fold((col, -1.0), |acc, x| if x.1 > acc.1 { x } else { acc });
-        if !(best.is_finite() && best > 0.0) {
-            return false;
-        }
-        if piv != col {
-            for j in 0..k {
-                a.swap(piv * k + j, col * k + j);
-            }
-            b.swap(piv, col);
-        }
-        let d = a[col * k + col];
-        for r in col + 1..k {
-            let f = a[r * k + col] / d;
-            if f != 0.0 {
-                for j in col..k {
-                    a[r * k + j] -= f * a[col * k + j];
-                }
-                b[r] -= f * b[col];
-            }
-        }
-    }
-    for col in (0..k).rev() {
-        let mut s = b[col];
-        for j in col + 1..k {
-            s -= a[col * k + j] * b[j];
-        }
-        b[col] = s / a[col * k + col];
-    }
-    b.iter().all(|x| x.is_finite())
+    crate::engine::linalg::solve_in_place(a, k, b).is_ok() && b.iter().all(|x| x.is_finite())
 }
 
 fn all_finite(x: &[f64]) -> bool {
