@@ -85,10 +85,10 @@
 use core::fmt;
 
 use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
-use crate::fixed_point::{fixed_point, FixedPointSettings, Termination};
+use crate::fixed_point::{fallback_control, fixed_point, FixedPointSettings, Termination};
 use crate::models::{Bicycles, ProblemModel, Quadrotor};
 use crate::problem::{DimensionError, Problem};
-use crate::scalar::{all_finite, Real};
+use crate::scalar::Real;
 use crate::value_net::{NetworkError, NetworkShape, ValueNetwork};
 
 mod runtime;
@@ -453,13 +453,7 @@ impl<
     /// Π_U(0) (as [`fixed_point`] does).
     fn fallback(&self, warm: &WarmStart<S, M>) -> Result<ControlOutput<S, M>, ControlError> {
         let mut u = warm.start();
-        if !all_finite(&u) {
-            u = [S::ZERO; M];
-        }
-        self.problem.project(&mut u)?;
-        if !all_finite(&u) {
-            u = [S::ZERO; M];
-        }
+        fallback_control(&self.problem, &mut u)?;
         Ok(ControlOutput {
             u,
             termination: Termination::NonFinite,

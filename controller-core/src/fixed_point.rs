@@ -163,6 +163,23 @@ pub fn apply_map<S: Real, P: Problem<S> + ?Sized>(
     Ok(d.sqrt() / step_size)
 }
 
+/// Replaces `u` by the safe fallback control used whenever an input or the map is
+/// non-finite: the projection of `u` onto U if that is finite, else Π_U(0) (and 0 if
+/// even that is not finite). One definition for the solver and both controllers.
+pub fn fallback_control<S: Real, P: Problem<S> + ?Sized>(
+    problem: &P,
+    u: &mut [S],
+) -> Result<(), DimensionError> {
+    if !all_finite(u) {
+        u.fill(S::ZERO);
+    }
+    problem.project(u)?;
+    if !all_finite(u) {
+        u.fill(S::ZERO);
+    }
+    Ok(())
+}
+
 /// Solves for the fixed point of T with the deployed stopping rule.
 ///
 /// `u` holds the warm start on entry (zeros for u⁰ = 0) and the control on exit.
@@ -247,13 +264,7 @@ pub fn fixed_point_observed<S: Real, P: Problem<S> + ?Sized>(
 
     let mut alpha = settings.step_size;
     let non_finite = |u: &mut [S], alpha: S| -> Result<FixedPointReport<S>, DimensionError> {
-        if !all_finite(u) {
-            u.fill(S::ZERO);
-        }
-        problem.project(u)?;
-        if !all_finite(u) {
-            u.fill(S::ZERO);
-        }
+        fallback_control(problem, u)?;
         Ok(FixedPointReport {
             termination: Termination::NonFinite,
             iterations: 0,

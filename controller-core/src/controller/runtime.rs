@@ -7,9 +7,11 @@
 //! with the working memory passed in by the caller (still no allocation here).
 
 use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
-use crate::fixed_point::{fixed_point, scratch_len, FixedPointSettings, Termination};
+use crate::fixed_point::{
+    fallback_control, fixed_point, scratch_len, FixedPointSettings, Termination,
+};
 use crate::problem::{check_len, Problem};
-use crate::scalar::{all_finite, Real};
+use crate::scalar::Real;
 use crate::value_net::{NetworkError, RuntimeValueNetwork};
 
 use super::{ControlError, FromProblemModel};
@@ -130,13 +132,7 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
         let value = match self.network.value_gradient(t, z, p, net_scratch) {
             Ok(vg) => vg.value,
             Err(NetworkError::NonFinite | NetworkError::NonFiniteResult) => {
-                if !all_finite(u) {
-                    u.fill(S::ZERO);
-                }
-                self.problem.project(u)?;
-                if !all_finite(u) {
-                    u.fill(S::ZERO);
-                }
+                fallback_control(&self.problem, u)?;
                 return Ok(RuntimeControlReport {
                     termination: Termination::NonFinite,
                     iterations: 0,
