@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::commands;
 use crate::error::CliError;
+pub use crate::network::init::InitConfig;
 use crate::optim::{Adam, ReduceLrOnPlateau, Schedule};
 use crate::states::validation_seed;
 
@@ -325,6 +326,17 @@ pub struct NetworkArgs {
     /// Rank r of the quadratic term ½ sᵀ(AᵀA)s, 1 ≤ r ≤ n + 1. [default: min(10, n + 1)]
     #[arg(long, value_name = "R")]
     pub rank: Option<usize>,
+
+    /// Initial value of every entry of w, the output weights of N(s) in φ. [default: 1 for
+    /// the quadrotor (PROBLEMS.md); 0 for the bicycles, so that their initial controls lie
+    /// inside the bounds instead of on them]
+    #[arg(long, value_name = "VALUE", allow_negative_numbers = true)]
+    pub init_w: Option<f64>,
+
+    /// Factor on the Xavier-uniform draw of A at initialisation (> 0: A = 0 would never
+    /// move). [default: 1 for the quadrotor (PROBLEMS.md); 0.1 for the bicycles]
+    #[arg(long, value_name = "FACTOR")]
+    pub init_a_scale: Option<f64>,
 }
 
 /// Fixed-point solver of the control (u* = T(u*)).
@@ -783,8 +795,8 @@ impl ProblemConfig {
     }
 }
 
-/// Value-network architecture.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// Value-network architecture and initialisation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NetworkConfig {
     /// Width W.
     pub width: usize,
@@ -792,6 +804,10 @@ pub struct NetworkConfig {
     pub depth: usize,
     /// Rank r of A.
     pub rank: usize,
+    /// w and A's scale at θ₀ (absent from run files written before this setting, which
+    /// all used [`InitConfig::PAPER`]).
+    #[serde(default)]
+    pub init: InitConfig,
 }
 
 /// Fixed-point solver settings.
@@ -943,6 +959,8 @@ pub struct Preset {
     pub batch: usize,
     /// Fixed-point solver.
     pub solver: SolverConfig,
+    /// Initialisation of w and A (not in the paper's table; see [`InitConfig`]).
+    pub init: InitConfig,
 }
 
 /// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
@@ -959,6 +977,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 tol: 1e-3,
                 max_iter: 500,
             },
+            init: InitConfig::PAPER,
         },
         ProblemKind::Bicycles => {
             let solver = SolverConfig {
@@ -973,6 +992,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                     scheduler: SchedulerConfig::plateau_default(),
                     batch: 200,
                     solver,
+                    init: InitConfig::SMALL_GRADIENT,
                 }
             } else {
                 Preset {
@@ -981,6 +1001,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                     scheduler: SchedulerConfig::plateau_default(),
                     batch: 300,
                     solver,
+                    init: InitConfig::SMALL_GRADIENT,
                 }
             }
         }
@@ -1321,8 +1342,8 @@ impl GradientArgs {
 }
 
 impl NetworkArgs {
-    /// The architecture for a state of dimension `n`.
-    pub fn resolve(&self, n: usize) -> Result<NetworkConfig, CliError> {
+    /// The architecture for a state of dimension `n`; `init` for the flags not given.
+    pub fn resolve(&self, n: usize, init: InitConfig) -> Result<NetworkConfig, CliError> {
         let width = at_least(
             "width",
             "the network width",
@@ -1347,7 +1368,26 @@ impl NetworkArgs {
                 &omit_hint("rank"),
             ));
         }
-        Ok(NetworkConfig { width, depth, rank })
+        let w = self.init_w.unwrap_or(init.w);
+        if !w.is_finite() {
+            return Err(invalid(
+                "init-w",
+                w,
+                "the initial w must be a finite number",
+                &omit_hint("init-w"),
+            ));
+        }
+        let a_scale = positive(
+            "init-a-scale",
+            "the factor on A's initial draw",
+            self.init_a_scale.unwrap_or(init.a_scale),
+        )?;
+        Ok(NetworkConfig {
+            width,
+            depth,
+            rank,
+            init: InitConfig { w, a_scale },
+        })
     }
 }
 
@@ -1360,7 +1400,7 @@ impl TrainArgs {
             ProblemConfig::Quadrotor(_) => 0,
         };
         let preset = preset(problem.kind(), bicycles);
-        let network = self.network.resolve(problem.state_dim())?;
+        let network = self.network.resolve(problem.state_dim(), preset.init)?;
         let solver = self.solver.resolve(&preset.solver)?;
         let gradient = self.gradient.resolve(self.cosine_every)?;
 
@@ -1588,7 +1628,8 @@ mod tests {
             NetworkConfig {
                 width: 128,
                 depth: 4,
-                rank: 10
+                rank: 10,
+                init: InitConfig::PAPER,
             }
         );
         assert_eq!(c.gradient.mode, GradMode::Jfb);
@@ -1633,6 +1674,11 @@ mod tests {
             (150, 1e-2, 300)
         );
 
+        // Bounded controls start from a small value gradient; the flags override it.
+        assert_eq!(c.network.init, InitConfig::SMALL_GRADIENT);
+        let c = train("--problem bicycles --init-w 1 --init-a-scale 1").unwrap();
+        assert_eq!(c.network.init, InitConfig::PAPER);
+
         // Small problems cap the default rank at n + 1.
         let c = train("--problem bicycles --bicycles 1").unwrap();
         assert_eq!(c.network.rank, 5);
@@ -1654,7 +1700,8 @@ mod tests {
             NetworkConfig {
                 width: 16,
                 depth: 3,
-                rank: 2
+                rank: 2,
+                init: InitConfig::PAPER,
             }
         );
         assert_eq!(c.gradient.unroll_k, Some(7));
@@ -1699,6 +1746,13 @@ mod tests {
         assert!(m.contains("--lr inf"), "{m}");
         let m = usage_msg("--problem quadrotor --depth 1");
         assert!(m.contains("--depth 1"), "{m}");
+        let m = usage_msg("--problem bicycles --init-a-scale 0");
+        assert!(
+            m.contains("--init-a-scale 0") && m.contains("greater than 0"),
+            "{m}"
+        );
+        let m = usage_msg("--problem bicycles --init-w nan");
+        assert!(m.contains("--init-w NaN") && m.contains("finite"), "{m}");
         let m = usage_msg("--problem quadrotor --rank 14");
         assert!(m.contains("n + 1 = 13"), "{m}");
         let m = usage_msg("--problem bicycles --bicycles 1001");

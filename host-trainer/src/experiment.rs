@@ -1728,7 +1728,7 @@ fn fixed_point_study(args: &ExperimentArgs) -> Result<(), CliError> {
             }
             None => {
                 let setup = training::Setup::new(&config)?;
-                let p = initial_parameters(setup.shape, 0)
+                let p = initial_parameters(setup.shape, 0, config.network.init)
                     .map_err(|e| CliError::runtime(e.to_string()))?;
                 (
                     setup.model,

@@ -162,7 +162,8 @@ pub fn train(
     let (mut params, mut adam, mut schedule, mut rows, mut totals) = match resume {
         Some(c) => (c.params, c.adam, c.schedule, c.metrics, c.counters),
         None => {
-            let params = initial_parameters(setup.shape, t.seed).map_err(engine_err)?;
+            let params =
+                initial_parameters(setup.shape, t.seed, config.network.init).map_err(engine_err)?;
             let n = params.len();
             (
                 params,

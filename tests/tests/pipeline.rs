@@ -105,7 +105,9 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
 
     // The untrained controller: the initial parameters of the same seed, exported alike.
     let shape = header.network;
-    let init = host_trainer::engine::initial_parameters(shape, 3).unwrap();
+    let init =
+        host_trainer::engine::initial_parameters(shape, 3, host_trainer::engine::InitConfig::PAPER)
+            .unwrap();
     let untrained_blob = dir.path().join("untrained.blob");
     save_blob(&untrained_blob, &header, &init).unwrap();
     let untrained = sim(&untrained_blob, &dir.path().join("sim0"));
@@ -208,4 +210,58 @@ fn resumed_training_ends_with_the_same_weights() {
             .collect()
     };
     assert_eq!(losses(&ma), losses(&mb));
+}
+
+/// The bicycles' preset initialisation (w = 0, A scaled by 0.1) exists because the
+/// paper's (w = 1) puts the initial controls on their bounds, where no gradient passes
+/// the projection. Both untrained 128-unit networks are exported and simulated.
+#[test]
+fn bicycle_preset_initialisation_starts_inside_the_bounds() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let flags = [
+        "--problem",
+        "bicycles",
+        "--epochs",
+        "1",
+        "--batch",
+        "2",
+        "--val-size",
+        "2",
+    ];
+    train(&run, &flags);
+    let (header, _) = load_weights_json(&run.join("weights.json")).unwrap();
+    let simulate_init = |init: host_trainer::engine::InitConfig, name: &str| {
+        let params = host_trainer::engine::initial_parameters(header.network, 0, init).unwrap();
+        let blob = dir.path().join(format!("{name}.blob"));
+        save_blob(&blob, &header, &params).unwrap();
+        simulate(&SimulateArgs {
+            blob,
+            states: None,
+            samples: Some(4),
+            seed: 0,
+            scenario: scenario(ScenarioKind::Nominal),
+            out: dir.path().join(name),
+            quiet: true,
+        })
+        .unwrap()
+    };
+    let paper = simulate_init(host_trainer::engine::InitConfig::PAPER, "paper");
+    let small = simulate_init(host_trainer::engine::InitConfig::SMALL_GRADIENT, "small");
+    assert!(
+        paper.active_bound_share > 0.9,
+        "paper init: bounds active in {} of the steps",
+        paper.active_bound_share
+    );
+    assert!(
+        small.active_bound_share < 0.1,
+        "small-gradient init: bounds active in {} of the steps",
+        small.active_bound_share
+    );
+    assert!(
+        small.cost.mean * 10.0 < paper.cost.mean,
+        "costs {} (small) vs {} (paper)",
+        small.cost.mean,
+        paper.cost.mean
+    );
 }

@@ -21,7 +21,7 @@ use rand_distr::{Distribution, Normal};
 
 use super::{Counters, Engine, EngineConfig, EngineError, GradientMode, DEFAULT_CHUNK_SIZE};
 use crate::network::gemm::{gemm, MatMut, MatRef};
-use crate::network::init::initial_parameters;
+use crate::network::init::{initial_parameters, InitConfig};
 
 /// What to time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -38,6 +38,8 @@ pub struct BenchSettings {
     pub epochs: usize,
     /// Seed of θ₀ and of the initial states.
     pub seed: u64,
+    /// w and A's scale at θ₀.
+    pub init: InitConfig,
     /// Gradient mode and solver settings.
     pub mode: GradientMode,
     /// The fixed-point settings.
@@ -57,6 +59,7 @@ impl BenchSettings {
             rank: None,
             epochs: 3,
             seed: 0,
+            init: InitConfig::PAPER,
             mode: GradientMode::Jfb,
             fixed_point: FixedPointSettings::quadrotor(),
             chunk_size: DEFAULT_CHUNK_SIZE,
@@ -199,7 +202,7 @@ pub fn bench_epoch<P: Problem<f64> + Sync>(
             "bench needs a batch and at least one epoch",
         ));
     }
-    let theta = initial_parameters(shape, settings.seed)?;
+    let theta = initial_parameters(shape, settings.seed, settings.init)?;
     let states = sample_states(problem, settings.batch, settings.seed)?;
     let config = EngineConfig {
         chunk_size: settings.chunk_size,

@@ -61,7 +61,7 @@ use thiserror::Error;
 
 use crate::network::{BatchNetwork, BatchNetworkError};
 
-pub use crate::network::init::initial_parameters;
+pub use crate::network::init::{initial_parameters, InitConfig};
 pub use rollout::FrozenFixedPoints;
 
 /// How the control of the rollout, and hence the gradient, is defined.
