@@ -85,7 +85,7 @@
 use core::fmt;
 
 use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
-use crate::fixed_point::{fallback_control, fixed_point, FixedPointSettings, Termination};
+use crate::fixed_point::{fallback_control, solve, FixedPointSettings, Method, Termination};
 use crate::models::{Bicycles, ProblemModel, Quadrotor};
 use crate::problem::{DimensionError, Problem};
 use crate::scalar::Real;
@@ -266,6 +266,7 @@ pub struct Controller<
     problem: P,
     network: ValueNetwork<'a, S, D, W, NTH, R>,
     settings: FixedPointSettings<S>,
+    method: Method,
     header: BlobHeader,
 }
 
@@ -300,6 +301,7 @@ impl<
             problem,
             network,
             settings,
+            method: Method::Gradient,
             header: blob.into_header(),
         })
     }
@@ -333,6 +335,7 @@ impl<
             problem,
             network,
             settings,
+            method: Method::Gradient,
             header,
         })
     }
@@ -404,8 +407,9 @@ impl<
     /// The control at (t, z), starting the fixed-point solve from `warm`.
     ///
     /// One [`ValueNetwork::value_gradient`] gives p = ∇_zφ; then
-    /// [`fixed_point`] runs from u⁰ = the warm start (0 when empty) with the blob's
-    /// settings; on return `warm` holds the new control (unless the result is
+    /// [`solve`] runs the chosen [`Method`] (by default the gradient iteration,
+    /// [`fixed_point`](crate::fixed_point::fixed_point)) from u⁰ = the warm start (0 when
+    /// empty) with the blob's settings; on return `warm` holds the new control (unless the result is
     /// [`Termination::NonFinite`]). Non-finite t or z, or a network result that
     /// overflows, give the fallback control with [`Termination::NonFinite`], never a
     /// panic. Stack use: the network's
@@ -429,7 +433,16 @@ impl<
         let mut scratch = [[S::ZERO; M]; 5];
         // 5M entries: exactly `scratch_len(M)`.
         let scratch = scratch.as_flattened_mut();
-        let report = fixed_point(&self.problem, t, z, &p, &mut u, &self.settings, scratch)?;
+        let report = solve(
+            self.method,
+            &self.problem,
+            t,
+            z,
+            &p,
+            &mut u,
+            &self.settings,
+            scratch,
+        )?;
         let finite = report.termination != Termination::NonFinite;
         if finite {
             warm.set(u);
@@ -450,7 +463,7 @@ impl<
     }
 
     /// The fallback for non-finite inputs: the projected warm start if finite, else
-    /// Π_U(0) (as [`fixed_point`] does).
+    /// Π_U(0) (as [`fixed_point`](crate::fixed_point::fixed_point) does).
     fn fallback(&self, warm: &WarmStart<S, M>) -> Result<ControlOutput<S, M>, ControlError> {
         let mut u = warm.start();
         fallback_control(&self.problem, &mut u)?;
@@ -491,6 +504,20 @@ impl<
         }
         self.settings = settings;
         Ok(())
+    }
+
+    /// The iteration that solves for the fixed point ([`Method::Gradient`] unless
+    /// [`set_method`](Self::set_method) chose another).
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// Chooses the iteration of the control solve. The blob does not record it: both
+    /// methods stop by the same residual of the blob's settings, so they reach fixed
+    /// points of the same map ([`Method::Newton`] in a few iterations where the
+    /// Hamiltonian's Hessian is diagonal, as for the bicycles).
+    pub fn set_method(&mut self, method: Method) {
+        self.method = method;
     }
 
     /// The blob's header (problem constants, shape, solver, provenance).

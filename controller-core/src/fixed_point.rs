@@ -25,6 +25,12 @@
 //! * non-finite inputs never panic: the result is a [`Termination::NonFinite`] status
 //!   with a safe fallback control (the projected warm start if it is finite, else
 //!   `Π_U(0)`).
+//!
+//! [`newton`] reaches the same fixed points in far fewer iterations where `∇²_uu𝓗` is
+//! diagonal (the bicycles: 1–4 iterations instead of about 100). [`solve`] picks the
+//! iteration by [`Method`].
+
+pub mod newton;
 
 use crate::problem::{check_len, DimensionError, Problem};
 use crate::scalar::{all_finite, Real};
@@ -106,6 +112,49 @@ pub struct FixedPointReport<S> {
     pub step_size: S,
     /// How often the safeguard halved α.
     pub halvings: u32,
+}
+
+/// Which iteration [`solve`] runs to the fixed point of T.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Method {
+    /// The safeguarded gradient iteration u ← T(u) of PROBLEMS.md ([`fixed_point`]).
+    #[default]
+    Gradient,
+    /// Per-coordinate projected Newton steps with the gradient iteration as safeguard
+    /// ([`newton::newton_fixed_point`] with [`newton::DiagonalNewton`]), where
+    /// [`Problem::hessian_is_diagonal`]; elsewhere exactly [`Method::Gradient`]. It
+    /// stops by the same residual, so it ends at a fixed point of the same T.
+    Newton,
+}
+
+/// Solves for the fixed point of T with the deployed stopping rule and the chosen
+/// `method` (see [`Method`]); the arguments are those of [`fixed_point`], whose report
+/// it returns.
+#[allow(clippy::too_many_arguments)]
+pub fn solve<S: Real, P: Problem<S> + ?Sized>(
+    method: Method,
+    problem: &P,
+    t: S,
+    z: &[S],
+    p: &[S],
+    u: &mut [S],
+    settings: &FixedPointSettings<S>,
+    scratch: &mut [S],
+) -> Result<FixedPointReport<S>, DimensionError> {
+    match method {
+        Method::Newton if problem.hessian_is_diagonal() => newton::newton_fixed_point(
+            problem,
+            t,
+            z,
+            p,
+            u,
+            settings,
+            &mut newton::DiagonalNewton,
+            scratch,
+        )
+        .map(|r| r.solve),
+        Method::Gradient | Method::Newton => fixed_point(problem, t, z, p, u, settings, scratch),
+    }
 }
 
 /// When the loop stops.

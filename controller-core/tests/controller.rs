@@ -575,3 +575,57 @@ fn solver_settings_can_be_tightened_but_not_broken() {
     assert!(c.set_settings(bad).is_err());
     assert_eq!(c.settings().tol, 1e-6);
 }
+
+/// `Method::Newton` in both controllers: converged controls that are fixed points of the
+/// blob's map T (checked independently from p), in far fewer iterations than the
+/// gradient iteration, and the same in the compiled and the run-time controller.
+#[test]
+fn newton_method_reaches_fixed_points_of_the_same_map() {
+    use controller_core::controller::RuntimeController;
+    use controller_core::fixed_point::{apply_map, Method};
+    let problem = ProblemModel::Bicycles(Bicycles::new(5));
+    let header = paper_header(problem, FixedPointSettings::bicycles());
+    let params = random_params(&header.network, 5, 0.05);
+    let bytes = AlignedBytes::from(encode(&header, &to_f32(&params)).unwrap());
+    let gradient = Bicycles5Controller::from_blob(&bytes).unwrap();
+    let mut newton = Bicycles5Controller::from_blob(&bytes).unwrap();
+    assert_eq!(newton.method(), Method::Gradient);
+    newton.set_method(Method::Newton);
+    let mut runtime = RuntimeController::<f32, Bicycles<f32>>::from_blob(&bytes).unwrap();
+    runtime.set_method(Method::Newton);
+    let mut scratch = vec![0.0f32; runtime.scratch_len()];
+    let settings = *newton.settings();
+    let (mut iters_newton, mut iters_gradient) = (0u32, 0u32);
+    let mut rng = SplitMix(17);
+    for k in 0..40 {
+        let z = cast(&random_state::<20>(&problem, &mut rng, 1.0));
+        let t = 0.1 * k as f32;
+        let a = newton.control_cold(t, &z).unwrap();
+        let b = gradient.control_cold(t, &z).unwrap();
+        assert_eq!(a.termination, Termination::Converged, "state {k}");
+        assert_eq!(b.termination, Termination::Converged, "state {k}");
+        iters_newton += a.iterations;
+        iters_gradient += b.iterations;
+        // A fixed point of T: its residual, recomputed from p, is below the tolerance.
+        let mut p = [0.0f32; 20];
+        newton.network().value_gradient(t, &z, &mut p).unwrap();
+        let mut g = [0.0f32; 10];
+        let mut image = [0.0f32; 10];
+        newton
+            .problem()
+            .hamiltonian_grad_u(t, &z, &p, &a.u, &mut g)
+            .unwrap();
+        let r = apply_map(newton.problem(), &a.u, &g, settings.step_size, &mut image).unwrap();
+        assert!(r < settings.tol, "state {k}: residual {r}");
+        let mut u = [0.0f32; 10];
+        let c = runtime.control(t, &z, &mut u, &mut scratch).unwrap();
+        assert_eq!(c.termination, Termination::Converged);
+        for (x, y) in a.u.iter().zip(&u) {
+            assert!((x - y).abs() <= 1e-4, "state {k}: {x} vs {y}");
+        }
+    }
+    assert!(
+        iters_newton * 10 < iters_gradient,
+        "{iters_newton} Newton vs {iters_gradient} gradient iterations"
+    );
+}

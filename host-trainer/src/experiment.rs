@@ -1658,7 +1658,7 @@ fn run_variant<P: Problem<f64>>(
                     &mut newton_scratch,
                 )
                 .map_err(err)?;
-                (r.termination, r.iterations)
+                (r.solve.termination, r.solve.iterations)
             } else {
                 let r = fixed_point(problem, *t, z, p, &mut u, &s, &mut scratch).map_err(err)?;
                 (r.termination, r.iterations)

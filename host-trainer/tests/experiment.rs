@@ -235,7 +235,7 @@ fn newton_matches_the_quadrotor_lambert_w_oracle_and_controller_core() {
         let mut u = [0.0; 4];
         let rn = newton_fixed_point(&q, 0.0, &z, &p, &mut u, &settings).unwrap();
         assert_eq!(
-            rn.termination,
+            rn.solve.termination,
             Termination::Converged,
             "‖b‖ = {norm}: {rn:?}"
         );
@@ -247,7 +247,7 @@ fn newton_matches_the_quadrotor_lambert_w_oracle_and_controller_core() {
             max_diff(&u, &u_core) <= 1e-9,
             "‖b‖ = {norm}: {u:?} vs {u_core:?}"
         );
-        it_newton += u64::from(rn.iterations);
+        it_newton += u64::from(rn.solve.iterations);
         it_core += u64::from(rc.iterations);
     }
     assert!(
@@ -295,7 +295,11 @@ fn newton_matches_the_bicycle_bisection_oracle_and_controller_core() {
             let rc = fixed_point(&b, 0.0, &z, &p, &mut u_core, &settings, &mut scratch).unwrap();
             let mut u = [0.0; 2];
             let rn = newton_fixed_point(&b, 0.0, &z, &p, &mut u, &settings).unwrap();
-            assert_eq!(rn.termination, Termination::Converged, "c = {c}: {rn:?}");
+            assert_eq!(
+                rn.solve.termination,
+                Termination::Converged,
+                "c = {c}: {rn:?}"
+            );
             let delta = steering_root(c, -b.steer_max, b.steer_max).unwrap();
             let accel = (-p_v).clamp(-b.accel_max, b.accel_max);
             assert!(
@@ -309,7 +313,7 @@ fn newton_matches_the_bicycle_bisection_oracle_and_controller_core() {
                 u[1]
             );
             assert!(max_diff(&u, &u_core) <= 1e-9);
-            it_newton += u64::from(rn.iterations);
+            it_newton += u64::from(rn.solve.iterations);
             it_core += u64::from(rc.iterations);
         }
     }
@@ -331,7 +335,11 @@ fn newton_reaches_the_same_bound_solutions_for_large_costates() {
         fixed_point(&b, 0.0, &z, &p, &mut u_core, &settings, &mut scratch).unwrap();
         let mut u = [0.0; 2];
         let rn = newton_fixed_point(&b, 0.0, &z, &p, &mut u, &settings).unwrap();
-        assert_eq!(rn.termination, Termination::Converged, "c = {c}: {rn:?}");
+        assert_eq!(
+            rn.solve.termination,
+            Termination::Converged,
+            "c = {c}: {rn:?}"
+        );
         assert!(
             max_diff(&u, &u_core) <= 1e-9,
             "c = {c}: {u:?} vs {u_core:?}"
@@ -362,7 +370,7 @@ fn newton_on_many_bicycles_with_random_costates_agrees_with_controller_core() {
         let mut u = vec![0.0; 10];
         let rn = newton_fixed_point(&b, 0.0, &z, &p, &mut u, &settings).unwrap();
         assert_eq!(rc.termination, Termination::Converged);
-        assert_eq!(rn.termination, Termination::Converged, "{rn:?}");
+        assert_eq!(rn.solve.termination, Termination::Converged, "{rn:?}");
         assert!(max_diff(&u, &u_core) <= 1e-8, "{u:?} vs {u_core:?}");
     }
 }

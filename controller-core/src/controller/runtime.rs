@@ -8,7 +8,7 @@
 
 use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
 use crate::fixed_point::{
-    fallback_control, fixed_point, scratch_len, FixedPointSettings, Termination,
+    fallback_control, scratch_len, solve, FixedPointSettings, Method, Termination,
 };
 use crate::problem::{check_len, Problem};
 use crate::scalar::Real;
@@ -38,6 +38,7 @@ pub struct RuntimeController<'a, S, P> {
     problem: P,
     network: RuntimeValueNetwork<'a, S>,
     settings: FixedPointSettings<S>,
+    method: Method,
     header: BlobHeader,
 }
 
@@ -88,6 +89,7 @@ impl<'a, S: Real, P: FromProblemModel<S>> RuntimeController<'a, S, P> {
             problem,
             network,
             settings,
+            method: Method::Gradient,
             header,
         })
     }
@@ -143,7 +145,16 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
             }
             Err(e) => return Err(ControlError::Network(e)),
         };
-        let report = fixed_point(&self.problem, t, z, p, u, &self.settings, solver_scratch)?;
+        let report = solve(
+            self.method,
+            &self.problem,
+            t,
+            z,
+            p,
+            u,
+            &self.settings,
+            solver_scratch,
+        )?;
         let finite = report.termination != Termination::NonFinite;
         Ok(RuntimeControlReport {
             termination: report.termination,
@@ -181,6 +192,20 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
         }
         self.settings = settings;
         Ok(())
+    }
+
+    /// The iteration that solves for the fixed point ([`Method::Gradient`] unless
+    /// [`set_method`](Self::set_method) chose another).
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// Chooses the iteration of the control solve. The blob does not record it: both
+    /// methods stop by the same residual of the blob's settings, so they reach fixed
+    /// points of the same map ([`Method::Newton`] in a few iterations where the
+    /// Hamiltonian's Hessian is diagonal, as for the bicycles).
+    pub fn set_method(&mut self, method: Method) {
+        self.method = method;
     }
 
     /// The blob header.

@@ -14,12 +14,13 @@
 //!   (`⟨g, v − u⟩ > 0`); otherwise the gradient step;
 //! * any other problem (dense H with bounds): gradient steps only.
 //!
-//! A Newton candidate is accepted when it lowers the residual `r(u) = ‖T(u) − u‖₂/α`;
-//! otherwise the iteration falls back to controller-core's safeguarded gradient step
-//! (candidate `T(u)`, halving α while the residual does not decrease, at most
-//! `max_halvings` times, after which the finite step is taken). The loop stops at
-//! `r < tol` or after `max_iter` iterations; every candidate evaluated counts as one
-//! iteration, so the counts compare directly with controller-core's.
+//! The loop is controller-core's [`newton_fixed_point`](controller_core::fixed_point::newton::newton_fixed_point)
+//! (the diagonal step is its [`DiagonalNewton`]; the trainer and the controllers offer
+//! it as `Method::Newton`). This module adds the dense step, which needs an m × m solve,
+//! for the study. A Newton candidate is accepted when it lowers the residual
+//! `r(u) = ‖T(u) − u‖₂/α`; otherwise the iteration falls back to the safeguarded gradient
+//! step. Every candidate evaluated counts as one iteration, so the counts compare
+//! directly with the gradient iteration's.
 //!
 //! Since both solvers stop on `r_α(u) < tol` and `r_α(u) = 0` exactly at the fixed points
 //! of `T_α` (the KKT points of the maximisation, for every α > 0), the accelerated solver
@@ -27,28 +28,11 @@
 //! checks it against `controller_core::fixed_point::fixed_point` on the quadrotor's
 //! Lambert-W oracle and the bicycles' bisection cases.
 
-use controller_core::fixed_point::{apply_map, FixedPointSettings, Termination};
+use controller_core::fixed_point::newton::{
+    newton_fixed_point as core_newton, DiagonalNewton, NewtonDirection, NewtonReport,
+};
+use controller_core::fixed_point::{scratch_len, FixedPointSettings};
 use controller_core::{DimensionError, Problem};
-
-/// What [`newton_fixed_point`] did.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NewtonReport {
-    /// Why it stopped.
-    pub termination: Termination,
-    /// Iterations (candidates evaluated: Newton, gradient and rejected ones).
-    pub iterations: u32,
-    /// Newton candidates that were accepted.
-    pub newton_steps: u32,
-    /// Iterations that fell back to the gradient step.
-    pub gradient_steps: u32,
-    /// The final residual r(u) with the final α.
-    pub residual: f64,
-    /// The final step size α of the gradient fallback (the initial one, halved
-    /// `halvings` times).
-    pub step_size: f64,
-    /// How often the gradient fallback halved α.
-    pub halvings: u32,
-}
 
 /// Which Newton step a problem admits (see the module documentation).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,8 +68,59 @@ fn solve_dense(a: &mut [f64], k: usize, b: &mut [f64]) -> bool {
     crate::engine::linalg::solve_in_place(a, k, b).is_ok() && b.iter().all(|x| x.is_finite())
 }
 
-fn all_finite(x: &[f64]) -> bool {
-    x.iter().all(|v| v.is_finite())
+/// The full Newton step `v = u − H⁻¹g` with the dense Hessian, proposed only when it is
+/// an ascent direction (`⟨g, v − u⟩ > 0`).
+struct DenseNewton<'s> {
+    /// m × m Hessian, destroyed by the solve.
+    hess: &'s mut [f64],
+    /// The step d = −H⁻¹g.
+    step: &'s mut [f64],
+}
+
+impl<P: Problem<f64> + ?Sized> NewtonDirection<f64, P> for DenseNewton<'_> {
+    fn candidate(
+        &mut self,
+        problem: &P,
+        t: f64,
+        z: &[f64],
+        p: &[f64],
+        u: &[f64],
+        g: &[f64],
+        _step_size: f64,
+        v: &mut [f64],
+    ) -> Result<bool, DimensionError> {
+        problem.hamiltonian_hess_uu(t, z, p, u, self.hess)?;
+        for (dj, gj) in self.step.iter_mut().zip(g) {
+            *dj = -gj;
+        }
+        if !solve_dense(self.hess, u.len(), self.step) {
+            return Ok(false);
+        }
+        let ascent: f64 = g.iter().zip(self.step.iter()).map(|(a, b)| a * b).sum();
+        for ((vj, uj), dj) in v.iter_mut().zip(u).zip(self.step.iter()) {
+            *vj = uj + dj;
+        }
+        Ok(ascent > 0.0)
+    }
+}
+
+/// No Newton candidate: the loop takes the safeguarded gradient step every time.
+struct GradientOnly;
+
+impl<P: Problem<f64> + ?Sized> NewtonDirection<f64, P> for GradientOnly {
+    fn candidate(
+        &mut self,
+        _: &P,
+        _: f64,
+        _: &[f64],
+        _: &[f64],
+        _: &[f64],
+        _: &[f64],
+        _: f64,
+        _: &mut [f64],
+    ) -> Result<bool, DimensionError> {
+        Ok(false)
+    }
 }
 
 /// The safeguarded projected Newton solve (see the module documentation).
@@ -93,8 +128,7 @@ fn all_finite(x: &[f64]) -> bool {
 /// `u` holds the warm start on entry (zeros for u⁰ = 0) and the control on exit;
 /// `settings` are the same as controller-core's (α of the residual and of the gradient
 /// fallback, tol, max_iter, max_halvings). Non-finite inputs give
-/// [`Termination::NonFinite`] with the projected warm start (or Π_U(0)), as
-/// controller-core does.
+/// `Termination::NonFinite` with the fallback control, as controller-core does.
 pub fn newton_fixed_point<P: Problem<f64> + ?Sized>(
     problem: &P,
     t: f64,
@@ -102,14 +136,15 @@ pub fn newton_fixed_point<P: Problem<f64> + ?Sized>(
     p: &[f64],
     u: &mut [f64],
     settings: &FixedPointSettings<f64>,
-) -> Result<NewtonReport, DimensionError> {
+) -> Result<NewtonReport<f64>, DimensionError> {
     let mut scratch = vec![0.0; newton_scratch_len(problem.control_dim())];
     newton_fixed_point_in(problem, t, z, p, u, settings, &mut scratch)
 }
 
-/// Scratch entries that [`newton_fixed_point_in`] needs for `m` controls.
+/// Scratch entries that [`newton_fixed_point_in`] needs for `m` controls: the loop's
+/// `scratch_len(m)` and the dense step's m × m Hessian and m-vector.
 pub const fn newton_scratch_len(m: usize) -> usize {
-    6 * m + m * m
+    scratch_len(m) + m + m * m
 }
 
 /// [`newton_fixed_point`] with caller-owned scratch ([`newton_scratch_len`]`(m)`
@@ -122,9 +157,8 @@ pub fn newton_fixed_point_in<P: Problem<f64> + ?Sized>(
     u: &mut [f64],
     settings: &FixedPointSettings<f64>,
     scratch: &mut [f64],
-) -> Result<NewtonReport, DimensionError> {
+) -> Result<NewtonReport<f64>, DimensionError> {
     let m = problem.control_dim();
-    controller_core::problem::check_len("u", u, m)?;
     if scratch.len() < newton_scratch_len(m) {
         return Err(DimensionError {
             what: "scratch",
@@ -132,130 +166,23 @@ pub fn newton_fixed_point_in<P: Problem<f64> + ?Sized>(
             found: scratch.len(),
         });
     }
-    let kind = newton_kind(problem);
-    let mut alpha = settings.step_size;
-    let mut report = NewtonReport {
-        termination: Termination::NonFinite,
-        iterations: 0,
-        newton_steps: 0,
-        gradient_steps: 0,
-        residual: f64::INFINITY,
-        step_size: alpha,
-        halvings: 0,
-    };
-    if !all_finite(u) {
-        u.fill(0.0);
+    let (solver, rest) = scratch.split_at_mut(scratch_len(m));
+    let (step, hess) = rest.split_at_mut(m);
+    match newton_kind(problem) {
+        NewtonKind::Diagonal => {
+            core_newton(problem, t, z, p, u, settings, &mut DiagonalNewton, solver)
+        }
+        NewtonKind::Dense => {
+            let mut dense = DenseNewton {
+                hess: &mut hess[..m * m],
+                step,
+            };
+            core_newton(problem, t, z, p, u, settings, &mut dense, solver)
+        }
+        NewtonKind::GradientOnly => {
+            core_newton(problem, t, z, p, u, settings, &mut GradientOnly, solver)
+        }
     }
-    problem.project(u)?;
-    if !settings.is_valid() || !all_finite(z) || !all_finite(p) || !t.is_finite() {
-        return Ok(report);
-    }
-    let (g, rest) = scratch.split_at_mut(m);
-    let (image, rest) = rest.split_at_mut(m);
-    let (v, rest) = rest.split_at_mut(m);
-    let (g_v, rest) = rest.split_at_mut(m);
-    let (image_v, rest) = rest.split_at_mut(m);
-    let (d, rest) = rest.split_at_mut(m);
-    let hess = &mut rest[..if kind == NewtonKind::Dense { m * m } else { m }];
-    problem.hamiltonian_grad_u(t, z, p, u, g)?;
-    let mut r = apply_map(problem, u, g, alpha, image)?;
-    if !(r.is_finite() && all_finite(g)) {
-        return Ok(report);
-    }
-    let mut newton_allowed = kind != NewtonKind::GradientOnly;
-    let termination = loop {
-        if r < settings.tol {
-            break Termination::Converged;
-        }
-        if report.iterations >= settings.max_iter {
-            break Termination::IterationLimit;
-        }
-        // 1. The Newton candidate.
-        let mut took_newton = false;
-        if newton_allowed {
-            let mut have = false;
-            match kind {
-                NewtonKind::Diagonal => {
-                    problem.hamiltonian_hess_uu_diag(t, z, p, u, hess)?;
-                    for j in 0..m {
-                        let h = hess[j];
-                        v[j] = if h.is_finite() && h < 0.0 {
-                            u[j] - g[j] / h
-                        } else {
-                            u[j] + alpha * g[j]
-                        };
-                    }
-                    have = true;
-                }
-                NewtonKind::Dense => {
-                    problem.hamiltonian_hess_uu(t, z, p, u, hess)?;
-                    for (dj, gj) in d.iter_mut().zip(g.iter()) {
-                        *dj = -gj;
-                    }
-                    if solve_dense(hess, m, d) {
-                        let ascent: f64 = g.iter().zip(d.iter()).map(|(a, b)| a * b).sum();
-                        // d = −H⁻¹g; an ascent direction needs ⟨g, d⟩ > 0.
-                        if ascent > 0.0 {
-                            for j in 0..m {
-                                v[j] = u[j] + d[j];
-                            }
-                            have = true;
-                        }
-                    }
-                }
-                NewtonKind::GradientOnly => {}
-            }
-            if have {
-                problem.project(v)?;
-                report.iterations += 1;
-                if all_finite(v) {
-                    problem.hamiltonian_grad_u(t, z, p, v, g_v)?;
-                    let r_v = apply_map(problem, v, g_v, alpha, image_v)?;
-                    if r_v.is_finite() && all_finite(g_v) && r_v < r {
-                        u.copy_from_slice(v);
-                        g.copy_from_slice(g_v);
-                        image.copy_from_slice(image_v);
-                        r = r_v;
-                        report.newton_steps += 1;
-                        took_newton = true;
-                    }
-                }
-            }
-        }
-        if took_newton {
-            continue;
-        }
-        if report.iterations >= settings.max_iter {
-            break Termination::IterationLimit;
-        }
-        // 2. The safeguarded gradient step of controller-core (candidate T(u) = image).
-        report.iterations += 1;
-        report.gradient_steps += 1;
-        problem.hamiltonian_grad_u(t, z, p, image, g_v)?;
-        let r_v = apply_map(problem, image, g_v, alpha, image_v)?;
-        let finite = r_v.is_finite() && all_finite(g_v);
-        let can_halve = report.halvings < settings.max_halvings;
-        if finite && (r_v < r || !can_halve) {
-            u.copy_from_slice(image);
-            g.copy_from_slice(g_v);
-            image.copy_from_slice(image_v);
-            r = r_v;
-            // Newton may work again from the new point.
-            newton_allowed = kind != NewtonKind::GradientOnly;
-        } else if can_halve {
-            alpha *= 0.5;
-            report.halvings += 1;
-            r = apply_map(problem, u, g, alpha, image)?;
-            // Do not retry the rejected Newton candidate from the same point.
-            newton_allowed = false;
-        } else {
-            break Termination::NonFinite;
-        }
-    };
-    report.termination = termination;
-    report.residual = r;
-    report.step_size = alpha;
-    Ok(report)
 }
 
 #[cfg(test)]
