@@ -50,7 +50,7 @@ pub use controller::{
     Bicycles20Controller, Bicycles5Controller, ControlError, ControlOutput, Controller,
     QuadrotorController, WarmStart,
 };
-pub use fixed_point::{fixed_point, FixedPointReport, FixedPointSettings, Termination};
+pub use fixed_point::{fixed_point, FixedPointReport, FixedPointSettings, Method, Termination};
 pub use models::{Bicycles, ProblemModel, Quadrotor};
 pub use problem::{DimensionError, Problem};
 pub use scalar::Real;

@@ -5,9 +5,11 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller_core::blob::Blob;
+use controller_core::fixed_point::Method;
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
 use host_trainer::atomic::{ensure_dir, write_json_atomic};
+use host_trainer::cli::SolverMethod;
 use host_trainer::error::CliError;
 use host_trainer::states::{read_states, sample_states, StateSet};
 use serde::Serialize;
@@ -171,6 +173,12 @@ pub struct SimulateArgs {
     /// Scenario.
     #[command(flatten)]
     pub scenario: ScenarioArgs,
+    /// Iteration of the controller's fixed-point solve: gradient (u ← T(u), what the
+    /// trainer uses by default) or newton (`Controller::set_method(Method::Newton)`: the
+    /// same stopping residual in a few iterations where ∇²_uu H is diagonal, as for the
+    /// bicycles; the gradient iteration elsewhere). The blob does not record it.
+    #[arg(long, value_enum, default_value = "gradient")]
+    pub solver: SolverMethod,
     /// Output directory (report.json, per_state.csv, trajectories.csv, figures/).
     #[arg(long)]
     pub out: PathBuf,
@@ -283,11 +291,13 @@ pub fn run_states(
     model: ProblemModel<f64>,
     scenario: Scenario,
     states: &StateSet,
+    method: Method,
 ) -> Result<(Vec<Trajectory>, Vec<StateResult>), CliError> {
     let lp = ClosedLoop::new(model, scenario);
     let mut policy = blob
         .policy()
         .map_err(|e| CliError::runtime(e.to_string()))?;
+    policy.set_method(method);
     let mut trajs = Vec::with_capacity(states.len());
     let mut results = Vec::with_capacity(states.len());
     for (i, z0) in states.iter().enumerate() {
@@ -311,8 +321,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
     let scenario = args.scenario.resolve(&model)?;
     let states = initial_states(&model, args)?;
     ensure_dir(&args.out)?;
-    let (trajs, results) = run_states(&blob, model, scenario, &states)?;
-    let report = Report::new(&args.blob, header, scenario, &results, &trajs);
+    let method = Method::from(args.solver);
+    let (trajs, results) = run_states(&blob, model, scenario, &states, method)?;
+    let report = Report::new(&args.blob, header, scenario, method, &results, &trajs);
     report.write(&args.out)?;
     report::write_per_state(&args.out, &results)?;
     report::write_trajectories(&args.out, &trajs)?;
@@ -713,6 +724,7 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
             samples: None,
             seed: 0,
             scenario,
+            solver: SolverMethod::Gradient,
             out: args.out.join(dir),
             quiet: true,
         })

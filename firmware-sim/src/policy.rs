@@ -72,6 +72,11 @@ impl<'a> BlobPolicy<'a> {
         &self.controller
     }
 
+    /// Chooses the iteration of the controller's fixed-point solve.
+    pub fn set_method(&mut self, method: controller_core::fixed_point::Method) {
+        self.controller.set_method(method);
+    }
+
     /// Replaces the solver's tolerance and iteration cap (the blob's α is kept).
     pub fn set_tolerance(&mut self, tol: f32, max_iter: u32) -> Result<(), BlobError> {
         let s = controller_core::FixedPointSettings {

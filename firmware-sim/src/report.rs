@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use controller_core::blob::BlobHeader;
+use controller_core::fixed_point::Method;
 use host_trainer::atomic::{write_atomic, write_json_atomic, WriteError};
 use serde::Serialize;
 
@@ -67,6 +68,8 @@ pub struct Report {
     pub header: BlobHeader,
     /// The scenario.
     pub scenario: Scenario,
+    /// The iteration of the controller's fixed-point solve.
+    pub solver: Method,
     /// Number of initial states.
     pub states: usize,
     /// Closed-loop cost J.
@@ -125,6 +128,7 @@ impl Report {
         blob: &Path,
         header: BlobHeader,
         scenario: Scenario,
+        solver: Method,
         results: &[StateResult],
         trajectories: &[Trajectory],
     ) -> Self {
@@ -133,6 +137,7 @@ impl Report {
             blob: blob.display().to_string(),
             header,
             scenario,
+            solver,
             states: results.len(),
             cost: Stats::of(results.iter().map(|r| r.cost)),
             target_error: Stats::of(results.iter().map(|r| r.target_error)),

@@ -25,6 +25,7 @@ use crate::error::CliError;
 pub use crate::network::init::InitConfig;
 use crate::optim::{Adam, ReduceLrOnPlateau, Schedule};
 use crate::states::validation_seed;
+pub use controller_core::fixed_point::Method;
 
 // ---------------------------------------------------------------------------------------
 // Defaults (PROBLEMS.md). Public so that other tools and tests use the same numbers.
@@ -357,6 +358,32 @@ pub struct SolverArgs {
     /// metrics (max_iter_hits). [default: quadrotor 500, bicycles 1000]
     #[arg(long, value_name = "ITERS")]
     pub max_iter: Option<usize>,
+
+    /// Iteration that reaches the fixed point: gradient (u ← T(u), PROBLEMS.md) or newton
+    /// (per-coordinate Newton steps where ∇²_uu H is diagonal, as for the bicycles: the
+    /// same stopping residual in a few iterations instead of about 100; elsewhere the
+    /// gradient iteration). The unrolled gradient always differentiates the gradient
+    /// iteration. [default: gradient]
+    #[arg(long, value_enum, value_name = "METHOD")]
+    pub solver: Option<SolverMethod>,
+}
+
+/// `--solver`: the iteration of the control solve.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolverMethod {
+    /// The safeguarded gradient iteration u ← T(u).
+    Gradient,
+    /// Safeguarded per-coordinate Newton steps (diagonal Hessian), else gradient.
+    Newton,
+}
+
+impl From<SolverMethod> for Method {
+    fn from(m: SolverMethod) -> Self {
+        match m {
+            SolverMethod::Gradient => Method::Gradient,
+            SolverMethod::Newton => Method::Newton,
+        }
+    }
 }
 
 /// Gradient mode.
@@ -819,6 +846,10 @@ pub struct SolverConfig {
     pub tol: f64,
     /// Iteration cap.
     pub max_iter: usize,
+    /// The iteration of the solve (absent from run files written before this setting,
+    /// which all used [`Method::Gradient`]).
+    #[serde(default)]
+    pub method: Method,
 }
 
 /// Gradient settings.
@@ -976,6 +1007,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 alpha: 0.1,
                 tol: 1e-3,
                 max_iter: 500,
+                method: Method::Gradient,
             },
             init: InitConfig::PAPER,
         },
@@ -984,6 +1016,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 alpha: 0.1,
                 tol: 1e-4,
                 max_iter: 1000,
+                method: Method::Gradient,
             };
             if bicycles == 20 {
                 Preset {
@@ -1277,6 +1310,8 @@ pub struct SolverOverrides {
     pub tol: Option<f64>,
     /// Iteration cap, if given.
     pub max_iter: Option<usize>,
+    /// Method, if given.
+    pub method: Option<Method>,
 }
 
 impl SolverOverrides {
@@ -1286,6 +1321,7 @@ impl SolverOverrides {
             alpha: self.alpha.unwrap_or(base.alpha),
             tol: self.tol.unwrap_or(base.tol),
             max_iter: self.max_iter.unwrap_or(base.max_iter),
+            method: self.method.unwrap_or(base.method),
         }
     }
 }
@@ -1306,6 +1342,7 @@ impl SolverArgs {
                 .max_iter
                 .map(|v| at_least("max-iter", "the iteration cap", v, 1))
                 .transpose()?,
+            method: self.solver.map(Method::from),
         })
     }
 
@@ -1620,7 +1657,8 @@ mod tests {
             SolverConfig {
                 alpha: 0.1,
                 tol: 1e-3,
-                max_iter: 500
+                max_iter: 500,
+                method: Method::Gradient,
             }
         );
         assert_eq!(
@@ -1656,7 +1694,8 @@ mod tests {
             SolverConfig {
                 alpha: 0.1,
                 tol: 1e-4,
-                max_iter: 1000
+                max_iter: 1000,
+                method: Method::Gradient,
             }
         );
 
@@ -1826,24 +1865,28 @@ mod tests {
             alpha: None,
             tol: Some(1e-9),
             max_iter: None,
+            solver: Some(SolverMethod::Newton),
         };
         let base = SolverConfig {
             alpha: 0.1,
             tol: 1e-3,
             max_iter: 500,
+            method: Method::Gradient,
         };
         assert_eq!(
             args.resolve(&base).unwrap(),
             SolverConfig {
                 alpha: 0.1,
                 tol: 1e-9,
-                max_iter: 500
+                max_iter: 500,
+                method: Method::Newton,
             }
         );
         let bad = SolverArgs {
             alpha: Some(0.0),
             tol: None,
             max_iter: None,
+            solver: None,
         };
         assert!(bad.overrides().is_err());
     }

@@ -20,6 +20,7 @@ use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
 use crate::cli::{
     BenchArgs, EvalArgs, GradArgs, OptimalArgs, ProblemConfig, SampleArgs, TrainArgs, TrainConfig,
 };
+use controller_core::fixed_point::Method;
 use controller_core::Problem;
 
 use crate::engine::optimal::{open_loop_optimum, OpenLoopSettings, OpenLoopTermination};
@@ -181,7 +182,13 @@ fn load_weights_and_states(
 fn solver_settings(
     header: &controller_core::blob::BlobHeader,
     args: &crate::cli::SolverArgs,
-) -> Result<controller_core::fixed_point::FixedPointSettings<f64>, CliError> {
+) -> Result<
+    (
+        controller_core::fixed_point::FixedPointSettings<f64>,
+        Method,
+    ),
+    CliError,
+> {
     let o = args.overrides()?;
     let mut s = header.solver;
     if let Some(a) = o.alpha {
@@ -193,7 +200,7 @@ fn solver_settings(
     if let Some(k) = o.max_iter {
         s.max_iter = u32::try_from(k).map_err(|_| CliError::usage("--max-iter is too large"))?;
     }
-    Ok(s)
+    Ok((s, o.method.unwrap_or_default()))
 }
 
 /// Checks that a weights file exists and is readable (its content is the engine's).
@@ -221,13 +228,16 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
     )?;
     configure_threads(args.threads)?;
     let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
-    let settings = solver_settings(&header, &args.solver)?;
+    let (settings, method) = solver_settings(&header, &args.solver)?;
     let mode = crate::training::engine_mode(gradient.mode, gradient.unroll_k);
     let engine = Engine::new(
         &header.problem,
         header.network,
         &params,
-        EngineConfig::new(mode, settings),
+        EngineConfig {
+            method,
+            ..EngineConfig::new(mode, settings)
+        },
     )
     .map_err(|e| CliError::runtime(e.to_string()))?;
     let lg = engine
@@ -268,8 +278,8 @@ pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
     )?;
     configure_threads(args.threads)?;
     let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
-    let settings = solver_settings(&header, &args.solver)?;
-    let costs = evaluate_costs(&header, &params, &states, settings)?;
+    let (settings, method) = solver_settings(&header, &args.solver)?;
+    let costs = evaluate_costs(&header, &params, &states, settings, method)?;
     let mut csv = String::from("index,cost\n");
     for (i, c) in costs.iter().enumerate() {
         csv.push_str(&format!("{i},{c:?}\n"));
@@ -287,15 +297,18 @@ pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Closed-loop costs with the deployed control law (see [`run_eval`]).
+/// Closed-loop costs with the deployed control law (see [`run_eval`]), the control solves
+/// run by `method`.
 pub fn evaluate_costs(
     header: &controller_core::blob::BlobHeader,
     params: &[f64],
     states: &StateSet,
     settings: controller_core::fixed_point::FixedPointSettings<f64>,
+    method: Method,
 ) -> Result<Vec<f64>, CliError> {
     let mut config = EngineConfig::new(GradientMode::Implicit, settings);
     config.warm_start = WarmStart::PreviousStep;
+    config.method = method;
     let engine = Engine::new(&header.problem, header.network, params, config)
         .map_err(|e| CliError::runtime(e.to_string()))?;
     Ok(engine

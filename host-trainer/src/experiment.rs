@@ -54,7 +54,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
-use controller_core::fixed_point::{fixed_point, scratch_len, FixedPointSettings, Termination};
+use controller_core::fixed_point::{
+    fixed_point, scratch_len, FixedPointSettings, Method, Termination,
+};
 use controller_core::Problem;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -878,7 +880,7 @@ fn learned_cost(dir: &Path, states: &StateSet) -> Result<f64, CliError> {
     let path = dir.join(crate::metrics::WEIGHTS_FILE);
     let (header, params) = crate::export::load_weights_json(&path)
         .map_err(|e| CliError::input(&path, e.to_string()))?;
-    let costs = evaluate_costs(&header, &params, states, header.solver)?;
+    let costs = evaluate_costs(&header, &params, states, header.solver, Method::Gradient)?;
     Ok(costs.iter().sum::<f64>() / costs.len().max(1) as f64)
 }
 

@@ -20,7 +20,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use controller_core::blob::{BlobHeader, GradientMode as BlobMode, Provenance};
-use controller_core::fixed_point::FixedPointSettings;
+use controller_core::fixed_point::{FixedPointSettings, Method};
 use controller_core::models::ProblemModel;
 use controller_core::{NetworkShape, Problem};
 
@@ -48,6 +48,8 @@ pub struct Setup {
     pub fixed_point: FixedPointSettings<f64>,
     /// The gradient mode of the run.
     pub mode: GradientMode,
+    /// The iteration of the control solves.
+    pub method: Method,
     /// Samples per parallel chunk.
     pub chunk_size: usize,
 }
@@ -78,6 +80,7 @@ impl Setup {
             shape,
             fixed_point,
             mode: engine_mode(config.gradient.mode, config.gradient.unroll_k),
+            method: config.solver.method,
             chunk_size: config.training.chunk_size,
         })
     }
@@ -86,6 +89,7 @@ impl Setup {
     pub fn engine_config(&self, mode: GradientMode) -> EngineConfig {
         EngineConfig {
             chunk_size: self.chunk_size,
+            method: self.method,
             ..EngineConfig::new(mode, self.fixed_point)
         }
     }

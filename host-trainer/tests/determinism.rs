@@ -6,7 +6,7 @@
 use controller_core::fixed_point::FixedPointSettings;
 use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
 use host_trainer::engine::{Engine, EngineConfig, GradientMode, LossGradient, WarmStart};
-use host_trainer::network::init::initial_parameters;
+use host_trainer::network::init::{initial_parameters, InitConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -51,7 +51,7 @@ fn run<P: Problem<f64> + Sync>(problem: &P, config: EngineConfig, seed: u64) -> 
         depth: 3,
         rank: (n + 1).min(10),
     };
-    let theta = initial_parameters(shape, seed).unwrap();
+    let theta = initial_parameters(shape, seed, InitConfig::PAPER).unwrap();
     let x0 = states(problem, 10, seed);
     Engine::new(problem, shape, &theta, config)
         .unwrap()

@@ -14,7 +14,7 @@ use controller_core::fixed_point::FixedPointSettings;
 use controller_core::value_net::Tensor;
 use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
 use host_trainer::engine::{cosine, Engine, EngineConfig, GradientMode, LossGradient};
-use host_trainer::network::init::initial_parameters;
+use host_trainer::network::init::{initial_parameters, InitConfig};
 use host_trainer::network::ParamLayout;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -37,7 +37,7 @@ fn shape(n: usize) -> NetworkShape {
 /// θ₀ of PROBLEMS.md plus a small perturbation, so that biases, c and b are non-zero
 /// and K₂ ≠ K₁ (every code path carries weight).
 fn parameters(shape: NetworkShape, seed: u64, spread: f64) -> Vec<f64> {
-    let mut theta = initial_parameters(shape, seed).unwrap();
+    let mut theta = initial_parameters(shape, seed, InitConfig::PAPER).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed + 1000);
     for x in &mut theta {
         *x += rng.random_range(-spread..spread);
@@ -339,7 +339,7 @@ fn jfb_and_implicit_gradients_align_at_initialisation() {
             depth: 3,
             rank: (n + 1).min(10),
         };
-        let theta = initial_parameters(shape, seed).unwrap();
+        let theta = initial_parameters(shape, seed, InitConfig::PAPER).unwrap();
         let x0 = states(problem, 8, seed, 1.0);
         let jfb = gradient(
             problem,
@@ -371,4 +371,70 @@ fn jfb_and_implicit_gradients_align_at_initialisation() {
         FixedPointSettings::bicycles(),
         22,
     );
+}
+
+/// The Newton solve reaches the same fixed points as the gradient iteration, so jfb and
+/// implicit give the same loss and gradient (to the solve tolerance) in a fraction of
+/// the iterations; on the quadrotor (dense Hessian) it is the gradient iteration, bit
+/// for bit.
+#[test]
+fn newton_solves_give_the_gradient_iterations_loss_and_gradient() {
+    use controller_core::fixed_point::Method;
+    let b = bicycles();
+    let x0 = states(&b, 4, 21, 1.0);
+    let net = shape(b.state_dim());
+    let theta = parameters(net, 4, 0.05);
+    let settings = FixedPointSettings {
+        tol: 1e-11,
+        max_iter: 20_000,
+        ..FixedPointSettings::bicycles()
+    };
+    for mode in [GradientMode::Jfb, GradientMode::Implicit] {
+        let config = EngineConfig::new(mode, settings);
+        let gradient = self::gradient(&b, net, &theta, &x0, config);
+        let newton = self::gradient(
+            &b,
+            net,
+            &theta,
+            &x0,
+            EngineConfig {
+                method: Method::Newton,
+                ..config
+            },
+        );
+        let (cg, cn) = (gradient.counters, newton.counters);
+        assert_eq!(cg.iteration_limit_hits + cn.iteration_limit_hits, 0);
+        assert!(
+            cn.fixed_point_iterations * 10 < cg.fixed_point_iterations,
+            "{mode:?}: {} Newton vs {} gradient iterations",
+            cn.fixed_point_iterations,
+            cg.fixed_point_iterations
+        );
+        let rel_loss = (newton.loss - gradient.loss).abs() / gradient.loss.abs();
+        assert!(rel_loss < 1e-9, "{mode:?}: loss differs by {rel_loss:e}");
+        let rel_grad = rel_err(&newton.gradient, &gradient.gradient);
+        assert!(
+            rel_grad < 1e-6,
+            "{mode:?}: gradient differs by {rel_grad:e}"
+        );
+    }
+
+    let q = quadrotor();
+    let x0 = states(&q, 3, 5, 1.0);
+    let qnet = shape(q.state_dim());
+    let theta = parameters(qnet, 2, 0.05);
+    let config = EngineConfig::new(GradientMode::Jfb, FixedPointSettings::quadrotor());
+    let a = self::gradient(&q, qnet, &theta, &x0, config);
+    let b = self::gradient(
+        &q,
+        qnet,
+        &theta,
+        &x0,
+        EngineConfig {
+            method: Method::Newton,
+            ..config
+        },
+    );
+    assert_eq!(a.loss.to_bits(), b.loss.to_bits());
+    assert_eq!(a.gradient, b.gradient);
 }

@@ -96,6 +96,7 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
             samples: None,
             seed: 0,
             scenario: scenario(ScenarioKind::Nominal),
+            solver: host_trainer::cli::SolverMethod::Gradient,
             out: out.to_path_buf(),
             quiet: true,
         })
@@ -119,7 +120,14 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
     );
 
     // SIL nominal (f32 controller) against the trainer's f64 evaluation, per state.
-    let eval = evaluate_costs(&header, &params, &states, header.solver).unwrap();
+    let eval = evaluate_costs(
+        &header,
+        &params,
+        &states,
+        header.solver,
+        controller_core::fixed_point::Method::Gradient,
+    )
+    .unwrap();
     let per_state = std::fs::read_to_string(dir.path().join("sim/per_state.csv")).unwrap();
     let sil: Vec<f64> = per_state
         .lines()
@@ -142,6 +150,7 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
         samples: None,
         seed: 0,
         scenario: scenario(ScenarioKind::Rk4),
+        solver: host_trainer::cli::SolverMethod::Gradient,
         out: dir.path().join("rk4"),
         quiet: true,
     })
@@ -241,6 +250,7 @@ fn bicycle_preset_initialisation_starts_inside_the_bounds() {
             samples: Some(4),
             seed: 0,
             scenario: scenario(ScenarioKind::Nominal),
+            solver: host_trainer::cli::SolverMethod::Gradient,
             out: dir.path().join(name),
             quiet: true,
         })

@@ -13,6 +13,7 @@
 use std::path::PathBuf;
 
 use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use host_trainer::cli::SolverMethod;
 use serde_json::{json, Value};
 
 const TOL: f64 = 1e-6;
@@ -37,25 +38,33 @@ fn nominal() -> ScenarioArgs {
 
 /// Simulates `name.blob` on `states` and returns (cost, target error) per state.
 fn figures(name: &str, states: &str) -> Vec<(f64, f64)> {
+    figures_with(name, states, SolverMethod::Gradient).0
+}
+
+/// [`figures`] with a chosen solve method; also the mean fixed-point iterations per step.
+fn figures_with(name: &str, states: &str, solver: SolverMethod) -> (Vec<(f64, f64)>, f64) {
     let out = tempfile::tempdir().unwrap();
-    simulate(&SimulateArgs {
+    let report = simulate(&SimulateArgs {
         blob: fixtures().join(format!("{name}.blob")),
         states: Some(fixtures().join(states)),
         samples: None,
         seed: 0,
         scenario: nominal(),
+        solver,
         out: out.path().to_path_buf(),
         quiet: true,
     })
     .unwrap();
     let csv = std::fs::read_to_string(out.path().join("per_state.csv")).unwrap();
-    csv.lines()
+    let rows = csv
+        .lines()
         .skip(1)
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
             (f[1].parse().unwrap(), f[2].parse().unwrap())
         })
-        .collect()
+        .collect();
+    (rows, report.iterations_mean)
 }
 
 fn check(name: &str, states: &str) {
@@ -102,4 +111,37 @@ fn trained_quadrotor_blob_reproduces_its_recorded_closed_loop() {
 #[test]
 fn trained_bicycles_blob_reproduces_its_recorded_closed_loop() {
     check("bicycles5_w16", "bicycles5_states.csv");
+}
+
+/// The Newton solve in the closed loop: the trained bicycle controller's costs and
+/// target errors stay those of the gradient iteration (both stop at the blob's
+/// tolerance, so the controls differ by about that much; measured: costs within
+/// 2.4e-4 relative), with far fewer
+/// iterations per step.
+#[test]
+fn newton_solver_keeps_the_bicycles_closed_loop() {
+    let (gradient, it_gradient) = figures_with(
+        "bicycles5_w16",
+        "bicycles5_states.csv",
+        SolverMethod::Gradient,
+    );
+    let (newton, it_newton) = figures_with(
+        "bicycles5_w16",
+        "bicycles5_states.csv",
+        SolverMethod::Newton,
+    );
+    assert!(
+        it_newton * 10.0 < it_gradient,
+        "{it_newton} vs {it_gradient} iterations per step"
+    );
+    for (i, ((cg, eg), (cn, en))) in gradient.iter().zip(&newton).enumerate() {
+        assert!(
+            (cg - cn).abs() <= 1e-3 * cg.abs(),
+            "state {i}: cost {cn} (newton) vs {cg} (gradient)"
+        );
+        assert!(
+            (eg - en).abs() <= 1e-3 * eg.abs().max(1e-2),
+            "state {i}: target error {en} vs {eg}"
+        );
+    }
 }

@@ -54,7 +54,7 @@ pub(crate) mod linalg;
 pub mod optimal;
 mod rollout;
 
-use controller_core::fixed_point::FixedPointSettings;
+use controller_core::fixed_point::{FixedPointSettings, Method};
 use controller_core::{DimensionError, NetworkShape, Problem};
 use rayon::prelude::*;
 use thiserror::Error;
@@ -114,18 +114,23 @@ pub struct EngineConfig {
     pub fixed_point: FixedPointSettings<f64>,
     /// Warm start of the fixed-point solves.
     pub warm_start: WarmStart,
+    /// The iteration of the fixed-point solves of jfb and implicit (unrolled always
+    /// replays the gradient iteration, which is what it differentiates).
+    pub method: Method,
     /// Samples per parallel chunk (≥ 1). Results do not depend on the thread count, but
     /// they do depend on this value (the order of the floating-point sums).
     pub chunk_size: usize,
 }
 
 impl EngineConfig {
-    /// `mode` with the given solver settings, u⁰ = 0 and [`DEFAULT_CHUNK_SIZE`].
+    /// `mode` with the given solver settings, the gradient iteration, u⁰ = 0 and
+    /// [`DEFAULT_CHUNK_SIZE`].
     pub fn new(mode: GradientMode, fixed_point: FixedPointSettings<f64>) -> Self {
         Self {
             mode,
             fixed_point,
             warm_start: WarmStart::Zero,
+            method: Method::Gradient,
             chunk_size: DEFAULT_CHUNK_SIZE,
         }
     }

@@ -6,7 +6,7 @@
 //! else, so the loops over steps, samples and fixed-point iterations allocate nothing.
 
 use controller_core::fixed_point::{
-    apply_map, fixed_point, fixed_point_observed, scratch_len, Iterate, StopRule, Termination,
+    apply_map, fixed_point_observed, scratch_len, solve, Iterate, StopRule, Termination,
 };
 use std::ops::Range;
 
@@ -339,6 +339,7 @@ fn forward<P: Problem<f64>>(
     let problem = eng.problem;
     let settings = eng.config.fixed_point;
     let warm = eng.config.warm_start;
+    let method = eng.config.method;
     let Dims { nt, h, bc, n, m } = dims(eng, x0);
     let mut costs = vec![0.0; bc];
     let z0 = tape.z_range(0);
@@ -376,7 +377,8 @@ fn forward<P: Problem<f64>>(
                     } else {
                         tape.ustar[cr.clone()].fill(0.0);
                     }
-                    let report = fixed_point(
+                    let report = solve(
+                        method,
                         problem,
                         t,
                         z,
