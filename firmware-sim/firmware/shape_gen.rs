@@ -6,6 +6,8 @@
 //! * `JFB_INITIAL_STATE`: comma-separated initial state of the closed-loop run
 //!   (default: the mean of the problem's initial distribution).
 //! * `JFB_STEPS`: number of control steps (default: the problem's nt).
+//! * `JFB_SOLVER`: `gradient` or `newton`, the controller's fixed-point method
+//!   (default: gradient).
 
 use std::{env, fs, path::Path, path::PathBuf};
 
@@ -20,6 +22,7 @@ pub fn generate(default_blob: &Path) {
     println!("cargo:rerun-if-env-changed=JFB_BLOB");
     println!("cargo:rerun-if-env-changed=JFB_INITIAL_STATE");
     println!("cargo:rerun-if-env-changed=JFB_STEPS");
+    println!("cargo:rerun-if-env-changed=JFB_SOLVER");
     let blob_path = env::var_os("JFB_BLOB")
         .map(PathBuf::from)
         .unwrap_or_else(|| default_blob.to_path_buf());
@@ -66,6 +69,11 @@ pub fn generate(default_blob: &Path) {
         .ok()
         .map(|s| s.parse().expect("JFB_STEPS: a whole number"))
         .unwrap_or(h.problem.steps());
+    let method = match env::var("JFB_SOLVER").as_deref() {
+        Err(_) | Ok("gradient") => "Gradient",
+        Ok("newton") => "Newton",
+        Ok(other) => panic!("JFB_SOLVER must be gradient or newton, not {other:?}"),
+    };
     let net = h.network;
     fs::copy(&blob_path, out.join("controller.blob")).expect("copy the blob");
     let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
@@ -75,7 +83,9 @@ pub fn generate(default_blob: &Path) {
          pub type Ctrl = controller_core::Controller<'static, f32, Model, {n}, {m}, {d}, {w}, {nth}, {r}>;\n\
          /// State dimension.\npub const N: usize = {n};\n/// Control dimension.\npub const M: usize = {m};\n\
          /// Control steps of the run.\npub const STEPS: usize = {steps};\n\
-         /// Initial state of the run.\npub static INITIAL_STATE: [f64; {n}] = [{z0}];\n",
+         /// Initial state of the run.\npub static INITIAL_STATE: [f64; {n}] = [{z0}];\n\
+         /// The fixed-point method of the controller.\n\
+         pub const METHOD: controller_core::fixed_point::Method = controller_core::fixed_point::Method::{method};\n",
         d = net.input_dim,
         w = net.width,
         nth = net.depth,

@@ -222,6 +222,10 @@ pub struct PilArgs {
     /// QEMU time limit in seconds.
     #[arg(long, default_value_t = 300)]
     pub timeout: u64,
+    /// Fixed-point method compiled into the image (and its host twin): gradient or
+    /// newton (see `simulate --solver`).
+    #[arg(long, value_enum, default_value = "gradient")]
+    pub solver: SolverMethod,
     /// Output directory (pil.json, pil.log).
     #[arg(long)]
     pub out: PathBuf,
@@ -455,6 +459,8 @@ pub struct PilReport {
     pub dims: (usize, usize),
     /// Network (width, depth, rank).
     pub network: (usize, usize, usize),
+    /// The fixed-point method of the image.
+    pub solver: Method,
     /// Control steps run.
     pub steps: usize,
     /// Instructions per control step.
@@ -533,10 +539,25 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
     // The target under QEMU, and its host twin: the same closed-loop code and the same
     // compiled controller type, built for this machine.
     let target_dir = args.out.join("build");
-    let elf = pil::build(pil::Build::Firmware, &args.blob, &z0, steps, &target_dir)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    let twin = pil::build(pil::Build::HostTwin, &args.blob, &z0, steps, &target_dir)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let method = Method::from(args.solver);
+    let elf = pil::build(
+        pil::Build::Firmware,
+        &args.blob,
+        &z0,
+        steps,
+        method,
+        &target_dir,
+    )
+    .map_err(|e| CliError::runtime(e.to_string()))?;
+    let twin = pil::build(
+        pil::Build::HostTwin,
+        &args.blob,
+        &z0,
+        steps,
+        method,
+        &target_dir,
+    )
+    .map_err(|e| CliError::runtime(e.to_string()))?;
     let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))
         .map_err(|e| CliError::runtime(e.to_string()))?;
     host_trainer::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
@@ -597,6 +618,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
             header.network.depth,
             header.network.rank,
         ),
+        solver: method,
         steps,
         instructions_per_step: Stats::of(run.steps.iter().map(|s| s.instructions as f64)),
         first_step_instructions: run.steps.first().map_or(0, |s| s.instructions),

@@ -118,8 +118,8 @@ pub enum Build {
     HostTwin,
 }
 
-/// Builds the image (or its host twin) for `blob` with the initial state `z0` and
-/// `steps` control steps; returns the path of the executable. The build uses its own
+/// Builds the image (or its host twin) for `blob` with the initial state `z0`, `steps`
+/// control steps and the fixed-point `method`; returns the path of the executable. The build uses its own
 /// target directory under `target_dir`, so concurrent runs with different blobs do
 /// not overwrite each other.
 pub fn build(
@@ -127,6 +127,7 @@ pub fn build(
     blob: &Path,
     z0: &[f64],
     steps: usize,
+    method: controller_core::fixed_point::Method,
     target_dir: &Path,
 ) -> Result<PathBuf, PilError> {
     let blob = std::fs::canonicalize(blob)?;
@@ -158,6 +159,13 @@ pub fn build(
         .env("JFB_BLOB", &blob)
         .env("JFB_INITIAL_STATE", z0.join(","))
         .env("JFB_STEPS", steps.to_string())
+        .env(
+            "JFB_SOLVER",
+            match method {
+                controller_core::fixed_point::Method::Gradient => "gradient",
+                controller_core::fixed_point::Method::Newton => "newton",
+            },
+        )
         // The host build's flags (coverage, sanitizers) must not leak into the image.
         .env_remove("RUSTFLAGS")
         .env_remove("CARGO_ENCODED_RUSTFLAGS")

@@ -44,7 +44,7 @@ mod closed_loop;
 mod shape {
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
-use shape::{Ctrl, INITIAL_STATE, M, N, STEPS};
+use shape::{Ctrl, INITIAL_STATE, M, METHOD, N, STEPS};
 
 static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/controller.blob"));
 
@@ -136,7 +136,10 @@ fn main() -> ! {
     paint_stack();
     let t0 = SYST::get_current();
     let controller = match Ctrl::from_blob(BLOB) {
-        Ok(c) => c,
+        Ok(mut c) => {
+            c.set_method(METHOD);
+            c
+        }
         Err(_) => fail("the embedded blob does not match the compiled controller"),
     };
     let load = elapsed(t0);

@@ -14,7 +14,7 @@ mod closed_loop;
 mod shape {
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
-use shape::{Ctrl, M, N, STEPS};
+use shape::{Ctrl, M, METHOD, N, STEPS};
 
 static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/controller.blob"));
 
@@ -32,7 +32,10 @@ impl closed_loop::Clock for NoClock {
 
 fn main() -> ExitCode {
     let controller = match Ctrl::from_blob(BLOB) {
-        Ok(c) => c,
+        Ok(mut c) => {
+            c.set_method(METHOD);
+            c
+        }
         Err(e) => {
             println!("ERROR the embedded blob does not match the compiled controller: {e}");
             return ExitCode::FAILURE;
