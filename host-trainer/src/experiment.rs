@@ -1219,36 +1219,47 @@ fn comparison(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<(), C
     }
     let figure = args.out.join("figures").join(format!("{name}.png"));
     let log_y = bands.iter().flat_map(|b| b[0].min.iter()).all(|&v| v > 0.0);
+    // Work units differ by K between unrolled and the others: a log axis shows both.
     let titles = [
         (
             "Validation loss vs epoch",
             "epoch",
             "validation loss",
+            false,
             log_y,
         ),
         (
             "Validation loss vs wall time",
             "wall time (s)",
             "validation loss",
+            false,
             log_y,
         ),
         (
             "Validation loss vs work units",
-            "work units (VJPs through T)",
+            "work units (VJPs through T, log scale)",
             "validation loss",
+            true,
             log_y,
         ),
-        ("Peak heap per epoch", "epoch", "peak heap (MiB)", false),
+        (
+            "Peak heap per epoch",
+            "epoch",
+            "peak heap (MiB)",
+            false,
+            false,
+        ),
     ];
     let panels: Vec<BandPanel> = titles
         .iter()
         .enumerate()
-        .map(|(i, (t, x, y, log))| BandPanel {
+        .map(|(i, (t, x, y, log_x, log_y))| BandPanel {
             axes: Axes {
                 title: format!("{} — {t}", problem.describe()),
                 x_label: (*x).to_owned(),
                 y_label: (*y).to_owned(),
-                log_y: *log,
+                log_x: *log_x,
+                log_y: *log_y,
             },
             series: bands.iter().map(|b| b[i].clone()).collect(),
         })
@@ -1440,6 +1451,7 @@ fn scaling(args: &ExperimentArgs) -> Result<(), CliError> {
                 title: (*t).to_owned(),
                 x_label: "number of bicycles N".to_owned(),
                 y_label: (*y).to_owned(),
+                log_x: false,
                 log_y: *log,
             },
             series: series.iter().map(|s| s[i].clone()).collect(),
@@ -1544,6 +1556,7 @@ fn cosine(args: &ExperimentArgs) -> Result<(), CliError> {
             title: "cos(jfb gradient, implicit gradient) during jfb training".to_owned(),
             x_label: "epoch".to_owned(),
             y_label: "cosine".to_owned(),
+            log_x: false,
             log_y: false,
         },
         series,
@@ -1913,6 +1926,7 @@ fn fixed_point_study(args: &ExperimentArgs) -> Result<(), CliError> {
                 title: format!("{} — iterations per solve", problem.describe()),
                 x_label: "time step k".to_owned(),
                 y_label: "fixed-point iterations".to_owned(),
+                log_x: false,
                 log_y: true,
             },
             series: stats

@@ -70,6 +70,9 @@ pub struct Axes {
     pub x_label: String,
     /// Label of the y axis, with units.
     pub y_label: String,
+    /// Logarithmic x axis (non-positive values are then left out): for quantities that
+    /// differ between series by orders of magnitude, such as work units.
+    pub log_x: bool,
     /// Logarithmic y axis (non-positive values are then left out).
     pub log_y: bool,
 }
@@ -143,8 +146,9 @@ struct Panel {
 }
 
 /// Keeps the drawable points: finite, and positive on a log axis.
-fn keep(log_y: bool) -> impl Fn(f64, f64) -> bool {
-    move |x, y| x.is_finite() && y.is_finite() && (!log_y || y > 0.0)
+fn keep(axes: &Axes) -> impl Fn(f64, f64) -> bool {
+    let (log_x, log_y) = (axes.log_x, axes.log_y);
+    move |x, y| x.is_finite() && y.is_finite() && (!log_x || x > 0.0) && (!log_y || y > 0.0)
 }
 
 /// Padded data range; a degenerate (single-value) range is widened so the axis is valid.
@@ -250,28 +254,32 @@ fn draw_panel(area: &Area<'_>, panel: &Panel) -> Result<(), String> {
             .map_err(|e| e.to_string())?;
         return Ok(());
     };
-    let x_range = padded_range(x0, x1, false);
+    let x_range = padded_range(x0, x1, panel.axes.log_x);
     let y_range = padded_range(y0, y1, panel.axes.log_y);
-    if panel.axes.log_y {
-        let (bold, light) = log_ticks(y_range.start, y_range.end);
-        let y_spec = y_range
-            .log_scale()
-            .with_key_points(bold)
-            .with_light_points(light);
-        draw_chart(area, panel, x_range, y_spec)
-    } else {
-        draw_chart(area, panel, x_range, y_range)
+    match (panel.axes.log_x, panel.axes.log_y) {
+        (false, false) => draw_chart(area, panel, x_range, y_range),
+        (false, true) => draw_chart(area, panel, x_range, log_axis(y_range)),
+        (true, false) => draw_chart(area, panel, log_axis(x_range), y_range),
+        (true, true) => draw_chart(area, panel, log_axis(x_range), log_axis(y_range)),
     }
 }
 
-/// The part of [`draw_panel`] that depends on the y coordinate type (linear or log).
-fn draw_chart<Y>(
-    area: &Area<'_>,
-    panel: &Panel,
-    x_range: Range<f64>,
-    y_spec: Y,
-) -> Result<(), String>
+/// A log axis over `range` with the ticks of [`log_ticks`].
+fn log_axis(
+    range: Range<f64>,
+) -> impl AsRangedCoord<Value = f64, CoordDescType: ValueFormatter<f64>> {
+    let (bold, light) = log_ticks(range.start, range.end);
+    range
+        .log_scale()
+        .with_key_points(bold)
+        .with_light_points(light)
+}
+
+/// The part of [`draw_panel`] that depends on the coordinate types (linear or log).
+fn draw_chart<X, Y>(area: &Area<'_>, panel: &Panel, x_spec: X, y_spec: Y) -> Result<(), String>
 where
+    X: AsRangedCoord<Value = f64>,
+    X::CoordDescType: ValueFormatter<f64>,
     Y: AsRangedCoord<Value = f64>,
     Y::CoordDescType: ValueFormatter<f64>,
 {
@@ -281,7 +289,7 @@ where
         .margin(12)
         .x_label_area_size(50)
         .y_label_area_size(80)
-        .build_cartesian_2d(x_range, y_spec)
+        .build_cartesian_2d(x_spec, y_spec)
         .map_err(err)?;
     let tick = |v: &f64| format_tick(*v);
     chart
@@ -392,10 +400,10 @@ pub fn write_png(
 fn line_curve(
     name: &str,
     color: RGBColor,
-    log_y: bool,
+    axes: &Axes,
     points: impl Iterator<Item = (f64, f64)>,
 ) -> Curve {
-    let keep = keep(log_y);
+    let keep = keep(axes);
     Curve {
         name: name.to_owned(),
         color,
@@ -417,27 +425,31 @@ fn losses_positive(rows: &[EpochMetrics]) -> bool {
 /// heap per epoch in MiB. The loss axes are logarithmic when every finite loss is positive.
 pub fn loss_figure(rows: &[EpochMetrics], path: &Path) -> Result<(), PlotError> {
     let log_y = losses_positive(rows);
-    let loss_panel = |title: &str, x_label: &str, x: fn(&EpochMetrics) -> f64| Panel {
-        axes: Axes {
+    let loss_panel = |title: &str, x_label: &str, x: fn(&EpochMetrics) -> f64| {
+        let axes = Axes {
             title: title.to_owned(),
             x_label: x_label.to_owned(),
             y_label: "loss (mean trajectory cost)".to_owned(),
+            log_x: false,
             log_y,
-        },
-        curves: vec![
-            line_curve(
-                "train",
-                PALETTE[0],
-                log_y,
-                rows.iter().map(|r| (x(r), r.train_loss)),
-            ),
-            line_curve(
-                "validation",
-                PALETTE[1],
-                log_y,
-                rows.iter().map(|r| (x(r), r.val_loss)),
-            ),
-        ],
+        };
+        Panel {
+            curves: vec![
+                line_curve(
+                    "train",
+                    PALETTE[0],
+                    &axes,
+                    rows.iter().map(|r| (x(r), r.train_loss)),
+                ),
+                line_curve(
+                    "validation",
+                    PALETTE[1],
+                    &axes,
+                    rows.iter().map(|r| (x(r), r.val_loss)),
+                ),
+            ],
+            axes,
+        }
     };
     let measured = rows.iter().any(|r| r.peak_heap_bytes > 0);
     let panels = [
@@ -455,12 +467,12 @@ pub fn loss_figure(rows: &[EpochMetrics], path: &Path) -> Result<(), PlotError> 
                 },
                 x_label: "epoch".to_owned(),
                 y_label: "peak heap (MiB)".to_owned(),
-                log_y: false,
+                ..Axes::default()
             },
             curves: vec![line_curve(
                 "",
                 PALETTE[2],
-                false,
+                &Axes::default(),
                 rows.iter()
                     .map(|r| (r.epoch as f64, r.peak_heap_bytes as f64 / (1024.0 * 1024.0))),
             )],
@@ -481,44 +493,7 @@ pub fn loss_figure(rows: &[EpochMetrics], path: &Path) -> Result<(), PlotError> 
 /// # Errors
 /// [`PlotError::Draw`] if a series' vectors do not all have the same length.
 pub fn band_figure(series: &[BandSeries], axes: &Axes, path: &Path) -> Result<(), PlotError> {
-    if let Some(s) = series
-        .iter()
-        .find(|s| s.mean.len() != s.x.len() || s.min.len() != s.x.len() || s.max.len() != s.x.len())
-    {
-        return Err(PlotError::Draw {
-            path: path.to_path_buf(),
-            msg: format!(
-                "series `{}` has {} x values but {} means, {} minima and {} maxima",
-                s.name,
-                s.x.len(),
-                s.mean.len(),
-                s.min.len(),
-                s.max.len()
-            ),
-        });
-    }
-    let keep = keep(axes.log_y);
-    let curves = series
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let color = PALETTE[i % PALETTE.len()];
-            let rows = (0..s.x.len()).map(|j| (s.x[j], s.mean[j], s.min[j], s.max[j]));
-            Curve {
-                name: s.name.clone(),
-                color,
-                points: rows
-                    .clone()
-                    .map(|r| (r.0, r.1))
-                    .filter(|&(x, y)| keep(x, y))
-                    .collect(),
-                band: rows
-                    .filter(|r| keep(r.0, r.2) && keep(r.0, r.3))
-                    .map(|r| (r.0, r.2, r.3))
-                    .collect(),
-            }
-        })
-        .collect();
+    let curves = band_curves(series, axes, path)?;
     let panel = Panel {
         axes: axes.clone(),
         curves,
@@ -535,7 +510,7 @@ pub fn line_figure(series: &[LineSeries], axes: &Axes, path: &Path) -> Result<()
             line_curve(
                 &s.name,
                 PALETTE[i % PALETTE.len()],
-                axes.log_y,
+                axes,
                 s.points.iter().copied(),
             )
         })
@@ -556,8 +531,8 @@ pub struct BandPanel {
     pub series: Vec<BandSeries>,
 }
 
-/// Curves of band series, filtered for `log_y` (see [`band_figure`]).
-fn band_curves(series: &[BandSeries], log_y: bool, path: &Path) -> Result<Vec<Curve>, PlotError> {
+/// Curves of band series, filtered for the axes' log scales (see [`band_figure`]).
+fn band_curves(series: &[BandSeries], axes: &Axes, path: &Path) -> Result<Vec<Curve>, PlotError> {
     if let Some(s) = series
         .iter()
         .find(|s| s.mean.len() != s.x.len() || s.min.len() != s.x.len() || s.max.len() != s.x.len())
@@ -574,7 +549,7 @@ fn band_curves(series: &[BandSeries], log_y: bool, path: &Path) -> Result<Vec<Cu
             ),
         });
     }
-    let keep = keep(log_y);
+    let keep = keep(axes);
     Ok(series
         .iter()
         .enumerate()
@@ -621,7 +596,7 @@ pub fn band_panels_figure(
         .map(|p| {
             Ok(Panel {
                 axes: p.axes.clone(),
-                curves: band_curves(&p.series, p.axes.log_y, path)?,
+                curves: band_curves(&p.series, &p.axes, path)?,
             })
         })
         .collect::<Result<_, PlotError>>()?;
@@ -731,12 +706,38 @@ mod tests {
             title: "Training loss over 5 seeds".into(),
             x_label: "epoch".into(),
             y_label: "loss".into(),
+            log_x: false,
             log_y: true,
         };
         band_figure(&series, &axes, &path).unwrap();
         let (w, h, colours) = inspect_png(&path);
         assert_eq!((w, h), FIGURE_SIZE);
         assert!(colours > 20);
+
+        // Log-log, with x spanning eight decades and an x = 0 point that must be skipped.
+        let wide: Vec<BandSeries> = series
+            .iter()
+            .enumerate()
+            .map(|(k, s)| BandSeries {
+                x: s.x
+                    .iter()
+                    .map(|t| t * 10f64.powi(3 * k as i32 + 1))
+                    .collect(),
+                ..s.clone()
+            })
+            .collect();
+        let log_log = Axes {
+            log_x: true,
+            ..axes.clone()
+        };
+        let curves = band_curves(&wide, &log_log, &path).unwrap();
+        assert!(curves
+            .iter()
+            .all(|c| c.points.len() == 49 && c.band.len() == 49));
+        assert!(curves.iter().all(|c| c.points.iter().all(|p| p.0 > 0.0)));
+        let path = dir.path().join("log-log.png");
+        band_figure(&wide, &log_log, &path).unwrap();
+        assert!(inspect_png(&path).2 > 20);
     }
 
     #[test]
@@ -779,6 +780,7 @@ mod tests {
             title: String::new(),
             x_label: "t (s)".into(),
             y_label: "value".into(),
+            log_x: false,
             log_y: false,
         };
         line_figure(&series, &axes, &path).unwrap();
