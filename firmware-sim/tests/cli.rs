@@ -104,3 +104,20 @@ fn inspect_prints_the_header() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["state_dim"], 12);
 }
+
+/// Output into a closed pipe (`firmware-sim … | head`) ends the process quietly: no
+/// panic trace on stderr, no exit code 101.
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["inspect", "--blob", &fixture("quadrotor_w8.blob")])
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_ne!(out.status.code(), Some(101), "{stderr}");
+}

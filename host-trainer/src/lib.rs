@@ -45,6 +45,7 @@ pub mod metrics;
 pub mod network;
 pub mod optim;
 pub mod plot;
+pub mod process;
 pub mod progress;
 pub mod states;
 pub mod training;

@@ -11,6 +11,7 @@ use host_trainer::alloc_counter::CountingAlloc;
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
+    host_trainer::process::restore_default_sigpipe();
     match host_trainer::cli::main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -356,3 +356,19 @@ fn resume_and_output_directory_are_checked() {
         &["already holds a training run", "--resume"],
     );
 }
+
+/// Output into a closed pipe (`host-trainer … | head`) ends the process quietly: no
+/// panic trace on stderr, no exit code 101.
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(["bench", "--quick"])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_ne!(o.status.code(), Some(101), "{err}");
+}
