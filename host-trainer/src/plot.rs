@@ -305,9 +305,10 @@ where
         .axis_desc_style(("sans-serif", 17))
         .draw()
         .map_err(err)?;
-    // Bands first, so that every mean line is drawn on top of every band.
+    // Bands first, so that every mean line is drawn on top of every band. A band of zero
+    // width everywhere (one seed) is not drawn: it has nothing to show.
     for curve in &panel.curves {
-        if curve.band.len() >= 2 {
+        if curve.band.len() >= 2 && curve.band.iter().any(|b| b.2 > b.1) {
             let mut outline: Vec<(f64, f64)> = curve.band.iter().map(|b| (b.0, b.2)).collect();
             outline.extend(curve.band.iter().rev().map(|b| (b.0, b.1)));
             chart
@@ -322,11 +323,16 @@ where
     for curve in &panel.curves {
         let color = curve.color;
         let style = color.stroke_width(2);
+        // One element per segment: plotters joins the segments of a wide path with
+        // miters, and at a near-reversal (a step up right after a step down, as peak heap
+        // curves have) the miter shoots far out of the panel.
         let series = chart
-            .draw_series(plotters::series::LineSeries::new(
-                curve.points.iter().copied(),
-                style,
-            ))
+            .draw_series(
+                curve
+                    .points
+                    .windows(2)
+                    .map(|w| PathElement::new(vec![w[0], w[1]], style)),
+            )
             .map_err(err)?;
         if !curve.name.is_empty() {
             labelled = true;
