@@ -826,4 +826,48 @@ mod tests {
         let r = padded_range(1e-3, 1e-3, true);
         assert!(r.start > 0.0 && r.start < 1e-3 && r.end > 1e-3);
     }
+
+    /// A curve that steps down and at once back up (a resumed run's peak heap) stays in
+    /// its own panel: no pixel of its colour may appear in the panel above it.
+    #[test]
+    fn sharp_reversals_stay_inside_their_panel() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("panels.png");
+        let x: Vec<f64> = (0..1500).map(f64::from).collect();
+        let y: Vec<f64> = x
+            .iter()
+            .map(|&e| match e as u32 {
+                0..=299 => 9.64,
+                300 => 9.397,
+                _ => 9.427,
+            })
+            .collect();
+        let series = |name: &str, y: Vec<f64>| BandSeries {
+            name: name.into(),
+            x: x.clone(),
+            min: y.clone(),
+            max: y.clone(),
+            mean: y,
+        };
+        let panel = |series: Vec<BandSeries>| BandPanel {
+            axes: Axes::default(),
+            series,
+        };
+        // The top panel's curve takes PALETTE[0]; the bottom one's "b" takes PALETTE[1].
+        let top = panel(vec![series("a", vec![1.0; 1500])]);
+        let bottom = panel(vec![series("a", vec![f64::NAN; 1500]), series("b", y)]);
+        band_panels_figure(&[top, bottom], (2, 1), &path).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        let RGBColor(r, g, b) = PALETTE[1];
+        let stray = (0..img.height() / 2)
+            .flat_map(|row| (0..img.width()).map(move |col| (col, row)))
+            .filter(|&(col, row)| img.get_pixel(col, row).0 == [r, g, b])
+            .count();
+        assert_eq!(stray, 0, "pixels of the bottom curve in the top panel");
+        let own = (img.height() / 2..img.height())
+            .flat_map(|row| (0..img.width()).map(move |col| (col, row)))
+            .filter(|&(col, row)| img.get_pixel(col, row).0 == [r, g, b])
+            .count();
+        assert!(own > 100, "the bottom curve is drawn ({own} pixels)");
+    }
 }
