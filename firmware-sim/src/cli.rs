@@ -540,24 +540,12 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
     // compiled controller type, built for this machine.
     let target_dir = args.out.join("build");
     let method = Method::from(args.solver);
-    let elf = pil::build(
-        pil::Build::Firmware,
-        &args.blob,
-        &z0,
-        steps,
-        method,
-        &target_dir,
-    )
-    .map_err(|e| CliError::runtime(e.to_string()))?;
-    let twin = pil::build(
-        pil::Build::HostTwin,
-        &args.blob,
-        &z0,
-        steps,
-        method,
-        &target_dir,
-    )
-    .map_err(|e| CliError::runtime(e.to_string()))?;
+    let build = |which| {
+        pil::build(which, &args.blob, &z0, steps, method, &target_dir)
+            .map_err(|e| CliError::runtime(e.to_string()))
+    };
+    let elf = build(pil::Build::Firmware)?;
+    let twin = build(pil::Build::HostTwin)?;
     let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))
         .map_err(|e| CliError::runtime(e.to_string()))?;
     host_trainer::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;

@@ -248,6 +248,27 @@ mod tests {
     use crate::models::Bicycles;
     use crate::Quadrotor;
 
+    /// [`newton_fixed_point`] with [`DiagonalNewton`] at t = 0.
+    fn diagonal<P: Problem<f64>>(
+        problem: &P,
+        z: &[f64],
+        p: &[f64],
+        u: &mut [f64],
+        settings: &FixedPointSettings<f64>,
+        scratch: &mut [f64],
+    ) -> Result<NewtonReport<f64>, DimensionError> {
+        newton_fixed_point(
+            problem,
+            0.0,
+            z,
+            p,
+            u,
+            settings,
+            &mut DiagonalNewton,
+            scratch,
+        )
+    }
+
     /// A costate of the bicycles whose steering maximisation has a unique interior root
     /// (|c| ≤ 0.2 for every bicycle): both iterations must end at the same control.
     fn interior_case(count: usize, k: usize) -> ([f64; 16], [f64; 16]) {
@@ -323,17 +344,7 @@ mod tests {
             let z = [0.0, 0.0, 0.0, 1.0];
             let p = [0.0, 0.0, c * 0.5, 3.0 * (k as f64 * 0.1).sin()];
             let mut u = [0.0; 2];
-            let rep = newton_fixed_point(
-                &b,
-                0.0,
-                &z,
-                &p,
-                &mut u,
-                &settings,
-                &mut DiagonalNewton,
-                &mut scratch,
-            )
-            .unwrap();
+            let rep = diagonal(&b, &z, &p, &mut u, &settings, &mut scratch).unwrap();
             assert_eq!(rep.solve.termination, Termination::Converged, "c = {c}");
             assert!(u[0].abs() <= 0.5 && u[1].abs() <= 2.0);
             // a* = clamp(−p_v, ±2) is unique (PROBLEMS.md's oracle).
@@ -449,41 +460,12 @@ mod tests {
         let mut p = [0.0; 8];
         p[2] = f64::NAN;
         let mut u = [9.0, 9.0, 9.0, 9.0];
-        let r = newton_fixed_point(
-            &b,
-            0.0,
-            &z,
-            &p,
-            &mut u,
-            &settings,
-            &mut DiagonalNewton,
-            &mut scratch,
-        )
-        .unwrap();
+        let r = diagonal(&b, &z, &p, &mut u, &settings, &mut scratch).unwrap();
         assert_eq!(r.solve.termination, Termination::NonFinite);
         assert_eq!(u, [0.5, 2.0, 0.5, 2.0]);
         let mut short = [0.0; 3];
-        let e = newton_fixed_point(
-            &b,
-            0.0,
-            &z,
-            &[0.0; 8],
-            &mut u,
-            &settings,
-            &mut DiagonalNewton,
-            &mut short,
-        );
+        let e = diagonal(&b, &z, &[0.0; 8], &mut u, &settings, &mut short);
         assert!(e.is_err());
-        assert!(newton_fixed_point(
-            &b,
-            0.0,
-            &z[..7],
-            &[0.0; 8],
-            &mut u,
-            &settings,
-            &mut DiagonalNewton,
-            &mut scratch
-        )
-        .is_err());
+        assert!(diagonal(&b, &z[..7], &[0.0; 8], &mut u, &settings, &mut scratch).is_err());
     }
 }
