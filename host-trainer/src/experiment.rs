@@ -2001,10 +2001,10 @@ mod tests {
         assert_eq!(seconds_per_epoch(&r), 1.0);
     }
 
-    #[test]
-    fn synthetic_argv_resolves_like_train() {
-        let args = ExperimentArgs {
-            kind: ExperimentKind::Bicycles20,
+    /// The flags of `experiment KIND --out x --quiet` with every default.
+    fn default_args(kind: ExperimentKind) -> ExperimentArgs {
+        ExperimentArgs {
+            kind,
             out: PathBuf::from("x"),
             seeds: None,
             epochs: None,
@@ -2021,7 +2021,12 @@ mod tests {
             threads: 0,
             smoke: false,
             quiet: true,
-        };
+        }
+    }
+
+    #[test]
+    fn synthetic_argv_resolves_like_train() {
+        let args = default_args(ExperimentKind::Bicycles20);
         let argv = train_argv(
             ExperimentProblem::Bicycles(20),
             GradMode::Unrolled,
@@ -2048,23 +2053,9 @@ mod tests {
     #[test]
     fn bad_flags_are_usage_errors() {
         let mut args = ExperimentArgs {
-            kind: ExperimentKind::Scaling,
-            out: PathBuf::from("x"),
             seeds: Some(0),
-            epochs: None,
-            modes: None,
-            unroll_k: None,
-            val_every: 10,
-            reference_states: 100,
-            max_heap_gib: 16.0,
-            counts: None,
-            batch: None,
-            cosine_every: 1,
-            trained: None,
-            fp_states: 20,
-            threads: 0,
             smoke: true,
-            quiet: true,
+            ..default_args(ExperimentKind::Scaling)
         };
         assert_eq!(validate(&args).unwrap_err().exit_code(), 2);
         args.seeds = None;

@@ -11,6 +11,10 @@ use host_trainer::experiment::newton::newton_fixed_point;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+#[path = "../../controller-core/tests/common/oracles.rs"]
+mod oracles;
+use oracles::{bicycle_case, costate_for, lambert_w0, steering_root, tight};
+
 fn run(args: &[&str]) -> Result<(), host_trainer::CliError> {
     let mut argv = vec!["host-trainer", "experiment"];
     argv.extend_from_slice(args);
@@ -32,17 +36,16 @@ fn read_json(path: &Path) -> serde_json::Value {
 fn smoke_experiment_writes_figure_tables_and_skips_on_rerun() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("b5");
-    let o = out.to_str().unwrap();
-    run(&[
+    let command = [
         "bicycles5",
         "--smoke",
         "--quiet",
         "--seeds",
         "2",
         "--out",
-        o,
-    ])
-    .unwrap();
+        out.to_str().unwrap(),
+    ];
+    run(&command).unwrap();
 
     assert_png(&out.join("figures/bicycles5.png"));
     let results = read_json(&out.join("results.json"));
@@ -81,16 +84,7 @@ fn smoke_experiment_writes_figure_tables_and_skips_on_rerun() {
             )
         })
         .collect();
-    run(&[
-        "bicycles5",
-        "--smoke",
-        "--quiet",
-        "--seeds",
-        "2",
-        "--out",
-        o,
-    ])
-    .unwrap();
+    run(&command).unwrap();
     for (p, (bytes, mtime)) in summaries.iter().zip(&before) {
         assert_eq!(&std::fs::read(p).unwrap(), bytes);
         assert_eq!(&std::fs::metadata(p).unwrap().modified().unwrap(), mtime);
@@ -178,28 +172,7 @@ fn bad_experiment_flags_exit_with_code_2() {
     assert!(e.to_string().contains("--counts 0"), "{e}");
 }
 
-// --- The Newton solve against controller-core's fixed point (tests/fixed_point.rs of
-// --- controller-core sets the oracles up the same way).
-
-fn lambert_w0(x: f64) -> f64 {
-    let mut w = (1.0 + x).ln();
-    for _ in 0..100 {
-        let e = w.exp();
-        let f = w * e - x;
-        let step = f / (e * (w + 1.0) - (w + 2.0) * f / (2.0 * w + 2.0));
-        w -= step;
-        if step.abs() < 1e-16 * (1.0 + w.abs()) {
-            break;
-        }
-    }
-    w
-}
-
-fn tight(mut s: FixedPointSettings<f64>) -> FixedPointSettings<f64> {
-    s.tol = 1e-12;
-    s.max_iter = 20_000;
-    s
-}
+// --- The Newton solve against controller-core's fixed point and the shared oracles.
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
@@ -220,11 +193,7 @@ fn newton_matches_the_quadrotor_lambert_w_oracle_and_controller_core() {
         let dir: Vec<f64> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
         let dn = dir.iter().map(|x| x * x).sum::<f64>().sqrt();
         let b = [0, 1, 2, 3].map(|i| norm * dir[i] / dn);
-        let mut p = [0.0; 12];
-        p[8] = b[0] * q.mass;
-        p[9] = b[1];
-        p[10] = b[2];
-        p[11] = b[3];
+        let p = costate_for(&q, b);
         let beta = q.beta;
         let rho = (lambert_w0(norm * norm / (2.0 * beta)) / (2.0 * beta)).sqrt();
         let oracle = b.map(|bi| -rho * bi / norm);
@@ -254,32 +223,6 @@ fn newton_matches_the_quadrotor_lambert_w_oracle_and_controller_core() {
         it_newton * 3 < it_core,
         "newton {it_newton} vs gradient {it_core} iterations"
     );
-}
-
-fn steering_root(c: f64, lo: f64, hi: f64) -> Option<f64> {
-    let f = |d: f64| d + c / d.cos().powi(2);
-    let (mut a, mut b) = (lo, hi);
-    if f(a) * f(b) > 0.0 {
-        return None;
-    }
-    for _ in 0..200 {
-        let mid = 0.5 * (a + b);
-        if f(a) * f(mid) <= 0.0 {
-            b = mid;
-        } else {
-            a = mid;
-        }
-    }
-    Some(0.5 * (a + b))
-}
-
-fn bicycle_case(b: &Bicycles<f64>, c: f64, p_v: f64, v: f64) -> (Vec<f64>, Vec<f64>) {
-    let mut z = vec![0.0; 4];
-    z[3] = v;
-    let mut p = vec![0.0; 4];
-    p[2] = c * b.wheelbase / v;
-    p[3] = p_v;
-    (z, p)
 }
 
 #[test]
