@@ -102,6 +102,9 @@ pub enum GradientMode {
         /// Number of iterations K.
         k: u32,
     },
+    /// Jacobian-free backpropagation through the Newton-scaled (diagonally
+    /// preconditioned) map.
+    JfbDiagonal,
 }
 
 impl fmt::Display for GradientMode {
@@ -110,6 +113,7 @@ impl fmt::Display for GradientMode {
             Self::Jfb => f.write_str("jfb"),
             Self::Implicit => f.write_str("implicit"),
             Self::Unrolled { k } => write!(f, "unrolled(k={k})"),
+            Self::JfbDiagonal => f.write_str("jfb-diag"),
         }
     }
 }

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::commands;
 use crate::error::CliError;
 pub use crate::network::init::InitConfig;
-use crate::optim::{Adam, ReduceLrOnPlateau, Schedule};
+use crate::optim::{Adam, CosineAnnealing, ReduceLrOnPlateau, Schedule};
 use crate::states::validation_seed;
 pub use controller_core::fixed_point::Method;
 
@@ -88,10 +88,13 @@ pub const DEFAULT_CHECKPOINT_EVERY: u64 = 10;
 pub const DEFAULT_UNROLL_K: usize = 100;
 /// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
 pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);
+
+/// Default growth of the cycle length of the warm-restart schedule.
+pub const DEFAULT_RESTART_MULT: u64 = 2;
 /// Default tolerance of the `optimal` trajectory solver.
 pub const DEFAULT_OPTIMAL_TOL: f64 = 1e-8;
 /// Default iteration cap of the `optimal` trajectory solver.
-pub const DEFAULT_OPTIMAL_MAX_ITERS: usize = 2000;
+pub const DEFAULT_OPTIMAL_MAX_ITERS: usize = 20_000;
 
 // ---------------------------------------------------------------------------------------
 // Value enums
@@ -114,6 +117,10 @@ pub enum GradMode {
     /// Jacobian-free backpropagation: differentiate one application of T at the fixed point.
     #[default]
     Jfb,
+    /// JFB through the Newton-scaled map Π(u + D⁻¹∇_u𝓗), D = |diag ∂²_uu𝓗| at the fixed
+    /// point held fixed: jfb's cost, and the exact gradient where ∂²_uu𝓗 is diagonal
+    /// (the bicycles).
+    JfbDiag,
     /// Exact implicit-function gradient (solves a linear system per sample and step).
     Implicit,
     /// Backpropagate through K fixed-point iterations (memory grows with K).
@@ -128,6 +135,11 @@ pub enum SchedulerKind {
     Constant,
     /// Multiply the learning rate by --plateau-factor when the training loss stops improving.
     Plateau,
+    /// Cosine annealing from --lr to --min-lr over the run.
+    Cosine,
+    /// Cosine annealing restarted at --lr after cycles of --restart-period, then
+    /// --restart-mult times as long, … (SGDR).
+    WarmRestarts,
 }
 
 // ---------------------------------------------------------------------------------------
@@ -472,7 +484,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "EPOCHS", help_heading = "Training")]
     pub plateau_patience: Option<u64>,
 
-    /// Plateau schedule: the learning rate never goes below this. [default: 1e-8]
+    /// Plateau and cosine schedules: the learning rate never goes below this (the cosine
+    /// schedules end each cycle at it). [default: 1e-8; bicycle cosine preset 1e-5]
     #[arg(
         long,
         value_name = "RATE",
@@ -480,6 +493,21 @@ pub struct TrainArgs {
         help_heading = "Training"
     )]
     pub min_lr: Option<f64>,
+
+    /// Warm restarts: length of the first cycle in epochs. [default: three cycles fill the
+    /// run, epochs / (1 + m + m²)]
+    #[arg(long, value_name = "EPOCHS", help_heading = "Training")]
+    pub restart_period: Option<u64>,
+
+    /// Warm restarts: each cycle is this many times as long as the one before. [default: 2]
+    #[arg(long, value_name = "M", help_heading = "Training")]
+    pub restart_mult: Option<u64>,
+
+    /// Draw a fresh training set from the initial distribution every epoch (seeded by
+    /// --seed and the epoch, so the run stays reproducible) instead of the paper's one
+    /// fixed set of --batch states. [default: bicycles on, quadrotor off]
+    #[arg(long, value_name = "BOOL", help_heading = "Training", num_args = 0..=1, default_missing_value = "true")]
+    pub resample: Option<bool>,
 
     /// Write DIR/checkpoint.json every N epochs (and after the last); 0 disables
     /// checkpoints (and so --resume).
@@ -591,9 +619,34 @@ pub struct OptimalArgs {
     #[arg(long, value_name = "TOL", default_value_t = DEFAULT_OPTIMAL_TOL, allow_negative_numbers = true)]
     pub tol: f64,
 
-    /// Iteration cap of the trajectory optimizer.
+    /// Iteration cap of the trajectory optimizer, per start (20 bicycles need about
+    /// 2,500–4,500 iterations to reach the tolerance).
     #[arg(long, value_name = "ITERS", default_value_t = DEFAULT_OPTIMAL_MAX_ITERS)]
     pub max_iters: usize,
+
+    /// Also start from the closed-loop controls of these trained weights (DIR/weights.json
+    /// of a run for the same problem), so that the reference is never worse than the
+    /// controller it judges.
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+
+    /// Number of randomly perturbed starts besides u = 0 (and --weights): u = 0 plus
+    /// --perturb-scale × N(0, 1) × the half-width of each control's bounds.
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    pub perturbed: usize,
+
+    /// Spread of the perturbed starts, in half-widths of the bounds (1 where unbounded).
+    #[arg(
+        long,
+        value_name = "SCALE",
+        default_value_t = 0.3,
+        allow_negative_numbers = true
+    )]
+    pub perturb_scale: f64,
+
+    /// Seed of the perturbed starts (with the state's row, so every state has its own).
+    #[arg(long, value_name = "SEED", default_value_t = 0)]
+    pub seed: u64,
 
     /// Worker threads; 0 = one per CPU core.
     #[arg(long, value_name = "N", default_value_t = 0)]
@@ -878,6 +931,15 @@ pub enum SchedulerConfig {
         /// Floor of the learning rate.
         min_lr: f64,
     },
+    /// Cosine annealing from the run's rate to `min_lr` (see [`CosineAnnealing`]).
+    Cosine {
+        /// The rate at the end of a cycle.
+        min_lr: f64,
+        /// Length of the (first) cycle in epochs.
+        period: u64,
+        /// Growth of the cycle at each warm restart; `None` = one cycle, no restart.
+        restart_mult: Option<u64>,
+    },
 }
 
 impl SchedulerConfig {
@@ -891,10 +953,15 @@ impl SchedulerConfig {
         }
     }
 
-    /// A fresh schedule state for this configuration.
-    pub fn build(&self) -> Schedule {
+    /// A fresh schedule state for this configuration, for a run whose rate starts at `lr`.
+    pub fn build(&self, lr: f64) -> Schedule {
         match *self {
             SchedulerConfig::Constant => Schedule::Constant,
+            SchedulerConfig::Cosine {
+                min_lr,
+                period,
+                restart_mult,
+            } => Schedule::Cosine(CosineAnnealing::new(lr, min_lr, period, restart_mult)),
             SchedulerConfig::Plateau {
                 factor,
                 patience,
@@ -929,6 +996,10 @@ pub struct TrainingConfig {
     /// Samples per parallel chunk (the results depend on it, not on the thread count).
     #[serde(default = "default_chunk_size")]
     pub chunk_size: usize,
+    /// A fresh training set every epoch (seeded by `seed` and the epoch) instead of one
+    /// fixed set; absent in older run files, which used the fixed set.
+    #[serde(default)]
+    pub resample: bool,
     /// Worker threads, 0 = rayon's default.
     pub threads: usize,
 }
@@ -973,7 +1044,7 @@ impl TrainConfig {
 
     /// A fresh schedule for this run.
     pub fn schedule(&self) -> Schedule {
-        self.training.scheduler.build()
+        self.training.scheduler.build(self.training.lr)
     }
 }
 
@@ -992,6 +1063,8 @@ pub struct Preset {
     pub solver: SolverConfig,
     /// Initialisation of w and A (not in the paper's table; see [`InitConfig`]).
     pub init: InitConfig,
+    /// Fresh training states every epoch (the paper keeps one fixed set).
+    pub resample: bool,
 }
 
 /// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
@@ -1010,6 +1083,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 method: Method::Gradient,
             },
             init: InitConfig::PAPER,
+            resample: false,
         },
         ProblemKind::Bicycles => {
             let solver = SolverConfig {
@@ -1026,6 +1100,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                     batch: 200,
                     solver,
                     init: InitConfig::SMALL_GRADIENT,
+                    resample: false,
                 }
             } else {
                 Preset {
@@ -1035,6 +1110,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                     batch: 300,
                     solver,
                     init: InitConfig::SMALL_GRADIENT,
+                    resample: false,
                 }
             }
         }
@@ -1462,7 +1538,7 @@ impl TrainArgs {
             1,
         )?;
         let val_seed = self.val_seed.unwrap_or_else(|| validation_seed(seed));
-        let scheduler = self.resolve_scheduler(&preset)?;
+        let scheduler = self.resolve_scheduler(&preset, epochs)?;
         Ok(TrainConfig {
             problem,
             network,
@@ -1484,62 +1560,131 @@ impl TrainArgs {
                     1,
                 )? as u64,
                 chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)?,
+                resample: self.resample.unwrap_or(preset.resample),
                 threads: self.threads,
             },
         })
     }
 
-    fn resolve_scheduler(&self, preset: &Preset) -> Result<SchedulerConfig, CliError> {
+    fn resolve_scheduler(&self, preset: &Preset, epochs: u64) -> Result<SchedulerConfig, CliError> {
         let kind = self.scheduler.unwrap_or(match preset.scheduler {
             SchedulerConfig::Constant => SchedulerKind::Constant,
             SchedulerConfig::Plateau { .. } => SchedulerKind::Plateau,
+            SchedulerConfig::Cosine {
+                restart_mult: None, ..
+            } => SchedulerKind::Cosine,
+            SchedulerConfig::Cosine { .. } => SchedulerKind::WarmRestarts,
         });
-        let plateau_flags = [
-            ("plateau-factor", self.plateau_factor.is_some()),
-            ("plateau-patience", self.plateau_patience.is_some()),
-            ("min-lr", self.min_lr.is_some()),
+        // Which schedules take each flag.
+        use SchedulerKind::{Cosine, Plateau, WarmRestarts};
+        let flags: [(&str, bool, &[SchedulerKind]); 5] = [
+            ("plateau-factor", self.plateau_factor.is_some(), &[Plateau]),
+            (
+                "plateau-patience",
+                self.plateau_patience.is_some(),
+                &[Plateau],
+            ),
+            (
+                "min-lr",
+                self.min_lr.is_some(),
+                &[Plateau, Cosine, WarmRestarts],
+            ),
+            (
+                "restart-period",
+                self.restart_period.is_some(),
+                &[WarmRestarts],
+            ),
+            ("restart-mult", self.restart_mult.is_some(), &[WarmRestarts]),
         ];
-        match kind {
-            SchedulerKind::Constant => {
-                let given: Vec<String> = plateau_flags
-                    .iter()
-                    .filter(|f| f.1)
-                    .map(|f| format!("--{}", f.0))
-                    .collect();
-                if given.is_empty() {
-                    Ok(SchedulerConfig::Constant)
-                } else {
-                    Err(CliError::Usage(format!(
-                        "{} only apply with --scheduler plateau, but this run uses a constant learning rate{}; add --scheduler plateau or remove them",
-                        given.join(", "),
-                        if self.scheduler.is_none() {
-                            " (the preset of this problem)"
-                        } else {
-                            ""
-                        }
-                    )))
+        let kind_name = |k: &SchedulerKind| {
+            k.to_possible_value()
+                .map_or_else(String::new, |v| v.get_name().to_owned())
+        };
+        let foreign: Vec<_> = flags
+            .iter()
+            .filter(|(_, given, kinds)| *given && !kinds.contains(&kind))
+            .collect();
+        if !foreign.is_empty() {
+            let one = foreign.len() == 1;
+            let names: Vec<String> = foreign.iter().map(|f| format!("--{}", f.0)).collect();
+            let mut takers: Vec<String> = Vec::new();
+            for k in foreign.iter().flat_map(|f| f.2.iter()) {
+                let n = format!("--scheduler {}", kind_name(k));
+                if !takers.contains(&n) {
+                    takers.push(n);
                 }
             }
+            return Err(CliError::Usage(format!(
+                "{} {} not apply with --scheduler {}{}; {} only with {}: add that or remove {}",
+                names.join(", "),
+                if one { "does" } else { "do" },
+                kind_name(&kind),
+                if self.scheduler.is_none() {
+                    " (the preset of this problem)"
+                } else {
+                    ""
+                },
+                if one { "it applies" } else { "they apply" },
+                takers.join(" or "),
+                if one { "it" } else { "them" },
+            )));
+        }
+        let preset_min_lr = match preset.scheduler {
+            SchedulerConfig::Plateau { min_lr, .. } | SchedulerConfig::Cosine { min_lr, .. } => {
+                min_lr
+            }
+            SchedulerConfig::Constant => PLATEAU_DEFAULTS.2,
+        };
+        let min_lr = || {
+            non_negative(
+                "min-lr",
+                "the learning-rate floor",
+                self.min_lr.unwrap_or(preset_min_lr),
+            )
+        };
+        match kind {
+            SchedulerKind::Constant => Ok(SchedulerConfig::Constant),
             SchedulerKind::Plateau => {
-                let (f0, p0, m0) = PLATEAU_DEFAULTS;
+                let (f0, p0, _) = PLATEAU_DEFAULTS;
                 let factor = self.plateau_factor.unwrap_or(f0);
                 if !(factor.is_finite() && factor > 0.0 && factor < 1.0) {
                     return Err(invalid(
                         "plateau-factor",
                         factor,
                         "the reduction factor must lie strictly between 0 and 1",
-                        "the presets use 0.5",
+                        "the paper uses 0.5",
                     ));
                 }
-                let min_lr = non_negative(
-                    "min-lr",
-                    "the learning-rate floor",
-                    self.min_lr.unwrap_or(m0),
-                )?;
                 Ok(SchedulerConfig::Plateau {
                     factor,
                     patience: self.plateau_patience.unwrap_or(p0),
-                    min_lr,
+                    min_lr: min_lr()?,
+                })
+            }
+            SchedulerKind::Cosine => Ok(SchedulerConfig::Cosine {
+                min_lr: min_lr()?,
+                period: epochs,
+                restart_mult: None,
+            }),
+            SchedulerKind::WarmRestarts => {
+                let mult = at_least(
+                    "restart-mult",
+                    "the growth of the cycle length",
+                    self.restart_mult.unwrap_or(DEFAULT_RESTART_MULT),
+                    1,
+                )?;
+                // By default three cycles fill the run: T + mT + m²T = epochs.
+                let default_period = (epochs / (1 + mult + mult * mult)).max(1);
+                let period = at_least(
+                    "restart-period",
+                    "the length of the first cycle",
+                    self.restart_period.unwrap_or(default_period),
+                    1,
+                )?;
+                Ok(SchedulerConfig::Cosine {
+                    min_lr: min_lr()?,
+                    period,
+                    restart_mult: Some(mult),
                 })
             }
         }
@@ -1847,16 +1992,82 @@ mod tests {
 
     #[test]
     fn schedules_are_built_from_the_config() {
-        let c = train("--problem bicycles --plateau-factor 0.25 --plateau-patience 2").unwrap();
+        let c = train(
+            "--problem bicycles --scheduler plateau --plateau-factor 0.25 --plateau-patience 2",
+        )
+        .unwrap();
         match c.schedule() {
             Schedule::Plateau(p) => {
                 assert_eq!((p.factor, p.patience, p.min_lr), (0.25, 2, 1e-8));
                 assert_eq!(p.threshold, 1e-4);
                 assert_eq!(p.cooldown, 0);
             }
-            Schedule::Constant => panic!("expected plateau"),
+            other => panic!("expected plateau, got {other:?}"),
         }
         assert_eq!(c.adam(3).lr, 1e-2);
+
+        // Cosine: one cycle over the run, from --lr to --min-lr.
+        let c = train("--problem quadrotor --scheduler cosine --epochs 40 --lr 0.5 --min-lr 0.1")
+            .unwrap();
+        match c.schedule() {
+            Schedule::Cosine(s) => {
+                assert_eq!((s.base_lr, s.min_lr, s.period), (0.5, 0.1, 40));
+                assert_eq!(s.restart_mult, None);
+            }
+            other => panic!("expected cosine, got {other:?}"),
+        }
+        // Warm restarts: by default three cycles T + 2T + 4T fill the run.
+        let c = train("--problem quadrotor --scheduler warm-restarts --epochs 700").unwrap();
+        match c.schedule() {
+            Schedule::Cosine(s) => assert_eq!((s.period, s.restart_mult), (100, Some(2))),
+            other => panic!("expected warm restarts, got {other:?}"),
+        }
+        let c = train(
+            "--problem quadrotor --scheduler warm-restarts --restart-period 7 --restart-mult 3",
+        )
+        .unwrap();
+        match c.schedule() {
+            Schedule::Cosine(s) => assert_eq!((s.period, s.restart_mult), (7, Some(3))),
+            other => panic!("expected warm restarts, got {other:?}"),
+        }
+        // A flag of another schedule is named in the error.
+        let msg = usage_msg("--problem quadrotor --scheduler cosine --restart-period 5");
+        assert!(
+            msg.contains("--restart-period") && msg.contains("cosine"),
+            "{msg}"
+        );
+        let msg = usage_msg("--problem quadrotor --plateau-patience 5");
+        assert!(
+            msg.contains("--plateau-patience") && msg.contains("constant"),
+            "{msg}"
+        );
+        assert!(
+            usage_msg("--problem quadrotor --scheduler warm-restarts --restart-mult 0")
+                .contains("--restart-mult")
+        );
+    }
+
+    #[test]
+    fn resample_is_a_recorded_choice() {
+        assert!(!train("--problem quadrotor").unwrap().training.resample);
+        assert!(
+            train("--problem quadrotor --resample")
+                .unwrap()
+                .training
+                .resample
+        );
+        assert!(
+            !train("--problem bicycles --resample false")
+                .unwrap()
+                .training
+                .resample
+        );
+        // Run files written before the flag existed used the fixed set.
+        let c = train("--problem quadrotor --resample").unwrap();
+        let mut v = serde_json::to_value(&c).unwrap();
+        v["training"].as_object_mut().unwrap().remove("resample");
+        let old: TrainConfig = serde_json::from_value(v).unwrap();
+        assert!(!old.training.resample);
     }
 
     #[test]

@@ -18,12 +18,13 @@ use std::path::Path;
 use crate::atomic::ensure_dir;
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
 use crate::cli::{
-    BenchArgs, EvalArgs, GradArgs, OptimalArgs, ProblemConfig, SampleArgs, TrainArgs, TrainConfig,
+    BenchArgs, EvalArgs, GradArgs, OptimalArgs, ProblemConfig, SampleArgs, SolverArgs, TrainArgs,
+    TrainConfig,
 };
 use controller_core::fixed_point::Method;
 use controller_core::Problem;
 
-use crate::engine::optimal::{open_loop_optimum, OpenLoopSettings, OpenLoopTermination};
+use crate::engine::optimal::{OpenLoopSettings, OpenLoopTermination};
 use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE};
@@ -317,8 +318,11 @@ pub fn evaluate_costs(
         .costs)
 }
 
-/// `optimal`: checks the flags and reads the states with the problem's dimension.
+/// `optimal`: checks the flags and reads the states with the problem's dimension, then
+/// solves each state from several starts and keeps the best (see
+/// [`crate::engine::optimal::best_of_starts`]).
 pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
+    use crate::engine::optimal::{best_of_starts, Start};
     let problem = args.problem.resolve()?;
     if !(args.tol.is_finite() && args.tol > 0.0) {
         return Err(CliError::Usage(format!(
@@ -332,9 +336,54 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
                 .to_owned(),
         ));
     }
+    if !(args.perturb_scale.is_finite() && args.perturb_scale > 0.0) {
+        return Err(CliError::Usage(format!(
+            "--perturb-scale {} is not valid: the spread must be a finite number greater than 0; omit it to use 0.3",
+            args.perturb_scale
+        )));
+    }
     let states = read_states(&args.states, problem.state_dim())?;
     configure_threads(args.threads)?;
     let model = problem.to_model();
+    // The learned controller's closed-loop controls, one trajectory per state.
+    let loaded = match &args.weights {
+        None => None,
+        Some(path) => {
+            check_readable(path, "weights file (DIR/weights.json of a training run)")?;
+            let (header, params) = crate::export::load_weights_json(path)
+                .map_err(|e| CliError::input(path, e.to_string()))?;
+            let same = header.problem.state_dim() == model.state_dim()
+                && header.problem.control_dim() == model.control_dim()
+                && header.problem.steps() == model.steps();
+            if !same {
+                return Err(CliError::input(
+                    path,
+                    format!(
+                        "holds weights for a {} with n = {}, m = {} and {} steps, but --problem gives n = {}, m = {} and {} steps; pass the problem flags of that run",
+                        header.problem.name(),
+                        header.problem.state_dim(),
+                        header.problem.control_dim(),
+                        header.problem.steps(),
+                        model.state_dim(),
+                        model.control_dim(),
+                        model.steps()
+                    ),
+                ));
+            }
+            let (settings, method) = solver_settings(&header, &SolverArgs::default())?;
+            let mut config = EngineConfig::new(GradientMode::Implicit, settings);
+            config.warm_start = WarmStart::PreviousStep;
+            config.method = method;
+            Some((header.network, params, config))
+        }
+    };
+    let controller = match &loaded {
+        None => None,
+        Some((network, params, config)) => Some(
+            Engine::new(&model, *network, params, *config)
+                .map_err(|e| CliError::runtime(e.to_string()))?,
+        ),
+    };
     let settings = OpenLoopSettings {
         tolerance: args.tol,
         max_iter: args.max_iters,
@@ -344,29 +393,64 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
     let solutions: Vec<_> = {
         use rayon::prelude::*;
         rows.par_iter()
-            .map(|x0| open_loop_optimum(&model, x0, None, &settings))
-            .collect::<Result<_, _>>()
-            .map_err(|e| CliError::runtime(e.to_string()))?
+            .enumerate()
+            .map(|(i, x0)| {
+                let mut starts = vec![Start::Zero];
+                if let Some(engine) = &controller {
+                    let tr = engine
+                        .trajectory(x0)
+                        .map_err(|e| CliError::runtime(e.to_string()))?;
+                    starts.push(Start::Controls(tr.controls));
+                }
+                starts.extend((0..args.perturbed).map(|k| Start::Perturbed {
+                    scale: args.perturb_scale,
+                    seed: crate::states::epoch_seed(args.seed ^ i as u64, k as u64 + 1),
+                }));
+                let names: Vec<&'static str> = starts.iter().map(Start::name).collect();
+                best_of_starts(&model, x0, &starts, &settings)
+                    .map(|s| (s, names))
+                    .map_err(|e| CliError::runtime(e.to_string()))
+            })
+            .collect::<Result<_, _>>()?
     };
-    let mut csv = String::from("index,cost,projected_gradient_norm,iterations,termination\n");
-    for (i, s) in solutions.iter().enumerate() {
+    let mut csv = String::from(
+        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread\n",
+    );
+    for (i, (s, names)) in solutions.iter().enumerate() {
+        let b = &s.best;
         csv.push_str(&format!(
-            "{i},{:?},{:?},{},{:?}\n",
-            s.cost, s.projected_gradient_norm, s.iterations, s.termination
+            "{i},{:?},{:?},{},{:?},{},{},{:?}\n",
+            b.cost,
+            b.projected_gradient_norm,
+            b.iterations,
+            b.termination,
+            names.get(s.best_start).copied().unwrap_or("?"),
+            s.costs.len(),
+            s.spread()
         ));
     }
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         ensure_dir(parent)?;
     }
     crate::atomic::write_atomic(&args.out, csv.as_bytes())?;
-    let mean = solutions.iter().map(|s| s.cost).sum::<f64>() / solutions.len().max(1) as f64;
+    let count = solutions.len().max(1) as f64;
+    let mean = solutions.iter().map(|(s, _)| s.best.cost).sum::<f64>() / count;
     let unconverged = solutions
         .iter()
-        .filter(|s| s.termination == OpenLoopTermination::IterationLimit)
+        .filter(|(s, _)| s.best.termination == OpenLoopTermination::IterationLimit)
         .count();
+    let worst_pg = solutions
+        .iter()
+        .map(|(s, _)| s.best.projected_gradient_norm)
+        .fold(0.0, f64::max);
+    let worst_spread = solutions
+        .iter()
+        .map(|(s, _)| s.spread())
+        .fold(0.0, f64::max);
     eprintln!(
-        "mean open-loop optimal cost {mean:.6} over {} states ({unconverged} stopped at --max-iters before the tolerance {:e}); wrote {}",
+        "mean open-loop optimal cost {mean:.6} over {} states, best of {} starts each ({unconverged} stopped at --max-iters before the tolerance {:e}; largest projected-gradient norm {worst_pg:.1e}; largest spread between starts {worst_spread:.2e}); wrote {}",
         solutions.len(),
+        solutions.first().map_or(0, |(s, _)| s.costs.len()),
         args.tol,
         args.out.display()
     );

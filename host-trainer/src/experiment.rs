@@ -292,6 +292,7 @@ fn train_argv(
     v.extend(problem.flags(args.smoke));
     let mode_name = match mode {
         GradMode::Jfb => "jfb",
+        GradMode::JfbDiag => "jfb-diag",
         GradMode::Implicit => "implicit",
         GradMode::Unrolled => "unrolled",
     };
@@ -789,6 +790,7 @@ pub fn machine_description() -> Value {
 fn mode_name(m: GradMode) -> &'static str {
     match m {
         GradMode::Jfb => "jfb",
+        GradMode::JfbDiag => "jfb-diag",
         GradMode::Implicit => "implicit",
         GradMode::Unrolled => "unrolled",
     }

@@ -204,14 +204,78 @@ impl ReduceLrOnPlateau {
     }
 }
 
+/// Cosine annealing, with optional warm restarts (SGDR, Loshchilov and Hutter 2017;
+/// PyTorch's `CosineAnnealingLR` and `CosineAnnealingWarmRestarts`).
+///
+/// In epoch e (counted from 0) of a cycle of length T_i,
+///
+/// ```text
+/// lr(e) = min_lr + ½ (base_lr − min_lr) (1 + cos(π e / T_i))
+/// ```
+///
+/// Without restarts there is one cycle of `period` epochs and the rate stays at `min_lr`
+/// after it. With restarts the cycles are `period`, `period · mult`, `period · mult²`, …
+/// and each begins again at `base_lr`. The schedule depends only on the epoch count, not
+/// on the loss, so it cannot stall the step size on a noisy loss as the plateau rule can.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CosineAnnealing {
+    /// The rate at the start of every cycle.
+    pub base_lr: f64,
+    /// The rate at the end of a cycle.
+    pub min_lr: f64,
+    /// Length of the first cycle in epochs (≥ 1).
+    pub period: u64,
+    /// Growth of the cycle length at each restart (≥ 1); `None` = no restarts.
+    pub restart_mult: Option<u64>,
+    /// Number of times `step` has been called.
+    pub last_epoch: u64,
+}
+
+impl CosineAnnealing {
+    /// A schedule from `base_lr` to `min_lr` over `period` epochs (`period` 0 counts as 1).
+    pub fn new(base_lr: f64, min_lr: f64, period: u64, restart_mult: Option<u64>) -> Self {
+        Self {
+            base_lr,
+            min_lr,
+            period: period.max(1),
+            restart_mult: restart_mult.map(|m| m.max(1)),
+            last_epoch: 0,
+        }
+    }
+
+    /// The rate of epoch `e` (0-based).
+    pub fn rate(&self, e: u64) -> f64 {
+        let (mut e, mut len) = (e, self.period);
+        match self.restart_mult {
+            None => e = e.min(len),
+            Some(mult) => {
+                while e >= len {
+                    e -= len;
+                    len = len.saturating_mul(mult);
+                }
+            }
+        }
+        let phase = core::f64::consts::PI * e as f64 / len as f64;
+        self.min_lr + 0.5 * (self.base_lr - self.min_lr) * (1.0 + phase.cos())
+    }
+
+    /// Records one epoch and returns the rate of the next.
+    pub fn step(&mut self) -> f64 {
+        self.last_epoch += 1;
+        self.rate(self.last_epoch)
+    }
+}
+
 /// The learning-rate schedule of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Schedule {
     /// The learning rate never changes (the quadrotor preset).
     Constant,
-    /// Reduce on plateaus of the training loss (the bicycle presets).
+    /// Reduce on plateaus of the training loss (the paper's bicycle schedule).
     Plateau(ReduceLrOnPlateau),
+    /// Cosine annealing, optionally with warm restarts.
+    Cosine(CosineAnnealing),
 }
 
 impl Schedule {
@@ -220,6 +284,7 @@ impl Schedule {
         match self {
             Schedule::Constant => lr,
             Schedule::Plateau(p) => p.step(train_loss, lr),
+            Schedule::Cosine(c) => c.step(),
         }
     }
 
@@ -336,7 +401,7 @@ mod tests {
                 assert_eq!(p.best, Some(8.999));
                 assert_eq!(p.last_epoch, 16);
             }
-            Schedule::Constant => unreachable!(),
+            other => panic!("expected plateau, got {other:?}"),
         }
     }
 
@@ -367,6 +432,33 @@ mod tests {
         };
         // e1 best; e2 bad 1 > 0 → 0.5, cooldown 2; e3, e4 in cooldown; e5 bad → 0.25.
         assert_eq!(lrs, vec![1.0, 0.5, 0.5, 0.5, 0.25]);
+    }
+
+    #[test]
+    fn cosine_follows_the_closed_form_and_ends_at_the_floor() {
+        let mut c = CosineAnnealing::new(1e-2, 1e-4, 10, None);
+        assert_eq!(c.rate(0), 1e-2);
+        // Half way the rate is the mean of the two ends.
+        assert!((c.rate(5) - 0.5 * (1e-2 + 1e-4)).abs() < 1e-15);
+        let rates: Vec<f64> = (0..12).map(|_| c.step()).collect();
+        for w in rates.windows(2) {
+            assert!(w[1] <= w[0], "not monotone: {rates:?}");
+        }
+        // After the period the floor is held.
+        assert_eq!(rates[9], 1e-4);
+        assert_eq!(rates[11], 1e-4);
+    }
+
+    #[test]
+    fn warm_restarts_start_again_with_growing_cycles() {
+        let c = CosineAnnealing::new(1.0, 0.0, 4, Some(2));
+        // Cycles of 4, 8, 16 epochs start at epochs 0, 4, 12.
+        for start in [0, 4, 12] {
+            assert_eq!(c.rate(start), 1.0, "epoch {start}");
+        }
+        assert!((c.rate(2) - 0.5).abs() < 1e-15);
+        assert!((c.rate(8) - 0.5).abs() < 1e-15); // the middle of the 8-epoch cycle
+        assert!(c.rate(11) < 0.05 && c.rate(11) > 0.0);
     }
 
     #[test]

@@ -38,6 +38,20 @@ pub fn validation_seed(seed: u64) -> u64 {
     seed ^ VALIDATION_SEED_SALT
 }
 
+/// The seed of the fresh training set of `epoch` (1-based) in a run with `--resample`:
+/// two rounds of SplitMix64 over the run's seed and the epoch, so that the sets of
+/// different epochs, and of different runs, are independent draws, none of them the
+/// validation set's.
+pub fn epoch_seed(seed: u64, epoch: u64) -> u64 {
+    fn mix(mut x: u64) -> u64 {
+        x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^ (x >> 31)
+    }
+    mix(seed ^ mix(epoch ^ 0xE90C_0000_0000_0000))
+}
+
 /// A set of states of dimension `dim`, stored row-major (state after state).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StateSet {

@@ -1,8 +1,9 @@
 //! The training run: epochs of Adam on the engine's loss and gradient, with metrics,
 //! checkpoints, resume, and the exports at the end.
 //!
-//! One epoch is one pass over the fixed training set (one batch, so one Adam step, as
-//! in the paper), in this order, which is PyTorch's:
+//! One epoch is one pass over the training set (one batch, so one Adam step, as in the
+//! paper): the paper's fixed set, or with `resample` a fresh draw seeded by the run's
+//! seed and the epoch. In this order, which is PyTorch's:
 //!
 //! 1. loss and gradient at the current parameters (the configured gradient mode);
 //! 2. every `val_every` epochs and at the last, the validation loss at the same
@@ -35,7 +36,7 @@ use crate::export;
 use crate::metrics::{self, EpochMetrics, OutputPaths, Summary};
 use crate::plot;
 use crate::progress::EpochProgress;
-use crate::states::StateSet;
+use crate::states::{epoch_seed, StateSet};
 
 /// Everything derived from a [`TrainConfig`] that the engine needs.
 #[derive(Clone, Debug)]
@@ -115,6 +116,7 @@ impl Setup {
 pub fn engine_mode(mode: GradMode, unroll_k: Option<usize>) -> GradientMode {
     match mode {
         GradMode::Jfb => GradientMode::Jfb,
+        GradMode::JfbDiag => GradientMode::JfbDiagonal,
         GradMode::Implicit => GradientMode::Implicit,
         GradMode::Unrolled => GradientMode::Unrolled {
             iterations: unroll_k.map_or(crate::cli::DEFAULT_UNROLL_K as u32, |k| k as u32),
@@ -126,6 +128,7 @@ pub fn engine_mode(mode: GradMode, unroll_k: Option<usize>) -> GradientMode {
 pub fn blob_mode(mode: GradientMode) -> BlobMode {
     match mode {
         GradientMode::Jfb => BlobMode::Jfb,
+        GradientMode::JfbDiagonal => BlobMode::JfbDiagonal,
         GradientMode::Implicit => BlobMode::Implicit,
         GradientMode::Unrolled { iterations } => BlobMode::Unrolled { k: iterations },
     }
@@ -201,10 +204,17 @@ pub fn train(
     for epoch in start_epoch + 1..=t.epochs {
         alloc_counter::reset_peak();
         let clock = Instant::now();
+        let fresh;
+        let train_states = if t.resample {
+            fresh = sample_initial_states(&config.problem, t.batch, epoch_seed(t.seed, epoch))?;
+            &fresh
+        } else {
+            &train_set
+        };
         let engine =
             Engine::new(&setup.model, setup.shape, &params, train_cfg).map_err(engine_err)?;
         let lg = engine
-            .loss_and_gradient(train_set.as_flat())
+            .loss_and_gradient(train_states.as_flat())
             .map_err(engine_err)?;
         if !lg.loss.is_finite() || !lg.gradient.iter().all(|g| g.is_finite()) {
             return Err(CliError::runtime(format!(
@@ -235,7 +245,7 @@ pub fn train(
                         setup.engine_config(mode),
                     )
                     .map_err(engine_err)?;
-                    Ok(e.loss_and_gradient(train_set.as_flat())
+                    Ok(e.loss_and_gradient(train_states.as_flat())
                         .map_err(engine_err)?
                         .gradient)
                 };

@@ -5,10 +5,13 @@
 //! * `implicit`: the loss with u_k = u*_k solved to tol 1e-12;
 //! * `jfb`: the loss with u_k = Π(u*_k + α_k g(z_k, p_k, u*_k)), the u*_k and α_k frozen
 //!   at the unperturbed θ;
+//! * `jfb-diag`: the loss with u_k = Π(u*_k + s_k ∘ g(z_k, p_k, u*_k)), u*_k and the
+//!   Newton-scaled steps s_k = 1/|diag ∂_u g| frozen at the unperturbed θ;
 //! * `unrolled`: the loss with exactly K safeguarded iterations from u⁰ = 0.
 //!
-//! Also the cosine between the jfb and implicit gradients at initialisation (printed;
-//! asserted positive only), and the open-loop reference's optimality conditions.
+//! Also the cosine between the jfb and implicit gradients at initialisation (against
+//! floors measured at fixed weights), and that jfb-diag is the implicit gradient where
+//! ∂_u g is diagonal.
 
 use controller_core::fixed_point::FixedPointSettings;
 use controller_core::value_net::Tensor;
@@ -195,6 +198,13 @@ fn check_implicit<P: Problem<f64> + Sync>(
         "fixed points not converged to 1e-12"
     );
     assert_eq!(c.non_finite_solves + c.singular_systems, 0);
+    // Some controls on the bounds, some free: the masked solve is exercised.
+    assert_mixed_masks(
+        &format!("{label} implicit"),
+        problem,
+        x0,
+        c.active_coordinates,
+    );
     let fd = finite_differences(&theta, |th| {
         Engine::new(problem, shape, th, config)
             .unwrap()
@@ -208,6 +218,7 @@ fn check_implicit<P: Problem<f64> + Sync>(
 fn check_jfb<P: Problem<f64> + Sync>(
     label: &str,
     problem: &P,
+    mode: GradientMode,
     settings: FixedPointSettings<f64>,
     x0: &[f64],
     seed: u64,
@@ -215,7 +226,7 @@ fn check_jfb<P: Problem<f64> + Sync>(
     let n = problem.state_dim();
     let shape = shape(n);
     let theta = parameters(shape, seed, 0.05);
-    let config = EngineConfig::new(GradientMode::Jfb, settings);
+    let config = EngineConfig::new(mode, settings);
     let engine = Engine::new(problem, shape, &theta, config).unwrap();
     let g = engine.loss_and_gradient(x0).unwrap();
     let frozen = engine.record_fixed_points(x0).unwrap();
@@ -232,7 +243,7 @@ fn check_jfb<P: Problem<f64> + Sync>(
             .unwrap()
             .loss
     });
-    compare(&format!("{label} jfb"), shape, &g.gradient, &fd);
+    compare(&format!("{label} {}", mode.name()), shape, &g.gradient, &fd);
     g.counters.active_coordinates
 }
 
@@ -290,20 +301,69 @@ fn implicit_gradient_matches_finite_differences() {
 
 #[test]
 fn jfb_gradient_matches_finite_differences_of_the_frozen_loss() {
-    let q = quadrotor();
-    check_jfb(
-        "quadrotor",
-        &q,
-        FixedPointSettings::quadrotor(),
-        &states(&q, 3, 3, 0.5),
-        13,
-    );
+    for mode in [GradientMode::Jfb, GradientMode::JfbDiagonal] {
+        let q = quadrotor();
+        check_jfb(
+            "quadrotor",
+            &q,
+            mode,
+            FixedPointSettings::quadrotor(),
+            &states(&q, 3, 3, 0.5),
+            13,
+        );
+        let b = bicycles();
+        let x0 = states(&b, 4, 4, 0.1);
+        let active = check_jfb(
+            "3 bicycles",
+            &b,
+            mode,
+            FixedPointSettings::bicycles(),
+            &x0,
+            14,
+        );
+        // Some controls on the bounds, some free: the masks D are exercised.
+        println!(
+            "3 bicycles {}: {active} control coordinates active",
+            mode.name()
+        );
+        assert_mixed_masks("3 bicycles jfb", &b, &x0, active);
+    }
+}
+
+/// Where ∂_u g is diagonal (the bicycles), one application of the Newton-scaled map
+/// gives w = ū_F / |∂_u g_FF| = −(∂_u g_FF)⁻¹ ū_F at a maximum: the implicit gradient.
+/// With the fixed points solved tightly the two agree to the solve's accuracy, while the
+/// paper's jfb does not.
+#[test]
+fn jfb_through_the_newton_scaled_map_is_the_implicit_gradient_on_the_bicycles() {
     let b = bicycles();
     let x0 = states(&b, 4, 4, 0.1);
-    let active = check_jfb("3 bicycles", &b, FixedPointSettings::bicycles(), &x0, 14);
-    // Some controls on the bounds, some free: the masks D are exercised.
-    println!("3 bicycles jfb: {active} control coordinates active");
-    assert_mixed_masks("3 bicycles jfb", &b, &x0, active);
+    let net = shape(b.state_dim());
+    let theta = parameters(net, 14, 0.05);
+    let settings = FixedPointSettings {
+        tol: 1e-12,
+        max_iter: 20_000,
+        ..FixedPointSettings::bicycles()
+    };
+    let grad = |mode| gradient(&b, net, &theta, &x0, EngineConfig::new(mode, settings));
+    let (diag, imp, jfb) = (
+        grad(GradientMode::JfbDiagonal),
+        grad(GradientMode::Implicit),
+        grad(GradientMode::Jfb),
+    );
+    assert_eq!(imp.counters.iteration_limit_hits, 0);
+    assert_mixed_masks("3 bicycles", &b, &x0, imp.counters.active_coordinates);
+    let e_diag = rel_err(&diag.gradient, &imp.gradient);
+    let e_jfb = rel_err(&jfb.gradient, &imp.gradient);
+    let scaled: Vec<f64> = jfb.gradient.iter().map(|g| g / 0.1).collect();
+    let e_scaled = rel_err(&scaled, &imp.gradient);
+    println!("relative distance to implicit: jfb-diag {e_diag:.2e}, jfb {e_jfb:.2e}, jfb/α {e_scaled:.2e}");
+    assert!(
+        e_diag < 1e-8,
+        "jfb-diag differs from implicit by {e_diag:e}"
+    );
+    // The paper's jfb is neither the implicit gradient nor a multiple α of it.
+    assert!(e_jfb > 0.5 && e_scaled > 1e-3, "{e_jfb:e} {e_scaled:e}");
 }
 
 #[test]
@@ -326,11 +386,14 @@ fn unrolled_gradient_matches_finite_differences() {
 
 #[test]
 fn jfb_and_implicit_gradients_align_at_initialisation() {
+    // Floors a little under the cosines measured at these fixed weights and states
+    // (0.846 and 0.761): flipping the sign of a part of either gradient falls below them.
     fn report<P: Problem<f64> + Sync>(
         label: &str,
         problem: &P,
         settings: FixedPointSettings<f64>,
         seed: u64,
+        floor: f64,
     ) {
         let n = problem.state_dim();
         let shape = NetworkShape {
@@ -357,19 +420,21 @@ fn jfb_and_implicit_gradients_align_at_initialisation() {
         );
         let c = cosine(&jfb.gradient, &imp.gradient).unwrap();
         println!("{label}: cos(jfb, implicit) at initialisation = {c:.4}");
-        assert!(c > 0.0);
+        assert!(c > floor, "{label}: cos(jfb, implicit) = {c} under {floor}");
     }
     report(
         "quadrotor",
         &Quadrotor::default(),
         FixedPointSettings::quadrotor(),
         21,
+        0.8,
     );
     report(
         "3 bicycles",
         &Bicycles::new(3),
         FixedPointSettings::bicycles(),
         22,
+        0.7,
     );
 }
 

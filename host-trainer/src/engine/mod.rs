@@ -11,6 +11,7 @@
 //! u*_k    = fixed point of T(u) = Π_U(u + α g(z_k, p_k, u)),   g = ∇_u𝓗
 //!           (controller-core's solver, safeguard included; α_k its final step size)
 //! u_k     = Π_U(u*_k + α_k g(z_k, p_k, u*_k))   (jfb, u*_k held constant)
+//!         | Π_U(u*_k + s_k ∘ g(z_k, p_k, u*_k))  (jfb-diag, s_k,j = 1/|∂_u g_jj(u*_k)|)
 //!         | u*_k                                  (implicit)
 //!         | u^K, K iterations from u⁰ = 0         (unrolled)
 //! z_{k+1} = z_k + h f(t_k, z_k, u_k),   J += h L(t_k, z_k, u_k),   J += G(z_nt)
@@ -24,6 +25,7 @@
 //! λ_k = λ_{k+1} + h[(∂_z f)ᵀλ_{k+1} + ∇_z L]
 //! w   = α D ū                                  (jfb; D = 1 where u* + αg is strictly
 //!                                               inside the bounds)
+//!     | s ∘ D ū                                (jfb-diag; D from u* + s ∘ g)
 //!     | (∂_u g)_FFᵀ w_F = −ū_F,  w = 0 off F   (implicit; F = the free coordinates)
 //! λ_k += (∂_z g)ᵀ w,   p̄ = −(∂_u f) w                    at u*_k
 //! (unrolled: for j = K−1 … 0 and accepted steps, v_j = D_j ū^{j+1},
@@ -70,6 +72,11 @@ pub enum GradientMode {
     /// The paper's Jacobian-free backpropagation: u_k = Π(u* + α g(u*)) with u* held
     /// constant; w = α D ū.
     Jfb,
+    /// Jacobian-free backpropagation through the Newton-scaled map
+    /// T_D(u) = Π(u + D⁻¹ g(u)), D = diag |∂_u g(u*)| held fixed: u_k = T_D(u*);
+    /// w = D⁻¹ ū on the free coordinates. Where ∂_u g is diagonal (the bicycles) this is
+    /// the implicit gradient exactly, at jfb's cost.
+    JfbDiagonal,
     /// The exact gradient of the implicit map u_k = u*: w solves (∂_u g)ᵀ w = −ū on the
     /// free coordinates.
     Implicit,
@@ -82,10 +89,12 @@ pub enum GradientMode {
 }
 
 impl GradientMode {
-    /// The name used on the command line and in reports: `jfb`, `implicit`, `unrolled`.
+    /// The name used on the command line and in reports: `jfb`, `jfb-diag`, `implicit`,
+    /// `unrolled`.
     pub fn name(&self) -> &'static str {
         match self {
             Self::Jfb => "jfb",
+            Self::JfbDiagonal => "jfb-diag",
             Self::Implicit => "implicit",
             Self::Unrolled { .. } => "unrolled",
         }

@@ -418,6 +418,117 @@ pub fn open_loop_optimum<P: Problem<f64>>(
 }
 
 /// ⟨a, b⟩ over the coordinates where `mask` is set.
+/// Where a start of [`best_of_starts`] begins.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Start {
+    /// u = Π_U(0).
+    Zero,
+    /// Given controls (nt × m), e.g. the learned controller's closed-loop controls.
+    Controls(Vec<f64>),
+    /// Π_U(0) plus `scale` × N(0, 1) per coordinate, times the half-width of its bounds
+    /// (1 where unbounded), drawn from `seed`.
+    Perturbed {
+        /// Spread in units of the half-width of the bounds.
+        scale: f64,
+        /// Seed of the draw.
+        seed: u64,
+    },
+}
+
+impl Start {
+    /// A short name for reports: `zero`, `controller`, `perturbed`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Start::Zero => "zero",
+            Start::Controls(_) => "controller",
+            Start::Perturbed { .. } => "perturbed",
+        }
+    }
+
+    fn controls<P: Problem<f64>>(&self, problem: &P) -> Option<Vec<f64>> {
+        use rand::SeedableRng;
+        use rand_distr::Distribution;
+        match self {
+            Start::Zero => None,
+            Start::Controls(u) => Some(u.clone()),
+            Start::Perturbed { scale, seed } => {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(*seed);
+                let normal = rand_distr::StandardNormal;
+                let b = bounds(problem);
+                let dim = problem.steps() * problem.control_dim();
+                Some(
+                    (0..dim)
+                        .map(|i| {
+                            let (lo, hi) = b[i % b.len().max(1)];
+                            let half = if lo.is_finite() && hi.is_finite() {
+                                0.5 * (hi - lo)
+                            } else {
+                                1.0
+                            };
+                            let xi: f64 = normal.sample(&mut rng);
+                            scale * half * xi
+                        })
+                        .collect(),
+                )
+            }
+        }
+    }
+}
+
+/// The best of several open-loop solves from one initial state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MultiStartSolution {
+    /// The solve with the lowest cost.
+    pub best: OpenLoopSolution,
+    /// Index of that solve's start.
+    pub best_start: usize,
+    /// Every start's final cost, in the order of the starts.
+    pub costs: Vec<f64>,
+}
+
+impl MultiStartSolution {
+    /// How far apart the starts ended: max − min of their final costs.
+    pub fn spread(&self) -> f64 {
+        let (lo, hi) = self
+            .costs
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| {
+                (lo.min(c), hi.max(c))
+            });
+        hi - lo
+    }
+}
+
+/// Solves from each of `starts` and keeps the lowest cost (ties: the earlier start), so
+/// the reference is the best local optimum found, and the spread of the final costs
+/// says how much the starting point mattered.
+pub fn best_of_starts<P: Problem<f64>>(
+    problem: &P,
+    x0: &[f64],
+    starts: &[Start],
+    settings: &OpenLoopSettings,
+) -> Result<MultiStartSolution, EngineError> {
+    let mut best: Option<(OpenLoopSolution, usize)> = None;
+    let mut costs = Vec::with_capacity(starts.len());
+    for (i, start) in starts.iter().enumerate() {
+        let warm = start.controls(problem);
+        let sol = open_loop_optimum(problem, x0, warm.as_deref(), settings)?;
+        costs.push(sol.cost);
+        let better = best.as_ref().is_none_or(|(b, _)| sol.cost < b.cost);
+        if better {
+            best = Some((sol, i));
+        }
+    }
+    let (best, best_start) = best.ok_or(EngineError::Settings(
+        "the open-loop reference needs at least one start",
+    ))?;
+    Ok(MultiStartSolution {
+        best,
+        best_start,
+        costs,
+    })
+}
+
 fn masked_dot(a: &[f64], b: &[f64], mask: &[bool]) -> f64 {
     a.iter()
         .zip(b)

@@ -6,7 +6,7 @@
 //! else, so the loops over steps, samples and fixed-point iterations allocate nothing.
 
 use controller_core::fixed_point::{
-    apply_map, fixed_point_observed, scratch_len, solve, Iterate, StopRule, Termination,
+    fixed_point_observed, scratch_len, solve, Iterate, StopRule, Termination,
 };
 use std::ops::Range;
 
@@ -16,9 +16,10 @@ use super::linalg::solve_in_place;
 use super::{Counters, Engine, EngineError, GradientMode, Trajectory, WarmStart};
 use crate::network::{GradientOutput, NetworkWorkspace};
 
-/// The fixed points u*_k and step sizes α_k of a jfb rollout, per (sample, step), held
-/// fixed to define the jfb loss whose exact gradient jfb computes (DESIGN.md,
-/// "Verification that cannot be fooled").
+/// The fixed points u*_k and per-coordinate steps s_k of a jfb rollout, per (sample,
+/// step), held fixed to define the jfb loss whose exact gradient jfb computes
+/// (docs/DESIGN.md, "Verification that cannot be fooled"). For the paper's jfb every
+/// s_k,j is the solver's final α_k; for the preconditioned jfb it is 1/|∂_u g_jj(u*_k)|.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrozenFixedPoints {
     batch: usize,
@@ -26,8 +27,8 @@ pub struct FrozenFixedPoints {
     control_dim: usize,
     /// u*: sample-major, `(b·nt + k)·m + j`.
     controls: Vec<f64>,
-    /// α: `b·nt + k`.
-    step_sizes: Vec<f64>,
+    /// s: sample-major like `controls`.
+    scales: Vec<f64>,
 }
 
 impl FrozenFixedPoints {
@@ -45,12 +46,13 @@ impl FrozenFixedPoints {
         self.controls.get(i..i + self.control_dim)
     }
 
-    /// α_k of sample b, or `None` out of range.
-    pub fn step_size(&self, b: usize, k: usize) -> Option<f64> {
+    /// The per-coordinate steps s_k of sample b (length m), or `None` out of range.
+    pub fn scales(&self, b: usize, k: usize) -> Option<&[f64]> {
         if b >= self.batch || k >= self.steps {
             return None;
         }
-        self.step_sizes.get(b * self.steps + k).copied()
+        let i = (b * self.steps + k) * self.control_dim;
+        self.scales.get(i..i + self.control_dim)
     }
 
     pub(super) fn fits(&self, batch: usize, steps: usize, m: usize) -> bool {
@@ -63,7 +65,7 @@ impl FrozenFixedPoints {
             steps: nt,
             m,
             controls: &self.controls[first * nt * m..(first + len) * nt * m],
-            step_sizes: &self.step_sizes[first * nt..(first + len) * nt],
+            scales: &self.scales[first * nt * m..(first + len) * nt * m],
         }
     }
 
@@ -73,12 +75,12 @@ impl FrozenFixedPoints {
             steps: parts.first().map_or(0, |p| p.steps),
             control_dim: parts.first().map_or(0, |p| p.control_dim),
             controls: Vec::new(),
-            step_sizes: Vec::new(),
+            scales: Vec::new(),
         };
         for p in parts {
             out.batch += p.batch;
             out.controls.extend_from_slice(&p.controls);
-            out.step_sizes.extend_from_slice(&p.step_sizes);
+            out.scales.extend_from_slice(&p.scales);
         }
         out
     }
@@ -90,7 +92,7 @@ pub(super) struct FrozenView<'f> {
     steps: usize,
     m: usize,
     controls: &'f [f64],
-    step_sizes: &'f [f64],
+    scales: &'f [f64],
 }
 
 /// How u_k is obtained in the forward pass.
@@ -98,11 +100,13 @@ pub(super) struct FrozenView<'f> {
 enum Rule<'f> {
     /// Solve for u*, then the JFB step Π(u* + α g(u*)).
     Jfb,
+    /// Solve for u*, then the preconditioned step Π(u* + s ∘ g(u*)), s_j = 1/|∂_u g_jj|.
+    JfbDiagonal,
     /// Solve for u*, use it.
     Implicit,
     /// Exactly K iterations from 0, recorded.
     Unrolled(usize),
-    /// The JFB step from given u*, α.
+    /// The JFB step from given u*, s.
     Frozen(FrozenView<'f>),
 }
 
@@ -111,6 +115,7 @@ impl<'f> Rule<'f> {
         match (frozen, mode) {
             (Some(f), _) => Rule::Frozen(f),
             (None, GradientMode::Jfb) => Rule::Jfb,
+            (None, GradientMode::JfbDiagonal) => Rule::JfbDiagonal,
             (None, GradientMode::Implicit) => Rule::Implicit,
             (None, GradientMode::Unrolled { iterations }) => Rule::Unrolled(iterations as usize),
         }
@@ -139,6 +144,8 @@ struct Tape {
     ustar: Vec<f64>,
     u: Vec<f64>,
     alpha: Vec<f64>,
+    /// Per-coordinate steps s of the jfb map (layout of `u`).
+    scale: Vec<f64>,
     iterations: Vec<u32>,
     it_u: Vec<f64>,
     it_alpha: Vec<f64>,
@@ -161,6 +168,7 @@ impl Tape {
             ustar: vec![0.0; slots * bc * m],
             u: vec![0.0; slots * bc * m],
             alpha: vec![0.0; slots * bc],
+            scale: vec![0.0; slots * bc * m],
             iterations: vec![0; slots * bc],
             it_u: vec![0.0; slots * bc * unroll * m],
             it_alpha: vec![0.0; slots * bc * unroll],
@@ -279,6 +287,44 @@ fn unprojected(u: &[f64], g: &[f64], alpha: f64, x: &mut [f64]) {
     }
 }
 
+/// `x ← u + s ∘ g`, the unprojected step with per-coordinate steps.
+fn scaled_step(u: &[f64], g: &[f64], s: &[f64], x: &mut [f64]) {
+    for (((xj, &uj), &gj), &sj) in x.iter_mut().zip(u).zip(g).zip(s) {
+        *xj = uj + sj * gj;
+    }
+}
+
+/// Curvatures below this are treated as this in the preconditioned jfb step 1/|∂_u g_jj|
+/// (a zero curvature would make the step infinite; it does not occur at a strict maximum).
+const MIN_CURVATURE: f64 = 1e-8;
+
+/// `s_j = 1/max(|∂_u g_jj|, MIN_CURVATURE)` at u: the Newton-scaled steps of the
+/// preconditioned jfb map (the diagonal of the full Hessian where it is not diagonal).
+#[allow(clippy::too_many_arguments)]
+fn newton_scales<P: Problem<f64>>(
+    problem: &P,
+    t: f64,
+    z: &[f64],
+    p: &[f64],
+    u: &[f64],
+    hess: &mut [f64],
+    s: &mut [f64],
+) -> Result<(), EngineError> {
+    let m = s.len();
+    if problem.hessian_is_diagonal() {
+        problem.hamiltonian_hess_uu_diag(t, z, p, u, s)?;
+    } else {
+        problem.hamiltonian_hess_uu(t, z, p, u, hess)?;
+        for (j, sj) in s.iter_mut().enumerate() {
+            *sj = hess[j * m + j];
+        }
+    }
+    for sj in s.iter_mut() {
+        *sj = 1.0 / sj.abs().max(MIN_CURVATURE);
+    }
+    Ok(())
+}
+
 /// Two disjoint ranges of one slice, the first shared and the second mutable.
 fn split_pair(v: &mut [f64], a: Range<usize>, b: Range<usize>) -> (&[f64], &mut [f64]) {
     if a.start < b.start {
@@ -366,7 +412,7 @@ fn forward<P: Problem<f64>>(
             let z = &tape.z[zr.start + b * n..zr.start + (b + 1) * n];
             let p = &tape.p[pr.start + b * n..pr.start + (b + 1) * n];
             match rule {
-                Rule::Jfb | Rule::Implicit => {
+                Rule::Jfb | Rule::JfbDiagonal | Rule::Implicit => {
                     // u⁰: zeros, or the previous step's u* (already in place when the
                     // tape does not record).
                     if warm == WarmStart::PreviousStep && k > 0 {
@@ -395,12 +441,25 @@ fn forward<P: Problem<f64>>(
                         report.iterations,
                         report.halvings,
                     );
+                    match rule {
+                        Rule::JfbDiagonal => newton_scales(
+                            problem,
+                            t,
+                            z,
+                            p,
+                            &tape.ustar[cr.clone()],
+                            &mut sc.hess,
+                            &mut tape.scale[cr.clone()],
+                        )?,
+                        _ => tape.scale[cr.clone()].fill(report.step_size),
+                    }
                 }
                 Rule::Frozen(view) => {
                     let j = b * view.steps + k;
-                    tape.ustar[cr.clone()]
-                        .copy_from_slice(&view.controls[j * view.m..(j + 1) * view.m]);
-                    tape.alpha[i] = view.step_sizes[j];
+                    let frozen = j * view.m..(j + 1) * view.m;
+                    tape.ustar[cr.clone()].copy_from_slice(&view.controls[frozen.clone()]);
+                    tape.scale[cr.clone()].copy_from_slice(&view.scales[frozen]);
+                    tape.alpha[i] = f64::NAN; // only the per-coordinate steps are used
                     tape.iterations[i] = 0;
                 }
                 Rule::Unrolled(kk) => {
@@ -446,15 +505,24 @@ fn forward<P: Problem<f64>>(
             }
 
             // The control of the rollout, and the active-bound diagnostic at the point
-            // that defines the gradient (u* + α g(u*); u^K + α g(u^K) for unrolled).
+            // that defines the gradient (u* + s ∘ g(u*) for the jfb maps; u* + α g(u*),
+            // u^K + α g(u^K) for implicit and unrolled).
             let alpha = tape.alpha[i];
             let ustar = &tape.ustar[cr.clone()];
             problem.hamiltonian_grad_u(t, z, p, ustar, &mut sc.g)?;
-            unprojected(ustar, &sc.g, alpha, &mut sc.x);
+            let jfb_map = matches!(rule, Rule::Jfb | Rule::JfbDiagonal | Rule::Frozen(_));
+            if jfb_map {
+                scaled_step(ustar, &sc.g, &tape.scale[cr.clone()], &mut sc.x);
+            } else {
+                unprojected(ustar, &sc.g, alpha, &mut sc.x);
+            }
             counters.active_coordinates += free_mask(problem, &sc.x, &mut sc.mask);
             match rule {
-                Rule::Jfb | Rule::Frozen(_) => {
-                    apply_map(problem, ustar, &sc.g, alpha, &mut tape.u[cr.clone()])?;
+                Rule::Jfb | Rule::JfbDiagonal | Rule::Frozen(_) => {
+                    // Π(u* + s ∘ g): with s ≡ α this is exactly `apply_map`.
+                    let u = &mut tape.u[cr.clone()];
+                    u.copy_from_slice(&sc.x);
+                    problem.project(u)?;
                 }
                 Rule::Implicit => {
                     let (src, dst) = (&tape.ustar[cr.clone()], &mut tape.u[cr.clone()]);
@@ -587,13 +655,16 @@ fn reverse<P: Problem<f64>>(
             pbar.fill(0.0);
 
             match mode {
-                GradientMode::Jfb => {
-                    // w = α D ū, D from u* + α g(u*).
+                GradientMode::Jfb | GradientMode::JfbDiagonal => {
+                    // w = s ∘ D ū, D from u* + s ∘ g(u*) (s ≡ α for the paper's jfb).
+                    let s = &tape.scale[tape.ctl(k, b)];
                     problem.hamiltonian_grad_u(t, z, p, ustar, &mut sc.g)?;
-                    unprojected(ustar, &sc.g, alpha, &mut sc.x);
+                    scaled_step(ustar, &sc.g, s, &mut sc.x);
                     free_mask(problem, &sc.x, &mut sc.mask);
-                    for ((w, &ub), &free) in sc.w.iter_mut().zip(&sc.ubar).zip(&sc.mask) {
-                        *w = if free { alpha * ub } else { 0.0 };
+                    for (((w, &ub), &free), &sj) in
+                        sc.w.iter_mut().zip(&sc.ubar).zip(&sc.mask).zip(s)
+                    {
+                        *w = if free { sj * ub } else { 0.0 };
                     }
                     add_map_vjp(
                         problem,
@@ -799,22 +870,18 @@ pub(super) fn chunk_record<P: Problem<f64>>(
 ) -> Result<FrozenFixedPoints, EngineError> {
     let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, 0)?;
     let mut counters = Counters::default();
-    forward(
-        eng,
-        x0,
-        Rule::Jfb,
-        &mut tape,
-        &mut ws,
-        &mut sc,
-        &mut counters,
-    )?;
+    let rule = match eng.config.mode {
+        GradientMode::JfbDiagonal => Rule::JfbDiagonal,
+        _ => Rule::Jfb,
+    };
+    forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
     let Dims { nt, bc, m, .. } = d;
     let mut controls = Vec::with_capacity(bc * nt * m);
-    let mut step_sizes = Vec::with_capacity(bc * nt);
+    let mut scales = Vec::with_capacity(bc * nt * m);
     for b in 0..bc {
         for k in 0..nt {
             controls.extend_from_slice(&tape.ustar[tape.ctl(k, b)]);
-            step_sizes.push(tape.alpha[tape.idx(k, b)]);
+            scales.extend_from_slice(&tape.scale[tape.ctl(k, b)]);
         }
     }
     Ok(FrozenFixedPoints {
@@ -822,7 +889,7 @@ pub(super) fn chunk_record<P: Problem<f64>>(
         steps: nt,
         control_dim: m,
         controls,
-        step_sizes,
+        scales,
     })
 }
 
