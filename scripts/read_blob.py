@@ -19,7 +19,7 @@ HEADER = [  # BlobHeader's fields in order; enums are a varint variant index, th
     ("solver", [("step_size", F), ("tol", F), ("max_iter", U), ("max_halvings", U)]),
     ("bounds", ("seq", [("lower", ("option", F)), ("upper", ("option", F))])),
     ("provenance", [("seed", U), ("epochs", U), ("mode", ("enum", [
-        ("Jfb", None), ("Implicit", None), ("Unrolled", [("k", U)]), ("JfbDiagonal", None)])), ("final_loss", F)]),
+        ("Jfb", None), ("Implicit", None), ("Unrolled", [("k", U)]), ("JfbDiagonal", None), ("JfbSteps", [("k", U)])])), ("final_loss", F)]),
     ("payload", [("element", ("enum", [("F32Le", None)])), ("len", U)]),
 ]
 

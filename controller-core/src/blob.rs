@@ -105,6 +105,11 @@ pub enum GradientMode {
     /// Jacobian-free backpropagation through the Newton-scaled (diagonally
     /// preconditioned) map.
     JfbDiagonal,
+    /// Jacobian-free backpropagation through `k` applications of the map.
+    JfbSteps {
+        /// Number of attached steps K.
+        k: u32,
+    },
 }
 
 impl fmt::Display for GradientMode {
@@ -114,6 +119,7 @@ impl fmt::Display for GradientMode {
             Self::Implicit => f.write_str("implicit"),
             Self::Unrolled { k } => write!(f, "unrolled(k={k})"),
             Self::JfbDiagonal => f.write_str("jfb-diag"),
+            Self::JfbSteps { k } => write!(f, "jfb-k(k={k})"),
         }
     }
 }

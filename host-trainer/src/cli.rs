@@ -86,6 +86,9 @@ pub const DEFAULT_CHECKPOINT_EVERY: u64 = 10;
 /// Default number of fixed-point iterations differentiated through in `--mode unrolled`.
 /// Not fixed by the paper: memory grows linearly with it.
 pub const DEFAULT_UNROLL_K: usize = 100;
+
+/// Attached steps of `--mode jfb-k` when `--unroll-k` is not given.
+pub const DEFAULT_JFB_STEPS: usize = 5;
 /// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
 pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);
 
@@ -125,6 +128,22 @@ pub enum GradMode {
     Implicit,
     /// Backpropagate through K fixed-point iterations (memory grows with K).
     Unrolled,
+    /// JFB with K attached steps: differentiate K applications of T from the fixed point
+    /// (--unroll-k, default 5), a truncated Neumann series of the exact gradient.
+    JfbK,
+}
+
+impl GradMode {
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            GradMode::Jfb => "jfb",
+            GradMode::JfbDiag => "jfb-diag",
+            GradMode::Implicit => "implicit",
+            GradMode::Unrolled => "unrolled",
+            GradMode::JfbK => "jfb-k",
+        }
+    }
 }
 
 /// Learning-rate schedule.
@@ -408,8 +427,9 @@ pub struct GradientArgs {
     #[arg(long, value_enum, value_name = "MODE")]
     pub mode: Option<GradMode>,
 
-    /// Number K of fixed-point iterations differentiated through (--mode unrolled only;
-    /// memory grows linearly with K). [default: 100]
+    /// Number K of fixed-point iterations differentiated through: from u = 0 for --mode
+    /// unrolled, from the fixed point for --mode jfb-k (memory grows linearly with K).
+    /// [default: unrolled 100, jfb-k 5]
     #[arg(long, value_name = "K")]
     pub unroll_k: Option<usize>,
 }
@@ -910,7 +930,7 @@ pub struct SolverConfig {
 pub struct GradientConfig {
     /// Gradient mode.
     pub mode: GradMode,
-    /// Iterations differentiated through (`Some` exactly for `unrolled`).
+    /// Iterations differentiated through (`Some` exactly for `unrolled` and `jfb-k`).
     pub unroll_k: Option<usize>,
     /// Epoch interval of the JFB/implicit cosine, 0 = never.
     pub cosine_every: u64,
@@ -1429,23 +1449,41 @@ impl SolverArgs {
 }
 
 impl GradientArgs {
-    /// The gradient settings (with `cosine_every`, which only `train` has).
+    /// The gradient settings (with `cosine_every`, which only `train` has), the paper's
+    /// jfb where no --mode is given.
     pub fn resolve(&self, cosine_every: u64) -> Result<GradientConfig, CliError> {
-        let mode = self.mode.unwrap_or_default();
-        let unroll_k =
-            match (mode, self.unroll_k) {
-                (GradMode::Unrolled, k) => Some(at_least(
-                    "unroll-k",
-                    "the number of unrolled iterations",
-                    k.unwrap_or(DEFAULT_UNROLL_K),
-                    1,
-                )?),
-                (_, Some(_)) => return Err(CliError::Usage(
-                    "--unroll-k only applies to --mode unrolled; remove it or add --mode unrolled"
+        self.resolve_with_default(cosine_every, GradMode::default())
+    }
+
+    /// As [`GradientArgs::resolve`], with `default` where no --mode is given (a preset's
+    /// mode).
+    pub fn resolve_with_default(
+        &self,
+        cosine_every: u64,
+        default: GradMode,
+    ) -> Result<GradientConfig, CliError> {
+        let mode = self.mode.unwrap_or(default);
+        let unroll_k = match (mode, self.unroll_k) {
+            (GradMode::Unrolled, k) => Some(at_least(
+                "unroll-k",
+                "the number of unrolled iterations",
+                k.unwrap_or(DEFAULT_UNROLL_K),
+                1,
+            )?),
+            (GradMode::JfbK, k) => Some(at_least(
+                "unroll-k",
+                "the number of attached jfb steps",
+                k.unwrap_or(DEFAULT_JFB_STEPS),
+                1,
+            )?),
+            (_, Some(_)) => {
+                return Err(CliError::Usage(
+                    "--unroll-k only applies to --mode unrolled and --mode jfb-k; remove it or add one of those modes"
                         .to_owned(),
-                )),
-                (_, None) => None,
-            };
+                ))
+            }
+            (_, None) => None,
+        };
         Ok(GradientConfig {
             mode,
             unroll_k,

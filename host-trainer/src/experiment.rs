@@ -290,13 +290,7 @@ fn train_argv(
 ) -> Vec<String> {
     let mut v: Vec<String> = vec!["host-trainer".into(), "train".into()];
     v.extend(problem.flags(args.smoke));
-    let mode_name = match mode {
-        GradMode::Jfb => "jfb",
-        GradMode::JfbDiag => "jfb-diag",
-        GradMode::Implicit => "implicit",
-        GradMode::Unrolled => "unrolled",
-    };
-    v.extend(["--mode".into(), mode_name.into()]);
+    v.extend(["--mode".into(), mode.name().into()]);
     if mode == GradMode::Unrolled {
         let k = args.unroll_k.or(args.smoke.then_some(5));
         if let Some(k) = k {
@@ -788,12 +782,7 @@ pub fn machine_description() -> Value {
 }
 
 fn mode_name(m: GradMode) -> &'static str {
-    match m {
-        GradMode::Jfb => "jfb",
-        GradMode::JfbDiag => "jfb-diag",
-        GradMode::Implicit => "implicit",
-        GradMode::Unrolled => "unrolled",
-    }
+    m.name()
 }
 
 // ---------------------------------------------------------------------------------------

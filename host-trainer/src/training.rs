@@ -121,6 +121,9 @@ pub fn engine_mode(mode: GradMode, unroll_k: Option<usize>) -> GradientMode {
         GradMode::Unrolled => GradientMode::Unrolled {
             iterations: unroll_k.map_or(crate::cli::DEFAULT_UNROLL_K as u32, |k| k as u32),
         },
+        GradMode::JfbK => GradientMode::JfbSteps {
+            steps: unroll_k.map_or(crate::cli::DEFAULT_JFB_STEPS as u32, |k| k as u32),
+        },
     }
 }
 
@@ -131,6 +134,7 @@ pub fn blob_mode(mode: GradientMode) -> BlobMode {
         GradientMode::JfbDiagonal => BlobMode::JfbDiagonal,
         GradientMode::Implicit => BlobMode::Implicit,
         GradientMode::Unrolled { iterations } => BlobMode::Unrolled { k: iterations },
+        GradientMode::JfbSteps { steps } => BlobMode::JfbSteps { k: steps },
     }
 }
 

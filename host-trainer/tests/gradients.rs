@@ -301,7 +301,11 @@ fn implicit_gradient_matches_finite_differences() {
 
 #[test]
 fn jfb_gradient_matches_finite_differences_of_the_frozen_loss() {
-    for mode in [GradientMode::Jfb, GradientMode::JfbDiagonal] {
+    for mode in [
+        GradientMode::Jfb,
+        GradientMode::JfbDiagonal,
+        GradientMode::JfbSteps { steps: 3 },
+    ] {
         let q = quadrotor();
         check_jfb(
             "quadrotor",
@@ -328,6 +332,41 @@ fn jfb_gradient_matches_finite_differences_of_the_frozen_loss() {
         );
         assert_mixed_masks("3 bicycles jfb", &b, &x0, active);
     }
+}
+
+/// K attached steps from the fixed point sum the Neumann series of (I − ∂_u T)⁻¹, so the
+/// jfb-k gradient approaches the implicit one as K grows, and K = 1 is the paper's jfb.
+#[test]
+fn jfb_with_attached_steps_approaches_the_implicit_gradient() {
+    let b = bicycles();
+    let x0 = states(&b, 4, 4, 0.1);
+    let net = shape(b.state_dim());
+    let theta = parameters(net, 14, 0.05);
+    let settings = FixedPointSettings {
+        tol: 1e-12,
+        max_iter: 20_000,
+        ..FixedPointSettings::bicycles()
+    };
+    let grad = |mode| gradient(&b, net, &theta, &x0, EngineConfig::new(mode, settings));
+    let imp = grad(GradientMode::Implicit);
+    let jfb = grad(GradientMode::Jfb);
+    let one = grad(GradientMode::JfbSteps { steps: 1 });
+    assert_eq!(one.loss.to_bits(), jfb.loss.to_bits());
+    let e1 = rel_err(&one.gradient, &jfb.gradient);
+    assert!(e1 < 1e-12, "jfb-k with K = 1 differs from jfb by {e1:e}");
+    let mut last = f64::INFINITY;
+    for k in [2, 10, 50, 400] {
+        let g = grad(GradientMode::JfbSteps { steps: k });
+        let c = cosine(&g.gradient, &imp.gradient).unwrap();
+        let e = rel_err(&g.gradient, &imp.gradient);
+        println!("jfb-k K = {k}: cos with implicit {c:.6}, relative distance {e:.2e}");
+        assert!(
+            e < last,
+            "K = {k}: the distance to implicit grew ({e:e} after {last:e})"
+        );
+        last = e;
+    }
+    assert!(last < 1e-3, "K = 400 is still {last:e} from implicit");
 }
 
 /// Where ∂_u g is diagonal (the bicycles), one application of the Newton-scaled map

@@ -86,6 +86,13 @@ pub enum GradientMode {
         /// K.
         iterations: u32,
     },
+    /// JFB with K attached steps: u_k = T^K(u*), u* held constant, differentiated
+    /// through the K applications (at an exact fixed point, the truncated Neumann series
+    /// Σ_{j<K} (∂_u T)^j of (I − ∂_u T)⁻¹, the "phantom gradient").
+    JfbSteps {
+        /// K.
+        steps: u32,
+    },
 }
 
 impl GradientMode {
@@ -97,6 +104,7 @@ impl GradientMode {
             Self::JfbDiagonal => "jfb-diag",
             Self::Implicit => "implicit",
             Self::Unrolled { .. } => "unrolled",
+            Self::JfbSteps { .. } => "jfb-k",
         }
     }
 }
@@ -345,9 +353,11 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
                 "the horizon must be positive and finite",
             ));
         }
-        if let GradientMode::Unrolled { iterations: 0 } = config.mode {
+        if let GradientMode::Unrolled { iterations: 0 } | GradientMode::JfbSteps { steps: 0 } =
+            config.mode
+        {
             return Err(EngineError::Settings(
-                "unrolled mode needs at least one iteration",
+                "unrolled and jfb-k modes need at least one iteration",
             ));
         }
         Ok(Self {

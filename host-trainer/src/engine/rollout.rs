@@ -6,7 +6,7 @@
 //! else, so the loops over steps, samples and fixed-point iterations allocate nothing.
 
 use controller_core::fixed_point::{
-    fixed_point_observed, scratch_len, solve, Iterate, StopRule, Termination,
+    fixed_point_observed, scratch_len, solve, FixedPointSettings, Iterate, StopRule, Termination,
 };
 use std::ops::Range;
 
@@ -106,24 +106,32 @@ enum Rule<'f> {
     Implicit,
     /// Exactly K iterations from 0, recorded.
     Unrolled(usize),
+    /// Solve for u*, then exactly K recorded iterations of T from u* (jfb with K
+    /// attached steps).
+    JfbSteps(usize),
     /// The JFB step from given u*, s.
     Frozen(FrozenView<'f>),
+    /// K recorded iterations of T from given u*.
+    FrozenSteps(FrozenView<'f>, usize),
 }
 
 impl<'f> Rule<'f> {
     fn new(mode: GradientMode, frozen: Option<FrozenView<'f>>) -> Self {
         match (frozen, mode) {
+            (Some(f), GradientMode::JfbSteps { steps }) => Rule::FrozenSteps(f, steps as usize),
             (Some(f), _) => Rule::Frozen(f),
             (None, GradientMode::Jfb) => Rule::Jfb,
             (None, GradientMode::JfbDiagonal) => Rule::JfbDiagonal,
             (None, GradientMode::Implicit) => Rule::Implicit,
             (None, GradientMode::Unrolled { iterations }) => Rule::Unrolled(iterations as usize),
+            (None, GradientMode::JfbSteps { steps }) => Rule::JfbSteps(steps as usize),
         }
     }
 
+    /// Iterations recorded per (sample, step).
     fn unroll(&self) -> usize {
         match self {
-            Rule::Unrolled(k) => *k,
+            Rule::Unrolled(k) | Rule::JfbSteps(k) | Rule::FrozenSteps(_, k) => *k,
             _ => 0,
         }
     }
@@ -412,7 +420,7 @@ fn forward<P: Problem<f64>>(
             let z = &tape.z[zr.start + b * n..zr.start + (b + 1) * n];
             let p = &tape.p[pr.start + b * n..pr.start + (b + 1) * n];
             match rule {
-                Rule::Jfb | Rule::JfbDiagonal | Rule::Implicit => {
+                Rule::Jfb | Rule::JfbDiagonal | Rule::Implicit | Rule::JfbSteps(_) => {
                     // u⁰: zeros, or the previous step's u* (already in place when the
                     // tape does not record).
                     if warm == WarmStart::PreviousStep && k > 0 {
@@ -454,18 +462,42 @@ fn forward<P: Problem<f64>>(
                         _ => tape.scale[cr.clone()].fill(report.step_size),
                     }
                 }
-                Rule::Frozen(view) => {
+                Rule::Frozen(view) | Rule::FrozenSteps(view, _) => {
                     let j = b * view.steps + k;
                     let frozen = j * view.m..(j + 1) * view.m;
                     tape.ustar[cr.clone()].copy_from_slice(&view.controls[frozen.clone()]);
-                    tape.scale[cr.clone()].copy_from_slice(&view.scales[frozen]);
-                    tape.alpha[i] = f64::NAN; // only the per-coordinate steps are used
+                    tape.scale[cr.clone()].copy_from_slice(&view.scales[frozen.clone()]);
+                    // The recorded α of the paper's jfb (its steps are all α).
+                    tape.alpha[i] = view.scales[frozen.start];
                     tape.iterations[i] = 0;
                 }
-                Rule::Unrolled(kk) => {
-                    let ir = tape.iters(k, b);
-                    let u = &mut tape.u[cr.clone()];
+                Rule::Unrolled(_) => {}
+            }
+            let recorded = rule.unroll();
+            if recorded > 0 {
+                // Exactly K recorded iterations: from 0 (unrolled) or from u* (jfb-k).
+                let kk = recorded;
+                let from_zero = matches!(rule, Rule::Unrolled(_));
+                let ir = tape.iters(k, b);
+                let u = &mut tape.u[cr.clone()];
+                if from_zero {
                     u.fill(0.0);
+                } else {
+                    u.copy_from_slice(&tape.ustar[cr.clone()]);
+                }
+                // jfb-k applies the plain map K times at the solve's α: no safeguard,
+                // whose rejections at a converged point would only be rounding noise.
+                let steps_settings = if from_zero {
+                    settings
+                } else {
+                    FixedPointSettings {
+                        step_size: tape.alpha[i],
+                        max_halvings: 0,
+                        ..settings
+                    }
+                };
+                {
+                    let settings = &steps_settings;
                     let it_u = &mut tape.it_u[ir.start * m..ir.end * m];
                     let it_alpha = &mut tape.it_alpha[ir.clone()];
                     let it_accepted = &mut tape.it_accepted[ir];
@@ -476,7 +508,7 @@ fn forward<P: Problem<f64>>(
                         z,
                         p,
                         u,
-                        &settings,
+                        settings,
                         StopRule::Exactly(kk as u32),
                         &mut sc.fp,
                         &mut |it: Iterate<'_, f64>| {
@@ -490,17 +522,21 @@ fn forward<P: Problem<f64>>(
                         },
                     )?;
                     tape.it_count[i] = count as u32;
-                    tape.alpha[i] = report.step_size;
-                    tape.iterations[i] = report.iterations;
-                    count_solve(
-                        counters,
-                        report.termination,
-                        report.iterations,
-                        report.halvings,
-                    );
-                    // The "fixed point" slot keeps u^K for the diagnostics below.
-                    let (src, dst) = (&tape.u[cr.clone()], &mut tape.ustar[cr.clone()]);
-                    dst.copy_from_slice(src);
+                    if from_zero {
+                        tape.alpha[i] = report.step_size;
+                        tape.iterations[i] = report.iterations;
+                        count_solve(
+                            counters,
+                            report.termination,
+                            report.iterations,
+                            report.halvings,
+                        );
+                        // The "fixed point" slot keeps u^K for the diagnostics below.
+                        let (src, dst) = (&tape.u[cr.clone()], &mut tape.ustar[cr.clone()]);
+                        dst.copy_from_slice(src);
+                    } else {
+                        counters.step_halvings += u64::from(report.halvings);
+                    }
                 }
             }
 
@@ -528,7 +564,7 @@ fn forward<P: Problem<f64>>(
                     let (src, dst) = (&tape.ustar[cr.clone()], &mut tape.u[cr.clone()]);
                     dst.copy_from_slice(src);
                 }
-                Rule::Unrolled(_) => {}
+                Rule::Unrolled(_) | Rule::JfbSteps(_) | Rule::FrozenSteps(..) => {}
             }
 
             // z_{k+1} = z_k + h f(t_k, z_k, u_k),  J += h L(t_k, z_k, u_k).
@@ -740,7 +776,7 @@ fn reverse<P: Problem<f64>>(
                     )?;
                     counters.work_units += 1;
                 }
-                GradientMode::Unrolled { .. } => {
+                GradientMode::Unrolled { .. } | GradientMode::JfbSteps { .. } => {
                     // Back through the recorded iterations; sc.tm carries ū^{j+1}.
                     sc.tm.copy_from_slice(&sc.ubar);
                     let ir = tape.iters(k, b);
@@ -868,12 +904,14 @@ pub(super) fn chunk_record<P: Problem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
 ) -> Result<FrozenFixedPoints, EngineError> {
-    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, 0)?;
-    let mut counters = Counters::default();
+    // The rollout of the configured jfb variant (its states, hence its u*_k).
     let rule = match eng.config.mode {
         GradientMode::JfbDiagonal => Rule::JfbDiagonal,
+        GradientMode::JfbSteps { steps } => Rule::JfbSteps(steps as usize),
         _ => Rule::Jfb,
     };
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
+    let mut counters = Counters::default();
     forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
     let Dims { nt, bc, m, .. } = d;
     let mut controls = Vec::with_capacity(bc * nt * m);
