@@ -89,6 +89,10 @@ pub const DEFAULT_UNROLL_K: usize = 100;
 
 /// Attached steps of `--mode jfb-k` when `--unroll-k` is not given.
 pub const DEFAULT_JFB_STEPS: usize = 5;
+
+/// Validation interval of `train` in epochs (validation is reporting only, and scoring
+/// 500 states costs more than a training step).
+pub const DEFAULT_VAL_EVERY: u64 = 10;
 /// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
 pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);
 
@@ -394,7 +398,7 @@ pub struct SolverArgs {
     /// (per-coordinate Newton steps where ∇²_uu H is diagonal, as for the bicycles: the
     /// same stopping residual in a few iterations instead of about 100; elsewhere the
     /// gradient iteration). The unrolled gradient always differentiates the gradient
-    /// iteration. [default: gradient]
+    /// iteration. [default: gradient; train on the bicycles: newton]
     #[arg(long, value_enum, value_name = "METHOD")]
     pub solver: Option<SolverMethod>,
 }
@@ -421,9 +425,11 @@ impl From<SolverMethod> for Method {
 #[derive(Args, Debug, Clone, Default)]
 #[command(next_help_heading = "Gradient")]
 pub struct GradientArgs {
-    /// Gradient mode: jfb (Jacobian-free backpropagation, the paper's method), implicit
-    /// (exact implicit-function gradient) or unrolled (backpropagation through the
-    /// iterations). [default: jfb]
+    /// Gradient mode: jfb (Jacobian-free backpropagation, the paper's method), jfb-diag (JFB
+    /// through the Newton-scaled map), implicit (exact implicit-function gradient),
+    /// unrolled (backpropagation through the iterations) or jfb-k (JFB with K attached
+    /// steps). [default: quadrotor jfb; bicycles jfb-diag, which the paper does not have:
+    /// the paper's jfb settles 20-50 % above the optimum there (docs/RESULTS.md, § 8)]
     #[arg(long, value_enum, value_name = "MODE")]
     pub mode: Option<GradMode>,
 
@@ -454,11 +460,13 @@ pub struct TrainArgs {
     pub gradient: GradientArgs,
 
     /// Number of epochs (one pass over the training set = one Adam step with the default
-    /// training-set size). [default: quadrotor 600, bicycles 150, 20 bicycles 1500]
+    /// training-set size). [default: quadrotor 600; bicycles 800, 20 bicycles 2000, where
+    /// the paper has 150 and 1500]
     #[arg(long, value_name = "N", help_heading = "Training")]
     pub epochs: Option<u64>,
 
-    /// Number of initial states in the (fixed) training set, all used in each epoch.
+    /// Number of initial states in the training set, all used in each epoch (one fixed
+    /// set, or a fresh one every epoch with --resample).
     /// [default: quadrotor 50, bicycles 300, 20 bicycles 200]
     #[arg(long, value_name = "STATES", help_heading = "Training")]
     pub batch: Option<usize>,
@@ -485,7 +493,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "SEED", help_heading = "Training")]
     pub val_seed: Option<u64>,
 
-    /// Learning-rate schedule. [default: quadrotor constant, bicycles plateau]
+    /// Learning-rate schedule. [default: quadrotor constant; bicycles cosine to 1e-5, where
+    /// the paper has plateau: its cuts stalled JFB's step size (docs/RESULTS.md, § 8)]
     #[arg(long, value_enum, value_name = "KIND", help_heading = "Training")]
     pub scheduler: Option<SchedulerKind>,
 
@@ -505,7 +514,7 @@ pub struct TrainArgs {
     pub plateau_patience: Option<u64>,
 
     /// Plateau and cosine schedules: the learning rate never goes below this (the cosine
-    /// schedules end each cycle at it). [default: 1e-8; bicycle cosine preset 1e-5]
+    /// schedules end each cycle at it). [default: plateau 1e-8, cosine 1e-5]
     #[arg(
         long,
         value_name = "RATE",
@@ -536,8 +545,8 @@ pub struct TrainArgs {
 
     /// Score the validation set every N epochs (and at the last); the other epochs' rows
     /// of metrics.csv have val_loss NaN. Validation of 500 states costs more than the
-    /// training step itself, so long runs use 10.
-    #[arg(long, value_name = "N", default_value_t = 1, help_heading = "Run")]
+    /// training step itself, hence 10.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_VAL_EVERY, help_heading = "Run")]
     pub val_every: u64,
 
     /// Samples per parallel chunk of the batch. Results do not depend on the number of
@@ -561,7 +570,8 @@ pub struct TrainArgs {
     pub quiet: bool,
 
     /// Continue the run in --out from its checkpoint. Give the same flags as the original
-    /// run (only --epochs, --checkpoint-every, --threads and --quiet may change); the result
+    /// run (only --epochs, --checkpoint-every, --threads and --quiet may change, and
+    /// --epochs not with a cosine schedule, whose period is the run's length); the result
     /// is the same as that of an uninterrupted run.
     #[arg(long, help_heading = "Run")]
     pub resume: bool,
@@ -1068,12 +1078,13 @@ impl TrainConfig {
     }
 }
 
-/// The paper's training preset for a problem (PROBLEMS.md, "Training presets").
+/// The training preset of a problem: what `train` does with no other flag
+/// (docs/PROBLEMS.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Preset {
     /// Epochs.
     pub epochs: u64,
-    /// Learning rate.
+    /// Learning rate (the initial one, for a schedule).
     pub lr: f64,
     /// Schedule.
     pub scheduler: SchedulerConfig,
@@ -1081,14 +1092,32 @@ pub struct Preset {
     pub batch: usize,
     /// Fixed-point solver.
     pub solver: SolverConfig,
+    /// Gradient mode.
+    pub mode: GradMode,
     /// Initialisation of w and A (not in the paper's table; see [`InitConfig`]).
     pub init: InitConfig,
     /// Fresh training states every epoch (the paper keeps one fixed set).
     pub resample: bool,
 }
 
+/// The final learning rate of the cosine schedules (the bicycle presets' too).
+pub const COSINE_MIN_LR: f64 = 1e-5;
+
 /// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
 /// preset, every other N uses the 5-bicycle one).
+///
+/// The quadrotor's is the paper's. The bicycles' departs from the paper's in five ways,
+/// each measured in docs/RESULTS.md, section 8:
+/// - `jfb-diag` instead of `jfb`: the paper's JFB weights steering and acceleration
+///   alike, while their curvatures differ by up to 2.2×, so its direction is biased and
+///   it settles 20–50 % above the optimum; through the Newton-scaled map it is the exact
+///   gradient at JFB's cost;
+/// - a cosine schedule instead of ReduceLROnPlateau, which cut JFB's step size by 16–64×
+///   within the first few hundred epochs;
+/// - a fresh training set every epoch instead of one fixed set;
+/// - more epochs (the paper's 150 leave 5 bicycles far from converged);
+/// - the Newton solve of the control (the same fixed points in 2 iterations instead of
+///   about 70), and w = 0 with a tenth of A's draw at initialisation.
 pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
     match kind {
         ProblemKind::Quadrotor => Preset {
@@ -1102,6 +1131,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 max_iter: 500,
                 method: Method::Gradient,
             },
+            mode: GradMode::Jfb,
             init: InitConfig::PAPER,
             resample: false,
         },
@@ -1110,32 +1140,36 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 alpha: 0.1,
                 tol: 1e-4,
                 max_iter: 1000,
-                method: Method::Gradient,
+                method: Method::Newton,
             };
-            if bicycles == 20 {
-                Preset {
-                    epochs: 1500,
-                    lr: 5e-3,
-                    scheduler: SchedulerConfig::plateau_default(),
-                    batch: 200,
-                    solver,
-                    init: InitConfig::SMALL_GRADIENT,
-                    resample: false,
-                }
+            let (epochs, lr, batch) = if bicycles == 20 {
+                (BICYCLES20_EPOCHS, 5e-3, 200)
             } else {
-                Preset {
-                    epochs: 150,
-                    lr: 1e-2,
-                    scheduler: SchedulerConfig::plateau_default(),
-                    batch: 300,
-                    solver,
-                    init: InitConfig::SMALL_GRADIENT,
-                    resample: false,
-                }
+                (BICYCLES_EPOCHS, 1e-2, 300)
+            };
+            Preset {
+                epochs,
+                lr,
+                scheduler: SchedulerConfig::Cosine {
+                    min_lr: COSINE_MIN_LR,
+                    period: epochs,
+                    restart_mult: None,
+                },
+                batch,
+                solver,
+                mode: GradMode::JfbDiag,
+                init: InitConfig::SMALL_GRADIENT,
+                resample: true,
             }
         }
     }
 }
+
+/// Epochs of the 5-bicycle preset (and of every N but 20).
+pub const BICYCLES_EPOCHS: u64 = 800;
+
+/// Epochs of the 20-bicycle preset.
+pub const BICYCLES20_EPOCHS: u64 = 2000;
 
 // ---------------------------------------------------------------------------------------
 // Validation helpers
@@ -1553,7 +1587,9 @@ impl TrainArgs {
         let preset = preset(problem.kind(), bicycles);
         let network = self.network.resolve(problem.state_dim(), preset.init)?;
         let solver = self.solver.resolve(&preset.solver)?;
-        let gradient = self.gradient.resolve(self.cosine_every)?;
+        let gradient = self
+            .gradient
+            .resolve_with_default(self.cosine_every, preset.mode)?;
 
         let epochs = at_least(
             "epochs",
@@ -1667,17 +1703,16 @@ impl TrainArgs {
                 if one { "it" } else { "them" },
             )));
         }
-        let preset_min_lr = match preset.scheduler {
-            SchedulerConfig::Plateau { min_lr, .. } | SchedulerConfig::Cosine { min_lr, .. } => {
-                min_lr
-            }
-            SchedulerConfig::Constant => PLATEAU_DEFAULTS.2,
+        // The floor's default: the paper's for plateau, the cosine schedules' own else.
+        let default_min_lr = match kind {
+            SchedulerKind::Plateau => PLATEAU_DEFAULTS.2,
+            _ => COSINE_MIN_LR,
         };
         let min_lr = || {
             non_negative(
                 "min-lr",
                 "the learning-rate floor",
-                self.min_lr.unwrap_or(preset_min_lr),
+                self.min_lr.unwrap_or(default_min_lr),
             )
         };
         match kind {
@@ -1866,11 +1901,21 @@ mod tests {
         let c = train("--problem bicycles").unwrap();
         assert_eq!(c.problem.state_dim(), 20);
         assert_eq!(c.problem.control_dim(), 10);
+        // The project's recipe (docs/RESULTS.md, section 8), not the paper's.
         assert_eq!(
             (c.training.epochs, c.training.lr, c.training.batch),
-            (150, 1e-2, 300)
+            (BICYCLES_EPOCHS, 1e-2, 300)
         );
-        assert_eq!(c.training.scheduler, SchedulerConfig::plateau_default());
+        assert_eq!(
+            c.training.scheduler,
+            SchedulerConfig::Cosine {
+                min_lr: 1e-5,
+                period: BICYCLES_EPOCHS,
+                restart_mult: None
+            }
+        );
+        assert!(c.training.resample);
+        assert_eq!(c.gradient.mode, GradMode::JfbDiag);
         assert_eq!((c.problem.horizon(), c.problem.nt()), (4.0, 60));
         assert_eq!(
             c.solver,
@@ -1878,14 +1923,21 @@ mod tests {
                 alpha: 0.1,
                 tol: 1e-4,
                 max_iter: 1000,
-                method: Method::Gradient,
+                method: Method::Newton,
             }
         );
+        // The paper's recipe is a few flags away.
+        let paper = train(
+            "--problem bicycles --epochs 150 --scheduler plateau --resample false --mode jfb --solver gradient",
+        )
+        .unwrap();
+        assert_eq!(paper.training.scheduler, SchedulerConfig::plateau_default());
+        assert!(!paper.training.resample);
 
         let c = train("--problem bicycles --bicycles 20").unwrap();
         assert_eq!(
             (c.training.epochs, c.training.lr, c.training.batch),
-            (1500, 5e-3, 200)
+            (BICYCLES20_EPOCHS, 5e-3, 200)
         );
         assert_eq!(c.problem.state_dim(), 80);
         assert_eq!(c.network.rank, 10);
@@ -1893,7 +1945,7 @@ mod tests {
         let c = train("--problem bicycles --bicycles 7").unwrap();
         assert_eq!(
             (c.training.epochs, c.training.lr, c.training.batch),
-            (150, 1e-2, 300)
+            (BICYCLES_EPOCHS, 1e-2, 300)
         );
 
         // Bounded controls start from a small value gradient; the flags override it.
@@ -1983,7 +2035,7 @@ mod tests {
         assert!(m.contains("--bicycles 0"), "{m}");
         let m = usage_msg("--problem bicycles --delta-max 1.6");
         assert!(m.contains("π/2"), "{m}");
-        let m = usage_msg("--problem bicycles --plateau-factor 1");
+        let m = usage_msg("--problem bicycles --scheduler plateau --plateau-factor 1");
         assert!(m.contains("strictly between 0 and 1"), "{m}");
         let m = usage_msg("--problem quadrotor --target 1,2,3");
         assert!(m.contains("3 values") && m.contains("12"), "{m}");

@@ -1019,10 +1019,18 @@ fn write_results(out: &Path, json_doc: &Value, md: &str) -> Result<(), CliError>
 // ---------------------------------------------------------------------------------------
 
 fn comparison(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<(), CliError> {
-    let modes = args
-        .modes
-        .clone()
-        .unwrap_or_else(|| vec![GradMode::Jfb, GradMode::Implicit, GradMode::Unrolled]);
+    let modes = args.modes.clone().unwrap_or_else(|| match problem {
+        // The bicycles' preset mode beside the paper's three.
+        ExperimentProblem::Bicycles(_) => vec![
+            GradMode::Jfb,
+            GradMode::JfbDiag,
+            GradMode::Implicit,
+            GradMode::Unrolled,
+        ],
+        ExperimentProblem::Quadrotor => {
+            vec![GradMode::Jfb, GradMode::Implicit, GradMode::Unrolled]
+        }
+    });
     let seeds = seeds(args, 3);
     let mut specs = Vec::new();
     for &mode in &modes {
@@ -2031,7 +2039,7 @@ mod tests {
         let c = resolve_train_config(&argv).unwrap();
         assert_eq!(
             (c.training.epochs, c.training.batch, c.training.lr),
-            (1500, 200, 5e-3)
+            (cli::BICYCLES20_EPOCHS, 200, 5e-3)
         );
         assert_eq!(c.training.seed, 2);
         assert_eq!(c.gradient.unroll_k, Some(cli::DEFAULT_UNROLL_K));

@@ -63,7 +63,8 @@ fn help_lists_the_subcommands_and_explains_flags() {
         "Quadrotor constants",
         "Bicycle constants",
         "--delta-max <RAD>",
-        "quadrotor 600, bicycles 150",
+        "quadrotor 600; bicycles 800",
+        "where the paper has plateau",
         "--resume",
         "--quiet",
     ] {

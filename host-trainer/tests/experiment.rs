@@ -51,8 +51,8 @@ fn smoke_experiment_writes_figure_tables_and_skips_on_rerun() {
     let results = read_json(&out.join("results.json"));
     let modes = results["modes"].as_array().unwrap();
     let names: Vec<&str> = modes.iter().map(|m| m["mode"].as_str().unwrap()).collect();
-    assert_eq!(names, ["jfb", "implicit", "unrolled"]);
-    assert_eq!(results["runs"].as_array().unwrap().len(), 6);
+    assert_eq!(names, ["jfb", "jfb-diag", "implicit", "unrolled"]);
+    assert_eq!(results["runs"].as_array().unwrap().len(), 8);
     for m in modes {
         assert_eq!(m["finished"], 2, "{m}");
         assert!(m["final_val_loss"]["mean"].as_f64().unwrap().is_finite());
@@ -60,7 +60,7 @@ fn smoke_experiment_writes_figure_tables_and_skips_on_rerun() {
     }
     assert!(results["reference"]["mean_optimal_cost"].as_f64().unwrap() > 0.0);
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
-    for mode in ["jfb", "implicit", "unrolled"] {
+    for mode in ["jfb", "jfb-diag", "implicit", "unrolled"] {
         assert_eq!(
             md.lines()
                 .filter(|l| l.starts_with(&format!("| {mode} |")))

@@ -184,6 +184,13 @@ fn resumed_training_ends_with_the_same_weights() {
             "2",
             "--seed",
             "11",
+            // A schedule that does not depend on the run's length, so that the run can
+            // be extended; fresh states every epoch, so that their seeds must resume too.
+            "--scheduler",
+            "plateau",
+            "--resample",
+            "--val-every",
+            "1",
         ]
     };
     let straight = dir.path().join("straight");
