@@ -414,6 +414,21 @@ pub fn sample_states(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn epoch_seeds_differ_across_epochs_runs_and_from_validation() {
+        let mut seen = std::collections::HashSet::new();
+        for seed in 0..4u64 {
+            assert!(seen.insert(validation_seed(seed)));
+            for epoch in 1..=200 {
+                assert!(
+                    seen.insert(epoch_seed(seed, epoch)),
+                    "seed {seed} epoch {epoch}"
+                );
+            }
+        }
+        assert_eq!(epoch_seed(3, 17), epoch_seed(3, 17));
+    }
     use super::*;
 
     fn write_tmp(text: &str) -> (tempfile::TempDir, PathBuf) {

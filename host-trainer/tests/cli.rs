@@ -373,3 +373,92 @@ fn a_closed_stdout_is_not_a_panic() {
     assert!(!err.contains("panicked"), "{err}");
     assert_ne!(o.status.code(), Some(101), "{err}");
 }
+
+/// `optimal --weights` adds the learned controller's closed-loop controls as a start; the
+/// weights must be for the problem given, and every state reports its best start and the
+/// spread between the starts.
+#[test]
+fn optimal_starts_from_the_controller_and_reports_the_spread() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures");
+    let weights = fixtures.join("bicycles3_w8.weights.json");
+    let states = dir.path().join("s.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "bicycles",
+        "--bicycles",
+        "3",
+        "--count",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        path_str(&states),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Weights for 3 bicycles, problem flags (and states) for 5: refused, naming both.
+    let states5 = dir.path().join("s5.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "bicycles",
+        "--count",
+        "1",
+        "--seed",
+        "5",
+        "--out",
+        path_str(&states5),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_usage_error(
+        &[
+            "optimal",
+            "--problem",
+            "bicycles",
+            "--states",
+            path_str(&states5),
+            "--weights",
+            path_str(&weights),
+            "--out",
+            path_str(&dir.path().join("x.csv")),
+        ],
+        &["n = 12", "n = 20"],
+    );
+    let out = dir.path().join("opt.csv");
+    let o = run(&[
+        "optimal",
+        "--problem",
+        "bicycles",
+        "--bicycles",
+        "3",
+        "--states",
+        path_str(&states),
+        "--weights",
+        path_str(&weights),
+        "--perturbed",
+        "1",
+        "--max-iters",
+        "300",
+        "--out",
+        path_str(&out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = fs::read_to_string(&out).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread"
+    );
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 8, "{line}");
+        assert!(
+            ["zero", "controller", "perturbed"].contains(&f[5]),
+            "{line}"
+        );
+        assert_eq!(f[6], "3", "{line}");
+        let spread: f64 = f[7].parse().unwrap();
+        assert!(spread >= 0.0 && spread.is_finite(), "{line}");
+    }
+}

@@ -175,3 +175,64 @@ fn warm_start_is_projected_and_improved() {
         .all(|u| u[0].abs() <= 0.5 && u[1].abs() <= 2.0));
     assert!(open_loop_optimum(&b, &x0, Some(&warm[1..]), &OpenLoopSettings::default()).is_err());
 }
+
+/// The multi-start reference keeps the lowest of its starts' costs, names that start, and
+/// its spread is the range of those costs; perturbed starts are reproducible from their
+/// seed and lie in the box.
+#[test]
+fn best_of_starts_keeps_the_lowest_cost_and_reports_the_spread() {
+    let b = Bicycles {
+        steps: 12,
+        horizon: 1.0,
+        ..Bicycles::new(3)
+    };
+    let x0 = initial_state(&b, 0.05);
+    let settings = OpenLoopSettings {
+        max_iter: 300,
+        ..OpenLoopSettings::default()
+    };
+    let dim = b.steps() * b.control_dim();
+    // A deliberately poor start, stopped early, so that the costs differ.
+    let poor = Start::Controls(vec![0.45; dim]);
+    let short = OpenLoopSettings {
+        max_iter: 2,
+        ..settings
+    };
+    let starts = [
+        Start::Zero,
+        Start::Perturbed {
+            scale: 0.3,
+            seed: 7,
+        },
+        poor.clone(),
+    ];
+    let each: Vec<f64> = starts
+        .iter()
+        .map(|s| {
+            let warm = s.controls(&b);
+            open_loop_optimum(&b, &x0, warm.as_deref(), &settings)
+                .unwrap()
+                .cost
+        })
+        .collect();
+    let multi = best_of_starts(&b, &x0, &starts, &settings).unwrap();
+    assert_eq!(multi.costs, each);
+    let min = each.iter().copied().fold(f64::INFINITY, f64::min);
+    assert_eq!(multi.best.cost, min);
+    assert_eq!(multi.costs[multi.best_start], min);
+    let max = each.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(multi.spread(), max - min);
+
+    // A start stopped after 2 iterations loses to a converged one and shows in the spread.
+    let early = best_of_starts(&b, &x0, &[poor], &short).unwrap();
+    let both = best_of_starts(&b, &x0, &[Start::Zero], &settings).unwrap();
+    assert!(early.best.cost > both.best.cost);
+
+    // Perturbed starts: the same seed gives the same controls, another seed others, and
+    // every coordinate is finite (the solve projects them onto the box).
+    let p = |seed| Start::Perturbed { scale: 0.3, seed }.controls(&b).unwrap();
+    assert_eq!(p(3), p(3));
+    assert_ne!(p(3), p(4));
+    assert!(p(3).iter().all(|x| x.is_finite()) && p(3).iter().any(|&x| x != 0.0));
+    assert!(best_of_starts(&b, &x0, &[], &settings).is_err());
+}
