@@ -471,7 +471,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "STATES", help_heading = "Training")]
     pub batch: Option<usize>,
 
-    /// Adam learning rate. [default: quadrotor 1e-3, bicycles 1e-2, 20 bicycles 5e-3]
+    /// Adam learning rate. [default: quadrotor 1e-3; bicycles 3e-3 (the paper: 1e-2), 20
+    /// bicycles 5e-3]
     #[arg(
         long,
         value_name = "RATE",
@@ -1145,7 +1146,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             let (epochs, lr, batch) = if bicycles == 20 {
                 (BICYCLES20_EPOCHS, 5e-3, 200)
             } else {
-                (BICYCLES_EPOCHS, 1e-2, 300)
+                (BICYCLES_EPOCHS, 3e-3, 300)
             };
             Preset {
                 epochs,
@@ -1904,7 +1905,7 @@ mod tests {
         // The project's recipe (docs/RESULTS.md, section 8), not the paper's.
         assert_eq!(
             (c.training.epochs, c.training.lr, c.training.batch),
-            (BICYCLES_EPOCHS, 1e-2, 300)
+            (BICYCLES_EPOCHS, 3e-3, 300)
         );
         assert_eq!(
             c.training.scheduler,
@@ -1945,7 +1946,7 @@ mod tests {
         let c = train("--problem bicycles --bicycles 7").unwrap();
         assert_eq!(
             (c.training.epochs, c.training.lr, c.training.batch),
-            (BICYCLES_EPOCHS, 1e-2, 300)
+            (BICYCLES_EPOCHS, 3e-3, 300)
         );
 
         // Bounded controls start from a small value gradient; the flags override it.
@@ -2094,7 +2095,7 @@ mod tests {
             }
             other => panic!("expected plateau, got {other:?}"),
         }
-        assert_eq!(c.adam(3).lr, 1e-2);
+        assert_eq!(c.adam(3).lr, 3e-3);
 
         // Cosine: one cycle over the run, from --lr to --min-lr.
         let c = train("--problem quadrotor --scheduler cosine --epochs 40 --lr 0.5 --min-lr 0.1")

@@ -1356,7 +1356,7 @@ fn scaling(args: &ExperimentArgs) -> Result<(), CliError> {
     }
     let results = run_all("scaling", &specs, &args.out, args)?;
     let mut md = format!(
-        "# Scaling with the number of bicycles\n\n{} epochs per run, batch {batch}, validation set {} (scored after the last epoch), width {}, the bicycle presets otherwise (lr 1e-2, except 5e-3 at N = 20){}.\n\n",
+        "# Scaling with the number of bicycles\n\n{} epochs per run, batch {batch}, validation set {} (scored after the last epoch), width {}, the bicycle presets otherwise (lr 3e-3, except 5e-3 at N = 20){}.\n\n",
         epochs,
         specs[0].config.training.val_size,
         specs[0].config.network.width,
