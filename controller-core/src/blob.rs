@@ -232,7 +232,15 @@ fn invalid(reason: &'static str) -> BlobError {
 /// bases, bounds, radii and horizons positive, weights and standard deviations
 /// non-negative, δ_max < π/2, at least one step and one bicycle). Generic so that the
 /// controller can check the constants again after converting them to f32.
+///
+/// Then the limits of [`crate::limits::check_model`]: sizes (nt, N, T) and the magnitude
+/// of every constant, in `S` ([`BlobError::Limit`]).
 pub fn validate_model<S: Real>(model: &ProblemModel<S>) -> Result<(), BlobError> {
+    validate_domains(model)?;
+    crate::limits::check_model(model).map_err(BlobError::Limit)
+}
+
+fn validate_domains<S: Real>(model: &ProblemModel<S>) -> Result<(), BlobError> {
     let pos = |x: S| x.is_finite() && x > S::ZERO;
     let nonneg = |x: S| x.is_finite() && x >= S::ZERO;
     let check = |ok: bool, reason: &'static str| if ok { Ok(()) } else { Err(invalid(reason)) };
@@ -316,15 +324,17 @@ impl BlobHeader {
         Ok(header)
     }
 
-    /// Checks the header on its own: the network shape ([`NetworkShape::validate`]), the
-    /// problem's constants ([`validate_model`]), n and m against the problem, the
-    /// network's input dimension against n + 1, the solver settings (α finite and > 0,
-    /// tol finite and ≥ 0), a finite final loss, the bounds against the problem, and the
-    /// payload length against the shape's parameter count.
+    /// Checks the header on its own: the network shape ([`NetworkShape::validate`] and
+    /// [`crate::limits::check_shape`]), the problem's constants ([`validate_model`]), n
+    /// and m against the problem, the network's input dimension against n + 1, the
+    /// solver settings ([`crate::limits::check_settings`]), a finite final loss, the
+    /// bounds against the problem, and the payload length against the shape's parameter
+    /// count. A header that passes has a finite [`crate::limits::work_bound`].
     pub fn validate(&self) -> Result<(), BlobError> {
         self.network.validate().map_err(|_| {
             invalid("network shape: width, depth and rank must be ≥ 1, input_dim ≥ 2")
         })?;
+        crate::limits::check_shape(&self.network).map_err(BlobError::Limit)?;
         validate_model(&self.problem)?;
         let n = self.problem.state_dim();
         let m = self.problem.control_dim();
@@ -343,11 +353,7 @@ impl BlobHeader {
             n.saturating_add(1),
             self.network.input_dim,
         )?;
-        if !self.solver.is_valid() {
-            return Err(invalid(
-                "solver: step size must be finite and > 0, tol finite and ≥ 0",
-            ));
-        }
+        crate::limits::check_settings(&self.solver).map_err(BlobError::Limit)?;
         if !self.provenance.final_loss.is_finite() {
             return Err(invalid("provenance: final loss must be finite"));
         }
@@ -481,6 +487,9 @@ pub enum BlobError {
     /// The controller's const parameters are inconsistent (D ≠ N + 1, or a shape that
     /// [`NetworkShape::validate`] rejects).
     InvalidCompiledShape,
+    /// A header value is outside the limits of [`crate::limits`] (solver settings,
+    /// sizes, the magnitude of a constant).
+    Limit(crate::limits::LimitError),
 }
 
 impl fmt::Display for BlobError {
@@ -542,6 +551,7 @@ impl fmt::Display for BlobError {
                 f,
                 "the controller's compiled dimensions are inconsistent (D must be N + 1)"
             ),
+            Self::Limit(e) => write!(f, "invalid blob header: {e}"),
         }
     }
 }

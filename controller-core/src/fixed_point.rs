@@ -79,12 +79,10 @@ impl<S: Real> FixedPointSettings<S> {
         }
     }
 
-    /// `true` when α > 0 and tol ≥ 0 are finite.
+    /// `true` when α, tol, max_iter and max_halvings are within
+    /// [`crate::limits`] ([`crate::limits::check_settings`] says which is not).
     pub fn is_valid(&self) -> bool {
-        self.step_size.is_finite()
-            && self.step_size > S::ZERO
-            && self.tol.is_finite()
-            && self.tol >= S::ZERO
+        crate::limits::check_settings(self).is_ok()
     }
 }
 
@@ -93,7 +91,9 @@ impl<S: Real> FixedPointSettings<S> {
 pub enum Termination {
     /// `r < tol`.
     Converged,
-    /// `max_iter` iterations without convergence (the control is the last iterate).
+    /// `max_iter` iterations without convergence, or a step that no longer moves `u`
+    /// in floating point while the projected ∇_u𝓗 is above tol (the control is the last
+    /// iterate; see [`projected_gradient_norm`]).
     IterationLimit,
     /// An input or the map was non-finite; the control is the fallback.
     NonFinite,
@@ -210,6 +210,68 @@ pub fn apply_map<S: Real, P: Problem<S> + ?Sized>(
         .zip(u)
         .fold(S::ZERO, |acc, (&y, &uj)| acc + (y - uj).sq());
     Ok(d.sqrt() / step_size)
+}
+
+/// The residual `‖Π_U(u + α g) − u‖₂ / α` evaluated without forming `u + α g`: for the
+/// box U each coordinate is exactly `clamp(g_j, (lo_j − u_j)/α, (hi_j − u_j)/α)` (the
+/// projected gradient seen with step α), and the norm is scaled by its largest entry.
+///
+/// [`apply_map`]'s residual subtracts `u` from `u + α g`; where `|α g_j|` is below the
+/// rounding of `u_j` (α = 1e-30, or a large warm start) that difference is 0, and in f32
+/// the squares of tiny differences underflow to 0, so a control that has not moved
+/// would look converged. This form has neither cancellation nor underflow: a large
+/// projected ∇_u𝓗 gives a large value at every α. The solvers accept `r < tol` only
+/// when this agrees ([`Termination::Converged`] is honest).
+pub fn projected_gradient_norm<S: Real, P: Problem<S> + ?Sized>(
+    problem: &P,
+    u: &[S],
+    g: &[S],
+    step_size: S,
+) -> S {
+    let component = |j: usize, uj: S, gj: S| match problem.control_bounds(j) {
+        Some((lo, hi)) => gj.clamp_to((lo - uj) / step_size, (hi - uj) / step_size),
+        None => gj,
+    };
+    let mut scale = S::ZERO;
+    for (j, (&uj, &gj)) in u.iter().zip(g).enumerate() {
+        let c = component(j, uj, gj).abs();
+        if !c.is_finite() {
+            return S::from_f64(f64::INFINITY);
+        }
+        scale = scale.max(c);
+    }
+    if scale == S::ZERO {
+        return S::ZERO;
+    }
+    let sum = u
+        .iter()
+        .zip(g)
+        .enumerate()
+        .fold(S::ZERO, |acc, (j, (&uj, &gj))| {
+            acc + (component(j, uj, gj) / scale).sq()
+        });
+    scale * sum.sqrt()
+}
+
+/// `r < tol`, confirmed by [`projected_gradient_norm`]; `Err(honest residual)` when the
+/// cheap residual is below tol only through rounding.
+pub(crate) fn converged<S: Real, P: Problem<S> + ?Sized>(
+    problem: &P,
+    u: &[S],
+    g: &[S],
+    step_size: S,
+    r: S,
+    tol: S,
+) -> Result<bool, S> {
+    if r >= tol || !r.is_finite() {
+        return Ok(false);
+    }
+    let honest = projected_gradient_norm(problem, u, g, step_size);
+    if honest < tol {
+        Ok(true)
+    } else {
+        Err(honest)
+    }
 }
 
 /// Replaces `u` by the safe fallback control used whenever an input or the map is
@@ -353,17 +415,33 @@ pub fn fixed_point_observed<S: Real, P: Problem<S> + ?Sized>(
     let mut iterations = 0u32;
     let mut halvings = 0u32;
     let termination = loop {
-        if use_tol && r < settings.tol {
-            break Termination::Converged;
+        if use_tol {
+            match converged(problem, u, g_u, alpha, r, settings.tol) {
+                Ok(true) => break Termination::Converged,
+                Ok(false) => {}
+                // T(u) = u in floating point while the projected gradient is above tol:
+                // no step at this or a smaller α can move u, so stop, honestly
+                // unconverged. (If T(u) ≠ u the cheap residual was only rounded below
+                // tol; iterate on.)
+                Err(honest) if t_u == u => {
+                    r = honest;
+                    break Termination::IterationLimit;
+                }
+                Err(_) => {}
+            }
         }
         if iterations >= max_iter {
-            break if use_tol {
-                Termination::IterationLimit
-            } else if r < settings.tol {
-                Termination::Converged
-            } else {
-                Termination::IterationLimit
-            };
+            if use_tol {
+                break Termination::IterationLimit;
+            }
+            match converged(problem, u, g_u, alpha, r, settings.tol) {
+                Ok(true) => break Termination::Converged,
+                Ok(false) => break Termination::IterationLimit,
+                Err(honest) => {
+                    r = honest;
+                    break Termination::IterationLimit;
+                }
+            }
         }
         // Candidate v = T(u), already in t_u; its residual needs g(v).
         grad(t_u, g_v)?;

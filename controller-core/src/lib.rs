@@ -14,6 +14,9 @@
 //!   ([`value_net::RuntimeValueNetwork`]).
 //! * [`mod@fixed_point`]: the safeguarded projected gradient-ascent solve of
 //!   u* = Π_U(u + α∇_u𝓗).
+//! * [`limits`]: the one set of limits (solver settings, sizes, constants) that the
+//!   blob decoder, the trainer and the simulator apply, and the worst-case work of a
+//!   control step.
 //! * [`blob`]: the versioned, checksummed weight blob, decoded in place.
 //! * [`controller`]: the [`Controller`] that ties them together: one ∇_zφ, then the
 //!   bounded fixed-point loop, with a termination status on every control.
@@ -40,6 +43,7 @@ extern crate alloc;
 pub mod blob;
 pub mod controller;
 pub mod fixed_point;
+pub mod limits;
 pub mod models;
 pub mod problem;
 pub mod scalar;

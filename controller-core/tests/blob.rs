@@ -303,12 +303,15 @@ fn invalid_header() {
         assert!(
             matches!(
                 decode_err(&assemble(&h, &w)),
-                BlobError::InvalidHeader { .. }
+                BlobError::InvalidHeader { .. } | BlobError::Limit(_)
             ),
             "{what}"
         );
         assert!(
-            matches!(encode(&h, &w), Err(BlobError::InvalidHeader { .. })),
+            matches!(
+                encode(&h, &w),
+                Err(BlobError::InvalidHeader { .. } | BlobError::Limit(_))
+            ),
             "{what}"
         );
     }
@@ -521,27 +524,78 @@ fn invalid_compiled_shape() {
     );
 }
 
+/// Issue 11, defect 6: a mass of 1e300 was valid to the decoder (and `inspect`) but
+/// overflowed f32 in the controller; α = 1e-300 likewise. The limits refuse both when
+/// the blob is decoded, naming the quantity.
 #[test]
-fn constants_that_overflow_f32_are_rejected_by_an_f32_controller() {
+fn constants_that_overflow_f32_are_rejected_by_the_decoder() {
     let mut h = quad_header();
     if let ProblemModel::Quadrotor(q) = &mut h.problem {
         q.mass = 1e300;
     }
     let bytes = AlignedBytes::from(assemble(&h, &weights(&h)));
-    // Valid in f64 …
-    assert!(Blob::decode(&bytes).is_ok());
-    // … but not in f32.
+    let e = Blob::decode(&bytes).unwrap_err();
+    assert!(matches!(e, BlobError::Limit(_)), "{e}");
+    assert!(e.to_string().contains("positive problem constant"), "{e}");
     assert!(matches!(
         SmallQuad::from_blob(&bytes).unwrap_err(),
-        BlobError::InvalidHeader { .. }
+        BlobError::Limit(_)
     ));
     let mut h = quad_header();
     h.solver.step_size = 1e-300;
     let bytes = AlignedBytes::from(assemble(&h, &weights(&h)));
-    assert!(matches!(
-        SmallQuad::from_blob(&bytes).unwrap_err(),
-        BlobError::InvalidHeader { .. }
-    ));
+    let e = SmallQuad::from_blob(&bytes).unwrap_err();
+    assert!(e.to_string().contains("step size"), "{e}");
+}
+
+/// Issue 11, defects 1 and 2: headers with a valid CRC whose values would make one
+/// control step unbounded (tol = 0 with max_iter = 2³²−1, 2³² halvings), a simulation
+/// unbounded (nt = 10⁹, 20,000 bicycles) or a control dishonest (α = 1e-30, tol = 1e30)
+/// are refused by the decoder; every accepted header has a finite work bound.
+#[test]
+fn hostile_but_checksummed_headers_are_refused() {
+    use controller_core::limits::work_bound;
+    type Edit = Box<dyn Fn(&mut BlobHeader)>;
+    let cases: Vec<(&str, Edit)> = vec![
+        (
+            "tol 0, max_iter 2^32-1",
+            Box::new(|h| {
+                h.solver.tol = 0.0;
+                h.solver.max_iter = u32::MAX;
+            }),
+        ),
+        ("halvings", Box::new(|h| h.solver.max_halvings = u32::MAX)),
+        ("alpha 1e-30", Box::new(|h| h.solver.step_size = 1e-30)),
+        ("tol 1e30", Box::new(|h| h.solver.tol = 1e30)),
+        (
+            "nt 1e9",
+            Box::new(|h| {
+                if let ProblemModel::Quadrotor(q) = &mut h.problem {
+                    q.steps = 1_000_000_000;
+                }
+            }),
+        ),
+        (
+            "gravity 1e30",
+            Box::new(|h| {
+                if let ProblemModel::Quadrotor(q) = &mut h.problem {
+                    q.gravity = 1e30;
+                }
+            }),
+        ),
+    ];
+    let base = quad_header();
+    assert!(work_bound(&base).is_some());
+    for (what, edit) in cases {
+        let mut h = base.clone();
+        edit(&mut h);
+        let e = decode_err(&assemble(&h, &weights(&h)));
+        assert!(matches!(e, BlobError::Limit(_)), "{what}: {e}");
+    }
+    // 20,000 bicycles: the network must match n + 1 = 80,001 inputs; refused for N.
+    let mut h = base.clone();
+    h.problem = ProblemModel::Bicycles(Bicycles::new(20_000));
+    assert!(matches!(h.validate(), Err(BlobError::Limit(_))));
 }
 
 #[test]

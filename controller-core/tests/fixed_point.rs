@@ -289,3 +289,116 @@ fn f32_solve_agrees_with_f64() {
         assert!((u32_[k] as f64 - u[k]).abs() <= 1e-4 * u[k].abs().max(1e-2));
     }
 }
+
+/// Issue 11, defect 2: with α = 1e-30 the f32 squared residual underflowed, so every
+/// solve reported `Converged` with u = 0; tol = 1e30 accepted anything. Both are now
+/// refused by the limits, in f32 and f64, and never reported as converged.
+#[test]
+fn extreme_step_size_and_tolerance_never_report_convergence() {
+    fn check<S: controller_core::Real>() {
+        let q = Quadrotor::<S>::default();
+        let mut p = [S::ZERO; 12];
+        p[8] = S::from_f64(-1.0); // upward thrust wanted: ∇_u𝓗 at u = 0 is large
+        let z = [S::ZERO; 12];
+        let mut scratch = [S::ZERO; scratch_len(4)];
+        for (alpha, tol) in [
+            (1e-30, 1e-3),
+            (1e-12, 1e-3),
+            (0.1, 1e30),
+            (0.1, 2.0),
+            (1e-30, 1e30),
+        ] {
+            let settings = FixedPointSettings {
+                step_size: S::from_f64(alpha),
+                tol: S::from_f64(tol),
+                ..FixedPointSettings::quadrotor()
+            };
+            assert!(!settings.is_valid(), "α = {alpha}, tol = {tol}");
+            let mut u = [S::ZERO; 4];
+            let r = fixed_point(&q, S::ZERO, &z, &p, &mut u, &settings, &mut scratch).unwrap();
+            assert_ne!(
+                r.termination,
+                Termination::Converged,
+                "α = {alpha}, tol = {tol}"
+            );
+            let mut u = [S::ZERO; 4];
+            let r = controller_core::fixed_point::newton::newton_fixed_point(
+                &q,
+                S::ZERO,
+                &z,
+                &p,
+                &mut u,
+                &settings,
+                &mut controller_core::fixed_point::newton::DiagonalNewton,
+                &mut scratch,
+            )
+            .unwrap();
+            assert_ne!(r.solve.termination, Termination::Converged);
+        }
+    }
+    check::<f32>();
+    check::<f64>();
+}
+
+/// The residual without cancellation: at α = 1e-30 `apply_map`'s ‖T(u) − u‖/α is 0 in
+/// f32 (and in f64 from a non-zero u) while the projected gradient is large;
+/// `projected_gradient_norm` gives the gradient's norm at every α, in both types.
+#[test]
+fn projected_gradient_norm_is_scale_aware() {
+    use controller_core::fixed_point::{apply_map, projected_gradient_norm};
+    fn check<S: controller_core::Real>(u0: f64) {
+        let q = Quadrotor::<S>::default();
+        let u = [S::from_f64(u0); 4];
+        let g = [S::from_f64(3.0), S::from_f64(-4.0), S::ZERO, S::ZERO];
+        for alpha in [1e-30, 1e-6, 0.1, 1.0, 1e3] {
+            let a = S::from_f64(alpha);
+            let honest = projected_gradient_norm(&q, &u, &g, a).to_f64();
+            assert!((honest - 5.0).abs() < 1e-5, "α = {alpha}: {honest}");
+        }
+        let mut image = [S::ZERO; 4];
+        let cheap = apply_map(&q, &u, &g, S::from_f64(1e-30), &mut image).unwrap();
+        assert!(
+            cheap.to_f64() < 1e-3,
+            "the cheap residual is fooled: {cheap:?}"
+        );
+        // Bounds: at the upper bound a gradient pointing outwards counts 0.
+        let b = Bicycles::<S>::new(1);
+        let u = [b.steer_max, S::ZERO];
+        let g = [S::from_f64(2.0), S::from_f64(-1.0)];
+        let honest = projected_gradient_norm(&b, &u, &g, S::from_f64(1e-30)).to_f64();
+        assert!((honest - 1.0).abs() < 1e-6, "{honest}");
+    }
+    check::<f32>(0.0);
+    check::<f64>(1.0);
+}
+
+/// At the smallest accepted α (1e-6) a warm start of 1000 makes u + αg round to u in
+/// f32 while |∇_u𝓗| ≈ 5e-3 > tol: the solve stops at once, unconverged, with the honest
+/// residual, instead of reporting `Converged` on an unmoved control.
+#[test]
+fn a_step_lost_to_rounding_is_not_convergence() {
+    let q = Quadrotor::<f32> {
+        beta: 1e-6,
+        ..Default::default()
+    };
+    let settings = FixedPointSettings {
+        step_size: 1e-6,
+        ..FixedPointSettings::<f32>::quadrotor()
+    };
+    assert!(settings.is_valid());
+    let mut u = [1000.0f32, 0.0, 0.0, 0.0];
+    let mut scratch = [0.0f32; scratch_len(4)];
+    let r = fixed_point(
+        &q,
+        0.0,
+        &[0.0; 12],
+        &[0.0; 12],
+        &mut u,
+        &settings,
+        &mut scratch,
+    )
+    .unwrap();
+    assert_eq!(r.termination, Termination::IterationLimit, "{r:?}");
+    assert!(r.residual > settings.tol, "{r:?}");
+    assert!(r.iterations <= settings.max_iter);
+}

@@ -182,8 +182,16 @@ pub fn newton_fixed_point<S: Real, P: Problem<S> + ?Sized, D: NewtonDirection<S,
     let mut halvings = 0u32;
     let mut newton_allowed = true;
     let termination = loop {
-        if r < settings.tol {
-            break Termination::Converged;
+        match super::converged(problem, u, g, alpha, r, settings.tol) {
+            Ok(true) => break Termination::Converged,
+            Ok(false) => {}
+            // T(u) = u in floating point while the projected gradient is above tol: see
+            // `fixed_point`.
+            Err(honest) if image == u => {
+                r = honest;
+                break Termination::IterationLimit;
+            }
+            Err(_) => {}
         }
         if iterations >= settings.max_iter {
             break Termination::IterationLimit;

@@ -1,0 +1,490 @@
+//! The one set of limits that every input passes: the blob decoder
+//! ([`BlobHeader::validate`](crate::blob::BlobHeader::validate)), the controller's solver
+//! settings ([`FixedPointSettings::is_valid`]), the trainer's flags and files and the
+//! simulator all check against these constants, so a value one tool accepts is accepted
+//! by all of them.
+//!
+//! The limits exist so that an accepted input gives *bounded* work and memory and an
+//! *honest* control: a blob with a valid CRC but hostile values (tol = 0 with
+//! max_iter = 2³²−1, nt = 10⁹, 20,000 bicycles, α = 10⁻³⁰, a mass of 10³⁰⁰) must be
+//! rejected by the decoder, not discovered by a control loop that never ends. Each limit
+//! is a [`Limit`] whose `reason` says why it is where it is; the ranges are far wider
+//! than any preset (α = 0.1, tol = 10⁻³ or 10⁻⁴, max_iter 500 or 1000, 20 halvings,
+//! nt 60 to 250, width 128, depth 4).
+//!
+//! Every accepted blob has a worst-case work per control step, [`work_bound`], a
+//! number `firmware-sim inspect` prints. Firmware can lower `max_iter` further at run
+//! time ([`Controller::set_settings`](crate::controller::Controller::set_settings)).
+
+use core::fmt;
+
+use crate::blob::BlobHeader;
+use crate::fixed_point::FixedPointSettings;
+use crate::models::ProblemModel;
+use crate::scalar::Real;
+use crate::value_net::NetworkShape;
+
+/// A closed range `[min, max]` for one quantity, with the reason for its ends.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limit {
+    /// What is limited (used in messages: "the fixed-point step size α").
+    pub what: &'static str,
+    /// The smallest accepted value.
+    pub min: f64,
+    /// The largest accepted value.
+    pub max: f64,
+    /// Why.
+    pub reason: &'static str,
+}
+
+impl Limit {
+    /// `Ok(v)` when `v` is finite and in `[min, max]`.
+    pub fn check(&self, v: f64) -> Result<f64, LimitError> {
+        if v.is_finite() && v >= self.min && v <= self.max {
+            Ok(v)
+        } else {
+            Err(LimitError {
+                limit: *self,
+                value: v,
+            })
+        }
+    }
+
+    /// [`check`](Self::check) for a count (`usize` values beyond 2⁵³ round, which only
+    /// matters far above every limit).
+    pub fn check_count(&self, v: usize) -> Result<usize, LimitError> {
+        self.check(v as f64).map(|_| v)
+    }
+
+    /// [`check`](Self::check) in a scalar type: the value as converted (a constant that
+    /// overflows f32 becomes ∞ and is refused).
+    /// The ends are converted to `S` too, so that `S::from_f64(min)` itself passes.
+    pub fn check_real<S: Real>(&self, v: S) -> Result<S, LimitError> {
+        let (lo, hi) = (S::from_f64(self.min), S::from_f64(self.max));
+        if v.is_finite() && v >= lo && v <= hi {
+            Ok(v)
+        } else {
+            Err(LimitError {
+                limit: *self,
+                value: v.to_f64(),
+            })
+        }
+    }
+
+    /// `true` when [`check`](Self::check) accepts `v`.
+    pub fn contains(&self, v: f64) -> bool {
+        self.check(v).is_ok()
+    }
+}
+
+/// A value outside its [`Limit`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LimitError {
+    /// The limit that was violated.
+    pub limit: Limit,
+    /// The value found (as f64).
+    pub value: f64,
+}
+
+impl fmt::Display for LimitError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let l = &self.limit;
+        write!(
+            f,
+            "{} is {:e}, outside the accepted range [{:e}, {:e}] ({})",
+            l.what, self.value, l.min, l.max, l.reason
+        )
+    }
+}
+
+impl core::error::Error for LimitError {}
+
+// ---------------------------------------------------------------------------------------
+// Solver
+// ---------------------------------------------------------------------------------------
+
+/// α, the initial step of the gradient-ascent map.
+pub const STEP_SIZE: Limit = Limit {
+    what: "the fixed-point step size α",
+    min: 1e-6,
+    max: 1e3,
+    reason: "below 1e-6 a step u + α∇𝓗 rounds to u in f32 for |u| ≳ 10 and the solve makes no progress \
+             within max_iter; above 1e3 every step overshoots and only the halvings act; with at most \
+             30 halvings α stays above 1e-15, a normal f32",
+};
+
+/// tol, the convergence tolerance on the residual ‖Π_U(u + α∇𝓗) − u‖/α.
+pub const TOL: Limit = Limit {
+    what: "the fixed-point tolerance",
+    min: 0.0,
+    max: 1.0,
+    reason: "the residual is the size of the projected ∇_u𝓗; a tolerance above 1 accepts a control whose \
+             Hamiltonian gradient is as large as the controls themselves (tol = 0 is allowed: every \
+             solve then runs max_iter iterations, which is bounded)",
+};
+
+/// max_iter, the iteration cap of one solve (accepted and rejected steps).
+pub const MAX_ITER: Limit = Limit {
+    what: "the iteration cap max_iter",
+    min: 1.0,
+    max: 100_000.0,
+    reason:
+        "it bounds the time of one control step; 1e5 is 100 times the bicycles' preset of 1000 and \
+             keeps the worst step of a 100-bicycle controller under a second on a Cortex-M4F",
+};
+
+/// max_halvings, how often the safeguard may halve α in one solve.
+pub const MAX_HALVINGS: Limit = Limit {
+    what: "the number of step halvings",
+    min: 0.0,
+    max: 30.0,
+    reason: "2^-30 ≈ 1e-9: with α ≥ 1e-6 the smallest step stays a normal f32; PROBLEMS.md uses 20",
+};
+
+// ---------------------------------------------------------------------------------------
+// Problem
+// ---------------------------------------------------------------------------------------
+
+/// nt, the number of time steps of the discretization.
+pub const STEPS: Limit = Limit {
+    what: "the number of time steps nt",
+    min: 1.0,
+    max: 100_000.0,
+    reason:
+        "a trajectory stores nt + 1 states and training tapes nt steps per sample; the presets use \
+             60 to 250, and 1e5 keeps one 100-bicycle trajectory under 400 MB",
+};
+
+/// T, the time horizon.
+pub const HORIZON: Limit = Limit {
+    what: "the time horizon T",
+    min: 1e-3,
+    max: 1e4,
+    reason:
+        "h = T/nt must be a normal f32 step and the costs integrate over [0, T]; the presets use \
+             1 and 4",
+};
+
+/// N, the number of bicycles.
+pub const BICYCLES: Limit = Limit {
+    what: "the number of bicycles N",
+    min: 1.0,
+    max: 1000.0,
+    reason:
+        "the interaction cost is O(N²) per step and the state has 4N entries; the paper uses 5 \
+             and 20, the scaling study 100",
+};
+
+/// Magnitude of any problem constant (masses, gravity, weights, radii, targets, spreads).
+pub const CONSTANT: Limit = Limit {
+    what: "a problem constant's magnitude",
+    min: 0.0,
+    max: 1e6,
+    reason:
+        "products of two constants and a state must stay finite in f32 (1e6·1e6·1e6 < 3.4e38); \
+             physical values are within 1e-3 to 1e3",
+};
+
+/// The smallest positive value of a constant that is divided by or is a scale (mass,
+/// wheelbase, β, the bounds, the interaction radius).
+pub const POSITIVE_CONSTANT: Limit = Limit {
+    what: "a positive problem constant",
+    min: 1e-6,
+    max: 1e6,
+    reason:
+        "its reciprocal must stay within 1e6 so that the dynamics and gradients stay finite in f32",
+};
+
+/// β, the quadrotor's control-cost exponent (L contains exp(β‖u‖²)).
+pub const BETA: Limit = Limit {
+    what: "the quadrotor cost exponent β",
+    min: 1e-6,
+    max: 1e3,
+    reason:
+        "exp(β‖u‖²) overflows f32 at β‖u‖² ≈ 88; β > 1e3 makes that happen already for ‖u‖ ≈ 0.3",
+};
+
+/// δ_max, the bicycles' steering bound (radians).
+pub const STEER_MAX: Limit = Limit {
+    what: "the bicycle steering bound δ_max",
+    min: 1e-6,
+    max: 1.5,
+    reason:
+        "tan δ has a pole at π/2 ≈ 1.5708; at 1.5 tan δ ≈ 14 and its derivative ≈ 200 stay finite \
+             and well conditioned in f32",
+};
+
+// ---------------------------------------------------------------------------------------
+// Network
+// ---------------------------------------------------------------------------------------
+
+/// W, the width of every hidden layer.
+pub const WIDTH: Limit = Limit {
+    what: "the network width W",
+    min: 1.0,
+    max: 4096.0,
+    reason: "a layer has W² weights; 4096 is 32 times the paper's 128 (see also PARAMS)",
+};
+
+/// nTh, the number of layers.
+pub const DEPTH: Limit = Limit {
+    what: "the network depth nTh",
+    min: 1.0,
+    max: 64.0,
+    reason: "each layer is a sequential step of the control's critical path; the paper uses 4",
+};
+
+/// r, the rank of A in the quadratic term (the shape also needs r ≤ d).
+pub const RANK: Limit = Limit {
+    what: "the rank r of A",
+    min: 1.0,
+    max: 4096.0,
+    reason: "A is r × d and rows beyond d add nothing ½sᵀAᵀAs cannot express with d rows",
+};
+
+/// The number of network parameters.
+pub const PARAMS: Limit = Limit {
+    what: "the number of network parameters",
+    min: 1.0,
+    max: 16_777_216.0,
+    reason:
+        "2^24 f32 parameters are 64 MiB, more than any microcontroller's flash and 300 times the \
+             paper's networks; it also keeps every size computed from the shape far from overflow",
+};
+
+/// Checks the solver settings against [`STEP_SIZE`], [`TOL`], [`MAX_ITER`] and
+/// [`MAX_HALVINGS`].
+pub fn check_settings<S: Real>(s: &FixedPointSettings<S>) -> Result<(), LimitError> {
+    STEP_SIZE.check_real(s.step_size)?;
+    TOL.check_real(s.tol)?;
+    MAX_ITER.check(f64::from(s.max_iter))?;
+    MAX_HALVINGS.check(f64::from(s.max_halvings))?;
+    Ok(())
+}
+
+/// Checks a network shape against [`WIDTH`], [`DEPTH`], [`RANK`] (and r ≤ d),
+/// [`PARAMS`]; the input dimension is checked by the problem (d = n + 1 ≤ 4001).
+pub fn check_shape(shape: &NetworkShape) -> Result<(), LimitError> {
+    WIDTH.check_count(shape.width)?;
+    DEPTH.check_count(shape.depth)?;
+    RANK.check_count(shape.rank)?;
+    if shape.rank > shape.input_dim {
+        return Err(LimitError {
+            limit: Limit {
+                what: "the rank r of A",
+                min: 1.0,
+                max: shape.input_dim as f64,
+                reason: "r must not exceed the input dimension d = n + 1",
+            },
+            value: shape.rank as f64,
+        });
+    }
+    let input = Limit {
+        what: "the network input dimension d",
+        min: 2.0,
+        max: 4.0 * BICYCLES.max + 1.0,
+        reason: "d = n + 1 and the largest state is that of 1000 bicycles",
+    };
+    input.check_count(shape.input_dim)?;
+    let params = shape.param_count().unwrap_or(usize::MAX);
+    PARAMS.check_count(params)?;
+    Ok(())
+}
+
+/// Checks a problem's sizes and the magnitude of its constants (in the scalar type
+/// `S`, so that a constant that overflows f32 is refused): [`STEPS`], [`HORIZON`],
+/// [`BICYCLES`], [`CONSTANT`], [`POSITIVE_CONSTANT`], [`BETA`], [`STEER_MAX`]. The signs
+/// and domains of the constants are checked by
+/// [`validate_model`](crate::blob::validate_model), which calls this.
+pub fn check_model<S: Real>(model: &ProblemModel<S>) -> Result<(), LimitError> {
+    let any = |v: S| CONSTANT.check_real(v.abs()).map(|_| ());
+    let pos = |v: S| POSITIVE_CONSTANT.check_real(v).map(|_| ());
+    match model {
+        ProblemModel::Quadrotor(q) => {
+            pos(q.mass)?;
+            any(q.gravity)?;
+            BETA.check_real(q.beta)?;
+            any(q.terminal_weight)?;
+            for &x in &q.target {
+                any(x)?;
+            }
+            any(q.initial_std)?;
+            HORIZON.check_real(q.horizon)?;
+            STEPS.check_count(q.steps)?;
+        }
+        ProblemModel::Bicycles(b) => {
+            BICYCLES.check_count(b.count)?;
+            pos(b.wheelbase)?;
+            STEER_MAX.check_real(b.steer_max)?;
+            pos(b.accel_max)?;
+            any(b.radius)?;
+            any(b.tracking_weight)?;
+            any(b.interaction_weight)?;
+            pos(b.interaction_radius)?;
+            any(b.terminal_weight)?;
+            any(b.initial_std)?;
+            HORIZON.check_real(b.horizon)?;
+            STEPS.check_count(b.steps)?;
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// Work bound
+// ---------------------------------------------------------------------------------------
+
+/// Work units charged per transcendental function (exp, log, tanh, sin, cos, tan).
+pub const TRANSCENDENTAL_UNITS: u64 = 32;
+/// Work units charged per control coordinate for one evaluation of ∇_u𝓗 (or of its
+/// diagonal Hessian), its projection and its share of the residual: a few
+/// multiply-adds and one transcendental.
+pub const HAMILTONIAN_UNITS_PER_CONTROL: u64 = 64;
+
+/// The worst-case work of one control step of an accepted blob (see [`work_bound`]).
+///
+/// One *work unit* is one scalar multiply-add or comparison; a transcendental function
+/// counts [`TRANSCENDENTAL_UNITS`]. On the Cortex-M4F a unit is about one instruction
+/// (the measured 4×128 quadrotor step: 154,560 instructions against a bound of
+/// [`WorkBound::units`] ≈ 0.3 M).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WorkBound {
+    /// Work of the one network gradient ∇_zφ (forward and backward pass).
+    pub network_units: u64,
+    /// The most fixed-point iterations (`max_iter`; the Newton solve counts every
+    /// candidate as one).
+    pub max_iterations: u32,
+    /// The most step halvings (`max_halvings`).
+    pub max_halvings: u32,
+    /// The most evaluations of ∇_u𝓗 or its diagonal Hessian: 1 + 2·max_iter.
+    pub max_hamiltonian_evaluations: u64,
+    /// Work of the whole solve.
+    pub solver_units: u64,
+    /// Network plus solve: the bound on one control step.
+    pub units: u64,
+}
+
+/// The worst-case work of one control step for a header that
+/// [`BlobHeader::validate`](crate::blob::BlobHeader::validate) accepts (`None` for a
+/// header whose shape has no parameter count).
+///
+/// ```text
+/// network = 2·P + 2·r·d + 2·W·nTh·TRANSCENDENTAL_UNITS + 4·d       (P parameters)
+/// solve   = (n + 1 + 2·max_iter + max_halvings) · (HAMILTONIAN_UNITS_PER_CONTROL·m + 64)
+/// ```
+///
+/// The network term is one forward pass (one multiply-add per weight, two
+/// transcendentals per unit) and one backward pass of the same size, plus the
+/// quadratic term's A s and Aᵀ(A s). The solve term charges every possible evaluation
+/// of ∇_u𝓗 (one to start, at most two per iteration: the Newton candidate's Hessian
+/// and gradient), every halving (one map application) and the once-per-solve
+/// preparation (at most n + 1 evaluations' worth). With the limits of this module the
+/// bound is at most about 10¹¹ units (a 2²⁴-parameter network); every preset's bound is
+/// below 10⁶.
+pub fn work_bound(header: &BlobHeader) -> Option<WorkBound> {
+    let shape = &header.network;
+    let p = shape.param_count()? as u64;
+    let (d, w, nth, r) = (
+        shape.input_dim as u64,
+        shape.width as u64,
+        shape.depth as u64,
+        shape.rank as u64,
+    );
+    let network_units = p
+        .checked_mul(2)?
+        .checked_add(r.checked_mul(d)?.checked_mul(2)?)?
+        .checked_add(w.checked_mul(nth)?.checked_mul(2 * TRANSCENDENTAL_UNITS)?)?
+        .checked_add(d.checked_mul(4)?)?;
+    let n = u64::from(header.state_dim);
+    let m = u64::from(header.control_dim);
+    let s = &header.solver;
+    let evaluations = 1 + 2 * u64::from(s.max_iter);
+    let per_evaluation = HAMILTONIAN_UNITS_PER_CONTROL
+        .checked_mul(m)?
+        .checked_add(64)?;
+    let solver_units = n
+        .checked_add(evaluations)?
+        .checked_add(u64::from(s.max_halvings))?
+        .checked_mul(per_evaluation)?;
+    Some(WorkBound {
+        network_units,
+        max_iterations: s.max_iter,
+        max_halvings: s.max_halvings,
+        max_hamiltonian_evaluations: evaluations,
+        solver_units,
+        units: network_units.checked_add(solver_units)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_inside_the_limits() {
+        check_settings(&FixedPointSettings::<f32>::quadrotor()).unwrap();
+        check_settings(&FixedPointSettings::<f32>::bicycles()).unwrap();
+        check_shape(&NetworkShape::paper(12)).unwrap();
+        check_shape(&NetworkShape::paper(80)).unwrap();
+        check_model(&ProblemModel::Quadrotor(crate::Quadrotor::<f32>::default())).unwrap();
+        check_model(&ProblemModel::Bicycles(crate::Bicycles::<f32>::new(100))).unwrap();
+    }
+
+    #[test]
+    fn hostile_values_are_refused() {
+        let mut s = FixedPointSettings::<f64>::quadrotor();
+        s.step_size = 1e-30;
+        assert!(check_settings(&s).is_err());
+        let mut s = FixedPointSettings::<f64>::quadrotor();
+        s.tol = 1e30;
+        assert!(check_settings(&s).is_err());
+        let mut s = FixedPointSettings::<f64>::quadrotor();
+        s.max_iter = u32::MAX;
+        assert!(check_settings(&s).is_err());
+        let q = crate::Quadrotor::<f64> {
+            mass: 1e300,
+            ..Default::default()
+        };
+        assert!(check_model(&ProblemModel::Quadrotor(q)).is_err());
+        // 1e30 is a finite f64 but ∞ in f32.
+        let q = crate::Quadrotor::<f64> {
+            gravity: 1e30,
+            ..Default::default()
+        };
+        assert!(check_model(&ProblemModel::Quadrotor(q.cast::<f32>())).is_err());
+        let q = crate::Quadrotor::<f64> {
+            steps: 1_000_000_000,
+            ..Default::default()
+        };
+        assert!(check_model(&ProblemModel::Quadrotor(q)).is_err());
+        assert!(check_model(&ProblemModel::Bicycles(crate::Bicycles::<f64>::new(20_000))).is_err());
+        let wide = NetworkShape {
+            input_dim: 13,
+            width: 100_000,
+            depth: 4,
+            rank: 10,
+        };
+        assert!(check_shape(&wide).is_err());
+        let many = NetworkShape {
+            input_dim: 13,
+            width: 4096,
+            depth: 64,
+            rank: 10,
+        };
+        assert!(check_shape(&many).is_err(), "2^30 parameters");
+    }
+
+    #[test]
+    fn messages_name_the_value_and_the_range() {
+        let e = MAX_ITER.check(4294967295.0).unwrap_err();
+        let msg = alloc_free_string(&e);
+        assert!(msg.contains("max_iter") && msg.contains("1e5"), "{msg}");
+    }
+
+    fn alloc_free_string(e: &LimitError) -> heapless::String<1024> {
+        use core::fmt::Write;
+        let mut s = heapless::String::new();
+        let _ = write!(s, "{e}");
+        s
+    }
+}
