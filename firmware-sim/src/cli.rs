@@ -273,6 +273,11 @@ fn initial_states(model: &ProblemModel<f64>, args: &SimulateArgs) -> Result<Stat
         (Some(path), _) => Ok(read_states(path, n)?),
         (None, Some(0)) => Err(CliError::usage("--samples must be at least 1")),
         (None, Some(count)) => {
+            host_trainer::guard::check_memory(
+                &format!("--samples {count}"),
+                simulation_memory_estimate(model, count),
+                "simulate fewer states",
+            )?;
             let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
             model
                 .initial_mean(&mut mean)
@@ -287,6 +292,17 @@ fn initial_states(model: &ProblemModel<f64>, args: &SimulateArgs) -> Result<Stat
             "give the initial states: --states FILE.csv, or --samples N [--seed S]",
         )),
     }
+}
+
+/// Memory a simulation of `count` states needs at least: the states, and each
+/// trajectory's nt + 1 states and nt controls (f64), which are kept for the figures.
+pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Option<u64> {
+    let per_state = model
+        .steps()
+        .checked_add(1)?
+        .checked_mul(model.state_dim().checked_add(model.control_dim())?)?
+        .checked_add(model.state_dim())?;
+    host_trainer::guard::f64_bytes(&[count, per_state])
 }
 
 /// Runs every initial state through the closed loop.
@@ -324,6 +340,17 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
     let model = header.problem;
     let scenario = args.scenario.resolve(&model)?;
     let states = initial_states(&model, args)?;
+    host_trainer::guard::check_memory(
+        &format!("simulating {} states", states.len()),
+        simulation_memory_estimate(&model, states.len()),
+        "simulate fewer states",
+    )?;
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(CliError::usage(format!(
+            "--out {} is a file, not a directory; simulate writes report.json, per_state.csv, trajectories.csv and figures/ into a directory, so choose a directory path",
+            args.out.display()
+        )));
+    }
     ensure_dir(&args.out)?;
     let method = Method::from(args.solver);
     let (trajs, results) = run_states(&blob, model, scenario, &states, method)?;
@@ -445,6 +472,18 @@ pub fn inspect(args: &InspectArgs) -> Result<(), CliError> {
         "provenance    seed {}, {} epochs, mode {}, final loss {}",
         h.provenance.seed, h.provenance.epochs, h.provenance.mode, h.provenance.final_loss
     );
+    match controller_core::limits::work_bound(h) {
+        Some(w) => println!(
+            "work bound    {} units per control step (network {}, solve {}: at most {} iterations, {} halvings, {} evaluations of ∇_u𝓗)",
+            w.units,
+            w.network_units,
+            w.solver_units,
+            w.max_iterations,
+            w.max_halvings,
+            w.max_hamiltonian_evaluations
+        ),
+        None => println!("work bound    none (the shape has no parameter count)"),
+    }
     Ok(())
 }
 
@@ -659,6 +698,12 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
 /// `quickstart`: train, export, simulate, summarize.
 pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
     use host_trainer::cli::{parse_from, Command as TrainCommand};
+    // Checked before the training, which takes minutes.
+    if args.samples == 0 {
+        return Err(CliError::usage(
+            "--samples 0 is not valid: the simulations need at least 1 initial state; omit --samples to use the default",
+        ));
+    }
     let train_dir = args.out.join("train");
     let epochs = args.epochs.to_string();
     let seed = args.seed.to_string();

@@ -20,6 +20,8 @@ use clap::error::ErrorKind;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde::{Deserialize, Serialize};
 
+use controller_core::limits;
+
 use crate::commands;
 use crate::error::CliError;
 pub use crate::network::init::InitConfig;
@@ -1193,6 +1195,41 @@ fn at_least<T: PartialOrd + std::fmt::Display + Copy>(
     }
 }
 
+/// A value inside one of controller-core's [`limits`](controller_core::limits) (the same
+/// ranges the blob decoder applies), with the limit's reason in the message.
+fn within(flag: &str, limit: &controller_core::limits::Limit, v: f64) -> Result<f64, CliError> {
+    limit.check(v).map_err(|_| {
+        invalid(
+            flag,
+            v,
+            &format!(
+                "{} must be between {} and {} ({})",
+                limit.what, limit.min, limit.max, limit.reason
+            ),
+            &omit_hint(flag),
+        )
+    })
+}
+
+/// [`within`] for a count.
+fn count_within(
+    flag: &str,
+    limit: &controller_core::limits::Limit,
+    v: usize,
+) -> Result<usize, CliError> {
+    limit.check_count(v).map_err(|_| {
+        invalid(
+            flag,
+            v,
+            &format!(
+                "{} must be between {} and {} ({})",
+                limit.what, limit.min, limit.max, limit.reason
+            ),
+            &omit_hint(flag),
+        )
+    })
+}
+
 /// Rejects flags that belong to another problem, naming them.
 fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<(), CliError> {
     let foreign: Vec<String> = given
@@ -1239,11 +1276,11 @@ impl ProblemArgs {
     pub fn resolve(&self) -> Result<ProblemConfig, CliError> {
         let horizon = self
             .horizon
-            .map(|v| positive("horizon", "the time horizon T", v))
+            .map(|v| within("horizon", &limits::HORIZON, v))
             .transpose()?;
         let nt = self
             .nt
-            .map(|v| at_least("nt", "the number of time steps", v, 1))
+            .map(|v| count_within("nt", &limits::STEPS, v))
             .transpose()?;
         let terminal_weight = self
             .terminal_weight
@@ -1272,10 +1309,11 @@ impl ProblemArgs {
                     unreachable!("default_quadrotor returns a quadrotor")
                 };
                 if let Some(v) = self.mass {
-                    q.mass = positive("mass", "the mass M", v)?;
+                    q.mass = within("mass", &limits::POSITIVE_CONSTANT, v)?;
                 }
                 if let Some(v) = self.gravity {
                     q.gravity = finite("gravity", "the gravity g", v)?;
+                    within("gravity", &limits::CONSTANT, v.abs())?;
                 }
                 if let Some(v) = self.beta {
                     q.beta = positive(
@@ -1283,6 +1321,7 @@ impl ProblemArgs {
                         "the cost exponent β (needed for a unique maximiser)",
                         v,
                     )?;
+                    within("beta", &limits::BETA, v)?;
                 }
                 if let Some(t) = &self.target {
                     if t.len() != QUAD_STATE_DIM {
@@ -1311,7 +1350,7 @@ impl ProblemArgs {
                 if let Some(v) = nt {
                     q.nt = v;
                 }
-                Ok(ProblemConfig::Quadrotor(q))
+                checked_problem(ProblemConfig::Quadrotor(q))
             }
             ProblemKind::Bicycles => {
                 reject_foreign(
@@ -1328,24 +1367,25 @@ impl ProblemArgs {
                     unreachable!("default_bicycles returns bicycles")
                 };
                 if let Some(v) = self.wheelbase {
-                    b.wheelbase = positive("wheelbase", "the wheelbase K", v)?;
+                    b.wheelbase = within("wheelbase", &limits::POSITIVE_CONSTANT, v)?;
                 }
                 if let Some(v) = self.delta_max {
-                    if !(v.is_finite() && v > 0.0 && v < FRAC_PI_2) {
+                    if !(v.is_finite() && v > 0.0 && v < FRAC_PI_2 && limits::STEER_MAX.contains(v))
+                    {
                         return Err(invalid(
                             "delta-max",
                             v,
-                            "the steering bound must lie strictly between 0 and π/2 ≈ 1.5708 rad (tan δ has a pole at π/2)",
+                            "the steering bound must lie in (0, 1.5] rad (tan δ has a pole at π/2 ≈ 1.5708)",
                             &omit_hint("delta-max"),
                         ));
                     }
                     b.delta_max = v;
                 }
                 if let Some(v) = self.accel_max {
-                    b.accel_max = positive("accel-max", "the acceleration bound", v)?;
+                    b.accel_max = within("accel-max", &limits::POSITIVE_CONSTANT, v)?;
                 }
                 if let Some(v) = self.radius {
-                    b.radius = positive("radius", "the circle radius R", v)?;
+                    b.radius = within("radius", &limits::POSITIVE_CONSTANT, v)?;
                 }
                 if let Some(v) = self.tracking_weight {
                     b.tracking_weight =
@@ -1357,7 +1397,7 @@ impl ProblemArgs {
                 }
                 if let Some(v) = self.interaction_radius {
                     b.interaction_radius =
-                        positive("interaction-radius", "the interaction radius r", v)?;
+                        within("interaction-radius", &limits::POSITIVE_CONSTANT, v)?;
                 }
                 if let Some(v) = terminal_weight {
                     b.terminal_weight = v;
@@ -1371,10 +1411,25 @@ impl ProblemArgs {
                 if let Some(v) = nt {
                     b.nt = v;
                 }
-                Ok(ProblemConfig::Bicycles(b))
+                checked_problem(ProblemConfig::Bicycles(b))
             }
         }
     }
+}
+
+/// The resolved problem against controller-core's limits (the ones the blob decoder
+/// applies, so that a run's blob always loads): catches what no single flag check does.
+fn checked_problem(problem: ProblemConfig) -> Result<ProblemConfig, CliError> {
+    controller_core::blob::validate_model(&problem.to_model())
+        .and_then(|()| {
+            controller_core::blob::validate_model(&problem.to_model().cast::<f32>())
+        })
+        .map_err(|e| {
+            CliError::Usage(format!(
+                "the problem's constants are outside the limits a controller blob accepts: {e}; change the flag that sets it"
+            ))
+        })?;
+    Ok(problem)
 }
 
 /// Solver flags that were given, validated (for tools that start from stored settings).
@@ -1408,15 +1463,18 @@ impl SolverArgs {
         Ok(SolverOverrides {
             alpha: self
                 .alpha
-                .map(|v| positive("alpha", "the fixed-point step size α", v))
+                .map(|v| within("alpha", &limits::STEP_SIZE, v))
                 .transpose()?,
             tol: self
                 .tol
-                .map(|v| positive("tol", "the fixed-point tolerance", v))
+                .map(|v| {
+                    positive("tol", "the fixed-point tolerance", v)
+                        .and_then(|v| within("tol", &limits::TOL, v))
+                })
                 .transpose()?,
             max_iter: self
                 .max_iter
-                .map(|v| at_least("max-iter", "the iteration cap", v, 1))
+                .map(|v| count_within("max-iter", &limits::MAX_ITER, v))
                 .transpose()?,
             method: self.solver.map(Method::from),
         })
@@ -1434,11 +1492,10 @@ impl GradientArgs {
         let mode = self.mode.unwrap_or_default();
         let unroll_k =
             match (mode, self.unroll_k) {
-                (GradMode::Unrolled, k) => Some(at_least(
+                (GradMode::Unrolled, k) => Some(count_within(
                     "unroll-k",
-                    "the number of unrolled iterations",
+                    &limits::MAX_ITER,
                     k.unwrap_or(DEFAULT_UNROLL_K),
-                    1,
                 )?),
                 (_, Some(_)) => return Err(CliError::Usage(
                     "--unroll-k only applies to --mode unrolled; remove it or add --mode unrolled"
@@ -1457,18 +1514,14 @@ impl GradientArgs {
 impl NetworkArgs {
     /// The architecture for a state of dimension `n`; `init` for the flags not given.
     pub fn resolve(&self, n: usize, init: InitConfig) -> Result<NetworkConfig, CliError> {
-        let width = at_least(
-            "width",
-            "the network width",
-            self.width.unwrap_or(DEFAULT_WIDTH),
-            1,
-        )?;
+        let width = count_within("width", &limits::WIDTH, self.width.unwrap_or(DEFAULT_WIDTH))?;
         let depth = at_least(
             "depth",
             "the network depth nTh (the residual layers are scaled by 1/(nTh − 1))",
             self.depth.unwrap_or(DEFAULT_DEPTH),
             2,
         )?;
+        count_within("depth", &limits::DEPTH, depth)?;
         let max_rank = n + 1;
         let rank = self.rank.unwrap_or(DEFAULT_RANK_CAP.min(max_rank));
         if !(1..=max_rank).contains(&rank) {

@@ -27,7 +27,7 @@ use controller_core::Problem;
 use crate::engine::optimal::{OpenLoopSettings, OpenLoopTermination};
 use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
-use crate::metrics::{FIGURES_DIR, METRICS_FILE};
+use crate::metrics::{FIGURES_DIR, METRICS_FILE, SUMMARY_FILE, WEIGHTS_FILE};
 use crate::states::{read_states, read_states_any_dim, sample_states, write_states, StateSet};
 
 /// Mean and per-coordinate standard deviation of the problem's initial distribution ρ
@@ -56,9 +56,19 @@ pub fn sample_initial_states(
     sample_states(&mean, &std, count, seed).map_err(|e| CliError::Runtime(e.to_string()))
 }
 
+/// The most worker threads `--threads` accepts: each has its own stack and scratch,
+/// and beyond the core count they only contend (100,000 threads made `train` hang).
+pub const MAX_THREADS: usize = 1024;
+
 /// Uses `threads` worker threads for rayon's global pool (0 keeps rayon's default, one per
 /// core). Call it once, before any parallel work.
 pub fn configure_threads(threads: usize) -> Result<(), CliError> {
+    if threads > MAX_THREADS {
+        return Err(CliError::Usage(format!(
+            "--threads {threads} is not valid: at most {MAX_THREADS} worker threads (this machine has {} cores; 0 uses one per core)",
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        )));
+    }
     if threads == 0 {
         return Ok(());
     }
@@ -79,19 +89,64 @@ pub fn check_run_dir(out: &Path, resume: bool) -> Result<(), CliError> {
         )));
     }
     if !resume {
-        let existing: Vec<&str> = [CHECKPOINT_FILE, METRICS_FILE]
+        let existing: Vec<&str> = [CHECKPOINT_FILE, SUMMARY_FILE, WEIGHTS_FILE]
             .into_iter()
             .filter(|f| out.join(f).exists())
             .collect();
         if !existing.is_empty() {
+            let hint = if out.join(CHECKPOINT_FILE).exists() {
+                "add --resume to continue it, or choose another --out directory"
+            } else {
+                "it finished without checkpoints, so it cannot be resumed; choose another --out directory"
+            };
             return Err(CliError::Usage(format!(
-                "--out {} already holds a training run ({}); add --resume to continue it, or choose another --out directory",
+                "--out {} already holds a training run ({}); {hint}",
                 out.display(),
                 existing.join(", ")
             )));
         }
     }
     Ok(())
+}
+
+/// `true` when `out` holds the remains of a run that was stopped before its first
+/// checkpoint (a metrics.csv, no checkpoint, no final outputs): `train` without
+/// `--resume` then starts it again in place (the caller holds the run's lock, so no
+/// other run is writing there).
+pub fn is_unfinished_without_checkpoint(out: &Path) -> bool {
+    out.join(METRICS_FILE).exists()
+        && ![CHECKPOINT_FILE, SUMMARY_FILE, WEIGHTS_FILE]
+            .iter()
+            .any(|f| out.join(f).exists())
+}
+
+/// The memory a training run needs at least, from its configuration (f64 values): the
+/// trajectories of the batch and the validation set (nt + 1 states and nt controls
+/// each), the network's per-step activations kept for the backward pass, and in
+/// unrolled mode the K iterates of every solve.
+pub fn training_memory_estimate(config: &TrainConfig) -> Option<u64> {
+    let n = config.problem.state_dim();
+    let m = config.problem.control_dim();
+    let nt = config.problem.nt();
+    let t = &config.training;
+    let samples = t.batch.checked_add(t.val_size)?;
+    let per_step = n
+        .checked_add(m)?
+        .checked_add(
+            config
+                .network
+                .width
+                .checked_mul(config.network.depth)?
+                .checked_mul(2)?,
+        )?
+        .checked_add(config.gradient.unroll_k.unwrap_or(0).checked_mul(m)?)?;
+    let params = config
+        .network
+        .width
+        .checked_mul(config.network.width)?
+        .checked_mul(config.network.depth)?;
+    crate::guard::f64_bytes(&[samples, nt.checked_add(1)?, per_step])?
+        .checked_add(crate::guard::f64_bytes(&[params, 4])?)
 }
 
 /// Creates the run directory and its `figures/` sub-directory.
@@ -125,7 +180,23 @@ pub fn load_resume_checkpoint(
 /// checkpoint, then trains and exports (see [`crate::training`]).
 pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
     let config = args.resolve()?;
+    crate::guard::check_memory(
+        "this training run",
+        training_memory_estimate(&config),
+        "lower --batch, --val-size, --nt, --width, --depth or --unroll-k",
+    )?;
+    if args.out.exists() && !args.out.is_dir() {
+        check_run_dir(&args.out, args.resume)?;
+    }
+    // Held until this function returns: a second `train` into the same --out is refused.
+    let _lock = crate::guard::lock_run_dir(&args.out)?;
     check_run_dir(&args.out, args.resume)?;
+    if !args.resume && is_unfinished_without_checkpoint(&args.out) && !args.quiet {
+        eprintln!(
+            "note: {} holds a run stopped before its first checkpoint; starting it again in place",
+            args.out.display()
+        );
+    }
     let resume = if args.resume {
         Some(load_resume_checkpoint(&args.out, &config)?)
     } else {
@@ -223,6 +294,10 @@ fn check_readable(path: &Path, what: &str) -> Result<(), CliError> {
 /// tensor layout of `weights.json`.
 pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
     let gradient = args.gradient.resolve(0)?;
+    crate::guard::refuse_output_over_input(
+        &args.out,
+        &[("weights", &args.weights), ("states", &args.states)],
+    )?;
     check_readable(
         &args.weights,
         "weights file (DIR/weights.json of a training run)",
@@ -273,6 +348,10 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
 /// discretization, with the deployed control law (u_k = u*_k, each solve warm-started
 /// from the previous step's control, as the controller does).
 pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
+    crate::guard::refuse_output_over_input(
+        &args.out,
+        &[("weights", &args.weights), ("states", &args.states)],
+    )?;
     check_readable(
         &args.weights,
         "weights file (DIR/weights.json of a training run)",
@@ -324,6 +403,7 @@ pub fn evaluate_costs(
 pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
     use crate::engine::optimal::{best_of_starts, Start};
     let problem = args.problem.resolve()?;
+    refuse_optimal_overwrite(&args)?;
     if !(args.tol.is_finite() && args.tol > 0.0) {
         return Err(CliError::Usage(format!(
             "--tol {} is not valid: the optimizer tolerance must be a finite number greater than 0; omit --tol to use the default",
@@ -474,6 +554,15 @@ pub fn run_bench(args: BenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// `optimal --out` must be neither its --states nor its --weights.
+fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), CliError> {
+    let mut inputs: Vec<(&str, &Path)> = vec![("states", &args.states)];
+    if let Some(w) = &args.weights {
+        inputs.push(("weights", w));
+    }
+    crate::guard::refuse_output_over_input(&args.out, &inputs)
+}
+
 /// `sample`: draws `--count` initial states of the problem from `--seed` and writes them
 /// as a states file.
 pub fn run_sample(args: SampleArgs) -> Result<(), CliError> {
@@ -483,6 +572,11 @@ pub fn run_sample(args: SampleArgs) -> Result<(), CliError> {
             "--count 0 is not valid: draw at least 1 state".to_owned(),
         ));
     }
+    crate::guard::check_memory(
+        &format!("--count {}", args.count),
+        crate::guard::f64_bytes(&[args.count, problem.state_dim()]),
+        "draw fewer states (or several files with different --seed)",
+    )?;
     let states = sample_initial_states(&problem, args.count, args.seed)?;
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         ensure_dir(parent)?;

@@ -244,7 +244,13 @@ impl WeightsFile {
                 found: self.tensors.len(),
             });
         }
-        let mut params = Vec::with_capacity(self.header.payload.len as usize);
+        // Reserve what the file holds, never what its header claims (a hostile header
+        // is refused by the limits in `tensor_infos`, but the data is the bound).
+        let present = self
+            .tensors
+            .iter()
+            .fold(0usize, |acc, t| acc.saturating_add(t.data.len()));
+        let mut params = Vec::with_capacity(present.min(self.header.payload.len as usize));
         for (index, (info, tensor)) in infos.iter().zip(&self.tensors).enumerate() {
             let name = info.name.to_string();
             if tensor.name != name {

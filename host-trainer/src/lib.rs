@@ -41,6 +41,7 @@ pub mod engine;
 pub mod error;
 pub mod experiment;
 pub mod export;
+pub mod guard;
 pub mod metrics;
 pub mod network;
 pub mod optim;

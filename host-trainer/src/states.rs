@@ -202,20 +202,21 @@ impl fmt::Display for StatesErrorKind {
             ),
             StatesErrorKind::Empty => write!(f, "the file is empty; {FORMAT}"),
             StatesErrorKind::BadHeader { found, expected_dim } => {
-                let shown = found.join(",");
+                // Quoted: at most 100 characters, control characters escaped.
+                let shown = crate::guard::quote(&found.join(","));
                 match expected_dim {
                     Some(n) if found.len() != *n => write!(
                         f,
-                        "the header has {} columns (`{shown}`) but this problem has n = {n} state coordinates; expected `{}`. Was the file made for another problem or number of bicycles?",
+                        "the header has {} columns ({shown}) but this problem has n = {n} state coordinates; expected `{}`. Was the file made for another problem or number of bicycles?",
                         found.len(),
                         header(*n).join(",")
                     ),
                     Some(n) => write!(
                         f,
-                        "the header `{shown}` should be `{}`; {FORMAT}",
+                        "the header {shown} should be `{}`; {FORMAT}",
                         header(*n).join(",")
                     ),
-                    None => write!(f, "the header `{shown}` is not z0,z1,…; {FORMAT}"),
+                    None => write!(f, "the header {shown} is not z0,z1,…; {FORMAT}"),
                 }
             }
             StatesErrorKind::ColumnCount {
@@ -234,13 +235,16 @@ impl fmt::Display for StatesErrorKind {
                 value,
             } => write!(
                 f,
-                "line {line} (state {row}), column {} (z{column}): `{value}` is not a finite number; every cell must be a decimal number such as 0.25 or -1e-3",
-                column + 1
+                "line {line} (state {row}), column {} (z{column}): {} is not a finite number; every cell must be a decimal number such as 0.25 or -1e-3",
+                column + 1,
+                crate::guard::quote(value)
             ),
             StatesErrorKind::NoStates => {
                 write!(f, "the file has a header but no states; add at least one row")
             }
-            StatesErrorKind::Csv(msg) => write!(f, "not a valid CSV file: {msg}"),
+            StatesErrorKind::Csv(msg) => {
+                write!(f, "not a valid CSV file: {}", crate::guard::quote(msg))
+            }
         }
     }
 }
@@ -400,9 +404,16 @@ pub fn sample_states(
             std[i]
         )));
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let dim = mean.len();
-    let mut data = Vec::with_capacity(dim * count);
+    let bytes = crate::guard::f64_bytes(&[dim, count]);
+    crate::guard::check_memory(
+        &format!("{count} states of dimension {dim}"),
+        bytes,
+        "draw fewer states",
+    )
+    .map_err(|e| InvalidDistribution(e.to_string()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut data = Vec::with_capacity(dim.saturating_mul(count));
     for _ in 0..count {
         for (m, s) in mean.iter().zip(std) {
             let z: f64 = rng.sample(StandardNormal);

@@ -1,0 +1,316 @@
+//! Fuzzing the decoder and the controller with blobs that carry a *valid* CRC but
+//! hostile headers and payloads (issue 11).
+//!
+//! Every blob is built from a random small header whose fields are replaced, with some
+//! probability each, by extreme values (0, −1, 1e-30, 1e30, 1e300, ∞, NaN, 2³²−1, …),
+//! and in a quarter of the cases its encoded bytes are overwritten at random; the payload
+//! mixes ordinary weights with huge, tiny and non-finite ones; the CRC is then made
+//! valid. For every blob that [`Blob::decode`] accepts the test asserts:
+//!
+//! * the header has a work bound (`limits::work_bound`, what `firmware-sim inspect`
+//!   prints);
+//! * one control step (gradient or Newton solve, at an ordinary, a large or a
+//!   non-finite state) returns a finite control or an error, never a panic;
+//! * its iterations and halvings are within the bound, and its thread CPU time is
+//!   within the bound's units at 10 ns each plus 2 ms.
+//!
+//! `FUZZ_BLOBS=N FUZZ_SEED=S cargo test --release -p controller-core --test fuzz_blobs`
+//! runs a longer campaign (the README's reliability section has the figures).
+
+use controller_core::blob::{AlignedBytes, Blob, BlobHeader};
+use controller_core::controller::RuntimeController;
+use controller_core::fixed_point::Method;
+use controller_core::limits::work_bound;
+use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
+
+mod common;
+use common::{header_for, recrc, SplitMix};
+
+const HOSTILE_F64: [f64; 16] = [
+    0.0,
+    -0.0,
+    -1.0,
+    1e-300,
+    1e-30,
+    1e-7,
+    1e-6,
+    1.0,
+    1.5,
+    1e3,
+    1e6,
+    1e30,
+    1e300,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::NAN,
+];
+const HOSTILE_U32: [u32; 10] = [0, 1, 2, 30, 31, 1000, 100_000, 100_001, 1 << 31, u32::MAX];
+const HOSTILE_USIZE: [usize; 10] = [0, 1, 2, 3, 64, 1000, 1001, 4097, 1 << 31, usize::MAX];
+
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec into the valid pointer given.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+struct Fuzz {
+    rng: SplitMix,
+}
+
+impl Fuzz {
+    fn below(&mut self, n: u64) -> u64 {
+        self.rng.next_u64() % n.max(1)
+    }
+    fn chance(&mut self, p: f64) -> bool {
+        (self.rng.uniform() + 1.0) * 0.5 < p
+    }
+    fn f(&mut self, v: &mut f64, p: f64) {
+        if self.chance(p) {
+            *v = HOSTILE_F64[self.below(16) as usize];
+        }
+    }
+    fn u(&mut self, v: &mut u32, p: f64) {
+        if self.chance(p) {
+            *v = HOSTILE_U32[self.below(10) as usize];
+        }
+    }
+    fn z(&mut self, v: &mut usize, p: f64) {
+        if self.chance(p) {
+            *v = HOSTILE_USIZE[self.below(10) as usize];
+        }
+    }
+
+    /// A valid small header, then hostile fields.
+    fn header(&mut self) -> BlobHeader {
+        let bikes = self.chance(0.5);
+        let problem = if bikes {
+            ProblemModel::Bicycles(Bicycles::new(1 + self.below(3) as usize))
+        } else {
+            ProblemModel::Quadrotor(Quadrotor::default())
+        };
+        let solver = if bikes {
+            FixedPointSettings::bicycles()
+        } else {
+            FixedPointSettings::quadrotor()
+        };
+        let n = if bikes {
+            4 * match &problem {
+                ProblemModel::Bicycles(b) => b.count,
+                ProblemModel::Quadrotor(_) => 0,
+            }
+        } else {
+            12
+        };
+        let width = 1 + self.below(8) as usize;
+        let depth = 1 + self.below(3) as usize;
+        let rank = 1 + self.below(n as u64 + 1) as usize;
+        let mut h = header_for(problem, width, depth, rank, solver);
+        let p = 0.08;
+        self.f(&mut h.solver.step_size, p);
+        self.f(&mut h.solver.tol, p);
+        self.u(&mut h.solver.max_iter, p);
+        self.u(&mut h.solver.max_halvings, p);
+        match &mut h.problem {
+            ProblemModel::Quadrotor(q) => {
+                self.f(&mut q.mass, p);
+                self.f(&mut q.gravity, p);
+                self.f(&mut q.beta, p);
+                self.f(&mut q.terminal_weight, p);
+                let i = self.below(12) as usize;
+                self.f(&mut q.target[i], p);
+                self.f(&mut q.initial_std, p);
+                self.f(&mut q.horizon, p);
+                self.z(&mut q.steps, p);
+            }
+            ProblemModel::Bicycles(b) => {
+                self.z(&mut b.count, p / 2.0);
+                self.f(&mut b.wheelbase, p);
+                self.f(&mut b.steer_max, p);
+                self.f(&mut b.accel_max, p);
+                self.f(&mut b.radius, p);
+                self.f(&mut b.tracking_weight, p);
+                self.f(&mut b.interaction_weight, p);
+                self.f(&mut b.interaction_radius, p);
+                self.f(&mut b.terminal_weight, p);
+                self.f(&mut b.initial_std, p);
+                self.f(&mut b.horizon, p);
+                self.z(&mut b.steps, p);
+            }
+        }
+        // Keep the derived fields consistent most of the time, so that the hostile
+        // values reach the checks behind them.
+        if self.chance(0.1) {
+            let mut s: NetworkShape = h.network;
+            self.z(&mut s.width, 0.5);
+            self.z(&mut s.depth, 0.5);
+            self.z(&mut s.rank, 0.5);
+            self.z(&mut s.input_dim, 0.3);
+            h.network = s;
+            if let Some(len) = s.param_count().and_then(|c| u32::try_from(c).ok()) {
+                if self.chance(0.7) {
+                    h.payload.len = len;
+                }
+            }
+        }
+        if self.chance(0.05) {
+            self.u(&mut h.payload.len, 1.0);
+        }
+        if self.chance(0.05) {
+            self.u(&mut h.state_dim, 1.0);
+        }
+        h
+    }
+
+    fn weight(&mut self) -> f32 {
+        if self.chance(0.02) {
+            [
+                1e30f32,
+                -1e38,
+                1e-40,
+                f32::MAX,
+                0.0,
+                f32::NAN,
+                f32::INFINITY,
+            ][self.below(7) as usize]
+        } else {
+            (self.rng.uniform() * 0.5) as f32
+        }
+    }
+
+    /// A blob with a valid CRC.
+    fn blob(&mut self) -> Vec<u8> {
+        let h = self.header();
+        let len = (h.payload.len as usize).min(4096);
+        let weights: Vec<f32> = (0..len).map(|_| self.weight()).collect();
+        let mut body = b"JFBC".to_vec();
+        body.extend_from_slice(&1u16.to_le_bytes());
+        body.extend_from_slice(&postcard::to_allocvec(&h).unwrap());
+        let header_end = body.len();
+        while body.len() % 4 != 0 {
+            body.push(0);
+        }
+        for w in &weights {
+            body.extend_from_slice(&w.to_le_bytes());
+        }
+        if self.chance(0.25) {
+            // Overwrite a few bytes of the header or the payload.
+            for _ in 0..1 + self.below(4) {
+                let end = if self.chance(0.8) {
+                    header_end
+                } else {
+                    body.len()
+                };
+                let i = 6 + self.below(end.saturating_sub(6) as u64) as usize;
+                if let Some(b) = body.get_mut(i) {
+                    *b = self.rng.next_u64() as u8;
+                }
+            }
+        }
+        if self.chance(0.03) {
+            let cut = self.below(body.len() as u64) as usize;
+            body.truncate(cut.max(6));
+        }
+        recrc(body)
+    }
+}
+
+#[derive(Default, Debug)]
+struct Tally {
+    blobs: u64,
+    accepted: u64,
+    controlled: u64,
+    control_errors: u64,
+    /// Converged, IterationLimit, NonFinite.
+    terminations: [u64; 3],
+    max_units: u64,
+    max_ratio: f64,
+}
+
+fn campaign(count: u64, seed: u64) -> Tally {
+    let mut fz = Fuzz {
+        rng: SplitMix(seed),
+    };
+    let mut tally = Tally::default();
+    for k in 0..count {
+        let bytes = AlignedBytes::from(fz.blob());
+        tally.blobs += 1;
+        let Ok(blob) = Blob::decode(&bytes) else {
+            continue;
+        };
+        tally.accepted += 1;
+        let bound = work_bound(blob.header()).expect("every accepted header has a work bound");
+        let Ok(mut c) = RuntimeController::<f32, ProblemModel<f32>>::from_blob(&bytes) else {
+            continue;
+        };
+        if fz.chance(0.5) {
+            c.set_method(Method::Newton);
+        }
+        let n = c.state_dim();
+        let scale = [1.0f32, 1e3, 1e30][fz.below(3) as usize];
+        let mut z: Vec<f32> = (0..n).map(|_| scale * fz.rng.uniform() as f32).collect();
+        if fz.chance(0.02) {
+            z[0] = f32::NAN;
+        }
+        let mut u = vec![0.0f32; c.control_dim()];
+        let mut scratch = vec![0.0f32; c.scratch_len()];
+        let t0 = thread_cpu_ns();
+        let out = c.control(0.5, &z, &mut u, &mut scratch);
+        let ns = thread_cpu_ns() - t0;
+        match out {
+            Ok(r) => {
+                tally.controlled += 1;
+                tally.terminations[r.termination as usize] += 1;
+                assert!(
+                    u.iter().all(|x| x.is_finite()),
+                    "blob {k}: non-finite control {u:?} ({r:?})"
+                );
+                assert!(r.iterations <= bound.max_iterations, "blob {k}: {r:?}");
+                assert!(r.halvings <= bound.max_halvings, "blob {k}: {r:?}");
+            }
+            Err(_) => tally.control_errors += 1,
+        }
+        let allowed = bound.units.saturating_mul(10).saturating_add(2_000_000);
+        assert!(
+            ns <= allowed,
+            "blob {k}: {ns} ns of CPU for a bound of {} units",
+            bound.units
+        );
+        tally.max_units = tally.max_units.max(bound.units);
+        tally.max_ratio = tally.max_ratio.max(ns as f64 / bound.units as f64);
+    }
+    tally
+}
+
+/// The CI campaign: 10⁵ blobs (about 2 s), or `FUZZ_BLOBS` of them from `FUZZ_SEED`.
+#[test]
+fn hostile_checksummed_blobs_give_bounded_honest_controls() {
+    let count = std::env::var("FUZZ_BLOBS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100_000);
+    let seed = std::env::var("FUZZ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(11);
+    let start = std::time::Instant::now();
+    let t = campaign(count, seed);
+    eprintln!(
+        "fuzz: {} blobs (seed {seed}), {} accepted, {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; worst CPU {:.3} ns per bound unit; {:.1} s",
+        t.blobs,
+        t.accepted,
+        t.controlled,
+        t.terminations[0],
+        t.terminations[1],
+        t.terminations[2],
+        t.control_errors,
+        t.max_units,
+        t.max_ratio,
+        start.elapsed().as_secs_f64()
+    );
+    // The campaign must reach the controller often enough to mean something.
+    assert!(t.accepted * 20 >= t.blobs, "{t:?}");
+}

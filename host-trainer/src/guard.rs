@@ -1,0 +1,185 @@
+//! Guards against lost or mixed runs and against work that cannot fit: the advisory
+//! lock of a run directory, the check that an output is not one of the inputs, memory
+//! estimates against the machine's memory, and the quoting of offending input in
+//! messages.
+
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::error::CliError;
+
+/// The lock file `train` holds in its `--out` directory for the whole run.
+pub const LOCK_FILE: &str = "train.lock";
+
+/// An exclusive advisory lock (`flock`) on `DIR/train.lock`, released when dropped
+/// (and by the kernel when the process dies, so a killed run leaves no stale lock).
+#[derive(Debug)]
+pub struct RunLock {
+    _file: File,
+    path: PathBuf,
+}
+
+impl RunLock {
+    /// The lock file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// Takes the lock of the run directory `dir` (created if missing), or refuses with a
+/// message naming the process that holds it.
+pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
+    crate::atomic::ensure_dir(dir)?;
+    let path = dir.join(LOCK_FILE);
+    let mut file = OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(|e| CliError::input(&path, format!("cannot open the run's lock file: {e}")))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            let holder = holder.trim();
+            let who = if holder.is_empty() {
+                "another process".to_owned()
+            } else {
+                format!("process {}", quote(holder))
+            };
+            return Err(CliError::Usage(format!(
+                "--out {} is in use: {who} is training into it (it holds {}); wait for that run to end, or choose another --out directory",
+                dir.display(),
+                path.display()
+            )));
+        }
+        Err(TryLockError::Error(e)) => {
+            return Err(CliError::input(
+                &path,
+                format!("cannot lock the run directory: {e}"),
+            ))
+        }
+    }
+    // Record the holder for the message above (best effort: the lock is what counts).
+    let _ = file.set_len(0);
+    let _ = writeln!(file, "{}", std::process::id());
+    Ok(RunLock { _file: file, path })
+}
+
+/// Refuses an output path that is one of the inputs (compared after resolving links
+/// and `..`, so `./w.json` and `runs/../w.json` are caught): writing it would replace
+/// the input with the output.
+pub fn refuse_output_over_input(out: &Path, inputs: &[(&str, &Path)]) -> Result<(), CliError> {
+    let Ok(out_c) = std::fs::canonicalize(out) else {
+        // The output does not exist yet, so it cannot be an existing input.
+        return Ok(());
+    };
+    for (flag, input) in inputs {
+        if std::fs::canonicalize(input).is_ok_and(|p| p == out_c) {
+            return Err(CliError::Usage(format!(
+                "--out {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --out path",
+                out.display(),
+                input.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Bytes of memory this machine has available now (`MemAvailable` of /proc/meminfo),
+/// or `None` where that is unknown.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    kib.checked_mul(1024)
+}
+
+/// Refuses work whose memory estimate (`None`: the size overflows) exceeds the
+/// available memory, with the estimate in the message; `what` names the data and
+/// `hint` the flag to change.
+pub fn check_memory(what: &str, estimate: Option<u64>, hint: &str) -> Result<(), CliError> {
+    let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+    match (estimate, available_memory()) {
+        (None, _) => Err(CliError::Usage(format!(
+            "{what} would need more memory than can be addressed; {hint}"
+        ))),
+        (Some(bytes), Some(avail)) if bytes > avail => Err(CliError::Usage(format!(
+            "{what} would need about {:.1} GiB, and this machine has {:.1} GiB available; {hint}",
+            gib(bytes),
+            gib(avail)
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// `∏ factors · 8` bytes (f64 values), `None` on overflow.
+pub fn f64_bytes(factors: &[usize]) -> Option<u64> {
+    factors
+        .iter()
+        .try_fold(8u64, |acc, &f| acc.checked_mul(u64::try_from(f).ok()?))
+}
+
+/// The most characters of offending input a message quotes.
+pub const QUOTE_MAX: usize = 100;
+
+/// Offending input for a message: at most [`QUOTE_MAX`] characters (then "… (N more
+/// bytes)"), control characters escaped (`\u{1b}` for ESC), in backticks.
+pub fn quote(text: &str) -> String {
+    let mut out = String::from("`");
+    let mut taken = 0usize;
+    let mut end = 0usize;
+    for (i, c) in text.char_indices() {
+        if taken == QUOTE_MAX {
+            break;
+        }
+        if c.is_control() || c == '`' || c == '\\' {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+        taken += 1;
+        end = i + c.len_utf8();
+    }
+    out.push('`');
+    if end < text.len() {
+        out.push_str(&format!("… ({} more bytes)", text.len() - end));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quote_truncates_and_escapes() {
+        let long = "x".repeat(10_000);
+        let q = quote(&long);
+        assert!(q.len() < 140, "{q}");
+        assert!(q.contains("9900 more bytes"), "{q}");
+        let q = quote("a\u{1b}[31mred\n");
+        assert!(!q.contains('\u{1b}') && !q.contains('\n'), "{q}");
+        assert!(q.contains("\\u{1b}"), "{q}");
+    }
+
+    #[test]
+    fn sizes_overflow_to_none() {
+        assert_eq!(f64_bytes(&[2, 3]), Some(48));
+        assert_eq!(f64_bytes(&[usize::MAX, 4]), None);
+        assert!(check_memory("x", f64_bytes(&[1 << 40, 1 << 20]), "h").is_err());
+        assert!(check_memory("x", Some(8), "h").is_ok());
+    }
+
+    #[test]
+    fn a_second_lock_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = lock_run_dir(dir.path()).unwrap();
+        let e = lock_run_dir(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("in use") && e.contains("process"), "{e}");
+        drop(first);
+        lock_run_dir(dir.path()).unwrap();
+    }
+}

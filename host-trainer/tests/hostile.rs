@@ -1,0 +1,329 @@
+//! Issue 11: hostile flags and files give a clear error (exit code 2), never a hang, an
+//! abort or a lost run. One test per defect of the issue.
+
+use std::fs;
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("temporary paths are UTF-8")
+}
+
+/// Exit code 2 within a few seconds, with every needle in stderr.
+fn refused(args: &[&str], needles: &[&str]) -> String {
+    let start = Instant::now();
+    let o = run(args);
+    let err = stderr(&o);
+    assert!(
+        start.elapsed() < Duration::from_secs(20),
+        "{args:?} took {:?}",
+        start.elapsed()
+    );
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: expected `{n}` in:\n{err}");
+    }
+    err
+}
+
+const TINY: [&str; 12] = [
+    "--problem",
+    "quadrotor",
+    "--epochs",
+    "1",
+    "--batch",
+    "2",
+    "--val-size",
+    "2",
+    "--nt",
+    "4",
+    "--width",
+    "4",
+];
+
+fn train(out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["train"];
+    args.extend(TINY);
+    args.extend(["--quiet", "--threads", "1", "--out", p(out)]);
+    args.extend(extra);
+    run(&args)
+}
+
+/// Defect 1: sizes that passed validation and then aborted on allocation or hung.
+#[test]
+fn huge_sizes_are_refused_before_any_allocation() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = p(&out);
+    let q = ["train", "--problem", "quadrotor", "--out", o];
+    let with = |extra: &[&'static str]| -> Vec<&str> {
+        let mut v = q.to_vec();
+        v.extend_from_slice(extra);
+        v
+    };
+    refused(
+        &with(&["--nt", "1000000000"]),
+        &["--nt 1000000000", "time steps"],
+    );
+    refused(&with(&["--width", "100000"]), &["--width 100000", "width"]);
+    refused(
+        &with(&["--mode", "unrolled", "--unroll-k", "4000000000"]),
+        &["--unroll-k 4000000000"],
+    );
+    refused(
+        &with(&["--threads", "100000"]),
+        &["--threads 100000", "at most"],
+    );
+    refused(
+        &with(&["--batch", "100000000", "--nt", "100000"]),
+        &["GiB", "--batch"],
+    );
+    refused(
+        &[
+            "sample",
+            "--problem",
+            "quadrotor",
+            "--count",
+            "4611686018427387904",
+            "--seed",
+            "1",
+            "--out",
+            p(&dir.path().join("s.csv")),
+        ],
+        &["--count 4611686018427387904"],
+    );
+    assert!(!out.exists() || !out.join("metrics.csv").exists());
+}
+
+/// Defect 1: a weights.json whose header claims 4.29e9 parameters made `eval` abort on a
+/// 34 GB allocation before the tensors were checked.
+#[test]
+fn a_weights_header_with_billions_of_parameters_is_an_input_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let states = dir.path().join("s.csv");
+    let s = run(&[
+        "sample",
+        "--problem",
+        "quadrotor",
+        "--count",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        p(&states),
+    ]);
+    assert!(s.status.success());
+    let mut json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(run_dir.join("weights.json")).unwrap()).unwrap();
+    // width 65535, depth 2: W² + … ≈ 4.29e9 parameters.
+    json["header"]["network"]["width"] = 65535.into();
+    json["header"]["network"]["depth"] = 2.into();
+    json["header"]["payload"]["len"] = 4_295_884_814u64.into();
+    let bad = dir.path().join("bad.json");
+    fs::write(&bad, json.to_string()).unwrap();
+    let err = refused(
+        &[
+            "eval",
+            "--weights",
+            p(&bad),
+            "--states",
+            p(&states),
+            "--out",
+            p(&dir.path().join("c.csv")),
+        ],
+        &["bad.json"],
+    );
+    assert!(err.contains("width") || err.contains("parameters"), "{err}");
+}
+
+/// Defect 2: `train --alpha 1e-30` and `--tol 1e30` were accepted (and gave a
+/// controller that does nothing while reporting convergence).
+#[test]
+fn absurd_step_size_and_tolerance_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("run");
+    refused(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--alpha",
+            "1e-30",
+            "--out",
+            p(&o),
+        ],
+        &["--alpha", "step size"],
+    );
+    refused(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--tol",
+            "1e30",
+            "--out",
+            p(&o),
+        ],
+        &["--tol", "tolerance"],
+    );
+}
+
+/// Defect 3: a second `train` into the --out of a running one is refused while the
+/// first holds the run's lock.
+#[test]
+fn a_second_writer_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let lock = host_trainer::guard::lock_run_dir(&out).unwrap();
+    let o = train(&out, &["--seed", "1"]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("in use") && err.contains("train.lock"),
+        "{err}"
+    );
+    assert!(!out.join("metrics.csv").exists());
+    drop(lock);
+    let o = train(&out, &["--seed", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// Defect 4: `eval --out` equal to `--weights` replaced the trained weights with a CSV;
+/// grad and optimal did the same to the states file.
+#[test]
+fn an_output_that_is_an_input_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    assert!(train(&run_dir, &[]).status.success());
+    let w = run_dir.join("weights.json");
+    let states = dir.path().join("s.csv");
+    assert!(run(&[
+        "sample",
+        "--problem",
+        "quadrotor",
+        "--count",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        p(&states),
+    ])
+    .status
+    .success());
+    let before_w = fs::read(&w).unwrap();
+    let before_s = fs::read(&states).unwrap();
+    // The same file under another spelling.
+    let w_alias = run_dir.join("..").join("run").join("weights.json");
+    refused(
+        &[
+            "eval",
+            "--weights",
+            p(&w),
+            "--states",
+            p(&states),
+            "--out",
+            p(&w_alias),
+        ],
+        &["same file", "--weights"],
+    );
+    refused(
+        &[
+            "grad",
+            "--weights",
+            p(&w),
+            "--states",
+            p(&states),
+            "--out",
+            p(&states),
+        ],
+        &["same file", "--states"],
+    );
+    refused(
+        &[
+            "optimal",
+            "--problem",
+            "quadrotor",
+            "--states",
+            p(&states),
+            "--out",
+            p(&states),
+        ],
+        &["same file", "--states"],
+    );
+    assert_eq!(fs::read(&w).unwrap(), before_w);
+    assert_eq!(fs::read(&states).unwrap(), before_s);
+}
+
+/// Defect 5: a run killed before its first checkpoint (a metrics.csv, no checkpoint)
+/// was a dead end: `train` said "add --resume", `--resume` said "start without
+/// --resume". Now `train` starts it again in place.
+#[test]
+fn a_run_killed_before_its_first_checkpoint_restarts_in_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    fs::create_dir_all(&out).unwrap();
+    fs::write(out.join("metrics.csv"), "epoch,train_loss\n1,3.0\n").unwrap();
+    let o = train(&out, &["--checkpoint-every", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("weights.json").exists());
+    // Now a real run is there: it is protected again.
+    let o = train(&out, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--resume"));
+}
+
+/// Defect 6: an error quoted the whole offending input (a 200 MB cell gave a 209 MB
+/// line) and printed ANSI escapes raw.
+#[test]
+fn messages_quote_little_and_escape_control_characters() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = dir.path().join("s.csv");
+    let mut text = String::from("z0,z1,z2,z3,z4,z5,z6,z7,z8,z9,z10,z11\n");
+    text.push_str(&"9".repeat(1 << 20));
+    text.push_str("x,0,0,0,0,0,0,0,0,0,0,0\n");
+    fs::write(&states, &text).unwrap();
+    let out = dir.path().join("o.csv");
+    let err = refused(
+        &[
+            "optimal",
+            "--problem",
+            "quadrotor",
+            "--states",
+            p(&states),
+            "--out",
+            p(&out),
+        ],
+        &["more bytes"],
+    );
+    assert!(err.len() < 2000, "{} bytes of stderr", err.len());
+    fs::write(&states, "z0,\u{1b}[31mred\n1,2\n").unwrap();
+    let err = refused(
+        &[
+            "optimal",
+            "--problem",
+            "quadrotor",
+            "--states",
+            p(&states),
+            "--out",
+            p(&out),
+        ],
+        &["\\u{1b}"],
+    );
+    assert!(!err.contains('\u{1b}'), "{err}");
+}
