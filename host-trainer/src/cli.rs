@@ -1195,6 +1195,16 @@ fn at_least<T: PartialOrd + std::fmt::Display + Copy>(
     }
 }
 
+/// Adam's learning rate: its step per parameter is about lr, so beyond 10 the first
+/// step already throws the weights far outside where log-cosh and the value are finite
+/// (`--lr 1e308` made the weights non-finite after one epoch).
+const LEARNING_RATE: controller_core::limits::Limit = controller_core::limits::Limit {
+    what: "the learning rate",
+    min: 0.0,
+    max: 10.0,
+    reason: "Adam moves every parameter by about lr per step; the presets use 1e-3 to 1e-2",
+};
+
 /// A value inside one of controller-core's [`limits`](controller_core::limits) (the same
 /// ranges the blob decoder applies), with the limit's reason in the message.
 fn within(flag: &str, limit: &controller_core::limits::Limit, v: f64) -> Result<f64, CliError> {
@@ -1582,7 +1592,8 @@ impl TrainArgs {
             self.batch.unwrap_or(preset.batch),
             1,
         )?;
-        let lr = positive("lr", "the learning rate", self.lr.unwrap_or(preset.lr))?;
+        let lr = positive("lr", "the learning rate", self.lr.unwrap_or(preset.lr))
+            .and_then(|lr| within("lr", &LEARNING_RATE, lr))?;
         let seed = self.seed.unwrap_or(DEFAULT_SEED);
         let val_size = at_least(
             "val-size",

@@ -83,7 +83,8 @@ use gemm::{gemm, GemmError, MatMut, MatRef};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
 pub enum BatchNetworkError {
     /// The shape is invalid or the parameter vector does not match it.
-    #[error("value network: {0}")]
+    // NetworkError's own message starts with "value network:".
+    #[error("{0}")]
     Network(NetworkError),
     /// A batch argument has the wrong length.
     #[error("batch argument `{what}` has length {found}, expected {expected}")]
