@@ -1473,7 +1473,10 @@ impl SolverArgs {
         Ok(SolverOverrides {
             alpha: self
                 .alpha
-                .map(|v| within("alpha", &limits::STEP_SIZE, v))
+                .map(|v| {
+                    positive("alpha", "the fixed-point step size α", v)
+                        .and_then(|v| within("alpha", &limits::STEP_SIZE, v))
+                })
                 .transpose()?,
             tol: self
                 .tol

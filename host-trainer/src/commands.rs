@@ -657,7 +657,11 @@ mod tests {
         create_run_dir(&out).unwrap();
         assert!(out.join("figures").is_dir());
         check_run_dir(&out, false).unwrap();
+        // metrics.csv alone (killed before the first checkpoint) restarts in place.
         std::fs::write(out.join("metrics.csv"), "x").unwrap();
+        check_run_dir(&out, false).unwrap();
+        assert!(is_unfinished_without_checkpoint(&out));
+        std::fs::write(out.join("checkpoint.json"), "x").unwrap();
         let msg = check_run_dir(&out, false).unwrap_err().to_string();
         assert!(
             msg.contains("already holds a training run") && msg.contains("--resume"),

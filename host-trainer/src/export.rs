@@ -537,7 +537,7 @@ mod tests {
         assert!(matches!(
             err(edit(&text, |v| v["header"]["solver"]["step_size"] =
                 (-1.0).into())),
-            ExportError::Blob(BlobError::InvalidHeader { .. })
+            ExportError::Blob(BlobError::InvalidHeader { .. } | BlobError::Limit(_))
         ));
         assert!(matches!(
             err(edit(&text, |v| {
