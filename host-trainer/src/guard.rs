@@ -3,8 +3,9 @@
 //! estimates against the machine's memory, and the quoting of offending input in
 //! messages.
 
-use std::fs::{File, OpenOptions, TryLockError};
+use std::fs::{File, OpenOptions};
 use std::io::Write;
+use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 
 use crate::error::CliError;
@@ -39,9 +40,12 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
         .truncate(false)
         .open(&path)
         .map_err(|e| CliError::input(&path, format!("cannot open the run's lock file: {e}")))?;
-    match file.try_lock() {
-        Ok(()) => {}
-        Err(TryLockError::WouldBlock) => {
+    // flock(LOCK_EX | LOCK_NB) (std's File::try_lock needs Rust 1.89; the MSRV is 1.85).
+    // SAFETY: flock on the open file's valid descriptor.
+    let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if rc != 0 {
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
             let holder = std::fs::read_to_string(&path).unwrap_or_default();
             let holder = holder.trim();
             let who = if holder.is_empty() {
@@ -55,12 +59,10 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
                 path.display()
             )));
         }
-        Err(TryLockError::Error(e)) => {
-            return Err(CliError::input(
-                &path,
-                format!("cannot lock the run directory: {e}"),
-            ))
-        }
+        return Err(CliError::input(
+            &path,
+            format!("cannot lock the run directory: {e}"),
+        ));
     }
     // Record the holder for the message above (best effort: the lock is what counts).
     let _ = file.set_len(0);
@@ -129,18 +131,13 @@ pub const QUOTE_MAX: usize = 100;
 /// bytes)"), control characters escaped (`\u{1b}` for ESC), in backticks.
 pub fn quote(text: &str) -> String {
     let mut out = String::from("`");
-    let mut taken = 0usize;
     let mut end = 0usize;
-    for (i, c) in text.char_indices() {
-        if taken == QUOTE_MAX {
-            break;
-        }
+    for (i, c) in text.char_indices().take(QUOTE_MAX) {
         if c.is_control() || c == '`' || c == '\\' {
             out.extend(c.escape_default());
         } else {
             out.push(c);
         }
-        taken += 1;
         end = i + c.len_utf8();
     }
     out.push('`');
