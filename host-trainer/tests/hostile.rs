@@ -134,7 +134,8 @@ fn a_weights_header_with_billions_of_parameters_is_an_input_error() {
     // width 65535, depth 2: W² + … ≈ 4.29e9 parameters.
     json["header"]["network"]["width"] = 65535.into();
     json["header"]["network"]["depth"] = 2.into();
-    json["header"]["payload"]["len"] = 4_295_884_814u64.into();
+    // A length that fits the header's u32, so that the limits, not the parser, refuse it.
+    json["header"]["payload"]["len"] = 4_000_000_000u64.into();
     let bad = dir.path().join("bad.json");
     fs::write(&bad, json.to_string()).unwrap();
     let err = refused(
