@@ -398,7 +398,8 @@ mod tests {
         });
         assert!(sat.controls.iter().all(|c| c[0] == 0.4));
         assert_eq!(res.active_bound_share, 1.0);
-        // Noise does not touch the true initial state or the open-loop plant here.
+        // Noise changes only what the controller sees: under an open-loop policy the
+        // plant is untouched (the closed-loop effect is `noise_reaches_the_controller`).
         let (noisy, _) = run(Scenario::Noise {
             sigma: 0.1,
             seed: 1,
@@ -411,5 +412,205 @@ mod tests {
         }
         .validate(&model)
         .is_err());
+    }
+
+    /// A closed-loop policy: u_j = −gain · y_j on the first m measured coordinates (plus
+    /// an offset), recording every measurement it is given.
+    struct Feedback {
+        n: usize,
+        offset: Vec<f64>,
+        gain: f64,
+        seen: Vec<Vec<f64>>,
+    }
+
+    impl Policy for Feedback {
+        fn state_dim(&self) -> usize {
+            self.n
+        }
+        fn control_dim(&self) -> usize {
+            self.offset.len()
+        }
+        fn reset(&mut self) {
+            self.seen.clear();
+        }
+        fn control(&mut self, _t: f64, z: &[f64], u: &mut [f64]) -> StepInfo {
+            self.seen.push(z.to_vec());
+            for ((uj, zj), oj) in u.iter_mut().zip(z).zip(&self.offset) {
+                *uj = oj - self.gain * zj;
+            }
+            StepInfo {
+                iterations: 1,
+                termination: Termination::Converged,
+                residual: 0.0,
+            }
+        }
+    }
+
+    fn feedback(n: usize, offset: &[f64]) -> Feedback {
+        Feedback {
+            n,
+            offset: offset.to_vec(),
+            gain: 0.5,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Under `noise` the controller measures z + N(0, σ²) per coordinate (mean 0,
+    /// standard deviation σ over the whole trajectory), the true trajectory and cost
+    /// change through the feedback, the seed fixes the sequence, and nominal measures the
+    /// true state exactly.
+    #[test]
+    fn noise_reaches_the_controller() {
+        let model = ProblemModel::Quadrotor(Quadrotor::<f64>::default());
+        let z0 = vec![0.1; 12];
+        let offset = [9.81, 0.0, 0.0, 0.0];
+        let run = |s| {
+            let mut p = feedback(12, &offset);
+            let (traj, res) = ClosedLoop::new(model, s).run(&mut p, 0, &z0).unwrap();
+            (traj, res, p.seen)
+        };
+        let (nom, nom_res, nom_seen) = run(Scenario::Nominal);
+        assert_eq!(nom_seen.len(), 250);
+        assert_eq!(
+            &nom_seen[..],
+            &nom.states[..250],
+            "nominal measures z exactly"
+        );
+
+        let sigma = 0.05;
+        let (noisy, noisy_res, seen) = run(Scenario::Noise { sigma, seed: 3 });
+        let errors: Vec<f64> = seen
+            .iter()
+            .zip(&noisy.states)
+            .flat_map(|(y, z)| y.iter().zip(z).map(|(a, b)| a - b))
+            .collect();
+        let count = errors.len() as f64;
+        let mean = errors.iter().sum::<f64>() / count;
+        let std = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / count).sqrt();
+        // 3000 draws: the sample mean is within 4σ/√3000 and the sample deviation within
+        // 10 % of σ with overwhelming probability (and the seed is fixed).
+        assert!(mean.abs() < 4.0 * sigma / count.sqrt(), "noise mean {mean}");
+        assert!(
+            (std / sigma - 1.0).abs() < 0.1,
+            "noise std {std} for σ = {sigma}"
+        );
+        assert_eq!(
+            noisy.states[0], z0,
+            "the true initial state is not perturbed"
+        );
+        let gap = noisy
+            .states
+            .iter()
+            .zip(&nom.states)
+            .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+            .fold(0.0, f64::max);
+        assert!(
+            gap > 1e-3,
+            "the noisy closed loop follows the nominal one ({gap})"
+        );
+        assert_ne!(noisy_res.cost, nom_res.cost);
+
+        let (again, _, _) = run(Scenario::Noise { sigma, seed: 3 });
+        assert_eq!(again.states, noisy.states, "the seed fixes the noise");
+        let (other, _, _) = run(Scenario::Noise { sigma, seed: 4 });
+        assert_ne!(other.states, noisy.states, "another seed, other noise");
+        let (silent, _, _) = run(Scenario::Noise {
+            sigma: 0.0,
+            seed: 3,
+        });
+        assert_eq!(silent.states, nom.states, "σ = 0 is nominal");
+    }
+
+    /// Gravity mismatch changes g and only g: with no thrust the drop scales by exactly
+    /// 1 + fraction, and a mass mismatch (which scales the thrust) leaves it unchanged.
+    #[test]
+    fn gravity_mismatch_scales_the_free_fall() {
+        use crate::scenario::MismatchParameter;
+        let model = ProblemModel::Quadrotor(Quadrotor::<f64>::default());
+        let z0 = vec![0.0; 12];
+        let run = |s| {
+            ClosedLoop::new(model, s)
+                .run(&mut Constant(vec![0.0; 4], 12), 0, &z0)
+                .unwrap()
+                .0
+                .states
+                .last()
+                .unwrap()[2]
+        };
+        let nominal = run(Scenario::Nominal);
+        assert!(nominal < -1.0, "free fall: {nominal}");
+        let gravity = run(Scenario::Mismatch {
+            parameter: MismatchParameter::Gravity,
+            fraction: 0.2,
+        });
+        assert!(
+            (gravity / nominal - 1.2).abs() < 1e-12,
+            "{gravity} vs {nominal}"
+        );
+        let mass = run(Scenario::Mismatch {
+            parameter: MismatchParameter::Mass,
+            fraction: 0.2,
+        });
+        assert_eq!(mass, nominal);
+    }
+
+    /// Wheelbase mismatch: at constant speed and steering the heading turns by
+    /// T v tan δ / K, so a wheelbase 25 % longer turns it 1.25 times less.
+    #[test]
+    fn wheelbase_mismatch_scales_the_turn() {
+        let model = ProblemModel::Bicycles(Bicycles::<f64>::new(2));
+        let z0 = vec![0.0, 0.0, 0.3, 1.0, 1.0, 1.0, -0.2, 0.5];
+        let u = vec![0.2, 0.0, -0.1, 0.0];
+        let turn = |s| {
+            let traj = ClosedLoop::new(model, s)
+                .run(&mut Constant(u.clone(), 8), 0, &z0)
+                .unwrap()
+                .0;
+            let last = traj.states.last().unwrap();
+            [last[2] - z0[2], last[6] - z0[6]]
+        };
+        let nominal = turn(Scenario::Nominal);
+        let long = turn(Scenario::Mismatch {
+            parameter: crate::scenario::MismatchParameter::Wheelbase,
+            fraction: 0.25,
+        });
+        for (a, b) in nominal.iter().zip(&long) {
+            assert!(a.abs() > 0.1, "the bicycles turn: {a}");
+            assert!((a / b - 1.25).abs() < 1e-12, "{a} vs {b}");
+        }
+    }
+
+    /// Disturbance on the bicycles: with no control the speed grows by accel · T and the
+    /// heading by torque · T on every bicycle; on the quadrotor `torque` drives every
+    /// angular rate.
+    #[test]
+    fn disturbance_pushes_speeds_headings_and_rates() {
+        let model = ProblemModel::Bicycles(Bicycles::<f64>::new(2));
+        let z0 = vec![0.0, 0.0, 0.3, 1.0, 1.0, 1.0, -0.2, 0.5];
+        let (accel, torque) = (0.05, -0.02);
+        let traj = ClosedLoop::new(model, Scenario::Disturbance { accel, torque })
+            .run(&mut Constant(vec![0.0; 4], 8), 0, &z0)
+            .unwrap()
+            .0;
+        let horizon = model.horizon();
+        let last = traj.states.last().unwrap();
+        for b in 0..2 {
+            let dpsi = last[4 * b + 2] - z0[4 * b + 2];
+            let dv = last[4 * b + 3] - z0[4 * b + 3];
+            assert!((dv - accel * horizon).abs() < 1e-12, "speed {dv}");
+            assert!((dpsi - torque * horizon).abs() < 1e-12, "heading {dpsi}");
+        }
+        let quad = ProblemModel::Quadrotor(Quadrotor::<f64>::default());
+        let traj = ClosedLoop::new(quad, Scenario::Disturbance { accel: 0.0, torque })
+            .run(&mut Constant(vec![9.81, 0.0, 0.0, 0.0], 12), 0, &[0.0; 12])
+            .unwrap()
+            .0;
+        let last = traj.states.last().unwrap();
+        for rate in &last[9..12] {
+            assert!(
+                (rate - torque * quad.horizon()).abs() < 1e-12,
+                "rate {rate}"
+            );
+        }
     }
 }
