@@ -550,7 +550,7 @@ impl core::iter::FusedIterator for Tensors {}
 // Both forms sum in the same order with the same roundings (the assembly uses VMLA,
 // which rounds the product and then the sum exactly like `a*b + c`), so on the target
 // the two are bit-identical, and so are the host and the target; `check_f32_kernels`
-// verifies that on the device.
+// verifies both against a plain-loop reference (on the device and in the host tests).
 //
 // Portable kernels:
 // * `portable_matvec` (y = K x): four rows per pass with four independent dot-product
@@ -2065,7 +2065,8 @@ mod arm {
 /// A disagreement found by [`check_f32_kernels`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct KernelMismatch {
-    /// `"matvec"` (y = K x) or `"matvec_t_acc"` (y += Kᵀ v).
+    /// `"matvec"` (y = K x) or `"matvec_t_acc"` (y += Kᵀ v), the kernels this target
+    /// dispatches to, or `"portable_matvec"` / `"portable_matvec_t_acc"`.
     pub kernel: &'static str,
     /// Rows of the matrix of the failing case.
     pub rows: usize,
@@ -2079,26 +2080,30 @@ impl fmt::Display for KernelMismatch {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "value network kernel self-check: {} {}x{} differs from the portable kernel at output {}",
+            "value network kernel self-check: {} {}x{} differs from the plain-loop reference at output {}",
             self.kernel, self.rows, self.cols, self.index
         )
     }
 }
 
-/// Checks the f32 matrix kernels that [`ValueNetwork`] uses on this target against the
-/// portable Rust kernels, bit for bit.
+/// Checks the f32 matrix kernels that [`ValueNetwork`] uses on this target, and the
+/// portable Rust kernels, against a plain-loop reference, bit for bit.
 ///
-/// On ARM hard-float targets (the firmware) the dispatched kernels are the inline
-/// assembly (VLDM + VMLA.F32), which is designed to round exactly like the portable
-/// code; this runs both on deterministic pseudo-random data for 18 matrix shapes that
-/// cover every path of the assembly (column counts 1 … 128 exercising the 24-column
-/// loop, the 12-, 8-, 4- and 1-column steps, and row counts with and without leftover
-/// rows) and reports the first difference. Elsewhere both sides are the portable code
-/// and it returns `Ok` (host tests still run it).
+/// The reference is the definition written as two nested loops (y_i = Σ_j K_ij x_j with
+/// the columns summed in order; y_j += Σ_i K_ij v_i with the rows summed in order): the
+/// summation order that both the portable kernels (blocks of rows, chunked columns) and
+/// the assembly keep, so every correct kernel gives its bits exactly. On ARM hard-float
+/// targets (the firmware) the dispatched kernels are the inline assembly (VLDM +
+/// VMLA.F32), elsewhere the portable code; either way the portable kernels are checked
+/// too, so this can fail on the host as well. It runs on deterministic pseudo-random
+/// data for 18 matrix shapes that cover every path of the assembly and of the portable
+/// kernels (column counts 1 … 128 exercising the 24-column loop, the 12-, 8-, 4- and
+/// 1-column steps and the 16-column strips, and row counts with and without leftover
+/// rows) and reports the first difference.
 ///
 /// Meant for the firmware's power-on self-test: it allocates nothing, uses about 5 KiB
-/// of stack and about 0.27 M instructions on a Cortex-M4 (the portable side is most of
-/// that).
+/// of stack and runs once; it took about 0.27 M instructions on a Cortex-M4 before the
+/// reference side was added, which roughly doubles the portable share of that.
 pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
     check_kernel_case::<8, 1>()?;
     check_kernel_case::<9, 2>()?;
@@ -2157,26 +2162,70 @@ fn check_kernel_case<const ROWS: usize, const COLS: usize>() -> Result<(), Kerne
 
     let mut x = [0.0f32; COLS];
     fill_check_values(&mut x, 1 + COLS as u32);
+    let mut reference = [0.0f32; ROWS];
+    reference_matvec(k, COLS, &x, &mut reference);
     // NaN first, so that an output the kernel forgot to write is a difference.
     let mut fast = [f32::NAN; ROWS];
     let mut portable = [f32::NAN; ROWS];
     matvec::<f32, ROWS, COLS>(k, &x, &mut fast);
     portable_matvec::<f32, ROWS, COLS>(k, &x, &mut portable);
-    if let Some(i) = first_difference(&fast, &portable) {
+    if let Some(i) = first_difference(&fast, &reference) {
         return Err(mismatch("matvec", i));
+    }
+    if let Some(i) = first_difference(&portable, &reference) {
+        return Err(mismatch("portable_matvec", i));
     }
 
     let mut v = [0.0f32; ROWS];
     fill_check_values(&mut v, 2 + ROWS as u32);
-    let mut fast = [0.0f32; COLS];
-    fill_check_values(&mut fast, 3 + COLS as u32);
-    let mut portable = fast;
+    let mut reference = [0.0f32; COLS];
+    fill_check_values(&mut reference, 3 + COLS as u32);
+    let mut fast = reference;
+    let mut portable = reference;
+    reference_matvec_t_acc(k, COLS, &v, &mut reference);
     matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut fast);
     portable_matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut portable);
-    if let Some(i) = first_difference(&fast, &portable) {
+    if let Some(i) = first_difference(&fast, &reference) {
         return Err(mismatch("matvec_t_acc", i));
     }
+    if let Some(i) = first_difference(&portable, &reference) {
+        return Err(mismatch("portable_matvec_t_acc", i));
+    }
     Ok(())
+}
+
+/// y = K x by the definition, for the self-check: row by row, the columns summed in
+/// order from 0 (`cols` ≥ 1).
+#[inline(never)]
+fn reference_matvec(k: &[f32], cols: usize, x: &[f32], y: &mut [f32]) {
+    if cols == 0 {
+        return;
+    }
+    for (row, yi) in k.chunks_exact(cols).zip(y.iter_mut()) {
+        let mut acc = 0.0f32;
+        for (&w, &xj) in row.iter().zip(x) {
+            acc += w * xj;
+        }
+        *yi = acc;
+    }
+}
+
+/// y ← y + Kᵀ v by the definition, for the self-check: column by column, the rows
+/// summed in order onto y_j (`cols` ≥ 1).
+#[inline(never)]
+fn reference_matvec_t_acc(k: &[f32], cols: usize, v: &[f32], y: &mut [f32]) {
+    if cols == 0 {
+        return;
+    }
+    for (j, yj) in y.iter_mut().enumerate() {
+        let mut acc = *yj;
+        for (row, &vi) in k.chunks_exact(cols).zip(v) {
+            if let Some(&w) = row.get(j) {
+                acc += w * vi;
+            }
+        }
+        *yj = acc;
+    }
 }
 
 // ---------------------------------------------------------------------------------------

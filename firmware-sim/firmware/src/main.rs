@@ -127,8 +127,8 @@ fn main() -> ! {
     cp.SYST.clear_current();
     cp.SYST.enable_counter();
 
-    // The Cortex-M4F assembly kernels against the portable ones, bit for bit, on every
-    // code path (about 0.27 M instructions, once).
+    // The Cortex-M4F assembly kernels and the portable ones against a plain-loop
+    // reference, bit for bit, on every code path (once, before the figures are taken).
     if controller_core::value_net::check_f32_kernels().is_err() {
         fail("the f32 kernel self-check failed");
     }
