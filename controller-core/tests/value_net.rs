@@ -664,61 +664,126 @@ mod value_net {
         assert_eq!(Quad::SHAPE, NetworkShape::paper(12));
     }
 
+    /// The network of the property tests: f32 on the weights of `seed`, and the same
+    /// weights widened to f64.
+    fn prop_network(seed: u64) -> (Vec<f32>, Vec<f64>) {
+        type Net = ValueNetwork<'static, f32, 4, 5, 3, 2>;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let p32: Vec<f32> = random_params(&Net::SHAPE, &mut rng)
+            .into_iter()
+            .map(|x| x as f32)
+            .collect();
+        let p64 = p32.iter().map(|&x| f64::from(x)).collect();
+        (p32, p64)
+    }
+
+    /// A time or state coordinate: mostly moderate and finite, sometimes any f32 (NaN,
+    /// ±∞, huge, subnormal).
+    fn coordinate() -> impl Strategy<Value = f32> {
+        prop_oneof![8 => -10.0f32..10.0, 1 => prop::num::f32::ANY]
+    }
+
     proptest! {
-            #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
 
-            /// Whatever the input (including NaN, ±∞, huge and subnormal values), evaluation
-            /// returns a value or an error, and a finite value whenever it says Ok.
-            #[test]
-            fn evaluation_never_panics(
-                t in prop::num::f32::ANY,
-                z in prop::collection::vec(prop::num::f32::ANY, 0..6),
-                glen in 0usize..6,
-                seed in 0u64..1000,
-            ) {
-                let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                let p: Vec<f32> = random_params(&ValueNetwork::<f32, 4, 5, 3, 2>::SHAPE, &mut rng)
-                    .into_iter()
-                    .map(|x| x as f32)
-                    .collect();
-                let net = ValueNetwork::<f32, 4, 5, 3, 2>::new(&p).unwrap();
-                if let Ok(v) = net.value(t, &z) {
-                    prop_assert!(v.is_finite());
-                }
-                let mut g = vec![0.0f32; glen];
-                if let Ok(r) = net.value_gradient(t, &z, &mut g) {
-    prop_assert!(r.value.is_finite() && r.time_derivative.is_finite());
-    prop_assert!(g.iter().all(|x| x.is_finite()));
-    }
-    if let Ok(dt) = net.gradient(t, &z, &mut g) {
-    prop_assert!(dt.is_finite());
-    prop_assert!(g.iter().all(|x| x.is_finite()));
-    }
-            }
-
-            /// Shapes from untrusted blobs: no combination of dimensions panics.
-            #[test]
-            fn shape_queries_never_panic(
-                d in prop_oneof![0usize..20, any::<usize>()],
-                w in prop_oneof![0usize..300, any::<usize>()],
-                nth in prop_oneof![0usize..10, any::<usize>()],
-                r in prop_oneof![0usize..20, any::<usize>()],
-            ) {
-                let shape = NetworkShape { input_dim: d, width: w, depth: nth, rank: r };
-                let count = shape.param_count();
-                match shape.validate() {
-                    Ok(()) => {
-                        let total: usize = shape.tensors().unwrap().map(|t| t.len()).sum();
-                        prop_assert_eq!(Some(total), count);
-                    }
-                    Err(e) => {
-                        prop_assert_eq!(e, NetworkError::InvalidShape);
-                        prop_assert!(shape.tensors().is_err());
-                    }
-                }
-                let _ = shape.tensor(Tensor::A);
+        /// Moderate finite inputs of the right lengths (every case): evaluation
+        /// succeeds, `value`, `gradient` and `value_gradient` agree, and the f32 value
+        /// and gradient agree with the f64 network on the same weights.
+        #[test]
+        fn moderate_inputs_evaluate_and_agree(
+            t in -10.0f32..10.0,
+            z in prop::collection::vec(-10.0f32..10.0, 3),
+            seed in 0u64..1000,
+        ) {
+            let (p32, p64) = prop_network(seed);
+            let net = ValueNetwork::<f32, 4, 5, 3, 2>::new(&p32).unwrap();
+            let net64 = ValueNetwork::<f64, 4, 5, 3, 2>::new(&p64).unwrap();
+            let v = net.value(t, &z);
+            prop_assert!(v.is_ok(), "value: {v:?}");
+            let mut g = [0.0f32; 3];
+            let r = net.value_gradient(t, &z, &mut g);
+            prop_assert!(r.is_ok(), "value_gradient: {r:?}");
+            let (v, r) = (v.unwrap(), r.unwrap());
+            let mut g2 = [0.0f32; 3];
+            let dt = net.gradient(t, &z, &mut g2);
+            prop_assert_eq!(dt, Ok(r.time_derivative));
+            prop_assert_eq!(g2, g);
+            let z64: Vec<f64> = z.iter().map(|&x| f64::from(x)).collect();
+            let mut g64 = [0.0f64; 3];
+            let r64 = net64.value_gradient(f64::from(t), &z64, &mut g64).unwrap();
+            let close = |a: f32, b: f64, scale: f64| (f64::from(a) - b).abs() <= 1e-4 * scale;
+            prop_assert!(close(v, r64.value, r64.value.abs().max(1.0)), "{v} vs {}", r64.value);
+            let scale = g64.iter().fold(r64.time_derivative.abs().max(1.0), |m, x| m.max(x.abs()));
+            prop_assert!(close(r.time_derivative, r64.time_derivative, scale));
+            for (a, b) in g.iter().zip(&g64) {
+                prop_assert!(close(*a, *b, scale), "gradient {a} vs {b}");
             }
         }
+
+        /// Whatever the input (mostly valid lengths and moderate values, sometimes
+        /// wrong lengths, NaN, ±∞, huge or subnormal values), evaluation returns a
+        /// value or an error, never panics, says Ok exactly when the lengths are right
+        /// and the input finite (and the result representable), and then gives a
+        /// finite result.
+        #[test]
+        fn evaluation_never_panics(
+            t in coordinate(),
+            z in prop_oneof![
+                8 => prop::collection::vec(coordinate(), 3),
+                1 => prop::collection::vec(coordinate(), 0..6),
+            ],
+            glen in prop_oneof![8 => Just(3usize), 1 => 0usize..6],
+            seed in 0u64..1000,
+        ) {
+            let (p, _) = prop_network(seed);
+            let net = ValueNetwork::<f32, 4, 5, 3, 2>::new(&p).unwrap();
+            let valid = z.len() == 3 && t.is_finite() && z.iter().all(|x| x.is_finite());
+            let moderate = valid && t.abs() < 10.0 && z.iter().all(|x| x.abs() < 10.0);
+            let v = net.value(t, &z);
+            if let Ok(v) = v {
+                prop_assert!(v.is_finite());
+            }
+            prop_assert!(valid || v.is_err(), "Ok for z {z:?}, t {t}");
+            prop_assert!(!moderate || v.is_ok(), "{v:?} for z {z:?}, t {t}");
+            let mut g = vec![0.0f32; glen];
+            let r = net.value_gradient(t, &z, &mut g);
+            if let Ok(r) = r {
+                prop_assert!(r.value.is_finite() && r.time_derivative.is_finite());
+                prop_assert!(g.iter().all(|x| x.is_finite()));
+            }
+            prop_assert!(valid && glen == 3 || r.is_err());
+            prop_assert!(!(moderate && glen == 3) || r.is_ok(), "{r:?}");
+            let dt = net.gradient(t, &z, &mut g);
+            if let Ok(dt) = dt {
+                prop_assert!(dt.is_finite());
+                prop_assert!(g.iter().all(|x| x.is_finite()));
+            }
+            prop_assert!(valid && glen == 3 || dt.is_err());
+        }
+
+        /// Shapes from untrusted blobs: no combination of dimensions panics.
+        #[test]
+        fn shape_queries_never_panic(
+            d in prop_oneof![0usize..20, any::<usize>()],
+            w in prop_oneof![0usize..300, any::<usize>()],
+            nth in prop_oneof![0usize..10, any::<usize>()],
+            r in prop_oneof![0usize..20, any::<usize>()],
+        ) {
+            let shape = NetworkShape { input_dim: d, width: w, depth: nth, rank: r };
+            let count = shape.param_count();
+            match shape.validate() {
+                Ok(()) => {
+                    let total: usize = shape.tensors().unwrap().map(|t| t.len()).sum();
+                    prop_assert_eq!(Some(total), count);
+                }
+                Err(e) => {
+                    prop_assert_eq!(e, NetworkError::InvalidShape);
+                    prop_assert!(shape.tensors().is_err());
+                }
+            }
+            let _ = shape.tensor(Tensor::A);
+        }
+    }
 
     // ---------------------------------------------------------------------------------------
     // Activation
@@ -865,9 +930,10 @@ mod value_net {
         assert!(a.is_nan() && b.is_nan());
     }
 
-    /// The self-check the firmware runs at start-up (on the host both sides are the
-    /// portable kernels, so this checks that it runs and is consistent; the ARM
-    /// assembly is compared under QEMU by scripts/perf/kernel-harness).
+    /// The self-check the firmware runs at start-up: on the host it checks the portable
+    /// kernels against the plain-loop reference, bit for bit (the ARM assembly is checked
+    /// the same way under QEMU, at the start of every PIL run and by
+    /// scripts/perf/kernel-harness).
     #[test]
     fn kernel_self_check_passes() {
         assert_eq!(controller_core::value_net::check_f32_kernels(), Ok(()));
