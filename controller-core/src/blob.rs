@@ -837,6 +837,10 @@ impl<'a> Blob<'a> {
 #[derive(Clone, Copy, Debug)]
 pub struct AlignedBlob<const N: usize>(pub [u8; N]);
 
+// The alignment the payload reads rely on, for every length (checked at compile time).
+const _: () = assert!(core::mem::align_of::<AlignedBlob<1>>() >= PAYLOAD_ALIGN);
+const _: () = assert!(core::mem::align_of::<AlignedBlob<0>>() >= PAYLOAD_ALIGN);
+
 impl<const N: usize> AlignedBlob<N> {
     /// The bytes.
     pub const fn as_bytes(&self) -> &[u8] {
@@ -865,6 +869,12 @@ macro_rules! include_blob {
         const LEN: usize = ::core::include_bytes!($path).len();
         static ALIGNED: $crate::blob::AlignedBlob<LEN> =
             $crate::blob::AlignedBlob(*::core::include_bytes!($path));
+        // Checked at compile time on the static itself, whatever its type: the payload
+        // reads need the blob's start aligned to PAYLOAD_ALIGN.
+        const _: () = ::core::assert!(
+            ::core::mem::align_of_val(&ALIGNED) >= $crate::blob::PAYLOAD_ALIGN,
+            "include_blob!: the blob's storage is not aligned to PAYLOAD_ALIGN"
+        );
         ALIGNED.as_bytes()
     }};
 }

@@ -556,7 +556,25 @@ fn errors_display() {
 
 #[test]
 fn include_blob_aligns() {
+    // At compile time: the storage type's alignment (the macro also asserts it on its
+    // static, so a macro that stored a plain byte array would not compile).
+    const {
+        assert!(
+            core::mem::align_of::<controller_core::blob::AlignedBlob<3>>()
+                >= controller_core::blob::PAYLOAD_ALIGN
+        )
+    };
     static BLOB: &[u8] = controller_core::include_blob!("../../tests/fixtures/quadrotor_w8.blob");
+    // Odd-length blobs next to each other: without the alignment some would start at an
+    // odd address.
+    static ODD: [&[u8]; 3] = [
+        controller_core::include_blob!("../../tests/fixtures/tiny_bicycle.weights.json"),
+        controller_core::include_blob!("../../tests/fixtures/tiny_bicycle.blob"),
+        controller_core::include_blob!("../../tests/fixtures/quadrotor_w8.weights.json"),
+    ];
+    for b in ODD {
+        assert_eq!(b.as_ptr() as usize % 4, 0);
+    }
     assert_eq!(BLOB.as_ptr() as usize % 4, 0);
     let c = SmallQuad::from_blob(BLOB).unwrap();
     assert_eq!(
