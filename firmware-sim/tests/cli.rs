@@ -188,5 +188,8 @@ fn readme_quickstart_runs_on_a_smoke_budget() {
         }
     }
     // train/ has 5 files, each of the two sil-*/ directories 4.
-    assert_eq!(checked, 13, "the README's list of quickstart outputs was not parsed");
+    assert_eq!(
+        checked, 13,
+        "the README's list of quickstart outputs was not parsed"
+    );
 }

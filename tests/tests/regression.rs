@@ -9,7 +9,8 @@
 //!
 //! Besides the recorded figures, every run checks that the figures are plausible: finite,
 //! and a trained controller's mean cost below that of doing nothing (u = 0 on every
-//! step, simulated by the same closed loop).
+//! step, simulated by the same closed loop); see `KNOWN_IMPLAUSIBLE` for the one fixture
+//! that fails this today.
 //!
 //! # Re-blessing
 //!
@@ -137,6 +138,17 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
     s / n as f64
 }
 
+/// Committed fixtures known to fail the plausibility check, with the reason. Outside
+/// bless mode their check is inverted (it fails once the fixture becomes plausible, so
+/// the entry must then go); a bless always requires plausibility.
+///
+/// `bicycles5_w16` was trained before the bicycle initialisation fix (provenance: final
+/// loss 229, the stalled regime with every control on its bound): its mean closed-loop
+/// cost on the regression states, 237.8, is far above doing nothing, 6.9.
+/// `scripts/make-regression-blobs.sh` retrains it with the current preset; until then
+/// it pins the arithmetic of the closed loop, not a good controller.
+const KNOWN_IMPLAUSIBLE: &[&str] = &["bicycles5_w16"];
+
 /// Checks that hold for any sensible trained controller, recorded or not: one finite
 /// figure per state, and a mean cost below doing nothing.
 fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
@@ -156,6 +168,13 @@ fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
             .map(|(i, z0)| lp.run(&mut zero, i, z0).unwrap().1.cost),
     );
     let trained = mean(got.iter().map(|g| g.0));
+    if KNOWN_IMPLAUSIBLE.contains(&name) && !flag("BLESS_REGRESSION") {
+        assert!(
+            trained >= idle,
+            "{name}: mean cost {trained} is now below doing nothing ({idle}): remove it from KNOWN_IMPLAUSIBLE"
+        );
+        return;
+    }
     assert!(
         trained < idle,
         "{name}: the controller's mean cost {trained} is not below doing nothing ({idle})"
