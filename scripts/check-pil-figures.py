@@ -1,0 +1,56 @@
+#!/usr/bin/env python3
+"""Compares a fresh `firmware-sim pil` report with the committed one in docs/perf/pil.
+
+QEMU's instruction counts are deterministic (-icount shift=0), so the committed figures
+reproduce exactly while the code that produced them is unchanged. The check allows a
+small relative tolerance on the instruction counts (median and max per control step)
+so that a slower kernel or solver fails, and so does a faster one whose docs were not
+updated. It also requires what the README says of every PIL run: the same fixed-point
+iterations, and target and host agreeing to the last bit (relative state difference 0,
+identical closed-loop cost).
+
+usage: check-pil-figures.py NEW_PIL_JSON COMMITTED_JSON [--tolerance 0.01]
+"""
+import argparse
+import json
+import sys
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("new")
+    ap.add_argument("committed")
+    ap.add_argument("--tolerance", type=float, default=0.01)
+    a = ap.parse_args()
+    new = json.load(open(a.new))
+    old = json.load(open(a.committed))
+    problems = []
+    for key in ("median", "max"):
+        n, o = new["instructions_per_step"][key], old["instructions_per_step"][key]
+        rel = (n - o) / o
+        print(f"  instructions per step, {key}: {n:.0f} (committed {o:.0f}, {rel:+.2%})")
+        if abs(rel) > a.tolerance:
+            problems.append(
+                f"instructions per step ({key}) {n:.0f} vs the committed {o:.0f}: "
+                f"{rel:+.2%} is beyond ±{a.tolerance:.0%}"
+            )
+    for key in ("median", "max"):
+        n, o = new["iterations_per_step"][key], old["iterations_per_step"][key]
+        if n != o:
+            problems.append(f"iterations per step ({key}) {n} vs the committed {o}")
+    if new["steps"] != old["steps"]:
+        problems.append(f"{new['steps']} steps vs the committed {old['steps']}")
+    if new["max_relative_state_difference"] != 0.0:
+        problems.append(
+            f"target and host states differ (relative {new['max_relative_state_difference']:.3e})"
+        )
+    if new["cost_target"] != new["cost_host"]:
+        problems.append(f"cost {new['cost_target']} on the target vs {new['cost_host']} on the host")
+    for p in problems:
+        print(f"error: {a.new}: {p} ({a.committed}; update it and the README after a deliberate change)",
+              file=sys.stderr)
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
