@@ -414,8 +414,8 @@ mod tests {
         .is_err());
     }
 
-    /// A closed-loop policy: u_j = −gain · y_j on the first m measured coordinates (plus
-    /// an offset), recording every measurement it is given.
+    /// A closed-loop policy: u_j = offset_j − gain · y_j on the first m measured
+    /// coordinates (clipped to offset_j ± 1), recording every measurement it is given.
     struct Feedback {
         n: usize,
         offset: Vec<f64>,
@@ -435,8 +435,9 @@ mod tests {
         }
         fn control(&mut self, _t: f64, z: &[f64], u: &mut [f64]) -> StepInfo {
             self.seen.push(z.to_vec());
+            // Clipped to offset ± 1, so that the loop stays finite over the horizon.
             for ((uj, zj), oj) in u.iter_mut().zip(z).zip(&self.offset) {
-                *uj = oj - self.gain * zj;
+                *uj = (oj - self.gain * zj).clamp(oj - 1.0, oj + 1.0);
             }
             StepInfo {
                 iterations: 1,
@@ -508,6 +509,7 @@ mod tests {
             gap > 1e-3,
             "the noisy closed loop follows the nominal one ({gap})"
         );
+        assert!(nom_res.cost.is_finite() && noisy_res.cost.is_finite());
         assert_ne!(noisy_res.cost, nom_res.cost);
 
         let (again, _, _) = run(Scenario::Noise { sigma, seed: 3 });
