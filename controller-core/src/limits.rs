@@ -138,7 +138,8 @@ pub const MAX_HALVINGS: Limit = Limit {
     what: "the number of step halvings",
     min: 0.0,
     max: 30.0,
-    reason: "2^-30 ≈ 1e-9: with α ≥ 1e-6 the smallest step stays a normal f32; PROBLEMS.md uses 20",
+    reason:
+        "2^-30 ≈ 1e-9: with α ≥ 1e-6 the smallest step stays a normal f32; docs/PROBLEMS.md uses 20",
 };
 
 // ---------------------------------------------------------------------------------------

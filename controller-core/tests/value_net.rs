@@ -48,7 +48,7 @@ mod value_net {
         (t, z)
     }
 
-    /// The obvious evaluation of φ, straight from the formulas in PROBLEMS.md, with matrices
+    /// The obvious evaluation of φ, straight from the formulas in docs/PROBLEMS.md, with matrices
     /// as `Vec<Vec<f64>>` read from the flat vector in the documented order.
     fn reference_value(shape: &NetworkShape, params: &[f64], t: f64, z: &[f64]) -> f64 {
         let (d, w, r, nth) = (shape.input_dim, shape.width, shape.rank, shape.depth);

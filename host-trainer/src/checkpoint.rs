@@ -40,7 +40,7 @@ pub struct Counters {
     #[serde(with = "float_serde")]
     pub wall_time_s: f64,
     /// Work units so far (one unit = one vector-Jacobian product through one application of
-    /// the fixed-point map T; see DESIGN.md).
+    /// the fixed-point map T; see docs/DESIGN.md).
     pub work_units: u64,
     /// Network passes so far (forward gradient evaluations and second-order passes).
     pub network_passes: u64,

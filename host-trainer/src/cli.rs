@@ -1,8 +1,8 @@
 //! The command line: argument structs (clap derive), the resolved run configuration and
 //! its validation.
 //!
-//! Flags that are omitted take the paper's training presets (PROBLEMS.md, "Training
-//! presets") and the problem constants of PROBLEMS.md. [`TrainArgs::resolve`] turns the
+//! Flags that are omitted take the paper's training presets (docs/PROBLEMS.md, "Training
+//! presets") and the problem constants of docs/PROBLEMS.md. [`TrainArgs::resolve`] turns the
 //! flags into one [`TrainConfig`] that records every resolved value; that value goes into
 //! `summary.json` and the checkpoint, so a run is fully described by its outputs.
 //!
@@ -30,7 +30,7 @@ use crate::states::validation_seed;
 pub use controller_core::fixed_point::Method;
 
 // ---------------------------------------------------------------------------------------
-// Defaults (PROBLEMS.md). Public so that other tools and tests use the same numbers.
+// Defaults (docs/PROBLEMS.md). Public so that other tools and tests use the same numbers.
 // ---------------------------------------------------------------------------------------
 
 /// Quadrotor mass M.
@@ -180,9 +180,9 @@ pub enum SchedulerKind {
     long_about = "Train optimal feedback controllers with Jacobian-free backpropagation.\n\n\
         The controller is u(t, z) = fixed point of T(u) = Π_U(u + α ∇_u H(t, z, ∇_z φ(t, z), u)), \
         where φ is a neural value function trained end to end on the trajectory cost of the \
-        problem (PROBLEMS.md). Omitted flags take the paper's presets.\n\n\
+        problem (docs/PROBLEMS.md). Omitted flags take the presets (the paper's, except where docs/RESULTS.md section 8 found better: see --mode, --scheduler, --epochs).\n\n\
         Exit codes: 0 success, 1 runtime failure, 2 bad flags or bad input files.",
-    after_help = "Examples:\n  host-trainer train --problem quadrotor --out runs/quad\n  host-trainer train --problem bicycles --bicycles 20 --mode jfb --out runs/b20\n  host-trainer sample --problem bicycles --count 100 --seed 1 --out states.csv"
+    after_help = "Examples:\n  host-trainer train --problem quadrotor --out runs/quad\n  host-trainer train --problem bicycles --bicycles 20 --out runs/b20\n  host-trainer sample --problem bicycles --count 100 --seed 1 --out states.csv"
 )]
 pub struct Cli {
     /// What to do.
@@ -215,12 +215,12 @@ pub enum Command {
     Experiment(crate::experiment::ExperimentArgs),
 }
 
-/// The problem and its constants (PROBLEMS.md). Constants of the other problem are
+/// The problem and its constants (docs/PROBLEMS.md). Constants of the other problem are
 /// rejected rather than ignored.
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Problem")]
 pub struct ProblemArgs {
-    /// Optimal control problem (PROBLEMS.md).
+    /// Optimal control problem (docs/PROBLEMS.md).
     #[arg(long, value_enum)]
     pub problem: ProblemKind,
 
@@ -366,13 +366,13 @@ pub struct NetworkArgs {
     pub rank: Option<usize>,
 
     /// Initial value of every entry of w, the output weights of N(s) in φ. [default: 1 for
-    /// the quadrotor (PROBLEMS.md); 0 for the bicycles, so that their initial controls lie
+    /// the quadrotor (docs/PROBLEMS.md); 0 for the bicycles, so that their initial controls lie
     /// inside the bounds instead of on them]
     #[arg(long, value_name = "VALUE", allow_negative_numbers = true)]
     pub init_w: Option<f64>,
 
     /// Factor on the Xavier-uniform draw of A at initialisation (> 0: A = 0 would never
-    /// move). [default: 1 for the quadrotor (PROBLEMS.md); 0.1 for the bicycles]
+    /// move). [default: 1 for the quadrotor (docs/PROBLEMS.md); 0.1 for the bicycles]
     #[arg(long, value_name = "FACTOR")]
     pub init_a_scale: Option<f64>,
 }
@@ -396,7 +396,7 @@ pub struct SolverArgs {
     #[arg(long, value_name = "ITERS")]
     pub max_iter: Option<usize>,
 
-    /// Iteration that reaches the fixed point: gradient (u ← T(u), PROBLEMS.md) or newton
+    /// Iteration that reaches the fixed point: gradient (u ← T(u), docs/PROBLEMS.md) or newton
     /// (per-coordinate Newton steps where ∇²_uu H is diagonal, as for the bicycles: the
     /// same stopping residual in a few iterations instead of about 100; elsewhere the
     /// gradient iteration). The unrolled gradient always differentiates the gradient
@@ -722,7 +722,7 @@ pub struct SampleArgs {
 // Resolved configuration
 // ---------------------------------------------------------------------------------------
 
-/// Quadrotor constants (PROBLEMS.md, "Quadrotor").
+/// Quadrotor constants (docs/PROBLEMS.md, "Quadrotor").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct QuadrotorConfig {
     /// Mass M.
@@ -743,7 +743,7 @@ pub struct QuadrotorConfig {
     pub nt: usize,
 }
 
-/// Multi-bicycle constants (PROBLEMS.md, "Multi-bicycle").
+/// Multi-bicycle constants (docs/PROBLEMS.md, "Multi-bicycle").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BicyclesConfig {
     /// Number of bicycles N.
@@ -783,7 +783,7 @@ pub enum ProblemConfig {
 }
 
 impl ProblemConfig {
-    /// The quadrotor with the constants of PROBLEMS.md.
+    /// The quadrotor with the constants of docs/PROBLEMS.md.
     pub fn default_quadrotor() -> Self {
         ProblemConfig::Quadrotor(QuadrotorConfig {
             mass: QUAD_MASS,
@@ -797,7 +797,7 @@ impl ProblemConfig {
         })
     }
 
-    /// `count` bicycles with the constants of PROBLEMS.md.
+    /// `count` bicycles with the constants of docs/PROBLEMS.md.
     pub fn default_bicycles(count: usize) -> Self {
         ProblemConfig::Bicycles(BicyclesConfig {
             count,
@@ -1337,7 +1337,7 @@ impl ProblemArgs {
         }
     }
 
-    /// The problem instance: the flags given, PROBLEMS.md's constants for the rest.
+    /// The problem instance: the flags given, docs/PROBLEMS.md's constants for the rest.
     pub fn resolve(&self) -> Result<ProblemConfig, CliError> {
         let horizon = self
             .horizon
@@ -1643,7 +1643,7 @@ impl NetworkArgs {
 }
 
 impl TrainArgs {
-    /// The complete run configuration: flags, then presets, then PROBLEMS.md constants.
+    /// The complete run configuration: flags, then presets, then docs/PROBLEMS.md constants.
     pub fn resolve(&self) -> Result<TrainConfig, CliError> {
         let problem = self.problem.resolve()?;
         let bicycles = match &problem {

@@ -31,7 +31,7 @@ use crate::metrics::{FIGURES_DIR, METRICS_FILE, SUMMARY_FILE, WEIGHTS_FILE};
 use crate::states::{read_states, read_states_any_dim, sample_states, write_states, StateSet};
 
 /// Mean and per-coordinate standard deviation of the problem's initial distribution ρ
-/// (independent normals), from the controller-core model (PROBLEMS.md): quadrotor, mean
+/// (independent normals), from the controller-core model (docs/PROBLEMS.md): quadrotor, mean
 /// 0 and std `init_std` for position and angles, 0 for the velocities; bicycles, the
 /// start, reference heading and speed of each bicycle with std `init_std`.
 pub fn initial_distribution(problem: &ProblemConfig) -> (Vec<f64>, Vec<f64>) {
@@ -538,7 +538,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
 }
 
 /// `bench`: seconds per epoch of the quadrotor preset against the bound set by this
-/// machine's GEMM throughput (DESIGN.md, "Performance model"); prints the figures and
+/// machine's GEMM throughput (docs/DESIGN.md, "Performance model"); prints the figures and
 /// writes them as JSON to `--out` when given.
 pub fn run_bench(args: BenchArgs) -> Result<(), CliError> {
     use crate::engine::bench::{bench_epoch, BenchSettings};

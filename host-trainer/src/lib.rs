@@ -3,7 +3,7 @@
 //! Trains optimal feedback controllers on the host, in f64: a neural value function φ_θ,
 //! the control u(t, z) = fixed point of the projected gradient-ascent map
 //! T(u) = Π_U(u + α∇_u𝓗(t, z, ∇_zφ_θ(t, z), u)), trained end to end on the trajectory
-//! cost with Jacobian-free backpropagation (see `DESIGN.md` and `PROBLEMS.md`), and exports
+//! cost with Jacobian-free backpropagation (see `docs/DESIGN.md` and `docs/PROBLEMS.md`), and exports
 //! them for the `controller-core` crate that runs on Cortex-M.
 //!
 //! This crate is both a library (everything below) and the `host-trainer` binary, whose

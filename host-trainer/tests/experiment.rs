@@ -1,6 +1,6 @@
 //! `host-trainer experiment`: the smoke path end to end, resume and skip, and the
 //! accelerated (Newton) control solve against controller-core's fixed point on the
-//! oracles of PROBLEMS.md.
+//! oracles of docs/PROBLEMS.md.
 
 use std::path::Path;
 
