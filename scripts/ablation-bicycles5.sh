@@ -39,8 +39,8 @@ row_flags() {
     width64)    echo "--epochs $e --width 64" ;;
     depth2)     echo "--epochs $e --depth 2" ;;
     rank2)      echo "--epochs $e --rank 2" ;;
-    hjb)        echo "--epochs $e --hjb-weight ${HJB_WEIGHT:-1}" ;;
-    terminal)   echo "--epochs $e --terminal-weight ${TERMINAL_WEIGHT:-1}" ;;
+    hjb)        echo "--epochs $e --hjb-penalty ${HJB_PENALTY:-1}" ;;
+    terminal)   echo "--epochs $e --terminal-penalty ${TERMINAL_PENALTY:-1}" ;;
     *) echo "unknown row $1" >&2; return 1 ;;
   esac
 }
@@ -58,7 +58,10 @@ run_one() {
     t0=$(date +%s)
     # shellcheck disable=SC2086
     "$HT" train --problem bicycles --seed "$seed" --threads 1 --val-size 100 --val-every 50 \
-      $flags --quiet --out "$dir" > "$dir.log" 2>&1
+      $flags --quiet --out "$dir" > "$dir.log" 2>&1 || {
+      echo "$row seed $seed: training failed, see $dir.log" >&2
+      return 1
+    }
     t1=$(date +%s)
     echo $((t1 - t0)) > "$dir/wall_seconds"
   fi

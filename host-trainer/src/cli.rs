@@ -535,6 +535,30 @@ pub struct TrainArgs {
     #[arg(long, value_name = "M", help_heading = "Training")]
     pub restart_mult: Option<u64>,
 
+    /// Weight μ of the HJB-residual penalty μ Σ_k h (∂_tφ + ∇_zφᵀf + L)² along each
+    /// rollout (NeuralOC), differentiated with the rollout held fixed; one more gradient
+    /// and second-order pass per step, about twice the epoch. 0 = off (the paper's loss).
+    /// docs/RESULTS.md, section 8.6, measures it.
+    #[arg(
+        long,
+        value_name = "MU",
+        default_value_t = 0.0,
+        allow_negative_numbers = true,
+        help_heading = "Training"
+    )]
+    pub hjb_penalty: f64,
+
+    /// Weight μ of the terminal-value penalty μ (φ(T, z_T) − G(z_T))² (NeuralOC),
+    /// differentiated with the rollout held fixed. 0 = off (the paper's loss).
+    #[arg(
+        long,
+        value_name = "MU",
+        default_value_t = 0.0,
+        allow_negative_numbers = true,
+        help_heading = "Training"
+    )]
+    pub terminal_penalty: f64,
+
     /// Draw a fresh training set from the initial distribution every epoch (seeded by
     /// --seed and the epoch, so the run stays reproducible) instead of the paper's one
     /// fixed set of --batch states. [default: bicycles on, quadrotor off]
@@ -947,6 +971,23 @@ pub struct GradientConfig {
     pub unroll_k: Option<usize>,
     /// Epoch interval of the JFB/implicit cosine, 0 = never.
     pub cosine_every: u64,
+    /// μ_hjb, the weight of the HJB-residual penalty (`engine::penalty`; absent from run
+    /// files written before it, which had none).
+    #[serde(default)]
+    pub hjb_penalty: f64,
+    /// μ_T, the weight of the terminal-value penalty (absent from older run files).
+    #[serde(default)]
+    pub terminal_penalty: f64,
+}
+
+impl GradientConfig {
+    /// The engine's penalty weights.
+    pub fn penalties(&self) -> crate::engine::Penalties {
+        crate::engine::Penalties {
+            hjb: self.hjb_penalty,
+            terminal: self.terminal_penalty,
+        }
+    }
 }
 
 /// Learning-rate schedule settings.
@@ -1177,6 +1218,20 @@ pub const BICYCLES20_EPOCHS: u64 = 2000;
 // ---------------------------------------------------------------------------------------
 // Validation helpers
 // ---------------------------------------------------------------------------------------
+
+/// A penalty weight: finite and non-negative.
+fn penalty_weight(flag: &str, value: f64) -> Result<f64, CliError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(invalid(
+            flag,
+            value,
+            "a penalty weight must be finite and non-negative",
+            "use 0 to turn the penalty off",
+        ))
+    }
+}
 
 /// "--flag VALUE is not valid: REQUIREMENT; HINT".
 fn invalid(flag: &str, value: impl std::fmt::Display, requirement: &str, hint: &str) -> CliError {
@@ -1592,6 +1647,8 @@ impl GradientArgs {
             mode,
             unroll_k,
             cosine_every,
+            hjb_penalty: 0.0,
+            terminal_penalty: 0.0,
         })
     }
 }
@@ -1653,9 +1710,11 @@ impl TrainArgs {
         let preset = preset(problem.kind(), bicycles);
         let network = self.network.resolve(problem.state_dim(), preset.init)?;
         let solver = self.solver.resolve(&preset.solver)?;
-        let gradient = self
+        let mut gradient = self
             .gradient
             .resolve_with_default(self.cosine_every, preset.mode)?;
+        gradient.hjb_penalty = penalty_weight("hjb-penalty", self.hjb_penalty)?;
+        gradient.terminal_penalty = penalty_weight("terminal-penalty", self.terminal_penalty)?;
 
         let epochs = at_least(
             "epochs",

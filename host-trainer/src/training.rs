@@ -53,6 +53,8 @@ pub struct Setup {
     pub method: Method,
     /// Samples per parallel chunk.
     pub chunk_size: usize,
+    /// The value-function penalties of the run's gradient.
+    pub penalties: crate::engine::Penalties,
 }
 
 impl Setup {
@@ -83,6 +85,7 @@ impl Setup {
             mode: engine_mode(config.gradient.mode, config.gradient.unroll_k),
             method: config.solver.method,
             chunk_size: config.training.chunk_size,
+            penalties: config.gradient.penalties(),
         })
     }
 
@@ -91,6 +94,7 @@ impl Setup {
         EngineConfig {
             chunk_size: self.chunk_size,
             method: self.method,
+            penalties: self.penalties,
             ..EngineConfig::new(mode, self.fixed_point)
         }
     }

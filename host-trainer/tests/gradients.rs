@@ -16,7 +16,7 @@
 use controller_core::fixed_point::FixedPointSettings;
 use controller_core::value_net::Tensor;
 use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
-use host_trainer::engine::{cosine, Engine, EngineConfig, GradientMode, LossGradient};
+use host_trainer::engine::{cosine, Engine, EngineConfig, GradientMode, LossGradient, Penalties};
 use host_trainer::network::init::{initial_parameters, InitConfig};
 use host_trainer::network::ParamLayout;
 use rand::{Rng, SeedableRng};
@@ -541,4 +541,115 @@ fn newton_solves_give_the_gradient_iterations_loss_and_gradient() {
     );
     assert_eq!(a.loss.to_bits(), b.loss.to_bits());
     assert_eq!(a.gradient, b.gradient);
+}
+
+/// The value-function penalties with the rollout held fixed (engine::penalty) against
+/// central differences of the same penalties on the same recorded rollout; and the
+/// training gradient is the loss's gradient plus exactly that.
+fn check_penalties<P: Problem<f64> + Sync>(
+    label: &str,
+    problem: &P,
+    base: FixedPointSettings<f64>,
+    x0: &[f64],
+    seed: u64,
+) {
+    let n = problem.state_dim();
+    let shape = shape(n);
+    let theta = parameters(shape, seed, 0.05);
+    let settings = FixedPointSettings {
+        tol: 1e-10,
+        max_iter: 20_000,
+        ..base
+    };
+    let plain = EngineConfig::new(GradientMode::Implicit, settings);
+    for penalties in [
+        Penalties {
+            hjb: 0.7,
+            terminal: 0.0,
+        },
+        Penalties {
+            hjb: 0.0,
+            terminal: 0.3,
+        },
+        Penalties {
+            hjb: 0.7,
+            terminal: 0.3,
+        },
+    ] {
+        let config = EngineConfig { penalties, ..plain };
+        let engine = Engine::new(problem, shape, &theta, config).unwrap();
+        let record = engine.record_rollout(x0).unwrap();
+        let (value, analytic) = engine.penalty(&record).unwrap();
+        assert!(value > 0.0 && value.is_finite(), "{label}: penalty {value}");
+        let fd = finite_differences(&theta, |th| {
+            Engine::new(problem, shape, th, config)
+                .unwrap()
+                .penalty(&record)
+                .unwrap()
+                .0
+        });
+        let layout = ParamLayout::new(shape).unwrap();
+        let mut line = format!("{label} penalties {penalties:?}:");
+        for info in layout.tensors() {
+            let (a, f) = (&analytic[info.range()], &fd[info.range()]);
+            let norm = f.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if norm < 1e-9 {
+                assert!(
+                    a.iter().all(|x| x.abs() < 1e-9),
+                    "{label}: {} {a:?}",
+                    info.name
+                );
+                continue;
+            }
+            let e = rel_err(a, f);
+            line.push_str(&format!(" {}={e:.1e}", info.name));
+            assert!(
+                e <= TOLERANCE,
+                "{label}: tensor {} relative error {e:e}",
+                info.name
+            );
+        }
+        println!("{line}");
+
+        // Training adds exactly this gradient to the loss's.
+        let with = gradient(problem, shape, &theta, x0, config);
+        let without = gradient(problem, shape, &theta, x0, plain);
+        assert_eq!(with.loss.to_bits(), without.loss.to_bits());
+        assert!((with.penalty - value).abs() <= 1e-12 * value);
+        let sum: Vec<f64> = without
+            .gradient
+            .iter()
+            .zip(&analytic)
+            .map(|(a, b)| a + b)
+            .collect();
+        let e = rel_err(&with.gradient, &sum);
+        assert!(
+            e <= 1e-12,
+            "{label}: training gradient − (loss + penalty) = {e:e}"
+        );
+        assert!(
+            rel_err(&with.gradient, &without.gradient) > 1e-6,
+            "{label}: no effect"
+        );
+    }
+}
+
+#[test]
+fn value_function_penalties_match_finite_differences_on_the_frozen_rollout() {
+    let q = quadrotor();
+    check_penalties(
+        "quadrotor",
+        &q,
+        FixedPointSettings::quadrotor(),
+        &states(&q, 3, 31, 1.0),
+        32,
+    );
+    let b = bicycles();
+    check_penalties(
+        "bicycles",
+        &b,
+        FixedPointSettings::bicycles(),
+        &states(&b, 3, 33, 1.0),
+        34,
+    );
 }

@@ -54,6 +54,7 @@
 pub mod bench;
 pub(crate) mod linalg;
 pub mod optimal;
+pub mod penalty;
 mod rollout;
 
 use controller_core::fixed_point::{FixedPointSettings, Method};
@@ -61,9 +62,10 @@ use controller_core::{DimensionError, NetworkShape, Problem};
 use rayon::prelude::*;
 use thiserror::Error;
 
-use crate::network::{BatchNetwork, BatchNetworkError};
+use crate::network::{BatchNetwork, BatchNetworkError, NetworkWorkspace};
 
 pub use crate::network::init::{initial_parameters, InitConfig};
+pub use penalty::{Penalties, RolloutRecord};
 pub use rollout::FrozenFixedPoints;
 
 /// How the control of the rollout, and hence the gradient, is defined.
@@ -137,6 +139,9 @@ pub struct EngineConfig {
     /// Samples per parallel chunk (≥ 1). Results do not depend on the thread count, but
     /// they do depend on this value (the order of the floating-point sums).
     pub chunk_size: usize,
+    /// Value-function penalties added to the loss's gradient ([`penalty`]); none by
+    /// default.
+    pub penalties: Penalties,
 }
 
 impl EngineConfig {
@@ -149,6 +154,7 @@ impl EngineConfig {
             warm_start: WarmStart::Zero,
             method: Method::Gradient,
             chunk_size: DEFAULT_CHUNK_SIZE,
+            penalties: Penalties::default(),
         }
     }
 }
@@ -261,7 +267,11 @@ impl Counters {
 pub struct LossGradient {
     /// (1/B) Σ_b J_b.
     pub loss: f64,
-    /// ∇_θ loss, in the parameter order of [`NetworkShape`].
+    /// (1/B) Σ_b (P_hjb + P_T), the value-function penalties on this batch's rollouts
+    /// (0 when none is configured).
+    pub penalty: f64,
+    /// ∇_θ (loss + penalty), in the parameter order of [`NetworkShape`] (the penalties
+    /// with the rollout held fixed, [`penalty`]).
     pub gradient: Vec<f64>,
     /// J_b per sample, in batch order.
     pub costs: Vec<f64>,
@@ -341,6 +351,11 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
                 "the fixed-point step size must be positive and the tolerance non-negative",
             ));
         }
+        if !config.penalties.is_valid() {
+            return Err(EngineError::Settings(
+                "the penalty weights must be finite and non-negative",
+            ));
+        }
         if config.chunk_size == 0 {
             return Err(EngineError::Settings("chunk_size must be at least 1"));
         }
@@ -409,12 +424,14 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
         let mut gradient = vec![0.0; self.network.layout().param_count()];
         let mut costs = Vec::with_capacity(batch);
         let mut counters = Counters::default();
+        let mut penalty = 0.0;
         for r in &results {
             for (g, &x) in gradient.iter_mut().zip(&r.gradient) {
                 *g += x;
             }
             costs.extend_from_slice(&r.costs);
             counters.merge(&r.counters);
+            penalty += r.penalty;
         }
         let scale = 1.0 / batch as f64;
         for g in &mut gradient {
@@ -422,10 +439,53 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
         }
         Ok(LossGradient {
             loss: costs.iter().sum::<f64>() * scale,
+            penalty: penalty * scale,
             gradient,
             costs,
             counters,
         })
+    }
+
+    /// The states and controls of the configured mode's rollout, to hold fixed in
+    /// [`Engine::penalty`].
+    pub fn record_rollout(&self, states: &[f64]) -> Result<RolloutRecord, EngineError> {
+        let chunks = self.chunks(states)?;
+        let parts: Vec<_> = chunks
+            .par_iter()
+            .map(|x0| rollout::chunk_rollout(self, x0))
+            .collect::<Result<_, _>>()?;
+        let p = self.problem;
+        Ok(RolloutRecord::concat(
+            parts,
+            p.steps(),
+            p.state_dim(),
+            p.control_dim(),
+        ))
+    }
+
+    /// The configured penalties (1/B) Σ_b (P_hjb + P_T) on a recorded rollout, and their
+    /// gradient with the rollout held fixed: the function whose exact gradient
+    /// [`Engine::loss_and_gradient`] adds ([`penalty`]).
+    pub fn penalty(&self, record: &RolloutRecord) -> Result<(f64, Vec<f64>), EngineError> {
+        let batch = record.batch;
+        if batch == 0 {
+            return Err(EngineError::FrozenMismatch);
+        }
+        let mut ws = NetworkWorkspace::new(self.network.shape(), batch)?;
+        let mut gradient = vec![0.0; self.network.layout().param_count()];
+        let total = penalty::add_penalties(
+            self,
+            batch,
+            &record.states,
+            &record.controls,
+            &mut ws,
+            &mut gradient,
+        )?;
+        let scale = 1.0 / batch as f64;
+        for g in &mut gradient {
+            *g *= scale;
+        }
+        Ok((total * scale, gradient))
     }
 
     /// The loss of the configured mode without a gradient (validation, `eval`).

@@ -835,6 +835,8 @@ fn reverse<P: Problem<f64>>(
 /// A chunk's share of a gradient evaluation.
 pub(super) struct ChunkGradient {
     pub costs: Vec<f64>,
+    /// Σ_b of the penalties (0 without).
+    pub penalty: f64,
     pub gradient: Vec<f64>,
     pub counters: Counters,
 }
@@ -876,8 +878,14 @@ pub(super) fn chunk_gradient<P: Problem<f64>>(
         &mut gradient,
         &mut counters,
     )?;
+    let penalty = if eng.config.penalties.active() {
+        super::penalty::add_penalties(eng, d.bc, &tape.z, &tape.u, &mut ws, &mut gradient)?
+    } else {
+        0.0
+    };
     Ok(ChunkGradient {
         costs,
+        penalty,
         gradient,
         counters,
     })
@@ -897,6 +905,22 @@ pub(super) fn chunk_loss<P: Problem<f64>>(
         costs,
         final_states,
         counters,
+    })
+}
+
+/// The states and controls of one chunk's rollout with the configured mode.
+pub(super) fn chunk_rollout<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+) -> Result<super::RolloutRecord, EngineError> {
+    let rule = Rule::new(eng.config.mode, None);
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
+    let mut counters = Counters::default();
+    forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    Ok(super::RolloutRecord {
+        batch: d.bc,
+        states: tape.z,
+        controls: tape.u,
     })
 }
 

@@ -564,24 +564,51 @@ impl<'a> BatchNetwork<'a> {
         param_grad: &mut [f64],
         hvp: &mut [f64],
     ) -> Result<(), BatchNetworkError> {
+        self.second_order_with_time(times, states, cotangents, None, ws, param_grad, hvp)
+    }
+
+    /// [`BatchNetwork::second_order`] with a cotangent on ∂_tφ too: with v_b = (p̄_b, τ_b),
+    /// adds ∇_θ Σ_b ⟨v_b, ∇_sφ(t_b, z_b)⟩ = ∇_θ Σ_b (⟨p̄_b, ∇_zφ⟩ + τ_b ∂_tφ) to
+    /// `param_grad` and writes its z-gradient ∇²_zzφ·p̄_b + τ_b ∇_z∂_tφ into `hvp`. The
+    /// derivation in the module documentation holds for any v; `None` is τ = 0. The
+    /// HJB-residual penalty uses it (`engine::penalty`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn second_order_with_time(
+        &self,
+        times: &[f64],
+        states: &[f64],
+        cotangents: &[f64],
+        time_cotangents: Option<&[f64]>,
+        ws: &mut NetworkWorkspace,
+        param_grad: &mut [f64],
+        hvp: &mut [f64],
+    ) -> Result<(), BatchNetworkError> {
         let cols = self.columns(times, states, ws)?;
         let (n, d, w, r) = self.dims();
         check_len("cotangents", cotangents, n * cols)?;
+        if let Some(tc) = time_cotangents {
+            check_len("time_cotangents", tc, cols)?;
+        }
         check_len("hvp", hvp, n * cols)?;
         check_len("param_grad", param_grad, self.layout.count)?;
         let gamma = self.step();
         let (wb, db, rb) = (w * cols, d * cols, r * cols);
         let depth = self.layers.len();
 
-        // SV = [S | V], d × 2B: S = (z_b, t_b), V = (p̄_b, 0).
+        // SV = [S | V], d × 2B: S = (z_b, t_b), V = (p̄_b, τ_b).
         let sv = &mut ws.sv[..2 * db];
         {
             let (s, v) = sv.split_at_mut(db);
             fill_inputs(s, times, states, n);
-            for (vc, pc) in v.chunks_exact_mut(d).zip(cotangents.chunks_exact(n)) {
+            for (b, (vc, pc)) in v
+                .chunks_exact_mut(d)
+                .zip(cotangents.chunks_exact(n))
+                .enumerate()
+            {
                 let (vz, vt) = vc.split_at_mut(n);
                 vz.copy_from_slice(pc);
-                vt.fill(0.0);
+                let tau = time_cotangents.and_then(|tc| tc.get(b)).copied();
+                vt.fill(tau.unwrap_or(0.0));
             }
         }
         let sv = &ws.sv[..2 * db];
@@ -794,6 +821,177 @@ impl<'a> BatchNetwork<'a> {
         }
         for (sc, hc) in sbar.chunks_exact(d).zip(hvp.chunks_exact_mut(n)) {
             hc.copy_from_slice(&sc[..n]);
+        }
+        Ok(())
+    }
+}
+
+impl BatchNetwork<'_> {
+    /// The parameter gradient of the value itself: adds ∇_θ Σ_b c_b φ_θ(t_b, z_b) to
+    /// `param_grad` for weights c_b (length B). The terminal-value penalty uses it
+    /// (`engine::penalty`). Plain reverse mode, with g_i = ∂φ/∂h_i:
+    ///
+    /// ```text
+    /// w̄ = Σ c h_L,   Ā = Σ c (A s) sᵀ,   c̄ = Σ c s,   b̄ = Σ c
+    /// g_L = c w;  for i = L … 1:  ā_i = γ tanh(a_i) ⊙ g_i,  K̄_i += ā_i h_{i−1}ᵀ,
+    ///                             b̄_i += ā_i,  g_{i−1} = g_i + K_iᵀ ā_i
+    /// ā₀ = tanh(a₀) ⊙ g₀,   K̄₀ += ā₀ sᵀ,   b̄₀ += ā₀
+    /// ```
+    pub fn value_parameter_gradient(
+        &self,
+        times: &[f64],
+        states: &[f64],
+        weights: &[f64],
+        ws: &mut NetworkWorkspace,
+        param_grad: &mut [f64],
+    ) -> Result<(), BatchNetworkError> {
+        let cols = self.columns(times, states, ws)?;
+        let (n, d, w, r) = self.dims();
+        check_len("weights", weights, cols)?;
+        check_len("param_grad", param_grad, self.layout.count)?;
+        let gamma = self.step();
+        let (wb, db, rb) = (w * cols, d * cols, r * cols);
+        let depth = self.layers.len();
+        let lay = &self.layout;
+
+        let s = &mut ws.s[..db];
+        fill_inputs(s, times, states, n);
+        let s = &ws.s[..db];
+        // Forward, keeping every layer's output h_l (in the first half of ws.x[l]) and
+        // tanh(a_l).
+        let pre = &mut ws.pre[..wb];
+        for l in 0..depth {
+            let layer = self.layers[l];
+            let (x_prev, x_rest) = ws.x.split_at_mut(l);
+            let h = &mut x_rest[0][..wb];
+            if l == 0 {
+                gemm(
+                    1.0,
+                    MatRef::row_major(layer.k, w, d)?,
+                    MatRef::col_major(s, d, cols)?,
+                    0.0,
+                    MatMut::col_major(pre, w, cols)?,
+                )?;
+            } else {
+                let hp = &x_prev[l - 1][..wb];
+                gemm(
+                    1.0,
+                    MatRef::row_major(layer.k, w, w)?,
+                    MatRef::col_major(hp, w, cols)?,
+                    0.0,
+                    MatMut::col_major(pre, w, cols)?,
+                )?;
+                h.copy_from_slice(hp);
+            }
+            let tanh = &mut ws.tanh[l][..wb];
+            for ((pc, hc), tc) in pre
+                .chunks_exact(w)
+                .zip(h.chunks_exact_mut(w))
+                .zip(tanh.chunks_exact_mut(w))
+            {
+                for (((&p, hj), tj), &bj) in pc.iter().zip(hc).zip(tc).zip(layer.bias) {
+                    let (sigma, tau) = log_cosh_and_tanh(p + bj);
+                    *tj = tau;
+                    if l == 0 {
+                        *hj = sigma;
+                    } else {
+                        *hj += gamma * sigma;
+                    }
+                }
+            }
+        }
+
+        // Head.
+        let as_ = &mut ws.as_[..rb];
+        gemm(
+            1.0,
+            MatRef::row_major(self.a, r, d)?,
+            MatRef::col_major(s, d, cols)?,
+            0.0,
+            MatMut::col_major(as_, r, cols)?,
+        )?;
+        {
+            let h_last = &ws.x[depth - 1][..wb];
+            let wbar = &mut param_grad[lay.w.range()];
+            for (hc, &cb) in h_last.chunks_exact(w).zip(weights) {
+                for (gw, &x) in wbar.iter_mut().zip(hc) {
+                    *gw += cb * x;
+                }
+            }
+        }
+        {
+            let abar = &mut param_grad[lay.a.range()];
+            for ((ac, sc), &cb) in as_.chunks_exact(r).zip(s.chunks_exact(d)).zip(weights) {
+                for (row, &ai) in abar.chunks_exact_mut(d).zip(ac) {
+                    for (ga, &sj) in row.iter_mut().zip(sc) {
+                        *ga += cb * ai * sj;
+                    }
+                }
+            }
+        }
+        {
+            let cbar = &mut param_grad[lay.c.range()];
+            for (sc, &cb) in s.chunks_exact(d).zip(weights) {
+                for (gc, &x) in cbar.iter_mut().zip(sc) {
+                    *gc += cb * x;
+                }
+            }
+        }
+        if let Some(bbar) = param_grad
+            .get_mut(lay.b.range())
+            .and_then(|b| b.first_mut())
+        {
+            *bbar += weights.iter().sum::<f64>();
+        }
+
+        // Reverse: g_L = c w.
+        let g = &mut ws.g[..wb];
+        let u = &mut ws.u[..wb];
+        for (gc, &cb) in g.chunks_exact_mut(w).zip(weights) {
+            for (gj, &wj) in gc.iter_mut().zip(self.w) {
+                *gj = cb * wj;
+            }
+        }
+        for l in (0..depth).rev() {
+            let layer = self.layers[l];
+            let scale = if l == 0 { 1.0 } else { gamma };
+            for ((uj, &gj), &tj) in u.iter_mut().zip(g.iter()).zip(&ws.tanh[l][..wb]) {
+                *uj = scale * tj * gj;
+            }
+            let (kinfo, binfo) = lay.layers[l];
+            {
+                let bbar = &mut param_grad[binfo.range()];
+                for uc in u.chunks_exact(w) {
+                    for (gb, &x) in bbar.iter_mut().zip(uc) {
+                        *gb += x;
+                    }
+                }
+            }
+            if l == 0 {
+                gemm(
+                    1.0,
+                    MatRef::col_major(u, w, cols)?,
+                    MatRef::col_major(s, d, cols)?.t(),
+                    1.0,
+                    MatMut::row_major(&mut param_grad[kinfo.range()], w, d)?,
+                )?;
+            } else {
+                let hp = &ws.x[l - 1][..wb];
+                gemm(
+                    1.0,
+                    MatRef::col_major(u, w, cols)?,
+                    MatRef::col_major(hp, w, cols)?.t(),
+                    1.0,
+                    MatMut::row_major(&mut param_grad[kinfo.range()], w, w)?,
+                )?;
+                gemm(
+                    1.0,
+                    MatRef::row_major(layer.k, w, w)?.t(),
+                    MatRef::col_major(u, w, cols)?,
+                    1.0,
+                    MatMut::col_major(g, w, cols)?,
+                )?;
+            }
         }
         Ok(())
     }

@@ -244,3 +244,102 @@ fn skipping_the_value_changes_nothing_else() {
     assert_eq!(gz, gz2);
     assert_eq!(td, td2);
 }
+
+/// Central differences of `f` in every parameter, step relative to the parameter.
+fn fd_params(params: &[f64], f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    (0..params.len())
+        .map(|i| {
+            let h = 1e-6 * (1.0 + params[i].abs());
+            let mut p = params.to_vec();
+            p[i] = params[i] + h;
+            let up = f(&p);
+            p[i] = params[i] - h;
+            let down = f(&p);
+            (up - down) / (2.0 * h)
+        })
+        .collect()
+}
+
+#[test]
+fn value_parameter_gradient_matches_finite_differences() {
+    let params = random_params(shape(), 11);
+    let net = BatchNetwork::new(shape(), &params).unwrap();
+    let cols = 4;
+    let (times, states) = random_batch(cols, 12);
+    let weights = [0.7, -1.3, 0.2, 2.0];
+
+    let mut ws = NetworkWorkspace::new(shape(), cols).unwrap();
+    let mut grad = vec![0.25; params.len()]; // accumulates onto what is there
+    net.value_parameter_gradient(&times, &states, &weights, &mut ws, &mut grad)
+        .unwrap();
+    for g in &mut grad {
+        *g -= 0.25;
+    }
+    // Σ_b c_b φ(t_b, z_b), from the gradient pass's value.
+    let weighted_value = |p: &[f64]| {
+        let net = BatchNetwork::new(shape(), p).unwrap();
+        let (_, _, v) = gradient(&net, &times, &states);
+        v.iter().zip(&weights).map(|(a, b)| a * b).sum::<f64>()
+    };
+    let fd = fd_params(&params, weighted_value);
+    let layout = ParamLayout::new(shape()).unwrap();
+    for info in layout.tensors() {
+        let e = rel_err(&grad[info.range()], &fd[info.range()]);
+        println!("value pass, ∇_θ {}: relative error {e:.2e}", info.name);
+        assert!(e <= 1e-6, "tensor {}: {e:e}", info.name);
+    }
+}
+
+#[test]
+fn second_order_pass_with_a_time_cotangent_matches_finite_differences() {
+    let params = random_params(shape(), 13);
+    let net = BatchNetwork::new(shape(), &params).unwrap();
+    let cols = 3;
+    let (times, states) = random_batch(cols, 14);
+    let mut rng = ChaCha8Rng::seed_from_u64(15);
+    let pbar: Vec<f64> = (0..cols * N).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let tau = [1.5, -0.4, 0.9];
+
+    let mut ws = NetworkWorkspace::new(shape(), cols).unwrap();
+    let mut grad = vec![0.0; params.len()];
+    let mut hvp = vec![f64::NAN; cols * N];
+    net.second_order_with_time(
+        &times,
+        &states,
+        &pbar,
+        Some(&tau),
+        &mut ws,
+        &mut grad,
+        &mut hvp,
+    )
+    .unwrap();
+    // Σ_b ⟨p̄_b, ∇_zφ⟩ + τ_b ∂_tφ, from the gradient pass.
+    let psi_t = |p: &[f64], z: &[f64]| {
+        let net = BatchNetwork::new(shape(), p).unwrap();
+        let (gz, td, _) = gradient(&net, &times, z);
+        gz.iter().zip(&pbar).map(|(a, b)| a * b).sum::<f64>()
+            + td.iter().zip(&tau).map(|(a, b)| a * b).sum::<f64>()
+    };
+    let fd = fd_params(&params, |p| psi_t(p, &states));
+    let layout = ParamLayout::new(shape()).unwrap();
+    for info in layout.tensors() {
+        if info.name == Tensor::B {
+            assert!(grad[info.range()].iter().all(|&x| x == 0.0));
+            continue;
+        }
+        let e = rel_err(&grad[info.range()], &fd[info.range()]);
+        println!(
+            "second-order pass with τ, ∇_θ {}: relative error {e:.2e}",
+            info.name
+        );
+        assert!(e <= 1e-6, "tensor {}: {e:e}", info.name);
+    }
+    let fd_z = fd_params(&states, |z| psi_t(&params, z));
+    let e = rel_err(&hvp, &fd_z);
+    assert!(e <= 1e-6, "z-gradient with τ: {e:e}");
+    // τ must matter: without it the parameter gradient differs.
+    let mut grad0 = vec![0.0; params.len()];
+    net.second_order(&times, &states, &pbar, &mut ws, &mut grad0, &mut hvp)
+        .unwrap();
+    assert!(rel_err(&grad0, &grad) > 1e-3);
+}
