@@ -440,6 +440,12 @@ pub struct GradientArgs {
     /// [default: unrolled 100, jfb-k 5]
     #[arg(long, value_name = "K")]
     pub unroll_k: Option<usize>,
+
+    /// Damping λ of --mode implicit: solve (∂_u𝓗_uu − λI) w = −ū instead of the exact
+    /// system. 0 is the exact gradient; large λ approaches jfb with α = 1/λ.
+    /// docs/RESULTS.md, section 8.2. [default: 0]
+    #[arg(long, value_name = "LAMBDA", allow_negative_numbers = true)]
+    pub damping: Option<f64>,
 }
 
 /// `train`: flags of a training run.
@@ -971,6 +977,9 @@ pub struct GradientConfig {
     pub unroll_k: Option<usize>,
     /// Epoch interval of the JFB/implicit cosine, 0 = never.
     pub cosine_every: u64,
+    /// λ of the damped implicit gradient (absent from older run files: 0, exact).
+    #[serde(default)]
+    pub damping: f64,
     /// μ_hjb, the weight of the HJB-residual penalty (`engine::penalty`; absent from run
     /// files written before it, which had none).
     #[serde(default)]
@@ -1643,10 +1652,28 @@ impl GradientArgs {
             }
             (_, None) => None,
         };
+        let damping =
+            match (mode, self.damping) {
+                (_, None) => 0.0,
+                (GradMode::Implicit, Some(l)) if l.is_finite() && l >= 0.0 => l,
+                (GradMode::Implicit, Some(l)) => {
+                    return Err(invalid(
+                        "damping",
+                        l,
+                        "the damping must be finite and non-negative",
+                        "use 0 for the exact implicit gradient",
+                    ))
+                }
+                (_, Some(_)) => return Err(CliError::Usage(
+                    "--damping only applies to --mode implicit; remove it or add --mode implicit"
+                        .to_owned(),
+                )),
+            };
         Ok(GradientConfig {
             mode,
             unroll_k,
             cosine_every,
+            damping,
             hjb_penalty: 0.0,
             terminal_penalty: 0.0,
         })
@@ -2194,6 +2221,39 @@ mod tests {
         assert!(m.contains("--min-lr"), "{m}");
         let m = usage_msg("--problem quadrotor --unroll-k 5");
         assert!(m.contains("--mode unrolled"), "{m}");
+    }
+
+    #[test]
+    fn penalties_and_damping_are_validated_and_recorded() {
+        let c = train("--problem bicycles --hjb-penalty 0.5 --terminal-penalty 2").unwrap();
+        assert_eq!(
+            (c.gradient.hjb_penalty, c.gradient.terminal_penalty),
+            (0.5, 2.0)
+        );
+        assert_eq!(c.gradient.damping, 0.0);
+        let c = train("--problem bicycles --mode implicit --damping 0.25").unwrap();
+        assert_eq!(c.gradient.damping, 0.25);
+        assert!(usage_msg("--problem bicycles --hjb-penalty -1").contains("--hjb-penalty"));
+        assert!(
+            usage_msg("--problem bicycles --terminal-penalty nan").contains("--terminal-penalty")
+        );
+        assert!(usage_msg("--problem bicycles --damping 1").contains("--mode implicit"));
+        assert!(usage_msg("--problem bicycles --mode implicit --damping -1").contains("--damping"));
+        // Run files from before these settings read as none.
+        let json = serde_json::to_string(&train("--problem quadrotor").unwrap()).unwrap();
+        let old = json
+            .replace(",\"damping\":0.0", "")
+            .replace(",\"hjb_penalty\":0.0", "")
+            .replace(",\"terminal_penalty\":0.0", "");
+        assert!(
+            !old.contains("penalty") && !old.contains("damping"),
+            "{old}"
+        );
+        let back: TrainConfig = serde_json::from_str(&old).unwrap();
+        assert_eq!(
+            back.gradient.penalties(),
+            crate::engine::Penalties::default()
+        );
     }
 
     #[test]

@@ -312,6 +312,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
         &params,
         EngineConfig {
             method,
+            damping: gradient.damping,
             ..EngineConfig::new(mode, settings)
         },
     )

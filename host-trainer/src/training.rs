@@ -55,6 +55,8 @@ pub struct Setup {
     pub chunk_size: usize,
     /// The value-function penalties of the run's gradient.
     pub penalties: crate::engine::Penalties,
+    /// λ of the damped implicit gradient (0: exact).
+    pub damping: f64,
 }
 
 impl Setup {
@@ -86,6 +88,7 @@ impl Setup {
             method: config.solver.method,
             chunk_size: config.training.chunk_size,
             penalties: config.gradient.penalties(),
+            damping: config.gradient.damping,
         })
     }
 
@@ -95,6 +98,7 @@ impl Setup {
             chunk_size: self.chunk_size,
             method: self.method,
             penalties: self.penalties,
+            damping: if mode == self.mode { self.damping } else { 0.0 },
             ..EngineConfig::new(mode, self.fixed_point)
         }
     }

@@ -653,3 +653,60 @@ fn value_function_penalties_match_finite_differences_on_the_frozen_rollout() {
         34,
     );
 }
+
+/// The damped implicit gradient: λ = 0 is the exact gradient to the bit, small λ stays
+/// close to it, and growing λ turns it away monotonically (toward jfb with α = 1/λ,
+/// whose direction differs on the bicycles).
+#[test]
+fn damped_implicit_gradient_interpolates_away_from_the_exact_one() {
+    let problem = bicycles();
+    let x0 = states(&problem, 4, 41, 1.0);
+    let shape = shape(problem.state_dim());
+    let theta = parameters(shape, 42, 0.05);
+    let settings = FixedPointSettings {
+        tol: 1e-12,
+        max_iter: 20_000,
+        ..FixedPointSettings::bicycles()
+    };
+    let exact_config = EngineConfig::new(GradientMode::Implicit, settings);
+    let exact = gradient(&problem, shape, &theta, &x0, exact_config);
+    let damped = |damping: f64| {
+        gradient(
+            &problem,
+            shape,
+            &theta,
+            &x0,
+            EngineConfig {
+                damping,
+                ..exact_config
+            },
+        )
+    };
+    let zero = damped(0.0);
+    assert_eq!(zero.gradient, exact.gradient);
+    assert!(rel_err(&damped(1e-7).gradient, &exact.gradient) < 1e-5);
+    let mut last = 1.0;
+    for lambda in [0.1, 1.0, 10.0, 100.0] {
+        let g = damped(lambda);
+        assert_eq!(
+            g.loss.to_bits(),
+            exact.loss.to_bits(),
+            "the rollout is implicit's"
+        );
+        let c = cosine(&g.gradient, &exact.gradient).unwrap();
+        println!("damping {lambda}: cosine with the exact gradient {c:.6}");
+        assert!(c < last, "λ = {lambda}: cosine {c} not below {last}");
+        last = c;
+    }
+    assert!(last < 0.999, "λ = 100 should differ visibly: cosine {last}");
+    let bad = Engine::new(
+        &problem,
+        shape,
+        &theta,
+        EngineConfig {
+            damping: -1.0,
+            ..exact_config
+        },
+    );
+    assert!(bad.is_err());
+}

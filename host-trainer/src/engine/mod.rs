@@ -27,6 +27,7 @@
 //!                                               inside the bounds)
 //!     | s ∘ D ū                                (jfb-diag; D from u* + s ∘ g)
 //!     | (∂_u g)_FFᵀ w_F = −ū_F,  w = 0 off F   (implicit; F = the free coordinates)
+//!     | (∂_u g − λI)_FFᵀ w_F = −ū_F             (implicit with --damping λ)
 //! λ_k += (∂_z g)ᵀ w,   p̄ = −(∂_u f) w                    at u*_k
 //! (unrolled: for j = K−1 … 0 and accepted steps, v_j = D_j ū^{j+1},
 //!  ū^j = v_j + α_j (∂_u g(u^j))ᵀ v_j, λ_k += α_j (∂_z g(u^j))ᵀ v_j,
@@ -142,6 +143,11 @@ pub struct EngineConfig {
     /// Value-function penalties added to the loss's gradient ([`penalty`]); none by
     /// default.
     pub penalties: Penalties,
+    /// λ ≥ 0 of the damped implicit gradient, `implicit` mode only: w solves
+    /// (∂_u g − λI)_FFᵀ w_F = −ū_F. λ = 0 (the default) is the exact gradient; as λ → ∞,
+    /// λ w tends to the jfb direction D ū (jfb with α = 1/λ). A damped solve is the
+    /// derivative of no loss; it interpolates between the two.
+    pub damping: f64,
 }
 
 impl EngineConfig {
@@ -155,6 +161,7 @@ impl EngineConfig {
             method: Method::Gradient,
             chunk_size: DEFAULT_CHUNK_SIZE,
             penalties: Penalties::default(),
+            damping: 0.0,
         }
     }
 }
@@ -349,6 +356,11 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
         if !config.fixed_point.is_valid() {
             return Err(EngineError::Settings(
                 "the fixed-point step size must be positive and the tolerance non-negative",
+            ));
+        }
+        if !(config.damping.is_finite() && config.damping >= 0.0) {
+            return Err(EngineError::Settings(
+                "the damping must be finite and non-negative",
             ));
         }
         if !config.penalties.is_valid() {

@@ -652,6 +652,7 @@ fn reverse<P: Problem<f64>>(
     let mode = eng.config.mode;
     let Dims { nt, h, bc, n, m } = dims;
     let diagonal = problem.hessian_is_diagonal();
+    let damping = eng.config.damping;
 
     // λ_nt = ∇G(z_nt).
     let zr = tape.z_range(nt);
@@ -728,7 +729,7 @@ fn reverse<P: Problem<f64>>(
                             sc.w.iter_mut().zip(&sc.ubar).zip(&sc.mask).zip(&sc.hv)
                         {
                             if free {
-                                let x = -ub / d;
+                                let x = -ub / (d - damping);
                                 if x.is_finite() {
                                     *w = x;
                                 } else {
@@ -751,6 +752,7 @@ fn reverse<P: Problem<f64>>(
                                 // Row a of (∂_u g)ᵀ restricted to F.
                                 sc.lu[a * nf + c] = sc.hess[fc * m + fa];
                             }
+                            sc.lu[a * nf + a] -= damping;
                             sc.tm[a] = -sc.ubar[fa];
                         }
                         match solve_in_place(&mut sc.lu[..nf * nf], nf, &mut sc.tm[..nf]) {
