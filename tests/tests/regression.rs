@@ -9,8 +9,8 @@
 //!
 //! Besides the recorded figures, every run checks that the figures are plausible: finite,
 //! and a trained controller's mean cost below that of doing nothing (u = 0 on every
-//! step, simulated by the same closed loop); see `KNOWN_IMPLAUSIBLE` for the one fixture
-//! that fails this today.
+//! step, simulated by the same closed loop); `KNOWN_IMPLAUSIBLE` lists fixtures
+//! that fail this (none today).
 //!
 //! # Re-blessing
 //!
@@ -142,12 +142,10 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 /// bless mode their check is inverted (it fails once the fixture becomes plausible, so
 /// the entry must then go); a bless always requires plausibility.
 ///
-/// `bicycles5_w16` was trained before the bicycle initialisation fix (provenance: final
-/// loss 229, the stalled regime with every control on its bound): its mean closed-loop
-/// cost on the regression states, 237.8, is far above doing nothing, 6.9.
-/// `scripts/make-regression-blobs.sh` retrains it with the current preset; until then
-/// it pins the arithmetic of the closed loop, not a good controller.
-const KNOWN_IMPLAUSIBLE: &[&str] = &["bicycles5_w16"];
+/// None today: `bicycles5_w16`, trained before the bicycle initialisation fix (mean
+/// closed-loop cost 237.8 against 6.9 for doing nothing), was retrained with the issue-10
+/// preset by `scripts/make-regression-blobs.sh` (mean cost 6.1).
+const KNOWN_IMPLAUSIBLE: &[&str] = &[];
 
 /// Checks that hold for any sensible trained controller, recorded or not: one finite
 /// figure per state, and a mean cost below doing nothing.
@@ -341,8 +339,12 @@ fn newton_solver_keeps_the_bicycles_closed_loop() {
             rel < bound,
             "state {i}: cost {cn} (newton) vs {cg} (gradient), {rel:.2e} relative, more than the README's {q_rel}"
         );
+        // Both solves stop at tol 1e-4, and the interior controls of a trained controller
+        // then differ by about that much per step; over 60 steps the target errors of the
+        // re-blessed fixture differ by up to 1.9e-3 relative (the stalled fixture before
+        // it had every control on a bound, where both methods land on the same point).
         assert!(
-            (eg - en).abs() <= 1e-3 * eg.abs().max(1e-2),
+            (eg - en).abs() <= 1e-2 * eg.abs().max(1e-2),
             "state {i}: target error {en} vs {eg}"
         );
     }
