@@ -11,7 +11,7 @@ use controller_core::Problem;
 use host_trainer::atomic::{ensure_dir, write_json_atomic};
 use host_trainer::cli::SolverMethod;
 use host_trainer::error::CliError;
-use host_trainer::states::{read_states, sample_states, StateSet};
+use host_trainer::states::{count_states, read_states, sample_states, StateRows, StateSampler};
 use serde::Serialize;
 
 use crate::figures;
@@ -117,6 +117,24 @@ pub struct ScenarioArgs {
     /// saturation: |u_j| limit for unbounded controls (the quadrotor).
     #[arg(long, default_value_t = 1.0)]
     pub limit: f64,
+}
+
+impl Default for ScenarioArgs {
+    /// The command line's defaults: the nominal scenario, the other parameters as
+    /// `--help` gives them.
+    fn default() -> Self {
+        Self {
+            scenario: ScenarioKind::Nominal,
+            substeps: 8,
+            sigma: 0.01,
+            noise_seed: 0,
+            accel: 0.05,
+            torque: 0.0,
+            parameter: None,
+            fraction: None,
+            limit: 1.0,
+        }
+    }
 }
 
 impl ScenarioArgs {
@@ -267,17 +285,39 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, CliError> {
         .map_err(|e| CliError::input(path, format!("not a usable controller blob: {e}")))
 }
 
-fn initial_states(model: &ProblemModel<f64>, args: &SimulateArgs) -> Result<StateSet, CliError> {
+/// Where the initial states come from: a states file read row by row (checked whole
+/// first, so that a bad row is reported before any simulation), or states drawn one at a
+/// time. Neither holds the states in memory.
+pub enum StateSource {
+    /// A states file.
+    File(StateRows<std::fs::File>),
+    /// Drawn from the problem's initial distribution.
+    Sampled(StateSampler),
+}
+
+impl StateSource {
+    /// The next state into `z`; `Ok(false)` after the last.
+    pub fn next_into(&mut self, z: &mut [f64]) -> Result<bool, CliError> {
+        match self {
+            StateSource::File(rows) => Ok(rows.next_into(z)?),
+            StateSource::Sampled(s) => Ok(s.next_into(z)),
+        }
+    }
+}
+
+/// The initial states of `simulate` and how many there are.
+fn initial_states(
+    model: &ProblemModel<f64>,
+    args: &SimulateArgs,
+) -> Result<(StateSource, usize), CliError> {
     let n = model.state_dim();
     match (&args.states, args.samples) {
-        (Some(path), _) => Ok(read_states(path, n)?),
+        (Some(path), _) => {
+            let count = count_states(path, n)?;
+            Ok((StateSource::File(StateRows::open(path, Some(n))?), count))
+        }
         (None, Some(0)) => Err(CliError::usage("--samples must be at least 1")),
         (None, Some(count)) => {
-            host_trainer::guard::check_memory(
-                &format!("--samples {count}"),
-                simulation_memory_estimate(model, count),
-                "simulate fewer states",
-            )?;
             let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
             model
                 .initial_mean(&mut mean)
@@ -285,8 +325,9 @@ fn initial_states(model: &ProblemModel<f64>, args: &SimulateArgs) -> Result<Stat
             model
                 .initial_std(&mut std)
                 .map_err(|e| CliError::runtime(e.to_string()))?;
-            sample_states(&mean, &std, count, args.seed)
-                .map_err(|e| CliError::runtime(e.to_string()))
+            let sampler = StateSampler::new(&mean, &std, count, args.seed)
+                .map_err(|e| CliError::runtime(e.to_string()))?;
+            Ok((StateSource::Sampled(sampler), count))
         }
         (None, None) => Err(CliError::usage(
             "give the initial states: --states FILE.csv, or --samples N [--seed S]",
@@ -294,43 +335,68 @@ fn initial_states(model: &ProblemModel<f64>, args: &SimulateArgs) -> Result<Stat
     }
 }
 
-/// Memory a simulation of `count` states needs at least: the states, and each
-/// trajectory's nt + 1 states and nt controls (f64), which are kept for the figures.
+/// Memory a simulation of `count` states holds at most (`None` when the size
+/// overflows). The outputs are streamed, so this is: per state what the report's
+/// medians need ([`report::Summary::BYTES_PER_STATE`]); and whatever the count, the
+/// trajectories the figure draws (at most [`figures::MAX_DRAWN`], each nt + 1 states,
+/// nt controls and the step reports), the one being simulated and its formatted rows
+/// (about 25 bytes per number), the latency histogram and the writers' buffers.
 pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Option<u64> {
-    let per_state = model
-        .steps()
-        .checked_add(1)?
-        .checked_mul(model.state_dim().checked_add(model.control_dim())?)?
-        .checked_add(model.state_dim())?;
-    host_trainer::guard::f64_bytes(&[count, per_state])
+    let (n, m) = (model.state_dim(), model.control_dim());
+    let steps = model.steps().checked_add(1)?;
+    // A state or control row is a Vec (24 bytes) and its values; a step's report, time
+    // and latency about 40 bytes.
+    let per_step = n.checked_add(m)?.checked_add(3 + 3 + 5)?;
+    let trajectory = host_trainer::guard::f64_bytes(&[steps, per_step])?;
+    let rows = u64::try_from(steps.checked_mul(n.checked_add(m)?.checked_add(6)?)?)
+        .ok()?
+        .checked_mul(25)?;
+    let held = u64::try_from(figures::MAX_DRAWN + 1)
+        .ok()?
+        .checked_mul(trajectory)?
+        .checked_add(rows)?
+        .checked_add(report::Summary::FIXED_BYTES)?
+        .checked_add(1 << 20)?;
+    u64::try_from(count)
+        .ok()?
+        .checked_mul(report::Summary::BYTES_PER_STATE)?
+        .checked_add(held)
 }
 
-/// Runs every initial state through the closed loop.
+/// Simulates every state of `source` through the closed loop, one at a time, handing
+/// each trajectory and its figures to `sink` as soon as it is done; nothing of a
+/// trajectory is kept here after its call.
 pub fn run_states(
     blob: &LoadedBlob,
     model: ProblemModel<f64>,
     scenario: Scenario,
-    states: &StateSet,
+    source: &mut StateSource,
     method: Method,
-) -> Result<(Vec<Trajectory>, Vec<StateResult>), CliError> {
+    mut sink: impl FnMut(usize, Trajectory, StateResult) -> Result<(), CliError>,
+) -> Result<usize, CliError> {
     let lp = ClosedLoop::new(model, scenario);
     let mut policy = blob
         .policy()
         .map_err(|e| CliError::runtime(e.to_string()))?;
     policy.set_method(method);
-    let mut trajs = Vec::with_capacity(states.len());
-    let mut results = Vec::with_capacity(states.len());
-    for (i, z0) in states.iter().enumerate() {
+    let mut z0 = vec![0.0; model.state_dim()];
+    let mut i = 0usize;
+    while source.next_into(&mut z0)? {
         let (t, r) = lp
-            .run(&mut policy, i, z0)
+            .run(&mut policy, i, &z0)
             .map_err(|e| CliError::runtime(e.to_string()))?;
-        trajs.push(t);
-        results.push(r);
+        sink(i, t, r)?;
+        i += 1;
     }
-    Ok((trajs, results))
+    Ok(i)
 }
 
 /// `simulate`: returns the report it wrote.
+///
+/// The outputs are streamed: each state's rows of `per_state.csv` and
+/// `trajectories.csv` are written (to temporary files, renamed at the end) as soon as it
+/// is simulated, and only the values whose medians the report gives and the
+/// trajectories the figure draws are kept (see [`simulation_memory_estimate`]).
 pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
     let blob = load_blob(&args.blob)?;
     let controller = blob
@@ -339,36 +405,49 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
     let header = controller.header().clone();
     let model = header.problem;
     let scenario = args.scenario.resolve(&model)?;
-    let states = initial_states(&model, args)?;
-    host_trainer::guard::check_memory(
-        &format!("simulating {} states", states.len()),
-        simulation_memory_estimate(&model, states.len()),
-        "simulate fewer states",
-    )?;
     if args.out.exists() && !args.out.is_dir() {
         return Err(CliError::usage(format!(
             "--out {} is a file, not a directory; simulate writes report.json, per_state.csv, trajectories.csv and figures/ into a directory, so choose a directory path",
             args.out.display()
         )));
     }
+    let (mut source, count) = initial_states(&model, args)?;
+    let what = match &args.states {
+        Some(path) => format!("simulating the {count} states of {}", path.display()),
+        None => format!("--samples {count}"),
+    };
+    host_trainer::guard::check_memory(
+        &what,
+        simulation_memory_estimate(&model, count),
+        "simulate fewer states (several smaller runs give the same per-state results)",
+    )?;
     ensure_dir(&args.out)?;
     let method = Method::from(args.solver);
-    let (trajs, results) = run_states(&blob, model, scenario, &states, method)?;
-    let report = Report::new(&args.blob, header, scenario, method, &results, &trajs);
+    let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;
+    let mut summary = report::Summary::new();
+    let mut drawn: Vec<Trajectory> = Vec::with_capacity(figures::MAX_DRAWN);
+    run_states(&blob, model, scenario, &mut source, method, |i, traj, r| {
+        outputs.add(i, &traj, &r)?;
+        summary.add(&traj, &r);
+        if drawn.len() < figures::MAX_DRAWN {
+            drawn.push(traj);
+        }
+        Ok(())
+    })?;
+    let report = Report::new(&args.blob, header, scenario, method, &summary);
+    outputs.finish()?;
     report.write(&args.out)?;
-    report::write_per_state(&args.out, &results)?;
-    report::write_trajectories(&args.out, &trajs)?;
     let fig_dir = args.out.join("figures");
     ensure_dir(&fig_dir)?;
     let fig = match &model {
         ProblemModel::Quadrotor(q) => {
             let path = fig_dir.join("quadrotor.png");
-            figures::quadrotor_figure(&trajs, &q.target, &path)?;
+            figures::quadrotor_figure(&drawn, &q.target, &path)?;
             path
         }
         ProblemModel::Bicycles(_) => {
             let path = fig_dir.join("bicycles.png");
-            figures::bicycles_figure(&trajs, &model, &path)?;
+            figures::bicycles_figure(&drawn, &model, &path)?;
             path
         }
     };
@@ -764,14 +843,9 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
     let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, CliError> {
         let scenario = ScenarioArgs {
             scenario: kind,
-            substeps: 8,
-            sigma: 0.01,
-            noise_seed: 0,
-            accel: 0.05,
-            torque: 0.0,
             parameter: Some(MismatchParameter::Mass),
             fraction: Some(0.1),
-            limit: 1.0,
+            ..ScenarioArgs::default()
         };
         simulate(&SimulateArgs {
             blob: blob.clone(),

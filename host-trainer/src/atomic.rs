@@ -138,6 +138,86 @@ pub fn write_json_compact_atomic<T: Serialize + ?Sized>(
     write_atomic(path, &bytes)
 }
 
+/// A file written in pieces and published atomically: the pieces go to a temporary file
+/// in the target's directory, and [`commit`](Self::commit) syncs it and renames it over
+/// the target (the recipe of [`write_atomic`]), so an output of any size can be streamed
+/// without holding it in memory. Dropped without `commit` (an error, a panic), the
+/// temporary is removed and the target is left as it was.
+#[derive(Debug)]
+pub struct AtomicWriter {
+    path: PathBuf,
+    temp: PathBuf,
+    file: Option<io::BufWriter<File>>,
+}
+
+impl AtomicWriter {
+    /// Starts writing `path` (its directory must exist).
+    pub fn create(path: &Path) -> Result<Self, WriteError> {
+        let temp = temp_path_for(path);
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&temp)
+            .map_err(|source| WriteError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            temp,
+            file: Some(io::BufWriter::with_capacity(1 << 16, file)),
+        })
+    }
+
+    /// The target path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn io_err(&self, source: io::Error) -> WriteError {
+        WriteError::Io {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Appends `bytes`.
+    pub fn write_all(&mut self, bytes: &[u8]) -> Result<(), WriteError> {
+        let result = match self.file.as_mut() {
+            Some(f) => f.write_all(bytes),
+            None => Err(io::Error::other("the file was already committed")),
+        };
+        result.map_err(|e| self.io_err(e))
+    }
+
+    /// Flushes and syncs the temporary, renames it over the target and syncs the
+    /// directory. On error the temporary is removed and the target is unchanged.
+    pub fn commit(mut self) -> Result<(), WriteError> {
+        let Some(file) = self.file.take() else {
+            return Err(self.io_err(io::Error::other("the file was already committed")));
+        };
+        let synced = file
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .and_then(|f| f.sync_all());
+        if let Err(e) = synced.and_then(|()| fs::rename(&self.temp, &self.path)) {
+            let _ = fs::remove_file(&self.temp);
+            return Err(self.io_err(e));
+        }
+        sync_parent_dir(&self.path);
+        Ok(())
+    }
+}
+
+impl Drop for AtomicWriter {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            // Not committed: the target keeps its old content, the temporary goes.
+            let _ = fs::remove_file(&self.temp);
+        }
+    }
+}
+
 /// Creates `dir` and its parents if needed, with an error that names the directory.
 pub fn ensure_dir(dir: &Path) -> Result<(), WriteError> {
     fs::create_dir_all(dir).map_err(|source| WriteError::Io {
@@ -236,6 +316,29 @@ mod tests {
             values.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
             back.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn a_streamed_file_appears_whole_on_commit_and_not_at_all_on_drop() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("rows.csv");
+        fs::write(&target, b"old\n").unwrap();
+        let mut w = AtomicWriter::create(&target).unwrap();
+        for i in 0..10_000 {
+            w.write_all(format!("{i}\n").as_bytes()).unwrap();
+        }
+        // Before the commit, readers see the old content.
+        assert_eq!(fs::read(&target).unwrap(), b"old\n");
+        w.commit().unwrap();
+        let text = fs::read_to_string(&target).unwrap();
+        assert_eq!(text.lines().count(), 10_000);
+        assert!(text.ends_with("9999\n"));
+        assert_eq!(dir_entries(dir.path()), vec!["rows.csv".to_owned()]);
+        let mut w = AtomicWriter::create(&target).unwrap();
+        w.write_all(b"half a file").unwrap();
+        drop(w);
+        assert_eq!(fs::read_to_string(&target).unwrap(), text);
+        assert_eq!(dir_entries(dir.path()), vec!["rows.csv".to_owned()]);
     }
 
     #[test]

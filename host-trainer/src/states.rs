@@ -277,70 +277,157 @@ pub fn read_states_any_dim(path: &Path) -> Result<StateSet, StatesError> {
 
 /// Parses states from CSV text (`path` only names the source in errors).
 pub fn parse_states(path: &Path, text: &[u8], n: Option<usize>) -> Result<StateSet, StatesError> {
-    let err = |kind| StatesError {
-        path: path.to_path_buf(),
-        kind,
-    };
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        // Row lengths are checked here, with a better message than the csv crate's.
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(text);
-    let mut records = reader.records();
-    let header_record = match records.next() {
-        None => return Err(err(StatesErrorKind::Empty)),
-        Some(r) => r.map_err(|e| err(StatesErrorKind::Csv(e.to_string())))?,
-    };
-    let found: Vec<String> = header_record
-        .iter()
-        // A UTF-8 byte-order mark (spreadsheet exports) is not part of the name.
-        .map(|s| s.trim_start_matches('\u{feff}').to_owned())
-        .collect();
-    let dim = n.unwrap_or(found.len());
-    if dim == 0 || found != header(dim) {
-        return Err(err(StatesErrorKind::BadHeader {
-            found,
-            expected_dim: n,
-        }));
-    }
-    let mut set = StateSet::new(dim);
-    let mut state = vec![0.0; dim];
-    for (i, record) in records.enumerate() {
-        let record = record.map_err(|e| err(StatesErrorKind::Csv(e.to_string())))?;
-        let line = record.position().map_or(i as u64 + 2, |p| p.line());
-        // A blank line (for example a trailing one) is skipped, not a short row.
-        if record.len() == 1 && record.get(0) == Some("") {
-            continue;
-        }
-        let row = set.len() + 1;
-        if record.len() != dim {
-            return Err(err(StatesErrorKind::ColumnCount {
-                line,
-                row,
-                found: record.len(),
-                expected: dim,
-            }));
-        }
-        for (column, (cell, slot)) in record.iter().zip(state.iter_mut()).enumerate() {
-            match cell.parse::<f64>() {
-                Ok(v) if v.is_finite() => *slot = v,
-                _ => {
-                    return Err(err(StatesErrorKind::BadValue {
-                        line,
-                        row,
-                        column,
-                        value: cell.to_owned(),
-                    }))
-                }
-            }
-        }
+    let mut rows = StateRows::from_reader(path, text, n)?;
+    let mut set = StateSet::new(rows.dim());
+    let mut state = vec![0.0; rows.dim()];
+    while rows.next_into(&mut state)? {
         set.push(&state);
     }
     if set.is_empty() {
-        return Err(err(StatesErrorKind::NoStates));
+        return Err(rows.error(StatesErrorKind::NoStates));
     }
     Ok(set)
+}
+
+/// The states of a states file read one at a time, in constant memory (the csv reader's
+/// buffer and one row), with the checks and messages of [`read_states`]: for tools that
+/// stream over a file too large to hold (`firmware-sim simulate`).
+pub struct StateRows<R: io::Read> {
+    path: PathBuf,
+    records: csv::StringRecordsIntoIter<R>,
+    dim: usize,
+    rows: usize,
+    index: u64,
+}
+
+impl StateRows<fs::File> {
+    /// Opens `path` and checks its header (against `n` when given, else it gives n).
+    pub fn open(path: &Path, n: Option<usize>) -> Result<Self, StatesError> {
+        let file = fs::File::open(path).map_err(|e| StatesError {
+            path: path.to_path_buf(),
+            kind: StatesErrorKind::Io(e),
+        })?;
+        // The csv reader buffers its input itself.
+        Self::from_reader(path, file, n)
+    }
+}
+
+impl<R: io::Read> StateRows<R> {
+    /// Reads the header from `reader` (`path` only names the source in errors).
+    pub fn from_reader(path: &Path, reader: R, n: Option<usize>) -> Result<Self, StatesError> {
+        let err = |kind| StatesError {
+            path: path.to_path_buf(),
+            kind,
+        };
+        let mut records = csv::ReaderBuilder::new()
+            .has_headers(false)
+            // Row lengths are checked here, with a better message than the csv crate's.
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(reader)
+            .into_records();
+        let header_record = match records.next() {
+            None => return Err(err(StatesErrorKind::Empty)),
+            Some(r) => r.map_err(|e| err(StatesErrorKind::Csv(e.to_string())))?,
+        };
+        let found: Vec<String> = header_record
+            .iter()
+            // A UTF-8 byte-order mark (spreadsheet exports) is not part of the name.
+            .map(|s| s.trim_start_matches('\u{feff}').to_owned())
+            .collect();
+        let dim = n.unwrap_or(found.len());
+        if dim == 0 || found != header(dim) {
+            return Err(err(StatesErrorKind::BadHeader {
+                found,
+                expected_dim: n,
+            }));
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            records,
+            dim,
+            rows: 0,
+            index: 0,
+        })
+    }
+
+    /// The state dimension n.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// States read so far.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    fn error(&self, kind: StatesErrorKind) -> StatesError {
+        StatesError {
+            path: self.path.clone(),
+            kind,
+        }
+    }
+
+    /// Reads the next state into `state` (length [`dim`](Self::dim)); `Ok(false)` at the
+    /// end of the file. Blank lines are skipped.
+    pub fn next_into(&mut self, state: &mut [f64]) -> Result<bool, StatesError> {
+        if state.len() != self.dim {
+            return Err(self.error(StatesErrorKind::Csv(format!(
+                "internal: a buffer of {} values for states of dimension {}",
+                state.len(),
+                self.dim
+            ))));
+        }
+        loop {
+            let Some(record) = self.records.next() else {
+                return Ok(false);
+            };
+            self.index += 1;
+            let record = record.map_err(|e| self.error(StatesErrorKind::Csv(e.to_string())))?;
+            let line = record.position().map_or(self.index + 1, |p| p.line());
+            // A blank line (for example a trailing one) is skipped, not a short row.
+            if record.len() == 1 && record.get(0) == Some("") {
+                continue;
+            }
+            let row = self.rows + 1;
+            if record.len() != self.dim {
+                return Err(self.error(StatesErrorKind::ColumnCount {
+                    line,
+                    row,
+                    found: record.len(),
+                    expected: self.dim,
+                }));
+            }
+            for (column, (cell, slot)) in record.iter().zip(state.iter_mut()).enumerate() {
+                match cell.parse::<f64>() {
+                    Ok(v) if v.is_finite() => *slot = v,
+                    _ => {
+                        return Err(self.error(StatesErrorKind::BadValue {
+                            line,
+                            row,
+                            column,
+                            value: cell.to_owned(),
+                        }))
+                    }
+                }
+            }
+            self.rows = row;
+            return Ok(true);
+        }
+    }
+}
+
+/// Checks every row of the states file `path` (of dimension `n`) in constant memory and
+/// returns the number of states; the errors of [`read_states`], [`StatesErrorKind::NoStates`]
+/// for a file with no state.
+pub fn count_states(path: &Path, n: usize) -> Result<usize, StatesError> {
+    let mut rows = StateRows::open(path, Some(n))?;
+    let mut state = vec![0.0; n];
+    while rows.next_into(&mut state)? {}
+    if rows.rows() == 0 {
+        return Err(rows.error(StatesErrorKind::NoStates));
+    }
+    Ok(rows.rows())
 }
 
 fn read_impl(path: &Path, n: Option<usize>) -> Result<StateSet, StatesError> {
@@ -379,31 +466,14 @@ pub struct InvalidDistribution(pub String);
 /// Draw order: state after state, coordinate after coordinate, one standard-normal draw
 /// each (also for coordinates with std 0, so that the stream does not depend on which
 /// coordinates are random). The same arguments give the same states on every machine.
+/// [`StateSampler`] draws the same states one at a time.
 pub fn sample_states(
     mean: &[f64],
     std: &[f64],
     count: usize,
     seed: u64,
 ) -> Result<StateSet, InvalidDistribution> {
-    if mean.is_empty() {
-        return Err(InvalidDistribution("the state dimension is 0".to_owned()));
-    }
-    if mean.len() != std.len() {
-        return Err(InvalidDistribution(format!(
-            "{} means but {} standard deviations",
-            mean.len(),
-            std.len()
-        )));
-    }
-    if let Some(i) = mean.iter().position(|m| !m.is_finite()) {
-        return Err(InvalidDistribution(format!("mean of z{i} is {}", mean[i])));
-    }
-    if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s >= 0.0)) {
-        return Err(InvalidDistribution(format!(
-            "standard deviation of z{i} is {} (must be finite and ≥ 0)",
-            std[i]
-        )));
-    }
+    let mut sampler = StateSampler::new(mean, std, count, seed)?;
     let dim = mean.len();
     let bytes = crate::guard::f64_bytes(&[dim, count]);
     crate::guard::check_memory(
@@ -412,15 +482,80 @@ pub fn sample_states(
         "draw fewer states",
     )
     .map_err(|e| InvalidDistribution(e.to_string()))?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut data = Vec::with_capacity(dim.saturating_mul(count));
-    for _ in 0..count {
-        for (m, s) in mean.iter().zip(std) {
-            let z: f64 = rng.sample(StandardNormal);
-            data.push(m + s * z);
-        }
+    let mut data = vec![0.0; dim.saturating_mul(count)];
+    for state in data.chunks_exact_mut(dim) {
+        sampler.next_into(state);
     }
     Ok(StateSet { dim, data })
+}
+
+/// The states of [`sample_states`], drawn one at a time (constant memory).
+#[derive(Clone, Debug)]
+pub struct StateSampler {
+    mean: Vec<f64>,
+    std: Vec<f64>,
+    rng: ChaCha8Rng,
+    remaining: usize,
+}
+
+impl StateSampler {
+    /// `count` states of N(`mean`, diag(`std`)²) from `seed`; the distribution is checked.
+    pub fn new(
+        mean: &[f64],
+        std: &[f64],
+        count: usize,
+        seed: u64,
+    ) -> Result<Self, InvalidDistribution> {
+        if mean.is_empty() {
+            return Err(InvalidDistribution("the state dimension is 0".to_owned()));
+        }
+        if mean.len() != std.len() {
+            return Err(InvalidDistribution(format!(
+                "{} means but {} standard deviations",
+                mean.len(),
+                std.len()
+            )));
+        }
+        if let Some(i) = mean.iter().position(|m| !m.is_finite()) {
+            return Err(InvalidDistribution(format!("mean of z{i} is {}", mean[i])));
+        }
+        if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s >= 0.0)) {
+            return Err(InvalidDistribution(format!(
+                "standard deviation of z{i} is {} (must be finite and ≥ 0)",
+                std[i]
+            )));
+        }
+        Ok(Self {
+            mean: mean.to_vec(),
+            std: std.to_vec(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            remaining: count,
+        })
+    }
+
+    /// The state dimension.
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// States still to draw.
+    pub fn remaining(&self) -> usize {
+        self.remaining
+    }
+
+    /// Draws the next state into `out` (its first [`dim`](Self::dim) entries); `false`
+    /// once `count` states have been drawn.
+    pub fn next_into(&mut self, out: &mut [f64]) -> bool {
+        if self.remaining == 0 {
+            return false;
+        }
+        self.remaining -= 1;
+        for ((o, m), s) in out.iter_mut().zip(&self.mean).zip(&self.std) {
+            let z: f64 = self.rng.sample(StandardNormal);
+            *o = m + s * z;
+        }
+        true
+    }
 }
 
 #[cfg(test)]
@@ -581,6 +716,37 @@ mod tests {
         let (_d, path) = write_tmp("\u{feff}z0, z1\n 1.5 , -2e-3\n\n");
         let set = read_states(&path, 2).unwrap();
         assert_eq!(set.to_rows(), vec![vec![1.5, -2e-3]]);
+    }
+
+    #[test]
+    fn streamed_states_are_the_read_and_sampled_ones() {
+        let set = sample_states(&[1.0, -2.0, 0.0], &[0.1, 0.5, 0.0], 50, 9).unwrap();
+        let mut sampler = StateSampler::new(&[1.0, -2.0, 0.0], &[0.1, 0.5, 0.0], 50, 9).unwrap();
+        let mut z = [0.0; 3];
+        for expected in set.iter() {
+            assert!(sampler.next_into(&mut z));
+            assert_eq!(&z[..], expected);
+        }
+        assert!(!sampler.next_into(&mut z), "exactly `count` states");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.csv");
+        write_states(&path, &set).unwrap();
+        assert_eq!(count_states(&path, 3).unwrap(), 50);
+        let mut rows = StateRows::open(&path, Some(3)).unwrap();
+        for expected in set.iter() {
+            assert!(rows.next_into(&mut z).unwrap());
+            assert_eq!(&z[..], expected);
+        }
+        assert!(!rows.next_into(&mut z).unwrap());
+        // The errors are read_states's, with the line.
+        let (_d, bad) = write_tmp("z0,z1\n1,2\n3,x\n");
+        let msg = count_states(&bad, 2).unwrap_err().to_string();
+        assert!(msg.contains("line 3 (state 2), column 2 (z1)"), "{msg}");
+        let (_d, empty) = write_tmp("z0,z1\n\n");
+        assert!(matches!(
+            count_states(&empty, 2).unwrap_err().kind,
+            StatesErrorKind::NoStates
+        ));
     }
 
     #[test]

@@ -30,14 +30,7 @@ fn train(out: &Path, flags: &[&str]) {
 fn scenario(kind: ScenarioKind) -> ScenarioArgs {
     ScenarioArgs {
         scenario: kind,
-        substeps: 8,
-        sigma: 0.01,
-        noise_seed: 0,
-        accel: 0.05,
-        torque: 0.0,
-        parameter: None,
-        fraction: None,
-        limit: 1.0,
+        ..ScenarioArgs::default()
     }
 }
 

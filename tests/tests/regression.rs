@@ -27,7 +27,7 @@ use std::path::PathBuf;
 use controller_core::blob::Blob;
 use controller_core::fixed_point::Termination;
 use controller_core::Problem;
-use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use firmware_sim::cli::{simulate, ScenarioArgs, SimulateArgs};
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{ClosedLoop, Policy, StepInfo};
 use host_trainer::cli::SolverMethod;
@@ -51,17 +51,7 @@ fn flag(name: &str) -> bool {
 }
 
 fn nominal() -> ScenarioArgs {
-    ScenarioArgs {
-        scenario: ScenarioKind::Nominal,
-        substeps: 8,
-        sigma: 0.01,
-        noise_seed: 0,
-        accel: 0.05,
-        torque: 0.0,
-        parameter: None,
-        fraction: None,
-        limit: 1.0,
-    }
+    ScenarioArgs::default()
 }
 
 /// Simulates `name.blob` on `states` and returns (cost, target error) per state.
