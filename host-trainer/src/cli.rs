@@ -1180,9 +1180,24 @@ pub const BICYCLES20_EPOCHS: u64 = 2000;
 
 /// "--flag VALUE is not valid: REQUIREMENT; HINT".
 fn invalid(flag: &str, value: impl std::fmt::Display, requirement: &str, hint: &str) -> CliError {
+    let value = shown_value(&value.to_string());
     CliError::Usage(format!(
         "--{flag} {value} is not valid: {requirement}; {hint}"
     ))
+}
+
+/// A flag's value as a message shows it: a long number in scientific notation (`--lr
+/// 1e308` printed 309 digits), other long text quoted to at most
+/// [`crate::guard::QUOTE_MAX`] characters.
+fn shown_value(text: &str) -> String {
+    const LONG: usize = 24;
+    match text.parse::<f64>() {
+        Ok(v) if text.len() > LONG => format!("{v:e}"),
+        _ if text.chars().count() > LONG || text.chars().any(char::is_control) => {
+            crate::guard::quote(text)
+        }
+        _ => text.to_owned(),
+    }
 }
 
 fn omit_hint(flag: &str) -> String {

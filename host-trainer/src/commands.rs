@@ -319,6 +319,23 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
     let lg = engine
         .loss_and_gradient(states.as_flat())
         .map_err(|e| CliError::runtime(e.to_string()))?;
+    if let Some(msg) = non_finite_costs(&states, &lg.costs) {
+        return Err(CliError::input(
+            &args.states,
+            format!("{msg}, so the loss and its gradient are not finite; grad.json is not written. Pass states of the problem's scale (`host-trainer sample` draws them)"),
+        ));
+    }
+    if let Some(index) = lg.gradient.iter().position(|g| !g.is_finite()) {
+        let (state, size) = largest_state(&states);
+        return Err(CliError::input(
+            &args.states,
+            format!(
+                "the loss is finite ({:e}) but its gradient overflows f64 (first in parameter {index}); the largest initial state, data row {} of the states file, has |z| up to {size:e}, beyond what the model can differentiate. Pass states of the problem's scale (`host-trainer sample` draws them)",
+                lg.loss,
+                state + 1
+            ),
+        ));
+    }
     let tensors = crate::export::weights_to_json(&header, &lg.gradient)
         .map_err(|e| CliError::runtime(format!("cannot lay out the gradient: {e}")))?;
     let tensors: serde_json::Value =
@@ -368,6 +385,25 @@ pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
         ensure_dir(parent)?;
     }
     crate::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    if let Some(msg) = non_finite_costs(&states, &costs) {
+        let finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
+        let rest = if finite.is_empty() {
+            "no state has a finite cost".to_owned()
+        } else {
+            format!(
+                "the mean over the {} others is {:.6}",
+                finite.len(),
+                finite.iter().sum::<f64>() / finite.len() as f64
+            )
+        };
+        return Err(CliError::input(
+            &args.states,
+            format!(
+                "{msg} ({} lists them as inf or NaN; {rest}). The states are outside the range this controller keeps finite: pass states of the problem's scale (`host-trainer sample` draws them)",
+                args.out.display()
+            ),
+        ));
+    }
     let mean = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
     eprintln!(
         "mean closed-loop cost {mean:.6} over {} states; wrote {}",
@@ -375,6 +411,46 @@ pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
         args.out.display()
     );
     Ok(())
+}
+
+/// `None` when every cost is finite; else a message naming the states whose closed-loop
+/// cost overflowed (1-based data rows of the states file, at most five of them) and the
+/// size of the first one.
+pub fn non_finite_costs(states: &StateSet, costs: &[f64]) -> Option<String> {
+    let bad: Vec<usize> = costs
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| !c.is_finite())
+        .map(|(i, _)| i)
+        .collect();
+    let first = *bad.first()?;
+    let size = states
+        .get(first)
+        .map_or(f64::NAN, |z| z.iter().fold(0.0f64, |m, x| m.max(x.abs())));
+    let mut shown: Vec<String> = bad.iter().take(5).map(|i| (i + 1).to_string()).collect();
+    if bad.len() > 5 {
+        shown.push(format!("… ({} more)", bad.len() - 5));
+    }
+    Some(format!(
+        "{} of {} states have a closed-loop cost that is not finite (data row{} {} of the states file): the trajectory overflows f64, and row {} starts with |z| up to {size:e}",
+        bad.len(),
+        costs.len(),
+        if bad.len() == 1 { "" } else { "s" },
+        shown.join(", "),
+        first + 1
+    ))
+}
+
+/// The (0-based) state with the largest |z_i| and that magnitude.
+fn largest_state(states: &StateSet) -> (usize, f64) {
+    states
+        .iter()
+        .map(|z| z.iter().fold(0.0f64, |m, x| m.max(x.abs())))
+        .enumerate()
+        .fold(
+            (0, 0.0),
+            |best, (i, m)| if m > best.1 { (i, m) } else { best },
+        )
 }
 
 /// Closed-loop costs with the deployed control law (see [`run_eval`]), the control solves

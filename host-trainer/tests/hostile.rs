@@ -328,3 +328,98 @@ fn messages_quote_little_and_escape_control_characters() {
     );
     assert!(!err.contains('\u{1b}'), "{err}");
 }
+
+/// Defect 6: absurd but finite states (1e308) made `grad` blame the weights
+/// ("parameter 0 (K0) is not finite") and `eval` report a mean cost of inf with exit
+/// code 0. Both now name the states whose closed loop overflows, and exit with code 2.
+#[test]
+fn states_that_overflow_are_named_not_the_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let w = run_dir.join("weights.json");
+    let states = dir.path().join("huge.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let ordinary = ["0.1"; 12].join(",");
+    let huge = std::iter::once("1e308")
+        .chain(["0"; 11])
+        .collect::<Vec<_>>()
+        .join(",");
+    fs::write(&states, format!("{header}\n{ordinary}\n{huge}\n")).unwrap();
+    let grad_out = dir.path().join("grad.json");
+    let err = refused(
+        &[
+            "grad",
+            "--weights",
+            p(&w),
+            "--states",
+            p(&states),
+            "--out",
+            p(&grad_out),
+        ],
+        &["huge.csv", "not finite", "data row 2", "1e308"],
+    );
+    assert!(!err.contains("K0"), "blames the weights: {err}");
+    assert!(!grad_out.exists());
+    let costs = dir.path().join("costs.csv");
+    let err = refused(
+        &[
+            "eval",
+            "--weights",
+            p(&w),
+            "--states",
+            p(&states),
+            "--out",
+            p(&costs),
+        ],
+        &[
+            "1 of 2 states",
+            "data row 2",
+            "1e308",
+            "mean over the 1 others",
+        ],
+    );
+    assert!(!err.contains("mean closed-loop cost inf"), "{err}");
+    // The per-state costs are written, the overflowed one as what it is.
+    let text = fs::read_to_string(&costs).unwrap();
+    let rows: Vec<&str> = text.lines().collect();
+    assert_eq!(rows.len(), 3, "{text}");
+    let first: f64 = rows[1].split(',').nth(1).unwrap().parse().unwrap();
+    assert!(first.is_finite(), "{text}");
+    assert!(!rows[2]
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse::<f64>()
+        .unwrap()
+        .is_finite());
+}
+
+/// Defect 6: `train --lr 1e308` said "value network: value network: …". The learning
+/// rate is now checked against its limit before any work, and a network error carries
+/// its prefix once.
+#[test]
+fn an_absurd_learning_rate_is_refused_once_and_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let err = refused(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--lr",
+            "1e308",
+            "--out",
+            p(&out),
+        ],
+        &["--lr", "learning rate"],
+    );
+    assert!(err.matches("value network").count() <= 1, "{err}");
+    // The value as a number, not 309 digits.
+    assert!(err.contains("--lr 1e308 ") && err.len() < 400, "{err}");
+    assert!(!out.join("metrics.csv").exists());
+}

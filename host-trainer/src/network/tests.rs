@@ -244,3 +244,31 @@ fn skipping_the_value_changes_nothing_else() {
     assert_eq!(gz, gz2);
     assert_eq!(td, td2);
 }
+
+/// Issue 11, defect 6: a network error in a batched pass said "value network: value
+/// network: …" (both layers added the prefix). It is said once.
+#[test]
+fn network_errors_name_the_value_network_once() {
+    use controller_core::NetworkError;
+    let errors = [
+        NetworkError::ParameterCount {
+            expected: 3,
+            found: 2,
+        },
+        NetworkError::StateDimension {
+            expected: 3,
+            found: 2,
+        },
+        NetworkError::GradientDimension {
+            expected: 3,
+            found: 2,
+        },
+        NetworkError::InvalidShape,
+        NetworkError::NonFinite,
+        NetworkError::NonFiniteResult,
+    ];
+    for e in errors {
+        let msg = BatchNetworkError::from(e).to_string();
+        assert_eq!(msg.matches("value network").count(), 1, "{msg}");
+    }
+}
