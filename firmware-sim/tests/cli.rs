@@ -193,3 +193,159 @@ fn readme_quickstart_runs_on_a_smoke_budget() {
         "the README's list of quickstart outputs was not parsed"
     );
 }
+
+/// Issue 11, defect 6: `simulate --out <a regular file>` said "File exists (os error
+/// 17)"; it now says that --out must be a directory, and leaves the file alone.
+#[test]
+fn simulate_into_a_regular_file_names_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("report.txt");
+    std::fs::write(&file, "keep me").unwrap();
+    let (code, _, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &fixture("quadrotor_w8.blob"),
+        "--samples",
+        "1",
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("is a file, not a directory"), "{err}");
+    assert!(!err.contains("os error"), "{err}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
+}
+
+/// Issue 11, defect 6: `quickstart --samples 0` trained for minutes and then failed.
+/// It is refused before the training starts: quickly, and with no run directory.
+#[test]
+fn quickstart_checks_its_flags_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("qs");
+    let start = std::time::Instant::now();
+    let (code, _, err) = firmware_sim(&[
+        "quickstart",
+        "--samples",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--samples 0"), "{err}");
+    assert!(start.elapsed() < std::time::Duration::from_secs(10));
+    assert!(!out.join("train").exists(), "it trained first");
+}
+
+/// The quadrotor fixture with its mass (the first constant, at byte 7) replaced and the
+/// CRC made valid again.
+fn quadrotor_with_mass(mass: f64) -> Vec<u8> {
+    let mut bytes = std::fs::read(fixture("quadrotor_w8.blob")).unwrap();
+    assert_eq!(
+        f64::from_le_bytes(bytes[7..15].try_into().unwrap()),
+        0.5,
+        "the layout of docs/blob-format.md"
+    );
+    bytes[7..15].copy_from_slice(&mass.to_le_bytes());
+    let body = bytes.len() - 4;
+    let crc = controller_core::blob::crc32(&bytes[..body]);
+    bytes[body..].copy_from_slice(&crc.to_le_bytes());
+    bytes
+}
+
+/// Issue 11, defect 6: a mass of 1e300 (valid CRC) was accepted by `inspect` and
+/// overflowed f32 in `simulate`. Both refuse it now, naming the limit; a mass within
+/// the limits still simulates.
+#[test]
+fn a_mass_that_overflows_f32_is_refused_by_inspect_and_simulate() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("heavy.blob");
+    std::fs::write(&bad, quadrotor_with_mass(1e300)).unwrap();
+    let b = bad.to_str().unwrap();
+    let out = dir.path().join("sim");
+    for args in [
+        vec!["inspect", "--blob", b],
+        vec![
+            "simulate",
+            "--blob",
+            b,
+            "--samples",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    ] {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("positive problem constant"), "{args:?}: {err}");
+        assert!(err.contains("1e300"), "{args:?}: {err}");
+    }
+    assert!(!out.join("report.json").exists());
+    let ok = dir.path().join("ok.blob");
+    std::fs::write(&ok, quadrotor_with_mass(0.6)).unwrap();
+    let (code, out_text, err) = firmware_sim(&["inspect", "--blob", ok.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out_text.contains("work bound"), "{out_text}");
+}
+
+/// Issue 11, defects 1 and 7: a simulation too large for the machine is refused before
+/// any work, with the memory estimate in the message; a bad states row is reported
+/// before any state is simulated, and leaves no output behind.
+#[test]
+fn simulate_refuses_what_cannot_fit_and_checks_the_states_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let o = out.to_str().unwrap();
+    let blob = fixture("quadrotor_w8.blob");
+    let (code, _, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &blob,
+        "--samples",
+        "10000000000",
+        "--out",
+        o,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("GiB") && err.contains("--samples 10000000000"),
+        "{err}"
+    );
+    let (code, _, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &blob,
+        "--samples",
+        "4611686018427387904",
+        "--out",
+        o,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("memory"), "{err}");
+    let states = dir.path().join("s.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let row = ["0.1"; 12].join(",");
+    let mut text = format!("{header}\n");
+    for _ in 0..5 {
+        text.push_str(&row);
+        text.push('\n');
+    }
+    text.push_str("0.1,0.1,x,0,0,0,0,0,0,0,0,0\n");
+    std::fs::write(&states, text).unwrap();
+    let start = std::time::Instant::now();
+    let (code, _, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &blob,
+        "--states",
+        states.to_str().unwrap(),
+        "--out",
+        o,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("line 7 (state 6), column 3 (z2)"), "{err}");
+    assert!(start.elapsed() < std::time::Duration::from_secs(10));
+    assert!(!out.join("per_state.csv").exists() && !out.join("report.json").exists());
+}
