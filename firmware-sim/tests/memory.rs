@@ -38,6 +38,8 @@ fn peak_while_simulating(samples: usize, out: &std::path::Path) -> usize {
 
 #[test]
 fn simulate_memory_does_not_grow_with_the_trajectories() {
+    // A heap allocation on purpose: it is what makes the counting allocator active.
+    #[allow(clippy::useless_vec)]
     let probe = vec![0u8; 64];
     assert!(
         alloc_counter::is_active() && probe.len() == 64,
