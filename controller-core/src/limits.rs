@@ -346,8 +346,8 @@ pub const HAMILTONIAN_UNITS_PER_CONTROL: u64 = 64;
 ///
 /// One *work unit* is one scalar multiply-add or comparison; a transcendental function
 /// counts [`TRANSCENDENTAL_UNITS`]. On the Cortex-M4F a unit is about one instruction
-/// (the measured 4×128 quadrotor step: 154,560 instructions against a bound of
-/// [`WorkBound::units`] ≈ 0.3 M).
+/// (the measured 4×128 quadrotor step: 155,040 instructions against a bound of
+/// [`WorkBound::units`] = 466,840).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WorkBound {
     /// Work of the one network gradient ∇_zφ (forward and backward pass).
@@ -380,8 +380,9 @@ pub struct WorkBound {
 /// of ∇_u𝓗 (one to start, at most two per iteration: the Newton candidate's Hessian
 /// and gradient), every halving (one map application) and the once-per-solve
 /// preparation (at most n + 1 evaluations' worth). With the limits of this module the
-/// bound is at most about 10¹¹ units (a 2²⁴-parameter network); every preset's bound is
-/// below 10⁶.
+/// bound is at most about 2.6·10¹⁰ units (1000 bicycles with max_iter = 10⁵; the network
+/// term is at most about 8·10⁷, a 2²⁴-parameter network); every preset's bound is below
+/// 10⁶.
 pub fn work_bound(header: &BlobHeader) -> Option<WorkBound> {
     let shape = &header.network;
     let p = shape.param_count()? as u64;
@@ -473,6 +474,47 @@ mod tests {
             rank: 10,
         };
         assert!(check_shape(&many).is_err(), "2^30 parameters");
+    }
+
+    /// The largest bound the limits allow (docs/blob-format.md and the rustdoc of
+    /// [`work_bound`]: about 2.6e10 units), and the presets' (below 1e6).
+    #[test]
+    fn the_largest_work_bound_is_the_documented_one() {
+        use crate::blob::{GradientMode, Provenance};
+        let provenance = Provenance {
+            seed: 0,
+            epochs: 0,
+            mode: GradientMode::Jfb,
+            final_loss: 0.0,
+        };
+        let mut solver = FixedPointSettings::<f64>::bicycles();
+        solver.max_iter = MAX_ITER.max as u32;
+        solver.max_halvings = MAX_HALVINGS.max as u32;
+        // 1000 bicycles (d = 4001) and a network of 1.1e7 parameters.
+        let shape = NetworkShape {
+            input_dim: 4001,
+            width: 1024,
+            depth: 4,
+            rank: 1000,
+        };
+        let header = BlobHeader::new(
+            ProblemModel::Bicycles(crate::Bicycles::new(1000)),
+            shape,
+            solver,
+            provenance,
+        )
+        .unwrap();
+        let w = work_bound(&header).unwrap();
+        assert!(w.units > 2.5e10 as u64 && w.units < 2.7e10 as u64, "{w:?}");
+        assert!(w.network_units < 8.5e7 as u64, "{w:?}");
+        let quad = BlobHeader::new(
+            ProblemModel::Quadrotor(crate::Quadrotor::default()),
+            NetworkShape::paper(12),
+            FixedPointSettings::quadrotor(),
+            provenance,
+        )
+        .unwrap();
+        assert!(work_bound(&quad).unwrap().units < 1_000_000);
     }
 
     #[test]
