@@ -38,9 +38,9 @@ fn peak_while_simulating(samples: usize, out: &std::path::Path) -> usize {
 
 #[test]
 fn simulate_memory_does_not_grow_with_the_trajectories() {
-    let probe = vec![0u8; 64];
+    let probe = String::from("a heap allocation");
     assert!(
-        alloc_counter::is_active() && probe.len() == 64,
+        alloc_counter::is_active() && probe.capacity() > 0,
         "the counting allocator is registered"
     );
     let dir = tempfile::tempdir().unwrap();
