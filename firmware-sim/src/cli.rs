@@ -8,12 +8,12 @@ use controller_core::blob::Blob;
 use controller_core::fixed_point::Method;
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
-use host_trainer::atomic::{ensure_dir, write_json_atomic};
-use host_trainer::cli::SolverMethod;
-use host_trainer::error::CliError;
-use host_trainer::states::{count_states, read_states, sample_states, StateRows, StateSampler};
+use host_support::args::SolverMethod;
+use host_support::atomic::{ensure_dir, write_json_atomic};
+use host_support::states::{count_states, read_states, StateRows, StateSampler};
 use serde::Serialize;
 
+use crate::error::Error;
 use crate::figures;
 use crate::pil::{self, PilStep};
 use crate::policy::LoadedBlob;
@@ -139,7 +139,7 @@ impl Default for ScenarioArgs {
 
 impl ScenarioArgs {
     /// The scenario for `model`, validated.
-    pub fn resolve(&self, model: &ProblemModel<f64>) -> Result<Scenario, CliError> {
+    pub fn resolve(&self, model: &ProblemModel<f64>) -> Result<Scenario, Error> {
         let quad = matches!(model, ProblemModel::Quadrotor(_));
         let s = match self.scenario {
             ScenarioKind::Nominal => Scenario::Nominal,
@@ -167,8 +167,7 @@ impl ScenarioArgs {
                 limit: self.limit,
             },
         };
-        s.validate(model)
-            .map_err(|e| CliError::usage(e.to_string()))?;
+        s.validate(model)?;
         Ok(s)
     }
 }
@@ -250,7 +249,7 @@ pub struct PilArgs {
 }
 
 /// Parses the process arguments and runs the command.
-pub fn main() -> Result<(), CliError> {
+pub fn main() -> Result<(), Error> {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -260,7 +259,7 @@ pub fn main() -> Result<(), CliError> {
                 return Ok(());
             }
             let msg = e.to_string();
-            return Err(CliError::usage(
+            return Err(Error::usage(
                 msg.trim_start_matches("error: ").trim_end().to_owned(),
             ));
         }
@@ -274,15 +273,16 @@ pub fn main() -> Result<(), CliError> {
 }
 
 /// Reads a blob file and checks that it decodes into a controller.
-pub fn load_blob(path: &Path) -> Result<LoadedBlob, CliError> {
-    let bytes = std::fs::read(path).map_err(|e| {
-        CliError::input(
-            path,
-            format!("cannot read the blob: {e} (pass the controller.blob of a training run)"),
-        )
+pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
+    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
+        path: path.to_path_buf(),
+        source,
     })?;
-    LoadedBlob::new(bytes)
-        .map_err(|e| CliError::input(path, format!("not a usable controller blob: {e}")))
+    LoadedBlob::new(bytes).map_err(|source| Error::Blob {
+        path: path.to_path_buf(),
+        context: "not a usable controller blob: ",
+        source,
+    })
 }
 
 /// Where the initial states come from: a states file read row by row (checked whole
@@ -297,7 +297,7 @@ pub enum StateSource {
 
 impl StateSource {
     /// The next state into `z`; `Ok(false)` after the last.
-    pub fn next_into(&mut self, z: &mut [f64]) -> Result<bool, CliError> {
+    pub fn next_into(&mut self, z: &mut [f64]) -> Result<bool, Error> {
         match self {
             StateSource::File(rows) => Ok(rows.next_into(z)?),
             StateSource::Sampled(s) => Ok(s.next_into(z)),
@@ -309,27 +309,22 @@ impl StateSource {
 fn initial_states(
     model: &ProblemModel<f64>,
     args: &SimulateArgs,
-) -> Result<(StateSource, usize), CliError> {
+) -> Result<(StateSource, usize), Error> {
     let n = model.state_dim();
     match (&args.states, args.samples) {
         (Some(path), _) => {
             let count = count_states(path, n)?;
             Ok((StateSource::File(StateRows::open(path, Some(n))?), count))
         }
-        (None, Some(0)) => Err(CliError::usage("--samples must be at least 1")),
+        (None, Some(0)) => Err(Error::usage("--samples must be at least 1")),
         (None, Some(count)) => {
             let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
-            model
-                .initial_mean(&mut mean)
-                .map_err(|e| CliError::runtime(e.to_string()))?;
-            model
-                .initial_std(&mut std)
-                .map_err(|e| CliError::runtime(e.to_string()))?;
-            let sampler = StateSampler::new(&mean, &std, count, args.seed)
-                .map_err(|e| CliError::runtime(e.to_string()))?;
+            model.initial_mean(&mut mean)?;
+            model.initial_std(&mut std)?;
+            let sampler = StateSampler::new(&mean, &std, count, args.seed)?;
             Ok((StateSource::Sampled(sampler), count))
         }
-        (None, None) => Err(CliError::usage(
+        (None, None) => Err(Error::usage(
             "give the initial states: --states FILE.csv, or --samples N [--seed S]",
         )),
     }
@@ -347,7 +342,7 @@ pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Op
     // A state or control row is a Vec (24 bytes) and its values; a step's report, time
     // and latency about 40 bytes.
     let per_step = n.checked_add(m)?.checked_add(3 + 3 + 5)?;
-    let trajectory = host_trainer::guard::f64_bytes(&[steps, per_step])?;
+    let trajectory = host_support::guard::f64_bytes(&[steps, per_step])?;
     let rows = u64::try_from(steps.checked_mul(n.checked_add(m)?.checked_add(6)?)?)
         .ok()?
         .checked_mul(25)?;
@@ -372,19 +367,15 @@ pub fn run_states(
     scenario: Scenario,
     source: &mut StateSource,
     method: Method,
-    mut sink: impl FnMut(usize, Trajectory, StateResult) -> Result<(), CliError>,
-) -> Result<usize, CliError> {
+    mut sink: impl FnMut(usize, Trajectory, StateResult) -> Result<(), Error>,
+) -> Result<usize, Error> {
     let lp = ClosedLoop::new(model, scenario);
-    let mut policy = blob
-        .policy()
-        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let mut policy = blob.policy()?;
     policy.set_method(method);
     let mut z0 = vec![0.0; model.state_dim()];
     let mut i = 0usize;
     while source.next_into(&mut z0)? {
-        let (t, r) = lp
-            .run(&mut policy, i, &z0)
-            .map_err(|e| CliError::runtime(e.to_string()))?;
+        let (t, r) = lp.run(&mut policy, i, &z0)?;
         sink(i, t, r)?;
         i += 1;
     }
@@ -397,16 +388,18 @@ pub fn run_states(
 /// `trajectories.csv` are written (to temporary files, renamed at the end) as soon as it
 /// is simulated, and only the values whose medians the report gives and the
 /// trajectories the figure draws are kept (see [`simulation_memory_estimate`]).
-pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
+pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     let blob = load_blob(&args.blob)?;
-    let controller = blob
-        .controller()
-        .map_err(|e| CliError::input(&args.blob, e.to_string()))?;
+    let controller = blob.controller().map_err(|source| Error::Blob {
+        path: args.blob.clone(),
+        context: "",
+        source,
+    })?;
     let header = controller.header().clone();
     let model = header.problem;
     let scenario = args.scenario.resolve(&model)?;
     if args.out.exists() && !args.out.is_dir() {
-        return Err(CliError::usage(format!(
+        return Err(Error::usage(format!(
             "--out {} is a file, not a directory; simulate writes report.json, per_state.csv, trajectories.csv and figures/ into a directory, so choose a directory path",
             args.out.display()
         )));
@@ -416,7 +409,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, CliError> {
         Some(path) => format!("simulating the {count} states of {}", path.display()),
         None => format!("--samples {count}"),
     };
-    host_trainer::guard::check_memory(
+    host_support::guard::check_memory(
         &what,
         simulation_memory_estimate(&model, count),
         "simulate fewer states (several smaller runs give the same per-state results)",
@@ -493,14 +486,19 @@ fn print_summary(r: &Report, out: &Path, fig: &Path) {
 }
 
 /// `inspect`.
-pub fn inspect(args: &InspectArgs) -> Result<(), CliError> {
-    let bytes = std::fs::read(&args.blob)
-        .map_err(|e| CliError::input(&args.blob, format!("cannot read the blob: {e}")))?;
-    let blob = Blob::decode(&bytes)
-        .map_err(|e| CliError::input(&args.blob, format!("not a valid controller blob: {e}")))?;
+pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
+    let bytes = std::fs::read(&args.blob).map_err(|source| Error::BlobRead {
+        path: args.blob.clone(),
+        source,
+    })?;
+    let blob = Blob::decode(&bytes).map_err(|source| Error::Blob {
+        path: args.blob.clone(),
+        context: "not a valid controller blob: ",
+        source,
+    })?;
     let h = blob.header();
     if args.json {
-        let s = serde_json::to_string_pretty(h).map_err(|e| CliError::runtime(e.to_string()))?;
+        let s = serde_json::to_string_pretty(h)?;
         println!("{s}");
         return Ok(());
     }
@@ -612,11 +610,13 @@ pub struct PilReport {
 }
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
-pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
+pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let blob = load_blob(&args.blob)?;
-    let controller = blob
-        .controller()
-        .map_err(|e| CliError::input(&args.blob, e.to_string()))?;
+    let controller = blob.controller().map_err(|source| Error::Blob {
+        path: args.blob.clone(),
+        context: "",
+        source,
+    })?;
     let header = controller.header().clone();
     let model = header.problem;
     let n = model.state_dim();
@@ -625,7 +625,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
             let set = read_states(path, n)?;
             set.get(args.index)
                 .ok_or_else(|| {
-                    CliError::usage(format!(
+                    Error::usage(format!(
                         "--index {} but {} has {} states",
                         args.index,
                         path.display(),
@@ -636,21 +636,19 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         }
         None => {
             let mut mean = vec![0.0; n];
-            model
-                .initial_mean(&mut mean)
-                .map_err(|e| CliError::runtime(e.to_string()))?;
+            model.initial_mean(&mut mean)?;
             mean
         }
     };
     let steps = args.steps.unwrap_or(model.steps());
     if steps == 0 || steps > model.steps() {
-        return Err(CliError::usage(format!(
+        return Err(Error::usage(format!(
             "--steps must be between 1 and the problem's nt = {}",
             model.steps()
         )));
     }
     if args.tolerance.is_nan() || args.tolerance <= 0.0 {
-        return Err(CliError::usage("--tolerance must be a positive number"));
+        return Err(Error::usage("--tolerance must be a positive number"));
     }
     ensure_dir(&args.out)?;
 
@@ -658,25 +656,21 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
     // compiled controller type, built for this machine.
     let target_dir = args.out.join("build");
     let method = Method::from(args.solver);
-    let build = |which| {
-        pil::build(which, &args.blob, &z0, steps, method, &target_dir)
-            .map_err(|e| CliError::runtime(e.to_string()))
-    };
+    let build = |which| pil::build(which, &args.blob, &z0, steps, method, &target_dir);
     let elf = build(pil::Build::Firmware)?;
     let twin = build(pil::Build::HostTwin)?;
-    let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    host_trainer::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
-    let run = pil::parse_output(&text).map_err(|e| CliError::runtime(e.to_string()))?;
-    let host_text = pil::run_host_twin(&twin).map_err(|e| CliError::runtime(e.to_string()))?;
-    host_trainer::atomic::write_atomic(&args.out.join("host.log"), host_text.as_bytes())?;
-    let host = pil::parse_output(&host_text).map_err(|e| CliError::runtime(e.to_string()))?;
+    let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))?;
+    host_support::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
+    let run = pil::parse_output(&text)?;
+    let host_text = pil::run_host_twin(&twin)?;
+    host_support::atomic::write_atomic(&args.out.join("host.log"), host_text.as_bytes())?;
+    let host = pil::parse_output(&host_text)?;
     let blob_len = std::fs::metadata(&args.blob).map(|m| m.len()).unwrap_or(0);
-    let footprint = pil::footprint(&elf, blob_len).map_err(|e| CliError::runtime(e.to_string()))?;
+    let footprint = pil::footprint(&elf, blob_len)?;
     let (tol, _) = run.reference_settings;
     for (who, r) in [("firmware", &run), ("host twin", &host)] {
         if r.steps.len() != steps || r.reference_steps.len() != steps || r.n != n {
-            return Err(CliError::runtime(format!(
+            return Err(Error::Disagreement(format!(
                 "the {who} ran {} and {} steps of a problem with n = {}, expected {steps} and {n}",
                 r.steps.len(),
                 r.reference_steps.len(),
@@ -765,7 +759,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
         deployed_difference, run.cost, report.cost_host
     );
     if worst.is_nan() || worst > args.tolerance {
-        return Err(CliError::runtime(format!(
+        return Err(Error::Disagreement(format!(
             "the target and the host disagree: relative state difference {worst:.3e} > {:.1e} (see {}/pil.log)",
             args.tolerance,
             args.out.display()
@@ -774,112 +768,46 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, CliError> {
     Ok(report)
 }
 
-/// `quickstart`: train, export, simulate, summarize.
-pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
-    use host_trainer::cli::{parse_from, Command as TrainCommand};
-    // Checked before the training, which takes minutes.
-    if args.samples == 0 {
-        return Err(CliError::usage(
-            "--samples 0 is not valid: the simulations need at least 1 initial state; omit --samples to use the default",
-        ));
-    }
-    let train_dir = args.out.join("train");
-    let epochs = args.epochs.to_string();
-    let seed = args.seed.to_string();
-    let train_argv = [
-        "host-trainer",
-        "train",
-        "--problem",
-        "quadrotor",
-        "--mode",
-        "jfb",
-        "--epochs",
-        &epochs,
-        "--seed",
-        &seed,
-        "--val-every",
-        "10",
-        "--out",
-    ];
-    let mut argv: Vec<std::ffi::OsString> = train_argv.iter().map(Into::into).collect();
-    argv.push(train_dir.clone().into_os_string());
+/// `quickstart`: the one-command pipeline lives in `host-trainer quickstart`, where
+/// training and simulation are both available; this command runs that binary (found
+/// beside this one) with the same flags, so the simulator does not depend on the trainer.
+pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
+    let exe = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("host-trainer")))
+        .filter(|p| p.is_file())
+        .ok_or_else(|| {
+            Error::Trainer(
+                "quickstart trains with the `host-trainer` binary, which is not built beside firmware-sim; run `cargo run --release -p host-trainer -- quickstart` (same flags) or build it first with `cargo build --release -p host-trainer`".to_owned(),
+            )
+        })?;
+    let mut command = std::process::Command::new(&exe);
+    command
+        .arg("quickstart")
+        .arg("--out")
+        .arg(&args.out)
+        .arg("--epochs")
+        .arg(args.epochs.to_string())
+        .arg("--samples")
+        .arg(args.samples.to_string())
+        .arg("--seed")
+        .arg(args.seed.to_string());
     if args.quiet {
-        argv.push("--quiet".into());
+        command.arg("--quiet");
     }
-    let Some(cli) = parse_from(argv)? else {
-        return Ok(());
-    };
-    let TrainCommand::Train(train_args) = cli.command else {
-        return Err(CliError::runtime(
-            "internal: the quickstart did not build a train command",
-        ));
-    };
-    println!(
-        "1/3 training the quadrotor preset with JFB ({} epochs) into {}",
-        args.epochs,
-        train_dir.display()
-    );
-    host_trainer::commands::run_train(train_args)?;
-
-    let blob = train_dir.join(host_trainer::metrics::BLOB_FILE);
-    let states_path = args.out.join("states.csv");
-    let loaded = load_blob(&blob)?;
-    let controller = loaded
-        .controller()
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    let model = controller.header().problem;
-    let n = model.state_dim();
-    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
-    model
-        .initial_mean(&mut mean)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    model
-        .initial_std(&mut std)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    let states = sample_states(&mean, &std, args.samples, args.seed.wrapping_add(1_000))
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    host_trainer::states::write_states(&states_path, &states)?;
-
-    let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, CliError> {
-        let scenario = ScenarioArgs {
-            scenario: kind,
-            parameter: Some(MismatchParameter::Mass),
-            fraction: Some(0.1),
-            ..ScenarioArgs::default()
-        };
-        simulate(&SimulateArgs {
-            blob: blob.clone(),
-            states: Some(states_path.clone()),
-            samples: None,
-            seed: 0,
-            scenario,
-            solver: SolverMethod::Gradient,
-            out: args.out.join(dir),
-            quiet: true,
+    let status = command
+        .status()
+        .map_err(|e| Error::Trainer(format!("cannot run {}: {e}", exe.display())))?;
+    if status.success() {
+        Ok(())
+    } else {
+        // host-trainer printed its own error; keep its exit code's meaning.
+        Err(match status.code() {
+            Some(2) => Error::Usage(format!(
+                "{} quickstart refused its arguments (see above)",
+                exe.display()
+            )),
+            _ => Error::Trainer(format!("{} quickstart failed (see above)", exe.display())),
         })
-    };
-    println!(
-        "2/3 simulating the exported f32 controller on {} initial states",
-        args.samples
-    );
-    let nominal = sim(ScenarioKind::Nominal, "sil-nominal")?;
-    println!("3/3 simulating with a 10% heavier plant (mismatch)");
-    let mismatch = sim(ScenarioKind::Mismatch, "sil-mismatch")?;
-    println!();
-    println!("summary ({} initial states)", args.samples);
-    for (name, r) in [("nominal", &nominal), ("mass +10%", &mismatch)] {
-        println!(
-            "  {name:<10} cost {:>9.4} mean  target error {:.4} mean, {:.4} max  controller latency {:.1} µs median, {:.1} µs max",
-            r.cost.mean,
-            r.target_error.mean,
-            r.target_error.max,
-            r.latency_ns.median as f64 / 1e3,
-            r.latency_ns.max as f64 / 1e3
-        );
     }
-    println!(
-        "outputs: {}/train (metrics.csv, controller.blob, figures/loss.png), sil-nominal/ and sil-mismatch/ (report.json, figures/quadrotor.png)",
-        args.out.display()
-    );
-    Ok(())
 }

@@ -8,7 +8,7 @@
 use std::path::Path;
 
 use controller_core::models::ProblemModel;
-use host_trainer::plot::{write_png, Area, PlotError, PALETTE};
+use host_support::figure::{write_png, Area, PlotError, PALETTE};
 use plotters::prelude::*;
 
 use crate::sim::Trajectory;

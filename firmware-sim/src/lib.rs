@@ -8,9 +8,12 @@
 //!   (`firmware-sim/firmware`) under QEMU.
 
 pub mod cli;
+pub mod error;
 pub mod figures;
 pub mod pil;
 pub mod policy;
 pub mod report;
 pub mod scenario;
 pub mod sim;
+
+pub use error::Error;

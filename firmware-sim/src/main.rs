@@ -4,19 +4,36 @@
 
 use std::process::ExitCode;
 
-use host_trainer::alloc_counter::CountingAlloc;
+use firmware_sim::Error;
+use host_support::alloc_counter::CountingAlloc;
+use host_support::guard::GuardError;
 
-/// Counted allocations, so that the training run of `quickstart` reports its peak heap.
+/// Counted allocations, so that the memory tests can measure `simulate`'s peak heap.
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
-    host_trainer::process::restore_default_sigpipe();
+    host_support::process::restore_default_sigpipe();
     match firmware_sim::cli::main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(1))
+            ExitCode::from(exit_code(&e))
         }
+    }
+}
+
+/// 2 when the caller can fix it (flags, blob and state files, work that cannot fit),
+/// 1 when the work itself failed.
+fn exit_code(e: &Error) -> u8 {
+    match e {
+        Error::Usage(_)
+        | Error::BlobRead { .. }
+        | Error::Blob { .. }
+        | Error::Scenario(_)
+        | Error::States(_) => 2,
+        Error::Guard(GuardError::Write(_)) => 1,
+        Error::Guard(_) => 2,
+        _ => 1,
     }
 }

@@ -12,7 +12,7 @@ use std::path::Path;
 
 use controller_core::blob::BlobHeader;
 use controller_core::fixed_point::Method;
-use host_trainer::atomic::{write_json_atomic, AtomicWriter, WriteError};
+use host_support::atomic::{write_json_atomic, AtomicWriter, WriteError};
 use serde::Serialize;
 
 use crate::scenario::Scenario;

@@ -122,78 +122,6 @@ fn a_closed_stdout_is_not_a_panic() {
     assert_ne!(out.status.code(), Some(101), "{stderr}");
 }
 
-/// The README's first command, `quickstart`, as the README gives it (its arguments read
-/// from the Quick start section) on a smoke budget (2 epochs, 3 states): it succeeds,
-/// prints its summary, and writes every file the README lists.
-#[test]
-fn readme_quickstart_runs_on_a_smoke_budget() {
-    let readme =
-        std::fs::read_to_string(format!("{}/../README.md", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let line = readme
-        .lines()
-        .find(|l| l.starts_with("cargo run --release -p firmware-sim -- quickstart"))
-        .expect("the README's quickstart command");
-    let mut args: Vec<String> = line
-        .split_once(" -- ")
-        .unwrap()
-        .1
-        .split_whitespace()
-        .map(str::to_owned)
-        .collect();
-    // The README's output directory, replaced by a temporary one.
-    let at = args.iter().position(|a| a == "--out").expect("--out");
-    let readme_out = args.remove(at + 1);
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("quickstart");
-    args.insert(at + 1, out.to_str().unwrap().to_owned());
-    args.extend(["--epochs", "2", "--samples", "3", "--quiet"].map(str::to_owned));
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (code, stdout, err) = firmware_sim(&args);
-    assert_eq!(code, 0, "{err}");
-    assert!(stdout.contains("summary (3 initial states)"), "{stdout}");
-    assert!(stdout.contains("mass +10%"), "{stdout}");
-    // "`quickstart` writes `runs/quickstart/train/` (metrics.csv, …) and …": every
-    // `dir/` followed by its parenthesised file list, as written in the README.
-    let section = readme
-        .split_once("`quickstart` writes ")
-        .unwrap()
-        .1
-        .split("\n\n")
-        .next()
-        .unwrap()
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ");
-    let mut checked = 0;
-    let mut pending_dirs: Vec<String> = Vec::new();
-    let mut rest = section.as_str();
-    while let Some(start) = rest.find('`') {
-        let after = &rest[start + 1..];
-        let Some(end) = after.find('`') else { break };
-        let path = &after[..end];
-        rest = &after[end + 1..];
-        if let Some(sub) = path.strip_prefix(&format!("{readme_out}/")) {
-            pending_dirs.push(sub.to_owned());
-        }
-        let trimmed = rest.trim_start_matches([',', ' ']);
-        if let Some(list) = trimmed.strip_prefix('(') {
-            let files = &list[..list.find(')').unwrap()];
-            for sub in pending_dirs.drain(..) {
-                for f in files.split(',').map(str::trim) {
-                    let p = out.join(&sub).join(f);
-                    assert!(p.is_file(), "{} missing (README lists it)", p.display());
-                    checked += 1;
-                }
-            }
-        }
-    }
-    // train/ has 5 files, each of the two sil-*/ directories 4.
-    assert_eq!(
-        checked, 13,
-        "the README's list of quickstart outputs was not parsed"
-    );
-}
-
 /// Issue 11, defect 6: `simulate --out <a regular file>` said "File exists (os error
 /// 17)"; it now says that --out must be a directory, and leaves the file alone.
 #[test]
@@ -216,13 +144,13 @@ fn simulate_into_a_regular_file_names_the_problem() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
 
-/// Issue 11, defect 6: `quickstart --samples 0` trained for minutes and then failed.
-/// It is refused before the training starts: quickly, and with no run directory.
+/// `firmware-sim quickstart` runs `host-trainer quickstart` with the same flags: where
+/// that binary is built beside this one, its refusal of `--samples 0` comes back (exit
+/// code 2, before any training); where it is not, the message says how to build it.
 #[test]
-fn quickstart_checks_its_flags_before_training() {
+fn quickstart_forwards_to_the_trainer_or_says_how_to_build_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("qs");
-    let start = std::time::Instant::now();
     let (code, _, err) = firmware_sim(&[
         "quickstart",
         "--samples",
@@ -230,10 +158,19 @@ fn quickstart_checks_its_flags_before_training() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, 2, "{err}");
-    assert!(err.contains("--samples 0"), "{err}");
-    assert!(start.elapsed() < std::time::Duration::from_secs(10));
-    assert!(!out.join("train").exists(), "it trained first");
+    let trainer =
+        std::path::Path::new(env!("CARGO_BIN_EXE_firmware-sim")).with_file_name("host-trainer");
+    if trainer.is_file() {
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("--samples 0"), "{err}");
+    } else {
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.contains("cargo run --release -p host-trainer -- quickstart"),
+            "{err}"
+        );
+    }
+    assert!(!out.join("train").exists(), "it trained");
 }
 
 /// The quadrotor fixture with its mass (the first constant, at byte 7) replaced and the

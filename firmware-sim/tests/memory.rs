@@ -7,8 +7,8 @@
 //! holds one test, so nothing else allocates while it measures.
 
 use firmware_sim::cli::{simulate, ScenarioArgs, SimulateArgs};
-use host_trainer::alloc_counter::{self, CountingAlloc};
-use host_trainer::cli::SolverMethod;
+use host_support::alloc_counter::{self, CountingAlloc};
+use host_support::args::SolverMethod;
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;

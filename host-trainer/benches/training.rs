@@ -12,9 +12,9 @@ use std::time::Duration;
 use controller_core::fixed_point::FixedPointSettings;
 use controller_core::{NetworkShape, Problem, Quadrotor};
 use criterion::{criterion_group, criterion_main, Criterion};
+use host_support::states::sample_states;
 use host_trainer::engine::{initial_parameters, Engine, EngineConfig, GradientMode, InitConfig};
 use host_trainer::network::{BatchNetwork, GradientOutput, NetworkWorkspace};
-use host_trainer::states::sample_states;
 
 fn preset() -> (Quadrotor<f64>, NetworkShape, Vec<f64>, Vec<f64>) {
     let problem = Quadrotor::<f64>::default();

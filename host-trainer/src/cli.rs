@@ -26,8 +26,9 @@ use crate::commands;
 use crate::error::CliError;
 pub use crate::network::init::InitConfig;
 use crate::optim::{Adam, CosineAnnealing, ReduceLrOnPlateau, Schedule};
-use crate::states::validation_seed;
 pub use controller_core::fixed_point::Method;
+pub use host_support::args::SolverMethod;
+use host_support::states::validation_seed;
 
 // ---------------------------------------------------------------------------------------
 // Defaults (docs/PROBLEMS.md). Public so that other tools and tests use the same numbers.
@@ -213,6 +214,9 @@ pub enum Command {
     /// Run an experiment (several seeds and gradient modes, figures and result tables);
     /// rerun the same command to resume it.
     Experiment(crate::experiment::ExperimentArgs),
+    /// The whole pipeline on the quadrotor preset: train with JFB, export, simulate the
+    /// blob nominally and with a 10% heavier plant, and summarize.
+    Quickstart(crate::quickstart::QuickstartArgs),
 }
 
 /// The problem and its constants (docs/PROBLEMS.md). Constants of the other problem are
@@ -403,24 +407,6 @@ pub struct SolverArgs {
     /// iteration. [default: gradient; train on the bicycles: newton]
     #[arg(long, value_enum, value_name = "METHOD")]
     pub solver: Option<SolverMethod>,
-}
-
-/// `--solver`: the iteration of the control solve.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SolverMethod {
-    /// The safeguarded gradient iteration u ← T(u).
-    Gradient,
-    /// Safeguarded per-coordinate Newton steps (diagonal Hessian), else gradient.
-    Newton,
-}
-
-impl From<SolverMethod> for Method {
-    fn from(m: SolverMethod) -> Self {
-        match m {
-            SolverMethod::Gradient => Method::Gradient,
-            SolverMethod::Newton => Method::Newton,
-        }
-    }
 }
 
 /// Gradient mode.
@@ -1252,13 +1238,13 @@ fn invalid(flag: &str, value: impl std::fmt::Display, requirement: &str, hint: &
 
 /// A flag's value as a message shows it: a long number in scientific notation (`--lr
 /// 1e308` printed 309 digits), other long text quoted to at most
-/// [`crate::guard::QUOTE_MAX`] characters.
+/// [`host_support::guard::QUOTE_MAX`] characters.
 fn shown_value(text: &str) -> String {
     const LONG: usize = 24;
     match text.parse::<f64>() {
         Ok(v) if text.len() > LONG => format!("{v:e}"),
         _ if text.chars().count() > LONG || text.chars().any(char::is_control) => {
-            crate::guard::quote(text)
+            host_support::guard::quote(text)
         }
         _ => text.to_owned(),
     }
@@ -1975,7 +1961,7 @@ where
             ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
                 let _ = e.print();
                 Err(CliError::Usage(
-                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, experiment (see --help)"
+                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, experiment, quickstart (see --help)"
                         .to_owned(),
                 ))
             }
@@ -1999,6 +1985,7 @@ pub fn dispatch(command: Command) -> Result<(), CliError> {
         Command::Bench(a) => commands::run_bench(a),
         Command::Sample(a) => commands::run_sample(a),
         Command::Experiment(a) => crate::experiment::run_experiment(a),
+        Command::Quickstart(a) => crate::quickstart::quickstart(&a),
     }
 }
 

@@ -15,7 +15,6 @@
 
 use std::path::Path;
 
-use crate::atomic::ensure_dir;
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
 use crate::cli::{
     BenchArgs, EvalArgs, GradArgs, OptimalArgs, ProblemConfig, SampleArgs, SolverArgs, TrainArgs,
@@ -23,12 +22,15 @@ use crate::cli::{
 };
 use controller_core::fixed_point::Method;
 use controller_core::Problem;
+use host_support::atomic::ensure_dir;
 
 use crate::engine::optimal::{OpenLoopSettings, OpenLoopTermination};
 use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE, SUMMARY_FILE, WEIGHTS_FILE};
-use crate::states::{read_states, read_states_any_dim, sample_states, write_states, StateSet};
+use host_support::states::{
+    read_states, read_states_any_dim, sample_states, write_states, StateSet,
+};
 
 /// Mean and per-coordinate standard deviation of the problem's initial distribution ρ
 /// (independent normals), from the controller-core model (docs/PROBLEMS.md): quadrotor, mean
@@ -145,8 +147,8 @@ pub fn training_memory_estimate(config: &TrainConfig) -> Option<u64> {
         .width
         .checked_mul(config.network.width)?
         .checked_mul(config.network.depth)?;
-    crate::guard::f64_bytes(&[samples, nt.checked_add(1)?, per_step])?
-        .checked_add(crate::guard::f64_bytes(&[params, 4])?)
+    host_support::guard::f64_bytes(&[samples, nt.checked_add(1)?, per_step])?
+        .checked_add(host_support::guard::f64_bytes(&[params, 4])?)
 }
 
 /// Creates the run directory and its `figures/` sub-directory.
@@ -180,7 +182,7 @@ pub fn load_resume_checkpoint(
 /// checkpoint, then trains and exports (see [`crate::training`]).
 pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
     let config = args.resolve()?;
-    crate::guard::check_memory(
+    host_support::guard::check_memory(
         "this training run",
         training_memory_estimate(&config),
         "lower --batch, --val-size, --nt, --width, --depth or --unroll-k",
@@ -189,7 +191,7 @@ pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
         check_run_dir(&args.out, args.resume)?;
     }
     // Held until this function returns: a second `train` into the same --out is refused.
-    let _lock = crate::guard::lock_run_dir(&args.out)?;
+    let _lock = host_support::guard::lock_run_dir(&args.out)?;
     check_run_dir(&args.out, args.resume)?;
     if !args.resume && is_unfinished_without_checkpoint(&args.out) && !args.quiet {
         eprintln!(
@@ -294,7 +296,7 @@ fn check_readable(path: &Path, what: &str) -> Result<(), CliError> {
 /// tensor layout of `weights.json`.
 pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
     let gradient = args.gradient.resolve(0)?;
-    crate::guard::refuse_output_over_input(
+    host_support::guard::refuse_output_over_input(
         &args.out,
         &[("weights", &args.weights), ("states", &args.states)],
     )?;
@@ -351,7 +353,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
         "work_units": lg.counters.work_units,
         "tensors": tensors.get("tensors").cloned().unwrap_or(serde_json::Value::Null),
     });
-    crate::atomic::write_json_atomic(&args.out, &doc)?;
+    host_support::atomic::write_json_atomic(&args.out, &doc)?;
     eprintln!(
         "loss {:.10} over {} states ({} gradient); wrote {}",
         lg.loss,
@@ -366,7 +368,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
 /// discretization, with the deployed control law (u_k = u*_k, each solve warm-started
 /// from the previous step's control, as the controller does).
 pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
-    crate::guard::refuse_output_over_input(
+    host_support::guard::refuse_output_over_input(
         &args.out,
         &[("weights", &args.weights), ("states", &args.states)],
     )?;
@@ -385,7 +387,7 @@ pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         ensure_dir(parent)?;
     }
-    crate::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
     if let Some(msg) = non_finite_costs(&states, &costs) {
         let finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
         let rest = if finite.is_empty() {
@@ -561,7 +563,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
                 }
                 starts.extend((0..args.perturbed).map(|k| Start::Perturbed {
                     scale: args.perturb_scale,
-                    seed: crate::states::epoch_seed(args.seed ^ i as u64, k as u64 + 1),
+                    seed: host_support::states::epoch_seed(args.seed ^ i as u64, k as u64 + 1),
                 }));
                 let names: Vec<&'static str> = starts.iter().map(Start::name).collect();
                 best_of_starts(&model, x0, &starts, &settings)
@@ -589,7 +591,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         ensure_dir(parent)?;
     }
-    crate::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
     let count = solutions.len().max(1) as f64;
     let mean = solutions.iter().map(|(s, _)| s.best.cost).sum::<f64>() / count;
     let unconverged = solutions
@@ -637,7 +639,9 @@ fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), CliError> {
     if let Some(w) = &args.weights {
         inputs.push(("weights", w));
     }
-    crate::guard::refuse_output_over_input(&args.out, &inputs)
+    Ok(host_support::guard::refuse_output_over_input(
+        &args.out, &inputs,
+    )?)
 }
 
 /// `sample`: draws `--count` initial states of the problem from `--seed` and writes them
@@ -649,9 +653,9 @@ pub fn run_sample(args: SampleArgs) -> Result<(), CliError> {
             "--count 0 is not valid: draw at least 1 state".to_owned(),
         ));
     }
-    crate::guard::check_memory(
+    host_support::guard::check_memory(
         &format!("--count {}", args.count),
-        crate::guard::f64_bytes(&[args.count, problem.state_dim()]),
+        host_support::guard::f64_bytes(&[args.count, problem.state_dim()]),
         "draw fewer states (or several files with different --seed)",
     )?;
     let states = sample_initial_states(&problem, args.count, args.seed)?;

@@ -14,15 +14,16 @@
 //! prints them after `error: ` and never shows a panic trace for bad input.
 //!
 //! The library modules have their own error types ([`StatesError`],
-//! [`CheckpointError`], [`WriteError`], [`PlotError`]) that carry structured detail; the
+//! [`CheckpointError`], [`WriteError`], [`PlotError`], [`GuardError`]) that carry structured detail; the
 //! `From` conversions below decide which of the three classes each one belongs to.
 
 use std::path::PathBuf;
 
-use crate::atomic::WriteError;
 use crate::checkpoint::CheckpointError;
-use crate::plot::PlotError;
-use crate::states::StatesError;
+use host_support::atomic::WriteError;
+use host_support::figure::PlotError;
+use host_support::guard::GuardError;
+use host_support::states::StatesError;
 
 /// Exit code for a successful run.
 pub const EXIT_OK: i32 = 0;
@@ -96,6 +97,45 @@ impl From<WriteError> for CliError {
     /// Failing to write an output is a runtime failure (disk full, permissions, …).
     fn from(e: WriteError) -> Self {
         CliError::Runtime(e.to_string())
+    }
+}
+
+impl From<GuardError> for CliError {
+    /// A run directory that is in use, an output over an input and work that cannot fit
+    /// are usage errors; a lock file that cannot be opened is an input error (all exit
+    /// code 2); a run directory that cannot be created is a runtime failure.
+    fn from(e: GuardError) -> Self {
+        match e {
+            GuardError::Lock { path, what, source } => CliError::Input {
+                path,
+                msg: format!("{what}: {source}"),
+            },
+            GuardError::Write(w) => CliError::Runtime(w.to_string()),
+            other => CliError::Usage(other.to_string()),
+        }
+    }
+}
+
+impl From<firmware_sim::Error> for CliError {
+    /// The simulator's errors keep their class: the caller's mistakes (flags, blob and
+    /// state files, work that cannot fit) are usage or input errors, the rest runtime
+    /// failures.
+    fn from(e: firmware_sim::Error) -> Self {
+        use firmware_sim::Error as E;
+        match e {
+            E::States(s) => s.into(),
+            E::Guard(g) => g.into(),
+            E::BlobRead { ref path, .. } | E::Blob { ref path, .. } => {
+                let path = path.clone();
+                let full = e.to_string();
+                let prefix = format!("{}: ", path.display());
+                let msg = full.strip_prefix(&prefix).unwrap_or(&full).to_owned();
+                CliError::Input { path, msg }
+            }
+            E::Usage(m) => CliError::Usage(m),
+            E::Scenario(s) => CliError::Usage(s.to_string()),
+            other => CliError::Runtime(other.to_string()),
+        }
     }
 }
 

@@ -61,7 +61,6 @@ use controller_core::Problem;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
-use crate::atomic::{ensure_dir, write_atomic, write_json_atomic};
 use crate::checkpoint::{config_differences, CHECKPOINT_FILE};
 use crate::cli::{self, Command, GradMode, ProblemConfig, TrainConfig};
 use crate::commands::{self, evaluate_costs, sample_initial_states};
@@ -70,9 +69,10 @@ use crate::engine::{initial_parameters, Engine, EngineConfig, GradientMode, Warm
 use crate::error::CliError;
 use crate::metrics::{read_metrics_csv, EpochMetrics, Summary, METRICS_FILE, SUMMARY_FILE};
 use crate::network::{BatchNetwork, GradientOutput, NetworkWorkspace};
-use crate::plot::{self, Axes, BandPanel, BandSeries};
-use crate::states::StateSet;
 use crate::training;
+use host_support::atomic::{ensure_dir, write_atomic, write_json_atomic};
+use host_support::figure::{self as plot, Axes, BandPanel, BandSeries};
+use host_support::states::StateSet;
 
 /// Default number of reference states (the first of seed 0's validation set).
 pub const DEFAULT_REFERENCE_STATES: usize = 100;

@@ -28,7 +28,7 @@ use controller_core::blob::{self, AlignedBytes, Blob, BlobError, BlobHeader};
 use controller_core::value_net::{Tensor, TensorInfo};
 use serde::{Deserialize, Serialize};
 
-use crate::atomic::{write_atomic, WriteError};
+use host_support::atomic::{write_atomic, WriteError};
 
 /// The value of `weights.json`'s `"format"`.
 pub const WEIGHTS_FORMAT: &str = "jfb-weights";

@@ -7,8 +7,10 @@
 //! them for the `controller-core` crate that runs on Cortex-M.
 //!
 //! This crate is both a library (everything below) and the `host-trainer` binary, whose
-//! `main` only installs the [`alloc_counter::CountingAlloc`] global allocator and calls
-//! [`cli::main`].
+//! `main` only installs the [`host_support::alloc_counter::CountingAlloc`] global
+//! allocator and calls [`cli::main`]. The host plumbing it shares with the simulator
+//! (atomic writes, state files, guards, figure style, float serde) is the `host-support`
+//! crate.
 //!
 //! ## Modules
 //!
@@ -18,12 +20,10 @@
 //! | [`commands`] | the bodies of the subcommands and run-directory helpers |
 //! | [`error`] | [`error::CliError`] and the exit codes |
 //! | [`optim`] | Adam and the learning-rate schedules, bit-compatible with PyTorch |
-//! | [`states`] | initial-state CSV files and reproducible sampling |
 //! | [`checkpoint`] | resumable checkpoints, exact f64 round trips |
+//! | [`loss_figure`] | the four-panel loss figure of a run (PNG) |
 //! | [`metrics`] | `metrics.csv`, `summary.json`, the run-directory layout |
-//! | [`atomic`] | atomic file writes, used by every output |
-//! | [`alloc_counter`] | the counting global allocator (peak heap per epoch) |
-//! | [`plot`] | the four-panel loss figure and comparison plots (PNG) |
+//! | [`quickstart`] | `host-trainer quickstart`: train, export and simulate in one command |
 //! | [`progress`] | the epoch progress bar |
 //! | [`network`] | batched f64 passes of the value network: ∇_zφ and the second-order pass |
 //! | [`experiment`] | `host-trainer experiment`: the paper's experiments, scaling, cosine and fixed-point studies, with figures and tables |
@@ -32,8 +32,6 @@
 //! Outputs are deterministic: no hash-map iteration order reaches a file, and every random
 //! draw comes from a seeded ChaCha8 generator.
 
-pub mod alloc_counter;
-pub mod atomic;
 pub mod checkpoint;
 pub mod cli;
 pub mod commands;
@@ -41,14 +39,12 @@ pub mod engine;
 pub mod error;
 pub mod experiment;
 pub mod export;
-pub mod guard;
+pub mod loss_figure;
 pub mod metrics;
 pub mod network;
 pub mod optim;
-pub mod plot;
-pub mod process;
 pub mod progress;
-pub mod states;
+pub mod quickstart;
 pub mod training;
 
 pub use error::CliError;

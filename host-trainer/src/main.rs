@@ -4,14 +4,14 @@
 
 use std::process::ExitCode;
 
-use host_trainer::alloc_counter::CountingAlloc;
+use host_support::alloc_counter::CountingAlloc;
 
 /// Every allocation of the process is counted, so `peak_heap_bytes` is exact.
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
-    host_trainer::process::restore_default_sigpipe();
+    host_support::process::restore_default_sigpipe();
     match host_trainer::cli::main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

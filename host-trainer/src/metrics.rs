@@ -16,9 +16,9 @@ use std::path::{Path, PathBuf};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::atomic::{write_atomic, write_json_atomic, WriteError};
-use crate::checkpoint::float_serde;
 use crate::error::CliError;
+use host_support::atomic::{write_atomic, write_json_atomic, WriteError};
+use host_support::float_serde;
 
 /// File name of the per-epoch metrics inside a run directory.
 pub const METRICS_FILE: &str = "metrics.csv";

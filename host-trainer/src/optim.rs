@@ -12,7 +12,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::float_serde;
+use host_support::float_serde;
 
 /// Adam (Kingma & Ba) exactly as `torch.optim.Adam` with `weight_decay = 0`,
 /// `amsgrad = False`, `maximize = False`, on the single-tensor code path.

@@ -25,18 +25,18 @@ use controller_core::fixed_point::{FixedPointSettings, Method};
 use controller_core::models::ProblemModel;
 use controller_core::{NetworkShape, Problem};
 
-use crate::alloc_counter;
-use crate::atomic::ensure_dir;
 use crate::checkpoint::{Checkpoint, Counters as RunCounters, CHECKPOINT_FORMAT_VERSION};
 use crate::cli::{GradMode, TrainConfig};
 use crate::commands::sample_initial_states;
 use crate::engine::{cosine, initial_parameters, Engine, EngineConfig, GradientMode};
 use crate::error::CliError;
 use crate::export;
+use crate::loss_figure;
 use crate::metrics::{self, EpochMetrics, OutputPaths, Summary};
-use crate::plot;
 use crate::progress::EpochProgress;
-use crate::states::{epoch_seed, StateSet};
+use host_support::alloc_counter;
+use host_support::atomic::ensure_dir;
+use host_support::states::{epoch_seed, StateSet};
 
 /// Everything derived from a [`TrainConfig`] that the engine needs.
 #[derive(Clone, Debug)]
@@ -316,7 +316,7 @@ pub fn train(
     export::save_blob(&out.join(metrics::BLOB_FILE), &header, &params)
         .map_err(|e| CliError::runtime(format!("cannot write controller.blob: {e}")))?;
     if let Some(path) = &outputs.loss_figure {
-        plot::loss_figure(&rows, path)?;
+        loss_figure::loss_figure(&rows, path)?;
     }
     if t.checkpoint_every == 0 {
         outputs.checkpoint = None;

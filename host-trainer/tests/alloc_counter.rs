@@ -7,7 +7,7 @@
 
 use std::hint::black_box;
 
-use host_trainer::alloc_counter::{self, CountingAlloc};
+use host_support::alloc_counter::{self, CountingAlloc};
 
 #[global_allocator]
 static ALLOC: CountingAlloc = CountingAlloc;

@@ -191,7 +191,7 @@ fn absurd_step_size_and_tolerance_are_refused() {
 fn a_second_writer_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let lock = host_trainer::guard::lock_run_dir(&out).unwrap();
+    let lock = host_support::guard::lock_run_dir(&out).unwrap();
     let o = train(&out, &["--seed", "1"]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");

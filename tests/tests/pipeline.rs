@@ -6,10 +6,10 @@ use std::path::Path;
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
 use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use host_support::states::{read_states, write_states};
 use host_trainer::cli::{parse_from, Command};
 use host_trainer::commands::evaluate_costs;
 use host_trainer::export::{load_weights_json, save_blob};
-use host_trainer::states::{read_states, write_states};
 
 /// Trains with the given command-line flags (after `train`) into `out`.
 fn train(out: &Path, flags: &[&str]) {
@@ -78,7 +78,7 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
     let (mut mean, mut std) = (vec![0.0; 12], vec![0.0; 12]);
     model.initial_mean(&mut mean).unwrap();
     model.initial_std(&mut std).unwrap();
-    let states = host_trainer::states::sample_states(&mean, &std, 6, 99).unwrap();
+    let states = host_support::states::sample_states(&mean, &std, 6, 99).unwrap();
     write_states(&states_path, &states).unwrap();
     let states = read_states(&states_path, 12).unwrap();
 

@@ -30,8 +30,8 @@ use controller_core::Problem;
 use firmware_sim::cli::{simulate, ScenarioArgs, SimulateArgs};
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{ClosedLoop, Policy, StepInfo};
+use host_support::states::read_states;
 use host_trainer::cli::SolverMethod;
-use host_trainer::states::read_states;
 use serde_json::{json, Value};
 
 const TOL: f64 = 1e-6;
@@ -92,7 +92,7 @@ fn load(
 ) -> (
     controller_core::blob::BlobHeader,
     Vec<f64>,
-    host_trainer::states::StateSet,
+    host_support::states::StateSet,
 ) {
     let bytes = std::fs::read(fixtures().join(format!("{name}.blob"))).unwrap();
     let blob = Blob::decode(&bytes).unwrap();

@@ -8,7 +8,71 @@ use std::io::Write;
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 
-use crate::error::CliError;
+use crate::atomic::WriteError;
+
+/// Why a guard refused the work. The variants say whose fault it is: [`GuardError::Lock`]
+/// is an unusable run directory (an input problem); the others are requests that cannot
+/// be carried out as given (usage problems), except [`GuardError::Write`].
+#[derive(Debug, thiserror::Error)]
+pub enum GuardError {
+    /// Another process holds the run directory's lock.
+    #[error("--out {} is in use: {holder} is training into it (it holds {}); wait for that run to end, or choose another --out directory", dir.display(), lock.display())]
+    InUse {
+        /// The run directory.
+        dir: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
+        /// Who holds it ("process 1234", or "another process").
+        holder: String,
+    },
+    /// The lock file cannot be opened or locked.
+    #[error("{}: {what}: {source}", path.display())]
+    Lock {
+        /// The lock file.
+        path: PathBuf,
+        /// What failed ("cannot open the run's lock file", …).
+        what: &'static str,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// An output path is one of the inputs.
+    #[error("--out {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --out path", out.display(), input.display())]
+    OutputIsInput {
+        /// The output path.
+        out: PathBuf,
+        /// The input's flag name, without dashes.
+        flag: String,
+        /// The input path.
+        input: PathBuf,
+    },
+    /// The work's size overflows the address space.
+    #[error("{what} would need more memory than can be addressed; {hint}")]
+    Unaddressable {
+        /// The data that would not fit.
+        what: String,
+        /// What to change.
+        hint: String,
+    },
+    /// The work's memory estimate exceeds the available memory.
+    #[error("{what} would need about {:.1} GiB, and this machine has {:.1} GiB available; {hint}", gib(*.needed), gib(*.available))]
+    OutOfMemory {
+        /// The data that would not fit.
+        what: String,
+        /// Bytes needed.
+        needed: u64,
+        /// Bytes available.
+        available: u64,
+        /// What to change.
+        hint: String,
+    },
+    /// The run directory cannot be created.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
+fn gib(bytes: u64) -> f64 {
+    bytes as f64 / (1u64 << 30) as f64
+}
 
 /// The lock file `train` holds in its `--out` directory for the whole run.
 pub const LOCK_FILE: &str = "train.lock";
@@ -30,7 +94,7 @@ impl RunLock {
 
 /// Takes the lock of the run directory `dir` (created if missing), or refuses with a
 /// message naming the process that holds it.
-pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
+pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
     crate::atomic::ensure_dir(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut file = OpenOptions::new()
@@ -39,7 +103,11 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
         .create(true)
         .truncate(false)
         .open(&path)
-        .map_err(|e| CliError::input(&path, format!("cannot open the run's lock file: {e}")))?;
+        .map_err(|source| GuardError::Lock {
+            path: path.clone(),
+            what: "cannot open the run's lock file",
+            source,
+        })?;
     // flock(LOCK_EX | LOCK_NB) (std's File::try_lock needs Rust 1.89; the MSRV is 1.85).
     // SAFETY: flock on the open file's valid descriptor.
     let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
@@ -48,21 +116,22 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
         if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
             let holder = std::fs::read_to_string(&path).unwrap_or_default();
             let holder = holder.trim();
-            let who = if holder.is_empty() {
+            let holder = if holder.is_empty() {
                 "another process".to_owned()
             } else {
                 format!("process {}", quote(holder))
             };
-            return Err(CliError::Usage(format!(
-                "--out {} is in use: {who} is training into it (it holds {}); wait for that run to end, or choose another --out directory",
-                dir.display(),
-                path.display()
-            )));
+            return Err(GuardError::InUse {
+                dir: dir.to_path_buf(),
+                lock: path,
+                holder,
+            });
         }
-        return Err(CliError::input(
-            &path,
-            format!("cannot lock the run directory: {e}"),
-        ));
+        return Err(GuardError::Lock {
+            path,
+            what: "cannot lock the run directory",
+            source: e,
+        });
     }
     // Record the holder for the message above (best effort: the lock is what counts).
     let _ = file.set_len(0);
@@ -73,18 +142,18 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
 /// Refuses an output path that is one of the inputs (compared after resolving links
 /// and `..`, so `./w.json` and `runs/../w.json` are caught): writing it would replace
 /// the input with the output.
-pub fn refuse_output_over_input(out: &Path, inputs: &[(&str, &Path)]) -> Result<(), CliError> {
+pub fn refuse_output_over_input(out: &Path, inputs: &[(&str, &Path)]) -> Result<(), GuardError> {
     let Ok(out_c) = std::fs::canonicalize(out) else {
         // The output does not exist yet, so it cannot be an existing input.
         return Ok(());
     };
     for (flag, input) in inputs {
         if std::fs::canonicalize(input).is_ok_and(|p| p == out_c) {
-            return Err(CliError::Usage(format!(
-                "--out {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --out path",
-                out.display(),
-                input.display()
-            )));
+            return Err(GuardError::OutputIsInput {
+                out: out.to_path_buf(),
+                flag: (*flag).to_owned(),
+                input: input.to_path_buf(),
+            });
         }
     }
     Ok(())
@@ -102,17 +171,18 @@ pub fn available_memory() -> Option<u64> {
 /// Refuses work whose memory estimate (`None`: the size overflows) exceeds the
 /// available memory, with the estimate in the message; `what` names the data and
 /// `hint` the flag to change.
-pub fn check_memory(what: &str, estimate: Option<u64>, hint: &str) -> Result<(), CliError> {
-    let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+pub fn check_memory(what: &str, estimate: Option<u64>, hint: &str) -> Result<(), GuardError> {
     match (estimate, available_memory()) {
-        (None, _) => Err(CliError::Usage(format!(
-            "{what} would need more memory than can be addressed; {hint}"
-        ))),
-        (Some(bytes), Some(avail)) if bytes > avail => Err(CliError::Usage(format!(
-            "{what} would need about {:.1} GiB, and this machine has {:.1} GiB available; {hint}",
-            gib(bytes),
-            gib(avail)
-        ))),
+        (None, _) => Err(GuardError::Unaddressable {
+            what: what.to_owned(),
+            hint: hint.to_owned(),
+        }),
+        (Some(needed), Some(available)) if needed > available => Err(GuardError::OutOfMemory {
+            what: what.to_owned(),
+            needed,
+            available,
+            hint: hint.to_owned(),
+        }),
         _ => Ok(()),
     }
 }

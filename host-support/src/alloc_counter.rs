@@ -7,17 +7,17 @@
 //!
 //! ```
 //! #[global_allocator]
-//! static ALLOC: host_trainer::alloc_counter::CountingAlloc =
-//!     host_trainer::alloc_counter::CountingAlloc;
+//! static ALLOC: host_support::alloc_counter::CountingAlloc =
+//!     host_support::alloc_counter::CountingAlloc;
 //!
 //! fn main() {
-//!     host_trainer::alloc_counter::reset_peak();
+//!     host_support::alloc_counter::reset_peak();
 //!     let v = vec![0u8; 1 << 20];
-//!     assert!(host_trainer::alloc_counter::peak_bytes() >= v.len());
+//!     assert!(host_support::alloc_counter::peak_bytes() >= v.len());
 //! }
 //! ```
 //!
-//! The `host-trainer` binary does this. In a program that does not (for example the unit
+//! The `host-trainer` and `firmware-sim` binaries do this. In a program that does not (for example the unit
 //! tests of this library), the counters stay at zero and [`is_active`] is false, so
 //! callers can report "not measured" instead of a misleading 0.
 //!

@@ -114,7 +114,7 @@ fn sync_parent_dir(path: &Path) {
 /// Floats are written in their shortest round-trip form; read them back with a
 /// `serde_json` built with `float_roundtrip` (the workspace's setting) to get the exact
 /// bits. Non-finite floats are written as `null` by `serde_json`: types that may hold them
-/// use [`crate::checkpoint::float_serde`].
+/// use [`crate::float_serde`].
 pub fn write_json_atomic<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<(), WriteError> {
     let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| WriteError::Serialize {
         path: path.to_path_buf(),

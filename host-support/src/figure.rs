@@ -1,5 +1,5 @@
-//! PNG figures: the four-panel loss figure of a run, and general line and band plots for
-//! comparing experiments.
+//! PNG figures: line and band plots in one house style, and the panels that the
+//! trainer's loss figure and the simulator's trajectory figures are drawn from.
 //!
 //! Figures are drawn with `plotters` into an in-memory RGB buffer, encoded to PNG in memory
 //! and written with [`crate::atomic::write_atomic`], so a figure on disk is never half
@@ -21,13 +21,10 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 use crate::atomic::{write_atomic, WriteError};
-use crate::metrics::EpochMetrics;
 
 /// The embedded font (DejaVu Sans).
 pub static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-/// Size of the four-panel loss figure, in pixels.
-pub const LOSS_FIGURE_SIZE: (u32, u32) = (1600, 1200);
 /// Size of single-panel figures, in pixels.
 pub const FIGURE_SIZE: (u32, u32) = (1000, 700);
 
@@ -132,17 +129,25 @@ fn format_tick(v: f64) -> String {
 }
 
 /// One curve of a panel after filtering: line points and optional band (x, lo, hi).
-struct Curve {
-    name: String,
-    color: RGBColor,
-    points: Vec<(f64, f64)>,
-    band: Vec<(f64, f64, f64)>,
+#[derive(Clone, Debug)]
+pub struct Curve {
+    /// The legend entry (empty: no legend).
+    pub name: String,
+    /// The line and band colour.
+    pub color: RGBColor,
+    /// The line's points.
+    pub points: Vec<(f64, f64)>,
+    /// The shaded band: (x, low, high).
+    pub band: Vec<(f64, f64, f64)>,
 }
 
 /// A panel's labels and the curves on it.
-struct Panel {
-    axes: Axes,
-    curves: Vec<Curve>,
+#[derive(Clone, Debug)]
+pub struct Panel {
+    /// Title, labels and log axes.
+    pub axes: Axes,
+    /// The curves, drawn in order.
+    pub curves: Vec<Curve>,
 }
 
 /// Keeps the drawable points: finite, and positive on a log axis.
@@ -220,7 +225,10 @@ fn min_max(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
 pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
 /// Draws one panel into `area`.
-fn draw_panel(area: &Area<'_>, panel: &Panel) -> Result<(), String> {
+///
+/// # Errors
+/// The drawing backend's message.
+pub fn draw_panel(area: &Area<'_>, panel: &Panel) -> Result<(), String> {
     let xs = panel.curves.iter().flat_map(|c| {
         c.points
             .iter()
@@ -403,7 +411,8 @@ pub fn write_png(
     Ok(())
 }
 
-fn line_curve(
+/// A line curve of the points that `axes` can draw (finite, positive on a log axis).
+pub fn line_curve(
     name: &str,
     color: RGBColor,
     axes: &Axes,
@@ -416,80 +425,6 @@ fn line_curve(
         points: points.filter(|&(x, y)| keep(x, y)).collect(),
         band: Vec::new(),
     }
-}
-
-/// Whether every finite loss of the rows is positive, so a log axis shows all of them.
-fn losses_positive(rows: &[EpochMetrics]) -> bool {
-    rows.iter()
-        .flat_map(|r| [r.train_loss, r.val_loss])
-        .filter(|v| v.is_finite())
-        .all(|v| v > 0.0)
-}
-
-/// The paper's four panels in one PNG (2 × 2): training and validation loss against
-/// epoch, against cumulative wall time and against cumulative work units, and the peak
-/// heap per epoch in MiB. The loss axes are logarithmic when every finite loss is positive.
-pub fn loss_figure(rows: &[EpochMetrics], path: &Path) -> Result<(), PlotError> {
-    let log_y = losses_positive(rows);
-    let loss_panel = |title: &str, x_label: &str, x: fn(&EpochMetrics) -> f64| {
-        let axes = Axes {
-            title: title.to_owned(),
-            x_label: x_label.to_owned(),
-            y_label: "loss (mean trajectory cost)".to_owned(),
-            log_x: false,
-            log_y,
-        };
-        Panel {
-            curves: vec![
-                line_curve(
-                    "train",
-                    PALETTE[0],
-                    &axes,
-                    rows.iter().map(|r| (x(r), r.train_loss)),
-                ),
-                line_curve(
-                    "validation",
-                    PALETTE[1],
-                    &axes,
-                    rows.iter().map(|r| (x(r), r.val_loss)),
-                ),
-            ],
-            axes,
-        }
-    };
-    let measured = rows.iter().any(|r| r.peak_heap_bytes > 0);
-    let panels = [
-        loss_panel("Loss vs epoch", "epoch", |r| r.epoch as f64),
-        loss_panel("Loss vs wall time", "wall time (s)", |r| r.wall_time_s),
-        loss_panel("Loss vs work units", "work units (VJPs through T)", |r| {
-            r.work_units as f64
-        }),
-        Panel {
-            axes: Axes {
-                title: if measured {
-                    "Peak heap per epoch".to_owned()
-                } else {
-                    "Peak heap per epoch (not measured)".to_owned()
-                },
-                x_label: "epoch".to_owned(),
-                y_label: "peak heap (MiB)".to_owned(),
-                ..Axes::default()
-            },
-            curves: vec![line_curve(
-                "",
-                PALETTE[2],
-                &Axes::default(),
-                rows.iter()
-                    .map(|r| (r.epoch as f64, r.peak_heap_bytes as f64 / (1024.0 * 1024.0))),
-            )],
-        },
-    ];
-    write_png(path, LOSS_FIGURE_SIZE, |root| {
-        for (area, panel) in root.split_evenly((2, 2)).iter().zip(&panels) {
-            draw_panel(area, panel)?;
-        }
-        Ok(())
-    })
 }
 
 /// A single-panel figure of several named series, each a mean curve with a shaded
@@ -635,55 +570,6 @@ mod tests {
         colours.sort_unstable();
         colours.dedup();
         (w, h, colours.len())
-    }
-
-    fn rows(n: u64) -> Vec<EpochMetrics> {
-        (1..=n)
-            .map(|e| EpochMetrics {
-                epoch: e,
-                train_loss: 10.0 * (-(e as f64) / 10.0).exp() + 0.1,
-                val_loss: 11.0 * (-(e as f64) / 10.0).exp() + 0.12,
-                lr: 1e-3,
-                wall_time_s: 0.3 * e as f64,
-                work_units: 12_500 * e,
-                network_passes: 3 * e,
-                peak_heap_bytes: (20 + e % 3) << 20,
-                fp_iters_mean: 9.0,
-                fp_iters_max: 30,
-                max_iter_hits: 0,
-                cosine_jfb_implicit: None,
-            })
-            .collect()
-    }
-
-    #[test]
-    fn loss_figure_is_a_valid_non_uniform_png() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("loss.png");
-        loss_figure(&rows(40), &path).unwrap();
-        let (w, h, colours) = inspect_png(&path);
-        assert_eq!((w, h), LOSS_FIGURE_SIZE);
-        // White background, axes, text (anti-aliased) and three colours of curves.
-        assert!(colours > 20, "only {colours} colours");
-        // Nothing but the figure in the directory (the temporary is gone).
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
-    }
-
-    #[test]
-    fn loss_figure_copes_with_degenerate_data() {
-        let dir = tempfile::tempdir().unwrap();
-        // One epoch, a NaN loss, a zero loss (no log axis) and no heap measurement.
-        let mut r = rows(2);
-        r[0].train_loss = f64::NAN;
-        r[1].val_loss = 0.0;
-        r.iter_mut().for_each(|x| x.peak_heap_bytes = 0);
-        loss_figure(&r, &dir.path().join("a.png")).unwrap();
-        loss_figure(&rows(1), &dir.path().join("b.png")).unwrap();
-        loss_figure(&[], &dir.path().join("c.png")).unwrap();
-        for name in ["a.png", "b.png", "c.png"] {
-            let (_, _, colours) = inspect_png(&dir.path().join(name));
-            assert!(colours > 2, "{name}: {colours} colours");
-        }
     }
 
     #[test]
