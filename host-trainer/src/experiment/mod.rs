@@ -1,0 +1,362 @@
+//! `host-trainer experiment`: the paper's experiments and the studies beyond them, as
+//! resumable batches of training runs with comparison figures and result tables.
+//!
+//! | kind | what it measures |
+//! |---|---|
+//! | `quadrotor` | jfb, implicit and unrolled on the quadrotor preset, `--seeds` seeds each |
+//! | `bicycles5` | the same on 5 bicycles (the exact gradient is cheap there: ∂_u g is diagonal) |
+//! | `bicycles20` | the same on 20 bicycles; unrolled stops (and is reported) when one epoch's peak heap exceeds `--max-heap-gib` |
+//! | `scaling` | jfb and implicit on N = 5 … 100 bicycles for a fixed budget: seconds per epoch, peak heap and validation loss against N |
+//! | `cosine` | jfb training on the quadrotor and 5 bicycles with the cosine between the jfb and implicit gradients measured every `--cosine-every` epochs (the descent check of the paper's theorem) |
+//! | `fixed-point` | fixed-point iterations and time per control solve along closed-loop rollouts: u⁰ = 0 vs warm start, the preset α vs the paper's bicycle step sizes, and a safeguarded Newton solve ([`newton`]) |
+//!
+//! # Modules
+//!
+//! | module | what it holds |
+//! |---|---|
+//! | `mod.rs` (this one) | the flags ([`ExperimentArgs`]), their validation, the dispatch to a study |
+//! | [`runs`] | the problems, a run's synthetic `train` command line, training, resuming or skipping a run in `DIR/runs/` |
+//! | [`report`] | spreads over seeds ([`report::Spread`]), figure bands ([`report::band_over_runs`]), the budget and machine records, writing `results.json`/`results.md` |
+//! | [`comparison`] | `quadrotor`, `bicycles5`, `bicycles20`: the gradient modes against each other and against the open-loop reference |
+//! | [`scaling`] | `scaling`: cost and quality against the number of bicycles |
+//! | [`cosine`] | `cosine`: the jfb/implicit gradient cosine during jfb training |
+//! | [`fixed_point`] | `fixed-point`: the work per control solve of each solver variant |
+//! | [`newton`] | the safeguarded Newton control solve the `fixed-point` study compares |
+//!
+//! Each study's `results.json` is one `#[derive(Serialize)]` struct of its module
+//! ([`comparison::ComparisonResults`], [`scaling::ScalingResults`],
+//! [`cosine::CosineResults`], [`fixed_point::FixedPointResults`]).
+//!
+//! # Layout of `--out DIR`
+//!
+//! ```text
+//! DIR/runs/<run>/          one training run each (what `host-trainer train` writes):
+//!                          <mode>-s<seed> for the three reproduction experiments,
+//!                          n<N>-<mode>-s<seed> for scaling, <problem>-jfb-s<seed> for cosine
+//! DIR/reference.json       the open-loop optima of the reference states (cached)
+//! DIR/figures/<kind>.png   the comparison figure
+//! DIR/results.json         every number of the tables, per run and aggregated
+//! DIR/results.md           the tables (markdown)
+//! ```
+//!
+//! # Resuming
+//!
+//! Every run is configured exactly as `host-trainer train` would configure it from the
+//! same flags: each study's `train_config` writes a synthetic `train` command line and
+//! [`runs::resolve_train_config`] resolves it with the trainer's own parser
+//! ([`crate::cli::parse_from`]). Every run checkpoints every 10 epochs. Rerunning the same
+//! command skips every finished run (its `summary.json` reports the requested epochs
+//! with the same configuration), resumes every unfinished one from its checkpoint, and
+//! redraws the figures and tables; a run that was stopped by the memory cap stays
+//! stopped while its recorded peak exceeds the cap.
+//!
+//! # The reference
+//!
+//! The reproduction experiments compare each trained controller with the open-loop
+//! optimum ([`open_loop_optimum`](crate::engine::optimal::open_loop_optimum), direct
+//! shooting on the same discrete problem) on the first `--reference-states` (default
+//! 100, to bound the cost) states of seed 0's validation set: the gap is `100 · (J̄_learned − J̄_optimal) / J̄_optimal`, where
+//! `J̄_learned` is the mean closed-loop cost of the deployed control law
+//! ([`evaluate_costs`](crate::commands::evaluate_costs)) on the same states.
+//!
+//! # `--smoke`
+//!
+//! A budget of seconds (3 epochs, batch and validation sets of 4, width 8, short
+//! horizons in steps, a few reference states, unrolled K = 5) that runs every code path
+//! of the full experiment: training, resume/skip, the reference, the figures and tables.
+//! CI runs every kind with it.
+
+pub mod comparison;
+pub mod cosine;
+pub mod fixed_point;
+pub mod newton;
+pub mod report;
+pub mod runs;
+pub mod scaling;
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use serde::{Deserialize, Serialize};
+
+use crate::cli::{self, GradMode};
+use crate::commands;
+use crate::error::CliError;
+use runs::ExperimentProblem;
+
+/// Default number of reference states (the first of seed 0's validation set).
+pub const DEFAULT_REFERENCE_STATES: usize = 100;
+/// Default memory cap of a run, in GiB.
+pub const DEFAULT_MAX_HEAP_GIB: f64 = 16.0;
+
+/// Which experiment.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExperimentKind {
+    /// jfb, implicit and unrolled on the quadrotor preset.
+    Quadrotor,
+    /// jfb, implicit and unrolled on 5 bicycles.
+    Bicycles5,
+    /// jfb, implicit and unrolled (memory permitting) on 20 bicycles.
+    Bicycles20,
+    /// jfb and implicit on N = 5 … 100 bicycles for a fixed budget.
+    Scaling,
+    /// The jfb/implicit gradient cosine over training (quadrotor, 5 bicycles).
+    Cosine,
+    /// Fixed-point iterations per control solve: warm start, step sizes, Newton.
+    FixedPoint,
+}
+
+impl ExperimentKind {
+    /// The name on the command line and of the figure.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Quadrotor => "quadrotor",
+            Self::Bicycles5 => "bicycles5",
+            Self::Bicycles20 => "bicycles20",
+            Self::Scaling => "scaling",
+            Self::Cosine => "cosine",
+            Self::FixedPoint => "fixed-point",
+        }
+    }
+}
+
+/// `experiment`: flags.
+#[derive(Args, Debug, Clone)]
+pub struct ExperimentArgs {
+    /// Which experiment: quadrotor, bicycles5, bicycles20 (the paper's three), scaling,
+    /// cosine or fixed-point.
+    #[arg(value_enum, value_name = "KIND")]
+    pub kind: ExperimentKind,
+
+    /// Output directory (runs/, figures/, results.json, results.md); rerunning with the
+    /// same directory skips finished runs and resumes unfinished ones.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+
+    /// Seeds per mode (0, 1, …). [default: 3; scaling and cosine 1]
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<usize>,
+
+    /// Epochs of every run, overriding the preset (scaling: the budget). [default: the
+    /// problem's preset; scaling 20; --smoke 3]
+    #[arg(long, value_name = "N")]
+    pub epochs: Option<u64>,
+
+    /// Gradient modes to compare. [default: jfb,implicit,unrolled; scaling jfb,implicit]
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "MODE,..")]
+    pub modes: Option<Vec<GradMode>>,
+
+    /// Iterations K differentiated through by the unrolled mode. [default: 100; --smoke 5]
+    #[arg(long, value_name = "K")]
+    pub unroll_k: Option<usize>,
+
+    /// Score the validation set every N epochs (and at the last).
+    #[arg(long, value_name = "N", default_value_t = 10)]
+    pub val_every: u64,
+
+    /// Number of validation states (of seed 0) on which the trained controllers are
+    /// compared with the open-loop optimum. [--smoke: 3]
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_REFERENCE_STATES)]
+    pub reference_states: usize,
+
+    /// Stop a run (and report it) when the peak heap of its first epoch, or the unrolled
+    /// tape's size estimated before it, exceeds this many GiB.
+    #[arg(long, value_name = "GIB", default_value_t = DEFAULT_MAX_HEAP_GIB)]
+    pub max_heap_gib: f64,
+
+    /// Scaling: the numbers of bicycles. [default: 5,10,20,50,100]
+    #[arg(long, value_delimiter = ',', value_name = "N,..")]
+    pub counts: Option<Vec<usize>>,
+
+    /// Training-set size, overriding the preset. [default: the preset; scaling 50]
+    #[arg(long, value_name = "STATES")]
+    pub batch: Option<usize>,
+
+    /// Cosine: measure the jfb/implicit cosine every N epochs.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub cosine_every: u64,
+
+    /// Fixed-point: an output directory of this command whose quadrotor/, bicycles5/ and
+    /// bicycles20/ sub-directories hold trained runs; the controller of runs/jfb-s0 of
+    /// each is studied. Without it (or where it is missing) the initial network is used.
+    #[arg(long, value_name = "DIR")]
+    pub trained: Option<PathBuf>,
+
+    /// Fixed-point: initial states whose closed-loop rollouts give the solves.
+    #[arg(long, value_name = "N", default_value_t = 20)]
+    pub fp_states: usize,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// A tiny budget (seconds) through the same code paths, for CI.
+    #[arg(long)]
+    pub smoke: bool,
+
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+// ---------------------------------------------------------------------------------------
+// Entry point
+// ---------------------------------------------------------------------------------------
+
+/// `experiment`: runs the chosen experiment into `--out`.
+pub fn run_experiment(args: ExperimentArgs) -> Result<(), CliError> {
+    validate(&args)?;
+    commands::configure_threads(args.threads)?;
+    crate::atomic::ensure_dir(&args.out)?;
+    crate::atomic::ensure_dir(&args.out.join("figures"))?;
+    match args.kind {
+        ExperimentKind::Quadrotor => comparison::run(&args, ExperimentProblem::Quadrotor),
+        ExperimentKind::Bicycles5 => comparison::run(&args, ExperimentProblem::Bicycles(5)),
+        ExperimentKind::Bicycles20 => comparison::run(&args, ExperimentProblem::Bicycles(20)),
+        ExperimentKind::Scaling => scaling::run(&args),
+        ExperimentKind::Cosine => cosine::run(&args),
+        ExperimentKind::FixedPoint => fixed_point::run(&args),
+    }
+}
+
+fn validate(args: &ExperimentArgs) -> Result<(), CliError> {
+    let bad = |flag: &str, v: String, req: &str| {
+        Err(CliError::Usage(format!(
+            "--{flag} {v} is not valid: {req}; omit --{flag} to use the default"
+        )))
+    };
+    if args.seeds == Some(0) {
+        return bad("seeds", "0".into(), "at least one seed is needed");
+    }
+    if args.epochs == Some(0) {
+        return bad(
+            "epochs",
+            "0".into(),
+            "the number of epochs must be at least 1",
+        );
+    }
+    if args.val_every == 0 {
+        return bad(
+            "val-every",
+            "0".into(),
+            "the validation interval must be at least 1",
+        );
+    }
+    if args.reference_states == 0 {
+        return bad(
+            "reference-states",
+            "0".into(),
+            "at least one reference state is needed",
+        );
+    }
+    if !(args.max_heap_gib.is_finite() && args.max_heap_gib > 0.0) {
+        return bad(
+            "max-heap-gib",
+            args.max_heap_gib.to_string(),
+            "the memory cap must be a positive number of GiB",
+        );
+    }
+    if args.fp_states == 0 {
+        return bad("fp-states", "0".into(), "at least one state is needed");
+    }
+    if let Some(m) = &args.modes {
+        if m.is_empty() {
+            return bad("modes", String::new(), "name at least one mode");
+        }
+    }
+    if let Some(c) = &args.counts {
+        if let Some(bad_n) = c.iter().find(|&&n| n == 0 || n > cli::BIKE_MAX_COUNT) {
+            return bad(
+                "counts",
+                bad_n.to_string(),
+                &format!(
+                    "every number of bicycles must be between 1 and {}",
+                    cli::BIKE_MAX_COUNT
+                ),
+            );
+        }
+        if c.is_empty() {
+            return bad(
+                "counts",
+                String::new(),
+                "name at least one number of bicycles",
+            );
+        }
+    }
+    if args.unroll_k.is_some()
+        && !args
+            .modes
+            .as_ref()
+            .is_none_or(|m| m.contains(&GradMode::Unrolled))
+    {
+        return Err(CliError::Usage(
+            "--unroll-k only applies when --modes includes unrolled; remove it or add unrolled to --modes".to_owned(),
+        ));
+    }
+    if args.cosine_every == 0 {
+        return bad(
+            "cosine-every",
+            "0".into(),
+            "the cosine interval must be at least 1",
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The flags of `experiment KIND --out x --quiet` with every default.
+    pub(super) fn default_args(kind: ExperimentKind) -> ExperimentArgs {
+        ExperimentArgs {
+            kind,
+            out: PathBuf::from("x"),
+            seeds: None,
+            epochs: None,
+            modes: None,
+            unroll_k: None,
+            val_every: 10,
+            reference_states: 100,
+            max_heap_gib: 16.0,
+            counts: None,
+            batch: None,
+            cosine_every: 1,
+            trained: None,
+            fp_states: 20,
+            threads: 0,
+            smoke: false,
+            quiet: true,
+        }
+    }
+
+    #[test]
+    fn bad_flags_are_usage_errors() {
+        let mut args = ExperimentArgs {
+            seeds: Some(0),
+            smoke: true,
+            ..default_args(ExperimentKind::Scaling)
+        };
+        assert_eq!(validate(&args).unwrap_err().exit_code(), 2);
+        args.seeds = None;
+        args.counts = Some(vec![0]);
+        assert!(validate(&args)
+            .unwrap_err()
+            .to_string()
+            .contains("--counts 0"));
+        args.counts = None;
+        args.max_heap_gib = -1.0;
+        assert!(validate(&args)
+            .unwrap_err()
+            .to_string()
+            .contains("--max-heap-gib"));
+        args.max_heap_gib = 1.0;
+        args.modes = Some(vec![GradMode::Jfb]);
+        args.unroll_k = Some(3);
+        assert!(validate(&args)
+            .unwrap_err()
+            .to_string()
+            .contains("--unroll-k"));
+    }
+}
