@@ -512,3 +512,65 @@ pub fn run(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<(), CliE
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::report::tests::{assert_sorted_keys, sample_budget};
+
+    #[test]
+    fn results_serialise_with_sorted_keys() {
+        let spread = Spread::of([1.0, 3.0]);
+        let results = ComparisonResults {
+            budget: sample_budget(),
+            experiment: "bicycles5",
+            figure: "figures/bicycles5.png".to_owned(),
+            machine: machine_description(),
+            modes: vec![ModeSummary {
+                final_val_loss: spread,
+                finished: 1,
+                fp_iters_max: Some(5),
+                fp_iters_mean: spread,
+                gap_percent: None,
+                max_iter_hits: 0,
+                mode: "jfb",
+                notes: vec!["K = 5".to_owned()],
+                peak_heap_bytes: Some(1 << 20),
+                seeds: 2,
+                total_wall_time_s: spread,
+                total_work_units: spread,
+            }],
+            problem: "5 bicycles".to_owned(),
+            reference: ReferenceSummary {
+                max_iter: 200,
+                mean_optimal_cost: 1.5,
+                states: 3,
+                unconverged: 0,
+            },
+            runs: vec![RunRecord {
+                epochs: Some(3),
+                final_train_loss: Some(2.0),
+                final_val_loss: f64::NAN,
+                fp_iters_max: Some(5),
+                fp_iters_mean: 3.5,
+                gap_percent: 12.0,
+                learned_reference_cost: 1.7,
+                max_iter_hits: 0,
+                mode: "unrolled",
+                note: None,
+                peak_heap_bytes: None,
+                run: "unrolled-s0".to_owned(),
+                seconds_per_epoch: 0.1,
+                seed: 0,
+                status: RunStatus::Stopped {
+                    peak_bytes: 1 << 34,
+                    measured: true,
+                    unroll_k: Some(5),
+                },
+                total_wall_time_s: None,
+                total_work_units: Some(10),
+            }],
+        };
+        assert_sorted_keys(&results);
+    }
+}

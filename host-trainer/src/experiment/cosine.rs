@@ -172,3 +172,28 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     };
     write_results(&args.out, &doc, &md)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::report::tests::{assert_sorted_keys, sample_budget};
+
+    #[test]
+    fn results_serialise_with_sorted_keys() {
+        let spread = Spread::of([0.5, 0.9]);
+        assert_sorted_keys(&CosineResults {
+            budget: sample_budget(),
+            experiment: "cosine",
+            figure: "figures/cosine.png",
+            machine: machine_description(),
+            rows: vec![CosineRow {
+                cosine: spread,
+                final_val_loss: None,
+                last: spread,
+                measured: 3,
+                positive: 3,
+                problem: "quadrotor".to_owned(),
+            }],
+        });
+    }
+}

@@ -461,3 +461,47 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     };
     write_results(&args.out, &doc, &md)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::report::tests::assert_sorted_keys;
+
+    #[test]
+    fn results_serialise_with_sorted_keys() {
+        let variant = SolverVariant {
+            alpha: 0.1,
+            warm: true,
+            newton: false,
+        };
+        assert_eq!(variant.name(), "gradient α=0.1, warm");
+        assert_sorted_keys(&FixedPointResults {
+            experiment: "fixed-point",
+            figure: "figures/fixed-point.png",
+            machine: machine_description(),
+            problems: vec![ProblemSolves {
+                controller: "initial network (seed 0)".to_owned(),
+                max_iter: 1000,
+                problem: "quadrotor".to_owned(),
+                rollouts: 2,
+                steps: 20,
+                tol: 1e-6,
+                variants: vec![VariantStats {
+                    alpha: variant.alpha,
+                    compared: 40,
+                    hits: 0,
+                    iters_max: 25,
+                    iters_mean: 13.3,
+                    max_deviation: 3.4e-4,
+                    micros_per_solve: 1.5,
+                    newton: variant.newton,
+                    per_step: vec![(13.0, 12.0, 14.0), (f64::NAN, f64::NAN, f64::NAN)],
+                    solves: 40,
+                    variant: variant.name(),
+                    warm: variant.warm,
+                }],
+            }],
+            smoke: true,
+        });
+    }
+}

@@ -232,8 +232,12 @@ pub(super) fn write_results<T: Serialize>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
+    use crate::cli::GradMode;
+    use crate::experiment::runs::{resolve_train_config, train_argv, ExperimentProblem};
+    use crate::experiment::tests::default_args;
+    use crate::experiment::ExperimentKind;
 
     fn row(epoch: u64, val: f64, wall: f64) -> EpochMetrics {
         EpochMetrics {
@@ -267,5 +271,45 @@ mod tests {
     fn seconds_per_epoch_is_the_median_increment() {
         let r = vec![row(1, 1.0, 1.0), row(2, 1.0, 2.0), row(3, 1.0, 7.0)];
         assert_eq!(seconds_per_epoch(&r), 1.0);
+    }
+
+    /// `to_value` goes through serde_json's sorted map: equal text means sorted keys.
+    pub(crate) fn assert_sorted_keys<T: Serialize>(record: &T) {
+        let direct = serde_json::to_string(record).unwrap();
+        let sorted = serde_json::to_string(&serde_json::to_value(record).unwrap()).unwrap();
+        assert_eq!(direct, sorted);
+    }
+
+    /// A budget for the studies' record tests.
+    pub(crate) fn sample_budget() -> Budget {
+        Budget {
+            batch: 4,
+            epochs: 3,
+            nt: 10,
+            smoke: true,
+            threads: 0,
+            val_every: 1,
+            val_size: 4,
+            width: 8,
+        }
+    }
+
+    #[test]
+    fn records_serialise_with_sorted_keys() {
+        let args = default_args(ExperimentKind::Bicycles5);
+        let config = resolve_train_config(&train_argv(
+            ExperimentProblem::Bicycles(5),
+            GradMode::Jfb,
+            0,
+            &args,
+            None,
+            None,
+            &[],
+            Path::new("x"),
+        ))
+        .unwrap();
+        assert_sorted_keys(&Budget::of(&args, &config));
+        assert_sorted_keys(&machine_description());
+        assert_sorted_keys(&Spread::of([1.0, 2.0]));
     }
 }

@@ -542,4 +542,23 @@ mod tests {
         // 200 × 60 × 100 × 41 × 8 bytes.
         assert_eq!(unrolled_tape_estimate(&c), 200 * 60 * 100 * 41 * 8);
     }
+
+    #[test]
+    fn a_stopped_status_is_written_with_sorted_keys_and_read_back() {
+        let stopped = RunStatus::Stopped {
+            peak_bytes: 3 << 30,
+            measured: false,
+            unroll_k: Some(100),
+        };
+        let text = serde_json::to_string(&stopped).unwrap();
+        assert_eq!(
+            text,
+            r#"{"measured":false,"peak_bytes":3221225472,"status":"stopped","unroll_k":100}"#
+        );
+        assert_eq!(serde_json::from_str::<RunStatus>(&text).unwrap(), stopped);
+        assert_eq!(
+            serde_json::to_string(&RunStatus::Skipped).unwrap(),
+            r#"{"status":"skipped"}"#
+        );
+    }
 }

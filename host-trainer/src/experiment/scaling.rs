@@ -263,3 +263,31 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     };
     write_results(&args.out, &doc, &md)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::report::tests::{assert_sorted_keys, sample_budget};
+
+    #[test]
+    fn results_serialise_with_sorted_keys() {
+        let spread = Spread::of([1.0, 3.0]);
+        assert_sorted_keys(&ScalingResults {
+            budget: sample_budget(),
+            experiment: "scaling",
+            figure: "figures/scaling.png",
+            machine: machine_description(),
+            rows: vec![ScalingRow {
+                bicycles: 5,
+                fp_iters_max: Some(3),
+                fp_iters_mean: spread,
+                max_iter_hits: 0,
+                mode: "jfb",
+                notes: Vec::new(),
+                peak_heap_mib: spread,
+                seconds_per_epoch: None,
+                val_loss: spread,
+            }],
+        });
+    }
+}
