@@ -1,7 +1,7 @@
 //! `cosine`: jfb training on the quadrotor and 5 bicycles with the cosine between the
 //! jfb and the implicit gradient measured every `--cosine-every` epochs on the training
-//! batch: the descent check of the paper's theorem (jfb descends while the cosine is
-//! positive).
+//! batch: the descent check of the paper's theorem (the implicit gradient is the loss's
+//! exact gradient, so a positive cosine makes the jfb direction a descent direction).
 
 use std::path::Path;
 

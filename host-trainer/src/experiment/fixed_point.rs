@@ -79,6 +79,8 @@ fn train_config(
         None,
         None,
         &[],
+        // The study trains nothing, so no run directory is written: `--out` is only
+        // required by the command line.
         Path::new("unused"),
     );
     resolve_train_config(&argv)
