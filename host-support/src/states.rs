@@ -1,6 +1,6 @@
 //! Sets of initial states: the CSV file format and reproducible sampling.
 //!
-//! **File format** (docs/PROBLEMS.md, "Files of states"): a header `z0,z1,…,z{n−1}` and one
+//! **File format** (docs/problems.md, "Files of states"): a header `z0,z1,…,z{n−1}` and one
 //! state per row, in the problem's state order. Every cell must be a finite number.
 //! Readers check the header names, the column count against the problem's n and every
 //! value, and report errors with the file, the line, the column and what to do. Per-state

@@ -11,7 +11,7 @@
 //! needs (warm starts, RNG state) in [`Checkpoint::extra`].
 //!
 //! The run configuration is generic (`C`) so that this module does not depend on the
-//! engine's configuration type; the trainer uses [`crate::cli::TrainConfig`].
+//! engine's configuration type; the trainer uses [`crate::config::TrainConfig`].
 
 use std::fmt;
 use std::fs;
@@ -41,7 +41,7 @@ pub struct Counters {
     #[serde(with = "float_serde")]
     pub wall_time_s: f64,
     /// Work units so far (one unit = one vector-Jacobian product through one application of
-    /// the fixed-point map T; see docs/DESIGN.md).
+    /// the fixed-point map T; see docs/method.md).
     pub work_units: u64,
     /// Network passes so far (forward gradient evaluations and second-order passes).
     pub network_passes: u64,

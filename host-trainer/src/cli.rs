@@ -1,10 +1,10 @@
-//! The command line: argument structs (clap derive), the resolved run configuration and
-//! its validation.
+//! The command line: argument structs (clap derive) that turn flags into overrides of the
+//! library's configuration ([`crate::config`]).
 //!
-//! Flags that are omitted take the paper's training presets (docs/PROBLEMS.md, "Training
-//! presets") and the problem constants of docs/PROBLEMS.md. [`TrainArgs::resolve`] turns the
-//! flags into one [`TrainConfig`] that records every resolved value; that value goes into
-//! `summary.json` and the checkpoint, so a run is fully described by its outputs.
+//! Flags that are omitted take the training presets ([`crate::config::preset()`]) and
+//! controller-core's problem constants. [`TrainArgs::resolve`] applies the flags to
+//! [`TrainConfig::preset`] and validates them with messages that name the flag; the
+//! result is a [`TrainConfig`] that records every resolved value.
 //!
 //! Every check that can fail on user input produces a [`CliError::Usage`] that names the
 //! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
@@ -22,136 +22,11 @@ use serde::{Deserialize, Serialize};
 
 use controller_core::limits;
 
-use crate::commands;
+use crate::config::builder::LEARNING_RATE;
+pub use crate::config::*;
 use crate::error::CliError;
-pub use crate::network::init::InitConfig;
-use crate::optim::{Adam, CosineAnnealing, ReduceLrOnPlateau, Schedule};
-pub use controller_core::fixed_point::Method;
 pub use host_support::args::SolverMethod;
 use host_support::states::validation_seed;
-
-// ---------------------------------------------------------------------------------------
-// Defaults (docs/PROBLEMS.md). Public so that other tools and tests use the same numbers.
-// ---------------------------------------------------------------------------------------
-
-/// Quadrotor mass M.
-pub const QUAD_MASS: f64 = 0.5;
-/// Quadrotor gravity g.
-pub const QUAD_GRAVITY: f64 = 1.0;
-/// Quadrotor running-cost exponent β in L = exp(β‖u‖²).
-pub const QUAD_BETA: f64 = 1.0;
-/// Quadrotor terminal weight α_G.
-pub const QUAD_TERMINAL_WEIGHT: f64 = 1.0;
-/// Quadrotor target state (2, 2, 2, 0, …, 0).
-pub const QUAD_TARGET: [f64; 12] = [2.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-/// Quadrotor initial std of position and angles.
-pub const QUAD_INIT_STD: f64 = 0.1;
-/// Quadrotor state dimension.
-pub const QUAD_STATE_DIM: usize = 12;
-/// Quadrotor control dimension.
-pub const QUAD_CONTROL_DIM: usize = 4;
-
-/// Bicycle wheelbase K.
-pub const BIKE_WHEELBASE: f64 = 0.5;
-/// Bicycle steering bound δ_max (rad).
-pub const BIKE_DELTA_MAX: f64 = 0.5;
-/// Bicycle acceleration bound a_max.
-pub const BIKE_ACCEL_MAX: f64 = 2.0;
-/// Radius R of the circle-swap layout.
-pub const BIKE_RADIUS: f64 = 2.0;
-/// Tracking weight q.
-pub const BIKE_TRACKING_WEIGHT: f64 = 1.0;
-/// Interaction weight α_W.
-pub const BIKE_INTERACTION_WEIGHT: f64 = 1.0;
-/// Interaction radius r.
-pub const BIKE_INTERACTION_RADIUS: f64 = 0.25;
-/// Bicycles' terminal weight α_G.
-pub const BIKE_TERMINAL_WEIGHT: f64 = 10.0;
-/// Bicycles' initial std of position, heading and speed.
-pub const BIKE_INIT_STD: f64 = 0.05;
-/// Default number of bicycles.
-pub const BIKE_DEFAULT_COUNT: usize = 5;
-/// Largest accepted number of bicycles.
-pub const BIKE_MAX_COUNT: usize = 1000;
-
-/// Default network width (the paper's 128 units).
-pub const DEFAULT_WIDTH: usize = 128;
-/// Default network depth nTh (the paper's 4 layers).
-pub const DEFAULT_DEPTH: usize = 4;
-/// Upper bound of the default rank r = min(10, n + 1).
-pub const DEFAULT_RANK_CAP: usize = 10;
-/// Default validation-set size.
-pub const DEFAULT_VAL_SIZE: usize = 500;
-/// Default seed.
-pub const DEFAULT_SEED: u64 = 0;
-/// Default checkpoint interval (epochs).
-pub const DEFAULT_CHECKPOINT_EVERY: u64 = 10;
-/// Default number of fixed-point iterations differentiated through in `--mode unrolled`.
-/// Not fixed by the paper: memory grows linearly with it.
-pub const DEFAULT_UNROLL_K: usize = 100;
-
-/// Attached steps of `--mode jfb-k` when `--unroll-k` is not given.
-pub const DEFAULT_JFB_STEPS: usize = 5;
-
-/// Validation interval of `train` in epochs (validation is reporting only, and scoring
-/// 500 states costs more than a training step).
-pub const DEFAULT_VAL_EVERY: u64 = 10;
-/// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
-pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);
-
-/// Default growth of the cycle length of the warm-restart schedule.
-pub const DEFAULT_RESTART_MULT: u64 = 2;
-/// Default tolerance of the `optimal` trajectory solver.
-pub const DEFAULT_OPTIMAL_TOL: f64 = 1e-8;
-/// Default iteration cap of the `optimal` trajectory solver.
-pub const DEFAULT_OPTIMAL_MAX_ITERS: usize = 20_000;
-
-// ---------------------------------------------------------------------------------------
-// Value enums
-// ---------------------------------------------------------------------------------------
-
-/// Which benchmark problem.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ProblemKind {
-    /// Quadrotor with exponential running cost (n = 12, m = 4).
-    Quadrotor,
-    /// N bicycles swapping places on a circle (n = 4N, m = 2N).
-    Bicycles,
-}
-
-/// How the gradient of the loss with respect to the network parameters is computed.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GradMode {
-    /// Jacobian-free backpropagation: differentiate one application of T at the fixed point.
-    #[default]
-    Jfb,
-    /// JFB through the Newton-scaled map Π(u + D⁻¹∇_u𝓗), D = |diag ∂²_uu𝓗| at the fixed
-    /// point held fixed: jfb's cost, and the exact gradient where ∂²_uu𝓗 is diagonal
-    /// (the bicycles).
-    JfbDiag,
-    /// Exact implicit-function gradient (solves a linear system per sample and step).
-    Implicit,
-    /// Backpropagate through K fixed-point iterations (memory grows with K).
-    Unrolled,
-    /// JFB with K attached steps: differentiate K applications of T from the fixed point
-    /// (--unroll-k, default 5), a truncated Neumann series of the exact gradient.
-    JfbK,
-}
-
-impl GradMode {
-    /// The name on the command line and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            GradMode::Jfb => "jfb",
-            GradMode::JfbDiag => "jfb-diag",
-            GradMode::Implicit => "implicit",
-            GradMode::Unrolled => "unrolled",
-            GradMode::JfbK => "jfb-k",
-        }
-    }
-}
 
 /// Learning-rate schedule.
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -181,7 +56,7 @@ pub enum SchedulerKind {
     long_about = "Train optimal feedback controllers with Jacobian-free backpropagation.\n\n\
         The controller is u(t, z) = fixed point of T(u) = Π_U(u + α ∇_u H(t, z, ∇_z φ(t, z), u)), \
         where φ is a neural value function trained end to end on the trajectory cost of the \
-        problem (docs/PROBLEMS.md). Omitted flags take the presets (the paper's, except where docs/RESULTS.md section 8 found better: see --mode, --scheduler, --epochs).\n\n\
+        problem (docs/problems.md). Omitted flags take the presets (the paper's, except where docs/RESULTS.md section 8 found better: see --mode, --scheduler, --epochs).\n\n\
         Exit codes: 0 success, 1 runtime failure, 2 bad flags or bad input files.",
     after_help = "Examples:\n  host-trainer train --problem quadrotor --out runs/quad\n  host-trainer train --problem bicycles --bicycles 20 --out runs/b20\n  host-trainer sample --problem bicycles --count 100 --seed 1 --out states.csv"
 )]
@@ -219,12 +94,12 @@ pub enum Command {
     Quickstart(crate::quickstart::QuickstartArgs),
 }
 
-/// The problem and its constants (docs/PROBLEMS.md). Constants of the other problem are
+/// The problem and its constants (docs/problems.md). Constants of the other problem are
 /// rejected rather than ignored.
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Problem")]
 pub struct ProblemArgs {
-    /// Optimal control problem (docs/PROBLEMS.md).
+    /// Optimal control problem (docs/problems.md).
     #[arg(long, value_enum)]
     pub problem: ProblemKind,
 
@@ -370,13 +245,13 @@ pub struct NetworkArgs {
     pub rank: Option<usize>,
 
     /// Initial value of every entry of w, the output weights of N(s) in φ. [default: 1 for
-    /// the quadrotor (docs/PROBLEMS.md); 0 for the bicycles, so that their initial controls lie
+    /// the quadrotor (docs/problems.md); 0 for the bicycles, so that their initial controls lie
     /// inside the bounds instead of on them]
     #[arg(long, value_name = "VALUE", allow_negative_numbers = true)]
     pub init_w: Option<f64>,
 
     /// Factor on the Xavier-uniform draw of A at initialisation (> 0: A = 0 would never
-    /// move). [default: 1 for the quadrotor (docs/PROBLEMS.md); 0.1 for the bicycles]
+    /// move). [default: 1 for the quadrotor (docs/problems.md); 0.1 for the bicycles]
     #[arg(long, value_name = "FACTOR")]
     pub init_a_scale: Option<f64>,
 }
@@ -400,7 +275,7 @@ pub struct SolverArgs {
     #[arg(long, value_name = "ITERS")]
     pub max_iter: Option<usize>,
 
-    /// Iteration that reaches the fixed point: gradient (u ← T(u), docs/PROBLEMS.md) or newton
+    /// Iteration that reaches the fixed point: gradient (u ← T(u), docs/problems.md) or newton
     /// (per-coordinate Newton steps where ∇²_uu H is diagonal, as for the bicycles: the
     /// same stopping residual in a few iterations instead of about 100; elsewhere the
     /// gradient iteration). The unrolled gradient always differentiates the gradient
@@ -735,481 +610,6 @@ pub struct SampleArgs {
 }
 
 // ---------------------------------------------------------------------------------------
-// Resolved configuration
-// ---------------------------------------------------------------------------------------
-
-/// Quadrotor constants (docs/PROBLEMS.md, "Quadrotor").
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct QuadrotorConfig {
-    /// Mass M.
-    pub mass: f64,
-    /// Gravity g.
-    pub gravity: f64,
-    /// Running-cost exponent β.
-    pub beta: f64,
-    /// Terminal weight α_G.
-    pub terminal_weight: f64,
-    /// Target state (12 values).
-    pub target: Vec<f64>,
-    /// Initial std of z[0..6].
-    pub init_std: f64,
-    /// Horizon T (s).
-    pub horizon: f64,
-    /// Time steps nt.
-    pub nt: usize,
-}
-
-/// Multi-bicycle constants (docs/PROBLEMS.md, "Multi-bicycle").
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BicyclesConfig {
-    /// Number of bicycles N.
-    pub count: usize,
-    /// Wheelbase K.
-    pub wheelbase: f64,
-    /// Steering bound δ_max (rad).
-    pub delta_max: f64,
-    /// Acceleration bound a_max.
-    pub accel_max: f64,
-    /// Circle radius R.
-    pub radius: f64,
-    /// Tracking weight q.
-    pub tracking_weight: f64,
-    /// Interaction weight α_W.
-    pub interaction_weight: f64,
-    /// Interaction radius r.
-    pub interaction_radius: f64,
-    /// Terminal weight α_G.
-    pub terminal_weight: f64,
-    /// Initial std of position, heading and speed.
-    pub init_std: f64,
-    /// Horizon T (s).
-    pub horizon: f64,
-    /// Time steps nt.
-    pub nt: usize,
-}
-
-/// A fully specified problem instance.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum ProblemConfig {
-    /// The quadrotor.
-    Quadrotor(QuadrotorConfig),
-    /// N bicycles.
-    Bicycles(BicyclesConfig),
-}
-
-impl ProblemConfig {
-    /// The quadrotor with the constants of docs/PROBLEMS.md.
-    pub fn default_quadrotor() -> Self {
-        ProblemConfig::Quadrotor(QuadrotorConfig {
-            mass: QUAD_MASS,
-            gravity: QUAD_GRAVITY,
-            beta: QUAD_BETA,
-            terminal_weight: QUAD_TERMINAL_WEIGHT,
-            target: QUAD_TARGET.to_vec(),
-            init_std: QUAD_INIT_STD,
-            horizon: 5.0,
-            nt: 250,
-        })
-    }
-
-    /// `count` bicycles with the constants of docs/PROBLEMS.md.
-    pub fn default_bicycles(count: usize) -> Self {
-        ProblemConfig::Bicycles(BicyclesConfig {
-            count,
-            wheelbase: BIKE_WHEELBASE,
-            delta_max: BIKE_DELTA_MAX,
-            accel_max: BIKE_ACCEL_MAX,
-            radius: BIKE_RADIUS,
-            tracking_weight: BIKE_TRACKING_WEIGHT,
-            interaction_weight: BIKE_INTERACTION_WEIGHT,
-            interaction_radius: BIKE_INTERACTION_RADIUS,
-            terminal_weight: BIKE_TERMINAL_WEIGHT,
-            init_std: BIKE_INIT_STD,
-            horizon: 4.0,
-            nt: 60,
-        })
-    }
-
-    /// The controller-core model with these constants: the one definition of the
-    /// problem that the engine, the blob and the simulator use.
-    pub fn to_model(&self) -> controller_core::models::ProblemModel<f64> {
-        use controller_core::models::{Bicycles, ProblemModel, Quadrotor};
-        match self {
-            ProblemConfig::Quadrotor(q) => {
-                let mut target = [0.0; QUAD_STATE_DIM];
-                for (t, &v) in target.iter_mut().zip(&q.target) {
-                    *t = v;
-                }
-                ProblemModel::Quadrotor(Quadrotor {
-                    mass: q.mass,
-                    gravity: q.gravity,
-                    beta: q.beta,
-                    terminal_weight: q.terminal_weight,
-                    target,
-                    initial_std: q.init_std,
-                    horizon: q.horizon,
-                    steps: q.nt,
-                })
-            }
-            ProblemConfig::Bicycles(b) => ProblemModel::Bicycles(Bicycles {
-                count: b.count,
-                wheelbase: b.wheelbase,
-                steer_max: b.delta_max,
-                accel_max: b.accel_max,
-                radius: b.radius,
-                tracking_weight: b.tracking_weight,
-                interaction_weight: b.interaction_weight,
-                interaction_radius: b.interaction_radius,
-                terminal_weight: b.terminal_weight,
-                initial_std: b.init_std,
-                horizon: b.horizon,
-                steps: b.nt,
-            }),
-        }
-    }
-
-    /// Which problem.
-    pub fn kind(&self) -> ProblemKind {
-        match self {
-            ProblemConfig::Quadrotor(_) => ProblemKind::Quadrotor,
-            ProblemConfig::Bicycles(_) => ProblemKind::Bicycles,
-        }
-    }
-
-    /// State dimension n.
-    pub fn state_dim(&self) -> usize {
-        match self {
-            ProblemConfig::Quadrotor(_) => QUAD_STATE_DIM,
-            ProblemConfig::Bicycles(b) => 4 * b.count,
-        }
-    }
-
-    /// Control dimension m.
-    pub fn control_dim(&self) -> usize {
-        match self {
-            ProblemConfig::Quadrotor(_) => QUAD_CONTROL_DIM,
-            ProblemConfig::Bicycles(b) => 2 * b.count,
-        }
-    }
-
-    /// Horizon T in seconds.
-    pub fn horizon(&self) -> f64 {
-        match self {
-            ProblemConfig::Quadrotor(q) => q.horizon,
-            ProblemConfig::Bicycles(b) => b.horizon,
-        }
-    }
-
-    /// Number of time steps nt.
-    pub fn nt(&self) -> usize {
-        match self {
-            ProblemConfig::Quadrotor(q) => q.nt,
-            ProblemConfig::Bicycles(b) => b.nt,
-        }
-    }
-
-    /// Time step h = T / nt.
-    pub fn step(&self) -> f64 {
-        self.horizon() / self.nt() as f64
-    }
-
-    /// Short human description, e.g. `quadrotor` or `5 bicycles`.
-    pub fn describe(&self) -> String {
-        match self {
-            ProblemConfig::Quadrotor(_) => "quadrotor".to_owned(),
-            ProblemConfig::Bicycles(b) if b.count == 1 => "1 bicycle".to_owned(),
-            ProblemConfig::Bicycles(b) => format!("{} bicycles", b.count),
-        }
-    }
-}
-
-/// Value-network architecture and initialisation.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct NetworkConfig {
-    /// Width W.
-    pub width: usize,
-    /// Depth nTh.
-    pub depth: usize,
-    /// Rank r of A.
-    pub rank: usize,
-    /// w and A's scale at θ₀ (absent from run files written before this setting, which
-    /// all used [`InitConfig::PAPER`]).
-    #[serde(default)]
-    pub init: InitConfig,
-}
-
-/// Fixed-point solver settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SolverConfig {
-    /// Step size α.
-    pub alpha: f64,
-    /// Residual tolerance.
-    pub tol: f64,
-    /// Iteration cap.
-    pub max_iter: usize,
-    /// The iteration of the solve (absent from run files written before this setting,
-    /// which all used [`Method::Gradient`]).
-    #[serde(default)]
-    pub method: Method,
-}
-
-/// Gradient settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct GradientConfig {
-    /// Gradient mode.
-    pub mode: GradMode,
-    /// Iterations differentiated through (`Some` exactly for `unrolled` and `jfb-k`).
-    pub unroll_k: Option<usize>,
-    /// Epoch interval of the JFB/implicit cosine, 0 = never.
-    pub cosine_every: u64,
-    /// λ of the damped implicit gradient (absent from older run files: 0, exact).
-    #[serde(default)]
-    pub damping: f64,
-    /// μ_hjb, the weight of the HJB-residual penalty (`engine::penalty`; absent from run
-    /// files written before it, which had none).
-    #[serde(default)]
-    pub hjb_penalty: f64,
-    /// μ_T, the weight of the terminal-value penalty (absent from older run files).
-    #[serde(default)]
-    pub terminal_penalty: f64,
-}
-
-impl GradientConfig {
-    /// The engine's penalty weights.
-    pub fn penalties(&self) -> crate::engine::Penalties {
-        crate::engine::Penalties {
-            hjb: self.hjb_penalty,
-            terminal: self.terminal_penalty,
-        }
-    }
-}
-
-/// Learning-rate schedule settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum SchedulerConfig {
-    /// Constant learning rate.
-    Constant,
-    /// ReduceLROnPlateau on the training loss.
-    Plateau {
-        /// Reduction factor.
-        factor: f64,
-        /// Patience in epochs.
-        patience: u64,
-        /// Floor of the learning rate.
-        min_lr: f64,
-    },
-    /// Cosine annealing from the run's rate to `min_lr` (see [`CosineAnnealing`]).
-    Cosine {
-        /// The rate at the end of a cycle.
-        min_lr: f64,
-        /// Length of the (first) cycle in epochs.
-        period: u64,
-        /// Growth of the cycle at each warm restart; `None` = one cycle, no restart.
-        restart_mult: Option<u64>,
-    },
-}
-
-impl SchedulerConfig {
-    /// The paper's plateau schedule (factor 0.5, patience 10, min 1e-8).
-    pub fn plateau_default() -> Self {
-        let (factor, patience, min_lr) = PLATEAU_DEFAULTS;
-        SchedulerConfig::Plateau {
-            factor,
-            patience,
-            min_lr,
-        }
-    }
-
-    /// A fresh schedule state for this configuration, for a run whose rate starts at `lr`.
-    pub fn build(&self, lr: f64) -> Schedule {
-        match *self {
-            SchedulerConfig::Constant => Schedule::Constant,
-            SchedulerConfig::Cosine {
-                min_lr,
-                period,
-                restart_mult,
-            } => Schedule::Cosine(CosineAnnealing::new(lr, min_lr, period, restart_mult)),
-            SchedulerConfig::Plateau {
-                factor,
-                patience,
-                min_lr,
-            } => Schedule::Plateau(ReduceLrOnPlateau::new(factor, patience, min_lr)),
-        }
-    }
-}
-
-/// Optimization and bookkeeping settings of a training run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TrainingConfig {
-    /// Number of epochs.
-    pub epochs: u64,
-    /// Training-set size (one batch per epoch).
-    pub batch: usize,
-    /// Initial learning rate.
-    pub lr: f64,
-    /// Training seed (training set, initialisation).
-    pub seed: u64,
-    /// Validation-set size.
-    pub val_size: usize,
-    /// Validation seed.
-    pub val_seed: u64,
-    /// Schedule.
-    pub scheduler: SchedulerConfig,
-    /// Checkpoint interval in epochs, 0 = never.
-    pub checkpoint_every: u64,
-    /// Validation interval in epochs (≥ 1; the last epoch is always validated).
-    #[serde(default = "one")]
-    pub val_every: u64,
-    /// Samples per parallel chunk (the results depend on it, not on the thread count).
-    #[serde(default = "default_chunk_size")]
-    pub chunk_size: usize,
-    /// A fresh training set every epoch (seeded by `seed` and the epoch) instead of one
-    /// fixed set; absent in older run files, which used the fixed set.
-    #[serde(default)]
-    pub resample: bool,
-    /// Worker threads, 0 = rayon's default.
-    pub threads: usize,
-}
-
-fn one() -> u64 {
-    1
-}
-
-fn default_chunk_size() -> usize {
-    crate::engine::DEFAULT_CHUNK_SIZE
-}
-
-/// Everything that determines a training run, with every default resolved.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TrainConfig {
-    /// The problem instance.
-    pub problem: ProblemConfig,
-    /// The network architecture.
-    pub network: NetworkConfig,
-    /// The fixed-point solver.
-    pub solver: SolverConfig,
-    /// The gradient mode.
-    pub gradient: GradientConfig,
-    /// Optimization and bookkeeping.
-    pub training: TrainingConfig,
-}
-
-impl TrainConfig {
-    /// Configuration fields that may differ between a checkpoint and the run resuming it:
-    /// they do not change the numbers computed (the epoch count only says when to stop).
-    pub const RESUME_MAY_DIFFER: &'static [&'static str] = &[
-        "training.epochs",
-        "training.checkpoint_every",
-        "training.val_every",
-        "training.threads",
-    ];
-
-    /// A fresh Adam optimizer with this run's learning rate.
-    pub fn adam(&self, n_params: usize) -> Adam {
-        Adam::new(n_params, self.training.lr)
-    }
-
-    /// A fresh schedule for this run.
-    pub fn schedule(&self) -> Schedule {
-        self.training.scheduler.build(self.training.lr)
-    }
-}
-
-/// The training preset of a problem: what `train` does with no other flag
-/// (docs/PROBLEMS.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Preset {
-    /// Epochs.
-    pub epochs: u64,
-    /// Learning rate (the initial one, for a schedule).
-    pub lr: f64,
-    /// Schedule.
-    pub scheduler: SchedulerConfig,
-    /// Batch (training-set size).
-    pub batch: usize,
-    /// Fixed-point solver.
-    pub solver: SolverConfig,
-    /// Gradient mode.
-    pub mode: GradMode,
-    /// Initialisation of w and A (not in the paper's table; see [`InitConfig`]).
-    pub init: InitConfig,
-    /// Fresh training states every epoch (the paper keeps one fixed set).
-    pub resample: bool,
-}
-
-/// The final learning rate of the cosine schedules (the bicycle presets' too).
-pub const COSINE_MIN_LR: f64 = 1e-5;
-
-/// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
-/// preset, every other N uses the 5-bicycle one).
-///
-/// The quadrotor's is the paper's. The bicycles' departs from the paper's in five ways,
-/// each measured in docs/RESULTS.md, section 8:
-/// - `jfb-diag` instead of `jfb`: the paper's JFB weights steering and acceleration
-///   alike, while their curvatures differ by up to 2.2×, so its direction is biased and
-///   it settles 20–50 % above the optimum; through the Newton-scaled map it is the exact
-///   gradient at JFB's cost;
-/// - a cosine schedule instead of ReduceLROnPlateau, which cut JFB's step size by 16–64×
-///   within the first few hundred epochs;
-/// - a fresh training set every epoch instead of one fixed set;
-/// - more epochs (the paper's 150 leave 5 bicycles far from converged);
-/// - the Newton solve of the control (the same fixed points in 2 iterations instead of
-///   about 70), and w = 0 with a tenth of A's draw at initialisation.
-pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
-    match kind {
-        ProblemKind::Quadrotor => Preset {
-            epochs: 600,
-            lr: 1e-3,
-            scheduler: SchedulerConfig::Constant,
-            batch: 50,
-            solver: SolverConfig {
-                alpha: 0.1,
-                tol: 1e-3,
-                max_iter: 500,
-                method: Method::Gradient,
-            },
-            mode: GradMode::Jfb,
-            init: InitConfig::PAPER,
-            resample: false,
-        },
-        ProblemKind::Bicycles => {
-            let solver = SolverConfig {
-                alpha: 0.1,
-                tol: 1e-4,
-                max_iter: 1000,
-                method: Method::Newton,
-            };
-            let (epochs, lr, batch) = if bicycles == 20 {
-                (BICYCLES20_EPOCHS, 5e-3, 200)
-            } else {
-                (BICYCLES_EPOCHS, 3e-3, 300)
-            };
-            Preset {
-                epochs,
-                lr,
-                scheduler: SchedulerConfig::Cosine {
-                    min_lr: COSINE_MIN_LR,
-                    period: epochs,
-                    restart_mult: None,
-                },
-                batch,
-                solver,
-                mode: GradMode::JfbDiag,
-                init: InitConfig::SMALL_GRADIENT,
-                resample: true,
-            }
-        }
-    }
-}
-
-/// Epochs of the 5-bicycle preset (and of every N but 20).
-pub const BICYCLES_EPOCHS: u64 = 800;
-
-/// Epochs of the 20-bicycle preset.
-pub const BICYCLES20_EPOCHS: u64 = 2000;
-
 // ---------------------------------------------------------------------------------------
 // Validation helpers
 // ---------------------------------------------------------------------------------------
@@ -1315,16 +715,6 @@ fn at_least<T: PartialOrd + std::fmt::Display + Copy>(
     }
 }
 
-/// Adam's learning rate: its step per parameter is about lr, so beyond 10 the first
-/// step already throws the weights far outside where log-cosh and the value are finite
-/// (`--lr 1e308` made the weights non-finite after one epoch).
-const LEARNING_RATE: controller_core::limits::Limit = controller_core::limits::Limit {
-    what: "the learning rate",
-    min: 0.0,
-    max: 10.0,
-    reason: "Adam moves every parameter by about lr per step; the presets use 1e-3 to 1e-2",
-};
-
 /// A value inside one of controller-core's [`limits`](controller_core::limits) (the same
 /// ranges the blob decoder applies), with the limit's reason in the message.
 fn within(flag: &str, limit: &controller_core::limits::Limit, v: f64) -> Result<f64, CliError> {
@@ -1402,7 +792,7 @@ impl ProblemArgs {
         }
     }
 
-    /// The problem instance: the flags given, docs/PROBLEMS.md's constants for the rest.
+    /// The problem instance: the flags given, docs/problems.md's constants for the rest.
     pub fn resolve(&self) -> Result<ProblemConfig, CliError> {
         let horizon = self
             .horizon
@@ -1454,9 +844,9 @@ impl ProblemArgs {
                     within("beta", &limits::BETA, v)?;
                 }
                 if let Some(t) = &self.target {
-                    if t.len() != QUAD_STATE_DIM {
+                    if t.len() != controller_core::models::QUADROTOR_STATE_DIM {
                         return Err(CliError::Usage(format!(
-                            "--target has {} values but the quadrotor state has {QUAD_STATE_DIM}; give 12 comma-separated numbers, e.g. --target 2,2,2,0,0,0,0,0,0,0,0,0",
+                            "--target has {} values but the quadrotor state has 12; give 12 comma-separated numbers, e.g. --target 2,2,2,0,0,0,0,0,0,0,0,0",
                             t.len()
                         )));
                     }
@@ -1728,7 +1118,7 @@ impl NetworkArgs {
 }
 
 impl TrainArgs {
-    /// The complete run configuration: flags, then presets, then docs/PROBLEMS.md constants.
+    /// The complete run configuration: flags, then presets, then docs/problems.md constants.
     pub fn resolve(&self) -> Result<TrainConfig, CliError> {
         let problem = self.problem.resolve()?;
         let bicycles = match &problem {
@@ -1767,7 +1157,7 @@ impl TrainArgs {
         )?;
         let val_seed = self.val_seed.unwrap_or_else(|| validation_seed(seed));
         let scheduler = self.resolve_scheduler(&preset, epochs)?;
-        Ok(TrainConfig {
+        let config = TrainConfig {
             problem,
             network,
             solver,
@@ -1791,7 +1181,13 @@ impl TrainArgs {
                 resample: self.resample.unwrap_or(preset.resample),
                 threads: self.threads,
             },
-        })
+        };
+        // The flags were checked one by one above, with messages that name them; this is
+        // the library's own check of the whole, which every other way of building a
+        // configuration goes through too.
+        config
+            .validate()
+            .map_err(|e| CliError::Usage(format!("{e}; check the flag of {}", e.field)))
     }
 
     fn resolve_scheduler(&self, preset: &Preset, epochs: u64) -> Result<SchedulerConfig, CliError> {
@@ -1922,28 +1318,6 @@ impl TrainArgs {
 // Entry point
 // ---------------------------------------------------------------------------------------
 
-/// Parses the process arguments and runs the command (called by the binary).
-pub fn main() -> Result<(), CliError> {
-    main_from(std::env::args_os())
-}
-
-/// Parses `args` (the first is the program name) and runs the command.
-///
-/// `--help` and `--version` print to stdout and succeed; every parse error becomes a
-/// [`CliError::Usage`] carrying clap's message (without its `error: ` prefix, which the
-/// binary adds).
-pub fn main_from<I, T>(args: I) -> Result<(), CliError>
-where
-    I: IntoIterator<Item = T>,
-    T: Into<OsString> + Clone,
-{
-    let cli = parse_from(args)?;
-    match cli {
-        Some(cli) => dispatch(cli.command),
-        None => Ok(()),
-    }
-}
-
 /// Parses `args`; `Ok(None)` when help or the version was printed.
 pub fn parse_from<I, T>(args: I) -> Result<Option<Cli>, CliError>
 where
@@ -1975,23 +1349,10 @@ where
     }
 }
 
-/// Runs one subcommand.
-pub fn dispatch(command: Command) -> Result<(), CliError> {
-    match command {
-        Command::Train(a) => commands::run_train(a),
-        Command::Grad(a) => commands::run_grad(a),
-        Command::Eval(a) => commands::run_eval(a),
-        Command::Optimal(a) => commands::run_optimal(a),
-        Command::Bench(a) => commands::run_bench(a),
-        Command::Sample(a) => commands::run_sample(a),
-        Command::Experiment(a) => crate::experiment::run_experiment(a),
-        Command::Quickstart(a) => crate::quickstart::quickstart(&a),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::optim::Schedule;
     use clap::CommandFactory;
 
     fn train(args: &str) -> Result<TrainConfig, CliError> {
@@ -2002,6 +1363,31 @@ mod tests {
             Command::Train(a) => a.resolve(),
             _ => unreachable!(),
         }
+    }
+
+    #[test]
+    fn train_without_flags_is_the_librarys_preset() {
+        for (flags, problem) in [
+            ("--problem quadrotor", ProblemConfig::default_quadrotor()),
+            ("--problem bicycles", ProblemConfig::default_bicycles(5)),
+            (
+                "--problem bicycles --bicycles 20",
+                ProblemConfig::default_bicycles(20),
+            ),
+        ] {
+            assert_eq!(
+                train(flags).unwrap(),
+                TrainConfig::preset(problem),
+                "{flags}"
+            );
+        }
+        assert_eq!(
+            train("--problem bicycles --mode jfb-k --epochs 40 --seed 3").unwrap(),
+            TrainConfig::preset(ProblemConfig::default_bicycles(5))
+                .with_mode(GradMode::JfbK)
+                .with_epochs(40)
+                .with_seed(3)
+        );
     }
 
     fn usage_msg(args: &str) -> String {

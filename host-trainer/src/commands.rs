@@ -28,34 +28,15 @@ use crate::engine::optimal::{OpenLoopSettings, OpenLoopTermination};
 use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE, SUMMARY_FILE, WEIGHTS_FILE};
-use host_support::states::{
-    read_states, read_states_any_dim, sample_states, write_states, StateSet,
-};
+use host_support::states::{read_states, read_states_any_dim, write_states, StateSet};
 
-/// Mean and per-coordinate standard deviation of the problem's initial distribution ρ
-/// (independent normals), from the controller-core model (docs/PROBLEMS.md): quadrotor, mean
-/// 0 and std `init_std` for position and angles, 0 for the velocities; bicycles, the
-/// start, reference heading and speed of each bicycle with std `init_std`.
-pub fn initial_distribution(problem: &ProblemConfig) -> (Vec<f64>, Vec<f64>) {
-    let model = problem.to_model();
-    let n = model.state_dim();
-    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
-    // The slices have the model's own length, so these cannot fail.
-    let _ = model.initial_mean(&mut mean);
-    let _ = model.initial_std(&mut std);
-    (mean, std)
-}
-
-/// Draws `count` initial states of `problem` from `seed` (see [`initial_distribution`]).
+/// Draws `count` initial states of `problem` from `seed` ([`ProblemConfig::sample`]).
 pub fn sample_initial_states(
     problem: &ProblemConfig,
     count: usize,
     seed: u64,
 ) -> Result<StateSet, CliError> {
-    let (mean, std) = initial_distribution(problem);
-    // The distribution comes from validated flags, so a failure here is a bug, but it is
-    // reported as an error rather than a panic.
-    sample_states(&mean, &std, count, seed).map_err(|e| CliError::Runtime(e.to_string()))
+    Ok(problem.sample(count, seed)?)
 }
 
 /// The most worker threads `--threads` accepts: each has its own stack and scratch,
@@ -181,35 +162,48 @@ pub fn load_resume_checkpoint(
 /// `train`: checks the flags, the output directory and (with `--resume`) the
 /// checkpoint, then trains and exports (see [`crate::training`]).
 pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
-    let config = args.resolve()?;
+    train_into(&args.resolve()?, &args.out, args.resume, args.quiet)
+}
+
+/// Trains `config` into the run directory `out` (or, with `resume`, continues the run
+/// there from its checkpoint): the memory check, the directory lock and checks, the
+/// threads, [`crate::training::train`], and a one-line report unless `quiet`. This is
+/// `train` for library callers, who build the configuration with [`crate::config`].
+pub fn train_into(
+    config: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    quiet: bool,
+) -> Result<(), CliError> {
+    let config = config.clone().validate()?;
     host_support::guard::check_memory(
         "this training run",
         training_memory_estimate(&config),
         "lower --batch, --val-size, --nt, --width, --depth or --unroll-k",
     )?;
-    if args.out.exists() && !args.out.is_dir() {
-        check_run_dir(&args.out, args.resume)?;
+    if out.exists() && !out.is_dir() {
+        check_run_dir(out, resume)?;
     }
     // Held until this function returns: a second `train` into the same --out is refused.
-    let _lock = host_support::guard::lock_run_dir(&args.out)?;
-    check_run_dir(&args.out, args.resume)?;
-    if !args.resume && is_unfinished_without_checkpoint(&args.out) && !args.quiet {
+    let _lock = host_support::guard::lock_run_dir(out)?;
+    check_run_dir(out, resume)?;
+    if !resume && is_unfinished_without_checkpoint(out) && !quiet {
         eprintln!(
             "note: {} holds a run stopped before its first checkpoint; starting it again in place",
-            args.out.display()
+            out.display()
         );
     }
-    let resume = if args.resume {
-        Some(load_resume_checkpoint(&args.out, &config)?)
+    let resume = if resume {
+        Some(load_resume_checkpoint(out, &config)?)
     } else {
         None
     };
     configure_threads(config.training.threads)?;
     if resume.is_none() {
-        create_run_dir(&args.out)?;
+        create_run_dir(out)?;
     }
-    let outcome = crate::training::train(&config, &args.out, resume, args.quiet)?;
-    if !args.quiet {
+    let outcome = crate::training::train(&config, out, resume, quiet)?;
+    if !quiet {
         if let Some(last) = outcome.metrics.last() {
             eprintln!(
                 "trained the {} for {} epochs in {:.1} s: train loss {:.6}, validation loss {:.6}",
@@ -222,7 +216,7 @@ pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
         }
         eprintln!(
             "wrote {}/metrics.csv, summary.json, weights.json, controller.blob and figures/loss.png",
-            args.out.display()
+            out.display()
         );
     }
     Ok(())
@@ -617,7 +611,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
 }
 
 /// `bench`: seconds per epoch of the quadrotor preset against the bound set by this
-/// machine's GEMM throughput (docs/DESIGN.md, "Performance model"); prints the figures and
+/// machine's GEMM throughput (docs/method.md, "Performance model"); prints the figures and
 /// writes them as JSON to `--out` when given.
 pub fn run_bench(args: BenchArgs) -> Result<(), CliError> {
     use crate::engine::bench::{bench_epoch, BenchSettings};
@@ -681,7 +675,7 @@ mod tests {
 
     #[test]
     fn quadrotor_distribution_matches_problems_md() {
-        let (mean, std) = initial_distribution(&ProblemConfig::default_quadrotor());
+        let (mean, std) = ProblemConfig::default_quadrotor().initial_distribution();
         assert_eq!(mean, vec![0.0; 12]);
         assert_eq!(std[..6], [0.1; 6]);
         assert_eq!(std[6..], [0.0; 6]);
@@ -691,7 +685,7 @@ mod tests {
     fn bicycle_distribution_is_the_circle_swap() {
         let n = 5;
         let problem = ProblemConfig::default_bicycles(n);
-        let (mean, std) = initial_distribution(&problem);
+        let (mean, std) = problem.initial_distribution();
         assert_eq!(mean.len(), 4 * n);
         assert!(std.iter().all(|&s| s == 0.05));
         let (r, t) = (2.0, 4.0);

@@ -20,9 +20,11 @@
 use std::path::PathBuf;
 
 use crate::checkpoint::CheckpointError;
+use crate::config::ConfigError;
 use host_support::atomic::WriteError;
 use host_support::figure::PlotError;
 use host_support::guard::GuardError;
+use host_support::states::InvalidDistribution;
 use host_support::states::StatesError;
 
 /// Exit code for a successful run.
@@ -136,6 +138,22 @@ impl From<firmware_sim::Error> for CliError {
             E::Scenario(s) => CliError::Usage(s.to_string()),
             other => CliError::Runtime(other.to_string()),
         }
+    }
+}
+
+impl From<ConfigError> for CliError {
+    /// A configuration built through the library that does not validate is the
+    /// caller's mistake (exit code 2); the message names the field.
+    fn from(e: ConfigError) -> Self {
+        CliError::Usage(e.to_string())
+    }
+}
+
+impl From<InvalidDistribution> for CliError {
+    /// The distribution comes from validated constants, so this is a failure of the
+    /// work, not of the caller's input.
+    fn from(e: InvalidDistribution) -> Self {
+        CliError::Runtime(e.to_string())
     }
 }
 

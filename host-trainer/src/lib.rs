@@ -3,12 +3,12 @@
 //! Trains optimal feedback controllers on the host, in f64: a neural value function φ_θ,
 //! the control u(t, z) = fixed point of the projected gradient-ascent map
 //! T(u) = Π_U(u + α∇_u𝓗(t, z, ∇_zφ_θ(t, z), u)), trained end to end on the trajectory
-//! cost with Jacobian-free backpropagation (see `docs/DESIGN.md` and `docs/PROBLEMS.md`), and exports
+//! cost with Jacobian-free backpropagation (see `docs/method.md` and `docs/problems.md`), and exports
 //! them for the `controller-core` crate that runs on Cortex-M.
 //!
 //! This crate is both a library (everything below) and the `host-trainer` binary, whose
 //! `main` only installs the [`host_support::alloc_counter::CountingAlloc`] global
-//! allocator and calls [`cli::main`]. The host plumbing it shares with the simulator
+//! allocator and calls [`app::main`]. The host plumbing it shares with the simulator
 //! (atomic writes, state files, guards, figure style, float serde) is the `host-support`
 //! crate.
 //!
@@ -16,7 +16,9 @@
 //!
 //! | module | what it holds |
 //! |---|---|
-//! | [`cli`] | the command line (clap), presets, the resolved [`cli::TrainConfig`] and its validation |
+//! | [`app`] | the program: parse, then run the subcommand |
+//! | [`cli`] | the command line (clap): flags as overrides of [`config::TrainConfig`], with messages that name the flag |
+//! | [`config`] | the run configuration as library types: [`config::TrainConfig`], presets, builder, `validate()` |
 //! | [`commands`] | the bodies of the subcommands and run-directory helpers |
 //! | [`error`] | [`error::CliError`] and the exit codes |
 //! | [`optim`] | Adam and the learning-rate schedules, bit-compatible with PyTorch |
@@ -32,9 +34,11 @@
 //! Outputs are deterministic: no hash-map iteration order reaches a file, and every random
 //! draw comes from a seeded ChaCha8 generator.
 
+pub mod app;
 pub mod checkpoint;
 pub mod cli;
 pub mod commands;
+pub mod config;
 pub mod engine;
 pub mod error;
 pub mod experiment;

@@ -12,7 +12,7 @@ static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
     host_support::process::restore_default_sigpipe();
-    match host_trainer::cli::main() {
+    match host_trainer::app::main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");

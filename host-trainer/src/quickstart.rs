@@ -7,13 +7,13 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use controller_core::Problem;
-use firmware_sim::cli::{load_blob, simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
 use firmware_sim::report::Report;
 use firmware_sim::scenario::MismatchParameter;
 use host_support::args::SolverMethod;
-use host_support::states::{sample_states, write_states};
+use host_support::states::write_states;
 
+use crate::config::{GradMode, ProblemConfig, TrainConfig};
 use crate::error::CliError;
 
 /// `quickstart` arguments.
@@ -35,9 +35,9 @@ pub struct QuickstartArgs {
     #[arg(long)]
     pub quiet: bool,
 }
+
 /// `quickstart`: train, export, simulate, summarize.
 pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
-    use crate::cli::{parse_from, Command as TrainCommand};
     // Checked before the training, which takes minutes.
     if args.samples == 0 {
         return Err(CliError::usage(
@@ -45,58 +45,24 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
         ));
     }
     let train_dir = args.out.join("train");
-    let epochs = args.epochs.to_string();
-    let seed = args.seed.to_string();
-    let train_argv = [
-        "host-trainer",
-        "train",
-        "--problem",
-        "quadrotor",
-        "--mode",
-        "jfb",
-        "--epochs",
-        &epochs,
-        "--seed",
-        &seed,
-        "--val-every",
-        "10",
-        "--out",
-    ];
-    let mut argv: Vec<std::ffi::OsString> = train_argv.iter().map(Into::into).collect();
-    argv.push(train_dir.clone().into_os_string());
-    if args.quiet {
-        argv.push("--quiet".into());
-    }
-    let Some(cli) = parse_from(argv)? else {
-        return Ok(());
-    };
-    let TrainCommand::Train(train_args) = cli.command else {
-        return Err(CliError::runtime(
-            "internal: the quickstart did not build a train command",
-        ));
-    };
+    let config = TrainConfig::preset(ProblemConfig::default_quadrotor())
+        .with_mode(GradMode::Jfb)
+        .with_epochs(args.epochs)
+        .with_seed(args.seed)
+        .validate()?;
     println!(
         "1/3 training the quadrotor preset with JFB ({} epochs) into {}",
         args.epochs,
         train_dir.display()
     );
-    crate::commands::run_train(train_args)?;
+    crate::commands::train_into(&config, &train_dir, false, args.quiet)?;
 
     let blob = train_dir.join(crate::metrics::BLOB_FILE);
     let states_path = args.out.join("states.csv");
-    let loaded = load_blob(&blob)?;
-    let controller = loaded.controller().map_err(firmware_sim::Error::from)?;
-    let model = controller.header().problem;
-    let n = model.state_dim();
-    let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
-    model
-        .initial_mean(&mut mean)
-        .map_err(firmware_sim::Error::from)?;
-    model
-        .initial_std(&mut std)
-        .map_err(firmware_sim::Error::from)?;
-    let states = sample_states(&mean, &std, args.samples, args.seed.wrapping_add(1_000))
-        .map_err(firmware_sim::Error::from)?;
+    // The same draws as `sample --problem quadrotor --seed <seed + 1000>`.
+    let states = config
+        .problem
+        .sample(args.samples, args.seed.wrapping_add(1_000))?;
     write_states(&states_path, &states)?;
 
     let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, CliError> {

@@ -26,8 +26,8 @@ use controller_core::models::ProblemModel;
 use controller_core::{NetworkShape, Problem};
 
 use crate::checkpoint::{Checkpoint, Counters as RunCounters, CHECKPOINT_FORMAT_VERSION};
-use crate::cli::{GradMode, TrainConfig};
-use crate::commands::sample_initial_states;
+use crate::config::{GradMode, TrainConfig};
+
 use crate::engine::{cosine, initial_parameters, Engine, EngineConfig, GradientMode};
 use crate::error::CliError;
 use crate::export;
@@ -127,10 +127,10 @@ pub fn engine_mode(mode: GradMode, unroll_k: Option<usize>) -> GradientMode {
         GradMode::JfbDiag => GradientMode::JfbDiagonal,
         GradMode::Implicit => GradientMode::Implicit,
         GradMode::Unrolled => GradientMode::Unrolled {
-            iterations: unroll_k.map_or(crate::cli::DEFAULT_UNROLL_K as u32, |k| k as u32),
+            iterations: unroll_k.map_or(crate::config::DEFAULT_UNROLL_K as u32, |k| k as u32),
         },
         GradMode::JfbK => GradientMode::JfbSteps {
-            steps: unroll_k.map_or(crate::cli::DEFAULT_JFB_STEPS as u32, |k| k as u32),
+            steps: unroll_k.map_or(crate::config::DEFAULT_JFB_STEPS as u32, |k| k as u32),
         },
     }
 }
@@ -174,8 +174,8 @@ pub fn train(
     let t = &config.training;
     ensure_dir(out)?;
     ensure_dir(&out.join(metrics::FIGURES_DIR))?;
-    let train_set = sample_initial_states(&config.problem, t.batch, t.seed)?;
-    let val_set = sample_initial_states(&config.problem, t.val_size, t.val_seed)?;
+    let train_set = config.problem.sample(t.batch, t.seed)?;
+    let val_set = config.problem.sample(t.val_size, t.val_seed)?;
 
     let resumed_from = resume.as_ref().map(|c| c.epoch);
     let (mut params, mut adam, mut schedule, mut rows, mut totals) = match resume {
@@ -218,7 +218,7 @@ pub fn train(
         let clock = Instant::now();
         let fresh;
         let train_states = if t.resample {
-            fresh = sample_initial_states(&config.problem, t.batch, epoch_seed(t.seed, epoch))?;
+            fresh = config.problem.sample(t.batch, epoch_seed(t.seed, epoch))?;
             &fresh
         } else {
             &train_set

@@ -1,12 +1,11 @@
 //! `host-trainer experiment`: the smoke path end to end, resume and skip, and the
 //! accelerated (Newton) control solve against controller-core's fixed point on the
-//! oracles of docs/PROBLEMS.md.
+//! oracles of docs/problems.md.
 
 use std::path::Path;
 
 use controller_core::fixed_point::{fixed_point, scratch_len, FixedPointSettings, Termination};
 use controller_core::models::{Bicycles, Quadrotor};
-use host_trainer::cli;
 use host_trainer::experiment::newton::newton_fixed_point;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,7 +17,7 @@ use oracles::{bicycle_case, costate_for, lambert_w0, steering_root, tight};
 fn run(args: &[&str]) -> Result<(), host_trainer::CliError> {
     let mut argv = vec!["host-trainer", "experiment"];
     argv.extend_from_slice(args);
-    cli::main_from(argv)
+    host_trainer::app::main_from(argv)
 }
 
 fn assert_png(path: &Path) {

@@ -1,4 +1,4 @@
-//! Each gradient mode against central finite differences of its own loss (docs/DESIGN.md,
+//! Each gradient mode against central finite differences of its own loss (docs/method.md,
 //! "Verification that cannot be fooled"), on the quadrotor and on three bicycles, for
 //! every parameter tensor:
 //!
@@ -37,7 +37,7 @@ fn shape(n: usize) -> NetworkShape {
     }
 }
 
-/// θ₀ of docs/PROBLEMS.md plus a small perturbation, so that biases, c and b are non-zero
+/// θ₀ of docs/problems.md plus a small perturbation, so that biases, c and b are non-zero
 /// and K₂ ≠ K₁ (every code path carries weight).
 fn parameters(shape: NetworkShape, seed: u64, spread: f64) -> Vec<f64> {
     let mut theta = initial_parameters(shape, seed, InitConfig::PAPER).unwrap();

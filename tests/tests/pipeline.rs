@@ -7,24 +7,13 @@ use controller_core::models::ProblemModel;
 use controller_core::Problem;
 use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
 use host_support::states::{read_states, write_states};
-use host_trainer::cli::{parse_from, Command};
 use host_trainer::commands::evaluate_costs;
+use host_trainer::config::{ProblemConfig, SchedulerConfig, TrainConfig};
 use host_trainer::export::{load_weights_json, save_blob};
 
-/// Trains with the given command-line flags (after `train`) into `out`.
-fn train(out: &Path, flags: &[&str]) {
-    let mut args = vec!["host-trainer", "train", "--quiet", "--out"];
-    let out_s = out.to_str().unwrap();
-    args.push(out_s);
-    args.extend_from_slice(flags);
-    let Some(cli) = parse_from(args).unwrap() else {
-        panic!("no command parsed")
-    };
-    let Command::Train(a) = cli.command else {
-        panic!("not a train command")
-    };
-    let config = a.resolve().unwrap();
-    host_trainer::training::train(&config, out, None, true).unwrap();
+/// Trains `config` into `out`, as `train` does (through the library, no argv).
+fn train(out: &Path, config: &TrainConfig) {
+    host_trainer::commands::train_into(config, out, false, true).unwrap();
 }
 
 fn scenario(kind: ScenarioKind) -> ScenarioArgs {
@@ -34,30 +23,24 @@ fn scenario(kind: ScenarioKind) -> ScenarioArgs {
     }
 }
 
-const SMALL_QUADROTOR: &[&str] = &[
-    "--problem",
-    "quadrotor",
-    "--epochs",
-    "12",
-    "--width",
-    "16",
-    "--depth",
-    "3",
-    "--batch",
-    "16",
-    "--val-size",
-    "8",
-    "--lr",
-    "0.01",
-    "--seed",
-    "3",
-];
+/// A small quadrotor run: 12 epochs of a 16-wide, 3-deep network.
+fn small_quadrotor() -> TrainConfig {
+    let mut c = TrainConfig::preset(ProblemConfig::default_quadrotor())
+        .with_epochs(12)
+        .with_seed(3);
+    c.network.width = 16;
+    c.network.depth = 3;
+    c.training.batch = 16;
+    c.training.val_size = 8;
+    c.training.lr = 0.01;
+    c.validate().unwrap()
+}
 
 #[test]
 fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    train(&run, SMALL_QUADROTOR);
+    train(&run, &small_quadrotor());
     for f in [
         "metrics.csv",
         "summary.json",
@@ -89,7 +72,7 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
             samples: None,
             seed: 0,
             scenario: scenario(ScenarioKind::Nominal),
-            solver: host_trainer::cli::SolverMethod::Gradient,
+            solver: host_support::args::SolverMethod::Gradient,
             out: out.to_path_buf(),
             quiet: true,
         })
@@ -143,7 +126,7 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
         samples: None,
         seed: 0,
         scenario: scenario(ScenarioKind::Rk4),
-        solver: host_trainer::cli::SolverMethod::Gradient,
+        solver: host_support::args::SolverMethod::Gradient,
         out: dir.path().join("rk4"),
         quiet: true,
     })
@@ -155,58 +138,31 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
 #[test]
 fn resumed_training_ends_with_the_same_weights() {
     let dir = tempfile::tempdir().unwrap();
-    let flags = |epochs: &'static str| -> Vec<&'static str> {
-        vec![
-            "--problem",
-            "bicycles",
-            "--bicycles",
-            "2",
-            "--epochs",
-            epochs,
-            "--width",
-            "8",
-            "--depth",
-            "2",
-            "--batch",
-            "6",
-            "--val-size",
-            "4",
-            "--nt",
-            "12",
-            "--checkpoint-every",
-            "2",
-            "--seed",
-            "11",
-            // A schedule that does not depend on the run's length, so that the run can
-            // be extended; fresh states every epoch, so that their seeds must resume too.
-            "--scheduler",
-            "plateau",
-            "--resample",
-            "--val-every",
-            "1",
-        ]
+    let config = |epochs: u64| -> TrainConfig {
+        let mut problem = ProblemConfig::default_bicycles(2);
+        if let ProblemConfig::Bicycles(b) = &mut problem {
+            b.nt = 12;
+        }
+        // A schedule that does not depend on the run's length, so that the run can be
+        // extended; fresh states every epoch, so that their seeds must resume too.
+        let mut c = TrainConfig::preset(problem)
+            .with_epochs(epochs)
+            .with_seed(11)
+            .with_scheduler(SchedulerConfig::plateau_default())
+            .with_validation(4, 1);
+        c.network.width = 8;
+        c.network.depth = 2;
+        c.training.batch = 6;
+        c.training.checkpoint_every = 2;
+        c.training.resample = true;
+        c.validate().unwrap()
     };
     let straight = dir.path().join("straight");
-    train(&straight, &flags("5"));
+    train(&straight, &config(5));
     let resumed = dir.path().join("resumed");
-    train(&resumed, &flags("2"));
+    train(&resumed, &config(2));
     // Continue the 2-epoch run to 5 epochs from its checkpoint.
-    let mut args = vec![
-        "host-trainer",
-        "train",
-        "--quiet",
-        "--resume",
-        "--out",
-        resumed.to_str().unwrap(),
-    ];
-    args.extend_from_slice(&flags("5"));
-    let Some(cli) = parse_from(args).unwrap() else {
-        panic!()
-    };
-    let Command::Train(a) = cli.command else {
-        panic!()
-    };
-    host_trainer::commands::run_train(a).unwrap();
+    host_trainer::commands::train_into(&config(5), &resumed, true, true).unwrap();
     let a = std::fs::read(straight.join("weights.json")).unwrap();
     let b = std::fs::read(resumed.join("weights.json")).unwrap();
     assert!(a == b, "resumed weights differ from the uninterrupted run");
@@ -228,17 +184,10 @@ fn resumed_training_ends_with_the_same_weights() {
 fn bicycle_preset_initialisation_starts_inside_the_bounds() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let flags = [
-        "--problem",
-        "bicycles",
-        "--epochs",
-        "1",
-        "--batch",
-        "2",
-        "--val-size",
-        "2",
-    ];
-    train(&run, &flags);
+    let mut config = TrainConfig::preset(ProblemConfig::default_bicycles(5)).with_epochs(1);
+    config.training.batch = 2;
+    config.training.val_size = 2;
+    train(&run, &config);
     let (header, _) = load_weights_json(&run.join("weights.json")).unwrap();
     let simulate_init = |init: host_trainer::engine::InitConfig, name: &str| {
         let params = host_trainer::engine::initial_parameters(header.network, 0, init).unwrap();
@@ -250,7 +199,7 @@ fn bicycle_preset_initialisation_starts_inside_the_bounds() {
             samples: Some(4),
             seed: 0,
             scenario: scenario(ScenarioKind::Nominal),
-            solver: host_trainer::cli::SolverMethod::Gradient,
+            solver: host_support::args::SolverMethod::Gradient,
             out: dir.path().join(name),
             quiet: true,
         })

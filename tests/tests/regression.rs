@@ -30,8 +30,8 @@ use controller_core::Problem;
 use firmware_sim::cli::{simulate, ScenarioArgs, SimulateArgs};
 use firmware_sim::scenario::Scenario;
 use firmware_sim::sim::{ClosedLoop, Policy, StepInfo};
+use host_support::args::SolverMethod;
 use host_support::states::read_states;
-use host_trainer::cli::SolverMethod;
 use serde_json::{json, Value};
 
 const TOL: f64 = 1e-6;

@@ -1,7 +1,7 @@
 //! The epoch benchmark behind the `bench` subcommand: the time of one training epoch
 //! (loss and gradient) against the bound that the machine's GEMM throughput sets.
 //!
-//! # The bound (docs/DESIGN.md, "Performance model")
+//! # The bound (docs/method.md, "Performance model")
 //!
 //! Per (sample, step) the gradient pass costs M = 2·d·W + 2·(nTh−1)·W² multiply-adds
 //! (d = n + 1) and the second-order pass about 3M, so an epoch of B samples and nt steps
@@ -49,7 +49,7 @@ pub struct BenchSettings {
 }
 
 impl BenchSettings {
-    /// The quadrotor preset of docs/PROBLEMS.md: B = 50, W = 128, nTh = 4, jfb, the quadrotor's
+    /// The quadrotor preset of docs/problems.md: B = 50, W = 128, nTh = 4, jfb, the quadrotor's
     /// fixed-point settings, 3 timed epochs.
     pub fn quadrotor_preset() -> Self {
         Self {
@@ -142,7 +142,7 @@ impl std::fmt::Display for BenchReport {
     }
 }
 
-/// Floating-point operations of one epoch by docs/DESIGN.md's model: 2 · 4M · B · nt with
+/// Floating-point operations of one epoch by docs/method.md's model: 2 · 4M · B · nt with
 /// M = 2·d·W + 2·(nTh−1)·W².
 pub fn model_flops(shape: NetworkShape, batch: usize, steps: usize) -> f64 {
     let (d, w, l) = (
@@ -277,7 +277,7 @@ mod tests {
 
     #[test]
     fn model_matches_design_figure() {
-        // docs/DESIGN.md: "about 10 GFLOP" for the quadrotor preset.
+        // docs/method.md: "about 10 GFLOP" for the quadrotor preset.
         let f = model_flops(NetworkShape::paper(12), 50, 250);
         assert!((f * 1e-9 - 10.16).abs() < 0.01, "{f}");
     }

@@ -1,6 +1,6 @@
 //! The training engine: rollout, discrete adjoint, the three gradient modes, the loss.
 //!
-//! Everything here follows docs/DESIGN.md, "The method, discretized", over any
+//! Everything here follows docs/method.md, "The method, discretized", over any
 //! `P: controller_core::Problem<f64>` (the models and all their derivatives come from
 //! controller-core; the fixed points from `controller_core::fixed_point`).
 //!
@@ -35,7 +35,7 @@
 //! θ̄  += ∇_θ⟨p̄, ∇_zφ_θ(t_k, z_k)⟩,   λ_k += ∇²_zzφ · p̄    one batched second-order pass
 //! ```
 //!
-//! Each mode is the exact derivative of a well-defined discrete loss (docs/DESIGN.md,
+//! Each mode is the exact derivative of a well-defined discrete loss (docs/method.md,
 //! "Verification that cannot be fooled"); `tests/gradients.rs` checks each against
 //! central finite differences of its own loss.
 //!
@@ -115,7 +115,7 @@ impl GradientMode {
 /// Where each fixed-point solve starts (jfb and implicit; unrolled always starts at 0).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WarmStart {
-    /// u⁰ = 0 (docs/PROBLEMS.md's default).
+    /// u⁰ = 0 (docs/problems.md's default).
     Zero,
     /// u⁰ = the same sample's u* of the previous step (0 at k = 0).
     PreviousStep,
@@ -209,7 +209,7 @@ impl From<DimensionError> for EngineError {
 /// What one evaluation did, summed over the batch.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Counters {
-    /// Work units (docs/DESIGN.md): one VJP through one application of T. jfb and implicit:
+    /// Work units (docs/method.md): one VJP through one application of T. jfb and implicit:
     /// 1 per (sample, step); unrolled: K per (sample, step). 0 without a gradient.
     pub work_units: u64,
     /// Network columns evaluated by the gradient pass (one per (sample, step)).

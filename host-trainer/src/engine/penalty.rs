@@ -1,7 +1,7 @@
 //! Value-function penalties in the NeuralOC tradition: the HJB residual along the
 //! rollouts and the terminal-value mismatch.
 //!
-//! With 𝓗(t, z, p, u) = −pᵀf(t, z, u) − L(t, z, u) maximised over u (docs/DESIGN.md), the
+//! With 𝓗(t, z, p, u) = −pᵀf(t, z, u) − L(t, z, u) maximised over u (docs/method.md), the
 //! value function of the problem satisfies ∂_tφ − 𝓗(t, z, ∇_zφ, u*) = 0 and φ(T, z) = G(z).
 //! For a rollout with states z_k and controls u_k (k < nt), per sample:
 //!

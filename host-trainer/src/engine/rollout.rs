@@ -18,7 +18,7 @@ use crate::network::{GradientOutput, NetworkWorkspace};
 
 /// The fixed points u*_k and per-coordinate steps s_k of a jfb rollout, per (sample,
 /// step), held fixed to define the jfb loss whose exact gradient jfb computes
-/// (docs/DESIGN.md, "Verification that cannot be fooled"). For the paper's jfb every
+/// (docs/method.md, "Verification that cannot be fooled"). For the paper's jfb every
 /// s_k,j is the solver's final α_k; for the preconditioned jfb it is 1/|∂_u g_jj(u*_k)|.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrozenFixedPoints {

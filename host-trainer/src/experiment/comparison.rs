@@ -11,13 +11,13 @@ use super::report::{
     band_over_runs, final_val, machine_description, mean_fp_iters, seconds_per_epoch, show_opt,
     write_results, Budget, Machine, Spread,
 };
+use super::runs::run_config;
 use super::runs::{
-    mode_name, resolve_train_config, run_all, seeds, train_argv, ExperimentProblem, RunResult,
-    RunSpec, RunStatus, MIB,
+    mode_name, run_all, seeds, ExperimentProblem, RunResult, RunSpec, RunStatus, MIB,
 };
 use super::ExperimentArgs;
-use crate::cli::{self, GradMode, ProblemConfig, TrainConfig};
-use crate::commands::{evaluate_costs, sample_initial_states};
+use crate::commands::evaluate_costs;
+use crate::config::{self, GradMode, ProblemConfig, TrainConfig};
 use crate::engine::optimal::{open_loop_optimum, OpenLoopSettings};
 use crate::error::CliError;
 use crate::metrics::EpochMetrics;
@@ -147,10 +147,8 @@ fn train_config(
     problem: ExperimentProblem,
     mode: GradMode,
     seed: u64,
-    dir: &Path,
 ) -> Result<TrainConfig, CliError> {
-    let argv = train_argv(problem, mode, seed, args, args.epochs, args.batch, &[], dir);
-    resolve_train_config(&argv)
+    run_config(problem, mode, seed, args, args.epochs, args.batch)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -180,7 +178,7 @@ impl Reference {
 /// The reference states: the first `count` of seed 0's validation set of `config`.
 fn reference_states(config: &TrainConfig, count: usize) -> Result<StateSet, CliError> {
     let t = &config.training;
-    let all = sample_initial_states(&config.problem, t.val_size, t.val_seed)?;
+    let all = config.problem.sample(t.val_size, t.val_seed)?;
     let k = count.min(all.len()).max(1);
     Ok(StateSet::from_flat(all.dim(), all.as_flat()[..k * all.dim()].to_vec()).unwrap_or(all))
 }
@@ -196,7 +194,7 @@ fn reference(
     let max_iter = if smoke {
         200
     } else {
-        cli::DEFAULT_OPTIMAL_MAX_ITERS
+        config::DEFAULT_OPTIMAL_MAX_ITERS
     };
     if let Ok(bytes) = std::fs::read(&path) {
         if let Ok(r) = serde_json::from_slice::<Reference>(&bytes) {
@@ -207,7 +205,7 @@ fn reference(
     }
     let model = problem.to_model();
     let settings = OpenLoopSettings {
-        tolerance: cli::DEFAULT_OPTIMAL_TOL,
+        tolerance: config::DEFAULT_OPTIMAL_TOL,
         max_iter,
         ..OpenLoopSettings::default()
     };
@@ -266,8 +264,7 @@ pub fn run(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<(), CliE
     for &mode in &modes {
         for &seed in &seeds {
             let label = format!("{}-s{seed}", mode_name(mode));
-            let dir = args.out.join("runs").join(&label);
-            let config = train_config(args, problem, mode, seed, &dir)?;
+            let config = train_config(args, problem, mode, seed)?;
             specs.push(RunSpec {
                 label,
                 problem,

@@ -3,19 +3,16 @@
 //! batch: the descent check of the paper's theorem (the implicit gradient is the loss's
 //! exact gradient, so a positive cosine makes the jfb direction a descent direction).
 
-use std::path::Path;
-
 use serde::Serialize;
 
 use super::report::{
     band_over_runs, final_val, machine_description, show_opt, write_results, Budget, Machine,
     Spread,
 };
-use super::runs::{
-    resolve_train_config, run_all, seeds, train_argv, ExperimentProblem, RunResult, RunSpec,
-};
+use super::runs::run_config;
+use super::runs::{run_all, seeds, ExperimentProblem, RunResult, RunSpec};
 use super::ExperimentArgs;
-use crate::cli::{GradMode, TrainConfig};
+use crate::config::{GradMode, TrainConfig};
 use crate::error::CliError;
 use crate::metrics::EpochMetrics;
 use host_support::figure::{self as plot, Axes, BandPanel};
@@ -62,20 +59,10 @@ fn train_config(
     args: &ExperimentArgs,
     problem: ExperimentProblem,
     seed: u64,
-    dir: &Path,
 ) -> Result<TrainConfig, CliError> {
-    let extra = vec![("--cosine-every", args.cosine_every.to_string())];
-    let argv = train_argv(
-        problem,
-        GradMode::Jfb,
-        seed,
-        args,
-        args.epochs,
-        args.batch,
-        &extra,
-        dir,
-    );
-    resolve_train_config(&argv)
+    let mut c = run_config(problem, GradMode::Jfb, seed, args, args.epochs, args.batch)?;
+    c.gradient.cosine_every = args.cosine_every;
+    Ok(c.validate()?)
 }
 
 /// Runs the cosine study into `--out`.
@@ -86,8 +73,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     for &problem in &problems {
         for &seed in &seeds {
             let label = format!("{}-jfb-s{seed}", problem.key());
-            let dir = args.out.join("runs").join(&label);
-            let config = train_config(args, problem, seed, &dir)?;
+            let config = train_config(args, problem, seed)?;
             specs.push(RunSpec {
                 label,
                 problem,

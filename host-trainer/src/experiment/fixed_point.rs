@@ -4,7 +4,6 @@
 //! solve of [`super::newton`]. Every variant's controls are compared with the
 //! preset variant's, so that a faster variant is seen to reach the same fixed points.
 
-use std::path::Path;
 use std::time::Instant;
 
 use controller_core::fixed_point::{fixed_point, scratch_len, FixedPointSettings, Termination};
@@ -13,10 +12,11 @@ use serde::Serialize;
 
 use super::newton;
 use super::report::{machine_description, write_results, Machine, Spread};
-use super::runs::{resolve_train_config, train_argv, ExperimentProblem};
+use super::runs::run_config;
+use super::runs::ExperimentProblem;
 use super::ExperimentArgs;
-use crate::cli::{GradMode, TrainConfig};
-use crate::commands::sample_initial_states;
+use crate::config::{GradMode, TrainConfig};
+
 use crate::engine::{initial_parameters, Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::CliError;
 use crate::network::{BatchNetwork, GradientOutput, NetworkWorkspace};
@@ -71,19 +71,7 @@ fn train_config(
     args: &ExperimentArgs,
     problem: ExperimentProblem,
 ) -> Result<TrainConfig, CliError> {
-    let argv = train_argv(
-        problem,
-        GradMode::Jfb,
-        0,
-        args,
-        None,
-        None,
-        &[],
-        // The study trains nothing, so no run directory is written: `--out` is only
-        // required by the command line.
-        Path::new("unused"),
-    );
-    resolve_train_config(&argv)
+    run_config(problem, GradMode::Jfb, 0, args, None, None)
 }
 
 /// One solver variant of the fixed-point study.
@@ -255,7 +243,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
                 )
             }
         };
-        let states = sample_initial_states(&config.problem, count, config.training.val_seed)?;
+        let states = config.problem.sample(count, config.training.val_seed)?;
         let mut ecfg = EngineConfig::new(GradientMode::Implicit, settings);
         ecfg.warm_start = WarmStart::PreviousStep;
         let engine = Engine::new(&model, shape, &params, ecfg)

@@ -79,8 +79,8 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use serde::{Deserialize, Serialize};
 
-use crate::cli::{self, GradMode};
 use crate::commands;
+use crate::config::{self, GradMode};
 use crate::error::CliError;
 use runs::ExperimentProblem;
 
@@ -266,13 +266,13 @@ fn validate(args: &ExperimentArgs) -> Result<(), CliError> {
         }
     }
     if let Some(c) = &args.counts {
-        if let Some(bad_n) = c.iter().find(|&&n| n == 0 || n > cli::BIKE_MAX_COUNT) {
+        if let Some(bad_n) = c.iter().find(|&&n| n == 0 || n > config::BIKE_MAX_COUNT) {
             return bad(
                 "counts",
                 bad_n.to_string(),
                 &format!(
                     "every number of bicycles must be between 1 and {}",
-                    cli::BIKE_MAX_COUNT
+                    config::BIKE_MAX_COUNT
                 ),
             );
         }

@@ -15,7 +15,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::ExperimentArgs;
-use crate::cli::TrainConfig;
+use crate::config::TrainConfig;
 use crate::error::CliError;
 use crate::metrics::EpochMetrics;
 use host_support::atomic::{write_atomic, write_json_atomic};
@@ -234,8 +234,8 @@ pub(super) fn write_results<T: Serialize>(
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
-    use crate::cli::GradMode;
-    use crate::experiment::runs::{resolve_train_config, train_argv, ExperimentProblem};
+    use crate::config::GradMode;
+    use crate::experiment::runs::{run_config, ExperimentProblem};
     use crate::experiment::tests::default_args;
     use crate::experiment::ExperimentKind;
 
@@ -297,16 +297,14 @@ pub(super) mod tests {
     #[test]
     fn records_serialise_with_sorted_keys() {
         let args = default_args(ExperimentKind::Bicycles5);
-        let config = resolve_train_config(&train_argv(
+        let config = run_config(
             ExperimentProblem::Bicycles(5),
             GradMode::Jfb,
             0,
             &args,
             None,
             None,
-            &[],
-            Path::new("x"),
-        ))
+        )
         .unwrap();
         assert_sorted_keys(&Budget::of(&args, &config));
         assert_sorted_keys(&machine_description());

@@ -11,8 +11,8 @@ use serde_json::Value;
 
 use super::ExperimentArgs;
 use crate::checkpoint::{config_differences, CHECKPOINT_FILE};
-use crate::cli::{self, Command, GradMode, TrainConfig};
 use crate::commands;
+use crate::config::{GradMode, ProblemConfig, TrainConfig};
 use crate::error::CliError;
 use crate::metrics::{read_metrics_csv, EpochMetrics, Summary, METRICS_FILE, SUMMARY_FILE};
 use crate::training;
@@ -53,28 +53,20 @@ impl ExperimentProblem {
         }
     }
 
-    /// The `train` flags that select the problem (plus the smoke-sized settings).
-    pub(super) fn flags(self, smoke: bool) -> Vec<String> {
-        let mut f: Vec<String> = match self {
-            Self::Quadrotor => vec!["--problem".into(), "quadrotor".into()],
-            Self::Bicycles(n) => vec![
-                "--problem".into(),
-                "bicycles".into(),
-                "--bicycles".into(),
-                n.to_string(),
-            ],
+    /// The problem's constants: controller-core's defaults, with a short horizon grid
+    /// under `--smoke` (nt 20 for the quadrotor, 10 for the bicycles).
+    pub(super) fn config(self, smoke: bool) -> ProblemConfig {
+        let mut p = match self {
+            Self::Quadrotor => ProblemConfig::default_quadrotor(),
+            Self::Bicycles(n) => ProblemConfig::default_bicycles(n),
         };
         if smoke {
-            let nt = match self {
-                Self::Quadrotor => "20",
-                Self::Bicycles(_) => "10",
-            };
-            for (k, v) in [("--val-size", "4"), ("--width", "8"), ("--nt", nt)] {
-                f.push(k.into());
-                f.push(v.into());
+            match &mut p {
+                ProblemConfig::Quadrotor(q) => q.nt = 20,
+                ProblemConfig::Bicycles(b) => b.nt = 10,
             }
         }
-        f
+        p
     }
 }
 
@@ -93,60 +85,42 @@ pub struct RunSpec {
     pub config: TrainConfig,
 }
 
-/// The `train` command line of a run, for [`resolve_train_config`] and for reports.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn train_argv(
+/// The configuration of a run, built with the library ([`TrainConfig::preset`]): the
+/// problem's preset with the study's mode, seed, epochs and batch, the experiment's
+/// validation interval, checkpoint interval and threads, and under `--smoke` a tiny
+/// network (width 8), 4 validation states, 3 epochs and a batch of 4. Studies change
+/// further fields and call [`TrainConfig::validate`] again.
+pub(super) fn run_config(
     problem: ExperimentProblem,
     mode: GradMode,
     seed: u64,
     args: &ExperimentArgs,
     epochs: Option<u64>,
     batch: Option<usize>,
-    extra: &[(&str, String)],
-    dir: &Path,
-) -> Vec<String> {
-    let mut v: Vec<String> = vec!["host-trainer".into(), "train".into()];
-    v.extend(problem.flags(args.smoke));
-    v.extend(["--mode".into(), mode.name().into()]);
+) -> Result<TrainConfig, CliError> {
+    let smoke = args.smoke;
+    let mut c = TrainConfig::preset(problem.config(smoke))
+        .with_mode(mode)
+        .with_seed(seed);
+    if smoke {
+        c.network.width = 8;
+        c.training.val_size = 4;
+    }
     if mode == GradMode::Unrolled {
-        let k = args.unroll_k.or(args.smoke.then_some(5));
-        if let Some(k) = k {
-            v.extend(["--unroll-k".into(), k.to_string()]);
+        if let Some(k) = args.unroll_k.or(smoke.then_some(5)) {
+            c.gradient.unroll_k = Some(k);
         }
     }
-    v.extend(["--seed".into(), seed.to_string()]);
-    let epochs = epochs.or(args.smoke.then_some(SMOKE_EPOCHS));
-    if let Some(e) = epochs {
-        v.extend(["--epochs".into(), e.to_string()]);
+    if let Some(e) = epochs.or(smoke.then_some(SMOKE_EPOCHS)) {
+        c = c.with_epochs(e);
     }
-    let batch = batch.or(args.smoke.then_some(4));
-    if let Some(b) = batch {
-        v.extend(["--batch".into(), b.to_string()]);
+    if let Some(b) = batch.or(smoke.then_some(4)) {
+        c.training.batch = b;
     }
-    if !extra.iter().any(|(k, _)| *k == "--val-every") {
-        let val_every = if args.smoke { 1 } else { args.val_every };
-        v.extend(["--val-every".into(), val_every.to_string()]);
-    }
-    v.extend(["--checkpoint-every".into(), CHECKPOINT_EVERY.to_string()]);
-    v.extend(["--threads".into(), args.threads.to_string()]);
-    for (k, val) in extra {
-        v.extend([(*k).to_owned(), val.clone()]);
-    }
-    v.extend(["--out".into(), dir.display().to_string()]);
-    v
-}
-
-/// Resolves a synthetic `train` command line exactly as `host-trainer train` does.
-pub fn resolve_train_config(argv: &[String]) -> Result<TrainConfig, CliError> {
-    match cli::parse_from(argv)? {
-        Some(cli::Cli {
-            command: Command::Train(a),
-        }) => a.resolve(),
-        _ => Err(CliError::runtime(format!(
-            "internal error: `{}` is not a train command line",
-            argv.join(" ")
-        ))),
-    }
+    c.training.val_every = if smoke { 1 } else { args.val_every };
+    c.training.checkpoint_every = CHECKPOINT_EVERY;
+    c.training.threads = args.threads;
+    Ok(c.validate()?)
 }
 
 /// What happened to a run. Read back tagged by `status`; written with its keys in
@@ -517,30 +491,53 @@ mod tests {
     use crate::experiment::tests::default_args;
     use crate::experiment::ExperimentKind;
 
+    /// The library's configuration of a run is what `train` resolves from the same
+    /// flags (the experiments configured runs through argv before).
     #[test]
-    fn synthetic_argv_resolves_like_train() {
+    fn run_config_equals_trains_resolution_of_the_same_flags() {
+        let parse = |argv: &str| match crate::cli::parse_from(argv.split_whitespace()) {
+            Ok(Some(crate::cli::Cli {
+                command: crate::cli::Command::Train(a),
+            })) => a.resolve().unwrap(),
+            other => panic!("{argv}: {other:?}"),
+        };
         let args = default_args(ExperimentKind::Bicycles20);
-        let argv = train_argv(
+        let c = run_config(
             ExperimentProblem::Bicycles(20),
             GradMode::Unrolled,
             2,
             &args,
             None,
             None,
-            &[],
-            Path::new("x/runs/unrolled-s2"),
+        )
+        .unwrap();
+        assert_eq!(
+            c,
+            parse("host-trainer train --problem bicycles --bicycles 20 --mode unrolled --seed 2 --val-every 10 --checkpoint-every 10 --threads 0 --out x")
         );
-        let c = resolve_train_config(&argv).unwrap();
         assert_eq!(
             (c.training.epochs, c.training.batch, c.training.lr),
-            (cli::BICYCLES20_EPOCHS, 200, 5e-3)
+            (crate::config::BICYCLES20_EPOCHS, 200, 5e-3)
         );
-        assert_eq!(c.training.seed, 2);
-        assert_eq!(c.gradient.unroll_k, Some(cli::DEFAULT_UNROLL_K));
-        assert_eq!(c.training.checkpoint_every, 10);
-        assert_eq!(c.training.val_every, 10);
+        assert_eq!(c.gradient.unroll_k, Some(crate::config::DEFAULT_UNROLL_K));
         // 200 × 60 × 100 × 41 × 8 bytes.
         assert_eq!(unrolled_tape_estimate(&c), 200 * 60 * 100 * 41 * 8);
+
+        let mut smoke = default_args(ExperimentKind::Quadrotor);
+        smoke.smoke = true;
+        let c = run_config(
+            ExperimentProblem::Quadrotor,
+            GradMode::JfbK,
+            1,
+            &smoke,
+            None,
+            None,
+        )
+        .unwrap();
+        assert_eq!(
+            c,
+            parse("host-trainer train --problem quadrotor --val-size 4 --width 8 --nt 20 --mode jfb-k --seed 1 --epochs 3 --batch 4 --val-every 1 --checkpoint-every 10 --threads 0 --out x")
+        );
     }
 
     #[test]

@@ -1,20 +1,18 @@
 //! `scaling`: jfb and implicit on N = 5 … 100 bicycles for a fixed budget of epochs:
 //! seconds per epoch, peak heap and the validation loss after the budget, against N.
 
-use std::path::Path;
-
 use serde::Serialize;
 
 use super::report::{
     final_val, machine_description, mean_fp_iters, seconds_per_epoch, show_opt, write_results,
     Budget, Machine, Spread,
 };
+use super::runs::run_config;
 use super::runs::{
-    mode_name, resolve_train_config, run_all, seeds, train_argv, ExperimentProblem, RunResult,
-    RunSpec, MIB, SMOKE_EPOCHS,
+    mode_name, run_all, seeds, ExperimentProblem, RunResult, RunSpec, MIB, SMOKE_EPOCHS,
 };
 use super::ExperimentArgs;
-use crate::cli::{GradMode, TrainConfig};
+use crate::config::{GradMode, TrainConfig};
 use crate::error::CliError;
 use host_support::figure::{self as plot, Axes, BandPanel, BandSeries};
 
@@ -79,29 +77,14 @@ fn train_config(
     seed: u64,
     epochs: u64,
     batch: usize,
-    dir: &Path,
 ) -> Result<TrainConfig, CliError> {
     let val = if args.smoke { 4 } else { SCALING_VAL_SIZE };
-    let extra: Vec<(&str, String)> = if args.smoke {
-        Vec::new()
-    } else {
-        vec![
-            ("--val-size", val.to_string()),
-            // Validate only at the end of the budget.
-            ("--val-every", epochs.to_string()),
-        ]
-    };
-    let argv = train_argv(
-        problem,
-        mode,
-        seed,
-        args,
-        Some(epochs),
-        Some(batch),
-        &extra,
-        dir,
-    );
-    resolve_train_config(&argv)
+    let mut c = run_config(problem, mode, seed, args, Some(epochs), Some(batch))?;
+    if !args.smoke {
+        // Validate only at the end of the budget.
+        c = c.with_validation(val, epochs);
+    }
+    Ok(c.validate()?)
 }
 
 /// Runs the scaling study into `--out`.
@@ -132,8 +115,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
         for &mode in &modes {
             for &seed in &seeds {
                 let label = format!("n{n}-{}-s{seed}", mode_name(mode));
-                let dir = args.out.join("runs").join(&label);
-                let config = train_config(args, problem, mode, seed, epochs, batch, &dir)?;
+                let config = train_config(args, problem, mode, seed, epochs, batch)?;
                 specs.push(RunSpec {
                     label,
                     problem,

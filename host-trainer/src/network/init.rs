@@ -1,4 +1,4 @@
-//! Parameter initialisation of docs/PROBLEMS.md ("Value network").
+//! Parameter initialisation of docs/problems.md ("Value network").
 //!
 //! * K₀ (W × d), K₁ (W × W) and A (r × d): Xavier-uniform, U(−a, a) with
 //!   a = √(6 / (fan_in + fan_out)), fan_in = columns, fan_out = rows;
@@ -37,7 +37,7 @@ pub struct InitConfig {
 }
 
 impl InitConfig {
-    /// docs/PROBLEMS.md's recipe: w = 1, A Xavier-uniform. The quadrotor's preset.
+    /// docs/problems.md's recipe: w = 1, A Xavier-uniform. The quadrotor's preset.
     pub const PAPER: Self = Self {
         w: 1.0,
         a_scale: 1.0,

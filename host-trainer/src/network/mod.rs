@@ -63,7 +63,7 @@
 //!   layer a single GEMM: Y = K_i X_{i−1}, K̄_i += E_i X_{i−1}ᵀ, [μ | β] += K_iᵀ E_i. The
 //!   primal forward pass is recomputed rather than kept from the rollout (keeping it would
 //!   cost nTh·W values per (sample, step)), which makes the pass about three times the
-//!   cost of [`BatchNetwork::value_gradient`], as in docs/DESIGN.md's performance model.
+//!   cost of [`BatchNetwork::value_gradient`], as in docs/method.md's performance model.
 //!
 //! All buffers live in a [`NetworkWorkspace`] sized once for a maximal number of
 //! columns; the passes allocate nothing.

@@ -1,0 +1,99 @@
+//! The training presets: what `train` does with no other flag, per problem
+//! (docs/problems.md, "Training presets"; the evidence is docs/RESULTS.md, section 8).
+
+use controller_core::fixed_point::Method;
+
+use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig};
+
+/// The training preset of a problem: what `train` does with no other flag
+/// (docs/problems.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preset {
+    /// Epochs.
+    pub epochs: u64,
+    /// Learning rate (the initial one, for a schedule).
+    pub lr: f64,
+    /// Schedule.
+    pub scheduler: SchedulerConfig,
+    /// Batch (training-set size).
+    pub batch: usize,
+    /// Fixed-point solver.
+    pub solver: SolverConfig,
+    /// Gradient mode.
+    pub mode: GradMode,
+    /// Initialisation of w and A (not in the paper's table; see [`InitConfig`]).
+    pub init: InitConfig,
+    /// Fresh training states every epoch (the paper keeps one fixed set).
+    pub resample: bool,
+}
+
+/// The final learning rate of the cosine schedules (the bicycle presets' too).
+pub const COSINE_MIN_LR: f64 = 1e-5;
+
+/// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
+/// preset, every other N uses the 5-bicycle one).
+///
+/// The quadrotor's is the paper's. The bicycles' departs from the paper's in five ways,
+/// each measured in docs/RESULTS.md, section 8:
+/// - `jfb-diag` instead of `jfb`: the paper's JFB weights steering and acceleration
+///   alike, while their curvatures differ by up to 2.2×, so its direction is biased and
+///   it settles 20–50 % above the optimum; through the Newton-scaled map it is the exact
+///   gradient at JFB's cost;
+/// - a cosine schedule instead of ReduceLROnPlateau, which cut JFB's step size by 16–64×
+///   within the first few hundred epochs;
+/// - a fresh training set every epoch instead of one fixed set;
+/// - more epochs (the paper's 150 leave 5 bicycles far from converged);
+/// - the Newton solve of the control (the same fixed points in 2 iterations instead of
+///   about 70), and w = 0 with a tenth of A's draw at initialisation.
+pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
+    match kind {
+        ProblemKind::Quadrotor => Preset {
+            epochs: 600,
+            lr: 1e-3,
+            scheduler: SchedulerConfig::Constant,
+            batch: 50,
+            solver: SolverConfig {
+                alpha: 0.1,
+                tol: 1e-3,
+                max_iter: 500,
+                method: Method::Gradient,
+            },
+            mode: GradMode::Jfb,
+            init: InitConfig::PAPER,
+            resample: false,
+        },
+        ProblemKind::Bicycles => {
+            let solver = SolverConfig {
+                alpha: 0.1,
+                tol: 1e-4,
+                max_iter: 1000,
+                method: Method::Newton,
+            };
+            let (epochs, lr, batch) = if bicycles == 20 {
+                (BICYCLES20_EPOCHS, 5e-3, 200)
+            } else {
+                (BICYCLES_EPOCHS, 3e-3, 300)
+            };
+            Preset {
+                epochs,
+                lr,
+                scheduler: SchedulerConfig::Cosine {
+                    min_lr: COSINE_MIN_LR,
+                    period: epochs,
+                    restart_mult: None,
+                },
+                batch,
+                solver,
+                mode: GradMode::JfbDiag,
+                init: InitConfig::SMALL_GRADIENT,
+                resample: true,
+            }
+        }
+    }
+}
+
+/// Epochs of the 5-bicycle preset (and of every N but 20).
+pub const BICYCLES_EPOCHS: u64 = 800;
+
+/// Epochs of the 20-bicycle preset.
+pub const BICYCLES20_EPOCHS: u64 = 2000;
