@@ -31,8 +31,7 @@ use host_support::float_serde;
 /// a checkpoint of another version is refused with a clear message.
 pub const CHECKPOINT_FORMAT_VERSION: u32 = 1;
 
-/// File name of the checkpoint inside a run directory.
-pub const CHECKPOINT_FILE: &str = "checkpoint.json";
+pub use crate::metrics::CHECKPOINT_FILE;
 
 /// Cumulative resource counters of a run, continued across a resume.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -16,10 +16,8 @@
 use std::path::Path;
 
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
-use crate::cli::{
-    BenchArgs, EvalArgs, GradArgs, OptimalArgs, ProblemConfig, SampleArgs, SolverArgs, TrainArgs,
-    TrainConfig,
-};
+use crate::cli::{BenchArgs, EvalArgs, GradArgs, OptimalArgs, SampleArgs, SolverArgs, TrainArgs};
+use crate::config::{ProblemConfig, TrainConfig};
 use controller_core::fixed_point::Method;
 use controller_core::Problem;
 use host_support::atomic::ensure_dir;

@@ -21,6 +21,7 @@ use std::path::PathBuf;
 
 use crate::checkpoint::CheckpointError;
 use crate::config::ConfigError;
+use crate::metrics::MetricsFileError;
 use host_support::atomic::WriteError;
 use host_support::figure::PlotError;
 use host_support::guard::GuardError;
@@ -91,6 +92,16 @@ impl From<StatesError> for CliError {
         CliError::Input {
             path: e.path.clone(),
             msg: e.kind.to_string(),
+        }
+    }
+}
+
+impl From<MetricsFileError> for CliError {
+    /// A metrics file that cannot be read back is an input problem (exit code 2).
+    fn from(e: MetricsFileError) -> Self {
+        CliError::Input {
+            path: e.path,
+            msg: e.msg,
         }
     }
 }

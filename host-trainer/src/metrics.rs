@@ -16,9 +16,21 @@ use std::path::{Path, PathBuf};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::error::CliError;
 use host_support::atomic::{write_atomic, write_json_atomic, WriteError};
 use host_support::float_serde;
+
+/// File name of the checkpoint inside a run directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.json";
+
+/// A `metrics.csv` that cannot be read back: where, and what is wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {msg}", path.display())]
+pub struct MetricsFileError {
+    /// The file.
+    pub path: PathBuf,
+    /// What is wrong with it (line, column) and what to do.
+    pub msg: String,
+}
 
 /// File name of the per-epoch metrics inside a run directory.
 pub const METRICS_FILE: &str = "metrics.csv";
@@ -139,8 +151,11 @@ pub fn write_metrics_csv(dir: &Path, rows: &[EpochMetrics]) -> Result<PathBuf, W
 
 /// Reads a `metrics.csv` written by [`write_metrics_csv`] (for example to compare runs in
 /// a figure). Errors name the file, line and column.
-pub fn read_metrics_csv(path: &Path) -> Result<Vec<EpochMetrics>, CliError> {
-    let bad = |msg: String| CliError::input(path, msg);
+pub fn read_metrics_csv(path: &Path) -> Result<Vec<EpochMetrics>, MetricsFileError> {
+    let bad = |msg: String| MetricsFileError {
+        path: path.to_path_buf(),
+        msg,
+    };
     let text = fs::read_to_string(path).map_err(|e| {
         bad(format!(
             "cannot read the metrics file: {e}; pass the metrics.csv of a training run"
@@ -246,7 +261,7 @@ impl OutputPaths {
             weights_json: Some(dir.join(WEIGHTS_FILE)),
             controller_blob: Some(dir.join(BLOB_FILE)),
             loss_figure: Some(dir.join(FIGURES_DIR).join(LOSS_FIGURE_FILE)),
-            checkpoint: Some(dir.join(crate::checkpoint::CHECKPOINT_FILE)),
+            checkpoint: Some(dir.join(CHECKPOINT_FILE)),
         }
     }
 }

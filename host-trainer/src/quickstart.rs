@@ -4,37 +4,15 @@
 //! prints a summary. It lives here because this crate has both the trainer and the
 //! simulator; `firmware-sim quickstart` runs this command.
 
-use std::path::PathBuf;
-
-use clap::Args;
 use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
 use firmware_sim::report::Report;
 use firmware_sim::scenario::MismatchParameter;
 use host_support::args::SolverMethod;
 use host_support::states::write_states;
 
+use crate::cli::QuickstartArgs;
 use crate::config::{GradMode, ProblemConfig, TrainConfig};
 use crate::error::CliError;
-
-/// `quickstart` arguments.
-#[derive(Debug, Args, Clone)]
-pub struct QuickstartArgs {
-    /// Output directory (train/, states.csv, sil-nominal/, sil-mismatch/).
-    #[arg(long, default_value = "runs/quickstart")]
-    pub out: PathBuf,
-    /// Training epochs (the paper's preset: 600).
-    #[arg(long, default_value_t = 600)]
-    pub epochs: u64,
-    /// Initial states simulated.
-    #[arg(long, default_value_t = 100)]
-    pub samples: usize,
-    /// Training seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-}
 
 /// `quickstart`: train, export, simulate, summarize.
 pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {

@@ -1,0 +1,150 @@
+//! The command line: argument structs (clap derive) that turn flags into overrides of the
+//! library's configuration ([`crate::config`]).
+//!
+//! Flags that are omitted take the training presets ([`crate::config::preset()`]) and
+//! controller-core's problem constants. [`TrainArgs::resolve`] applies the flags to
+//! [`TrainConfig::preset`] and validates them with messages that name the flag; the
+//! result is a [`TrainConfig`] that records every resolved value.
+//!
+//! Every check that can fail on user input produces a [`CliError::Usage`] that names the
+//! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
+//!
+//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench`, `sample`, `experiment` and
+//! `quickstart`; their bodies are in [`crate::commands`], [`crate::experiment`] and
+//! [`crate::quickstart`], and [`crate::app`] dispatches to them.
+//!
+//! | module | the flags of |
+//! |---|---|
+//! | `problem` | `--problem` and the problem's constants |
+//! | `train` | `train`: network, solver, gradient, optimisation, run |
+//! | `tools` | `grad`, `eval`, `optimal`, `bench`, `sample` |
+//! | `experiment` | `experiment` |
+//! | `quickstart` | `quickstart` |
+//! | `validate` | checks of single values, with messages that name the flag |
+
+mod experiment;
+mod problem;
+mod quickstart;
+#[cfg(test)]
+mod tests;
+mod tools;
+mod train;
+mod validate;
+
+use std::ffi::OsString;
+
+use clap::error::ErrorKind;
+use clap::{Parser, Subcommand, ValueEnum};
+use serde::{Deserialize, Serialize};
+
+use crate::config::*;
+use crate::error::CliError;
+pub use experiment::{
+    ExperimentArgs, ExperimentKind, DEFAULT_MAX_HEAP_GIB, DEFAULT_REFERENCE_STATES,
+};
+pub use host_support::args::SolverMethod;
+pub use problem::ProblemArgs;
+pub use quickstart::QuickstartArgs;
+pub use tools::{BenchArgs, EvalArgs, GradArgs, OptimalArgs, SampleArgs};
+pub use train::{GradientArgs, NetworkArgs, SolverArgs, SolverOverrides, TrainArgs};
+
+/// Learning-rate schedule.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SchedulerKind {
+    /// Keep the learning rate fixed.
+    Constant,
+    /// Multiply the learning rate by --plateau-factor when the training loss stops improving.
+    Plateau,
+    /// Cosine annealing from --lr to --min-lr over the run.
+    Cosine,
+    /// Cosine annealing restarted at --lr after cycles of --restart-period, then
+    /// --restart-mult times as long, … (SGDR).
+    WarmRestarts,
+}
+
+// ---------------------------------------------------------------------------------------
+// Argument structs
+// ---------------------------------------------------------------------------------------
+
+/// Top-level command line.
+#[derive(Parser, Debug)]
+#[command(
+    name = "host-trainer",
+    version,
+    about = "Train optimal feedback controllers (neural value function, control = fixed point of a projected gradient-ascent map on the Hamiltonian) and export them for Cortex-M.",
+    long_about = "Train optimal feedback controllers with Jacobian-free backpropagation.\n\n\
+        The controller is u(t, z) = fixed point of T(u) = Π_U(u + α ∇_u H(t, z, ∇_z φ(t, z), u)), \
+        where φ is a neural value function trained end to end on the trajectory cost of the \
+        problem (docs/problems.md). Omitted flags take the presets (the paper's, except where docs/RESULTS.md section 8 found better: see --mode, --scheduler, --epochs).\n\n\
+        Exit codes: 0 success, 1 runtime failure, 2 bad flags or bad input files.",
+    after_help = "Examples:\n  host-trainer train --problem quadrotor --out runs/quad\n  host-trainer train --problem bicycles --bicycles 20 --out runs/b20\n  host-trainer sample --problem bicycles --count 100 --seed 1 --out states.csv"
+)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+// Parsed once per process: the size difference between the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Train a controller; writes metrics.csv, summary.json, weights.json, controller.blob
+    /// and figures/loss.png to --out.
+    Train(TrainArgs),
+    /// Compute the loss gradient of trained weights on a set of states (for checking the
+    /// gradient modes against each other).
+    Grad(GradArgs),
+    /// Evaluate trained weights: closed-loop trajectory cost of each state of a states file.
+    Eval(EvalArgs),
+    /// Solve the open-loop optimal control problem from each state of a states file (the
+    /// reference the learned controller is compared with).
+    Optimal(OptimalArgs),
+    /// Measure the speed of the training kernels on this machine.
+    Bench(BenchArgs),
+    /// Draw initial states from the problem's initial distribution into a states file.
+    Sample(SampleArgs),
+    /// Run an experiment (several seeds and gradient modes, figures and result tables);
+    /// rerun the same command to resume it.
+    Experiment(ExperimentArgs),
+    /// The whole pipeline on the quadrotor preset: train with JFB, export, simulate the
+    /// blob nominally and with a 10% heavier plant, and summarize.
+    Quickstart(QuickstartArgs),
+}
+
+// ---------------------------------------------------------------------------------------
+// Entry point
+// ---------------------------------------------------------------------------------------
+
+/// Parses `args`; `Ok(None)` when help or the version was printed.
+pub fn parse_from<I, T>(args: I) -> Result<Option<Cli>, CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    match Cli::try_parse_from(args) {
+        Ok(cli) => Ok(Some(cli)),
+        Err(e) => match e.kind() {
+            ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+                // A closed stdout (e.g. `| head`) is not worth an error.
+                let _ = e.print();
+                Ok(None)
+            }
+            ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+                let _ = e.print();
+                Err(CliError::Usage(
+                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, experiment, quickstart (see --help)"
+                        .to_owned(),
+                ))
+            }
+            _ => {
+                let text = e.render().to_string();
+                let text = text.trim_end();
+                let text = text.strip_prefix("error: ").unwrap_or(text);
+                Err(CliError::Usage(text.to_owned()))
+            }
+        },
+    }
+}

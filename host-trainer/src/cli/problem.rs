@@ -1,0 +1,325 @@
+//! `--problem` and the problem's constants: the flags, and their resolution into a
+//! [`ProblemConfig`] (controller-core's defaults for the constants not given).
+
+use std::f64::consts::FRAC_PI_2;
+
+use clap::Args;
+use controller_core::limits;
+
+use super::validate::*;
+use super::*;
+
+/// The problem and its constants (docs/problems.md). Constants of the other problem are
+/// rejected rather than ignored.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Problem")]
+pub struct ProblemArgs {
+    /// Optimal control problem (docs/problems.md).
+    #[arg(long, value_enum)]
+    pub problem: ProblemKind,
+
+    /// Number of bicycles N (1 to 1000; bicycles only). State dimension n = 4N. [default: 5]
+    #[arg(long, value_name = "N")]
+    pub bicycles: Option<usize>,
+
+    /// Time horizon T, in seconds. [default: quadrotor 5, bicycles 4]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub horizon: Option<f64>,
+
+    /// Number of time steps nt of the forward-Euler rollout (step h = T/nt).
+    /// [default: quadrotor 250, bicycles 60]
+    #[arg(long, value_name = "STEPS")]
+    pub nt: Option<usize>,
+
+    /// Terminal-cost weight α_G in G = α_G ‖·‖². [default: quadrotor 1, bicycles 10]
+    #[arg(long, value_name = "WEIGHT", allow_negative_numbers = true)]
+    pub terminal_weight: Option<f64>,
+
+    /// Standard deviation of the initial-state distribution: quadrotor position and Euler
+    /// angles (velocities start at 0) [default: 0.1]; bicycles position, heading and speed
+    /// around the circle-swap start [default: 0.05].
+    #[arg(long, value_name = "STD", allow_negative_numbers = true)]
+    pub init_std: Option<f64>,
+
+    /// Quadrotor mass M (thrust/M is the linear acceleration). [default: 0.5]
+    #[arg(
+        long,
+        value_name = "MASS",
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub mass: Option<f64>,
+
+    /// Quadrotor gravitational acceleration g. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "ACCEL",
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub gravity: Option<f64>,
+
+    /// Quadrotor running-cost exponent β in L = exp(β‖u‖²); must be > 0. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "BETA",
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub beta: Option<f64>,
+
+    /// Quadrotor target state, 12 comma-separated values (x,y,z,ψ,θ,φ,vx,vy,vz,vψ,vθ,vφ).
+    /// [default: 2,2,2,0,0,0,0,0,0,0,0,0]
+    #[arg(
+        long,
+        value_name = "Z0,..,Z11",
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        help_heading = "Quadrotor constants"
+    )]
+    pub target: Option<Vec<f64>>,
+
+    /// Bicycle wheelbase K (dψ/dt = (v/K) tan δ). [default: 0.5]
+    #[arg(
+        long,
+        value_name = "LENGTH",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub wheelbase: Option<f64>,
+
+    /// Steering bound δ_max in radians, |δ| ≤ δ_max < π/2. [default: 0.5]
+    #[arg(
+        long,
+        value_name = "RAD",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub delta_max: Option<f64>,
+
+    /// Acceleration bound a_max, |a| ≤ a_max. [default: 2.0]
+    #[arg(
+        long,
+        value_name = "ACCEL",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub accel_max: Option<f64>,
+
+    /// Radius R of the circle on which the bicycles start and end. [default: 2.0]
+    #[arg(
+        long,
+        value_name = "LENGTH",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub radius: Option<f64>,
+
+    /// Weight q of the reference-tracking term of the running cost. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "WEIGHT",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub tracking_weight: Option<f64>,
+
+    /// Weight α_W of the pairwise collision-avoidance term. [default: 1.0]
+    #[arg(
+        long,
+        value_name = "WEIGHT",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub interaction_weight: Option<f64>,
+
+    /// Length scale r of the collision-avoidance term exp(−d²/(2r²)). [default: 0.25]
+    #[arg(
+        long,
+        value_name = "LENGTH",
+        allow_negative_numbers = true,
+        help_heading = "Bicycle constants"
+    )]
+    pub interaction_radius: Option<f64>,
+}
+
+impl ProblemArgs {
+    /// Number of bicycles (validated), or `None` for the quadrotor.
+    fn bicycle_count(&self) -> Result<Option<usize>, CliError> {
+        match self.problem {
+            ProblemKind::Quadrotor => Ok(None),
+            ProblemKind::Bicycles => {
+                let n = self.bicycles.unwrap_or(BIKE_DEFAULT_COUNT);
+                if (1..=BIKE_MAX_COUNT).contains(&n) {
+                    Ok(Some(n))
+                } else {
+                    Err(invalid(
+                        "bicycles",
+                        n,
+                        &format!("the number of bicycles must be between 1 and {BIKE_MAX_COUNT}"),
+                        "the paper uses 5 and 20",
+                    ))
+                }
+            }
+        }
+    }
+
+    /// The problem instance: the flags given, docs/problems.md's constants for the rest.
+    pub fn resolve(&self) -> Result<ProblemConfig, CliError> {
+        let horizon = self
+            .horizon
+            .map(|v| within("horizon", &limits::HORIZON, v))
+            .transpose()?;
+        let nt = self
+            .nt
+            .map(|v| count_within("nt", &limits::STEPS, v))
+            .transpose()?;
+        let terminal_weight = self
+            .terminal_weight
+            .map(|v| non_negative("terminal-weight", "the terminal weight", v))
+            .transpose()?;
+        let init_std = self
+            .init_std
+            .map(|v| non_negative("init-std", "the initial standard deviation", v))
+            .transpose()?;
+        match self.problem {
+            ProblemKind::Quadrotor => {
+                reject_foreign(
+                    "quadrotor",
+                    &[
+                        ("bicycles", self.bicycles.is_some()),
+                        ("wheelbase", self.wheelbase.is_some()),
+                        ("delta-max", self.delta_max.is_some()),
+                        ("accel-max", self.accel_max.is_some()),
+                        ("radius", self.radius.is_some()),
+                        ("tracking-weight", self.tracking_weight.is_some()),
+                        ("interaction-weight", self.interaction_weight.is_some()),
+                        ("interaction-radius", self.interaction_radius.is_some()),
+                    ],
+                )?;
+                let ProblemConfig::Quadrotor(mut q) = ProblemConfig::default_quadrotor() else {
+                    unreachable!("default_quadrotor returns a quadrotor")
+                };
+                if let Some(v) = self.mass {
+                    q.mass = within("mass", &limits::POSITIVE_CONSTANT, v)?;
+                }
+                if let Some(v) = self.gravity {
+                    q.gravity = finite("gravity", "the gravity g", v)?;
+                    within("gravity", &limits::CONSTANT, v.abs())?;
+                }
+                if let Some(v) = self.beta {
+                    q.beta = positive(
+                        "beta",
+                        "the cost exponent β (needed for a unique maximiser)",
+                        v,
+                    )?;
+                    within("beta", &limits::BETA, v)?;
+                }
+                if let Some(t) = &self.target {
+                    if t.len() != controller_core::models::QUADROTOR_STATE_DIM {
+                        return Err(CliError::Usage(format!(
+                            "--target has {} values but the quadrotor state has 12; give 12 comma-separated numbers, e.g. --target 2,2,2,0,0,0,0,0,0,0,0,0",
+                            t.len()
+                        )));
+                    }
+                    if let Some(i) = t.iter().position(|v| !v.is_finite()) {
+                        return Err(CliError::Usage(format!(
+                            "--target value {} (z{i}) is not a finite number; give 12 finite comma-separated numbers",
+                            t[i]
+                        )));
+                    }
+                    q.target = t.clone();
+                }
+                if let Some(v) = terminal_weight {
+                    q.terminal_weight = v;
+                }
+                if let Some(v) = init_std {
+                    q.init_std = v;
+                }
+                if let Some(v) = horizon {
+                    q.horizon = v;
+                }
+                if let Some(v) = nt {
+                    q.nt = v;
+                }
+                checked_problem(ProblemConfig::Quadrotor(q))
+            }
+            ProblemKind::Bicycles => {
+                reject_foreign(
+                    "bicycles",
+                    &[
+                        ("mass", self.mass.is_some()),
+                        ("gravity", self.gravity.is_some()),
+                        ("beta", self.beta.is_some()),
+                        ("target", self.target.is_some()),
+                    ],
+                )?;
+                let count = self.bicycle_count()?.unwrap_or(BIKE_DEFAULT_COUNT);
+                let ProblemConfig::Bicycles(mut b) = ProblemConfig::default_bicycles(count) else {
+                    unreachable!("default_bicycles returns bicycles")
+                };
+                if let Some(v) = self.wheelbase {
+                    b.wheelbase = within("wheelbase", &limits::POSITIVE_CONSTANT, v)?;
+                }
+                if let Some(v) = self.delta_max {
+                    if !(v.is_finite() && v > 0.0 && v < FRAC_PI_2 && limits::STEER_MAX.contains(v))
+                    {
+                        return Err(invalid(
+                            "delta-max",
+                            v,
+                            "the steering bound must lie in (0, 1.5] rad (tan δ has a pole at π/2 ≈ 1.5708)",
+                            &omit_hint("delta-max"),
+                        ));
+                    }
+                    b.delta_max = v;
+                }
+                if let Some(v) = self.accel_max {
+                    b.accel_max = within("accel-max", &limits::POSITIVE_CONSTANT, v)?;
+                }
+                if let Some(v) = self.radius {
+                    b.radius = within("radius", &limits::POSITIVE_CONSTANT, v)?;
+                }
+                if let Some(v) = self.tracking_weight {
+                    b.tracking_weight =
+                        non_negative("tracking-weight", "the tracking weight q", v)?;
+                }
+                if let Some(v) = self.interaction_weight {
+                    b.interaction_weight =
+                        non_negative("interaction-weight", "the interaction weight α_W", v)?;
+                }
+                if let Some(v) = self.interaction_radius {
+                    b.interaction_radius =
+                        within("interaction-radius", &limits::POSITIVE_CONSTANT, v)?;
+                }
+                if let Some(v) = terminal_weight {
+                    b.terminal_weight = v;
+                }
+                if let Some(v) = init_std {
+                    b.init_std = v;
+                }
+                if let Some(v) = horizon {
+                    b.horizon = v;
+                }
+                if let Some(v) = nt {
+                    b.nt = v;
+                }
+                checked_problem(ProblemConfig::Bicycles(b))
+            }
+        }
+    }
+}
+
+/// The resolved problem against controller-core's limits (the ones the blob decoder
+/// applies, so that a run's blob always loads): catches what no single flag check does.
+fn checked_problem(problem: ProblemConfig) -> Result<ProblemConfig, CliError> {
+    controller_core::blob::validate_model(&problem.to_model())
+        .and_then(|()| {
+            controller_core::blob::validate_model(&problem.to_model().cast::<f32>())
+        })
+        .map_err(|e| {
+            CliError::Usage(format!(
+                "the problem's constants are outside the limits a controller blob accepts: {e}; change the flag that sets it"
+            ))
+        })?;
+    Ok(problem)
+}

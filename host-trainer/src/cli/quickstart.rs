@@ -1,0 +1,25 @@
+//! `quickstart`'s flags (the pipeline itself is [`crate::quickstart`]).
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+/// `quickstart` arguments.
+#[derive(Debug, Args, Clone)]
+pub struct QuickstartArgs {
+    /// Output directory (train/, states.csv, sil-nominal/, sil-mismatch/).
+    #[arg(long, default_value = "runs/quickstart")]
+    pub out: PathBuf,
+    /// Training epochs (the paper's preset: 600).
+    #[arg(long, default_value_t = 600)]
+    pub epochs: u64,
+    /// Initial states simulated.
+    #[arg(long, default_value_t = 100)]
+    pub samples: usize,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}

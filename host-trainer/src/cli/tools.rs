@@ -1,0 +1,142 @@
+//! The flags of the tools besides `train`: `grad`, `eval`, `optimal`, `bench`, `sample`.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::*;
+
+/// `grad`: flags of a gradient computation.
+#[derive(Args, Debug, Clone)]
+pub struct GradArgs {
+    /// Trained weights (DIR/weights.json of a training run); they also fix the problem.
+    #[arg(long, value_name = "FILE")]
+    pub weights: PathBuf,
+
+    /// Initial states (CSV with header z0,…,z{n-1}).
+    #[arg(long, value_name = "FILE")]
+    pub states: PathBuf,
+
+    /// Gradient mode.
+    #[command(flatten)]
+    pub gradient: GradientArgs,
+
+    /// Solver settings (override those stored with the weights).
+    #[command(flatten)]
+    pub solver: SolverArgs,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Output JSON file: loss and gradient.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `eval`: flags of a closed-loop evaluation.
+#[derive(Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// Trained weights (DIR/weights.json of a training run); they also fix the problem.
+    #[arg(long, value_name = "FILE")]
+    pub weights: PathBuf,
+
+    /// Initial states (CSV with header z0,…,z{n-1}).
+    #[arg(long, value_name = "FILE")]
+    pub states: PathBuf,
+
+    /// Solver settings (override those stored with the weights).
+    #[command(flatten)]
+    pub solver: SolverArgs,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Output CSV file: one row of costs per state, in input order.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `optimal`: flags of the open-loop reference solve.
+#[derive(Args, Debug, Clone)]
+pub struct OptimalArgs {
+    /// Problem and constants.
+    #[command(flatten)]
+    pub problem: ProblemArgs,
+
+    /// Initial states (CSV with header z0,…,z{n-1}).
+    #[arg(long, value_name = "FILE")]
+    pub states: PathBuf,
+
+    /// Stopping tolerance of the trajectory optimizer (gradient norm).
+    #[arg(long, value_name = "TOL", default_value_t = DEFAULT_OPTIMAL_TOL, allow_negative_numbers = true)]
+    pub tol: f64,
+
+    /// Iteration cap of the trajectory optimizer, per start (20 bicycles need about
+    /// 2,500–4,500 iterations to reach the tolerance).
+    #[arg(long, value_name = "ITERS", default_value_t = DEFAULT_OPTIMAL_MAX_ITERS)]
+    pub max_iters: usize,
+
+    /// Also start from the closed-loop controls of these trained weights (DIR/weights.json
+    /// of a run for the same problem), so that the reference is never worse than the
+    /// controller it judges.
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+
+    /// Number of randomly perturbed starts besides u = 0 (and --weights): u = 0 plus
+    /// --perturb-scale × N(0, 1) × the half-width of each control's bounds.
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    pub perturbed: usize,
+
+    /// Spread of the perturbed starts, in half-widths of the bounds (1 where unbounded).
+    #[arg(
+        long,
+        value_name = "SCALE",
+        default_value_t = 0.3,
+        allow_negative_numbers = true
+    )]
+    pub perturb_scale: f64,
+
+    /// Seed of the perturbed starts (with the state's row, so every state has its own).
+    #[arg(long, value_name = "SEED", default_value_t = 0)]
+    pub seed: u64,
+
+    /// Worker threads; 0 = one per CPU core.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub threads: usize,
+
+    /// Output CSV file: optimal cost per state, in input order.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `bench`: flags of the benchmark.
+#[derive(Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// A short run (seconds instead of minutes), for smoke tests.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// `sample`: flags of the initial-state sampler.
+#[derive(Args, Debug, Clone)]
+pub struct SampleArgs {
+    /// Problem and constants (the initial distribution depends on them).
+    #[command(flatten)]
+    pub problem: ProblemArgs,
+
+    /// Number of states to draw.
+    #[arg(long, value_name = "N")]
+    pub count: usize,
+
+    /// Seed; the same seed gives the same states.
+    #[arg(long, value_name = "SEED")]
+    pub seed: u64,
+
+    /// Output CSV file (header z0,…,z{n-1}, one state per row).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+// ---------------------------------------------------------------------------------------

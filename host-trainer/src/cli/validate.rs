@@ -1,0 +1,170 @@
+//! Checks of single flag values, with messages that name the flag, show the value,
+//! state the requirement and say what to do.
+
+use crate::error::CliError;
+
+/// A penalty weight: finite and non-negative.
+pub(super) fn penalty_weight(flag: &str, value: f64) -> Result<f64, CliError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(invalid(
+            flag,
+            value,
+            "a penalty weight must be finite and non-negative",
+            "use 0 to turn the penalty off",
+        ))
+    }
+}
+
+/// "--flag VALUE is not valid: REQUIREMENT; HINT".
+pub(super) fn invalid(
+    flag: &str,
+    value: impl std::fmt::Display,
+    requirement: &str,
+    hint: &str,
+) -> CliError {
+    let value = shown_value(&value.to_string());
+    CliError::Usage(format!(
+        "--{flag} {value} is not valid: {requirement}; {hint}"
+    ))
+}
+
+/// A flag's value as a message shows it: a long number in scientific notation (`--lr
+/// 1e308` printed 309 digits), other long text quoted to at most
+/// [`host_support::guard::QUOTE_MAX`] characters.
+pub(super) fn shown_value(text: &str) -> String {
+    const LONG: usize = 24;
+    match text.parse::<f64>() {
+        Ok(v) if text.len() > LONG => format!("{v:e}"),
+        _ if text.chars().count() > LONG || text.chars().any(char::is_control) => {
+            host_support::guard::quote(text)
+        }
+        _ => text.to_owned(),
+    }
+}
+
+pub(super) fn omit_hint(flag: &str) -> String {
+    format!("omit --{flag} to use the default")
+}
+
+/// A finite number > 0.
+pub(super) fn positive(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be a finite number greater than 0"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// A finite number ≥ 0.
+pub(super) fn non_negative(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be a finite number ≥ 0"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// Any finite number.
+pub(super) fn finite(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be a finite number"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// An integer ≥ `min`.
+pub(super) fn at_least<T: PartialOrd + std::fmt::Display + Copy>(
+    flag: &str,
+    what: &str,
+    v: T,
+    min: T,
+) -> Result<T, CliError> {
+    if v >= min {
+        Ok(v)
+    } else {
+        Err(invalid(
+            flag,
+            v,
+            &format!("{what} must be at least {min}"),
+            &omit_hint(flag),
+        ))
+    }
+}
+
+/// A value inside one of controller-core's [`limits`](controller_core::limits) (the same
+/// ranges the blob decoder applies), with the limit's reason in the message.
+pub(super) fn within(
+    flag: &str,
+    limit: &controller_core::limits::Limit,
+    v: f64,
+) -> Result<f64, CliError> {
+    limit.check(v).map_err(|_| {
+        invalid(
+            flag,
+            v,
+            &format!(
+                "{} must be between {} and {} ({})",
+                limit.what, limit.min, limit.max, limit.reason
+            ),
+            &omit_hint(flag),
+        )
+    })
+}
+
+/// [`within`] for a count.
+pub(super) fn count_within(
+    flag: &str,
+    limit: &controller_core::limits::Limit,
+    v: usize,
+) -> Result<usize, CliError> {
+    limit.check_count(v).map_err(|_| {
+        invalid(
+            flag,
+            v,
+            &format!(
+                "{} must be between {} and {} ({})",
+                limit.what, limit.min, limit.max, limit.reason
+            ),
+            &omit_hint(flag),
+        )
+    })
+}
+
+/// Rejects flags that belong to another problem, naming them.
+pub(super) fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<(), CliError> {
+    let foreign: Vec<String> = given
+        .iter()
+        .filter(|(_, present)| *present)
+        .map(|(flag, _)| format!("--{flag}"))
+        .collect();
+    if foreign.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::Usage(format!(
+            "{} {} not apply to --problem {problem}; remove {} or choose the problem {} belong{} to",
+            foreign.join(", "),
+            if foreign.len() == 1 { "does" } else { "do" },
+            if foreign.len() == 1 { "it" } else { "them" },
+            if foreign.len() == 1 { "it" } else { "they" },
+            if foreign.len() == 1 { "s" } else { "" },
+        )))
+    }
+}
