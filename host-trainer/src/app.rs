@@ -7,19 +7,19 @@ use std::ffi::OsString;
 
 use crate::cli::Command;
 use crate::commands;
-use crate::error::CliError;
+use crate::error::Error;
 
 /// Parses the process arguments and runs the command (called by the binary).
-pub fn main() -> Result<(), CliError> {
+pub fn main() -> Result<(), Error> {
     main_from(std::env::args_os())
 }
 
 /// Parses `args` (the first is the program name) and runs the command.
 ///
 /// `--help` and `--version` print to stdout and succeed; every parse error becomes a
-/// [`CliError::Usage`] carrying clap's message (without its `error: ` prefix, which the
+/// [`Error::Usage`] carrying clap's message (without its `error: ` prefix, which the
 /// binary adds).
-pub fn main_from<I, T>(args: I) -> Result<(), CliError>
+pub fn main_from<I, T>(args: I) -> Result<(), Error>
 where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
@@ -32,7 +32,7 @@ where
 }
 
 /// Runs one subcommand.
-pub fn dispatch(command: Command) -> Result<(), CliError> {
+pub fn dispatch(command: Command) -> Result<(), Error> {
     match command {
         Command::Train(a) => commands::run_train(a),
         Command::Grad(a) => commands::run_grad(a),

@@ -10,7 +10,7 @@
 //! - [`run_bench`]: seconds per epoch against the GEMM bound.
 //! - [`run_sample`]: initial states drawn from the problem's distribution.
 //!
-//! Bad flags and files give a [`CliError`] of the usage or input class (exit code 2)
+//! Bad flags and files give a [`Error`] of the usage or input class (exit code 2)
 //! before any work starts.
 
 use std::path::Path;
@@ -24,7 +24,7 @@ use host_support::atomic::ensure_dir;
 
 use crate::engine::optimal::{OpenLoopSettings, OpenLoopTermination};
 use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
-use crate::error::CliError;
+use crate::error::Error;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE, SUMMARY_FILE, WEIGHTS_FILE};
 use host_support::states::{read_states, read_states_any_dim, write_states, StateSet};
 
@@ -33,7 +33,7 @@ pub fn sample_initial_states(
     problem: &ProblemConfig,
     count: usize,
     seed: u64,
-) -> Result<StateSet, CliError> {
+) -> Result<StateSet, Error> {
     Ok(problem.sample(count, seed)?)
 }
 
@@ -43,9 +43,9 @@ pub const MAX_THREADS: usize = 1024;
 
 /// Uses `threads` worker threads for rayon's global pool (0 keeps rayon's default, one per
 /// core). Call it once, before any parallel work.
-pub fn configure_threads(threads: usize) -> Result<(), CliError> {
+pub fn configure_threads(threads: usize) -> Result<(), Error> {
     if threads > MAX_THREADS {
-        return Err(CliError::Usage(format!(
+        return Err(Error::Usage(format!(
             "--threads {threads} is not valid: at most {MAX_THREADS} worker threads (this machine has {} cores; 0 uses one per core)",
             std::thread::available_parallelism().map_or(1, |n| n.get())
         )));
@@ -56,15 +56,15 @@ pub fn configure_threads(threads: usize) -> Result<(), CliError> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
-        .map_err(|e| CliError::Runtime(format!("cannot start {threads} worker threads: {e}")))
+        .map_err(|e| Error::Runtime(format!("cannot start {threads} worker threads: {e}")))
 }
 
 /// Checks the output directory of `train` before any work: without `--resume` it must not
 /// already hold a run (so that a finished run is never overwritten by accident); with
 /// `--resume` it must hold a checkpoint (checked by [`load_resume_checkpoint`]).
-pub fn check_run_dir(out: &Path, resume: bool) -> Result<(), CliError> {
+pub fn check_run_dir(out: &Path, resume: bool) -> Result<(), Error> {
     if out.exists() && !out.is_dir() {
-        return Err(CliError::Usage(format!(
+        return Err(Error::Usage(format!(
             "--out {} is a file, not a directory; choose a directory for the run's outputs",
             out.display()
         )));
@@ -80,7 +80,7 @@ pub fn check_run_dir(out: &Path, resume: bool) -> Result<(), CliError> {
             } else {
                 "it finished without checkpoints, so it cannot be resumed; choose another --out directory"
             };
-            return Err(CliError::Usage(format!(
+            return Err(Error::Usage(format!(
                 "--out {} already holds a training run ({}); {hint}",
                 out.display(),
                 existing.join(", ")
@@ -131,7 +131,7 @@ pub fn training_memory_estimate(config: &TrainConfig) -> Option<u64> {
 }
 
 /// Creates the run directory and its `figures/` sub-directory.
-pub fn create_run_dir(out: &Path) -> Result<(), CliError> {
+pub fn create_run_dir(out: &Path) -> Result<(), Error> {
     ensure_dir(out)?;
     ensure_dir(&out.join(FIGURES_DIR))?;
     Ok(())
@@ -143,11 +143,11 @@ pub fn create_run_dir(out: &Path) -> Result<(), CliError> {
 pub fn load_resume_checkpoint(
     out: &Path,
     config: &TrainConfig,
-) -> Result<Checkpoint<TrainConfig>, CliError> {
+) -> Result<Checkpoint<TrainConfig>, Error> {
     let ckpt =
         Checkpoint::<TrainConfig>::load_for_resume(out, config, TrainConfig::RESUME_MAY_DIFFER)?;
     if ckpt.epoch >= config.training.epochs {
-        return Err(CliError::Usage(format!(
+        return Err(Error::Usage(format!(
             "the checkpoint in {} has already completed {} of the {} requested epochs; pass a larger --epochs to train further",
             out.display(),
             ckpt.epoch,
@@ -159,7 +159,7 @@ pub fn load_resume_checkpoint(
 
 /// `train`: checks the flags, the output directory and (with `--resume`) the
 /// checkpoint, then trains and exports (see [`crate::training`]).
-pub fn run_train(args: TrainArgs) -> Result<(), CliError> {
+pub fn run_train(args: TrainArgs) -> Result<(), Error> {
     train_into(&args.resolve()?, &args.out, args.resume, args.quiet)
 }
 
@@ -172,7 +172,7 @@ pub fn train_into(
     out: &Path,
     resume: bool,
     quiet: bool,
-) -> Result<(), CliError> {
+) -> Result<(), Error> {
     let config = config.clone().validate()?;
     host_support::guard::check_memory(
         "this training run",
@@ -224,15 +224,15 @@ pub fn train_into(
 fn load_weights_and_states(
     weights: &Path,
     states: &Path,
-) -> Result<(controller_core::blob::BlobHeader, Vec<f64>, StateSet), CliError> {
+) -> Result<(controller_core::blob::BlobHeader, Vec<f64>, StateSet), Error> {
     // The states first: a malformed states file is reported as such even when the
     // weights are bad too.
     let set = read_states_any_dim(states)?;
     let (header, params) = crate::export::load_weights_json(weights)
-        .map_err(|e| CliError::input(weights, e.to_string()))?;
+        .map_err(|e| Error::input(weights, e.to_string()))?;
     let n = header.state_dim as usize;
     if set.dim() != n {
-        return Err(CliError::input(
+        return Err(Error::input(
             states,
             format!(
                 "has states of dimension {}, but the weights are for a {} with n = {n}",
@@ -253,7 +253,7 @@ fn solver_settings(
         controller_core::fixed_point::FixedPointSettings<f64>,
         Method,
     ),
-    CliError,
+    Error,
 > {
     let o = args.overrides()?;
     let mut s = header.solver;
@@ -264,29 +264,26 @@ fn solver_settings(
         s.tol = t;
     }
     if let Some(k) = o.max_iter {
-        s.max_iter = u32::try_from(k).map_err(|_| CliError::usage("--max-iter is too large"))?;
+        s.max_iter = u32::try_from(k).map_err(|_| Error::usage("--max-iter is too large"))?;
     }
     Ok((s, o.method.unwrap_or_default()))
 }
 
 /// Checks that a weights file exists and is readable (its content is the engine's).
-fn check_readable(path: &Path, what: &str) -> Result<(), CliError> {
+fn check_readable(path: &Path, what: &str) -> Result<(), Error> {
     match std::fs::metadata(path) {
         Ok(m) if m.is_file() => Ok(()),
-        Ok(_) => Err(CliError::input(
+        Ok(_) => Err(Error::input(
             path,
             format!("is not a file; pass the {what}"),
         )),
-        Err(e) => Err(CliError::input(
-            path,
-            format!("cannot read the {what}: {e}"),
-        )),
+        Err(e) => Err(Error::input(path, format!("cannot read the {what}: {e}"))),
     }
 }
 
 /// `grad`: the loss and its gradient for given weights and initial states, in the
 /// tensor layout of `weights.json`.
-pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
+pub fn run_grad(args: GradArgs) -> Result<(), Error> {
     let gradient = args.gradient.resolve(0)?;
     host_support::guard::refuse_output_over_input(
         &args.out,
@@ -309,20 +306,17 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
             damping: gradient.damping,
             ..EngineConfig::new(mode, settings)
         },
-    )
-    .map_err(|e| CliError::runtime(e.to_string()))?;
-    let lg = engine
-        .loss_and_gradient(states.as_flat())
-        .map_err(|e| CliError::runtime(e.to_string()))?;
+    )?;
+    let lg = engine.loss_and_gradient(states.as_flat())?;
     if let Some(msg) = non_finite_costs(&states, &lg.costs) {
-        return Err(CliError::input(
+        return Err(Error::input(
             &args.states,
             format!("{msg}, so the loss and its gradient are not finite; grad.json is not written. Pass states of the problem's scale (`host-trainer sample` draws them)"),
         ));
     }
     if let Some(index) = lg.gradient.iter().position(|g| !g.is_finite()) {
         let (state, size) = largest_state(&states);
-        return Err(CliError::input(
+        return Err(Error::input(
             &args.states,
             format!(
                 "the loss is finite ({:e}) but its gradient overflows f64 (first in parameter {index}); the largest initial state, data row {} of the states file, has |z| up to {size:e}, beyond what the model can differentiate. Pass states of the problem's scale (`host-trainer sample` draws them)",
@@ -332,9 +326,8 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
         ));
     }
     let tensors = crate::export::weights_to_json(&header, &lg.gradient)
-        .map_err(|e| CliError::runtime(format!("cannot lay out the gradient: {e}")))?;
-    let tensors: serde_json::Value =
-        serde_json::from_str(&tensors).map_err(|e| CliError::runtime(e.to_string()))?;
+        .map_err(|e| Error::runtime(format!("cannot lay out the gradient: {e}")))?;
+    let tensors: serde_json::Value = serde_json::from_str(&tensors)?;
     let doc = serde_json::json!({
         "format": "jfb-gradient",
         "version": 1,
@@ -359,7 +352,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), CliError> {
 /// `eval`: the closed-loop cost J of each initial state under the training
 /// discretization, with the deployed control law (u_k = u*_k, each solve warm-started
 /// from the previous step's control, as the controller does).
-pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
+pub fn run_eval(args: EvalArgs) -> Result<(), Error> {
     host_support::guard::refuse_output_over_input(
         &args.out,
         &[("weights", &args.weights), ("states", &args.states)],
@@ -391,7 +384,7 @@ pub fn run_eval(args: EvalArgs) -> Result<(), CliError> {
                 finite.iter().sum::<f64>() / finite.len() as f64
             )
         };
-        return Err(CliError::input(
+        return Err(Error::input(
             &args.states,
             format!(
                 "{msg} ({} lists them as inf or NaN; {rest}). The states are outside the range this controller keeps finite: pass states of the problem's scale (`host-trainer sample` draws them)",
@@ -456,39 +449,35 @@ pub fn evaluate_costs(
     states: &StateSet,
     settings: controller_core::fixed_point::FixedPointSettings<f64>,
     method: Method,
-) -> Result<Vec<f64>, CliError> {
+) -> Result<Vec<f64>, Error> {
     let mut config = EngineConfig::new(GradientMode::Implicit, settings);
     config.warm_start = WarmStart::PreviousStep;
     config.method = method;
-    let engine = Engine::new(&header.problem, header.network, params, config)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
-    Ok(engine
-        .loss_only(states.as_flat())
-        .map_err(|e| CliError::runtime(e.to_string()))?
-        .costs)
+    let engine = Engine::new(&header.problem, header.network, params, config)?;
+    Ok(engine.loss_only(states.as_flat())?.costs)
 }
 
 /// `optimal`: checks the flags and reads the states with the problem's dimension, then
 /// solves each state from several starts and keeps the best (see
 /// [`crate::engine::optimal::best_of_starts`]).
-pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
+pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
     use crate::engine::optimal::{best_of_starts, Start};
     let problem = args.problem.resolve()?;
     refuse_optimal_overwrite(&args)?;
     if !(args.tol.is_finite() && args.tol > 0.0) {
-        return Err(CliError::Usage(format!(
+        return Err(Error::Usage(format!(
             "--tol {} is not valid: the optimizer tolerance must be a finite number greater than 0; omit --tol to use the default",
             args.tol
         )));
     }
     if args.max_iters == 0 {
-        return Err(CliError::Usage(
+        return Err(Error::Usage(
             "--max-iters 0 is not valid: the optimizer needs at least 1 iteration; omit --max-iters to use the default"
                 .to_owned(),
         ));
     }
     if !(args.perturb_scale.is_finite() && args.perturb_scale > 0.0) {
-        return Err(CliError::Usage(format!(
+        return Err(Error::Usage(format!(
             "--perturb-scale {} is not valid: the spread must be a finite number greater than 0; omit it to use 0.3",
             args.perturb_scale
         )));
@@ -502,12 +491,12 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
         Some(path) => {
             check_readable(path, "weights file (DIR/weights.json of a training run)")?;
             let (header, params) = crate::export::load_weights_json(path)
-                .map_err(|e| CliError::input(path, e.to_string()))?;
+                .map_err(|e| Error::input(path, e.to_string()))?;
             let same = header.problem.state_dim() == model.state_dim()
                 && header.problem.control_dim() == model.control_dim()
                 && header.problem.steps() == model.steps();
             if !same {
-                return Err(CliError::input(
+                return Err(Error::input(
                     path,
                     format!(
                         "holds weights for a {} with n = {}, m = {} and {} steps, but --problem gives n = {}, m = {} and {} steps; pass the problem flags of that run",
@@ -530,10 +519,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
     };
     let controller = match &loaded {
         None => None,
-        Some((network, params, config)) => Some(
-            Engine::new(&model, *network, params, *config)
-                .map_err(|e| CliError::runtime(e.to_string()))?,
-        ),
+        Some((network, params, config)) => Some(Engine::new(&model, *network, params, *config)?),
     };
     let settings = OpenLoopSettings {
         tolerance: args.tol,
@@ -548,9 +534,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
             .map(|(i, x0)| {
                 let mut starts = vec![Start::Zero];
                 if let Some(engine) = &controller {
-                    let tr = engine
-                        .trajectory(x0)
-                        .map_err(|e| CliError::runtime(e.to_string()))?;
+                    let tr = engine.trajectory(x0)?;
                     starts.push(Start::Controls(tr.controls));
                 }
                 starts.extend((0..args.perturbed).map(|k| Start::Perturbed {
@@ -558,9 +542,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
                     seed: host_support::states::epoch_seed(args.seed ^ i as u64, k as u64 + 1),
                 }));
                 let names: Vec<&'static str> = starts.iter().map(Start::name).collect();
-                best_of_starts(&model, x0, &starts, &settings)
-                    .map(|s| (s, names))
-                    .map_err(|e| CliError::runtime(e.to_string()))
+                best_of_starts(&model, x0, &starts, &settings).map(|s| (s, names))
             })
             .collect::<Result<_, _>>()?
     };
@@ -611,7 +593,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), CliError> {
 /// `bench`: seconds per epoch of the quadrotor preset against the bound set by this
 /// machine's GEMM throughput (docs/method.md, "Performance model"); prints the figures and
 /// writes them as JSON to `--out` when given.
-pub fn run_bench(args: BenchArgs) -> Result<(), CliError> {
+pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
     use crate::engine::bench::{bench_epoch, BenchSettings};
     let mut settings = BenchSettings::quadrotor_preset();
     if args.quick {
@@ -619,14 +601,13 @@ pub fn run_bench(args: BenchArgs) -> Result<(), CliError> {
         settings.batch = 5;
         settings.epochs = 1;
     }
-    let report = bench_epoch(&controller_core::Quadrotor::<f64>::default(), &settings)
-        .map_err(|e| CliError::runtime(e.to_string()))?;
+    let report = bench_epoch(&controller_core::Quadrotor::<f64>::default(), &settings)?;
     println!("{report}");
     Ok(())
 }
 
 /// `optimal --out` must be neither its --states nor its --weights.
-fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), CliError> {
+fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), Error> {
     let mut inputs: Vec<(&str, &Path)> = vec![("states", &args.states)];
     if let Some(w) = &args.weights {
         inputs.push(("weights", w));
@@ -638,10 +619,10 @@ fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), CliError> {
 
 /// `sample`: draws `--count` initial states of the problem from `--seed` and writes them
 /// as a states file.
-pub fn run_sample(args: SampleArgs) -> Result<(), CliError> {
+pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
     let problem = args.problem.resolve()?;
     if args.count == 0 {
-        return Err(CliError::Usage(
+        return Err(Error::Usage(
             "--count 0 is not valid: draw at least 1 state".to_owned(),
         ));
     }

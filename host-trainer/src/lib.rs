@@ -20,7 +20,7 @@
 //! | [`cli`] | the command line (clap): flags as overrides of [`config::TrainConfig`], with messages that name the flag |
 //! | [`config`] | the run configuration as library types: [`config::TrainConfig`], presets, builder, `validate()` |
 //! | [`commands`] | the bodies of the subcommands and run-directory helpers |
-//! | [`error`] | [`error::CliError`] and the exit codes |
+//! | [`error`] | [`error::Error`] and the exit codes |
 //! | [`optim`] | Adam and the learning-rate schedules, bit-compatible with PyTorch |
 //! | [`checkpoint`] | resumable checkpoints, exact f64 round trips |
 //! | [`loss_figure`] | the four-panel loss figure of a run (PNG) |
@@ -51,4 +51,4 @@ pub mod progress;
 pub mod quickstart;
 pub mod training;
 
-pub use error::CliError;
+pub use error::Error;

@@ -5,6 +5,7 @@
 use std::process::ExitCode;
 
 use host_support::alloc_counter::CountingAlloc;
+use host_trainer::Error;
 
 /// Every allocation of the process is counted, so `peak_heap_bytes` is exact.
 #[global_allocator]
@@ -16,7 +17,15 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(1))
+            ExitCode::from(exit_code(&e))
         }
+    }
+}
+
+/// 2 when the caller can fix it (flags, input files), 1 when the work itself failed.
+fn exit_code(e: &Error) -> u8 {
+    match e {
+        Error::Usage(_) | Error::Input { .. } => 2,
+        _ => 1,
     }
 }

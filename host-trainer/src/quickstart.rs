@@ -12,13 +12,13 @@ use host_support::states::write_states;
 
 use crate::cli::QuickstartArgs;
 use crate::config::{GradMode, ProblemConfig, TrainConfig};
-use crate::error::CliError;
+use crate::error::Error;
 
 /// `quickstart`: train, export, simulate, summarize.
-pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
+pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
     // Checked before the training, which takes minutes.
     if args.samples == 0 {
-        return Err(CliError::usage(
+        return Err(Error::usage(
             "--samples 0 is not valid: the simulations need at least 1 initial state; omit --samples to use the default",
         ));
     }
@@ -43,7 +43,7 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), CliError> {
         .sample(args.samples, args.seed.wrapping_add(1_000))?;
     write_states(&states_path, &states)?;
 
-    let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, CliError> {
+    let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, Error> {
         let scenario = ScenarioArgs {
             scenario: kind,
             parameter: Some(MismatchParameter::Mass),

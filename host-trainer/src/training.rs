@@ -29,7 +29,7 @@ use crate::checkpoint::{Checkpoint, Counters as RunCounters, CHECKPOINT_FORMAT_V
 use crate::config::{GradMode, TrainConfig};
 
 use crate::engine::{cosine, initial_parameters, Engine, EngineConfig, GradientMode};
-use crate::error::CliError;
+use crate::error::Error;
 use crate::export;
 use crate::loss_figure;
 use crate::metrics::{self, EpochMetrics, OutputPaths, Summary};
@@ -61,7 +61,7 @@ pub struct Setup {
 
 impl Setup {
     /// Resolves `config` into the engine's types.
-    pub fn new(config: &TrainConfig) -> Result<Self, CliError> {
+    pub fn new(config: &TrainConfig) -> Result<Self, Error> {
         let model = config.problem.to_model();
         let n = model.state_dim();
         let shape = NetworkShape {
@@ -72,12 +72,12 @@ impl Setup {
         };
         shape
             .validate()
-            .map_err(|e| CliError::usage(format!("the network shape is not usable: {e}")))?;
+            .map_err(|e| Error::usage(format!("the network shape is not usable: {e}")))?;
         let fixed_point = FixedPointSettings {
             step_size: config.solver.alpha,
             tol: config.solver.tol,
             max_iter: u32::try_from(config.solver.max_iter)
-                .map_err(|_| CliError::usage("--max-iter is too large"))?,
+                .map_err(|_| Error::usage("--max-iter is too large"))?,
             max_halvings: 20,
         };
         Ok(Self {
@@ -104,7 +104,7 @@ impl Setup {
     }
 
     /// The blob header for trained `params`.
-    pub fn header(&self, seed: u64, epochs: u64, final_loss: f64) -> Result<BlobHeader, CliError> {
+    pub fn header(&self, seed: u64, epochs: u64, final_loss: f64) -> Result<BlobHeader, Error> {
         let provenance = Provenance {
             seed,
             epochs: u32::try_from(epochs).unwrap_or(u32::MAX),
@@ -116,7 +116,7 @@ impl Setup {
             },
         };
         BlobHeader::new(self.model, self.shape, self.fixed_point, provenance)
-            .map_err(|e| CliError::runtime(format!("cannot describe the trained controller: {e}")))
+            .map_err(|e| Error::runtime(format!("cannot describe the trained controller: {e}")))
     }
 }
 
@@ -159,8 +159,8 @@ pub struct TrainOutcome {
     pub validation: StateSet,
 }
 
-fn engine_err(e: impl std::fmt::Display) -> CliError {
-    CliError::runtime(format!("training failed: {e}"))
+fn engine_err(e: impl std::fmt::Display) -> Error {
+    Error::runtime(format!("training failed: {e}"))
 }
 
 /// Runs (or, with `resume`, continues) a training run into `out`.
@@ -169,7 +169,7 @@ pub fn train(
     out: &Path,
     resume: Option<Checkpoint<TrainConfig>>,
     quiet: bool,
-) -> Result<TrainOutcome, CliError> {
+) -> Result<TrainOutcome, Error> {
     let setup = Setup::new(config)?;
     let t = &config.training;
     ensure_dir(out)?;
@@ -210,7 +210,7 @@ pub fn train(
                 counters: totals,
                 extra: serde_json::Value::Null,
             };
-            ckpt.save(out).map_err(CliError::from)
+            ckpt.save(out).map_err(Error::from)
         };
 
     for epoch in start_epoch + 1..=t.epochs {
@@ -229,7 +229,7 @@ pub fn train(
             .loss_and_gradient(train_states.as_flat())
             .map_err(engine_err)?;
         if !lg.loss.is_finite() || !lg.gradient.iter().all(|g| g.is_finite()) {
-            return Err(CliError::runtime(format!(
+            return Err(Error::runtime(format!(
                 "training diverged at epoch {epoch}: the training loss is {} (the last checkpoint, if any, is intact); try a smaller --lr or --alpha",
                 lg.loss
             )));
@@ -246,7 +246,7 @@ pub fn train(
         };
         let cosine_jfb_implicit =
             if config.gradient.cosine_every > 0 && epoch % config.gradient.cosine_every == 0 {
-                let other = |mode| -> Result<Vec<f64>, CliError> {
+                let other = |mode| -> Result<Vec<f64>, Error> {
                     if mode == setup.mode {
                         return Ok(lg.gradient.clone());
                     }
@@ -312,9 +312,9 @@ pub fn train(
     let header = setup.header(t.seed, t.epochs, final_loss)?;
     let mut outputs = OutputPaths::in_dir(out);
     export::save_weights_json(&out.join(metrics::WEIGHTS_FILE), &header, &params)
-        .map_err(|e| CliError::runtime(format!("cannot write weights.json: {e}")))?;
+        .map_err(|e| Error::runtime(format!("cannot write weights.json: {e}")))?;
     export::save_blob(&out.join(metrics::BLOB_FILE), &header, &params)
-        .map_err(|e| CliError::runtime(format!("cannot write controller.blob: {e}")))?;
+        .map_err(|e| Error::runtime(format!("cannot write controller.blob: {e}")))?;
     if let Some(path) = &outputs.loss_figure {
         loss_figure::loss_figure(&rows, path)?;
     }

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 mod oracles;
 use oracles::{bicycle_case, costate_for, lambert_w0, steering_root, tight};
 
-fn run(args: &[&str]) -> Result<(), host_trainer::CliError> {
+fn run(args: &[&str]) -> Result<(), host_trainer::Error> {
     let mut argv = vec!["host-trainer", "experiment"];
     argv.extend_from_slice(args);
     host_trainer::app::main_from(argv)
@@ -122,7 +122,13 @@ fn unfinished_runs_resume_from_their_checkpoint() {
     assert_png(&out.join("figures/quadrotor.png"));
     // Fewer epochs than done is refused with a usage error.
     let e = run(&with("1")).unwrap_err();
-    assert_eq!(e.exit_code(), 2, "{e}");
+    assert!(
+        matches!(
+            e,
+            host_trainer::Error::Usage(_) | host_trainer::Error::Input { .. }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
@@ -165,9 +171,21 @@ fn unrolled_runs_over_the_memory_cap_are_stopped_and_reported() {
 #[test]
 fn bad_experiment_flags_exit_with_code_2() {
     let e = run(&["nonsense", "--out", "x"]).unwrap_err();
-    assert_eq!(e.exit_code(), 2);
+    assert!(
+        matches!(
+            e,
+            host_trainer::Error::Usage(_) | host_trainer::Error::Input { .. }
+        ),
+        "{e}"
+    );
     let e = run(&["scaling", "--counts", "0", "--out", "x"]).unwrap_err();
-    assert_eq!(e.exit_code(), 2);
+    assert!(
+        matches!(
+            e,
+            host_trainer::Error::Usage(_) | host_trainer::Error::Input { .. }
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains("--counts 0"), "{e}");
 }
 

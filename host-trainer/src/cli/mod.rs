@@ -6,7 +6,7 @@
 //! [`TrainConfig::preset`] and validates them with messages that name the flag; the
 //! result is a [`TrainConfig`] that records every resolved value.
 //!
-//! Every check that can fail on user input produces a [`CliError::Usage`] that names the
+//! Every check that can fail on user input produces a [`Error::Usage`] that names the
 //! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
 //!
 //! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench`, `sample`, `experiment` and
@@ -38,7 +38,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde::{Deserialize, Serialize};
 
 use crate::config::*;
-use crate::error::CliError;
+use crate::error::Error;
 pub use experiment::{
     ExperimentArgs, ExperimentKind, DEFAULT_MAX_HEAP_GIB, DEFAULT_REFERENCE_STATES,
 };
@@ -119,7 +119,7 @@ pub enum Command {
 // ---------------------------------------------------------------------------------------
 
 /// Parses `args`; `Ok(None)` when help or the version was printed.
-pub fn parse_from<I, T>(args: I) -> Result<Option<Cli>, CliError>
+pub fn parse_from<I, T>(args: I) -> Result<Option<Cli>, Error>
 where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
@@ -134,7 +134,7 @@ where
             }
             ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
                 let _ = e.print();
-                Err(CliError::Usage(
+                Err(Error::Usage(
                     "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, experiment, quickstart (see --help)"
                         .to_owned(),
                 ))
@@ -143,7 +143,7 @@ where
                 let text = e.render().to_string();
                 let text = text.trim_end();
                 let text = text.strip_prefix("error: ").unwrap_or(text);
-                Err(CliError::Usage(text.to_owned()))
+                Err(Error::Usage(text.to_owned()))
             }
         },
     }

@@ -145,7 +145,7 @@ pub struct ProblemArgs {
 
 impl ProblemArgs {
     /// Number of bicycles (validated), or `None` for the quadrotor.
-    fn bicycle_count(&self) -> Result<Option<usize>, CliError> {
+    fn bicycle_count(&self) -> Result<Option<usize>, Error> {
         match self.problem {
             ProblemKind::Quadrotor => Ok(None),
             ProblemKind::Bicycles => {
@@ -165,7 +165,7 @@ impl ProblemArgs {
     }
 
     /// The problem instance: the flags given, docs/problems.md's constants for the rest.
-    pub fn resolve(&self) -> Result<ProblemConfig, CliError> {
+    pub fn resolve(&self) -> Result<ProblemConfig, Error> {
         let horizon = self
             .horizon
             .map(|v| within("horizon", &limits::HORIZON, v))
@@ -217,13 +217,13 @@ impl ProblemArgs {
                 }
                 if let Some(t) = &self.target {
                     if t.len() != controller_core::models::QUADROTOR_STATE_DIM {
-                        return Err(CliError::Usage(format!(
+                        return Err(Error::Usage(format!(
                             "--target has {} values but the quadrotor state has 12; give 12 comma-separated numbers, e.g. --target 2,2,2,0,0,0,0,0,0,0,0,0",
                             t.len()
                         )));
                     }
                     if let Some(i) = t.iter().position(|v| !v.is_finite()) {
-                        return Err(CliError::Usage(format!(
+                        return Err(Error::Usage(format!(
                             "--target value {} (z{i}) is not a finite number; give 12 finite comma-separated numbers",
                             t[i]
                         )));
@@ -311,13 +311,13 @@ impl ProblemArgs {
 
 /// The resolved problem against controller-core's limits (the ones the blob decoder
 /// applies, so that a run's blob always loads): catches what no single flag check does.
-fn checked_problem(problem: ProblemConfig) -> Result<ProblemConfig, CliError> {
+fn checked_problem(problem: ProblemConfig) -> Result<ProblemConfig, Error> {
     controller_core::blob::validate_model(&problem.to_model())
         .and_then(|()| {
             controller_core::blob::validate_model(&problem.to_model().cast::<f32>())
         })
         .map_err(|e| {
-            CliError::Usage(format!(
+            Error::Usage(format!(
                 "the problem's constants are outside the limits a controller blob accepts: {e}; change the flag that sets it"
             ))
         })?;

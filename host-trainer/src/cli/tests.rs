@@ -4,10 +4,10 @@ use crate::optim::Schedule;
 use clap::CommandFactory;
 use host_support::states::validation_seed;
 
-fn train(args: &str) -> Result<TrainConfig, CliError> {
+fn train(args: &str) -> Result<TrainConfig, Error> {
     let argv = format!("host-trainer train {args} --out /tmp/x");
     let cli =
-        Cli::try_parse_from(argv.split_whitespace()).map_err(|e| CliError::usage(e.to_string()))?;
+        Cli::try_parse_from(argv.split_whitespace()).map_err(|e| Error::usage(e.to_string()))?;
     match cli.command {
         Command::Train(a) => a.resolve(),
         _ => unreachable!(),
@@ -41,7 +41,7 @@ fn train_without_flags_is_the_librarys_preset() {
 
 fn usage_msg(args: &str) -> String {
     match train(args) {
-        Err(CliError::Usage(m)) => m,
+        Err(Error::Usage(m)) => m,
         other => panic!("expected a usage error for `{args}`, got {other:?}"),
     }
 }
@@ -418,14 +418,14 @@ fn help_and_version_succeed_and_parse_errors_are_usage_errors() {
         Ok(None)
     ));
     match parse_from(["host-trainer", "train", "--problem", "plane", "--out", "x"]) {
-        Err(CliError::Usage(m)) => {
+        Err(Error::Usage(m)) => {
             assert!(m.contains("invalid value 'plane'"), "{m}");
             assert!(!m.starts_with("error:"), "{m}");
         }
         other => panic!("{other:?}"),
     }
     match parse_from(["host-trainer", "train", "--problem", "quadrotor"]) {
-        Err(CliError::Usage(m)) => assert!(m.contains("--out"), "{m}"),
+        Err(Error::Usage(m)) => assert!(m.contains("--out"), "{m}"),
         other => panic!("{other:?}"),
     }
 }

@@ -287,7 +287,7 @@ impl SolverOverrides {
 
 impl SolverArgs {
     /// Validates the given flags without filling in defaults.
-    pub fn overrides(&self) -> Result<SolverOverrides, CliError> {
+    pub fn overrides(&self) -> Result<SolverOverrides, Error> {
         Ok(SolverOverrides {
             alpha: self
                 .alpha
@@ -312,7 +312,7 @@ impl SolverArgs {
     }
 
     /// The solver settings: the flags given, `preset` for the rest.
-    pub fn resolve(&self, preset: &SolverConfig) -> Result<SolverConfig, CliError> {
+    pub fn resolve(&self, preset: &SolverConfig) -> Result<SolverConfig, Error> {
         Ok(self.overrides()?.apply(preset))
     }
 }
@@ -320,7 +320,7 @@ impl SolverArgs {
 impl GradientArgs {
     /// The gradient settings (with `cosine_every`, which only `train` has), the paper's
     /// jfb where no --mode is given.
-    pub fn resolve(&self, cosine_every: u64) -> Result<GradientConfig, CliError> {
+    pub fn resolve(&self, cosine_every: u64) -> Result<GradientConfig, Error> {
         self.resolve_with_default(cosine_every, GradMode::default())
     }
 
@@ -330,7 +330,7 @@ impl GradientArgs {
         &self,
         cosine_every: u64,
         default: GradMode,
-    ) -> Result<GradientConfig, CliError> {
+    ) -> Result<GradientConfig, Error> {
         let mode = self.mode.unwrap_or(default);
         let unroll_k = match (mode, self.unroll_k) {
             (GradMode::Unrolled, k) => Some(count_within(
@@ -344,7 +344,7 @@ impl GradientArgs {
                 k.unwrap_or(DEFAULT_JFB_STEPS),
             )?),
             (_, Some(_)) => {
-                return Err(CliError::Usage(
+                return Err(Error::Usage(
                     "--unroll-k only applies to --mode unrolled and --mode jfb-k; remove it or add one of those modes"
                         .to_owned(),
                 ))
@@ -363,7 +363,7 @@ impl GradientArgs {
                         "use 0 for the exact implicit gradient",
                     ))
                 }
-                (_, Some(_)) => return Err(CliError::Usage(
+                (_, Some(_)) => return Err(Error::Usage(
                     "--damping only applies to --mode implicit; remove it or add --mode implicit"
                         .to_owned(),
                 )),
@@ -381,7 +381,7 @@ impl GradientArgs {
 
 impl NetworkArgs {
     /// The architecture for a state of dimension `n`; `init` for the flags not given.
-    pub fn resolve(&self, n: usize, init: InitConfig) -> Result<NetworkConfig, CliError> {
+    pub fn resolve(&self, n: usize, init: InitConfig) -> Result<NetworkConfig, Error> {
         let width = count_within("width", &limits::WIDTH, self.width.unwrap_or(DEFAULT_WIDTH))?;
         let depth = at_least(
             "depth",
@@ -427,7 +427,7 @@ impl NetworkArgs {
 
 impl TrainArgs {
     /// The complete run configuration: flags, then presets, then docs/problems.md constants.
-    pub fn resolve(&self) -> Result<TrainConfig, CliError> {
+    pub fn resolve(&self) -> Result<TrainConfig, Error> {
         let problem = self.problem.resolve()?;
         let bicycles = match &problem {
             ProblemConfig::Bicycles(b) => b.count,
@@ -495,10 +495,10 @@ impl TrainArgs {
         // configuration goes through too.
         config
             .validate()
-            .map_err(|e| CliError::Usage(format!("{e}; check the flag of {}", e.field)))
+            .map_err(|e| Error::Usage(format!("{e}; check the flag of {}", e.field)))
     }
 
-    fn resolve_scheduler(&self, preset: &Preset, epochs: u64) -> Result<SchedulerConfig, CliError> {
+    fn resolve_scheduler(&self, preset: &Preset, epochs: u64) -> Result<SchedulerConfig, Error> {
         let kind = self.scheduler.unwrap_or(match preset.scheduler {
             SchedulerConfig::Constant => SchedulerKind::Constant,
             SchedulerConfig::Plateau { .. } => SchedulerKind::Plateau,
@@ -546,7 +546,7 @@ impl TrainArgs {
                     takers.push(n);
                 }
             }
-            return Err(CliError::Usage(format!(
+            return Err(Error::Usage(format!(
                 "{} {} not apply with --scheduler {}{}; {} only with {}: add that or remove {}",
                 names.join(", "),
                 if one { "does" } else { "do" },

@@ -1,10 +1,10 @@
 //! Checks of single flag values, with messages that name the flag, show the value,
 //! state the requirement and say what to do.
 
-use crate::error::CliError;
+use crate::error::Error;
 
 /// A penalty weight: finite and non-negative.
-pub(super) fn penalty_weight(flag: &str, value: f64) -> Result<f64, CliError> {
+pub(super) fn penalty_weight(flag: &str, value: f64) -> Result<f64, Error> {
     if value.is_finite() && value >= 0.0 {
         Ok(value)
     } else {
@@ -23,9 +23,9 @@ pub(super) fn invalid(
     value: impl std::fmt::Display,
     requirement: &str,
     hint: &str,
-) -> CliError {
+) -> Error {
     let value = shown_value(&value.to_string());
-    CliError::Usage(format!(
+    Error::Usage(format!(
         "--{flag} {value} is not valid: {requirement}; {hint}"
     ))
 }
@@ -49,7 +49,7 @@ pub(super) fn omit_hint(flag: &str) -> String {
 }
 
 /// A finite number > 0.
-pub(super) fn positive(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+pub(super) fn positive(flag: &str, what: &str, v: f64) -> Result<f64, Error> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
@@ -63,7 +63,7 @@ pub(super) fn positive(flag: &str, what: &str, v: f64) -> Result<f64, CliError> 
 }
 
 /// A finite number ≥ 0.
-pub(super) fn non_negative(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+pub(super) fn non_negative(flag: &str, what: &str, v: f64) -> Result<f64, Error> {
     if v.is_finite() && v >= 0.0 {
         Ok(v)
     } else {
@@ -77,7 +77,7 @@ pub(super) fn non_negative(flag: &str, what: &str, v: f64) -> Result<f64, CliErr
 }
 
 /// Any finite number.
-pub(super) fn finite(flag: &str, what: &str, v: f64) -> Result<f64, CliError> {
+pub(super) fn finite(flag: &str, what: &str, v: f64) -> Result<f64, Error> {
     if v.is_finite() {
         Ok(v)
     } else {
@@ -96,7 +96,7 @@ pub(super) fn at_least<T: PartialOrd + std::fmt::Display + Copy>(
     what: &str,
     v: T,
     min: T,
-) -> Result<T, CliError> {
+) -> Result<T, Error> {
     if v >= min {
         Ok(v)
     } else {
@@ -115,7 +115,7 @@ pub(super) fn within(
     flag: &str,
     limit: &controller_core::limits::Limit,
     v: f64,
-) -> Result<f64, CliError> {
+) -> Result<f64, Error> {
     limit.check(v).map_err(|_| {
         invalid(
             flag,
@@ -134,7 +134,7 @@ pub(super) fn count_within(
     flag: &str,
     limit: &controller_core::limits::Limit,
     v: usize,
-) -> Result<usize, CliError> {
+) -> Result<usize, Error> {
     limit.check_count(v).map_err(|_| {
         invalid(
             flag,
@@ -149,7 +149,7 @@ pub(super) fn count_within(
 }
 
 /// Rejects flags that belong to another problem, naming them.
-pub(super) fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<(), CliError> {
+pub(super) fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<(), Error> {
     let foreign: Vec<String> = given
         .iter()
         .filter(|(_, present)| *present)
@@ -158,7 +158,7 @@ pub(super) fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<()
     if foreign.is_empty() {
         Ok(())
     } else {
-        Err(CliError::Usage(format!(
+        Err(Error::Usage(format!(
             "{} {} not apply to --problem {problem}; remove {} or choose the problem {} belong{} to",
             foreign.join(", "),
             if foreign.len() == 1 { "does" } else { "do" },

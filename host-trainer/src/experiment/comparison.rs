@@ -19,7 +19,7 @@ use super::ExperimentArgs;
 use crate::commands::evaluate_costs;
 use crate::config::{self, GradMode, ProblemConfig, TrainConfig};
 use crate::engine::optimal::{open_loop_optimum, OpenLoopSettings};
-use crate::error::CliError;
+use crate::error::Error;
 use crate::metrics::EpochMetrics;
 use host_support::atomic::write_json_atomic;
 use host_support::figure::{self as plot, Axes, BandPanel, BandSeries};
@@ -147,7 +147,7 @@ fn train_config(
     problem: ExperimentProblem,
     mode: GradMode,
     seed: u64,
-) -> Result<TrainConfig, CliError> {
+) -> Result<TrainConfig, Error> {
     run_config(problem, mode, seed, args, args.epochs, args.batch)
 }
 
@@ -176,7 +176,7 @@ impl Reference {
 }
 
 /// The reference states: the first `count` of seed 0's validation set of `config`.
-fn reference_states(config: &TrainConfig, count: usize) -> Result<StateSet, CliError> {
+fn reference_states(config: &TrainConfig, count: usize) -> Result<StateSet, Error> {
     let t = &config.training;
     let all = config.problem.sample(t.val_size, t.val_seed)?;
     let k = count.min(all.len()).max(1);
@@ -189,7 +189,7 @@ fn reference(
     problem: &ProblemConfig,
     states: &StateSet,
     smoke: bool,
-) -> Result<Reference, CliError> {
+) -> Result<Reference, Error> {
     let path = out.join("reference.json");
     let max_iter = if smoke {
         200
@@ -215,7 +215,7 @@ fn reference(
         rows.par_iter()
             .map(|x0| open_loop_optimum(&model, x0, None, &settings))
             .collect::<Result<_, _>>()
-            .map_err(|e| CliError::runtime(format!("the open-loop reference failed: {e}")))?
+            .map_err(|e| Error::runtime(format!("the open-loop reference failed: {e}")))?
     };
     let r = Reference {
         states: states.len(),
@@ -233,10 +233,10 @@ fn reference(
 }
 
 /// Mean closed-loop cost of a run's trained controller (deployed law) on `states`.
-fn learned_cost(dir: &Path, states: &StateSet) -> Result<f64, CliError> {
+fn learned_cost(dir: &Path, states: &StateSet) -> Result<f64, Error> {
     let path = dir.join(crate::metrics::WEIGHTS_FILE);
-    let (header, params) = crate::export::load_weights_json(&path)
-        .map_err(|e| CliError::input(&path, e.to_string()))?;
+    let (header, params) =
+        crate::export::load_weights_json(&path).map_err(|e| Error::input(&path, e.to_string()))?;
     let costs = evaluate_costs(&header, &params, states, header.solver, Method::Gradient)?;
     Ok(costs.iter().sum::<f64>() / costs.len().max(1) as f64)
 }
@@ -246,7 +246,7 @@ fn learned_cost(dir: &Path, states: &StateSet) -> Result<f64, CliError> {
 // ---------------------------------------------------------------------------------------
 
 /// Runs the comparison on `problem` into `--out`.
-pub fn run(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<(), CliError> {
+pub fn run(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<(), Error> {
     let modes = args.modes.clone().unwrap_or_else(|| match problem {
         // The bicycles' preset mode beside the paper's three.
         ExperimentProblem::Bicycles(_) => vec![

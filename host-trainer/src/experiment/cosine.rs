@@ -13,7 +13,7 @@ use super::runs::run_config;
 use super::runs::{run_all, seeds, ExperimentProblem, RunResult, RunSpec};
 use super::ExperimentArgs;
 use crate::config::{GradMode, TrainConfig};
-use crate::error::CliError;
+use crate::error::Error;
 use crate::metrics::EpochMetrics;
 use host_support::figure::{self as plot, Axes, BandPanel};
 
@@ -59,14 +59,14 @@ fn train_config(
     args: &ExperimentArgs,
     problem: ExperimentProblem,
     seed: u64,
-) -> Result<TrainConfig, CliError> {
+) -> Result<TrainConfig, Error> {
     let mut c = run_config(problem, GradMode::Jfb, seed, args, args.epochs, args.batch)?;
     c.gradient.cosine_every = args.cosine_every;
     Ok(c.validate()?)
 }
 
 /// Runs the cosine study into `--out`.
-pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
+pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
     let problems = [ExperimentProblem::Quadrotor, ExperimentProblem::Bicycles(5)];
     let seeds = seeds(args, 1);
     let mut specs = Vec::new();

@@ -18,7 +18,7 @@ use super::ExperimentArgs;
 use crate::config::{GradMode, TrainConfig};
 
 use crate::engine::{initial_parameters, Engine, EngineConfig, GradientMode, WarmStart};
-use crate::error::CliError;
+use crate::error::Error;
 use crate::network::{BatchNetwork, GradientOutput, NetworkWorkspace};
 use crate::training;
 use host_support::figure::{self as plot, Axes, BandPanel, BandSeries};
@@ -67,10 +67,7 @@ pub struct ProblemSolves {
 
 /// The configuration whose problem, network and solver the study uses when no trained
 /// run is given: `train`'s own resolution of the problem's flags with jfb and seed 0.
-fn train_config(
-    args: &ExperimentArgs,
-    problem: ExperimentProblem,
-) -> Result<TrainConfig, CliError> {
+fn train_config(args: &ExperimentArgs, problem: ExperimentProblem) -> Result<TrainConfig, Error> {
     run_config(problem, GradMode::Jfb, 0, args, None, None)
 }
 
@@ -137,7 +134,7 @@ fn run_variant<P: Problem<f64>>(
     v: SolverVariant,
     points: &[(f64, Vec<f64>, Vec<f64>)],
     nt: usize,
-) -> Result<(Vec<Vec<f64>>, Vec<u32>, Vec<bool>, f64), CliError> {
+) -> Result<(Vec<Vec<f64>>, Vec<u32>, Vec<bool>, f64), Error> {
     let m = problem.control_dim();
     let s = FixedPointSettings {
         step_size: v.alpha,
@@ -159,7 +156,7 @@ fn run_variant<P: Problem<f64>>(
             if !v.warm || i % nt == 0 {
                 u.fill(0.0);
             }
-            let err = |e: controller_core::DimensionError| CliError::runtime(e.to_string());
+            let err = |e: controller_core::DimensionError| Error::runtime(e.to_string());
             let (term, it) = if v.newton {
                 let r = newton::newton_fixed_point_in(
                     problem,
@@ -186,7 +183,7 @@ fn run_variant<P: Problem<f64>>(
 }
 
 /// Runs the fixed-point study into `--out`.
-pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
+pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
     let problems = if args.smoke {
         vec![ExperimentProblem::Quadrotor, ExperimentProblem::Bicycles(5)]
     } else {
@@ -221,7 +218,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
         let (model, shape, params, settings, source) = match &trained {
             Some(path) => {
                 let (h, p) = crate::export::load_weights_json(path)
-                    .map_err(|e| CliError::input(path, e.to_string()))?;
+                    .map_err(|e| Error::input(path, e.to_string()))?;
                 (
                     h.problem,
                     h.network,
@@ -232,8 +229,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
             }
             None => {
                 let setup = training::Setup::new(&config)?;
-                let p = initial_parameters(setup.shape, 0, config.network.init)
-                    .map_err(|e| CliError::runtime(e.to_string()))?;
+                let p = initial_parameters(setup.shape, 0, config.network.init)?;
                 (
                     setup.model,
                     setup.shape,
@@ -246,20 +242,15 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
         let states = config.problem.sample(count, config.training.val_seed)?;
         let mut ecfg = EngineConfig::new(GradientMode::Implicit, settings);
         ecfg.warm_start = WarmStart::PreviousStep;
-        let engine = Engine::new(&model, shape, &params, ecfg)
-            .map_err(|e| CliError::runtime(e.to_string()))?;
+        let engine = Engine::new(&model, shape, &params, ecfg)?;
         let n = model.state_dim();
         let nt = model.steps();
         let h = model.horizon() / nt as f64;
-        let net =
-            BatchNetwork::new(shape, &params).map_err(|e| CliError::runtime(e.to_string()))?;
-        let mut ws =
-            NetworkWorkspace::new(shape, nt).map_err(|e| CliError::runtime(e.to_string()))?;
+        let net = BatchNetwork::new(shape, &params)?;
+        let mut ws = NetworkWorkspace::new(shape, nt)?;
         let mut points = Vec::with_capacity(count * nt);
         for x0 in states.iter() {
-            let traj = engine
-                .trajectory(x0)
-                .map_err(|e| CliError::runtime(e.to_string()))?;
+            let traj = engine.trajectory(x0)?;
             let times: Vec<f64> = (0..nt).map(|k| k as f64 * h).collect();
             let zs = &traj.states[..nt * n];
             let mut grad = vec![0.0; nt * n];
@@ -273,8 +264,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
                     time_derivative: &mut dt,
                     value: None,
                 },
-            )
-            .map_err(|e| CliError::runtime(e.to_string()))?;
+            )?;
             for k in 0..nt {
                 points.push((
                     times[k],

@@ -76,7 +76,7 @@ pub mod scaling;
 
 use crate::commands;
 use crate::config::{self, GradMode};
-use crate::error::CliError;
+use crate::error::Error;
 use runs::ExperimentProblem;
 
 pub use crate::cli::{
@@ -84,7 +84,7 @@ pub use crate::cli::{
 };
 
 /// `experiment`: runs the chosen experiment into `--out`.
-pub fn run_experiment(args: ExperimentArgs) -> Result<(), CliError> {
+pub fn run_experiment(args: ExperimentArgs) -> Result<(), Error> {
     validate(&args)?;
     commands::configure_threads(args.threads)?;
     host_support::atomic::ensure_dir(&args.out)?;
@@ -99,9 +99,9 @@ pub fn run_experiment(args: ExperimentArgs) -> Result<(), CliError> {
     }
 }
 
-fn validate(args: &ExperimentArgs) -> Result<(), CliError> {
+fn validate(args: &ExperimentArgs) -> Result<(), Error> {
     let bad = |flag: &str, v: String, req: &str| {
-        Err(CliError::Usage(format!(
+        Err(Error::Usage(format!(
             "--{flag} {v} is not valid: {req}; omit --{flag} to use the default"
         )))
     };
@@ -169,7 +169,7 @@ fn validate(args: &ExperimentArgs) -> Result<(), CliError> {
             .as_ref()
             .is_none_or(|m| m.contains(&GradMode::Unrolled))
     {
-        return Err(CliError::Usage(
+        return Err(Error::Usage(
             "--unroll-k only applies when --modes includes unrolled; remove it or add unrolled to --modes".to_owned(),
         ));
     }
@@ -217,7 +217,7 @@ mod tests {
             smoke: true,
             ..default_args(ExperimentKind::Scaling)
         };
-        assert_eq!(validate(&args).unwrap_err().exit_code(), 2);
+        assert!(matches!(validate(&args).unwrap_err(), Error::Usage(_)));
         args.seeds = None;
         args.counts = Some(vec![0]);
         assert!(validate(&args)

@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use super::ExperimentArgs;
 use crate::config::TrainConfig;
-use crate::error::CliError;
+use crate::error::Error;
 use crate::metrics::EpochMetrics;
 use host_support::atomic::{write_atomic, write_json_atomic};
 use host_support::figure::BandSeries;
@@ -221,11 +221,7 @@ pub struct Machine {
 }
 
 /// Writes a study's `results.json` and `results.md` into `out`.
-pub(super) fn write_results<T: Serialize>(
-    out: &Path,
-    results: &T,
-    md: &str,
-) -> Result<(), CliError> {
+pub(super) fn write_results<T: Serialize>(out: &Path, results: &T, md: &str) -> Result<(), Error> {
     write_json_atomic(&out.join("results.json"), results)?;
     write_atomic(&out.join("results.md"), md.as_bytes())?;
     Ok(())

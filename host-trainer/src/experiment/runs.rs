@@ -13,7 +13,7 @@ use super::ExperimentArgs;
 use crate::checkpoint::{config_differences, CHECKPOINT_FILE};
 use crate::commands;
 use crate::config::{GradMode, ProblemConfig, TrainConfig};
-use crate::error::CliError;
+use crate::error::Error;
 use crate::metrics::{read_metrics_csv, EpochMetrics, Summary, METRICS_FILE, SUMMARY_FILE};
 use crate::training;
 use host_support::atomic::{ensure_dir, write_json_atomic};
@@ -97,7 +97,7 @@ pub(super) fn run_config(
     args: &ExperimentArgs,
     epochs: Option<u64>,
     batch: Option<usize>,
-) -> Result<TrainConfig, CliError> {
+) -> Result<TrainConfig, Error> {
     let smoke = args.smoke;
     let mut c = TrainConfig::preset(problem.config(smoke))
         .with_mode(mode)
@@ -230,18 +230,18 @@ enum RunState {
     Fresh,
 }
 
-fn json_value<T: Serialize>(v: &T) -> Result<Value, CliError> {
-    serde_json::to_value(v).map_err(|e| CliError::runtime(e.to_string()))
+fn json_value<T: Serialize>(v: &T) -> Result<Value, Error> {
+    Ok(serde_json::to_value(v)?)
 }
 
 /// Reads a run directory's state against the requested configuration.
-fn run_state(dir: &Path, config: &TrainConfig) -> Result<RunState, CliError> {
+fn run_state(dir: &Path, config: &TrainConfig) -> Result<RunState, Error> {
     let summary_path = dir.join(SUMMARY_FILE);
     if summary_path.exists() {
         let text = std::fs::read(&summary_path)
-            .map_err(|e| CliError::input(&summary_path, format!("cannot read: {e}")))?;
+            .map_err(|e| Error::input(&summary_path, format!("cannot read: {e}")))?;
         let s: Summary<TrainConfig> = serde_json::from_slice(&text).map_err(|e| {
-            CliError::input(
+            Error::input(
                 &summary_path,
                 format!("is not a training summary ({e}); remove the run directory to retrain it"),
             )
@@ -249,7 +249,7 @@ fn run_state(dir: &Path, config: &TrainConfig) -> Result<RunState, CliError> {
         let diffs = config_differences(&json_value(&s.config)?, &json_value(config)?, MAY_DIFFER);
         if !diffs.is_empty() {
             let list: Vec<String> = diffs.iter().map(|d| d.field.clone()).collect();
-            return Err(CliError::Usage(format!(
+            return Err(Error::Usage(format!(
                 "{} holds a run with another configuration (differs in {}); remove it or choose another --out",
                 dir.display(),
                 list.join(", ")
@@ -259,7 +259,7 @@ fn run_state(dir: &Path, config: &TrainConfig) -> Result<RunState, CliError> {
             return Ok(RunState::Done);
         }
         if s.epochs_completed > config.training.epochs {
-            return Err(CliError::Usage(format!(
+            return Err(Error::Usage(format!(
                 "{} already holds {} epochs, more than the {} requested; pass --epochs {} or choose another --out",
                 dir.display(),
                 s.epochs_completed,
@@ -277,7 +277,7 @@ fn run_state(dir: &Path, config: &TrainConfig) -> Result<RunState, CliError> {
             TrainConfig::RESUME_MAY_DIFFER,
         )?;
         if ckpt.epoch > config.training.epochs {
-            return Err(CliError::Usage(format!(
+            return Err(Error::Usage(format!(
                 "the checkpoint in {} is at epoch {}, beyond the {} requested; pass --epochs {} or choose another --out",
                 dir.display(),
                 ckpt.epoch,
@@ -341,7 +341,7 @@ fn run_or_resume(
     cap_bytes: u64,
     quiet: bool,
     progress: &Progress<'_>,
-) -> Result<RunResult, CliError> {
+) -> Result<RunResult, Error> {
     let config = &spec.config;
     let stopped_path = dir.join(STOPPED_FILE);
     let done = |status: RunStatus, rows: Vec<EpochMetrics>| RunResult {
@@ -350,7 +350,7 @@ fn run_or_resume(
         status,
         rows,
     };
-    let stop = |peak: u64, measured: bool| -> Result<RunResult, CliError> {
+    let stop = |peak: u64, measured: bool| -> Result<RunResult, Error> {
         ensure_dir(dir)?;
         let marker = StoppedMarker {
             peak_bytes: peak,
@@ -376,14 +376,14 @@ fn run_or_resume(
     if stopped_path.exists() {
         let marker: StoppedMarker = serde_json::from_slice(
             &std::fs::read(&stopped_path)
-                .map_err(|e| CliError::input(&stopped_path, format!("cannot read: {e}")))?,
+                .map_err(|e| Error::input(&stopped_path, format!("cannot read: {e}")))?,
         )
-        .map_err(|e| CliError::input(&stopped_path, format!("is damaged: {e}")))?;
+        .map_err(|e| Error::input(&stopped_path, format!("is damaged: {e}")))?;
         if marker.peak_bytes > cap_bytes {
             return stop(marker.peak_bytes, marker.measured);
         }
         std::fs::remove_file(&stopped_path).map_err(|e| {
-            CliError::runtime(format!("cannot remove {}: {e}", stopped_path.display()))
+            Error::runtime(format!("cannot remove {}: {e}", stopped_path.display()))
         })?;
     }
     let clock = Instant::now();
@@ -458,7 +458,7 @@ pub(super) fn run_all(
     specs: &[RunSpec],
     out: &Path,
     args: &ExperimentArgs,
-) -> Result<Vec<RunResult>, CliError> {
+) -> Result<Vec<RunResult>, Error> {
     let cap = (args.max_heap_gib * GIB) as u64;
     let clock = Instant::now();
     let mut results = Vec::with_capacity(specs.len());

@@ -13,7 +13,7 @@ use super::runs::{
 };
 use super::ExperimentArgs;
 use crate::config::{GradMode, TrainConfig};
-use crate::error::CliError;
+use crate::error::Error;
 use host_support::figure::{self as plot, Axes, BandPanel, BandSeries};
 
 /// Default bicycle counts of the scaling study.
@@ -77,7 +77,7 @@ fn train_config(
     seed: u64,
     epochs: u64,
     batch: usize,
-) -> Result<TrainConfig, CliError> {
+) -> Result<TrainConfig, Error> {
     let val = if args.smoke { 4 } else { SCALING_VAL_SIZE };
     let mut c = run_config(problem, mode, seed, args, Some(epochs), Some(batch))?;
     if !args.smoke {
@@ -88,7 +88,7 @@ fn train_config(
 }
 
 /// Runs the scaling study into `--out`.
-pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
+pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
     let counts = args.counts.clone().unwrap_or_else(|| {
         if args.smoke {
             vec![2, 4]
