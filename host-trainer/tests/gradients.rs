@@ -16,7 +16,9 @@
 use controller_core::fixed_point::FixedPointSettings;
 use controller_core::value_net::Tensor;
 use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
-use host_trainer::engine::{cosine, Engine, EngineConfig, GradientMode, LossGradient, Penalties};
+use host_trainer::engine::{
+    cosine, Engine, EngineConfig, FrozenFixedPoints, GradientMode, LossGradient, Penalties,
+};
 use host_trainer::network::init::{initial_parameters, InitConfig};
 use host_trainer::network::ParamLayout;
 use rand::{Rng, SeedableRng};
@@ -215,6 +217,24 @@ fn check_implicit<P: Problem<f64> + Sync>(
     compare(&format!("{label} implicit"), shape, &g.gradient, &fd);
 }
 
+/// Central differences of the jfb loss with the fixed points and steps `frozen` held.
+fn frozen_finite_differences<P: Problem<f64> + Sync>(
+    problem: &P,
+    shape: NetworkShape,
+    theta: &[f64],
+    x0: &[f64],
+    config: EngineConfig,
+    frozen: &FrozenFixedPoints,
+) -> Vec<f64> {
+    finite_differences(theta, |th| {
+        Engine::new(problem, shape, th, config)
+            .unwrap()
+            .loss_with_frozen_fixed_points(x0, frozen)
+            .unwrap()
+            .loss
+    })
+}
+
 fn check_jfb<P: Problem<f64> + Sync>(
     label: &str,
     problem: &P,
@@ -236,13 +256,7 @@ fn check_jfb<P: Problem<f64> + Sync>(
         .unwrap()
         .loss;
     assert_eq!(at_theta.to_bits(), g.loss.to_bits());
-    let fd = finite_differences(&theta, |th| {
-        Engine::new(problem, shape, th, config)
-            .unwrap()
-            .loss_with_frozen_fixed_points(x0, &frozen)
-            .unwrap()
-            .loss
-    });
+    let fd = frozen_finite_differences(problem, shape, &theta, x0, config, &frozen);
     compare(&format!("{label} {}", mode.name()), shape, &g.gradient, &fd);
     g.counters.active_coordinates
 }
@@ -332,6 +346,88 @@ fn jfb_gradient_matches_finite_differences_of_the_frozen_loss() {
         );
         assert_mixed_masks("3 bicycles jfb", &b, &x0, active);
     }
+}
+
+/// jfb with an α large enough that the safeguard halves it in the solves (issue 15,
+/// item 2): the α_k that jfb freezes must be each solve's *final* step, α/2^h after h
+/// halvings, and the gradient must still be the frozen loss's. The FD check alone cannot
+/// see a jfb that ignored the halvings (the forward map and its VJP would use the same
+/// wrong α), so the frozen steps are checked against the halving counter: Σ_k log₂(α/α_k)
+/// over all solves is exactly the number of halvings.
+#[test]
+fn jfb_gradient_with_safeguard_halvings_matches_finite_differences() {
+    fn check<P: Problem<f64> + Sync>(
+        label: &str,
+        problem: &P,
+        settings: FixedPointSettings<f64>,
+        x0: &[f64],
+        seed: u64,
+    ) {
+        let shape = shape(problem.state_dim());
+        let theta = parameters(shape, seed, 0.05);
+        let config = EngineConfig::new(GradientMode::Jfb, settings);
+        let engine = Engine::new(problem, shape, &theta, config).unwrap();
+        let g = engine.loss_and_gradient(x0).unwrap();
+        let c = g.counters;
+        assert!(
+            c.step_halvings > 0,
+            "{label}: α = {} never halved",
+            settings.step_size
+        );
+        // (A solve that ends at max_iter still reports its final α: the frozen loss
+        // and the check below do not need converged solves.)
+        assert_eq!(c.non_finite_solves, 0, "{label}: non-finite solves");
+        let frozen = engine.record_fixed_points(x0).unwrap();
+        let mut halvings = 0u64;
+        let mut halved_steps = 0u64;
+        for b in 0..frozen.batch() {
+            for k in 0..problem.steps() {
+                let s = frozen.scales(b, k).unwrap();
+                let alpha = s[0];
+                assert!(s.iter().all(|&x| x == alpha), "{label}: steps {s:?}");
+                let h = (settings.step_size / alpha).log2();
+                assert!(
+                    h >= 0.0 && h == h.round(),
+                    "{label}: sample {b} step {k}: α_k = {alpha} is not α/2^h"
+                );
+                halvings += h as u64;
+                halved_steps += u64::from(h > 0.0);
+            }
+        }
+        println!(
+            "{label}: jfb at α = {}, {} halvings in {halved_steps} of {} solves ({} at max_iter)",
+            settings.step_size, c.step_halvings, c.fixed_point_solves, c.iteration_limit_hits
+        );
+        assert_eq!(
+            halvings, c.step_halvings,
+            "{label}: the frozen α_k account for {halvings} halvings, the solves made {}",
+            c.step_halvings
+        );
+        // The frozen rollout at θ is the jfb rollout: every sample's cost to the bit.
+        let at_theta = engine.loss_with_frozen_fixed_points(x0, &frozen).unwrap();
+        let bits = |c: &[f64]| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&at_theta.costs),
+            bits(&g.costs),
+            "{label}: frozen costs"
+        );
+        let fd = frozen_finite_differences(problem, shape, &theta, x0, config, &frozen);
+        compare(&format!("{label} jfb, halved α"), shape, &g.gradient, &fd);
+        assert_mixed_masks(label, problem, x0, c.active_coordinates);
+    }
+    let q = quadrotor();
+    let settings = FixedPointSettings {
+        step_size: 1.5,
+        max_iter: 5000,
+        ..FixedPointSettings::quadrotor()
+    };
+    check("quadrotor", &q, settings, &states(&q, 3, 7, 0.5), 17);
+    let b = bicycles();
+    let settings = FixedPointSettings {
+        step_size: 2.5,
+        ..FixedPointSettings::bicycles()
+    };
+    check("3 bicycles", &b, settings, &states(&b, 4, 8, 0.1), 18);
 }
 
 /// K attached steps from the fixed point sum the Neumann series of (I − ∂_u T)⁻¹, so the
