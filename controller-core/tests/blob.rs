@@ -247,7 +247,7 @@ fn invalid_padding() {
         .find_map(|seed| {
             h.provenance.seed = seed;
             let len = 6 + postcard::to_allocvec(&h).unwrap().len();
-            (len % 4 != 0).then_some((seed, len))
+            (!len.is_multiple_of(4)).then_some((seed, len))
         })
         .unwrap();
     h.provenance.seed = seed;

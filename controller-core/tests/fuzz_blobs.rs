@@ -191,7 +191,7 @@ impl Fuzz {
         body.extend_from_slice(&1u16.to_le_bytes());
         body.extend_from_slice(&postcard::to_allocvec(&h).unwrap());
         let header_end = body.len();
-        while body.len() % 4 != 0 {
+        while !body.len().is_multiple_of(4) {
             body.push(0);
         }
         for w in &weights {

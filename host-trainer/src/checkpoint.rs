@@ -495,7 +495,11 @@ mod tests {
             fp_iters_mean: 12.5,
             fp_iters_max: 40,
             max_iter_hits: 0,
-            cosine_jfb_implicit: if epoch % 2 == 0 { Some(0.97) } else { None },
+            cosine_jfb_implicit: if epoch.is_multiple_of(2) {
+                Some(0.97)
+            } else {
+                None
+            },
         }
     }
 

@@ -40,7 +40,7 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, CliError> {
         .truncate(false)
         .open(&path)
         .map_err(|e| CliError::input(&path, format!("cannot open the run's lock file: {e}")))?;
-    // flock(LOCK_EX | LOCK_NB) (std's File::try_lock needs Rust 1.89; the MSRV is 1.85).
+    // flock(LOCK_EX | LOCK_NB) (std's File::try_lock needs Rust 1.89; the MSRV is 1.88).
     // SAFETY: flock on the open file's valid descriptor.
     let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
     if rc != 0 {

@@ -71,7 +71,7 @@ impl StateSet {
     /// A set from row-major data; `None` if `data.len()` is not a multiple of `dim` (or
     /// `dim` is zero).
     pub fn from_flat(dim: usize, data: Vec<f64>) -> Option<Self> {
-        (dim > 0 && data.len() % dim == 0).then_some(Self { dim, data })
+        (dim > 0 && data.len().is_multiple_of(dim)).then_some(Self { dim, data })
     }
 
     /// A set from individual states; `None` if they do not all have length `dim`.

@@ -290,7 +290,7 @@ impl<S: Real> Problem<S> for Bicycles<S> {
         if j >= self.m() {
             return None;
         }
-        let b = if j % BICYCLE_CONTROL_DIM == 0 {
+        let b = if j.is_multiple_of(BICYCLE_CONTROL_DIM) {
             self.steer_max
         } else {
             self.accel_max

@@ -83,7 +83,7 @@ pub fn assemble(header: &BlobHeader, weights: &[f32]) -> Vec<u8> {
     let mut out = b"JFBC".to_vec();
     out.extend_from_slice(&1u16.to_le_bytes());
     out.extend_from_slice(&postcard::to_allocvec(header).unwrap());
-    while out.len() % 4 != 0 {
+    while !out.len().is_multiple_of(4) {
         out.push(0);
     }
     for w in weights {

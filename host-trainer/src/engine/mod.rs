@@ -413,7 +413,7 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
     /// `StateSet::as_flat`) into the chunks of the configuration.
     fn chunks<'s>(&self, states: &'s [f64]) -> Result<Vec<&'s [f64]>, EngineError> {
         let n = self.problem.state_dim();
-        if n == 0 || states.is_empty() || states.len() % n != 0 {
+        if n == 0 || states.is_empty() || !states.len().is_multiple_of(n) {
             return Err(EngineError::Batch {
                 len: states.len(),
                 n,
