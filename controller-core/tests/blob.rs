@@ -636,3 +636,39 @@ fn include_blob_aligns() {
         BLOB.as_ptr() as usize + Blob::decode(BLOB).unwrap().payload_offset()
     );
 }
+
+/// The fixed parts are 10 bytes (magic 4, version 2, CRC 4; docs/blob-format.md), and a
+/// string of 6 to 9 bytes with the right magic and version is `Truncated`, not a
+/// checksum error (cargo-mutants: MIN_BLOB_LEN = 6 − 4 survived, since `truncated`
+/// compares with the constant itself).
+#[test]
+fn the_fixed_parts_are_ten_bytes() {
+    assert_eq!(MIN_BLOB_LEN, 10);
+    let good = quad_blob();
+    for len in 6..10 {
+        let b = &good[..len];
+        assert!(
+            matches!(decode_err(b), BlobError::Truncated { needed: 10, found } if found == len),
+            "{len}: {:?}",
+            decode_err(b)
+        );
+    }
+}
+
+/// The gradient mode as `firmware-sim inspect` prints it (cargo-mutants: a Display that
+/// wrote nothing survived).
+#[test]
+fn gradient_modes_display_their_names() {
+    let shown = [
+        GradientMode::Jfb,
+        GradientMode::Implicit,
+        GradientMode::Unrolled { k: 5 },
+        GradientMode::JfbDiagonal,
+        GradientMode::JfbSteps { k: 3 },
+    ]
+    .map(|m| m.to_string());
+    assert_eq!(
+        shown,
+        ["jfb", "implicit", "unrolled(k=5)", "jfb-diag", "jfb-k(k=3)"]
+    );
+}

@@ -402,3 +402,171 @@ fn a_step_lost_to_rounding_is_not_convergence() {
     assert!(r.residual > settings.tol, "{r:?}");
     assert!(r.iterations <= settings.max_iter);
 }
+
+/// Settings outside the limits, and a non-finite t, z or p, are refused before any
+/// iteration: `NonFinite`, 0 iterations and the fallback control (the projected warm
+/// start), in both solvers. The non-finite coordinates are ones ∇_u𝓗 does not read
+/// (a position, its costate, the time), so only the input check can catch them
+/// (cargo-mutants: each `||` → `&&` of that check survived in both solvers).
+#[test]
+fn bad_settings_and_non_finite_inputs_are_refused_before_any_iteration() {
+    use controller_core::fixed_point::newton::{newton_fixed_point, DiagonalNewton};
+    let q = Quadrotor::<f64>::default();
+    let p0 = costate_for(&q, [2.0, 1.0, -1.0, 0.5]);
+    let z0 = [0.1; 12];
+    let mut scratch = [0.0; scratch_len(4)];
+    let base = FixedPointSettings::quadrotor();
+    let mut cases = vec![];
+    for bad in [
+        FixedPointSettings {
+            step_size: 1e-30,
+            ..base
+        },
+        FixedPointSettings { tol: 1e30, ..base },
+        FixedPointSettings {
+            step_size: f64::NAN,
+            ..base
+        },
+        FixedPointSettings { tol: -1.0, ..base },
+    ] {
+        assert!(!bad.is_valid(), "{bad:?}");
+        cases.push((format!("{bad:?}"), bad, 0.0, z0, p0));
+    }
+    let (mut z_nan, mut p_nan, mut z_inf) = (z0, p0, z0);
+    z_nan[0] = f64::NAN;
+    p_nan[0] = f64::NAN;
+    z_inf[1] = f64::INFINITY;
+    cases.push(("z[0] NaN".into(), base, 0.0, z_nan, p0));
+    cases.push(("z[1] ∞".into(), base, 0.0, z_inf, p0));
+    cases.push(("p[0] NaN".into(), base, 0.0, z0, p_nan));
+    cases.push(("t NaN".into(), base, f64::NAN, z0, p0));
+    for (label, settings, t, z, p) in cases {
+        let warm = [0.5, -0.25, 0.125, 1.0];
+        let mut u = warm;
+        let r = fixed_point(&q, t, &z, &p, &mut u, &settings, &mut scratch).unwrap();
+        assert_eq!(r.termination, Termination::NonFinite, "{label}");
+        assert_eq!((r.iterations, r.halvings), (0, 0), "{label}");
+        assert_eq!(
+            u, warm,
+            "{label}: the fallback is the (projected) warm start"
+        );
+        let mut u = warm;
+        let r = newton_fixed_point(
+            &q,
+            t,
+            &z,
+            &p,
+            &mut u,
+            &settings,
+            &mut DiagonalNewton,
+            &mut scratch,
+        )
+        .unwrap();
+        assert_eq!(r.solve.termination, Termination::NonFinite, "{label}");
+        assert_eq!(r.solve.iterations, 0, "{label}");
+        assert_eq!(u, warm, "{label}");
+    }
+}
+
+/// A direction that proposes nothing (`Ok(false)`) and one that always proposes a worse
+/// point (u − α g, away from the maximum): the Newton solve must then be the safeguarded
+/// gradient iteration, to the bit, with every accepted step a gradient step and no
+/// Newton step accepted (cargo-mutants: accepting any finite candidate, not counting
+/// gradient steps, and accepting a gradient step only when r_v = r all survived).
+#[test]
+fn newton_without_a_useful_direction_is_the_gradient_iteration() {
+    use controller_core::fixed_point::newton::{newton_fixed_point, NewtonDirection};
+    use controller_core::DimensionError;
+    /// `Backwards(false)` proposes nothing; `Backwards(true)` proposes u − αg.
+    struct Backwards(bool);
+    impl NewtonDirection<f64, Quadrotor<f64>> for Backwards {
+        fn candidate(
+            &mut self,
+            _: &Quadrotor<f64>,
+            _: f64,
+            _: &[f64],
+            _: &[f64],
+            u: &[f64],
+            g: &[f64],
+            alpha: f64,
+            v: &mut [f64],
+        ) -> Result<bool, DimensionError> {
+            for ((vj, &uj), &gj) in v.iter_mut().zip(u).zip(g) {
+                *vj = uj - alpha * gj;
+            }
+            Ok(self.0)
+        }
+    }
+    let q = Quadrotor::<f64>::default();
+    let p = costate_for(&q, [2.0, 1.0, -1.0, 0.5]);
+    let z = [0.0; 12];
+    let mut scratch = [0.0; scratch_len(4)];
+    // α = 1.5 so that the safeguard halves it; room to converge.
+    let settings = FixedPointSettings {
+        step_size: 1.5,
+        max_iter: 5000,
+        ..FixedPointSettings::quadrotor()
+    };
+    let mut ug = [0.0; 4];
+    let g = fixed_point(&q, 0.0, &z, &p, &mut ug, &settings, &mut scratch).unwrap();
+    assert_eq!(g.termination, Termination::Converged);
+    assert!(g.halvings > 0, "α = 1.5 was never halved");
+
+    let newton = |backwards: bool| {
+        let mut u = [0.0; 4];
+        let mut scratch = [0.0; scratch_len(4)];
+        let d = &mut Backwards(backwards);
+        let n = newton_fixed_point(&q, 0.0, &z, &p, &mut u, &settings, d, &mut scratch);
+        (n.unwrap(), u)
+    };
+    let (n, u) = newton(false);
+    assert_eq!(
+        n.solve, g,
+        "no candidate: the report is the gradient iteration's"
+    );
+    assert_eq!(u.map(f64::to_bits), ug.map(f64::to_bits));
+    assert_eq!((n.newton_steps, n.gradient_steps), (0, g.iterations));
+
+    let (n, u) = newton(true);
+    assert_eq!(n.newton_steps, 0, "a worse candidate was accepted");
+    assert_eq!(n.gradient_steps, g.iterations);
+    assert_eq!(u.map(f64::to_bits), ug.map(f64::to_bits));
+    assert_eq!(
+        (n.solve.termination, n.solve.step_size, n.solve.halvings),
+        (g.termination, g.step_size, g.halvings)
+    );
+    // Every gradient step but those right after a halving was preceded by a candidate.
+    assert!(
+        n.solve.iterations > g.iterations,
+        "{} vs {}",
+        n.solve.iterations,
+        g.iterations
+    );
+}
+
+/// `apply_map` returns the residual of its definition, ‖Π_U(u + α g) − u‖₂ / α: with no
+/// bound active that is ‖g‖ at every α, and a bound cuts the step (cargo-mutants: `/ α`
+/// → `* α` survived, because every accept decision compares residuals at one α and the
+/// convergence test recomputes the residual).
+#[test]
+fn apply_map_returns_the_residual_of_its_definition() {
+    use controller_core::fixed_point::apply_map;
+    let q = Quadrotor::<f64>::default(); // U = R⁴
+    let (u, g) = ([0.5, -1.0, 0.25, 2.0], [3.0, 0.0, -4.0, 0.0]);
+    for alpha in [0.25, 0.1, 2.0] {
+        let mut image = [0.0; 4];
+        let r = apply_map(&q, &u, &g, alpha, &mut image).unwrap();
+        assert!((r - 5.0).abs() < 1e-12, "α = {alpha}: r = {r}");
+        for ((&y, &uj), &gj) in image.iter().zip(&u).zip(&g) {
+            assert_eq!(y, uj + alpha * gj);
+        }
+    }
+    // One bicycle: steering in [−s, s]; a step past the bound stops on it.
+    let b = Bicycles::<f64>::new(1);
+    let s = b.steer_max;
+    let (u, g) = ([s - 0.1, 0.0], [1.0, 0.0]);
+    let mut image = [0.0; 2];
+    let r = apply_map(&b, &u, &g, 0.5, &mut image).unwrap();
+    assert_eq!(image[0], s);
+    assert!((r - 0.1 / 0.5).abs() < 1e-12, "r = {r}");
+}
