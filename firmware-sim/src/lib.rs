@@ -7,7 +7,9 @@
 //! * processor in the loop: the same controller code as a bare-metal Cortex-M4F image
 //!   (`firmware-sim/firmware`) under QEMU.
 
+pub mod app;
 pub mod cli;
+pub mod commands;
 pub mod error;
 pub mod figures;
 pub mod pil;

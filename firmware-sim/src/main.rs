@@ -14,7 +14,7 @@ static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
     host_support::process::restore_default_sigpipe();
-    match firmware_sim::cli::main() {
+    match firmware_sim::app::main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");

@@ -6,7 +6,8 @@
 //! This test binary counts every allocation (host-trainer's counting allocator) and
 //! holds one test, so nothing else allocates while it measures.
 
-use firmware_sim::cli::{simulate, ScenarioArgs, SimulateArgs};
+use firmware_sim::cli::{ScenarioArgs, SimulateArgs};
+use firmware_sim::commands::simulate;
 use host_support::alloc_counter::{self, CountingAlloc};
 use host_support::args::SolverMethod;
 

@@ -4,7 +4,8 @@
 //! prints a summary. It lives here because this crate has both the trainer and the
 //! simulator; `firmware-sim quickstart` runs this command.
 
-use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use firmware_sim::cli::{ScenarioArgs, ScenarioKind, SimulateArgs};
+use firmware_sim::commands::simulate;
 use firmware_sim::report::Report;
 use firmware_sim::scenario::MismatchParameter;
 use host_support::args::SolverMethod;

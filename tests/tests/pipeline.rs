@@ -5,7 +5,8 @@ use std::path::Path;
 
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
-use firmware_sim::cli::{simulate, ScenarioArgs, ScenarioKind, SimulateArgs};
+use firmware_sim::cli::{ScenarioArgs, ScenarioKind, SimulateArgs};
+use firmware_sim::commands::simulate;
 use host_support::states::{read_states, write_states};
 use host_trainer::commands::evaluate_costs;
 use host_trainer::config::{ProblemConfig, SchedulerConfig, TrainConfig};

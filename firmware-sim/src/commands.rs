@@ -1,0 +1,563 @@
+//! The bodies of the `firmware-sim` commands: `simulate` (software in the loop),
+//! `inspect`, `pil` (processor in the loop under QEMU) and `quickstart` (which runs
+//! `host-trainer quickstart`).
+
+use std::path::Path;
+use std::time::Duration;
+
+use controller_core::blob::Blob;
+use controller_core::fixed_point::Method;
+use controller_core::models::ProblemModel;
+use controller_core::Problem;
+use host_support::atomic::{ensure_dir, write_json_atomic};
+use host_support::states::{count_states, read_states, StateRows, StateSampler};
+use serde::Serialize;
+
+use crate::cli::{InspectArgs, PilArgs, QuickstartArgs, SimulateArgs};
+use crate::error::Error;
+use crate::figures;
+use crate::pil::{self, PilStep};
+use crate::policy::LoadedBlob;
+use crate::report::{self, Report, Stats};
+use crate::scenario::Scenario;
+use crate::sim::{ClosedLoop, StateResult, Trajectory};
+
+/// Reads a blob file and checks that it decodes into a controller.
+pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
+    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    LoadedBlob::new(bytes).map_err(|source| Error::Blob {
+        path: path.to_path_buf(),
+        context: "not a usable controller blob: ",
+        source,
+    })
+}
+
+/// Where the initial states come from: a states file read row by row (checked whole
+/// first, so that a bad row is reported before any simulation), or states drawn one at a
+/// time. Neither holds the states in memory.
+pub enum StateSource {
+    /// A states file.
+    File(StateRows<std::fs::File>),
+    /// Drawn from the problem's initial distribution.
+    Sampled(StateSampler),
+}
+
+impl StateSource {
+    /// The next state into `z`; `Ok(false)` after the last.
+    pub fn next_into(&mut self, z: &mut [f64]) -> Result<bool, Error> {
+        match self {
+            StateSource::File(rows) => Ok(rows.next_into(z)?),
+            StateSource::Sampled(s) => Ok(s.next_into(z)),
+        }
+    }
+}
+
+/// The initial states of `simulate` and how many there are.
+fn initial_states(
+    model: &ProblemModel<f64>,
+    args: &SimulateArgs,
+) -> Result<(StateSource, usize), Error> {
+    let n = model.state_dim();
+    match (&args.states, args.samples) {
+        (Some(path), _) => {
+            let count = count_states(path, n)?;
+            Ok((StateSource::File(StateRows::open(path, Some(n))?), count))
+        }
+        (None, Some(0)) => Err(Error::usage("--samples must be at least 1")),
+        (None, Some(count)) => {
+            let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
+            model.initial_mean(&mut mean)?;
+            model.initial_std(&mut std)?;
+            let sampler = StateSampler::new(&mean, &std, count, args.seed)?;
+            Ok((StateSource::Sampled(sampler), count))
+        }
+        (None, None) => Err(Error::usage(
+            "give the initial states: --states FILE.csv, or --samples N [--seed S]",
+        )),
+    }
+}
+
+/// Memory a simulation of `count` states holds at most (`None` when the size
+/// overflows). The outputs are streamed, so this is: per state what the report's
+/// medians need ([`report::Summary::BYTES_PER_STATE`]); and whatever the count, the
+/// trajectories the figure draws (at most [`figures::MAX_DRAWN`], each nt + 1 states,
+/// nt controls and the step reports), the one being simulated and its formatted rows
+/// (about 25 bytes per number), the latency histogram and the writers' buffers.
+pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Option<u64> {
+    let (n, m) = (model.state_dim(), model.control_dim());
+    let steps = model.steps().checked_add(1)?;
+    // A state or control row is a Vec (24 bytes) and its values; a step's report, time
+    // and latency about 40 bytes.
+    let per_step = n.checked_add(m)?.checked_add(3 + 3 + 5)?;
+    let trajectory = host_support::guard::f64_bytes(&[steps, per_step])?;
+    let rows = u64::try_from(steps.checked_mul(n.checked_add(m)?.checked_add(6)?)?)
+        .ok()?
+        .checked_mul(25)?;
+    let held = u64::try_from(figures::MAX_DRAWN + 1)
+        .ok()?
+        .checked_mul(trajectory)?
+        .checked_add(rows)?
+        .checked_add(report::Summary::FIXED_BYTES)?
+        .checked_add(1 << 20)?;
+    u64::try_from(count)
+        .ok()?
+        .checked_mul(report::Summary::BYTES_PER_STATE)?
+        .checked_add(held)
+}
+
+/// Simulates every state of `source` through the closed loop, one at a time, handing
+/// each trajectory and its figures to `sink` as soon as it is done; nothing of a
+/// trajectory is kept here after its call.
+pub fn run_states(
+    blob: &LoadedBlob,
+    model: ProblemModel<f64>,
+    scenario: Scenario,
+    source: &mut StateSource,
+    method: Method,
+    mut sink: impl FnMut(usize, Trajectory, StateResult) -> Result<(), Error>,
+) -> Result<usize, Error> {
+    let lp = ClosedLoop::new(model, scenario);
+    let mut policy = blob.policy()?;
+    policy.set_method(method);
+    let mut z0 = vec![0.0; model.state_dim()];
+    let mut i = 0usize;
+    while source.next_into(&mut z0)? {
+        let (t, r) = lp.run(&mut policy, i, &z0)?;
+        sink(i, t, r)?;
+        i += 1;
+    }
+    Ok(i)
+}
+
+/// `simulate`: returns the report it wrote.
+///
+/// The outputs are streamed: each state's rows of `per_state.csv` and
+/// `trajectories.csv` are written (to temporary files, renamed at the end) as soon as it
+/// is simulated, and only the values whose medians the report gives and the
+/// trajectories the figure draws are kept (see [`simulation_memory_estimate`]).
+pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
+    let blob = load_blob(&args.blob)?;
+    let controller = blob.controller().map_err(|source| Error::Blob {
+        path: args.blob.clone(),
+        context: "",
+        source,
+    })?;
+    let header = controller.header().clone();
+    let model = header.problem;
+    let scenario = args.scenario.resolve(&model)?;
+    if args.out.exists() && !args.out.is_dir() {
+        return Err(Error::usage(format!(
+            "--out {} is a file, not a directory; simulate writes report.json, per_state.csv, trajectories.csv and figures/ into a directory, so choose a directory path",
+            args.out.display()
+        )));
+    }
+    let (mut source, count) = initial_states(&model, args)?;
+    let what = match &args.states {
+        Some(path) => format!("simulating the {count} states of {}", path.display()),
+        None => format!("--samples {count}"),
+    };
+    host_support::guard::check_memory(
+        &what,
+        simulation_memory_estimate(&model, count),
+        "simulate fewer states (several smaller runs give the same per-state results)",
+    )?;
+    ensure_dir(&args.out)?;
+    let method = Method::from(args.solver);
+    let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;
+    let mut summary = report::Summary::new();
+    let mut drawn: Vec<Trajectory> = Vec::with_capacity(figures::MAX_DRAWN);
+    run_states(&blob, model, scenario, &mut source, method, |i, traj, r| {
+        outputs.add(i, &traj, &r)?;
+        summary.add(&traj, &r);
+        if drawn.len() < figures::MAX_DRAWN {
+            drawn.push(traj);
+        }
+        Ok(())
+    })?;
+    let report = Report::new(&args.blob, header, scenario, method, &summary);
+    outputs.finish()?;
+    report.write(&args.out)?;
+    let fig_dir = args.out.join("figures");
+    ensure_dir(&fig_dir)?;
+    let fig = match &model {
+        ProblemModel::Quadrotor(q) => {
+            let path = fig_dir.join("quadrotor.png");
+            figures::quadrotor_figure(&drawn, &q.target, &path)?;
+            path
+        }
+        ProblemModel::Bicycles(_) => {
+            let path = fig_dir.join("bicycles.png");
+            figures::bicycles_figure(&drawn, &model, &path)?;
+            path
+        }
+    };
+    if !args.quiet {
+        print_summary(&report, &args.out, &fig);
+    }
+    Ok(report)
+}
+
+fn print_summary(r: &Report, out: &Path, fig: &Path) {
+    println!(
+        "{} ({} states, scenario {}): cost {:.4} mean, {:.4} median; target error {:.4} mean",
+        r.header.problem.name(),
+        r.states,
+        r.scenario.name(),
+        r.cost.mean,
+        r.cost.median,
+        r.target_error.mean
+    );
+    if let Some(d) = &r.min_pairwise_distance {
+        println!(
+            "  closest approach of two bicycles: {:.4} (min over states), {:.4} mean",
+            d.min, d.mean
+        );
+    }
+    println!(
+        "  fixed point: {:.1} iterations per step (max {}), {} steps at max_iter, bounds active in {:.1}% of steps",
+        r.iterations_mean,
+        r.iterations_max,
+        r.max_iter_steps,
+        100.0 * r.active_bound_share
+    );
+    println!(
+        "  controller latency on this host: median {:.1} µs, max {:.1} µs",
+        r.latency_ns.median as f64 / 1e3,
+        r.latency_ns.max as f64 / 1e3
+    );
+    println!(
+        "  wrote {}/report.json, per_state.csv, trajectories.csv and {}",
+        out.display(),
+        fig.display()
+    );
+}
+
+/// `inspect`.
+pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
+    let bytes = std::fs::read(&args.blob).map_err(|source| Error::BlobRead {
+        path: args.blob.clone(),
+        source,
+    })?;
+    let blob = Blob::decode(&bytes).map_err(|source| Error::Blob {
+        path: args.blob.clone(),
+        context: "not a valid controller blob: ",
+        source,
+    })?;
+    let h = blob.header();
+    if args.json {
+        let s = serde_json::to_string_pretty(h)?;
+        println!("{s}");
+        return Ok(());
+    }
+    println!(
+        "blob          {} ({} bytes, format version {})",
+        args.blob.display(),
+        bytes.len(),
+        controller_core::blob::FORMAT_VERSION
+    );
+    println!(
+        "problem       {} (n = {}, m = {})",
+        h.problem.name(),
+        h.state_dim,
+        h.control_dim
+    );
+    match &h.problem {
+        ProblemModel::Quadrotor(q) => println!(
+            "  constants   mass {}, gravity {}, beta {}, terminal weight {}, target {:?}",
+            q.mass, q.gravity, q.beta, q.terminal_weight, q.target
+        ),
+        ProblemModel::Bicycles(b) => println!(
+            "  constants   {} bicycles, wheelbase {}, |δ| ≤ {}, |a| ≤ {}, radius {}, q {}, α_W {}, r {}, α_G {}",
+            b.count, b.wheelbase, b.steer_max, b.accel_max, b.radius, b.tracking_weight,
+            b.interaction_weight, b.interaction_radius, b.terminal_weight
+        ),
+    }
+    println!(
+        "  horizon     T = {}, nt = {} (h = {})",
+        h.problem.horizon(),
+        h.problem.steps(),
+        h.problem.horizon() / h.problem.steps() as f64
+    );
+    println!(
+        "network       width {}, depth {}, rank {}, input {} ({:?}), {} parameters ({:?})",
+        h.network.width,
+        h.network.depth,
+        h.network.rank,
+        h.network.input_dim,
+        h.activation,
+        h.payload.len,
+        h.payload.element
+    );
+    println!(
+        "solver        α = {}, tol = {}, max_iter = {}, max halvings = {}",
+        h.solver.step_size, h.solver.tol, h.solver.max_iter, h.solver.max_halvings
+    );
+    println!(
+        "provenance    seed {}, {} epochs, mode {}, final loss {}",
+        h.provenance.seed, h.provenance.epochs, h.provenance.mode, h.provenance.final_loss
+    );
+    match controller_core::limits::work_bound(h) {
+        Some(w) => println!(
+            "work bound    {} units per control step (network {}, solve {}: at most {} iterations, {} halvings, {} evaluations of ∇_u𝓗)",
+            w.units,
+            w.network_units,
+            w.solver_units,
+            w.max_iterations,
+            w.max_halvings,
+            w.max_hamiltonian_evaluations
+        ),
+        None => println!("work bound    none (the shape has no parameter count)"),
+    }
+    Ok(())
+}
+
+/// What `pil` reports (`pil.json`).
+#[derive(Debug, Serialize)]
+pub struct PilReport {
+    /// The blob.
+    pub blob: String,
+    /// Problem name.
+    pub problem: String,
+    /// n, m.
+    pub dims: (usize, usize),
+    /// Network (width, depth, rank).
+    pub network: (usize, usize, usize),
+    /// The fixed-point method of the image.
+    pub solver: Method,
+    /// Control steps run.
+    pub steps: usize,
+    /// Instructions per control step.
+    pub instructions_per_step: Stats,
+    /// Instructions of the first step (cold start).
+    pub first_step_instructions: u64,
+    /// Instructions to load the blob (decode, CRC, finiteness).
+    pub load_instructions: u64,
+    /// Fixed-point iterations per step.
+    pub iterations_per_step: Stats,
+    /// Flash and static RAM.
+    pub footprint: pil::Footprint,
+    /// Stack high-water mark of the control calls, bytes.
+    pub stack_bytes: u64,
+    /// Stack high-water mark of the whole image (with its semihosting output), bytes.
+    pub stack_total_bytes: u64,
+    /// max over steps of ‖z_pil − z_sil‖∞ / max(1, ‖z_sil‖∞), both with the solver
+    /// converged to `reference_solver` (the check).
+    pub max_relative_state_difference: f64,
+    /// The reference pass's solver tolerance and iteration cap.
+    pub reference_solver: (f64, u32),
+    /// The same difference with the blob's own settings (for information: the stopping
+    /// point of a loose tolerance depends on the last bit of the arithmetic).
+    pub deployed_state_difference: f64,
+    /// The tolerance it was checked against.
+    pub tolerance: f64,
+    /// Cost on the target and on the host.
+    pub cost_target: f64,
+    /// Cost of the host SIL run.
+    pub cost_host: f64,
+}
+
+/// `pil`: returns the report it wrote; fails when the target and the host disagree.
+pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
+    let blob = load_blob(&args.blob)?;
+    let controller = blob.controller().map_err(|source| Error::Blob {
+        path: args.blob.clone(),
+        context: "",
+        source,
+    })?;
+    let header = controller.header().clone();
+    let model = header.problem;
+    let n = model.state_dim();
+    let z0 = match &args.states {
+        Some(path) => {
+            let set = read_states(path, n)?;
+            set.get(args.index)
+                .ok_or_else(|| {
+                    Error::usage(format!(
+                        "--index {} but {} has {} states",
+                        args.index,
+                        path.display(),
+                        set.len()
+                    ))
+                })?
+                .to_vec()
+        }
+        None => {
+            let mut mean = vec![0.0; n];
+            model.initial_mean(&mut mean)?;
+            mean
+        }
+    };
+    let steps = args.steps.unwrap_or(model.steps());
+    if steps == 0 || steps > model.steps() {
+        return Err(Error::usage(format!(
+            "--steps must be between 1 and the problem's nt = {}",
+            model.steps()
+        )));
+    }
+    if args.tolerance.is_nan() || args.tolerance <= 0.0 {
+        return Err(Error::usage("--tolerance must be a positive number"));
+    }
+    ensure_dir(&args.out)?;
+
+    // The target under QEMU, and its host twin: the same closed-loop code and the same
+    // compiled controller type, built for this machine.
+    let target_dir = args.out.join("build");
+    let method = Method::from(args.solver);
+    let build = |which| pil::build(which, &args.blob, &z0, steps, method, &target_dir);
+    let elf = build(pil::Build::Firmware)?;
+    let twin = build(pil::Build::HostTwin)?;
+    let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))?;
+    host_support::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
+    let run = pil::parse_output(&text)?;
+    let host_text = pil::run_host_twin(&twin)?;
+    host_support::atomic::write_atomic(&args.out.join("host.log"), host_text.as_bytes())?;
+    let host = pil::parse_output(&host_text)?;
+    let blob_len = std::fs::metadata(&args.blob).map(|m| m.len()).unwrap_or(0);
+    let footprint = pil::footprint(&elf, blob_len)?;
+    let (tol, _) = run.reference_settings;
+    for (who, r) in [("firmware", &run), ("host twin", &host)] {
+        if r.steps.len() != steps || r.reference_steps.len() != steps || r.n != n {
+            return Err(Error::Disagreement(format!(
+                "the {who} ran {} and {} steps of a problem with n = {}, expected {steps} and {n}",
+                r.steps.len(),
+                r.reference_steps.len(),
+                r.n
+            )));
+        }
+    }
+    let states =
+        |steps: &[PilStep]| -> Vec<Vec<f64>> { steps.iter().map(|s| s.state.clone()).collect() };
+    let mut host_ref = states(&host.reference_steps);
+    host_ref.push(host.reference_final_state.clone());
+    let mut host_dep = states(&host.steps);
+    host_dep.push(host.final_state.clone());
+    // max over steps of ‖z_target − z_host‖∞ / max(1, ‖z_host‖∞).
+    let difference = |target: &[PilStep], target_final: &[f64], host: &[Vec<f64>]| {
+        let mut worst: f64 = 0.0;
+        let mut compare = |a: &[f64], b: &[f64]| {
+            let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+            let d = a
+                .iter()
+                .zip(b)
+                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+            worst = worst.max(if d.is_finite() {
+                d / scale
+            } else {
+                f64::INFINITY
+            });
+        };
+        for (step, z_host) in target.iter().zip(host) {
+            compare(&step.state, z_host);
+        }
+        if let Some(z_host) = host.get(target.len()) {
+            compare(target_final, z_host);
+        }
+        worst
+    };
+    let worst = difference(&run.reference_steps, &run.reference_final_state, &host_ref);
+    let deployed_difference = difference(&run.steps, &run.final_state, &host_dep);
+    let report = PilReport {
+        blob: args.blob.display().to_string(),
+        problem: run.problem.clone(),
+        dims: (run.n, run.m),
+        network: (
+            header.network.width,
+            header.network.depth,
+            header.network.rank,
+        ),
+        solver: method,
+        steps,
+        instructions_per_step: Stats::of(run.steps.iter().map(|s| s.instructions as f64)),
+        first_step_instructions: run.steps.first().map_or(0, |s| s.instructions),
+        load_instructions: run.load_instructions,
+        iterations_per_step: Stats::of(run.steps.iter().map(|s| s.iterations as f64)),
+        footprint,
+        stack_bytes: run.stack_bytes,
+        stack_total_bytes: run.stack_total_bytes,
+        max_relative_state_difference: worst,
+        reference_solver: run.reference_settings,
+        deployed_state_difference: deployed_difference,
+        tolerance: args.tolerance,
+        cost_target: run.cost,
+        cost_host: host.cost,
+    };
+    write_json_atomic(&args.out.join("pil.json"), &report)?;
+    println!(
+        "PIL {} (n = {}, m = {}, network {}×{} rank {}), {} steps on a Cortex-M4F (QEMU mps2-an386):",
+        report.problem, n, run.m, report.network.1, report.network.0, report.network.2, steps
+    );
+    println!(
+        "  instructions per control step: median {:.0}, mean {:.0}, max {:.0} (first step {})",
+        report.instructions_per_step.median,
+        report.instructions_per_step.mean,
+        report.instructions_per_step.max,
+        report.first_step_instructions
+    );
+    println!(
+        "  flash {} B (blob {} B), static RAM {} B, stack high-water {} B for the controller ({} B for the whole image with its output)",
+        footprint.flash_bytes, footprint.blob_bytes, footprint.static_ram_bytes, run.stack_bytes, run.stack_total_bytes
+    );
+    println!(
+        "  target vs host states, solver converged to tol {:.0e}: max relative difference {:.2e} (tolerance {:.0e})",
+        tol, worst, args.tolerance
+    );
+    println!(
+        "  with the blob's own solver settings: max relative difference {:.2e}; cost {:.6} on the target, {:.6} on the host",
+        deployed_difference, run.cost, report.cost_host
+    );
+    if worst.is_nan() || worst > args.tolerance {
+        return Err(Error::Disagreement(format!(
+            "the target and the host disagree: relative state difference {worst:.3e} > {:.1e} (see {}/pil.log)",
+            args.tolerance,
+            args.out.display()
+        )));
+    }
+    Ok(report)
+}
+
+/// `quickstart`: the one-command pipeline lives in `host-trainer quickstart`, where
+/// training and simulation are both available; this command runs that binary (found
+/// beside this one) with the same flags, so the simulator does not depend on the trainer.
+pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
+    let exe = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("host-trainer")))
+        .filter(|p| p.is_file())
+        .ok_or_else(|| {
+            Error::Trainer(
+                "quickstart trains with the `host-trainer` binary, which is not built beside firmware-sim; run `cargo run --release -p host-trainer -- quickstart` (same flags) or build it first with `cargo build --release -p host-trainer`".to_owned(),
+            )
+        })?;
+    let mut command = std::process::Command::new(&exe);
+    command
+        .arg("quickstart")
+        .arg("--out")
+        .arg(&args.out)
+        .arg("--epochs")
+        .arg(args.epochs.to_string())
+        .arg("--samples")
+        .arg(args.samples.to_string())
+        .arg("--seed")
+        .arg(args.seed.to_string());
+    if args.quiet {
+        command.arg("--quiet");
+    }
+    let status = command
+        .status()
+        .map_err(|e| Error::Trainer(format!("cannot run {}: {e}", exe.display())))?;
+    if status.success() {
+        Ok(())
+    } else {
+        // host-trainer printed its own error; keep its exit code's meaning.
+        Err(match status.code() {
+            Some(2) => Error::Usage(format!(
+                "{} quickstart refused its arguments (see above)",
+                exe.display()
+            )),
+            _ => Error::Trainer(format!("{} quickstart failed (see above)", exe.display())),
+        })
+    }
+}
