@@ -111,11 +111,11 @@ pub trait Real:
     /// The default (used by f64) takes one `expm1` and one `ln_1p` from libm. f32
     /// overrides it with an inlined rational evaluation that costs about a fifth of
     /// libm's `expm1f` + `log1pf` on a Cortex-M4 and is as accurate (see
-    /// `value_net::log_cosh_tanh_f32`); it is plain Rust, so the host and the target
+    /// `scalar::log_cosh_tanh_f32`); it is plain Rust, so the host and the target
     /// compute the same bits.
     #[inline]
     fn log_cosh_tanh(self) -> (Self, Self) {
-        crate::value_net::log_cosh_tanh_libm(self)
+        log_cosh_tanh_libm(self)
     }
 
     /// `Some(v)` when `Self` is `f32`, else `None`: lets generic code hand f32 data to
@@ -237,7 +237,7 @@ impl_real!(
     {
         #[inline(always)]
         fn log_cosh_tanh(self) -> (Self, Self) {
-            crate::value_net::log_cosh_tanh_f32(self)
+            log_cosh_tanh_f32(self)
         }
         #[inline(always)]
         fn as_f32_slice(v: &[Self]) -> Option<&[f32]> {
@@ -332,6 +332,102 @@ pub fn norm_sq<S: Real>(a: &[S]) -> S {
 #[inline]
 pub fn all_finite<S: Real>(a: &[S]) -> bool {
     a.iter().all(|x| x.is_finite())
+}
+
+// ---------------------------------------------------------------------------------------
+// The activation's evaluation: (σ(x), tanh x) for σ(x) = ln(eˣ + e⁻ˣ)
+// ---------------------------------------------------------------------------------------
+//
+// The two implementations of [`Real::log_cosh_tanh`]; the activation itself and its
+// derivatives are `value_net::activation`, which calls them through the trait. Both
+// start from m = e^{−2|x|} − 1 ∈ (−1, 0]:
+//
+//     tanh |x| = −m / (2 + m),     σ(x) = |x| + ln(1 + e^{−2|x|}) = |x| + ln(2 + m).
+
+/// The portable (σ(x), tanh x): one libm `expm1` and one `log1p`. The default of
+/// [`Real::log_cosh_tanh`], used by f64.
+#[inline]
+pub(crate) fn log_cosh_tanh_libm<S: Real>(x: S) -> (S, S) {
+    let ax = x.abs();
+    // m = e^{−2|x|} − 1 ∈ (−1, 0]; NaN stays NaN through every step below.
+    let m = (-(ax + ax)).expm1();
+    let t = -m / (S::TWO + m);
+    // 1 + m = e^{−2|x|}: exact for m ≤ −½, one rounding (≤ ulp(1)/2 absolute) above,
+    // which σ ≥ ln 2 absorbs.
+    let sigma = ax + (S::ONE + m).ln_1p();
+    // t ≥ 0 up to the sign of a zero; tanh is odd, and tanh(±0) = ±0.
+    let t = if x < S::ZERO {
+        -t
+    } else if x > S::ZERO {
+        t
+    } else {
+        x
+    };
+    (sigma, t)
+}
+
+/// Above this |x|, f32's σ(x) = |x| and tanh x = ±1 exactly, and the evaluation clamps
+/// its exponent here: e^{−2·9.5} ≈ 5.6·10⁻⁹ is below half an ulp of 1 (2⁻²⁵) and of
+/// |x|, and tanh x rounds to ±1 in f32 from |x| ≈ 9.02 on.
+const F32_SATURATION: f32 = 9.5;
+
+/// (σ(x), tanh x) in f32 without libm: [`Real::log_cosh_tanh`] for f32.
+///
+/// 1. y = −2·min(|x|, 9.5) = k ln 2 + r with k = round(y / ln 2) ∈ [−28, 0] (by the
+///    1.5·2²³ rounding trick, which also leaves k in the low mantissa bits) and
+///    |r| ≤ ln 2 / 2 (+ rounding).
+/// 2. e^r − 1 = 2rO/(E − rO), the [3/3] Padé form with E = 1 + e₁r², O = ½ + o₁r²
+///    (coefficients tuned for the interval: relative error 6·10⁻⁹ before rounding).
+/// 3. m = e^y − 1 = 2^k (e^r − 1) + (2^k − 1), with 2^k built from k's bits; for k = 0
+///    (|x| < 0.17) this is e^r − 1 itself, so small arguments keep full relative
+///    accuracy.
+/// 4. tanh |x| = −m/(2 + m); ln(1 + e) with e = 1 + m as 2 atanh(u), u = e/(2 + e) ∈
+///    [0, ⅓], by an odd polynomial u(2 + u²P(u²)) with a degree-3 minimax P (absolute
+///    error 2·10⁻⁹).
+///
+/// Measured against f64 references (tests): σ within 2 ulps, tanh within 3 ulps over
+/// the whole range; σ(x) = |x| and tanh x = ±1 exactly for |x| ≥ 9.5; NaN gives NaN.
+/// Plain f32 arithmetic (Rust never fuses it), so the host and the target agree bit for
+/// bit.
+#[inline(always)]
+pub(crate) fn log_cosh_tanh_f32(x: f32) -> (f32, f32) {
+    /// 1.5·2²³: adding it rounds a float of magnitude < 2²² to an integer.
+    const ROUND: f32 = 12_582_912.0;
+    /// O = ½ + O1·r², E = 1 + E1·r² (Padé: 1/120 and 1/10).
+    const O1: f32 = 0.008_333_358;
+    const E1: f32 = 0.100_000_165;
+    /// ln(1 + e) = u (2 + u² (L0 + u² (L1 + u² (L2 + u² L3)))) (Taylor: 2/3, 2/5, 2/7, 2/9).
+    const L0: f32 = 0.666_662_7;
+    const L1: f32 = 0.400_282_95;
+    const L2: f32 = 0.279_065_37;
+    const L3: f32 = 0.284_292_34;
+
+    let ax = x.abs();
+    // NaN fails the comparison and flows through every step, so both outputs are NaN.
+    let a = if ax > F32_SATURATION {
+        F32_SATURATION
+    } else {
+        ax
+    };
+    let y = -2.0 * a;
+    let big = y * core::f32::consts::LOG2_E + ROUND;
+    let kf = big - ROUND;
+    let r = y - kf * core::f32::consts::LN_2;
+    let r2 = r * r;
+    let ro = r * (0.5 + r2 * O1);
+    let q = (ro + ro) / ((1.0 + r2 * E1) - ro);
+    // big = 1.5·2²³ + k, so its bits are 0x4B40_0000 + k and (bits << 23) = k << 23
+    // (mod 2³²): adding 1.0's bits gives 2^k (normal: k ≥ −28).
+    let scale = f32::from_bits((big.to_bits() << 23).wrapping_add(0x3f80_0000));
+    let m = q * scale + (scale - 1.0);
+    let t = m / (-2.0 - m);
+    let e = 1.0 + m;
+    let u = e / (2.0 + e);
+    let u2 = u * u;
+    let l = u * (2.0 + u2 * (L0 + u2 * (L1 + u2 * (L2 + u2 * L3))));
+    // t ≥ 0 up to the sign of a zero; give it x's sign (tanh(±0) = ±0).
+    let t = f32::from_bits((t.to_bits() & 0x7fff_ffff) | (x.to_bits() & 0x8000_0000));
+    (ax + l, t)
 }
 
 #[cfg(test)]

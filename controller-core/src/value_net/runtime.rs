@@ -7,9 +7,10 @@
 //! order, with the scratch memory passed in by the caller (still no allocation), and
 //! written as plain loops because it runs on the host. Tests check that both agree.
 
-use super::{
-    log_cosh_activation, log_cosh_with_derivative, NetworkError, NetworkShape, ValueGradient,
-};
+use super::activation::{log_cosh_activation, log_cosh_with_derivative};
+use super::error::NetworkError;
+use super::network::ValueGradient;
+use super::shape::NetworkShape;
 use crate::scalar::Real;
 
 /// A value network of run-time shape borrowing its parameters (see the module docs).

@@ -1,0 +1,404 @@
+//! The f32 kernels for ARM hard-float targets (Cortex-M4F/M7/M33, Cortex-R, ARMv7-A):
+//! inline assembly with multi-register loads (VLDM) and VMLA.F32.
+//!
+//! # Selection
+//!
+//! Compiled when `target_arch = "arm"` and `target_abi = "eabihf"`, i.e. for
+//! `thumbv7em-none-eabihf` with or without `-C target-cpu=cortex-m4`, and for every
+//! other hard-float ARM target. Stable Rust exposes no ARM FPU `target_feature`, but
+//! the hard-float ABI implies a VFP unit with the 32 single-precision registers, VLDM,
+//! VSTM, VPUSH and VMLA.F32 (all VFP versions have them; VFMA would need VFPv4). The
+//! dispatchers [`matvec`](super::matvec) and [`matvec_t_acc`](super::matvec_t_acc) come
+//! here for f32 (via [`Real::as_f32_slice`]); f64 and every other target use the
+//! portable kernels.
+//!
+//! # Why VMLA and not VFMA
+//!
+//! Both are one instruction (and 3 cycles on a Cortex-M4). VMLA rounds the product and
+//! then the sum, exactly like Rust's `a*b + c`, so these kernels give the same bits as
+//! the portable ones, the host simulator the same bits as the target, and
+//! [`check_f32_kernels`](crate::value_net::check_f32_kernels) can compare exactly. (Replacing
+//! `vmla.f32` by `vfma.f32` in the two row rules of the macros below would give fused rounding instead, on
+//! VFPv4 and later only.)
+//!
+//! # Shape of the code
+//!
+//! One `asm!` block handles one block of 8 rows: a loop of two steps of 12 columns per
+//! iteration (per step one VLDM of 12 x or y values, one VLDM of 12 weights per row,
+//! 96 VMLA), then at most one more 12-column step, one of 8, one of 4 and three of 1
+//! column, chosen by `.if` on `const` operands (`Split`). Leftover rows (ROWS mod 8)
+//! are done in Rust. Every instruction reaches the assembler on its own line (no
+//! assembler `.macro`/`.rept`): the `macro_rules!` below (`matvec_step!`,
+//! `matvec_t_step!`) only spell the repeated rows and columns out at compile time, into
+//! the same text as written by hand (one instruction per line, in the same order):
+//! LLVM sizes an inline-asm block by counting its lines, and an underestimate let the
+//! constant-island pass put a literal pool out of reach (seen as "out of range
+//! pc-relative fixup value" without `-C target-cpu`); `.if` sections that are not
+//! assembled only make the estimate larger, which is safe.
+//! The 8 rows have 8 row pointers that walk along the rows with write-back, so no
+//! address arithmetic is spent inside the loop.
+//!
+//! * `matvec` (y = K x): the 8 dot products accumulate in s0–s7 (zeroed from a zero
+//!   core register), x in s8–s19, weights in s20–s31; y is stored once per block.
+//! * `matvec_t_acc` (y += Kᵀ v): a row-block axpy. The 8 v_i of the block sit in
+//!   s12–s19; for each 12-column step y is loaded into s0–s11, the 8 rows' weights are
+//!   multiplied into it, and it is stored back, so y costs one VLDM and one VSTM per
+//!   96 multiply-adds. Per column the sums run over the rows in order, as in the
+//!   portable column strips.
+//!
+//! Stable Rust cannot name FP registers as asm operands on this target (the `sreg`
+//! class requires the `vfp2` feature, which includes double precision), so the blocks
+//! cannot declare them clobbered: each saves d0–d15 (= s0–s31) with one VPUSH and
+//! restores them with one VPOP (128 bytes of stack, 2 instructions per 8-row block).
+//!
+//! # Soundness
+//!
+//! The assembly reads exactly 8·COLS weights through the 8 row pointers of a block
+//! slice whose length was checked to be 8·COLS, COLS values of x (an `&[f32; COLS]`;
+//! COLS = 12·steps + 4·fours + ones, the const operands below), and reads/writes 8
+//! values of y or v (`&[f32; 8]` / `&mut [f32; 8]`), or COLS values of y
+//! (`&mut [f32; COLS]`). f32 slices are 4-byte aligned, as VLDM/VSTM require. Nothing
+//! else is touched except the stack (VPUSH/VPOP, balanced) and the condition flags
+//! (`subs`, declared by not using `preserves_flags`). All of this is fixed by the
+//! const generics and the checked lengths, so no input from outside (weights, state)
+//! can make the assembly misbehave; non-finite values only propagate as in Rust.
+
+use super::portable::dot_row;
+
+/// Rows per `asm!` block.
+const BLOCK: usize = 8;
+/// Columns per step of the inner loop.
+const STEP: usize = 12;
+
+/// How the assembly walks `cols` columns: `pairs` loop iterations of two 12-column
+/// steps, then `odd` (0 or 1) more 12-column step, `eight` (0/1) 8-column step,
+/// `four` (0/1) 4-column step and `ones` (0–3) single columns.
+struct Split {
+    pairs: usize,
+    odd: usize,
+    eight: usize,
+    four: usize,
+    ones: usize,
+}
+
+impl Split {
+    const fn of(cols: usize) -> Split {
+        let rem = cols % STEP;
+        Split {
+            pairs: cols / STEP / 2,
+            odd: cols / STEP % 2,
+            eight: rem / 8,
+            four: rem % 8 / 4,
+            ones: rem % 4,
+        }
+    }
+
+    /// The number of columns the steps cover.
+    const fn covered(&self) -> usize {
+        2 * STEP * self.pairs + STEP * self.odd + 8 * self.eight + 4 * self.four + self.ones
+    }
+}
+
+/// Whether the assembly handles `cols` columns: at least 1, a loop count that fits
+/// the `movw` immediate, and steps that cover exactly `cols` columns (what the
+/// SAFETY arguments rely on; true by construction, checked anyway, at compile time
+/// since `cols` is a const generic).
+pub(super) const fn supports(cols: usize) -> bool {
+    let split = Split::of(cols);
+    cols > 0 && split.pairs <= 0xffff && split.covered() == cols
+}
+
+/// y = K x (see the module doc).
+#[inline(never)]
+pub(super) fn matvec<const ROWS: usize, const COLS: usize>(
+    k: &[f32],
+    x: &[f32; COLS],
+    y: &mut [f32; ROWS],
+) {
+    let full = ROWS / BLOCK;
+    for b in 0..full {
+        let r0 = b * BLOCK;
+        let block = k.get(r0 * COLS..(r0 + BLOCK) * COLS);
+        let yb = y
+            .get_mut(r0..r0 + BLOCK)
+            .and_then(|yb| <&mut [f32; BLOCK]>::try_from(yb).ok());
+        if let (Some(block), Some(yb)) = (block, yb) {
+            block_matvec(block, x, yb);
+        }
+    }
+    for i in full * BLOCK..ROWS {
+        if let (Some(row), Some(yi)) = (k.get(i * COLS..(i + 1) * COLS), y.get_mut(i)) {
+            *yi = dot_row(row, x);
+        }
+    }
+}
+
+/// y ← y + Kᵀ v (see the module doc).
+#[inline(never)]
+pub(super) fn matvec_t_acc<const ROWS: usize, const COLS: usize>(
+    k: &[f32],
+    v: &[f32; ROWS],
+    y: &mut [f32; COLS],
+) {
+    let full = ROWS / BLOCK;
+    for b in 0..full {
+        let r0 = b * BLOCK;
+        let block = k.get(r0 * COLS..(r0 + BLOCK) * COLS);
+        let vb = v
+            .get(r0..r0 + BLOCK)
+            .and_then(|vb| <&[f32; BLOCK]>::try_from(vb).ok());
+        if let (Some(block), Some(vb)) = (block, vb) {
+            block_matvec_t_acc(block, vb, y);
+        }
+    }
+    for i in full * BLOCK..ROWS {
+        if let (Some(row), Some(&vi)) = (k.get(i * COLS..(i + 1) * COLS), v.get(i)) {
+            for (yj, &w) in y.iter_mut().zip(row) {
+                *yj += w * vi;
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The repeated blocks, generated
+// ---------------------------------------------------------------------------------------
+//
+// One *step* of `cols` columns (12, 8, 4 or 1) loads `cols` values of x (or y) and, for
+// each of the 8 rows, `cols` weights through the row's pointer, then issues `cols`
+// VMLA per row. Each macro expands to one string literal, the step's instructions
+// separated by "\n" without a leading or trailing one: `asm!` joins its template pieces
+// with "\n", so the text the assembler and LLVM's size estimate see is exactly that of
+// the hand-written blocks these replace (checked by comparing the inline-asm strings of
+// the emitted LLVM IR before and after; the instruction counts of docs/perf/pil are
+// unchanged).
+//
+// Registers: x (or v) values from s8 (s12 for v), weights from s20, accumulators s0–s7
+// (matvec: one per row) or s0–s11 (matvec_t: one per column).
+
+/// One step of `block_matvec` (y = K x): `matvec_step!(12 | 8 | 4 | 1)`.
+///
+/// Per row r (pointer `p<r>`): `vldmia {p<r>}!, {w…}` then, for column j,
+/// `vmla.f32 s<r>, s<20+j>, s<8+j>`: the row's dot product accumulates in s<r>.
+macro_rules! matvec_step {
+    (@row $p:literal, $acc:literal, $w:literal, [$(($wj:literal, $xj:literal)),+]) => {
+        concat!("\nvldmia {", $p, "}!, {{", $w, "}}", $("\nvmla.f32 s", $acc, ", s", $wj, ", s", $xj),+)
+    };
+    (@step $x:literal, $w:literal, $cols:tt) => {
+        concat!(
+            "vldmia {x}!, {{", $x, "}}",
+            matvec_step!(@row "p0", 0, $w, $cols),
+            matvec_step!(@row "p1", 1, $w, $cols),
+            matvec_step!(@row "p2", 2, $w, $cols),
+            matvec_step!(@row "p3", 3, $w, $cols),
+            matvec_step!(@row "p4", 4, $w, $cols),
+            matvec_step!(@row "p5", 5, $w, $cols),
+            matvec_step!(@row "p6", 6, $w, $cols),
+            matvec_step!(@row "p7", 7, $w, $cols),
+        )
+    };
+    (12) => {
+        matvec_step!(@step "s8-s19", "s20-s31", [
+            (20, 8), (21, 9), (22, 10), (23, 11), (24, 12), (25, 13),
+            (26, 14), (27, 15), (28, 16), (29, 17), (30, 18), (31, 19)
+        ])
+    };
+    (8) => {
+        matvec_step!(@step "s8-s15", "s20-s27", [
+            (20, 8), (21, 9), (22, 10), (23, 11), (24, 12), (25, 13), (26, 14), (27, 15)
+        ])
+    };
+    (4) => {
+        matvec_step!(@step "s8-s11", "s20-s23", [(20, 8), (21, 9), (22, 10), (23, 11)])
+    };
+    (1) => {
+        matvec_step!(@step "s8", "s20", [(20, 8)])
+    };
+}
+
+/// One step of `block_matvec_t_acc` (y ← y + Kᵀ v): `matvec_t_step!(12 | 8 | 4 | 1)`.
+///
+/// `vldmia {y}, {y…}`, then per row r (pointer `p<r>`, v_r in s<12+r>):
+/// `vldmia {p<r>}!, {w…}` and, for column j, `vmla.f32 s<j>, s<20+j>, s<12+r>`; then
+/// `vstmia {y}!, {y…}`: column j's sum runs over the rows in order.
+macro_rules! matvec_t_step {
+    (@row $p:literal, $v:literal, $w:literal, [$(($yj:literal, $wj:literal)),+]) => {
+        concat!("\nvldmia {", $p, "}!, {{", $w, "}}", $("\nvmla.f32 s", $yj, ", s", $wj, ", s", $v),+)
+    };
+    (@step $y:literal, $w:literal, $cols:tt) => {
+        concat!(
+            "vldmia {y}, {{", $y, "}}",
+            matvec_t_step!(@row "p0", 12, $w, $cols),
+            matvec_t_step!(@row "p1", 13, $w, $cols),
+            matvec_t_step!(@row "p2", 14, $w, $cols),
+            matvec_t_step!(@row "p3", 15, $w, $cols),
+            matvec_t_step!(@row "p4", 16, $w, $cols),
+            matvec_t_step!(@row "p5", 17, $w, $cols),
+            matvec_t_step!(@row "p6", 18, $w, $cols),
+            matvec_t_step!(@row "p7", 19, $w, $cols),
+            "\nvstmia {y}!, {{", $y, "}}",
+        )
+    };
+    (12) => {
+        matvec_t_step!(@step "s0-s11", "s20-s31", [
+            (0, 20), (1, 21), (2, 22), (3, 23), (4, 24), (5, 25),
+            (6, 26), (7, 27), (8, 28), (9, 29), (10, 30), (11, 31)
+        ])
+    };
+    (8) => {
+        matvec_t_step!(@step "s0-s7", "s20-s27", [
+            (0, 20), (1, 21), (2, 22), (3, 23), (4, 24), (5, 25), (6, 26), (7, 27)
+        ])
+    };
+    (4) => {
+        matvec_t_step!(@step "s0-s3", "s20-s23", [(0, 20), (1, 21), (2, 22), (3, 23)])
+    };
+    (1) => {
+        matvec_t_step!(@step "s0", "s20", [(0, 20)])
+    };
+}
+
+/// y = K x for one block of 8 rows (`block` = the 8 rows, 8·COLS weights).
+#[inline(always)]
+fn block_matvec<const COLS: usize>(block: &[f32], x: &[f32; COLS], y: &mut [f32; BLOCK]) {
+    if block.len() != BLOCK * COLS || !supports(COLS) {
+        return;
+    }
+    let p = block.as_ptr();
+    // SAFETY: see the module doc. Row r of the block starts at p + r·COLS and the
+    // assembly reads COLS = `Split::of(COLS).covered()` floats (see `supports`) from
+    // each row pointer (all inside `block`, whose length was just checked), as many
+    // from x (an `&[f32; COLS]`), and writes 8 floats to y. s0–s31 are saved and
+    // restored; the flags are clobbered (no `preserves_flags`); the stack use
+    // (VPUSH/VPOP) is balanced.
+    unsafe {
+        core::arch::asm!(
+            "vpush {{d0-d15}}",
+            "movs {n}, #0",
+            "vmov s0, s1, {n}, {n}",
+            "vmov s2, s3, {n}, {n}",
+            "vmov s4, s5, {n}, {n}",
+            "vmov s6, s7, {n}, {n}",
+            ".if {pairs}",
+            "movw {n}, #{pairs}",
+            "2:",
+            // Loop: two steps of 12 columns per iteration.
+            matvec_step!(12),
+            matvec_step!(12),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            // One more step of 12 columns.
+            matvec_step!(12),
+            ".endif",
+            ".if {eight}",
+            // 8 columns.
+            matvec_step!(8),
+            ".endif",
+            ".if {four}",
+            // 4 columns.
+            matvec_step!(4),
+            ".endif",
+            ".if {ones} >= 1",
+            // Single column 1 of up to 3.
+            matvec_step!(1),
+            ".endif",
+            ".if {ones} >= 2",
+            // Single column 2 of up to 3.
+            matvec_step!(1),
+            ".endif",
+            ".if {ones} >= 3",
+            // Single column 3 of up to 3.
+            matvec_step!(1),
+            ".endif",
+            "vstmia {y}, {{s0-s7}}",
+            "vpop {{d0-d15}}",
+            p0 = inout(reg) p => _,
+            p1 = inout(reg) p.wrapping_add(COLS) => _,
+            p2 = inout(reg) p.wrapping_add(2 * COLS) => _,
+            p3 = inout(reg) p.wrapping_add(3 * COLS) => _,
+            p4 = inout(reg) p.wrapping_add(4 * COLS) => _,
+            p5 = inout(reg) p.wrapping_add(5 * COLS) => _,
+            p6 = inout(reg) p.wrapping_add(6 * COLS) => _,
+            p7 = inout(reg) p.wrapping_add(7 * COLS) => _,
+            x = inout(reg) x.as_ptr() => _,
+            y = in(reg) y.as_mut_ptr(),
+            n = out(reg) _,
+            pairs = const Split::of(COLS).pairs,
+            odd = const Split::of(COLS).odd,
+            eight = const Split::of(COLS).eight,
+            four = const Split::of(COLS).four,
+            ones = const Split::of(COLS).ones,
+        );
+    }
+}
+
+/// y ← y + (8 rows of K)ᵀ v for one block of 8 rows (`block` = 8·COLS weights).
+#[inline(always)]
+fn block_matvec_t_acc<const COLS: usize>(block: &[f32], v: &[f32; BLOCK], y: &mut [f32; COLS]) {
+    if block.len() != BLOCK * COLS || !supports(COLS) {
+        return;
+    }
+    let p = block.as_ptr();
+    // SAFETY: see the module doc. Row r of the block starts at p + r·COLS and the
+    // assembly reads COLS floats from each row pointer (all inside `block`, whose
+    // length was just checked), 8 floats from v, and reads and writes the COLS
+    // floats of y, in steps of 12, 8, 4 and 1 as in `block_matvec`. s0–s31 are
+    // saved and restored; the flags are clobbered; the stack use is balanced.
+    unsafe {
+        core::arch::asm!(
+            "vpush {{d0-d15}}",
+            "vldmia {vn}, {{s12-s19}}",
+            ".if {pairs}",
+            "movw {vn}, #{pairs}",
+            "2:",
+            // Loop: two steps of 12 columns per iteration.
+            matvec_t_step!(12),
+            matvec_t_step!(12),
+            "subs {vn}, {vn}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            // One more step of 12 columns.
+            matvec_t_step!(12),
+            ".endif",
+            ".if {eight}",
+            // 8 columns.
+            matvec_t_step!(8),
+            ".endif",
+            ".if {four}",
+            // 4 columns.
+            matvec_t_step!(4),
+            ".endif",
+            ".if {ones} >= 1",
+            // Single column 1 of up to 3.
+            matvec_t_step!(1),
+            ".endif",
+            ".if {ones} >= 2",
+            // Single column 2 of up to 3.
+            matvec_t_step!(1),
+            ".endif",
+            ".if {ones} >= 3",
+            // Single column 3 of up to 3.
+            matvec_t_step!(1),
+            ".endif",
+            "vpop {{d0-d15}}",
+            p0 = inout(reg) p => _,
+            p1 = inout(reg) p.wrapping_add(COLS) => _,
+            p2 = inout(reg) p.wrapping_add(2 * COLS) => _,
+            p3 = inout(reg) p.wrapping_add(3 * COLS) => _,
+            p4 = inout(reg) p.wrapping_add(4 * COLS) => _,
+            p5 = inout(reg) p.wrapping_add(5 * COLS) => _,
+            p6 = inout(reg) p.wrapping_add(6 * COLS) => _,
+            p7 = inout(reg) p.wrapping_add(7 * COLS) => _,
+            vn = inout(reg) v.as_ptr() => _,
+            y = inout(reg) y.as_mut_ptr() => _,
+            pairs = const Split::of(COLS).pairs,
+            odd = const Split::of(COLS).odd,
+            eight = const Split::of(COLS).eight,
+            four = const Split::of(COLS).four,
+            ones = const Split::of(COLS).ones,
+        );
+    }
+}

@@ -1,0 +1,183 @@
+//! The portable Rust kernels (every scalar type and target; bit-identical to the ARM
+//! assembly for f32):
+//!
+//! * [`portable_matvec`]: y = K x, y_i = Σ_j K_ij x_j with the columns summed in
+//!   order, four rows per pass with four independent accumulators;
+//! * [`portable_matvec_t_acc`]: y ← y + Kᵀ v, y_j ← y_j + Σ_i K_ij v_i with the rows
+//!   summed in order, by strips of 16 columns held in registers;
+//! * [`dot_row`]: a dot product, four elements per step.
+//!
+//! See the [parent module](super) for the code-generation notes (chunked slice
+//! patterns, the `black_box` base pointer for rows 2–3) and the measured costs.
+
+use crate::scalar::Real;
+
+/// Four rows of a matrix.
+type Rows4<'a, S> = (&'a [S], &'a [S], &'a [S], &'a [S]);
+
+/// Splits a block of four rows of `cols` elements into its rows (`None` only if the
+/// block is too short, which the callers rule out).
+#[inline(always)]
+fn four_rows<S>(block: &[S], cols: usize) -> Option<Rows4<'_, S>> {
+    let (r01, r23) = block.split_at_checked(2 * cols)?;
+    // See "Addressing" in the parent module: a separate base pointer for rows 2 and 3.
+    let r23 = core::hint::black_box(r23);
+    // black_box also hides the length; restating it keeps the inner loops' trip counts
+    // known (no extra exit test per step).
+    if r23.len() != 2 * cols {
+        return None;
+    }
+    let (r0, r1) = r01.split_at_checked(cols)?;
+    let (r2, r3) = r23.split_at_checked(cols)?;
+    Some((r0, r1, r2, r3))
+}
+
+/// Dot product over the common length, four elements per step.
+#[inline(always)]
+pub(crate) fn dot_row<S: Real>(row: &[S], x: &[S]) -> S {
+    let mut acc = S::ZERO;
+    let rc = row.chunks_exact(4);
+    let xc = x.chunks_exact(4);
+    let (rr, xr) = (rc.remainder(), xc.remainder());
+    for (r, xs) in rc.zip(xc) {
+        if let ([p0, p1, p2, p3], [x0, x1, x2, x3]) = (r, xs) {
+            acc = acc + *p0 * *x0 + *p1 * *x1 + *p2 * *x2 + *p3 * *x3;
+        }
+    }
+    for (&p, &xj) in rr.iter().zip(xr) {
+        acc += p * xj;
+    }
+    acc
+}
+
+/// y = K x with K: ROWS × COLS, row-major (portable Rust).
+#[inline(never)]
+pub(crate) fn portable_matvec<S: Real, const ROWS: usize, const COLS: usize>(
+    k: &[S],
+    x: &[S; COLS],
+    y: &mut [S; ROWS],
+) {
+    if COLS == 0 {
+        // chunks_exact(0) would panic; an empty row has dot product 0.
+        y.fill(S::ZERO);
+        return;
+    }
+    let blocks = k.chunks_exact(4 * COLS);
+    let rest_rows = blocks.remainder();
+    let mut y4 = y.chunks_exact_mut(4);
+    for (block, yb) in blocks.zip(&mut y4) {
+        let Some((r0, r1, r2, r3)) = four_rows(block, COLS) else {
+            continue;
+        };
+        let (mut s0, mut s1, mut s2, mut s3) = (S::ZERO, S::ZERO, S::ZERO, S::ZERO);
+        let xc = x.chunks_exact(4);
+        let c0 = r0.chunks_exact(4);
+        let c1 = r1.chunks_exact(4);
+        let c2 = r2.chunks_exact(4);
+        let c3 = r3.chunks_exact(4);
+        let xr = xc.remainder();
+        let (e0, e1, e2, e3) = (
+            c0.remainder(),
+            c1.remainder(),
+            c2.remainder(),
+            c3.remainder(),
+        );
+        for ((((xs, a), b), c), d) in xc.zip(c0).zip(c1).zip(c2).zip(c3) {
+            if let (
+                [x0, x1, x2, x3],
+                [a0, a1, a2, a3],
+                [b0, b1, b2, b3],
+                [c0, c1, c2, c3],
+                [d0, d1, d2, d3],
+            ) = (xs, a, b, c, d)
+            {
+                s0 = s0 + *a0 * *x0 + *a1 * *x1 + *a2 * *x2 + *a3 * *x3;
+                s1 = s1 + *b0 * *x0 + *b1 * *x1 + *b2 * *x2 + *b3 * *x3;
+                s2 = s2 + *c0 * *x0 + *c1 * *x1 + *c2 * *x2 + *c3 * *x3;
+                s3 = s3 + *d0 * *x0 + *d1 * *x1 + *d2 * *x2 + *d3 * *x3;
+            }
+        }
+        for ((((&xj, &a), &b), &c), &d) in xr.iter().zip(e0).zip(e1).zip(e2).zip(e3) {
+            s0 += a * xj;
+            s1 += b * xj;
+            s2 += c * xj;
+            s3 += d * xj;
+        }
+        if let [y0, y1, y2, y3] = yb {
+            *y0 = s0;
+            *y1 = s1;
+            *y2 = s2;
+            *y3 = s3;
+        }
+    }
+    // The ROWS % 4 leftover rows, one at a time.
+    for (row, yi) in rest_rows
+        .chunks_exact(COLS)
+        .zip(y4.into_remainder().iter_mut())
+    {
+        *yi = dot_row(row, x);
+    }
+}
+
+/// y_j ← y_j + Σ_i K_ij v_i for the N columns j = col0 … col0+N−1: one strip of the
+/// transposed product, with the N partial sums held in registers over all the rows.
+#[inline(always)]
+fn column_strip<S: Real, const N: usize>(k: &[S], cols: usize, col0: usize, v: &[S], y: &mut [S]) {
+    let Some(ys) = y.get_mut(col0..col0 + N) else {
+        return;
+    };
+    let mut acc = [S::ZERO; N];
+    for (a, &yj) in acc.iter_mut().zip(ys.iter()) {
+        *a = yj;
+    }
+    for (row, &vi) in k.chunks_exact(cols).zip(v) {
+        // Loop-invariant check (col0 + N ≤ cols), hoisted out of the loop by LLVM.
+        if let Some(seg) = row.get(col0..col0 + N) {
+            for (a, &w) in acc.iter_mut().zip(seg) {
+                *a += w * vi;
+            }
+        }
+    }
+    for (yj, a) in ys.iter_mut().zip(acc) {
+        *yj = a;
+    }
+}
+
+/// y ← y + Kᵀ v with K: ROWS × COLS, row-major (portable Rust).
+///
+/// Computed by strips of columns rather than as an axpy of each row into y: a strip of
+/// 16 columns keeps its 16 sums in registers while it walks down all the rows, so per
+/// row it loads one v_i and 16 contiguous weights (immediate offsets from one row
+/// pointer) and issues 16 multiply-adds; y is read and written once per strip instead
+/// of once per row. (The row-axpy form with four rows per pass costs 2.7 instructions
+/// per multiply-add on thumbv7em because every y element is loaded and stored again
+/// for every four rows; this form costs 2.2.) Narrower strips take the last COLS % 16
+/// columns.
+#[inline(never)]
+pub(crate) fn portable_matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
+    k: &[S],
+    v: &[S; ROWS],
+    y: &mut [S; COLS],
+) {
+    let mut col0 = 0;
+    while col0 + 16 <= COLS {
+        column_strip::<S, 16>(k, COLS, col0, v, y);
+        col0 += 16;
+    }
+    if col0 + 12 <= COLS {
+        column_strip::<S, 12>(k, COLS, col0, v, y);
+        col0 += 12;
+    }
+    if col0 + 8 <= COLS {
+        column_strip::<S, 8>(k, COLS, col0, v, y);
+        col0 += 8;
+    }
+    if col0 + 4 <= COLS {
+        column_strip::<S, 4>(k, COLS, col0, v, y);
+        col0 += 4;
+    }
+    while col0 < COLS {
+        column_strip::<S, 1>(k, COLS, col0, v, y);
+        col0 += 1;
+    }
+}

@@ -1,0 +1,173 @@
+//! The kernel self-check [`check_f32_kernels`]: the f32 kernels this target dispatches
+//! to (the ARM assembly on the firmware) and the portable kernels, against a plain-loop
+//! reference, bit for bit.
+
+use core::fmt;
+
+use super::kernels::{matvec, matvec_t_acc, portable_matvec, portable_matvec_t_acc};
+
+/// A disagreement found by [`check_f32_kernels`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KernelMismatch {
+    /// `"matvec"` (y = K x) or `"matvec_t_acc"` (y += Kᵀ v), the kernels this target
+    /// dispatches to, or `"portable_matvec"` / `"portable_matvec_t_acc"`.
+    pub kernel: &'static str,
+    /// Rows of the matrix of the failing case.
+    pub rows: usize,
+    /// Columns of the matrix of the failing case.
+    pub cols: usize,
+    /// Index of the first output that differs.
+    pub index: usize,
+}
+
+impl fmt::Display for KernelMismatch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "value network kernel self-check: {} {}x{} differs from the plain-loop reference at output {}",
+            self.kernel, self.rows, self.cols, self.index
+        )
+    }
+}
+
+/// Checks the f32 matrix kernels that [`ValueNetwork`] uses on this target, and the
+/// portable Rust kernels, against a plain-loop reference, bit for bit.
+///
+/// The reference is the definition written as two nested loops (y_i = Σ_j K_ij x_j with
+/// the columns summed in order; y_j += Σ_i K_ij v_i with the rows summed in order): the
+/// summation order that both the portable kernels (blocks of rows, chunked columns) and
+/// the assembly keep, so every correct kernel gives its bits exactly. On ARM hard-float
+/// targets (the firmware) the dispatched kernels are the inline assembly (VLDM +
+/// VMLA.F32), elsewhere the portable code; either way the portable kernels are checked
+/// too, so this can fail on the host as well. It runs on deterministic pseudo-random
+/// data for 18 matrix shapes that cover every path of the assembly and of the portable
+/// kernels (column counts 1 … 128 exercising the 24-column loop, the 12-, 8-, 4- and
+/// 1-column steps and the 16-column strips, and row counts with and without leftover
+/// rows) and reports the first difference.
+///
+/// Meant for the firmware's power-on self-test: it allocates nothing, uses about 5 KiB
+/// of stack and runs once; it took about 0.27 M instructions on a Cortex-M4 before the
+/// reference side was added, which roughly doubles the portable share of that.
+pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
+    check_kernel_case::<8, 1>()?;
+    check_kernel_case::<9, 2>()?;
+    check_kernel_case::<16, 3>()?;
+    check_kernel_case::<8, 4>()?;
+    check_kernel_case::<10, 5>()?;
+    check_kernel_case::<15, 7>()?;
+    check_kernel_case::<8, 8>()?;
+    check_kernel_case::<17, 11>()?;
+    check_kernel_case::<8, 12>()?;
+    check_kernel_case::<24, 13>()?;
+    check_kernel_case::<13, 20>()?;
+    check_kernel_case::<16, 24>()?;
+    check_kernel_case::<9, 25>()?;
+    check_kernel_case::<8, 31>()?;
+    check_kernel_case::<11, 36>()?;
+    check_kernel_case::<8, 44>()?;
+    check_kernel_case::<16, 47>()?;
+    check_kernel_case::<8, 128>()?;
+    Ok(())
+}
+
+/// Largest ROWS·COLS of the self-check cases.
+const CHECK_MAX: usize = 1024;
+
+/// Deterministic test values in ±[2⁻³, 2³), varied in sign and magnitude.
+fn fill_check_values(out: &mut [f32], seed: u32) {
+    let mut state = seed.wrapping_mul(2_654_435_761).wrapping_add(12_345);
+    for (i, v) in out.iter_mut().enumerate() {
+        state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        let unit = (state >> 8) as f32 / 16_777_216.0 - 0.5; // [−½, ½)
+        let scale = [0.25f32, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+        *v = unit * scale.get(i % scale.len()).copied().unwrap_or(1.0);
+    }
+}
+
+fn first_difference(a: &[f32], b: &[f32]) -> Option<usize> {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x.to_bits() != y.to_bits())
+}
+
+fn check_kernel_case<const ROWS: usize, const COLS: usize>() -> Result<(), KernelMismatch> {
+    let mut storage = [0.0f32; CHECK_MAX];
+    let Some(k) = storage.get_mut(..ROWS * COLS) else {
+        return Ok(());
+    };
+    fill_check_values(k, (ROWS * 1000 + COLS) as u32);
+    let k: &[f32] = k;
+    let mismatch = |kernel, index| KernelMismatch {
+        kernel,
+        rows: ROWS,
+        cols: COLS,
+        index,
+    };
+
+    let mut x = [0.0f32; COLS];
+    fill_check_values(&mut x, 1 + COLS as u32);
+    let mut reference = [0.0f32; ROWS];
+    reference_matvec(k, COLS, &x, &mut reference);
+    // NaN first, so that an output the kernel forgot to write is a difference.
+    let mut fast = [f32::NAN; ROWS];
+    let mut portable = [f32::NAN; ROWS];
+    matvec::<f32, ROWS, COLS>(k, &x, &mut fast);
+    portable_matvec::<f32, ROWS, COLS>(k, &x, &mut portable);
+    if let Some(i) = first_difference(&fast, &reference) {
+        return Err(mismatch("matvec", i));
+    }
+    if let Some(i) = first_difference(&portable, &reference) {
+        return Err(mismatch("portable_matvec", i));
+    }
+
+    let mut v = [0.0f32; ROWS];
+    fill_check_values(&mut v, 2 + ROWS as u32);
+    let mut reference = [0.0f32; COLS];
+    fill_check_values(&mut reference, 3 + COLS as u32);
+    let mut fast = reference;
+    let mut portable = reference;
+    reference_matvec_t_acc(k, COLS, &v, &mut reference);
+    matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut fast);
+    portable_matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut portable);
+    if let Some(i) = first_difference(&fast, &reference) {
+        return Err(mismatch("matvec_t_acc", i));
+    }
+    if let Some(i) = first_difference(&portable, &reference) {
+        return Err(mismatch("portable_matvec_t_acc", i));
+    }
+    Ok(())
+}
+
+/// y = K x by the definition, for the self-check: row by row, the columns summed in
+/// order from 0 (`cols` ≥ 1).
+#[inline(never)]
+fn reference_matvec(k: &[f32], cols: usize, x: &[f32], y: &mut [f32]) {
+    if cols == 0 {
+        return;
+    }
+    for (row, yi) in k.chunks_exact(cols).zip(y.iter_mut()) {
+        let mut acc = 0.0f32;
+        for (&w, &xj) in row.iter().zip(x) {
+            acc += w * xj;
+        }
+        *yi = acc;
+    }
+}
+
+/// y ← y + Kᵀ v by the definition, for the self-check: column by column, the rows
+/// summed in order onto y_j (`cols` ≥ 1).
+#[inline(never)]
+fn reference_matvec_t_acc(k: &[f32], cols: usize, v: &[f32], y: &mut [f32]) {
+    if cols == 0 {
+        return;
+    }
+    for (j, yj) in y.iter_mut().enumerate() {
+        let mut acc = *yj;
+        for (row, &vi) in k.chunks_exact(cols).zip(v) {
+            if let Some(&w) = row.get(j) {
+                acc += w * vi;
+            }
+        }
+        *yj = acc;
+    }
+}
