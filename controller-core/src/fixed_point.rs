@@ -32,6 +32,7 @@
 
 pub mod newton;
 
+use crate::limits::{check_settings, LimitError};
 use crate::problem::{check_len, DimensionError, Problem};
 use crate::scalar::{all_finite, Real};
 
@@ -79,10 +80,18 @@ impl<S: Real> FixedPointSettings<S> {
         }
     }
 
-    /// `true` when α, tol, max_iter and max_halvings are within
-    /// [`crate::limits`] ([`crate::limits::check_settings`] says which is not).
+    /// `Ok` when α, tol, max_iter and max_halvings are within [`crate::limits`]
+    /// ([`STEP_SIZE`](crate::limits::STEP_SIZE), [`TOL`](crate::limits::TOL),
+    /// [`MAX_ITER`](crate::limits::MAX_ITER),
+    /// [`MAX_HALVINGS`](crate::limits::MAX_HALVINGS)); the error names the first that is
+    /// not.
+    pub fn check(&self) -> Result<(), LimitError> {
+        check_settings(self.step_size, self.tol, self.max_iter, self.max_halvings)
+    }
+
+    /// `true` when [`check`](Self::check) accepts the settings.
     pub fn is_valid(&self) -> bool {
-        crate::limits::check_settings(self).is_ok()
+        self.check().is_ok()
     }
 }
 

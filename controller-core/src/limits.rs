@@ -1,8 +1,13 @@
-//! The one set of limits that every input passes: the blob decoder
-//! ([`BlobHeader::validate`](crate::blob::BlobHeader::validate)), the controller's solver
-//! settings ([`FixedPointSettings::is_valid`]), the trainer's flags and files and the
-//! simulator all check against these constants, so a value one tool accepts is accepted
-//! by all of them.
+//! The one set of limits that every input passes: the blob decoder (`BlobHeader::validate`),
+//! the controller's solver settings (`FixedPointSettings::is_valid`), the trainer's
+//! flags and files and the simulator all check against these constants, so a value one
+//! tool accepts is accepted by all of them.
+//!
+//! This module sits below the blob and the solver: it takes plain numbers (and the
+//! [`NetworkShape`] and [`ProblemModel`] it checks), never a blob header or solver
+//! settings, so that `blob` and `fixed_point` can both call it without an import
+//! circle. `FixedPointSettings::check` and `BlobHeader::validate` pass their fields in;
+//! [`work_bound`] takes a [`StepDimensions`], which a `&BlobHeader` converts into.
 //!
 //! The limits exist so that an accepted input gives *bounded* work and memory and an
 //! *honest* control: a blob with a valid CRC but hostile values (tol = 0 with
@@ -14,12 +19,10 @@
 //!
 //! Every accepted blob has a worst-case work per control step, [`work_bound`], a
 //! number `firmware-sim inspect` prints. Firmware can lower `max_iter` further at run
-//! time ([`Controller::set_settings`](crate::controller::Controller::set_settings)).
+//! time (`Controller::set_settings`).
 
 use core::fmt;
 
-use crate::blob::BlobHeader;
-use crate::fixed_point::FixedPointSettings;
 use crate::models::ProblemModel;
 use crate::scalar::Real;
 use crate::value_net::NetworkShape;
@@ -253,13 +256,19 @@ pub const PARAMS: Limit = Limit {
              paper's networks; it also keeps every size computed from the shape far from overflow",
 };
 
-/// Checks the solver settings against [`STEP_SIZE`], [`TOL`], [`MAX_ITER`] and
-/// [`MAX_HALVINGS`].
-pub fn check_settings<S: Real>(s: &FixedPointSettings<S>) -> Result<(), LimitError> {
-    STEP_SIZE.check_real(s.step_size)?;
-    TOL.check_real(s.tol)?;
-    MAX_ITER.check(f64::from(s.max_iter))?;
-    MAX_HALVINGS.check(f64::from(s.max_halvings))?;
+/// Checks solver settings (α, tol, max_iter, max_halvings, as in
+/// `FixedPointSettings`, whose `check` calls this) against [`STEP_SIZE`], [`TOL`],
+/// [`MAX_ITER`] and [`MAX_HALVINGS`].
+pub fn check_settings<S: Real>(
+    step_size: S,
+    tol: S,
+    max_iter: u32,
+    max_halvings: u32,
+) -> Result<(), LimitError> {
+    STEP_SIZE.check_real(step_size)?;
+    TOL.check_real(tol)?;
+    MAX_ITER.check(f64::from(max_iter))?;
+    MAX_HALVINGS.check(f64::from(max_halvings))?;
     Ok(())
 }
 
@@ -295,8 +304,8 @@ pub fn check_shape(shape: &NetworkShape) -> Result<(), LimitError> {
 /// Checks a problem's sizes and the magnitude of its constants (in the scalar type
 /// `S`, so that a constant that overflows f32 is refused): [`STEPS`], [`HORIZON`],
 /// [`BICYCLES`], [`CONSTANT`], [`POSITIVE_CONSTANT`], [`BETA`], [`STEER_MAX`]. The signs
-/// and domains of the constants are checked by
-/// [`validate_model`](crate::blob::validate_model), which calls this.
+/// and domains of the constants are checked by `blob::validate_model`, which calls
+/// this.
 pub fn check_model<S: Real>(model: &ProblemModel<S>) -> Result<(), LimitError> {
     let any = |v: S| CONSTANT.check_real(v.abs()).map(|_| ());
     let pos = |v: S| POSITIVE_CONSTANT.check_real(v).map(|_| ());
@@ -365,9 +374,28 @@ pub struct WorkBound {
     pub units: u64,
 }
 
-/// The worst-case work of one control step for a header that
-/// [`BlobHeader::validate`](crate::blob::BlobHeader::validate) accepts (`None` for a
-/// header whose shape has no parameter count).
+/// What the worst-case work of a control step depends on: the network shape, the state
+/// and control dimensions n and m, and the solver's caps.
+///
+/// A blob header converts into it (`impl From<&BlobHeader>` in `blob`), so
+/// `work_bound(blob.header())` reads as before.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StepDimensions {
+    /// The value network's shape.
+    pub network: NetworkShape,
+    /// n, the state dimension.
+    pub state_dim: u32,
+    /// m, the control dimension.
+    pub control_dim: u32,
+    /// The solver's iteration cap `max_iter`.
+    pub max_iter: u32,
+    /// The solver's halving cap `max_halvings`.
+    pub max_halvings: u32,
+}
+
+/// The worst-case work of one control step for the dimensions of a header that
+/// `BlobHeader::validate` accepts (`None` for a shape that has no parameter count).
+/// Pass a `&BlobHeader` or a [`StepDimensions`].
 ///
 /// ```text
 /// network = 2·P + 2·r·d + 2·W·nTh·TRANSCENDENTAL_UNITS + 4·d       (P parameters)
@@ -383,8 +411,9 @@ pub struct WorkBound {
 /// bound is at most about 2.6·10¹⁰ units (1000 bicycles with max_iter = 10⁵; the network
 /// term is at most about 8·10⁷, a 2²⁴-parameter network); every preset's bound is below
 /// 10⁶.
-pub fn work_bound(header: &BlobHeader) -> Option<WorkBound> {
-    let shape = &header.network;
+pub fn work_bound(step: impl Into<StepDimensions>) -> Option<WorkBound> {
+    let step = step.into();
+    let shape = &step.network;
     let p = shape.param_count()? as u64;
     let (d, w, nth, r) = (
         shape.input_dim as u64,
@@ -397,21 +426,20 @@ pub fn work_bound(header: &BlobHeader) -> Option<WorkBound> {
         .checked_add(r.checked_mul(d)?.checked_mul(2)?)?
         .checked_add(w.checked_mul(nth)?.checked_mul(2 * TRANSCENDENTAL_UNITS)?)?
         .checked_add(d.checked_mul(4)?)?;
-    let n = u64::from(header.state_dim);
-    let m = u64::from(header.control_dim);
-    let s = &header.solver;
-    let evaluations = 1 + 2 * u64::from(s.max_iter);
+    let n = u64::from(step.state_dim);
+    let m = u64::from(step.control_dim);
+    let evaluations = 1 + 2 * u64::from(step.max_iter);
     let per_evaluation = HAMILTONIAN_UNITS_PER_CONTROL
         .checked_mul(m)?
         .checked_add(64)?;
     let solver_units = n
         .checked_add(evaluations)?
-        .checked_add(u64::from(s.max_halvings))?
+        .checked_add(u64::from(step.max_halvings))?
         .checked_mul(per_evaluation)?;
     Some(WorkBound {
         network_units,
-        max_iterations: s.max_iter,
-        max_halvings: s.max_halvings,
+        max_iterations: step.max_iter,
+        max_halvings: step.max_halvings,
         max_hamiltonian_evaluations: evaluations,
         solver_units,
         units: network_units.checked_add(solver_units)?,
@@ -424,8 +452,8 @@ mod tests {
 
     #[test]
     fn presets_are_inside_the_limits() {
-        check_settings(&FixedPointSettings::<f32>::quadrotor()).unwrap();
-        check_settings(&FixedPointSettings::<f32>::bicycles()).unwrap();
+        check_settings(0.1f32, 1e-3, 500, 20).unwrap();
+        check_settings(0.1f32, 1e-4, 1000, 20).unwrap();
         check_shape(&NetworkShape::paper(12)).unwrap();
         check_shape(&NetworkShape::paper(80)).unwrap();
         check_model(&ProblemModel::Quadrotor(crate::Quadrotor::<f32>::default())).unwrap();
@@ -434,15 +462,9 @@ mod tests {
 
     #[test]
     fn hostile_values_are_refused() {
-        let mut s = FixedPointSettings::<f64>::quadrotor();
-        s.step_size = 1e-30;
-        assert!(check_settings(&s).is_err());
-        let mut s = FixedPointSettings::<f64>::quadrotor();
-        s.tol = 1e30;
-        assert!(check_settings(&s).is_err());
-        let mut s = FixedPointSettings::<f64>::quadrotor();
-        s.max_iter = u32::MAX;
-        assert!(check_settings(&s).is_err());
+        assert!(check_settings(1e-30f64, 1e-3, 500, 20).is_err());
+        assert!(check_settings(0.1f64, 1e30, 500, 20).is_err());
+        assert!(check_settings(0.1f64, 1e-3, u32::MAX, 20).is_err());
         let q = crate::Quadrotor::<f64> {
             mass: 1e300,
             ..Default::default()
@@ -480,41 +502,32 @@ mod tests {
     /// [`work_bound`]: about 2.6e10 units), and the presets' (below 1e6).
     #[test]
     fn the_largest_work_bound_is_the_documented_one() {
-        use crate::blob::{GradientMode, Provenance};
-        let provenance = Provenance {
-            seed: 0,
-            epochs: 0,
-            mode: GradientMode::Jfb,
-            final_loss: 0.0,
-        };
-        let mut solver = FixedPointSettings::<f64>::bicycles();
-        solver.max_iter = MAX_ITER.max as u32;
-        solver.max_halvings = MAX_HALVINGS.max as u32;
-        // 1000 bicycles (d = 4001) and a network of 1.1e7 parameters.
-        let shape = NetworkShape {
-            input_dim: 4001,
-            width: 1024,
-            depth: 4,
-            rank: 1000,
-        };
-        let header = BlobHeader::new(
-            ProblemModel::Bicycles(crate::Bicycles::new(1000)),
-            shape,
-            solver,
-            provenance,
-        )
+        // 1000 bicycles (n = 4000, m = 2000, d = 4001), a network of 1.1e7 parameters,
+        // the largest max_iter and max_halvings.
+        let w = work_bound(StepDimensions {
+            network: NetworkShape {
+                input_dim: 4001,
+                width: 1024,
+                depth: 4,
+                rank: 1000,
+            },
+            state_dim: 4000,
+            control_dim: 2000,
+            max_iter: MAX_ITER.max as u32,
+            max_halvings: MAX_HALVINGS.max as u32,
+        })
         .unwrap();
-        let w = work_bound(&header).unwrap();
         assert!(w.units > 2.5e10 as u64 && w.units < 2.7e10 as u64, "{w:?}");
         assert!(w.network_units < 8.5e7 as u64, "{w:?}");
-        let quad = BlobHeader::new(
-            ProblemModel::Quadrotor(crate::Quadrotor::default()),
-            NetworkShape::paper(12),
-            FixedPointSettings::quadrotor(),
-            provenance,
-        )
-        .unwrap();
-        assert!(work_bound(&quad).unwrap().units < 1_000_000);
+        // The quadrotor preset (n = 12, m = 4, max_iter 500, 20 halvings).
+        let quad = work_bound(StepDimensions {
+            network: NetworkShape::paper(12),
+            state_dim: 12,
+            control_dim: 4,
+            max_iter: 500,
+            max_halvings: 20,
+        });
+        assert!(quad.unwrap().units < 1_000_000);
     }
 
     #[test]

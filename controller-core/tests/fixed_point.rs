@@ -402,3 +402,22 @@ fn a_step_lost_to_rounding_is_not_convergence() {
     assert!(r.residual > settings.tol, "{r:?}");
     assert!(r.iterations <= settings.max_iter);
 }
+
+/// The presets pass the limits (`FixedPointSettings::check`, which `BlobHeader::validate`
+/// and `is_valid` use), and hostile settings are refused with the limit that failed.
+#[test]
+fn settings_check_against_the_limits() {
+    FixedPointSettings::<f32>::quadrotor().check().unwrap();
+    FixedPointSettings::<f32>::bicycles().check().unwrap();
+    let mut s = FixedPointSettings::<f64>::quadrotor();
+    s.max_iter = u32::MAX;
+    let e = s.check().unwrap_err();
+    assert_eq!(e.limit, controller_core::limits::MAX_ITER);
+    assert!(!s.is_valid());
+    let mut s = FixedPointSettings::<f64>::quadrotor();
+    s.step_size = 1e-30;
+    assert_eq!(
+        s.check().unwrap_err().limit,
+        controller_core::limits::STEP_SIZE
+    );
+}

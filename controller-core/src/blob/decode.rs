@@ -1,0 +1,282 @@
+//! [`Blob::decode`]: the checks in order, the blob read in place; [`AlignedBlob`] and
+//! [`include_blob!`](crate::include_blob) for blobs compiled into firmware.
+
+use super::crc::crc32;
+use super::error::BlobError;
+use super::format::{
+    CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MIN_BLOB_LEN, PAYLOAD_ALIGN,
+};
+use super::header::BlobHeader;
+
+/// A decoded, validated blob, borrowing its payload from the input bytes.
+#[derive(Clone, Debug)]
+pub struct Blob<'a> {
+    header: BlobHeader,
+    payload: &'a [u8],
+    payload_offset: usize,
+}
+
+/// Where the parts of a blob with a given header length lie.
+struct Layout {
+    payload_offset: usize,
+    total: usize,
+}
+
+impl Layout {
+    /// `header_end` = offset of the first byte after the postcard header.
+    fn new(header_end: usize, header: &BlobHeader) -> Option<Self> {
+        let payload_offset = header_end
+            .div_ceil(PAYLOAD_ALIGN)
+            .checked_mul(PAYLOAD_ALIGN)?;
+        let total = payload_offset
+            .checked_add(header.payload_bytes()?)?
+            .checked_add(CHECKSUM_LEN)?;
+        Some(Self {
+            payload_offset,
+            total,
+        })
+    }
+}
+
+fn read_u32_le(bytes: &[u8]) -> Option<u32> {
+    Some(u32::from_le_bytes(bytes.get(..4)?.try_into().ok()?))
+}
+
+fn f32_le(bytes: &[u8]) -> Option<f32> {
+    Some(f32::from_le_bytes(bytes.get(..4)?.try_into().ok()?))
+}
+
+/// Decodes the header that starts at [`HEADER_OFFSET`] of `region`, returning it and
+/// the offset (in `region`) just after it.
+fn decode_header(region: &[u8]) -> Result<(BlobHeader, usize), BlobError> {
+    let after_prefix = region
+        .get(HEADER_OFFSET..)
+        .ok_or(BlobError::HeaderUndecodable)?;
+    let (header, rest) = postcard::take_from_bytes::<BlobHeader>(after_prefix)
+        .map_err(|_| BlobError::HeaderUndecodable)?;
+    Ok((header, region.len() - rest.len()))
+}
+
+/// Explains a checksum failure: a readable header that declares another length points
+/// at truncation or trailing bytes rather than at corruption.
+fn diagnose_checksum(bytes: &[u8], stored: u32, computed: u32) -> BlobError {
+    let mismatch = BlobError::ChecksumMismatch { stored, computed };
+    let Ok((header, header_end)) = decode_header(bytes) else {
+        return mismatch;
+    };
+    let Some(layout) = Layout::new(header_end, &header) else {
+        return mismatch;
+    };
+    let found = bytes.len();
+    if layout.total > found {
+        return BlobError::Truncated {
+            needed: layout.total,
+            found,
+        };
+    }
+    if layout.total < found {
+        // Trailing bytes only if the declared prefix is itself a valid checksummed blob.
+        let body_end = layout.total - CHECKSUM_LEN;
+        if let (Some(body), Some(crc)) = (bytes.get(..body_end), bytes.get(body_end..)) {
+            if read_u32_le(crc) == Some(crc32(body)) {
+                return BlobError::TrailingBytes {
+                    expected: layout.total,
+                    found,
+                };
+            }
+        }
+    }
+    mismatch
+}
+
+impl<'a> Blob<'a> {
+    /// Decodes and validates a blob; see the [module documentation](self) for the
+    /// checks and their order. Works at any address (only [`Blob::weights`] needs
+    /// alignment). Never panics and never allocates.
+    ///
+    /// ```
+    /// use controller_core::blob::{encode, AlignedBytes, Blob, BlobError, BlobHeader, GradientMode, Provenance};
+    /// use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel};
+    ///
+    /// let shape = NetworkShape { input_dim: 5, width: 2, depth: 1, rank: 1 };
+    /// let provenance = Provenance { seed: 1, epochs: 2, mode: GradientMode::Jfb, final_loss: 0.5 };
+    /// let header = BlobHeader::new(
+    ///     ProblemModel::Bicycles(Bicycles::new(1)), shape, FixedPointSettings::bicycles(), provenance,
+    /// )?;
+    /// let weights: Vec<f32> = (0..25).map(|i| i as f32 / 16.0 - 0.75).collect();
+    /// let bytes = AlignedBytes::from(encode(&header, &weights)?);
+    ///
+    /// let blob = Blob::decode(&bytes)?;
+    /// assert_eq!(blob.header(), &header);
+    /// assert_eq!(blob.weights()?, &weights[..]); // in place: points into `bytes`
+    ///
+    /// // Any corruption is an error, never a panic.
+    /// let mut bad = bytes.to_vec();
+    /// bad[100] ^= 1;
+    /// assert!(matches!(Blob::decode(&bad), Err(BlobError::ChecksumMismatch { .. })));
+    /// assert!(matches!(Blob::decode(&bytes[..200]), Err(BlobError::Truncated { .. })));
+    /// # Ok::<(), BlobError>(())
+    /// ```
+    pub fn decode(bytes: &'a [u8]) -> Result<Self, BlobError> {
+        let found = bytes.len();
+        let truncated = BlobError::Truncated {
+            needed: MIN_BLOB_LEN,
+            found,
+        };
+        // 1. Fixed parts.
+        let magic: [u8; 4] = bytes
+            .get(..4)
+            .and_then(|m| m.try_into().ok())
+            .ok_or(truncated)?;
+        if magic != MAGIC {
+            return Err(BlobError::BadMagic { found: magic });
+        }
+        let version = bytes
+            .get(4..HEADER_OFFSET)
+            .and_then(|v| v.try_into().ok())
+            .map(u16::from_le_bytes)
+            .ok_or(truncated)?;
+        if version != FORMAT_VERSION {
+            return Err(BlobError::UnsupportedVersion { found: version });
+        }
+        if found < MIN_BLOB_LEN {
+            return Err(truncated);
+        }
+        // 2. Checksum.
+        let (body, crc) = bytes
+            .split_at_checked(found - CHECKSUM_LEN)
+            .ok_or(truncated)?;
+        let stored = read_u32_le(crc).ok_or(truncated)?;
+        let computed = crc32(body);
+        if stored != computed {
+            return Err(diagnose_checksum(bytes, stored, computed));
+        }
+        // 3. Header: decoding, the zero padding after it, then its fields.
+        let (header, header_end) = decode_header(body)?;
+        let pad_end = header_end
+            .div_ceil(PAYLOAD_ALIGN)
+            .saturating_mul(PAYLOAD_ALIGN)
+            .min(body.len());
+        let padding = body.get(header_end..pad_end).unwrap_or(&[]);
+        if padding.iter().any(|&b| b != 0) {
+            return Err(BlobError::InvalidPadding);
+        }
+        header.validate()?;
+        // 4. Exact length (a layout that overflows usize needs more bytes than exist).
+        let layout = Layout::new(header_end, &header).ok_or(BlobError::Truncated {
+            needed: usize::MAX,
+            found,
+        })?;
+        if layout.total > found {
+            return Err(BlobError::Truncated {
+                needed: layout.total,
+                found,
+            });
+        }
+        if layout.total < found {
+            return Err(BlobError::TrailingBytes {
+                expected: layout.total,
+                found,
+            });
+        }
+        let payload = body.get(layout.payload_offset..).ok_or(truncated)?;
+        // 5. Finite weights.
+        if let Some(index) = payload
+            .chunks_exact(4)
+            .position(|c| !f32_le(c).is_some_and(f32::is_finite))
+        {
+            return Err(BlobError::NonFiniteWeight { index });
+        }
+        Ok(Self {
+            header,
+            payload,
+            payload_offset: layout.payload_offset,
+        })
+    }
+
+    /// The validated header.
+    pub fn header(&self) -> &BlobHeader {
+        &self.header
+    }
+
+    /// The header, consuming the blob.
+    pub fn into_header(self) -> BlobHeader {
+        self.header
+    }
+
+    /// The payload bytes (`4 · header.payload.len`, little-endian f32).
+    pub fn payload_bytes(&self) -> &'a [u8] {
+        self.payload
+    }
+
+    /// Offset of the payload from the start of the blob (a multiple of 4).
+    pub fn payload_offset(&self) -> usize {
+        self.payload_offset
+    }
+
+    /// The weights in place, without copying: the payload reinterpreted as `&[f32]`.
+    ///
+    /// Errors: [`BlobError::Misaligned`] if the blob does not start at a 4-byte aligned
+    /// address.
+    pub fn weights(&self) -> Result<&'a [f32], BlobError> {
+        bytemuck::try_cast_slice::<u8, f32>(self.payload).map_err(|_| BlobError::Misaligned {
+            address: self.payload.as_ptr() as usize,
+        })
+    }
+
+    /// The weights read one by one (works at any alignment).
+    pub fn weight_iter(&self) -> impl ExactSizeIterator<Item = f32> + 'a {
+        // Every chunk has exactly 4 bytes, so `f32_le` always succeeds.
+        self.payload
+            .chunks_exact(4)
+            .map(|c| f32_le(c).unwrap_or(f32::NAN))
+    }
+}
+
+/// A byte array aligned to 4 bytes, for blobs compiled into firmware (see
+/// [`include_blob!`](crate::include_blob)).
+#[repr(C, align(4))]
+#[derive(Clone, Copy, Debug)]
+pub struct AlignedBlob<const N: usize>(pub [u8; N]);
+
+// The alignment the payload reads rely on, for every length (checked at compile time).
+const _: () = assert!(core::mem::align_of::<AlignedBlob<1>>() >= PAYLOAD_ALIGN);
+const _: () = assert!(core::mem::align_of::<AlignedBlob<0>>() >= PAYLOAD_ALIGN);
+
+impl<const N: usize> AlignedBlob<N> {
+    /// The bytes.
+    pub const fn as_bytes(&self) -> &[u8] {
+        &self.0
+    }
+}
+
+/// Includes a blob file as a 4-byte aligned `&'static [u8]` (in flash on the target),
+/// ready for [`Controller::from_blob`](crate::controller::Controller::from_blob).
+/// The path is relative to the file that invokes the macro, as for `include_bytes!`.
+///
+/// ```
+/// use controller_core::{Controller, Quadrotor};
+///
+/// static BLOB: &[u8] = controller_core::include_blob!(concat!(
+///     env!("CARGO_MANIFEST_DIR"),
+///     "/../tests/fixtures/quadrotor_w8.blob"
+/// ));
+/// assert_eq!(BLOB.as_ptr() as usize % 4, 0);
+/// let controller = Controller::<f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>::from_blob(BLOB)?;
+/// # Ok::<(), controller_core::blob::BlobError>(())
+/// ```
+#[macro_export]
+macro_rules! include_blob {
+    ($path:expr) => {{
+        const LEN: usize = ::core::include_bytes!($path).len();
+        static ALIGNED: $crate::blob::AlignedBlob<LEN> =
+            $crate::blob::AlignedBlob(*::core::include_bytes!($path));
+        // Checked at compile time on the static itself, whatever its type: the payload
+        // reads need the blob's start aligned to PAYLOAD_ALIGN.
+        const _: () = ::core::assert!(
+            ::core::mem::align_of_val(&ALIGNED) >= $crate::blob::PAYLOAD_ALIGN,
+            "include_blob!: the blob's storage is not aligned to PAYLOAD_ALIGN"
+        );
+        ALIGNED.as_bytes()
+    }};
+}
