@@ -12,7 +12,7 @@
 //! [`scratch_len`]`(m)` entries), [`apply_map`] is the engine (one application of `T`),
 //! and
 //! [`fixed_point`] / [`fixed_point_observed`] are the loop with its stopping rule and
-//! the step safeguard of docs/PROBLEMS.md:
+//! the step safeguard of docs/problems.md:
 //!
 //! * a sample has converged when `r < tol`; the loop stops then or after `max_iter`
 //!   iterations, and the iteration count and final residual are always reported;
@@ -45,7 +45,7 @@ pub struct FixedPointSettings<S> {
     pub tol: S,
     /// Iteration cap (accepted and rejected steps both count): bounds worst-case time.
     pub max_iter: u32,
-    /// How often α may be halved by the safeguard in one solve (docs/PROBLEMS.md: 20).
+    /// How often α may be halved by the safeguard in one solve (docs/problems.md: 20).
     pub max_halvings: u32,
 }
 
@@ -126,7 +126,7 @@ pub struct FixedPointReport<S> {
 /// Which iteration [`solve`] runs to the fixed point of T.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Method {
-    /// The safeguarded gradient iteration u ← T(u) of docs/PROBLEMS.md ([`fixed_point`]).
+    /// The safeguarded gradient iteration u ← T(u) of docs/problems.md ([`fixed_point`]).
     #[default]
     Gradient,
     /// Per-coordinate projected Newton steps with the gradient iteration as safeguard

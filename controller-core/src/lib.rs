@@ -8,7 +8,7 @@
 //! * [`problem`]: the [`Problem`] trait every model implements: dynamics, costs,
 //!   the Hamiltonian's control gradient, bounds, and the derivatives the trainer's
 //!   discrete adjoint needs.
-//! * [`models`]: the quadrotor and the multi-bicycle problems of docs/PROBLEMS.md.
+//! * [`models`]: the quadrotor and the multi-bicycle problems of docs/problems.md.
 //! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ, on fixed-size
 //!   storage ([`ValueNetwork`]) or with a run-time shape
 //!   ([`value_net::RuntimeValueNetwork`]).

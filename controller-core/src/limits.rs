@@ -142,7 +142,7 @@ pub const MAX_HALVINGS: Limit = Limit {
     min: 0.0,
     max: 30.0,
     reason:
-        "2^-30 ≈ 1e-9: with α ≥ 1e-6 the smallest step stays a normal f32; docs/PROBLEMS.md uses 20",
+        "2^-30 ≈ 1e-9: with α ≥ 1e-6 the smallest step stays a normal f32; docs/problems.md uses 20",
 };
 
 // ---------------------------------------------------------------------------------------

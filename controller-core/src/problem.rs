@@ -18,7 +18,7 @@
 //! not accumulated into.
 //!
 //! Besides the primal quantities, the trait carries the derivatives that the trainer's
-//! discrete adjoint needs (docs/DESIGN.md, "The method, discretized"). Each is checked
+//! discrete adjoint needs (docs/method.md, "The method, discretized"). Each is checked
 //! against central finite differences of the primal methods by one generic test
 //! (`tests/derivatives.rs`).
 

@@ -1,4 +1,4 @@
-//! The fixed-point solver against the oracles of docs/PROBLEMS.md.
+//! The fixed-point solver against the oracles of docs/problems.md.
 
 use controller_core::fixed_point::{
     fixed_point, fixed_point_observed, scratch_len, FixedPointSettings, StopRule, Termination,

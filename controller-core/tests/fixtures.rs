@@ -7,7 +7,7 @@
 //! The reference below shares no code with the crate: a plain-loop forward pass of
 //! φ(s) = wᵀN(s) + ½‖As‖² + cᵀs + b, ∇_zφ by central differences, and the exact
 //! maximiser of the Hamiltonian (Lambert W for the quadrotor; a clamp and a bisection
-//! for the bicycles), straight from docs/PROBLEMS.md.
+//! for the bicycles), straight from docs/problems.md.
 
 use controller_core::blob::{Blob, BlobHeader, ElementType, GradientMode, Provenance};
 use controller_core::controller::Controller;
@@ -134,7 +134,7 @@ fn lambert_w0(x: f64) -> f64 {
     w
 }
 
-/// argmax_u of 𝓗 for the quadrotor with mass 0.5, β = 1 (docs/PROBLEMS.md's oracle).
+/// argmax_u of 𝓗 for the quadrotor with mass 0.5, β = 1 (docs/problems.md's oracle).
 fn quadrotor_optimum(z: &[f64], p: &[f64]) -> Vec<f64> {
     let (mass, beta) = (0.5, 1.0);
     let (sps, cps) = z[3].sin_cos();

@@ -23,7 +23,7 @@ pub enum Activation {
     LogCosh,
 }
 
-/// How the network was trained (docs/DESIGN.md, "The method, discretized").
+/// How the network was trained (docs/method.md, "The method, discretized").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum GradientMode {
     /// Jacobian-free backpropagation (the default).

@@ -355,7 +355,7 @@ mod tests {
             let rep = diagonal(&b, &z, &p, &mut u, &settings, &mut scratch).unwrap();
             assert_eq!(rep.solve.termination, Termination::Converged, "c = {c}");
             assert!(u[0].abs() <= 0.5 && u[1].abs() <= 2.0);
-            // a* = clamp(−p_v, ±2) is unique (docs/PROBLEMS.md's oracle).
+            // a* = clamp(−p_v, ±2) is unique (docs/problems.md's oracle).
             assert!((u[1] - (-p[3]).clamp(-2.0, 2.0)).abs() < 1e-4, "c = {c}");
             // KKT for δ: zero derivative inside, or a derivative pointing out at a bound.
             let d = -u[0] - c / u[0].cos().powi(2);

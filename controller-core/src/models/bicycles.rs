@@ -1,4 +1,4 @@
-//! N kinematic bicycles swapping places on a circle (docs/PROBLEMS.md), n = 4N, m = 2N.
+//! N kinematic bicycles swapping places on a circle (docs/problems.md), n = 4N, m = 2N.
 //!
 //! Per bicycle `i`, state `(x, y, ψ, v)` and control `(δ, a)`:
 //!
@@ -33,7 +33,7 @@ pub const BICYCLE_STATE_DIM: usize = 4;
 /// Control entries per bicycle: (δ, a).
 pub const BICYCLE_CONTROL_DIM: usize = 2;
 
-/// The multi-bicycle problem; every constant of docs/PROBLEMS.md is a field with that
+/// The multi-bicycle problem; every constant of docs/problems.md is a field with that
 /// default (N = 5).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Bicycles<S> {
@@ -97,7 +97,7 @@ impl<S: Real> Lane<S> {
 }
 
 impl<S: Real> Bicycles<S> {
-    /// The problem of docs/PROBLEMS.md with `count` bicycles and every other constant at
+    /// The problem of docs/problems.md with `count` bicycles and every other constant at
     /// its default.
     pub fn new(count: usize) -> Self {
         Self {

@@ -1,4 +1,4 @@
-//! The benchmark problems of docs/PROBLEMS.md, and [`ProblemModel`], the one type that
+//! The benchmark problems of docs/problems.md, and [`ProblemModel`], the one type that
 //! holds either (for tools that load a blob of any kind).
 
 mod bicycles;

@@ -1,4 +1,4 @@
-//! Quadrotor with exponential running cost (docs/PROBLEMS.md), n = 12, m = 4.
+//! Quadrotor with exponential running cost (docs/problems.md), n = 12, m = 4.
 //!
 //! State `z = (x, y, z, ψ, θ, φ, vx, vy, vz, vψ, vθ, vφ)`, control
 //! `u = (thrust, τψ, τθ, τφ)` (angular accelerations, unit inertia):
@@ -28,7 +28,7 @@ pub const QUADROTOR_STATE_DIM: usize = 12;
 /// Control dimension of the quadrotor.
 pub const QUADROTOR_CONTROL_DIM: usize = 4;
 
-/// The quadrotor problem; every constant of docs/PROBLEMS.md is a field with that default.
+/// The quadrotor problem; every constant of docs/problems.md is a field with that default.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Quadrotor<S> {
     /// Mass M (default 0.5).

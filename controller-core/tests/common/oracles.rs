@@ -1,4 +1,4 @@
-//! The solver oracles of docs/PROBLEMS.md, written independently of the solver. Shared by
+//! The solver oracles of docs/problems.md, written independently of the solver. Shared by
 //! controller-core's fixed-point tests and host-trainer's Newton tests (included there
 //! with `#[path]`), so both check against the same references.
 #![allow(dead_code)]
