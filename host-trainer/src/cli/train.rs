@@ -222,10 +222,12 @@ pub struct TrainArgs {
     pub checkpoint_every: u64,
 
     /// Score the validation set every N epochs (and at the last); the other epochs' rows
-    /// of metrics.csv have val_loss NaN. Validation of 500 states costs more than the
-    /// training step itself, hence 10.
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_VAL_EVERY, help_heading = "Run")]
-    pub val_every: u64,
+    /// of metrics.csv have val_loss NaN. Validation is reporting only and runs the
+    /// rollout alone (no gradient); the defaults keep it under 10 % of a run: one
+    /// validation of 500 states costs about 3.3 quadrotor epochs and 0.5 bicycle epochs.
+    /// [default: quadrotor 50, bicycles 10]
+    #[arg(long, value_name = "N", help_heading = "Run")]
+    pub val_every: Option<u64>,
 
     /// Samples per parallel chunk of the batch. Results do not depend on the number of
     /// threads, but they do depend on this (the order of the floating-point sums), so it
@@ -482,7 +484,7 @@ impl TrainArgs {
                 val_every: at_least(
                     "val-every",
                     "the validation interval",
-                    self.val_every as usize,
+                    self.val_every.unwrap_or(preset.val_every) as usize,
                     1,
                 )? as u64,
                 chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)?,

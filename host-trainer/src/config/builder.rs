@@ -27,8 +27,7 @@ use host_support::states::validation_seed;
 use super::{
     preset, GradMode, GradientConfig, NetworkConfig, ProblemConfig, SchedulerConfig, SolverConfig,
     TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY, DEFAULT_DEPTH, DEFAULT_JFB_STEPS,
-    DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K, DEFAULT_VAL_EVERY, DEFAULT_VAL_SIZE,
-    DEFAULT_WIDTH,
+    DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K, DEFAULT_VAL_SIZE, DEFAULT_WIDTH,
 };
 
 /// The largest learning rate a run accepts (a larger one diverges at the first step).
@@ -103,7 +102,7 @@ impl TrainConfig {
                 val_seed: validation_seed(DEFAULT_SEED),
                 scheduler: p.scheduler,
                 checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
-                val_every: DEFAULT_VAL_EVERY,
+                val_every: p.val_every,
                 chunk_size: crate::engine::DEFAULT_CHUNK_SIZE,
                 resample: p.resample,
                 threads: 0,

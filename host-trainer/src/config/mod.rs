@@ -27,7 +27,9 @@ pub use crate::network::init::InitConfig;
 use crate::optim::{Adam, CosineAnnealing, ReduceLrOnPlateau, Schedule};
 pub use builder::ConfigError;
 pub use controller_core::fixed_point::Method;
-pub use preset::{preset, Preset, BICYCLES20_EPOCHS, BICYCLES_EPOCHS, COSINE_MIN_LR};
+pub use preset::{
+    preset, Preset, BICYCLES20_EPOCHS, BICYCLES_EPOCHS, COSINE_MIN_LR, QUADROTOR_VAL_EVERY,
+};
 pub use problem::{
     BicyclesConfig, ProblemConfig, ProblemKind, QuadrotorConfig, BIKE_DEFAULT_COUNT, BIKE_MAX_COUNT,
 };
@@ -53,8 +55,8 @@ pub const DEFAULT_UNROLL_K: usize = 100;
 /// Attached steps of `--mode jfb-k` when `--unroll-k` is not given.
 pub const DEFAULT_JFB_STEPS: usize = 5;
 
-/// Validation interval of `train` in epochs (validation is reporting only, and scoring
-/// 500 states costs more than a training step).
+/// Validation interval of the bicycle presets in epochs (validation is reporting only;
+/// the quadrotor's preset uses [`preset::QUADROTOR_VAL_EVERY`]).
 pub const DEFAULT_VAL_EVERY: u64 = 10;
 /// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
 pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);

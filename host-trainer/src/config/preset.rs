@@ -3,7 +3,12 @@
 
 use controller_core::fixed_point::Method;
 
-use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig};
+use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig, DEFAULT_VAL_EVERY};
+
+/// Validation interval of the quadrotor preset: one validation of 500 states costs about
+/// 3.3 training epochs (2.0 s against 0.6 s per epoch, measured), so every 50 epochs it
+/// is 6 % of the run (every 10 it was 25 %).
+pub const QUADROTOR_VAL_EVERY: u64 = 50;
 
 /// The training preset of a problem: what `train` does with no other flag
 /// (docs/problems.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
@@ -25,6 +30,10 @@ pub struct Preset {
     pub init: InitConfig,
     /// Fresh training states every epoch (the paper keeps one fixed set).
     pub resample: bool,
+    /// Validation interval in epochs: the validation of 500 states stays under 10 % of
+    /// the run (measured: one validation costs about 3.3 quadrotor training epochs and
+    /// 0.5 bicycle epochs).
+    pub val_every: u64,
 }
 
 /// The final learning rate of the cosine schedules (the bicycle presets' too).
@@ -61,6 +70,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             mode: GradMode::Jfb,
             init: InitConfig::PAPER,
             resample: false,
+            val_every: QUADROTOR_VAL_EVERY,
         },
         ProblemKind::Bicycles => {
             let solver = SolverConfig {
@@ -87,6 +97,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 mode: GradMode::JfbDiag,
                 init: InitConfig::SMALL_GRADIENT,
                 resample: true,
+                val_every: DEFAULT_VAL_EVERY,
             }
         }
     }
