@@ -90,7 +90,7 @@ fn diagnose_checksum(bytes: &[u8], stored: u32, computed: u32) -> BlobError {
 }
 
 impl<'a> Blob<'a> {
-    /// Decodes and validates a blob; see the [module documentation](self) for the
+    /// Decodes and validates a blob; see the [module documentation](crate::blob) for the
     /// checks and their order. Works at any address (only [`Blob::weights`] needs
     /// alignment). Never panics and never allocates.
     ///

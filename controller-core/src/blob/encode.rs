@@ -8,7 +8,7 @@ use super::format::{CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, PAYLOAD_
 use super::header::BlobHeader;
 
 /// Writes a blob: validates `header` ([`BlobHeader::validate`]) and `weights`
-/// (exactly `header.payload.len` finite values in [`NetworkShape`]'s order).
+/// (exactly `header.payload.len` finite values in [`NetworkShape`](crate::NetworkShape)'s order).
 pub fn encode(header: &BlobHeader, weights: &[f32]) -> Result<Vec<u8>, BlobError> {
     header.validate()?;
     if weights.len() != header.payload.len as usize {
@@ -40,7 +40,7 @@ pub fn encode(header: &BlobHeader, weights: &[f32]) -> Result<Vec<u8>, BlobError
 }
 
 /// Bytes in a 4-byte aligned heap buffer (a `Vec<u32>` underneath), so that
-/// [`Blob::weights`] can borrow them as `&[f32]`. Host tools load blob files into
+/// [`Blob::weights`](crate::Blob::weights) can borrow them as `&[f32]`. Host tools load blob files into
 /// this: `AlignedBytes::from(std::fs::read(path)?)`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct AlignedBytes {

@@ -33,7 +33,7 @@ pub enum BlobError {
         /// The CRC of the bytes.
         computed: u32,
     },
-    /// The header is not a valid postcard encoding of [`BlobHeader`] (an unknown enum
+    /// The header is not a valid postcard encoding of [`BlobHeader`](crate::BlobHeader) (an unknown enum
     /// variant, a varint out of range, too few bytes).
     HeaderUndecodable,
     /// The bytes between the header and the payload are not zero.

@@ -16,5 +16,5 @@ pub const PAYLOAD_ALIGN: usize = 4;
 /// The shortest byte string that can be a blob: magic, version, CRC (the header then
 /// fails to decode).
 pub const MIN_BLOB_LEN: usize = HEADER_OFFSET + CHECKSUM_LEN;
-/// The largest number of entries of [`BlobHeader::bounds`].
+/// The largest number of entries of [`BlobHeader::bounds`](crate::BlobHeader::bounds).
 pub const MAX_BOUND_PATTERN: usize = 4;

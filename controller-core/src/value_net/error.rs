@@ -7,7 +7,7 @@ use core::fmt;
 pub enum NetworkError {
     /// The parameter slice does not have the length the shape requires.
     ParameterCount {
-        /// Length required by the shape ([`NetworkShape::param_count`]).
+        /// Length required by the shape ([`NetworkShape::param_count`](crate::NetworkShape::param_count)).
         expected: usize,
         /// Length of the slice given.
         found: usize,

@@ -30,7 +30,7 @@ impl fmt::Display for KernelMismatch {
     }
 }
 
-/// Checks the f32 matrix kernels that [`ValueNetwork`] uses on this target, and the
+/// Checks the f32 matrix kernels that [`ValueNetwork`](crate::ValueNetwork) uses on this target, and the
 /// portable Rust kernels, against a plain-loop reference, bit for bit.
 ///
 /// The reference is the definition written as two nested loops (y_i = Σ_j K_ij x_j with

@@ -13,7 +13,7 @@
 //! | module | what it holds |
 //! |---|---|
 //! | [`problem`] | [`ProblemKind`], [`ProblemConfig`] and its conversion to the model |
-//! | [`preset`] | [`Preset`] and [`preset()`]: the training presets |
+//! | [`preset`](mod@preset) | [`Preset`] and [`preset()`]: the training presets |
 //! | [`builder`] | [`TrainConfig::preset`], the `with_*` overrides and [`TrainConfig::validate`] |
 
 pub mod builder;

@@ -41,10 +41,11 @@
 //!
 //! # Resuming
 //!
-//! Every run is configured exactly as `host-trainer train` would configure it from the
-//! same flags: each study's `train_config` writes a synthetic `train` command line and
-//! [`runs::resolve_train_config`] resolves it with the trainer's own parser
-//! ([`crate::cli::parse_from`]). Every run checkpoints every 10 epochs. Rerunning the same
+//! Every run is configured through the library: each study's `train_config` starts from
+//! [`runs::run_config`], the problem's [`TrainConfig::preset`](crate::config::TrainConfig::preset)
+//! with the study's mode, seed, budget and the experiment's flags (a test checks that it
+//! equals what `host-trainer train` resolves from the same flags). Every run checkpoints
+//! every 10 epochs. Rerunning the same
 //! command skips every finished run (its `summary.json` reports the requested epochs
 //! with the same configuration), resumes every unfinished one from its checkpoint, and
 //! redraws the figures and tables; a run that was stopped by the memory cap stays

@@ -90,7 +90,7 @@ pub struct RunSpec {
 /// validation interval, checkpoint interval and threads, and under `--smoke` a tiny
 /// network (width 8), 4 validation states, 3 epochs and a batch of 4. Studies change
 /// further fields and call [`TrainConfig::validate`] again.
-pub(super) fn run_config(
+pub fn run_config(
     problem: ExperimentProblem,
     mode: GradMode,
     seed: u64,
