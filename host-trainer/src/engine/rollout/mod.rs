@@ -1,0 +1,199 @@
+//! One chunk of samples, rolled out and back: the forward rollout with its fixed-point
+//! solves, the discrete adjoint, and each gradient mode's contribution.
+//!
+//! The mathematics is in the module documentation of [`super`]; each file here carries
+//! the part it implements:
+//!
+//! | file | what | mathematics |
+//! |---|---|---|
+//! | `forward.rs` | the rollout | p_k = ∇_zφ, u*_k = T(u*_k), u_k by mode, z_{k+1} = z_k + h f, J |
+//! | `adjoint.rs` | the reverse sweep | λ_nt = ∇G, ū, λ_k, θ̄ += ∇_θ⟨p̄, ∇_zφ⟩, λ_k += ∇²_zzφ p̄ |
+//! | `modes.rs` | jfb / jfb-diag / implicit / unrolled / jfb-k | the cotangent w of one application of T |
+//! | `map.rs` | the map T = Π_U(u + s ∘ g) | D, (∂_z g)ᵀ w, −(∂_u f) w, (∂_u g)ᵀ v, s = 1/\|∂_u g_jj\| |
+//! | `frozen.rs` | u*_k, s_k held fixed; the per-mode rule for u_k | the jfb loss |
+//! | `tape.rs` | what the reverse sweep reads, and the scratch | |
+//!
+//! A chunk is a few consecutive samples. Its tape holds what the reverse sweep needs
+//! per (sample, step); its scratch and the network workspace hold everything else, so
+//! the loops over steps, samples and fixed-point iterations allocate nothing.
+
+mod adjoint;
+mod forward;
+mod frozen;
+mod map;
+mod modes;
+mod tape;
+
+use controller_core::Problem;
+
+use super::{Counters, Engine, EngineError, GradientMode, Trajectory};
+use crate::network::NetworkWorkspace;
+use adjoint::reverse;
+use forward::forward;
+pub use frozen::FrozenFixedPoints;
+pub(super) use frozen::FrozenView;
+use frozen::Rule;
+use tape::{Scratch, Tape};
+
+/// The sizes of one chunk: nt steps of h, bc samples, state dimension n, control m.
+#[derive(Clone, Copy)]
+struct Dims {
+    nt: usize,
+    h: f64,
+    bc: usize,
+    n: usize,
+    m: usize,
+}
+
+fn dims<P: Problem<f64>>(eng: &Engine<'_, P>, x0: &[f64]) -> Dims {
+    let p = eng.problem;
+    let nt = p.steps();
+    let n = p.state_dim();
+    Dims {
+        nt,
+        h: p.horizon() / nt as f64,
+        bc: x0.len() / n,
+        n,
+        m: p.control_dim(),
+    }
+}
+
+/// A chunk's share of a gradient evaluation.
+pub(super) struct ChunkGradient {
+    pub costs: Vec<f64>,
+    /// Σ_b of the penalties (0 without).
+    pub penalty: f64,
+    pub gradient: Vec<f64>,
+    pub counters: Counters,
+}
+
+/// A chunk's share of a loss evaluation.
+pub(super) struct ChunkLoss {
+    pub costs: Vec<f64>,
+    pub final_states: Vec<f64>,
+    pub counters: Counters,
+}
+
+fn buffers<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+    record: bool,
+    unroll: usize,
+) -> Result<(Dims, Tape, NetworkWorkspace, Scratch), EngineError> {
+    let d = dims(eng, x0);
+    let tape = Tape::new(record, d.nt, d.bc, d.n, d.m, unroll);
+    let ws = NetworkWorkspace::new(eng.network.shape(), d.bc)?;
+    Ok((d, tape, ws, Scratch::new(d.bc, d.n, d.m)))
+}
+
+pub(super) fn chunk_gradient<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+) -> Result<ChunkGradient, EngineError> {
+    let rule = Rule::new(eng.config.mode, None);
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
+    let mut counters = Counters::default();
+    let costs = forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    let mut gradient = vec![0.0; eng.network.layout().param_count()];
+    reverse(
+        eng,
+        d,
+        &tape,
+        &mut ws,
+        &mut sc,
+        &mut gradient,
+        &mut counters,
+    )?;
+    let penalty = if eng.config.penalties.active() {
+        crate::engine::penalty::add_penalties(eng, d.bc, &tape.z, &tape.u, &mut ws, &mut gradient)?
+    } else {
+        0.0
+    };
+    Ok(ChunkGradient {
+        costs,
+        penalty,
+        gradient,
+        counters,
+    })
+}
+
+pub(super) fn chunk_loss<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+    frozen: Option<FrozenView<'_>>,
+) -> Result<ChunkLoss, EngineError> {
+    let rule = Rule::new(eng.config.mode, frozen);
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, false, rule.unroll())?;
+    let mut counters = Counters::default();
+    let costs = forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    let final_states = tape.z[tape.z_range(d.nt)].to_vec();
+    Ok(ChunkLoss {
+        costs,
+        final_states,
+        counters,
+    })
+}
+
+/// The states and controls of one chunk's rollout with the configured mode.
+pub(super) fn chunk_rollout<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+) -> Result<crate::engine::RolloutRecord, EngineError> {
+    let rule = Rule::new(eng.config.mode, None);
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
+    let mut counters = Counters::default();
+    forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    Ok(crate::engine::RolloutRecord {
+        batch: d.bc,
+        states: tape.z,
+        controls: tape.u,
+    })
+}
+
+pub(super) fn chunk_record<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+) -> Result<FrozenFixedPoints, EngineError> {
+    // The rollout of the configured jfb variant (its states, hence its u*_k).
+    let rule = match eng.config.mode {
+        GradientMode::JfbDiagonal => Rule::JfbDiagonal,
+        GradientMode::JfbSteps { steps } => Rule::JfbSteps(steps as usize),
+        _ => Rule::Jfb,
+    };
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
+    let mut counters = Counters::default();
+    forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    let Dims { nt, bc, m, .. } = d;
+    let mut controls = Vec::with_capacity(bc * nt * m);
+    let mut scales = Vec::with_capacity(bc * nt * m);
+    for b in 0..bc {
+        for k in 0..nt {
+            controls.extend_from_slice(&tape.ustar[tape.ctl(k, b)]);
+            scales.extend_from_slice(&tape.scale[tape.ctl(k, b)]);
+        }
+    }
+    Ok(FrozenFixedPoints {
+        batch: bc,
+        steps: nt,
+        control_dim: m,
+        controls,
+        scales,
+    })
+}
+
+pub(super) fn single_trajectory<P: Problem<f64>>(
+    eng: &Engine<'_, P>,
+    x0: &[f64],
+) -> Result<Trajectory, EngineError> {
+    let rule = Rule::new(eng.config.mode, None);
+    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
+    let mut counters = Counters::default();
+    let costs = forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    // One sample: the step-major tape is the trajectory.
+    Ok(Trajectory {
+        states: tape.z[..(d.nt + 1) * d.n].to_vec(),
+        controls: tape.u[..d.nt * d.m].to_vec(),
+        cost: costs.first().copied().unwrap_or(f64::NAN),
+        iterations: tape.iterations[..d.nt].to_vec(),
+    })
+}
