@@ -15,19 +15,9 @@
 
 use super::activation::{log_cosh_and_tanh, tanh as tanh_only};
 use super::gemm::{gemm, MatMut, MatRef};
-use super::{check_len, dot, fill_inputs, BatchNetwork, BatchNetworkError, NetworkWorkspace};
-
-/// Outputs of [`BatchNetwork::value_gradient`] for B columns.
-#[derive(Debug)]
-pub struct GradientOutput<'o> {
-    /// ∇_zφ, n × B column-major (column b at `b·n .. (b+1)·n`).
-    pub grad_z: &'o mut [f64],
-    /// ∂_tφ, length B.
-    pub time_derivative: &'o mut [f64],
-    /// φ, length B, if wanted (the rollout does not need it; without it the last
-    /// layer's σ is not evaluated).
-    pub value: Option<&'o mut [f64]>,
-}
+use super::{
+    check_len, dot, fill_inputs, BatchNetwork, BatchNetworkError, GradientOutput, NetworkWorkspace,
+};
 
 impl BatchNetwork<'_> {
     /// ∇_zφ, ∂_tφ and φ at the B points (t_b, z_b).

@@ -7,7 +7,7 @@
 use controller_core::value_net::{Tensor, TensorInfo};
 use controller_core::{NetworkError, NetworkShape};
 
-use super::BatchNetworkError;
+use super::error::BatchNetworkError;
 
 /// Offsets of every tensor in the flat parameter vector, taken from
 /// [`NetworkShape::tensors`] (the one definition of the parameter order).

@@ -80,6 +80,7 @@
 //! [`ParamLayout`] (`layout.rs`).
 
 pub mod activation;
+mod error;
 pub mod gemm;
 mod gradient;
 pub mod init;
@@ -92,63 +93,24 @@ mod workspace;
 use controller_core::value_net::Tensor;
 use controller_core::value_net::TensorInfo;
 use controller_core::{NetworkError, NetworkShape};
-use thiserror::Error;
 
-use gemm::{gemm, GemmError, MatMut, MatRef};
+use gemm::{gemm, MatMut, MatRef};
 
-pub use gradient::GradientOutput;
+use error::check_len;
+pub use error::BatchNetworkError;
 pub use layout::ParamLayout;
 pub use workspace::NetworkWorkspace;
 
-/// Why a batched network pass could not run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
-pub enum BatchNetworkError {
-    /// The shape is invalid or the parameter vector does not match it.
-    // NetworkError's own message starts with "value network:".
-    #[error("{0}")]
-    Network(NetworkError),
-    /// A batch argument has the wrong length.
-    #[error("batch argument `{what}` has length {found}, expected {expected}")]
-    Dimension {
-        /// Which argument.
-        what: &'static str,
-        /// The length required by the shape and the number of columns.
-        expected: usize,
-        /// The length passed.
-        found: usize,
-    },
-    /// More columns than the workspace was built for.
-    #[error("batch of {columns} columns exceeds the workspace capacity of {capacity}")]
-    Capacity {
-        /// Columns requested.
-        columns: usize,
-        /// Columns the workspace holds.
-        capacity: usize,
-    },
-    /// The workspace was built for another shape.
-    #[error("the workspace was built for another network shape")]
-    WorkspaceShape,
-    /// An internal matrix view did not fit (a bug: the sizes are derived from the shape).
-    #[error("internal matrix product: {0}")]
-    Gemm(#[from] GemmError),
-}
-
-impl From<NetworkError> for BatchNetworkError {
-    fn from(e: NetworkError) -> Self {
-        Self::Network(e)
-    }
-}
-
-fn check_len(what: &'static str, x: &[f64], expected: usize) -> Result<(), BatchNetworkError> {
-    if x.len() == expected {
-        Ok(())
-    } else {
-        Err(BatchNetworkError::Dimension {
-            what,
-            expected,
-            found: x.len(),
-        })
-    }
+/// Outputs of [`BatchNetwork::value_gradient`] for B columns.
+#[derive(Debug)]
+pub struct GradientOutput<'o> {
+    /// ∇_zφ, n × B column-major (column b at `b·n .. (b+1)·n`).
+    pub grad_z: &'o mut [f64],
+    /// ∂_tφ, length B.
+    pub time_derivative: &'o mut [f64],
+    /// φ, length B, if wanted (the rollout does not need it; without it the last
+    /// layer's σ is not evaluated).
+    pub value: Option<&'o mut [f64]>,
 }
 
 /// Borrowed parameter slices of one residual layer.

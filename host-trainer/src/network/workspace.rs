@@ -7,7 +7,7 @@
 
 use controller_core::NetworkShape;
 
-use super::BatchNetworkError;
+use super::error::BatchNetworkError;
 
 /// Scratch for the batched passes, sized once for a shape and a maximal number of
 /// columns. One per worker (chunk); reused across calls.

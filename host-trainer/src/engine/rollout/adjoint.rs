@@ -20,8 +20,7 @@ use controller_core::Problem;
 use super::super::{Counters, Engine, EngineError, GradientMode};
 use super::map::add_map_vjp;
 use super::modes::{self, At};
-use super::tape::{Scratch, Tape};
-use super::Dims;
+use super::tape::{Dims, Scratch, Tape};
 use crate::network::NetworkWorkspace;
 
 /// The reverse sweep of one chunk over a recorded tape; adds ∇_θ Σ_b J_b to `grad`.

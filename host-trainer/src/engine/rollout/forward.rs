@@ -27,8 +27,7 @@ use controller_core::Problem;
 use super::super::{Counters, Engine, EngineError, WarmStart};
 use super::frozen::Rule;
 use super::map::{free_mask, newton_scales, scaled_step, unprojected};
-use super::tape::{split_pair, Scratch, Tape};
-use super::{dims, Dims};
+use super::tape::{dims, split_pair, Dims, Scratch, Tape};
 use crate::network::{GradientOutput, NetworkWorkspace};
 
 /// Records a finished solve in the counters.

@@ -33,30 +33,7 @@ use forward::forward;
 pub use frozen::FrozenFixedPoints;
 pub(super) use frozen::FrozenView;
 use frozen::Rule;
-use tape::{Scratch, Tape};
-
-/// The sizes of one chunk: nt steps of h, bc samples, state dimension n, control m.
-#[derive(Clone, Copy)]
-struct Dims {
-    nt: usize,
-    h: f64,
-    bc: usize,
-    n: usize,
-    m: usize,
-}
-
-fn dims<P: Problem<f64>>(eng: &Engine<'_, P>, x0: &[f64]) -> Dims {
-    let p = eng.problem;
-    let nt = p.steps();
-    let n = p.state_dim();
-    Dims {
-        nt,
-        h: p.horizon() / nt as f64,
-        bc: x0.len() / n,
-        n,
-        m: p.control_dim(),
-    }
-}
+use tape::{dims, Dims, Scratch, Tape};
 
 /// A chunk's share of a gradient evaluation.
 pub(super) struct ChunkGradient {

@@ -1,4 +1,5 @@
-//! What a chunk's rollout keeps for its reverse sweep, and its scratch.
+//! A chunk's sizes ([`Dims`]), what its rollout keeps for the reverse sweep, and its
+//! scratch.
 //!
 //! Per (sample, step) the [`Tape`] keeps z_k, p_k = ∇_zφ(t_k, z_k), u*_k, u_k, α_k and
 //! the jfb steps s_k; unrolled and jfb-k also keep their K iterates u^j, step sizes α_j
@@ -8,7 +9,34 @@
 //! fixed-point iterations allocate nothing.
 
 use controller_core::fixed_point::scratch_len;
+use controller_core::Problem;
 use std::ops::Range;
+
+use super::super::Engine;
+
+/// The sizes of one chunk: nt steps of h, bc samples, state dimension n, control m.
+#[derive(Clone, Copy)]
+pub(super) struct Dims {
+    pub(super) nt: usize,
+    pub(super) h: f64,
+    pub(super) bc: usize,
+    pub(super) n: usize,
+    pub(super) m: usize,
+}
+
+/// The sizes of the chunk whose initial states are `x0` (n × bc).
+pub(super) fn dims<P: Problem<f64>>(eng: &Engine<'_, P>, x0: &[f64]) -> Dims {
+    let p = eng.problem;
+    let nt = p.steps();
+    let n = p.state_dim();
+    Dims {
+        nt,
+        h: p.horizon() / nt as f64,
+        bc: x0.len() / n,
+        n,
+        m: p.control_dim(),
+    }
+}
 
 /// Per (sample, step) storage, step-major (step k's block holds the chunk's samples in
 /// order, so z_k and p_k are n × bc matrices for the batched network passes). With
