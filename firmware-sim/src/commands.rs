@@ -35,6 +35,21 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
     })
 }
 
+/// Reads a blob file and builds its controller once, for the header the commands need.
+fn load_controller(path: &Path) -> Result<(LoadedBlob, controller_core::BlobHeader), Error> {
+    let blob = load_blob(path)?;
+    let header = blob
+        .controller()
+        .map_err(|source| Error::Blob {
+            path: path.to_path_buf(),
+            context: "",
+            source,
+        })?
+        .header()
+        .clone();
+    Ok((blob, header))
+}
+
 /// Where the initial states come from: a states file read row by row (checked whole
 /// first, so that a bad row is reported before any simulation), or states drawn one at a
 /// time. Neither holds the states in memory.
@@ -139,13 +154,7 @@ pub fn run_states(
 /// is simulated, and only the values whose medians the report gives and the
 /// trajectories the figure draws are kept (see [`simulation_memory_estimate`]).
 pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
-    let blob = load_blob(&args.blob)?;
-    let controller = blob.controller().map_err(|source| Error::Blob {
-        path: args.blob.clone(),
-        context: "",
-        source,
-    })?;
-    let header = controller.header().clone();
+    let (blob, header) = load_controller(&args.blob)?;
     let model = header.problem;
     let scenario = args.scenario.resolve(&model)?;
     if args.out.exists() && !args.out.is_dir() {
@@ -361,13 +370,7 @@ pub struct PilReport {
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
-    let blob = load_blob(&args.blob)?;
-    let controller = blob.controller().map_err(|source| Error::Blob {
-        path: args.blob.clone(),
-        context: "",
-        source,
-    })?;
-    let header = controller.header().clone();
+    let (_, header) = load_controller(&args.blob)?;
     let model = header.problem;
     let n = model.state_dim();
     let z0 = match &args.states {

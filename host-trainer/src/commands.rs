@@ -17,7 +17,7 @@ use std::path::Path;
 
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
 use crate::cli::{BenchArgs, EvalArgs, GradArgs, OptimalArgs, SampleArgs, SolverArgs, TrainArgs};
-use crate::config::{ProblemConfig, TrainConfig};
+use crate::config::TrainConfig;
 use controller_core::fixed_point::Method;
 use controller_core::Problem;
 use host_support::atomic::ensure_dir;
@@ -27,15 +27,6 @@ use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
 use crate::error::Error;
 use crate::metrics::{FIGURES_DIR, METRICS_FILE, SUMMARY_FILE, WEIGHTS_FILE};
 use host_support::states::{read_states, read_states_any_dim, write_states, StateSet};
-
-/// Draws `count` initial states of `problem` from `seed` ([`ProblemConfig::sample`]).
-pub fn sample_initial_states(
-    problem: &ProblemConfig,
-    count: usize,
-    seed: u64,
-) -> Result<StateSet, Error> {
-    Ok(problem.sample(count, seed)?)
-}
 
 /// The most worker threads `--threads` accepts: each has its own stack and scratch,
 /// and beyond the core count they only contend (100,000 threads made `train` hang).
@@ -631,7 +622,7 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
         host_support::guard::f64_bytes(&[args.count, problem.state_dim()]),
         "draw fewer states (or several files with different --seed)",
     )?;
-    let states = sample_initial_states(&problem, args.count, args.seed)?;
+    let states = problem.sample(args.count, args.seed)?;
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         ensure_dir(parent)?;
     }
@@ -650,6 +641,7 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::ProblemConfig;
     use std::f64::consts::{PI, TAU};
 
     #[test]
@@ -697,8 +689,8 @@ mod tests {
     #[test]
     fn sampled_states_are_reproducible() {
         let p = ProblemConfig::default_bicycles(3);
-        let a = sample_initial_states(&p, 10, 5).unwrap();
-        let b = sample_initial_states(&p, 10, 5).unwrap();
+        let a = p.sample(10, 5).unwrap();
+        let b = p.sample(10, 5).unwrap();
         assert_eq!(a, b);
         assert_eq!(a.dim(), 12);
     }
