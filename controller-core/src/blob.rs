@@ -65,17 +65,19 @@ mod encode;
 mod error;
 mod format;
 mod header;
+mod payload;
 
 pub use crc::crc32;
+pub use decode::BlobStorage;
 pub use decode::{AlignedBlob, Blob};
 #[cfg(feature = "encode")]
 pub use encode::{encode, AlignedBytes};
 pub use error::BlobError;
 pub use format::{
-    CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MAX_BOUND_PATTERN, MIN_BLOB_LEN,
-    PAYLOAD_ALIGN,
+    ElementType, CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MAX_BOUND_PATTERN,
+    MIN_BLOB_LEN, PAYLOAD_ALIGN,
 };
 pub use header::{
-    bound_pattern, validate_model, Activation, BlobHeader, BoundPattern, ControlBound, ElementType,
+    bound_pattern, validate_model, Activation, BlobHeader, BoundPattern, ControlBound,
     GradientMode, Payload, Provenance,
 };

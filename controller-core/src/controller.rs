@@ -84,12 +84,12 @@
 
 use core::fmt;
 
-use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
+use crate::blob::{validate_model, Blob, BlobError, BlobHeader, BlobStorage};
 use crate::fixed_point::{fallback_control, solve, FixedPointSettings, Method, Termination};
 use crate::models::{Bicycles, ProblemModel, Quadrotor};
 use crate::problem::{DimensionError, Problem};
 use crate::scalar::Real;
-use crate::value_net::{NetworkError, NetworkShape, ValueNetwork};
+use crate::value_net::{f16, Encoding, NetworkError, NetworkShape, RowScaledI8, ValueNetwork};
 
 mod runtime;
 pub use runtime::{RuntimeControlReport, RuntimeController};
@@ -254,7 +254,7 @@ impl From<DimensionError> for ControlError {
 #[derive(Clone, Debug)]
 pub struct Controller<
     'a,
-    S,
+    S: Real,
     P,
     const N: usize,
     const M: usize,
@@ -262,20 +262,39 @@ pub struct Controller<
     const W: usize,
     const NTH: usize,
     const R: usize,
+    E: Encoding<S> = &'a [S],
 > {
     problem: P,
-    network: ValueNetwork<'a, S, D, W, NTH, R>,
+    network: ValueNetwork<'a, S, D, W, NTH, R, E>,
     settings: FixedPointSettings<S>,
     method: Method,
     header: BlobHeader,
 }
 
-/// The quadrotor with the paper's network (4 × 128, rank 10), f32.
+/// The quadrotor with the paper's network (4 × 128, rank 10), f32 weights.
 pub type QuadrotorController<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 128, 4, 10>;
-/// 5 bicycles with the paper's network (4 × 128, rank 10), f32.
+/// [`QuadrotorController`] reading binary16 weights (f32 arithmetic).
+pub type QuadrotorControllerF16<'a> =
+    Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 128, 4, 10, &'a [f16]>;
+/// [`QuadrotorController`] reading row-scaled int8 weights (f32 arithmetic).
+pub type QuadrotorControllerI8<'a> =
+    Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 128, 4, 10, RowScaledI8<'a>>;
+/// 5 bicycles with the paper's network (4 × 128, rank 10), f32 weights.
 pub type Bicycles5Controller<'a> = Controller<'a, f32, Bicycles<f32>, 20, 10, 21, 128, 4, 10>;
-/// 20 bicycles with the paper's network (4 × 128, rank 10), f32.
+/// [`Bicycles5Controller`] reading binary16 weights.
+pub type Bicycles5ControllerF16<'a> =
+    Controller<'a, f32, Bicycles<f32>, 20, 10, 21, 128, 4, 10, &'a [f16]>;
+/// [`Bicycles5Controller`] reading row-scaled int8 weights.
+pub type Bicycles5ControllerI8<'a> =
+    Controller<'a, f32, Bicycles<f32>, 20, 10, 21, 128, 4, 10, RowScaledI8<'a>>;
+/// 20 bicycles with the paper's network (4 × 128, rank 10), f32 weights.
 pub type Bicycles20Controller<'a> = Controller<'a, f32, Bicycles<f32>, 80, 40, 81, 128, 4, 10>;
+/// [`Bicycles20Controller`] reading binary16 weights.
+pub type Bicycles20ControllerF16<'a> =
+    Controller<'a, f32, Bicycles<f32>, 80, 40, 81, 128, 4, 10, &'a [f16]>;
+/// [`Bicycles20Controller`] reading row-scaled int8 weights.
+pub type Bicycles20ControllerI8<'a> =
+    Controller<'a, f32, Bicycles<f32>, 80, 40, 81, 128, 4, 10, RowScaledI8<'a>>;
 
 impl<
         'a,
@@ -286,16 +305,19 @@ impl<
         const W: usize,
         const NTH: usize,
         const R: usize,
-    > Controller<'a, f32, P, N, M, D, W, NTH, R>
+        E: BlobStorage<'a>,
+    > Controller<'a, f32, P, N, M, D, W, NTH, R, E>
 {
     /// Decodes a blob ([`Blob::decode`]), checks it against the compiled shapes and
-    /// borrows its weights in place (no copy). `bytes` must start at a 4-byte aligned
-    /// address ([`BlobError::Misaligned`] otherwise): use
+    /// element type, and borrows its weights in place (no copy). `bytes` must start at
+    /// a 4-byte aligned address ([`BlobError::Misaligned`] otherwise): use
     /// [`include_blob!`](crate::include_blob) in firmware, `AlignedBytes` on the host.
+    /// A blob of another element type than `E` is refused with
+    /// [`BlobError::ElementMismatch`].
     pub fn from_blob(bytes: &'a [u8]) -> Result<Self, BlobError> {
         let blob = Blob::decode(bytes)?;
         let (problem, settings) = Self::check_header(blob.header())?;
-        let weights = blob.weights()?;
+        let weights = E::from_blob(&blob)?;
         let network = Self::build_network(weights)?;
         Ok(Self {
             problem,
@@ -317,15 +339,17 @@ impl<
         const W: usize,
         const NTH: usize,
         const R: usize,
-    > Controller<'a, S, P, N, M, D, W, NTH, R>
+        E: Encoding<S>,
+    > Controller<'a, S, P, N, M, D, W, NTH, R, E>
 {
     /// The compiled network shape.
-    pub const SHAPE: NetworkShape = ValueNetwork::<'a, S, D, W, NTH, R>::SHAPE;
+    pub const SHAPE: NetworkShape = ValueNetwork::<'a, S, D, W, NTH, R, E>::SHAPE;
 
-    /// A controller from a header and a parameter slice (borrowed, in
-    /// [`NetworkShape`]'s order), in any scalar type: the same checks as
-    /// [`from_blob`](Controller::from_blob) without the byte-level ones.
-    pub fn from_parts(header: BlobHeader, params: &'a [S]) -> Result<Self, BlobError>
+    /// A controller from a header and a parameter storage (borrowed, in
+    /// [`NetworkShape`]'s order; a plain `&[S]` for the default `E`), in any scalar
+    /// type: the same checks as [`from_blob`](Controller::from_blob) without the
+    /// byte-level ones.
+    pub fn from_parts(header: BlobHeader, params: E) -> Result<Self, BlobError>
     where
         P: FromProblemModel<S>,
     {
@@ -382,20 +406,18 @@ impl<
         Ok((problem, settings))
     }
 
-    fn build_network(params: &'a [S]) -> Result<ValueNetwork<'a, S, D, W, NTH, R>, BlobError> {
-        let expected = Self::SHAPE
-            .param_count()
-            .ok_or(BlobError::InvalidCompiledShape)?;
+    fn build_network(params: E) -> Result<ValueNetwork<'a, S, D, W, NTH, R, E>, BlobError> {
+        let expected = E::expected_len(&Self::SHAPE).ok_or(BlobError::InvalidCompiledShape)?;
         if params.len() != expected {
             return Err(BlobError::PayloadLength {
                 expected,
                 found: params.len(),
             });
         }
-        if let Some(index) = params.iter().position(|p| !p.is_finite()) {
+        if let Some(index) = params.first_non_finite(&Self::SHAPE) {
             return Err(BlobError::NonFiniteWeight { index });
         }
-        ValueNetwork::new(params).map_err(|e| match e {
+        ValueNetwork::from_storage(params).map_err(|e| match e {
             NetworkError::ParameterCount { expected, found } => {
                 BlobError::PayloadLength { expected, found }
             }
@@ -483,7 +505,7 @@ impl<
     }
 
     /// The value network (borrowing the weights).
-    pub fn network(&self) -> &ValueNetwork<'a, S, D, W, NTH, R> {
+    pub fn network(&self) -> &ValueNetwork<'a, S, D, W, NTH, R, E> {
         &self.network
     }
 
@@ -525,8 +547,8 @@ impl<
         &self.header
     }
 
-    /// The parameter slice (in flash, for a controller from a blob).
-    pub fn params(&self) -> &'a [S] {
-        self.network.params()
+    /// The parameter storage (in flash, for a controller from a blob).
+    pub fn params(&self) -> E {
+        self.network.storage()
     }
 }

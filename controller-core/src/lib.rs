@@ -51,8 +51,9 @@ pub mod value_net;
 
 pub use blob::{Blob, BlobError, BlobHeader, GradientMode, Provenance};
 pub use controller::{
-    Bicycles20Controller, Bicycles5Controller, ControlError, ControlOutput, Controller,
-    QuadrotorController, WarmStart,
+    Bicycles20Controller, Bicycles20ControllerF16, Bicycles20ControllerI8, Bicycles5Controller,
+    Bicycles5ControllerF16, Bicycles5ControllerI8, ControlError, ControlOutput, Controller,
+    QuadrotorController, QuadrotorControllerF16, QuadrotorControllerI8, WarmStart,
 };
 pub use fixed_point::{fixed_point, FixedPointReport, FixedPointSettings, Method, Termination};
 pub use models::{Bicycles, ProblemModel, Quadrotor};

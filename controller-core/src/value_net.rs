@@ -71,6 +71,8 @@
 //! # Files
 //!
 //! * [`activation`]: σ, σ', σ'' (and σ with σ' from one exponential).
+//! * `encoding`: how the parameters are stored ([`Encoding`]: `&[S]`, `&[f16]`,
+//!   [`RowScaledI8`]) and read ([`MatrixView`], [`VectorView`]).
 //! * `error`: [`NetworkError`].
 //! * `shape`: [`NetworkShape`], the parameter layout ([`Tensor`], [`TensorInfo`]).
 //! * `kernels`: y = K x and y ← y + Kᵀ v: the dispatch, the portable Rust
@@ -80,6 +82,7 @@
 //! * `runtime`: [`RuntimeValueNetwork`], the same network with a run-time shape.
 
 pub mod activation;
+mod encoding;
 mod error;
 mod kernels;
 mod network;
@@ -90,7 +93,11 @@ mod shape;
 pub use activation::{
     log_cosh_activation, log_cosh_derivative, log_cosh_second_derivative, log_cosh_with_derivative,
 };
+pub use encoding::{
+    is_matrix, Encoding, Load, MatrixView, RowScaledI8, RowScaledMatrix, VectorView,
+};
 pub use error::NetworkError;
+pub use half::f16;
 pub use network::{ValueGradient, ValueNetwork};
 pub use runtime::RuntimeValueNetwork;
 pub use self_check::{check_f32_kernels, KernelMismatch};

@@ -3,10 +3,13 @@
 
 use super::crc::crc32;
 use super::error::BlobError;
+use super::format::ElementType;
 use super::format::{
     CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MIN_BLOB_LEN, PAYLOAD_ALIGN,
 };
 use super::header::BlobHeader;
+use super::payload;
+use crate::value_net::{f16, Encoding, RowScaledI8};
 
 /// A decoded, validated blob, borrowing its payload from the input bytes.
 #[derive(Clone, Debug)]
@@ -40,10 +43,6 @@ impl Layout {
 
 fn read_u32_le(bytes: &[u8]) -> Option<u32> {
     Some(u32::from_le_bytes(bytes.get(..4)?.try_into().ok()?))
-}
-
-fn f32_le(bytes: &[u8]) -> Option<f32> {
-    Some(f32::from_le_bytes(bytes.get(..4)?.try_into().ok()?))
 }
 
 /// Decodes the header that starts at [`HEADER_OFFSET`] of `region`, returning it and
@@ -180,13 +179,8 @@ impl<'a> Blob<'a> {
             });
         }
         let payload = body.get(layout.payload_offset..).ok_or(truncated)?;
-        // 5. Finite weights.
-        if let Some(index) = payload
-            .chunks_exact(4)
-            .position(|c| !f32_le(c).is_some_and(f32::is_finite))
-        {
-            return Err(BlobError::NonFiniteWeight { index });
-        }
+        // 5. Finite weights (and zero padding inside the payload).
+        payload::check(header.payload.element, &header.network, payload)?;
         Ok(Self {
             header,
             payload,
@@ -204,7 +198,8 @@ impl<'a> Blob<'a> {
         self.header
     }
 
-    /// The payload bytes (`4 · header.payload.len`, little-endian f32).
+    /// The payload bytes ([`BlobHeader::payload_bytes`] of them, in the header's
+    /// element type).
     pub fn payload_bytes(&self) -> &'a [u8] {
         self.payload
     }
@@ -214,22 +209,95 @@ impl<'a> Blob<'a> {
         self.payload_offset
     }
 
-    /// The weights in place, without copying: the payload reinterpreted as `&[f32]`.
-    ///
-    /// Errors: [`BlobError::Misaligned`] if the blob does not start at a 4-byte aligned
-    /// address.
-    pub fn weights(&self) -> Result<&'a [f32], BlobError> {
-        bytemuck::try_cast_slice::<u8, f32>(self.payload).map_err(|_| BlobError::Misaligned {
-            address: self.payload.as_ptr() as usize,
-        })
+    /// The payload's element type.
+    pub fn element(&self) -> ElementType {
+        self.header.payload.element
     }
 
-    /// The weights read one by one (works at any alignment).
+    fn expect_element(&self, expected: ElementType) -> Result<(), BlobError> {
+        let found = self.element();
+        if found == expected {
+            Ok(())
+        } else {
+            Err(BlobError::ElementMismatch { expected, found })
+        }
+    }
+
+    fn misaligned(&self) -> BlobError {
+        BlobError::Misaligned {
+            address: self.payload.as_ptr() as usize,
+        }
+    }
+
+    /// The f32 weights in place, without copying: the payload reinterpreted as `&[f32]`.
+    ///
+    /// Errors: [`BlobError::ElementMismatch`] for a payload that is not
+    /// [`ElementType::F32Le`], [`BlobError::Misaligned`] if the blob does not start at a
+    /// 4-byte aligned address.
+    pub fn weights(&self) -> Result<&'a [f32], BlobError> {
+        self.expect_element(ElementType::F32Le)?;
+        bytemuck::try_cast_slice::<u8, f32>(self.payload).map_err(|_| self.misaligned())
+    }
+
+    /// The binary16 weights in place ([`ElementType::F16Le`]; errors as for
+    /// [`weights`](Self::weights)).
+    pub fn weights_f16(&self) -> Result<&'a [f16], BlobError> {
+        self.expect_element(ElementType::F16Le)?;
+        let len = 2 * self.header.payload.len as usize;
+        let bytes = self.payload.get(..len).ok_or(BlobError::PayloadLength {
+            expected: len,
+            found: self.payload.len(),
+        })?;
+        bytemuck::try_cast_slice::<u8, f16>(bytes).map_err(|_| self.misaligned())
+    }
+
+    /// The row-scaled int8 weights in place ([`ElementType::I8RowScaled`]; errors as
+    /// for [`weights`](Self::weights)).
+    pub fn weights_i8(&self) -> Result<RowScaledI8<'a>, BlobError> {
+        self.expect_element(ElementType::I8RowScaled)?;
+        RowScaledI8::new(self.payload).ok_or_else(|| self.misaligned())
+    }
+
+    /// The weights as f32, one by one, in parameter order, for any element type and at
+    /// any alignment (f16 converted exactly, int8 dequantized as s_i · q_ij).
     pub fn weight_iter(&self) -> impl ExactSizeIterator<Item = f32> + 'a {
-        // Every chunk has exactly 4 bytes, so `f32_le` always succeeds.
-        self.payload
-            .chunks_exact(4)
-            .map(|c| f32_le(c).unwrap_or(f32::NAN))
+        let (element, shape, payload) = (self.element(), self.header.network, self.payload);
+        // The payload was checked against the header, so every index is in range.
+        (0..self.header.payload.len as usize)
+            .map(move |i| payload::weight_at(element, &shape, payload, i).unwrap_or(f32::NAN))
+    }
+}
+
+/// A parameter storage that can borrow a decoded blob's payload in place: `&[f32]`,
+/// `&[f16]` or [`RowScaledI8`], one per [`ElementType`]. What
+/// [`Controller::from_blob`](crate::controller::Controller::from_blob) uses to read the
+/// weights of the element type it was compiled for.
+pub trait BlobStorage<'a>: Encoding<f32> + Sized {
+    /// The element type this storage reads.
+    const ELEMENT: ElementType;
+    /// Borrows the payload ([`BlobError::ElementMismatch`] for another element type,
+    /// [`BlobError::Misaligned`] for a blob not 4-byte aligned).
+    fn from_blob(blob: &Blob<'a>) -> Result<Self, BlobError>;
+}
+
+impl<'a> BlobStorage<'a> for &'a [f32] {
+    const ELEMENT: ElementType = ElementType::F32Le;
+    fn from_blob(blob: &Blob<'a>) -> Result<Self, BlobError> {
+        blob.weights()
+    }
+}
+
+impl<'a> BlobStorage<'a> for &'a [f16] {
+    const ELEMENT: ElementType = ElementType::F16Le;
+    fn from_blob(blob: &Blob<'a>) -> Result<Self, BlobError> {
+        blob.weights_f16()
+    }
+}
+
+impl<'a> BlobStorage<'a> for RowScaledI8<'a> {
+    const ELEMENT: ElementType = ElementType::I8RowScaled;
+    fn from_blob(blob: &Blob<'a>) -> Result<Self, BlobError> {
+        blob.weights_i8()
     }
 }
 

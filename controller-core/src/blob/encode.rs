@@ -4,11 +4,21 @@ use alloc::vec::Vec;
 
 use super::crc::crc32;
 use super::error::{invalid, BlobError};
+use super::format::ElementType;
 use super::format::{CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, PAYLOAD_ALIGN};
 use super::header::BlobHeader;
+use crate::value_net::{f16, is_matrix};
 
 /// Writes a blob: validates `header` ([`BlobHeader::validate`]) and `weights`
-/// (exactly `header.payload.len` finite values in [`NetworkShape`](crate::NetworkShape)'s order).
+/// (exactly `header.payload.len` finite values in [`NetworkShape`](crate::NetworkShape)'s order),
+/// and stores them in the header's element type:
+///
+/// * [`ElementType::F32Le`]: as given;
+/// * [`ElementType::F16Le`]: rounded to the nearest binary16 (ties to even);
+///   [`BlobError::NotRepresentable`] for a weight beyond ±65504;
+/// * [`ElementType::I8RowScaled`]: per matrix row, s_i = max_j |K_ij| / 127 and
+///   q_ij = round(K_ij / s_i) (ties away from zero) in [−127, 127] (a zero row has
+///   s_i = 0); vectors as f32.
 pub fn encode(header: &BlobHeader, weights: &[f32]) -> Result<Vec<u8>, BlobError> {
     header.validate()?;
     if weights.len() != header.payload.len as usize {
@@ -28,15 +38,79 @@ pub fn encode(header: &BlobHeader, weights: &[f32]) -> Result<Vec<u8>, BlobError
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&header_bytes);
-    while out.len() % PAYLOAD_ALIGN != 0 {
+    while !out.len().is_multiple_of(PAYLOAD_ALIGN) {
         out.push(0);
     }
-    for w in weights {
-        out.extend_from_slice(&w.to_le_bytes());
-    }
+    write_payload(&mut out, header, weights)?;
     let crc = crc32(&out);
     out.extend_from_slice(&crc.to_le_bytes());
     Ok(out)
+}
+
+/// Appends the payload in the header's element type (see [`encode`]).
+fn write_payload(out: &mut Vec<u8>, header: &BlobHeader, weights: &[f32]) -> Result<(), BlobError> {
+    let element = header.payload.element;
+    match element {
+        ElementType::F32Le => {
+            for w in weights {
+                out.extend_from_slice(&w.to_le_bytes());
+            }
+        }
+        ElementType::F16Le => {
+            for (index, &w) in weights.iter().enumerate() {
+                let h = f16::from_f32(w);
+                if !h.is_finite() {
+                    return Err(BlobError::NotRepresentable { index, element });
+                }
+                out.extend_from_slice(&h.to_le_bytes());
+            }
+        }
+        ElementType::I8RowScaled => {
+            let tensors = header
+                .network
+                .tensors()
+                .map_err(|_| invalid("network shape: invalid"))?;
+            for info in tensors {
+                let values = weights.get(info.range()).ok_or(BlobError::PayloadLength {
+                    expected: info.range().end,
+                    found: weights.len(),
+                })?;
+                if !is_matrix(&info) {
+                    for w in values {
+                        out.extend_from_slice(&w.to_le_bytes());
+                    }
+                    continue;
+                }
+                let rows = values.chunks_exact(info.cols);
+                let scales: Vec<f32> = rows
+                    .clone()
+                    .map(|row| row.iter().fold(0.0f32, |m, w| m.max(w.abs())) / 127.0)
+                    .collect();
+                for s in &scales {
+                    out.extend_from_slice(&s.to_le_bytes());
+                }
+                for (row, &s) in rows.zip(&scales) {
+                    for &w in row {
+                        let q = if s > 0.0 {
+                            libm::roundf(w / s).clamp(-127.0, 127.0)
+                        } else {
+                            0.0
+                        };
+                        // In [−127, 127] after the clamp: the cast is exact.
+                        out.push((q as i8) as u8);
+                    }
+                }
+                // Each matrix ends at a multiple of 4 (the payload starts at one).
+                while !out.len().is_multiple_of(PAYLOAD_ALIGN) {
+                    out.push(0);
+                }
+            }
+        }
+    }
+    while !out.len().is_multiple_of(PAYLOAD_ALIGN) {
+        out.push(0);
+    }
+    Ok(())
 }
 
 /// Bytes in a 4-byte aligned heap buffer (a `Vec<u32>` underneath), so that

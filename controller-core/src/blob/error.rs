@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-use super::format::FORMAT_VERSION;
+use super::format::{ElementType, FORMAT_VERSION};
 use crate::limits::LimitError;
 use crate::value_net::NetworkShape;
 
@@ -95,6 +95,22 @@ pub enum BlobError {
         /// The payload's address.
         address: usize,
     },
+    /// The blob's payload element type is not the one the controller was compiled for
+    /// (or the accessor reads).
+    ElementMismatch {
+        /// The element type the controller or accessor reads.
+        expected: ElementType,
+        /// The blob's.
+        found: ElementType,
+    },
+    /// A weight cannot be written in the chosen element type (an f16 overflows beyond
+    /// ±65504).
+    NotRepresentable {
+        /// Its index in the parameter vector.
+        index: usize,
+        /// The element type.
+        element: ElementType,
+    },
     /// The controller's const parameters are inconsistent (D ≠ N + 1, or a shape that
     /// [`NetworkShape::validate`] rejects).
     InvalidCompiledShape,
@@ -157,6 +173,15 @@ impl fmt::Display for BlobError {
             Self::Misaligned { address } => write!(
                 f,
                 "blob payload at address {address:#x} is not 4-byte aligned (use include_blob! or AlignedBytes)"
+            ),
+            Self::ElementMismatch { expected, found } => write!(
+                f,
+                "element type mismatch: the controller reads {expected} weights, the blob holds {found} \
+                 (export the blob with `--element {expected}`, or compile the controller for {found})"
+            ),
+            Self::NotRepresentable { index, element } => write!(
+                f,
+                "weight {index} does not fit in {element} (beyond its finite range)"
             ),
             Self::InvalidCompiledShape => write!(
                 f,

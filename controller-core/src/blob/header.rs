@@ -7,7 +7,7 @@ use core::fmt;
 use serde::{Deserialize, Serialize};
 
 use super::error::{invalid, BlobError};
-use super::format::MAX_BOUND_PATTERN;
+use super::format::{ElementType, MAX_BOUND_PATTERN};
 use crate::fixed_point::FixedPointSettings;
 use crate::limits::StepDimensions;
 use crate::models::{ProblemModel, BICYCLE_CONTROL_DIM, QUADROTOR_CONTROL_DIM};
@@ -70,28 +70,13 @@ pub struct Provenance {
     pub final_loss: f64,
 }
 
-/// Encoding of one payload element.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum ElementType {
-    /// IEEE 754 binary32, little-endian, 4 bytes.
-    F32Le,
-}
-
-impl ElementType {
-    /// Bytes per element.
-    pub const fn size(self) -> usize {
-        match self {
-            Self::F32Le => 4,
-        }
-    }
-}
-
 /// What the payload holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Payload {
     /// Element encoding.
     pub element: ElementType,
-    /// Number of elements: [`NetworkShape::param_count`] of the header's network.
+    /// Number of parameters: [`NetworkShape::param_count`] of the header's network
+    /// (whatever the element type; the bytes follow from [`ElementType::payload_bytes`]).
     pub len: u32,
 }
 
@@ -308,9 +293,17 @@ impl BlobHeader {
         Ok(())
     }
 
-    /// The bytes the payload takes, `4 · payload.len` (`None` on overflow).
+    /// The bytes the payload takes ([`ElementType::payload_bytes`] of the network;
+    /// `None` on overflow).
     pub fn payload_bytes(&self) -> Option<usize> {
-        (self.payload.len as usize).checked_mul(self.payload.element.size())
+        self.payload.element.payload_bytes(&self.network)
+    }
+
+    /// The same header with another payload element type (the parameter count is the
+    /// same for all of them).
+    pub fn with_element(mut self, element: ElementType) -> Self {
+        self.payload.element = element;
+        self
     }
 }
 

@@ -44,6 +44,8 @@
 //! some outputs unwritten but can never panic (nor, on the assembly path, read out of
 //! bounds: every block is taken with a checked `get`).
 
+use half::f16;
+
 use crate::scalar::Real;
 
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -97,6 +99,28 @@ pub(crate) fn matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
             }
         }
     }
+    portable_matvec_t_acc(k, v, y);
+}
+
+/// y = K x for a binary16 matrix: the kernel converts each weight to `S` as it loads it
+/// ([`portable_matvec`](portable::portable_matvec) with `E = f16`; on ARM hard-float
+/// targets with f32, the assembly in `arm` with VCVTB/VCVTT, bit-identical).
+#[inline(always)]
+pub(crate) fn matvec_f16<S: Real, const ROWS: usize, const COLS: usize>(
+    k: &[f16],
+    x: &[S; COLS],
+    y: &mut [S; ROWS],
+) {
+    portable_matvec(k, x, y);
+}
+
+/// y ← y + Kᵀ v for a binary16 matrix (see [`matvec_f16`]).
+#[inline(always)]
+pub(crate) fn matvec_t_acc_f16<S: Real, const ROWS: usize, const COLS: usize>(
+    k: &[f16],
+    v: &[S; ROWS],
+    y: &mut [S; COLS],
+) {
     portable_matvec_t_acc(k, v, y);
 }
 

@@ -4,7 +4,10 @@
 
 use super::activation::{log_cosh_activation, log_cosh_derivative, log_cosh_with_derivative};
 use super::error::NetworkError;
-use super::kernels::{dot_row, matvec, matvec_t_acc};
+use core::marker::PhantomData;
+
+use super::encoding::{Encoding, MatrixView, VectorView};
+use super::kernels::dot_row;
 use super::shape::NetworkShape;
 use crate::scalar::Real;
 
@@ -21,32 +24,70 @@ pub struct ValueGradient<S> {
 /// The value network with compile-time dimensions, borrowing its parameters.
 ///
 /// `D` = d = n + 1 (input dimension, time last), `W` = width, `NTH` = depth nTh ≥ 1,
-/// `R` = rank r of A. `params` is the flat vector in the order documented on
-/// [`NetworkShape`]; it is borrowed, never copied (on the target it points into flash).
+/// `R` = rank r of A. `E` is the parameter storage ([`Encoding`]): by default a flat
+/// `&[S]` in the order documented on [`NetworkShape`]; `&[f16]` or [`RowScaledI8`](super::RowScaledI8)
+/// for compact blobs, whose elements the kernels convert as they load them. The
+/// storage is borrowed, never copied (on the target it points into flash).
 ///
 /// Evaluation allocates nothing: all scratch is fixed-size arrays on the stack, at most
 /// [`SCRATCH_BYTES`](Self::SCRATCH_BYTES) bytes (about 3.7 KiB for the quadrotor in f32).
 #[derive(Clone, Copy, Debug)]
-pub struct ValueNetwork<'a, S, const D: usize, const W: usize, const NTH: usize, const R: usize> {
-    params: &'a [S],
-    /// K₀ (W × D).
-    k0: &'a [S],
-    /// b₀ (W).
-    b0: &'a [S],
-    /// (K_i, b_i) for i = 1 … nTh−1, each W² + W elements.
-    residual: &'a [S],
+pub struct ValueNetwork<
+    'a,
+    S: Real,
+    const D: usize,
+    const W: usize,
+    const NTH: usize,
+    const R: usize,
+    E: Encoding<S> = &'a [S],
+> {
+    storage: E,
+    /// (K_l, b_l) for l = 0 … nTh−1: K₀ is W × D, the others W × W.
+    layers: [(E::Matrix, E::Vector); NTH],
     /// w (W).
-    w: &'a [S],
+    w: E::Vector,
     /// A (R × D).
-    a: &'a [S],
+    a: E::Matrix,
     /// c (D).
-    c: &'a [S],
+    c: E::Vector,
     /// b.
     b: S,
+    lifetime: PhantomData<&'a [S]>,
 }
 
 impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usize>
     ValueNetwork<'a, S, D, W, NTH, R>
+{
+    /// Wraps a parameter slice in the order of [`NetworkShape`].
+    ///
+    /// Errors: [`NetworkError::InvalidShape`] if the const dimensions are unusable
+    /// (see [`NetworkShape::validate`]), [`NetworkError::ParameterCount`] if
+    /// `params.len()` is not [`NetworkShape::param_count`], [`NetworkError::NonFinite`]
+    /// if any parameter is NaN or ±∞ (checked once here, so that evaluation does not
+    /// have to).
+    ///
+    /// That check reads every parameter (measured: 0.23 M instructions for the
+    /// quadrotor's 51 600 on a Cortex-M4): build the network once at start-up and keep
+    /// it, not once per control step. It is `Copy` and only holds slices of `params`.
+    pub fn new(params: &'a [S]) -> Result<Self, NetworkError> {
+        Self::from_storage(params)
+    }
+
+    /// The parameter slice this network borrows.
+    pub fn params(&self) -> &'a [S] {
+        self.storage
+    }
+}
+
+impl<
+        'a,
+        S: Real,
+        const D: usize,
+        const W: usize,
+        const NTH: usize,
+        const R: usize,
+        E: Encoding<S>,
+    > ValueNetwork<'a, S, D, W, NTH, R, E>
 {
     /// The shape these const parameters describe.
     pub const SHAPE: NetworkShape = NetworkShape {
@@ -62,65 +103,65 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
     /// Upper bound of the bytes of scratch arrays that
     /// [`value_gradient`](Self::value_gradient) keeps on the stack:
     /// (2·D + R + (3 + NTH)·W) scalars (s, ∇_sφ, A s, pre-activations, h, g, and the tanh
-    /// of every layer). The compiler's own spills come on top.
+    /// of every layer). The compiler's own spills come on top (and, for row-scaled
+    /// int8, the W or R scaled cotangents of one product).
     pub const SCRATCH_BYTES: usize = core::mem::size_of::<S>().saturating_mul(
         D.saturating_mul(2)
             .saturating_add(R)
             .saturating_add(W.saturating_mul(NTH.saturating_add(3))),
     );
 
-    /// Wraps a parameter slice in the order of [`NetworkShape`].
-    ///
-    /// Errors: [`NetworkError::InvalidShape`] if the const dimensions are unusable
-    /// (see [`NetworkShape::validate`]), [`NetworkError::ParameterCount`] if
-    /// `params.len()` is not [`NetworkShape::param_count`], [`NetworkError::NonFinite`]
-    /// if any parameter is NaN or ±∞ (checked once here, so that evaluation does not
-    /// have to).
-    ///
-    /// That check reads every parameter (measured: 0.23 M instructions for the
-    /// quadrotor's 51 600 on a Cortex-M4): build the network once at start-up and keep
-    /// it, not once per control step. It is `Copy` and only holds slices of `params`.
-    pub fn new(params: &'a [S]) -> Result<Self, NetworkError> {
+    /// Wraps a parameter storage of any [`Encoding`], with the checks of
+    /// [`new`](ValueNetwork::new) ([`NetworkError::ParameterCount`] counts in the
+    /// storage's units: elements, or bytes for int8).
+    pub fn from_storage(storage: E) -> Result<Self, NetworkError> {
         let shape = Self::SHAPE;
         shape.validate()?;
-        let expected = shape.param_count().ok_or(NetworkError::InvalidShape)?;
-        if params.len() != expected {
+        let expected = E::expected_len(&shape).ok_or(NetworkError::InvalidShape)?;
+        if storage.len() != expected {
             return Err(NetworkError::ParameterCount {
                 expected,
-                found: params.len(),
+                found: storage.len(),
             });
         }
-        if !params.iter().all(|p| p.is_finite()) {
+        if storage.first_non_finite(&shape).is_some() {
             return Err(NetworkError::NonFinite);
         }
-        // The lengths below sum to `expected` (validated, so no overflow), hence every
-        // split succeeds; the checked forms only make that visible to the compiler.
-        let split = |s: &'a [S], n: usize| s.split_at_checked(n).ok_or(NetworkError::InvalidShape);
-        let (k0, rest) = split(params, W * D)?;
-        let (b0, rest) = split(rest, W)?;
-        let (residual, rest) = split(rest, (NTH - 1) * (W * W + W))?;
-        let (w, rest) = split(rest, W)?;
-        let (a, rest) = split(rest, R * D)?;
-        let (c, rest) = split(rest, D)?;
-        let b = match rest {
-            [b] => *b,
-            _ => return Err(NetworkError::InvalidShape),
+        // The lengths fit the storage (checked above), so every take succeeds; the
+        // checked forms only make that visible to the compiler.
+        let bad = NetworkError::InvalidShape;
+        let mut rest = storage;
+        let mut layers = [(E::Matrix::default(), E::Vector::default()); NTH];
+        for (l, layer) in layers.iter_mut().enumerate() {
+            let cols = if l == 0 { D } else { W };
+            let k = rest.take_matrix(W, cols).ok_or(bad)?;
+            let bias = rest.take_vector(W).ok_or(bad)?;
+            *layer = (k, bias);
+        }
+        let w = rest.take_vector(W).ok_or(bad)?;
+        let a = rest.take_matrix(R, D).ok_or(bad)?;
+        let c = rest.take_vector(D).ok_or(bad)?;
+        let mut b = rest.take_vector(1).ok_or(bad)?.values();
+        let (Some(b), None) = (b.next(), b.next()) else {
+            return Err(bad);
         };
+        if !rest.is_empty() {
+            return Err(bad);
+        }
         Ok(Self {
-            params,
-            k0,
-            b0,
-            residual,
+            storage,
+            layers,
             w,
             a,
             c,
             b,
+            lifetime: PhantomData,
         })
     }
 
-    /// The parameter slice this network borrows.
-    pub fn params(&self) -> &'a [S] {
-        self.params
+    /// The parameter storage this network borrows.
+    pub fn storage(&self) -> E {
+        self.storage
     }
 
     /// The shape, [`Self::SHAPE`].
@@ -138,22 +179,23 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
         let mut pre = [S::ZERO; W];
         let mut h = [S::ZERO; W];
 
+        let ((k0, b0), residual) = self.split_layers()?;
         // Opening layer.
-        matvec::<S, W, D>(self.k0, &s, &mut pre);
-        for ((hj, &aj), &bj) in h.iter_mut().zip(&pre).zip(self.b0) {
+        k0.matvec::<W, D>(&s, &mut pre);
+        for ((hj, &aj), bj) in h.iter_mut().zip(&pre).zip(b0.values()) {
             *hj = log_cosh_activation(aj + bj);
         }
         // Residual layers.
         let step = Self::residual_step();
-        for (k, bias) in self.residual_layers() {
-            matvec::<S, W, W>(k, &h, &mut pre);
-            for ((hj, &aj), &bj) in h.iter_mut().zip(&pre).zip(bias) {
+        for &(k, bias) in residual {
+            k.matvec::<W, W>(&h, &mut pre);
+            for ((hj, &aj), bj) in h.iter_mut().zip(&pre).zip(bias.values()) {
                 *hj += step * log_cosh_activation(aj + bj);
             }
         }
 
         let mut as_ = [S::ZERO; R];
-        matvec::<S, R, D>(self.a, &s, &mut as_);
+        self.a.matvec::<R, D>(&s, &mut as_);
         let value = self.head(&h, &s, &as_);
         if value.is_finite() {
             Ok(value)
@@ -219,39 +261,38 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
             Some(split) => split,
             None => return Err(NetworkError::InvalidShape),
         };
-        matvec::<S, W, D>(self.k0, &s, tanh0);
+        let ((k0, b0), residual) = self.split_layers()?;
+        k0.matvec::<W, D>(&s, tanh0);
         if WITH_VALUE || NTH > 1 {
-            for ((hj, tj), &bj) in h.iter_mut().zip(tanh0.iter_mut()).zip(self.b0) {
+            for ((hj, tj), bj) in h.iter_mut().zip(tanh0.iter_mut()).zip(b0.values()) {
                 let (sigma, tau) = log_cosh_with_derivative(*tj + bj);
                 *hj = sigma;
                 *tj = tau;
             }
         } else {
-            for (tj, &bj) in tanh0.iter_mut().zip(self.b0) {
+            for (tj, bj) in tanh0.iter_mut().zip(b0.values()) {
                 *tj = log_cosh_derivative(*tj + bj);
             }
         }
-        for (layer, ((k, bias), tanh_i)) in self
-            .residual_layers()
-            .zip(tanh_residual.iter_mut())
-            .enumerate()
+        for (layer, (&(k, bias), tanh_i)) in
+            residual.iter().zip(tanh_residual.iter_mut()).enumerate()
         {
-            matvec::<S, W, W>(k, &h, tanh_i);
+            k.matvec::<W, W>(&h, tanh_i);
             // `layer` counts from 0 for K₁, so the last residual layer is NTH − 2.
             if WITH_VALUE || layer + 2 < NTH {
-                for ((hj, tj), &bj) in h.iter_mut().zip(tanh_i.iter_mut()).zip(bias) {
+                for ((hj, tj), bj) in h.iter_mut().zip(tanh_i.iter_mut()).zip(bias.values()) {
                     let (sigma, tau) = log_cosh_with_derivative(*tj + bj);
                     *hj += step * sigma;
                     *tj = tau;
                 }
             } else {
-                for (tj, &bj) in tanh_i.iter_mut().zip(bias) {
+                for (tj, bj) in tanh_i.iter_mut().zip(bias.values()) {
                     *tj = log_cosh_derivative(*tj + bj);
                 }
             }
         }
         let mut as_ = [S::ZERO; R];
-        matvec::<S, R, D>(self.a, &s, &mut as_);
+        self.a.matvec::<R, D>(&s, &mut as_);
         let value = if WITH_VALUE {
             self.head(&h, &s, &as_)
         } else {
@@ -262,25 +303,25 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
         // holds the cotangent u of the pre-activations.
         let u = &mut h;
         let mut g = [S::ZERO; W];
-        for (gj, &wj) in g.iter_mut().zip(self.w) {
+        for (gj, wj) in g.iter_mut().zip(self.w.values()) {
             *gj = wj;
         }
-        for ((k, _bias), tanh_i) in self.residual_layers().rev().zip(tanh_residual.iter().rev()) {
+        for (&(k, _bias), tanh_i) in residual.iter().rev().zip(tanh_residual.iter().rev()) {
             for ((uj, &gj), &tj) in u.iter_mut().zip(&g).zip(tanh_i) {
                 *uj = step * (tj * gj);
             }
-            matvec_t_acc::<S, W, W>(k, u, &mut g);
+            k.matvec_t_acc::<W, W>(u, &mut g);
         }
         for ((uj, &gj), &tj) in u.iter_mut().zip(&g).zip(tanh0.iter()) {
             *uj = tj * gj;
         }
         // ∇_sφ = c + K₀ᵀ u₀ + Aᵀ(A s).
         let mut grad_s = [S::ZERO; D];
-        for (gs, &cj) in grad_s.iter_mut().zip(self.c) {
+        for (gs, cj) in grad_s.iter_mut().zip(self.c.values()) {
             *gs = cj;
         }
-        matvec_t_acc::<S, W, D>(self.k0, u, &mut grad_s);
-        matvec_t_acc::<S, R, D>(self.a, &as_, &mut grad_s);
+        k0.matvec_t_acc::<W, D>(u, &mut grad_s);
+        self.a.matvec_t_acc::<R, D>(&as_, &mut grad_s);
 
         let (time_derivative, grad_state) = match grad_s.split_last() {
             Some(split) => (*split.0, split.1),
@@ -323,14 +364,14 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
         Ok(s)
     }
 
-    /// (K_i, b_i) for i = 1 … nTh−1, in order.
+    /// (K₀, b₀) and the residual layers (K_i, b_i), i = 1 … nTh−1, in order.
     #[inline]
-    fn residual_layers(&self) -> impl DoubleEndedIterator<Item = (&'a [S], &'a [S])> {
-        // `new` split `residual` into exactly (nTh − 1) layers of W² + W elements, so
-        // every chunk splits; `filter_map` only keeps this free of panicking paths.
-        self.residual
-            .chunks_exact(W * W + W)
-            .filter_map(|layer| layer.split_at_checked(W * W))
+    #[allow(clippy::type_complexity)]
+    fn split_layers(
+        &self,
+    ) -> Result<(&(E::Matrix, E::Vector), &[(E::Matrix, E::Vector)]), NetworkError> {
+        // NTH ≥ 1 was validated when the network was built.
+        self.layers.split_first().ok_or(NetworkError::InvalidShape)
     }
 
     /// 1/(nTh − 1), the weight of every residual branch (unused when nTh = 1).
@@ -343,6 +384,6 @@ impl<'a, S: Real, const D: usize, const W: usize, const NTH: usize, const R: usi
     #[inline]
     fn head(&self, h: &[S; W], s: &[S; D], as_: &[S; R]) -> S {
         let quad = dot_row(as_, as_);
-        dot_row(self.w, h) + S::HALF * quad + dot_row(self.c, s) + self.b
+        self.w.dot(h) + S::HALF * quad + self.c.dot(s) + self.b
     }
 }

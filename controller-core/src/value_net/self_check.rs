@@ -112,7 +112,7 @@ fn check_kernel_case<const ROWS: usize, const COLS: usize>() -> Result<(), Kerne
     let mut fast = [f32::NAN; ROWS];
     let mut portable = [f32::NAN; ROWS];
     matvec::<f32, ROWS, COLS>(k, &x, &mut fast);
-    portable_matvec::<f32, ROWS, COLS>(k, &x, &mut portable);
+    portable_matvec::<f32, f32, ROWS, COLS>(k, &x, &mut portable);
     if let Some(i) = first_difference(&fast, &reference) {
         return Err(mismatch("matvec", i));
     }
@@ -128,7 +128,7 @@ fn check_kernel_case<const ROWS: usize, const COLS: usize>() -> Result<(), Kerne
     let mut portable = reference;
     reference_matvec_t_acc(k, COLS, &v, &mut reference);
     matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut fast);
-    portable_matvec_t_acc::<f32, ROWS, COLS>(k, &v, &mut portable);
+    portable_matvec_t_acc::<f32, f32, ROWS, COLS>(k, &v, &mut portable);
     if let Some(i) = first_difference(&fast, &reference) {
         return Err(mismatch("matvec_t_acc", i));
     }

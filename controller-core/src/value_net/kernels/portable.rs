@@ -10,6 +10,7 @@
 //! See the [parent module](super) for the code-generation notes (chunked slice
 //! patterns, the `black_box` base pointer for rows 2–3) and the measured costs.
 
+use super::super::encoding::Load;
 use crate::scalar::Real;
 
 /// Four rows of a matrix.
@@ -34,26 +35,26 @@ fn four_rows<S>(block: &[S], cols: usize) -> Option<Rows4<'_, S>> {
 
 /// Dot product over the common length, four elements per step.
 #[inline(always)]
-pub(crate) fn dot_row<S: Real>(row: &[S], x: &[S]) -> S {
+pub(crate) fn dot_row<S: Real, E: Load<S>>(row: &[E], x: &[S]) -> S {
     let mut acc = S::ZERO;
     let rc = row.chunks_exact(4);
     let xc = x.chunks_exact(4);
     let (rr, xr) = (rc.remainder(), xc.remainder());
     for (r, xs) in rc.zip(xc) {
         if let ([p0, p1, p2, p3], [x0, x1, x2, x3]) = (r, xs) {
-            acc = acc + *p0 * *x0 + *p1 * *x1 + *p2 * *x2 + *p3 * *x3;
+            acc = acc + p0.load() * *x0 + p1.load() * *x1 + p2.load() * *x2 + p3.load() * *x3;
         }
     }
     for (&p, &xj) in rr.iter().zip(xr) {
-        acc += p * xj;
+        acc += p.load() * xj;
     }
     acc
 }
 
 /// y = K x with K: ROWS × COLS, row-major (portable Rust).
 #[inline(never)]
-pub(crate) fn portable_matvec<S: Real, const ROWS: usize, const COLS: usize>(
-    k: &[S],
+pub(crate) fn portable_matvec<S: Real, E: Load<S>, const ROWS: usize, const COLS: usize>(
+    k: &[E],
     x: &[S; COLS],
     y: &mut [S; ROWS],
 ) {
@@ -91,17 +92,17 @@ pub(crate) fn portable_matvec<S: Real, const ROWS: usize, const COLS: usize>(
                 [d0, d1, d2, d3],
             ) = (xs, a, b, c, d)
             {
-                s0 = s0 + *a0 * *x0 + *a1 * *x1 + *a2 * *x2 + *a3 * *x3;
-                s1 = s1 + *b0 * *x0 + *b1 * *x1 + *b2 * *x2 + *b3 * *x3;
-                s2 = s2 + *c0 * *x0 + *c1 * *x1 + *c2 * *x2 + *c3 * *x3;
-                s3 = s3 + *d0 * *x0 + *d1 * *x1 + *d2 * *x2 + *d3 * *x3;
+                s0 = s0 + a0.load() * *x0 + a1.load() * *x1 + a2.load() * *x2 + a3.load() * *x3;
+                s1 = s1 + b0.load() * *x0 + b1.load() * *x1 + b2.load() * *x2 + b3.load() * *x3;
+                s2 = s2 + c0.load() * *x0 + c1.load() * *x1 + c2.load() * *x2 + c3.load() * *x3;
+                s3 = s3 + d0.load() * *x0 + d1.load() * *x1 + d2.load() * *x2 + d3.load() * *x3;
             }
         }
         for ((((&xj, &a), &b), &c), &d) in xr.iter().zip(e0).zip(e1).zip(e2).zip(e3) {
-            s0 += a * xj;
-            s1 += b * xj;
-            s2 += c * xj;
-            s3 += d * xj;
+            s0 += a.load() * xj;
+            s1 += b.load() * xj;
+            s2 += c.load() * xj;
+            s3 += d.load() * xj;
         }
         if let [y0, y1, y2, y3] = yb {
             *y0 = s0;
@@ -122,7 +123,13 @@ pub(crate) fn portable_matvec<S: Real, const ROWS: usize, const COLS: usize>(
 /// y_j ← y_j + Σ_i K_ij v_i for the N columns j = col0 … col0+N−1: one strip of the
 /// transposed product, with the N partial sums held in registers over all the rows.
 #[inline(always)]
-fn column_strip<S: Real, const N: usize>(k: &[S], cols: usize, col0: usize, v: &[S], y: &mut [S]) {
+fn column_strip<S: Real, E: Load<S>, const N: usize>(
+    k: &[E],
+    cols: usize,
+    col0: usize,
+    v: &[S],
+    y: &mut [S],
+) {
     let Some(ys) = y.get_mut(col0..col0 + N) else {
         return;
     };
@@ -134,7 +141,7 @@ fn column_strip<S: Real, const N: usize>(k: &[S], cols: usize, col0: usize, v: &
         // Loop-invariant check (col0 + N ≤ cols), hoisted out of the loop by LLVM.
         if let Some(seg) = row.get(col0..col0 + N) {
             for (a, &w) in acc.iter_mut().zip(seg) {
-                *a += w * vi;
+                *a += w.load() * vi;
             }
         }
     }
@@ -154,30 +161,30 @@ fn column_strip<S: Real, const N: usize>(k: &[S], cols: usize, col0: usize, v: &
 /// for every four rows; this form costs 2.2.) Narrower strips take the last COLS % 16
 /// columns.
 #[inline(never)]
-pub(crate) fn portable_matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
-    k: &[S],
+pub(crate) fn portable_matvec_t_acc<S: Real, E: Load<S>, const ROWS: usize, const COLS: usize>(
+    k: &[E],
     v: &[S; ROWS],
     y: &mut [S; COLS],
 ) {
     let mut col0 = 0;
     while col0 + 16 <= COLS {
-        column_strip::<S, 16>(k, COLS, col0, v, y);
+        column_strip::<S, E, 16>(k, COLS, col0, v, y);
         col0 += 16;
     }
     if col0 + 12 <= COLS {
-        column_strip::<S, 12>(k, COLS, col0, v, y);
+        column_strip::<S, E, 12>(k, COLS, col0, v, y);
         col0 += 12;
     }
     if col0 + 8 <= COLS {
-        column_strip::<S, 8>(k, COLS, col0, v, y);
+        column_strip::<S, E, 8>(k, COLS, col0, v, y);
         col0 += 8;
     }
     if col0 + 4 <= COLS {
-        column_strip::<S, 4>(k, COLS, col0, v, y);
+        column_strip::<S, E, 4>(k, COLS, col0, v, y);
         col0 += 4;
     }
     while col0 < COLS {
-        column_strip::<S, 1>(k, COLS, col0, v, y);
+        column_strip::<S, E, 1>(k, COLS, col0, v, y);
         col0 += 1;
     }
 }
