@@ -5,14 +5,18 @@
 //! offset 4   version                         u16 little-endian (= 1)
 //! offset 6   header                          postcard-encoded BlobHeader (variable length)
 //!            0–3 zero bytes                  so that the payload starts at a multiple of 4
-//! offset P   payload                         header.payload.len × f32 little-endian,
-//!                                            in NetworkShape's parameter order
+//! offset P   payload                         header.payload.len parameters in
+//!                                            NetworkShape's order, in the header's
+//!                                            ElementType (f32, f16 or row-scaled int8),
+//!                                            padded with zeros to a multiple of 4
 //! offset L−4 CRC-32                          u32 little-endian, IEEE 802.3 (zlib.crc32)
 //!                                            of bytes 0 .. L−4
 //! ```
 //!
-//! The total length L is exactly `P + 4·len + 4` (a multiple of 4); any missing or extra
-//! byte is an error. The byte-level description of every header field (postcard's
+//! The total length L is exactly `P + payload_bytes + 4` (a multiple of 4), where
+//! `payload_bytes` = [`ElementType::payload_bytes`] of the network (4·len for f32,
+//! 2·len rounded up to 4 for f16, about 1 byte per matrix entry for int8); any missing
+//! or extra byte is an error. The byte-level description of every header field (postcard's
 //! varints, f64s, enums, options), a worked hex example and a Python reader are in
 //! `docs/blob-format.md` and `scripts/read_blob.py`.
 //!
@@ -30,14 +34,18 @@
 //!    ([`BlobError::InvalidPadding`]) and [`BlobHeader::validate`] (shape, constants,
 //!    solver settings, dimensions, bounds, payload length);
 //! 4. the exact total length ([`BlobError::Truncated`], [`BlobError::TrailingBytes`]);
-//! 5. every weight finite ([`BlobError::NonFiniteWeight`]).
+//! 5. every stored value finite (f32 and f16 weights, int8 row scales and f32
+//!    vectors: [`BlobError::NonFiniteWeight`] with the parameter index) and the padding
+//!    inside the payload zero ([`BlobError::InvalidPadding`]).
 //!
 //! The weights stay where they are: [`Blob::weights`] reinterprets the payload bytes as
-//! `&[f32]` (zero copy, e.g. straight from flash), which needs the blob to start at a
-//! 4-byte aligned address ([`BlobError::Misaligned`] otherwise). Put a blob into firmware
+//! `&[f32]`, [`Blob::weights_f16`] as `&[f16]`, [`Blob::weights_i8`] as
+//! [`RowScaledI8`](crate::value_net::RowScaledI8) (zero copy, e.g. straight from flash),
+//! which needs the blob to start at a 4-byte aligned address ([`BlobError::Misaligned`]
+//! otherwise); each refuses another element type ([`BlobError::ElementMismatch`]). Put a blob into firmware
 //! with [`include_blob!`](crate::include_blob), which aligns it; host tools load files
 //! into an `AlignedBytes` (feature `encode`). [`Blob::weight_iter`] reads the weights
-//! from any address.
+//! from any address, as f32, whatever the element type (f16 exactly, int8 dequantized).
 //!
 //! The checks against a *compiled* controller (network shape, problem kind, n and m)
 //! are done by [`Controller::from_blob`](crate::controller::Controller::from_blob).
@@ -45,13 +53,15 @@
 //! # Encoding
 //!
 //! With the `encode` feature (host only, needs `alloc`), `encode` writes a blob from a
-//! [`BlobHeader`] (build one with [`BlobHeader::new`]) and the f32 weights.
+//! [`BlobHeader`] (build one with [`BlobHeader::new`], choose the element type with
+//! [`BlobHeader::with_element`]) and the f32 weights.
 //!
 //! The zero-copy cast assumes a little-endian target (every supported target is).
 //!
 //! # Files
 //!
-//! `format` (the fixed layout constants), `header` ([`BlobHeader`] and its validation),
+//! `format` (the fixed layout constants and [`ElementType`]), `payload` (the per-type
+//! decode checks and dequantization), `header` ([`BlobHeader`] and its validation),
 //! `error` ([`BlobError`]), `crc` ([`crc32`]), `decode` ([`Blob`], [`AlignedBlob`]) and
 //! `encode` (feature `encode`).
 

@@ -82,7 +82,7 @@
 //! * `runtime`: [`RuntimeValueNetwork`], the same network with a run-time shape.
 
 pub mod activation;
-mod encoding;
+pub mod encoding;
 mod error;
 mod kernels;
 mod network;

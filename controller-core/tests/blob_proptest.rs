@@ -9,22 +9,47 @@
 //!   recomputed, so that the header decoder and every later check see the corrupted
 //!   bytes. These may decode (a flipped weight bit gives another valid network), but
 //!   must never panic, and a controller that loads must compute a control.
+//!
+//! The fixtures are the three committed f32 blobs and the same quadrotor and tiny
+//! bicycle networks re-encoded as f16 and row-scaled int8, loaded by controllers
+//! compiled for each element type.
 
-use controller_core::blob::{crc32, AlignedBytes, Blob};
+use std::sync::LazyLock;
+
+use controller_core::blob::{crc32, encode, AlignedBytes, Blob, ElementType};
 use controller_core::controller::{Controller, WarmStart};
+use controller_core::value_net::{f16, RowScaledI8};
 use controller_core::{Bicycles, Quadrotor};
 use proptest::prelude::*;
 use proptest::sample::Index;
 
-static FIXTURES: [&[u8]; 3] = [
+static COMMITTED: [&[u8]; 3] = [
     include_bytes!("../../tests/fixtures/quadrotor_w8.blob"),
     include_bytes!("../../tests/fixtures/bicycles3_w8.blob"),
     include_bytes!("../../tests/fixtures/tiny_bicycle.blob"),
 ];
 
+/// The committed blobs, then the quadrotor and the tiny bicycle as f16 and int8.
+static FIXTURES: LazyLock<Vec<Vec<u8>>> = LazyLock::new(|| {
+    let mut all: Vec<Vec<u8>> = COMMITTED.iter().map(|b| b.to_vec()).collect();
+    for f32_blob in [COMMITTED[0], COMMITTED[2]] {
+        let blob = Blob::decode(f32_blob).unwrap();
+        let weights: Vec<f32> = blob.weight_iter().collect();
+        for element in [ElementType::F16Le, ElementType::I8RowScaled] {
+            all.push(encode(&blob.header().clone().with_element(element), &weights).unwrap());
+        }
+    }
+    all
+});
+const FIXTURE_COUNT: usize = 7;
+
 type QuadW8<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>;
+type QuadW8F16<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4, &'a [f16]>;
+type QuadW8I8<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4, RowScaledI8<'a>>;
 type BikesW8<'a> = Controller<'a, f32, Bicycles<f32>, 12, 6, 13, 8, 3, 4>;
 type TinyBike<'a> = Controller<'a, f32, Bicycles<f32>, 4, 2, 5, 2, 1, 1>;
+type TinyBikeF16<'a> = Controller<'a, f32, Bicycles<f32>, 4, 2, 5, 2, 1, 1, &'a [f16]>;
+type TinyBikeI8<'a> = Controller<'a, f32, Bicycles<f32>, 4, 2, 5, 2, 1, 1, RowScaledI8<'a>>;
 
 #[derive(Clone, Debug)]
 enum Mutation {
@@ -82,6 +107,22 @@ fn load_everywhere(bytes: &AlignedBytes) -> bool {
         loaded = true;
         let _ = c.control(0.5, &[0.1; 4], &mut WarmStart::new()).unwrap();
     }
+    if let Ok(c) = QuadW8F16::from_blob(bytes) {
+        loaded = true;
+        let _ = c.control(0.5, &z12, &mut WarmStart::new()).unwrap();
+    }
+    if let Ok(c) = QuadW8I8::from_blob(bytes) {
+        loaded = true;
+        let _ = c.control(0.5, &z12, &mut WarmStart::new()).unwrap();
+    }
+    if let Ok(c) = TinyBikeF16::from_blob(bytes) {
+        loaded = true;
+        let _ = c.control(0.5, &[0.1; 4], &mut WarmStart::new()).unwrap();
+    }
+    if let Ok(c) = TinyBikeI8::from_blob(bytes) {
+        loaded = true;
+        let _ = c.control(0.5, &[0.1; 4], &mut WarmStart::new()).unwrap();
+    }
     loaded
 }
 
@@ -92,8 +133,8 @@ proptest! {
     })]
 
     #[test]
-    fn mutated_blobs_are_rejected(which in 0usize..3, m in mutation()) {
-        let original = FIXTURES[which];
+    fn mutated_blobs_are_rejected(which in 0usize..FIXTURE_COUNT, m in mutation()) {
+        let original = &FIXTURES[which][..];
         let bytes = apply(original, &m);
         // Two flips of the same bit cancel: that is the original, not a mutation.
         prop_assume!(bytes != original);
@@ -109,8 +150,8 @@ proptest! {
     })]
 
     #[test]
-    fn mutations_behind_a_valid_crc_never_panic(which in 0usize..3, m in mutation()) {
-        let mut bytes = apply(FIXTURES[which], &m);
+    fn mutations_behind_a_valid_crc_never_panic(which in 0usize..FIXTURE_COUNT, m in mutation()) {
+        let mut bytes = apply(&FIXTURES[which], &m);
         if bytes.len() >= 4 {
             let end = bytes.len() - 4;
             let crc = crc32(&bytes[..end]);
@@ -125,8 +166,18 @@ proptest! {
 
 #[test]
 fn the_fixtures_themselves_load() {
-    for f in FIXTURES {
+    assert_eq!(FIXTURES.len(), FIXTURE_COUNT);
+    for f in FIXTURES.iter() {
         assert!(Blob::decode(f).is_ok());
-        assert!(load_everywhere(&AlignedBytes::from(f)));
+        assert!(load_everywhere(&AlignedBytes::from(&f[..])));
+    }
+    // Each compact fixture loads into exactly its own element type's controller.
+    for (f, element) in FIXTURES[3..]
+        .iter()
+        .zip([ElementType::F16Le, ElementType::I8RowScaled].repeat(2))
+    {
+        assert_eq!(Blob::decode(f).unwrap().element(), element);
+        let bytes = AlignedBytes::from(&f[..]);
+        assert!(QuadW8::from_blob(&bytes).is_err() && TinyBike::from_blob(&bytes).is_err());
     }
 }

@@ -1,0 +1,389 @@
+//! The compact payload element types, f16 and row-scaled int8: the layouts as
+//! documented, what the decoder refuses, and networks and controllers that read them in
+//! place against the f32 ones.
+
+mod common;
+
+use common::{header_for, random_params, recrc, to_f32};
+use controller_core::blob::{encode, AlignedBytes, Blob, BlobError, BlobHeader, ElementType};
+use controller_core::controller::{Controller, WarmStart};
+use controller_core::value_net::{f16, is_matrix, RowScaledI8, ValueNetwork};
+use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
+
+type Quad<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>;
+type QuadF16<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4, &'a [f16]>;
+type QuadI8<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4, RowScaledI8<'a>>;
+type Net<'a, E> = ValueNetwork<'a, f32, 13, 8, 3, 4, E>;
+
+fn quad_header() -> BlobHeader {
+    header_for(
+        ProblemModel::Quadrotor(Quadrotor::default()),
+        8,
+        3,
+        4,
+        FixedPointSettings::quadrotor(),
+    )
+}
+
+fn bikes_header() -> BlobHeader {
+    header_for(
+        ProblemModel::Bicycles(Bicycles::new(3)),
+        8,
+        3,
+        4,
+        FixedPointSettings::bicycles(),
+    )
+}
+
+fn weights(h: &BlobHeader, seed: u64) -> Vec<f32> {
+    to_f32(&random_params(&h.network, seed, 1.0))
+}
+
+fn blob(h: &BlobHeader, element: ElementType, w: &[f32]) -> AlignedBytes {
+    AlignedBytes::from(encode(&h.clone().with_element(element), w).unwrap())
+}
+
+/// The payload as the encoder must have written it, computed here from the documented
+/// layout (not by the code under test).
+fn expected_payload(shape: &NetworkShape, element: ElementType, w: &[f32]) -> Vec<u8> {
+    let mut out = Vec::new();
+    match element {
+        ElementType::F32Le => w.iter().for_each(|x| out.extend(x.to_le_bytes())),
+        ElementType::F16Le => w
+            .iter()
+            .for_each(|&x| out.extend(f16::from_f64(f64::from(x)).to_le_bytes())),
+        ElementType::I8RowScaled => {
+            for t in shape.tensors().unwrap() {
+                let v = &w[t.range()];
+                if !matches!(
+                    t.name,
+                    controller_core::value_net::Tensor::K(_)
+                        | controller_core::value_net::Tensor::A
+                ) {
+                    v.iter().for_each(|x| out.extend(x.to_le_bytes()));
+                    continue;
+                }
+                let scales: Vec<f32> = v
+                    .chunks(t.cols)
+                    .map(|r| r.iter().map(|x| x.abs()).fold(0.0, f32::max) / 127.0)
+                    .collect();
+                scales.iter().for_each(|s| out.extend(s.to_le_bytes()));
+                for (r, s) in v.chunks(t.cols).zip(&scales) {
+                    for x in r {
+                        let q = if *s > 0.0 { (x / s).round() } else { 0.0 };
+                        out.push(q as i8 as u8);
+                    }
+                }
+                while out.len() % 4 != 0 {
+                    out.push(0);
+                }
+            }
+        }
+    }
+    while out.len() % 4 != 0 {
+        out.push(0);
+    }
+    out
+}
+
+#[test]
+fn payloads_follow_the_documented_layout() {
+    for h in [quad_header(), bikes_header()] {
+        let w = weights(&h, 3);
+        for element in ElementType::ALL {
+            let bytes = blob(&h, element, &w);
+            let decoded = Blob::decode(&bytes).unwrap();
+            assert_eq!(decoded.element(), element);
+            assert_eq!(decoded.header(), &h.clone().with_element(element));
+            let expected = expected_payload(&h.network, element, &w);
+            assert_eq!(decoded.payload_bytes(), &expected[..], "{element}");
+            assert_eq!(
+                element.payload_bytes(&h.network),
+                Some(expected.len()),
+                "{element}"
+            );
+            assert_eq!(bytes.len() % 4, 0);
+        }
+    }
+}
+
+#[test]
+fn compact_payloads_are_smaller_by_their_element_size() {
+    let shape = NetworkShape::paper(12);
+    let p = shape.param_count().unwrap();
+    assert_eq!(ElementType::F32Le.payload_bytes(&shape), Some(4 * p));
+    assert_eq!(ElementType::F16Le.payload_bytes(&shape), Some(2 * p));
+    // int8: one byte per matrix entry, 4 per row scale and per vector entry.
+    let (mut matrix, mut rows, mut vector) = (0, 0, 0);
+    for t in shape.tensors().unwrap() {
+        if is_matrix(&t) {
+            matrix += t.len().div_ceil(4) * 4;
+            rows += t.rows;
+        } else {
+            vector += t.len();
+        }
+    }
+    assert_eq!(
+        ElementType::I8RowScaled.payload_bytes(&shape),
+        Some(matrix + 4 * rows + 4 * vector)
+    );
+    assert!(matrix + 4 * rows + 4 * vector < 2 * p * 6 / 10);
+}
+
+#[test]
+fn weight_iter_dequantizes_within_the_element_precision() {
+    let h = quad_header();
+    let w = weights(&h, 4);
+    // f16: round to nearest, a relative error of at most 2⁻¹¹ (normal range).
+    let b16 = blob(&h, ElementType::F16Le, &w);
+    let d16 = Blob::decode(&b16).unwrap();
+    for (a, b) in d16.weight_iter().zip(&w) {
+        assert!(
+            (a - b).abs() <= b.abs() * 2f32.powi(-11) + 1e-7,
+            "{a} vs {b}"
+        );
+    }
+    assert_eq!(
+        d16.weights_f16()
+            .unwrap()
+            .iter()
+            .map(|h| h.to_f32())
+            .collect::<Vec<_>>(),
+        d16.weight_iter().collect::<Vec<_>>()
+    );
+    // int8: at most half a step, s_i / 2, of the row's scale; vectors exact.
+    let b8 = blob(&h, ElementType::I8RowScaled, &w);
+    let d8 = Blob::decode(&b8).unwrap();
+    let deq: Vec<f32> = d8.weight_iter().collect();
+    let mut out = vec![0.0; w.len()];
+    d8.weights_i8()
+        .unwrap()
+        .dequantize(&h.network, &mut out)
+        .unwrap();
+    assert_eq!(out, deq);
+    for t in h.network.tensors().unwrap() {
+        let (a, b) = (&deq[t.range()], &w[t.range()]);
+        if is_matrix(&t) {
+            for (ra, rb) in a.chunks(t.cols).zip(b.chunks(t.cols)) {
+                let step = rb.iter().map(|x| x.abs()).fold(0.0, f32::max) / 127.0;
+                for (x, y) in ra.iter().zip(rb) {
+                    assert!((x - y).abs() <= 0.5 * step * 1.0001, "{x} vs {y}");
+                }
+            }
+        } else {
+            assert_eq!(a, b);
+        }
+    }
+}
+
+#[test]
+fn an_f16_network_equals_the_f32_network_of_its_values_to_the_bit() {
+    // f16 → f32 is exact and the kernels sum in the same order, so reading binary16 in
+    // place is the f32 network with the rounded weights, bit for bit.
+    let h = quad_header();
+    let w = weights(&h, 5);
+    let halves: Vec<f16> = w.iter().map(|&x| f16::from_f32(x)).collect();
+    let rounded: Vec<f32> = halves.iter().map(|x| x.to_f32()).collect();
+    let net16 = Net::<&[f16]>::from_storage(&halves).unwrap();
+    let net32 = Net::<&[f32]>::new(&rounded).unwrap();
+    let mut rng = common::SplitMix(9);
+    for _ in 0..50 {
+        let z: Vec<f32> = (0..12).map(|_| rng.uniform() as f32).collect();
+        let t = 0.5 * (rng.uniform() as f32 + 1.0);
+        let (mut g16, mut g32) = ([0.0f32; 12], [0.0f32; 12]);
+        let a = net16.value_gradient(t, &z, &mut g16).unwrap();
+        let b = net32.value_gradient(t, &z, &mut g32).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(g16, g32);
+        assert_eq!(net16.value(t, &z).unwrap(), net32.value(t, &z).unwrap());
+    }
+}
+
+#[test]
+fn an_int8_network_matches_the_f32_network_of_its_dequantized_values() {
+    // s_i Σ q_ij x_j against Σ (s_i q_ij) x_j: the same numbers, rounded in another
+    // order, so equal up to f32 rounding.
+    let h = quad_header();
+    let w = weights(&h, 6);
+    let bytes = blob(&h, ElementType::I8RowScaled, &w);
+    let decoded = Blob::decode(&bytes).unwrap();
+    let deq: Vec<f32> = decoded.weight_iter().collect();
+    let net8 = Net::<RowScaledI8>::from_storage(decoded.weights_i8().unwrap()).unwrap();
+    let net32 = Net::<&[f32]>::new(&deq).unwrap();
+    let mut rng = common::SplitMix(10);
+    for _ in 0..50 {
+        let z: Vec<f32> = (0..12).map(|_| rng.uniform() as f32).collect();
+        let (mut g8, mut g32) = ([0.0f32; 12], [0.0f32; 12]);
+        let a = net8.value_gradient(0.3, &z, &mut g8).unwrap();
+        let b = net32.value_gradient(0.3, &z, &mut g32).unwrap();
+        let scale = g32.iter().map(|x| x.abs()).fold(1.0, f32::max);
+        for (x, y) in g8.iter().zip(&g32) {
+            assert!((x - y).abs() <= 1e-5 * scale, "{x} vs {y}");
+        }
+        assert!((a.value - b.value).abs() <= 1e-5 * b.value.abs().max(1.0));
+    }
+}
+
+#[test]
+fn controllers_read_each_element_type_in_place_and_refuse_the_others() {
+    let h = quad_header();
+    let w = weights(&h, 7);
+    let b32 = blob(&h, ElementType::F32Le, &w);
+    let b16 = blob(&h, ElementType::F16Le, &w);
+    let b8 = blob(&h, ElementType::I8RowScaled, &w);
+    let z = [0.1f32; 12];
+    let c32 = Quad::from_blob(&b32).unwrap();
+    let c16 = QuadF16::from_blob(&b16).unwrap();
+    let c8 = QuadI8::from_blob(&b8).unwrap();
+    // In place: the storage points into the blob's bytes.
+    let range = b16.as_ptr_range();
+    assert!(range.contains(&(c16.params().as_ptr() as *const u8)));
+    let u32_ = c32.control(0.2, &z, &mut WarmStart::new()).unwrap().u;
+    let u16_ = c16.control(0.2, &z, &mut WarmStart::new()).unwrap().u;
+    let u8_ = c8.control(0.2, &z, &mut WarmStart::new()).unwrap().u;
+    for ((a, b), c) in u32_.iter().zip(&u16_).zip(&u8_) {
+        assert!(
+            (a - b).abs() < 1e-2 * a.abs().max(1.0),
+            "f16 {b} vs f32 {a}"
+        );
+        assert!(
+            (a - c).abs() < 5e-2 * a.abs().max(1.0),
+            "int8 {c} vs f32 {a}"
+        );
+    }
+    let mismatch = |e: BlobError, expected, found| {
+        assert_eq!(e, BlobError::ElementMismatch { expected, found });
+        assert!(e.to_string().contains("--element"));
+    };
+    mismatch(
+        Quad::from_blob(&b16).unwrap_err(),
+        ElementType::F32Le,
+        ElementType::F16Le,
+    );
+    mismatch(
+        QuadF16::from_blob(&b8).unwrap_err(),
+        ElementType::F16Le,
+        ElementType::I8RowScaled,
+    );
+    mismatch(
+        QuadI8::from_blob(&b32).unwrap_err(),
+        ElementType::I8RowScaled,
+        ElementType::F32Le,
+    );
+}
+
+/// The blob's bytes with the payload edited by `edit`, CRC recomputed.
+fn with_payload_edit(bytes: &[u8], edit: impl FnOnce(&mut [u8])) -> AlignedBytes {
+    let blob = Blob::decode(bytes).unwrap();
+    let start = blob.payload_offset();
+    let end = start + blob.payload_bytes().len();
+    let mut body = bytes[..bytes.len() - 4].to_vec();
+    edit(&mut body[start..end]);
+    AlignedBytes::from(recrc(body))
+}
+
+#[test]
+fn non_finite_compact_values_are_refused_with_their_parameter_index() {
+    let h = quad_header();
+    let w = weights(&h, 8);
+    // f16: element 37 set to NaN (0x7E00) and to +∞ (0x7C00).
+    for bits in [0x7E00u16, 0x7C00] {
+        let b = with_payload_edit(&blob(&h, ElementType::F16Le, &w), |p| {
+            p[74..76].copy_from_slice(&bits.to_le_bytes())
+        });
+        assert_eq!(
+            Blob::decode(&b).unwrap_err(),
+            BlobError::NonFiniteWeight { index: 37 }
+        );
+    }
+    // int8: the scale of row 2 of K0 (the third f32 of the payload); K0 has 13 columns.
+    let b = with_payload_edit(&blob(&h, ElementType::I8RowScaled, &w), |p| {
+        p[8..12].copy_from_slice(&f32::NAN.to_le_bytes())
+    });
+    assert_eq!(
+        Blob::decode(&b).unwrap_err(),
+        BlobError::NonFiniteWeight { index: 2 * 13 }
+    );
+    // int8: b0 (a vector, right after K0's 8 scales and 8·13 = 104 values) element 1.
+    let b = with_payload_edit(&blob(&h, ElementType::I8RowScaled, &w), |p| {
+        let at = 8 * 4 + 104 + 4;
+        p[at..at + 4].copy_from_slice(&f32::INFINITY.to_le_bytes())
+    });
+    assert_eq!(
+        Blob::decode(&b).unwrap_err(),
+        BlobError::NonFiniteWeight { index: 8 * 13 + 1 }
+    );
+}
+
+#[test]
+fn nonzero_padding_inside_compact_payloads_is_refused() {
+    // A shape whose f16 payload and whose K0 block in int8 both need padding.
+    let h = header_for(
+        ProblemModel::Bicycles(Bicycles::new(1)),
+        2,
+        1,
+        1,
+        FixedPointSettings::bicycles(),
+    );
+    let w = weights(&h, 11);
+    let count = h.network.param_count().unwrap();
+    assert_eq!(count % 2, 1, "an odd count leaves two bytes of f16 padding");
+    let b = with_payload_edit(&blob(&h, ElementType::F16Le, &w), |p| {
+        *p.last_mut().unwrap() = 1
+    });
+    assert_eq!(Blob::decode(&b).unwrap_err(), BlobError::InvalidPadding);
+    // K0 is 2 × 5: 2 scales, 10 values, two bytes of padding from offset 8 + 10.
+    let b = with_payload_edit(&blob(&h, ElementType::I8RowScaled, &w), |p| p[19] = 0x80);
+    assert_eq!(Blob::decode(&b).unwrap_err(), BlobError::InvalidPadding);
+}
+
+#[test]
+fn weights_beyond_the_f16_range_are_not_representable() {
+    let h = quad_header();
+    let mut w = weights(&h, 12);
+    w[5] = 65504.0; // the largest finite f16 is fine
+    assert!(encode(&h.clone().with_element(ElementType::F16Le), &w).is_ok());
+    w[5] = 70000.0;
+    assert_eq!(
+        encode(&h.clone().with_element(ElementType::F16Le), &w).unwrap_err(),
+        BlobError::NotRepresentable {
+            index: 5,
+            element: ElementType::F16Le
+        }
+    );
+    // int8 has a scale per row, so any finite weight fits.
+    assert!(encode(&h.clone().with_element(ElementType::I8RowScaled), &w).is_ok());
+}
+
+#[test]
+fn a_zero_row_quantizes_to_a_zero_scale() {
+    let h = quad_header();
+    let mut w = weights(&h, 13);
+    w[..13].fill(0.0); // row 0 of K0
+    let bytes = blob(&h, ElementType::I8RowScaled, &w);
+    let d = Blob::decode(&bytes).unwrap();
+    assert_eq!(&d.payload_bytes()[..4], &0.0f32.to_le_bytes());
+    assert!(d.weight_iter().take(13).all(|x| x == 0.0));
+}
+
+#[test]
+fn compact_accessors_need_an_aligned_blob() {
+    let h = quad_header();
+    let w = weights(&h, 14);
+    for element in [ElementType::F16Le, ElementType::I8RowScaled] {
+        let bytes = blob(&h, element, &w);
+        let mut shifted = vec![0u8; bytes.len() + 1];
+        shifted[1..].copy_from_slice(&bytes);
+        let d = Blob::decode(&shifted[1..]).unwrap();
+        let err = match element {
+            ElementType::F16Le => QuadF16::from_blob(&shifted[1..]).unwrap_err(),
+            _ => QuadI8::from_blob(&shifted[1..]).unwrap_err(),
+        };
+        assert!(
+            matches!(err, BlobError::Misaligned { .. }),
+            "{element}: {err:?}"
+        );
+        // weight_iter reads at any address.
+        assert_eq!(d.weight_iter().count(), w.len());
+    }
+}
