@@ -39,6 +39,8 @@ row_flags() {
     width64)    echo "--epochs $e --width 64" ;;
     depth2)     echo "--epochs $e --depth 2" ;;
     rank2)      echo "--epochs $e --rank 2" ;;
+    time025)    echo "--epochs $e --time-scale 0.25" ;;
+    time4)      echo "--epochs $e --time-scale 4" ;;
     hjb)        echo "--epochs $e --hjb-penalty ${HJB_PENALTY:-1}" ;;
     terminal)   echo "--epochs $e --terminal-penalty ${TERMINAL_PENALTY:-1}" ;;
     *) echo "unknown row $1" >&2; return 1 ;;

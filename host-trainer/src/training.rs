@@ -33,6 +33,7 @@ use crate::error::Error;
 use crate::export;
 use crate::loss_figure;
 use crate::metrics::{self, EpochMetrics, OutputPaths, Summary};
+use crate::network::TimeScale;
 use crate::progress::EpochProgress;
 use host_support::alloc_counter;
 use host_support::atomic::ensure_dir;
@@ -194,6 +195,8 @@ pub fn train(
         }
     };
     let start_epoch = resumed_from.unwrap_or(0);
+    // θ is what Adam updates and the checkpoint stores; the network runs at R_c θ.
+    let time_scale = TimeScale::new(setup.shape, config.network.time_scale);
     let progress = EpochProgress::new(t.epochs, start_epoch, quiet);
     let train_cfg = setup.engine_config(setup.mode);
     let val_cfg = train_cfg;
@@ -223,9 +226,10 @@ pub fn train(
         } else {
             &train_set
         };
+        let net_params = time_scale.to_network(&params);
         let engine =
-            Engine::new(&setup.model, setup.shape, &params, train_cfg).map_err(engine_err)?;
-        let lg = engine
+            Engine::new(&setup.model, setup.shape, &net_params, train_cfg).map_err(engine_err)?;
+        let mut lg = engine
             .loss_and_gradient(train_states.as_flat())
             .map_err(engine_err)?;
         if !lg.loss.is_finite() || !lg.gradient.iter().all(|g| g.is_finite()) {
@@ -236,7 +240,7 @@ pub fn train(
         }
         let val_loss = if epoch % t.val_every.max(1) == 0 || epoch == t.epochs {
             let val_engine =
-                Engine::new(&setup.model, setup.shape, &params, val_cfg).map_err(engine_err)?;
+                Engine::new(&setup.model, setup.shape, &net_params, val_cfg).map_err(engine_err)?;
             val_engine
                 .loss_only(val_set.as_flat())
                 .map_err(engine_err)?
@@ -253,7 +257,7 @@ pub fn train(
                     let e = Engine::new(
                         &setup.model,
                         setup.shape,
-                        &params,
+                        &net_params,
                         setup.engine_config(mode),
                     )
                     .map_err(engine_err)?;
@@ -266,6 +270,7 @@ pub fn train(
                 None
             };
         let lr = adam.lr;
+        time_scale.pull_back(&mut lg.gradient);
         adam.step(&mut params, &lg.gradient);
         schedule.step_adam(lg.loss, &mut adam);
         let c = &lg.counters;
@@ -307,7 +312,8 @@ pub fn train(
         None => "done".to_owned(),
     });
 
-    // Exports.
+    // Exports: the network's parameters R_c θ, which take t as it is.
+    let params = time_scale.to_network(&params).into_owned();
     let final_loss = rows.last().map_or(f64::NAN, |r| r.train_loss);
     let header = setup.header(t.seed, t.epochs, final_loss)?;
     let mut outputs = OutputPaths::in_dir(out);

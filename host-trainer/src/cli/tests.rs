@@ -76,6 +76,7 @@ fn quadrotor_preset() {
             depth: 4,
             rank: 10,
             init: InitConfig::PAPER,
+            time_scale: 1.0,
         }
     );
     assert_eq!(c.gradient.mode, GradMode::Jfb);
@@ -166,6 +167,7 @@ fn flags_override_presets() {
             depth: 3,
             rank: 2,
             init: InitConfig::PAPER,
+            time_scale: 1.0,
         }
     );
     assert_eq!(c.gradient.unroll_k, Some(7));

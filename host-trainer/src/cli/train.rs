@@ -7,6 +7,7 @@ use controller_core::limits;
 use host_support::states::validation_seed;
 
 use crate::config::builder::LEARNING_RATE;
+use crate::config::DEFAULT_TIME_SCALE;
 use clap::Args;
 
 use super::validate::*;
@@ -38,6 +39,13 @@ pub struct NetworkArgs {
     /// move). [default: 1 for the quadrotor (docs/problems.md); 0.1 for the bicycles]
     #[arg(long, value_name = "FACTOR")]
     pub init_a_scale: Option<f64>,
+
+    /// How the time enters the network: it sees (z, c·t) instead of (z, t), so the
+    /// t-columns of K₀ and A and the t-entry of c start at c times their usual scale and
+    /// move at c times Adam's step. c is folded into the written weights (weights.json,
+    /// controller.blob take t as before). 1e-3 ≤ c ≤ 1e3. [default: 1]
+    #[arg(long, value_name = "C")]
+    pub time_scale: Option<f64>,
 }
 
 /// Fixed-point solver of the control (u* = T(u*)).
@@ -418,11 +426,21 @@ impl NetworkArgs {
             "the factor on A's initial draw",
             self.init_a_scale.unwrap_or(init.a_scale),
         )?;
+        let time_scale = self.time_scale.unwrap_or(DEFAULT_TIME_SCALE);
+        if !(time_scale.is_finite() && (1e-3..=1e3).contains(&time_scale)) {
+            return Err(invalid(
+                "time-scale",
+                time_scale,
+                "the factor on the time input must be between 1e-3 and 1e3",
+                &omit_hint("time-scale"),
+            ));
+        }
         Ok(NetworkConfig {
             width,
             depth,
             rank,
             init: InitConfig { w, a_scale },
+            time_scale,
         })
     }
 }

@@ -24,6 +24,8 @@
 use controller_core::limits::{self, Limit, LimitError};
 use host_support::states::validation_seed;
 
+use crate::config::DEFAULT_TIME_SCALE;
+
 use super::{
     preset, GradMode, GradientConfig, NetworkConfig, ProblemConfig, SchedulerConfig, SolverConfig,
     TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY, DEFAULT_DEPTH, DEFAULT_JFB_STEPS,
@@ -83,6 +85,7 @@ impl TrainConfig {
                 depth: DEFAULT_DEPTH,
                 rank,
                 init: p.init,
+                time_scale: DEFAULT_TIME_SCALE,
             },
             solver: p.solver,
             gradient: GradientConfig {
@@ -201,6 +204,13 @@ impl TrainConfig {
                 "network.init",
                 format!("w {}, a_scale {}", net.init.w, net.init.a_scale),
                 "w finite and a_scale finite and positive",
+            ));
+        }
+        if !(net.time_scale.is_finite() && (1e-3..=1e3).contains(&net.time_scale)) {
+            return Err(ConfigError::new(
+                "network.time_scale",
+                net.time_scale,
+                "between 1e-3 and 1e3",
             ));
         }
         let s = &self.solver;

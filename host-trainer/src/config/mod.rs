@@ -114,6 +114,25 @@ pub struct NetworkConfig {
     /// all used [`InitConfig::PAPER`]).
     #[serde(default)]
     pub init: InitConfig,
+    /// The factor c on the time input: the network is trained on (z, c·t), and c is
+    /// folded into the written weights (crate::network::time_scale). 1 leaves the time
+    /// as it is; absent from run files written before this setting, which all used 1.
+    #[serde(
+        default = "unit_time_scale",
+        skip_serializing_if = "is_unit_time_scale"
+    )]
+    pub time_scale: f64,
+}
+
+/// The default factor on the time input.
+pub const DEFAULT_TIME_SCALE: f64 = 1.0;
+
+fn unit_time_scale() -> f64 {
+    DEFAULT_TIME_SCALE
+}
+
+fn is_unit_time_scale(c: &f64) -> bool {
+    *c == DEFAULT_TIME_SCALE
 }
 
 /// Fixed-point solver settings.

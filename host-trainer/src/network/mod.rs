@@ -87,6 +87,7 @@ pub mod init;
 mod layout;
 mod parameter_gradient;
 mod second_order;
+pub mod time_scale;
 mod workspace;
 
 #[cfg(test)]
@@ -99,6 +100,7 @@ use gemm::{gemm, MatMut, MatRef};
 use error::check_len;
 pub use error::BatchNetworkError;
 pub use layout::ParamLayout;
+pub use time_scale::TimeScale;
 pub use workspace::NetworkWorkspace;
 
 /// Outputs of [`BatchNetwork::value_gradient`] for B columns.
