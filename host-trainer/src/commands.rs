@@ -585,15 +585,58 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
 /// machine's GEMM throughput (docs/method.md, "Performance model"); prints the figures and
 /// writes them as JSON to `--out` when given.
 pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
-    use crate::engine::bench::{bench_epoch, BenchSettings};
-    let mut settings = BenchSettings::quadrotor_preset();
-    if args.quick {
-        // Smoke test: the same shapes, a tenth of the batch, one timed epoch.
-        settings.batch = 5;
-        settings.epochs = 1;
+    use crate::cli::BenchPreset;
+    use crate::config::ProblemConfig;
+    use crate::engine::bench::{bench_engine, BenchSettings};
+    let mut lines = Vec::new();
+    let mut json = Vec::new();
+    for &preset in &args.presets {
+        let (name, problem) = match preset {
+            BenchPreset::Quadrotor => ("quadrotor", ProblemConfig::default_quadrotor()),
+            BenchPreset::Bicycles5 => ("5 bicycles", ProblemConfig::default_bicycles(5)),
+            BenchPreset::Bicycles20 => ("20 bicycles", ProblemConfig::default_bicycles(20)),
+        };
+        let config = crate::config::TrainConfig::preset(problem);
+        let setup = crate::training::Setup::new(&config)?;
+        let settings = BenchSettings {
+            batch: if args.quick { 5 } else { config.training.batch },
+            epochs: if args.quick { 1 } else { 3 },
+            init: config.network.init,
+            ..BenchSettings::quadrotor_preset()
+        };
+        let report = bench_engine(
+            &setup.model,
+            setup.shape,
+            &settings,
+            setup.engine_config(setup.mode),
+        )?;
+        println!(
+            "== {name} (B = {}, {:?})\n{report}\n",
+            settings.batch, setup.mode
+        );
+        let line = report.preset_line(name);
+        json.push(serde_json::json!({
+            "preset": name,
+            "batch": settings.batch,
+            "steps": report.steps,
+            "epoch_seconds": report.epoch_seconds,
+            "mean_epoch_seconds": report.mean_epoch_seconds,
+            "model_gflop": report.model_flops * 1e-9,
+            "machine_gemm": report.machine,
+            "cores": report.cores,
+            "machine_bound_seconds": report.machine_bound_seconds,
+            "machine_ratio": report.machine_ratio(),
+            "trainer_shape_bound_seconds": report.bound_seconds,
+            "threads": report.threads,
+        }));
+        lines.push(line);
     }
-    let report = bench_epoch(&controller_core::Quadrotor::<f64>::default(), &settings)?;
-    println!("{report}");
+    for line in &lines {
+        println!("{line}");
+    }
+    if let Some(out) = &args.out {
+        host_support::atomic::write_json_atomic(out, &json)?;
+    }
     Ok(())
 }
 

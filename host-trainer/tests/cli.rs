@@ -365,13 +365,49 @@ fn a_closed_stdout_is_not_a_panic() {
     let (reader, writer) = std::io::pipe().unwrap();
     drop(reader);
     let o = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
-        .args(["bench", "--quick"])
+        .args(["bench", "--quick", "--presets", "quadrotor"])
         .stdout(writer)
         .output()
         .unwrap();
     let err = stderr(&o);
     assert!(!err.contains("panicked"), "{err}");
     assert_ne!(o.status.code(), Some(101), "{err}");
+}
+
+/// `bench` times each preset and prints one line per preset against the machine bound:
+/// the model's FLOPs over (cores × the best GEMM rate at any shape).
+#[test]
+fn bench_prints_one_line_per_preset_against_the_machine_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let o = run(&[
+        "bench",
+        "--quick",
+        "--presets",
+        "quadrotor,bicycles5",
+        "--out",
+        path_str(&json),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    let lines: Vec<&str> = out
+        .lines()
+        .filter(|l| l.ends_with("× the machine bound)"))
+        .collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    assert!(lines[0].starts_with("quadrotor: ") && lines[1].starts_with("5 bicycles: "));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for p in v.as_array().unwrap() {
+        // The ratio is the epoch over F / (cores · best GEMM rate), recomputed here.
+        let f = p["model_gflop"].as_f64().unwrap() * 1e9;
+        let g = p["machine_gemm"]["gflops"].as_f64().unwrap() * 1e9;
+        let cores = p["cores"].as_f64().unwrap();
+        let ratio = p["epoch_seconds"].as_f64().unwrap() / (f / (cores * g));
+        assert!((ratio - p["machine_ratio"].as_f64().unwrap()).abs() < 1e-9 * ratio);
+        assert!(p["machine_bound_seconds"].as_f64().unwrap() > 0.0);
+    }
+    assert_usage_error(&["bench", "--presets", "bicycles7"], &["bicycles7"]);
 }
 
 /// `optimal --weights` adds the learned controller's closed-loop controls as a start; the

@@ -45,7 +45,7 @@ pub use experiment::{
 pub use host_support::args::SolverMethod;
 pub use problem::ProblemArgs;
 pub use quickstart::QuickstartArgs;
-pub use tools::{BenchArgs, EvalArgs, GradArgs, OptimalArgs, SampleArgs};
+pub use tools::{BenchArgs, BenchPreset, EvalArgs, GradArgs, OptimalArgs, SampleArgs};
 pub use train::{GradientArgs, NetworkArgs, SolverArgs, SolverOverrides, TrainArgs};
 
 /// Learning-rate schedule.

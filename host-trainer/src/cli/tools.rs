@@ -114,9 +114,33 @@ pub struct OptimalArgs {
 /// `bench`: flags of the benchmark.
 #[derive(Args, Debug, Clone)]
 pub struct BenchArgs {
-    /// A short run (seconds instead of minutes), for smoke tests.
+    /// A short run (seconds instead of minutes), for smoke tests: B = 5, one timed epoch.
     #[arg(long)]
     pub quick: bool,
+
+    /// Which training presets to time, with their own batch, nt, solve and gradient
+    /// mode (comma-separated).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "quadrotor,bicycles5,bicycles20"
+    )]
+    pub presets: Vec<BenchPreset>,
+
+    /// Also write the figures as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// A training preset for `bench`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchPreset {
+    /// `train --problem quadrotor`.
+    Quadrotor,
+    /// `train --problem bicycles`.
+    Bicycles5,
+    /// `train --problem bicycles --bicycles 20`.
+    Bicycles20,
 }
 
 /// `sample`: flags of the initial-state sampler.

@@ -98,6 +98,14 @@ pub struct BenchReport {
     pub bound_seconds: f64,
     /// bound_seconds / epoch_seconds (1 = at the GEMM bound; the target is ≥ 1/3).
     pub fraction: f64,
+    /// The best single-thread f64 GEMM rate measured at any shape of [`MACHINE_SHAPES`].
+    pub machine: MachineGemm,
+    /// Cores of the machine (`available_parallelism`).
+    pub cores: usize,
+    /// The machine bound: F / (cores · machine.gflops), in seconds. Unlike
+    /// [`bound_seconds`](Self::bound_seconds) it does not depend on the shapes the
+    /// trainer chooses, so better batching or kernels count as progress against it.
+    pub machine_bound_seconds: f64,
     /// The epoch's loss (a sanity check that it did real work).
     pub loss: f64,
     /// Counters of the last epoch.
@@ -130,9 +138,20 @@ impl std::fmt::Display for BenchReport {
             self.gemm_gflops_double,
             self.gemm_gflops_batch
         )?;
+        writeln!(
+            f,
+            "machine: best f64 GEMM {:.1} GFLOP/s (1 thread, {}×{}·{}×{}), {} cores: bound {:.3} s/epoch",
+            self.machine.gflops,
+            self.machine.rows,
+            self.machine.inner,
+            self.machine.inner,
+            self.machine.cols,
+            self.cores,
+            self.machine_bound_seconds
+        )?;
         write!(
             f,
-            "bound: {:.3} s/epoch; fraction of the GEMM bound {:.2} ({:.1}× the bound); fixed point: mean {:.1}, max {} iterations",
+            "bound at the trainer's shapes: {:.3} s/epoch; fraction of the GEMM bound {:.2} ({:.1}× the bound); fixed point: mean {:.1}, max {} iterations",
             self.bound_seconds,
             self.fraction,
             1.0 / self.fraction,
@@ -140,6 +159,78 @@ impl std::fmt::Display for BenchReport {
             self.counters.max_fixed_point_iterations
         )
     }
+}
+
+impl BenchReport {
+    /// The epoch over the machine bound (1 = at the bound).
+    pub fn machine_ratio(&self) -> f64 {
+        self.epoch_seconds / self.machine_bound_seconds
+    }
+
+    /// One line for a preset, ending in "(N× the machine bound)".
+    pub fn preset_line(&self, name: &str) -> String {
+        format!(
+            "{name}: {:.3} s/epoch; machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{}) ({:.1}× the machine bound)",
+            self.epoch_seconds,
+            self.machine_bound_seconds,
+            self.model_flops * 1e-9,
+            self.cores,
+            self.machine.gflops,
+            self.machine.rows,
+            self.machine.inner,
+            self.machine.inner,
+            self.machine.cols,
+            self.machine_ratio()
+        )
+    }
+}
+
+/// The best f64 GEMM rate found over [`MACHINE_SHAPES`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct MachineGemm {
+    /// Single-thread GFLOP/s.
+    pub gflops: f64,
+    /// Rows of the left factor at the best shape.
+    pub rows: usize,
+    /// The inner dimension.
+    pub inner: usize,
+    /// Columns of the right factor.
+    pub cols: usize,
+}
+
+/// The shapes (square W × W times W × c) over which the machine's GEMM rate is the best:
+/// the trainer's own (W = 128, c = 25 … 300) and larger ones, where the kernel is at
+/// its peak.
+pub const MACHINE_SHAPES: [(usize, usize); 7] = [
+    (128, 25),
+    (128, 50),
+    (128, 100),
+    (128, 300),
+    (256, 256),
+    (384, 384),
+    (512, 512),
+];
+
+/// The best single-thread f64 GEMM rate over [`MACHINE_SHAPES`].
+pub fn machine_gemm() -> MachineGemm {
+    MACHINE_SHAPES
+        .iter()
+        .map(|&(w, c)| MachineGemm {
+            gflops: gemm_throughput(w, c),
+            rows: w,
+            inner: w,
+            cols: c,
+        })
+        .filter(|m| m.gflops.is_finite())
+        .fold(
+            MachineGemm {
+                gflops: f64::MIN_POSITIVE,
+                rows: 0,
+                inner: 0,
+                cols: 0,
+            },
+            |best, m| if m.gflops > best.gflops { m } else { best },
+        )
 }
 
 /// Floating-point operations of one epoch by docs/method.md's model: 2 · 4M · B · nt with
@@ -202,12 +293,29 @@ pub fn bench_epoch<P: Problem<f64> + Sync>(
             "bench needs a batch and at least one epoch",
         ));
     }
-    let theta = initial_parameters(shape, settings.seed, settings.init)?;
-    let states = sample_states(problem, settings.batch, settings.seed)?;
     let config = EngineConfig {
         chunk_size: settings.chunk_size,
         ..EngineConfig::new(settings.mode, settings.fixed_point)
     };
+    bench_engine(problem, shape, settings, config)
+}
+
+/// [`bench_epoch`] with the engine configuration given in full (a training preset's:
+/// its solve method, damping and penalties); `settings` gives B, the epochs, the seed and
+/// θ₀'s initialisation, and `config.chunk_size` the chunks.
+pub fn bench_engine<P: Problem<f64> + Sync>(
+    problem: &P,
+    shape: NetworkShape,
+    settings: &BenchSettings,
+    config: EngineConfig,
+) -> Result<BenchReport, EngineError> {
+    if settings.batch == 0 || settings.epochs == 0 {
+        return Err(EngineError::Settings(
+            "bench needs a batch and at least one epoch",
+        ));
+    }
+    let theta = initial_parameters(shape, settings.seed, settings.init)?;
+    let states = sample_states(problem, settings.batch, settings.seed)?;
     let engine = Engine::new(problem, shape, &theta, config)?;
 
     // One untimed epoch warms caches and the thread pool.
@@ -221,15 +329,18 @@ pub fn bench_epoch<P: Problem<f64> + Sync>(
     let epoch_seconds = times.iter().copied().fold(f64::INFINITY, f64::min);
     let mean_epoch_seconds = times.iter().sum::<f64>() / times.len() as f64;
 
-    let chunk_cols = settings.chunk_size.min(settings.batch);
-    let chunks = settings.batch.div_ceil(settings.chunk_size.max(1));
+    let chunk_cols = config.chunk_size.min(settings.batch);
+    let chunks = settings.batch.div_ceil(config.chunk_size.max(1));
     let threads = rayon::current_num_threads();
     let workers = threads.min(chunks).max(1);
-    let gemm_gflops = gemm_throughput(settings.width, chunk_cols);
-    let gemm_gflops_double = gemm_throughput(settings.width, 2 * chunk_cols);
-    let gemm_gflops_batch = gemm_throughput(settings.width, settings.batch);
+    let gemm_gflops = gemm_throughput(shape.width, chunk_cols);
+    let gemm_gflops_double = gemm_throughput(shape.width, 2 * chunk_cols);
+    let gemm_gflops_batch = gemm_throughput(shape.width, settings.batch);
     let model = model_flops(shape, settings.batch, problem.steps());
     let bound_seconds = model / (workers as f64 * gemm_gflops * 1e9);
+    let machine = machine_gemm();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let machine_bound_seconds = model / (cores as f64 * machine.gflops * 1e9);
     Ok(BenchReport {
         batch: settings.batch,
         steps: problem.steps(),
@@ -245,6 +356,9 @@ pub fn bench_epoch<P: Problem<f64> + Sync>(
         gemm_gflops_batch,
         bound_seconds,
         fraction: bound_seconds / epoch_seconds,
+        machine,
+        cores,
+        machine_bound_seconds,
         loss: last.loss,
         counters: last.counters,
     })
