@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use controller_core::blob::Blob;
+use controller_core::blob::{Blob, ElementType};
 use controller_core::fixed_point::Method;
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
@@ -291,14 +291,24 @@ pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
         h.problem.horizon() / h.problem.steps() as f64
     );
     println!(
-        "network       width {}, depth {}, rank {}, input {} ({:?}), {} parameters ({:?})",
+        "network       width {}, depth {}, rank {}, input {} ({:?}), {} parameters",
         h.network.width,
         h.network.depth,
         h.network.rank,
         h.network.input_dim,
         h.activation,
         h.payload.len,
-        h.payload.element
+    );
+    println!(
+        "payload       element {}, {} bytes at offset {} ({})",
+        blob.element(),
+        blob.payload_bytes().len(),
+        blob.payload_offset(),
+        match blob.element() {
+            ElementType::F32Le => "IEEE binary32, 4 bytes per weight",
+            ElementType::F16Le => "IEEE binary16, 2 bytes per weight",
+            ElementType::I8RowScaled => "int8 matrices with an f32 scale per row, f32 vectors",
+        }
     );
     println!(
         "solver        α = {}, tol = {}, max_iter = {}, max halvings = {}",

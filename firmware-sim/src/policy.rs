@@ -1,8 +1,14 @@
 //! The exported controller as a simulator [`Policy`]: controller-core's controller in
 //! f32, built from the blob, exactly as firmware runs it (the shapes are read from the
 //! blob, so any exported blob can be simulated).
+//!
+//! Blobs of every element type load here, and only here, for the host tools (`simulate`,
+//! `pil`'s host twin, `quickstart`, the tests): an f32 blob is borrowed in place, an f16
+//! or int8 blob is dequantized once into an f32 buffer ([`Blob::weight_iter`]: f16
+//! widened exactly, int8 as s_i · q_ij) that the controller borrows. The target's kernels
+//! convert each weight to f32 in the load path, so they compute with the same values.
 
-use controller_core::blob::{AlignedBytes, BlobError};
+use controller_core::blob::{AlignedBytes, Blob, BlobError, ElementType};
 use controller_core::controller::RuntimeController;
 use controller_core::models::ProblemModel;
 use controller_core::Termination;
@@ -12,13 +18,29 @@ use crate::sim::{Policy, StepInfo};
 /// A blob loaded into aligned memory, from which [`BlobPolicy`]s borrow their weights.
 pub struct LoadedBlob {
     bytes: AlignedBytes,
+    /// The weights in f32 for a blob whose element type is not f32 (`None` for an f32
+    /// blob, whose payload is read in place).
+    dequantized: Option<Vec<f32>>,
+    element: ElementType,
 }
 
 impl LoadedBlob {
-    /// Copies `bytes` into aligned memory and checks that it decodes into a controller.
+    /// Copies `bytes` into aligned memory, dequantizes compact weights (f16, int8) into
+    /// f32, and checks that the blob decodes into a controller.
     pub fn new(bytes: Vec<u8>) -> Result<Self, BlobError> {
+        let bytes = AlignedBytes::from(bytes);
+        let blob = Blob::decode(bytes.as_bytes())?;
+        let element = blob.element();
+        let dequantized = match element {
+            ElementType::F32Le => None,
+            ElementType::F16Le | ElementType::I8RowScaled => {
+                Some(blob.weight_iter().collect::<Vec<f32>>())
+            }
+        };
         let loaded = Self {
-            bytes: AlignedBytes::from(bytes),
+            bytes,
+            dequantized,
+            element,
         };
         loaded.controller()?;
         Ok(loaded)
@@ -29,9 +51,21 @@ impl LoadedBlob {
         self.bytes.as_bytes()
     }
 
-    /// A controller borrowing the weights in place.
+    /// The element type of the blob's payload.
+    pub fn element(&self) -> ElementType {
+        self.element
+    }
+
+    /// A controller borrowing the weights: in place for an f32 blob, from the
+    /// dequantized f32 buffer otherwise.
     pub fn controller(&self) -> Result<RuntimeController<'_, f32, ProblemModel<f32>>, BlobError> {
-        RuntimeController::from_blob(self.bytes.as_bytes())
+        match &self.dequantized {
+            None => RuntimeController::from_blob(self.bytes.as_bytes()),
+            Some(weights) => {
+                let blob = Blob::decode(self.bytes.as_bytes())?;
+                RuntimeController::from_parts(blob.into_header(), weights)
+            }
+        }
     }
 
     /// A fresh policy (its own warm start and scratch memory).

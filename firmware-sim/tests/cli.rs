@@ -286,3 +286,48 @@ fn simulate_refuses_what_cannot_fit_and_checks_the_states_first() {
     assert!(start.elapsed() < std::time::Duration::from_secs(10));
     assert!(!out.join("per_state.csv").exists() && !out.join("report.json").exists());
 }
+
+/// `inspect` and `simulate` take blobs of every element type: `inspect` names the
+/// element and the payload's size, `simulate` runs the dequantized controller.
+#[test]
+fn inspect_and_simulate_read_every_element_type() {
+    use controller_core::blob::{encode, Blob, ElementType};
+
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(fixture("quadrotor_w8.blob")).unwrap();
+    let blob = Blob::decode(&bytes).unwrap();
+    let weights: Vec<f32> = blob.weight_iter().collect();
+    for element in ElementType::ALL {
+        let header = blob.header().clone().with_element(element);
+        let path = dir.path().join(format!("{element}.blob"));
+        std::fs::write(&path, encode(&header, &weights).unwrap()).unwrap();
+        let p = path.to_str().unwrap();
+        let (code, out, err) = firmware_sim(&["inspect", "--blob", p]);
+        assert_eq!(code, 0, "{element}: {err}");
+        let payload = element.payload_bytes(&header.network).unwrap();
+        assert!(
+            out.contains(&format!("payload       element {element}, {payload} bytes")),
+            "{element}: {out}"
+        );
+        let (code, out, _) = firmware_sim(&["inspect", "--json", "--blob", p]);
+        assert_eq!(code, 0);
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(v["payload"]["element"], format!("{element:?}"));
+        let sil = dir.path().join(format!("sil-{element}"));
+        let (code, _, err) = firmware_sim(&[
+            "simulate",
+            "--blob",
+            p,
+            "--samples",
+            "2",
+            "--quiet",
+            "--out",
+            sil.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{element}: {err}");
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(sil.join("report.json")).unwrap())
+                .unwrap();
+        assert_eq!(report["cost"]["non_finite"], 0, "{element}: {report}");
+    }
+}
