@@ -40,6 +40,7 @@ pub fn dispatch(command: Command) -> Result<(), Error> {
         Command::Optimal(a) => commands::run_optimal(a),
         Command::Bench(a) => commands::run_bench(a),
         Command::Sample(a) => commands::run_sample(a),
+        Command::Export(a) => commands::run_export(a),
         Command::Experiment(a) => crate::experiment::run_experiment(a),
         Command::Quickstart(a) => crate::quickstart::quickstart(&a),
     }

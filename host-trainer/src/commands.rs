@@ -16,7 +16,9 @@
 use std::path::Path;
 
 use crate::checkpoint::{Checkpoint, CHECKPOINT_FILE};
-use crate::cli::{BenchArgs, EvalArgs, GradArgs, OptimalArgs, SampleArgs, SolverArgs, TrainArgs};
+use crate::cli::{
+    BenchArgs, EvalArgs, ExportArgs, GradArgs, OptimalArgs, SampleArgs, SolverArgs, TrainArgs,
+};
 use crate::config::TrainConfig;
 use controller_core::fixed_point::Method;
 use controller_core::Problem;
@@ -635,6 +637,66 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
         args.seed,
         args.out.display()
     );
+    Ok(())
+}
+
+/// `export`: reads trained weights (weights.json, or a blob widened to f64) and writes
+/// them as a blob with `--element` weights, atomically. A weight that the element type
+/// cannot hold (f16 beyond ±65504) is an input error that names it.
+pub fn run_export(args: ExportArgs) -> Result<(), Error> {
+    let (input, (header, params)) = match (&args.weights, &args.blob) {
+        (Some(path), None) => (
+            path,
+            crate::export::load_weights_json(path)
+                .map_err(|e| Error::input(path, e.to_string()))?,
+        ),
+        (None, Some(path)) => {
+            let bytes = std::fs::read(path)
+                .map_err(|e| Error::input(path, format!("cannot read the blob: {e}")))?;
+            (
+                path,
+                crate::export::read_blob(&bytes)
+                    .map_err(|e| Error::input(path, format!("not a valid controller blob: {e}")))?,
+            )
+        }
+        _ => {
+            return Err(Error::usage(
+                "give exactly one of --weights FILE (a run's weights.json) and --blob FILE",
+            ))
+        }
+    };
+    let element = controller_core::blob::ElementType::from(args.element);
+    let header = header.with_element(element);
+    let bytes = crate::export::write_blob(&header, &params).map_err(|e| {
+        Error::input(
+            input,
+            format!(
+                "cannot be stored with --element {}: {e}; choose another --element (f32 holds any weight that fits in f32)",
+                args.element
+            ),
+        )
+    })?;
+    // What the blob holds, read back: the largest change of a weight.
+    let blob = controller_core::blob::Blob::decode(&bytes)
+        .map_err(|e| Error::runtime(format!("the blob just written does not decode: {e}")))?;
+    let max_change = blob
+        .weight_iter()
+        .zip(&params)
+        .map(|(w, &p)| (f64::from(w) - p).abs())
+        .fold(0.0_f64, f64::max);
+    let payload = blob.payload_bytes().len();
+    host_support::atomic::write_atomic(&args.out, &bytes)?;
+    if !args.quiet {
+        println!(
+            "wrote {}: {} weights as {} ({} payload bytes, {} bytes in all); largest change of a weight {:.3e}",
+            args.out.display(),
+            header.payload.len,
+            args.element,
+            payload,
+            bytes.len(),
+            max_change
+        );
+    }
     Ok(())
 }
 

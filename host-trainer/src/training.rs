@@ -313,7 +313,8 @@ pub fn train(
     let mut outputs = OutputPaths::in_dir(out);
     export::save_weights_json(&out.join(metrics::WEIGHTS_FILE), &header, &params)
         .map_err(|e| Error::runtime(format!("cannot write weights.json: {e}")))?;
-    export::save_blob(&out.join(metrics::BLOB_FILE), &header, &params)
+    let blob_header = header.clone().with_element(t.element.into());
+    export::save_blob(&out.join(metrics::BLOB_FILE), &blob_header, &params)
         .map_err(|e| Error::runtime(format!("cannot write controller.blob: {e}")))?;
     if let Some(path) = &outputs.loss_figure {
         loss_figure::loss_figure(&rows, path)?;

@@ -47,7 +47,9 @@ fn help_lists_the_subcommands_and_explains_flags() {
     let o = run(&["--help"]);
     assert!(o.status.success());
     let out = stdout(&o);
-    for sub in ["train", "grad", "eval", "optimal", "bench", "sample"] {
+    for sub in [
+        "train", "grad", "eval", "optimal", "bench", "sample", "export",
+    ] {
         assert!(out.contains(sub), "missing {sub} in:\n{out}");
     }
     assert!(out.contains("Exit codes"), "{out}");
@@ -461,4 +463,173 @@ fn optimal_starts_from_the_controller_and_reports_the_spread() {
         let spread: f64 = f[7].parse().unwrap();
         assert!(spread >= 0.0 && spread.is_finite(), "{line}");
     }
+}
+
+fn fixture(name: &str) -> String {
+    format!("{}/../tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `export --weights W.json --element E` for each element type: the blob decodes with
+/// E, the header is the weights file's but for the element, and every weight is within
+/// the element's rounding of the f64 weight (f32 exactly f64 → f32; f16 half a unit in
+/// the last place; int8 half a step s_i = max |row| / 127 of its matrix row).
+#[test]
+fn export_writes_each_element_type_from_weights_json() {
+    use controller_core::blob::{Blob, ElementType};
+    use controller_core::value_net::is_matrix;
+
+    let dir = tempfile::tempdir().unwrap();
+    let weights = fixture("quadrotor_w8.weights.json");
+    let (header, params) =
+        host_trainer::export::load_weights_json(Path::new(&weights)).expect("fixture");
+    for (name, element) in [
+        ("f32", ElementType::F32Le),
+        ("f16", ElementType::F16Le),
+        ("int8", ElementType::I8RowScaled),
+    ] {
+        let out = dir.path().join(format!("{name}.blob"));
+        let o = run(&[
+            "export",
+            "--weights",
+            &weights,
+            "--element",
+            name,
+            "--out",
+            path_str(&out),
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        assert!(stdout(&o).contains(&format!("as {name}")), "{}", stdout(&o));
+        let bytes = fs::read(&out).unwrap();
+        let blob = Blob::decode(&bytes).unwrap();
+        assert_eq!(blob.element(), element);
+        assert_eq!(blob.header(), &header.clone().with_element(element));
+        assert_eq!(
+            blob.payload_bytes().len(),
+            element.payload_bytes(&header.network).unwrap()
+        );
+        let got: Vec<f64> = blob.weight_iter().map(f64::from).collect();
+        for info in header.network.tensors().unwrap() {
+            let range = info.range();
+            let row_max = |i: usize| {
+                let row = (i - range.start) / info.cols;
+                let start = range.start + row * info.cols;
+                params[start..start + info.cols]
+                    .iter()
+                    .fold(0.0_f64, |m, w| m.max(w.abs()))
+            };
+            for i in range.clone() {
+                let (w, g) = (params[i], got[i]);
+                let bound = match element {
+                    ElementType::F32Le => (w as f32 as f64 - w).abs(),
+                    // Half an f16 ulp (relative 2⁻¹¹), or of the subnormal step 2⁻²⁴.
+                    ElementType::F16Le => (w.abs() * 2f64.powi(-11)).max(2f64.powi(-25)) * 1.0001,
+                    ElementType::I8RowScaled if is_matrix(&info) => {
+                        row_max(i) / 127.0 * 0.5 * 1.0001 + 1e-7 * w.abs()
+                    }
+                    ElementType::I8RowScaled => (w as f32 as f64 - w).abs(),
+                };
+                assert!(
+                    (g - w).abs() <= bound,
+                    "{name}: weight {i} ({}) {w} stored as {g} (bound {bound:e})",
+                    info.name
+                );
+            }
+        }
+        // The compact blobs are smaller.
+        if element != ElementType::F32Le {
+            let f32_len = fs::read(dir.path().join("f32.blob")).unwrap().len();
+            assert!(bytes.len() < f32_len, "{name}: {} bytes", bytes.len());
+        }
+    }
+    // From a blob instead of weights.json: the f32 blob converts to the same f16 blob.
+    let again = dir.path().join("again.blob");
+    let o = run(&[
+        "export",
+        "--blob",
+        path_str(&dir.path().join("f32.blob")),
+        "--element",
+        "f16",
+        "--out",
+        path_str(&again),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (
+        fs::read(dir.path().join("f16.blob")).unwrap(),
+        fs::read(&again).unwrap(),
+    );
+    let (a, b) = (Blob::decode(&a).unwrap(), Blob::decode(&b).unwrap());
+    assert!(a.weight_iter().eq(b.weight_iter()));
+}
+
+#[test]
+fn export_flags_and_inputs_are_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = fixture("quadrotor_w8.weights.json");
+    let out = dir.path().join("x.blob");
+    let out = path_str(&out);
+    assert_usage_error(
+        &[
+            "export",
+            "--weights",
+            &weights,
+            "--element",
+            "f8",
+            "--out",
+            out,
+        ],
+        &["--element", "f8", "f32", "f16", "int8"],
+    );
+    assert_usage_error(
+        &["export", "--element", "f16", "--out", out],
+        &["--weights", "--blob"],
+    );
+    let blob = fixture("quadrotor_w8.blob");
+    assert_usage_error(
+        &[
+            "export",
+            "--weights",
+            &weights,
+            "--blob",
+            &blob,
+            "--out",
+            out,
+        ],
+        &["--blob"],
+    );
+    assert!(
+        !Path::new(out).exists(),
+        "nothing is written on a usage error"
+    );
+
+    // A weight beyond f16's range: named, exit 2, no output; f32 still takes it.
+    let mut v: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&weights).unwrap()).unwrap();
+    v["tensors"][0]["data"][3] = serde_json::json!(1.0e5);
+    let big = dir.path().join("big.json");
+    fs::write(&big, serde_json::to_string(&v).unwrap()).unwrap();
+    let err = assert_usage_error(
+        &[
+            "export",
+            "--weights",
+            path_str(&big),
+            "--element",
+            "f16",
+            "--out",
+            out,
+        ],
+        &["big.json", "f16"],
+    );
+    assert!(err.contains('3'), "names the weight: {err}");
+    assert!(!Path::new(out).exists());
+    let o = run(&["export", "--weights", path_str(&big), "--out", out]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let o = run(&["export", "--help"]);
+    assert!(o.status.success());
+    let help = stdout(&o);
+    for needle in ["--weights", "--blob", "--element", "f16", "int8", "--out"] {
+        assert!(help.contains(needle), "{needle} in:\n{help}");
+    }
+    let o = run(&["train", "--help"]);
+    assert!(stdout(&o).contains("--element"), "{}", stdout(&o));
 }

@@ -9,7 +9,7 @@
 //! Every check that can fail on user input produces a [`Error::Usage`] that names the
 //! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
 //!
-//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench`, `sample`, `experiment` and
+//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench`, `sample`, `export`, `experiment` and
 //! `quickstart`; their bodies are in [`crate::commands`], [`crate::experiment`] and
 //! [`crate::quickstart`], and [`crate::app`] dispatches to them.
 //!
@@ -17,7 +17,7 @@
 //! |---|---|
 //! | `problem` | `--problem` and the problem's constants |
 //! | `train` | `train`: network, solver, gradient, optimisation, run |
-//! | `tools` | `grad`, `eval`, `optimal`, `bench`, `sample` |
+//! | `tools` | `grad`, `eval`, `optimal`, `bench`, `sample`, `export` |
 //! | `experiment` | `experiment` |
 //! | `quickstart` | `quickstart` |
 //! | `validate` | checks of single values, with messages that name the flag |
@@ -42,10 +42,10 @@ use crate::error::Error;
 pub use experiment::{
     ExperimentArgs, ExperimentKind, DEFAULT_MAX_HEAP_GIB, DEFAULT_REFERENCE_STATES,
 };
-pub use host_support::args::SolverMethod;
+pub use host_support::args::{BlobElement, SolverMethod};
 pub use problem::ProblemArgs;
 pub use quickstart::QuickstartArgs;
-pub use tools::{BenchArgs, EvalArgs, GradArgs, OptimalArgs, SampleArgs};
+pub use tools::{BenchArgs, EvalArgs, ExportArgs, GradArgs, OptimalArgs, SampleArgs};
 pub use train::{GradientArgs, NetworkArgs, SolverArgs, SolverOverrides, TrainArgs};
 
 /// Learning-rate schedule.
@@ -106,6 +106,12 @@ pub enum Command {
     Bench(BenchArgs),
     /// Draw initial states from the problem's initial distribution into a states file.
     Sample(SampleArgs),
+    /// Write a controller blob from trained weights (weights.json, or another blob) with
+    /// f32, f16 or int8 weights.
+    #[command(
+        after_help = "Examples:\n  host-trainer export --weights runs/quad/weights.json --element f16 --out quad_f16.blob\n  host-trainer export --blob runs/quad/controller.blob --element int8 --out quad_i8.blob\n\nCheck the result with `firmware-sim inspect --blob FILE` and `firmware-sim simulate`."
+    )]
+    Export(ExportArgs),
     /// Run an experiment (several seeds and gradient modes, figures and result tables);
     /// rerun the same command to resume it.
     Experiment(ExperimentArgs),
@@ -135,7 +141,7 @@ where
             ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
                 let _ = e.print();
                 Err(Error::Usage(
-                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, experiment, quickstart (see --help)"
+                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, export, experiment, quickstart (see --help)"
                         .to_owned(),
                 ))
             }

@@ -1,4 +1,5 @@
-//! The flags of the tools besides `train`: `grad`, `eval`, `optimal`, `bench`, `sample`.
+//! The flags of the tools besides `train`: `grad`, `eval`, `optimal`, `bench`, `sample`,
+//! `export`.
 
 use std::path::PathBuf;
 
@@ -140,3 +141,35 @@ pub struct SampleArgs {
 }
 
 // ---------------------------------------------------------------------------------------
+
+/// `export`: flags of a blob export.
+#[derive(Args, Debug, Clone)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["weights", "blob"])))]
+pub struct ExportArgs {
+    /// Trained weights to export (DIR/weights.json of a training run: the f64 weights and
+    /// the header).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+
+    /// Or: an existing controller blob to convert (its weights widened to f64 exactly,
+    /// then stored in --element; converting an f32 blob gives the same f16 blob as its
+    /// weights.json except where rounding f64 → f32 → f16 differs from f64 → f16 by one
+    /// unit in a tie).
+    #[arg(long, value_name = "FILE")]
+    pub blob: Option<PathBuf>,
+
+    /// Element type of the blob's weights: f32 (4 bytes per weight), f16 (IEEE binary16,
+    /// rounded to nearest, 2 bytes; fails for a weight beyond ±65504) or int8 (matrices as
+    /// int8 with one f32 scale per row, vectors f32; about 1 byte). Layouts:
+    /// docs/blob-format.md.
+    #[arg(long, value_enum, value_name = "ELEMENT", default_value_t = BlobElement::F32)]
+    pub element: BlobElement,
+
+    /// Output blob file (written atomically).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+
+    /// Print nothing on success.
+    #[arg(long)]
+    pub quiet: bool,
+}

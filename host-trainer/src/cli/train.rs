@@ -256,6 +256,14 @@ pub struct TrainArgs {
     #[arg(long, help_heading = "Run")]
     pub resume: bool,
 
+    /// Element type of the run's controller.blob: f32 (4 bytes per weight), f16 (IEEE
+    /// binary16, 2 bytes) or int8 (int8 matrices with an f32 scale per row, about 1
+    /// byte); see docs/blob-format.md. weights.json always holds the f64 weights, and
+    /// `host-trainer export` writes the other element types from it later. May change on
+    /// --resume.
+    #[arg(long, value_enum, value_name = "ELEMENT", default_value_t = BlobElement::F32, help_heading = "Run")]
+    pub element: BlobElement,
+
     /// Output directory (created if needed): metrics.csv, summary.json, weights.json,
     /// controller.blob, checkpoint.json, figures/loss.png.
     #[arg(long, value_name = "DIR", help_heading = "Run")]
@@ -490,6 +498,7 @@ impl TrainArgs {
                 chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)?,
                 resample: self.resample.unwrap_or(preset.resample),
                 threads: self.threads,
+                element: self.element,
             },
         };
         // The flags were checked one by one above, with messages that name them; this is

@@ -25,9 +25,10 @@ use controller_core::limits::{self, Limit, LimitError};
 use host_support::states::validation_seed;
 
 use super::{
-    preset, GradMode, GradientConfig, NetworkConfig, ProblemConfig, SchedulerConfig, SolverConfig,
-    TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY, DEFAULT_DEPTH, DEFAULT_JFB_STEPS,
-    DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K, DEFAULT_VAL_SIZE, DEFAULT_WIDTH,
+    preset, BlobElement, GradMode, GradientConfig, NetworkConfig, ProblemConfig, SchedulerConfig,
+    SolverConfig, TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY, DEFAULT_DEPTH,
+    DEFAULT_JFB_STEPS, DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K, DEFAULT_VAL_SIZE,
+    DEFAULT_WIDTH,
 };
 
 /// The largest learning rate a run accepts (a larger one diverges at the first step).
@@ -106,10 +107,17 @@ impl TrainConfig {
                 chunk_size: crate::engine::DEFAULT_CHUNK_SIZE,
                 resample: p.resample,
                 threads: 0,
+                element: BlobElement::F32,
             },
         };
         config.gradient.unroll_k = default_unroll_k(config.gradient.mode);
         config
+    }
+
+    /// With the exported controller.blob's weights stored as `element`.
+    pub fn with_element(mut self, element: BlobElement) -> Self {
+        self.training.element = element;
+        self
     }
 
     /// With `epochs` epochs; a single-cycle cosine schedule follows the run's length.

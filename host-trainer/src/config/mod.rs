@@ -27,6 +27,7 @@ pub use crate::network::init::InitConfig;
 use crate::optim::{Adam, CosineAnnealing, ReduceLrOnPlateau, Schedule};
 pub use builder::ConfigError;
 pub use controller_core::fixed_point::Method;
+pub use host_support::args::BlobElement;
 pub use preset::{
     preset, Preset, BICYCLES20_EPOCHS, BICYCLES_EPOCHS, COSINE_MIN_LR, QUADROTOR_VAL_EVERY,
 };
@@ -248,6 +249,10 @@ pub struct TrainingConfig {
     pub resample: bool,
     /// Worker threads, 0 = rayon's default.
     pub threads: usize,
+    /// Element type of the exported controller.blob (absent in older run files, which
+    /// wrote f32).
+    #[serde(default)]
+    pub element: BlobElement,
 }
 
 fn one() -> u64 {
@@ -275,12 +280,14 @@ pub struct TrainConfig {
 
 impl TrainConfig {
     /// Configuration fields that may differ between a checkpoint and the run resuming it:
-    /// they do not change the numbers computed (the epoch count only says when to stop).
+    /// they do not change the numbers computed (the epoch count only says when to stop; the
+    /// element type only how controller.blob stores the result).
     pub const RESUME_MAY_DIFFER: &'static [&'static str] = &[
         "training.epochs",
         "training.checkpoint_every",
         "training.val_every",
         "training.threads",
+        "training.element",
     ];
 
     /// A fresh Adam optimizer with this run's learning rate.
