@@ -1,0 +1,286 @@
+//! Compact weight blobs (f16, int8 with per-row scales) against the f32 blob they come
+//! from: the closed-loop cost in the simulator (SIL) and the error of ∇_zφ.
+//!
+//! Every expected figure comes from the f32 blob's own run in this test; nothing here is
+//! a number recorded from the code under test. The compact blobs are written from the f32
+//! blob's weights by `host_trainer::export` (the code of `host-trainer export --blob`),
+//! loaded by `firmware_sim::policy::LoadedBlob` (what `firmware-sim simulate` runs) and
+//! simulated under the nominal scenario from the regression states.
+//!
+//! * [`compact_blobs_keep_the_f32_cost_on_the_regression_fixtures`] runs in every
+//!   `cargo test` on the small committed fixtures (`tests/fixtures/regression/*_w16.blob`):
+//!   f16 within [`F16_BOUND`] (the issue's 0.2 %) of the f32 cost on every state, int8
+//!   within [`INT8_FIXTURE_BOUND`].
+//! * [`sil_accuracy_table`] (ignored: release build recommended, a few seconds) prints the
+//!   README's table for the trained 4×128 blobs of `docs/perf/blobs/` and checks the
+//!   issue's goals on them (f16 0.2 %, int8 1 %):
+//!
+//!   ```text
+//!   cargo test --release -p e2e-tests --test compact_blobs -- --ignored --nocapture
+//!   ```
+
+use std::path::{Path, PathBuf};
+
+use controller_core::blob::{Blob, ElementType};
+use controller_core::Problem;
+use firmware_sim::policy::LoadedBlob;
+use firmware_sim::scenario::Scenario;
+use firmware_sim::sim::ClosedLoop;
+use host_support::states::read_states;
+
+/// Largest accepted |J_f16 / J_f32 − 1| on any state (the issue's goal).
+const F16_BOUND: f64 = 2e-3;
+/// Largest accepted |J_int8 / J_f32 − 1| on any state of the issue's trained 4×128
+/// blobs (the issue's goal).
+const INT8_BOUND: f64 = 1e-2;
+/// The same for the small w16 fixtures (measured worst state: 1.83e-3 on the quadrotor
+/// fixture, 3.88e-3 on 5 bicycles), with room for another libm, not for a change of the
+/// quantization: a wrong scale or a lost row moves the cost by far more.
+const INT8_FIXTURE_BOUND: f64 = 5e-3;
+
+fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The blob with the same header and weights stored as `element` (`host-trainer export
+/// --blob B --element E`).
+fn convert(f32_blob: &[u8], element: ElementType) -> Vec<u8> {
+    let (header, params) = host_trainer::export::read_blob(f32_blob).unwrap();
+    host_trainer::export::write_blob(&header.with_element(element), &params).unwrap()
+}
+
+/// One blob's closed loop from every state: the costs, and every (t, z) it visited.
+struct Run {
+    costs: Vec<f64>,
+    points: Vec<(f64, Vec<f64>)>,
+}
+
+fn closed_loop(bytes: &[u8], states: &Path) -> Run {
+    let blob = LoadedBlob::new(bytes.to_vec()).unwrap();
+    let controller = blob.controller().unwrap();
+    let model = controller.header().problem;
+    let set = read_states(states, model.state_dim()).unwrap();
+    let lp = ClosedLoop::new(model, Scenario::Nominal);
+    let mut policy = blob.policy().unwrap();
+    let mut run = Run {
+        costs: Vec::new(),
+        points: Vec::new(),
+    };
+    for (i, z0) in set.iter().enumerate() {
+        let (traj, result) = lp.run(&mut policy, i, z0).unwrap();
+        assert!(result.cost.is_finite(), "state {i}: cost {}", result.cost);
+        run.costs.push(result.cost);
+        // The states at which a control was computed (the last one has none).
+        for (t, z) in traj
+            .times
+            .iter()
+            .zip(&traj.states)
+            .take(traj.controls.len())
+        {
+            run.points.push((*t, z.clone()));
+        }
+    }
+    run
+}
+
+/// ‖p_e − p_f32‖₂ / ‖p_f32‖₂ of ∇_zφ at every point, the f32 blob's network against the
+/// other's (both evaluated in f32, as the controller does).
+fn gradient_errors(f32_blob: &[u8], other: &[u8], points: &[(f64, Vec<f64>)]) -> Vec<f64> {
+    let (a, b) = (
+        LoadedBlob::new(f32_blob.to_vec()).unwrap(),
+        LoadedBlob::new(other.to_vec()).unwrap(),
+    );
+    let (ca, cb) = (a.controller().unwrap(), b.controller().unwrap());
+    let (na, nb) = (ca.network(), cb.network());
+    let shape = na.shape();
+    let n = shape.input_dim - 1;
+    let mut scratch =
+        vec![0.0f32; controller_core::value_net::RuntimeValueNetwork::<f32>::scratch_len(&shape)];
+    let (mut pa, mut pb) = (vec![0.0f32; n], vec![0.0f32; n]);
+    points
+        .iter()
+        .map(|(t, z)| {
+            let z: Vec<f32> = z.iter().map(|&x| x as f32).collect();
+            na.value_gradient(*t as f32, &z, &mut pa, &mut scratch)
+                .unwrap();
+            nb.value_gradient(*t as f32, &z, &mut pb, &mut scratch)
+                .unwrap();
+            let diff: f64 = pa
+                .iter()
+                .zip(&pb)
+                .map(|(&x, &y)| (f64::from(x) - f64::from(y)).powi(2))
+                .sum();
+            let norm: f64 = pa.iter().map(|&x| f64::from(x).powi(2)).sum();
+            (diff / norm.max(f64::MIN_POSITIVE)).sqrt()
+        })
+        .collect()
+}
+
+/// One row of the table: cost and gradient error of `element` against f32.
+struct Row {
+    element: ElementType,
+    blob_bytes: usize,
+    mean_cost: f64,
+    /// mean J_e / mean J_f32 − 1.
+    mean_rel: f64,
+    /// max over states of |J_e / J_f32 − 1|.
+    max_state_rel: f64,
+    /// ∇_zφ relative error at the initial states (t = 0): max.
+    grad0_max: f64,
+    /// Along the f32 closed-loop trajectories: median and max.
+    grad_median: f64,
+    grad_max: f64,
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let k = s.len() / 2;
+    if s.len() % 2 == 1 {
+        s[k]
+    } else {
+        0.5 * (s[k - 1] + s[k])
+    }
+}
+
+fn max(v: &[f64]) -> f64 {
+    v.iter().copied().fold(0.0, f64::max)
+}
+
+/// The f32 blob at `blob` and its f16 and int8 conversions, on the states at `states`.
+fn compare(blob: &Path, states: &Path) -> Vec<Row> {
+    let f32_bytes = std::fs::read(blob).unwrap();
+    assert_eq!(
+        Blob::decode(&f32_bytes).unwrap().element(),
+        ElementType::F32Le,
+        "{}: the reference must be an f32 blob",
+        blob.display()
+    );
+    let reference = closed_loop(&f32_bytes, states);
+    let n_states = reference.costs.len();
+    let initial: Vec<(f64, Vec<f64>)> = read_states(states, reference.points[0].1.len())
+        .unwrap()
+        .iter()
+        .map(|z| (0.0, z.to_vec()))
+        .collect();
+    ElementType::ALL
+        .iter()
+        .map(|&element| {
+            let bytes = convert(&f32_bytes, element);
+            let decoded = Blob::decode(&bytes).unwrap();
+            assert_eq!(decoded.element(), element);
+            if element != ElementType::F32Le {
+                // The comparison is with a blob whose weights really changed.
+                let (a, b) = (Blob::decode(&f32_bytes).unwrap(), decoded);
+                assert!(
+                    a.weight_iter().zip(b.weight_iter()).any(|(x, y)| x != y),
+                    "{element}: the weights did not change"
+                );
+            }
+            let run = closed_loop(&bytes, states);
+            assert_eq!(run.costs.len(), n_states);
+            let rel: Vec<f64> = run
+                .costs
+                .iter()
+                .zip(&reference.costs)
+                .map(|(c, r)| (c / r - 1.0).abs())
+                .collect();
+            let grad = gradient_errors(&f32_bytes, &bytes, &reference.points);
+            let grad0 = gradient_errors(&f32_bytes, &bytes, &initial);
+            Row {
+                element,
+                blob_bytes: bytes.len(),
+                mean_cost: mean(&run.costs),
+                mean_rel: mean(&run.costs) / mean(&reference.costs) - 1.0,
+                max_state_rel: max(&rel),
+                grad0_max: max(&grad0),
+                grad_median: median(&grad),
+                grad_max: max(&grad),
+            }
+        })
+        .collect()
+}
+
+fn check(name: &str, rows: &[Row], int8_bound: f64) {
+    for r in rows {
+        let bound = match r.element {
+            ElementType::F32Le => 0.0,
+            ElementType::F16Le => F16_BOUND,
+            ElementType::I8RowScaled => int8_bound,
+        };
+        assert!(
+            r.max_state_rel <= bound,
+            "{name} {}: a state's cost is {:.3e} off the f32 blob's (bound {bound:e})",
+            r.element,
+            r.max_state_rel
+        );
+    }
+}
+
+fn print_table(name: &str, rows: &[Row]) {
+    for r in rows {
+        println!(
+            "| {name} | {} | {} | {:.6} | {:+.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} |",
+            r.element,
+            r.blob_bytes,
+            r.mean_cost,
+            r.mean_rel,
+            r.max_state_rel,
+            r.grad0_max,
+            r.grad_median,
+            r.grad_max
+        );
+    }
+}
+
+const HEADER: &str = "| problem | element | blob bytes | mean cost | mean cost / f32 − 1 | max state \\|J/J_f32 − 1\\| | ∇zφ error at t = 0, max | along the f32 loop, median | max |\n|---|---|---:|---:|---:|---:|---:|---:|---:|";
+
+#[test]
+fn compact_blobs_keep_the_f32_cost_on_the_regression_fixtures() {
+    let dir = workspace().join("tests/fixtures/regression");
+    for (name, blob, states) in [
+        (
+            "quadrotor_w16",
+            "quadrotor_w16.blob",
+            "quadrotor_states.csv",
+        ),
+        (
+            "bicycles5_w16",
+            "bicycles5_w16.blob",
+            "bicycles5_states.csv",
+        ),
+    ] {
+        let rows = compare(&dir.join(blob), &dir.join(states));
+        println!("{HEADER}");
+        print_table(name, &rows);
+        check(name, &rows, INT8_FIXTURE_BOUND);
+    }
+}
+
+#[test]
+#[ignore = "the trained 4×128 blobs: run with --release -- --ignored --nocapture"]
+fn sil_accuracy_table() {
+    let blobs = workspace().join("docs/perf/blobs");
+    let states = workspace().join("tests/fixtures/regression");
+    println!("{HEADER}");
+    for (name, blob, states_file) in [
+        (
+            "quadrotor 4×128",
+            "quadrotor_4x128.blob",
+            "quadrotor_states.csv",
+        ),
+        (
+            "5 bicycles 4×128",
+            "bicycles5_trained_4x128.blob",
+            "bicycles5_states.csv",
+        ),
+    ] {
+        let rows = compare(&blobs.join(blob), &states.join(states_file));
+        print_table(name, &rows);
+        check(name, &rows, INT8_BOUND);
+    }
+}
