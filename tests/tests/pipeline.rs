@@ -225,3 +225,47 @@ fn bicycle_preset_initialisation_starts_inside_the_bounds() {
         paper.cost.mean
     );
 }
+
+/// `train --element f16`: controller.blob holds f16 weights (the f64 weights of
+/// weights.json rounded to f16), weights.json keeps the f64 weights, the element is
+/// recorded in summary.json, and the blob simulates.
+#[test]
+fn train_with_element_f16_writes_an_f16_controller_blob() {
+    use controller_core::blob::{Blob, ElementType};
+    use host_trainer::config::BlobElement;
+
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let mut config = small_quadrotor().with_element(BlobElement::F16);
+    config.training.epochs = 2;
+    train(&run, &config);
+    let bytes = std::fs::read(run.join("controller.blob")).unwrap();
+    let blob = Blob::decode(&bytes).unwrap();
+    assert_eq!(blob.element(), ElementType::F16Le);
+    let (header, params) = load_weights_json(&run.join("weights.json")).unwrap();
+    assert_eq!(header.payload.element, ElementType::F32Le);
+    assert_eq!(
+        blob.header(),
+        &header.clone().with_element(ElementType::F16Le)
+    );
+    let expected =
+        host_trainer::export::write_blob(&header.with_element(ElementType::F16Le), &params)
+            .unwrap();
+    assert_eq!(bytes, expected, "the blob is weights.json exported as f16");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["config"]["training"]["element"], "f16");
+    let out = dir.path().join("sil");
+    let report = simulate(&SimulateArgs {
+        blob: run.join("controller.blob"),
+        states: None,
+        samples: Some(2),
+        seed: 0,
+        scenario: scenario(ScenarioKind::Nominal),
+        solver: host_support::args::SolverMethod::Gradient,
+        out,
+        quiet: true,
+    })
+    .unwrap();
+    assert_eq!(report.cost.non_finite, 0);
+}
