@@ -1,6 +1,10 @@
 #!/usr/bin/env python3
 """Read a controller weight blob (docs/blob-format.md): header, weights, CRC check.
 
+Reads every element type: F32Le (f32), F16Le (IEEE binary16) and I8RowScaled (int8
+matrices with one f32 scale per row, f32 vectors); the weights are printed as the f32
+values the controller computes with (f16 widened, int8 as s_i * q_ij rounded to f32).
+
 usage: read_blob.py BLOB [--json]     (standard library only)
 """
 import json, struct, sys, zlib
@@ -20,7 +24,8 @@ HEADER = [  # BlobHeader's fields in order; enums are a varint variant index, th
     ("bounds", ("seq", [("lower", ("option", F)), ("upper", ("option", F))])),
     ("provenance", [("seed", U), ("epochs", U), ("mode", ("enum", [
         ("Jfb", None), ("Implicit", None), ("Unrolled", [("k", U)]), ("JfbDiagonal", None), ("JfbSteps", [("k", U)])])), ("final_loss", F)]),
-    ("payload", [("element", ("enum", [("F32Le", None)])), ("len", U)]),
+    ("payload", [("element", ("enum", [("F32Le", None), ("F16Le", None), ("I8RowScaled", None)])),
+                 ("len", U)]),
 ]
 
 
@@ -62,6 +67,60 @@ def read(buf, pos, kind):
     return {name: value}, pos
 
 
+def tensors(net):
+    """(name, rows, cols, is_matrix) in parameter order: K0, b0, K1, b1, ..., w, A, c, b."""
+    d, w, depth, rank = net["input_dim"], net["width"], net["depth"], net["rank"]
+    out = []
+    for layer in range(depth):
+        out.append((f"K{layer}", w, d if layer == 0 else w, True))
+        out.append((f"b{layer}", w, 1, False))
+    return out + [("w", w, 1, False), ("A", rank, d, True), ("c", d, 1, False), ("b", 1, 1, False)]
+
+
+def pad4(n):
+    return (n + 3) // 4 * 4
+
+
+def f32(x):
+    """x rounded to the nearest f32 (as the controller's f32 product s_i * q_ij is)."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def payload_bytes(element, net, n):
+    if element == "F32Le":
+        return 4 * n
+    if element == "F16Le":
+        return pad4(2 * n)
+    return sum(4 * r + pad4(r * c) if m else 4 * r * c for _, r, c, m in tensors(net))
+
+
+def zero(pad, what):
+    if any(pad):
+        sys.exit(f"non-zero padding after {what}")
+
+
+def read_weights(blob, offset, element, net, n):
+    """The weights as f32 values (Python floats), in parameter order."""
+    if element == "F32Le":
+        return list(struct.unpack_from(f"<{n}f", blob, offset))
+    if element == "F16Le":  # binary16 little-endian, then zeros to a multiple of 4
+        zero(blob[offset + 2 * n:offset + pad4(2 * n)], "the f16 weights")
+        return list(struct.unpack_from(f"<{n}e", blob, offset))
+    weights, pos = [], offset  # I8RowScaled, tensor by tensor
+    for name, rows, cols, matrix in tensors(net):
+        if not matrix:  # a vector: f32
+            weights += struct.unpack_from(f"<{rows}f", blob, pos)
+            pos += 4 * rows
+            continue
+        scales = struct.unpack_from(f"<{rows}f", blob, pos)  # one f32 scale per row
+        pos += 4 * rows
+        q = struct.unpack_from(f"<{rows * cols}b", blob, pos)  # int8, row-major
+        zero(blob[pos + rows * cols:pos + pad4(rows * cols)], f"the int8 values of {name}")
+        pos += pad4(rows * cols)
+        weights += [f32(scales[i] * q[i * cols + j]) for i in range(rows) for j in range(cols)]
+    return weights
+
+
 def main():
     blob = open(sys.argv[1], "rb").read()
     if blob[:4] != b"JFBC":
@@ -74,15 +133,17 @@ def main():
         sys.exit("checksum mismatch")
     header, end = read(blob, 6, HEADER)
     offset = (end + 3) // 4 * 4  # zero padding to a multiple of 4
-    n = header["payload"]["len"]
-    if offset + 4 * n + 4 != len(blob):
+    n, element = header["payload"]["len"], header["payload"]["element"]
+    size = payload_bytes(element, header["network"], n)
+    if offset + size + 4 != len(blob):
         sys.exit("length does not match the header")
-    weights = list(struct.unpack_from(f"<{n}f", blob, offset))
+    weights = read_weights(blob, offset, element, header["network"], n)
     if "--json" in sys.argv[2:]:
         json.dump({"version": version, "header": header, "payload_offset": offset,
-                   "crc32": crc, "weights": weights}, sys.stdout)
+                   "payload_bytes": size, "crc32": crc, "weights": weights}, sys.stdout)
         return
-    print(f"version {version}, header {end - 6} bytes, payload at {offset}, crc32 ok")
+    print(f"version {version}, header {end - 6} bytes, payload at {offset} "
+          f"({element}, {size} bytes), crc32 ok")
     for key, value in header.items():
         print(f"  {key}: {value}")
     print(f"  weights[:4] = {weights[:4]}")

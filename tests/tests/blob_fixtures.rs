@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use controller_core::blob::{Blob, BlobHeader, GradientMode, Provenance};
+use controller_core::blob::{Blob, BlobHeader, ElementType, GradientMode, Provenance};
 use controller_core::value_net::Tensor;
 use controller_core::{
     Bicycles, FixedPointSettings, NetworkShape, Problem, ProblemModel, Quadrotor,
@@ -177,42 +177,127 @@ fn fixtures_are_up_to_date() {
     }
 }
 
+/// The Python reader against the Rust decoder on every fixture in every element type
+/// (the committed f32 blobs, and their f16 and int8 exports written to a temporary
+/// directory): the same header, payload offset and size, and bit for bit the same f32
+/// weights (f16 widened, int8 as s_i · q_ij rounded to f32).
 #[test]
 fn python_reader_agrees_with_the_rust_decoder() {
     let script = workspace().join("scripts/read_blob.py");
+    let dir = tempfile::tempdir().unwrap();
     for f in fixtures() {
-        let path = workspace().join(format!("tests/fixtures/{}.blob", f.name));
-        let out = Command::new("python3")
-            .arg(&script)
-            .arg(&path)
-            .arg("--json")
-            .output()
-            .expect("python3 must be installed");
-        assert!(
-            out.status.success(),
-            "read_blob.py failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        let blob = Blob::decode(&bytes).unwrap();
-        // The script prints the header in serde's JSON shape: it must be the same header.
-        let header: BlobHeader = serde_json::from_value(v["header"].clone()).unwrap();
-        assert_eq!(&header, blob.header(), "{}", f.name);
-        assert_eq!(v["version"], 1);
-        assert_eq!(v["payload_offset"], blob.payload_offset());
-        let weights: Vec<f64> = serde_json::from_value(v["weights"].clone()).unwrap();
-        let rust: Vec<f64> = blob.weight_iter().map(f64::from).collect();
-        assert_eq!(weights, rust, "{}", f.name);
-        // The plain-text summary works too.
-        let out = Command::new("python3")
-            .arg(&script)
-            .arg(&path)
-            .output()
-            .unwrap();
-        assert!(out.status.success());
-        assert!(String::from_utf8_lossy(&out.stdout).contains("crc32 ok"));
+        for element in ElementType::ALL {
+            let path = if element == ElementType::F32Le {
+                workspace().join(format!("tests/fixtures/{}.blob", f.name))
+            } else {
+                let path = dir.path().join(format!("{}_{element}.blob", f.name));
+                let header = f.header.clone().with_element(element);
+                std::fs::write(&path, write_blob(&header, &f.params).unwrap()).unwrap();
+                path
+            };
+            let what = format!("{} as {element}", f.name);
+            let out = Command::new("python3")
+                .arg(&script)
+                .arg(&path)
+                .arg("--json")
+                .output()
+                .expect("python3 must be installed");
+            assert!(
+                out.status.success(),
+                "{what}: read_blob.py failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            let blob = Blob::decode(&bytes).unwrap();
+            assert_eq!(blob.element(), element, "{what}");
+            // The script prints the header in serde's JSON shape: it must be the same
+            // header.
+            let header: BlobHeader = serde_json::from_value(v["header"].clone()).unwrap();
+            assert_eq!(&header, blob.header(), "{what}");
+            assert_eq!(v["version"], 1);
+            assert_eq!(v["payload_offset"], blob.payload_offset(), "{what}");
+            assert_eq!(v["payload_bytes"], blob.payload_bytes().len(), "{what}");
+            let weights: Vec<f64> = serde_json::from_value(v["weights"].clone()).unwrap();
+            let rust: Vec<f64> = blob.weight_iter().map(f64::from).collect();
+            assert_eq!(weights, rust, "{what}");
+            // The plain-text summary works too.
+            let out = Command::new("python3")
+                .arg(&script)
+                .arg(&path)
+                .output()
+                .unwrap();
+            assert!(out.status.success());
+            let text = String::from_utf8_lossy(&out.stdout);
+            assert!(text.contains("crc32 ok"), "{what}: {text}");
+            assert!(text.contains(&format!("{element:?}")), "{what}: {text}");
+        }
     }
+}
+
+/// A non-zero byte in the padding of a compact payload (with a valid CRC) is refused by
+/// both readers.
+#[test]
+fn both_readers_reject_non_zero_payload_padding() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut checked = Vec::new();
+    for f in fixtures() {
+        for element in [ElementType::F16Le, ElementType::I8RowScaled] {
+            let header = f.header.clone().with_element(element);
+            let good = write_blob(&header, &f.params).unwrap();
+            let offset = Blob::decode(&good).unwrap().payload_offset();
+            // The first padding byte of the payload, if this shape has one.
+            let pad = match element {
+                ElementType::F16Le => {
+                    let n = f.params.len();
+                    (n % 2 == 1).then_some(offset + 2 * n)
+                }
+                _ => {
+                    let mut pos = offset;
+                    let mut found = None;
+                    for info in header.network.tensors().unwrap() {
+                        if controller_core::value_net::is_matrix(&info) {
+                            pos += 4 * info.rows;
+                            if info.len() % 4 != 0 && found.is_none() {
+                                found = Some(pos + info.len());
+                            }
+                            pos += info.len().div_ceil(4) * 4;
+                        } else {
+                            pos += 4 * info.len();
+                        }
+                    }
+                    found
+                }
+            };
+            let Some(pad) = pad else { continue };
+            checked.push(format!("{} {element}", f.name));
+            let mut bad = good.clone();
+            bad[pad] = 1;
+            let body = bad.len() - 4;
+            let crc = controller_core::blob::crc32(&bad[..body]);
+            bad[body..].copy_from_slice(&crc.to_le_bytes());
+            assert!(Blob::decode(&bad).is_err(), "{} {element}", f.name);
+            let path = dir.path().join(format!("{}_{element}_pad.blob", f.name));
+            std::fs::write(&path, &bad).unwrap();
+            let out = Command::new("python3")
+                .arg(workspace().join("scripts/read_blob.py"))
+                .arg(&path)
+                .output()
+                .unwrap();
+            assert!(!out.status.success(), "{} {element}", f.name);
+            assert!(
+                String::from_utf8_lossy(&out.stderr).contains("padding"),
+                "{} {element}: {}",
+                f.name,
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+    println!("padding checked in {checked:?}");
+    assert!(
+        checked.len() >= 2,
+        "the fixtures have no padded payload: {checked:?}"
+    );
 }
 
 #[test]
