@@ -25,7 +25,7 @@ use controller_core::blob::{Blob, ElementType};
 use controller_core::Problem;
 use firmware_sim::policy::LoadedBlob;
 use firmware_sim::scenario::Scenario;
-use firmware_sim::sim::ClosedLoop;
+use firmware_sim::sim::{ClosedLoop, Policy, StepInfo};
 use host_support::states::read_states;
 
 /// Largest accepted |J_f16 / J_f32 − 1| on any state (the goal).
@@ -47,6 +47,89 @@ fn workspace() -> PathBuf {
 fn convert(f32_blob: &[u8], element: ElementType) -> Vec<u8> {
     let (header, params) = host_trainer::export::read_blob(f32_blob).unwrap();
     host_trainer::export::write_blob(&header.with_element(element), &params).unwrap()
+}
+
+/// A controller of compile-time shape that reads its weights in place in their stored
+/// element type, converting them in the kernels' load path as the target does
+/// (`QuadrotorControllerF16`, `Bicycles5ControllerI8`, …), as a simulator policy. The
+/// warm start is the previous control, as in `BlobPolicy`.
+struct InPlace<'c, const N: usize, const M: usize> {
+    #[allow(clippy::type_complexity)]
+    control: Box<
+        dyn Fn(
+                f32,
+                &[f32; N],
+                &mut controller_core::WarmStart<f32, M>,
+            )
+                -> Result<controller_core::ControlOutput<f32, M>, controller_core::ControlError>
+            + 'c,
+    >,
+    warm: controller_core::WarmStart<f32, M>,
+}
+
+impl<const N: usize, const M: usize> Policy for InPlace<'_, N, M> {
+    fn state_dim(&self) -> usize {
+        N
+    }
+    fn control_dim(&self) -> usize {
+        M
+    }
+    fn reset(&mut self) {
+        self.warm.reset();
+    }
+    fn control(&mut self, t: f64, z: &[f64], u: &mut [f64]) -> StepInfo {
+        let z: [f32; N] = std::array::from_fn(|i| z[i] as f32);
+        let out = (self.control)(t as f32, &z, &mut self.warm).unwrap();
+        for (a, &b) in u.iter_mut().zip(&out.u) {
+            *a = f64::from(b);
+        }
+        StepInfo {
+            iterations: out.iterations,
+            termination: out.termination,
+            residual: f64::from(out.residual),
+        }
+    }
+}
+
+/// Closed-loop costs of `policy` from every state of `states`.
+fn costs_of(
+    policy: &mut dyn Policy,
+    model: controller_core::ProblemModel<f64>,
+    states: &Path,
+) -> Vec<f64> {
+    let set = read_states(states, model.state_dim()).unwrap();
+    let lp = ClosedLoop::new(model, Scenario::Nominal);
+    set.iter()
+        .enumerate()
+        .map(|(i, z0)| lp.run(policy, i, z0).unwrap().1.cost)
+        .collect()
+}
+
+/// The costs of the 4×128 blob `bytes` (aligned) under the in-place controller of its
+/// element type.
+fn in_place_costs(bytes: &[u8], states: &Path) -> Vec<f64> {
+    use controller_core::controller::*;
+    let blob = Blob::decode(bytes).unwrap();
+    let model = blob.header().problem;
+    macro_rules! run {
+        ($ty:ty, $n:literal, $m:literal) => {{
+            let c = <$ty>::from_blob(bytes).unwrap();
+            let mut p = InPlace::<$n, $m> {
+                control: Box::new(move |t, z, w| c.control(t, z, w)),
+                warm: controller_core::WarmStart::new(),
+            };
+            costs_of(&mut p, model, states)
+        }};
+    }
+    let quad = matches!(model, controller_core::ProblemModel::Quadrotor(_));
+    match (quad, blob.element()) {
+        (true, ElementType::F32Le) => run!(QuadrotorController, 12, 4),
+        (true, ElementType::F16Le) => run!(QuadrotorControllerF16, 12, 4),
+        (true, ElementType::I8RowScaled) => run!(QuadrotorControllerI8, 12, 4),
+        (false, ElementType::F32Le) => run!(Bicycles5Controller, 20, 10),
+        (false, ElementType::F16Le) => run!(Bicycles5ControllerF16, 20, 10),
+        (false, ElementType::I8RowScaled) => run!(Bicycles5ControllerI8, 20, 10),
+    }
 }
 
 /// One blob's closed loop from every state: the costs, and every (t, z) it visited.
@@ -267,6 +350,7 @@ fn sil_accuracy_table() {
     let blobs = workspace().join("docs/perf/blobs");
     let states = workspace().join("tests/fixtures/regression");
     println!("{HEADER}");
+    let mut in_place = Vec::new();
     for (name, blob, states_file) in [
         (
             "quadrotor 4×128",
@@ -282,5 +366,41 @@ fn sil_accuracy_table() {
         let rows = compare(&blobs.join(blob), &states.join(states_file));
         print_table(name, &rows);
         check(name, &rows, INT8_BOUND);
+        in_place.push((name, blob, states_file));
+    }
+    // The same blobs under the compile-time controllers that read f16 and int8 in place
+    // (the target's arithmetic: int8 as s_i · Σ_j q_ij x_j, not Σ_j (s_i q_ij) x_j):
+    // their cost against the f32 blob's, and against the dequantized SIL run above.
+    println!("\n| problem | element | in-place mean cost vs f32 | worst state vs f32 | worst state vs dequantized SIL |\n|---|---|---:|---:|---:|");
+    for (name, blob, states_file) in in_place {
+        let f32_bytes = std::fs::read(blobs.join(blob)).unwrap();
+        let states = states.join(states_file);
+        let reference = closed_loop(&f32_bytes, &states).costs;
+        for element in ElementType::ALL {
+            let bytes = controller_core::blob::AlignedBytes::from(convert(&f32_bytes, element));
+            let got = in_place_costs(&bytes, &states);
+            let sil = closed_loop(&bytes, &states).costs;
+            let worst = |a: &[f64], b: &[f64]| {
+                max(&a
+                    .iter()
+                    .zip(b)
+                    .map(|(x, y)| (x / y - 1.0).abs())
+                    .collect::<Vec<_>>())
+            };
+            let (vs_f32, vs_sil) = (worst(&got, &reference), worst(&got, &sil));
+            println!(
+                "| {name} | {element} | {:+.2e} | {vs_f32:.2e} | {vs_sil:.2e} |",
+                mean(&got) / mean(&reference) - 1.0
+            );
+            let bound = match element {
+                ElementType::F32Le => 1e-6,
+                ElementType::F16Le => F16_BOUND,
+                ElementType::I8RowScaled => INT8_BOUND,
+            };
+            assert!(
+                vs_f32 <= bound,
+                "{name} {element} in place: {vs_f32:e} off f32"
+            );
+        }
     }
 }
