@@ -1,9 +1,11 @@
 //! Export of trained weights: the controller blob and `weights.json`.
 //!
 //! * The **blob** (`controller_core::blob`, layout in `docs/blob-format.md`) is what the
-//!   controller loads: header + f32 weights + CRC. [`write_blob`] rounds the f64
-//!   parameters to f32 (rejecting values that overflow f32); [`read_blob`] decodes a
-//!   blob from bytes at any alignment and returns the weights widened to f64 (exact).
+//!   controller loads: header + weights + CRC. [`write_blob`] rounds the f64
+//!   parameters to f32 (rejecting values that overflow f32), then stores them in the
+//!   header's `payload.element` (f32, f16 or row-scaled int8; `host-trainer export
+//!   --element`); [`read_blob`] decodes a blob of any element type from bytes at any
+//!   alignment and returns the weights widened to f64 (exact).
 //! * **`weights.json`** (layout in `docs/weights-format.md`) holds the same header and
 //!   the f64 parameters tensor by tensor, for inspection and for other tools:
 //!
@@ -352,7 +354,8 @@ pub fn params_to_f32(params: &[f64]) -> Result<Vec<f32>, ExportError> {
         .collect()
 }
 
-/// A blob for `header` and the f64 parameters (rounded to f32).
+/// A blob for `header` and the f64 parameters (rounded to f32, then stored in the
+/// header's element type: `header.clone().with_element(e)` chooses it).
 pub fn write_blob(header: &BlobHeader, params: &[f64]) -> Result<Vec<u8>, ExportError> {
     check_params(header, params)?;
     let weights = params_to_f32(params)?;

@@ -151,10 +151,9 @@ pub struct ExportArgs {
     #[arg(long, value_name = "FILE")]
     pub weights: Option<PathBuf>,
 
-    /// Or: an existing controller blob to convert (its weights widened to f64 exactly,
-    /// then stored in --element; converting an f32 blob gives the same f16 blob as its
-    /// weights.json except where rounding f64 → f32 → f16 differs from f64 → f16 by one
-    /// unit in a tie).
+    /// Or: an existing controller blob to convert to --element. A run's f32
+    /// controller.blob gives exactly the blob its weights.json gives (both are rounded to
+    /// f32 first); converting a compact blob back does not restore the lost precision.
     #[arg(long, value_name = "FILE")]
     pub blob: Option<PathBuf>,
 
