@@ -11,6 +11,9 @@
 //!   prints);
 //! * one control step (gradient or Newton solve, at an ordinary, a large or a
 //!   non-finite state) returns a finite control or an error, never a panic;
+//! * for an f16 or int8 payload (a fifth of the blobs each, written to the layout of
+//!   their element type), the dequantized weights (`Blob::weight_iter`, what the host
+//!   tools load) build the same controller;
 //! * its iterations and halvings are within the bound, and its thread CPU time is
 //!   within the bound's units at 50 ns each plus 2 ms (measured worst: 9.2 ns on a
 //!   loaded machine).
@@ -18,10 +21,11 @@
 //! `FUZZ_BLOBS=N FUZZ_SEED=S cargo test --release -p controller-core --test fuzz_blobs`
 //! runs a longer campaign (the README's reliability section has the figures).
 
-use controller_core::blob::{AlignedBytes, Blob, BlobHeader};
+use controller_core::blob::{AlignedBytes, Blob, BlobHeader, ElementType};
 use controller_core::controller::RuntimeController;
 use controller_core::fixed_point::Method;
 use controller_core::limits::work_bound;
+use controller_core::value_net::{f16, is_matrix};
 use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
 
 mod common;
@@ -182,9 +186,63 @@ impl Fuzz {
         }
     }
 
+    /// The payload of `weights` in the header's element type (f32 as given; f16 rounded,
+    /// so hostile values become ±∞; int8 with hostile values as row scales and random
+    /// int8 entries, and a little non-zero padding now and then).
+    fn payload(&mut self, body: &mut Vec<u8>, h: &BlobHeader, weights: &[f32]) {
+        match h.payload.element {
+            ElementType::F32Le => weights
+                .iter()
+                .for_each(|w| body.extend_from_slice(&w.to_le_bytes())),
+            ElementType::F16Le => {
+                weights
+                    .iter()
+                    .for_each(|&w| body.extend_from_slice(&f16::from_f32(w).to_le_bytes()));
+                while !body.len().is_multiple_of(4) {
+                    body.push(if self.chance(0.05) { 1 } else { 0 });
+                }
+            }
+            ElementType::I8RowScaled => {
+                let Ok(tensors) = h.network.tensors() else {
+                    return;
+                };
+                // At most 64 KiB, like the f32 payload's 4096 weights: a hostile shape
+                // gives a truncated payload, which the decoder must refuse.
+                const CAP: usize = 1 << 16;
+                let mut next = weights.iter().copied().cycle();
+                for t in tensors {
+                    if body.len() > CAP {
+                        break;
+                    }
+                    if is_matrix(&t) {
+                        for _ in 0..t.rows.min(CAP) {
+                            let s = next.next().unwrap_or(0.0).abs() / 64.0;
+                            body.extend_from_slice(&s.to_le_bytes());
+                        }
+                        for _ in 0..t.len().min(CAP) {
+                            body.push(self.rng.next_u64() as u8);
+                        }
+                        while !body.len().is_multiple_of(4) {
+                            body.push(if self.chance(0.05) { 1 } else { 0 });
+                        }
+                    } else {
+                        for _ in 0..t.len().min(CAP) {
+                            body.extend_from_slice(&next.next().unwrap_or(0.0).to_le_bytes());
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     /// A blob with a valid CRC.
     fn blob(&mut self) -> Vec<u8> {
-        let h = self.header();
+        let mut h = self.header();
+        h.payload.element = match self.below(5) {
+            0 => ElementType::F16Le,
+            1 => ElementType::I8RowScaled,
+            _ => ElementType::F32Le,
+        };
         let len = (h.payload.len as usize).min(4096);
         let weights: Vec<f32> = (0..len).map(|_| self.weight()).collect();
         let mut body = b"JFBC".to_vec();
@@ -194,9 +252,7 @@ impl Fuzz {
         while !body.len().is_multiple_of(4) {
             body.push(0);
         }
-        for w in &weights {
-            body.extend_from_slice(&w.to_le_bytes());
-        }
+        self.payload(&mut body, &h, &weights);
         if self.chance(0.25) {
             // Overwrite a few bytes of the header or the payload.
             for _ in 0..1 + self.below(4) {
@@ -223,6 +279,8 @@ impl Fuzz {
 struct Tally {
     blobs: u64,
     accepted: u64,
+    /// Accepted blobs with an f16 or int8 payload.
+    compact: u64,
     controlled: u64,
     control_errors: u64,
     /// Converged, IterationLimit, NonFinite.
@@ -244,7 +302,15 @@ fn campaign(count: u64, seed: u64) -> Tally {
         };
         tally.accepted += 1;
         let bound = work_bound(blob.header()).expect("every accepted header has a work bound");
-        let Ok(mut c) = RuntimeController::<f32, ProblemModel<f32>>::from_blob(&bytes) else {
+        let weights_buf: Vec<f32>;
+        let loaded = if blob.element() == ElementType::F32Le {
+            RuntimeController::<f32, ProblemModel<f32>>::from_blob(&bytes)
+        } else {
+            tally.compact += 1;
+            weights_buf = blob.weight_iter().collect();
+            RuntimeController::from_parts(blob.header().clone(), &weights_buf)
+        };
+        let Ok(mut c) = loaded else {
             continue;
         };
         if fz.chance(0.5) {
@@ -300,9 +366,10 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
     let start = std::time::Instant::now();
     let t = campaign(count, seed);
     eprintln!(
-        "fuzz: {} blobs (seed {seed}), {} accepted, {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; worst CPU {:.3} ns per bound unit; {:.1} s",
+        "fuzz: {} blobs (seed {seed}), {} accepted ({} f16 or int8), {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; worst CPU {:.3} ns per bound unit; {:.1} s",
         t.blobs,
         t.accepted,
+        t.compact,
         t.controlled,
         t.terminations[0],
         t.terminations[1],
@@ -312,6 +379,8 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
         t.max_ratio,
         start.elapsed().as_secs_f64()
     );
-    // The campaign must reach the controller often enough to mean something.
+    // The campaign must reach the controller often enough to mean something, with the
+    // compact element types among the accepted blobs.
     assert!(t.accepted * 20 >= t.blobs, "{t:?}");
+    assert!(t.compact * 10 >= t.accepted, "{t:?}");
 }

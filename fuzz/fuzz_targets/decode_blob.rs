@@ -8,6 +8,9 @@
 //! - bit 1: the Newton solve instead of the gradient iteration;
 //! - bits 2–3: the state's scale (1, 1e3, 1e30, or a NaN coordinate).
 //!
+//! f16 and int8 blobs are loaded through their dequantized weights (`Blob::weight_iter`),
+//! as `firmware-sim` loads them.
+//!
 //! For every accepted blob it asserts what the CI test `controller-core/tests/fuzz_blobs.rs`
 //! asserts: a work bound exists (`limits::work_bound`, what `firmware-sim inspect`
 //! prints), the step's iterations and halvings are within it, and the step returns a
@@ -15,7 +18,7 @@
 //! allocation above `-rss_limit_mb` is a finding.
 #![no_main]
 
-use controller_core::blob::{crc32, AlignedBytes, Blob};
+use controller_core::blob::{crc32, AlignedBytes, Blob, ElementType};
 use controller_core::controller::RuntimeController;
 use controller_core::fixed_point::Method;
 use controller_core::limits::work_bound;
@@ -37,7 +40,15 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     let bound = work_bound(decoded.header()).expect("an accepted header has a work bound");
-    let Ok(mut c) = RuntimeController::<f32, ProblemModel<f32>>::from_blob(bytes.as_bytes()) else {
+    // f16 and int8 payloads load as the host tools load them: dequantized to f32.
+    let weights: Vec<f32>;
+    let loaded = if decoded.element() == ElementType::F32Le {
+        RuntimeController::<f32, ProblemModel<f32>>::from_blob(bytes.as_bytes())
+    } else {
+        weights = decoded.weight_iter().collect();
+        RuntimeController::from_parts(decoded.header().clone(), &weights)
+    };
+    let Ok(mut c) = loaded else {
         return;
     };
     if mode & 2 == 2 {
