@@ -941,6 +941,13 @@ mod value_net {
     fn kernel_self_check_passes() {
         assert_eq!(controller_core::value_net::check_f32_kernels(), Ok(()));
     }
+
+    /// The same for the binary16-weight kernels (portable with the `half` conversion on
+    /// the host; the VCVTB/VCVTT assembly on the firmware, at the start of every PIL run).
+    #[test]
+    fn f16_kernel_self_check_passes() {
+        assert_eq!(controller_core::value_net::check_f16_kernels(), Ok(()));
+    }
 }
 
 /// The run-time-shaped network against the const-generic one, value and gradient, for

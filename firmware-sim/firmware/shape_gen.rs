@@ -11,7 +11,7 @@
 
 use std::{env, fs, path::Path, path::PathBuf};
 
-use controller_core::blob::Blob;
+use controller_core::blob::{Blob, ElementType};
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
 
@@ -75,12 +75,19 @@ pub fn generate(default_blob: &Path) {
         Ok(other) => panic!("JFB_SOLVER must be gradient or newton, not {other:?}"),
     };
     let net = h.network;
+    // The weight storage: the controller reads the blob's element type in place.
+    let (storage, element) = match h.payload.element {
+        ElementType::F32Le => ("&'static [f32]", "f32"),
+        ElementType::F16Le => ("&'static [controller_core::value_net::f16]", "f16"),
+        ElementType::I8RowScaled => ("controller_core::value_net::RowScaledI8<'static>", "int8"),
+    };
     fs::copy(&blob_path, out.join("controller.blob")).expect("copy the blob");
     let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
     let code = format!(
         "/// The compiled problem type.\npub type Model = {model_type};\n\
          /// The controller type for the embedded blob.\n\
-         pub type Ctrl = controller_core::Controller<'static, f32, Model, {n}, {m}, {d}, {w}, {nth}, {r}>;\n\
+         pub type Ctrl = controller_core::Controller<'static, f32, Model, {n}, {m}, {d}, {w}, {nth}, {r}, {storage}>;\n\
+         /// The blob's weight element type (`f32`, `f16` or `int8`).\npub const ELEMENT: &str = \"{element}\";\n\
          /// State dimension.\npub const N: usize = {n};\n/// Control dimension.\npub const M: usize = {m};\n\
          /// Control steps of the run.\npub const STEPS: usize = {steps};\n\
          /// Initial state of the run.\npub static INITIAL_STATE: [f64; {n}] = [{z0}];\n\

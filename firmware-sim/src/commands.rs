@@ -35,6 +35,22 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
     })
 }
 
+/// Reads a blob file's header (any element type: `pil` compiles the controller for the
+/// blob's own element type, and the image checks the whole blob when it loads it).
+fn read_header(path: &Path) -> Result<controller_core::BlobHeader, Error> {
+    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let aligned = controller_core::blob::AlignedBytes::from(bytes);
+    let blob = controller_core::Blob::decode(aligned.as_bytes()).map_err(|source| Error::Blob {
+        path: path.to_path_buf(),
+        context: "not a valid controller blob: ",
+        source,
+    })?;
+    Ok(blob.header().clone())
+}
+
 /// Reads a blob file and builds its controller once, for the header the commands need.
 fn load_controller(path: &Path) -> Result<(LoadedBlob, controller_core::BlobHeader), Error> {
     let blob = load_blob(path)?;
@@ -330,6 +346,8 @@ pub struct PilReport {
     pub blob: String,
     /// Problem name.
     pub problem: String,
+    /// The blob's weight element type (`f32`, `f16` or `int8`).
+    pub element: String,
     /// n, m.
     pub dims: (usize, usize),
     /// Network (width, depth, rank).
@@ -370,7 +388,7 @@ pub struct PilReport {
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
-    let (_, header) = load_controller(&args.blob)?;
+    let header = read_header(&args.blob)?;
     let model = header.problem;
     let n = model.state_dim();
     let z0 = match &args.states {
@@ -465,6 +483,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let report = PilReport {
         blob: args.blob.display().to_string(),
         problem: run.problem.clone(),
+        element: run.element.clone(),
         dims: (run.n, run.m),
         network: (
             header.network.width,
@@ -489,8 +508,8 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     };
     write_json_atomic(&args.out.join("pil.json"), &report)?;
     println!(
-        "PIL {} (n = {}, m = {}, network {}×{} rank {}), {} steps on a Cortex-M4F (QEMU mps2-an386):",
-        report.problem, n, run.m, report.network.1, report.network.0, report.network.2, steps
+        "PIL {} (n = {}, m = {}, network {}×{} rank {}, {} weights), {} steps on a Cortex-M4F (QEMU mps2-an386):",
+        report.problem, n, run.m, report.network.1, report.network.0, report.network.2, report.element, steps
     );
     println!(
         "  instructions per control step: median {:.0}, mean {:.0}, max {:.0} (first step {})",

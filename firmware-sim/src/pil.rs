@@ -32,6 +32,8 @@ pub struct PilStep {
 pub struct PilRun {
     /// Problem name.
     pub problem: String,
+    /// The blob's weight element type as the image reports it (`f32`, `f16`, `int8`).
+    pub element: String,
     /// State dimension.
     pub n: usize,
     /// Control dimension.
@@ -280,6 +282,7 @@ pub fn run_qemu(elf: &Path, timeout: Duration) -> Result<String, PilError> {
 pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
     let mut run = PilRun {
         problem: String::new(),
+        element: String::new(),
         n: 0,
         m: 0,
         load_instructions: 0,
@@ -314,6 +317,12 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
                 run.problem = f.next().ok_or_else(|| bad("missing name"))?.to_owned();
                 run.n = num(f.next())? as usize;
                 run.m = num(f.next())? as usize;
+            }
+            Some("ELEMENT") => {
+                run.element = f
+                    .next()
+                    .ok_or_else(|| bad("missing element type"))?
+                    .to_owned();
             }
             Some("SELFCHECK") => saw_selfcheck = f.next() == Some("ok"),
             Some("LOAD") => run.load_instructions = num(f.next())? as u64,
@@ -438,7 +447,7 @@ mod tests {
 
     #[test]
     fn parses_the_protocol_and_rejects_broken_output() {
-        let text = "JFB-PIL 1\nSELFCHECK ok\nPROBLEM quadrotor 2 1 2\nLOAD 400\n\
+        let text = "JFB-PIL 1\nSELFCHECK ok\nPROBLEM quadrotor 2 1 2\nELEMENT f16\nLOAD 400\n\
                     STEP 0 1200 3 converged 1e-6 0.5 -1 2\n\
                     STEP 1 1160 2 converged 2e-6 0.4 -0.9 1.5\n\
                     FINAL 0.3 -0.8\nCOST 4.5e0\nREFERENCE 1e-6 5000\n\
@@ -449,6 +458,7 @@ mod tests {
         assert_eq!(run.steps[1].state, vec![0.4, -0.9]);
         assert_eq!(run.steps[1].control, vec![1.5]);
         assert_eq!(run.steps[0].instructions, 1200);
+        assert_eq!(run.element, "f16");
         assert_eq!(run.final_state, vec![0.3, -0.8]);
         assert_eq!(
             (run.cost, run.stack_bytes, run.load_instructions),

@@ -4,7 +4,11 @@
 
 use core::fmt;
 
-use super::kernels::{matvec, matvec_t_acc, portable_matvec, portable_matvec_t_acc};
+use half::f16;
+
+use super::kernels::{
+    matvec, matvec_f16, matvec_t_acc, matvec_t_acc_f16, portable_matvec, portable_matvec_t_acc,
+};
 
 /// A disagreement found by [`check_f32_kernels`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,6 +71,97 @@ pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
     check_kernel_case::<8, 44>()?;
     check_kernel_case::<16, 47>()?;
     check_kernel_case::<8, 128>()?;
+    Ok(())
+}
+
+/// Checks the binary16-weight kernels that [`ValueNetwork`](crate::ValueNetwork) uses
+/// for f32 on this target (`matvec_f16` / `matvec_t_acc_f16`: on ARM hard-float the
+/// VCVTB/VCVTT assembly for even column counts and word-aligned matrices, else the
+/// portable kernels with the `half` conversion), and the portable f16 kernels, against
+/// the plain-loop reference on the weights widened to f32, bit for bit (f16 → f32 is
+/// exact, so every correct kernel gives the reference's bits).
+///
+/// 15 shapes cover the assembly's 24-column loop and its 12-, 8-, 4- and 2-column
+/// steps, leftover rows, odd column counts (portable path) and one matrix that starts
+/// 2 bytes off a word (portable path). Like [`check_f32_kernels`]: no allocation, a
+/// few KiB of stack, meant for a power-on self-test.
+pub fn check_f16_kernels() -> Result<(), KernelMismatch> {
+    check_f16_case::<8, 2>(0)?;
+    check_f16_case::<8, 4>(0)?;
+    check_f16_case::<9, 6>(0)?;
+    check_f16_case::<8, 8>(0)?;
+    check_f16_case::<16, 10>(0)?;
+    check_f16_case::<8, 12>(0)?;
+    check_f16_case::<13, 14>(0)?;
+    check_f16_case::<8, 24>(0)?;
+    check_f16_case::<11, 26>(0)?;
+    check_f16_case::<8, 36>(0)?;
+    check_f16_case::<8, 46>(0)?;
+    check_f16_case::<8, 128>(0)?;
+    check_f16_case::<10, 13>(0)?;
+    check_f16_case::<17, 7>(0)?;
+    check_f16_case::<8, 12>(1)?;
+    Ok(())
+}
+
+/// One f16 case; the matrix starts `offset` halves after a word-aligned start.
+fn check_f16_case<const ROWS: usize, const COLS: usize>(
+    offset: usize,
+) -> Result<(), KernelMismatch> {
+    // u32 storage: word-aligned, viewed as halves.
+    let mut words = [0u32; CHECK_MAX / 2 + 1];
+    let halves: &mut [f16] = bytemuck::cast_slice_mut(&mut words);
+    let Some(k16) = halves.get_mut(offset..offset + ROWS * COLS) else {
+        return Ok(());
+    };
+    let mut wide = [0.0f32; CHECK_MAX];
+    let Some(k) = wide.get_mut(..ROWS * COLS) else {
+        return Ok(());
+    };
+    fill_check_values(k, (ROWS * 1000 + COLS) as u32 ^ 0x16);
+    for (h, w) in k16.iter_mut().zip(k.iter_mut()) {
+        *h = f16::from_f32(*w);
+        *w = h.to_f32();
+    }
+    let k: &[f32] = k;
+    let k16: &[f16] = k16;
+    let mismatch = |kernel, index| KernelMismatch {
+        kernel,
+        rows: ROWS,
+        cols: COLS,
+        index,
+    };
+
+    let mut x = [0.0f32; COLS];
+    fill_check_values(&mut x, 1 + COLS as u32);
+    let mut reference = [0.0f32; ROWS];
+    reference_matvec(k, COLS, &x, &mut reference);
+    let mut fast = [f32::NAN; ROWS];
+    let mut portable = [f32::NAN; ROWS];
+    matvec_f16::<f32, ROWS, COLS>(k16, &x, &mut fast);
+    portable_matvec::<f32, f16, ROWS, COLS>(k16, &x, &mut portable);
+    if let Some(i) = first_difference(&fast, &reference) {
+        return Err(mismatch("matvec_f16", i));
+    }
+    if let Some(i) = first_difference(&portable, &reference) {
+        return Err(mismatch("portable_matvec (f16)", i));
+    }
+
+    let mut v = [0.0f32; ROWS];
+    fill_check_values(&mut v, 2 + ROWS as u32);
+    let mut reference = [0.0f32; COLS];
+    fill_check_values(&mut reference, 3 + COLS as u32);
+    let mut fast = reference;
+    let mut portable = reference;
+    reference_matvec_t_acc(k, COLS, &v, &mut reference);
+    matvec_t_acc_f16::<f32, ROWS, COLS>(k16, &v, &mut fast);
+    portable_matvec_t_acc::<f32, f16, ROWS, COLS>(k16, &v, &mut portable);
+    if let Some(i) = first_difference(&fast, &reference) {
+        return Err(mismatch("matvec_t_acc_f16", i));
+    }
+    if let Some(i) = first_difference(&portable, &reference) {
+        return Err(mismatch("portable_matvec_t_acc (f16)", i));
+    }
     Ok(())
 }
 

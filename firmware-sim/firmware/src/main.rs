@@ -13,6 +13,7 @@
 //! JFB-PIL 1
 //! SELFCHECK ok
 //! PROBLEM <name> <n> <m> <steps>
+//! ELEMENT <f32|f16|int8>   (the blob's weight element type)
 //! LOAD <instructions>
 //! STACK <bytes>   (stack used by the control calls, beyond the caller's frames)
 //! STEP <k> <instructions> <iterations> <termination> <residual> <z_0 … z_{n−1}> <u_0 … u_{m−1}>
@@ -44,7 +45,7 @@ mod closed_loop;
 mod shape {
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
-use shape::{Ctrl, INITIAL_STATE, M, METHOD, N, STEPS};
+use shape::{Ctrl, ELEMENT, INITIAL_STATE, M, METHOD, N, STEPS};
 
 static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/controller.blob"));
 
@@ -132,6 +133,9 @@ fn main() -> ! {
     if controller_core::value_net::check_f32_kernels().is_err() {
         fail("the f32 kernel self-check failed");
     }
+    if controller_core::value_net::check_f16_kernels().is_err() {
+        fail("the f16 kernel self-check failed");
+    }
     // Paint again: the stack high-water mark is the controller's, not the self-check's.
     paint_stack();
     let t0 = SYST::get_current();
@@ -147,6 +151,7 @@ fn main() -> ! {
     hprintln!("JFB-PIL 1");
     hprintln!("SELFCHECK ok");
     hprintln!("PROBLEM {} {} {} {}", plant.name(), N, M, STEPS);
+    hprintln!("ELEMENT {}", ELEMENT);
     hprintln!("LOAD {}", load);
 
     // The controller's own stack: one cold and one warm control call on a freshly

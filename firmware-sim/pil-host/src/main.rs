@@ -14,7 +14,7 @@ mod closed_loop;
 mod shape {
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
-use shape::{Ctrl, M, METHOD, N, STEPS};
+use shape::{Ctrl, ELEMENT, M, METHOD, N, STEPS};
 
 static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/controller.blob"));
 
@@ -45,6 +45,7 @@ fn main() -> ExitCode {
     let plant = controller.header().problem;
     let _ = writeln!(out, "JFB-PIL 1\nSELFCHECK ok");
     let _ = writeln!(out, "PROBLEM {} {} {} {}", plant.name(), N, M, STEPS);
+    let _ = writeln!(out, "ELEMENT {ELEMENT}");
     let _ = writeln!(out, "LOAD 0\nSTACK 0");
     if let Err(msg) = closed_loop::both_passes(&controller, &NoClock, &mut out) {
         println!("ERROR {msg}");
