@@ -70,11 +70,27 @@ impl Load<f64> for f32 {
     }
 }
 
+/// binary16 → binary32, exact. Normal numbers by moving the fields (a few integer
+/// instructions, where `half`'s software conversion, used on targets without a
+/// conversion instruction such as thumbv7em, takes about 20); zeros, subnormals,
+/// infinities and NaN by `half`.
+#[inline(always)]
+pub(crate) fn widen_f16(h: f16) -> f32 {
+    let bits = u32::from(h.to_bits());
+    let exponent = bits & 0x7c00;
+    if exponent != 0 && exponent != 0x7c00 {
+        // Sign to bit 31; exponent and mantissa to bits 13…27, rebiased by 127 − 15.
+        f32::from_bits(((bits & 0x8000) << 16) | (((bits & 0x7fff) << 13) + (112 << 23)))
+    } else {
+        h.to_f32()
+    }
+}
+
 impl<S: Real> Load<S> for f16 {
     #[inline(always)]
     fn load(self) -> S {
         // f16 → f32 is exact, and so is f32 → f64.
-        S::from_f64(f64::from(self.to_f32()))
+        S::from_f64(f64::from(widen_f16(self)))
     }
     #[inline(always)]
     fn is_finite_element(self) -> bool {
@@ -364,5 +380,24 @@ where
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The field-moving conversion gives `half`'s bits for every one of the 65 536
+    /// binary16 values (normal ones by the fast path, the rest by `half`).
+    #[test]
+    fn widen_f16_is_exact_for_every_value() {
+        for bits in 0..=u16::MAX {
+            let h = f16::from_bits(bits);
+            assert_eq!(
+                widen_f16(h).to_bits(),
+                h.to_f32().to_bits(),
+                "binary16 {bits:#06x}"
+            );
+        }
     }
 }

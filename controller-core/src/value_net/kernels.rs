@@ -102,15 +102,29 @@ pub(crate) fn matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
     portable_matvec_t_acc(k, v, y);
 }
 
-/// y = K x for a binary16 matrix: the kernel converts each weight to `S` as it loads it
-/// ([`portable_matvec`](portable::portable_matvec) with `E = f16`; on ARM hard-float
-/// targets with f32, the assembly in `arm` with VCVTB/VCVTT, bit-identical).
+/// y = K x for a binary16 matrix: the kernel converts each weight to `S` as it loads it.
+/// For f32 on ARM hard-float targets and a 4-byte aligned matrix, the assembly in
+/// `arm`: for an even COLS (the 128 × 128 layers) VLDM of packed halves,
+/// VCVTB/VCVTT.F32.F16 and VMLA.F32 fused; for an odd COLS ≤ 16 (the 128 × 13 first
+/// layer) each block of 8 rows widened to f32 on the stack, then the f32 kernel;
+/// otherwise [`portable_matvec`](portable::portable_matvec) with `E = f16`
+/// (the `half` crate's conversion). Both are exact conversions in the same summation
+/// order, so the results are bit-identical (`check_f16_kernels`).
 #[inline(always)]
 pub(crate) fn matvec_f16<S: Real, const ROWS: usize, const COLS: usize>(
     k: &[f16],
     x: &[S; COLS],
     y: &mut [S; ROWS],
 ) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    if arm::supports_f16_matrix(COLS) && (k.as_ptr() as usize).is_multiple_of(4) {
+        if let (Some(x), Some(y)) = (S::as_f32_slice(x), S::as_f32_slice_mut(y)) {
+            if let (Ok(x), Ok(y)) = (<&[f32; COLS]>::try_from(x), <&mut [f32; ROWS]>::try_from(y)) {
+                arm::matvec_f16(k, x, y);
+                return;
+            }
+        }
+    }
     portable_matvec(k, x, y);
 }
 
@@ -121,6 +135,15 @@ pub(crate) fn matvec_t_acc_f16<S: Real, const ROWS: usize, const COLS: usize>(
     v: &[S; ROWS],
     y: &mut [S; COLS],
 ) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    if arm::supports_f16_matrix(COLS) && (k.as_ptr() as usize).is_multiple_of(4) {
+        if let (Some(v), Some(y)) = (S::as_f32_slice(v), S::as_f32_slice_mut(y)) {
+            if let (Ok(v), Ok(y)) = (<&[f32; ROWS]>::try_from(v), <&mut [f32; COLS]>::try_from(y)) {
+                arm::matvec_t_acc_f16(k, v, y);
+                return;
+            }
+        }
+    }
     portable_matvec_t_acc(k, v, y);
 }
 

@@ -81,9 +81,10 @@ pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
 /// the plain-loop reference on the weights widened to f32, bit for bit (f16 → f32 is
 /// exact, so every correct kernel gives the reference's bits).
 ///
-/// 15 shapes cover the assembly's 24-column loop and its 12-, 8-, 4- and 2-column
-/// steps, leftover rows, odd column counts (portable path) and one matrix that starts
-/// 2 bytes off a word (portable path). Like [`check_f32_kernels`]: no allocation, a
+/// 18 cases cover the fused assembly's 24-column loop and its 12-, 8-, 4- and
+/// 2-column steps, leftover rows, odd column counts (on ARM: blocks widened to f32 on
+/// the stack, up to 16 columns; portable beyond), and matrices that start 2 bytes off
+/// a word (portable path). Like [`check_f32_kernels`]: no allocation, a
 /// few KiB of stack, meant for a power-on self-test.
 pub fn check_f16_kernels() -> Result<(), KernelMismatch> {
     check_f16_case::<8, 2>(0)?;
@@ -100,7 +101,10 @@ pub fn check_f16_kernels() -> Result<(), KernelMismatch> {
     check_f16_case::<8, 128>(0)?;
     check_f16_case::<10, 13>(0)?;
     check_f16_case::<17, 7>(0)?;
+    check_f16_case::<8, 13>(0)?;
+    check_f16_case::<16, 15>(0)?;
     check_f16_case::<8, 12>(1)?;
+    check_f16_case::<8, 13>(1)?;
     Ok(())
 }
 

@@ -63,6 +63,11 @@
 //! const generics and the checked lengths, so no input from outside (weights, state)
 //! can make the assembly misbehave; non-finite values only propagate as in Rust.
 
+use core::mem::MaybeUninit;
+
+use half::f16;
+
+use super::super::encoding::widen_f16;
 use super::portable::dot_row;
 
 /// Rows per `asm!` block.
@@ -401,4 +406,489 @@ fn block_matvec_t_acc<const COLS: usize>(block: &[f32], v: &[f32; BLOCK], y: &mu
             ones = const Split::of(COLS).ones,
         );
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// binary16 weights, f32 arithmetic
+// ---------------------------------------------------------------------------------------
+//
+// The same blocks of 8 rows with 8 walking row pointers, but each row's weights are
+// binary16: one VLDM loads `c/2` words (2 weights each, column 2k in the bottom half
+// of word k, 2k+1 in the top half: little-endian) into s20…, VCVTT.F32.F16 /
+// VCVTB.F32.F16 widen them in place into s20…s(20+c−1) (backwards, so that no packed
+// word is overwritten before it is read; f16 → f32 is exact), then the same VMLA.F32
+// as the f32 blocks. Per weight: one VCVT, one VMLA and 1/c of a VLDM. Steps of 12, 8,
+// 4 and 2 columns, so COLS must be even ([`supports_f16`]) and the matrix 4-byte
+// aligned (checked before the assembly; with an even COLS every row then starts on a
+// word). VCVT reads IEEE binary16 while FPSCR.AHP is clear (its reset value), and
+// keeps subnormal weights while FPSCR.FZ is clear (also the reset value), as the
+// f32 kernels need for subnormal f32 weights.
+
+/// How the f16 assembly walks `cols` columns: `pairs` loop iterations of two 12-column
+/// steps, then `odd` (0/1) 12-column step, `eight`, `four` and `two` (0/1 each) steps.
+struct SplitF16 {
+    pairs: usize,
+    odd: usize,
+    eight: usize,
+    four: usize,
+    two: usize,
+}
+
+impl SplitF16 {
+    const fn of(cols: usize) -> SplitF16 {
+        let rem = cols % STEP;
+        SplitF16 {
+            pairs: cols / STEP / 2,
+            odd: cols / STEP % 2,
+            eight: rem / 8,
+            four: rem % 8 / 4,
+            two: rem % 4 / 2,
+        }
+    }
+
+    const fn covered(&self) -> usize {
+        2 * STEP * self.pairs + STEP * self.odd + 8 * self.eight + 4 * self.four + 2 * self.two
+    }
+}
+
+/// Whether the f16 assembly handles `cols` columns: even, at least 2, a loop count that
+/// fits `movw`, and steps that cover exactly `cols` columns.
+pub(super) const fn supports_f16(cols: usize) -> bool {
+    let split = SplitF16::of(cols);
+    cols > 0 && cols.is_multiple_of(2) && split.pairs <= 0xffff && split.covered() == cols
+}
+
+/// The packed registers of one row's step of `c` binary16 weights.
+macro_rules! f16_words {
+    (12) => {
+        "s20-s25"
+    };
+    (8) => {
+        "s20-s23"
+    };
+    (4) => {
+        "s20-s21"
+    };
+    (2) => {
+        "s20"
+    };
+}
+
+/// Widens the `c` packed binary16 weights in s20… to f32 in s20…s(20+c−1), from the
+/// last word down (word k → s(20+2k), s(20+2k+1); VCVTT before VCVTB for word 0,
+/// which is converted in place).
+macro_rules! f16_expand {
+    (12) => {
+        concat!(
+            "\nvcvtt.f32.f16 s31, s25\nvcvtb.f32.f16 s30, s25",
+            f16_expand!(10)
+        )
+    };
+    (10) => {
+        concat!(
+            "\nvcvtt.f32.f16 s29, s24\nvcvtb.f32.f16 s28, s24",
+            f16_expand!(8)
+        )
+    };
+    (8) => {
+        concat!(
+            "\nvcvtt.f32.f16 s27, s23\nvcvtb.f32.f16 s26, s23",
+            f16_expand!(6)
+        )
+    };
+    (6) => {
+        concat!(
+            "\nvcvtt.f32.f16 s25, s22\nvcvtb.f32.f16 s24, s22",
+            f16_expand!(4)
+        )
+    };
+    (4) => {
+        concat!(
+            "\nvcvtt.f32.f16 s23, s21\nvcvtb.f32.f16 s22, s21",
+            f16_expand!(2)
+        )
+    };
+    (2) => {
+        "\nvcvtt.f32.f16 s21, s20\nvcvtb.f32.f16 s20, s20"
+    };
+}
+
+/// One step of `block_matvec_f16`: as `matvec_step!`, the weights widened after the
+/// load. `matvec_f16_step!(12 | 8 | 4 | 2)`.
+macro_rules! matvec_f16_step {
+    (@row $p:literal, $acc:literal, $c:tt, [$(($wj:literal, $xj:literal)),+]) => {
+        concat!(
+            "\nvldmia {", $p, "}!, {{", f16_words!($c), "}}",
+            f16_expand!($c),
+            $("\nvmla.f32 s", $acc, ", s", $wj, ", s", $xj),+
+        )
+    };
+    (@step $x:literal, $c:tt, $cols:tt) => {
+        concat!(
+            "vldmia {x}!, {{", $x, "}}",
+            matvec_f16_step!(@row "p0", 0, $c, $cols),
+            matvec_f16_step!(@row "p1", 1, $c, $cols),
+            matvec_f16_step!(@row "p2", 2, $c, $cols),
+            matvec_f16_step!(@row "p3", 3, $c, $cols),
+            matvec_f16_step!(@row "p4", 4, $c, $cols),
+            matvec_f16_step!(@row "p5", 5, $c, $cols),
+            matvec_f16_step!(@row "p6", 6, $c, $cols),
+            matvec_f16_step!(@row "p7", 7, $c, $cols),
+        )
+    };
+    (12) => {
+        matvec_f16_step!(@step "s8-s19", 12, [
+            (20, 8), (21, 9), (22, 10), (23, 11), (24, 12), (25, 13),
+            (26, 14), (27, 15), (28, 16), (29, 17), (30, 18), (31, 19)
+        ])
+    };
+    (8) => {
+        matvec_f16_step!(@step "s8-s15", 8, [
+            (20, 8), (21, 9), (22, 10), (23, 11), (24, 12), (25, 13), (26, 14), (27, 15)
+        ])
+    };
+    (4) => {
+        matvec_f16_step!(@step "s8-s11", 4, [(20, 8), (21, 9), (22, 10), (23, 11)])
+    };
+    (2) => {
+        matvec_f16_step!(@step "s8-s9", 2, [(20, 8), (21, 9)])
+    };
+}
+
+/// One step of `block_matvec_t_acc_f16`: as `matvec_t_step!`, the weights widened
+/// after the load. `matvec_t_f16_step!(12 | 8 | 4 | 2)`.
+macro_rules! matvec_t_f16_step {
+    (@row $p:literal, $v:literal, $c:tt, [$(($yj:literal, $wj:literal)),+]) => {
+        concat!(
+            "\nvldmia {", $p, "}!, {{", f16_words!($c), "}}",
+            f16_expand!($c),
+            $("\nvmla.f32 s", $yj, ", s", $wj, ", s", $v),+
+        )
+    };
+    (@step $y:literal, $c:tt, $cols:tt) => {
+        concat!(
+            "vldmia {y}, {{", $y, "}}",
+            matvec_t_f16_step!(@row "p0", 12, $c, $cols),
+            matvec_t_f16_step!(@row "p1", 13, $c, $cols),
+            matvec_t_f16_step!(@row "p2", 14, $c, $cols),
+            matvec_t_f16_step!(@row "p3", 15, $c, $cols),
+            matvec_t_f16_step!(@row "p4", 16, $c, $cols),
+            matvec_t_f16_step!(@row "p5", 17, $c, $cols),
+            matvec_t_f16_step!(@row "p6", 18, $c, $cols),
+            matvec_t_f16_step!(@row "p7", 19, $c, $cols),
+            "\nvstmia {y}!, {{", $y, "}}",
+        )
+    };
+    (12) => {
+        matvec_t_f16_step!(@step "s0-s11", 12, [
+            (0, 20), (1, 21), (2, 22), (3, 23), (4, 24), (5, 25),
+            (6, 26), (7, 27), (8, 28), (9, 29), (10, 30), (11, 31)
+        ])
+    };
+    (8) => {
+        matvec_t_f16_step!(@step "s0-s7", 8, [
+            (0, 20), (1, 21), (2, 22), (3, 23), (4, 24), (5, 25), (6, 26), (7, 27)
+        ])
+    };
+    (4) => {
+        matvec_t_f16_step!(@step "s0-s3", 4, [(0, 20), (1, 21), (2, 22), (3, 23)])
+    };
+    (2) => {
+        matvec_t_f16_step!(@step "s0-s1", 2, [(0, 20), (1, 21)])
+    };
+}
+
+/// y = K x for binary16 K (see the f16 section above). `k` must be 4-byte aligned
+/// (the dispatcher checks it) and COLS [`supports_f16_matrix`]. Inlined into the
+/// caller (a loop of calls to the non-inlined blocks: no frame of its own on the stack).
+#[inline(always)]
+pub(super) fn matvec_f16<const ROWS: usize, const COLS: usize>(
+    k: &[f16],
+    x: &[f32; COLS],
+    y: &mut [f32; ROWS],
+) {
+    let full = ROWS / BLOCK;
+    for b in 0..full {
+        let r0 = b * BLOCK;
+        let block = k.get(r0 * COLS..(r0 + BLOCK) * COLS);
+        let yb = y
+            .get_mut(r0..r0 + BLOCK)
+            .and_then(|yb| <&mut [f32; BLOCK]>::try_from(yb).ok());
+        if let (Some(block), Some(yb)) = (block, yb) {
+            if supports_f16(COLS) {
+                block_matvec_f16(block, x, yb);
+            } else {
+                widened_block_matvec(block, x, yb);
+            }
+        }
+    }
+    for i in full * BLOCK..ROWS {
+        if let (Some(row), Some(yi)) = (k.get(i * COLS..(i + 1) * COLS), y.get_mut(i)) {
+            *yi = dot_row(row, x);
+        }
+    }
+}
+
+/// y ← y + Kᵀ v for binary16 K (see [`matvec_f16`]).
+#[inline(always)]
+pub(super) fn matvec_t_acc_f16<const ROWS: usize, const COLS: usize>(
+    k: &[f16],
+    v: &[f32; ROWS],
+    y: &mut [f32; COLS],
+) {
+    let full = ROWS / BLOCK;
+    for b in 0..full {
+        let r0 = b * BLOCK;
+        let block = k.get(r0 * COLS..(r0 + BLOCK) * COLS);
+        let vb = v
+            .get(r0..r0 + BLOCK)
+            .and_then(|vb| <&[f32; BLOCK]>::try_from(vb).ok());
+        if let (Some(block), Some(vb)) = (block, vb) {
+            if supports_f16(COLS) {
+                block_matvec_t_acc_f16(block, vb, y);
+            } else {
+                widened_block_matvec_t_acc(block, vb, y);
+            }
+        }
+    }
+    for i in full * BLOCK..ROWS {
+        if let (Some(row), Some(&vi)) = (k.get(i * COLS..(i + 1) * COLS), v.get(i)) {
+            for (yj, &w) in y.iter_mut().zip(row) {
+                *yj += widen_f16(w) * vi;
+            }
+        }
+    }
+}
+
+/// Whether the f16 block at `p` may be read with VLDM (word-aligned).
+#[inline(always)]
+fn word_aligned(p: *const f16) -> bool {
+    (p as usize).is_multiple_of(4)
+}
+
+/// y = K x for one block of 8 binary16 rows. Not inlined: the block is about 2 KiB of
+/// code, and LLVM would unroll the 16 blocks of a 128-row matrix (one call costs a few
+/// instructions against the block's ~2 000).
+#[inline(never)]
+fn block_matvec_f16<const COLS: usize>(block: &[f16], x: &[f32; COLS], y: &mut [f32; BLOCK]) {
+    if block.len() != BLOCK * COLS || !supports_f16(COLS) || !word_aligned(block.as_ptr()) {
+        return;
+    }
+    let p = block.as_ptr();
+    // SAFETY: as `block_matvec`. Row r starts at p + r·COLS (word-aligned: p is, and
+    // COLS is even); the assembly reads COLS = `SplitF16::of(COLS).covered()` halves
+    // (COLS/2 words) from each row pointer, all inside `block` (length checked), COLS
+    // floats from x and writes 8 floats to y. s0–s31 are saved and restored, the flags
+    // clobbered, the stack use balanced.
+    unsafe {
+        core::arch::asm!(
+            "vpush {{d0-d15}}",
+            "movs {n}, #0",
+            "vmov s0, s1, {n}, {n}",
+            "vmov s2, s3, {n}, {n}",
+            "vmov s4, s5, {n}, {n}",
+            "vmov s6, s7, {n}, {n}",
+            ".if {pairs}",
+            "movw {n}, #{pairs}",
+            "2:",
+            // Loop: two steps of 12 columns per iteration.
+            matvec_f16_step!(12),
+            matvec_f16_step!(12),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            matvec_f16_step!(12),
+            ".endif",
+            ".if {eight}",
+            matvec_f16_step!(8),
+            ".endif",
+            ".if {four}",
+            matvec_f16_step!(4),
+            ".endif",
+            ".if {two}",
+            matvec_f16_step!(2),
+            ".endif",
+            "vstmia {y}, {{s0-s7}}",
+            "vpop {{d0-d15}}",
+            p0 = inout(reg) p => _,
+            p1 = inout(reg) p.wrapping_add(COLS) => _,
+            p2 = inout(reg) p.wrapping_add(2 * COLS) => _,
+            p3 = inout(reg) p.wrapping_add(3 * COLS) => _,
+            p4 = inout(reg) p.wrapping_add(4 * COLS) => _,
+            p5 = inout(reg) p.wrapping_add(5 * COLS) => _,
+            p6 = inout(reg) p.wrapping_add(6 * COLS) => _,
+            p7 = inout(reg) p.wrapping_add(7 * COLS) => _,
+            x = inout(reg) x.as_ptr() => _,
+            y = in(reg) y.as_mut_ptr(),
+            n = out(reg) _,
+            pairs = const SplitF16::of(COLS).pairs,
+            odd = const SplitF16::of(COLS).odd,
+            eight = const SplitF16::of(COLS).eight,
+            four = const SplitF16::of(COLS).four,
+            two = const SplitF16::of(COLS).two,
+        );
+    }
+}
+
+/// y ← y + (8 binary16 rows of K)ᵀ v for one block (not inlined, as `block_matvec_f16`).
+#[inline(never)]
+fn block_matvec_t_acc_f16<const COLS: usize>(block: &[f16], v: &[f32; BLOCK], y: &mut [f32; COLS]) {
+    if block.len() != BLOCK * COLS || !supports_f16(COLS) || !word_aligned(block.as_ptr()) {
+        return;
+    }
+    let p = block.as_ptr();
+    // SAFETY: as `block_matvec_t_acc` and `block_matvec_f16`: COLS/2 words from each of
+    // the 8 word-aligned row pointers inside `block`, 8 floats from v, the COLS floats
+    // of y read and written. s0–s31 saved and restored, flags clobbered, stack balanced.
+    unsafe {
+        core::arch::asm!(
+            "vpush {{d0-d15}}",
+            "vldmia {vn}, {{s12-s19}}",
+            ".if {pairs}",
+            "movw {vn}, #{pairs}",
+            "2:",
+            matvec_t_f16_step!(12),
+            matvec_t_f16_step!(12),
+            "subs {vn}, {vn}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            matvec_t_f16_step!(12),
+            ".endif",
+            ".if {eight}",
+            matvec_t_f16_step!(8),
+            ".endif",
+            ".if {four}",
+            matvec_t_f16_step!(4),
+            ".endif",
+            ".if {two}",
+            matvec_t_f16_step!(2),
+            ".endif",
+            "vpop {{d0-d15}}",
+            p0 = inout(reg) p => _,
+            p1 = inout(reg) p.wrapping_add(COLS) => _,
+            p2 = inout(reg) p.wrapping_add(2 * COLS) => _,
+            p3 = inout(reg) p.wrapping_add(3 * COLS) => _,
+            p4 = inout(reg) p.wrapping_add(4 * COLS) => _,
+            p5 = inout(reg) p.wrapping_add(5 * COLS) => _,
+            p6 = inout(reg) p.wrapping_add(6 * COLS) => _,
+            p7 = inout(reg) p.wrapping_add(7 * COLS) => _,
+            vn = inout(reg) v.as_ptr() => _,
+            y = inout(reg) y.as_mut_ptr() => _,
+            pairs = const SplitF16::of(COLS).pairs,
+            odd = const SplitF16::of(COLS).odd,
+            eight = const SplitF16::of(COLS).eight,
+            four = const SplitF16::of(COLS).four,
+            two = const SplitF16::of(COLS).two,
+        );
+    }
+}
+
+/// Columns up to which a block of 8 binary16 rows with an odd (or otherwise unfused)
+/// column count is widened into a stack buffer (8·COLS f32, at most 512 bytes) and
+/// multiplied by the f32 block kernels.
+const WIDEN_MAX_COLS: usize = 16;
+
+/// Whether the f16 assembly handles a matrix with `cols` columns (4-byte aligned):
+/// fused (even `cols`, [`supports_f16`]) or, for small odd `cols` such as the
+/// quadrotor's first layer (128 × 13), block by block widened to f32 (8·cols halves
+/// from a word-aligned block start, then `block_matvec` / `block_matvec_t_acc`).
+pub(super) const fn supports_f16_matrix(cols: usize) -> bool {
+    supports_f16(cols) || (cols <= WIDEN_MAX_COLS && supports(cols) && supports_f16(BLOCK * cols))
+}
+
+/// One block of 8 binary16 rows widened into a stack buffer, then y = K x by the f32
+/// block kernel (same products and sums as the portable kernel: bit-identical).
+#[inline(never)]
+fn widened_block_matvec<const COLS: usize>(block: &[f16], x: &[f32; COLS], y: &mut [f32; BLOCK]) {
+    // Exactly 8·COLS floats (the stack high-water mark counts), not zeroed first
+    // (`widen_block` writes every one of them).
+    let mut buf = [[MaybeUninit::<f32>::uninit(); COLS]; BLOCK];
+    if let Some(wide) = widen_block::<COLS>(block, buf.as_flattened_mut()) {
+        block_matvec(wide, x, y);
+    }
+}
+
+/// As [`widened_block_matvec`], for y ← y + Kᵀ v.
+#[inline(never)]
+fn widened_block_matvec_t_acc<const COLS: usize>(
+    block: &[f16],
+    v: &[f32; BLOCK],
+    y: &mut [f32; COLS],
+) {
+    let mut buf = [[MaybeUninit::<f32>::uninit(); COLS]; BLOCK];
+    if let Some(wide) = widen_block::<COLS>(block, buf.as_flattened_mut()) {
+        block_matvec_t_acc(wide, v, y);
+    }
+}
+
+/// Widens the 8·COLS halves of `src` (word-aligned) into `dst` (as long) with VLDM,
+/// VCVTT/VCVTB.F32.F16 and VSTM, 12 at a time, and returns `dst`, now initialised;
+/// `None` (nothing written) if the lengths, the alignment or COLS do not fit.
+#[inline(always)]
+fn widen_block<'d, const COLS: usize>(
+    src: &[f16],
+    dst: &'d mut [MaybeUninit<f32>],
+) -> Option<&'d [f32]> {
+    if src.len() != BLOCK * COLS
+        || dst.len() != BLOCK * COLS
+        || !supports_f16(BLOCK * COLS)
+        || !word_aligned(src.as_ptr())
+    {
+        return None;
+    }
+    // SAFETY: reads the 8·COLS halves of `src` (8·COLS/2 words, word-aligned, length
+    // checked) and writes as many f32 to `dst` (length checked, f32-aligned), in steps
+    // of 12, 8, 4 and 2 (`SplitF16::of(8·COLS)` covers exactly 8·COLS: `supports_f16`).
+    // s20–s31 are saved and restored, the flags clobbered, the stack use balanced.
+    unsafe {
+        core::arch::asm!(
+            "vpush {{d10-d15}}",
+            ".if {pairs}",
+            "movw {n}, #{pairs}",
+            "2:",
+            "vldmia {src}!, {{s20-s25}}",
+            f16_expand!(12),
+            "\nvstmia {dst}!, {{s20-s31}}",
+            "vldmia {src}!, {{s20-s25}}",
+            f16_expand!(12),
+            "\nvstmia {dst}!, {{s20-s31}}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            "vldmia {src}!, {{s20-s25}}",
+            f16_expand!(12),
+            "\nvstmia {dst}!, {{s20-s31}}",
+            ".endif",
+            ".if {eight}",
+            "vldmia {src}!, {{s20-s23}}",
+            f16_expand!(8),
+            "\nvstmia {dst}!, {{s20-s27}}",
+            ".endif",
+            ".if {four}",
+            "vldmia {src}!, {{s20-s21}}",
+            f16_expand!(4),
+            "\nvstmia {dst}!, {{s20-s23}}",
+            ".endif",
+            ".if {two}",
+            "vldmia {src}!, {{s20}}",
+            f16_expand!(2),
+            "\nvstmia {dst}!, {{s20-s21}}",
+            ".endif",
+            "vpop {{d10-d15}}",
+            src = inout(reg) src.as_ptr() => _,
+            dst = inout(reg) dst.as_mut_ptr() => _,
+            n = out(reg) _,
+            pairs = const SplitF16::of(BLOCK * COLS).pairs,
+            odd = const SplitF16::of(BLOCK * COLS).odd,
+            eight = const SplitF16::of(BLOCK * COLS).eight,
+            four = const SplitF16::of(BLOCK * COLS).four,
+            two = const SplitF16::of(BLOCK * COLS).two,
+        );
+    }
+    // SAFETY: the assembly above wrote all `dst.len()` floats; MaybeUninit<f32> has
+    // f32's layout.
+    Some(unsafe { core::slice::from_raw_parts(dst.as_ptr().cast::<f32>(), dst.len()) })
 }
