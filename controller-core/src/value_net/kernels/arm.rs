@@ -128,7 +128,7 @@ pub(super) fn matvec<const ROWS: usize, const COLS: usize>(
             .get_mut(r0..r0 + BLOCK)
             .and_then(|yb| <&mut [f32; BLOCK]>::try_from(yb).ok());
         if let (Some(block), Some(yb)) = (block, yb) {
-            block_matvec(block, x, yb);
+            outlined_block_matvec(block, x, yb);
         }
     }
     for i in full * BLOCK..ROWS {
@@ -153,7 +153,7 @@ pub(super) fn matvec_t_acc<const ROWS: usize, const COLS: usize>(
             .get(r0..r0 + BLOCK)
             .and_then(|vb| <&[f32; BLOCK]>::try_from(vb).ok());
         if let (Some(block), Some(vb)) = (block, vb) {
-            block_matvec_t_acc(block, vb, y);
+            outlined_block_matvec_t_acc(block, vb, y);
         }
     }
     for i in full * BLOCK..ROWS {
@@ -261,6 +261,24 @@ macro_rules! matvec_t_step {
     (1) => {
         matvec_t_step!(@step "s0", "s20", [(0, 20)])
     };
+}
+
+/// [`block_matvec`] as a function of its own: the block loop of [`matvec`] calls it
+/// rather than LLVM unrolling the loop over the 16 blocks of a 128-row matrix into 16
+/// copies of the ~1.2 KiB block (about 19 KiB per 128 × 128 kernel).
+#[inline(never)]
+fn outlined_block_matvec<const COLS: usize>(block: &[f32], x: &[f32; COLS], y: &mut [f32; BLOCK]) {
+    block_matvec(block, x, y);
+}
+
+/// [`block_matvec_t_acc`] as a function of its own (see [`outlined_block_matvec`]).
+#[inline(never)]
+fn outlined_block_matvec_t_acc<const COLS: usize>(
+    block: &[f32],
+    v: &[f32; BLOCK],
+    y: &mut [f32; COLS],
+) {
+    block_matvec_t_acc(block, v, y);
 }
 
 /// y = K x for one block of 8 rows (`block` = the 8 rows, 8·COLS weights).
