@@ -384,6 +384,23 @@ pub struct PilReport {
     pub cost_target: f64,
     /// Cost of the host SIL run.
     pub cost_host: f64,
+    /// The minimal deployment image for the same blob (`firmware-sim/lean`).
+    pub lean: LeanReport,
+}
+
+/// The minimal deployment image's figures (`lean` in `pil.json`): one controller, no
+/// formatting, release profile for size; its closed loop steps the controller's own
+/// f32 problem model from the same initial state.
+#[derive(Debug, Serialize)]
+pub struct LeanReport {
+    /// Flash and static RAM (ELF section sizes).
+    pub footprint: pil::Footprint,
+    /// Stack of the first control call, bytes.
+    pub stack_bytes: u64,
+    /// Control steps run.
+    pub steps: usize,
+    /// Instructions per control step.
+    pub instructions_per_step: Stats,
 }
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
@@ -430,6 +447,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let build = |which| pil::build(which, &args.blob, &z0, steps, method, &target_dir);
     let elf = build(pil::Build::Firmware)?;
     let twin = build(pil::Build::HostTwin)?;
+    let lean_elf = build(pil::Build::Lean)?;
     let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))?;
     host_support::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
     let run = pil::parse_output(&text)?;
@@ -438,6 +456,23 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let host = pil::parse_output(&host_text)?;
     let blob_len = std::fs::metadata(&args.blob).map(|m| m.len()).unwrap_or(0);
     let footprint = pil::footprint(&elf, blob_len)?;
+    let lean_text = pil::run_qemu(&lean_elf, Duration::from_secs(args.timeout))?;
+    host_support::atomic::write_atomic(&args.out.join("lean.log"), lean_text.as_bytes())?;
+    let lean_run = pil::parse_lean_output(&lean_text)?;
+    if lean_run.step_instructions.len() != steps || lean_run.element != run.element {
+        return Err(Error::Disagreement(format!(
+            "the minimal image ran {} steps with {} weights, expected {steps} with {}",
+            lean_run.step_instructions.len(),
+            lean_run.element,
+            run.element
+        )));
+    }
+    let lean = LeanReport {
+        footprint: pil::footprint(&lean_elf, blob_len)?,
+        stack_bytes: lean_run.stack_bytes,
+        steps: lean_run.step_instructions.len(),
+        instructions_per_step: Stats::of(lean_run.step_instructions.iter().map(|&i| i as f64)),
+    };
     let (tol, _) = run.reference_settings;
     for (who, r) in [("firmware", &run), ("host twin", &host)] {
         if r.steps.len() != steps || r.reference_steps.len() != steps || r.n != n {
@@ -505,6 +540,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         tolerance: args.tolerance,
         cost_target: run.cost,
         cost_host: host.cost,
+        lean,
     };
     write_json_atomic(&args.out.join("pil.json"), &report)?;
     println!(
@@ -521,6 +557,15 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     println!(
         "  flash {} B (blob {} B), static RAM {} B, stack high-water {} B for the controller ({} B for the whole image with its output)",
         footprint.flash_bytes, footprint.blob_bytes, footprint.static_ram_bytes, run.stack_bytes, run.stack_total_bytes
+    );
+    let lean = &report.lean;
+    println!(
+        "  minimal image (one controller, no formatting, opt-level s): flash {} B, static RAM {} B, stack {} B, instructions per control step median {:.0}, max {:.0}",
+        lean.footprint.flash_bytes,
+        lean.footprint.static_ram_bytes,
+        lean.stack_bytes,
+        lean.instructions_per_step.median,
+        lean.instructions_per_step.max
     );
     println!(
         "  target vs host states, solver converged to tol {:.0e}: max relative difference {:.2e} (tolerance {:.0e})",

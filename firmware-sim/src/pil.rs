@@ -106,6 +106,11 @@ pub fn firmware_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("firmware")
 }
 
+/// Where the minimal deployment image lives (`firmware-sim/lean`).
+pub fn lean_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("lean")
+}
+
 /// Where the host twin lives (`firmware-sim/pil-host`).
 pub fn host_twin_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("pil-host")
@@ -118,6 +123,9 @@ pub enum Build {
     Firmware,
     /// The host twin: the same closed-loop code and controller type, for this machine.
     HostTwin,
+    /// The minimal deployment image (`firmware-sim/lean`): one controller, no
+    /// formatting, built for size; run under QEMU for its footprint and step cost.
+    Lean,
 }
 
 /// Builds the image (or its host twin) for `blob` with the initial state `z0`, `steps`
@@ -148,6 +156,11 @@ pub fn build(
             host_twin_dir(),
             None,
             target_dir.join("release/jfb-pil-host"),
+        ),
+        Build::Lean => (
+            lean_dir(),
+            Some("thumbv7em-none-eabihf"),
+            target_dir.join("thumbv7em-none-eabihf/release/jfb-lean"),
         ),
     };
     let mut cmd = Command::new(cargo);
@@ -394,6 +407,64 @@ pub fn parse_output(text: &str) -> Result<PilRun, PilError> {
     Ok(run)
 }
 
+/// What the minimal deployment image reports (see `firmware-sim/lean/src/main.rs`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LeanRun {
+    /// The weight element type.
+    pub element: String,
+    /// Stack of the first control call, bytes.
+    pub stack_bytes: u64,
+    /// Instructions of each control call.
+    pub step_instructions: Vec<u64>,
+}
+
+/// Parses the minimal image's output.
+pub fn parse_lean_output(text: &str) -> Result<LeanRun, PilError> {
+    let mut run = LeanRun {
+        element: String::new(),
+        stack_bytes: 0,
+        step_instructions: Vec::new(),
+    };
+    let mut saw_header = false;
+    let mut saw_end = false;
+    for (i, line) in text.lines().enumerate() {
+        let bad = |msg: &str| PilError::Parse {
+            line: i + 1,
+            msg: format!("{msg}: `{line}`"),
+        };
+        let mut f = line.split_whitespace();
+        let tag = f.next();
+        let mut int = || -> Result<u64, PilError> {
+            f.next()
+                .ok_or_else(|| bad("missing field"))?
+                .parse::<u64>()
+                .map_err(|_| bad("not a whole number"))
+        };
+        match tag {
+            Some("JFB-LEAN") => {
+                if int()? != 1 {
+                    return Err(bad("unknown protocol version"));
+                }
+                saw_header = true;
+            }
+            Some("ELEMENT") => {
+                run.element = line.split_whitespace().nth(1).unwrap_or("").to_owned();
+            }
+            Some("STACK") => run.stack_bytes = int()?,
+            Some("S") => run.step_instructions.push(int()?),
+            Some("END") => saw_end = true,
+            _ => {}
+        }
+    }
+    if !saw_header || !saw_end {
+        return Err(PilError::Parse {
+            line: text.lines().count(),
+            msg: "the minimal image's output lacks JFB-LEAN 1 or END".into(),
+        });
+    }
+    Ok(run)
+}
+
 /// Flash and static RAM of the image, from its section headers (`llvm-size -A` or
 /// `arm-none-eabi-size -A`).
 pub fn footprint(elf: &Path, blob_bytes: u64) -> Result<Footprint, PilError> {
@@ -468,5 +539,17 @@ mod tests {
         assert!(parse_output(&text.replace("0.4 -0.9 1.5", "0.4 1.5")).is_err());
         assert!(parse_output(&text.replace("JFB-PIL 1", "JFB-PIL 9")).is_err());
         assert!(parse_output(&text.replace("SELFCHECK ok\n", "")).is_err());
+    }
+
+    #[test]
+    fn parses_the_lean_protocol_and_rejects_broken_output() {
+        let text = "JFB-LEAN 1\nELEMENT f16\nSTACK 4056\nS 274880\nS 275000\nEND\n";
+        let run = parse_lean_output(text).unwrap();
+        assert_eq!(run.element, "f16");
+        assert_eq!(run.stack_bytes, 4056);
+        assert_eq!(run.step_instructions, vec![274_880, 275_000]);
+        assert!(parse_lean_output(&text.replace("END\n", "")).is_err());
+        assert!(parse_lean_output(&text.replace("JFB-LEAN 1", "JFB-LEAN 2")).is_err());
+        assert!(parse_lean_output(&text.replace("S 275000", "S x")).is_err());
     }
 }
