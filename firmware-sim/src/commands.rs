@@ -406,6 +406,10 @@ pub struct LeanReport {
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let header = read_header(&args.blob)?;
+    if header.payload.element == controller_core::blob::ElementType::F32Le {
+        // The host controller reads f32 blobs: check the whole blob before building.
+        load_controller(&args.blob)?;
+    }
     let model = header.problem;
     let n = model.state_dim();
     let z0 = match &args.states {
