@@ -214,7 +214,7 @@ where
     }
 }
 
-/// One int8 matrix with its row scales (see the [module documentation](self)).
+/// One int8 matrix with its row scales (K_ij = s_i q_ij; see [`RowScaledI8`]).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct RowScaledMatrix<'a> {
     /// s_i, one per row.
@@ -244,7 +244,7 @@ impl<S: Real> MatrixView<S> for RowScaledMatrix<'_> {
 }
 
 /// Row-scaled int8 storage: the bytes of a blob's `I8RowScaled` payload, read in place
-/// (see the [module documentation](self) for the layout).
+/// (layout: [`ElementType::I8RowScaled`](crate::blob::ElementType::I8RowScaled)).
 ///
 /// Built with [`RowScaledI8::new`], which needs the bytes 4-byte aligned (the scales and
 /// vectors are read as `f32`).
