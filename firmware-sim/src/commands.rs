@@ -35,6 +35,22 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
     })
 }
 
+/// Reads a blob file's header (any element type: `pil` compiles the controller for the
+/// blob's own element type, and the image checks the whole blob when it loads it).
+fn read_header(path: &Path) -> Result<controller_core::BlobHeader, Error> {
+    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let aligned = controller_core::blob::AlignedBytes::from(bytes);
+    let blob = controller_core::Blob::decode(aligned.as_bytes()).map_err(|source| Error::Blob {
+        path: path.to_path_buf(),
+        context: "not a valid controller blob: ",
+        source,
+    })?;
+    Ok(blob.header().clone())
+}
+
 /// Reads a blob file and builds its controller once, for the header the commands need.
 fn load_controller(path: &Path) -> Result<(LoadedBlob, controller_core::BlobHeader), Error> {
     let blob = load_blob(path)?;
@@ -340,6 +356,8 @@ pub struct PilReport {
     pub blob: String,
     /// Problem name.
     pub problem: String,
+    /// The blob's weight element type (`f32`, `f16` or `int8`).
+    pub element: String,
     /// n, m.
     pub dims: (usize, usize),
     /// Network (width, depth, rank).
@@ -376,11 +394,32 @@ pub struct PilReport {
     pub cost_target: f64,
     /// Cost of the host SIL run.
     pub cost_host: f64,
+    /// The minimal deployment image for the same blob (`firmware-sim/lean`).
+    pub lean: LeanReport,
+}
+
+/// The minimal deployment image's figures (`lean` in `pil.json`): one controller, no
+/// formatting, release profile for size; its closed loop steps the controller's own
+/// f32 problem model from the same initial state.
+#[derive(Debug, Serialize)]
+pub struct LeanReport {
+    /// Flash and static RAM (ELF section sizes).
+    pub footprint: pil::Footprint,
+    /// Stack of the first control call, bytes.
+    pub stack_bytes: u64,
+    /// Control steps run.
+    pub steps: usize,
+    /// Instructions per control step.
+    pub instructions_per_step: Stats,
 }
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
-    let (_, header) = load_controller(&args.blob)?;
+    let header = read_header(&args.blob)?;
+    if header.payload.element == controller_core::blob::ElementType::F32Le {
+        // The host controller reads f32 blobs: check the whole blob before building.
+        load_controller(&args.blob)?;
+    }
     let model = header.problem;
     let n = model.state_dim();
     let z0 = match &args.states {
@@ -422,6 +461,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let build = |which| pil::build(which, &args.blob, &z0, steps, method, &target_dir);
     let elf = build(pil::Build::Firmware)?;
     let twin = build(pil::Build::HostTwin)?;
+    let lean_elf = build(pil::Build::Lean)?;
     let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))?;
     host_support::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
     let run = pil::parse_output(&text)?;
@@ -430,6 +470,23 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let host = pil::parse_output(&host_text)?;
     let blob_len = std::fs::metadata(&args.blob).map(|m| m.len()).unwrap_or(0);
     let footprint = pil::footprint(&elf, blob_len)?;
+    let lean_text = pil::run_qemu(&lean_elf, Duration::from_secs(args.timeout))?;
+    host_support::atomic::write_atomic(&args.out.join("lean.log"), lean_text.as_bytes())?;
+    let lean_run = pil::parse_lean_output(&lean_text)?;
+    if lean_run.step_instructions.len() != steps || lean_run.element != run.element {
+        return Err(Error::Disagreement(format!(
+            "the minimal image ran {} steps with {} weights, expected {steps} with {}",
+            lean_run.step_instructions.len(),
+            lean_run.element,
+            run.element
+        )));
+    }
+    let lean = LeanReport {
+        footprint: pil::footprint(&lean_elf, blob_len)?,
+        stack_bytes: lean_run.stack_bytes,
+        steps: lean_run.step_instructions.len(),
+        instructions_per_step: Stats::of(lean_run.step_instructions.iter().map(|&i| i as f64)),
+    };
     let (tol, _) = run.reference_settings;
     for (who, r) in [("firmware", &run), ("host twin", &host)] {
         if r.steps.len() != steps || r.reference_steps.len() != steps || r.n != n {
@@ -475,6 +532,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let report = PilReport {
         blob: args.blob.display().to_string(),
         problem: run.problem.clone(),
+        element: run.element.clone(),
         dims: (run.n, run.m),
         network: (
             header.network.width,
@@ -496,11 +554,12 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         tolerance: args.tolerance,
         cost_target: run.cost,
         cost_host: host.cost,
+        lean,
     };
     write_json_atomic(&args.out.join("pil.json"), &report)?;
     println!(
-        "PIL {} (n = {}, m = {}, network {}×{} rank {}), {} steps on a Cortex-M4F (QEMU mps2-an386):",
-        report.problem, n, run.m, report.network.1, report.network.0, report.network.2, steps
+        "PIL {} (n = {}, m = {}, network {}×{} rank {}, {} weights), {} steps on a Cortex-M4F (QEMU mps2-an386):",
+        report.problem, n, run.m, report.network.1, report.network.0, report.network.2, report.element, steps
     );
     println!(
         "  instructions per control step: median {:.0}, mean {:.0}, max {:.0} (first step {})",
@@ -512,6 +571,15 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     println!(
         "  flash {} B (blob {} B), static RAM {} B, stack high-water {} B for the controller ({} B for the whole image with its output)",
         footprint.flash_bytes, footprint.blob_bytes, footprint.static_ram_bytes, run.stack_bytes, run.stack_total_bytes
+    );
+    let lean = &report.lean;
+    println!(
+        "  minimal image (one controller, no formatting, opt-level s): flash {} B, static RAM {} B, stack {} B, instructions per control step median {:.0}, max {:.0}",
+        lean.footprint.flash_bytes,
+        lean.footprint.static_ram_bytes,
+        lean.stack_bytes,
+        lean.instructions_per_step.median,
+        lean.instructions_per_step.max
     );
     println!(
         "  target vs host states, solver converged to tol {:.0e}: max relative difference {:.2e} (tolerance {:.0e})",
