@@ -387,3 +387,50 @@ fn compact_accessors_need_an_aligned_blob() {
         assert_eq!(d.weight_iter().count(), w.len());
     }
 }
+
+#[test]
+fn an_f64_network_reads_int8_storage_like_its_dequantized_weights() {
+    // The host's f64 reference over the int8 payload: the f32 row scales and vectors
+    // are widened exactly.
+    let h = quad_header();
+    let w = weights(&h, 15);
+    let bytes = blob(&h, ElementType::I8RowScaled, &w);
+    let decoded = Blob::decode(&bytes).unwrap();
+    let deq: Vec<f64> = decoded.weight_iter().map(f64::from).collect();
+    let net8 =
+        ValueNetwork::<f64, 13, 8, 3, 4, RowScaledI8>::from_storage(decoded.weights_i8().unwrap())
+            .unwrap();
+    let net = ValueNetwork::<f64, 13, 8, 3, 4>::new(&deq).unwrap();
+    let z = [0.2f64; 12];
+    let (mut g8, mut g) = ([0.0; 12], [0.0; 12]);
+    let a = net8.value_gradient(0.4, &z, &mut g8).unwrap();
+    let b = net.value_gradient(0.4, &z, &mut g).unwrap();
+    assert!((a.value - b.value).abs() < 1e-6 * b.value.abs().max(1.0));
+    for (x, y) in g8.iter().zip(&g) {
+        assert!((x - y).abs() < 1e-6 * y.abs().max(1.0), "{x} vs {y}");
+    }
+}
+
+#[test]
+fn hand_built_int8_storage_reports_the_parameter_index_of_a_non_finite_value() {
+    // Storage that never went through the decoder (from_parts): the controller still
+    // refuses a NaN scale or vector entry, naming the parameter.
+    let h = quad_header().with_element(ElementType::I8RowScaled);
+    let w = weights(&h, 16);
+    let bytes = blob(&h, ElementType::I8RowScaled, &w);
+    let payload = Blob::decode(&bytes).unwrap().payload_bytes().to_vec();
+    // Byte offsets: K0 = 8 scales (32 bytes) + 104 values = 136 bytes, b0 = 8 f32 (32
+    // bytes), then K1's 8 scales. K1 starts at parameter 8·13 + 8 = 112, 8 columns.
+    let cases = [
+        (136 + 32 + 2 * 4, 112 + 2 * 8), // K1's row 2 scale → its first entry
+        (136 + 4, 8 * 13 + 1),           // b0[1]
+    ];
+    for (at, index) in cases {
+        let mut edited = AlignedBytes::from(&payload[..]).to_vec();
+        edited[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+        let aligned = AlignedBytes::from(edited);
+        let storage = RowScaledI8::new(&aligned).unwrap();
+        let err = QuadI8::from_parts(h.clone(), storage).unwrap_err();
+        assert_eq!(err, BlobError::NonFiniteWeight { index });
+    }
+}

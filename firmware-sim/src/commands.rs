@@ -35,22 +35,6 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
     })
 }
 
-/// Reads a blob file's header (any element type: `pil` compiles the controller for the
-/// blob's own element type, and the image checks the whole blob when it loads it).
-fn read_header(path: &Path) -> Result<controller_core::BlobHeader, Error> {
-    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let aligned = controller_core::blob::AlignedBytes::from(bytes);
-    let blob = controller_core::Blob::decode(aligned.as_bytes()).map_err(|source| Error::Blob {
-        path: path.to_path_buf(),
-        context: "not a valid controller blob: ",
-        source,
-    })?;
-    Ok(blob.header().clone())
-}
-
 /// Reads a blob file and builds its controller once, for the header the commands need.
 fn load_controller(path: &Path) -> Result<(LoadedBlob, controller_core::BlobHeader), Error> {
     let blob = load_blob(path)?;
@@ -415,11 +399,8 @@ pub struct LeanReport {
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
-    let header = read_header(&args.blob)?;
-    if header.payload.element == controller_core::blob::ElementType::F32Le {
-        // The host controller reads f32 blobs: check the whole blob before building.
-        load_controller(&args.blob)?;
-    }
+    // The whole blob is checked (any element type) before anything is built.
+    let (_, header) = load_controller(&args.blob)?;
     let model = header.problem;
     let n = model.state_dim();
     let z0 = match &args.states {
