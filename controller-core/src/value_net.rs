@@ -94,7 +94,7 @@ pub use activation::{
     log_cosh_activation, log_cosh_derivative, log_cosh_second_derivative, log_cosh_with_derivative,
 };
 pub use encoding::{
-    is_matrix, Encoding, Load, MatrixView, RowScaledI8, RowScaledMatrix, VectorView,
+    is_matrix, Element, Encoding, Load, MatrixView, RowScaledI8, RowScaledMatrix, VectorView,
 };
 pub use error::NetworkError;
 pub use half::f16;

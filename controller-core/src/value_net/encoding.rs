@@ -39,13 +39,35 @@ use super::kernels::{dot_row, matvec, matvec_t_acc, portable_matvec, portable_ma
 use super::shape::{NetworkShape, Tensor, TensorInfo};
 use crate::scalar::Real;
 
-/// A stored parameter element that the kernels convert to the working scalar `S` as
-/// they load it. The identity for `S` itself.
-pub trait Load<S>: Copy + core::fmt::Debug {
-    /// The element as an `S` (exact for f16 → f32 and i8 → f32).
-    fn load(self) -> S;
-    /// Whether the element is a finite number.
+/// A stored parameter element: f32, f64, binary16 or int8.
+pub trait Element: Copy + core::fmt::Debug {
+    /// Whether the element is a finite number (every int8 is).
     fn is_finite_element(self) -> bool;
+}
+
+impl<S: Real> Element for S {
+    fn is_finite_element(self) -> bool {
+        self.is_finite()
+    }
+}
+
+impl Element for f16 {
+    fn is_finite_element(self) -> bool {
+        self.is_finite()
+    }
+}
+
+impl Element for i8 {
+    fn is_finite_element(self) -> bool {
+        true
+    }
+}
+
+/// An element that the kernels convert to the working scalar `S` as they load it. The
+/// identity for `S` itself.
+pub trait Load<S>: Element {
+    /// The element as an `S` (exact for f16 → f32, i8 → f32 and f32 → f64).
+    fn load(self) -> S;
 }
 
 impl<S: Real> Load<S> for S {
@@ -53,20 +75,13 @@ impl<S: Real> Load<S> for S {
     fn load(self) -> S {
         self
     }
-    #[inline(always)]
-    fn is_finite_element(self) -> bool {
-        self.is_finite()
-    }
 }
 
+/// The f32 row scales and vectors of int8 storage under an f64 network.
 impl Load<f64> for f32 {
     #[inline(always)]
     fn load(self) -> f64 {
         f64::from(self)
-    }
-    #[inline(always)]
-    fn is_finite_element(self) -> bool {
-        self.is_finite()
     }
 }
 
@@ -92,20 +107,12 @@ impl<S: Real> Load<S> for f16 {
         // f16 → f32 is exact, and so is f32 → f64.
         S::from_f64(f64::from(widen_f16(self)))
     }
-    #[inline(always)]
-    fn is_finite_element(self) -> bool {
-        self.is_finite()
-    }
 }
 
 impl<S: Real> Load<S> for i8 {
     #[inline(always)]
     fn load(self) -> S {
         S::from_f64(f64::from(self))
-    }
-    #[inline(always)]
-    fn is_finite_element(self) -> bool {
-        true
     }
 }
 
