@@ -236,4 +236,10 @@ pub struct PilArgs {
     /// Output directory (pil.json, pil.log).
     #[arg(long)]
     pub out: PathBuf,
+    /// Cargo target directory of the three images (the measurement image, its host
+    /// twin and the minimal image; default OUT/build). Give several runs the same one
+    /// to compile the dependencies once: only the image crates, which embed the blob,
+    /// are rebuilt.
+    #[arg(long, value_name = "DIR")]
+    pub build_dir: Option<PathBuf>,
 }

@@ -437,7 +437,10 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
 
     // The target under QEMU, and its host twin: the same closed-loop code and the same
     // compiled controller type, built for this machine.
-    let target_dir = args.out.join("build");
+    let target_dir = args
+        .build_dir
+        .clone()
+        .unwrap_or_else(|| args.out.join("build"));
     let method = Method::from(args.solver);
     let build = |which| pil::build(which, &args.blob, &z0, steps, method, &target_dir);
     let elf = build(pil::Build::Firmware)?;

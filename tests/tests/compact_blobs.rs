@@ -11,12 +11,12 @@
 //!   `cargo test` on the small committed fixtures (`tests/fixtures/regression/*_w16.blob`):
 //!   f16 within [`F16_BOUND`] (the issue's 0.2 %) of the f32 cost on every state, int8
 //!   within [`INT8_FIXTURE_BOUND`].
-//! * [`sil_accuracy_table`] (ignored: release build recommended, a few seconds) prints the
-//!   README's table for the trained 4×128 blobs of `docs/perf/blobs/` and checks the
-//!   issue's goals on them (f16 0.2 %, int8 1 %):
+//! * [`sil_accuracy_table`] (a few seconds) prints the README's table for the trained
+//!   4×128 blobs of `docs/perf/blobs/` and checks the issue's goals on them (f16 0.2 %,
+//!   int8 1 %):
 //!
 //!   ```text
-//!   cargo test --release -p e2e-tests --test compact_blobs -- --ignored --nocapture
+//!   cargo test --release -p e2e-tests --test compact_blobs -- --nocapture
 //!   ```
 
 use std::path::{Path, PathBuf};
@@ -345,7 +345,6 @@ fn compact_blobs_keep_the_f32_cost_on_the_regression_fixtures() {
 }
 
 #[test]
-#[ignore = "the trained 4×128 blobs: run with --release -- --ignored --nocapture"]
 fn sil_accuracy_table() {
     let blobs = workspace().join("docs/perf/blobs");
     let states = workspace().join("tests/fixtures/regression");
