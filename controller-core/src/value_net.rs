@@ -82,6 +82,7 @@
 //! * `runtime`: [`RuntimeValueNetwork`], the same network with a run-time shape.
 
 pub mod activation;
+mod element;
 pub mod encoding;
 mod error;
 mod kernels;

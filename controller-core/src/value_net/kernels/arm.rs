@@ -67,7 +67,7 @@ use core::mem::MaybeUninit;
 
 use half::f16;
 
-use super::super::encoding::widen_f16;
+use super::super::element::widen_f16;
 use super::portable::dot_row;
 
 /// Rows per `asm!` block.

@@ -10,7 +10,7 @@
 //! See the [parent module](super) for the code-generation notes (chunked slice
 //! patterns, the `black_box` base pointer for rows 2–3) and the measured costs.
 
-use super::super::encoding::Load;
+use super::super::element::Load;
 use crate::scalar::Real;
 
 /// Four rows of a matrix.
