@@ -13,7 +13,7 @@
 //! ∇_sφ = (∇_zφ, ∂_tφ) since s = (z, t). Neither h_L nor σ(a_L) is needed unless φ is
 //! asked for, so without it the last layer evaluates tanh only.
 
-use super::activation::{log_cosh_and_tanh, tanh as tanh_only};
+use super::activation::{activate, activate_tanh};
 use super::gemm::{gemm, MatMut, MatRef};
 use super::{
     check_len, dot, fill_inputs, BatchNetwork, BatchNetworkError, GradientOutput, NetworkWorkspace,
@@ -53,30 +53,17 @@ impl BatchNetwork<'_> {
             let tanh = &mut tanh[..wb];
             // a_l − b_l = K_l s (l = 0) or K_l h_{l−1}.
             self.layer_product(l, if l == 0 { s } else { &*h }, cols, pre)?;
-            let pre_cols = pre.chunks_exact(w);
-            let h_cols = h.chunks_exact_mut(w);
-            let tanh_cols = tanh.chunks_exact_mut(w);
             if l == 0 && (depth > 1 || out.value.is_some()) {
-                for ((pc, hc), tc) in pre_cols.zip(h_cols).zip(tanh_cols) {
-                    for (((&p, hj), tj), &bj) in pc.iter().zip(hc).zip(tc).zip(layer.bias) {
-                        (*hj, *tj) = log_cosh_and_tanh(p + bj);
-                    }
-                }
+                activate(pre, layer.bias, tanh);
+                h.copy_from_slice(pre);
             } else if l + 1 < depth || out.value.is_some() {
-                for ((pc, hc), tc) in pre_cols.zip(h_cols).zip(tanh_cols) {
-                    for (((&p, hj), tj), &bj) in pc.iter().zip(hc).zip(tc).zip(layer.bias) {
-                        let (sigma, tau) = log_cosh_and_tanh(p + bj);
-                        *tj = tau;
-                        *hj += gamma * sigma;
-                    }
+                activate(pre, layer.bias, tanh);
+                for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
+                    *hj += gamma * sigma;
                 }
             } else {
                 // The last layer's σ only enters φ.
-                for (pc, tc) in pre_cols.zip(tanh_cols) {
-                    for ((&p, tj), &bj) in pc.iter().zip(tc).zip(layer.bias) {
-                        *tj = tanh_only(p + bj);
-                    }
-                }
+                activate_tanh(pre, layer.bias, tanh);
             }
         }
 

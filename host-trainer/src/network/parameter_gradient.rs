@@ -14,7 +14,7 @@
 //! Every layer's output h_l is kept (in the first half of the workspace's X_l), since
 //! K̄_l needs h_{l−1}.
 
-use super::activation::log_cosh_and_tanh;
+use super::activation::activate;
 use super::{
     add_column_sums, check_len, fill_inputs, BatchNetwork, BatchNetworkError, NetworkWorkspace,
 };
@@ -65,19 +65,12 @@ impl BatchNetwork<'_> {
                 h.copy_from_slice(hp);
             }
             let tanh = &mut ws.tanh[l][..wb];
-            for ((pc, hc), tc) in pre
-                .chunks_exact(w)
-                .zip(h.chunks_exact_mut(w))
-                .zip(tanh.chunks_exact_mut(w))
-            {
-                for (((&p, hj), tj), &bj) in pc.iter().zip(hc).zip(tc).zip(layer.bias) {
-                    let (sigma, tau) = log_cosh_and_tanh(p + bj);
-                    *tj = tau;
-                    if l == 0 {
-                        *hj = sigma;
-                    } else {
-                        *hj += gamma * sigma;
-                    }
+            activate(pre, layer.bias, tanh);
+            if l == 0 {
+                h.copy_from_slice(pre);
+            } else {
+                for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
+                    *hj += gamma * sigma;
                 }
             }
         }

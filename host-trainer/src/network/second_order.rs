@@ -31,7 +31,7 @@
 //! K̄_i += E_i X_{i−1}ᵀ (`add_weight_gradient`), [μ | β] += K_iᵀ E_i
 //! (`add_input_cotangent`).
 
-use super::activation::{log_cosh_and_tanh, tanh as tanh_only};
+use super::activation::{activate, activate_tanh};
 use super::gemm::{gemm, MatMut, MatRef};
 use super::{
     add_column_sums, check_len, fill_inputs, BatchNetwork, BatchNetworkError, NetworkWorkspace,
@@ -113,50 +113,44 @@ impl BatchNetwork<'_> {
                 self.layer_product(l, xp, 2 * cols, y)?;
                 x.copy_from_slice(xp);
             }
-            let (y_p, y_t) = y.split_at(wb);
+            let (y_p, y_t) = y.split_at_mut(wb);
             let (x_p, x_t) = x.split_at_mut(wb);
             let tanh = &mut ws.tanh[l][..wb];
             let sig2 = &mut ws.sig2[l][..wb];
             let adot = &mut ws.adot[l][..wb];
             adot.copy_from_slice(y_t);
             let scale = if l == 0 { 1.0 } else { gamma };
+            // h_L (the last layer's primal) is never used: ψ needs only ḣ_L, so the last
+            // layer evaluates tanh alone and σ stays unused in y_p.
             let last = l + 1 == depth;
-            for (((((yc, xpc), xtc), tc), s2c), adc) in y_p
-                .chunks_exact(w)
-                .zip(x_p.chunks_exact_mut(w))
-                .zip(x_t.chunks_exact_mut(w))
-                .zip(tanh.chunks_exact_mut(w))
-                .zip(sig2.chunks_exact_mut(w))
-                .zip(adot.chunks_exact(w))
+            if last {
+                activate_tanh(y_p, layer.bias, tanh);
+            } else {
+                activate(y_p, layer.bias, tanh);
+            }
+            for (((((&sigma, xpj), xtj), &tau), s2j), &adj) in y_p
+                .iter()
+                .zip(x_p.iter_mut())
+                .zip(x_t.iter_mut())
+                .zip(tanh.iter())
+                .zip(sig2.iter_mut())
+                .zip(adot.iter())
             {
-                for ((((((&yj, xpj), xtj), tj), s2j), &adj), &bj) in yc
-                    .iter()
-                    .zip(xpc)
-                    .zip(xtc)
-                    .zip(tc)
-                    .zip(s2c)
-                    .zip(adc)
-                    .zip(layer.bias)
-                {
-                    let a = yj + bj;
-                    // h_L (the last layer's primal) is never used: ψ needs only ḣ_L.
-                    let (sigma, tau) = if last {
-                        (0.0, tanh_only(a))
-                    } else {
-                        log_cosh_and_tanh(a)
-                    };
-                    *tj = tau;
-                    // σ'' = 1 − tanh²: one transcendental fewer than
-                    // `log_cosh_second_derivative`; the absolute error (≤ 2⁻⁵²) is all
-                    // a gradient needs (the lost relative accuracy is where σ'' ≈ 0).
-                    *s2j = 1.0 - tau * tau;
-                    if l == 0 {
-                        *xpj = sigma;
-                        *xtj = tau * adj;
-                    } else {
-                        *xpj += scale * sigma;
-                        *xtj += scale * tau * adj;
-                    }
+                // σ'' = 1 − tanh²: one transcendental fewer than
+                // `log_cosh_second_derivative`; the absolute error (≤ 2⁻⁵²) is all a
+                // gradient needs (the lost relative accuracy is where σ'' ≈ 0).
+                *s2j = 1.0 - tau * tau;
+                if last {
+                    // x_p of the last layer is never read.
+                } else if l == 0 {
+                    *xpj = sigma;
+                } else {
+                    *xpj += scale * sigma;
+                }
+                if l == 0 {
+                    *xtj = tau * adj;
+                } else {
+                    *xtj += scale * tau * adj;
                 }
             }
         }
