@@ -108,7 +108,7 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
             what: "cannot open the run's lock file",
             source,
         })?;
-    // flock(LOCK_EX | LOCK_NB) (std's File::try_lock needs Rust 1.89; the MSRV is 1.88).
+    // flock(LOCK_EX | LOCK_NB) (written when the MSRV was 1.88, before std's File::try_lock).
     // SAFETY: flock on the open file's valid descriptor.
     let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
     if rc != 0 {

@@ -88,7 +88,8 @@ fn exp_nonpositive(x: f64) -> f64 {
     }
 }
 
-/// fdlibm's coefficients of (log(1 + f) − f + f²/2 − s·f²/2)/s… in s² (`Lg1`…`Lg7`).
+/// fdlibm's minimax coefficients `Lg1`…`Lg7`: with s = f/(2 + f),
+/// log(1 + f) = 2s + s·R(s²), R(z) = Lg1·z + Lg2·z² + … + Lg7·z⁷ (|error| < 2⁻⁵⁸·⁴⁵).
 #[allow(clippy::excessive_precision)]
 const LG: [f64; 7] = [
     6.666_666_666_666_735_130e-1,
