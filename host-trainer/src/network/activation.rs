@@ -178,32 +178,6 @@ fn activate_tanh_body(pre: &[f64], bias: &[f64], tanh_out: &mut [f64]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-mod x86 {
-    //! The same loops compiled for AVX-512 and AVX2. No FMA is enabled on purpose: the
-    //! bits must not depend on the machine.
-
-    #[target_feature(enable = "avx512f,avx512dq")]
-    pub(super) fn activate_avx512(pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) {
-        super::activate_body(pre, bias, tanh);
-    }
-
-    #[target_feature(enable = "avx2")]
-    pub(super) fn activate_avx2(pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) {
-        super::activate_body(pre, bias, tanh);
-    }
-
-    #[target_feature(enable = "avx512f,avx512dq")]
-    pub(super) fn activate_tanh_avx512(pre: &[f64], bias: &[f64], tanh: &mut [f64]) {
-        super::activate_tanh_body(pre, bias, tanh);
-    }
-
-    #[target_feature(enable = "avx2")]
-    pub(super) fn activate_tanh_avx2(pre: &[f64], bias: &[f64], tanh: &mut [f64]) {
-        super::activate_tanh_body(pre, bias, tanh);
-    }
-}
-
 /// The widest instruction set the batch kernels are compiled for that this machine has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Isa {
@@ -214,7 +188,7 @@ enum Isa {
     Baseline,
 }
 
-/// Detected once per call; `is_x86_feature_detected!` caches the CPUID result itself.
+/// Detected at every call; `is_x86_feature_detected!` caches the CPUID result itself.
 fn isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
@@ -228,36 +202,48 @@ fn isa() -> Isa {
     Isa::Baseline
 }
 
-/// A layer's activation for every column: with a = pre + bias (bias added to each
-/// column of `pre`, a W × cols column-major matrix, W = `bias.len()`), `pre ← σ(a)` and
-/// `tanh ← tanh(a)`. Columns beyond the shorter of the two slices are left alone.
-pub fn activate(pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) {
-    if bias.is_empty() {
-        return;
-    }
-    match isa() {
-        // SAFETY (both arms): `isa` detected the features the function is compiled with.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { x86::activate_avx512(pre, bias, tanh) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::activate_avx2(pre, bias, tanh) },
-        Isa::Baseline => activate_body(pre, bias, tanh),
-    }
+/// A public batch kernel that runs `$body` compiled for the widest [`Isa`] this machine
+/// has. No FMA is enabled on purpose: the bits must not depend on the machine.
+macro_rules! dispatched {
+    ($(#[$doc:meta])* pub fn $name:ident($pre:ident: $pre_ty:ty, $bias:ident: &[f64], $out:ident: &mut [f64]) => $body:ident) => {
+        $(#[$doc])*
+        pub fn $name($pre: $pre_ty, $bias: &[f64], $out: &mut [f64]) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx512dq")]
+            fn avx512($pre: $pre_ty, $bias: &[f64], $out: &mut [f64]) {
+                $body($pre, $bias, $out);
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn avx2($pre: $pre_ty, $bias: &[f64], $out: &mut [f64]) {
+                $body($pre, $bias, $out);
+            }
+            if $bias.is_empty() {
+                return;
+            }
+            match isa() {
+                // SAFETY (both arms): `isa` detected the features the function is
+                // compiled with.
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => unsafe { avx512($pre, $bias, $out) },
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => unsafe { avx2($pre, $bias, $out) },
+                Isa::Baseline => $body($pre, $bias, $out),
+            }
+        }
+    };
 }
 
-/// tanh(pre + bias) for every column into `tanh` (as [`activate`], without σ).
-pub fn activate_tanh(pre: &[f64], bias: &[f64], tanh: &mut [f64]) {
-    if bias.is_empty() {
-        return;
-    }
-    match isa() {
-        // SAFETY (both arms): as in `activate`.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { x86::activate_tanh_avx512(pre, bias, tanh) },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::activate_tanh_avx2(pre, bias, tanh) },
-        Isa::Baseline => activate_tanh_body(pre, bias, tanh),
-    }
+dispatched! {
+    /// A layer's activation for every column: with a = pre + bias (bias added to each
+    /// column of `pre`, a W × cols column-major matrix, W = `bias.len()`), `pre ← σ(a)`
+    /// and `tanh ← tanh(a)`. Columns beyond the shorter of the two slices are left alone.
+    pub fn activate(pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) => activate_body
+}
+
+dispatched! {
+    /// tanh(pre + bias) for every column into `tanh` (as [`activate`], without σ).
+    pub fn activate_tanh(pre: &[f64], bias: &[f64], tanh: &mut [f64]) => activate_tanh_body
 }
 
 #[cfg(test)]

@@ -51,12 +51,15 @@ impl BatchNetwork<'_> {
         // Forward, keeping tanh(a_i) for the reverse pass.
         for (l, (layer, tanh)) in self.layers.iter().zip(ws.tanh.iter_mut()).enumerate() {
             let tanh = &mut tanh[..wb];
+            if l == 0 && (depth > 1 || out.value.is_some()) {
+                // h₀ = σ(K₀ s + b₀), evaluated in place.
+                self.layer_product(0, s, cols, h)?;
+                activate(h, layer.bias, tanh);
+                continue;
+            }
             // a_l − b_l = K_l s (l = 0) or K_l h_{l−1}.
             self.layer_product(l, if l == 0 { s } else { &*h }, cols, pre)?;
-            if l == 0 && (depth > 1 || out.value.is_some()) {
-                activate(pre, layer.bias, tanh);
-                h.copy_from_slice(pre);
-            } else if l + 1 < depth || out.value.is_some() {
+            if l + 1 < depth || out.value.is_some() {
                 activate(pre, layer.bias, tanh);
                 for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
                     *hj += gamma * sigma;

@@ -57,20 +57,18 @@ impl BatchNetwork<'_> {
             let layer = self.layers[l];
             let (x_prev, x_rest) = ws.x.split_at_mut(l);
             let h = &mut x_rest[0][..wb];
+            let tanh = &mut ws.tanh[l][..wb];
             if l == 0 {
-                self.layer_product(l, s, cols, pre)?;
+                // h₀ = σ(K₀ s + b₀), evaluated in place.
+                self.layer_product(l, s, cols, h)?;
+                activate(h, layer.bias, tanh);
             } else {
                 let hp = &x_prev[l - 1][..wb];
                 self.layer_product(l, hp, cols, pre)?;
-                h.copy_from_slice(hp);
-            }
-            let tanh = &mut ws.tanh[l][..wb];
-            activate(pre, layer.bias, tanh);
-            if l == 0 {
-                h.copy_from_slice(pre);
-            } else {
-                for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
-                    *hj += gamma * sigma;
+                activate(pre, layer.bias, tanh);
+                // h_l = h_{l−1} + γ σ(a_l).
+                for ((hj, &hpj), &sigma) in h.iter_mut().zip(hp).zip(pre.iter()) {
+                    *hj = hpj + gamma * sigma;
                 }
             }
         }
