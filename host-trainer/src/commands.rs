@@ -297,6 +297,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
         EngineConfig {
             method,
             damping: gradient.damping,
+            precision: gradient.precision,
             ..EngineConfig::new(mode, settings)
         },
     )?;
@@ -598,7 +599,10 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
             BenchPreset::Bicycles5 => ("5 bicycles", ProblemConfig::default_bicycles(5)),
             BenchPreset::Bicycles20 => ("20 bicycles", ProblemConfig::default_bicycles(20)),
         };
-        let config = crate::config::TrainConfig::preset(problem);
+        let mut config = crate::config::TrainConfig::preset(problem);
+        if let Some(p) = args.precision {
+            config.gradient.precision = p;
+        }
         let setup = crate::training::Setup::new(&config)?;
         let settings = BenchSettings {
             batch: if args.quick { 5 } else { config.training.batch },
@@ -612,13 +616,17 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
             &settings,
             setup.engine_config(setup.mode),
         )?;
+        let precision = config.gradient.precision;
         println!(
-            "== {name} (B = {}, {:?})\n{report}\n",
-            settings.batch, setup.mode
+            "== {name} (B = {}, {:?}, {} products)\n{report}\n",
+            settings.batch,
+            setup.mode,
+            precision.name()
         );
         let line = report.preset_line(name);
         json.push(serde_json::json!({
             "preset": name,
+            "precision": precision.name(),
             "batch": settings.batch,
             "steps": report.steps,
             "epoch_seconds": report.epoch_seconds,

@@ -58,6 +58,8 @@ pub struct Setup {
     pub penalties: crate::engine::Penalties,
     /// λ of the damped implicit gradient (0: exact).
     pub damping: f64,
+    /// The arithmetic of the network passes' products.
+    pub precision: crate::network::Precision,
 }
 
 impl Setup {
@@ -90,6 +92,7 @@ impl Setup {
             chunk_size: config.training.chunk_size,
             penalties: config.gradient.penalties(),
             damping: config.gradient.damping,
+            precision: config.gradient.precision,
         })
     }
 
@@ -100,6 +103,7 @@ impl Setup {
             method: self.method,
             penalties: self.penalties,
             damping: if mode == self.mode { self.damping } else { 0.0 },
+            precision: self.precision,
             ..EngineConfig::new(mode, self.fixed_point)
         }
     }

@@ -7,6 +7,7 @@ use controller_core::fixed_point::FixedPointSettings;
 use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
 use host_trainer::engine::{Engine, EngineConfig, GradientMode, LossGradient, WarmStart};
 use host_trainer::network::init::{initial_parameters, InitConfig};
+use host_trainer::network::Precision;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -60,15 +61,17 @@ fn run<P: Problem<f64> + Sync>(problem: &P, config: EngineConfig, seed: u64) -> 
 }
 
 fn check<P: Problem<f64> + Sync>(label: &str, problem: &P, settings: FixedPointSettings<f64>) {
-    for mode in [
-        GradientMode::Jfb,
-        GradientMode::Implicit,
-        GradientMode::Unrolled { iterations: 5 },
+    for (mode, precision) in [
+        (GradientMode::Jfb, Precision::F64),
+        (GradientMode::Implicit, Precision::F64),
+        (GradientMode::Unrolled { iterations: 5 }, Precision::F64),
+        (GradientMode::Jfb, Precision::F32),
     ] {
         let config = EngineConfig {
             // 10 samples in chunks of 4: three chunks, the last one short.
             chunk_size: 4,
             warm_start: WarmStart::PreviousStep,
+            precision,
             ..EngineConfig::new(mode, settings)
         };
         let one = pool(1).install(|| run(problem, config, 7));
@@ -77,19 +80,19 @@ fn check<P: Problem<f64> + Sync>(label: &str, problem: &P, settings: FixedPointS
         assert_eq!(
             bits(&one),
             bits(&two),
-            "{label} {}: 1 vs 2 threads",
+            "{label} {} {precision:?}: 1 vs 2 threads",
             mode.name()
         );
         assert_eq!(
             bits(&two),
             bits(&again),
-            "{label} {}: two calls",
+            "{label} {} {precision:?}: two calls",
             mode.name()
         );
         assert_eq!(one.counters, two.counters);
         assert!(one.loss.is_finite());
         println!(
-            "{label} {}: loss {:.12}, identical bits with 1 and 2 threads",
+            "{label} {} {precision:?}: loss {:.12}, identical bits with 1 and 2 threads",
             mode.name(),
             one.loss
         );

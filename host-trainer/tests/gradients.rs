@@ -806,3 +806,87 @@ fn damped_implicit_gradient_interpolates_away_from_the_exact_one() {
     );
     assert!(bad.is_err());
 }
+
+/// `--precision f32`: every gradient mode, with both penalties, on both problems, within
+/// 1e-4 of the f64 gradient (issue 13's acceptance threshold), and not equal to it (the
+/// f32 products are really used). A realistic width, so that the f32 dot products have
+/// the length they have in training.
+#[test]
+fn f32_products_give_the_f64_gradient_to_within_1e_4() {
+    fn compare_precisions<P: Problem<f64> + Sync>(
+        label: &str,
+        problem: &P,
+        settings: FixedPointSettings<f64>,
+        mode: GradientMode,
+        penalties: Penalties,
+        scale: f64,
+    ) {
+        use host_trainer::network::Precision;
+        let net = NetworkShape {
+            input_dim: problem.state_dim() + 1,
+            width: 64,
+            depth: 3,
+            rank: 4,
+        };
+        let theta = parameters(net, 21, 0.05);
+        let x0 = states(problem, 6, 22, scale);
+        let run = |precision| {
+            let config = EngineConfig {
+                penalties,
+                precision,
+                ..EngineConfig::new(mode, settings)
+            };
+            gradient(problem, net, &theta, &x0, config)
+        };
+        let (double, single) = (run(Precision::F64), run(Precision::F32));
+        let e = rel_err(&single.gradient, &double.gradient);
+        let e_loss = (single.loss - double.loss).abs() / double.loss.abs();
+        println!("{label}: f32 products, gradient {e:.2e}, loss {e_loss:.2e} relative to f64");
+        assert!(e < 1e-4, "{label}: f32 gradient off by {e:e}");
+        assert!(e_loss < 1e-5, "{label}: f32 loss off by {e_loss:e}");
+        assert!(
+            e > 1e-12,
+            "{label}: f32 gradient equals f64's ({e:e}): not in f32?"
+        );
+    }
+    let (q, b) = (quadrotor(), bicycles());
+    let (none, both) = (
+        Penalties::default(),
+        Penalties {
+            hjb: 0.3,
+            terminal: 0.2,
+        },
+    );
+    let (fq, fb) = (
+        FixedPointSettings::quadrotor(),
+        FixedPointSettings::bicycles(),
+    );
+    compare_precisions(
+        "quadrotor jfb, penalties",
+        &q,
+        fq,
+        GradientMode::Jfb,
+        both,
+        1.0,
+    );
+    compare_precisions(
+        "quadrotor implicit",
+        &q,
+        fq,
+        GradientMode::Implicit,
+        none,
+        1.0,
+    );
+    let diag = GradientMode::JfbDiagonal;
+    compare_precisions("3 bicycles jfb-diag, penalties", &b, fb, diag, both, 0.1);
+    compare_precisions(
+        "3 bicycles implicit",
+        &b,
+        fb,
+        GradientMode::Implicit,
+        none,
+        0.1,
+    );
+    let unrolled = GradientMode::Unrolled { iterations: 20 };
+    compare_precisions("3 bicycles unrolled", &b, fb, unrolled, none, 0.1);
+}

@@ -294,6 +294,26 @@ fn penalties_and_damping_are_validated_and_recorded() {
 }
 
 #[test]
+fn precision_is_recorded_and_older_run_files_read_as_f64() {
+    use crate::network::Precision;
+    assert_eq!(
+        train("--problem quadrotor").unwrap().gradient.precision,
+        Precision::F64
+    );
+    let c = train("--problem bicycles --precision f32").unwrap();
+    assert_eq!(c.gradient.precision, Precision::F32);
+    let json = serde_json::to_string(&c).unwrap();
+    assert!(json.contains("\"precision\":\"f32\""), "{json}");
+    assert!(train("--problem bicycles --precision f16").is_err());
+    let old = serde_json::to_string(&train("--problem bicycles").unwrap())
+        .unwrap()
+        .replace(",\"precision\":\"f64\"", "");
+    assert!(!old.contains("precision"), "{old}");
+    let back: TrainConfig = serde_json::from_str(&old).unwrap();
+    assert_eq!(back.gradient.precision, Precision::F64);
+}
+
+#[test]
 fn config_round_trips_through_json() {
     let c = train("--problem bicycles --bicycles 3 --mode unrolled").unwrap();
     let json = serde_json::to_string(&c).unwrap();

@@ -128,6 +128,11 @@ pub struct BenchArgs {
     )]
     pub presets: Vec<BenchPreset>,
 
+    /// Arithmetic of the network passes' products, as `train --precision` (the bound
+    /// stays the f64 one). [default: each preset's]
+    #[arg(long, value_enum, value_name = "P")]
+    pub precision: Option<crate::network::Precision>,
+
     /// Also write the figures as JSON to this file.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,

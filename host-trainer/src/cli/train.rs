@@ -99,6 +99,15 @@ pub struct GradientArgs {
     /// docs/RESULTS.md, section 8.2. [default: 0]
     #[arg(long, value_name = "LAMBDA", allow_negative_numbers = true)]
     pub damping: Option<f64>,
+
+    /// Arithmetic of the network passes' large products (K_l X, K_lᵀ E, E Xᵀ): f64, or
+    /// f32 widened into f64, with the activations, the rollout, the solve, the adjoint
+    /// and every sum across steps and samples still in f64. f32 makes an epoch about 1.3×
+    /// faster; its gradient is within 1e-4 of f64's and its runs end within the spread
+    /// over seeds (docs/perf/trainer.md). Validation uses the same arithmetic.
+    /// [default: f64]
+    #[arg(long, value_enum, value_name = "P")]
+    pub precision: Option<crate::network::Precision>,
 }
 
 /// `train`: flags of a training run.
@@ -393,6 +402,7 @@ impl GradientArgs {
             damping,
             hjb_penalty: 0.0,
             terminal_penalty: 0.0,
+            precision: self.precision.unwrap_or_default(),
         })
     }
 }

@@ -170,6 +170,9 @@ pub struct GradientConfig {
     /// μ_T, the weight of the terminal-value penalty (absent from older run files).
     #[serde(default)]
     pub terminal_penalty: f64,
+    /// The arithmetic of the network passes' products (absent from older run files: f64).
+    #[serde(default)]
+    pub precision: crate::network::Precision,
 }
 
 impl GradientConfig {

@@ -110,6 +110,8 @@ pub struct BenchReport {
     pub loss: f64,
     /// Counters of the last epoch.
     pub counters: Counters,
+    /// The arithmetic of the products (`network::precision`).
+    pub precision: crate::network::Precision,
 }
 
 impl std::fmt::Display for BenchReport {
@@ -170,8 +172,9 @@ impl BenchReport {
     /// One line for a preset, ending in "(N× the machine bound)".
     pub fn preset_line(&self, name: &str) -> String {
         format!(
-            "{name}: {:.3} s/epoch; machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{}) ({:.1}× the machine bound)",
+            "{name}: {:.3} s/epoch ({} products); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{}) ({:.1}× the machine bound)",
             self.epoch_seconds,
+            self.precision.name(),
             self.machine_bound_seconds,
             self.model_flops * 1e-9,
             self.cores,
@@ -361,6 +364,7 @@ pub fn bench_engine<P: Problem<f64> + Sync>(
         machine_bound_seconds,
         loss: last.loss,
         counters: last.counters,
+        precision: config.precision,
     })
 }
 

@@ -63,7 +63,7 @@ use controller_core::{DimensionError, NetworkShape, Problem};
 use rayon::prelude::*;
 use thiserror::Error;
 
-use crate::network::{BatchNetwork, BatchNetworkError, NetworkWorkspace};
+use crate::network::{BatchNetwork, BatchNetworkError, Precision};
 
 pub use crate::network::init::{initial_parameters, InitConfig};
 pub use penalty::{Penalties, RolloutRecord};
@@ -148,6 +148,9 @@ pub struct EngineConfig {
     /// λ w tends to the jfb direction D ū (jfb with α = 1/λ). A damped solve is the
     /// derivative of no loss; it interpolates between the two.
     pub damping: f64,
+    /// The arithmetic of the network passes' products (`network::precision`): f64, the
+    /// verified default, or f32 with f64 everywhere else.
+    pub precision: Precision,
 }
 
 impl EngineConfig {
@@ -162,6 +165,7 @@ impl EngineConfig {
             chunk_size: DEFAULT_CHUNK_SIZE,
             penalties: Penalties::default(),
             damping: 0.0,
+            precision: Precision::F64,
         }
     }
 }
@@ -346,7 +350,7 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
         params: &'a [f64],
         config: EngineConfig,
     ) -> Result<Self, EngineError> {
-        let network = BatchNetwork::new(shape, params)?;
+        let network = BatchNetwork::with_precision(shape, params, config.precision)?;
         if shape.state_dim() != problem.state_dim() {
             return Err(EngineError::StateDimension {
                 network: shape.state_dim(),
@@ -483,7 +487,7 @@ impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
         if batch == 0 {
             return Err(EngineError::FrozenMismatch);
         }
-        let mut ws = NetworkWorkspace::new(self.network.shape(), batch)?;
+        let mut ws = self.network.workspace(batch)?;
         let mut gradient = vec![0.0; self.network.layout().param_count()];
         let total = penalty::add_penalties(
             self,

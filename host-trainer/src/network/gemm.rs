@@ -1,11 +1,12 @@
 //! The one general matrix product of the trainer, `C ← α A B + β C`, on strided views
 //! of plain slices.
 //!
-//! The kernel is `matrixmultiply::dgemm` (single-threaded: parallelism comes from rayon
-//! over chunks of the batch, see `toolchain.md`). Its interface is a raw pointer plus
-//! strides; this module is the only place that calls it, and it checks every dimension
-//! and stride against the slice lengths first, so that the rest of the trainer works
-//! with safe, checked views.
+//! The kernels are `matrixmultiply::dgemm` and, for the single-precision passes of
+//! `--precision f32`, `matrixmultiply::sgemm` (single-threaded: parallelism comes from
+//! rayon over chunks of the batch, see `toolchain.md`). Their interface is a raw pointer
+//! plus strides; this module is the only place that calls them, and it checks every
+//! dimension and stride against the slice lengths first, so that the rest of the trainer
+//! works with safe, checked views.
 
 use thiserror::Error;
 
@@ -117,17 +118,79 @@ impl Layout {
     }
 }
 
+/// An element type with a GEMM kernel: f64 (`dgemm`) or f32 (`sgemm`).
+pub trait GemmScalar: Copy + private::Sealed {
+    /// `C ← α A B + β C` on raw strided pointers.
+    ///
+    /// # Safety
+    /// The views must lie inside live allocations, C must be injective and must not
+    /// alias A or B (the contract of `matrixmultiply::dgemm`).
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn gemm_raw(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: Self,
+        a: *const Self,
+        rsa: isize,
+        csa: isize,
+        b: *const Self,
+        rsb: isize,
+        csb: isize,
+        beta: Self,
+        c: *mut Self,
+        rsc: isize,
+        csc: isize,
+    );
+}
+
+mod private {
+    pub trait Sealed {}
+    impl Sealed for f64 {}
+    impl Sealed for f32 {}
+}
+
+/// `impl GemmScalar for $t` by `$kernel` (`matrixmultiply::dgemm` or `sgemm`).
+macro_rules! gemm_scalar {
+    ($t:ty, $kernel:path) => {
+        impl GemmScalar for $t {
+            unsafe fn gemm_raw(
+                m: usize,
+                k: usize,
+                n: usize,
+                alpha: $t,
+                a: *const $t,
+                rsa: isize,
+                csa: isize,
+                b: *const $t,
+                rsb: isize,
+                csb: isize,
+                beta: $t,
+                c: *mut $t,
+                rsc: isize,
+                csc: isize,
+            ) {
+                // SAFETY: forwarded from the caller's contract.
+                unsafe { $kernel(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
+            }
+        }
+    };
+}
+
+gemm_scalar!(f64, matrixmultiply::dgemm);
+gemm_scalar!(f32, matrixmultiply::sgemm);
+
 /// A read-only strided matrix view of a slice.
 #[derive(Clone, Copy, Debug)]
-pub struct MatRef<'a> {
-    data: &'a [f64],
+pub struct MatRef<'a, T = f64> {
+    data: &'a [T],
     layout: Layout,
 }
 
-impl<'a> MatRef<'a> {
+impl<'a, T> MatRef<'a, T> {
     /// A view with explicit strides (element (i, j) at `i·row_stride + j·col_stride`).
     pub fn new(
-        data: &'a [f64],
+        data: &'a [T],
         rows: usize,
         cols: usize,
         row_stride: usize,
@@ -144,12 +207,12 @@ impl<'a> MatRef<'a> {
     }
 
     /// A dense row-major `rows × cols` view (a weight matrix of the parameter vector).
-    pub fn row_major(data: &'a [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+    pub fn row_major(data: &'a [T], rows: usize, cols: usize) -> Result<Self, GemmError> {
         Self::new(data, rows, cols, cols, 1)
     }
 
     /// A dense column-major `rows × cols` view (a batch: one sample per column).
-    pub fn col_major(data: &'a [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+    pub fn col_major(data: &'a [T], rows: usize, cols: usize) -> Result<Self, GemmError> {
         Self::new(data, rows, cols, 1, rows)
     }
 
@@ -179,15 +242,15 @@ impl<'a> MatRef<'a> {
 
 /// A mutable strided matrix view of a slice (distinct elements never alias).
 #[derive(Debug)]
-pub struct MatMut<'a> {
-    data: &'a mut [f64],
+pub struct MatMut<'a, T = f64> {
+    data: &'a mut [T],
     layout: Layout,
 }
 
-impl<'a> MatMut<'a> {
+impl<'a, T> MatMut<'a, T> {
     /// A view with explicit strides; fails if it leaves the slice or overlaps itself.
     pub fn new(
-        data: &'a mut [f64],
+        data: &'a mut [T],
         rows: usize,
         cols: usize,
         row_stride: usize,
@@ -212,12 +275,12 @@ impl<'a> MatMut<'a> {
     }
 
     /// A dense row-major `rows × cols` view.
-    pub fn row_major(data: &'a mut [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+    pub fn row_major(data: &'a mut [T], rows: usize, cols: usize) -> Result<Self, GemmError> {
         Self::new(data, rows, cols, cols, 1)
     }
 
     /// A dense column-major `rows × cols` view.
-    pub fn col_major(data: &'a mut [f64], rows: usize, cols: usize) -> Result<Self, GemmError> {
+    pub fn col_major(data: &'a mut [T], rows: usize, cols: usize) -> Result<Self, GemmError> {
         Self::new(data, rows, cols, 1, rows)
     }
 }
@@ -226,12 +289,12 @@ impl<'a> MatMut<'a> {
 ///
 /// With β = 0 the previous contents of C are ignored (never read), so C may hold
 /// anything, NaN included. Fails without touching C when the shapes do not conform.
-pub fn gemm(
-    alpha: f64,
-    a: MatRef<'_>,
-    b: MatRef<'_>,
-    beta: f64,
-    c: MatMut<'_>,
+pub fn gemm<T: GemmScalar>(
+    alpha: T,
+    a: MatRef<'_, T>,
+    b: MatRef<'_, T>,
+    beta: T,
+    c: MatMut<'_, T>,
 ) -> Result<(), GemmError> {
     let (m, k, n) = (a.layout.rows, a.layout.cols, b.layout.cols);
     if b.layout.rows != k || c.layout.rows != m || c.layout.cols != n {
@@ -252,12 +315,13 @@ pub fn gemm(
     // SAFETY: every view was checked at construction to lie inside its slice
     // (`Layout::check`: the largest index (rows−1)·rs + (cols−1)·cs is below the slice
     // length, with no overflow, and both strides fit in isize), and `c` was checked to be
-    // injective, so dgemm reads only inside `a.data` and `b.data` and writes only inside
-    // `c.data`, each C element through exactly one index. `c.data` is borrowed mutably, so
-    // it cannot alias `a.data` or `b.data`. For k = 0 dgemm reads no A or B element (it
-    // only scales C by β). matrixmultiply promises that with β = 0 it never reads C.
+    // injective, so the kernel reads only inside `a.data` and `b.data` and writes only
+    // inside `c.data`, each C element through exactly one index. `c.data` is borrowed
+    // mutably, so it cannot alias `a.data` or `b.data`. For k = 0 the kernel reads no A or
+    // B element (it only scales C by β). matrixmultiply promises that with β = 0 it never
+    // reads C.
     unsafe {
-        matrixmultiply::dgemm(
+        T::gemm_raw(
             m,
             k,
             n,
@@ -315,6 +379,30 @@ mod tests {
         let want2 = naive(&a, &bt);
         for ((x, y), z) in c2.iter().zip(&want).zip(&want2) {
             assert!((x - (y + 2.0 * z)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn single_precision_matches_the_naive_product() {
+        let a64: Vec<f64> = (0..35).map(|x| (x as f64 * 0.37).sin()).collect();
+        let b64: Vec<f64> = (0..77).map(|x| (x as f64 * 0.11).cos()).collect();
+        let want = naive(
+            &MatRef::row_major(&a64, 5, 7).unwrap(),
+            &MatRef::col_major(&b64, 7, 11).unwrap(),
+        );
+        let a: Vec<f32> = a64.iter().map(|&x| x as f32).collect();
+        let b: Vec<f32> = b64.iter().map(|&x| x as f32).collect();
+        let mut c = vec![f32::NAN; 55];
+        gemm(
+            1.0f32,
+            MatRef::row_major(&a, 5, 7).unwrap(),
+            MatRef::col_major(&b, 7, 11).unwrap(),
+            0.0,
+            MatMut::col_major(&mut c, 5, 11).unwrap(),
+        )
+        .unwrap();
+        for (x, y) in c.iter().zip(&want) {
+            assert!((f64::from(*x) - y).abs() < 1e-5, "{x} {y}");
         }
     }
 

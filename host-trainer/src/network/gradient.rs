@@ -53,12 +53,12 @@ impl BatchNetwork<'_> {
             let tanh = &mut tanh[..wb];
             if l == 0 && (depth > 1 || out.value.is_some()) {
                 // h₀ = σ(K₀ s + b₀), evaluated in place.
-                self.layer_product(0, s, cols, h)?;
+                self.layer_product(0, s, cols, h, &mut ws.single)?;
                 activate(h, layer.bias, tanh);
                 continue;
             }
             // a_l − b_l = K_l s (l = 0) or K_l h_{l−1}.
-            self.layer_product(l, if l == 0 { s } else { &*h }, cols, pre)?;
+            self.layer_product(l, if l == 0 { s } else { &*h }, cols, pre, &mut ws.single)?;
             if l + 1 < depth || out.value.is_some() {
                 activate(pre, layer.bias, tanh);
                 for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
@@ -96,7 +96,7 @@ impl BatchNetwork<'_> {
                 *uj = scale * tj * gj;
             }
             if l > 0 {
-                self.add_input_cotangent(l, u, cols, g)?;
+                self.add_input_cotangent(l, u, cols, g, &mut ws.single)?;
             }
         }
         // ∇_sφ = c + K₀ᵀ u₀ + Aᵀ(A s).
@@ -104,7 +104,7 @@ impl BatchNetwork<'_> {
         for gc in grad_s.chunks_exact_mut(d) {
             gc.copy_from_slice(self.c);
         }
-        self.add_input_cotangent(0, u, cols, grad_s)?;
+        self.add_input_cotangent(0, u, cols, grad_s, &mut ws.single)?;
         gemm(
             1.0,
             MatRef::row_major(self.a, r, d)?.t(),

@@ -86,6 +86,7 @@ mod gradient;
 pub mod init;
 mod layout;
 mod parameter_gradient;
+pub mod precision;
 mod second_order;
 pub mod time_scale;
 mod workspace;
@@ -100,6 +101,8 @@ use gemm::{gemm, MatMut, MatRef};
 use error::check_len;
 pub use error::BatchNetworkError;
 pub use layout::ParamLayout;
+pub use precision::Precision;
+use precision::{product_f32, Dense, Into64, Operand, SingleScratch, SingleWeights};
 pub use time_scale::TimeScale;
 pub use workspace::NetworkWorkspace;
 
@@ -131,14 +134,27 @@ pub struct BatchNetwork<'a> {
     a: &'a [f64],
     c: &'a [f64],
     b: f64,
+    /// The layer matrices in f32 for [`Precision::F32`]; `None` for f64 passes.
+    single: Option<SingleWeights>,
 }
 
 impl<'a> BatchNetwork<'a> {
-    /// Wraps `params` (in the order of [`NetworkShape`]) for batched evaluation.
+    /// Wraps `params` (in the order of [`NetworkShape`]) for batched evaluation in f64.
     ///
     /// Errors: an invalid shape, a parameter vector of the wrong length, or a non-finite
     /// parameter (checked once here so that the passes need not).
     pub fn new(shape: NetworkShape, params: &'a [f64]) -> Result<Self, BatchNetworkError> {
+        Self::with_precision(shape, params, Precision::F64)
+    }
+
+    /// [`BatchNetwork::new`] with the products in the given precision
+    /// ([`precision`](mod@precision)). Workspaces for it come from
+    /// [`BatchNetwork::workspace`].
+    pub fn with_precision(
+        shape: NetworkShape,
+        params: &'a [f64],
+        precision: Precision,
+    ) -> Result<Self, BatchNetworkError> {
         let layout = ParamLayout::new(shape)?;
         if params.len() != layout.count {
             return Err(NetworkError::ParameterCount {
@@ -167,6 +183,10 @@ impl<'a> BatchNetwork<'a> {
         let b = *slice(&layout.b)?
             .first()
             .ok_or(NetworkError::InvalidShape)?;
+        let single = match precision {
+            Precision::F64 => None,
+            Precision::F32 => Some(SingleWeights::new(layers.iter().map(|l| l.k))),
+        };
         Ok(Self {
             layout,
             layers,
@@ -174,7 +194,23 @@ impl<'a> BatchNetwork<'a> {
             a,
             c,
             b,
+            single,
         })
+    }
+
+    /// The precision of the passes' products.
+    pub fn precision(&self) -> Precision {
+        if self.single.is_some() {
+            Precision::F32
+        } else {
+            Precision::F64
+        }
+    }
+
+    /// A workspace for up to `capacity` columns of this network, with the f32 scratch
+    /// when the network's products are f32.
+    pub fn workspace(&self, capacity: usize) -> Result<NetworkWorkspace, BatchNetworkError> {
+        NetworkWorkspace::with_precision(self.layout.shape, capacity, self.precision())
     }
 
     /// The shape.
@@ -229,6 +265,11 @@ impl<'a> BatchNetwork<'a> {
         }
     }
 
+    /// The f32 copy of K_l (`None` for f64 passes).
+    fn single_k(&self, l: usize) -> Option<&[f32]> {
+        self.single.as_ref()?.layers.get(l).map(Vec::as_slice)
+    }
+
     /// `out ← K_l X` for the layer's input X (input_rows(l) × `cols`), out W × `cols`:
     /// a_l without its bias.
     fn layer_product(
@@ -237,8 +278,28 @@ impl<'a> BatchNetwork<'a> {
         input: &[f64],
         cols: usize,
         out: &mut [f64],
+        scratch: &mut SingleScratch,
     ) -> Result<(), BatchNetworkError> {
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
+        if let Some(k) = self.single_k(l) {
+            return product_f32(
+                Operand::Weights {
+                    data: k,
+                    rows: w,
+                    cols: rows,
+                    transpose: false,
+                },
+                Operand::Activations {
+                    data: input,
+                    shape: Dense::col_major(rows, cols),
+                    transpose: false,
+                },
+                out,
+                Dense::col_major(w, cols),
+                Into64::Overwrite,
+                scratch,
+            );
+        }
         gemm(
             1.0,
             MatRef::row_major(self.layers[l].k, w, rows)?,
@@ -270,7 +331,8 @@ impl<'a> BatchNetwork<'a> {
     }
 
     /// `K̄_l += E Xᵀ` for a cotangent E of a_l (W × `cols`) and the layer's input X
-    /// (input_rows(l) × `cols`); `kbar` is K̄_l, row-major like K_l.
+    /// (input_rows(l) × `cols`); `kbar` is K̄_l, row-major like K_l. In f32 the product
+    /// is formed in f32 and added to the f64 K̄_l.
     fn add_weight_gradient(
         &self,
         l: usize,
@@ -278,8 +340,27 @@ impl<'a> BatchNetwork<'a> {
         input: &[f64],
         cols: usize,
         kbar: &mut [f64],
+        scratch: &mut SingleScratch,
     ) -> Result<(), BatchNetworkError> {
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
+        if self.single.is_some() {
+            return product_f32(
+                Operand::Activations {
+                    data: e,
+                    shape: Dense::col_major(w, cols),
+                    transpose: false,
+                },
+                Operand::Activations {
+                    data: input,
+                    shape: Dense::col_major(rows, cols),
+                    transpose: true,
+                },
+                kbar,
+                Dense::row_major(w, rows),
+                Into64::Add,
+                scratch,
+            );
+        }
         gemm(
             1.0,
             MatRef::col_major(e, w, cols)?,
@@ -298,8 +379,28 @@ impl<'a> BatchNetwork<'a> {
         e: &[f64],
         cols: usize,
         xbar: &mut [f64],
+        scratch: &mut SingleScratch,
     ) -> Result<(), BatchNetworkError> {
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
+        if let Some(k) = self.single_k(l) {
+            return product_f32(
+                Operand::Weights {
+                    data: k,
+                    rows: w,
+                    cols: rows,
+                    transpose: true,
+                },
+                Operand::Activations {
+                    data: e,
+                    shape: Dense::col_major(w, cols),
+                    transpose: false,
+                },
+                xbar,
+                Dense::col_major(rows, cols),
+                Into64::Add,
+                scratch,
+            );
+        }
         gemm(
             1.0,
             MatRef::row_major(self.layers[l].k, w, rows)?.t(),

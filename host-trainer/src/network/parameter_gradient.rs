@@ -60,11 +60,11 @@ impl BatchNetwork<'_> {
             let tanh = &mut ws.tanh[l][..wb];
             if l == 0 {
                 // h₀ = σ(K₀ s + b₀), evaluated in place.
-                self.layer_product(l, s, cols, h)?;
+                self.layer_product(l, s, cols, h, &mut ws.single)?;
                 activate(h, layer.bias, tanh);
             } else {
                 let hp = &x_prev[l - 1][..wb];
-                self.layer_product(l, hp, cols, pre)?;
+                self.layer_product(l, hp, cols, pre, &mut ws.single)?;
                 activate(pre, layer.bias, tanh);
                 // h_l = h_{l−1} + γ σ(a_l).
                 for ((hj, &hpj), &sigma) in h.iter_mut().zip(hp).zip(pre.iter()) {
@@ -126,11 +126,25 @@ impl BatchNetwork<'_> {
             let (kinfo, binfo) = lay.layers[l];
             add_column_sums(&mut param_grad[binfo.range()], u);
             if l == 0 {
-                self.add_weight_gradient(l, u, s, cols, &mut param_grad[kinfo.range()])?;
+                self.add_weight_gradient(
+                    l,
+                    u,
+                    s,
+                    cols,
+                    &mut param_grad[kinfo.range()],
+                    &mut ws.single,
+                )?;
             } else {
                 let hp = &ws.x[l - 1][..wb];
-                self.add_weight_gradient(l, u, hp, cols, &mut param_grad[kinfo.range()])?;
-                self.add_input_cotangent(l, u, cols, g)?;
+                self.add_weight_gradient(
+                    l,
+                    u,
+                    hp,
+                    cols,
+                    &mut param_grad[kinfo.range()],
+                    &mut ws.single,
+                )?;
+                self.add_input_cotangent(l, u, cols, g, &mut ws.single)?;
             }
         }
         Ok(())

@@ -107,10 +107,10 @@ impl BatchNetwork<'_> {
             let (x_prev, x_rest) = ws.x.split_at_mut(l);
             let x = &mut x_rest[0][..2 * wb];
             if l == 0 {
-                self.layer_product(l, sv, 2 * cols, y)?;
+                self.layer_product(l, sv, 2 * cols, y, &mut ws.single)?;
             } else {
                 let xp = &x_prev[l - 1][..2 * wb];
-                self.layer_product(l, xp, 2 * cols, y)?;
+                self.layer_product(l, xp, 2 * cols, y, &mut ws.single)?;
                 x.copy_from_slice(xp);
             }
             let (y_p, y_t) = y.split_at_mut(wb);
@@ -229,13 +229,27 @@ impl BatchNetwork<'_> {
             add_column_sums(&mut param_grad[binfo.range()], &e[..wb]);
             if l == 0 {
                 // K̄₀ += E₀ [S | V]ᵀ,  s̄ += K₀ᵀ ā₀.
-                self.add_weight_gradient(l, e, sv, 2 * cols, &mut param_grad[kinfo.range()])?;
-                self.add_input_cotangent(l, &e[..wb], cols, sbar)?;
+                self.add_weight_gradient(
+                    l,
+                    e,
+                    sv,
+                    2 * cols,
+                    &mut param_grad[kinfo.range()],
+                    &mut ws.single,
+                )?;
+                self.add_input_cotangent(l, &e[..wb], cols, sbar, &mut ws.single)?;
             } else {
                 // K̄_l += E_l X_{l−1}ᵀ,  [μ | β] += K_lᵀ E_l.
                 let xp = &ws.x[l - 1][..2 * wb];
-                self.add_weight_gradient(l, e, xp, 2 * cols, &mut param_grad[kinfo.range()])?;
-                self.add_input_cotangent(l, e, 2 * cols, gbar)?;
+                self.add_weight_gradient(
+                    l,
+                    e,
+                    xp,
+                    2 * cols,
+                    &mut param_grad[kinfo.range()],
+                    &mut ws.single,
+                )?;
+                self.add_input_cotangent(l, e, 2 * cols, gbar, &mut ws.single)?;
             }
         }
         for (sc, hc) in sbar.chunks_exact(d).zip(hvp.chunks_exact_mut(n)) {

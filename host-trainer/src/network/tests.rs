@@ -38,7 +38,7 @@ fn gradient(
     states: &[f64],
 ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let cols = times.len();
-    let mut ws = NetworkWorkspace::new(net.shape(), cols).unwrap();
+    let mut ws = net.workspace(cols).unwrap();
     let (mut gz, mut td, mut v) = (vec![0.0; N * cols], vec![0.0; cols], vec![0.0; cols]);
     net.value_gradient(
         times,
@@ -370,4 +370,71 @@ fn network_errors_name_the_value_network_once() {
         let msg = BatchNetworkError::from(e).to_string();
         assert_eq!(msg.matches("value network").count(), 1, "{msg}");
     }
+}
+
+/// `Precision::F32`: each pass agrees with the f64 pass to single-precision rounding
+/// (relative 1e-5 on a width-64 network, whose f32 dot products have length 64 and 2B),
+/// and is not bit-equal to it (the f32 products are really used).
+#[test]
+fn f32_products_agree_with_f64_in_every_pass() {
+    type Wide = ValueNetwork<'static, f64, D, 64, NTH, R>;
+    let shape = Wide::SHAPE;
+    let params = random_params(shape, 11);
+    let (double, single) = (
+        BatchNetwork::new(shape, &params).unwrap(),
+        BatchNetwork::with_precision(shape, &params, Precision::F32).unwrap(),
+    );
+    assert_eq!(single.precision(), Precision::F32);
+    let cols = 9;
+    let (times, states) = random_batch(cols, 12);
+    let pbar: Vec<f64> = random_batch(cols, 13).1;
+    let weights: Vec<f64> = (0..cols).map(|b| 0.5 + b as f64 * 0.1).collect();
+    let check = |what: &str, a: &[f64], b: &[f64]| {
+        let e = rel_err(a, b);
+        println!("{what}: f32 against f64 {e:.2e}");
+        assert!(e < 1e-5 && e > 0.0, "{what}: {e:e}");
+    };
+    let (g64, t64, v64) = gradient(&double, &times, &states);
+    let (g32, t32, v32) = gradient(&single, &times, &states);
+    check("grad_z", &g32, &g64);
+    check("time derivative", &t32, &t64);
+    check("value", &v32, &v64);
+    let second = |net: &BatchNetwork<'_>| {
+        let mut ws = net.workspace(cols).unwrap();
+        let (mut grad, mut hvp) = (vec![0.0; params.len()], vec![0.0; N * cols]);
+        net.second_order(&times, &states, &pbar, &mut ws, &mut grad, &mut hvp)
+            .unwrap();
+        (grad, hvp)
+    };
+    let ((p64, h64), (p32, h32)) = (second(&double), second(&single));
+    check("second-order parameter gradient", &p32, &p64);
+    check("Hessian-vector product", &h32, &h64);
+    let value_grad = |net: &BatchNetwork<'_>| {
+        let mut ws = net.workspace(cols).unwrap();
+        let mut grad = vec![0.0; params.len()];
+        net.value_parameter_gradient(&times, &states, &weights, &mut ws, &mut grad)
+            .unwrap();
+        grad
+    };
+    check(
+        "value parameter gradient",
+        &value_grad(&single),
+        &value_grad(&double),
+    );
+    // An f64 workspace has no f32 scratch: the pass says so instead of panicking.
+    let mut ws = NetworkWorkspace::new(shape, cols).unwrap();
+    let (mut gz, mut td) = (vec![0.0; N * cols], vec![0.0; cols]);
+    let err = single
+        .value_gradient(
+            &times,
+            &states,
+            &mut ws,
+            GradientOutput {
+                grad_z: &mut gz,
+                time_derivative: &mut td,
+                value: None,
+            },
+        )
+        .unwrap_err();
+    assert!(err.to_string().contains("f32 scratch"), "{err}");
 }

@@ -8,6 +8,7 @@
 use controller_core::NetworkShape;
 
 use super::error::BatchNetworkError;
+use super::precision::{Precision, SingleScratch};
 
 /// Scratch for the batched passes, sized once for a shape and a maximal number of
 /// columns. One per worker (chunk); reused across calls.
@@ -34,11 +35,24 @@ pub struct NetworkWorkspace {
     pub(super) gbar: Vec<f64>,
     pub(super) asv: Vec<f64>,
     pub(super) sbar: Vec<f64>,
+    // The f32 operands of `Precision::F32` (empty for f64).
+    pub(super) single: SingleScratch,
 }
 
 impl NetworkWorkspace {
-    /// Buffers for up to `capacity` columns of a network of shape `shape`.
+    /// Buffers for up to `capacity` columns of a network of shape `shape` with f64
+    /// products.
     pub fn new(shape: NetworkShape, capacity: usize) -> Result<Self, BatchNetworkError> {
+        Self::with_precision(shape, capacity, Precision::F64)
+    }
+
+    /// Buffers for up to `capacity` columns, with the f32 scratch of [`Precision::F32`]
+    /// when asked for (`BatchNetwork::workspace` picks the network's).
+    pub fn with_precision(
+        shape: NetworkShape,
+        capacity: usize,
+        precision: Precision,
+    ) -> Result<Self, BatchNetworkError> {
         shape.validate()?;
         let (d, w, r, depth) = (shape.input_dim, shape.width, shape.rank, shape.depth);
         let b = capacity;
@@ -63,6 +77,10 @@ impl NetworkWorkspace {
             gbar: z(2 * w * b),
             asv: z(2 * r * b),
             sbar: z(d * b),
+            single: match precision {
+                Precision::F64 => SingleScratch::default(),
+                Precision::F32 => SingleScratch::new(d, w, b),
+            },
         })
     }
 
@@ -95,6 +113,6 @@ impl NetworkWorkspace {
                 .flat_map(|vs| vs.iter())
                 .map(|v| v.len())
                 .sum::<usize>();
-        elements * std::mem::size_of::<f64>()
+        elements * std::mem::size_of::<f64>() + self.single.bytes()
     }
 }

@@ -59,7 +59,7 @@ fn buffers<P: Problem<f64>>(
 ) -> Result<(Dims, Tape, NetworkWorkspace, Scratch), EngineError> {
     let d = dims(eng, x0);
     let tape = Tape::new(record, d.nt, d.bc, d.n, d.m, unroll);
-    let ws = NetworkWorkspace::new(eng.network.shape(), d.bc)?;
+    let ws = eng.network.workspace(d.bc)?;
     Ok((d, tape, ws, Scratch::new(d.bc, d.n, d.m)))
 }
 

@@ -174,8 +174,10 @@ fn cases() -> Vec<Case> {
 }
 
 fn main() {
-    println!("| product | matrixmultiply µs | faer µs | faer / matrixmultiply |");
-    println!("|---|---|---|---|");
+    println!(
+        "| product | matrixmultiply µs | faer µs | faer / matrixmultiply | sgemm µs | sgemm + f64↔f32 copies µs | (sgemm + copies) / dgemm |"
+    );
+    println!("|---|---|---|---|---|---|---|");
     for c in cases() {
         let (m, k, n) = (c.m, c.k, c.n);
         let a: Vec<f64> = (0..m * k).map(|i| (i as f64 * 0.37).sin()).collect();
@@ -231,12 +233,59 @@ fn main() {
             },
             reps,
         );
+        // f32: the same product in single precision, alone and with what a mixed-precision
+        // pass adds around it (B converted to f32, C computed in f32 and added to the f64
+        // C). A is a weight matrix, converted once per gradient, so it is not counted.
+        let a32: Vec<f32> = a.iter().map(|&x| x as f32).collect();
+        let mut b32 = vec![0.0f32; k * n];
+        let mut out32 = vec![0.0f32; m * n];
+        let sgemm = |b32: &[f32], out32: &mut [f32]| unsafe {
+            // SAFETY: as for dgemm, on the f32 copies.
+            matrixmultiply::sgemm(
+                m,
+                k,
+                n,
+                1.0,
+                a32.as_ptr(),
+                c.a.0,
+                c.a.1,
+                b32.as_ptr(),
+                c.b.0,
+                c.b.1,
+                0.0,
+                out32.as_mut_ptr(),
+                c.c.0,
+                c.c.1,
+            )
+        };
+        let t_s = best(|| sgemm(&b32, &mut out32), reps);
+        let t_sc = best(
+            || {
+                for (y, &x) in b32.iter_mut().zip(&b) {
+                    *y = x as f32;
+                }
+                sgemm(&b32, &mut out32);
+                if c.accumulate {
+                    for (y, &x) in out.iter_mut().zip(&out32) {
+                        *y += f64::from(x);
+                    }
+                } else {
+                    for (y, &x) in out.iter_mut().zip(&out32) {
+                        *y = f64::from(x);
+                    }
+                }
+            },
+            reps,
+        );
         println!(
-            "| {} | {:.2} | {:.2} | {:.2} |",
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
             c.name,
             t_mm * 1e6,
             t_faer * 1e6,
-            t_faer / t_mm
+            t_faer / t_mm,
+            t_s * 1e6,
+            t_sc * 1e6,
+            t_sc / t_mm
         );
     }
 }

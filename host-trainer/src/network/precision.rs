@@ -1,0 +1,246 @@
+//! The arithmetic of the network's large products: f64 (the verified default) or f32.
+//!
+//! With [`Precision::F32`] the W × W and W × d products of every pass (K_l X,
+//! K_lᵀ E and E Xᵀ, three quarters of an epoch's instructions) run in single precision:
+//! the weights are rounded to f32 once, when the [`BatchNetwork`](super::BatchNetwork) is
+//! built, each activation operand is rounded when the product needs it, and the f32
+//! product is widened into the f64 buffers of the pass. Everything else stays f64: the
+//! activations σ and tanh, the head ½‖A s‖² + cᵀs + b, the rollout, the fixed-point
+//! solve, the adjoint recursion and every accumulation across steps, chunks and samples
+//! (the weight gradient K̄_l += E Xᵀ is formed in f32 per call and added to the f64 sum).
+//! So the rounding error of one product is that of an f32 dot product of length ≤ 2B or
+//! W (relative ≈ 1e-7 · √length), and it does not accumulate over the rollout's sums.
+//!
+//! f32 products are about 1.3–1.6× faster than f64 at the trainer's shapes on this
+//! machine kind (`scripts/perf/gemm-shapes`; docs/perf/trainer.md). The finite-
+//! difference checks of the gradient stay in f64, where they are exact to 1e-8.
+
+use serde::{Deserialize, Serialize};
+
+use super::error::BatchNetworkError;
+use super::gemm::{gemm, GemmError, MatMut, MatRef};
+
+/// The element type of the network passes' products.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Every product in f64: the verified path.
+    #[default]
+    F64,
+    /// The W-sized products in f32, widened into f64 (the module documentation).
+    F32,
+}
+
+impl Precision {
+    /// The command-line spelling (`f64`, `f32`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::F64 => "f64",
+            Self::F32 => "f32",
+        }
+    }
+}
+
+/// The network's layer matrices K_l rounded to f32, built once per parameter vector.
+#[derive(Clone, Debug)]
+pub(super) struct SingleWeights {
+    /// K_l, row-major, in layer order.
+    pub(super) layers: Vec<Vec<f32>>,
+}
+
+impl SingleWeights {
+    pub(super) fn new<'k>(layers: impl Iterator<Item = &'k [f64]>) -> Self {
+        Self {
+            layers: layers.map(narrow_vec).collect(),
+        }
+    }
+}
+
+fn narrow_vec(x: &[f64]) -> Vec<f32> {
+    x.iter().map(|&v| v as f32).collect()
+}
+
+/// The f32 operands and result of one product, sized once with the workspace (empty for
+/// f64 passes).
+#[derive(Clone, Debug, Default)]
+pub(super) struct SingleScratch {
+    left: Vec<f32>,
+    right: Vec<f32>,
+    out: Vec<f32>,
+}
+
+impl SingleScratch {
+    /// Room for every product of a network with input d, width W and up to `capacity`
+    /// columns: operands of up to max(W, d) × 2·capacity, results of up to that or W ×
+    /// max(W, d) (a weight gradient).
+    pub(super) fn new(d: usize, w: usize, capacity: usize) -> Self {
+        let rows = w.max(d);
+        let operand = rows * 2 * capacity;
+        Self {
+            left: vec![0.0; operand],
+            right: vec![0.0; operand],
+            out: vec![0.0; operand.max(w * rows)],
+        }
+    }
+
+    pub(super) fn bytes(&self) -> usize {
+        (self.left.len() + self.right.len() + self.out.len()) * std::mem::size_of::<f32>()
+    }
+}
+
+/// How a widened f32 result enters its f64 destination.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Into64 {
+    /// C ← result.
+    Overwrite,
+    /// C += result.
+    Add,
+}
+
+/// The first `len` elements of `buf`, or a capacity error (the workspace was sized for
+/// fewer columns; the pass checks the column count first, so this is a guard).
+fn prefix(buf: &mut [f32], len: usize) -> Result<&mut [f32], BatchNetworkError> {
+    let have = buf.len();
+    buf.get_mut(..len).ok_or(BatchNetworkError::Dimension {
+        what: "f32 scratch",
+        expected: len,
+        found: have,
+    })
+}
+
+fn narrow(src: &[f64], dst: &mut [f32]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = s as f32;
+    }
+}
+
+fn widen(src: &[f32], dst: &mut [f64], into: Into64) {
+    match into {
+        Into64::Overwrite => {
+            for (d, &s) in dst.iter_mut().zip(src) {
+                *d = f64::from(s);
+            }
+        }
+        Into64::Add => {
+            for (d, &s) in dst.iter_mut().zip(src) {
+                *d += f64::from(s);
+            }
+        }
+    }
+}
+
+/// The dense shape of a column- or row-major operand.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Dense {
+    pub rows: usize,
+    pub cols: usize,
+    pub row_major: bool,
+}
+
+impl Dense {
+    pub(super) fn col_major(rows: usize, cols: usize) -> Self {
+        Self {
+            rows,
+            cols,
+            row_major: false,
+        }
+    }
+
+    pub(super) fn row_major(rows: usize, cols: usize) -> Self {
+        Self {
+            rows,
+            cols,
+            row_major: true,
+        }
+    }
+
+    fn view<T>(self, data: &[T]) -> Result<MatRef<'_, T>, GemmError> {
+        if self.row_major {
+            MatRef::row_major(data, self.rows, self.cols)
+        } else {
+            MatRef::col_major(data, self.rows, self.cols)
+        }
+    }
+
+    fn view_mut<T>(self, data: &mut [T]) -> Result<MatMut<'_, T>, GemmError> {
+        if self.row_major {
+            MatMut::row_major(data, self.rows, self.cols)
+        } else {
+            MatMut::col_major(data, self.rows, self.cols)
+        }
+    }
+}
+
+/// An operand of a mixed product: an f32 weight matrix (possibly transposed), or an f64
+/// activation matrix that is rounded into the scratch.
+pub(super) enum Operand<'a> {
+    /// K_l (f32, row-major `rows × cols`), used as K_l or, with `transpose`, K_lᵀ.
+    Weights {
+        data: &'a [f32],
+        rows: usize,
+        cols: usize,
+        transpose: bool,
+    },
+    /// An f64 matrix of the pass, with its dense shape; `transpose` uses its transpose.
+    Activations {
+        data: &'a [f64],
+        shape: Dense,
+        transpose: bool,
+    },
+}
+
+/// `C ← A B` or `C += A B` for an f64 destination `c` of dense shape `c_shape`, with the
+/// product in f32.
+pub(super) fn product_f32(
+    a: Operand<'_>,
+    b: Operand<'_>,
+    c: &mut [f64],
+    c_shape: Dense,
+    into: Into64,
+    scratch: &mut SingleScratch,
+) -> Result<(), BatchNetworkError> {
+    let SingleScratch { left, right, out } = scratch;
+    let a = single_view(a, left)?;
+    let b = single_view(b, right)?;
+    let out = prefix(out, c.len())?;
+    gemm(1.0f32, a, b, 0.0, c_shape.view_mut(out)?)?;
+    widen(out, c, into);
+    Ok(())
+}
+
+fn single_view<'s>(
+    op: Operand<'s>,
+    buf: &'s mut [f32],
+) -> Result<MatRef<'s, f32>, BatchNetworkError> {
+    Ok(match op {
+        Operand::Weights {
+            data,
+            rows,
+            cols,
+            transpose,
+        } => {
+            let v = MatRef::row_major(data, rows, cols)?;
+            if transpose {
+                v.t()
+            } else {
+                v
+            }
+        }
+        Operand::Activations {
+            data,
+            shape,
+            transpose,
+        } => {
+            let dst = prefix(buf, data.len())?;
+            narrow(data, dst);
+            let v = shape.view(&*dst)?;
+            if transpose {
+                v.t()
+            } else {
+                v
+            }
+        }
+    })
+}
