@@ -155,6 +155,9 @@ pub fn tanh(x: f64) -> f64 {
 /// The loop of [`activate`], for the instruction set it is compiled with.
 #[inline(always)]
 fn activate_body(pre: &mut [f64], bias: &[f64], tanh_out: &mut [f64]) {
+    if bias.is_empty() {
+        return;
+    }
     for (pc, tc) in pre
         .chunks_exact_mut(bias.len())
         .zip(tanh_out.chunks_exact_mut(bias.len()))
@@ -168,6 +171,9 @@ fn activate_body(pre: &mut [f64], bias: &[f64], tanh_out: &mut [f64]) {
 /// The loop of [`activate_tanh`], for the instruction set it is compiled with.
 #[inline(always)]
 fn activate_tanh_body(pre: &[f64], bias: &[f64], tanh_out: &mut [f64]) {
+    if bias.is_empty() {
+        return;
+    }
     for (pc, tc) in pre
         .chunks_exact(bias.len())
         .zip(tanh_out.chunks_exact_mut(bias.len()))
@@ -180,7 +186,7 @@ fn activate_tanh_body(pre: &[f64], bias: &[f64], tanh_out: &mut [f64]) {
 
 /// The widest instruction set the batch kernels are compiled for that this machine has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Isa {
+pub(super) enum Isa {
     #[cfg(target_arch = "x86_64")]
     Avx512,
     #[cfg(target_arch = "x86_64")]
@@ -189,7 +195,7 @@ enum Isa {
 }
 
 /// Detected at every call; `is_x86_feature_detected!` caches the CPUID result itself.
-fn isa() -> Isa {
+pub(super) fn isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") {
@@ -205,34 +211,32 @@ fn isa() -> Isa {
 /// A public batch kernel that runs `$body` compiled for the widest [`Isa`] this machine
 /// has. No FMA is enabled on purpose: the bits must not depend on the machine.
 macro_rules! dispatched {
-    ($(#[$doc:meta])* pub fn $name:ident($pre:ident: $pre_ty:ty, $bias:ident: &[f64], $out:ident: &mut [f64]) => $body:ident) => {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
         $(#[$doc])*
-        pub fn $name($pre: $pre_ty, $bias: &[f64], $out: &mut [f64]) {
+        $vis fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f,avx512dq")]
-            fn avx512($pre: $pre_ty, $bias: &[f64], $out: &mut [f64]) {
-                $body($pre, $bias, $out);
+            fn avx512($($arg: $ty),*) {
+                $body($($arg),*);
             }
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2")]
-            fn avx2($pre: $pre_ty, $bias: &[f64], $out: &mut [f64]) {
-                $body($pre, $bias, $out);
+            fn avx2($($arg: $ty),*) {
+                $body($($arg),*);
             }
-            if $bias.is_empty() {
-                return;
-            }
-            match isa() {
+            match $crate::network::activation::isa() {
                 // SAFETY (both arms): `isa` detected the features the function is
                 // compiled with.
                 #[cfg(target_arch = "x86_64")]
-                Isa::Avx512 => unsafe { avx512($pre, $bias, $out) },
+                $crate::network::activation::Isa::Avx512 => unsafe { avx512($($arg),*) },
                 #[cfg(target_arch = "x86_64")]
-                Isa::Avx2 => unsafe { avx2($pre, $bias, $out) },
-                Isa::Baseline => $body($pre, $bias, $out),
+                $crate::network::activation::Isa::Avx2 => unsafe { avx2($($arg),*) },
+                $crate::network::activation::Isa::Baseline => $body($($arg),*),
             }
         }
     };
 }
+pub(super) use dispatched;
 
 dispatched! {
     /// A layer's activation for every column: with a = pre + bias (bias added to each

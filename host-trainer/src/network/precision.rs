@@ -17,6 +17,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::activation::dispatched;
 use super::error::BatchNetworkError;
 use super::gemm::{gemm, GemmError, MatMut, MatRef};
 
@@ -110,24 +111,49 @@ fn prefix(buf: &mut [f32], len: usize) -> Result<&mut [f32], BatchNetworkError> 
     })
 }
 
-fn narrow(src: &[f64], dst: &mut [f32]) {
+#[inline(always)]
+fn narrow_body(src: &[f64], dst: &mut [f32]) {
     for (d, &s) in dst.iter_mut().zip(src) {
         *d = s as f32;
     }
 }
 
+#[inline(always)]
+fn widen_body(src: &[f32], dst: &mut [f64]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = f64::from(s);
+    }
+}
+
+#[inline(always)]
+fn widen_add_body(src: &[f32], dst: &mut [f64]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d += f64::from(s);
+    }
+}
+
+// The conversions run once per product over every operand element, so they are compiled
+// for the widest instruction set, as the activation is (rounding f64 → f32 and widening
+// are exact operations of IEEE 754: the same bits on every instruction set).
+dispatched! {
+    /// `dst ← src` rounded to f32, over the shorter of the two.
+    fn narrow(src: &[f64], dst: &mut [f32]) => narrow_body
+}
+
+dispatched! {
+    /// `dst ← src` widened to f64.
+    fn widen_overwrite(src: &[f32], dst: &mut [f64]) => widen_body
+}
+
+dispatched! {
+    /// `dst += src` widened to f64.
+    fn widen_add(src: &[f32], dst: &mut [f64]) => widen_add_body
+}
+
 fn widen(src: &[f32], dst: &mut [f64], into: Into64) {
     match into {
-        Into64::Overwrite => {
-            for (d, &s) in dst.iter_mut().zip(src) {
-                *d = f64::from(s);
-            }
-        }
-        Into64::Add => {
-            for (d, &s) in dst.iter_mut().zip(src) {
-                *d += f64::from(s);
-            }
-        }
+        Into64::Overwrite => widen_overwrite(src, dst),
+        Into64::Add => widen_add(src, dst),
     }
 }
 

@@ -106,51 +106,61 @@ impl BatchNetwork<'_> {
             let layer = self.layers[l];
             let (x_prev, x_rest) = ws.x.split_at_mut(l);
             let x = &mut x_rest[0][..2 * wb];
-            if l == 0 {
-                self.layer_product(l, sv, 2 * cols, y, &mut ws.single)?;
+            // X_{l−1}: [S | V] for l = 0.
+            let xp = if l == 0 {
+                None
             } else {
-                let xp = &x_prev[l - 1][..2 * wb];
-                self.layer_product(l, xp, 2 * cols, y, &mut ws.single)?;
-                x.copy_from_slice(xp);
-            }
+                Some(&x_prev[l - 1][..2 * wb])
+            };
+            self.layer_product(l, xp.unwrap_or(sv), 2 * cols, y, &mut ws.single)?;
             let (y_p, y_t) = y.split_at_mut(wb);
             let (x_p, x_t) = x.split_at_mut(wb);
             let tanh = &mut ws.tanh[l][..wb];
             let sig2 = &mut ws.sig2[l][..wb];
             let adot = &mut ws.adot[l][..wb];
-            adot.copy_from_slice(y_t);
-            let scale = if l == 0 { 1.0 } else { gamma };
             // h_L (the last layer's primal) is never used: ψ needs only ḣ_L, so the last
-            // layer evaluates tanh alone and σ stays unused in y_p.
+            // layer evaluates tanh alone and σ stays unused in y_p (and x_p unwritten).
             let last = l + 1 == depth;
             if last {
                 activate_tanh(y_p, layer.bias, tanh);
             } else {
                 activate(y_p, layer.bias, tanh);
             }
-            for (((((&sigma, xpj), xtj), &tau), s2j), &adj) in y_p
+            // σ'' = 1 − tanh²: one transcendental fewer than `log_cosh_second_derivative`;
+            // the absolute error (≤ 2⁻⁵²) is all a gradient needs (the lost relative
+            // accuracy is where σ'' ≈ 0). ȧ_l is kept from y_t for the reverse pass.
+            let rows = y_p
                 .iter()
-                .zip(x_p.iter_mut())
-                .zip(x_t.iter_mut())
+                .zip(y_t.iter())
                 .zip(tanh.iter())
                 .zip(sig2.iter_mut())
-                .zip(adot.iter())
-            {
-                // σ'' = 1 − tanh²: one transcendental fewer than
-                // `log_cosh_second_derivative`; the absolute error (≤ 2⁻⁵²) is all a
-                // gradient needs (the lost relative accuracy is where σ'' ≈ 0).
-                *s2j = 1.0 - tau * tau;
-                if last {
-                    // x_p of the last layer is never read.
-                } else if l == 0 {
-                    *xpj = sigma;
-                } else {
-                    *xpj += scale * sigma;
+                .zip(adot.iter_mut());
+            match xp {
+                // h₀ = σ(a₀), ḣ₀ = tanh(a₀) ⊙ ȧ₀.
+                None => {
+                    for (((((&sigma, &yt), &tau), s2j), adj), (xpj, xtj)) in
+                        rows.zip(x_p.iter_mut().zip(x_t.iter_mut()))
+                    {
+                        *s2j = 1.0 - tau * tau;
+                        *adj = yt;
+                        *xpj = sigma;
+                        *xtj = tau * yt;
+                    }
                 }
-                if l == 0 {
-                    *xtj = tau * adj;
-                } else {
-                    *xtj += scale * tau * adj;
+                // h_l = h_{l−1} + γ σ(a_l), ḣ_l = ḣ_{l−1} + γ tanh(a_l) ⊙ ȧ_l.
+                Some(xp) => {
+                    let (xp_p, xp_t) = xp.split_at(wb);
+                    for ((((((&sigma, &yt), &tau), s2j), adj), (xpj, xtj)), (&hp, &hdp)) in rows
+                        .zip(x_p.iter_mut().zip(x_t.iter_mut()))
+                        .zip(xp_p.iter().zip(xp_t))
+                    {
+                        *s2j = 1.0 - tau * tau;
+                        *adj = yt;
+                        if !last {
+                            *xpj = hp + gamma * sigma;
+                        }
+                        *xtj = hdp + gamma * tau * yt;
+                    }
                 }
             }
         }
