@@ -183,6 +183,20 @@ pub trait Problem<S: Real> {
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError>;
+    /// `L(t, z, u)`, with `∇_z L` written into `out` (length n): one evaluation for
+    /// the adjoint pass, which needs both. The result is bit for bit that of
+    /// [`Problem::running_cost`] and [`Problem::running_cost_grad_z`]; a model whose two
+    /// share work (the bicycles' interaction kernel) overrides this default.
+    fn running_cost_with_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<S, DimensionError> {
+        self.running_cost_grad_z(t, z, u, out)?;
+        self.running_cost(t, z, u)
+    }
     /// `∇_u L` into `out` (length m).
     fn running_cost_grad_u(
         &self,

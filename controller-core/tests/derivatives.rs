@@ -358,3 +358,46 @@ fn cached_hamiltonian_gradient_is_identical() {
         );
     }
 }
+
+/// `running_cost_with_grad_z` (the adjoint's fused call) gives the bits of
+/// `running_cost` and `running_cost_grad_z`: for the bicycles' one-pass version (also
+/// through `ProblemModel`, and for 20 bicycles, whose 190 pair kernels it shares) the
+/// cost is formed as `running_cost` forms it (the bicycles' `running_cost_grad_z` is the
+/// same pass, checked against finite differences of `running_cost` above), and for the
+/// quadrotor the trait's default; and it rejects wrong lengths as the two do.
+#[test]
+fn fused_running_cost_and_gradient_is_bit_identical() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let check = |problem: &dyn Problem<f64>, pt: &Point| {
+        let n = problem.state_dim();
+        let (mut separate, mut fused) = (vec![0.0; n], vec![f64::NAN; n]);
+        problem
+            .running_cost_grad_z(pt.t, &pt.z, &pt.u, &mut separate)
+            .unwrap();
+        let cost = problem.running_cost(pt.t, &pt.z, &pt.u).unwrap();
+        let fused_cost = problem
+            .running_cost_with_grad_z(pt.t, &pt.z, &pt.u, &mut fused)
+            .unwrap();
+        assert_eq!(fused_cost.to_bits(), cost.to_bits());
+        assert_eq!(
+            fused.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            separate.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+    };
+    for _ in 0..30 {
+        check(&Quadrotor::<f64>::default(), &quadrotor_point(&mut rng));
+        check(&Bicycles::<f64>::new(5), &bicycles_point(&mut rng, 5));
+        check(&Bicycles::<f64>::new(20), &bicycles_point(&mut rng, 20));
+        check(
+            &ProblemModel::Bicycles(Bicycles::<f64>::new(3)),
+            &bicycles_point(&mut rng, 3),
+        );
+    }
+    let b = Bicycles::<f64>::new(3);
+    assert!(b
+        .running_cost_with_grad_z(0.0, &[0.0; 12], &[0.0; 6], &mut [0.0; 11])
+        .is_err());
+    assert!(b
+        .running_cost_with_grad_z(0.0, &[0.0; 12], &[0.0; 5], &mut [0.0; 12])
+        .is_err());
+}

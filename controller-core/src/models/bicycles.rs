@@ -478,25 +478,50 @@ impl<S: Real> Problem<S> for Bicycles<S> {
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
+        // The pass that forms L too: its few extra additions are cheaper than a second
+        // copy of the pair loop.
+        self.running_cost_with_grad_z(t, z, u, out).map(|_| ())
+    }
+
+    /// One pass for L and ∇_z L: each lane's reference and each pair's kernel
+    /// e_ij = exp(−‖pos_i − pos_j‖²/(2r²)) are evaluated once for both (the kernels are
+    /// most of a 20-bicycle step's model work). L is formed by the operations of
+    /// `running_cost`, in its order, so with the same bits.
+    ///
+    /// Tracking: ∂/∂z_i of q‖z_i − r_i‖² is 2q(z_i − r_i). Interaction: ∂/∂pos_i of
+    /// α_W exp(−‖pos_i − pos_j‖²/(2r²)) is −α_W e_ij (pos_i − pos_j)/r², and the
+    /// opposite for pos_j. Each pair is evaluated once; `split_at_mut` gives both blocks
+    /// without indexing.
+    fn running_cost_with_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<S, DimensionError> {
         self.check_z("z", z)?;
         self.check_u("u", u)?;
         self.check_z("out", out)?;
+        let control = S::HALF * crate::scalar::norm_sq(u);
         let two_q = S::TWO * self.tracking_weight;
+        let mut tracking = S::ZERO;
         for (i, (zb, ob)) in z
             .chunks_exact(BICYCLE_STATE_DIM)
             .zip(out.chunks_exact_mut(BICYCLE_STATE_DIM))
             .enumerate()
         {
             let r = self.lane(i).reference(t, self.horizon);
+            tracking += zb
+                .iter()
+                .zip(&r)
+                .fold(S::ZERO, |acc, (&a, &b)| acc + (a - b).sq());
             for ((o, &zi), &ri) in ob.iter_mut().zip(zb).zip(&r) {
                 *o = two_q * (zi - ri);
             }
         }
-        // Interaction: ∂/∂pos_i of α_W exp(−‖pos_i − pos_j‖²/(2r²)) is
-        // −α_W e_ij (pos_i − pos_j)/r², and the opposite for pos_j. Each pair is
-        // evaluated once; `split_at_mut` gives both blocks without indexing.
         let scale = self.kernel_scale();
         let k = S::TWO * scale * self.interaction_weight;
+        let mut interaction = S::ZERO;
         for i in 0..self.count {
             let split = (i + 1) * BICYCLE_STATE_DIM;
             let (head, tail) = out.split_at_mut(split.min(out.len()));
@@ -512,7 +537,9 @@ impl<S: Real> Problem<S> for Bicycles<S> {
                 .zip(z_tail.chunks_exact(BICYCLE_STATE_DIM))
             {
                 let (dx, dy) = delta_pos(zi, zj);
-                let e = k * (-(dx * dx + dy * dy) * scale).exp();
+                let kernel = (-(dx * dx + dy * dy) * scale).exp();
+                interaction += kernel;
+                let e = k * kernel;
                 if let ([oxi, oyi, ..], [oxj, oyj, ..]) = (&mut *oi, oj) {
                     *oxi -= e * dx;
                     *oyi -= e * dy;
@@ -521,7 +548,7 @@ impl<S: Real> Problem<S> for Bicycles<S> {
                 }
             }
         }
-        Ok(())
+        Ok(control + self.tracking_weight * tracking + self.interaction_weight * interaction)
     }
 
     fn running_cost_grad_u(

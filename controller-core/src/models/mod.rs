@@ -146,6 +146,15 @@ impl<S: Real> Problem<S> for ProblemModel<S> {
     ) -> Result<(), DimensionError> {
         dispatch!(self, m => m.running_cost_grad_z(t, z, u, out))
     }
+    fn running_cost_with_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<S, DimensionError> {
+        dispatch!(self, m => m.running_cost_with_grad_z(t, z, u, out))
+    }
     fn running_cost_grad_u(
         &self,
         t: S,

@@ -23,7 +23,9 @@ use super::modes::{self, At};
 use super::tape::{Dims, Scratch, Tape};
 use crate::network::NetworkWorkspace;
 
-/// The reverse sweep of one chunk over a recorded tape; adds ∇_θ Σ_b J_b to `grad`.
+/// The reverse sweep of one chunk over a recorded tape; adds ∇_θ Σ_b J_b to `grad` and
+/// returns the running costs L_k,b it evaluated on the way (nt × bc, step-major), from
+/// which [`super::forward::total_costs`] forms J.
 pub(super) fn reverse<P: Problem<f64>>(
     eng: &Engine<'_, P>,
     dims: Dims,
@@ -32,11 +34,12 @@ pub(super) fn reverse<P: Problem<f64>>(
     sc: &mut Scratch,
     grad: &mut [f64],
     counters: &mut Counters,
-) -> Result<(), EngineError> {
+) -> Result<Vec<f64>, EngineError> {
     let problem = eng.problem;
     let mode = eng.config.mode;
     let Dims { nt, h, bc, n, .. } = dims;
     let damping = eng.config.damping;
+    let mut running = vec![0.0; nt * bc];
 
     // λ_nt = ∇G(z_nt).
     let zr = tape.z_range(nt);
@@ -68,7 +71,11 @@ pub(super) fn reverse<P: Problem<f64>>(
                 *ub = h * (*ub + lu);
             }
             problem.dynamics_vjp_z(t, z, u, lam, &mut wk.tn)?;
-            problem.running_cost_grad_z(t, z, u, &mut wk.f)?;
+            // L_k,b for the loss ([`super::forward::total_costs`]), with ∇_z L.
+            let l = problem.running_cost_with_grad_z(t, z, u, &mut wk.f)?;
+            if let Some(slot) = running.get_mut(k * bc + b) {
+                *slot = l;
+            }
             for (((ln, &l), &a), &c) in wk.lam_new.iter_mut().zip(lam.iter()).zip(&wk.tn).zip(&wk.f)
             {
                 *ln = l + h * (a + c);
@@ -110,5 +117,5 @@ pub(super) fn reverse<P: Problem<f64>>(
             *l += x;
         }
     }
-    Ok(())
+    Ok(running)
 }

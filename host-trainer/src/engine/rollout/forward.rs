@@ -44,12 +44,49 @@ fn count_solve(c: &mut Counters, report: &FixedPointReport<f64>) {
     }
 }
 
-/// The forward rollout of one chunk: J per sample; the tape is filled (or, without
-/// recording, holds z_nt in its last z slot).
+/// Where a rollout's running costs L(t_k, z_k, u_k) are evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum RunningCosts {
+    /// In the forward pass: it returns J per sample.
+    Forward,
+    /// In the adjoint pass, together with ∇_z L (`Problem::running_cost_with_grad_z`,
+    /// which shares the bicycles' pair kernels between the two): the forward pass
+    /// returns zeros and [`total_costs`] forms J afterwards, with the same bits.
+    Adjoint,
+}
+
+/// J_b = Σ_k h L_k,b + G(z_nt,b) from the running costs L (nt × bc, step-major) the
+/// adjoint pass recorded: the sum of [`forward`] with [`RunningCosts::Forward`], in its
+/// order, so the same bits.
+pub(super) fn total_costs<P: Problem<f64>>(
+    problem: &P,
+    dims: Dims,
+    tape: &Tape,
+    running: &[f64],
+) -> Result<Vec<f64>, EngineError> {
+    let Dims { nt, h, bc, n, .. } = dims;
+    let mut costs = vec![0.0; bc];
+    for step in running.chunks_exact(bc).take(nt) {
+        for (cost, &l) in costs.iter_mut().zip(step) {
+            *cost += h * l;
+        }
+    }
+    let zr = tape.z_range(nt);
+    for (cost, z) in costs.iter_mut().zip(tape.z[zr].chunks_exact(n)) {
+        *cost += problem.terminal_cost(z)?;
+    }
+    Ok(costs)
+}
+
+/// The forward rollout of one chunk: J per sample (zeros with
+/// [`RunningCosts::Adjoint`]); the tape is filled (or, without recording, holds z_nt in
+/// its last z slot).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn forward<P: Problem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
     rule: Rule<'_>,
+    running: RunningCosts,
     tape: &mut Tape,
     ws: &mut NetworkWorkspace,
     sc: &mut Scratch,
@@ -227,7 +264,9 @@ pub(super) fn forward<P: Problem<f64>>(
             let (zk_all, zk1_all) = split_pair(&mut tape.z, zr.clone(), zr1.clone());
             let z = &zk_all[b * n..(b + 1) * n];
             problem.dynamics(t, z, u, &mut sc.work.f)?;
-            *cost += h * problem.running_cost(t, z, u)?;
+            if running == RunningCosts::Forward {
+                *cost += h * problem.running_cost(t, z, u)?;
+            }
             for ((zn, &zj), &fj) in zk1_all[b * n..(b + 1) * n]
                 .iter_mut()
                 .zip(z)
@@ -237,9 +276,11 @@ pub(super) fn forward<P: Problem<f64>>(
             }
         }
     }
-    let zr = tape.z_range(nt);
-    for (b, cost) in costs.iter_mut().enumerate() {
-        *cost += problem.terminal_cost(&tape.z[zr.start + b * n..zr.start + (b + 1) * n])?;
+    if running == RunningCosts::Forward {
+        let zr = tape.z_range(nt);
+        for (b, cost) in costs.iter_mut().enumerate() {
+            *cost += problem.terminal_cost(&tape.z[zr.start + b * n..zr.start + (b + 1) * n])?;
+        }
     }
     Ok(costs)
 }

@@ -29,7 +29,7 @@ use controller_core::Problem;
 use super::{Counters, Engine, EngineError, GradientMode, Trajectory};
 use crate::network::NetworkWorkspace;
 use adjoint::reverse;
-use forward::forward;
+use forward::{forward, total_costs, RunningCosts};
 pub use frozen::FrozenFixedPoints;
 pub(super) use frozen::FrozenView;
 use frozen::Rule;
@@ -70,9 +70,20 @@ pub(super) fn chunk_gradient<P: Problem<f64>>(
     let rule = Rule::new(eng.config.mode, None);
     let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
     let mut counters = Counters::default();
-    let costs = forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    // The running costs are evaluated by the adjoint pass, with their z-gradients.
+    let adjoint = RunningCosts::Adjoint;
+    forward(
+        eng,
+        x0,
+        rule,
+        adjoint,
+        &mut tape,
+        &mut ws,
+        &mut sc,
+        &mut counters,
+    )?;
     let mut gradient = vec![0.0; eng.network.layout().param_count()];
-    reverse(
+    let running = reverse(
         eng,
         d,
         &tape,
@@ -81,6 +92,7 @@ pub(super) fn chunk_gradient<P: Problem<f64>>(
         &mut gradient,
         &mut counters,
     )?;
+    let costs = total_costs(eng.problem, d, &tape, &running)?;
     let penalty = if eng.config.penalties.active() {
         crate::engine::penalty::add_penalties(eng, d.bc, &tape.z, &tape.u, &mut ws, &mut gradient)?
     } else {
@@ -102,7 +114,16 @@ pub(super) fn chunk_loss<P: Problem<f64>>(
     let rule = Rule::new(eng.config.mode, frozen);
     let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, false, rule.unroll())?;
     let mut counters = Counters::default();
-    let costs = forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    let costs = forward(
+        eng,
+        x0,
+        rule,
+        RunningCosts::Forward,
+        &mut tape,
+        &mut ws,
+        &mut sc,
+        &mut counters,
+    )?;
     let final_states = tape.z[tape.z_range(d.nt)].to_vec();
     Ok(ChunkLoss {
         costs,
@@ -119,7 +140,16 @@ pub(super) fn chunk_rollout<P: Problem<f64>>(
     let rule = Rule::new(eng.config.mode, None);
     let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
     let mut counters = Counters::default();
-    forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    forward(
+        eng,
+        x0,
+        rule,
+        RunningCosts::Forward,
+        &mut tape,
+        &mut ws,
+        &mut sc,
+        &mut counters,
+    )?;
     Ok(crate::engine::RolloutRecord {
         batch: d.bc,
         states: tape.z,
@@ -139,7 +169,16 @@ pub(super) fn chunk_record<P: Problem<f64>>(
     };
     let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
     let mut counters = Counters::default();
-    forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    forward(
+        eng,
+        x0,
+        rule,
+        RunningCosts::Forward,
+        &mut tape,
+        &mut ws,
+        &mut sc,
+        &mut counters,
+    )?;
     let Dims { nt, bc, m, .. } = d;
     let mut controls = Vec::with_capacity(bc * nt * m);
     let mut scales = Vec::with_capacity(bc * nt * m);
@@ -165,7 +204,16 @@ pub(super) fn single_trajectory<P: Problem<f64>>(
     let rule = Rule::new(eng.config.mode, None);
     let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
     let mut counters = Counters::default();
-    let costs = forward(eng, x0, rule, &mut tape, &mut ws, &mut sc, &mut counters)?;
+    let costs = forward(
+        eng,
+        x0,
+        rule,
+        RunningCosts::Forward,
+        &mut tape,
+        &mut ws,
+        &mut sc,
+        &mut counters,
+    )?;
     // One sample: the step-major tape is the trajectory.
     Ok(Trajectory {
         states: tape.z[..(d.nt + 1) * d.n].to_vec(),
