@@ -408,23 +408,24 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
         let ratio = p["epoch_seconds"].as_f64().unwrap() / (f / (cores * g));
         assert!((ratio - p["machine_ratio"].as_f64().unwrap()).abs() < 1e-9 * ratio);
         assert!(p["machine_bound_seconds"].as_f64().unwrap() > 0.0);
-        assert_eq!(p["precision"], "f64");
+        // The presets' own arithmetic.
+        assert_eq!(p["precision"], "f32");
     }
-    assert!(lines.iter().all(|l| l.contains("(f64 products)")), "{out}");
-    // `--precision f32` times the f32 products against the same f64 bound.
+    assert!(lines.iter().all(|l| l.contains("(f32 products)")), "{out}");
+    // `--precision f64` times the f64 path against the same bound.
     let o = run(&[
         "bench",
         "--quick",
         "--presets",
         "bicycles5",
         "--precision",
-        "f32",
+        "f64",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     assert!(
         out.lines()
-            .any(|l| l.starts_with("5 bicycles: ") && l.contains("(f32 products)")),
+            .any(|l| l.starts_with("5 bicycles: ") && l.contains("(f64 products)")),
         "{out}"
     );
     assert_usage_error(&["bench", "--presets", "bicycles7"], &["bicycles7"]);

@@ -296,18 +296,17 @@ fn penalties_and_damping_are_validated_and_recorded() {
 #[test]
 fn precision_is_recorded_and_older_run_files_read_as_f64() {
     use crate::network::Precision;
-    assert_eq!(
-        train("--problem quadrotor").unwrap().gradient.precision,
-        Precision::F64
-    );
-    let c = train("--problem bicycles --precision f32").unwrap();
-    assert_eq!(c.gradient.precision, Precision::F32);
+    // Every preset trains with f32 products; --precision f64 is the verified path.
+    for problem in ["quadrotor", "bicycles", "bicycles --bicycles 20"] {
+        let c = train(&format!("--problem {problem}")).unwrap();
+        assert_eq!(c.gradient.precision, Precision::F32, "{problem}");
+    }
+    let c = train("--problem bicycles --precision f64").unwrap();
+    assert_eq!(c.gradient.precision, Precision::F64);
     let json = serde_json::to_string(&c).unwrap();
-    assert!(json.contains("\"precision\":\"f32\""), "{json}");
+    assert!(json.contains("\"precision\":\"f64\""), "{json}");
     assert!(train("--problem bicycles --precision f16").is_err());
-    let old = serde_json::to_string(&train("--problem bicycles").unwrap())
-        .unwrap()
-        .replace(",\"precision\":\"f64\"", "");
+    let old = json.replace(",\"precision\":\"f64\"", "");
     assert!(!old.contains("precision"), "{old}");
     let back: TrainConfig = serde_json::from_str(&old).unwrap();
     assert_eq!(back.gradient.precision, Precision::F64);

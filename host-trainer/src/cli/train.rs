@@ -100,12 +100,13 @@ pub struct GradientArgs {
     #[arg(long, value_name = "LAMBDA", allow_negative_numbers = true)]
     pub damping: Option<f64>,
 
-    /// Arithmetic of the network passes' large products (K_l X, K_lᵀ E, E Xᵀ): f64, or
-    /// f32 widened into f64, with the activations, the rollout, the solve, the adjoint
-    /// and every sum across steps and samples still in f64. f32 makes an epoch about 1.3×
-    /// faster; its gradient is within 1e-4 of f64's and its runs end within the spread
-    /// over seeds (docs/perf/trainer.md). Validation uses the same arithmetic.
-    /// [default: f64]
+    /// Arithmetic of the network passes' large products (K_l X, K_lᵀ E, E Xᵀ): f32,
+    /// widened into f64, with the activations, the rollout, the solve, the adjoint and
+    /// every sum across steps and samples still in f64; or f64 throughout, the path the
+    /// finite-difference checks verify. f32 makes an epoch about 1.3× faster; its
+    /// gradient is within 1e-5 of f64's and its trained controllers score as the f64
+    /// ones do (docs/perf/trainer.md). Validation uses the same arithmetic. The paper
+    /// trains in f32 throughout. [default: train: f32; grad: f64]
     #[arg(long, value_enum, value_name = "P")]
     pub precision: Option<crate::network::Precision>,
 }
@@ -241,8 +242,9 @@ pub struct TrainArgs {
     /// Score the validation set every N epochs (and at the last); the other epochs' rows
     /// of metrics.csv have val_loss NaN. Validation is reporting only and runs the
     /// rollout alone (no gradient); the defaults keep it under 10 % of a run: one
-    /// validation of 500 states costs about 3.3 quadrotor epochs and 0.5 bicycle epochs.
-    /// [default: quadrotor 50, bicycles 10]
+    /// validation of 500 states costs about 4 quadrotor epochs, 0.7 five-bicycle and 1.2
+    /// twenty-bicycle epochs (measured 7.2 %, 6.2 % and, every 20 epochs, about 5 % of
+    /// the runs). [default: quadrotor 50, 20 bicycles 20, other bicycles 10]
     #[arg(long, value_name = "N", help_heading = "Run")]
     pub val_every: Option<u64>,
 
@@ -477,6 +479,7 @@ impl TrainArgs {
         let mut gradient = self
             .gradient
             .resolve_with_default(self.cosine_every, preset.mode)?;
+        gradient.precision = self.gradient.precision.unwrap_or(preset.precision);
         gradient.hjb_penalty = penalty_weight("hjb-penalty", self.hjb_penalty)?;
         gradient.terminal_penalty = penalty_weight("terminal-penalty", self.terminal_penalty)?;
 

@@ -96,7 +96,7 @@ impl TrainConfig {
                 damping: 0.0,
                 hjb_penalty: 0.0,
                 terminal_penalty: 0.0,
-                precision: crate::network::Precision::default(),
+                precision: p.precision,
             },
             training: TrainingConfig {
                 epochs: p.epochs,

@@ -1,6 +1,7 @@
 //! The training presets: what `train` does with no other flag, per problem
 //! (docs/problems.md, "Training presets"; the evidence is docs/RESULTS.md, section 8).
 
+use crate::network::Precision;
 use controller_core::fixed_point::Method;
 
 use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig, DEFAULT_VAL_EVERY};
@@ -9,6 +10,11 @@ use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig, DE
 /// 3.3 training epochs (2.0 s against 0.6 s per epoch, measured), so every 50 epochs it
 /// is 6 % of the run (every 10 it was 25 %).
 pub const QUADROTOR_VAL_EVERY: u64 = 50;
+
+/// Validation interval of the 20-bicycle preset: a validation of 500 states costs about
+/// 1.2 of its f32 training epochs, so every 10 epochs took 10.3 % of the 1500-epoch run
+/// (docs/perf/trainer.md); every 20 keeps it near 5 %.
+pub const BICYCLES20_VAL_EVERY: u64 = 20;
 
 /// The training preset of a problem: what `train` does with no other flag
 /// (docs/problems.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
@@ -34,6 +40,11 @@ pub struct Preset {
     /// the run (measured: one validation costs about 3.3 quadrotor training epochs and
     /// 0.5 bicycle epochs).
     pub val_every: u64,
+    /// The arithmetic of the network passes' products: f32 for every preset (issue 13):
+    /// about 1.3× faster per epoch, with gradients within 1e-5 of f64's and trained
+    /// controllers that score as the f64 ones do on held-out states (docs/perf/trainer.md);
+    /// `--precision f64` is the path the finite-difference checks verify.
+    pub precision: Precision,
 }
 
 /// The final learning rate of the cosine schedules (the bicycle presets' too).
@@ -71,6 +82,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             init: InitConfig::PAPER,
             resample: false,
             val_every: QUADROTOR_VAL_EVERY,
+            precision: Precision::F32,
         },
         ProblemKind::Bicycles => {
             let solver = SolverConfig {
@@ -79,10 +91,10 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 max_iter: 1000,
                 method: Method::Newton,
             };
-            let (epochs, lr, batch) = if bicycles == 20 {
-                (BICYCLES20_EPOCHS, 5e-3, 200)
+            let (epochs, lr, batch, val_every) = if bicycles == 20 {
+                (BICYCLES20_EPOCHS, 5e-3, 200, BICYCLES20_VAL_EVERY)
             } else {
-                (BICYCLES_EPOCHS, 3e-3, 300)
+                (BICYCLES_EPOCHS, 3e-3, 300, DEFAULT_VAL_EVERY)
             };
             Preset {
                 epochs,
@@ -97,7 +109,8 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 mode: GradMode::JfbDiag,
                 init: InitConfig::SMALL_GRADIENT,
                 resample: true,
-                val_every: DEFAULT_VAL_EVERY,
+                val_every,
+                precision: Precision::F32,
             }
         }
     }

@@ -1,4 +1,5 @@
-//! The arithmetic of the network's large products: f64 (the verified default) or f32.
+//! The arithmetic of the network's large products: f32 (the training presets' default)
+//! or f64 (the path the finite-difference checks verify).
 //!
 //! With [`Precision::F32`] the W × W and W × d products of every pass (K_l X,
 //! K_lᵀ E and E Xᵀ, three quarters of an epoch's instructions) run in single precision:
@@ -11,9 +12,14 @@
 //! So the rounding error of one product is that of an f32 dot product of length ≤ 2B or
 //! W (relative ≈ 1e-7 · √length), and it does not accumulate over the rollout's sums.
 //!
-//! f32 products are about 1.3–1.6× faster than f64 at the trainer's shapes on this
-//! machine kind (`scripts/perf/gemm-shapes`; docs/perf/trainer.md). The finite-
-//! difference checks of the gradient stay in f64, where they are exact to 1e-8.
+//! At the trainer's shapes `sgemm` takes 0.6–0.9× `dgemm`'s time on this machine kind,
+//! conversions included (`scripts/perf/gemm-shapes`), and an epoch 0.7–0.9×
+//! (docs/perf/trainer.md). Measured against f64: each pass within 1e-5 relative, every
+//! gradient mode within 1.7e-5, and trained controllers that score as the f64 ones do.
+//! The finite-difference checks of the gradient run with f64 products.
+//!
+//! [`Precision`]'s `Default` is f64, the library's verified path (`EngineConfig::new`);
+//! the training presets choose f32 (`config::preset`).
 
 use serde::{Deserialize, Serialize};
 

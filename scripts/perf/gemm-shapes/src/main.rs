@@ -3,7 +3,10 @@
 //! second-order pass, d = 13, 21, 81 inputs for the quadrotor and 5 and 20 bicycles,
 //! rank r = 10), with the layouts the passes use (weights row-major, batches
 //! column-major, weight gradients accumulated into row-major C), plus the square shapes
-//! of `host-trainer bench`'s machine sweep. Best of many repetitions, in µs.
+//! of `host-trainer bench`'s machine sweep. Best of many repetitions, in µs. In f32 too:
+//! matrixmultiply's `sgemm` alone and with the f64 ↔ f32 conversions that
+//! `--precision f32` adds around it (`host-trainer/src/network/precision.rs`), and faer's
+//! f32 product.
 //!
 //! `cargo run --release` (from this directory). docs/perf/trainer.md has the figures.
 
@@ -175,9 +178,9 @@ fn cases() -> Vec<Case> {
 
 fn main() {
     println!(
-        "| product | matrixmultiply µs | faer µs | faer / matrixmultiply | sgemm µs | sgemm + f64↔f32 copies µs | (sgemm + copies) / dgemm |"
+        "| product | matrixmultiply µs | faer µs | faer / matrixmultiply | sgemm µs | sgemm + f64↔f32 copies µs | (sgemm + copies) / dgemm | faer f32 µs | faer f32 / sgemm |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for c in cases() {
         let (m, k, n) = (c.m, c.k, c.n);
         let a: Vec<f64> = (0..m * k).map(|i| (i as f64 * 0.37).sin()).collect();
@@ -259,6 +262,26 @@ fn main() {
             )
         };
         let t_s = best(|| sgemm(&b32, &mut out32), reps);
+        let t_fs = best(
+            || {
+                // SAFETY: as for faer in f64, on the f32 copies.
+                let (av, bv, cv) = unsafe {
+                    (
+                        faer::MatRef::<f32>::from_raw_parts(a32.as_ptr(), m, k, c.a.0, c.a.1),
+                        faer::MatRef::<f32>::from_raw_parts(b32.as_ptr(), k, n, c.b.0, c.b.1),
+                        faer::MatMut::<f32>::from_raw_parts_mut(
+                            out32.as_mut_ptr(),
+                            m,
+                            n,
+                            c.c.0,
+                            c.c.1,
+                        ),
+                    )
+                };
+                faer::linalg::matmul::matmul(cv, faer::Accum::Replace, av, bv, 1.0, faer::Par::Seq);
+            },
+            reps,
+        );
         let t_sc = best(
             || {
                 for (y, &x) in b32.iter_mut().zip(&b) {
@@ -278,14 +301,16 @@ fn main() {
             reps,
         );
         println!(
-            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
             c.name,
             t_mm * 1e6,
             t_faer * 1e6,
             t_faer / t_mm,
             t_s * 1e6,
             t_sc * 1e6,
-            t_sc / t_mm
+            t_sc / t_mm,
+            t_fs * 1e6,
+            t_fs / t_s
         );
     }
 }
