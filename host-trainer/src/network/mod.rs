@@ -1,4 +1,5 @@
-//! Batched f64 passes of the value network, for training.
+//! Batched passes of the value network, for training: f64 throughout, or with the
+//! W-sized products in f32 ([`precision`](mod@precision), the training presets' choice).
 //!
 //! # The function
 //!
@@ -74,6 +75,10 @@
 //! `add_input_cotangent` (X̄_{l−1} += K_lᵀ E) and `add_column_sums`
 //! (b̄_l += Σ_b ā_l), and `head_product` (A s of the quadratic term). X_{−1} is the
 //! input s (d rows); every other X_l has W rows.
+//!
+//! With [`Precision::F32`] the three W-sized helpers (`layer_product`,
+//! `add_weight_gradient`, `add_input_cotangent`) run their product in f32 on the
+//! network's rounded copy of K_l (`precision.rs`); the passes themselves do not change.
 //!
 //! All buffers live in a [`NetworkWorkspace`] (`workspace.rs`) sized once for a maximal
 //! number of columns; the passes allocate nothing. The parameter order is
