@@ -13,7 +13,7 @@
 //! W (relative ≈ 1e-7 · √length), and it does not accumulate over the rollout's sums.
 //!
 //! At the trainer's shapes `sgemm` takes 0.6–0.9× `dgemm`'s time on this machine kind,
-//! conversions included (`scripts/perf/gemm-shapes`), and an epoch 0.7–0.9×
+//! conversions included (`scripts/perf/gemm-shapes`), and an epoch 0.80–0.92×
 //! (docs/perf/trainer.md). Measured against f64: each pass within 1e-5 relative, every
 //! gradient mode within 1.7e-5, and trained controllers that score as the f64 ones do.
 //! The finite-difference checks of the gradient run with f64 products.
@@ -33,10 +33,10 @@ use super::gemm::{gemm, GemmError, MatMut, MatRef};
 )]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
-    /// Every product in f64: the verified path.
+    /// Every product in f64: the path the finite-difference checks verify.
     #[default]
     F64,
-    /// The W-sized products in f32, widened into f64 (the module documentation).
+    /// The W-sized products in f32, widened into f64; everything else in f64.
     F32,
 }
 
