@@ -12,11 +12,12 @@
 //!         | u*_k                            implicit
 //!         | u^K, K recorded iterations from u⁰ = 0      unrolled
 //!         | u^K, K recorded iterations from u*_k        jfb-k
-//! z_{k+1} = z_k + h f(t_k, z_k, u_k),   J += h L(t_k, z_k, u_k);   J += G(z_nt)
+//! z_{k+1} = z_k + h f(t_k, z_k, u_k),   L_k = L(t_k, z_k, u_k)
+//! J = Σ_k h L_k + G(z_nt)                                   ([`total_costs`])
 //! ```
 //!
-//! What the reverse sweep needs is written to the [`Tape`]; without recording only the
-//! costs and z_nt are kept.
+//! What the reverse sweep needs is written to the [`Tape`]; without recording only z_nt
+//! is kept (and the running costs).
 
 use controller_core::fixed_point::{
     fixed_point_observed, solve, FixedPointReport, FixedPointSettings, Iterate, StopRule,
@@ -44,20 +45,19 @@ fn count_solve(c: &mut Counters, report: &FixedPointReport<f64>) {
     }
 }
 
-/// Where a rollout's running costs L(t_k, z_k, u_k) are evaluated.
+/// Where a rollout's running costs L_k,b = L(t_k, z_k,b, u_k,b) are evaluated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) enum RunningCosts {
-    /// In the forward pass: it returns J per sample.
+    /// In the forward pass, which returns them.
     Forward,
     /// In the adjoint pass, together with ∇_z L (`Problem::running_cost_with_grad_z`,
-    /// which shares the bicycles' pair kernels between the two): the forward pass
-    /// returns zeros and [`total_costs`] forms J afterwards, with the same bits.
+    /// which shares the bicycles' pair kernels between the two), which returns them;
+    /// the forward pass returns none.
     Adjoint,
 }
 
-/// J_b = Σ_k h L_k,b + G(z_nt,b) from the running costs L (nt × bc, step-major) the
-/// adjoint pass recorded: the sum of [`forward`] with [`RunningCosts::Forward`], in its
-/// order, so the same bits.
+/// J_b = Σ_k h L_k,b + G(z_nt,b) from the running costs L (nt × bc, step-major) of
+/// either pass and the tape's z_nt, summed over k in order whichever pass evaluated L.
 pub(super) fn total_costs<P: Problem<f64>>(
     problem: &P,
     dims: Dims,
@@ -78,9 +78,9 @@ pub(super) fn total_costs<P: Problem<f64>>(
     Ok(costs)
 }
 
-/// The forward rollout of one chunk: J per sample (zeros with
-/// [`RunningCosts::Adjoint`]); the tape is filled (or, without recording, holds z_nt in
-/// its last z slot).
+/// The forward rollout of one chunk: the running costs L (nt × bc, step-major; empty
+/// with [`RunningCosts::Adjoint`]); the tape is filled (or, without recording, holds
+/// z_nt in its last z slot).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn forward<P: Problem<f64>>(
     eng: &Engine<'_, P>,
@@ -97,7 +97,10 @@ pub(super) fn forward<P: Problem<f64>>(
     let warm = eng.config.warm_start;
     let method = eng.config.method;
     let Dims { nt, h, bc, n, m } = dims(eng, x0);
-    let mut costs = vec![0.0; bc];
+    let mut running_costs = match running {
+        RunningCosts::Forward => vec![0.0; nt * bc],
+        RunningCosts::Adjoint => Vec::new(),
+    };
     let z0 = tape.z_range(0);
     tape.z[z0].copy_from_slice(x0);
     for k in 0..nt {
@@ -117,7 +120,7 @@ pub(super) fn forward<P: Problem<f64>>(
         )?;
         counters.gradient_passes += bc as u64;
 
-        for (b, cost) in costs.iter_mut().enumerate() {
+        for b in 0..bc {
             let (cr, i) = (tape.ctl(k, b), tape.idx(k, b));
             let z = &tape.z[zr.start + b * n..zr.start + (b + 1) * n];
             let p = &tape.p[pr.start + b * n..pr.start + (b + 1) * n];
@@ -264,8 +267,8 @@ pub(super) fn forward<P: Problem<f64>>(
             let (zk_all, zk1_all) = split_pair(&mut tape.z, zr.clone(), zr1.clone());
             let z = &zk_all[b * n..(b + 1) * n];
             problem.dynamics(t, z, u, &mut sc.work.f)?;
-            if running == RunningCosts::Forward {
-                *cost += h * problem.running_cost(t, z, u)?;
+            if let Some(l) = running_costs.get_mut(k * bc + b) {
+                *l = problem.running_cost(t, z, u)?;
             }
             for ((zn, &zj), &fj) in zk1_all[b * n..(b + 1) * n]
                 .iter_mut()
@@ -276,11 +279,5 @@ pub(super) fn forward<P: Problem<f64>>(
             }
         }
     }
-    if running == RunningCosts::Forward {
-        let zr = tape.z_range(nt);
-        for (b, cost) in costs.iter_mut().enumerate() {
-            *cost += problem.terminal_cost(&tape.z[zr.start + b * n..zr.start + (b + 1) * n])?;
-        }
-    }
-    Ok(costs)
+    Ok(running_costs)
 }

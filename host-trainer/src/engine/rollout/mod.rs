@@ -51,16 +51,49 @@ pub(super) struct ChunkLoss {
     pub counters: Counters,
 }
 
-fn buffers<P: Problem<f64>>(
+/// One chunk rolled forward: its buffers as the forward pass left them, and the
+/// running costs L (nt × bc) if the forward pass evaluated them.
+struct Rollout {
+    d: Dims,
+    tape: Tape,
+    ws: NetworkWorkspace,
+    sc: Scratch,
+    counters: Counters,
+    running: Vec<f64>,
+}
+
+/// Fresh buffers for `x0` (a tape for the reverse sweep if `record`) and the forward
+/// rollout under `rule`.
+fn roll_out<P: Problem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
+    rule: Rule<'_>,
     record: bool,
-    unroll: usize,
-) -> Result<(Dims, Tape, NetworkWorkspace, Scratch), EngineError> {
+    running: RunningCosts,
+) -> Result<Rollout, EngineError> {
     let d = dims(eng, x0);
-    let tape = Tape::new(record, d.nt, d.bc, d.n, d.m, unroll);
-    let ws = eng.network.workspace(d.bc)?;
-    Ok((d, tape, ws, Scratch::new(d.bc, d.n, d.m)))
+    let mut tape = Tape::new(record, d.nt, d.bc, d.n, d.m, rule.unroll());
+    let mut ws = eng.network.workspace(d.bc)?;
+    let mut sc = Scratch::new(d.bc, d.n, d.m);
+    let mut counters = Counters::default();
+    let running = forward(
+        eng,
+        x0,
+        rule,
+        running,
+        &mut tape,
+        &mut ws,
+        &mut sc,
+        &mut counters,
+    )?;
+    Ok(Rollout {
+        d,
+        tape,
+        ws,
+        sc,
+        counters,
+        running,
+    })
 }
 
 pub(super) fn chunk_gradient<P: Problem<f64>>(
@@ -68,33 +101,22 @@ pub(super) fn chunk_gradient<P: Problem<f64>>(
     x0: &[f64],
 ) -> Result<ChunkGradient, EngineError> {
     let rule = Rule::new(eng.config.mode, None);
-    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
-    let mut counters = Counters::default();
     // The running costs are evaluated by the adjoint pass, with their z-gradients.
-    let adjoint = RunningCosts::Adjoint;
-    forward(
-        eng,
-        x0,
-        rule,
-        adjoint,
-        &mut tape,
-        &mut ws,
-        &mut sc,
-        &mut counters,
-    )?;
+    let mut r = roll_out(eng, x0, rule, true, RunningCosts::Adjoint)?;
     let mut gradient = vec![0.0; eng.network.layout().param_count()];
     let running = reverse(
         eng,
-        d,
-        &tape,
-        &mut ws,
-        &mut sc,
+        r.d,
+        &r.tape,
+        &mut r.ws,
+        &mut r.sc,
         &mut gradient,
-        &mut counters,
+        &mut r.counters,
     )?;
-    let costs = total_costs(eng.problem, d, &tape, &running)?;
+    let costs = total_costs(eng.problem, r.d, &r.tape, &running)?;
     let penalty = if eng.config.penalties.active() {
-        crate::engine::penalty::add_penalties(eng, d.bc, &tape.z, &tape.u, &mut ws, &mut gradient)?
+        let (z, u) = (&r.tape.z, &r.tape.u);
+        crate::engine::penalty::add_penalties(eng, r.d.bc, z, u, &mut r.ws, &mut gradient)?
     } else {
         0.0
     };
@@ -102,7 +124,7 @@ pub(super) fn chunk_gradient<P: Problem<f64>>(
         costs,
         penalty,
         gradient,
-        counters,
+        counters: r.counters,
     })
 }
 
@@ -112,23 +134,11 @@ pub(super) fn chunk_loss<P: Problem<f64>>(
     frozen: Option<FrozenView<'_>>,
 ) -> Result<ChunkLoss, EngineError> {
     let rule = Rule::new(eng.config.mode, frozen);
-    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, false, rule.unroll())?;
-    let mut counters = Counters::default();
-    let costs = forward(
-        eng,
-        x0,
-        rule,
-        RunningCosts::Forward,
-        &mut tape,
-        &mut ws,
-        &mut sc,
-        &mut counters,
-    )?;
-    let final_states = tape.z[tape.z_range(d.nt)].to_vec();
+    let r = roll_out(eng, x0, rule, false, RunningCosts::Forward)?;
     Ok(ChunkLoss {
-        costs,
-        final_states,
-        counters,
+        costs: total_costs(eng.problem, r.d, &r.tape, &r.running)?,
+        final_states: r.tape.z[r.tape.z_range(r.d.nt)].to_vec(),
+        counters: r.counters,
     })
 }
 
@@ -138,22 +148,11 @@ pub(super) fn chunk_rollout<P: Problem<f64>>(
     x0: &[f64],
 ) -> Result<crate::engine::RolloutRecord, EngineError> {
     let rule = Rule::new(eng.config.mode, None);
-    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
-    let mut counters = Counters::default();
-    forward(
-        eng,
-        x0,
-        rule,
-        RunningCosts::Forward,
-        &mut tape,
-        &mut ws,
-        &mut sc,
-        &mut counters,
-    )?;
+    let r = roll_out(eng, x0, rule, true, RunningCosts::Forward)?;
     Ok(crate::engine::RolloutRecord {
-        batch: d.bc,
-        states: tape.z,
-        controls: tape.u,
+        batch: r.d.bc,
+        states: r.tape.z,
+        controls: r.tape.u,
     })
 }
 
@@ -167,18 +166,7 @@ pub(super) fn chunk_record<P: Problem<f64>>(
         GradientMode::JfbSteps { steps } => Rule::JfbSteps(steps as usize),
         _ => Rule::Jfb,
     };
-    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
-    let mut counters = Counters::default();
-    forward(
-        eng,
-        x0,
-        rule,
-        RunningCosts::Forward,
-        &mut tape,
-        &mut ws,
-        &mut sc,
-        &mut counters,
-    )?;
+    let Rollout { d, tape, .. } = roll_out(eng, x0, rule, true, RunningCosts::Forward)?;
     let Dims { nt, bc, m, .. } = d;
     let mut controls = Vec::with_capacity(bc * nt * m);
     let mut scales = Vec::with_capacity(bc * nt * m);
@@ -202,23 +190,14 @@ pub(super) fn single_trajectory<P: Problem<f64>>(
     x0: &[f64],
 ) -> Result<Trajectory, EngineError> {
     let rule = Rule::new(eng.config.mode, None);
-    let (d, mut tape, mut ws, mut sc) = buffers(eng, x0, true, rule.unroll())?;
-    let mut counters = Counters::default();
-    let costs = forward(
-        eng,
-        x0,
-        rule,
-        RunningCosts::Forward,
-        &mut tape,
-        &mut ws,
-        &mut sc,
-        &mut counters,
-    )?;
+    let r = roll_out(eng, x0, rule, true, RunningCosts::Forward)?;
+    let costs = total_costs(eng.problem, r.d, &r.tape, &r.running)?;
+    let Dims { nt, n, m, .. } = r.d;
     // One sample: the step-major tape is the trajectory.
     Ok(Trajectory {
-        states: tape.z[..(d.nt + 1) * d.n].to_vec(),
-        controls: tape.u[..d.nt * d.m].to_vec(),
+        states: r.tape.z[..(nt + 1) * n].to_vec(),
+        controls: r.tape.u[..nt * m].to_vec(),
         cost: costs.first().copied().unwrap_or(f64::NAN),
-        iterations: tape.iterations[..d.nt].to_vec(),
+        iterations: r.tape.iterations[..nt].to_vec(),
     })
 }
