@@ -107,7 +107,7 @@ use error::check_len;
 pub use error::BatchNetworkError;
 pub use layout::ParamLayout;
 pub use precision::Precision;
-use precision::{product_f32, Dense, Into64, Operand, SingleScratch, SingleWeights};
+use precision::{product, Dense, Operand, SingleScratch, SingleWeights, Update};
 pub use time_scale::TimeScale;
 pub use workspace::NetworkWorkspace;
 
@@ -270,9 +270,12 @@ impl<'a> BatchNetwork<'a> {
         }
     }
 
-    /// The f32 copy of K_l (`None` for f64 passes).
-    fn single_k(&self, l: usize) -> Option<&[f32]> {
-        self.single.as_ref()?.layers.get(l).map(Vec::as_slice)
+    /// K_l as a product operand (W × input_rows(l), row-major), with its f32 copy for
+    /// f32 passes.
+    fn weights(&self, l: usize) -> Operand<'_> {
+        let single = self.single.as_ref().and_then(|s| s.layers.get(l));
+        let (w, rows) = (self.layout.shape.width, self.input_rows(l));
+        Operand::weights(self.layers[l].k, single.map(Vec::as_slice), w, rows)
     }
 
     /// `out ← K_l X` for the layer's input X (input_rows(l) × `cols`), out W × `cols`:
@@ -286,33 +289,10 @@ impl<'a> BatchNetwork<'a> {
         scratch: &mut SingleScratch,
     ) -> Result<(), BatchNetworkError> {
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
-        if let Some(k) = self.single_k(l) {
-            return product_f32(
-                Operand::Weights {
-                    data: k,
-                    rows: w,
-                    cols: rows,
-                    transpose: false,
-                },
-                Operand::Activations {
-                    data: input,
-                    shape: Dense::col_major(rows, cols),
-                    transpose: false,
-                },
-                out,
-                Dense::col_major(w, cols),
-                Into64::Overwrite,
-                scratch,
-            );
-        }
-        gemm(
-            1.0,
-            MatRef::row_major(self.layers[l].k, w, rows)?,
-            MatRef::col_major(input, rows, cols)?,
-            0.0,
-            MatMut::col_major(out, w, cols)?,
-        )?;
-        Ok(())
+        let x = Operand::new(input, Dense::col_major(rows, cols));
+        let out_shape = Dense::col_major(w, cols);
+        let (k, p) = (self.weights(l), self.precision());
+        product(p, k, x, out, out_shape, Update::Overwrite, scratch)
     }
 
     /// `out ← A X` for inputs X (d × `cols`), out r × `cols`: the A s of the quadratic
@@ -348,32 +328,11 @@ impl<'a> BatchNetwork<'a> {
         scratch: &mut SingleScratch,
     ) -> Result<(), BatchNetworkError> {
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
-        if self.single.is_some() {
-            return product_f32(
-                Operand::Activations {
-                    data: e,
-                    shape: Dense::col_major(w, cols),
-                    transpose: false,
-                },
-                Operand::Activations {
-                    data: input,
-                    shape: Dense::col_major(rows, cols),
-                    transpose: true,
-                },
-                kbar,
-                Dense::row_major(w, rows),
-                Into64::Add,
-                scratch,
-            );
-        }
-        gemm(
-            1.0,
-            MatRef::col_major(e, w, cols)?,
-            MatRef::col_major(input, rows, cols)?.t(),
-            1.0,
-            MatMut::row_major(kbar, w, rows)?,
-        )?;
-        Ok(())
+        let e = Operand::new(e, Dense::col_major(w, cols));
+        let x = Operand::new(input, Dense::col_major(rows, cols));
+        let kbar_shape = Dense::row_major(w, rows);
+        let p = self.precision();
+        product(p, e, x.t(), kbar, kbar_shape, Update::Add, scratch)
     }
 
     /// `X̄ += K_lᵀ E` for a cotangent E of a_l (W × `cols`): the cotangent of the layer's
@@ -387,33 +346,10 @@ impl<'a> BatchNetwork<'a> {
         scratch: &mut SingleScratch,
     ) -> Result<(), BatchNetworkError> {
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
-        if let Some(k) = self.single_k(l) {
-            return product_f32(
-                Operand::Weights {
-                    data: k,
-                    rows: w,
-                    cols: rows,
-                    transpose: true,
-                },
-                Operand::Activations {
-                    data: e,
-                    shape: Dense::col_major(w, cols),
-                    transpose: false,
-                },
-                xbar,
-                Dense::col_major(rows, cols),
-                Into64::Add,
-                scratch,
-            );
-        }
-        gemm(
-            1.0,
-            MatRef::row_major(self.layers[l].k, w, rows)?.t(),
-            MatRef::col_major(e, w, cols)?,
-            1.0,
-            MatMut::col_major(xbar, rows, cols)?,
-        )?;
-        Ok(())
+        let e = Operand::new(e, Dense::col_major(w, cols));
+        let xbar_shape = Dense::col_major(rows, cols);
+        let (k, p) = (self.weights(l), self.precision());
+        product(p, k.t(), e, xbar, xbar_shape, Update::Add, scratch)
     }
 }
 

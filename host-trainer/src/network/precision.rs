@@ -97,12 +97,12 @@ impl SingleScratch {
     }
 }
 
-/// How a widened f32 result enters its f64 destination.
+/// How a product's result enters its f64 destination C.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Into64 {
-    /// C ← result.
+pub(super) enum Update {
+    /// C ← A B (β = 0: the previous C is never read).
     Overwrite,
-    /// C += result.
+    /// C += A B (β = 1).
     Add,
 }
 
@@ -156,10 +156,10 @@ dispatched! {
     fn widen_add(src: &[f32], dst: &mut [f64]) => widen_add_body
 }
 
-fn widen(src: &[f32], dst: &mut [f64], into: Into64) {
-    match into {
-        Into64::Overwrite => widen_overwrite(src, dst),
-        Into64::Add => widen_add(src, dst),
+fn widen(src: &[f32], dst: &mut [f64], update: Update) {
+    match update {
+        Update::Overwrite => widen_overwrite(src, dst),
+        Update::Add => widen_add(src, dst),
     }
 }
 
@@ -205,74 +205,99 @@ impl Dense {
     }
 }
 
-/// An operand of a mixed product: an f32 weight matrix (possibly transposed), or an f64
-/// activation matrix that is rounded into the scratch.
-pub(super) enum Operand<'a> {
-    /// K_l (f32, row-major `rows × cols`), used as K_l or, with `transpose`, K_lᵀ.
-    Weights {
-        data: &'a [f32],
-        rows: usize,
-        cols: usize,
-        transpose: bool,
-    },
-    /// An f64 matrix of the pass, with its dense shape; `transpose` uses its transpose.
-    Activations {
-        data: &'a [f64],
-        shape: Dense,
-        transpose: bool,
-    },
+/// An operand of a product: an f64 matrix of dense shape `shape`, used as it is or
+/// transposed, and for a layer matrix K_l its f32 copy (f32 products round any other
+/// operand into the scratch).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Operand<'a> {
+    data: &'a [f64],
+    single: Option<&'a [f32]>,
+    shape: Dense,
+    transpose: bool,
 }
 
-/// `C ← A B` or `C += A B` for an f64 destination `c` of dense shape `c_shape`, with the
-/// product in f32.
-pub(super) fn product_f32(
+impl<'a> Operand<'a> {
+    /// A matrix of the pass (activations, cotangents, inputs).
+    pub(super) fn new(data: &'a [f64], shape: Dense) -> Self {
+        Self {
+            data,
+            single: None,
+            shape,
+            transpose: false,
+        }
+    }
+
+    /// A row-major `rows × cols` layer matrix K_l and its f32 copy, if any.
+    pub(super) fn weights(
+        data: &'a [f64],
+        single: Option<&'a [f32]>,
+        rows: usize,
+        cols: usize,
+    ) -> Self {
+        Self {
+            single,
+            ..Self::new(data, Dense::row_major(rows, cols))
+        }
+    }
+
+    /// The transposed operand (no copy).
+    pub(super) fn t(self) -> Self {
+        Self {
+            transpose: !self.transpose,
+            ..self
+        }
+    }
+
+    fn oriented<T>(&self, v: MatRef<'a, T>) -> MatRef<'a, T> {
+        if self.transpose {
+            v.t()
+        } else {
+            v
+        }
+    }
+
+    fn double(self) -> Result<MatRef<'a, f64>, GemmError> {
+        Ok(self.oriented(self.shape.view(self.data)?))
+    }
+
+    /// The f32 view: the f32 copy, or `data` rounded into `buf`.
+    fn single(self, buf: &'a mut [f32]) -> Result<MatRef<'a, f32>, BatchNetworkError> {
+        let data: &'a [f32] = match self.single {
+            Some(k) => k,
+            None => {
+                let dst = prefix(buf, self.data.len())?;
+                narrow(self.data, dst);
+                dst
+            }
+        };
+        Ok(self.oriented(self.shape.view(data)?))
+    }
+}
+
+/// `C ← A B` or `C += A B` (`update`) for an f64 destination `c` of dense shape
+/// `c_shape`, the product in `precision`: `dgemm` on the f64 operands, or `sgemm` on
+/// their f32 views with the result widened into C.
+pub(super) fn product(
+    precision: Precision,
     a: Operand<'_>,
     b: Operand<'_>,
     c: &mut [f64],
     c_shape: Dense,
-    into: Into64,
+    update: Update,
     scratch: &mut SingleScratch,
 ) -> Result<(), BatchNetworkError> {
+    if precision == Precision::F64 {
+        let beta = match update {
+            Update::Overwrite => 0.0,
+            Update::Add => 1.0,
+        };
+        gemm(1.0, a.double()?, b.double()?, beta, c_shape.view_mut(c)?)?;
+        return Ok(());
+    }
     let SingleScratch { left, right, out } = scratch;
-    let a = single_view(a, left)?;
-    let b = single_view(b, right)?;
+    let (a, b) = (a.single(left)?, b.single(right)?);
     let out = prefix(out, c.len())?;
     gemm(1.0f32, a, b, 0.0, c_shape.view_mut(out)?)?;
-    widen(out, c, into);
+    widen(out, c, update);
     Ok(())
-}
-
-fn single_view<'s>(
-    op: Operand<'s>,
-    buf: &'s mut [f32],
-) -> Result<MatRef<'s, f32>, BatchNetworkError> {
-    Ok(match op {
-        Operand::Weights {
-            data,
-            rows,
-            cols,
-            transpose,
-        } => {
-            let v = MatRef::row_major(data, rows, cols)?;
-            if transpose {
-                v.t()
-            } else {
-                v
-            }
-        }
-        Operand::Activations {
-            data,
-            shape,
-            transpose,
-        } => {
-            let dst = prefix(buf, data.len())?;
-            narrow(data, dst);
-            let v = shape.view(&*dst)?;
-            if transpose {
-                v.t()
-            } else {
-                v
-            }
-        }
-    })
 }
