@@ -35,6 +35,30 @@ struct Case {
     accumulate: bool,
 }
 
+/// `out ← a b` (or `+=`, by `accum`) with faer in element type `$t`, on the strides of
+/// `case`.
+macro_rules! faer_product {
+    ($t:ty, $case:expr, $a:expr, $b:expr, $out:expr, $accum:expr) => {{
+        let (m, k, n) = ($case.m, $case.k, $case.n);
+        // SAFETY: every stride pattern of `cases` addresses exactly the m·k, k·n and m·n
+        // elements of the three vectors, and C does not alias A or B.
+        let (av, bv, cv) = unsafe {
+            (
+                faer::MatRef::<$t>::from_raw_parts($a.as_ptr(), m, k, $case.a.0, $case.a.1),
+                faer::MatRef::<$t>::from_raw_parts($b.as_ptr(), k, n, $case.b.0, $case.b.1),
+                faer::MatMut::<$t>::from_raw_parts_mut(
+                    $out.as_mut_ptr(),
+                    m,
+                    n,
+                    $case.c.0,
+                    $case.c.1,
+                ),
+            )
+        };
+        faer::linalg::matmul::matmul(cv, $accum, av, bv, 1.0, faer::Par::Seq);
+    }};
+}
+
 fn cases() -> Vec<Case> {
     let case = |name: String, m: usize, k: usize, n: usize, a, b, c, accumulate| Case {
         name,
@@ -211,31 +235,12 @@ fn main() {
             },
             reps,
         );
-        let t_faer = best(
-            || {
-                // SAFETY: as above.
-                let (av, bv, cv) = unsafe {
-                    (
-                        faer::MatRef::<f64>::from_raw_parts(a.as_ptr(), m, k, c.a.0, c.a.1),
-                        faer::MatRef::<f64>::from_raw_parts(b.as_ptr(), k, n, c.b.0, c.b.1),
-                        faer::MatMut::<f64>::from_raw_parts_mut(
-                            out.as_mut_ptr(),
-                            m,
-                            n,
-                            c.c.0,
-                            c.c.1,
-                        ),
-                    )
-                };
-                let accum = if c.accumulate {
-                    faer::Accum::Add
-                } else {
-                    faer::Accum::Replace
-                };
-                faer::linalg::matmul::matmul(cv, accum, av, bv, 1.0, faer::Par::Seq);
-            },
-            reps,
-        );
+        let accum = if c.accumulate {
+            faer::Accum::Add
+        } else {
+            faer::Accum::Replace
+        };
+        let t_faer = best(|| faer_product!(f64, c, a, b, out, accum), reps);
         // f32: the same product in single precision, alone and with what a mixed-precision
         // pass adds around it (B converted to f32, C computed in f32 and added to the f64
         // C). A is a weight matrix, converted once per gradient, so it is not counted.
@@ -263,23 +268,7 @@ fn main() {
         };
         let t_s = best(|| sgemm(&b32, &mut out32), reps);
         let t_fs = best(
-            || {
-                // SAFETY: as for faer in f64, on the f32 copies.
-                let (av, bv, cv) = unsafe {
-                    (
-                        faer::MatRef::<f32>::from_raw_parts(a32.as_ptr(), m, k, c.a.0, c.a.1),
-                        faer::MatRef::<f32>::from_raw_parts(b32.as_ptr(), k, n, c.b.0, c.b.1),
-                        faer::MatMut::<f32>::from_raw_parts_mut(
-                            out32.as_mut_ptr(),
-                            m,
-                            n,
-                            c.c.0,
-                            c.c.1,
-                        ),
-                    )
-                };
-                faer::linalg::matmul::matmul(cv, faer::Accum::Replace, av, bv, 1.0, faer::Par::Seq);
-            },
+            || faer_product!(f32, c, a32, b32, out32, faer::Accum::Replace),
             reps,
         );
         let t_sc = best(
