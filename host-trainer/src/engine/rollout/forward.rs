@@ -267,6 +267,7 @@ pub(super) fn forward<P: Problem<f64>>(
             let (zk_all, zk1_all) = split_pair(&mut tape.z, zr.clone(), zr1.clone());
             let z = &zk_all[b * n..(b + 1) * n];
             problem.dynamics(t, z, u, &mut sc.work.f)?;
+            // Empty with `RunningCosts::Adjoint`: the adjoint pass evaluates L.
             if let Some(l) = running_costs.get_mut(k * bc + b) {
                 *l = problem.running_cost(t, z, u)?;
             }
