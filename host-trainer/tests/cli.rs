@@ -408,6 +408,10 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
         let ratio = p["epoch_seconds"].as_f64().unwrap() / (f / (cores * g));
         assert!((ratio - p["machine_ratio"].as_f64().unwrap()).abs() < 1e-9 * ratio);
         assert!(p["machine_bound_seconds"].as_f64().unwrap() > 0.0);
+        // The best rate names the linked kernel that reached it, and the line says so.
+        let kernel = p["machine_gemm"]["kernel"].as_str().unwrap();
+        assert!(["matrixmultiply", "gemm"].contains(&kernel), "{kernel}");
+        assert!(out.contains(&format!(" by {kernel})")), "{out}");
         // The presets' own arithmetic.
         assert_eq!(p["precision"], "f32");
     }

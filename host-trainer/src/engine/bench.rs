@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use super::{Counters, Engine, EngineConfig, EngineError, GradientMode, DEFAULT_CHUNK_SIZE};
-use crate::network::gemm::{gemm, MatMut, MatRef};
+use crate::network::gemm::{gemm_with, GemmScalar, Kernel, MatMut, MatRef};
 use crate::network::init::{initial_parameters, InitConfig};
 
 /// What to time.
@@ -142,12 +142,13 @@ impl std::fmt::Display for BenchReport {
         )?;
         writeln!(
             f,
-            "machine: best f64 GEMM {:.1} GFLOP/s (1 thread, {}×{}·{}×{}), {} cores: bound {:.3} s/epoch",
+            "machine: best f64 GEMM {:.1} GFLOP/s (1 thread, {}×{}·{}×{}, {}), {} cores: bound {:.3} s/epoch",
             self.machine.gflops,
             self.machine.rows,
             self.machine.inner,
             self.machine.inner,
             self.machine.cols,
+            self.machine.kernel,
             self.cores,
             self.machine_bound_seconds
         )?;
@@ -172,7 +173,7 @@ impl BenchReport {
     /// One line for a preset, ending in "(N× the machine bound)".
     pub fn preset_line(&self, name: &str) -> String {
         format!(
-            "{name}: {:.3} s/epoch ({} products); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{}) ({:.1}× the machine bound)",
+            "{name}: {:.3} s/epoch ({} products); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{} by {}) ({:.1}× the machine bound)",
             self.epoch_seconds,
             self.precision.name(),
             self.machine_bound_seconds,
@@ -183,6 +184,7 @@ impl BenchReport {
             self.machine.inner,
             self.machine.inner,
             self.machine.cols,
+            self.machine.kernel,
             self.machine_ratio()
         )
     }
@@ -199,6 +201,8 @@ pub struct MachineGemm {
     pub inner: usize,
     /// Columns of the right factor.
     pub cols: usize,
+    /// The kernel that reached it ([`Kernel::name`]).
+    pub kernel: &'static str,
 }
 
 /// The shapes (square W × W times W × c) over which the machine's GEMM rate is the best:
@@ -214,15 +218,20 @@ pub const MACHINE_SHAPES: [(usize, usize); 7] = [
     (512, 512),
 ];
 
-/// The best single-thread f64 GEMM rate over [`MACHINE_SHAPES`].
+/// The best single-thread f64 GEMM rate over [`MACHINE_SHAPES`] and every kernel the
+/// trainer links ([`Kernel::ALL`]): the machine's rate, not only that of the kernel the
+/// f64 products happen to use.
 pub fn machine_gemm() -> MachineGemm {
-    MACHINE_SHAPES
+    Kernel::ALL
         .iter()
-        .map(|&(w, c)| MachineGemm {
-            gflops: gemm_throughput(w, c),
-            rows: w,
-            inner: w,
-            cols: c,
+        .flat_map(|&kernel| {
+            MACHINE_SHAPES.iter().map(move |&(w, c)| MachineGemm {
+                gflops: gemm_throughput_with(kernel, w, c),
+                rows: w,
+                inner: w,
+                cols: c,
+                kernel: kernel.name(),
+            })
         })
         .filter(|m| m.gflops.is_finite())
         .fold(
@@ -231,6 +240,7 @@ pub fn machine_gemm() -> MachineGemm {
                 rows: 0,
                 inner: 0,
                 cols: 0,
+                kernel: "none",
             },
             |best, m| if m.gflops > best.gflops { m } else { best },
         )
@@ -249,8 +259,14 @@ pub fn model_flops(shape: NetworkShape, batch: usize, steps: usize) -> f64 {
 }
 
 /// Best-of single-thread GEMM throughput (GFLOP/s) of a row-major W × W matrix times a
-/// column-major W × c batch, the shape of every residual layer.
+/// column-major W × c batch, the shape of every residual layer, by the f64 products'
+/// kernel.
 pub fn gemm_throughput(width: usize, cols: usize) -> f64 {
+    gemm_throughput_with(<f64 as GemmScalar>::KERNEL, width, cols)
+}
+
+/// [`gemm_throughput`] by a chosen kernel.
+pub fn gemm_throughput_with(kernel: Kernel, width: usize, cols: usize) -> f64 {
     let a: Vec<f64> = (0..width * width)
         .map(|i| ((i % 17) as f64 - 8.0) * 0.01)
         .collect();
@@ -266,7 +282,14 @@ pub fn gemm_throughput(width: usize, cols: usize) -> f64 {
         for _ in 0..reps {
             let ok = MatRef::row_major(&a, width, width).and_then(|ar| {
                 let br = MatRef::col_major(&b, width, cols)?;
-                gemm(1.0, ar, br, 0.0, MatMut::col_major(&mut c, width, cols)?)
+                gemm_with(
+                    kernel,
+                    1.0,
+                    ar,
+                    br,
+                    0.0,
+                    MatMut::col_major(&mut c, width, cols)?,
+                )
             });
             if ok.is_err() {
                 return f64::NAN;

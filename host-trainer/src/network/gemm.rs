@@ -1,12 +1,24 @@
 //! The one general matrix product of the trainer, `C ← α A B + β C`, on strided views
 //! of plain slices.
 //!
-//! The kernels are `matrixmultiply::dgemm` and, for the single-precision passes of
-//! `--precision f32`, `matrixmultiply::sgemm` (single-threaded: parallelism comes from
-//! rayon over chunks of the batch, see `toolchain.md`). Their interface is a raw pointer
-//! plus strides; this module is the only place that calls them, and it checks every
-//! dimension and stride against the slice lengths first, so that the rest of the trainer
-//! works with safe, checked views.
+//! Two kernels, both single-threaded (parallelism comes from rayon over chunks of the
+//! batch, see `toolchain.md`):
+//!
+//! * f64 products (`--precision f64`, the path the finite-difference checks verify) run
+//!   in `matrixmultiply::dgemm`, as they always have, so that f64 runs keep their bits.
+//! * f32 products (`--precision f32`, every preset's default) run in the `gemm` crate
+//!   (the kernels of faer), compiled for AVX-512 as well as AVX2 and chosen at run time.
+//!   On the trainer's 128 × 128 · 128 × 25 products it is 1.4–1.5× matrixmultiply's
+//!   `sgemm` on this machine, and the 5- and 20-bicycle epochs take 0.8× and 0.7× the
+//!   time (docs/perf/trainer.md). For f64 it is no faster than `dgemm` at the shapes
+//!   where either is at its best, so the f64 path was left alone.
+//!
+//! [`gemm_with`] runs either kernel on either scalar: `bench` measures the machine's f64
+//! rate with both, and the tests check both against a naive product.
+//!
+//! The kernels' interface is a raw pointer plus strides; this module is the only place
+//! that calls them, and it checks every dimension and stride against the slice lengths
+//! first, so that the rest of the trainer works with safe, checked views.
 
 use thiserror::Error;
 
@@ -118,15 +130,42 @@ impl Layout {
     }
 }
 
-/// An element type with a GEMM kernel: f64 (`dgemm`) or f32 (`sgemm`).
+/// A GEMM kernel the trainer links.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// `matrixmultiply` 0.3 (AVX2 + FMA): the f64 products.
+    MatrixMultiply,
+    /// The `gemm` crate 0.19 (AVX-512 or AVX2 + FMA, chosen at run time): the f32
+    /// products.
+    Gemm,
+}
+
+impl Kernel {
+    /// Both kernels, for `bench`'s sweep.
+    pub const ALL: [Kernel; 2] = [Kernel::MatrixMultiply, Kernel::Gemm];
+
+    /// The crate's name, for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::MatrixMultiply => "matrixmultiply",
+            Kernel::Gemm => "gemm",
+        }
+    }
+}
+
+/// An element type with GEMM kernels: f64 or f32.
 pub trait GemmScalar: Copy + private::Sealed {
-    /// `C ← α A B + β C` on raw strided pointers.
+    /// The kernel [`gemm()`] uses for this type.
+    const KERNEL: Kernel;
+
+    /// `C ← α A B + β C` on raw strided pointers, by `kernel`.
     ///
     /// # Safety
     /// The views must lie inside live allocations, C must be injective and must not
-    /// alias A or B (the contract of `matrixmultiply::dgemm`).
+    /// alias A or B (the contract of `matrixmultiply::dgemm` and of `gemm::gemm`).
     #[allow(clippy::too_many_arguments)]
     unsafe fn gemm_raw(
+        kernel: Kernel,
         m: usize,
         k: usize,
         n: usize,
@@ -150,11 +189,15 @@ mod private {
     impl Sealed for f32 {}
 }
 
-/// `impl GemmScalar for $t` by `$kernel` (`matrixmultiply::dgemm` or `sgemm`).
+/// `impl GemmScalar for $t`: `$mm` is matrixmultiply's kernel for the type, `$kernel` the
+/// one [`gemm()`] uses.
 macro_rules! gemm_scalar {
-    ($t:ty, $kernel:path) => {
+    ($t:ty, $mm:path, $kernel:expr) => {
         impl GemmScalar for $t {
+            const KERNEL: Kernel = $kernel;
+
             unsafe fn gemm_raw(
+                kernel: Kernel,
                 m: usize,
                 k: usize,
                 n: usize,
@@ -170,15 +213,46 @@ macro_rules! gemm_scalar {
                 rsc: isize,
                 csc: isize,
             ) {
-                // SAFETY: forwarded from the caller's contract.
-                unsafe { $kernel(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) }
+                match kernel {
+                    // SAFETY: forwarded from the caller's contract.
+                    Kernel::MatrixMultiply => unsafe {
+                        $mm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
+                    },
+                    // gemm's convention is dst ← α·dst + β·lhs·rhs, with dst read only
+                    // when `read_dst`: matrixmultiply's β = 0 (C never read) is
+                    // read_dst = false. Strides are given column first.
+                    // SAFETY: forwarded from the caller's contract.
+                    Kernel::Gemm => unsafe {
+                        gemm::gemm(
+                            m,
+                            n,
+                            k,
+                            c,
+                            csc,
+                            rsc,
+                            beta != 0.0,
+                            a,
+                            csa,
+                            rsa,
+                            b,
+                            csb,
+                            rsb,
+                            beta,
+                            alpha,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
+                        )
+                    },
+                }
             }
         }
     };
 }
 
-gemm_scalar!(f64, matrixmultiply::dgemm);
-gemm_scalar!(f32, matrixmultiply::sgemm);
+gemm_scalar!(f64, matrixmultiply::dgemm, Kernel::MatrixMultiply);
+gemm_scalar!(f32, matrixmultiply::sgemm, Kernel::Gemm);
 
 /// A read-only strided matrix view of a slice.
 #[derive(Clone, Copy, Debug)]
@@ -285,11 +359,23 @@ impl<'a, T> MatMut<'a, T> {
     }
 }
 
-/// `C ← α A B + β C`.
+/// `C ← α A B + β C`, by the type's kernel ([`GemmScalar::KERNEL`]).
 ///
 /// With β = 0 the previous contents of C are ignored (never read), so C may hold
 /// anything, NaN included. Fails without touching C when the shapes do not conform.
 pub fn gemm<T: GemmScalar>(
+    alpha: T,
+    a: MatRef<'_, T>,
+    b: MatRef<'_, T>,
+    beta: T,
+    c: MatMut<'_, T>,
+) -> Result<(), GemmError> {
+    gemm_with(T::KERNEL, alpha, a, b, beta, c)
+}
+
+/// [`gemm()`] by a chosen kernel.
+pub fn gemm_with<T: GemmScalar>(
+    kernel: Kernel,
     alpha: T,
     a: MatRef<'_, T>,
     b: MatRef<'_, T>,
@@ -318,10 +404,11 @@ pub fn gemm<T: GemmScalar>(
     // injective, so the kernel reads only inside `a.data` and `b.data` and writes only
     // inside `c.data`, each C element through exactly one index. `c.data` is borrowed
     // mutably, so it cannot alias `a.data` or `b.data`. For k = 0 the kernel reads no A or
-    // B element (it only scales C by β). matrixmultiply promises that with β = 0 it never
-    // reads C.
+    // B element (it only scales C by β). Both kernels promise that with β = 0 they never
+    // read C (matrixmultiply's contract; gemm's `read_dst = false`).
     unsafe {
         T::gemm_raw(
+            kernel,
             m,
             k,
             n,
@@ -360,49 +447,62 @@ mod tests {
         out
     }
 
-    #[test]
-    fn matches_naive_product_for_mixed_layouts() {
-        let a_data: Vec<f64> = (0..35).map(|x| (x as f64 * 0.37).sin()).collect();
-        let b_data: Vec<f64> = (0..77).map(|x| (x as f64 * 0.11).cos()).collect();
-        let a = MatRef::row_major(&a_data, 5, 7).unwrap();
-        let b = MatRef::col_major(&b_data, 7, 11).unwrap();
-        let mut c = vec![f64::NAN; 55];
-        gemm(1.0, a, b, 0.0, MatMut::col_major(&mut c, 5, 11).unwrap()).unwrap();
-        let want = naive(&a, &b);
-        for (x, y) in c.iter().zip(&want) {
-            assert!((x - y).abs() < 1e-13);
-        }
-        // Accumulation with a transposed factor: C ← 2·(Bᵀ)ᵀ… uses the same data.
-        let bt = MatRef::row_major(&b_data, 11, 7).unwrap().t();
-        let mut c2 = want.clone();
-        gemm(2.0, a, bt, 1.0, MatMut::col_major(&mut c2, 5, 11).unwrap()).unwrap();
-        let want2 = naive(&a, &bt);
-        for ((x, y), z) in c2.iter().zip(&want).zip(&want2) {
-            assert!((x - (y + 2.0 * z)).abs() < 1e-12);
-        }
-    }
-
-    #[test]
-    fn single_precision_matches_the_naive_product() {
+    /// A fresh product into a NaN-filled C (β = 0 must not read it), then an accumulation
+    /// with a transposed factor, by `kernel` in the scalar `T` (`to` and `back` convert),
+    /// against the naive f64 product within `tol`.
+    fn check_kernel<T: GemmScalar>(kernel: Kernel, to: fn(f64) -> T, back: fn(T) -> f64, tol: f64) {
         let a64: Vec<f64> = (0..35).map(|x| (x as f64 * 0.37).sin()).collect();
         let b64: Vec<f64> = (0..77).map(|x| (x as f64 * 0.11).cos()).collect();
         let want = naive(
             &MatRef::row_major(&a64, 5, 7).unwrap(),
             &MatRef::col_major(&b64, 7, 11).unwrap(),
         );
-        let a: Vec<f32> = a64.iter().map(|&x| x as f32).collect();
-        let b: Vec<f32> = b64.iter().map(|&x| x as f32).collect();
-        let mut c = vec![f32::NAN; 55];
-        gemm(
-            1.0f32,
-            MatRef::row_major(&a, 5, 7).unwrap(),
-            MatRef::col_major(&b, 7, 11).unwrap(),
-            0.0,
-            MatMut::col_major(&mut c, 5, 11).unwrap(),
-        )
-        .unwrap();
+        let (a_data, b_data): (Vec<T>, Vec<T>) = (
+            a64.iter().map(|&x| to(x)).collect(),
+            b64.iter().map(|&x| to(x)).collect(),
+        );
+        let a = MatRef::row_major(&a_data, 5, 7).unwrap();
+        let b = MatRef::col_major(&b_data, 7, 11).unwrap();
+        let mut c = vec![to(f64::NAN); 55];
+        let out = MatMut::col_major(&mut c, 5, 11).unwrap();
+        gemm_with(kernel, to(1.0), a, b, to(0.0), out).unwrap();
         for (x, y) in c.iter().zip(&want) {
-            assert!((f64::from(*x) - y).abs() < 1e-5, "{x} {y}");
+            assert!((back(*x) - y).abs() < tol, "{kernel:?}: {} {y}", back(*x));
+        }
+        // C ← 2·A·(Bᵀ)ᵀ + C: the same B through the other layout.
+        let bt = MatRef::row_major(&b_data, 11, 7).unwrap().t();
+        let out = MatMut::col_major(&mut c, 5, 11).unwrap();
+        gemm_with(kernel, to(2.0), a, bt, to(1.0), out).unwrap();
+        for (x, y) in c.iter().zip(&want) {
+            assert!(
+                (back(*x) - 3.0 * y).abs() < 3.0 * tol,
+                "{kernel:?} accumulate"
+            );
+        }
+    }
+
+    #[test]
+    fn every_kernel_matches_the_naive_product_in_f64_and_f32() {
+        for kernel in Kernel::ALL {
+            check_kernel::<f64>(kernel, |x| x, |x| x, 1e-13);
+            check_kernel::<f32>(kernel, |x| x as f32, f64::from, 1e-5);
+        }
+    }
+
+    /// With an empty inner dimension the product is βC: C scaled, or zeroed (not read)
+    /// for β = 0, by either kernel.
+    #[test]
+    fn an_empty_inner_dimension_scales_c() {
+        let (a, b) = ([0.0f32; 0], [0.0f32; 0]);
+        let ar = MatRef::col_major(&a, 2, 0).unwrap();
+        let br = MatRef::col_major(&b, 0, 3).unwrap();
+        for kernel in Kernel::ALL {
+            for (beta, before, after) in [(0.5, 3.0, 1.5), (0.0, f32::NAN, 0.0)] {
+                let mut c = vec![before; 6];
+                let out = MatMut::col_major(&mut c, 2, 3).unwrap();
+                gemm_with(kernel, 1.0, ar, br, beta, out).unwrap();
+                assert!(c.iter().all(|&x| x == after), "{kernel:?}: {c:?}");
+            }
         }
     }
 

@@ -12,9 +12,10 @@
 //! So the rounding error of one product is that of an f32 dot product of length ≤ 2B or
 //! W (relative ≈ 1e-7 · √length), and it does not accumulate over the rollout's sums.
 //!
-//! At the trainer's shapes `sgemm` takes 0.6–0.9× `dgemm`'s time on this machine kind,
-//! conversions included (`scripts/perf/gemm-shapes`), and an epoch 0.80–0.92×
-//! (docs/perf/trainer.md). Measured against f64: each pass within 1e-5 relative, every
+//! The f32 products run in the `gemm` crate's kernel (`network::gemm`), the f64 ones in
+//! `matrixmultiply::dgemm`. At the trainer's 128 × 128 products the f32 kernel takes
+//! 0.36–0.58× `dgemm`'s time on this machine kind, conversions not counted
+//! (`scripts/perf/gemm-shapes`); docs/perf/trainer.md has the epochs. Measured against f64: each pass within 1e-5 relative, every
 //! gradient mode within 1.7e-5, and trained controllers that score as the f64 ones do.
 //! The finite-difference checks of the gradient run with f64 products.
 //!
@@ -275,8 +276,8 @@ impl<'a> Operand<'a> {
 }
 
 /// `C ← A B` or `C += A B` (`update`) for an f64 destination `c` of dense shape
-/// `c_shape`, the product in `precision`: `dgemm` on the f64 operands, or `sgemm` on
-/// their f32 views with the result widened into C.
+/// `c_shape`, the product in `precision`: on the f64 operands, or on their f32 views
+/// with the result widened into C (each by its kernel, `network::gemm`).
 pub(super) fn product(
     precision: Precision,
     a: Operand<'_>,
