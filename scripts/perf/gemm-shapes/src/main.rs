@@ -6,7 +6,8 @@
 //! of `host-trainer bench`'s machine sweep. Best of many repetitions, in µs. In f32 too:
 //! matrixmultiply's `sgemm` alone and with the f64 ↔ f32 conversions that
 //! `--precision f32` adds around it (`host-trainer/src/network/precision.rs`), and faer's
-//! f32 product.
+//! f32 product. And the `gemm` crate (faer's kernels, the trainer's f32 kernel since
+//! 2026-12-21) in f64 and f32.
 //!
 //! `cargo run --release` (from this directory). docs/perf/trainer.md has the figures.
 
@@ -56,6 +57,38 @@ macro_rules! faer_product {
             )
         };
         faer::linalg::matmul::matmul(cv, $accum, av, bv, 1.0, faer::Par::Seq);
+    }};
+}
+
+/// `out ← a b` (or `+=`, by `$accum: bool`) with the `gemm` crate, on the strides of
+/// `case` (gemm takes the column stride first and computes dst ← α dst + β a b).
+macro_rules! gemm_crate_product {
+    ($case:expr, $a:expr, $b:expr, $out:expr, $accum:expr) => {{
+        let c = &$case;
+        // SAFETY: as for `faer_product!`.
+        unsafe {
+            gemm::gemm(
+                c.m,
+                c.n,
+                c.k,
+                $out.as_mut_ptr(),
+                c.c.1,
+                c.c.0,
+                $accum,
+                $a.as_ptr(),
+                c.a.1,
+                c.a.0,
+                $b.as_ptr(),
+                c.b.1,
+                c.b.0,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            )
+        }
     }};
 }
 
@@ -202,9 +235,9 @@ fn cases() -> Vec<Case> {
 
 fn main() {
     println!(
-        "| product | matrixmultiply µs | faer µs | faer / matrixmultiply | sgemm µs | sgemm + f64↔f32 copies µs | (sgemm + copies) / dgemm | faer f32 µs | faer f32 / sgemm |"
+        "| product | matrixmultiply µs | faer µs | faer / matrixmultiply | sgemm µs | sgemm + f64↔f32 copies µs | (sgemm + copies) / dgemm | faer f32 µs | faer f32 / sgemm | gemm µs | gemm / matrixmultiply | gemm f32 µs | gemm f32 / sgemm |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for c in cases() {
         let (m, k, n) = (c.m, c.k, c.n);
         let a: Vec<f64> = (0..m * k).map(|i| (i as f64 * 0.37).sin()).collect();
@@ -241,6 +274,7 @@ fn main() {
             faer::Accum::Replace
         };
         let t_faer = best(|| faer_product!(f64, c, a, b, out, accum), reps);
+        let t_g = best(|| gemm_crate_product!(c, a, b, out, c.accumulate), reps);
         // f32: the same product in single precision, alone and with what a mixed-precision
         // pass adds around it (B converted to f32, C computed in f32 and added to the f64
         // C). A is a weight matrix, converted once per gradient, so it is not counted.
@@ -271,6 +305,7 @@ fn main() {
             || faer_product!(f32, c, a32, b32, out32, faer::Accum::Replace),
             reps,
         );
+        let t_gs = best(|| gemm_crate_product!(c, a32, b32, out32, false), reps);
         let t_sc = best(
             || {
                 for (y, &x) in b32.iter_mut().zip(&b) {
@@ -290,7 +325,7 @@ fn main() {
             reps,
         );
         println!(
-            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",
             c.name,
             t_mm * 1e6,
             t_faer * 1e6,
@@ -299,7 +334,11 @@ fn main() {
             t_sc * 1e6,
             t_sc / t_mm,
             t_fs * 1e6,
-            t_fs / t_s
+            t_fs / t_s,
+            t_g * 1e6,
+            t_g / t_mm,
+            t_gs * 1e6,
+            t_gs / t_s
         );
     }
 }
