@@ -190,7 +190,12 @@ impl<'a> BatchNetwork<'a> {
             .ok_or(NetworkError::InvalidShape)?;
         let single = match precision {
             Precision::F64 => None,
-            Precision::F32 => Some(SingleWeights::new(layers.iter().map(|l| l.k))),
+            Precision::F32 => Some(SingleWeights::new(
+                layers
+                    .iter()
+                    .zip(&layout.layers)
+                    .map(|(l, (k, _))| (l.k, k.rows, k.cols)),
+            )),
         };
         Ok(Self {
             layout,
@@ -275,7 +280,7 @@ impl<'a> BatchNetwork<'a> {
     fn weights(&self, l: usize) -> Operand<'_> {
         let single = self.single.as_ref().and_then(|s| s.layers.get(l));
         let (w, rows) = (self.layout.shape.width, self.input_rows(l));
-        Operand::weights(self.layers[l].k, single.map(Vec::as_slice), w, rows)
+        Operand::weights(self.layers[l].k, single, w, rows)
     }
 
     /// `out ← K_l X` for the layer's input X (input_rows(l) × `cols`), out W × `cols`:

@@ -54,14 +54,36 @@ impl Precision {
 /// The network's layer matrices K_l rounded to f32, built once per parameter vector.
 #[derive(Clone, Debug)]
 pub(super) struct SingleWeights {
-    /// K_l, row-major, in layer order.
-    pub(super) layers: Vec<Vec<f32>>,
+    /// K_l in layer order.
+    pub(super) layers: Vec<SingleLayer>,
+}
+
+/// One K_l (rows × cols) in f32, stored both ways. The f32 kernel reads a left factor
+/// in place when its columns are contiguous (unit row stride) and otherwise packs it on
+/// every call: K_l X wants K_l column-major, K_lᵀ E wants K_lᵀ column-major, which is
+/// K_l row-major. Keeping both copies (a few hundred KB) spares packing the weights in
+/// every forward product; the arithmetic, and so the bits, are the same.
+#[derive(Clone, Debug)]
+pub(super) struct SingleLayer {
+    row_major: Vec<f32>,
+    col_major: Vec<f32>,
 }
 
 impl SingleWeights {
-    pub(super) fn new<'k>(layers: impl Iterator<Item = &'k [f64]>) -> Self {
+    /// From each layer's row-major K_l and its (rows, cols).
+    pub(super) fn new<'k>(layers: impl Iterator<Item = (&'k [f64], usize, usize)>) -> Self {
         Self {
-            layers: layers.map(narrow_vec).collect(),
+            layers: layers
+                .map(|(k, rows, cols)| SingleLayer {
+                    row_major: narrow_vec(k),
+                    col_major: (0..rows * cols)
+                        .map(|i| {
+                            k.get((i % rows) * cols + i / rows)
+                                .map_or(0.0, |&x| x as f32)
+                        })
+                        .collect(),
+                })
+                .collect(),
         }
     }
 }
@@ -212,7 +234,7 @@ impl Dense {
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Operand<'a> {
     data: &'a [f64],
-    single: Option<&'a [f32]>,
+    single: Option<&'a SingleLayer>,
     shape: Dense,
     transpose: bool,
 }
@@ -228,10 +250,10 @@ impl<'a> Operand<'a> {
         }
     }
 
-    /// A row-major `rows × cols` layer matrix K_l and its f32 copy, if any.
+    /// A row-major `rows × cols` layer matrix K_l and its f32 copies, if any.
     pub(super) fn weights(
         data: &'a [f64],
-        single: Option<&'a [f32]>,
+        single: Option<&'a SingleLayer>,
         rows: usize,
         cols: usize,
     ) -> Self {
@@ -261,17 +283,21 @@ impl<'a> Operand<'a> {
         Ok(self.oriented(self.shape.view(self.data)?))
     }
 
-    /// The f32 view: the f32 copy, or `data` rounded into `buf`.
+    /// The f32 view: of the f32 copy of K_l whose columns are contiguous in this
+    /// orientation, or of `data` rounded into `buf`.
     fn single(self, buf: &'a mut [f32]) -> Result<MatRef<'a, f32>, BatchNetworkError> {
-        let data: &'a [f32] = match self.single {
-            Some(k) => k,
-            None => {
-                let dst = prefix(buf, self.data.len())?;
-                narrow(self.data, dst);
-                dst
-            }
+        let Some(k) = self.single else {
+            let dst = prefix(buf, self.data.len())?;
+            narrow(self.data, dst);
+            return Ok(self.oriented(self.shape.view(dst)?));
         };
-        Ok(self.oriented(self.shape.view(data)?))
+        if self.transpose {
+            // K_lᵀ of the row-major copy: column-major already.
+            Ok(self.shape.view(&k.row_major)?.t())
+        } else {
+            let Dense { rows, cols, .. } = self.shape;
+            Ok(Dense::col_major(rows, cols).view(&k.col_major)?)
+        }
     }
 }
 
