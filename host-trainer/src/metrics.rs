@@ -142,6 +142,34 @@ pub fn metrics_csv(rows: &[EpochMetrics]) -> Vec<u8> {
     out.into_bytes()
 }
 
+/// `dir/metrics.csv` kept encoded in memory while a run appends to it: each epoch adds
+/// its line to the buffer and rewrites the file atomically from it. Encoding every row
+/// again each epoch, as [`write_metrics_csv`] does, made the per-epoch write grow with the
+/// run (about 1 ms per epoch by epoch 800, 1 % of a 5-bicycle run).
+pub struct MetricsCsv {
+    path: PathBuf,
+    text: Vec<u8>,
+}
+
+impl MetricsCsv {
+    /// The file of `dir`, starting with `rows` (a resumed run's).
+    pub fn new(dir: &Path, rows: &[EpochMetrics]) -> Self {
+        Self {
+            path: dir.join(METRICS_FILE),
+            text: metrics_csv(rows),
+        }
+    }
+
+    /// Appends `row` and rewrites the file; the same bytes as [`metrics_csv`] of all rows.
+    pub fn push(&mut self, row: &EpochMetrics) -> Result<&Path, WriteError> {
+        self.text
+            .extend_from_slice(row.to_record().join(",").as_bytes());
+        self.text.push(b'\n');
+        write_atomic(&self.path, &self.text)?;
+        Ok(&self.path)
+    }
+}
+
 /// Rewrites `dir/metrics.csv` atomically from all rows so far and returns its path.
 pub fn write_metrics_csv(dir: &Path, rows: &[EpochMetrics]) -> Result<PathBuf, WriteError> {
     let path = dir.join(METRICS_FILE);
@@ -435,6 +463,19 @@ mod tests {
             rows.push(row(e, 1.0 / e as f64, 1.0));
             let path = write_metrics_csv(dir.path(), &rows).unwrap();
             assert_eq!(read_metrics_csv(&path).unwrap().len(), e as usize);
+        }
+    }
+
+    #[test]
+    fn appending_writes_the_same_bytes_as_rewriting() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rows = vec![row(1, 2.0, f64::NAN)];
+        let mut csv = MetricsCsv::new(dir.path(), &rows);
+        for e in 2..=4 {
+            let r = row(e, 1.0 / e as f64, 1.0);
+            rows.push(r.clone());
+            let path = csv.push(&r).unwrap().to_path_buf();
+            assert_eq!(std::fs::read(&path).unwrap(), metrics_csv(&rows));
         }
     }
 

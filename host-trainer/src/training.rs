@@ -220,6 +220,7 @@ pub fn train(
             ckpt.save(out).map_err(Error::from)
         };
 
+    let mut metrics_file = metrics::MetricsCsv::new(out, &rows);
     for epoch in start_epoch + 1..=t.epochs {
         alloc_counter::reset_peak();
         let clock = Instant::now();
@@ -295,7 +296,9 @@ pub fn train(
             max_iter_hits: c.iteration_limit_hits,
             cosine_jfb_implicit,
         });
-        metrics::write_metrics_csv(out, &rows)?;
+        if let Some(row) = rows.last() {
+            metrics_file.push(row)?;
+        }
         progress.epoch_done(epoch, lg.loss, adam.lr);
         if t.checkpoint_every > 0 && (epoch % t.checkpoint_every == 0 || epoch == t.epochs) {
             save_checkpoint(
