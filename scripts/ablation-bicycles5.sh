@@ -20,29 +20,35 @@ JOBS=${JOBS:-2}
 mkdir -p "$OUT"
 [ -f "$HELD" ] || "$HT" sample --problem bicycles --count 100 --seed 424242 --out "$HELD" > /dev/null
 
-# row name -> the flags it adds to `train --problem bicycles`
+# row name -> the flags it adds to `train --problem bicycles`. The rows up to fixed800
+# were measured against the preset as it was until 2026-12-21 (300 fresh states every
+# epoch), so they pin those two flags ($OLD); the preset now trains one fixed set of 200
+# (row fixed200, no flags).
 row_flags() {
-  local e=$EPOCHS
+  local e=$EPOCHS OLD="--batch 300 --resample true"
   case $1 in
-    paper)      echo "--mode jfb --scheduler plateau --lr 1e-2 --resample false --solver gradient --epochs 150" ;;
-    preset800)  echo "" ;;
-    base)       echo "--epochs $e" ;;
-    epochs150)  echo "--epochs 150" ;;
-    fixed)      echo "--epochs $e --resample false" ;;
-    plateau)    echo "--epochs $e --scheduler plateau" ;;
-    constant)   echo "--epochs $e --scheduler constant" ;;
-    warm)       echo "--epochs $e --scheduler warm-restarts --restart-period 20 --restart-mult 2" ;;
-    batch100)   echo "--epochs $e --batch 100" ;;
-    jfb)        echo "--epochs $e --mode jfb" ;;
-    implicit)   echo "--epochs $e --mode implicit" ;;
-    jfbk5)      echo "--epochs $e --mode jfb-k --unroll-k 5" ;;
-    width64)    echo "--epochs $e --width 64" ;;
-    depth2)     echo "--epochs $e --depth 2" ;;
-    rank2)      echo "--epochs $e --rank 2" ;;
-    time025)    echo "--epochs $e --time-scale 0.25" ;;
-    time4)      echo "--epochs $e --time-scale 4" ;;
-    hjb)        echo "--epochs $e --hjb-penalty ${HJB_PENALTY:-1}" ;;
-    terminal)   echo "--epochs $e --terminal-penalty ${TERMINAL_PENALTY:-1}" ;;
+    paper)      echo "--mode jfb --scheduler plateau --lr 1e-2 --batch 300 --resample false --solver gradient --epochs 150" ;;
+    preset800)  echo "$OLD" ;;
+    fixed200)   echo "" ;;
+    batch200)   echo "--batch 200 --resample true" ;;
+    batch150)   echo "--batch 150 --resample true" ;;
+    base)       echo "--epochs $e $OLD" ;;
+    epochs150)  echo "--epochs 150 $OLD" ;;
+    fixed)      echo "--epochs $e --batch 300 --resample false" ;;
+    plateau)    echo "--epochs $e --scheduler plateau $OLD" ;;
+    constant)   echo "--epochs $e --scheduler constant $OLD" ;;
+    warm)       echo "--epochs $e --scheduler warm-restarts --restart-period 20 --restart-mult 2 $OLD" ;;
+    batch100)   echo "--epochs $e --batch 100 --resample true" ;;
+    jfb)        echo "--epochs $e --mode jfb $OLD" ;;
+    implicit)   echo "--epochs $e --mode implicit $OLD" ;;
+    jfbk5)      echo "--epochs $e --mode jfb-k --unroll-k 5 $OLD" ;;
+    width64)    echo "--epochs $e --width 64 $OLD" ;;
+    depth2)     echo "--epochs $e --depth 2 $OLD" ;;
+    rank2)      echo "--epochs $e --rank 2 $OLD" ;;
+    time025)    echo "--epochs $e --time-scale 0.25 $OLD" ;;
+    time4)      echo "--epochs $e --time-scale 4 $OLD" ;;
+    hjb)        echo "--epochs $e --hjb-penalty ${HJB_PENALTY:-1} $OLD" ;;
+    terminal)   echo "--epochs $e --terminal-penalty ${TERMINAL_PENALTY:-1} $OLD" ;;
     *) echo "unknown row $1" >&2; return 1 ;;
   esac
 }

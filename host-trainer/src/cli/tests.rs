@@ -95,7 +95,7 @@ fn bicycle_presets() {
     // The project's recipe (docs/RESULTS.md, section 8), not the paper's.
     assert_eq!(
         (c.training.epochs, c.training.lr, c.training.batch),
-        (BICYCLES_EPOCHS, 3e-3, 300)
+        (BICYCLES_EPOCHS, 3e-3, 200)
     );
     assert_eq!(
         c.training.scheduler,
@@ -105,7 +105,8 @@ fn bicycle_presets() {
             restart_mult: None
         }
     );
-    assert!(c.training.resample);
+    // One fixed set of 200 states for 5 bicycles (RESULTS 8.6, row fixed200).
+    assert!(!c.training.resample);
     assert_eq!(c.gradient.mode, GradMode::JfbDiag);
     assert_eq!((c.problem.horizon(), c.problem.nt()), (4.0, 60));
     assert_eq!(
@@ -119,16 +120,21 @@ fn bicycle_presets() {
     );
     // The paper's recipe is a few flags away.
     let paper = train(
-        "--problem bicycles --epochs 150 --scheduler plateau --resample false --mode jfb --solver gradient",
+        "--problem bicycles --epochs 150 --scheduler plateau --batch 300 --mode jfb --solver gradient",
     )
     .unwrap();
     assert_eq!(paper.training.scheduler, SchedulerConfig::plateau_default());
     assert!(!paper.training.resample);
+    assert_eq!(paper.training.batch, 300);
 
     let c = train("--problem bicycles --bicycles 20").unwrap();
     assert_eq!(
         (c.training.epochs, c.training.lr, c.training.batch),
         (BICYCLES20_EPOCHS, 5e-3, 200)
+    );
+    assert!(
+        c.training.resample,
+        "20 bicycles draw fresh states every epoch"
     );
     assert_eq!(c.problem.state_dim(), 80);
     assert_eq!(c.network.rank, 10);
@@ -136,8 +142,9 @@ fn bicycle_presets() {
     let c = train("--problem bicycles --bicycles 7").unwrap();
     assert_eq!(
         (c.training.epochs, c.training.lr, c.training.batch),
-        (BICYCLES_EPOCHS, 3e-3, 300)
+        (BICYCLES_EPOCHS, 3e-3, 200)
     );
+    assert!(!c.training.resample);
 
     // Bounded controls start from a small value gradient; the flags override it.
     assert_eq!(c.network.init, InitConfig::SMALL_GRADIENT);
@@ -387,7 +394,13 @@ fn resample_is_a_recorded_choice() {
             .resample
     );
     assert!(
-        !train("--problem bicycles --resample false")
+        !train("--problem bicycles --bicycles 20 --resample false")
+            .unwrap()
+            .training
+            .resample
+    );
+    assert!(
+        train("--problem bicycles --resample")
             .unwrap()
             .training
             .resample

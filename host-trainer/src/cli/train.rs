@@ -138,7 +138,7 @@ pub struct TrainArgs {
 
     /// Number of initial states in the training set, all used in each epoch (one fixed
     /// set, or a fresh one every epoch with --resample).
-    /// [default: quadrotor 50, bicycles 300, 20 bicycles 200]
+    /// [default: quadrotor 50, bicycles 200 (the paper: 300), 20 bicycles 200]
     #[arg(long, value_name = "STATES", help_heading = "Training")]
     pub batch: Option<usize>,
 
@@ -230,7 +230,7 @@ pub struct TrainArgs {
 
     /// Draw a fresh training set from the initial distribution every epoch (seeded by
     /// --seed and the epoch, so the run stays reproducible) instead of the paper's one
-    /// fixed set of --batch states. [default: bicycles on, quadrotor off]
+    /// fixed set of --batch states. [default: 20 bicycles on; 5 bicycles and quadrotor off]
     #[arg(long, value_name = "BOOL", help_heading = "Training", num_args = 0..=1, default_missing_value = "true")]
     pub resample: Option<bool>,
 
@@ -242,9 +242,9 @@ pub struct TrainArgs {
     /// Score the validation set every N epochs (and at the last); the other epochs' rows
     /// of metrics.csv have val_loss NaN. Validation is reporting only and runs the
     /// rollout alone (no gradient); the defaults keep it under 10 % of a run: one
-    /// validation of 500 states costs about 4 quadrotor epochs, 0.7 five-bicycle and 1.2
-    /// twenty-bicycle epochs (measured 7.2 %, 6.2 % and, every 20 epochs, about 5 % of
-    /// the runs). [default: quadrotor 50, 20 bicycles 20, other bicycles 10]
+    /// validation of 500 states costs about 4 quadrotor epochs, 0.9 five-bicycle and 1.2
+    /// twenty-bicycle epochs (measured 6–7 % of the quadrotor run; every 10 epochs 8 %
+    /// and 10.3 % of the bicycle runs, hence 20). [default: quadrotor 50, bicycles 20]
     #[arg(long, value_name = "N", help_heading = "Run")]
     pub val_every: Option<u64>,
 

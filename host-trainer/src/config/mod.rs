@@ -29,7 +29,7 @@ pub use builder::ConfigError;
 pub use controller_core::fixed_point::Method;
 pub use host_support::args::BlobElement;
 pub use preset::{
-    preset, Preset, BICYCLES20_EPOCHS, BICYCLES20_VAL_EVERY, BICYCLES_EPOCHS, COSINE_MIN_LR,
+    preset, Preset, BICYCLES20_EPOCHS, BICYCLES_EPOCHS, BICYCLES_VAL_EVERY, COSINE_MIN_LR,
     QUADROTOR_VAL_EVERY,
 };
 pub use problem::{
@@ -57,9 +57,9 @@ pub const DEFAULT_UNROLL_K: usize = 100;
 /// Attached steps of `--mode jfb-k` when `--unroll-k` is not given.
 pub const DEFAULT_JFB_STEPS: usize = 5;
 
-/// Validation interval of the 5-bicycle preset in epochs (validation is reporting only;
-/// the quadrotor's and the 20 bicycles' presets use [`preset::QUADROTOR_VAL_EVERY`] and
-/// [`preset::BICYCLES20_VAL_EVERY`]).
+/// Validation interval in epochs where no preset sets one (validation is reporting
+/// only; the presets use [`preset::QUADROTOR_VAL_EVERY`] and
+/// [`preset::BICYCLES_VAL_EVERY`]).
 pub const DEFAULT_VAL_EVERY: u64 = 10;
 /// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
 pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);

@@ -4,17 +4,18 @@
 use crate::network::Precision;
 use controller_core::fixed_point::Method;
 
-use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig, DEFAULT_VAL_EVERY};
+use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig};
 
 /// Validation interval of the quadrotor preset: one validation of 500 states costs about
 /// 3.3 training epochs (2.0 s against 0.6 s per epoch, measured), so every 50 epochs it
 /// is 6 % of the run (every 10 it was 25 %).
 pub const QUADROTOR_VAL_EVERY: u64 = 50;
 
-/// Validation interval of the 20-bicycle preset: a validation of 500 states costs about
-/// 1.2 of its f32 training epochs, so every 10 epochs took 10.3 % of the 1500-epoch run
-/// (docs/perf/trainer.md); every 20 keeps it near 5 %.
-pub const BICYCLES20_VAL_EVERY: u64 = 20;
+/// Validation interval of the bicycle presets: a validation of 500 states costs about
+/// 1.2 of the 20 bicycles' f32 training epochs and 0.9 of the 5 bicycles' (200 states),
+/// so every 10 epochs took 10.3 % and 8 % of the runs (docs/perf/trainer.md); every 20
+/// keeps them near 5 % and 4 %.
+pub const BICYCLES_VAL_EVERY: u64 = 20;
 
 /// The training preset of a problem: what `train` does with no other flag
 /// (docs/problems.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
@@ -91,10 +92,15 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 max_iter: 1000,
                 method: Method::Newton,
             };
-            let (epochs, lr, batch, val_every) = if bicycles == 20 {
-                (BICYCLES20_EPOCHS, 5e-3, 200, BICYCLES20_VAL_EVERY)
+            // 5 bicycles: one fixed set of 200 states (RESULTS 8.6, rows fixed800 and
+            // fixed200: a fixed set scores better than fresh states on every seed, on
+            // the held-out and on the validation states, and 200 states as well as 300
+            // at two thirds of the epoch). 20 bicycles: fresh states every epoch
+            // (RESULTS 8.3).
+            let (epochs, lr, batch, val_every, resample) = if bicycles == 20 {
+                (BICYCLES20_EPOCHS, 5e-3, 200, BICYCLES_VAL_EVERY, true)
             } else {
-                (BICYCLES_EPOCHS, 3e-3, 300, DEFAULT_VAL_EVERY)
+                (BICYCLES_EPOCHS, 3e-3, 200, BICYCLES_VAL_EVERY, false)
             };
             Preset {
                 epochs,
@@ -108,7 +114,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 solver,
                 mode: GradMode::JfbDiag,
                 init: InitConfig::SMALL_GRADIENT,
-                resample: true,
+                resample,
                 val_every,
                 precision: Precision::F32,
             }

@@ -6,7 +6,8 @@ import statistics
 import sys
 from collections import OrderedDict
 
-EPOCHS = {"paper": 150, "epochs150": 150, "preset800": 800, "plateau800": 800, "fixed800": 800}
+EPOCHS = {"paper": 150, "epochs150": 150, "preset800": 800, "plateau800": 800, "fixed800": 800,
+          "batch200": 800, "batch150": 800, "fixed200": 800, "fixed200e600": 600}
 rows = OrderedDict()
 for r in csv.DictReader(open(sys.argv[1])):
     if not r["heldout_ratio"]:
