@@ -62,7 +62,9 @@ pub const COSINE_MIN_LR: f64 = 1e-5;
 ///   gradient at JFB's cost;
 /// - a cosine schedule instead of ReduceLROnPlateau, which cut JFB's step size by 16–64×
 ///   within the first few hundred epochs;
-/// - a fresh training set every epoch instead of one fixed set;
+/// - the training states: for 5 bicycles one fixed set of 200 instead of 300 (better on
+///   every seed than 300 fresh states, at two thirds of the epoch), for 20 bicycles a
+///   fresh set every epoch instead of one fixed set;
 /// - more epochs (the paper's 150 leave 5 bicycles far from converged);
 /// - the Newton solve of the control (the same fixed points in 2 iterations instead of
 ///   about 70), and w = 0 with a tenth of A's draw at initialisation.
