@@ -135,8 +135,8 @@ impl Layout {
 pub enum Kernel {
     /// `matrixmultiply` 0.3 (AVX2 + FMA): the f64 products.
     MatrixMultiply,
-    /// The `gemm` crate 0.19 (AVX-512 or AVX2 + FMA, chosen at run time): the f32
-    /// products.
+    /// The `gemm` crate 0.19's kernels, `gemm-f32` and `gemm-f64` (AVX-512 or AVX2 + FMA,
+    /// chosen at run time): the f32 products.
     Gemm,
 }
 
@@ -189,10 +189,11 @@ mod private {
     impl Sealed for f32 {}
 }
 
-/// `impl GemmScalar for $t`: `$mm` is matrixmultiply's kernel for the type, `$kernel` the
-/// one [`gemm()`] uses.
+/// `impl GemmScalar for $t`: `$mm` is matrixmultiply's kernel for the type, `$gemm` the
+/// `gemm` crates' (`gemm_f32::gemm::f32` or `gemm_f64::gemm::f64`), `$kernel` the one
+/// [`gemm()`] uses.
 macro_rules! gemm_scalar {
-    ($t:ty, $mm:path, $kernel:expr) => {
+    ($t:ty, $mm:path, $gemm:path, $kernel:expr) => {
         impl GemmScalar for $t {
             const KERNEL: Kernel = $kernel;
 
@@ -218,41 +219,63 @@ macro_rules! gemm_scalar {
                     Kernel::MatrixMultiply => unsafe {
                         $mm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)
                     },
-                    // gemm's convention is dst ← α·dst + β·lhs·rhs, with dst read only
-                    // when `read_dst`: matrixmultiply's β = 0 (C never read) is
-                    // read_dst = false. Strides are given column first.
-                    // SAFETY: forwarded from the caller's contract.
-                    Kernel::Gemm => unsafe {
-                        gemm::gemm(
-                            m,
-                            n,
-                            k,
-                            c,
-                            csc,
-                            rsc,
-                            beta != 0.0,
-                            a,
-                            csa,
-                            rsa,
-                            b,
-                            csb,
-                            rsb,
-                            beta,
-                            alpha,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        )
-                    },
+                    Kernel::Gemm => {
+                        use $gemm as g;
+                        // The `gemm` crate's own entry point, for non-negative strides:
+                        // its micro-kernel wants a column-oriented destination, so a
+                        // row-oriented C is computed as Cᵀ = Bᵀ Aᵀ. Its convention is
+                        // dst ← α·dst + β·lhs·rhs with dst read only when `read_dst`
+                        // (matrixmultiply's β = 0, C never read, is read_dst = false),
+                        // strides column first.
+                        let (m, n, c_cs, c_rs, l, l_cs, l_rs, r, r_cs, r_rs) = if csc < rsc {
+                            (n, m, rsc, csc, b, rsb, csb, a, rsa, csa)
+                        } else {
+                            (m, n, csc, rsc, a, csa, rsa, b, csb, rsb)
+                        };
+                        // SAFETY: forwarded from the caller's contract (the transposed
+                        // views address the same elements).
+                        unsafe {
+                            g::get_gemm_fn()(
+                                m,
+                                n,
+                                k,
+                                c,
+                                c_cs,
+                                c_rs,
+                                beta != 0.0,
+                                l,
+                                l_cs,
+                                l_rs,
+                                r,
+                                r_cs,
+                                r_rs,
+                                beta,
+                                alpha,
+                                false,
+                                false,
+                                false,
+                                gemm_common::Parallelism::None,
+                            )
+                        }
+                    }
                 }
             }
         }
     };
 }
 
-gemm_scalar!(f64, matrixmultiply::dgemm, Kernel::MatrixMultiply);
-gemm_scalar!(f32, matrixmultiply::sgemm, Kernel::Gemm);
+gemm_scalar!(
+    f64,
+    matrixmultiply::dgemm,
+    gemm_f64::gemm::f64,
+    Kernel::MatrixMultiply
+);
+gemm_scalar!(
+    f32,
+    matrixmultiply::sgemm,
+    gemm_f32::gemm::f32,
+    Kernel::Gemm
+);
 
 /// A read-only strided matrix view of a slice.
 #[derive(Clone, Copy, Debug)]
