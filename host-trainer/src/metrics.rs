@@ -133,13 +133,18 @@ impl EpochMetrics {
 pub fn metrics_csv(rows: &[EpochMetrics]) -> Vec<u8> {
     let mut out = METRICS_COLUMNS.join(",");
     out.push('\n');
+    let mut out = out.into_bytes();
     for row in rows {
-        // No cell can contain a comma, quote or newline (numbers only), so joining is a
-        // valid CSV encoding.
-        out.push_str(&row.to_record().join(","));
-        out.push('\n');
+        push_line(&mut out, row);
     }
-    out.into_bytes()
+    out
+}
+
+/// Appends `row`'s CSV line. No cell can contain a comma, quote or newline (numbers
+/// only), so joining is a valid CSV encoding.
+fn push_line(out: &mut Vec<u8>, row: &EpochMetrics) {
+    out.extend_from_slice(row.to_record().join(",").as_bytes());
+    out.push(b'\n');
 }
 
 /// `dir/metrics.csv` kept encoded in memory while a run appends to it: each epoch adds
@@ -162,9 +167,7 @@ impl MetricsCsv {
 
     /// Appends `row` and rewrites the file; the same bytes as [`metrics_csv`] of all rows.
     pub fn push(&mut self, row: &EpochMetrics) -> Result<&Path, WriteError> {
-        self.text
-            .extend_from_slice(row.to_record().join(",").as_bytes());
-        self.text.push(b'\n');
+        push_line(&mut self.text, row);
         write_atomic(&self.path, &self.text)?;
         Ok(&self.path)
     }

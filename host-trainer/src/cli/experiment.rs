@@ -75,7 +75,7 @@ pub struct ExperimentArgs {
     pub unroll_k: Option<usize>,
 
     /// Score the validation set every N epochs (and at the last).
-    #[arg(long, value_name = "N", default_value_t = 10)]
+    #[arg(long, value_name = "N", default_value_t = crate::config::DEFAULT_VAL_EVERY)]
     pub val_every: u64,
 
     /// Number of validation states (of seed 0) on which the trained controllers are

@@ -57,9 +57,9 @@ pub const DEFAULT_UNROLL_K: usize = 100;
 /// Attached steps of `--mode jfb-k` when `--unroll-k` is not given.
 pub const DEFAULT_JFB_STEPS: usize = 5;
 
-/// Validation interval in epochs where no preset sets one (validation is reporting
-/// only; the presets use [`preset::QUADROTOR_VAL_EVERY`] and
-/// [`preset::BICYCLES_VAL_EVERY`]).
+/// Validation interval in epochs of the experiments (`experiment --val-every`;
+/// validation is reporting only). The training presets use
+/// [`preset::QUADROTOR_VAL_EVERY`] and [`preset::BICYCLES_VAL_EVERY`].
 pub const DEFAULT_VAL_EVERY: u64 = 10;
 /// Plateau scheduler defaults of the bicycle presets: factor, patience, floor.
 pub const PLATEAU_DEFAULTS: (f64, u64, f64) = (0.5, 10, 1e-8);

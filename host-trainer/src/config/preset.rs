@@ -42,7 +42,7 @@ pub struct Preset {
     /// 0.5 bicycle epochs).
     pub val_every: u64,
     /// The arithmetic of the network passes' products: f32 for every preset (issue 13):
-    /// 1.1–1.25× faster per epoch than f64 products, with gradients within 2e-5 of f64's and trained
+    /// 1.45–1.67× faster per epoch than f64 products, with gradients within 2e-5 of f64's and trained
     /// controllers that score as the f64 ones do on held-out states (docs/perf/trainer.md);
     /// `--precision f64` is the path the finite-difference checks verify.
     pub precision: Precision,

@@ -6,12 +6,12 @@
 //!
 //! * f64 products (`--precision f64`, the path the finite-difference checks verify) run
 //!   in `matrixmultiply::dgemm`, as they always have, so that f64 runs keep their bits.
-//! * f32 products (`--precision f32`, every preset's default) run in the `gemm` crate
-//!   (the kernels of faer), compiled for AVX-512 as well as AVX2 and chosen at run time.
-//!   On the trainer's 128 × 128 · 128 × 25 products it is 1.4–1.5× matrixmultiply's
-//!   `sgemm` on this machine, and the 5- and 20-bicycle epochs take 0.8× and 0.7× the
-//!   time (docs/perf/trainer.md). For f64 it is no faster than `dgemm` at the shapes
-//!   where either is at its best, so the f64 path was left alone.
+//! * f32 products (`--precision f32`, every preset's default) run in the kernels of the
+//!   `gemm` crate 0.19 (`gemm-f32`; faer's kernels), compiled for AVX-512 as well as
+//!   AVX2 and chosen at run time. On the trainer's 128 × 128 products K h and Kᵀ u they
+//!   take 0.63–0.78× matrixmultiply's `sgemm` time on this machine, with the same bits
+//!   at these shapes (docs/perf/trainer.md). In f64 (`gemm-f64`) they take 0.87–0.95×
+//!   `dgemm`'s time there but round differently, so the f64 path keeps `dgemm`.
 //!
 //! [`gemm_with`] runs either kernel on either scalar: `bench` measures the machine's f64
 //! rate with both, and the tests check both against a naive product.

@@ -194,7 +194,7 @@ impl<'a> BatchNetwork<'a> {
                 layers
                     .iter()
                     .zip(&layout.layers)
-                    .map(|(l, (k, _))| (l.k, k.rows, k.cols)),
+                    .map(|(l, (k, _))| (l.k, k.cols)),
             )),
         };
         Ok(Self {

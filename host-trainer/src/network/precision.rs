@@ -70,22 +70,25 @@ pub(super) struct SingleLayer {
 }
 
 impl SingleWeights {
-    /// From each layer's row-major K_l and its (rows, cols).
-    pub(super) fn new<'k>(layers: impl Iterator<Item = (&'k [f64], usize, usize)>) -> Self {
+    /// From each layer's row-major K_l and its number of columns.
+    pub(super) fn new<'k>(layers: impl Iterator<Item = (&'k [f64], usize)>) -> Self {
         Self {
             layers: layers
-                .map(|(k, rows, cols)| SingleLayer {
+                .map(|(k, cols)| SingleLayer {
                     row_major: narrow_vec(k),
-                    col_major: (0..rows * cols)
-                        .map(|i| {
-                            k.get((i % rows) * cols + i / rows)
-                                .map_or(0.0, |&x| x as f32)
-                        })
-                        .collect(),
+                    col_major: transpose_narrow(k, cols),
                 })
                 .collect(),
         }
     }
+}
+
+/// The row-major `k` (k.len() / `cols` rows) rounded to f32 and stored column-major.
+fn transpose_narrow(k: &[f64], cols: usize) -> Vec<f32> {
+    (0..cols)
+        .flat_map(|c| k.iter().skip(c).step_by(cols))
+        .map(|&x| x as f32)
+        .collect()
 }
 
 fn narrow_vec(x: &[f64]) -> Vec<f32> {
