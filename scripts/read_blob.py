@@ -1,9 +1,13 @@
 #!/usr/bin/env python3
 """Read a controller weight blob (docs/blob-format.md): header, weights, CRC check.
 
-Reads every element type: F32Le (f32), F16Le (IEEE binary16) and I8RowScaled (int8
-matrices with one f32 scale per row, f32 vectors); the weights are printed as the f32
-values the controller computes with (f16 widened, int8 as s_i * q_ij rounded to f32).
+Reads format versions 1 and 2 of any problem: version 2 stores the problem as a record
+(id, name, constants by name), which this reader decodes without knowing the problem;
+a version-1 header (a built-in problem as an enum variant) is upgraded to the version-2
+shape exactly as the Rust decoder does. Reads every element type: F32Le (f32), F16Le
+(IEEE binary16) and I8RowScaled (int8 matrices with one f32 scale per row, f32 vectors);
+the weights are printed as the f32 values the controller computes with (f16 widened,
+int8 as s_i * q_ij rounded to f32).
 
 usage: read_blob.py BLOB [--json]     (standard library only)
 """
@@ -15,8 +19,8 @@ QUADROTOR = [("mass", F), ("gravity", F), ("beta", F), ("terminal_weight", F),
 BICYCLES = [("count", U)] + [(k, F) for k in (
     "wheelbase", "steer_max", "accel_max", "radius", "tracking_weight", "interaction_weight",
     "interaction_radius", "terminal_weight", "initial_std", "horizon")] + [("steps", U)]
-HEADER = [  # BlobHeader's fields in order; enums are a varint variant index, then the content
-    ("problem", ("enum", [("Quadrotor", QUADROTOR), ("Bicycles", BICYCLES)])),
+S = "str"  # postcard: a varint byte length, then UTF-8
+COMMON = [  # the fields after the problem, the same in both versions
     ("state_dim", U), ("control_dim", U),
     ("network", [("input_dim", U), ("width", U), ("depth", U), ("rank", U)]),
     ("activation", ("enum", [("LogCosh", None)])),
@@ -27,6 +31,9 @@ HEADER = [  # BlobHeader's fields in order; enums are a varint variant index, th
     ("payload", [("element", ("enum", [("F32Le", None), ("F16Le", None), ("I8RowScaled", None)])),
                  ("len", U)]),
 ]
+# BlobHeader's fields in order; enums are a varint variant index, then the content.
+HEADER = [("problem", [("id", U), ("name", S), ("constants", ("map", S, F))])] + COMMON
+HEADER_V1 = [("problem", ("enum", [("Quadrotor", QUADROTOR), ("Bicycles", BICYCLES)]))] + COMMON
 
 
 def read(buf, pos, kind):
@@ -42,6 +49,9 @@ def read(buf, pos, kind):
                 return value, pos
     if kind == F:
         return struct.unpack_from("<d", buf, pos)[0], pos + 8
+    if kind == S:
+        n, pos = read(buf, pos, U)
+        return buf[pos:pos + n].decode("ascii"), pos + n
     if isinstance(kind, list):  # struct: the fields in order, nothing else
         out = {}
         for name, field in kind:
@@ -57,6 +67,13 @@ def read(buf, pos, kind):
     if tag == "seq":  # sequence: varint length, then the elements
         n, pos = read(buf, pos, U)
         return read(buf, pos, ("array", kind[1], n))
+    if tag == "map":  # varint length, then key and value pairs
+        n, pos = read(buf, pos, U)
+        out = {}
+        for _ in range(n):
+            key, pos = read(buf, pos, kind[1])
+            out[key], pos = read(buf, pos, kind[2])
+        return out, pos
     if tag == "option":  # one byte 0 (None) or 1 (Some) before the value
         return (None, pos + 1) if buf[pos] == 0 else read(buf, pos + 1, kind[1])
     index, pos = read(buf, pos, U)  # enum
@@ -65,6 +82,27 @@ def read(buf, pos, kind):
         return name, pos
     value, pos = read(buf, pos, content)
     return {name: value}, pos
+
+
+def upgrade(header):
+    """A version-1 header in the version-2 shape (what the Rust decoder's upgrade gives):
+    the model's fields as a record (id = the variant index, constants sorted by name, the
+    target as target_0 ... target_11, counts as floats), the bounds as the smallest period
+    of all m controls' bounds."""
+    ((variant, model),) = header["problem"].items()
+    constants = {}
+    for key, value in model.items():
+        if isinstance(value, list):
+            constants.update({f"{key}_{i}": float(v) for i, v in enumerate(value)})
+        else:
+            constants[key] = float(value)
+    record = {"id": ["Quadrotor", "Bicycles"].index(variant), "name": variant.lower(),
+              "constants": dict(sorted(constants.items(), key=lambda kv: kv[0].encode()))}
+    block, m = header["bounds"], header["control_dim"]
+    full = [block[j % len(block)] for j in range(m)]
+    period = next(p for p in range(1, m + 1) if all(full[j] == full[j % p] for j in range(m)))
+    return {"problem": record, **{k: v for k, v in header.items() if k != "problem"},
+            "bounds": full[:period]}
 
 
 def tensors(net):
@@ -126,12 +164,14 @@ def main():
     if blob[:4] != b"JFBC":
         sys.exit("not a controller blob (magic)")
     (version,) = struct.unpack_from("<H", blob, 4)
-    if version != 1:
-        sys.exit(f"unsupported version {version}")
+    if version not in (1, 2):
+        sys.exit(f"unsupported version {version} (this reader reads versions 1 and 2)")
     (crc,) = struct.unpack_from("<I", blob, len(blob) - 4)
     if zlib.crc32(blob[:-4]) != crc:
         sys.exit("checksum mismatch")
-    header, end = read(blob, 6, HEADER)
+    header, end = read(blob, 6, HEADER if version == 2 else HEADER_V1)
+    if version == 1:
+        header = upgrade(header)
     offset = (end + 3) // 4 * 4  # zero padding to a multiple of 4
     n, element = header["payload"]["len"], header["payload"]["element"]
     size = payload_bytes(element, header["network"], n)

@@ -13,7 +13,7 @@ use controller_core::blob::Blob;
 use controller_core::controller::{Bicycles5Controller, QuadrotorController, WarmStart};
 use controller_core::fixed_point::Method;
 use controller_core::value_net::ValueNetwork;
-use controller_core::Problem;
+use controller_core::{Problem, ProblemModel};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 static QUADROTOR: &[u8] =
@@ -26,8 +26,8 @@ fn initial_state<const N: usize>(blob: &[u8]) -> [f64; N] {
     let mut z = [0.0; N];
     Blob::decode(blob)
         .unwrap()
-        .header()
-        .problem
+        .problem::<ProblemModel<f64>>()
+        .unwrap()
         .initial_mean(&mut z)
         .unwrap();
     z

@@ -76,6 +76,7 @@ mod error;
 mod format;
 mod header;
 mod payload;
+pub mod v1;
 
 pub use crc::crc32;
 pub use decode::BlobStorage;
@@ -85,9 +86,9 @@ pub use encode::{encode, AlignedBytes};
 pub use error::BlobError;
 pub use format::{
     ElementType, CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MAX_BOUND_PATTERN,
-    MIN_BLOB_LEN, PAYLOAD_ALIGN,
+    MAX_BOUND_PATTERN_V1, MIN_BLOB_LEN, OLDEST_FORMAT_VERSION, PAYLOAD_ALIGN,
 };
 pub use header::{
     bound_pattern, validate_model, Activation, BlobHeader, BoundPattern, ControlBound,
-    GradientMode, Payload, Provenance,
+    GradientMode, Payload, Provenance, ToRecord,
 };

@@ -14,7 +14,7 @@
 //!
 //! Loading checks the blob against the compiled controller and fails with a specific
 //! [`BlobError`]: [`BlobError::ShapeMismatch`] for another network shape,
-//! [`BlobError::ProblemMismatch`] for another problem kind,
+//! [`BlobError::ProblemMismatch`] for another problem,
 //! [`BlobError::DimensionMismatch`] for another n or m (e.g. a 5-bicycle blob in a
 //! 20-bicycle controller), [`BlobError::InvalidCompiledShape`] when `D ≠ N + 1`.
 //!
@@ -84,63 +84,18 @@
 
 use core::fmt;
 
-use crate::blob::{validate_model, Blob, BlobError, BlobHeader, BlobStorage};
+use crate::blob::{Blob, BlobError, BlobHeader, BlobStorage};
 use crate::fixed_point::{fallback_control, solve, FixedPointSettings, Method, Termination};
-use crate::models::{Bicycles, ProblemModel, Quadrotor};
+#[allow(unused_imports)] // rustdoc links
+use crate::models::ProblemModel;
+use crate::models::{Bicycles, Quadrotor};
 use crate::problem::{DimensionError, Problem};
+use crate::record::FromRecord;
 use crate::scalar::Real;
 use crate::value_net::{f16, Encoding, NetworkError, NetworkShape, RowScaledI8, ValueNetwork};
 
 mod runtime;
 pub use runtime::{RuntimeControlReport, RuntimeController};
-
-/// Builds a compiled problem type from a blob header's [`ProblemModel`], rejecting
-/// the wrong kind.
-pub trait FromProblemModel<S: Real>: Problem<S> + Sized {
-    /// The kind this type accepts, for [`BlobError::ProblemMismatch`].
-    const KIND: &'static str;
-
-    /// The problem with the header's constants converted to `S`, or
-    /// [`BlobError::ProblemMismatch`] for another kind.
-    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError>;
-}
-
-impl<S: Real> FromProblemModel<S> for Quadrotor<S> {
-    const KIND: &'static str = "quadrotor";
-
-    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError> {
-        match model {
-            ProblemModel::Quadrotor(q) => Ok(q.cast()),
-            other => Err(BlobError::ProblemMismatch {
-                expected: Self::KIND,
-                found: other.name(),
-            }),
-        }
-    }
-}
-
-impl<S: Real> FromProblemModel<S> for Bicycles<S> {
-    const KIND: &'static str = "bicycles";
-
-    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError> {
-        match model {
-            ProblemModel::Bicycles(b) => Ok(b.cast()),
-            other => Err(BlobError::ProblemMismatch {
-                expected: Self::KIND,
-                found: other.name(),
-            }),
-        }
-    }
-}
-
-/// Any kind (the dimensions are still checked against the controller's N and M).
-impl<S: Real> FromProblemModel<S> for ProblemModel<S> {
-    const KIND: &'static str = "any problem";
-
-    fn from_model(model: &ProblemModel<f64>) -> Result<Self, BlobError> {
-        Ok(model.cast())
-    }
-}
 
 /// The previous control, from which the next solve starts (u⁰).
 ///
@@ -247,8 +202,8 @@ impl From<DimensionError> for ControlError {
 
 /// The deployable controller.
 ///
-/// `S` scalar, `P` the compiled problem type ([`Quadrotor`], [`Bicycles`] or
-/// [`ProblemModel`]), `N` = n, `M` = m, `D` = n + 1, `W` width, `NTH` depth, `R` rank of
+/// `S` scalar, `P` the compiled problem type (any [`RecordedProblem`](crate::RecordedProblem), such as
+/// [`Quadrotor`] or [`Bicycles`], or [`ProblemModel`] for either built-in one), `N` = n, `M` = m, `D` = n + 1, `W` width, `NTH` depth, `R` rank of
 /// the value network. Holds the problem (constants from the blob), the network borrowing
 /// the weights, the solver settings and the header.
 #[derive(Clone, Debug)]
@@ -298,7 +253,7 @@ pub type Bicycles20ControllerI8<'a> =
 
 impl<
         'a,
-        P: FromProblemModel<f32>,
+        P: FromRecord<f32>,
         const N: usize,
         const M: usize,
         const D: usize,
@@ -351,7 +306,7 @@ impl<
     /// byte-level ones.
     pub fn from_parts(header: BlobHeader, params: E) -> Result<Self, BlobError>
     where
-        P: FromProblemModel<S>,
+        P: FromRecord<S>,
     {
         let (problem, settings) = Self::check_header(&header)?;
         let network = Self::build_network(params)?;
@@ -366,10 +321,11 @@ impl<
 
     /// Checks the header against the compiled controller, in this order: the const
     /// parameters themselves, the header alone ([`BlobHeader::validate`]), the network
-    /// shape, the problem kind, n and m, then the constants and settings converted to S.
+    /// shape, the problem (id and constants, read in S), n and m, the bounds
+    /// ([`BlobHeader::check_problem`]), then the settings converted to S.
     fn check_header(header: &BlobHeader) -> Result<(P, FixedPointSettings<S>), BlobError>
     where
-        P: FromProblemModel<S>,
+        P: FromRecord<S>,
     {
         if D != N.saturating_add(1) || M == 0 || Self::SHAPE.validate().is_err() {
             return Err(BlobError::InvalidCompiledShape);
@@ -381,7 +337,8 @@ impl<
                 blob: header.network,
             });
         }
-        let problem = P::from_model(&header.problem)?;
+        // The record's constants, read in S: each in its domain after the conversion.
+        let problem = P::from_record(&header.problem).map_err(BlobError::from)?;
         let dim = |what, expected, found| {
             if expected == found {
                 Ok(())
@@ -395,8 +352,7 @@ impl<
         };
         dim("state dimension n (compiled N)", N, problem.state_dim())?;
         dim("control dimension m (compiled M)", M, problem.control_dim())?;
-        // The f64 header was validated; the S conversion must not overflow or vanish.
-        validate_model(&header.problem.cast::<S>())?;
+        header.check_problem(&problem)?;
         let settings = header.solver.cast::<S>();
         if !settings.is_valid() {
             return Err(BlobError::InvalidHeader {

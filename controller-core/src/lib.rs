@@ -9,6 +9,8 @@
 //!   the Hamiltonian's control gradient, bounds, and the derivatives the trainer's
 //!   discrete adjoint needs.
 //! * [`models`]: the quadrotor and the multi-bicycle problems of docs/problems.md.
+//! * [`record`]: a problem's identity in a blob (id, name, named constants) and
+//!   [`RecordedProblem`], the trait that makes any problem type loadable from a blob.
 //! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ, on fixed-size
 //!   storage ([`ValueNetwork`]) or with a run-time shape
 //!   ([`value_net::RuntimeValueNetwork`]).
@@ -46,6 +48,7 @@ pub mod fixed_point;
 pub mod limits;
 pub mod models;
 pub mod problem;
+pub mod record;
 pub mod scalar;
 pub mod value_net;
 
@@ -58,5 +61,6 @@ pub use controller::{
 pub use fixed_point::{fixed_point, FixedPointReport, FixedPointSettings, Method, Termination};
 pub use models::{Bicycles, ProblemModel, Quadrotor};
 pub use problem::{DimensionError, Problem};
+pub use record::{FromRecord, ProblemRecord, RecordedProblem};
 pub use scalar::Real;
 pub use value_net::{NetworkError, NetworkShape, ValueGradient, ValueNetwork};

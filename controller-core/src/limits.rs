@@ -4,7 +4,7 @@
 //! tool accepts is accepted by all of them.
 //!
 //! This module sits below the blob and the solver: it takes plain numbers (and the
-//! [`NetworkShape`] and [`ProblemModel`] it checks), never a blob header or solver
+//! [`NetworkShape`] it checks), never a blob header or solver
 //! settings, so that `blob` and `fixed_point` can both call it without an import
 //! circle. `FixedPointSettings::check` and `BlobHeader::validate` pass their fields in;
 //! [`work_bound`] takes a [`StepDimensions`], which a `&BlobHeader` converts into.
@@ -23,7 +23,6 @@
 
 use core::fmt;
 
-use crate::models::ProblemModel;
 use crate::scalar::Real;
 use crate::value_net::NetworkShape;
 
@@ -179,6 +178,23 @@ pub const BICYCLES: Limit = Limit {
              and 20, the scaling study 100",
 };
 
+/// n, the state dimension of any problem.
+pub const STATE_DIM: Limit = Limit {
+    what: "the state dimension n",
+    min: 1.0,
+    max: 4000.0,
+    reason: "the network's input has n + 1 entries; 4000 is the state of 1000 bicycles",
+};
+
+/// m, the control dimension of any problem.
+pub const CONTROL_DIM: Limit = Limit {
+    what: "the control dimension m",
+    min: 1.0,
+    max: 4000.0,
+    reason: "the fixed-point solve keeps 5m scalars and evaluates ∇_u𝓗 per iteration; 4000 is \
+             twice the controls of 1000 bicycles",
+};
+
 /// Magnitude of any problem constant (masses, gravity, weights, radii, targets, spreads).
 pub const CONSTANT: Limit = Limit {
     what: "a problem constant's magnitude",
@@ -187,6 +203,23 @@ pub const CONSTANT: Limit = Limit {
     reason:
         "products of two constants and a state must stay finite in f32 (1e6·1e6·1e6 < 3.4e38); \
              physical values are within 1e-3 to 1e3",
+};
+
+/// Any real problem constant (gravity, a target coordinate, a radius), as a range of
+/// values: [`CONSTANT`]'s magnitude with either sign.
+pub const REAL_CONSTANT: Limit = Limit {
+    what: "a real problem constant",
+    min: -1e6,
+    max: 1e6,
+    reason: CONSTANT.reason,
+};
+
+/// A non-negative problem constant (a weight, a standard deviation).
+pub const NONNEGATIVE_CONSTANT: Limit = Limit {
+    what: "a non-negative problem constant",
+    min: 0.0,
+    max: 1e6,
+    reason: CONSTANT.reason,
 };
 
 /// The smallest positive value of a constant that is divided by or is a scale (mass,
@@ -298,45 +331,6 @@ pub fn check_shape(shape: &NetworkShape) -> Result<(), LimitError> {
     input.check_count(shape.input_dim)?;
     let params = shape.param_count().unwrap_or(usize::MAX);
     PARAMS.check_count(params)?;
-    Ok(())
-}
-
-/// Checks a problem's sizes and the magnitude of its constants (in the scalar type
-/// `S`, so that a constant that overflows f32 is refused): [`STEPS`], [`HORIZON`],
-/// [`BICYCLES`], [`CONSTANT`], [`POSITIVE_CONSTANT`], [`BETA`], [`STEER_MAX`]. The signs
-/// and domains of the constants are checked by `blob::validate_model`, which calls
-/// this.
-pub fn check_model<S: Real>(model: &ProblemModel<S>) -> Result<(), LimitError> {
-    let any = |v: S| CONSTANT.check_real(v.abs()).map(|_| ());
-    let pos = |v: S| POSITIVE_CONSTANT.check_real(v).map(|_| ());
-    match model {
-        ProblemModel::Quadrotor(q) => {
-            pos(q.mass)?;
-            any(q.gravity)?;
-            BETA.check_real(q.beta)?;
-            any(q.terminal_weight)?;
-            for &x in &q.target {
-                any(x)?;
-            }
-            any(q.initial_std)?;
-            HORIZON.check_real(q.horizon)?;
-            STEPS.check_count(q.steps)?;
-        }
-        ProblemModel::Bicycles(b) => {
-            BICYCLES.check_count(b.count)?;
-            pos(b.wheelbase)?;
-            STEER_MAX.check_real(b.steer_max)?;
-            pos(b.accel_max)?;
-            any(b.radius)?;
-            any(b.tracking_weight)?;
-            any(b.interaction_weight)?;
-            pos(b.interaction_radius)?;
-            any(b.terminal_weight)?;
-            any(b.initial_std)?;
-            HORIZON.check_real(b.horizon)?;
-            STEPS.check_count(b.steps)?;
-        }
-    }
     Ok(())
 }
 
@@ -456,8 +450,14 @@ mod tests {
         check_settings(0.1f32, 1e-4, 1000, 20).unwrap();
         check_shape(&NetworkShape::paper(12)).unwrap();
         check_shape(&NetworkShape::paper(80)).unwrap();
-        check_model(&ProblemModel::Quadrotor(crate::Quadrotor::<f32>::default())).unwrap();
-        check_model(&ProblemModel::Bicycles(crate::Bicycles::<f32>::new(100))).unwrap();
+        crate::blob::validate_model(&crate::ProblemModel::Quadrotor(
+            crate::Quadrotor::<f32>::default(),
+        ))
+        .unwrap();
+        crate::blob::validate_model(&crate::ProblemModel::Bicycles(crate::Bicycles::<f32>::new(
+            100,
+        )))
+        .unwrap();
     }
 
     #[test]
@@ -469,19 +469,24 @@ mod tests {
             mass: 1e300,
             ..Default::default()
         };
-        assert!(check_model(&ProblemModel::Quadrotor(q)).is_err());
+        assert!(crate::blob::validate_model(&crate::ProblemModel::Quadrotor(q)).is_err());
         // 1e30 is a finite f64 but ∞ in f32.
         let q = crate::Quadrotor::<f64> {
             gravity: 1e30,
             ..Default::default()
         };
-        assert!(check_model(&ProblemModel::Quadrotor(q.cast::<f32>())).is_err());
+        assert!(
+            crate::blob::validate_model(&crate::ProblemModel::Quadrotor(q.cast::<f32>())).is_err()
+        );
         let q = crate::Quadrotor::<f64> {
             steps: 1_000_000_000,
             ..Default::default()
         };
-        assert!(check_model(&ProblemModel::Quadrotor(q)).is_err());
-        assert!(check_model(&ProblemModel::Bicycles(crate::Bicycles::<f64>::new(20_000))).is_err());
+        assert!(crate::blob::validate_model(&crate::ProblemModel::Quadrotor(q)).is_err());
+        assert!(crate::blob::validate_model(&crate::ProblemModel::Bicycles(
+            crate::Bicycles::<f64>::new(20_000)
+        ))
+        .is_err());
         let wide = NetworkShape {
             input_dim: 13,
             width: 100_000,

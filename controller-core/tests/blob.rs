@@ -9,6 +9,7 @@ use controller_core::blob::{
     MIN_BLOB_LEN,
 };
 use controller_core::controller::Controller;
+use controller_core::record::Name;
 use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
 
 type SmallQuad<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>;
@@ -46,8 +47,14 @@ fn quad_blob() -> Vec<u8> {
     encode(&h, &weights(&h)).unwrap()
 }
 
+/// The error of decoding `bytes` and reading its problem record as a built-in problem
+/// (what the tools accept: `Blob::decode` checks the structure, `Blob::problem` the
+/// record against its problem type).
 fn decode_err(bytes: &[u8]) -> BlobError {
-    Blob::decode(bytes).unwrap_err()
+    match Blob::decode(bytes) {
+        Err(e) => e,
+        Ok(blob) => blob.problem::<ProblemModel<f64>>().unwrap_err(),
+    }
 }
 
 #[test]
@@ -77,7 +84,7 @@ fn layout_is_the_documented_one() {
     let w = weights(&h);
     let bytes = encode(&h, &w).unwrap();
     assert_eq!(&bytes[..4], b"JFBC");
-    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 1);
+    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), 2);
     let header = postcard::to_allocvec(&h).unwrap();
     assert_eq!(&bytes[6..6 + header.len()], &header[..]);
     let offset = (6 + header.len()).div_ceil(4) * 4;
@@ -91,8 +98,13 @@ fn layout_is_the_documented_one() {
         u32::from_le_bytes(bytes[end..].try_into().unwrap()),
         crc32(&bytes[..end])
     );
-    // The header starts with the problem's variant index (1 = Bicycles), then N = 3.
-    assert_eq!(&bytes[6..8], &[1, 3]);
+    // The header starts with the problem record: id 1, the name "bicycles", then 12
+    // constants in name order, the first `accel_max` = 2.0, the second `count` = 3.0.
+    assert_eq!(&bytes[6..17], b"\x01\x08bicycles\x0c");
+    assert_eq!(&bytes[17..27], b"\x09accel_max");
+    assert_eq!(&bytes[27..35], &2.0f64.to_le_bytes());
+    assert_eq!(&bytes[35..41], b"\x05count");
+    assert_eq!(&bytes[41..49], &3.0f64.to_le_bytes());
     // The bicycles' bound pattern is (δ, a).
     assert_eq!(
         h.bounds.as_slice(),
@@ -107,7 +119,8 @@ fn layout_is_the_documented_one() {
             }
         ]
     );
-    assert_eq!(quad_header().bounds.len(), 4);
+    // The quadrotor's four unbounded controls repeat with period 1.
+    assert_eq!(quad_header().bounds.len(), 1);
     assert!(quad_header()
         .bounds
         .iter()
@@ -190,10 +203,15 @@ fn bad_magic() {
 
 #[test]
 fn unsupported_version() {
-    let mut b = quad_blob();
-    b[4..6].copy_from_slice(&2u16.to_le_bytes());
-    let b = fix_crc(b);
-    assert_eq!(decode_err(&b), BlobError::UnsupportedVersion { found: 2 });
+    for version in [0u16, 3, u16::MAX] {
+        let mut b = quad_blob();
+        b[4..6].copy_from_slice(&version.to_le_bytes());
+        let b = fix_crc(b);
+        assert_eq!(
+            decode_err(&b),
+            BlobError::UnsupportedVersion { found: version }
+        );
+    }
 }
 
 #[test]
@@ -223,10 +241,31 @@ fn checksum_mismatch() {
 #[test]
 fn header_undecodable() {
     let good = quad_blob();
-    // An unknown problem variant (index 7).
+    // A problem name of 40 bytes (at most 32), and one with a byte outside the name
+    // alphabet.
+    let mut b = good.clone();
+    assert_eq!(b[7], 9, "the length of \"quadrotor\"");
+    b[7] = 40;
+    assert_eq!(decode_err(&fix_crc(b)), BlobError::HeaderUndecodable);
+    let mut b = good.clone();
+    b[8] = b' ';
+    assert_eq!(decode_err(&fix_crc(b)), BlobError::HeaderUndecodable);
+    // An unknown problem id (7) decodes, and is refused by name when it is read.
     let mut b = good.clone();
     b[6] = 7;
-    assert_eq!(decode_err(&fix_crc(b)), BlobError::HeaderUndecodable);
+    let e = decode_err(&fix_crc(b));
+    assert_eq!(
+        e,
+        BlobError::UnknownProblem {
+            id: 7,
+            name: Name::new("quadrotor").unwrap()
+        }
+    );
+    let text = e.to_string();
+    assert!(
+        text.contains("id 7") && text.contains("quadrotor") && text.contains("bicycles (id 1)"),
+        "{text}"
+    );
     // A varint that never ends, then the CRC.
     let mut b = b"JFBC\x01\x00".to_vec();
     b.extend([0xFF; 12]);
@@ -269,27 +308,15 @@ fn invalid_header() {
         ("width 0", Box::new(|h| h.network.width = 0)),
         (
             "NaN mass",
-            Box::new(|h| {
-                if let ProblemModel::Quadrotor(q) = &mut h.problem {
-                    q.mass = f64::NAN;
-                }
-            }),
+            Box::new(|h| assert!(h.problem.constants.set("mass", f64::NAN))),
         ),
         (
             "zero horizon",
-            Box::new(|h| {
-                if let ProblemModel::Quadrotor(q) = &mut h.problem {
-                    q.horizon = 0.0;
-                }
-            }),
+            Box::new(|h| assert!(h.problem.constants.set("horizon", 0.0))),
         ),
         (
             "infinite target",
-            Box::new(|h| {
-                if let ProblemModel::Quadrotor(q) = &mut h.problem {
-                    q.target[3] = f64::INFINITY;
-                }
-            }),
+            Box::new(|h| assert!(h.problem.constants.set("target_3", f64::INFINITY))),
         ),
         (
             "NaN final loss",
@@ -300,38 +327,44 @@ fn invalid_header() {
     for (what, edit) in cases {
         let mut h = base.clone();
         edit(&mut h);
+        let e = decode_err(&assemble(&h, &w));
         assert!(
             matches!(
-                decode_err(&assemble(&h, &w)),
-                BlobError::InvalidHeader { .. } | BlobError::Limit(_)
+                e,
+                BlobError::InvalidHeader { .. } | BlobError::Limit(_) | BlobError::Constant(_)
             ),
-            "{what}"
+            "{what}: {e}"
         );
-        assert!(
-            matches!(
-                encode(&h, &w),
-                Err(BlobError::InvalidHeader { .. } | BlobError::Limit(_))
-            ),
-            "{what}"
-        );
+        // The writer refuses what it can check without the problem type (a constant's
+        // domain needs the type: `BlobHeader::new` checks it).
+        let structural = !matches!(what, "zero horizon" | "wrong bounds");
+        if structural {
+            assert!(encode(&h, &w).is_err(), "{what}");
+        }
     }
-    // Bicycle constants out of their domain.
+    // Bicycle constants out of their domain, each named with its domain.
     let bikes = bikes_header();
     let wb = weights(&bikes);
-    for edit in [
-        (|b: &mut Bicycles<f64>| b.steer_max = 1.6) as fn(&mut Bicycles<f64>),
-        |b| b.wheelbase = -0.5,
-        |b| b.interaction_radius = 0.0,
-        |b| b.steps = 0,
+    for (name, value) in [
+        ("steer_max", 1.6),
+        ("wheelbase", -0.5),
+        ("interaction_radius", 0.0),
+        ("steps", 0.0),
+        ("count", 2.5),
     ] {
         let mut h = bikes.clone();
-        if let ProblemModel::Bicycles(b) = &mut h.problem {
-            edit(b);
-        }
-        assert!(matches!(
-            decode_err(&assemble(&h, &wb)),
-            BlobError::InvalidHeader { .. }
-        ));
+        assert!(h.problem.constants.set(name, value));
+        let e = decode_err(&assemble(&h, &wb));
+        let BlobError::Constant(c) = e else {
+            panic!("{name} = {value}: {e}")
+        };
+        assert_eq!(c.constant.as_str(), name);
+        let text = e.to_string();
+        assert!(text.contains(&format!("`{name}`")), "{text}");
+        assert!(
+            text.contains("domain") || text.contains("whole number"),
+            "{text}"
+        );
     }
 }
 
@@ -385,9 +418,11 @@ fn trailing_bytes() {
 
 #[test]
 fn dimension_mismatch() {
-    // Header n disagrees with its problem.
+    // Header n disagrees with its problem (the network agrees with the header's n).
     let mut h = quad_header();
     h.state_dim = 13;
+    h.network.input_dim = 14;
+    h.payload.len = h.network.param_count().unwrap() as u32;
     let w = weights(&h);
     assert!(matches!(
         decode_err(&assemble(&h, &w)),
@@ -428,8 +463,10 @@ fn problem_mismatch() {
     assert_eq!(
         SmallBikes::from_blob(&bytes).unwrap_err(),
         BlobError::ProblemMismatch {
-            expected: "bicycles",
-            found: "quadrotor"
+            expected: Name::new("bicycles").unwrap(),
+            expected_id: 1,
+            found: Name::new("quadrotor").unwrap(),
+            found_id: 0,
         }
     );
     let h = bikes_header();
@@ -437,8 +474,10 @@ fn problem_mismatch() {
     assert_eq!(
         SmallQuad::from_blob(&bikes).unwrap_err(),
         BlobError::ProblemMismatch {
-            expected: "quadrotor",
-            found: "bicycles"
+            expected: Name::new("quadrotor").unwrap(),
+            expected_id: 0,
+            found: Name::new("bicycles").unwrap(),
+            found_id: 1,
         }
     );
     assert!(SmallBikes::from_blob(&bikes).is_ok());
@@ -530,16 +569,15 @@ fn invalid_compiled_shape() {
 #[test]
 fn constants_that_overflow_f32_are_rejected_by_the_decoder() {
     let mut h = quad_header();
-    if let ProblemModel::Quadrotor(q) = &mut h.problem {
-        q.mass = 1e300;
-    }
+    assert!(h.problem.constants.set("mass", 1e300));
     let bytes = AlignedBytes::from(assemble(&h, &weights(&h)));
-    let e = Blob::decode(&bytes).unwrap_err();
-    assert!(matches!(e, BlobError::Limit(_)), "{e}");
+    let e = decode_err(&bytes);
+    assert!(matches!(e, BlobError::Constant(_)), "{e}");
     assert!(e.to_string().contains("positive problem constant"), "{e}");
+    assert!(e.to_string().contains("`mass`"), "{e}");
     assert!(matches!(
         SmallQuad::from_blob(&bytes).unwrap_err(),
-        BlobError::Limit(_)
+        BlobError::Constant(_)
     ));
     let mut h = quad_header();
     h.solver.step_size = 1e-300;
@@ -569,19 +607,11 @@ fn hostile_but_checksummed_headers_are_refused() {
         ("tol 1e30", Box::new(|h| h.solver.tol = 1e30)),
         (
             "nt 1e9",
-            Box::new(|h| {
-                if let ProblemModel::Quadrotor(q) = &mut h.problem {
-                    q.steps = 1_000_000_000;
-                }
-            }),
+            Box::new(|h| assert!(h.problem.constants.set("steps", 1e9))),
         ),
         (
             "gravity 1e30",
-            Box::new(|h| {
-                if let ProblemModel::Quadrotor(q) = &mut h.problem {
-                    q.gravity = 1e30;
-                }
-            }),
+            Box::new(|h| assert!(h.problem.constants.set("gravity", 1e30))),
         ),
     ];
     let base = quad_header();
@@ -590,12 +620,23 @@ fn hostile_but_checksummed_headers_are_refused() {
         let mut h = base.clone();
         edit(&mut h);
         let e = decode_err(&assemble(&h, &weights(&h)));
-        assert!(matches!(e, BlobError::Limit(_)), "{what}: {e}");
+        assert!(
+            matches!(e, BlobError::Limit(_) | BlobError::Constant(_)),
+            "{what}: {e}"
+        );
     }
-    // 20,000 bicycles: the network must match n + 1 = 80,001 inputs; refused for N.
+    // 20,000 bicycles: refused for N (n = 80,000 is beyond the state limit as well).
     let mut h = base.clone();
-    h.problem = ProblemModel::Bicycles(Bicycles::new(20_000));
+    h.problem = ProblemModel::Bicycles(Bicycles::<f64>::new(1))
+        .to_record()
+        .unwrap();
+    assert!(h.problem.constants.set("count", 20_000.0));
+    h.state_dim = 80_000;
     assert!(matches!(h.validate(), Err(BlobError::Limit(_))));
+    assert!(matches!(
+        ProblemModel::<f64>::from_record(&h.problem),
+        Err(controller_core::record::RecordError::Constant(_))
+    ));
 }
 
 #[test]

@@ -6,10 +6,11 @@ mod common;
 use common::{header_for, random_params, to_f32, SplitMix};
 use controller_core::blob::{encode, AlignedBytes, BlobHeader};
 use controller_core::controller::{
-    Bicycles20Controller, Bicycles5Controller, ControlError, Controller, FromProblemModel,
-    QuadrotorController, WarmStart,
+    Bicycles20Controller, Bicycles5Controller, ControlError, Controller, QuadrotorController,
+    WarmStart,
 };
 use controller_core::problem::DimensionError;
+use controller_core::record::{FromRecord, ProblemRecord, RecordError};
 use controller_core::{
     Bicycles, BlobError, FixedPointSettings, NetworkShape, Problem, ProblemModel, Quadrotor,
     Termination,
@@ -43,7 +44,7 @@ fn round_trip<P, const N: usize, const M: usize, const D: usize>(
     problem: ProblemModel<f64>,
     solver: FixedPointSettings<f64>,
 ) where
-    P: FromProblemModel<f32>,
+    P: FromRecord<f32>,
 {
     let header = paper_header(problem, solver);
     let params = random_params(&header.network, 11, 0.5);
@@ -124,8 +125,8 @@ fn f32_matches_f64<P32, P64, const N: usize, const M: usize, const D: usize>(
     weight_scale: f64,
 ) -> f64
 where
-    P32: FromProblemModel<f32>,
-    P64: FromProblemModel<f64>,
+    P32: FromRecord<f32>,
+    P64: FromRecord<f64>,
 {
     let header = paper_header(problem, solver);
     let weights = to_f32(&random_params(&header.network, seed, weight_scale));
@@ -365,8 +366,9 @@ impl Problem<f32> for Broken {
     fn terminal_cost(&self, _: &[f32]) -> Result<f32, DimensionError> {
         Err(broken())
     }
-    fn control_bounds(&self, _: usize) -> Option<(f32, f32)> {
-        None
+    fn control_bounds(&self, j: usize) -> Option<(f32, f32)> {
+        // The quadrotor's (unbounded), so that the quadrotor blob's bounds agree.
+        (j < 4).then_some((f32::NEG_INFINITY, f32::INFINITY))
     }
     fn hamiltonian_grad_u(
         &self,
@@ -471,9 +473,8 @@ impl Problem<f32> for Broken {
     }
 }
 
-impl FromProblemModel<f32> for Broken {
-    const KIND: &'static str = "broken";
-    fn from_model(_: &ProblemModel<f64>) -> Result<Self, BlobError> {
+impl FromRecord<f32> for Broken {
+    fn from_record(_: &ProblemRecord) -> Result<Self, RecordError> {
         Ok(Broken)
     }
 }

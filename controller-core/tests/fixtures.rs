@@ -9,6 +9,7 @@
 //! maximiser of the Hamiltonian (Lambert W for the quadrotor; a clamp and a bisection
 //! for the bicycles), straight from docs/problems.md.
 
+use controller_core::blob::v1::HeaderV1;
 use controller_core::blob::{Blob, BlobHeader, ElementType, GradientMode, Provenance};
 use controller_core::controller::Controller;
 use controller_core::{
@@ -22,6 +23,18 @@ static TINY_BLOB: &[u8] = controller_core::include_blob!("../../tests/fixtures/t
 const QUAD_JSON: &str = include_str!("../../tests/fixtures/quadrotor_w8.weights.json");
 const BIKES_JSON: &str = include_str!("../../tests/fixtures/bicycles3_w8.weights.json");
 const TINY_JSON: &str = include_str!("../../tests/fixtures/tiny_bicycle.weights.json");
+
+/// The same three fixtures in format version 1, as committed before version 2 existed
+/// (frozen: nothing regenerates them).
+static QUAD_BLOB_V1: &[u8] =
+    controller_core::include_blob!("../../tests/fixtures/v1/quadrotor_w8.blob");
+static BIKES_BLOB_V1: &[u8] =
+    controller_core::include_blob!("../../tests/fixtures/v1/bicycles3_w8.blob");
+static TINY_BLOB_V1: &[u8] =
+    controller_core::include_blob!("../../tests/fixtures/v1/tiny_bicycle.blob");
+const QUAD_JSON_V1: &str = include_str!("../../tests/fixtures/v1/quadrotor_w8.weights.json");
+const BIKES_JSON_V1: &str = include_str!("../../tests/fixtures/v1/bicycles3_w8.weights.json");
+const TINY_JSON_V1: &str = include_str!("../../tests/fixtures/v1/tiny_bicycle.weights.json");
 
 type QuadW8<'a> = Controller<'a, f32, Quadrotor<f32>, 12, 4, 13, 8, 3, 4>;
 type BikesW8<'a> = Controller<'a, f32, Bicycles<f32>, 12, 6, 13, 8, 3, 4>;
@@ -193,8 +206,20 @@ fn bicycles_optimum(z: &[f64], p: &[f64]) -> Vec<f64> {
 // The checks
 // ---------------------------------------------------------------------------------------
 
+/// The header of a `weights.json` (version 2 as is, version 1 upgraded).
 fn json_header(json: &Value) -> BlobHeader {
-    serde_json::from_value(json["header"].clone()).unwrap()
+    match json["version"].as_u64() {
+        Some(1) => serde_json::from_value::<HeaderV1>(json["header"].clone())
+            .unwrap()
+            .upgrade()
+            .unwrap(),
+        _ => serde_json::from_value(json["header"].clone()).unwrap(),
+    }
+}
+
+/// The built-in problem of a header's record.
+fn model(h: &BlobHeader) -> ProblemModel<f64> {
+    ProblemModel::from_record(&h.problem).unwrap()
 }
 
 /// The blob's weights are the JSON's rounded to f32, bit for bit.
@@ -226,7 +251,7 @@ fn max_abs(v: &[f64]) -> f64 {
 fn quadrotor_fixture_header() {
     let blob = Blob::decode(QUAD_BLOB).unwrap();
     let h = blob.header();
-    assert_eq!(h.problem, ProblemModel::Quadrotor(Quadrotor::default()));
+    assert_eq!(model(h), ProblemModel::Quadrotor(Quadrotor::default()));
     assert_eq!((h.state_dim, h.control_dim), (12, 4));
     assert_eq!(
         h.network,
@@ -249,8 +274,13 @@ fn quadrotor_fixture_header() {
     );
     assert_eq!(h.payload.element, ElementType::F32Le);
     assert_eq!(h.payload.len, 330);
-    assert_eq!(blob.payload_offset(), 208);
-    assert_eq!(QUAD_BLOB.len(), 208 + 4 * 330 + 4);
+    // docs/blob-format.md's layout: magic and version (6 bytes), the record (id 1
+    // byte, "quadrotor" 1 + 9, 19 constants 1 + Σ (1 + name + 8) = 1 + 322), n and m
+    // (1 + 1), the shape (4), the activation (1), the solver (8 + 8 + 2 + 1), one
+    // unbounded bound (1 + 1 + 1), the provenance (4 + 2 + 1 + 8), the payload (1 + 2):
+    // 387 bytes, padded to 388.
+    assert_eq!(blob.payload_offset(), 388);
+    assert_eq!(QUAD_BLOB.len(), 388 + 4 * 330 + 4);
     let json: Value = serde_json::from_str(QUAD_JSON).unwrap();
     assert_eq!(json["format"], "jfb-weights");
     assert_eq!(&json_header(&json), h);
@@ -261,7 +291,7 @@ fn quadrotor_fixture_header() {
 fn bicycles_fixture_header() {
     let blob = Blob::decode(BIKES_BLOB).unwrap();
     let h = blob.header();
-    assert_eq!(h.problem, ProblemModel::Bicycles(Bicycles::new(3)));
+    assert_eq!(model(h), ProblemModel::Bicycles(Bicycles::new(3)));
     assert_eq!((h.state_dim, h.control_dim), (12, 6));
     assert_eq!(
         h.network,
@@ -293,7 +323,7 @@ fn bicycles_fixture_header() {
 fn tiny_fixture_header() {
     let blob = Blob::decode(TINY_BLOB).unwrap();
     let h = blob.header();
-    assert_eq!(h.problem, ProblemModel::Bicycles(Bicycles::new(1)));
+    assert_eq!(model(h), ProblemModel::Bicycles(Bicycles::new(1)));
     assert_eq!(
         h.network,
         NetworkShape {
@@ -305,7 +335,9 @@ fn tiny_fixture_header() {
     );
     assert_eq!(h.solver, FixedPointSettings::bicycles());
     assert_eq!(h.payload.len, 25);
-    assert_eq!(TINY_BLOB.len(), 272);
+    // The worked example of docs/blob-format.md: a header ending at 328, 25 weights.
+    assert_eq!(blob.payload_offset(), 328);
+    assert_eq!(TINY_BLOB.len(), 328 + 4 * 25 + 4);
     let json: Value = serde_json::from_str(TINY_JSON).unwrap();
     assert_eq!(&json_header(&json), h);
     check_weights(&blob, &json);
@@ -438,4 +470,55 @@ fn json_params(json: &Value) -> (BlobHeader, Vec<f64>) {
         })
         .collect();
     (json_header(json), params)
+}
+
+/// Format version 1 keeps loading: each committed version-1 fixture (blob and
+/// `weights.json`) decodes to the header of its version-2 twin, with the same weights
+/// bit for bit, and its controller computes the same controls bit for bit.
+#[test]
+fn version_1_fixtures_load_as_their_version_2_twins() {
+    for (v1, v2, json_v1, json_v2) in [
+        (QUAD_BLOB_V1, QUAD_BLOB, QUAD_JSON_V1, QUAD_JSON),
+        (BIKES_BLOB_V1, BIKES_BLOB, BIKES_JSON_V1, BIKES_JSON),
+        (TINY_BLOB_V1, TINY_BLOB, TINY_JSON_V1, TINY_JSON),
+    ] {
+        assert_eq!(u16::from_le_bytes([v1[4], v1[5]]), 1);
+        assert_eq!(u16::from_le_bytes([v2[4], v2[5]]), 2);
+        let old = Blob::decode(v1).unwrap();
+        let new = Blob::decode(v2).unwrap();
+        assert_eq!((old.version(), new.version()), (1, 2));
+        assert_eq!(old.header(), new.header());
+        assert!(old
+            .weight_iter()
+            .map(f32::to_bits)
+            .eq(new.weight_iter().map(f32::to_bits)));
+        let (j1, j2): (Value, Value) = (
+            serde_json::from_str(json_v1).unwrap(),
+            serde_json::from_str(json_v2).unwrap(),
+        );
+        assert_eq!(json_params(&j1), json_params(&j2));
+        assert_eq!(&json_header(&j1), new.header());
+    }
+    let states: Vec<[f32; 12]> = (0..20)
+        .map(|k| core::array::from_fn(|i| 0.04 * ((k * 5 + i * 3) % 13) as f32 - 0.2))
+        .collect();
+    let (q1, q2) = (
+        QuadW8::from_blob(QUAD_BLOB_V1).unwrap(),
+        QuadW8::from_blob(QUAD_BLOB).unwrap(),
+    );
+    let (b1, b2) = (
+        BikesW8::from_blob(BIKES_BLOB_V1).unwrap(),
+        BikesW8::from_blob(BIKES_BLOB).unwrap(),
+    );
+    for (k, z) in states.iter().enumerate() {
+        let t = 0.2 * k as f32;
+        assert_eq!(
+            q1.control_cold(t, z).unwrap(),
+            q2.control_cold(t, z).unwrap()
+        );
+        assert_eq!(
+            b1.control_cold(t, z).unwrap(),
+            b2.control_cold(t, z).unwrap()
+        );
+    }
 }

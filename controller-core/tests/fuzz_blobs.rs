@@ -21,11 +21,16 @@
 //! `FUZZ_BLOBS=N FUZZ_SEED=S cargo test --release -p controller-core --test fuzz_blobs`
 //! runs a longer campaign (the README's reliability section has the figures).
 
-use controller_core::blob::{AlignedBytes, Blob, BlobHeader, ElementType};
+use controller_core::blob::v1::{BoundPatternV1, HeaderV1};
+use controller_core::blob::{
+    AlignedBytes, Blob, BlobHeader, ControlBound, ElementType, FORMAT_VERSION,
+};
 use controller_core::controller::RuntimeController;
 use controller_core::fixed_point::Method;
 use controller_core::limits::work_bound;
+use controller_core::record::{Constants, Name, ProblemRecord};
 use controller_core::value_net::{f16, is_matrix};
+use controller_core::Problem;
 use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
 
 mod common;
@@ -89,10 +94,13 @@ impl Fuzz {
         }
     }
 
-    /// A valid small header, then hostile fields.
-    fn header(&mut self) -> BlobHeader {
+    /// A valid small header, then hostile fields: in format version 2 (the problem
+    /// record's constants, id, name and entries) or, a third of the time, version 1
+    /// (the built-in model's fields). Returns the encoded header, its version, and the
+    /// network and payload fields the payload is written for.
+    fn header(&mut self) -> (Vec<u8>, u16, BlobHeader) {
         let bikes = self.chance(0.5);
-        let problem = if bikes {
+        let mut problem = if bikes {
             ProblemModel::Bicycles(Bicycles::new(1 + self.below(3) as usize))
         } else {
             ProblemModel::Quadrotor(Quadrotor::default())
@@ -102,14 +110,7 @@ impl Fuzz {
         } else {
             FixedPointSettings::quadrotor()
         };
-        let n = if bikes {
-            4 * match &problem {
-                ProblemModel::Bicycles(b) => b.count,
-                ProblemModel::Quadrotor(_) => 0,
-            }
-        } else {
-            12
-        };
+        let n = problem.state_dim();
         let width = 1 + self.below(8) as usize;
         let depth = 1 + self.below(3) as usize;
         let rank = 1 + self.below(n as u64 + 1) as usize;
@@ -119,32 +120,37 @@ impl Fuzz {
         self.f(&mut h.solver.tol, p);
         self.u(&mut h.solver.max_iter, p);
         self.u(&mut h.solver.max_halvings, p);
-        match &mut h.problem {
-            ProblemModel::Quadrotor(q) => {
-                self.f(&mut q.mass, p);
-                self.f(&mut q.gravity, p);
-                self.f(&mut q.beta, p);
-                self.f(&mut q.terminal_weight, p);
-                let i = self.below(12) as usize;
-                self.f(&mut q.target[i], p);
-                self.f(&mut q.initial_std, p);
-                self.f(&mut q.horizon, p);
-                self.z(&mut q.steps, p);
+        let v1 = self.chance(1.0 / 3.0);
+        if v1 {
+            match &mut problem {
+                ProblemModel::Quadrotor(q) => {
+                    self.f(&mut q.mass, p);
+                    self.f(&mut q.gravity, p);
+                    self.f(&mut q.beta, p);
+                    self.f(&mut q.terminal_weight, p);
+                    let i = self.below(12) as usize;
+                    self.f(&mut q.target[i], p);
+                    self.f(&mut q.initial_std, p);
+                    self.f(&mut q.horizon, p);
+                    self.z(&mut q.steps, p);
+                }
+                ProblemModel::Bicycles(b) => {
+                    self.z(&mut b.count, p / 2.0);
+                    self.f(&mut b.wheelbase, p);
+                    self.f(&mut b.steer_max, p);
+                    self.f(&mut b.accel_max, p);
+                    self.f(&mut b.radius, p);
+                    self.f(&mut b.tracking_weight, p);
+                    self.f(&mut b.interaction_weight, p);
+                    self.f(&mut b.interaction_radius, p);
+                    self.f(&mut b.terminal_weight, p);
+                    self.f(&mut b.initial_std, p);
+                    self.f(&mut b.horizon, p);
+                    self.z(&mut b.steps, p);
+                }
             }
-            ProblemModel::Bicycles(b) => {
-                self.z(&mut b.count, p / 2.0);
-                self.f(&mut b.wheelbase, p);
-                self.f(&mut b.steer_max, p);
-                self.f(&mut b.accel_max, p);
-                self.f(&mut b.radius, p);
-                self.f(&mut b.tracking_weight, p);
-                self.f(&mut b.interaction_weight, p);
-                self.f(&mut b.interaction_radius, p);
-                self.f(&mut b.terminal_weight, p);
-                self.f(&mut b.initial_std, p);
-                self.f(&mut b.horizon, p);
-                self.z(&mut b.steps, p);
-            }
+        } else {
+            self.record(&mut h.problem, p);
         }
         // Keep the derived fields consistent most of the time, so that the hostile
         // values reach the checks behind them.
@@ -167,7 +173,79 @@ impl Fuzz {
         if self.chance(0.05) {
             self.u(&mut h.state_dim, 1.0);
         }
-        h
+        if self.chance(0.05) {
+            self.u(&mut h.control_dim, 1.0);
+        }
+        if self.chance(0.03) {
+            h.bounds.clear();
+        }
+        if let Some(b) = h.bounds.first_mut().filter(|_| self.chance(0.03)) {
+            b.lower = Some(HOSTILE_F64[self.below(16) as usize]);
+        }
+        h.payload.element = match self.below(5) {
+            0 => ElementType::F16Le,
+            1 => ElementType::I8RowScaled,
+            _ => ElementType::F32Le,
+        };
+        let bytes = if v1 {
+            let mut bounds = BoundPatternV1::new();
+            for j in 0..if bikes { 2 } else { 4 } {
+                let (lo, hi) = problem.control_bounds(j).unwrap_or((0.0, 0.0));
+                let _ = bounds.push(ControlBound::from_pair(lo, hi));
+            }
+            let old = HeaderV1 {
+                problem,
+                state_dim: h.state_dim,
+                control_dim: h.control_dim,
+                network: h.network,
+                activation: h.activation,
+                solver: h.solver,
+                bounds,
+                provenance: h.provenance,
+                payload: h.payload,
+            };
+            postcard::to_allocvec(&old).unwrap()
+        } else {
+            postcard::to_allocvec(&h).unwrap()
+        };
+        (bytes, if v1 { 1 } else { FORMAT_VERSION }, h)
+    }
+
+    /// Hostile constants (counts among them), ids, names and entries of a record.
+    fn record(&mut self, r: &mut ProblemRecord, p: f64) {
+        let names: Vec<Name> = r.constants.iter().map(|c| c.name).collect();
+        for name in names {
+            let mut v = r.get(name.as_str()).unwrap_or(0.0);
+            if self.chance(p / 2.0) {
+                let mut c = v as usize;
+                self.z(&mut c, 1.0);
+                v = c as f64;
+            } else {
+                self.f(&mut v, p);
+            }
+            r.constants.set(name.as_str(), v);
+        }
+        if self.chance(0.03) {
+            r.id = HOSTILE_U32[self.below(10) as usize];
+        }
+        if self.chance(0.02) {
+            r.name = Name::new(["quadrotor", "bicycles", "x", "unicycle"][self.below(4) as usize])
+                .unwrap();
+        }
+        if self.chance(0.03) {
+            // Drop one constant (the record then lacks it) or add an unknown one.
+            let mut kept = Constants::new();
+            let skip = self.below(r.constants.len() as u64 + 1) as usize;
+            for (i, c) in r.constants.iter().enumerate() {
+                if i != skip {
+                    kept.push(c.name, c.value).unwrap();
+                }
+            }
+            if self.chance(0.5) {
+                let _ = kept.push(Name::new("extra").unwrap(), 1.0);
+            }
+            r.constants = kept;
+        }
     }
 
     fn weight(&mut self) -> f32 {
@@ -237,17 +315,12 @@ impl Fuzz {
 
     /// A blob with a valid CRC.
     fn blob(&mut self) -> Vec<u8> {
-        let mut h = self.header();
-        h.payload.element = match self.below(5) {
-            0 => ElementType::F16Le,
-            1 => ElementType::I8RowScaled,
-            _ => ElementType::F32Le,
-        };
+        let (header, version, h) = self.header();
         let len = (h.payload.len as usize).min(4096);
         let weights: Vec<f32> = (0..len).map(|_| self.weight()).collect();
         let mut body = b"JFBC".to_vec();
-        body.extend_from_slice(&1u16.to_le_bytes());
-        body.extend_from_slice(&postcard::to_allocvec(&h).unwrap());
+        body.extend_from_slice(&version.to_le_bytes());
+        body.extend_from_slice(&header);
         let header_end = body.len();
         while !body.len().is_multiple_of(4) {
             body.push(0);
@@ -279,6 +352,8 @@ impl Fuzz {
 struct Tally {
     blobs: u64,
     accepted: u64,
+    /// Accepted blobs of format version 1 and 2.
+    versions: [u64; 2],
     /// Accepted blobs with an f16 or int8 payload.
     compact: u64,
     controlled: u64,
@@ -301,6 +376,7 @@ fn campaign(count: u64, seed: u64) -> Tally {
             continue;
         };
         tally.accepted += 1;
+        tally.versions[usize::from(blob.version() == 2)] += 1;
         let bound = work_bound(blob.header()).expect("every accepted header has a work bound");
         let weights_buf: Vec<f32>;
         let loaded = if blob.element() == ElementType::F32Le {
@@ -366,9 +442,10 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
     let start = std::time::Instant::now();
     let t = campaign(count, seed);
     eprintln!(
-        "fuzz: {} blobs (seed {seed}), {} accepted ({} f16 or int8), {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; worst CPU {:.3} ns per bound unit; {:.1} s",
+        "fuzz: {} blobs (seed {seed}), {} accepted ({} version 1, {} f16 or int8), {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; worst CPU {:.3} ns per bound unit; {:.1} s",
         t.blobs,
         t.accepted,
+        t.versions[0],
         t.compact,
         t.controlled,
         t.terminations[0],
@@ -383,4 +460,7 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
     // compact element types among the accepted blobs.
     assert!(t.accepted * 20 >= t.blobs, "{t:?}");
     assert!(t.compact * 10 >= t.accepted, "{t:?}");
+    // Both format versions reach the controller.
+    assert!(t.versions.iter().all(|&v| v * 10 >= t.accepted), "{t:?}");
+    assert!(t.controlled * 40 >= t.blobs, "{t:?}");
 }

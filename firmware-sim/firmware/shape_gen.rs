@@ -40,12 +40,18 @@ pub fn generate(default_blob: &Path) {
         )
     });
     let h = blob.header();
-    let (model_type, n, m) = match &h.problem {
-        ProblemModel::Quadrotor(_) => ("controller_core::Quadrotor<f32>", 12usize, 4usize),
-        ProblemModel::Bicycles(b) => ("controller_core::Bicycles<f32>", 4 * b.count, 2 * b.count),
+    let problem = blob.problem::<ProblemModel<f64>>().unwrap_or_else(|e| {
+        panic!(
+            "{} is not a blob of a built-in problem: {e}",
+            blob_path.display()
+        )
+    });
+    let (model_type, n, m) = match &problem {
+        ProblemModel::Quadrotor(_) => ("controller_core::Quadrotor", 12usize, 4usize),
+        ProblemModel::Bicycles(b) => ("controller_core::Bicycles", 4 * b.count, 2 * b.count),
     };
     let mut z0 = vec![0.0f64; n];
-    h.problem
+    problem
         .initial_mean(&mut z0)
         .expect("n matches the problem");
     if let Ok(s) = env::var("JFB_INITIAL_STATE") {
@@ -68,7 +74,7 @@ pub fn generate(default_blob: &Path) {
     let steps: usize = env::var("JFB_STEPS")
         .ok()
         .map(|s| s.parse().expect("JFB_STEPS: a whole number"))
-        .unwrap_or(h.problem.steps());
+        .unwrap_or(problem.steps());
     let method = match env::var("JFB_SOLVER").as_deref() {
         Err(_) | Ok("gradient") => "Gradient",
         Ok("newton") => "Newton",
@@ -84,7 +90,8 @@ pub fn generate(default_blob: &Path) {
     fs::copy(&blob_path, out.join("controller.blob")).expect("copy the blob");
     let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
     let code = format!(
-        "/// The compiled problem type.\npub type Model = {model_type};\n\
+        "/// The compiled problem type.\npub type Model = {model_type}<f32>;\n\
+         /// The plant: the same problem in f64.\npub type Plant = {model_type}<f64>;\n\
          /// The controller type for the embedded blob.\n\
          pub type Ctrl = controller_core::Controller<'static, f32, Model, {n}, {m}, {d}, {w}, {nth}, {r}, {storage}>;\n\
          /// The blob's weight element type (`f32`, `f16` or `int8`).\npub const ELEMENT: &str = \"{element}\";\n\

@@ -35,19 +35,22 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
     })
 }
 
-/// Reads a blob file and builds its controller once, for the header the commands need.
-fn load_controller(path: &Path) -> Result<(LoadedBlob, controller_core::BlobHeader), Error> {
+/// Reads a blob file and builds its controller once, for the header and the problem
+/// (in f64, the plant's) that the commands need.
+fn load_controller(
+    path: &Path,
+) -> Result<(LoadedBlob, controller_core::BlobHeader, ProblemModel<f64>), Error> {
     let blob = load_blob(path)?;
-    let header = blob
-        .controller()
-        .map_err(|source| Error::Blob {
-            path: path.to_path_buf(),
-            context: "",
-            source,
-        })?
-        .header()
-        .clone();
-    Ok((blob, header))
+    let blob_error = |source| Error::Blob {
+        path: path.to_path_buf(),
+        context: "",
+        source,
+    };
+    let header = blob.controller().map_err(blob_error)?.header().clone();
+    // The controller read the record in f32 already; in f64 it passes the same checks.
+    let model = ProblemModel::from_record(&header.problem)
+        .map_err(|e| blob_error(controller_core::BlobError::from(e)))?;
+    Ok((blob, header, model))
 }
 
 /// Where the initial states come from: a states file read row by row (checked whole
@@ -154,8 +157,7 @@ pub fn run_states(
 /// is simulated, and only the values whose medians the report gives and the
 /// trajectories the figure draws are kept (see [`simulation_memory_estimate`]).
 pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
-    let (blob, header) = load_controller(&args.blob)?;
-    let model = header.problem;
+    let (blob, header, model) = load_controller(&args.blob)?;
     let scenario = args.scenario.resolve(&model)?;
     if args.out.exists() && !args.out.is_dir() {
         return Err(Error::usage(format!(
@@ -212,7 +214,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
 fn print_summary(r: &Report, out: &Path, fig: &Path) {
     println!(
         "{} ({} states, scenario {}): cost {:.4} mean, {:.4} median; target error {:.4} mean",
-        r.header.problem.name(),
+        r.header.problem.name,
         r.states,
         r.scenario.name(),
         r.cost.mean,
@@ -256,6 +258,15 @@ pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
         source,
     })?;
     let h = blob.header();
+    // What the other tools load: the record read into a built-in problem and checked
+    // against the header (an unknown problem is refused with its id and name).
+    let model = blob
+        .problem::<ProblemModel<f64>>()
+        .map_err(|source| Error::Blob {
+            path: args.blob.clone(),
+            context: "not a usable controller blob: ",
+            source,
+        })?;
     if args.json {
         let s = serde_json::to_string_pretty(h)?;
         println!("{s}");
@@ -265,30 +276,24 @@ pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
         "blob          {} ({} bytes, format version {})",
         args.blob.display(),
         bytes.len(),
-        controller_core::blob::FORMAT_VERSION
+        blob.version()
     );
     println!(
-        "problem       {} (n = {}, m = {})",
-        h.problem.name(),
-        h.state_dim,
-        h.control_dim
+        "problem       {} (id {}, n = {}, m = {})",
+        h.problem.name, h.problem.id, h.state_dim, h.control_dim
     );
-    match &h.problem {
-        ProblemModel::Quadrotor(q) => println!(
-            "  constants   mass {}, gravity {}, beta {}, terminal weight {}, target {:?}",
-            q.mass, q.gravity, q.beta, q.terminal_weight, q.target
-        ),
-        ProblemModel::Bicycles(b) => println!(
-            "  constants   {} bicycles, wheelbase {}, |δ| ≤ {}, |a| ≤ {}, radius {}, q {}, α_W {}, r {}, α_G {}",
-            b.count, b.wheelbase, b.steer_max, b.accel_max, b.radius, b.tracking_weight,
-            b.interaction_weight, b.interaction_radius, b.terminal_weight
-        ),
-    }
+    let constants: Vec<String> = h
+        .problem
+        .constants
+        .iter()
+        .map(|c| format!("{} {}", c.name, c.value))
+        .collect();
+    println!("  constants   {}", constants.join(", "));
     println!(
         "  horizon     T = {}, nt = {} (h = {})",
-        h.problem.horizon(),
-        h.problem.steps(),
-        h.problem.horizon() / h.problem.steps() as f64
+        model.horizon(),
+        model.steps(),
+        model.horizon() / model.steps() as f64
     );
     println!(
         "network       width {}, depth {}, rank {}, input {} ({:?}), {} parameters",
@@ -400,8 +405,7 @@ pub struct LeanReport {
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     // The whole blob is checked (any element type) before anything is built.
-    let (_, header) = load_controller(&args.blob)?;
-    let model = header.problem;
+    let (_, header, model) = load_controller(&args.blob)?;
     let n = model.state_dim();
     let z0 = match &args.states {
         Some(path) => {

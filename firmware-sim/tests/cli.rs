@@ -96,7 +96,12 @@ fn malformed_blobs_exit_with_code_2_and_a_specific_error() {
 fn inspect_prints_the_header() {
     let (code, out, err) = firmware_sim(&["inspect", "--blob", &fixture("bicycles3_w8.blob")]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("bicycles (n = 12, m = 6)"), "{out}");
+    assert!(out.contains("bicycles (id 1, n = 12, m = 6)"), "{out}");
+    assert!(out.contains("format version 2"), "{out}");
+    assert!(
+        out.contains("count 3,") && out.contains("wheelbase 0.5"),
+        "{out}"
+    );
     assert!(out.contains("width 8, depth 3, rank 4"), "{out}");
     let (code, out, _) =
         firmware_sim(&["inspect", "--json", "--blob", &fixture("bicycles3_w8.blob")]);
@@ -173,16 +178,21 @@ fn quickstart_forwards_to_the_trainer_or_says_how_to_build_it() {
     assert!(!out.join("train").exists(), "it trained");
 }
 
-/// The quadrotor fixture with its mass (the first constant, at byte 7) replaced and the
-/// CRC made valid again.
+/// The quadrotor fixture with its mass (the f64 after the record's name `mass`, which
+/// postcard writes as its length 4 and its bytes) replaced and the CRC made valid again.
 fn quadrotor_with_mass(mass: f64) -> Vec<u8> {
     let mut bytes = std::fs::read(fixture("quadrotor_w8.blob")).unwrap();
+    let at = bytes
+        .windows(5)
+        .position(|w| w == b"\x04mass")
+        .expect("the record names the mass")
+        + 5;
     assert_eq!(
-        f64::from_le_bytes(bytes[7..15].try_into().unwrap()),
+        f64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()),
         0.5,
         "the layout of docs/blob-format.md"
     );
-    bytes[7..15].copy_from_slice(&mass.to_le_bytes());
+    bytes[at..at + 8].copy_from_slice(&mass.to_le_bytes());
     let body = bytes.len() - 4;
     let crc = controller_core::blob::crc32(&bytes[..body]);
     bytes[body..].copy_from_slice(&crc.to_le_bytes());

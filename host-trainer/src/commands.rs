@@ -230,11 +230,19 @@ fn load_weights_and_states(
             format!(
                 "has states of dimension {}, but the weights are for a {} with n = {n}",
                 set.dim(),
-                header.problem.name()
+                header.problem.name
             ),
         ));
     }
     Ok((header, params, set))
+}
+
+/// The built-in problem of loaded weights (`path` names the file in the error).
+fn built_in_problem(
+    header: &controller_core::blob::BlobHeader,
+    path: &Path,
+) -> Result<controller_core::ProblemModel<f64>, Error> {
+    crate::export::built_in_problem(header).map_err(|e| Error::input(path, e.to_string()))
 }
 
 /// The solver settings of a header with the command line's overrides.
@@ -290,8 +298,9 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
     let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
     let (settings, method) = solver_settings(&header, &args.solver)?;
     let mode = crate::training::engine_mode(gradient.mode, gradient.unroll_k);
+    let model = built_in_problem(&header, &args.weights)?;
     let engine = Engine::new(
-        &header.problem,
+        &model,
         header.network,
         &params,
         EngineConfig {
@@ -447,7 +456,9 @@ pub fn evaluate_costs(
     let mut config = EngineConfig::new(GradientMode::Implicit, settings);
     config.warm_start = WarmStart::PreviousStep;
     config.method = method;
-    let engine = Engine::new(&header.problem, header.network, params, config)?;
+    let model = crate::export::built_in_problem(header)
+        .map_err(|e| Error::Usage(format!("the weights' problem: {e}")))?;
+    let engine = Engine::new(&model, header.network, params, config)?;
     Ok(engine.loss_only(states.as_flat())?.costs)
 }
 
@@ -486,18 +497,19 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
             check_readable(path, "weights file (DIR/weights.json of a training run)")?;
             let (header, params) = crate::export::load_weights_json(path)
                 .map_err(|e| Error::input(path, e.to_string()))?;
-            let same = header.problem.state_dim() == model.state_dim()
-                && header.problem.control_dim() == model.control_dim()
-                && header.problem.steps() == model.steps();
+            let theirs = built_in_problem(&header, path)?;
+            let same = theirs.state_dim() == model.state_dim()
+                && theirs.control_dim() == model.control_dim()
+                && theirs.steps() == model.steps();
             if !same {
                 return Err(Error::input(
                     path,
                     format!(
                         "holds weights for a {} with n = {}, m = {} and {} steps, but --problem gives n = {}, m = {} and {} steps; pass the problem flags of that run",
-                        header.problem.name(),
-                        header.problem.state_dim(),
-                        header.problem.control_dim(),
-                        header.problem.steps(),
+                        theirs.name(),
+                        theirs.state_dim(),
+                        theirs.control_dim(),
+                        theirs.steps(),
                         model.state_dim(),
                         model.control_dim(),
                         model.steps()

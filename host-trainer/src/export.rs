@@ -10,9 +10,13 @@
 //!   the f64 parameters tensor by tensor, for inspection and for other tools:
 //!
 //!   ```json
-//!   { "format": "jfb-weights", "version": 1, "header": { … },
+//!   { "format": "jfb-weights", "version": 2, "header": { … },
 //!     "tensors": [ { "name": "K0", "shape": [W, d], "data": [ … row-major … ] }, … ] }
 //!   ```
+//!
+//!   Version 2 holds the header of blob format version 2 (the problem as a record: id,
+//!   name, constants by name); version-1 files (the problem as a built-in variant) are
+//!   read and upgraded, as version-1 blobs are.
 //!
 //!   Floats are written in their shortest round-trip form and read with serde_json's
 //!   `float_roundtrip`, so f64 parameters survive a round trip bit for bit. Reading
@@ -26,16 +30,18 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use controller_core::blob::v1::HeaderV1;
 use controller_core::blob::{self, AlignedBytes, Blob, BlobError, BlobHeader};
 use controller_core::value_net::{Tensor, TensorInfo};
+use controller_core::ProblemModel;
 use serde::{Deserialize, Serialize};
 
 use host_support::atomic::{write_atomic, WriteError};
 
 /// The value of `weights.json`'s `"format"`.
 pub const WEIGHTS_FORMAT: &str = "jfb-weights";
-/// The `weights.json` version this module writes and reads.
-pub const WEIGHTS_VERSION: u32 = 1;
+/// The `weights.json` version this module writes (it reads this one and version 1).
+pub const WEIGHTS_VERSION: u32 = 2;
 
 /// Why weights could not be exported or imported.
 #[derive(Debug, thiserror::Error)]
@@ -50,7 +56,7 @@ pub enum ExportError {
         found: String,
     },
     /// An unsupported `"version"`.
-    #[error("weights.json: version {found} is not supported (this build reads version 1)")]
+    #[error("weights.json: version {found} is not supported (this build reads versions 1 and 2)")]
     Version {
         /// The version found.
         found: u32,
@@ -145,12 +151,13 @@ pub struct TensorData {
     pub data: Vec<f64>,
 }
 
-/// The content of `weights.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The content of `weights.json` (read with [`WeightsFile::from_json`], which upgrades a
+/// version-1 header).
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct WeightsFile {
     /// Always [`WEIGHTS_FORMAT`].
     pub format: String,
-    /// Always [`WEIGHTS_VERSION`].
+    /// [`WEIGHTS_VERSION`] (a version-1 file reads as version 2).
     pub version: u32,
     /// The blob header (problem, shape, solver, provenance, payload length).
     pub header: BlobHeader,
@@ -283,9 +290,33 @@ impl WeightsFile {
         Ok(params)
     }
 
-    /// Parses and validates `weights.json` text.
+    /// Parses and validates `weights.json` text: the format and version first, then the
+    /// header of that version (version 1 upgraded to version 2), then the tensors.
     pub fn from_json(text: &str) -> Result<Self, ExportError> {
-        let file: Self = serde_json::from_str(text)?;
+        /// The file before its header is read (the header's layout depends on the
+        /// version).
+        #[derive(Deserialize)]
+        struct Raw {
+            format: String,
+            version: u32,
+            header: serde_json::Value,
+            tensors: Vec<TensorData>,
+        }
+        let raw: Raw = serde_json::from_str(text)?;
+        if raw.format != WEIGHTS_FORMAT {
+            return Err(ExportError::Format { found: raw.format });
+        }
+        let header = match raw.version {
+            1 => serde_json::from_value::<HeaderV1>(raw.header)?.upgrade()?,
+            WEIGHTS_VERSION => serde_json::from_value::<BlobHeader>(raw.header)?,
+            found => return Err(ExportError::Version { found }),
+        };
+        let file = Self {
+            format: raw.format,
+            version: WEIGHTS_VERSION,
+            header,
+            tensors: raw.tensors,
+        };
         file.validate()?;
         Ok(file)
     }
@@ -325,11 +356,23 @@ pub fn weights_to_json(header: &BlobHeader, params: &[f64]) -> Result<String, Ex
     WeightsFile::new(header, params)?.to_json()
 }
 
-/// The header and the flat parameter vector from `weights.json` text, validated.
+/// The header and the flat parameter vector from `weights.json` text, validated, its
+/// problem one of the built-in ones ([`built_in_problem`]).
 pub fn weights_from_json(text: &str) -> Result<(BlobHeader, Vec<f64>), ExportError> {
-    let file: WeightsFile = serde_json::from_str(text)?;
+    let file = WeightsFile::from_json(text)?;
+    built_in_problem(&file.header)?;
     let params = file.params()?;
     Ok((file.header, params))
+}
+
+/// The built-in problem of a header's record, checked against the header (n, m,
+/// bounds): a record of another problem is refused with its id and name
+/// ([`BlobError::UnknownProblem`]), a constant outside its domain with its name and
+/// domain ([`BlobError::Constant`]).
+pub fn built_in_problem(header: &BlobHeader) -> Result<ProblemModel<f64>, ExportError> {
+    let model = ProblemModel::from_record(&header.problem).map_err(BlobError::from)?;
+    header.check_problem(&model)?;
+    Ok(model)
 }
 
 /// Rounds the parameters to f32 (to nearest), rejecting non-finite values and values
@@ -362,9 +405,11 @@ pub fn write_blob(header: &BlobHeader, params: &[f64]) -> Result<Vec<u8>, Export
     Ok(blob::encode(header, &weights)?)
 }
 
-/// Decodes a blob (any alignment) into its header and its weights widened to f64.
+/// Decodes a blob (any alignment) of a built-in problem into its header and its weights
+/// widened to f64.
 pub fn read_blob(bytes: &[u8]) -> Result<(BlobHeader, Vec<f64>), ExportError> {
     let blob = Blob::decode(bytes)?;
+    built_in_problem(blob.header())?;
     let params = blob.weight_iter().map(f64::from).collect();
     Ok((blob.into_header(), params))
 }
@@ -471,7 +516,7 @@ mod tests {
             // Any JSON reader sees the documented structure.
             let v: serde_json::Value = serde_json::from_str(&text).unwrap();
             assert_eq!(v["format"], "jfb-weights");
-            assert_eq!(v["version"], 1);
+            assert_eq!(v["version"], 2);
             let names: Vec<_> = v["tensors"]
                 .as_array()
                 .unwrap()
@@ -534,9 +579,35 @@ mod tests {
             ExportError::Format { .. }
         ));
         assert!(matches!(
-            err(edit(&text, |v| v["version"] = 2.into())),
-            ExportError::Version { found: 2 }
+            err(edit(&text, |v| v["version"] = 3.into())),
+            ExportError::Version { found: 3 }
         ));
+        // A version-2 header under version 1 is not a version-1 header.
+        assert!(matches!(
+            err(edit(&text, |v| v["version"] = 1.into())),
+            ExportError::Json(_)
+        ));
+        // A constant out of its domain, named; a problem that is not built in, named.
+        let e = err(edit(&text, |v| {
+            v["header"]["problem"]["constants"]["mass"] = (-1.0).into()
+        }));
+        assert!(
+            matches!(e, ExportError::Blob(BlobError::Constant(_))),
+            "{e}"
+        );
+        assert!(e.to_string().contains("`mass`"), "{e}");
+        let e = err(edit(&text, |v| {
+            v["header"]["problem"]["id"] = 4242.into();
+            v["header"]["problem"]["name"] = "unicycle".into();
+        }));
+        assert!(
+            matches!(
+                e,
+                ExportError::Blob(BlobError::UnknownProblem { id: 4242, .. })
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("unicycle (id 4242)"), "{e}");
         assert!(matches!(
             err(edit(&text, |v| v["header"]["solver"]["step_size"] =
                 (-1.0).into())),
@@ -576,6 +647,24 @@ mod tests {
             err(text.replacen("\"data\": [", "\"data\": [1e999, ", 1)),
             ExportError::Json(_) | ExportError::TensorLength { .. }
         ));
+    }
+
+    /// The committed version-1 `weights.json` fixtures read as their version-2 twins:
+    /// the same header and the same parameters, bit for bit.
+    #[test]
+    fn version_1_weights_json_reads_as_its_version_2_twin() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures");
+        for name in ["quadrotor_w8", "bicycles3_w8", "tiny_bicycle"] {
+            let file = format!("{name}.weights.json");
+            let old = load_weights_json(&dir.join("v1").join(&file)).unwrap();
+            let new = load_weights_json(&dir.join(&file)).unwrap();
+            assert_eq!(old.0, new.0, "{name}");
+            let bits = |p: &[f64]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&old.1), bits(&new.1), "{name}");
+            // Written again, a version-1 file becomes the version-2 file.
+            let text = std::fs::read_to_string(dir.join(&file)).unwrap();
+            assert_eq!(weights_to_json(&old.0, &old.1).unwrap(), text, "{name}");
+        }
     }
 
     #[test]

@@ -215,7 +215,7 @@ fn python_reader_agrees_with_the_rust_decoder() {
             // header.
             let header: BlobHeader = serde_json::from_value(v["header"].clone()).unwrap();
             assert_eq!(&header, blob.header(), "{what}");
-            assert_eq!(v["version"], 1);
+            assert_eq!(v["version"], 2);
             assert_eq!(v["payload_offset"], blob.payload_offset(), "{what}");
             assert_eq!(v["payload_bytes"], blob.payload_bytes().len(), "{what}");
             let weights: Vec<f64> = serde_json::from_value(v["weights"].clone()).unwrap();
@@ -232,6 +232,42 @@ fn python_reader_agrees_with_the_rust_decoder() {
             assert!(text.contains("crc32 ok"), "{what}: {text}");
             assert!(text.contains(&format!("{element:?}")), "{what}: {text}");
         }
+    }
+}
+
+/// The Python reader reads the frozen version-1 fixtures as the Rust decoder does: the
+/// header upgraded to the version-2 shape (the same header as the version-2 twin's) and
+/// the same weights.
+#[test]
+fn python_reader_upgrades_version_1_blobs_as_the_rust_decoder_does() {
+    for f in fixtures() {
+        let path = workspace().join(format!("tests/fixtures/v1/{}.blob", f.name));
+        let out = Command::new("python3")
+            .arg(workspace().join("scripts/read_blob.py"))
+            .arg(&path)
+            .arg("--json")
+            .output()
+            .expect("python3 must be installed");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["version"], 1);
+        let bytes = std::fs::read(&path).unwrap();
+        let blob = Blob::decode(&bytes).unwrap();
+        assert_eq!(blob.version(), 1);
+        let header: BlobHeader = serde_json::from_value(v["header"].clone()).unwrap();
+        assert_eq!(&header, blob.header(), "{}", f.name);
+        assert_eq!(
+            &header, &f.header,
+            "{}: the version-2 fixture's header",
+            f.name
+        );
+        let weights: Vec<f64> = serde_json::from_value(v["weights"].clone()).unwrap();
+        let rust: Vec<f64> = blob.weight_iter().map(f64::from).collect();
+        assert_eq!(weights, rust, "{}", f.name);
     }
 }
 

@@ -110,7 +110,7 @@ fn costs_of(
 fn in_place_costs(bytes: &[u8], states: &Path) -> Vec<f64> {
     use controller_core::controller::*;
     let blob = Blob::decode(bytes).unwrap();
-    let model = blob.header().problem;
+    let model = controller_core::ProblemModel::<f64>::from_record(&blob.header().problem).unwrap();
     macro_rules! run {
         ($ty:ty, $n:literal, $m:literal) => {{
             let c = <$ty>::from_blob(bytes).unwrap();
@@ -141,7 +141,8 @@ struct Run {
 fn closed_loop(bytes: &[u8], states: &Path) -> Run {
     let blob = LoadedBlob::new(bytes.to_vec()).unwrap();
     let controller = blob.controller().unwrap();
-    let model = controller.header().problem;
+    let model =
+        controller_core::ProblemModel::<f64>::from_record(&controller.header().problem).unwrap();
     let set = read_states(states, model.state_dim()).unwrap();
     let lp = ClosedLoop::new(model, Scenario::Nominal);
     let mut policy = blob.policy().unwrap();

@@ -52,13 +52,13 @@ fn train_export_simulate_beats_the_untrained_controller_and_matches_eval() {
         assert!(run.join(f).is_file(), "{f} missing");
     }
     let (header, params) = load_weights_json(&run.join("weights.json")).unwrap();
-    let ProblemModel::Quadrotor(_) = header.problem else {
+    let Ok(ProblemModel::Quadrotor(_)) = ProblemModel::<f64>::from_record(&header.problem) else {
         panic!("not a quadrotor")
     };
 
     // The same states for everything: drawn from the problem's distribution.
     let states_path = dir.path().join("states.csv");
-    let model = header.problem;
+    let model = controller_core::ProblemModel::<f64>::from_record(&header.problem).unwrap();
     let (mut mean, mut std) = (vec![0.0; 12], vec![0.0; 12]);
     model.initial_mean(&mut mean).unwrap();
     model.initial_std(&mut std).unwrap();

@@ -99,7 +99,7 @@ fn load(
     let blob = Blob::decode(&bytes).unwrap();
     let header = blob.header().clone();
     let params = blob.weight_iter().map(f64::from).collect();
-    let set = read_states(&fixtures().join(states), header.problem.state_dim()).unwrap();
+    let set = read_states(&fixtures().join(states), header.state_dim as usize).unwrap();
     (header, params, set)
 }
 
@@ -148,7 +148,7 @@ fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
             .all(|(c, e)| c.is_finite() && *c > 0.0 && e.is_finite()),
         "{name}: non-finite or non-positive figures {got:?}"
     );
-    let model = header.problem;
+    let model = controller_core::ProblemModel::<f64>::from_record(&header.problem).unwrap();
     let lp = ClosedLoop::new(model, Scenario::Nominal);
     let mut zero = ZeroControl(model.state_dim(), model.control_dim());
     let idle = mean(

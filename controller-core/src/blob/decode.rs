@@ -5,10 +5,13 @@ use super::crc::crc32;
 use super::error::BlobError;
 use super::format::ElementType;
 use super::format::{
-    CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MIN_BLOB_LEN, PAYLOAD_ALIGN,
+    CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MIN_BLOB_LEN, OLDEST_FORMAT_VERSION,
+    PAYLOAD_ALIGN,
 };
 use super::header::BlobHeader;
 use super::payload;
+use super::v1::HeaderV1;
+use crate::record::FromRecord;
 use crate::value_net::{f16, Encoding, RowScaledI8};
 
 /// A decoded, validated blob, borrowing its payload from the input bytes.
@@ -17,6 +20,7 @@ pub struct Blob<'a> {
     header: BlobHeader,
     payload: &'a [u8],
     payload_offset: usize,
+    version: u16,
 }
 
 /// Where the parts of a blob with a given header length lie.
@@ -27,12 +31,12 @@ struct Layout {
 
 impl Layout {
     /// `header_end` = offset of the first byte after the postcard header.
-    fn new(header_end: usize, header: &BlobHeader) -> Option<Self> {
+    fn new(header_end: usize, payload_bytes: Option<usize>) -> Option<Self> {
         let payload_offset = header_end
             .div_ceil(PAYLOAD_ALIGN)
             .checked_mul(PAYLOAD_ALIGN)?;
         let total = payload_offset
-            .checked_add(header.payload_bytes()?)?
+            .checked_add(payload_bytes?)?
             .checked_add(CHECKSUM_LEN)?;
         Some(Self {
             payload_offset,
@@ -45,25 +49,59 @@ fn read_u32_le(bytes: &[u8]) -> Option<u32> {
     Some(u32::from_le_bytes(bytes.get(..4)?.try_into().ok()?))
 }
 
-/// Decodes the header that starts at [`HEADER_OFFSET`] of `region`, returning it and
-/// the offset (in `region`) just after it.
-fn decode_header(region: &[u8]) -> Result<(BlobHeader, usize), BlobError> {
+/// A decoded header of either version, not yet validated.
+// One value, on the stack of a decode: the size difference costs nothing that boxing
+// (unavailable without alloc) would save.
+#[allow(clippy::large_enum_variant)]
+enum AnyHeader {
+    V1(HeaderV1),
+    V2(BlobHeader),
+}
+
+impl AnyHeader {
+    /// The header's payload size, for the layout (before validation).
+    fn payload_bytes(&self) -> Option<usize> {
+        match self {
+            Self::V1(h) => h.payload.element.payload_bytes(&h.network),
+            Self::V2(h) => h.payload_bytes(),
+        }
+    }
+
+    /// The validated version-2 header ([`HeaderV1::upgrade`] for version 1).
+    fn validate(self) -> Result<BlobHeader, BlobError> {
+        match self {
+            Self::V1(h) => h.upgrade(),
+            Self::V2(h) => {
+                h.validate()?;
+                Ok(h)
+            }
+        }
+    }
+}
+
+/// Decodes the header of format `version` that starts at [`HEADER_OFFSET`] of
+/// `region`, returning it and the offset (in `region`) just after it.
+fn decode_header(region: &[u8], version: u16) -> Result<(AnyHeader, usize), BlobError> {
     let after_prefix = region
         .get(HEADER_OFFSET..)
         .ok_or(BlobError::HeaderUndecodable)?;
-    let (header, rest) = postcard::take_from_bytes::<BlobHeader>(after_prefix)
-        .map_err(|_| BlobError::HeaderUndecodable)?;
+    let (header, rest) = if version == OLDEST_FORMAT_VERSION {
+        postcard::take_from_bytes::<HeaderV1>(after_prefix).map(|(h, r)| (AnyHeader::V1(h), r))
+    } else {
+        postcard::take_from_bytes::<BlobHeader>(after_prefix).map(|(h, r)| (AnyHeader::V2(h), r))
+    }
+    .map_err(|_| BlobError::HeaderUndecodable)?;
     Ok((header, region.len() - rest.len()))
 }
 
 /// Explains a checksum failure: a readable header that declares another length points
 /// at truncation or trailing bytes rather than at corruption.
-fn diagnose_checksum(bytes: &[u8], stored: u32, computed: u32) -> BlobError {
+fn diagnose_checksum(bytes: &[u8], version: u16, stored: u32, computed: u32) -> BlobError {
     let mismatch = BlobError::ChecksumMismatch { stored, computed };
-    let Ok((header, header_end)) = decode_header(bytes) else {
+    let Ok((header, header_end)) = decode_header(bytes, version) else {
         return mismatch;
     };
-    let Some(layout) = Layout::new(header_end, &header) else {
+    let Some(layout) = Layout::new(header_end, header.payload_bytes()) else {
         return mismatch;
     };
     let found = bytes.len();
@@ -113,7 +151,7 @@ impl<'a> Blob<'a> {
     /// let mut bad = bytes.to_vec();
     /// bad[100] ^= 1;
     /// assert!(matches!(Blob::decode(&bad), Err(BlobError::ChecksumMismatch { .. })));
-    /// assert!(matches!(Blob::decode(&bytes[..200]), Err(BlobError::Truncated { .. })));
+    /// assert!(matches!(Blob::decode(&bytes[..400]), Err(BlobError::Truncated { .. })));
     /// # Ok::<(), BlobError>(())
     /// ```
     pub fn decode(bytes: &'a [u8]) -> Result<Self, BlobError> {
@@ -135,7 +173,7 @@ impl<'a> Blob<'a> {
             .and_then(|v| v.try_into().ok())
             .map(u16::from_le_bytes)
             .ok_or(truncated)?;
-        if version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
             return Err(BlobError::UnsupportedVersion { found: version });
         }
         if found < MIN_BLOB_LEN {
@@ -148,10 +186,10 @@ impl<'a> Blob<'a> {
         let stored = read_u32_le(crc).ok_or(truncated)?;
         let computed = crc32(body);
         if stored != computed {
-            return Err(diagnose_checksum(bytes, stored, computed));
+            return Err(diagnose_checksum(bytes, version, stored, computed));
         }
         // 3. Header: decoding, the zero padding after it, then its fields.
-        let (header, header_end) = decode_header(body)?;
+        let (header, header_end) = decode_header(body, version)?;
         let pad_end = header_end
             .div_ceil(PAYLOAD_ALIGN)
             .saturating_mul(PAYLOAD_ALIGN)
@@ -160,12 +198,13 @@ impl<'a> Blob<'a> {
         if padding.iter().any(|&b| b != 0) {
             return Err(BlobError::InvalidPadding);
         }
-        header.validate()?;
+        let header = header.validate()?;
         // 4. Exact length (a layout that overflows usize needs more bytes than exist).
-        let layout = Layout::new(header_end, &header).ok_or(BlobError::Truncated {
-            needed: usize::MAX,
-            found,
-        })?;
+        let layout =
+            Layout::new(header_end, header.payload_bytes()).ok_or(BlobError::Truncated {
+                needed: usize::MAX,
+                found,
+            })?;
         if layout.total > found {
             return Err(BlobError::Truncated {
                 needed: layout.total,
@@ -185,7 +224,26 @@ impl<'a> Blob<'a> {
             header,
             payload,
             payload_offset: layout.payload_offset,
+            version,
         })
+    }
+
+    /// The blob's problem as the type `P` (read from the record in f64, then checked
+    /// against the header's n, m and bounds): a blob of another problem is refused
+    /// ([`BlobError::ProblemMismatch`], or [`BlobError::UnknownProblem`] for
+    /// [`ProblemModel`](crate::ProblemModel)), and so is a constant outside its domain
+    /// ([`BlobError::Constant`]). [`decode`](Self::decode) followed by this is what a
+    /// tool that loads blobs of known problems accepts.
+    pub fn problem<P: FromRecord<f64>>(&self) -> Result<P, BlobError> {
+        let problem = P::from_record(&self.header.problem)?;
+        self.header.check_problem(&problem)?;
+        Ok(problem)
+    }
+
+    /// The format version the blob was written in (1 or 2; a version-1 header is
+    /// upgraded on decoding, so [`header`](Self::header) is the same either way).
+    pub fn version(&self) -> u16 {
+        self.version
     }
 
     /// The validated header.

@@ -2,8 +2,10 @@
 
 use core::fmt;
 
-use super::format::{ElementType, FORMAT_VERSION};
+use super::format::{ElementType, FORMAT_VERSION, OLDEST_FORMAT_VERSION};
 use crate::limits::LimitError;
+use crate::models::BUILT_IN_PROBLEMS;
+use crate::record::{ConstantError, Name, RecordError};
 use crate::value_net::NetworkShape;
 
 /// Why a blob (or a header and weights) could not be loaded. One variant per fault.
@@ -70,13 +72,29 @@ pub enum BlobError {
         /// The value found.
         found: usize,
     },
-    /// The blob is for another kind of problem than the compiled controller.
+    /// The blob is for another problem than the one the controller (or the reader) was
+    /// built for.
     ProblemMismatch {
-        /// The compiled problem kind.
-        expected: &'static str,
-        /// The blob's problem kind.
-        found: &'static str,
+        /// The compiled problem's name.
+        expected: Name,
+        /// Its id.
+        expected_id: u32,
+        /// The blob's problem name.
+        found: Name,
+        /// The blob's problem id.
+        found_id: u32,
     },
+    /// The blob's problem is none of the problems this reader was built with (a
+    /// user's problem read by the built-in tools): load it with the tools built for it.
+    UnknownProblem {
+        /// The blob's problem id.
+        id: u32,
+        /// The blob's problem name.
+        name: Name,
+    },
+    /// A constant of the blob's problem record is missing, unknown, duplicated,
+    /// non-finite or outside its domain.
+    Constant(ConstantError),
     /// The blob's network shape is not the compiled one.
     ShapeMismatch {
         /// The compiled shape.
@@ -131,7 +149,8 @@ impl fmt::Display for BlobError {
             ),
             Self::UnsupportedVersion { found } => write!(
                 f,
-                "blob format version {found} is not supported (this build reads version {FORMAT_VERSION})"
+                "blob format version {found} is not supported (this build reads versions \
+                 {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION})"
             ),
             Self::ChecksumMismatch { stored, computed } => write!(
                 f,
@@ -153,10 +172,23 @@ impl fmt::Display for BlobError {
                 expected,
                 found,
             } => write!(f, "dimension mismatch ({what}): expected {expected}, found {found}"),
-            Self::ProblemMismatch { expected, found } => write!(
+            Self::ProblemMismatch {
+                expected,
+                expected_id,
+                found,
+                found_id,
+            } => write!(
                 f,
-                "problem mismatch: the controller is compiled for {expected}, the blob is for {found}"
+                "problem mismatch: the controller is built for problem {expected} (id \
+                 {expected_id}), the blob is for problem {found} (id {found_id})"
             ),
+            Self::UnknownProblem { id, name } => write!(
+                f,
+                "the blob is for problem {name} (id {id}), which this build does not know (it \
+                 knows {BUILT_IN_PROBLEMS}); load it with the tools built for that problem (the \
+                 binary of the crate that defines it)"
+            ),
+            Self::Constant(e) => write!(f, "invalid blob header: {e}"),
             Self::ShapeMismatch { compiled, blob } => write!(
                 f,
                 "network shape mismatch: compiled d={} W={} nTh={} r={}, blob d={} W={} nTh={} r={}",
@@ -197,4 +229,29 @@ impl core::error::Error for BlobError {}
 /// [`BlobError::InvalidHeader`] with `reason`.
 pub(super) fn invalid(reason: &'static str) -> BlobError {
     BlobError::InvalidHeader { reason }
+}
+
+impl From<RecordError> for BlobError {
+    /// The variant of the same name; a problem type's invalid names become
+    /// [`BlobError::InvalidHeader`].
+    fn from(e: RecordError) -> Self {
+        match e {
+            RecordError::ProblemMismatch {
+                expected,
+                expected_id,
+                found,
+                found_id,
+            } => Self::ProblemMismatch {
+                expected,
+                expected_id,
+                found,
+                found_id,
+            },
+            RecordError::UnknownProblem { id, name } => Self::UnknownProblem { id, name },
+            RecordError::Constant(c) => Self::Constant(c),
+            RecordError::InvalidSpec => {
+                invalid("the problem type's NAME or a constant's name is not a valid record name")
+            }
+        }
+    }
 }

@@ -12,8 +12,12 @@ compile_error!("the weight blob's zero-copy f32 payload needs a little-endian ta
 
 /// The first four bytes of every blob.
 pub const MAGIC: [u8; 4] = *b"JFBC";
-/// The format version this crate writes and reads.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this crate writes (version 2: the problem as a
+/// [`ProblemRecord`](crate::record::ProblemRecord)).
+pub const FORMAT_VERSION: u16 = 2;
+/// The oldest format version this crate reads (version 1: the problem as a built-in
+/// variant; upgraded to version 2 on decoding).
+pub const OLDEST_FORMAT_VERSION: u16 = 1;
 /// Length of magic + version: the header starts here.
 pub const HEADER_OFFSET: usize = 6;
 /// Length of the trailing CRC-32.
@@ -23,8 +27,11 @@ pub const PAYLOAD_ALIGN: usize = 4;
 /// The shortest byte string that can be a blob: magic, version, CRC (the header then
 /// fails to decode).
 pub const MIN_BLOB_LEN: usize = HEADER_OFFSET + CHECKSUM_LEN;
-/// The largest number of entries of [`BlobHeader::bounds`](crate::BlobHeader::bounds).
-pub const MAX_BOUND_PATTERN: usize = 4;
+/// The largest number of entries of [`BlobHeader::bounds`](crate::BlobHeader::bounds):
+/// the control bounds must repeat with a period of at most this many controls.
+pub const MAX_BOUND_PATTERN: usize = 16;
+/// [`MAX_BOUND_PATTERN`] of format version 1.
+pub const MAX_BOUND_PATTERN_V1: usize = 4;
 
 /// Encoding of the payload (see `docs/blob-format.md` for the byte layouts).
 ///

@@ -1,6 +1,6 @@
-//! [`BlobHeader`]: what a blob says about itself (problem, network shape, solver
-//! settings, provenance, bounds, payload), and its validation against the problem and
-//! [`crate::limits`].
+//! [`BlobHeader`]: what a blob says about itself (problem record, network shape, solver
+//! settings, provenance, bounds, payload), its validation on its own and against
+//! [`crate::limits`], and its check against a problem type.
 
 use core::fmt;
 
@@ -9,9 +9,10 @@ use serde::{Deserialize, Serialize};
 use super::error::{invalid, BlobError};
 use super::format::{ElementType, MAX_BOUND_PATTERN};
 use crate::fixed_point::FixedPointSettings;
-use crate::limits::StepDimensions;
-use crate::models::{ProblemModel, BICYCLE_CONTROL_DIM, QUADROTOR_CONTROL_DIM};
+use crate::limits::{self, StepDimensions};
+use crate::models::ProblemModel;
 use crate::problem::Problem;
+use crate::record::{ProblemRecord, RecordedProblem};
 use crate::scalar::Real;
 use crate::value_net::NetworkShape;
 
@@ -101,30 +102,32 @@ impl ControlBound {
 }
 
 /// The control bounds as a repeating pattern: control coordinate `j` has the bounds of
-/// entry `j mod len` (quadrotor: 4 entries, one per control, all unbounded; bicycles: 2
-/// entries, (δ, a), repeated for every bicycle).
+/// entry `j mod len`, `len` the smallest period of the bounds (quadrotor: 1 entry,
+/// unbounded; bicycles: 2 entries, (δ, a), repeated for every bicycle). Control bounds
+/// that do not repeat within [`MAX_BOUND_PATTERN`] controls cannot be written.
 pub type BoundPattern = heapless::Vec<ControlBound, MAX_BOUND_PATTERN>;
 
 /// Everything a controller needs besides the weights, postcard-encoded after the
 /// version (fields in this order; see `docs/blob-format.md`).
 ///
-/// The horizon T and the number of steps nt (h = T / nt) are constants of the problem.
+/// The problem is a [`ProblemRecord`]: its id, name and named constants. The horizon
+/// T and the number of steps nt (h = T / nt) are among its constants.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BlobHeader {
-    /// The problem with every constant.
-    pub problem: ProblemModel<f64>,
+    /// The problem: id, name and every constant.
+    pub problem: ProblemRecord,
     /// n, which must equal the problem's state dimension.
     pub state_dim: u32,
     /// m, which must equal the problem's control dimension.
     pub control_dim: u32,
     /// The value network's dimensions (input_dim = n + 1).
     pub network: NetworkShape,
-    /// The activation (always [`Activation::LogCosh`] in version 1).
+    /// The activation (always [`Activation::LogCosh`]).
     pub activation: Activation,
     /// The deployed fixed-point solver's α, tol, max_iter and halvings.
     pub solver: FixedPointSettings<f64>,
-    /// The control box, written out for other tools; must equal the one the problem's
-    /// constants imply ([`bound_pattern`]).
+    /// The control box, written out for tools that do not know the problem; must equal
+    /// the one the problem's constants imply ([`bound_pattern`]).
     pub bounds: BoundPattern,
     /// Training provenance.
     pub provenance: Provenance,
@@ -132,92 +135,69 @@ pub struct BlobHeader {
     pub payload: Payload,
 }
 
-/// The bound pattern the problem's constants imply (see [`BoundPattern`]).
-pub fn bound_pattern(problem: &ProblemModel<f64>) -> BoundPattern {
-    let block = match problem {
-        ProblemModel::Quadrotor(_) => QUADROTOR_CONTROL_DIM,
-        ProblemModel::Bicycles(_) => BICYCLE_CONTROL_DIM,
-    };
+/// A problem that a blob header can describe: its [`ProblemRecord`] besides its
+/// dimensions and bounds. Every [`RecordedProblem`] in f64 is one, and so is
+/// [`ProblemModel`].
+pub trait ToRecord: Problem<f64> {
+    /// The problem's record.
+    fn record(&self) -> Result<ProblemRecord, BlobError>;
+}
+
+impl<P: RecordedProblem<f64>> ToRecord for P {
+    fn record(&self) -> Result<ProblemRecord, BlobError> {
+        Ok(self.to_record()?)
+    }
+}
+
+impl ToRecord for ProblemModel<f64> {
+    fn record(&self) -> Result<ProblemRecord, BlobError> {
+        Ok(self.to_record()?)
+    }
+}
+
+/// The bounds of control coordinate `j`, as a [`ControlBound`].
+fn control_bound<S: Real, P: Problem<S>>(problem: &P, j: usize) -> Option<ControlBound> {
+    problem
+        .control_bounds(j)
+        .map(|(lo, hi)| ControlBound::from_pair(lo.to_f64(), hi.to_f64()))
+}
+
+/// The bound pattern a problem implies (see [`BoundPattern`]): the bounds of the
+/// first p controls, p the smallest period of all m. [`BlobError::InvalidHeader`] when
+/// the problem has no control or its bounds have no period of at most
+/// [`MAX_BOUND_PATTERN`].
+pub fn bound_pattern<S: Real, P: Problem<S>>(problem: &P) -> Result<BoundPattern, BlobError> {
+    let m = problem.control_dim();
+    let period = (1..=m.min(MAX_BOUND_PATTERN))
+        .find(|&p| (p..m).all(|j| control_bound(problem, j) == control_bound(problem, j % p)))
+        .ok_or(invalid(
+            "the control bounds must repeat with a period of at most 16 controls (and m ≥ 1)",
+        ))?;
     let mut pattern = BoundPattern::new();
-    for j in 0..block.min(MAX_BOUND_PATTERN) {
-        if let Some((lo, hi)) = problem.control_bounds(j) {
-            // Capacity is MAX_BOUND_PATTERN and j < MAX_BOUND_PATTERN: never full.
-            let _ = pattern.push(ControlBound::from_pair(lo, hi));
-        }
+    for j in 0..period {
+        let bound = control_bound(problem, j).ok_or(invalid(
+            "the problem has fewer control bounds than controls",
+        ))?;
+        // period ≤ MAX_BOUND_PATTERN, the capacity: never full.
+        let _ = pattern.push(bound);
     }
-    pattern
+    Ok(pattern)
 }
 
-/// Checks that every constant of a problem is finite and in its domain (masses, wheel
-/// bases, bounds, radii and horizons positive, weights and standard deviations
-/// non-negative, δ_max < π/2, at least one step and one bicycle). Generic so that the
-/// controller can check the constants again after converting them to f32.
-///
-/// Then the limits of [`crate::limits::check_model`]: sizes (nt, N, T) and the magnitude
-/// of every constant, in `S` ([`BlobError::Limit`]).
+/// Checks that every constant of a built-in problem is finite and in its domain, in the
+/// scalar `S` of the model (so that a constant that is finite in f64 but overflows f32
+/// is refused): the checks of [`RecordedProblem::to_record`], which name the constant
+/// and its domain.
 pub fn validate_model<S: Real>(model: &ProblemModel<S>) -> Result<(), BlobError> {
-    validate_domains(model)?;
-    crate::limits::check_model(model).map_err(BlobError::Limit)
-}
-
-fn validate_domains<S: Real>(model: &ProblemModel<S>) -> Result<(), BlobError> {
-    let pos = |x: S| x.is_finite() && x > S::ZERO;
-    let nonneg = |x: S| x.is_finite() && x >= S::ZERO;
-    let check = |ok: bool, reason: &'static str| if ok { Ok(()) } else { Err(invalid(reason)) };
-    match model {
-        ProblemModel::Quadrotor(q) => {
-            check(pos(q.mass), "quadrotor mass must be finite and > 0")?;
-            check(q.gravity.is_finite(), "quadrotor gravity must be finite")?;
-            check(pos(q.beta), "quadrotor beta must be finite and > 0")?;
-            check(
-                nonneg(q.terminal_weight),
-                "quadrotor terminal weight must be ≥ 0",
-            )?;
-            check(
-                q.target.iter().all(|x| x.is_finite()),
-                "quadrotor target must be finite",
-            )?;
-            check(nonneg(q.initial_std), "quadrotor initial std must be ≥ 0")?;
-            check(pos(q.horizon), "quadrotor horizon must be finite and > 0")?;
-            check(q.steps >= 1, "quadrotor steps must be ≥ 1")
-        }
-        ProblemModel::Bicycles(b) => {
-            check(b.count >= 1, "bicycle count must be ≥ 1")?;
-            check(pos(b.wheelbase), "bicycle wheelbase must be finite and > 0")?;
-            check(
-                pos(b.steer_max) && b.steer_max < S::HALF * S::PI,
-                "bicycle steering bound must be in (0, π/2)",
-            )?;
-            check(pos(b.accel_max), "bicycle acceleration bound must be > 0")?;
-            check(b.radius.is_finite(), "bicycle circle radius must be finite")?;
-            check(
-                nonneg(b.tracking_weight),
-                "bicycle tracking weight must be ≥ 0",
-            )?;
-            check(
-                nonneg(b.interaction_weight),
-                "bicycle interaction weight must be ≥ 0",
-            )?;
-            check(
-                pos(b.interaction_radius),
-                "bicycle interaction radius must be > 0",
-            )?;
-            check(
-                nonneg(b.terminal_weight),
-                "bicycle terminal weight must be ≥ 0",
-            )?;
-            check(nonneg(b.initial_std), "bicycle initial std must be ≥ 0")?;
-            check(pos(b.horizon), "bicycle horizon must be finite and > 0")?;
-            check(b.steps >= 1, "bicycle steps must be ≥ 1")
-        }
-    }
+    model.to_record()?;
+    Ok(())
 }
 
 impl BlobHeader {
-    /// A header for `problem` and `network` with every derived field filled in (n, m,
-    /// activation, bounds, payload length), validated.
-    pub fn new(
-        problem: ProblemModel<f64>,
+    /// A header for `problem` and `network` with every derived field filled in (the
+    /// record, n, m, activation, bounds, payload length), validated.
+    pub fn new<P: ToRecord>(
+        problem: P,
         network: NetworkShape,
         solver: FixedPointSettings<f64>,
         provenance: Provenance,
@@ -227,13 +207,13 @@ impl BlobHeader {
             .param_count()
             .ok_or_else(|| invalid("network shape: invalid or too large"))?;
         let header = Self {
+            problem: problem.record()?,
             state_dim: u32::try_from(problem.state_dim()).map_err(|_| too_big())?,
             control_dim: u32::try_from(problem.control_dim()).map_err(|_| too_big())?,
-            bounds: bound_pattern(&problem),
-            problem,
             network,
             activation: Activation::LogCosh,
             solver,
+            bounds: bound_pattern(&problem)?,
             provenance,
             payload: Payload {
                 element: ElementType::F32Le,
@@ -241,33 +221,33 @@ impl BlobHeader {
             },
         };
         header.validate()?;
+        header.check_problem(&problem)?;
         Ok(header)
     }
 
-    /// Checks the header on its own: the network shape ([`NetworkShape::validate`] and
-    /// [`crate::limits::check_shape`]), the problem's constants ([`validate_model`]), n
-    /// and m against the problem, the network's input dimension against n + 1, the
-    /// solver settings ([`FixedPointSettings::check`]), a finite final loss, the
-    /// bounds against the problem, and the payload length against the shape's parameter
-    /// count. A header that passes has a finite [`crate::limits::work_bound`].
+    /// Checks the header on its own, without knowing its problem type: the network
+    /// shape ([`NetworkShape::validate`] and [`crate::limits::check_shape`]), the
+    /// record's constants finite, n and m within [`limits::STATE_DIM`] and
+    /// [`limits::CONTROL_DIM`], the network's input dimension against n + 1, the solver
+    /// settings ([`FixedPointSettings::check`]), a finite final loss, the bounds well
+    /// formed (1 to m entries, finite ends, lower ≤ upper), and the payload length
+    /// against the shape's parameter count. A header that passes has a finite
+    /// [`crate::limits::work_bound`]. The problem itself (its id, its constants'
+    /// domains, n, m and the bounds it implies) is checked when the record is read into
+    /// a problem type ([`FromRecord::from_record`](crate::record::FromRecord::from_record), then
+    /// [`check_problem`](Self::check_problem)).
     pub fn validate(&self) -> Result<(), BlobError> {
         self.network.validate().map_err(|_| {
             invalid("network shape: width, depth and rank must be ≥ 1, input_dim ≥ 2")
         })?;
-        crate::limits::check_shape(&self.network).map_err(BlobError::Limit)?;
-        validate_model(&self.problem)?;
-        let n = self.problem.state_dim();
-        let m = self.problem.control_dim();
-        check_dim(
-            "header state_dim vs the problem's n",
-            n,
-            self.state_dim as usize,
-        )?;
-        check_dim(
-            "header control_dim vs the problem's m",
-            m,
-            self.control_dim as usize,
-        )?;
+        limits::check_shape(&self.network).map_err(BlobError::Limit)?;
+        self.problem.validate()?;
+        let n = self.state_dim as usize;
+        let m = self.control_dim as usize;
+        limits::STATE_DIM.check_count(n).map_err(BlobError::Limit)?;
+        limits::CONTROL_DIM
+            .check_count(m)
+            .map_err(BlobError::Limit)?;
         check_dim(
             "network input_dim vs n + 1",
             n.saturating_add(1),
@@ -277,8 +257,24 @@ impl BlobHeader {
         if !self.provenance.final_loss.is_finite() {
             return Err(invalid("provenance: final loss must be finite"));
         }
-        if self.bounds != bound_pattern(&self.problem) {
-            return Err(invalid("bounds differ from the problem's constants"));
+        if self.bounds.is_empty() || self.bounds.len() > m {
+            return Err(invalid(
+                "bounds: the pattern needs 1 to m entries (one period of the control bounds)",
+            ));
+        }
+        let finite = |x: Option<f64>| x.is_none_or(f64::is_finite);
+        let ordered = |b: &ControlBound| match (b.lower, b.upper) {
+            (Some(lo), Some(hi)) => lo <= hi,
+            _ => true,
+        };
+        if !self
+            .bounds
+            .iter()
+            .all(|b| finite(b.lower) && finite(b.upper) && ordered(b))
+        {
+            return Err(invalid(
+                "bounds: every end must be finite (or absent) and lower ≤ upper",
+            ));
         }
         let expected = self
             .network
@@ -291,6 +287,43 @@ impl BlobHeader {
             });
         }
         Ok(())
+    }
+
+    /// Checks the header against the problem its record was read into: n and m, and
+    /// the bounds against the ones the problem implies ([`bound_pattern`]; compared in
+    /// `S` to within 4 ulps, so that a controller in f32 accepts the f64 header of its
+    /// own problem).
+    pub fn check_problem<S: Real, P: Problem<S>>(&self, problem: &P) -> Result<(), BlobError> {
+        check_dim(
+            "header state_dim vs the problem's n",
+            problem.state_dim(),
+            self.state_dim as usize,
+        )?;
+        check_dim(
+            "header control_dim vs the problem's m",
+            problem.control_dim(),
+            self.control_dim as usize,
+        )?;
+        let implied = bound_pattern(problem)?;
+        let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (None, None) => true,
+            (Some(a), Some(b)) => {
+                let (a, b) = (S::from_f64(a), S::from_f64(b));
+                let tol = S::from_f64(4.0) * S::EPSILON * a.abs().max(b.abs());
+                (a - b).abs() <= tol
+            }
+            _ => false,
+        };
+        let same = implied.len() == self.bounds.len()
+            && implied
+                .iter()
+                .zip(&self.bounds)
+                .all(|(a, b)| close(a.lower, b.lower) && close(a.upper, b.upper));
+        if same {
+            Ok(())
+        } else {
+            Err(invalid("bounds differ from the problem's constants"))
+        }
     }
 
     /// The bytes the payload takes ([`ElementType::payload_bytes`] of the network;

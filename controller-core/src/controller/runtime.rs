@@ -6,7 +6,7 @@
 //! same network mathematics ([`RuntimeValueNetwork`]) and the same fixed-point solve,
 //! with the working memory passed in by the caller (still no allocation here).
 
-use crate::blob::{validate_model, Blob, BlobError, BlobHeader};
+use crate::blob::{Blob, BlobError, BlobHeader};
 use crate::fixed_point::{
     fallback_control, scratch_len, solve, FixedPointSettings, Method, Termination,
 };
@@ -14,7 +14,8 @@ use crate::problem::{check_len, Problem};
 use crate::scalar::Real;
 use crate::value_net::{NetworkError, RuntimeValueNetwork};
 
-use super::{ControlError, FromProblemModel};
+use super::ControlError;
+use crate::record::FromRecord;
 
 /// What one [`RuntimeController::control`] call did (the control itself is written
 /// into the caller's slice).
@@ -42,7 +43,7 @@ pub struct RuntimeController<'a, S, P> {
     header: BlobHeader,
 }
 
-impl<'a, P: FromProblemModel<f32>> RuntimeController<'a, f32, P> {
+impl<'a, P: FromRecord<f32>> RuntimeController<'a, f32, P> {
     /// Decodes a blob and borrows its weights in place (`bytes` 4-byte aligned, as for
     /// [`Controller::from_blob`](super::Controller::from_blob)).
     pub fn from_blob(bytes: &'a [u8]) -> Result<Self, BlobError> {
@@ -52,12 +53,14 @@ impl<'a, P: FromProblemModel<f32>> RuntimeController<'a, f32, P> {
     }
 }
 
-impl<'a, S: Real, P: FromProblemModel<S>> RuntimeController<'a, S, P> {
+impl<'a, S: Real, P: FromRecord<S>> RuntimeController<'a, S, P> {
     /// A controller from a header and a parameter slice in [`crate::value_net::NetworkShape`]'s
     /// order, in any scalar type.
     pub fn from_parts(header: BlobHeader, params: &'a [S]) -> Result<Self, BlobError> {
         header.validate()?;
-        let problem = P::from_model(&header.problem)?;
+        // The record's constants, read in S: each in its domain after the conversion.
+        let problem = P::from_record(&header.problem).map_err(BlobError::from)?;
+        header.check_problem(&problem)?;
         let n = problem.state_dim();
         if header.network.input_dim != n.saturating_add(1) {
             return Err(BlobError::DimensionMismatch {
@@ -66,7 +69,6 @@ impl<'a, S: Real, P: FromProblemModel<S>> RuntimeController<'a, S, P> {
                 found: header.network.input_dim,
             });
         }
-        validate_model(&header.problem.cast::<S>())?;
         let settings = header.solver.cast::<S>();
         if !settings.is_valid() {
             return Err(BlobError::InvalidHeader {

@@ -25,7 +25,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::limits;
 use crate::problem::{check_len, DimensionError, Problem};
+use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
 /// State entries per bicycle: (x, y, ψ, v).
@@ -701,5 +703,102 @@ impl<S: Real> Problem<S> for Bicycles<S> {
             d += (x - g[0]).sq() + (y - g[1]).sq();
         }
         Ok((d / S::from_usize(self.count.max(1))).sqrt())
+    }
+}
+
+/// Record id 1 (the variant index of format version 1), name `bicycles`; the constants
+/// in field order.
+impl<S: Real> RecordedProblem<S> for Bicycles<S> {
+    const ID: u32 = 1;
+    const NAME: &'static str = "bicycles";
+    const CONSTANTS: &'static [ConstantSpec] = &[
+        ConstantSpec::count("count", "number of bicycles N", 5.0, limits::BICYCLES),
+        ConstantSpec::real("wheelbase", "wheelbase K", 0.5, limits::POSITIVE_CONSTANT),
+        ConstantSpec::real(
+            "steer_max",
+            "steering bound δ_max in rad (|δ| ≤ δ_max < π/2)",
+            0.5,
+            limits::STEER_MAX,
+        ),
+        ConstantSpec::real(
+            "accel_max",
+            "acceleration bound a_max (|a| ≤ a_max)",
+            2.0,
+            limits::POSITIVE_CONSTANT,
+        ),
+        ConstantSpec::real(
+            "radius",
+            "radius R of the circle of starts and goals",
+            2.0,
+            limits::REAL_CONSTANT,
+        ),
+        ConstantSpec::real(
+            "tracking_weight",
+            "tracking weight q",
+            1.0,
+            limits::NONNEGATIVE_CONSTANT,
+        ),
+        ConstantSpec::real(
+            "interaction_weight",
+            "interaction weight α_W",
+            1.0,
+            limits::NONNEGATIVE_CONSTANT,
+        ),
+        ConstantSpec::real(
+            "interaction_radius",
+            "interaction length scale r",
+            0.25,
+            limits::POSITIVE_CONSTANT,
+        ),
+        ConstantSpec::real(
+            "terminal_weight",
+            "terminal weight α_G",
+            10.0,
+            limits::NONNEGATIVE_CONSTANT,
+        ),
+        ConstantSpec::real(
+            "initial_std",
+            "standard deviation of every initial-state coordinate about the reference",
+            0.05,
+            limits::NONNEGATIVE_CONSTANT,
+        ),
+        ConstantSpec::real("horizon", "horizon T", 4.0, limits::HORIZON),
+        ConstantSpec::count("steps", "time steps nt (h = T/nt)", 60.0, limits::STEPS),
+    ];
+
+    fn constant(&self, name: &str) -> Option<f64> {
+        let value = match name {
+            "count" => return Some(self.count as f64),
+            "wheelbase" => self.wheelbase,
+            "steer_max" => self.steer_max,
+            "accel_max" => self.accel_max,
+            "radius" => self.radius,
+            "tracking_weight" => self.tracking_weight,
+            "interaction_weight" => self.interaction_weight,
+            "interaction_radius" => self.interaction_radius,
+            "terminal_weight" => self.terminal_weight,
+            "initial_std" => self.initial_std,
+            "horizon" => self.horizon,
+            "steps" => return Some(self.steps as f64),
+            _ => return None,
+        };
+        Some(value.to_f64())
+    }
+
+    fn from_constants(c: &ConstantValues<'_>) -> Result<Self, RecordError> {
+        Ok(Self {
+            count: c.count("count")?,
+            wheelbase: c.real("wheelbase")?,
+            steer_max: c.real("steer_max")?,
+            accel_max: c.real("accel_max")?,
+            radius: c.real("radius")?,
+            tracking_weight: c.real("tracking_weight")?,
+            interaction_weight: c.real("interaction_weight")?,
+            interaction_radius: c.real("interaction_radius")?,
+            terminal_weight: c.real("terminal_weight")?,
+            initial_std: c.real("initial_std")?,
+            horizon: c.real("horizon")?,
+            steps: c.count("steps")?,
+        })
     }
 }

@@ -1,5 +1,5 @@
 //! The benchmark problems of docs/problems.md, and [`ProblemModel`], the one type that
-//! holds either (for tools that load a blob of any kind).
+//! holds either (for tools that load a blob of either built-in problem).
 
 mod bicycles;
 mod quadrotor;
@@ -10,6 +10,7 @@ pub use quadrotor::{Quadrotor, QUADROTOR_CONTROL_DIM, QUADROTOR_STATE_DIM};
 use serde::{Deserialize, Serialize};
 
 use crate::problem::{DimensionError, Problem};
+use crate::record::{FromRecord, ProblemRecord, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
 /// Which benchmark problem, with all its constants.
@@ -30,14 +31,63 @@ impl<S: Real> ProblemModel<S> {
         }
     }
 
-    /// A short name: `"quadrotor"` or `"bicycles"`.
+    /// A short name: `"quadrotor"` or `"bicycles"` (the record's name).
     pub fn name(&self) -> &'static str {
         match self {
-            Self::Quadrotor(_) => "quadrotor",
-            Self::Bicycles(_) => "bicycles",
+            Self::Quadrotor(_) => <Quadrotor<S> as RecordedProblem<S>>::NAME,
+            Self::Bicycles(_) => <Bicycles<S> as RecordedProblem<S>>::NAME,
+        }
+    }
+
+    /// The record id: 0 or 1.
+    pub fn id(&self) -> u32 {
+        match self {
+            Self::Quadrotor(_) => <Quadrotor<S> as RecordedProblem<S>>::ID,
+            Self::Bicycles(_) => <Bicycles<S> as RecordedProblem<S>>::ID,
+        }
+    }
+
+    /// The problem's [`ProblemRecord`] ([`RecordedProblem::to_record`] of the model).
+    pub fn to_record(&self) -> Result<ProblemRecord, RecordError> {
+        match self {
+            Self::Quadrotor(q) => q.to_record(),
+            Self::Bicycles(b) => b.to_record(),
+        }
+    }
+
+    /// The built-in problem a record describes, in `S`; [`RecordError::UnknownProblem`]
+    /// (with the record's id and name) for a problem that is not built in.
+    pub fn from_record(record: &ProblemRecord) -> Result<Self, RecordError> {
+        if record.id == <Quadrotor<S> as RecordedProblem<S>>::ID {
+            <Quadrotor<S> as FromRecord<S>>::from_record(record).map(Self::Quadrotor)
+        } else if record.id == <Bicycles<S> as RecordedProblem<S>>::ID {
+            <Bicycles<S> as FromRecord<S>>::from_record(record).map(Self::Bicycles)
+        } else {
+            Err(RecordError::UnknownProblem {
+                id: record.id,
+                name: record.name,
+            })
         }
     }
 }
+
+/// The built-in problems, for messages: `"quadrotor (id 0), bicycles (id 1)"`.
+pub const BUILT_IN_PROBLEMS: &str = "quadrotor (id 0), bicycles (id 1)";
+
+// Implemented per scalar type rather than for every `S: Real`: another crate could
+// implement `RecordedProblem<ItsScalar>` for `ProblemModel<ItsScalar>`, which would
+// overlap the blanket implementation of `FromRecord` for every `RecordedProblem`.
+macro_rules! problem_model_from_record {
+    ($($s:ty),*) => {$(
+        /// Either built-in problem ([`ProblemModel::from_record`]).
+        impl FromRecord<$s> for ProblemModel<$s> {
+            fn from_record(record: &ProblemRecord) -> Result<Self, RecordError> {
+                ProblemModel::from_record(record)
+            }
+        }
+    )*};
+}
+problem_model_from_record!(f32, f64);
 
 /// Forwards a [`Problem`] method to the model inside a [`ProblemModel`].
 macro_rules! dispatch {

@@ -20,7 +20,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::limits;
 use crate::problem::{check_len, DimensionError, Problem};
+use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::{norm_sq, Real};
 
 /// State dimension of the quadrotor.
@@ -516,5 +518,116 @@ impl<S: Real> Problem<S> for Quadrotor<S> {
             + (z[1] - self.target[1]).sq()
             + (z[2] - self.target[2]).sq();
         Ok(d.sqrt())
+    }
+}
+
+/// The names of the target's entries in a record: `target_0` … `target_11`.
+const TARGET_NAMES: [&str; QUADROTOR_STATE_DIM] = [
+    "target_0",
+    "target_1",
+    "target_2",
+    "target_3",
+    "target_4",
+    "target_5",
+    "target_6",
+    "target_7",
+    "target_8",
+    "target_9",
+    "target_10",
+    "target_11",
+];
+
+/// The target's default entry `i` (2 for the position, 0 elsewhere).
+const fn default_target(i: usize) -> f64 {
+    if i < 3 {
+        2.0
+    } else {
+        0.0
+    }
+}
+
+/// The quadrotor's constants in field order, the target entry by entry.
+macro_rules! quadrotor_constants {
+    ($($i:literal)*) => {
+        [
+            ConstantSpec::real("mass", "mass M", 0.5, limits::POSITIVE_CONSTANT),
+            ConstantSpec::real(
+                "gravity",
+                "gravitational acceleration g",
+                1.0,
+                limits::REAL_CONSTANT,
+            ),
+            ConstantSpec::real(
+                "beta",
+                "exponent β of the running cost exp(β‖u‖²)",
+                1.0,
+                limits::BETA,
+            ),
+            ConstantSpec::real(
+                "terminal_weight",
+                "terminal weight α_G of G = α_G ‖z − z_target‖²",
+                1.0,
+                limits::NONNEGATIVE_CONSTANT,
+            ),
+            $(ConstantSpec::real(
+                TARGET_NAMES[$i],
+                "entry of the target state z_target of the terminal cost",
+                default_target($i),
+                limits::REAL_CONSTANT,
+            ),)*
+            ConstantSpec::real(
+                "initial_std",
+                "standard deviation of the initial position and angles (velocities start at 0)",
+                0.1,
+                limits::NONNEGATIVE_CONSTANT,
+            ),
+            ConstantSpec::real("horizon", "horizon T", 5.0, limits::HORIZON),
+            ConstantSpec::count("steps", "time steps nt (h = T/nt)", 250.0, limits::STEPS),
+        ]
+    };
+}
+
+const QUADROTOR_CONSTANTS: [ConstantSpec; 7 + QUADROTOR_STATE_DIM] =
+    quadrotor_constants!(0 1 2 3 4 5 6 7 8 9 10 11);
+
+/// Record id 0 (the variant index of format version 1), name `quadrotor`; the
+/// constants in field order, the target as `target_0` … `target_11`.
+impl<S: Real> RecordedProblem<S> for Quadrotor<S> {
+    const ID: u32 = 0;
+    const NAME: &'static str = "quadrotor";
+    const CONSTANTS: &'static [ConstantSpec] = &QUADROTOR_CONSTANTS;
+
+    fn constant(&self, name: &str) -> Option<f64> {
+        let value = match name {
+            "mass" => self.mass,
+            "gravity" => self.gravity,
+            "beta" => self.beta,
+            "terminal_weight" => self.terminal_weight,
+            "initial_std" => self.initial_std,
+            "horizon" => self.horizon,
+            "steps" => return Some(self.steps as f64),
+            _ => {
+                let i = TARGET_NAMES.iter().position(|&t| t == name)?;
+                *self.target.get(i)?
+            }
+        };
+        Some(value.to_f64())
+    }
+
+    fn from_constants(c: &ConstantValues<'_>) -> Result<Self, RecordError> {
+        let mut target = [S::ZERO; QUADROTOR_STATE_DIM];
+        for (t, name) in target.iter_mut().zip(TARGET_NAMES) {
+            *t = c.real(name)?;
+        }
+        Ok(Self {
+            mass: c.real("mass")?,
+            gravity: c.real("gravity")?,
+            beta: c.real("beta")?,
+            terminal_weight: c.real("terminal_weight")?,
+            target,
+            initial_std: c.real("initial_std")?,
+            horizon: c.real("horizon")?,
+            steps: c.count("steps")?,
+        })
     }
 }

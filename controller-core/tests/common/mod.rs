@@ -81,7 +81,7 @@ pub fn header_for(
 /// padding and the CRC like the encoder but checking nothing: for malformed-input tests.
 pub fn assemble(header: &BlobHeader, weights: &[f32]) -> Vec<u8> {
     let mut out = b"JFBC".to_vec();
-    out.extend_from_slice(&1u16.to_le_bytes());
+    out.extend_from_slice(&controller_core::blob::FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&postcard::to_allocvec(header).unwrap());
     while !out.len().is_multiple_of(4) {
         out.push(0);

@@ -9,9 +9,9 @@ use core::fmt::Write;
 
 use controller_core::controller::WarmStart;
 use controller_core::fixed_point::Termination;
-use controller_core::Problem;
+use controller_core::{FromRecord, Problem};
 
-use crate::shape::{Ctrl, INITIAL_STATE, M, N, STEPS};
+use crate::shape::{Ctrl, Plant, INITIAL_STATE, M, N, STEPS};
 
 /// Instruction counting on the target (nothing on the host).
 pub trait Clock {
@@ -64,7 +64,9 @@ pub fn run<W: Write>(
     clock: &dyn Clock,
     out: &mut W,
 ) -> Result<(), &'static str> {
-    let plant = controller.header().problem;
+    // The plant in f64, from the blob's record (the controller read it in f32).
+    let plant = Plant::from_record(&controller.header().problem)
+        .map_err(|_| "the blob's problem record does not build the plant")?;
     let h = plant.horizon() / plant.steps() as f64;
     let mut z = INITIAL_STATE;
     let mut z32 = [0.0f32; N];

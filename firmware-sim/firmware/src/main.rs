@@ -147,10 +147,10 @@ fn main() -> ! {
         Err(_) => fail("the embedded blob does not match the compiled controller"),
     };
     let load = elapsed(t0);
-    let plant = controller.header().problem;
+    let problem = &controller.header().problem;
     hprintln!("JFB-PIL 1");
     hprintln!("SELFCHECK ok");
-    hprintln!("PROBLEM {} {} {} {}", plant.name(), N, M, STEPS);
+    hprintln!("PROBLEM {} {} {} {}", problem.name, N, M, STEPS);
     hprintln!("ELEMENT {}", ELEMENT);
     hprintln!("LOAD {}", load);
 

@@ -30,6 +30,7 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hio};
 
 mod shape {
+    #![allow(dead_code)] // the lean image has no f64 plant (`Plant`)
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
 use shape::{Ctrl, ELEMENT, INITIAL_STATE, M, METHOD, N, STEPS};
@@ -161,7 +162,7 @@ fn main() -> ! {
     put(b"\n");
 
     let plant = controller.problem();
-    let h = (controller.header().problem.horizon() / STEPS.max(1) as f64) as f32;
+    let h = (f64::from(plant.horizon()) / STEPS.max(1) as f64) as f32;
     let mut z = [0.0f32; N];
     for (a, b) in z.iter_mut().zip(&INITIAL_STATE) {
         *a = *b as f32;

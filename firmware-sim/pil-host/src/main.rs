@@ -42,9 +42,9 @@ fn main() -> ExitCode {
         }
     };
     let mut out = String::new();
-    let plant = controller.header().problem;
+    let problem = &controller.header().problem;
     let _ = writeln!(out, "JFB-PIL 1\nSELFCHECK ok");
-    let _ = writeln!(out, "PROBLEM {} {} {} {}", plant.name(), N, M, STEPS);
+    let _ = writeln!(out, "PROBLEM {} {} {} {}", problem.name, N, M, STEPS);
     let _ = writeln!(out, "ELEMENT {ELEMENT}");
     let _ = writeln!(out, "LOAD 0\nSTACK 0");
     if let Err(msg) = closed_loop::both_passes(&controller, &NoClock, &mut out) {

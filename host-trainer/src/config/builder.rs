@@ -185,7 +185,14 @@ impl TrainConfig {
     /// The first invalid field, with its path and requirement.
     pub fn validate(self) -> Result<Self, ConfigError> {
         let model = self.problem.to_model();
-        limits::check_model(&model).map_err(|e| ConfigError::limit("problem", e))?;
+        controller_core::blob::validate_model(&model).map_err(|e| match e {
+            controller_core::BlobError::Constant(c) => ConfigError::new(
+                "problem",
+                format!("{} = {}", c.constant, c.value),
+                c.to_string(),
+            ),
+            e => ConfigError::new("problem", "", e.to_string()),
+        })?;
         let n = self.problem.state_dim();
         let net = &self.network;
         limits::WIDTH
