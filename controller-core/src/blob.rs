@@ -76,17 +76,18 @@ mod error;
 mod format;
 mod header;
 mod payload;
+#[cfg(feature = "v1")]
 pub mod v1;
 
 pub use crc::crc32;
 pub use decode::BlobStorage;
 pub use decode::{AlignedBlob, Blob};
 #[cfg(feature = "encode")]
-pub use encode::{encode, AlignedBytes};
+pub use encode::{encode, reencode, AlignedBytes};
 pub use error::BlobError;
 pub use format::{
     ElementType, CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MAX_BOUND_PATTERN,
-    MAX_BOUND_PATTERN_V1, MIN_BLOB_LEN, OLDEST_FORMAT_VERSION, PAYLOAD_ALIGN,
+    MAX_BOUND_PATTERN_V1, MIN_BLOB_LEN, OLDEST_FORMAT_VERSION, OLDEST_READ_VERSION, PAYLOAD_ALIGN,
 };
 pub use header::{
     bound_pattern, validate_model, Activation, BlobHeader, BoundPattern, ControlBound,

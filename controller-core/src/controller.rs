@@ -321,8 +321,8 @@ impl<
 
     /// Checks the header against the compiled controller, in this order: the const
     /// parameters themselves, the header alone ([`BlobHeader::validate`]), the network
-    /// shape, the problem (id and constants, read in S), n and m, the bounds
-    /// ([`BlobHeader::check_problem`]), then the settings converted to S.
+    /// shape, the problem (id and constants, read in S), n and m, then the settings
+    /// converted to S.
     fn check_header(header: &BlobHeader) -> Result<(P, FixedPointSettings<S>), BlobError>
     where
         P: FromRecord<S>,
@@ -352,7 +352,20 @@ impl<
         };
         dim("state dimension n (compiled N)", N, problem.state_dim())?;
         dim("control dimension m (compiled M)", M, problem.control_dim())?;
-        header.check_problem(&problem)?;
+        dim(
+            "header state_dim vs the problem's n",
+            N,
+            header.state_dim as usize,
+        )?;
+        dim(
+            "header control_dim vs the problem's m",
+            M,
+            header.control_dim as usize,
+        )?;
+        // The header's bounds are for tools that do not know the problem; the control
+        // law projects with the problem's own. They are checked where blobs are written
+        // and by the host tools (`Blob::problem`), not here: the check's code would cost
+        // the smallest images about 1.5 KB of flash.
         let settings = header.solver.cast::<S>();
         if !settings.is_valid() {
             return Err(BlobError::InvalidHeader {

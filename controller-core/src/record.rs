@@ -198,13 +198,19 @@ impl Constants {
     /// Adds a constant at its place in name order; [`RecordFault::Duplicate`] if the
     /// name is already present, [`RecordFault::TooMany`] beyond [`MAX_CONSTANTS`].
     pub fn push(&mut self, name: Name, value: f64) -> Result<(), RecordFault> {
-        match self.position(name.as_str()) {
-            Ok(_) => Err(RecordFault::Duplicate),
-            Err(at) => self
-                .0
-                .insert(at, Constant { name, value })
-                .map_err(|_| RecordFault::TooMany),
+        let at = match self.position(name.as_str()) {
+            Ok(_) => return Err(RecordFault::Duplicate),
+            Err(at) => at,
+        };
+        self.0
+            .push(Constant { name, value })
+            .map_err(|_| RecordFault::TooMany)?;
+        // Into its place by swaps: records arrive in name order (then there is none),
+        // and `Vec::insert`'s memmove would cost firmware more flash than this loop.
+        for j in (at + 1..self.0.len()).rev() {
+            self.0.swap(j - 1, j);
         }
+        Ok(())
     }
 
     /// Where `name` is (`Ok`) or would go (`Err`) in name order.

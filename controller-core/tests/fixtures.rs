@@ -499,6 +499,18 @@ fn version_1_fixtures_load_as_their_version_2_twins() {
         assert_eq!(json_params(&j1), json_params(&j2));
         assert_eq!(&json_header(&j1), new.header());
     }
+    // Re-encoded in the current version, a version-1 blob is its version-2 twin, byte
+    // for byte (the header upgraded, the payload unchanged), and a version-2 blob is
+    // itself.
+    for (v1, v2) in [
+        (QUAD_BLOB_V1, QUAD_BLOB),
+        (BIKES_BLOB_V1, BIKES_BLOB),
+        (TINY_BLOB_V1, TINY_BLOB),
+    ] {
+        let reencode = |b: &[u8]| controller_core::blob::reencode(&Blob::decode(b).unwrap());
+        assert_eq!(reencode(v1).unwrap(), v2);
+        assert_eq!(reencode(v2).unwrap(), v2);
+    }
     let states: Vec<[f32; 12]> = (0..20)
         .map(|k| core::array::from_fn(|i| 0.04 * ((k * 5 + i * 3) % 13) as f32 - 0.2))
         .collect();

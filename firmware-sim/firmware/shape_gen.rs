@@ -87,7 +87,12 @@ pub fn generate(default_blob: &Path) {
         ElementType::F16Le => ("&'static [controller_core::value_net::f16]", "f16"),
         ElementType::I8RowScaled => ("controller_core::value_net::RowScaledI8<'static>", "int8"),
     };
-    fs::copy(&blob_path, out.join("controller.blob")).expect("copy the blob");
+    // The image embeds the blob in the current format version (a version-1 blob's
+    // header upgraded, the payload bytes unchanged), so that images built without
+    // controller-core's `v1` feature read it.
+    let current = controller_core::blob::reencode(&blob)
+        .unwrap_or_else(|e| panic!("{}: cannot re-encode: {e}", blob_path.display()));
+    fs::write(out.join("controller.blob"), current).expect("write the blob");
     let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
     let code = format!(
         "/// The compiled problem type.\npub type Model = {model_type}<f32>;\n\

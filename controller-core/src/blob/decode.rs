@@ -4,12 +4,15 @@
 use super::crc::crc32;
 use super::error::BlobError;
 use super::format::ElementType;
+#[cfg(feature = "v1")]
+use super::format::OLDEST_FORMAT_VERSION;
 use super::format::{
-    CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MIN_BLOB_LEN, OLDEST_FORMAT_VERSION,
+    CHECKSUM_LEN, FORMAT_VERSION, HEADER_OFFSET, MAGIC, MIN_BLOB_LEN, OLDEST_READ_VERSION,
     PAYLOAD_ALIGN,
 };
 use super::header::BlobHeader;
 use super::payload;
+#[cfg(feature = "v1")]
 use super::v1::HeaderV1;
 use crate::record::FromRecord;
 use crate::value_net::{f16, Encoding, RowScaledI8};
@@ -54,6 +57,7 @@ fn read_u32_le(bytes: &[u8]) -> Option<u32> {
 // (unavailable without alloc) would save.
 #[allow(clippy::large_enum_variant)]
 enum AnyHeader {
+    #[cfg(feature = "v1")]
     V1(HeaderV1),
     V2(BlobHeader),
 }
@@ -62,6 +66,7 @@ impl AnyHeader {
     /// The header's payload size, for the layout (before validation).
     fn payload_bytes(&self) -> Option<usize> {
         match self {
+            #[cfg(feature = "v1")]
             Self::V1(h) => h.payload.element.payload_bytes(&h.network),
             Self::V2(h) => h.payload_bytes(),
         }
@@ -70,6 +75,7 @@ impl AnyHeader {
     /// The validated version-2 header ([`HeaderV1::upgrade`] for version 1).
     fn validate(self) -> Result<BlobHeader, BlobError> {
         match self {
+            #[cfg(feature = "v1")]
             Self::V1(h) => h.upgrade(),
             Self::V2(h) => {
                 h.validate()?;
@@ -81,16 +87,20 @@ impl AnyHeader {
 
 /// Decodes the header of format `version` that starts at [`HEADER_OFFSET`] of
 /// `region`, returning it and the offset (in `region`) just after it.
+#[cfg_attr(not(feature = "v1"), allow(unused_variables))]
 fn decode_header(region: &[u8], version: u16) -> Result<(AnyHeader, usize), BlobError> {
     let after_prefix = region
         .get(HEADER_OFFSET..)
         .ok_or(BlobError::HeaderUndecodable)?;
-    let (header, rest) = if version == OLDEST_FORMAT_VERSION {
-        postcard::take_from_bytes::<HeaderV1>(after_prefix).map(|(h, r)| (AnyHeader::V1(h), r))
-    } else {
-        postcard::take_from_bytes::<BlobHeader>(after_prefix).map(|(h, r)| (AnyHeader::V2(h), r))
+    #[cfg(feature = "v1")]
+    if version == OLDEST_FORMAT_VERSION {
+        let (header, rest) = postcard::take_from_bytes::<HeaderV1>(after_prefix)
+            .map_err(|_| BlobError::HeaderUndecodable)?;
+        return Ok((AnyHeader::V1(header), region.len() - rest.len()));
     }
-    .map_err(|_| BlobError::HeaderUndecodable)?;
+    let (header, rest) = postcard::take_from_bytes::<BlobHeader>(after_prefix)
+        .map(|(h, r)| (AnyHeader::V2(h), r))
+        .map_err(|_| BlobError::HeaderUndecodable)?;
     Ok((header, region.len() - rest.len()))
 }
 
@@ -173,7 +183,7 @@ impl<'a> Blob<'a> {
             .and_then(|v| v.try_into().ok())
             .map(u16::from_le_bytes)
             .ok_or(truncated)?;
-        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
+        if !(OLDEST_READ_VERSION..=FORMAT_VERSION).contains(&version) {
             return Err(BlobError::UnsupportedVersion { found: version });
         }
         if found < MIN_BLOB_LEN {

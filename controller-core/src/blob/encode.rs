@@ -47,6 +47,31 @@ pub fn encode(header: &BlobHeader, weights: &[f32]) -> Result<Vec<u8>, BlobError
     Ok(out)
 }
 
+/// The same blob in the current format version ([`FORMAT_VERSION`]): the decoded
+/// header (a version-1 header upgraded) encoded again, then the payload bytes as they
+/// are, so the weights do not change by a bit whatever their element type. A
+/// version-2 blob comes back byte for byte.
+pub fn reencode(blob: &crate::Blob<'_>) -> Result<Vec<u8>, BlobError> {
+    let header = blob.header();
+    header.validate()?;
+    let header_bytes =
+        postcard::to_allocvec(header).map_err(|_| invalid("the header could not be serialized"))?;
+    let payload = blob.payload_bytes();
+    let mut out = Vec::with_capacity(
+        HEADER_OFFSET + header_bytes.len() + PAYLOAD_ALIGN + payload.len() + CHECKSUM_LEN,
+    );
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&header_bytes);
+    while !out.len().is_multiple_of(PAYLOAD_ALIGN) {
+        out.push(0);
+    }
+    out.extend_from_slice(payload);
+    let crc = crc32(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    Ok(out)
+}
+
 /// Appends the payload in the header's element type (see [`encode`]).
 fn write_payload(out: &mut Vec<u8>, header: &BlobHeader, weights: &[f32]) -> Result<(), BlobError> {
     let element = header.payload.element;

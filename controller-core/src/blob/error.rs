@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-use super::format::{ElementType, FORMAT_VERSION, OLDEST_FORMAT_VERSION};
+use super::format::{ElementType, FORMAT_VERSION, OLDEST_READ_VERSION};
 use crate::limits::LimitError;
 use crate::models::BUILT_IN_PROBLEMS;
 use crate::record::{ConstantError, Name, RecordError};
@@ -150,7 +150,7 @@ impl fmt::Display for BlobError {
             Self::UnsupportedVersion { found } => write!(
                 f,
                 "blob format version {found} is not supported (this build reads versions \
-                 {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION})"
+                 {OLDEST_READ_VERSION} to {FORMAT_VERSION})"
             ),
             Self::ChecksumMismatch { stored, computed } => write!(
                 f,

@@ -15,9 +15,16 @@ pub const MAGIC: [u8; 4] = *b"JFBC";
 /// The format version this crate writes (version 2: the problem as a
 /// [`ProblemRecord`](crate::record::ProblemRecord)).
 pub const FORMAT_VERSION: u16 = 2;
-/// The oldest format version this crate reads (version 1: the problem as a built-in
-/// variant; upgraded to version 2 on decoding).
+/// The oldest format version there is (version 1: the problem as a built-in variant;
+/// read and upgraded to version 2 with the `v1` feature, a default one).
 pub const OLDEST_FORMAT_VERSION: u16 = 1;
+/// The oldest format version this build reads: [`OLDEST_FORMAT_VERSION`] with the `v1`
+/// feature, else [`FORMAT_VERSION`].
+pub const OLDEST_READ_VERSION: u16 = if cfg!(feature = "v1") {
+    OLDEST_FORMAT_VERSION
+} else {
+    FORMAT_VERSION
+};
 /// Length of magic + version: the header starts here.
 pub const HEADER_OFFSET: usize = 6;
 /// Length of the trailing CRC-32.
