@@ -2,13 +2,16 @@
 //! over time; the bicycles' paths in the plane with start and goal marks (the paper's
 //! multi-bicycle figure).
 //!
-//! Drawing goes through host-trainer's figure writer (embedded font, in-memory render,
-//! atomic write), so a figure on disk is never half written.
+//! Drawing goes through host-support's figure writer (embedded font, in-memory render,
+//! atomic write), so a figure on disk is never half written. Only values that
+//! [`host_support::figure::drawable`] accepts reach plotters: a diverged trajectory is
+//! drawn up to where it leaves the drawable range (issue 25 item 1: a state of 1.7e308
+//! made the axis layout spin for ever).
 
 use std::path::Path;
 
 use controller_core::models::ProblemModel;
-use host_support::figure::{write_png, Area, PlotError, PALETTE};
+use host_support::figure::{drawable_point, drawable_runs, write_png, Area, PlotError, PALETTE};
 use plotters::prelude::*;
 
 use crate::sim::Trajectory;
@@ -18,7 +21,7 @@ pub const MAX_DRAWN: usize = 24;
 
 fn bounds(points: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64, f64, f64)> {
     let mut b: Option<(f64, f64, f64, f64)> = None;
-    for (x, y) in points.filter(|p| p.0.is_finite() && p.1.is_finite()) {
+    for (x, y) in points.filter(|&p| drawable_point(p)) {
         b = Some(match b {
             None => (x, x, y, y),
             Some((x0, x1, y0, y1)) => (x0.min(x), x1.max(x), y0.min(y), y1.max(y)),
@@ -27,17 +30,25 @@ fn bounds(points: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64, f64, f6
     b
 }
 
+/// The smallest half-width of an axis around `centre`: 1e-6, and wide enough that its
+/// ends differ from the centre in f64.
+fn min_half_width(centre: f64) -> f64 {
+    1e-6_f64.max(centre.abs() * 1e-9)
+}
+
 /// Pads a range by 5% (and makes an empty one non-empty).
 fn padded(lo: f64, hi: f64) -> (f64, f64) {
-    let span = (hi - lo).max(1e-6);
+    let span = (hi - lo).max(2.0 * min_half_width(0.5 * (lo + hi)));
     (lo - 0.05 * span, hi + 0.05 * span)
 }
 
 /// Square ranges around the data, so that distances look like distances.
 fn equal_aspect(b: (f64, f64, f64, f64)) -> ((f64, f64), (f64, f64)) {
     let (x0, x1, y0, y1) = b;
-    let half = 0.5 * (x1 - x0).max(y1 - y0).max(1e-6) * 1.1;
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let half = (0.5 * (x1 - x0).max(y1 - y0) * 1.1)
+        .max(min_half_width(cx))
+        .max(min_half_width(cy));
     ((cx - half, cx + half), (cy - half, cy + half))
 }
 
@@ -80,13 +91,12 @@ fn path_panel(
         .map_err(err)?;
     for (i, t) in trajs.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
-        chart
-            .draw_series(LineSeries::new(
-                t.states.iter().map(|s| (s[a], s[b])),
-                color.stroke_width(2),
-            ))
-            .map_err(err)?;
-        if let Some(s) = t.states.first() {
+        for run in drawable_runs(t.states.iter().map(|s| (s[a], s[b]))) {
+            chart
+                .draw_series(LineSeries::new(run, color.stroke_width(2)))
+                .map_err(err)?;
+        }
+        if let Some(s) = t.states.first().filter(|s| drawable_point((s[a], s[b]))) {
             chart
                 .draw_series(std::iter::once(Circle::new(
                     (s[a], s[b]),
@@ -96,15 +106,17 @@ fn path_panel(
                 .map_err(err)?;
         }
     }
-    chart
-        .draw_series(std::iter::once(Cross::new(
-            (target[a], target[b]),
-            9,
-            BLACK.stroke_width(3),
-        )))
-        .map_err(err)?
-        .label("target")
-        .legend(|(x, y)| Cross::new((x, y), 6, BLACK.stroke_width(2)));
+    if drawable_point((target[a], target[b])) {
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                (target[a], target[b]),
+                9,
+                BLACK.stroke_width(3),
+            )))
+            .map_err(err)?
+            .label("target")
+            .legend(|(x, y)| Cross::new((x, y), 6, BLACK.stroke_width(2)));
+    }
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
@@ -141,14 +153,22 @@ fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<
         .map_err(err)?;
     for (j, name) in names.iter().enumerate() {
         let color = PALETTE[j % PALETTE.len()];
+        let mut runs = drawable_runs(
+            traj.controls
+                .iter()
+                .zip(&traj.times)
+                .map(|(u, &t)| (t, u[j])),
+        )
+        .into_iter();
+        // The legend entry goes with the first piece (an empty one if none is drawable).
+        let first = runs.next().unwrap_or_default();
+        for run in runs {
+            chart
+                .draw_series(LineSeries::new(run, color.stroke_width(2)))
+                .map_err(err)?;
+        }
         chart
-            .draw_series(LineSeries::new(
-                traj.controls
-                    .iter()
-                    .zip(&traj.times)
-                    .map(|(u, &t)| (t, u[j])),
-                color.stroke_width(2),
-            ))
+            .draw_series(LineSeries::new(first, color.stroke_width(2)))
             .map_err(err)?
             .label(*name)
             .legend(move |(x, y)| {
@@ -240,42 +260,38 @@ pub fn bicycles_figure(
             .map_err(err)?;
         for (i, lane) in lanes.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    [(lane.start[0], lane.start[1]), (lane.goal[0], lane.goal[1])],
-                    color.mix(0.25).stroke_width(1),
-                ))
-                .map_err(err)?;
+            for run in drawable_runs([(lane.start[0], lane.start[1]), (lane.goal[0], lane.goal[1])])
+            {
+                chart
+                    .draw_series(LineSeries::new(run, color.mix(0.25).stroke_width(1)))
+                    .map_err(err)?;
+            }
         }
         for (k, t) in trajs.iter().enumerate().rev() {
             let width = if k == 0 { 3 } else { 1 };
             let alpha = if k == 0 { 1.0 } else { 0.35 };
             for i in 0..count {
                 let color = PALETTE[i % PALETTE.len()];
-                chart
-                    .draw_series(LineSeries::new(
-                        t.states.iter().map(|s| (s[4 * i], s[4 * i + 1])),
-                        color.mix(alpha).stroke_width(width),
-                    ))
-                    .map_err(err)?;
+                for run in drawable_runs(t.states.iter().map(|s| (s[4 * i], s[4 * i + 1]))) {
+                    chart
+                        .draw_series(LineSeries::new(run, color.mix(alpha).stroke_width(width)))
+                        .map_err(err)?;
+                }
             }
         }
         for (i, lane) in lanes.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (lane.start[0], lane.start[1]),
-                    7,
-                    color.filled(),
-                )))
-                .map_err(err)?;
-            chart
-                .draw_series(std::iter::once(Cross::new(
-                    (lane.goal[0], lane.goal[1]),
-                    9,
-                    color.stroke_width(3),
-                )))
-                .map_err(err)?;
+            let (start, goal) = ((lane.start[0], lane.start[1]), (lane.goal[0], lane.goal[1]));
+            if drawable_point(start) {
+                chart
+                    .draw_series(std::iter::once(Circle::new(start, 7, color.filled())))
+                    .map_err(err)?;
+            }
+            if drawable_point(goal) {
+                chart
+                    .draw_series(std::iter::once(Cross::new(goal, 9, color.stroke_width(3))))
+                    .map_err(err)?;
+            }
         }
         chart
             .draw_series(std::iter::once(Circle::new((x0, y0), 0, WHITE)))
@@ -291,4 +307,42 @@ pub fn bicycles_figure(
             .map_err(err)?;
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trajectory(states: Vec<Vec<f64>>) -> Trajectory {
+        let nt = states.len().saturating_sub(1);
+        Trajectory {
+            times: (0..=nt).map(|k| k as f64 * 0.1).collect(),
+            controls: (0..nt)
+                .map(|k| vec![if k == 1 { f64::MAX } else { 1.0 }; 4])
+                .collect(),
+            info: Vec::new(),
+            latency_ns: Vec::new(),
+            states,
+        }
+    }
+
+    /// Issue 25 item 1: a state near f64's maximum made the quadrotor figure's axis
+    /// layout spin for ever. The bounds keep only drawable values, and the figure of a
+    /// trajectory that diverges (to ±1.8e308, ∞ and NaN) is written.
+    #[test]
+    fn item_1_trajectory_figures_skip_huge_and_non_finite_states() {
+        let mut states = vec![vec![0.01; 12]; 5];
+        states[0][0] = f64::MAX;
+        states[2][1] = -f64::MAX;
+        states[3][2] = f64::INFINITY;
+        states[4][0] = f64::NAN;
+        let b = bounds(states.iter().map(|s| (s[0], s[1]))).unwrap();
+        assert!([b.0, b.1, b.2, b.3].iter().all(|v| v.abs() <= 1.0), "{b:?}");
+        let ((x0, x1), (y0, y1)) = equal_aspect((1e15, 1e15, 1e15, 1e15));
+        assert!(x0 < x1 && y0 < y1, "an axis at 1e15 keeps a width");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("quadrotor.png");
+        quadrotor_figure(&[trajectory(states)], &[0.0; 12], &path).unwrap();
+        assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+    }
 }

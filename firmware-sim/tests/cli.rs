@@ -331,3 +331,74 @@ fn inspect_and_simulate_read_every_element_type() {
         assert_eq!(report["cost"]["non_finite"], 0, "{element}: {report}");
     }
 }
+
+/// Runs firmware-sim and kills it after `limit` (a hang is a failure, not a stuck CI
+/// job); `None` when it had to be killed.
+fn firmware_sim_within(args: &[&str], limit: std::time::Duration) -> Option<(i32, String)> {
+    use std::io::Read;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run firmware-sim");
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("wait for firmware-sim") {
+            let mut err = String::new();
+            let _ = child.stderr.take().map(|mut e| e.read_to_string(&mut err));
+            return Some((status.code().unwrap_or(-1), err));
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// Issue 25 item 1: `simulate` never returned when a state coordinate was near f64's
+/// maximum (the figure's axis layout spun for ever), nor with `--accel 5e307`. Both
+/// now finish, with the figure written.
+#[test]
+fn item_1_simulate_returns_on_huge_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let blob = fixture("quadrotor_w8.blob");
+    let states = dir.path().join("s.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut row = vec!["0.01".to_owned(); 12];
+    row[0] = "1.7976931348623157e308".to_owned();
+    std::fs::write(&states, format!("{header}\n{}\n", row.join(","))).unwrap();
+    let cases: [(&str, Vec<&str>); 2] = [
+        ("state", vec!["--states", states.to_str().unwrap()]),
+        (
+            "accel",
+            vec![
+                "--samples",
+                "1",
+                "--scenario",
+                "disturbance",
+                "--accel",
+                "5e307",
+            ],
+        ),
+    ];
+    for (name, extra) in cases {
+        let out = dir.path().join(name);
+        let mut args = vec!["simulate", "--blob", &blob, "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        let result = firmware_sim_within(&args, std::time::Duration::from_secs(120));
+        let (code, err) = result.unwrap_or_else(|| panic!("{name}: simulate hung"));
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!([0, 1, 2].contains(&code), "{name}: exit code {code}: {err}");
+        assert!(out.join("report.json").exists(), "{name}: {err}");
+        assert!(
+            out.join("figures").read_dir().unwrap().count() > 0,
+            "{name}: {err}"
+        );
+    }
+}

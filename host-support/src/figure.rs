@@ -7,9 +7,14 @@
 //! Vera licence, see `assets/DejaVuSans-LICENSE.txt`) and registered once with plotters:
 //! figures look the same on every machine and do not depend on system fonts.
 //!
-//! Non-finite points are skipped (a diverged epoch leaves a gap instead of breaking the
-//! axes); on a log axis, non-positive values are skipped too. Colours follow a fixed
-//! palette in series order, so figures are deterministic.
+//! Only *drawable* values reach plotters ([`drawable`], [`drawable_on`]): finite, at most
+//! [`LINEAR_MAX`] in magnitude on a linear axis, and within [[`LOG_MIN`], [`LOG_MAX`]] on
+//! a log axis. Other points are skipped (a diverged epoch or trajectory leaves a gap
+//! instead of breaking the axes): plotters' tick layout never returns for an axis whose
+//! span overflows to ∞ (a state of 1.7e308 and one of −1.7e308 hung `firmware-sim
+//! simulate`, issue 25 item 1), and a line to a point far outside the axes is drawn
+//! pixel by pixel. Every figure of both binaries is drawn from points filtered here.
+//! Colours follow a fixed palette in series order, so figures are deterministic.
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -150,10 +155,58 @@ pub struct Panel {
     pub curves: Vec<Curve>,
 }
 
-/// Keeps the drawable points: finite, and positive on a log axis.
+/// The largest magnitude a figure draws on a linear axis. Far above any quantity the
+/// figures show (states, controls, costs, epochs, seconds), and far enough below f64's
+/// maximum that an axis' span, its 5 % padding and its ticks stay finite and exact
+/// enough to lay out.
+pub const LINEAR_MAX: f64 = 1e15;
+/// The smallest value a figure draws on a log axis.
+pub const LOG_MIN: f64 = 1e-100;
+/// The largest value a figure draws on a log axis.
+pub const LOG_MAX: f64 = 1e100;
+
+/// `true` when `v` can be laid out on a linear axis: finite and |v| ≤ [`LINEAR_MAX`].
+pub fn drawable(v: f64) -> bool {
+    v.is_finite() && v.abs() <= LINEAR_MAX
+}
+
+/// `true` when `v` can be laid out on an axis that is logarithmic when `log` is set
+/// (then within [[`LOG_MIN`], [`LOG_MAX`]]), linear otherwise ([`drawable`]).
+pub fn drawable_on(v: f64, log: bool) -> bool {
+    if log {
+        (LOG_MIN..=LOG_MAX).contains(&v)
+    } else {
+        drawable(v)
+    }
+}
+
+/// `true` when both coordinates of a point are [`drawable`] on linear axes.
+pub fn drawable_point(p: (f64, f64)) -> bool {
+    drawable(p.0) && drawable(p.1)
+}
+
+/// The runs of consecutive [`drawable_point`]s of `points`, each of at least one
+/// point: a curve that leaves the drawable range is drawn as the pieces inside it.
+pub fn drawable_runs(points: impl IntoIterator<Item = (f64, f64)>) -> Vec<Vec<(f64, f64)>> {
+    let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut current: Vec<(f64, f64)> = Vec::new();
+    for p in points {
+        if drawable_point(p) {
+            current.push(p);
+        } else if !current.is_empty() {
+            runs.push(std::mem::take(&mut current));
+        }
+    }
+    if !current.is_empty() {
+        runs.push(current);
+    }
+    runs
+}
+
+/// Keeps the drawable points of `axes` ([`drawable_on`] for each coordinate).
 fn keep(axes: &Axes) -> impl Fn(f64, f64) -> bool {
     let (log_x, log_y) = (axes.log_x, axes.log_y);
-    move |x, y| x.is_finite() && y.is_finite() && (!log_x || x > 0.0) && (!log_y || y > 0.0)
+    move |x, y| drawable_on(x, log_x) && drawable_on(y, log_y)
 }
 
 /// Padded data range; a degenerate (single-value) range is widened so the axis is valid.
@@ -229,6 +282,8 @@ pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 /// # Errors
 /// The drawing backend's message.
 pub fn draw_panel(area: &Area<'_>, panel: &Panel) -> Result<(), String> {
+    // Whoever built the curves, only drawable points reach plotters.
+    let panel = &drawable_panel(panel);
     let xs = panel.curves.iter().flat_map(|c| {
         c.points
             .iter()
@@ -269,6 +324,34 @@ pub fn draw_panel(area: &Area<'_>, panel: &Panel) -> Result<(), String> {
         (false, true) => draw_chart(area, panel, x_range, log_axis(y_range)),
         (true, false) => draw_chart(area, panel, log_axis(x_range), y_range),
         (true, true) => draw_chart(area, panel, log_axis(x_range), log_axis(y_range)),
+    }
+}
+
+/// `panel` with only the points and band rows its axes can lay out ([`keep`]).
+fn drawable_panel(panel: &Panel) -> Panel {
+    let keep = keep(&panel.axes);
+    Panel {
+        axes: panel.axes.clone(),
+        curves: panel
+            .curves
+            .iter()
+            .map(|c| Curve {
+                name: c.name.clone(),
+                color: c.color,
+                points: c
+                    .points
+                    .iter()
+                    .copied()
+                    .filter(|&(x, y)| keep(x, y))
+                    .collect(),
+                band: c
+                    .band
+                    .iter()
+                    .copied()
+                    .filter(|&(x, lo, hi)| keep(x, lo) && keep(x, hi))
+                    .collect(),
+            })
+            .collect(),
     }
 }
 
@@ -678,6 +761,62 @@ mod tests {
         line_figure(&series, &axes, &path).unwrap();
         let (_, _, colours) = inspect_png(&path);
         assert!(colours > 20);
+    }
+
+    /// Issue 25 item 1: a curve with values near f64's maximum (a diverged state) made
+    /// plotters' tick layout spin for ever. The curves keep only values that an axis
+    /// can lay out, and the figure is drawn.
+    #[test]
+    fn item_1_figures_skip_values_their_library_cannot_lay_out() {
+        let hostile = [
+            (0.0, 1.0),
+            (1.0, f64::MAX),
+            (2.0, -f64::MAX),
+            (3.0, 1e300),
+            (f64::INFINITY, 2.0),
+            (4.0, f64::NAN),
+            (5.0, 3.0),
+        ];
+        for log_y in [false, true] {
+            let axes = Axes {
+                log_y,
+                ..Axes::default()
+            };
+            let c = line_curve("x", PALETTE[0], &axes, hostile.iter().copied());
+            assert!(
+                c.points
+                    .iter()
+                    .all(|&(x, y)| drawable(x) && drawable_on(y, log_y)),
+                "{:?}",
+                c.points
+            );
+            assert_eq!(c.points.len(), 2, "{:?}", c.points);
+            // The padded range of what is kept is finite.
+            let ys = c.points.iter().map(|p| p.1);
+            let (lo, hi) = min_max(ys).unwrap();
+            let r = padded_range(lo, hi, log_y);
+            assert!(r.start.is_finite() && r.end.is_finite(), "{r:?}");
+        }
+        // A hand-built panel is filtered at drawing time too, and the figure is written.
+        let panel = Panel {
+            axes: Axes::default(),
+            curves: vec![Curve {
+                name: "hostile".into(),
+                color: PALETTE[0],
+                points: hostile.to_vec(),
+                band: vec![(0.0, -f64::MAX, f64::MAX), (1.0, 0.0, 1.0)],
+            }],
+        };
+        let filtered = drawable_panel(&panel);
+        assert_eq!(filtered.curves[0].points.len(), 2);
+        assert_eq!(filtered.curves[0].band, vec![(1.0, 0.0, 1.0)]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("hostile.png");
+        write_png(&path, FIGURE_SIZE, |root| draw_panel(root, &panel)).unwrap();
+        assert!(inspect_png(&path).2 > 2);
+        // A curve that leaves the drawable range is drawn as the pieces inside it.
+        let runs = drawable_runs(hostile.iter().copied());
+        assert_eq!(runs, vec![vec![(0.0, 1.0)], vec![(5.0, 3.0)]]);
     }
 
     #[test]
