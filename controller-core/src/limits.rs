@@ -446,6 +446,107 @@ pub fn work_bound(step: impl Into<StepDimensions>) -> Option<WorkBound> {
     })
 }
 
+// ---------------------------------------------------------------------------------------
+// Command-line counts
+// ---------------------------------------------------------------------------------------
+//
+// The upper limits of every count and size flag of `host-trainer` and `firmware-sim`
+// (issue 25: `optimal --perturbed 2⁶⁴−1` panicked with "capacity overflow",
+// `experiment --seeds 2³²` aborted on a 103 GB allocation). They live here, with the
+// limits above, so that there is one table of what the tools accept; the binaries
+// check each flag against its limit before any work, with a message that names the
+// flag. Memory estimates still apply inside these ranges (a batch of 10⁸ states is
+// refused by its estimate on a small machine). Flag → limit: `host-trainer`'s
+// `cli::validate` and `firmware-sim`'s `cli` (README, "Reliability under hostile input").
+
+/// Epochs of a run (`train`, `experiment`, `quickstart --epochs`).
+pub const EPOCHS: Limit = Limit {
+    what: "the number of epochs",
+    min: 1.0,
+    max: 1e6,
+    reason: "the presets train 600 to 2000 epochs; 1e6 is days of training at the smallest sizes",
+};
+
+/// A number of states: training and validation sets, sampled, simulated and reference
+/// states, the chunk size (`--batch`, `--val-size`, `--count`, `--samples`,
+/// `--reference-states`, `--fp-states`, `--chunk-size`).
+pub const STATE_COUNT: Limit = Limit {
+    what: "the number of states",
+    min: 1.0,
+    max: 1e8,
+    reason: "the presets use 200 to 500 states; 1e8 quadrotor states are 9.6 GB of initial \
+             states alone, and every size below it is still checked against the memory",
+};
+
+/// An interval or a patience in epochs (`--checkpoint-every`, `--val-every`,
+/// `--cosine-every`, `--plateau-patience`, `--restart-period`; 0 where the flag allows
+/// it, as "never").
+pub const EPOCH_INTERVAL: Limit = Limit {
+    what: "an interval in epochs",
+    min: 0.0,
+    max: 1e6,
+    reason: "an interval longer than the longest run (EPOCHS) never comes",
+};
+
+/// The growth factor of warm-restart cycles (`--restart-mult`).
+pub const RESTART_MULT: Limit = Limit {
+    what: "the growth of the cycle length",
+    min: 1.0,
+    max: 1000.0,
+    reason: "three cycles of a 1000-fold growth already span 1e6 epochs (EPOCHS), and m² must not overflow",
+};
+
+/// Seeds per mode of an experiment (`experiment --seeds`).
+pub const SEEDS: Limit = Limit {
+    what: "the number of seeds",
+    min: 1.0,
+    max: 1000.0,
+    reason: "every seed is one training run per mode; the experiments use 3",
+};
+
+/// Randomly perturbed starts per state of the open-loop reference (`optimal --perturbed`).
+pub const PERTURBED_STARTS: Limit = Limit {
+    what: "the number of perturbed starts",
+    min: 0.0,
+    max: 1000.0,
+    reason: "every start is one trajectory optimisation per state (100,000 took 22 minutes for \
+             one quadrotor state); the default is 2",
+};
+
+/// The iteration cap of the open-loop trajectory optimizer (`optimal --max-iters`).
+pub const OPTIMIZER_ITERATIONS: Limit = Limit {
+    what: "the optimizer's iteration cap",
+    min: 1.0,
+    max: 1e6,
+    reason: "20 bicycles need about 2,500 to 4,500 iterations; the default is 20,000",
+};
+
+/// Worker threads (`--threads`; 0 = one per core).
+pub const THREADS: Limit = Limit {
+    what: "the number of worker threads",
+    min: 0.0,
+    max: 1024.0,
+    reason: "each thread has its own stack and scratch, and beyond the core count they only \
+             contend (100,000 threads made `train` hang); 0 uses one per core",
+};
+
+/// RK4 sub-steps per control step (`simulate --substeps`).
+pub const SUBSTEPS: Limit = Limit {
+    what: "the number of RK4 sub-steps",
+    min: 1.0,
+    max: 10_000.0,
+    reason: "the default is 8; beyond 1e4 sub-steps per control step the RK4 error is below f64 rounding",
+};
+
+/// The wall-clock limit of a processor-in-the-loop run, in seconds (`pil --timeout`).
+pub const PIL_TIMEOUT_S: Limit = Limit {
+    what: "the QEMU run's time limit in seconds",
+    min: 1.0,
+    max: 86_400.0,
+    reason: "a PIL run of a preset takes seconds; 0 would fail every run after the build, and a \
+             day is longer than any",
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -162,6 +162,23 @@ impl ScenarioArgs {
     }
 }
 
+/// A count or size flag inside its limit of controller-core's "Command-line counts"
+/// ([`controller_core::limits::STATE_COUNT`], …), with a message that names the flag
+/// and the range (exit code 2). Every count and size flag of `firmware-sim` passes one.
+pub fn count_flag<T: Copy + std::fmt::Display + TryInto<u64>>(
+    flag: &str,
+    limit: &controller_core::limits::Limit,
+    v: T,
+) -> Result<T, Error> {
+    let as_f64 = v.try_into().map_or(f64::INFINITY, |x: u64| x as f64);
+    limit.check(as_f64).map(|_| v).map_err(|_| {
+        Error::usage(format!(
+            "--{flag} {v} is not valid: {} must be between {} and {} ({}); omit --{flag} to use the default",
+            limit.what, limit.min, limit.max, limit.reason
+        ))
+    })
+}
+
 /// `simulate` arguments.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {

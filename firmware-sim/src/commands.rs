@@ -173,6 +173,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
         simulation_memory_estimate(&model, count),
         "simulate fewer states (several smaller runs give the same per-state results)",
     )?;
+    if let Some(samples) = args.samples {
+        crate::cli::count_flag("samples", &controller_core::limits::STATE_COUNT, samples)?;
+    }
     ensure_dir(&args.out)?;
     let method = Method::from(args.solver);
     let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;
@@ -399,6 +402,11 @@ pub struct LeanReport {
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
+    crate::cli::count_flag(
+        "timeout",
+        &controller_core::limits::PIL_TIMEOUT_S,
+        args.timeout,
+    )?;
     // The whole blob is checked (any element type) before anything is built.
     let (_, header) = load_controller(&args.blob)?;
     let model = header.problem;
@@ -587,6 +595,12 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
 /// training and simulation are both available; this command runs that binary (found
 /// beside this one) with the same flags, so the simulator does not depend on the trainer.
 pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
+    crate::cli::count_flag("epochs", &controller_core::limits::EPOCHS, args.epochs)?;
+    crate::cli::count_flag(
+        "samples",
+        &controller_core::limits::STATE_COUNT,
+        args.samples,
+    )?;
     let exe = std::env::current_exe()
         .ok()
         .and_then(|p| p.parent().map(|d| d.join("host-trainer")))

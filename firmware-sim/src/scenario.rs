@@ -101,8 +101,16 @@ impl Scenario {
         let bad = |scenario, message: String| Err(ScenarioError::Parameter { scenario, message });
         match *self {
             Self::Nominal => Ok(()),
-            Self::Rk4 { substeps } if substeps == 0 || substeps > 10_000 => {
-                bad("rk4", format!("substeps = {substeps}: use 1 to 10000"))
+            Self::Rk4 { substeps }
+                if !controller_core::limits::SUBSTEPS.contains(f64::from(substeps)) =>
+            {
+                bad(
+                    "rk4",
+                    format!(
+                        "--substeps {substeps}: use 1 to {}",
+                        controller_core::limits::SUBSTEPS.max
+                    ),
+                )
             }
             Self::Noise { sigma, .. } if !(sigma.is_finite() && sigma >= 0.0) => {
                 bad("noise", format!("sigma = {sigma}: use a finite value ≥ 0"))

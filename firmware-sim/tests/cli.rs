@@ -402,3 +402,63 @@ fn item_1_simulate_returns_on_huge_states() {
         );
     }
 }
+
+/// Issue 25, the class of items 2 and 3: every count and size flag of `firmware-sim`
+/// has an upper limit from controller-core's "Command-line counts", refused with a
+/// message that names the flag (exit code 2) before any work; `pil --timeout 0` is
+/// refused before the build (a minor item).
+#[test]
+fn item_2_3_every_count_flag_of_firmware_sim_has_a_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let blob = fixture("quadrotor_w8.blob");
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let max = "18446744073709551615";
+    let cases: Vec<(&str, Vec<&str>)> = vec![
+        (
+            "substeps",
+            vec![
+                "simulate",
+                "--blob",
+                &blob,
+                "--samples",
+                "1",
+                "--scenario",
+                "rk4",
+                "--substeps",
+                "4294967295",
+                "--out",
+                o,
+            ],
+        ),
+        (
+            "samples",
+            vec![
+                "simulate",
+                "--blob",
+                &blob,
+                "--samples",
+                "100000001",
+                "--out",
+                o,
+            ],
+        ),
+        (
+            "timeout",
+            vec!["pil", "--blob", &blob, "--timeout", max, "--out", o],
+        ),
+        (
+            "timeout",
+            vec!["pil", "--blob", &blob, "--timeout", "0", "--out", o],
+        ),
+        ("epochs", vec!["quickstart", "--epochs", max, "--out", o]),
+        ("samples", vec!["quickstart", "--samples", max, "--out", o]),
+    ];
+    for (flag, args) in cases {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(&format!("--{flag}")), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    assert!(!out.join("build").exists(), "pil built before its checks");
+}

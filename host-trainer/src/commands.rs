@@ -32,17 +32,13 @@ use host_support::states::{read_states, read_states_any_dim, write_states, State
 
 /// The most worker threads `--threads` accepts: each has its own stack and scratch,
 /// and beyond the core count they only contend (100,000 threads made `train` hang).
-pub const MAX_THREADS: usize = 1024;
+/// The limit is [`controller_core::limits::THREADS`].
+pub const MAX_THREADS: usize = controller_core::limits::THREADS.max as usize;
 
 /// Uses `threads` worker threads for rayon's global pool (0 keeps rayon's default, one per
 /// core). Call it once, before any parallel work.
 pub fn configure_threads(threads: usize) -> Result<(), Error> {
-    if threads > MAX_THREADS {
-        return Err(Error::Usage(format!(
-            "--threads {threads} is not valid: at most {MAX_THREADS} worker threads (this machine has {} cores; 0 uses one per core)",
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        )));
-    }
+    check_threads(threads)?;
     if threads == 0 {
         return Ok(());
     }
@@ -50,6 +46,18 @@ pub fn configure_threads(threads: usize) -> Result<(), Error> {
         .num_threads(threads)
         .build_global()
         .map_err(|e| Error::Runtime(format!("cannot start {threads} worker threads: {e}")))
+}
+
+/// Checks `--threads` against [`MAX_THREADS`] (done by [`configure_threads`]; `train`
+/// calls it before it takes the run's lock).
+pub fn check_threads(threads: usize) -> Result<(), Error> {
+    if threads > MAX_THREADS {
+        return Err(Error::Usage(format!(
+            "--threads {threads} is not valid: at most {MAX_THREADS} worker threads (this machine has {} cores; 0 uses one per core)",
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        )));
+    }
+    Ok(())
 }
 
 /// Checks the output directory of `train` before any work: without `--resume` it must not
@@ -175,6 +183,7 @@ pub fn train_into(
     if out.exists() && !out.is_dir() {
         check_run_dir(out, resume)?;
     }
+    check_threads(config.training.threads)?;
     // Held until this function returns: a second `train` into the same --out is refused.
     let _lock = host_support::guard::lock_run_dir(out)?;
     check_run_dir(out, resume)?;
@@ -470,6 +479,16 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
                 .to_owned(),
         ));
     }
+    crate::cli::count_limit(
+        "max-iters",
+        &controller_core::limits::OPTIMIZER_ITERATIONS,
+        args.max_iters,
+    )?;
+    crate::cli::count_limit(
+        "perturbed",
+        &controller_core::limits::PERTURBED_STARTS,
+        args.perturbed,
+    )?;
     if !(args.perturb_scale.is_finite() && args.perturb_scale > 0.0) {
         return Err(Error::Usage(format!(
             "--perturb-scale {} is not valid: the spread must be a finite number greater than 0; omit it to use 0.3",
@@ -670,6 +689,7 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
             "--count 0 is not valid: draw at least 1 state".to_owned(),
         ));
     }
+    crate::cli::count_limit("count", &controller_core::limits::STATE_COUNT, args.count)?;
     host_support::guard::check_memory(
         &format!("--count {}", args.count),
         host_support::guard::f64_bytes(&[args.count, problem.state_dim()]),

@@ -23,6 +23,12 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
             "--samples 0 is not valid: the simulations need at least 1 initial state; omit --samples to use the default",
         ));
     }
+    crate::cli::count_limit(
+        "samples",
+        &controller_core::limits::STATE_COUNT,
+        args.samples,
+    )?;
+    crate::cli::count_limit("epochs", &controller_core::limits::EPOCHS, args.epochs)?;
     let train_dir = args.out.join("train");
     let config = TrainConfig::preset(ProblemConfig::default_quadrotor())
         .with_mode(GradMode::Jfb)

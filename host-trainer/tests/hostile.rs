@@ -423,3 +423,184 @@ fn an_absurd_learning_rate_is_refused_once_and_clearly() {
     assert!(err.contains("--lr 1e308 ") && err.len() < 400, "{err}");
     assert!(!out.join("metrics.csv").exists());
 }
+
+/// Writes a file of `count` ordinary quadrotor states and returns its path.
+fn quadrotor_states(dir: &Path, count: usize) -> std::path::PathBuf {
+    let path = dir.join("states.csv");
+    let header: Vec<String> = (0..12).map(|i| format!("z{i}")).collect();
+    let mut text = header.join(",") + "\n";
+    for _ in 0..count {
+        text.push_str(&["0.1"; 12].join(","));
+        text.push('\n');
+    }
+    fs::write(&path, text).unwrap();
+    path
+}
+
+/// Issue 25 items 2 and 3: `optimal --perturbed 2⁶⁴−1` panicked with "capacity
+/// overflow" and `--perturbed 2³²−1` aborted on a 103 GB allocation; `experiment
+/// --seeds` did the same with 2⁶⁴−1 and 2³². Both flags have an upper limit from
+/// controller-core's table, and a message that names the flag (exit code 2).
+#[test]
+fn item_2_3_optimal_perturbed_and_experiment_seeds_have_limits() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 1);
+    let out = dir.path().join("optimal.csv");
+    for n in ["18446744073709551615", "4294967295", "1001"] {
+        refused(
+            &[
+                "optimal",
+                "--problem",
+                "quadrotor",
+                "--nt",
+                "4",
+                "--states",
+                p(&states),
+                "--perturbed",
+                n,
+                "--out",
+                p(&out),
+            ],
+            &[&format!("--perturbed {n}"), "perturbed starts", "1000"],
+        );
+    }
+    assert!(!out.exists());
+    let exp = dir.path().join("exp");
+    for n in ["18446744073709551615", "4294967296", "1001"] {
+        refused(
+            &[
+                "experiment",
+                "quadrotor",
+                "--smoke",
+                "--quiet",
+                "--seeds",
+                n,
+                "--out",
+                p(&exp),
+            ],
+            &[&format!("--seeds {n}"), "number of seeds", "1000"],
+        );
+    }
+    assert!(!exp.join("runs").exists());
+}
+
+/// Issue 25, the class of items 2 and 3: every count and size flag of `host-trainer`
+/// has an upper limit (controller-core's "Command-line counts"), and 2⁶⁴−1 is refused
+/// with a message that names the flag.
+#[test]
+fn item_2_3_every_count_flag_has_an_upper_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 1);
+    let s = p(&states);
+    let out = dir.path().join("out");
+    let o = p(&out);
+    let max = "18446744073709551615";
+    let train = |flag: &'static str, extra: &[&'static str]| -> Vec<String> {
+        let mut v: Vec<String> = ["train", "--problem", "quadrotor", "--out", o]
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+        v.extend(extra.iter().map(|x| x.to_string()));
+        v.extend([format!("--{flag}"), max.to_owned()]);
+        v
+    };
+    let mut cases: Vec<(String, Vec<String>)> = Vec::new();
+    for flag in [
+        "epochs",
+        "batch",
+        "val-size",
+        "checkpoint-every",
+        "val-every",
+        "chunk-size",
+        "cosine-every",
+        "threads",
+        "width",
+        "depth",
+        "rank",
+        "max-iter",
+        "nt",
+    ] {
+        cases.push((flag.to_owned(), train(flag, &[])));
+    }
+    cases.push(("bicycles".into(), {
+        let mut v = train("bicycles", &[]);
+        v[2] = "bicycles".into();
+        v
+    }));
+    cases.push((
+        "plateau-patience".into(),
+        train("plateau-patience", &["--scheduler", "plateau"]),
+    ));
+    cases.push((
+        "restart-period".into(),
+        train("restart-period", &["--scheduler", "warm-restarts"]),
+    ));
+    cases.push((
+        "restart-mult".into(),
+        train("restart-mult", &["--scheduler", "warm-restarts"]),
+    ));
+    cases.push(("unroll-k".into(), train("unroll-k", &["--mode", "jfb-k"])));
+    let tool = |cmd: &str, flag: &str, extra: &[&str]| -> (String, Vec<String>) {
+        let mut v: Vec<String> = [cmd].iter().map(|x| x.to_string()).collect();
+        v.extend(extra.iter().map(|x| x.to_string()));
+        v.extend([
+            format!("--{flag}"),
+            max.to_owned(),
+            "--out".into(),
+            o.into(),
+        ]);
+        (flag.to_owned(), v)
+    };
+    let q = ["--problem", "quadrotor"];
+    cases.push(tool(
+        "sample",
+        "count",
+        &[&q[..], &["--seed", "1"]].concat(),
+    ));
+    cases.push(tool(
+        "optimal",
+        "max-iters",
+        &[&q[..], &["--states", s]].concat(),
+    ));
+    cases.push(tool(
+        "optimal",
+        "perturbed",
+        &[&q[..], &["--states", s]].concat(),
+    ));
+    cases.push(tool(
+        "optimal",
+        "threads",
+        &[&q[..], &["--states", s]].concat(),
+    ));
+    for flag in [
+        "seeds",
+        "epochs",
+        "unroll-k",
+        "val-every",
+        "reference-states",
+        "batch",
+        "cosine-every",
+        "fp-states",
+        "threads",
+    ] {
+        cases.push(tool(
+            "experiment",
+            flag,
+            &["quadrotor", "--smoke", "--quiet"],
+        ));
+    }
+    cases.push(tool("quickstart", "epochs", &["--quiet"]));
+    cases.push(tool("quickstart", "samples", &["--quiet"]));
+    for (flag, args) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run(&args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("--{flag}")),
+            "{args:?}: the message does not name --{flag}: {err}"
+        );
+    }
+    assert!(!out.exists() || fs::read_dir(&out).unwrap().count() == 0);
+}

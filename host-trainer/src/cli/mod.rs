@@ -47,6 +47,7 @@ pub use problem::ProblemArgs;
 pub use quickstart::QuickstartArgs;
 pub use tools::{BenchArgs, BenchPreset, EvalArgs, ExportArgs, GradArgs, OptimalArgs, SampleArgs};
 pub use train::{GradientArgs, NetworkArgs, SolverArgs, SolverOverrides, TrainArgs};
+pub(crate) use validate::count_limit;
 
 /// Learning-rate schedule.
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -488,13 +488,15 @@ impl TrainArgs {
             "the number of epochs",
             self.epochs.unwrap_or(preset.epochs),
             1,
-        )?;
+        )
+        .and_then(|v| count_limit("epochs", &limits::EPOCHS, v))?;
         let batch = at_least(
             "batch",
             "the training-set size",
             self.batch.unwrap_or(preset.batch),
             1,
-        )?;
+        )
+        .and_then(|v| count_limit("batch", &limits::STATE_COUNT, v))?;
         let lr = positive("lr", "the learning rate", self.lr.unwrap_or(preset.lr))
             .and_then(|lr| within("lr", &LEARNING_RATE, lr))?;
         let seed = self.seed.unwrap_or(DEFAULT_SEED);
@@ -503,7 +505,14 @@ impl TrainArgs {
             "the validation-set size",
             self.val_size.unwrap_or(DEFAULT_VAL_SIZE),
             1,
+        )
+        .and_then(|v| count_limit("val-size", &limits::STATE_COUNT, v))?;
+        count_limit(
+            "checkpoint-every",
+            &limits::EPOCH_INTERVAL,
+            self.checkpoint_every,
         )?;
+        count_limit("cosine-every", &limits::EPOCH_INTERVAL, self.cosine_every)?;
         let val_seed = self.val_seed.unwrap_or_else(|| validation_seed(seed));
         let scheduler = self.resolve_scheduler(&preset, epochs)?;
         let config = TrainConfig {
@@ -523,10 +532,12 @@ impl TrainArgs {
                 val_every: at_least(
                     "val-every",
                     "the validation interval",
-                    self.val_every.unwrap_or(preset.val_every) as usize,
+                    self.val_every.unwrap_or(preset.val_every),
                     1,
-                )? as u64,
-                chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)?,
+                )
+                .and_then(|v| count_limit("val-every", &limits::EPOCH_INTERVAL, v))?,
+                chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)
+                    .and_then(|v| count_limit("chunk-size", &limits::STATE_COUNT, v))?,
                 resample: self.resample.unwrap_or(preset.resample),
                 threads: self.threads,
                 element: self.element,
@@ -630,7 +641,11 @@ impl TrainArgs {
                 }
                 Ok(SchedulerConfig::Plateau {
                     factor,
-                    patience: self.plateau_patience.unwrap_or(p0),
+                    patience: count_limit(
+                        "plateau-patience",
+                        &limits::EPOCH_INTERVAL,
+                        self.plateau_patience.unwrap_or(p0),
+                    )?,
                     min_lr: min_lr()?,
                 })
             }
@@ -645,7 +660,8 @@ impl TrainArgs {
                     "the growth of the cycle length",
                     self.restart_mult.unwrap_or(DEFAULT_RESTART_MULT),
                     1,
-                )?;
+                )
+                .and_then(|v| count_limit("restart-mult", &limits::RESTART_MULT, v))?;
                 // By default three cycles fill the run: T + mT + m²T = epochs.
                 let default_period = (epochs / (1 + mult + mult * mult)).max(1);
                 let period = at_least(
@@ -653,7 +669,8 @@ impl TrainArgs {
                     "the length of the first cycle",
                     self.restart_period.unwrap_or(default_period),
                     1,
-                )?;
+                )
+                .and_then(|v| count_limit("restart-period", &limits::EPOCH_INTERVAL, v))?;
                 Ok(SchedulerConfig::Cosine {
                     min_lr: min_lr()?,
                     period,

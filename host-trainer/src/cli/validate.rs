@@ -148,6 +148,29 @@ pub(super) fn count_within(
     })
 }
 
+/// A count or size flag (any integer type) inside its limit of controller-core's
+/// "Command-line counts" ([`controller_core::limits::EPOCHS`], …), with the flag and
+/// the range in the message. Every count and size flag of every command goes through
+/// this or [`count_within`] (issue 25).
+pub(crate) fn count_limit<T: Copy + std::fmt::Display + TryInto<u64>>(
+    flag: &str,
+    limit: &controller_core::limits::Limit,
+    v: T,
+) -> Result<T, Error> {
+    let as_f64 = v.try_into().map_or(f64::INFINITY, |x: u64| x as f64);
+    limit.check(as_f64).map(|_| v).map_err(|_| {
+        invalid(
+            flag,
+            v,
+            &format!(
+                "{} must be between {} and {} ({})",
+                limit.what, limit.min, limit.max, limit.reason
+            ),
+            &omit_hint(flag),
+        )
+    })
+}
+
 /// Rejects flags that belong to another problem, naming them.
 pub(super) fn reject_foreign(problem: &str, given: &[(&str, bool)]) -> Result<(), Error> {
     let foreign: Vec<String> = given

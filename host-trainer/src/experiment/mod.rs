@@ -181,6 +181,31 @@ fn validate(args: &ExperimentArgs) -> Result<(), Error> {
             "the cosine interval must be at least 1",
         );
     }
+    // The upper limits of the counts (issue 25: --seeds 2⁶⁴−1 panicked with "capacity
+    // overflow", 2³² aborted on a 103 GB allocation).
+    use crate::cli::count_limit;
+    use controller_core::limits;
+    if let Some(s) = args.seeds {
+        count_limit("seeds", &limits::SEEDS, s)?;
+    }
+    if let Some(e) = args.epochs {
+        count_limit("epochs", &limits::EPOCHS, e)?;
+    }
+    if let Some(k) = args.unroll_k {
+        count_limit("unroll-k", &limits::MAX_ITER, k)?;
+    }
+    if let Some(b) = args.batch {
+        count_limit("batch", &limits::STATE_COUNT, b)?;
+    }
+    count_limit("val-every", &limits::EPOCH_INTERVAL, args.val_every)?;
+    count_limit("cosine-every", &limits::EPOCH_INTERVAL, args.cosine_every)?;
+    count_limit(
+        "reference-states",
+        &limits::STATE_COUNT,
+        args.reference_states,
+    )?;
+    count_limit("fp-states", &limits::STATE_COUNT, args.fp_states)?;
+    count_limit("threads", &limits::THREADS, args.threads)?;
     Ok(())
 }
 
