@@ -147,6 +147,18 @@ pub fn run_states(
     Ok(i)
 }
 
+/// The files `simulate` writes into `out`.
+fn simulation_outputs(out: &Path) -> Vec<std::path::PathBuf> {
+    let fig = out.join("figures");
+    vec![
+        out.join("report.json"),
+        out.join("per_state.csv"),
+        out.join("trajectories.csv"),
+        fig.join("quadrotor.png"),
+        fig.join("bicycles.png"),
+    ]
+}
+
 /// `simulate`: returns the report it wrote.
 ///
 /// The outputs are streamed: each state's rows of `per_state.csv` and
@@ -163,6 +175,14 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
             args.out.display()
         )));
     }
+    // Every file simulate writes, against every file it reads (issue 25 item 5).
+    let outputs = simulation_outputs(&args.out);
+    let mut inputs: Vec<(&str, &Path)> = vec![("blob", &args.blob)];
+    if let Some(states) = &args.states {
+        inputs.push(("states", states));
+    }
+    let outputs: Vec<(&str, &Path)> = outputs.iter().map(|p| ("out", p.as_path())).collect();
+    host_support::guard::refuse_outputs_over_inputs(&outputs, &inputs)?;
     let (mut source, count) = initial_states(&model, args)?;
     let what = match &args.states {
         Some(path) => format!("simulating the {count} states of {}", path.display()),
@@ -407,6 +427,12 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         &controller_core::limits::PIL_TIMEOUT_S,
         args.timeout,
     )?;
+    let mut inputs: Vec<(&str, &Path)> = vec![("blob", &args.blob)];
+    if let Some(states) = &args.states {
+        inputs.push(("states", states));
+    }
+    let (json, log) = (args.out.join("pil.json"), args.out.join("pil.log"));
+    host_support::guard::refuse_outputs_over_inputs(&[("out", &json), ("out", &log)], &inputs)?;
     // The whole blob is checked (any element type) before anything is built.
     let (_, header) = load_controller(&args.blob)?;
     let model = header.problem;

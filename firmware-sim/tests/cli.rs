@@ -462,3 +462,39 @@ fn item_2_3_every_count_flag_of_firmware_sim_has_a_limit() {
     }
     assert!(!out.join("build").exists(), "pil built before its checks");
 }
+
+/// Issue 25 item 5, the class: one guard checks every file `simulate` and `pil` write
+/// against every file they read, so states kept as `DIR/per_state.csv` or a blob kept
+/// as `DIR/pil.log` are refused as inputs of a run into DIR (exit code 2), unchanged.
+#[test]
+fn item_5_simulate_and_pil_refuse_outputs_over_their_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    let states = out.join("per_state.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let text = format!("{header}\n{}\n", ["0.1"; 12].join(","));
+    std::fs::write(&states, &text).unwrap();
+    let blob = out.join("pil.log");
+    std::fs::copy(fixture("quadrotor_w8.blob"), &blob).unwrap();
+    let before = std::fs::read(&blob).unwrap();
+    let o = out.to_str().unwrap();
+    let b = blob.to_str().unwrap();
+    let s = states.to_str().unwrap();
+    for (needle, args) in [
+        (
+            "--states",
+            vec!["simulate", "--blob", b, "--states", s, "--out", o],
+        ),
+        ("--blob", vec!["pil", "--blob", b, "--out", o]),
+    ] {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("same file") && err.contains(needle), "{err}");
+    }
+    assert_eq!(std::fs::read_to_string(&states).unwrap(), text);
+    assert_eq!(std::fs::read(&blob).unwrap(), before);
+}

@@ -36,9 +36,11 @@ pub enum GuardError {
         source: std::io::Error,
     },
     /// An output path is one of the inputs.
-    #[error("--out {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --out path", out.display(), input.display())]
+    #[error("--{out_flag} {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --{out_flag} path", out.display(), input.display())]
     OutputIsInput {
-        /// The output path.
+        /// The output's flag name, without dashes (`out`).
+        out_flag: String,
+        /// The output path (a file the command writes, inside --out for a directory).
         out: PathBuf,
         /// The input's flag name, without dashes.
         flag: String,
@@ -139,21 +141,47 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
     Ok(RunLock { _file: file, path })
 }
 
-/// Refuses an output path that is one of the inputs (compared after resolving links
-/// and `..`, so `./w.json` and `runs/../w.json` are caught): writing it would replace
-/// the input with the output.
+/// Refuses an output path that is one of the inputs: [`refuse_outputs_over_inputs`]
+/// with the one output `--out`.
 pub fn refuse_output_over_input(out: &Path, inputs: &[(&str, &Path)]) -> Result<(), GuardError> {
-    let Ok(out_c) = std::fs::canonicalize(out) else {
-        // The output does not exist yet, so it cannot be an existing input.
-        return Ok(());
-    };
-    for (flag, input) in inputs {
-        if std::fs::canonicalize(input).is_ok_and(|p| p == out_c) {
-            return Err(GuardError::OutputIsInput {
-                out: out.to_path_buf(),
-                flag: (*flag).to_owned(),
-                input: input.to_path_buf(),
-            });
+    refuse_outputs_over_inputs(&[("out", out)], inputs)
+}
+
+/// The identity of an existing file: its device and inode (through symbolic links),
+/// `None` when it does not exist.
+fn file_identity(path: &Path) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+}
+
+/// The one check of a command's outputs against its inputs: refuses when any output
+/// path (`(flag, path)`: every file the command writes, a directory output's files
+/// included) is the same file as any input path, so that writing it would replace the
+/// input with the output. Paths are compared by the file they reach (device and inode,
+/// through symbolic links, `..` and hard links), so `./w.json`, `runs/../w.json` and a
+/// link to it are caught.
+///
+/// The writes themselves never follow a symbolic link: [`crate::atomic`] creates a new
+/// temporary file (`create_new`, which refuses any existing name, a link included) and
+/// renames it over the target, which replaces a link instead of writing through it.
+pub fn refuse_outputs_over_inputs(
+    outputs: &[(&str, &Path)],
+    inputs: &[(&str, &Path)],
+) -> Result<(), GuardError> {
+    for (out_flag, out) in outputs {
+        let Some(out_id) = file_identity(out) else {
+            // The output does not exist yet, so it cannot be an existing input.
+            continue;
+        };
+        for (flag, input) in inputs {
+            if file_identity(input) == Some(out_id) {
+                return Err(GuardError::OutputIsInput {
+                    out_flag: (*out_flag).to_owned(),
+                    out: out.to_path_buf(),
+                    flag: (*flag).to_owned(),
+                    input: input.to_path_buf(),
+                });
+            }
         }
     }
     Ok(())
@@ -238,6 +266,31 @@ mod tests {
         assert_eq!(f64_bytes(&[usize::MAX, 4]), None);
         assert!(check_memory("x", f64_bytes(&[1 << 40, 1 << 20]), "h").is_err());
         assert!(check_memory("x", Some(8), "h").is_ok());
+    }
+
+    /// Issue 25 item 5: one guard for every output against every input, by the file
+    /// reached (a symbolic link and a hard link to an input are caught too).
+    #[test]
+    fn item_5_every_output_is_checked_against_every_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("weights.json");
+        std::fs::write(&input, "{}").unwrap();
+        let other = dir.path().join("other.csv");
+        std::fs::write(&other, "z0\n1\n").unwrap();
+        let link = dir.path().join("link.blob");
+        std::os::unix::fs::symlink(&input, &link).unwrap();
+        let hard = dir.path().join("hard.blob");
+        std::fs::hard_link(&input, &hard).unwrap();
+        let fresh = dir.path().join("fresh.blob");
+        let inputs = [("states", other.as_path()), ("weights", input.as_path())];
+        for out in [&input, &link, &hard] {
+            let e = refuse_outputs_over_inputs(&[("out", &fresh), ("out", out)], &inputs)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("--weights") && e.contains("same file"), "{e}");
+        }
+        refuse_outputs_over_inputs(&[("out", &fresh)], &inputs).unwrap();
+        assert_eq!(std::fs::read(&input).unwrap(), b"{}");
     }
 
     #[test]

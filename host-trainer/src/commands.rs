@@ -715,6 +715,13 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
 /// them as a blob with `--element` weights, atomically. A weight that the element type
 /// cannot hold (f16 beyond ±65504) is an input error that names it.
 pub fn run_export(args: ExportArgs) -> Result<(), Error> {
+    // Issue 25 item 5: `export --weights q/weights.json --out q/weights.json` replaced
+    // the run's only f64 weights with a blob.
+    let inputs: Vec<(&str, &Path)> = [("weights", &args.weights), ("blob", &args.blob)]
+        .into_iter()
+        .filter_map(|(flag, p)| p.as_deref().map(|p| (flag, p)))
+        .collect();
+    host_support::guard::refuse_output_over_input(&args.out, &inputs)?;
     let (input, (header, params)) = match (&args.weights, &args.blob) {
         (Some(path), None) => (
             path,

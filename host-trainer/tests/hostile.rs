@@ -604,3 +604,47 @@ fn item_2_3_every_count_flag_has_an_upper_limit() {
     }
     assert!(!out.exists() || fs::read_dir(&out).unwrap().count() == 0);
 }
+
+/// Issue 25 item 5: `export --weights q/weights.json --out q/weights.json` exited 0 and
+/// replaced the run's only f64 weights with a blob, and `export --blob B --out B`
+/// replaced its blob; `--out` through a symbolic link to the input too. All are
+/// refused now (exit code 2), and the inputs keep their bytes.
+#[test]
+fn item_5_export_refuses_to_overwrite_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("q");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let weights = run_dir.join("weights.json");
+    let blob = run_dir.join("controller.blob");
+    let link = dir.path().join("link.json");
+    std::os::unix::fs::symlink(&weights, &link).unwrap();
+    let before_w = fs::read(&weights).unwrap();
+    let before_b = fs::read(&blob).unwrap();
+    refused(
+        &["export", "--weights", p(&weights), "--out", p(&weights)],
+        &["same file", "--weights"],
+    );
+    refused(
+        &["export", "--weights", p(&weights), "--out", p(&link)],
+        &["same file", "--weights"],
+    );
+    refused(
+        &[
+            "export",
+            "--blob",
+            p(&blob),
+            "--element",
+            "int8",
+            "--out",
+            p(&blob),
+        ],
+        &["same file", "--blob"],
+    );
+    assert_eq!(fs::read(&weights).unwrap(), before_w);
+    assert_eq!(fs::read(&blob).unwrap(), before_b);
+    assert!(fs::symlink_metadata(&link)
+        .unwrap()
+        .file_type()
+        .is_symlink());
+}
