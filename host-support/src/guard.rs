@@ -96,7 +96,12 @@ impl RunLock {
 
 /// Takes the lock of the run directory `dir` (created if missing), or refuses with a
 /// message naming the process that holds it.
+///
+/// The lock file is opened with `O_NOFOLLOW` and must be a regular file: a
+/// `train.lock` that is a symbolic link is refused instead of followed (issue 25 item 6:
+/// `train` wrote its process id into the file the link pointed to).
 pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
+    use std::os::unix::fs::OpenOptionsExt;
     crate::atomic::ensure_dir(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut file = OpenOptions::new()
@@ -104,12 +109,25 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
         .write(true)
         .create(true)
         .truncate(false)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC | libc::O_NONBLOCK)
         .open(&path)
         .map_err(|source| GuardError::Lock {
             path: path.clone(),
-            what: "cannot open the run's lock file",
+            what: if source.raw_os_error() == Some(libc::ELOOP) {
+                "the run's lock file is a symbolic link, which is never followed; remove it (the lock file is recreated)"
+            } else {
+                "cannot open the run's lock file"
+            },
             source,
         })?;
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return Err(GuardError::Lock {
+            path,
+            what:
+                "the run's lock file is not a regular file; remove it (the lock file is recreated)",
+            source: std::io::Error::from(std::io::ErrorKind::InvalidInput),
+        });
+    }
     // flock(LOCK_EX | LOCK_NB) (written when the MSRV was 1.88, before std's File::try_lock).
     // SAFETY: flock on the open file's valid descriptor.
     let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
@@ -291,6 +309,21 @@ mod tests {
         }
         refuse_outputs_over_inputs(&[("out", &fresh)], &inputs).unwrap();
         assert_eq!(std::fs::read(&input).unwrap(), b"{}");
+    }
+
+    /// Issue 25 item 6: the lock followed a symbolic link and wrote its process id into
+    /// the file it pointed to. It is refused now, and the file is unchanged.
+    #[test]
+    fn item_6_the_lock_never_follows_a_symbolic_link() {
+        let dir = tempfile::tempdir().unwrap();
+        let victim = dir.path().join("victim.txt");
+        std::fs::write(&victim, "precious").unwrap();
+        let run = dir.path().join("run");
+        std::fs::create_dir(&run).unwrap();
+        std::os::unix::fs::symlink(&victim, run.join(LOCK_FILE)).unwrap();
+        let e = lock_run_dir(&run).unwrap_err().to_string();
+        assert!(e.contains("symbolic link"), "{e}");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
     }
 
     #[test]

@@ -183,8 +183,15 @@ pub fn train_into(
     if out.exists() && !out.is_dir() {
         check_run_dir(out, resume)?;
     }
+    // The run's checks first, so that a refused run touches nothing, not even the lock
+    // file (issue 25 item 6); then the lock, held until this function returns (a second
+    // `train` into the same --out is refused), and the checks again under it, since
+    // another run may have changed the directory in between.
     check_threads(config.training.threads)?;
-    // Held until this function returns: a second `train` into the same --out is refused.
+    check_run_dir(out, resume)?;
+    if resume {
+        load_resume_checkpoint(out, &config)?;
+    }
     let _lock = host_support::guard::lock_run_dir(out)?;
     check_run_dir(out, resume)?;
     if !resume && is_unfinished_without_checkpoint(out) && !quiet {

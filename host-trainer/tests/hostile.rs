@@ -648,3 +648,41 @@ fn item_5_export_refuses_to_overwrite_its_input() {
         .file_type()
         .is_symlink());
 }
+
+/// Issue 25 item 6: with `train.lock` a symbolic link to another file, `train` wrote its
+/// process id into that file, even when the run was then refused (a `--resume` of a
+/// finished run), because the lock was taken before the run was checked. The link is
+/// refused, and a refused run does not touch the lock at all.
+#[test]
+fn item_6_the_run_lock_follows_no_link_and_comes_after_the_checks() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &["--checkpoint-every", "1"]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let victim = dir.path().join("victim.txt");
+    fs::write(&victim, "precious").unwrap();
+    let lock = run_dir.join("train.lock");
+    let _ = fs::remove_file(&lock);
+    // A finished run, resumed: refused before the lock is taken.
+    refused(
+        &[
+            &["train"][..],
+            &TINY[..],
+            &["--quiet", "--resume", "--out", p(&run_dir)],
+        ]
+        .concat(),
+        &["already"],
+    );
+    assert!(!lock.exists(), "a refused run created the lock file");
+    // A link as the lock file: refused, and the file it points to is unchanged.
+    std::os::unix::fs::symlink(&victim, &lock).unwrap();
+    let fresh = dir.path().join("fresh");
+    fs::create_dir(&fresh).unwrap();
+    std::os::unix::fs::symlink(&victim, fresh.join("train.lock")).unwrap();
+    refused(
+        &[&["train"][..], &TINY[..], &["--quiet", "--out", p(&fresh)]].concat(),
+        &["symbolic link", "train.lock"],
+    );
+    assert_eq!(fs::read(&victim).unwrap(), b"precious");
+    assert!(!fresh.join("metrics.csv").exists());
+}
