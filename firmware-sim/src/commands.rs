@@ -232,6 +232,19 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     Ok(report)
 }
 
+/// The summary's fixed-point line, non-finite steps included (issue 25 item 7: "0.0
+/// iterations per step, 0 steps at max_iter" hid 500 non-finite steps).
+fn fixed_point_line(r: &Report) -> String {
+    format!(
+        "  fixed point: {:.1} iterations per step (max {}), {} steps at max_iter, {} non-finite steps, bounds active in {:.1}% of steps",
+        r.iterations_mean,
+        r.iterations_max,
+        r.max_iter_steps,
+        r.non_finite_steps,
+        100.0 * r.active_bound_share
+    )
+}
+
 fn print_summary(r: &Report, out: &Path, fig: &Path) {
     println!(
         "{} ({} states, scenario {}): cost {:.4} mean, {:.4} median; target error {:.4} mean",
@@ -248,13 +261,13 @@ fn print_summary(r: &Report, out: &Path, fig: &Path) {
             d.min, d.mean
         );
     }
-    println!(
-        "  fixed point: {:.1} iterations per step (max {}), {} steps at max_iter, bounds active in {:.1}% of steps",
-        r.iterations_mean,
-        r.iterations_max,
-        r.max_iter_steps,
-        100.0 * r.active_bound_share
-    );
+    println!("{}", fixed_point_line(r));
+    if r.non_finite_steps > 0 {
+        println!(
+            "  warning: {} control steps were not finite (non-finite state, weights or map): the controller returned its fallback control there, and their iterations are not counted",
+            r.non_finite_steps
+        );
+    }
     println!(
         "  controller latency on this host: median {:.1} µs, max {:.1} µs",
         r.latency_ns.median as f64 / 1e3,
@@ -526,16 +539,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let difference = |target: &[PilStep], target_final: &[f64], host: &[Vec<f64>]| {
         let mut worst: f64 = 0.0;
         let mut compare = |a: &[f64], b: &[f64]| {
-            let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
-            let d = a
-                .iter()
-                .zip(b)
-                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            worst = worst.max(if d.is_finite() {
-                d / scale
-            } else {
-                f64::INFINITY
-            });
+            worst = worst.max(relative_difference(a, b));
         };
         for (step, z_host) in target.iter().zip(host) {
             compare(&step.state, z_host);
@@ -607,6 +611,13 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         "  with the blob's own solver settings: max relative difference {:.2e}; cost {:.6} on the target, {:.6} on the host",
         deployed_difference, run.cost, report.cost_host
     );
+    println!("  {}", pil_non_finite_line(&run, &host));
+    if let Some(problem) = pil_non_finite_problem(&run, &host) {
+        return Err(Error::Disagreement(format!(
+            "{problem}: a closed loop that is not finite cannot pass the check (see {}/pil.log); check the blob with `firmware-sim simulate` and the initial state",
+            args.out.display()
+        )));
+    }
     if worst.is_nan() || worst > args.tolerance {
         return Err(Error::Disagreement(format!(
             "the target and the host disagree: relative state difference {worst:.3e} > {:.1e} (see {}/pil.log)",
@@ -615,6 +626,81 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         )));
     }
     Ok(report)
+}
+
+/// ‖a − b‖∞ / max(1, ‖b‖∞), ∞ where a coordinate differs by a NaN or an infinity
+/// (issue 25 item 9: the NaN differences of inf − inf were dropped by `f64::max`, and
+/// a run of non-finite states reported a difference of 0).
+fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
+    let mut d = 0.0f64;
+    for (x, y) in a.iter().zip(b) {
+        if x == y {
+            continue;
+        }
+        let e = (x - y).abs();
+        if !e.is_finite() {
+            return f64::INFINITY;
+        }
+        d = d.max(e);
+    }
+    let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+    if scale.is_finite() {
+        d / scale
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Non-finite steps (status `nonfinite`), states and costs of a PIL run.
+fn pil_non_finite_counts(run: &crate::pil::PilRun) -> (usize, usize, bool) {
+    let steps = run
+        .steps
+        .iter()
+        .chain(&run.reference_steps)
+        .filter(|s| s.termination == "nonfinite")
+        .count();
+    let states = run
+        .steps
+        .iter()
+        .chain(&run.reference_steps)
+        .map(|s| &s.state)
+        .chain([&run.final_state, &run.reference_final_state])
+        .filter(|z| z.iter().any(|x| !x.is_finite()))
+        .count();
+    (
+        steps,
+        states,
+        run.cost.is_finite() && run.reference_cost.is_finite(),
+    )
+}
+
+/// The summary line of a PIL run's non-finite steps, target and host.
+fn pil_non_finite_line(target: &crate::pil::PilRun, host: &crate::pil::PilRun) -> String {
+    let (ts, tz, _) = pil_non_finite_counts(target);
+    let (hs, hz, _) = pil_non_finite_counts(host);
+    format!(
+        "non-finite control steps: {ts} on the target, {hs} on the host; non-finite states: {tz} and {hz}"
+    )
+}
+
+/// Why a PIL run cannot pass: any non-finite control step, state or cost on the
+/// target or the host (issue 25 item 9: a run whose every step was non-finite
+/// passed with "max relative difference 0.00e0" and a cost of inf on both sides).
+fn pil_non_finite_problem(
+    target: &crate::pil::PilRun,
+    host: &crate::pil::PilRun,
+) -> Option<String> {
+    for (who, run) in [("the target", target), ("the host twin", host)] {
+        let (steps, states, costs_finite) = pil_non_finite_counts(run);
+        let total = run.steps.len() + run.reference_steps.len();
+        if steps > 0 || states > 0 || !costs_finite {
+            return Some(format!(
+                "on {who}, {steps} of {total} control steps were not finite, {states} states were not finite and the cost is {}",
+                run.cost
+            ));
+        }
+    }
+    None
 }
 
 /// `quickstart`: the one-command pipeline lives in `host-trainer quickstart`, where
@@ -664,5 +750,56 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
             )),
             _ => Error::Trainer(format!("{} quickstart failed (see above)", exe.display())),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pil::{PilRun, PilStep};
+
+    fn run(termination: &str, value: f64, cost: f64) -> PilRun {
+        let step = |k| PilStep {
+            k,
+            instructions: 100,
+            iterations: 0,
+            termination: termination.to_owned(),
+            state: vec![value; 2],
+            control: vec![0.0],
+        };
+        PilRun {
+            problem: "quadrotor".into(),
+            element: "f32".into(),
+            n: 2,
+            m: 1,
+            load_instructions: 0,
+            steps: (0..3).map(step).collect(),
+            final_state: vec![value; 2],
+            cost,
+            stack_bytes: 0,
+            stack_total_bytes: 0,
+            reference_settings: (1e-6, 100),
+            reference_steps: (0..3).map(step).collect(),
+            reference_final_state: vec![value; 2],
+            reference_cost: cost,
+        }
+    }
+
+    /// Issue 25 item 9: `pil` passed when every step was non-finite ("max relative
+    /// difference 0.00e0", cost inf on the target and on the host). Such a run is a
+    /// failure now, and a NaN or infinite difference is an infinite one.
+    #[test]
+    fn item_9_pil_fails_on_non_finite_steps() {
+        let bad = run("nonfinite", f64::INFINITY, f64::INFINITY);
+        let good = run("converged", 0.5, 1.0);
+        let why = pil_non_finite_problem(&bad, &bad).expect("a non-finite run fails");
+        assert!(why.contains("6 of 6 control steps"), "{why}");
+        assert!(pil_non_finite_problem(&good, &bad).is_some());
+        assert!(pil_non_finite_problem(&run("nonfinite", 0.5, 1.0), &good).is_some());
+        assert!(pil_non_finite_problem(&good, &good).is_none());
+        assert!(pil_non_finite_line(&bad, &good).contains("6 on the target, 0 on the host"));
+        assert_eq!(relative_difference(&[f64::NAN], &[1.0]), f64::INFINITY);
+        assert_eq!(relative_difference(&[f64::INFINITY], &[1.0]), f64::INFINITY);
+        assert_eq!(relative_difference(&[1.0, 2.0], &[1.0, 2.5]), 0.5 / 2.5);
     }
 }

@@ -82,7 +82,9 @@ pub struct StateResult {
     pub non_finite_steps: u32,
     /// Share of steps with a control coordinate on an actuator limit.
     pub active_bound_share: f64,
-    /// `true` when the whole trajectory stayed finite.
+    /// `true` when the whole trajectory stayed finite *and* every control step was
+    /// finite (a non-finite step returns the fallback control, whose trajectory may
+    /// stay finite: issue 25 item 7).
     pub finite: bool,
 }
 
@@ -276,7 +278,12 @@ impl ClosedLoop {
                 .filter(|i| i.termination == Termination::NonFinite)
                 .count() as u32,
             active_bound_share: active_steps as f64 / nt.max(1) as f64,
-            finite: cost.is_finite() && traj.states.iter().all(|s| s.iter().all(|x| x.is_finite())),
+            finite: cost.is_finite()
+                && traj.states.iter().all(|s| s.iter().all(|x| x.is_finite()))
+                && traj
+                    .info
+                    .iter()
+                    .all(|i| i.termination != Termination::NonFinite),
         };
         Ok((traj, result))
     }

@@ -498,3 +498,42 @@ fn item_5_simulate_and_pil_refuse_outputs_over_their_inputs() {
     assert_eq!(std::fs::read_to_string(&states).unwrap(), text);
     assert_eq!(std::fs::read(&blob).unwrap(), before);
 }
+
+/// Issue 25 item 7: `simulate`'s summary said "0.0 iterations per step, 0 steps at
+/// max_iter" while every step returned the fallback control (report.json had
+/// `"non_finite_steps": 500`), and per_state.csv said `finite` was true. The summary
+/// counts the non-finite steps and warns, and `finite` is false.
+#[test]
+fn item_7_simulate_summary_reports_non_finite_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = dir.path().join("s.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut row = vec!["0.01".to_owned(); 12];
+    row[0] = "1e20".to_owned();
+    std::fs::write(&states, format!("{header}\n{}\n", row.join(","))).unwrap();
+    let out = dir.path().join("sim");
+    let (code, stdout, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &fixture("quadrotor_w8.blob"),
+        "--states",
+        states.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let n = report["non_finite_steps"].as_u64().unwrap();
+    assert!(n > 0, "{report}");
+    assert!(
+        stdout.contains(&format!("{n} non-finite steps")) && stdout.contains("warning"),
+        "{stdout}"
+    );
+    let per_state = std::fs::read_to_string(out.join("per_state.csv")).unwrap();
+    let row = per_state.lines().nth(1).unwrap();
+    assert!(row.ends_with(",false"), "{per_state}");
+}
