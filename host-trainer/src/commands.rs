@@ -474,9 +474,12 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
     use crate::engine::optimal::{best_of_starts, Start};
     let problem = args.problem.resolve()?;
     refuse_optimal_overwrite(&args)?;
-    if !(args.tol.is_finite() && args.tol > 0.0) {
+    // Issue 25 item 10: --tol 1e308 stopped at 0 iterations and reported Converged with
+    // a projected gradient of 271; --perturb-scale 1e308 dropped the non-finite starts
+    // and reported a spread of 0.
+    if !(args.tol.is_finite() && args.tol > 0.0 && args.tol <= MAX_OPTIMAL_TOL) {
         return Err(Error::Usage(format!(
-            "--tol {} is not valid: the optimizer tolerance must be a finite number greater than 0; omit --tol to use the default",
+            "--tol {:e} is not valid: the optimizer tolerance (on the projected gradient's norm) must be greater than 0 and at most {MAX_OPTIMAL_TOL} (a larger one stops before the first iteration); omit --tol to use the default",
             args.tol
         )));
     }
@@ -496,9 +499,12 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         &controller_core::limits::PERTURBED_STARTS,
         args.perturbed,
     )?;
-    if !(args.perturb_scale.is_finite() && args.perturb_scale > 0.0) {
+    if !(args.perturb_scale.is_finite()
+        && args.perturb_scale > 0.0
+        && args.perturb_scale <= MAX_PERTURB_SCALE)
+    {
         return Err(Error::Usage(format!(
-            "--perturb-scale {} is not valid: the spread must be a finite number greater than 0; omit it to use 0.3",
+            "--perturb-scale {:e} is not valid: the spread must be greater than 0 and at most {MAX_PERTURB_SCALE} half-widths of the bounds (a larger one starts from controls that overflow); omit it to use 0.3",
             args.perturb_scale
         )));
     }
@@ -586,6 +592,19 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         ensure_dir(parent)?;
     }
     host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    // A state whose best cost is not finite is the states' fault, as in eval and grad
+    // (issue 25 item 10: z0 = 1e308 exited 0 with a mean cost of inf).
+    let best: Vec<f64> = solutions.iter().map(|(s, _)| s.best.cost).collect();
+    if let Some(msg) = non_finite_costs(&states, &best) {
+        return Err(Error::input(
+            &args.states,
+            format!(
+                "{} ({} lists them as inf or NaN). Pass states of the problem's scale (`host-trainer sample` draws them)",
+                msg.replace("closed-loop cost", "open-loop optimal cost"),
+                args.out.display()
+            ),
+        ));
+    }
     let count = solutions.len().max(1) as f64;
     let mean = solutions.iter().map(|(s, _)| s.best.cost).sum::<f64>() / count;
     let unconverged = solutions
@@ -675,6 +694,12 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
     }
     Ok(())
 }
+
+/// The largest `optimal --tol`: the norm of the projected gradient of the trajectory
+/// cost, which is of the order of the costs; the default is 1e-8.
+pub const MAX_OPTIMAL_TOL: f64 = 1.0;
+/// The largest `optimal --perturb-scale`, in half-widths of the control bounds.
+pub const MAX_PERTURB_SCALE: f64 = 100.0;
 
 /// `optimal --out` must be neither its --states nor its --weights.
 fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), Error> {

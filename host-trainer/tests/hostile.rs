@@ -686,3 +686,45 @@ fn item_6_the_run_lock_follows_no_link_and_comes_after_the_checks() {
     assert_eq!(fs::read(&victim).unwrap(), b"precious");
     assert!(!fresh.join("metrics.csv").exists());
 }
+
+/// Issue 25 item 10: `optimal` reported success on nonsense: `--tol 1e308` gave 0
+/// iterations and "Converged", a state with z0 = 1e308 exited 0 with a mean cost of
+/// inf, and `--perturb-scale 1e308` dropped the non-finite starts silently. All three
+/// are refused (exit code 2), naming the flag or the states file and its row.
+#[test]
+fn item_10_optimal_refuses_nonsense_instead_of_converging() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 1);
+    let out = dir.path().join("o.csv");
+    let base = [
+        "optimal",
+        "--problem",
+        "quadrotor",
+        "--nt",
+        "4",
+        "--threads",
+        "1",
+        "--out",
+        p(&out),
+    ];
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [base, extra].concat()
+    }
+    refused(
+        &with(&base, &["--states", p(&states), "--tol", "1e308"]),
+        &["--tol 1e308"],
+    );
+    refused(
+        &with(&base, &["--states", p(&states), "--perturb-scale", "1e308"]),
+        &["--perturb-scale 1e308"],
+    );
+    let huge = dir.path().join("huge.csv");
+    let header: Vec<String> = (0..12).map(|i| format!("z{i}")).collect();
+    let mut row = vec!["0.01".to_owned(); 12];
+    row[0] = "1e308".to_owned();
+    fs::write(&huge, format!("{}\n{}\n", header.join(","), row.join(","))).unwrap();
+    refused(
+        &with(&base, &["--states", p(&huge)]),
+        &["huge.csv", "row 1", "not finite"],
+    );
+}
