@@ -728,3 +728,51 @@ fn item_10_optimal_refuses_nonsense_instead_of_converging() {
         &["huge.csv", "row 1", "not finite"],
     );
 }
+
+/// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
+/// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
+/// before the run, with the flag named.
+#[test]
+fn item_12_a_huge_penalty_weight_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    for flag in ["--hjb-penalty", "--terminal-penalty"] {
+        let out = dir.path().join(&flag[2..]);
+        let args = [
+            &["train"][..],
+            &TINY[..],
+            &["--quiet", flag, "1e308", "--out", p(&out)],
+        ]
+        .concat();
+        refused(&args, &[&format!("{flag} 1e308"), "penalty weight"]);
+        assert!(!out.exists());
+    }
+}
+
+/// Issue 25 item 13: `--min-lr` had no upper bound: `--scheduler cosine --min-lr 10`
+/// raised the rate to 7.5, `--min-lr 1e308` failed with a network error that named
+/// neither. A floor above the learning rate is refused, naming `--min-lr` and `--lr`.
+#[test]
+fn item_13_min_lr_is_at_most_the_learning_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    for v in ["10", "1e308"] {
+        let out = dir.path().join(v);
+        let args = [
+            &["train"][..],
+            &TINY[..],
+            &[
+                "--quiet",
+                "--scheduler",
+                "cosine",
+                "--lr",
+                "1e-3",
+                "--min-lr",
+                v,
+                "--out",
+                p(&out),
+            ],
+        ]
+        .concat();
+        refused(&args, &["--min-lr", "--lr"]);
+        assert!(!out.exists());
+    }
+}

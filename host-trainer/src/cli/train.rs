@@ -514,7 +514,7 @@ impl TrainArgs {
         )?;
         count_limit("cosine-every", &limits::EPOCH_INTERVAL, self.cosine_every)?;
         let val_seed = self.val_seed.unwrap_or_else(|| validation_seed(seed));
-        let scheduler = self.resolve_scheduler(&preset, epochs)?;
+        let scheduler = self.resolve_scheduler(&preset, epochs, lr)?;
         let config = TrainConfig {
             problem,
             network,
@@ -551,7 +551,12 @@ impl TrainArgs {
             .map_err(|e| Error::Usage(format!("{e}; check the flag of {}", e.field)))
     }
 
-    fn resolve_scheduler(&self, preset: &Preset, epochs: u64) -> Result<SchedulerConfig, Error> {
+    fn resolve_scheduler(
+        &self,
+        preset: &Preset,
+        epochs: u64,
+        lr: f64,
+    ) -> Result<SchedulerConfig, Error> {
         let kind = self.scheduler.unwrap_or(match preset.scheduler {
             SchedulerConfig::Constant => SchedulerKind::Constant,
             SchedulerConfig::Plateau { .. } => SchedulerKind::Plateau,
@@ -619,12 +624,29 @@ impl TrainArgs {
             SchedulerKind::Plateau => PLATEAU_DEFAULTS.2,
             _ => COSINE_MIN_LR,
         };
+        // The floor is at most the learning rate (issue 25 item 13: `--scheduler cosine
+        // --min-lr 10` raised the rate to 7.5, and `--min-lr 1e308` failed in the network).
         let min_lr = || {
             non_negative(
                 "min-lr",
                 "the learning-rate floor",
                 self.min_lr.unwrap_or(default_min_lr),
             )
+            .and_then(|v| {
+                // (A default floor is kept as it was, whatever --lr.)
+                if self.min_lr.is_none() || v <= lr {
+                    Ok(v)
+                } else {
+                    Err(invalid(
+                        "min-lr",
+                        v,
+                        &format!(
+                            "the learning-rate floor must not exceed the learning rate {lr} (--lr)"
+                        ),
+                        "lower --min-lr or raise --lr",
+                    ))
+                }
+            })
         };
         match kind {
             SchedulerKind::Constant => Ok(SchedulerConfig::Constant),

@@ -3,15 +3,20 @@
 
 use crate::error::Error;
 
-/// A penalty weight: finite and non-negative.
+/// The largest penalty weight: the penalties are squared residuals of the problem's
+/// scale, and a weight beyond 1e6 only overflows the loss (issue 25 item 12:
+/// `--hjb-penalty 1e308` reported "training diverged" with a finite loss).
+pub(super) const MAX_PENALTY_WEIGHT: f64 = 1e6;
+
+/// A penalty weight: finite, non-negative and at most [`MAX_PENALTY_WEIGHT`].
 pub(super) fn penalty_weight(flag: &str, value: f64) -> Result<f64, Error> {
-    if value.is_finite() && value >= 0.0 {
+    if value.is_finite() && (0.0..=MAX_PENALTY_WEIGHT).contains(&value) {
         Ok(value)
     } else {
         Err(invalid(
             flag,
             value,
-            "a penalty weight must be finite and non-negative",
+            &format!("a penalty weight must be a number between 0 and {MAX_PENALTY_WEIGHT:e} (beyond it the penalty overflows the loss)"),
             "use 0 to turn the penalty off",
         ))
     }
