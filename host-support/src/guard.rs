@@ -56,7 +56,7 @@ pub enum GuardError {
         hint: String,
     },
     /// The work's memory estimate exceeds the available memory.
-    #[error("{what} would need about {:.1} GiB, and this machine has {:.1} GiB available; {hint}", gib(*.needed), gib(*.available))]
+    #[error("{what} would need about {:.1} GiB, and this process has {:.1} GiB available (the machine's available memory, within the address-space limit `ulimit -v`); {hint}", gib(*.needed), gib(*.available))]
     OutOfMemory {
         /// The data that would not fit.
         what: String,
@@ -205,13 +205,47 @@ pub fn refuse_outputs_over_inputs(
     Ok(())
 }
 
-/// Bytes of memory this machine has available now (`MemAvailable` of /proc/meminfo),
-/// or `None` where that is unknown.
+/// Bytes of memory this process can still use now: the machine's `MemAvailable`
+/// (/proc/meminfo) and, under an address-space limit (`RLIMIT_AS`, `ulimit -v`), the
+/// room left below it, whichever is smaller; `None` where neither is known. (Issue 25
+/// item 4: a 6.4 GB tape estimate was compared with MemAvailable only, and `train`
+/// aborted under a 6 GiB `ulimit -v`.)
 pub fn available_memory() -> Option<u64> {
+    match (machine_available_memory(), address_space_room()) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// `MemAvailable` of /proc/meminfo, in bytes.
+fn machine_available_memory() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     kib.checked_mul(1024)
+}
+
+/// The address space left below the soft `RLIMIT_AS` (its limit minus the process's
+/// `VmSize`), `None` when there is no limit.
+fn address_space_room() -> Option<u64> {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the limit into the struct it is given.
+    if unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut lim) } != 0
+        || lim.rlim_cur == libc::RLIM_INFINITY
+    {
+        return None;
+    }
+    let limit: u64 = lim.rlim_cur;
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let used_kib: u64 = status
+        .lines()
+        .find(|l| l.starts_with("VmSize:"))
+        .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        .unwrap_or(0);
+    Some(limit.saturating_sub(used_kib.saturating_mul(1024)))
 }
 
 /// Refuses work whose memory estimate (`None`: the size overflows) exceeds the

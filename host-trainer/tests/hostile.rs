@@ -776,3 +776,26 @@ fn item_13_min_lr_is_at_most_the_learning_rate() {
         assert!(!out.exists());
     }
 }
+
+/// Issue 25 item 4: `train --mode jfb-k --unroll-k 100000` aborted under an
+/// address-space limit (`ulimit -v`): its memory estimate was compared with the
+/// machine's MemAvailable only. Under a 2 GiB limit, a run whose estimate is about
+/// 3 GB (far below this machine's memory) is refused with the estimate (exit code 2).
+#[test]
+fn item_4_the_memory_estimate_respects_the_address_space_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let exe = env!("CARGO_BIN_EXE_host-trainer");
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 2097152 && exec '{exe}' train --problem quadrotor --epochs 1 --batch 188 --val-size 2 --nt 4 --width 4 --threads 1 --quiet --mode jfb-k --unroll-k 100000 --out '{}'",
+            p(&out)
+        ))
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("GiB") && err.contains("ulimit"), "{err}");
+    assert!(!out.join("metrics.csv").exists());
+}
