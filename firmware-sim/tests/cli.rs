@@ -537,3 +537,133 @@ fn item_7_simulate_summary_reports_non_finite_steps() {
     let row = per_state.lines().nth(1).unwrap();
     assert!(row.ends_with(",false"), "{per_state}");
 }
+
+/// The values a flag is fuzzed with: all ten hostile values, except a seed flag (any
+/// u64 is a valid seed: −1, 2⁶⁴−1 and NaN) and `quickstart`'s counts (an accepted run
+/// trains for seconds: the values that its limits refuse or clap rejects).
+fn fuzz_values(command: &str, flag: &str) -> Vec<&'static str> {
+    use host_support::cli_fuzz::VALUES;
+    if flag.ends_with("seed") {
+        return vec!["-1", "18446744073709551615", "NaN"];
+    }
+    if command == "quickstart" {
+        return VALUES
+            .iter()
+            .copied()
+            .filter(|v| !["1", "4294967295", "4294967296"].contains(v))
+            .collect();
+    }
+    VALUES.to_vec()
+}
+
+/// Issue 25, the command-line fuzz test: every numeric flag of every `firmware-sim`
+/// subcommand (from its clap definition) with the hostile values of [`fuzz_values`],
+/// on tiny budgets (2 sampled states of the 8-wide fixture blob), two processes at a
+/// time. `pil` runs with `CARGO=false`, so that every check before the image build runs
+/// and the build fails at once. Each run must exit with 0, 1 or 2, without a panic, a
+/// signal or a hang (a 60 s watchdog), write nothing outside `--out` and change no
+/// input.
+#[test]
+fn item_fuzz_every_numeric_flag_of_firmware_sim() {
+    use clap::CommandFactory;
+    use host_support::cli_fuzz;
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_firmware-sim"));
+    let flags = cli_fuzz::numeric_flags(&firmware_sim::cli::Cli::command());
+    assert!(
+        flags.len() >= 15,
+        "only {} numeric flags: {flags:?}",
+        flags.len()
+    );
+    let cases: Vec<(String, String, &str)> = flags
+        .iter()
+        .flat_map(|(c, f)| {
+            fuzz_values(c, f)
+                .into_iter()
+                .map(move |v| (c.clone(), f.clone(), v))
+        })
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let findings = std::sync::Mutex::new(Vec::<String>::new());
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                let sandbox = tempfile::tempdir().unwrap();
+                let inp = sandbox.path().join("in");
+                std::fs::create_dir(&inp).unwrap();
+                let blob = inp.join("q.blob");
+                std::fs::copy(fixture("quadrotor_w8.blob"), &blob).unwrap();
+                let states = inp.join("s.csv");
+                let header = (0..12).map(|i| format!("z{i}")).collect::<Vec<_>>();
+                let row = ["0.1"; 12].join(",");
+                std::fs::write(&states, format!("{}\n{row}\n{row}\n", header.join(","))).unwrap();
+                let before = cli_fuzz::snapshot(sandbox.path());
+                let out = sandbox.path().join("out");
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((command, flag, value)) = cases.get(i) else {
+                        break;
+                    };
+                    std::fs::create_dir(&out).unwrap();
+                    let (b, s) = (blob.to_str().unwrap(), states.to_str().unwrap());
+                    let mut args: Vec<&str> = vec![command];
+                    match command.as_str() {
+                        "simulate" => args.extend(["--blob", b, "--samples", "2", "--quiet"]),
+                        "pil" => args.extend(["--blob", b, "--states", s]),
+                        "quickstart" => args.extend(["--epochs", "1", "--samples", "1", "--quiet"]),
+                        _ => {}
+                    }
+                    let scenario = match flag.as_str() {
+                        "substeps" => Some("rk4"),
+                        "sigma" | "noise-seed" => Some("noise"),
+                        "accel" | "torque" => Some("disturbance"),
+                        "fraction" => Some("mismatch"),
+                        "limit" => Some("saturation"),
+                        _ => None,
+                    };
+                    if let Some(sc) = scenario {
+                        args.extend(["--scenario", sc]);
+                    }
+                    let dashed = format!("--{flag}");
+                    if let Some(i) = args.iter().position(|a| *a == dashed) {
+                        args.drain(i..i + 2);
+                    }
+                    let run_dir = out.join("run");
+                    args.extend([dashed.as_str(), value, "--out", run_dir.to_str().unwrap()]);
+                    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+                    let o = cli_fuzz::run(
+                        exe,
+                        &args,
+                        sandbox.path(),
+                        &[("CARGO", "false")],
+                        std::time::Duration::from_secs(60),
+                    );
+                    let mut found = cli_fuzz::check(&o, &args).err();
+                    std::fs::remove_dir_all(&out).unwrap();
+                    if found.is_none() && cli_fuzz::snapshot(sandbox.path()) != before {
+                        found = Some(format!(
+                            "{}: wrote outside --out or changed an input",
+                            args.join(" ")
+                        ));
+                        for (rel, bytes) in &before {
+                            if let Some(b) = bytes {
+                                std::fs::write(sandbox.path().join(rel), b).unwrap();
+                            }
+                        }
+                    }
+                    if let Some(f) = found {
+                        findings.lock().unwrap().push(f);
+                    }
+                }
+            });
+        }
+    });
+    let findings = findings.into_inner().unwrap();
+    assert!(
+        findings.is_empty(),
+        "{} findings of {} cases:\n{}",
+        findings.len(),
+        cases.len(),
+        findings.join("\n")
+    );
+    eprintln!("fuzzed {} cases of {} flags", cases.len(), flags.len());
+}

@@ -13,6 +13,7 @@
 //! | [`figure`] | PNG line and band figures in the house style (embedded font, fixed palette) |
 //! | [`float_serde`] | JSON serde for f64 that may be NaN or infinite |
 //! | [`args`] | command-line value types both binaries accept (`--solver`) |
+//! | [`cli_fuzz`] | the command-line fuzz harness of both binaries' tests (issue 25) |
 //! | [`alloc_counter`] | the counting global allocator (peak heap) |
 //! | [`process`] | process set-up shared by the binaries (SIGPIPE) |
 //!
@@ -22,6 +23,7 @@
 pub mod alloc_counter;
 pub mod args;
 pub mod atomic;
+pub mod cli_fuzz;
 pub mod figure;
 pub mod float_serde;
 pub mod guard;

@@ -111,7 +111,10 @@ impl StateSet {
 
     /// State `i`, or `None` past the end.
     pub fn get(&self, i: usize) -> Option<&[f64]> {
-        self.data.get(i * self.dim..(i + 1) * self.dim)
+        // Checked: `pil --index 2⁶⁴−1` overflowed i · dim (found by the command-line
+        // fuzz test, issue 25).
+        let start = i.checked_mul(self.dim)?;
+        self.data.get(start..start.checked_add(self.dim)?)
     }
 
     /// Iterates over the states in order.
@@ -755,6 +758,9 @@ mod tests {
         assert_eq!(set.len(), 2);
         assert_eq!(set.get(1), Some(&[3.0, 4.0][..]));
         assert_eq!(set.get(2), None);
+        // Issue 25 (found by the command-line fuzz test): `pil --index 2⁶⁴−1` panicked.
+        assert_eq!(set.get(usize::MAX), None);
+        assert_eq!(set.get(usize::MAX / 2), None);
         assert_eq!(set.as_flat(), &[1.0, 2.0, 3.0, 4.0]);
         assert!(StateSet::from_rows(2, &[vec![1.0]]).is_none());
         assert!(StateSet::from_flat(3, vec![0.0; 4]).is_none());

@@ -799,3 +799,237 @@ fn item_4_the_memory_estimate_respects_the_address_space_limit() {
     assert!(err.contains("GiB") && err.contains("ulimit"), "{err}");
     assert!(!out.join("metrics.csv").exists());
 }
+
+/// The values a flag is fuzzed with (issue 25, the command-line fuzz test). Every
+/// numeric flag gets all ten hostile values, except where a value cannot find more than
+/// another one already does and costs seconds: a seed flag (any u64 is a valid seed and
+/// only seeds a generator) gets −1, 2⁶⁴−1 and NaN, and `quickstart` (whose accepted
+/// runs take seconds each) gets the values that its limits refuse or clap rejects, plus
+/// 2⁶⁴−1 for its seed.
+fn fuzz_values(command: &str, flag: &str) -> Vec<&'static str> {
+    use host_support::cli_fuzz::VALUES;
+    if flag.ends_with("seed") {
+        return vec!["-1", "18446744073709551615", "NaN"];
+    }
+    if command == "quickstart" {
+        return VALUES
+            .iter()
+            .copied()
+            .filter(|v| !["1", "4294967295", "4294967296"].contains(v))
+            .collect();
+    }
+    VALUES.to_vec()
+}
+
+/// The command line of one fuzz case: a tiny-budget base command of `command` with
+/// the flags `flag` needs to apply (its problem, mode or schedule), then `--flag value`.
+fn fuzz_args(command: &str, flag: &str, value: &str, inputs: &Path, out: &Path) -> Vec<String> {
+    let bicycles_only = [
+        "bicycles",
+        "wheelbase",
+        "delta-max",
+        "accel-max",
+        "radius",
+        "tracking-weight",
+        "interaction-weight",
+        "interaction-radius",
+    ];
+    let (problem, states): (&[&str], _) = if bicycles_only.contains(&flag) {
+        (
+            &["--problem", "bicycles", "--bicycles", "2"],
+            inputs.join("states_b.csv"),
+        )
+    } else {
+        (&["--problem", "quadrotor"], inputs.join("states.csv"))
+    };
+    let weights = inputs.join("weights.json");
+    let (w, s) = (p(&weights).to_owned(), p(&states).to_owned());
+    let mut v: Vec<String> = vec![command.to_owned()];
+    let mut add = |xs: &[&str]| v.extend(xs.iter().map(|x| x.to_string()));
+    let tiny = [
+        "--epochs",
+        "1",
+        "--batch",
+        "2",
+        "--val-size",
+        "2",
+        "--nt",
+        "4",
+        "--width",
+        "4",
+    ];
+    match command {
+        "train" => {
+            add(problem);
+            add(&tiny);
+            add(&["--threads", "1", "--quiet"]);
+        }
+        "grad" | "eval" => add(&["--weights", &w, "--states", &s, "--threads", "1"]),
+        "optimal" => {
+            add(problem);
+            add(&[
+                "--nt",
+                "4",
+                "--states",
+                &s,
+                "--max-iters",
+                "20",
+                "--threads",
+                "1",
+            ]);
+        }
+        "sample" => {
+            add(problem);
+            add(&["--count", "2", "--seed", "1"]);
+        }
+        "export" => add(&["--weights", &w, "--quiet"]),
+        "experiment" => add(&[
+            "quadrotor",
+            "--smoke",
+            "--quiet",
+            "--seeds",
+            "1",
+            "--modes",
+            "jfb",
+            "--threads",
+            "1",
+        ]),
+        "quickstart" => add(&["--epochs", "1", "--samples", "1", "--quiet"]),
+        _ => {}
+    }
+    match (command, flag) {
+        ("train" | "grad", "unroll-k") => add(&["--mode", "jfb-k"]),
+        ("train" | "grad", "damping") => add(&["--mode", "implicit"]),
+        ("experiment", "unroll-k") => add(&["--modes", "unrolled"]),
+        ("train", "plateau-factor" | "plateau-patience") => add(&["--scheduler", "plateau"]),
+        ("train", "restart-period" | "restart-mult") => add(&["--scheduler", "warm-restarts"]),
+        ("train", "min-lr") => add(&["--scheduler", "cosine"]),
+        _ => {}
+    }
+    let file_out = ["grad", "eval", "optimal", "sample", "export", "bench"].contains(&command);
+    let out = if file_out {
+        out.join("result")
+    } else {
+        out.join("run")
+    };
+    // A flag of the base line is given again: clap refuses a repeated flag, so drop it.
+    if let Some(i) = v.iter().position(|a| *a == format!("--{flag}")) {
+        v.drain(i..i + 2);
+    }
+    v.extend([
+        format!("--{flag}"),
+        value.to_owned(),
+        "--out".into(),
+        p(&out).into(),
+    ]);
+    v
+}
+
+/// Issue 25, the command-line fuzz test: every numeric flag of every `host-trainer`
+/// subcommand (from its clap definition) with the hostile values of [`fuzz_values`],
+/// on tiny budgets, two processes at a time. Each run must exit with 0, 1 or 2, without
+/// a panic, a signal or a hang (a 60 s watchdog), write nothing outside `--out` and
+/// change no input. It found items 2 and 3 on the commit before their fix.
+#[test]
+fn item_fuzz_every_numeric_flag_of_host_trainer() {
+    use clap::CommandFactory;
+    use host_support::cli_fuzz;
+    // HOST_TRAINER_FUZZ_EXE runs the cases against another build (the proof that the
+    // test finds items 2 and 3 on the commit before their fix); the inputs are made
+    // with this one.
+    let other = std::env::var_os("HOST_TRAINER_FUZZ_EXE").map(std::path::PathBuf::from);
+    let exe = other
+        .as_deref()
+        .unwrap_or(Path::new(env!("CARGO_BIN_EXE_host-trainer")));
+    let seed = tempfile::tempdir().unwrap();
+    let inputs = seed.path().join("in");
+    fs::create_dir(&inputs).unwrap();
+    let t = train(&seed.path().join("q"), &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    fs::copy(
+        seed.path().join("q/weights.json"),
+        inputs.join("weights.json"),
+    )
+    .unwrap();
+    quadrotor_states(&inputs, 2);
+    let row = ["0.1"; 8].join(",");
+    fs::write(
+        inputs.join("states_b.csv"),
+        format!("z0,z1,z2,z3,z4,z5,z6,z7\n{row}\n{row}\n"),
+    )
+    .unwrap();
+    let flags = cli_fuzz::numeric_flags(&host_trainer::cli::Cli::command());
+    assert!(flags.len() > 60, "only {} numeric flags found", flags.len());
+    let cases: Vec<(String, String, &str)> = flags
+        .iter()
+        .flat_map(|(c, f)| {
+            fuzz_values(c, f)
+                .into_iter()
+                .map(move |v| (c.clone(), f.clone(), v))
+        })
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let findings = std::sync::Mutex::new(Vec::<String>::new());
+    let parsed = std::sync::Mutex::new(std::collections::BTreeSet::<String>::new());
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                let sandbox = tempfile::tempdir().unwrap();
+                let inp = sandbox.path().join("in");
+                fs::create_dir(&inp).unwrap();
+                for e in fs::read_dir(&inputs).unwrap() {
+                    let e = e.unwrap();
+                    fs::copy(e.path(), inp.join(e.file_name())).unwrap();
+                }
+                let before = cli_fuzz::snapshot(sandbox.path());
+                let out = sandbox.path().join("out");
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((command, flag, value)) = cases.get(i) else {
+                        break;
+                    };
+                    fs::create_dir(&out).unwrap();
+                    let args = fuzz_args(command, flag, value, &inp, &out);
+                    let o = cli_fuzz::run(exe, &args, sandbox.path(), &[], Duration::from_secs(60));
+                    let mut found = cli_fuzz::check(&o, &args).err();
+                    fs::remove_dir_all(&out).unwrap();
+                    if found.is_none() && cli_fuzz::snapshot(sandbox.path()) != before {
+                        found = Some(format!(
+                            "{}: wrote outside --out or changed an input",
+                            args.join(" ")
+                        ));
+                        // Restore the sandbox for the next case.
+                        for (rel, bytes) in &before {
+                            if let Some(b) = bytes {
+                                fs::write(sandbox.path().join(rel), b).unwrap();
+                            }
+                        }
+                    }
+                    if !o.stderr.contains("invalid value") {
+                        parsed.lock().unwrap().insert(format!("{command} --{flag}"));
+                    }
+                    if let Some(f) = found {
+                        findings.lock().unwrap().push(f);
+                    }
+                }
+            });
+        }
+    });
+    let findings = findings.into_inner().unwrap();
+    assert!(
+        findings.is_empty(),
+        "{} findings of {} cases:\n{}",
+        findings.len(),
+        cases.len(),
+        findings.join("\n")
+    );
+    // Every flag took at least one of the values past the parser into the command.
+    let parsed = parsed.into_inner().unwrap();
+    let unparsed: Vec<String> = flags
+        .iter()
+        .map(|(c, f)| format!("{c} --{f}"))
+        .filter(|k| !parsed.contains(k))
+        .collect();
+    assert!(unparsed.is_empty(), "never parsed: {unparsed:?}");
+    eprintln!("fuzzed {} cases of {} flags", cases.len(), flags.len());
+}
