@@ -24,7 +24,12 @@ use crate::sim::{ClosedLoop, StateResult, Trajectory};
 
 /// Reads a blob file and checks that it decodes into a controller.
 pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
-    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
+    let bytes = host_support::guard::read_limited(
+        path,
+        host_support::guard::MAX_BLOB_FILE_BYTES,
+        "blob the format allows",
+    )
+    .map_err(|source| Error::BlobRead {
         path: path.to_path_buf(),
         source,
     })?;
@@ -282,7 +287,12 @@ fn print_summary(r: &Report, out: &Path, fig: &Path) {
 
 /// `inspect`.
 pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
-    let bytes = std::fs::read(&args.blob).map_err(|source| Error::BlobRead {
+    let bytes = host_support::guard::read_limited(
+        &args.blob,
+        host_support::guard::MAX_BLOB_FILE_BYTES,
+        "blob the format allows",
+    )
+    .map_err(|source| Error::BlobRead {
         path: args.blob.clone(),
         source,
     })?;

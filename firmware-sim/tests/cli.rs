@@ -667,3 +667,30 @@ fn item_fuzz_every_numeric_flag_of_firmware_sim() {
     );
     eprintln!("fuzzed {} cases of {} flags", cases.len(), flags.len());
 }
+
+/// Issue 25 item 15: `inspect` of an 8 GiB file read it whole (29 s, 8 GB RSS) only to
+/// report a bad magic number. A file longer than the largest blob the format allows
+/// (about 64 MiB) is refused by its length before it is read, by every command.
+#[test]
+fn item_15_a_file_longer_than_any_blob_is_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.blob");
+    let f = std::fs::File::create(&big).unwrap();
+    f.set_len(host_support::guard::MAX_BLOB_FILE_BYTES + 1)
+        .unwrap(); // sparse
+    let b = big.to_str().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    for args in [
+        vec!["inspect", "--blob", b],
+        vec!["simulate", "--blob", b, "--samples", "1", "--out", o],
+        vec!["pil", "--blob", b, "--out", o],
+    ] {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(
+            err.contains("more than the largest blob"),
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -274,6 +274,38 @@ pub fn f64_bytes(factors: &[usize]) -> Option<u64> {
         .try_fold(8u64, |acc, &f| acc.checked_mul(u64::try_from(f).ok()?))
 }
 
+/// The largest file a blob can be: 2²⁴ f32 parameters (`limits::PARAMS`, 64 MiB) and
+/// 1 MiB for the header and everything else. A larger file is refused before it is
+/// read (issue 25 item 15: `inspect` of an 8 GiB file ran for 29 s at 8 GB RSS only
+/// to report a bad magic number).
+pub const MAX_BLOB_FILE_BYTES: u64 = (controller_core::limits::PARAMS.max as u64) * 4 + (1 << 20);
+
+/// Reads at most `max` bytes of `path`: a file whose length exceeds `max` is refused
+/// before any byte is read (`what` names the format in the message), and a file that
+/// grows or has no length (a device, a FIFO) is read no further than `max + 1` bytes.
+pub fn read_limited(path: &Path, max: u64, what: &str) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let too_large = |len: u64| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "the file is {len} bytes, more than the largest {what} ({max} bytes); it is not one. Pass the right file"
+            ),
+        )
+    };
+    let file = File::open(path)?;
+    let len = file.metadata()?.len();
+    if len > max {
+        return Err(too_large(len));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    file.take(max + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
+        return Err(too_large(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
+
 /// The most characters of offending input a message quotes.
 pub const QUOTE_MAX: usize = 100;
 
@@ -358,6 +390,24 @@ mod tests {
         let e = lock_run_dir(&run).unwrap_err().to_string();
         assert!(e.contains("symbolic link"), "{e}");
         assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+    }
+
+    /// Issue 25 item 15: a file longer than the format allows is refused by its
+    /// length, before it is read; a device without a length is read no further.
+    #[test]
+    fn item_15_files_are_refused_by_their_length_before_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        let big = dir.path().join("big.blob");
+        let f = File::create(&big).unwrap();
+        f.set_len(MAX_BLOB_FILE_BYTES + 1).unwrap(); // sparse: no bytes written
+        let e = read_limited(&big, MAX_BLOB_FILE_BYTES, "blob").unwrap_err();
+        assert!(e.to_string().contains("more than the largest blob"), "{e}");
+        let e = read_limited(Path::new("/dev/zero"), 1000, "blob").unwrap_err();
+        assert!(e.to_string().contains("1001 bytes"), "{e}");
+        let small = dir.path().join("small");
+        std::fs::write(&small, b"abc").unwrap();
+        assert_eq!(read_limited(&small, 3, "blob").unwrap(), b"abc");
+        const { assert!(MAX_BLOB_FILE_BYTES > 64 << 20 && MAX_BLOB_FILE_BYTES < 66 << 20) };
     }
 
     #[test]

@@ -433,12 +433,20 @@ pub fn count_states(path: &Path, n: usize) -> Result<usize, StatesError> {
     Ok(rows.rows())
 }
 
+/// Streams the file: its header is checked before any row is read, and only the
+/// parsed states are held (issue 25 item 15: `eval` held a whole 200 MB file, 1.2 GB
+/// of RSS, before refusing it at its header).
 fn read_impl(path: &Path, n: Option<usize>) -> Result<StateSet, StatesError> {
-    let text = fs::read(path).map_err(|e| StatesError {
-        path: path.to_path_buf(),
-        kind: StatesErrorKind::Io(e),
-    })?;
-    parse_states(path, &text, n)
+    let mut rows = StateRows::open(path, n)?;
+    let mut set = StateSet::new(rows.dim());
+    let mut state = vec![0.0; rows.dim()];
+    while rows.next_into(&mut state)? {
+        set.push(&state);
+    }
+    if set.is_empty() {
+        return Err(rows.error(StatesErrorKind::NoStates));
+    }
+    Ok(set)
 }
 
 /// The CSV text of a states file for `states` (header and one line per state, numbers in
@@ -750,6 +758,38 @@ mod tests {
             count_states(&empty, 2).unwrap_err().kind,
             StatesErrorKind::NoStates
         ));
+    }
+
+    /// The bytes this process has read so far (`rchar` of /proc/self/io).
+    fn bytes_read() -> u64 {
+        std::fs::read_to_string("/proc/self/io")
+            .unwrap()
+            .lines()
+            .find_map(|l| l.strip_prefix("rchar: "))
+            .unwrap()
+            .parse()
+            .unwrap()
+    }
+
+    /// Issue 25 item 15: a states file was read whole before its header was checked
+    /// (`eval` held 1.2 GB for a 200 MB file it refused at its header). The header is
+    /// checked first now: of a 32 MB file with a wrong header, almost nothing is read.
+    #[test]
+    fn item_15_a_states_header_is_checked_before_its_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("wide.csv");
+        let mut text = String::from("z0,z1,z2\n");
+        let row = "0.125,0.25,0.5\n";
+        while text.len() < 32 << 20 {
+            text.push_str(row);
+        }
+        std::fs::write(&path, &text).unwrap();
+        drop(text);
+        let before = bytes_read();
+        let e = read_states(&path, 12).unwrap_err();
+        let read = bytes_read() - before;
+        assert!(e.to_string().contains("z"), "{e}");
+        assert!(read < 4 << 20, "{read} bytes read to refuse the header");
     }
 
     #[test]

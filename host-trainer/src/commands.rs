@@ -761,8 +761,12 @@ pub fn run_export(args: ExportArgs) -> Result<(), Error> {
                 .map_err(|e| Error::input(path, e.to_string()))?,
         ),
         (None, Some(path)) => {
-            let bytes = std::fs::read(path)
-                .map_err(|e| Error::input(path, format!("cannot read the blob: {e}")))?;
+            let bytes = host_support::guard::read_limited(
+                path,
+                host_support::guard::MAX_BLOB_FILE_BYTES,
+                "blob the format allows",
+            )
+            .map_err(|e| Error::input(path, format!("cannot read the blob: {e}")))?;
             (
                 path,
                 crate::export::read_blob(&bytes)

@@ -393,10 +393,17 @@ pub fn save_weights_json(
 
 /// Reads and validates `weights.json`.
 pub fn load_weights_json(path: &Path) -> Result<(BlobHeader, Vec<f64>), ExportError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ExportError::Read {
+    // At most 32 bytes per parameter of the largest network (`limits::PARAMS`) and 1 MiB
+    // for the header: a larger file is refused before it is read (issue 25 item 15).
+    let max = (controller_core::limits::PARAMS.max as u64) * 32 + (1 << 20);
+    let read = |source| ExportError::Read {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    let bytes = host_support::guard::read_limited(path, max, "weights.json the limits allow")
+        .map_err(read)?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| read(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?;
     weights_from_json(&text)
 }
 
@@ -409,7 +416,12 @@ pub fn save_blob(path: &Path, header: &BlobHeader, params: &[f64]) -> Result<(),
 /// Reads a blob file into 4-byte aligned memory, ready for `Controller::from_blob`
 /// (not decoded yet).
 pub fn load_blob_file(path: &Path) -> Result<AlignedBytes, ExportError> {
-    let bytes = std::fs::read(path).map_err(|source| ExportError::Read {
+    let bytes = host_support::guard::read_limited(
+        path,
+        host_support::guard::MAX_BLOB_FILE_BYTES,
+        "blob the format allows",
+    )
+    .map_err(|source| ExportError::Read {
         path: path.to_path_buf(),
         source,
     })?;
