@@ -24,7 +24,12 @@ use crate::sim::{ClosedLoop, StateResult, Trajectory};
 
 /// Reads a blob file and checks that it decodes into a controller.
 pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
-    let bytes = std::fs::read(path).map_err(|source| Error::BlobRead {
+    let bytes = host_support::guard::read_limited(
+        path,
+        host_support::guard::MAX_BLOB_FILE_BYTES,
+        "blob the format allows",
+    )
+    .map_err(|source| Error::BlobRead {
         path: path.to_path_buf(),
         source,
     })?;
@@ -150,6 +155,18 @@ pub fn run_states(
     Ok(i)
 }
 
+/// The files `simulate` writes into `out`.
+fn simulation_outputs(out: &Path) -> Vec<std::path::PathBuf> {
+    let fig = out.join("figures");
+    vec![
+        out.join("report.json"),
+        out.join("per_state.csv"),
+        out.join("trajectories.csv"),
+        fig.join("quadrotor.png"),
+        fig.join("bicycles.png"),
+    ]
+}
+
 /// `simulate`: returns the report it wrote.
 ///
 /// The outputs are streamed: each state's rows of `per_state.csv` and
@@ -165,6 +182,14 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
             args.out.display()
         )));
     }
+    // Every file simulate writes, against every file it reads (issue 25 item 5).
+    let outputs = simulation_outputs(&args.out);
+    let mut inputs: Vec<(&str, &Path)> = vec![("blob", &args.blob)];
+    if let Some(states) = &args.states {
+        inputs.push(("states", states));
+    }
+    let outputs: Vec<(&str, &Path)> = outputs.iter().map(|p| ("out", p.as_path())).collect();
+    host_support::guard::refuse_outputs_over_inputs(&outputs, &inputs)?;
     let (mut source, count) = initial_states(&model, args)?;
     let what = match &args.states {
         Some(path) => format!("simulating the {count} states of {}", path.display()),
@@ -175,6 +200,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
         simulation_memory_estimate(&model, count),
         "simulate fewer states (several smaller runs give the same per-state results)",
     )?;
+    if let Some(samples) = args.samples {
+        crate::cli::count_flag("samples", &controller_core::limits::STATE_COUNT, samples)?;
+    }
     ensure_dir(&args.out)?;
     let method = Method::from(args.solver);
     let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;
@@ -211,6 +239,19 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     Ok(report)
 }
 
+/// The summary's fixed-point line, non-finite steps included (issue 25 item 7: "0.0
+/// iterations per step, 0 steps at max_iter" hid 500 non-finite steps).
+fn fixed_point_line(r: &Report) -> String {
+    format!(
+        "  fixed point: {:.1} iterations per step (max {}), {} steps at max_iter, {} non-finite steps, bounds active in {:.1}% of steps",
+        r.iterations_mean,
+        r.iterations_max,
+        r.max_iter_steps,
+        r.non_finite_steps,
+        100.0 * r.active_bound_share
+    )
+}
+
 fn print_summary(r: &Report, out: &Path, fig: &Path) {
     println!(
         "{} ({} states, scenario {}): cost {:.4} mean, {:.4} median; target error {:.4} mean",
@@ -227,13 +268,13 @@ fn print_summary(r: &Report, out: &Path, fig: &Path) {
             d.min, d.mean
         );
     }
-    println!(
-        "  fixed point: {:.1} iterations per step (max {}), {} steps at max_iter, bounds active in {:.1}% of steps",
-        r.iterations_mean,
-        r.iterations_max,
-        r.max_iter_steps,
-        100.0 * r.active_bound_share
-    );
+    println!("{}", fixed_point_line(r));
+    if r.non_finite_steps > 0 {
+        println!(
+            "  warning: {} control steps were not finite (non-finite state, weights or map): the controller returned its fallback control there, and their iterations are not counted",
+            r.non_finite_steps
+        );
+    }
     println!(
         "  controller latency on this host: median {:.1} µs, max {:.1} µs",
         r.latency_ns.median as f64 / 1e3,
@@ -248,7 +289,12 @@ fn print_summary(r: &Report, out: &Path, fig: &Path) {
 
 /// `inspect`.
 pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
-    let bytes = std::fs::read(&args.blob).map_err(|source| Error::BlobRead {
+    let bytes = host_support::guard::read_limited(
+        &args.blob,
+        host_support::guard::MAX_BLOB_FILE_BYTES,
+        "blob the format allows",
+    )
+    .map_err(|source| Error::BlobRead {
         path: args.blob.clone(),
         source,
     })?;
@@ -404,6 +450,17 @@ pub struct LeanReport {
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
 pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
+    crate::cli::count_flag(
+        "timeout",
+        &controller_core::limits::PIL_TIMEOUT_S,
+        args.timeout,
+    )?;
+    let mut inputs: Vec<(&str, &Path)> = vec![("blob", &args.blob)];
+    if let Some(states) = &args.states {
+        inputs.push(("states", states));
+    }
+    let (json, log) = (args.out.join("pil.json"), args.out.join("pil.log"));
+    host_support::guard::refuse_outputs_over_inputs(&[("out", &json), ("out", &log)], &inputs)?;
     // The whole blob is checked (any element type) before anything is built.
     let (_, header, model) = load_controller(&args.blob)?;
     let n = model.state_dim();
@@ -496,16 +553,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     let difference = |target: &[PilStep], target_final: &[f64], host: &[Vec<f64>]| {
         let mut worst: f64 = 0.0;
         let mut compare = |a: &[f64], b: &[f64]| {
-            let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
-            let d = a
-                .iter()
-                .zip(b)
-                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            worst = worst.max(if d.is_finite() {
-                d / scale
-            } else {
-                f64::INFINITY
-            });
+            worst = worst.max(relative_difference(a, b));
         };
         for (step, z_host) in target.iter().zip(host) {
             compare(&step.state, z_host);
@@ -577,6 +625,13 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         "  with the blob's own solver settings: max relative difference {:.2e}; cost {:.6} on the target, {:.6} on the host",
         deployed_difference, run.cost, report.cost_host
     );
+    println!("  {}", pil_non_finite_line(&run, &host));
+    if let Some(problem) = pil_non_finite_problem(&run, &host) {
+        return Err(Error::Disagreement(format!(
+            "{problem}: a closed loop that is not finite cannot pass the check (see {}/pil.log); check the blob with `firmware-sim simulate` and the initial state",
+            args.out.display()
+        )));
+    }
     if worst.is_nan() || worst > args.tolerance {
         return Err(Error::Disagreement(format!(
             "the target and the host disagree: relative state difference {worst:.3e} > {:.1e} (see {}/pil.log)",
@@ -587,10 +642,91 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     Ok(report)
 }
 
+/// ‖a − b‖∞ / max(1, ‖b‖∞), ∞ where a coordinate differs by a NaN or an infinity
+/// (issue 25 item 9: the NaN differences of inf − inf were dropped by `f64::max`, and
+/// a run of non-finite states reported a difference of 0).
+fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
+    let mut d = 0.0f64;
+    for (x, y) in a.iter().zip(b) {
+        if x == y {
+            continue;
+        }
+        let e = (x - y).abs();
+        if !e.is_finite() {
+            return f64::INFINITY;
+        }
+        d = d.max(e);
+    }
+    let scale = b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+    if scale.is_finite() {
+        d / scale
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Non-finite steps (status `nonfinite`), states and costs of a PIL run.
+fn pil_non_finite_counts(run: &crate::pil::PilRun) -> (usize, usize, bool) {
+    let steps = run
+        .steps
+        .iter()
+        .chain(&run.reference_steps)
+        .filter(|s| s.termination == "nonfinite")
+        .count();
+    let states = run
+        .steps
+        .iter()
+        .chain(&run.reference_steps)
+        .map(|s| &s.state)
+        .chain([&run.final_state, &run.reference_final_state])
+        .filter(|z| z.iter().any(|x| !x.is_finite()))
+        .count();
+    (
+        steps,
+        states,
+        run.cost.is_finite() && run.reference_cost.is_finite(),
+    )
+}
+
+/// The summary line of a PIL run's non-finite steps, target and host.
+fn pil_non_finite_line(target: &crate::pil::PilRun, host: &crate::pil::PilRun) -> String {
+    let (ts, tz, _) = pil_non_finite_counts(target);
+    let (hs, hz, _) = pil_non_finite_counts(host);
+    format!(
+        "non-finite control steps: {ts} on the target, {hs} on the host; non-finite states: {tz} and {hz}"
+    )
+}
+
+/// Why a PIL run cannot pass: any non-finite control step, state or cost on the
+/// target or the host (issue 25 item 9: a run whose every step was non-finite
+/// passed with "max relative difference 0.00e0" and a cost of inf on both sides).
+fn pil_non_finite_problem(
+    target: &crate::pil::PilRun,
+    host: &crate::pil::PilRun,
+) -> Option<String> {
+    for (who, run) in [("the target", target), ("the host twin", host)] {
+        let (steps, states, costs_finite) = pil_non_finite_counts(run);
+        let total = run.steps.len() + run.reference_steps.len();
+        if steps > 0 || states > 0 || !costs_finite {
+            return Some(format!(
+                "on {who}, {steps} of {total} control steps were not finite, {states} states were not finite and the cost is {}",
+                run.cost
+            ));
+        }
+    }
+    None
+}
+
 /// `quickstart`: the one-command pipeline lives in `host-trainer quickstart`, where
 /// training and simulation are both available; this command runs that binary (found
 /// beside this one) with the same flags, so the simulator does not depend on the trainer.
 pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
+    crate::cli::count_flag("epochs", &controller_core::limits::EPOCHS, args.epochs)?;
+    crate::cli::count_flag(
+        "samples",
+        &controller_core::limits::STATE_COUNT,
+        args.samples,
+    )?;
     let exe = std::env::current_exe()
         .ok()
         .and_then(|p| p.parent().map(|d| d.join("host-trainer")))
@@ -628,5 +764,56 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
             )),
             _ => Error::Trainer(format!("{} quickstart failed (see above)", exe.display())),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pil::{PilRun, PilStep};
+
+    fn run(termination: &str, value: f64, cost: f64) -> PilRun {
+        let step = |k| PilStep {
+            k,
+            instructions: 100,
+            iterations: 0,
+            termination: termination.to_owned(),
+            state: vec![value; 2],
+            control: vec![0.0],
+        };
+        PilRun {
+            problem: "quadrotor".into(),
+            element: "f32".into(),
+            n: 2,
+            m: 1,
+            load_instructions: 0,
+            steps: (0..3).map(step).collect(),
+            final_state: vec![value; 2],
+            cost,
+            stack_bytes: 0,
+            stack_total_bytes: 0,
+            reference_settings: (1e-6, 100),
+            reference_steps: (0..3).map(step).collect(),
+            reference_final_state: vec![value; 2],
+            reference_cost: cost,
+        }
+    }
+
+    /// Issue 25 item 9: `pil` passed when every step was non-finite ("max relative
+    /// difference 0.00e0", cost inf on the target and on the host). Such a run is a
+    /// failure now, and a NaN or infinite difference is an infinite one.
+    #[test]
+    fn item_9_pil_fails_on_non_finite_steps() {
+        let bad = run("nonfinite", f64::INFINITY, f64::INFINITY);
+        let good = run("converged", 0.5, 1.0);
+        let why = pil_non_finite_problem(&bad, &bad).expect("a non-finite run fails");
+        assert!(why.contains("6 of 6 control steps"), "{why}");
+        assert!(pil_non_finite_problem(&good, &bad).is_some());
+        assert!(pil_non_finite_problem(&run("nonfinite", 0.5, 1.0), &good).is_some());
+        assert!(pil_non_finite_problem(&good, &good).is_none());
+        assert!(pil_non_finite_line(&bad, &good).contains("6 on the target, 0 on the host"));
+        assert_eq!(relative_difference(&[f64::NAN], &[1.0]), f64::INFINITY);
+        assert_eq!(relative_difference(&[f64::INFINITY], &[1.0]), f64::INFINITY);
+        assert_eq!(relative_difference(&[1.0, 2.0], &[1.0, 2.5]), 0.5 / 2.5);
     }
 }

@@ -341,3 +341,366 @@ fn inspect_and_simulate_read_every_element_type() {
         assert_eq!(report["cost"]["non_finite"], 0, "{element}: {report}");
     }
 }
+
+/// Runs firmware-sim and kills it after `limit` (a hang is a failure, not a stuck CI
+/// job); `None` when it had to be killed.
+fn firmware_sim_within(args: &[&str], limit: std::time::Duration) -> Option<(i32, String)> {
+    use std::io::Read;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run firmware-sim");
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().expect("wait for firmware-sim") {
+            let mut err = String::new();
+            let _ = child.stderr.take().map(|mut e| e.read_to_string(&mut err));
+            return Some((status.code().unwrap_or(-1), err));
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// Issue 25 item 1: `simulate` never returned when a state coordinate was near f64's
+/// maximum (the figure's axis layout spun for ever), nor with `--accel 5e307`. Both
+/// now finish, with the figure written.
+#[test]
+fn item_1_simulate_returns_on_huge_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let blob = fixture("quadrotor_w8.blob");
+    let states = dir.path().join("s.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut row = vec!["0.01".to_owned(); 12];
+    row[0] = "1.7976931348623157e308".to_owned();
+    std::fs::write(&states, format!("{header}\n{}\n", row.join(","))).unwrap();
+    let cases: [(&str, Vec<&str>); 2] = [
+        ("state", vec!["--states", states.to_str().unwrap()]),
+        (
+            "accel",
+            vec![
+                "--samples",
+                "1",
+                "--scenario",
+                "disturbance",
+                "--accel",
+                "5e307",
+            ],
+        ),
+    ];
+    for (name, extra) in cases {
+        let out = dir.path().join(name);
+        let mut args = vec!["simulate", "--blob", &blob, "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        let result = firmware_sim_within(&args, std::time::Duration::from_secs(120));
+        let (code, err) = result.unwrap_or_else(|| panic!("{name}: simulate hung"));
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!([0, 1, 2].contains(&code), "{name}: exit code {code}: {err}");
+        assert!(out.join("report.json").exists(), "{name}: {err}");
+        assert!(
+            out.join("figures").read_dir().unwrap().count() > 0,
+            "{name}: {err}"
+        );
+    }
+}
+
+/// Issue 25, the class of items 2 and 3: every count and size flag of `firmware-sim`
+/// has an upper limit from controller-core's "Command-line counts", refused with a
+/// message that names the flag (exit code 2) before any work; `pil --timeout 0` is
+/// refused before the build (a minor item).
+#[test]
+fn item_2_3_every_count_flag_of_firmware_sim_has_a_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let blob = fixture("quadrotor_w8.blob");
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let max = "18446744073709551615";
+    let cases: Vec<(&str, Vec<&str>)> = vec![
+        (
+            "substeps",
+            vec![
+                "simulate",
+                "--blob",
+                &blob,
+                "--samples",
+                "1",
+                "--scenario",
+                "rk4",
+                "--substeps",
+                "4294967295",
+                "--out",
+                o,
+            ],
+        ),
+        (
+            "samples",
+            vec![
+                "simulate",
+                "--blob",
+                &blob,
+                "--samples",
+                "100000001",
+                "--out",
+                o,
+            ],
+        ),
+        (
+            "timeout",
+            vec!["pil", "--blob", &blob, "--timeout", max, "--out", o],
+        ),
+        (
+            "timeout",
+            vec!["pil", "--blob", &blob, "--timeout", "0", "--out", o],
+        ),
+        ("epochs", vec!["quickstart", "--epochs", max, "--out", o]),
+        ("samples", vec!["quickstart", "--samples", max, "--out", o]),
+    ];
+    for (flag, args) in cases {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(&format!("--{flag}")), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    assert!(!out.join("build").exists(), "pil built before its checks");
+}
+
+/// Issue 25 item 5, the class: one guard checks every file `simulate` and `pil` write
+/// against every file they read, so states kept as `DIR/per_state.csv` or a blob kept
+/// as `DIR/pil.log` are refused as inputs of a run into DIR (exit code 2), unchanged.
+#[test]
+fn item_5_simulate_and_pil_refuse_outputs_over_their_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    let states = out.join("per_state.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let text = format!("{header}\n{}\n", ["0.1"; 12].join(","));
+    std::fs::write(&states, &text).unwrap();
+    let blob = out.join("pil.log");
+    std::fs::copy(fixture("quadrotor_w8.blob"), &blob).unwrap();
+    let before = std::fs::read(&blob).unwrap();
+    let o = out.to_str().unwrap();
+    let b = blob.to_str().unwrap();
+    let s = states.to_str().unwrap();
+    for (needle, args) in [
+        (
+            "--states",
+            vec!["simulate", "--blob", b, "--states", s, "--out", o],
+        ),
+        ("--blob", vec!["pil", "--blob", b, "--out", o]),
+    ] {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains("same file") && err.contains(needle), "{err}");
+    }
+    assert_eq!(std::fs::read_to_string(&states).unwrap(), text);
+    assert_eq!(std::fs::read(&blob).unwrap(), before);
+}
+
+/// Issue 25 item 7: `simulate`'s summary said "0.0 iterations per step, 0 steps at
+/// max_iter" while every step returned the fallback control (report.json had
+/// `"non_finite_steps": 500`), and per_state.csv said `finite` was true. The summary
+/// counts the non-finite steps and warns, and `finite` is false.
+#[test]
+fn item_7_simulate_summary_reports_non_finite_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = dir.path().join("s.csv");
+    let header = (0..12)
+        .map(|i| format!("z{i}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    let mut row = vec!["0.01".to_owned(); 12];
+    row[0] = "1e20".to_owned();
+    std::fs::write(&states, format!("{header}\n{}\n", row.join(","))).unwrap();
+    let out = dir.path().join("sim");
+    let (code, stdout, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &fixture("quadrotor_w8.blob"),
+        "--states",
+        states.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let n = report["non_finite_steps"].as_u64().unwrap();
+    assert!(n > 0, "{report}");
+    assert!(
+        stdout.contains(&format!("{n} non-finite steps")) && stdout.contains("warning"),
+        "{stdout}"
+    );
+    let per_state = std::fs::read_to_string(out.join("per_state.csv")).unwrap();
+    let row = per_state.lines().nth(1).unwrap();
+    assert!(row.ends_with(",false"), "{per_state}");
+}
+
+/// The values a flag is fuzzed with: all ten hostile values, except a seed flag (any
+/// u64 is a valid seed: −1, 2⁶⁴−1 and NaN) and `quickstart`'s counts (an accepted run
+/// trains for seconds: the values that its limits refuse or clap rejects).
+fn fuzz_values(command: &str, flag: &str) -> Vec<&'static str> {
+    use host_support::cli_fuzz::VALUES;
+    if flag.ends_with("seed") {
+        return vec!["-1", "18446744073709551615", "NaN"];
+    }
+    if command == "quickstart" {
+        return VALUES
+            .iter()
+            .copied()
+            .filter(|v| !["1", "4294967295", "4294967296"].contains(v))
+            .collect();
+    }
+    VALUES.to_vec()
+}
+
+/// Issue 25, the command-line fuzz test: every numeric flag of every `firmware-sim`
+/// subcommand (from its clap definition) with the hostile values of [`fuzz_values`],
+/// on tiny budgets (2 sampled states of the 8-wide fixture blob), two processes at a
+/// time. `pil` runs with `CARGO=false`, so that every check before the image build runs
+/// and the build fails at once. Each run must exit with 0, 1 or 2, without a panic, a
+/// signal or a hang (a 60 s watchdog), write nothing outside `--out` and change no
+/// input.
+#[test]
+fn item_fuzz_every_numeric_flag_of_firmware_sim() {
+    use clap::CommandFactory;
+    use host_support::cli_fuzz;
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_firmware-sim"));
+    let flags = cli_fuzz::numeric_flags(&firmware_sim::cli::Cli::command());
+    assert!(
+        flags.len() >= 15,
+        "only {} numeric flags: {flags:?}",
+        flags.len()
+    );
+    let cases: Vec<(String, String, &str)> = flags
+        .iter()
+        .flat_map(|(c, f)| {
+            fuzz_values(c, f)
+                .into_iter()
+                .map(move |v| (c.clone(), f.clone(), v))
+        })
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let findings = std::sync::Mutex::new(Vec::<String>::new());
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                let sandbox = tempfile::tempdir().unwrap();
+                let inp = sandbox.path().join("in");
+                std::fs::create_dir(&inp).unwrap();
+                let blob = inp.join("q.blob");
+                std::fs::copy(fixture("quadrotor_w8.blob"), &blob).unwrap();
+                let states = inp.join("s.csv");
+                let header = (0..12).map(|i| format!("z{i}")).collect::<Vec<_>>();
+                let row = ["0.1"; 12].join(",");
+                std::fs::write(&states, format!("{}\n{row}\n{row}\n", header.join(","))).unwrap();
+                let before = cli_fuzz::snapshot(sandbox.path());
+                let out = sandbox.path().join("out");
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((command, flag, value)) = cases.get(i) else {
+                        break;
+                    };
+                    std::fs::create_dir(&out).unwrap();
+                    let (b, s) = (blob.to_str().unwrap(), states.to_str().unwrap());
+                    let mut args: Vec<&str> = vec![command];
+                    match command.as_str() {
+                        "simulate" => args.extend(["--blob", b, "--samples", "2", "--quiet"]),
+                        "pil" => args.extend(["--blob", b, "--states", s]),
+                        "quickstart" => args.extend(["--epochs", "1", "--samples", "1", "--quiet"]),
+                        _ => {}
+                    }
+                    let scenario = match flag.as_str() {
+                        "substeps" => Some("rk4"),
+                        "sigma" | "noise-seed" => Some("noise"),
+                        "accel" | "torque" => Some("disturbance"),
+                        "fraction" => Some("mismatch"),
+                        "limit" => Some("saturation"),
+                        _ => None,
+                    };
+                    if let Some(sc) = scenario {
+                        args.extend(["--scenario", sc]);
+                    }
+                    let dashed = format!("--{flag}");
+                    if let Some(i) = args.iter().position(|a| *a == dashed) {
+                        args.drain(i..i + 2);
+                    }
+                    let run_dir = out.join("run");
+                    args.extend([dashed.as_str(), value, "--out", run_dir.to_str().unwrap()]);
+                    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+                    let o = cli_fuzz::run(
+                        exe,
+                        &args,
+                        sandbox.path(),
+                        &[("CARGO", "false")],
+                        std::time::Duration::from_secs(60),
+                    );
+                    let mut found = cli_fuzz::check(&o, &args).err();
+                    std::fs::remove_dir_all(&out).unwrap();
+                    if found.is_none() && cli_fuzz::snapshot(sandbox.path()) != before {
+                        found = Some(format!(
+                            "{}: wrote outside --out or changed an input",
+                            args.join(" ")
+                        ));
+                        for (rel, bytes) in &before {
+                            if let Some(b) = bytes {
+                                std::fs::write(sandbox.path().join(rel), b).unwrap();
+                            }
+                        }
+                    }
+                    if let Some(f) = found {
+                        findings.lock().unwrap().push(f);
+                    }
+                }
+            });
+        }
+    });
+    let findings = findings.into_inner().unwrap();
+    assert!(
+        findings.is_empty(),
+        "{} findings of {} cases:\n{}",
+        findings.len(),
+        cases.len(),
+        findings.join("\n")
+    );
+    eprintln!("fuzzed {} cases of {} flags", cases.len(), flags.len());
+}
+
+/// Issue 25 item 15: `inspect` of an 8 GiB file read it whole (29 s, 8 GB RSS) only to
+/// report a bad magic number. A file longer than the largest blob the format allows
+/// (about 64 MiB) is refused by its length before it is read, by every command.
+#[test]
+fn item_15_a_file_longer_than_any_blob_is_refused_before_reading() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.blob");
+    let f = std::fs::File::create(&big).unwrap();
+    f.set_len(host_support::guard::MAX_BLOB_FILE_BYTES + 1)
+        .unwrap(); // sparse
+    let b = big.to_str().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    for args in [
+        vec!["inspect", "--blob", b],
+        vec!["simulate", "--blob", b, "--samples", "1", "--out", o],
+        vec!["pil", "--blob", b, "--out", o],
+    ] {
+        let (code, _, err) = firmware_sim(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(
+            err.contains("more than the largest blob"),
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -36,9 +36,11 @@ pub enum GuardError {
         source: std::io::Error,
     },
     /// An output path is one of the inputs.
-    #[error("--out {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --out path", out.display(), input.display())]
+    #[error("--{out_flag} {} is the same file as --{flag} {}; writing it would destroy the input. Choose another --{out_flag} path", out.display(), input.display())]
     OutputIsInput {
-        /// The output path.
+        /// The output's flag name, without dashes (`out`).
+        out_flag: String,
+        /// The output path (a file the command writes, inside --out for a directory).
         out: PathBuf,
         /// The input's flag name, without dashes.
         flag: String,
@@ -54,7 +56,7 @@ pub enum GuardError {
         hint: String,
     },
     /// The work's memory estimate exceeds the available memory.
-    #[error("{what} would need about {:.1} GiB, and this machine has {:.1} GiB available; {hint}", gib(*.needed), gib(*.available))]
+    #[error("{what} would need about {:.1} GiB, and this process has {:.1} GiB available (the machine's available memory, within the address-space limit `ulimit -v`); {hint}", gib(*.needed), gib(*.available))]
     OutOfMemory {
         /// The data that would not fit.
         what: String,
@@ -94,7 +96,12 @@ impl RunLock {
 
 /// Takes the lock of the run directory `dir` (created if missing), or refuses with a
 /// message naming the process that holds it.
+///
+/// The lock file is opened with `O_NOFOLLOW` and must be a regular file: a
+/// `train.lock` that is a symbolic link is refused instead of followed (issue 25 item 6:
+/// `train` wrote its process id into the file the link pointed to).
 pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
+    use std::os::unix::fs::OpenOptionsExt;
     crate::atomic::ensure_dir(dir)?;
     let path = dir.join(LOCK_FILE);
     let mut file = OpenOptions::new()
@@ -102,12 +109,25 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
         .write(true)
         .create(true)
         .truncate(false)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC | libc::O_NONBLOCK)
         .open(&path)
         .map_err(|source| GuardError::Lock {
             path: path.clone(),
-            what: "cannot open the run's lock file",
+            what: if source.raw_os_error() == Some(libc::ELOOP) {
+                "the run's lock file is a symbolic link, which is never followed; remove it (the lock file is recreated)"
+            } else {
+                "cannot open the run's lock file"
+            },
             source,
         })?;
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return Err(GuardError::Lock {
+            path,
+            what:
+                "the run's lock file is not a regular file; remove it (the lock file is recreated)",
+            source: std::io::Error::from(std::io::ErrorKind::InvalidInput),
+        });
+    }
     // flock(LOCK_EX | LOCK_NB) (written when the MSRV was 1.88, before std's File::try_lock).
     // SAFETY: flock on the open file's valid descriptor.
     let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
@@ -139,33 +159,93 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
     Ok(RunLock { _file: file, path })
 }
 
-/// Refuses an output path that is one of the inputs (compared after resolving links
-/// and `..`, so `./w.json` and `runs/../w.json` are caught): writing it would replace
-/// the input with the output.
+/// Refuses an output path that is one of the inputs: [`refuse_outputs_over_inputs`]
+/// with the one output `--out`.
 pub fn refuse_output_over_input(out: &Path, inputs: &[(&str, &Path)]) -> Result<(), GuardError> {
-    let Ok(out_c) = std::fs::canonicalize(out) else {
-        // The output does not exist yet, so it cannot be an existing input.
-        return Ok(());
-    };
-    for (flag, input) in inputs {
-        if std::fs::canonicalize(input).is_ok_and(|p| p == out_c) {
-            return Err(GuardError::OutputIsInput {
-                out: out.to_path_buf(),
-                flag: (*flag).to_owned(),
-                input: input.to_path_buf(),
-            });
+    refuse_outputs_over_inputs(&[("out", out)], inputs)
+}
+
+/// The identity of an existing file: its device and inode (through symbolic links),
+/// `None` when it does not exist.
+fn file_identity(path: &Path) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+}
+
+/// The one check of a command's outputs against its inputs: refuses when any output
+/// path (`(flag, path)`: every file the command writes, a directory output's files
+/// included) is the same file as any input path, so that writing it would replace the
+/// input with the output. Paths are compared by the file they reach (device and inode,
+/// through symbolic links, `..` and hard links), so `./w.json`, `runs/../w.json` and a
+/// link to it are caught.
+///
+/// The writes themselves never follow a symbolic link: [`crate::atomic`] creates a new
+/// temporary file (`create_new`, which refuses any existing name, a link included) and
+/// renames it over the target, which replaces a link instead of writing through it.
+pub fn refuse_outputs_over_inputs(
+    outputs: &[(&str, &Path)],
+    inputs: &[(&str, &Path)],
+) -> Result<(), GuardError> {
+    for (out_flag, out) in outputs {
+        let Some(out_id) = file_identity(out) else {
+            // The output does not exist yet, so it cannot be an existing input.
+            continue;
+        };
+        for (flag, input) in inputs {
+            if file_identity(input) == Some(out_id) {
+                return Err(GuardError::OutputIsInput {
+                    out_flag: (*out_flag).to_owned(),
+                    out: out.to_path_buf(),
+                    flag: (*flag).to_owned(),
+                    input: input.to_path_buf(),
+                });
+            }
         }
     }
     Ok(())
 }
 
-/// Bytes of memory this machine has available now (`MemAvailable` of /proc/meminfo),
-/// or `None` where that is unknown.
+/// Bytes of memory this process can still use now: the machine's `MemAvailable`
+/// (/proc/meminfo) and, under an address-space limit (`RLIMIT_AS`, `ulimit -v`), the
+/// room left below it, whichever is smaller; `None` where neither is known. (Issue 25
+/// item 4: a 6.4 GB tape estimate was compared with MemAvailable only, and `train`
+/// aborted under a 6 GiB `ulimit -v`.)
 pub fn available_memory() -> Option<u64> {
+    match (machine_available_memory(), address_space_room()) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// `MemAvailable` of /proc/meminfo, in bytes.
+fn machine_available_memory() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     kib.checked_mul(1024)
+}
+
+/// The address space left below the soft `RLIMIT_AS` (its limit minus the process's
+/// `VmSize`), `None` when there is no limit.
+fn address_space_room() -> Option<u64> {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the limit into the struct it is given.
+    if unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut lim) } != 0
+        || lim.rlim_cur == libc::RLIM_INFINITY
+    {
+        return None;
+    }
+    let limit: u64 = lim.rlim_cur;
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let used_kib: u64 = status
+        .lines()
+        .find(|l| l.starts_with("VmSize:"))
+        .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        .unwrap_or(0);
+    Some(limit.saturating_sub(used_kib.saturating_mul(1024)))
 }
 
 /// Refuses work whose memory estimate (`None`: the size overflows) exceeds the
@@ -192,6 +272,38 @@ pub fn f64_bytes(factors: &[usize]) -> Option<u64> {
     factors
         .iter()
         .try_fold(8u64, |acc, &f| acc.checked_mul(u64::try_from(f).ok()?))
+}
+
+/// The largest file a blob can be: 2²⁴ f32 parameters (`limits::PARAMS`, 64 MiB) and
+/// 1 MiB for the header and everything else. A larger file is refused before it is
+/// read (issue 25 item 15: `inspect` of an 8 GiB file ran for 29 s at 8 GB RSS only
+/// to report a bad magic number).
+pub const MAX_BLOB_FILE_BYTES: u64 = (controller_core::limits::PARAMS.max as u64) * 4 + (1 << 20);
+
+/// Reads at most `max` bytes of `path`: a file whose length exceeds `max` is refused
+/// before any byte is read (`what` names the format in the message), and a file that
+/// grows or has no length (a device, a FIFO) is read no further than `max + 1` bytes.
+pub fn read_limited(path: &Path, max: u64, what: &str) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let too_large = |len: u64| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "the file is {len} bytes, more than the largest {what} ({max} bytes); it is not one. Pass the right file"
+            ),
+        )
+    };
+    let file = File::open(path)?;
+    let len = file.metadata()?.len();
+    if len > max {
+        return Err(too_large(len));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    file.take(max + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
+        return Err(too_large(bytes.len() as u64));
+    }
+    Ok(bytes)
 }
 
 /// The most characters of offending input a message quotes.
@@ -238,6 +350,64 @@ mod tests {
         assert_eq!(f64_bytes(&[usize::MAX, 4]), None);
         assert!(check_memory("x", f64_bytes(&[1 << 40, 1 << 20]), "h").is_err());
         assert!(check_memory("x", Some(8), "h").is_ok());
+    }
+
+    /// Issue 25 item 5: one guard for every output against every input, by the file
+    /// reached (a symbolic link and a hard link to an input are caught too).
+    #[test]
+    fn item_5_every_output_is_checked_against_every_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("weights.json");
+        std::fs::write(&input, "{}").unwrap();
+        let other = dir.path().join("other.csv");
+        std::fs::write(&other, "z0\n1\n").unwrap();
+        let link = dir.path().join("link.blob");
+        std::os::unix::fs::symlink(&input, &link).unwrap();
+        let hard = dir.path().join("hard.blob");
+        std::fs::hard_link(&input, &hard).unwrap();
+        let fresh = dir.path().join("fresh.blob");
+        let inputs = [("states", other.as_path()), ("weights", input.as_path())];
+        for out in [&input, &link, &hard] {
+            let e = refuse_outputs_over_inputs(&[("out", &fresh), ("out", out)], &inputs)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("--weights") && e.contains("same file"), "{e}");
+        }
+        refuse_outputs_over_inputs(&[("out", &fresh)], &inputs).unwrap();
+        assert_eq!(std::fs::read(&input).unwrap(), b"{}");
+    }
+
+    /// Issue 25 item 6: the lock followed a symbolic link and wrote its process id into
+    /// the file it pointed to. It is refused now, and the file is unchanged.
+    #[test]
+    fn item_6_the_lock_never_follows_a_symbolic_link() {
+        let dir = tempfile::tempdir().unwrap();
+        let victim = dir.path().join("victim.txt");
+        std::fs::write(&victim, "precious").unwrap();
+        let run = dir.path().join("run");
+        std::fs::create_dir(&run).unwrap();
+        std::os::unix::fs::symlink(&victim, run.join(LOCK_FILE)).unwrap();
+        let e = lock_run_dir(&run).unwrap_err().to_string();
+        assert!(e.contains("symbolic link"), "{e}");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+    }
+
+    /// Issue 25 item 15: a file longer than the format allows is refused by its
+    /// length, before it is read; a device without a length is read no further.
+    #[test]
+    fn item_15_files_are_refused_by_their_length_before_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        let big = dir.path().join("big.blob");
+        let f = File::create(&big).unwrap();
+        f.set_len(MAX_BLOB_FILE_BYTES + 1).unwrap(); // sparse: no bytes written
+        let e = read_limited(&big, MAX_BLOB_FILE_BYTES, "blob").unwrap_err();
+        assert!(e.to_string().contains("more than the largest blob"), "{e}");
+        let e = read_limited(Path::new("/dev/zero"), 1000, "blob").unwrap_err();
+        assert!(e.to_string().contains("1001 bytes"), "{e}");
+        let small = dir.path().join("small");
+        std::fs::write(&small, b"abc").unwrap();
+        assert_eq!(read_limited(&small, 3, "blob").unwrap(), b"abc");
+        const { assert!(MAX_BLOB_FILE_BYTES > 64 << 20 && MAX_BLOB_FILE_BYTES < 66 << 20) };
     }
 
     #[test]

@@ -32,17 +32,13 @@ use host_support::states::{read_states, read_states_any_dim, write_states, State
 
 /// The most worker threads `--threads` accepts: each has its own stack and scratch,
 /// and beyond the core count they only contend (100,000 threads made `train` hang).
-pub const MAX_THREADS: usize = 1024;
+/// The limit is [`controller_core::limits::THREADS`].
+pub const MAX_THREADS: usize = controller_core::limits::THREADS.max as usize;
 
 /// Uses `threads` worker threads for rayon's global pool (0 keeps rayon's default, one per
 /// core). Call it once, before any parallel work.
 pub fn configure_threads(threads: usize) -> Result<(), Error> {
-    if threads > MAX_THREADS {
-        return Err(Error::Usage(format!(
-            "--threads {threads} is not valid: at most {MAX_THREADS} worker threads (this machine has {} cores; 0 uses one per core)",
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        )));
-    }
+    check_threads(threads)?;
     if threads == 0 {
         return Ok(());
     }
@@ -50,6 +46,18 @@ pub fn configure_threads(threads: usize) -> Result<(), Error> {
         .num_threads(threads)
         .build_global()
         .map_err(|e| Error::Runtime(format!("cannot start {threads} worker threads: {e}")))
+}
+
+/// Checks `--threads` against [`MAX_THREADS`] (done by [`configure_threads`]; `train`
+/// calls it before it takes the run's lock).
+pub fn check_threads(threads: usize) -> Result<(), Error> {
+    if threads > MAX_THREADS {
+        return Err(Error::Usage(format!(
+            "--threads {threads} is not valid: at most {MAX_THREADS} worker threads (this machine has {} cores; 0 uses one per core)",
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        )));
+    }
+    Ok(())
 }
 
 /// Checks the output directory of `train` before any work: without `--resume` it must not
@@ -175,7 +183,15 @@ pub fn train_into(
     if out.exists() && !out.is_dir() {
         check_run_dir(out, resume)?;
     }
-    // Held until this function returns: a second `train` into the same --out is refused.
+    // The run's checks first, so that a refused run touches nothing, not even the lock
+    // file (issue 25 item 6); then the lock, held until this function returns (a second
+    // `train` into the same --out is refused), and the checks again under it, since
+    // another run may have changed the directory in between.
+    check_threads(config.training.threads)?;
+    check_run_dir(out, resume)?;
+    if resume {
+        load_resume_checkpoint(out, &config)?;
+    }
     let _lock = host_support::guard::lock_run_dir(out)?;
     check_run_dir(out, resume)?;
     if !resume && is_unfinished_without_checkpoint(out) && !quiet {
@@ -469,9 +485,12 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
     use crate::engine::optimal::{best_of_starts, Start};
     let problem = args.problem.resolve()?;
     refuse_optimal_overwrite(&args)?;
-    if !(args.tol.is_finite() && args.tol > 0.0) {
+    // Issue 25 item 10: --tol 1e308 stopped at 0 iterations and reported Converged with
+    // a projected gradient of 271; --perturb-scale 1e308 dropped the non-finite starts
+    // and reported a spread of 0.
+    if !(args.tol.is_finite() && args.tol > 0.0 && args.tol <= MAX_OPTIMAL_TOL) {
         return Err(Error::Usage(format!(
-            "--tol {} is not valid: the optimizer tolerance must be a finite number greater than 0; omit --tol to use the default",
+            "--tol {:e} is not valid: the optimizer tolerance (on the projected gradient's norm) must be greater than 0 and at most {MAX_OPTIMAL_TOL} (a larger one stops before the first iteration); omit --tol to use the default",
             args.tol
         )));
     }
@@ -481,9 +500,22 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
                 .to_owned(),
         ));
     }
-    if !(args.perturb_scale.is_finite() && args.perturb_scale > 0.0) {
+    crate::cli::count_limit(
+        "max-iters",
+        &controller_core::limits::OPTIMIZER_ITERATIONS,
+        args.max_iters,
+    )?;
+    crate::cli::count_limit(
+        "perturbed",
+        &controller_core::limits::PERTURBED_STARTS,
+        args.perturbed,
+    )?;
+    if !(args.perturb_scale.is_finite()
+        && args.perturb_scale > 0.0
+        && args.perturb_scale <= MAX_PERTURB_SCALE)
+    {
         return Err(Error::Usage(format!(
-            "--perturb-scale {} is not valid: the spread must be a finite number greater than 0; omit it to use 0.3",
+            "--perturb-scale {:e} is not valid: the spread must be greater than 0 and at most {MAX_PERTURB_SCALE} half-widths of the bounds (a larger one starts from controls that overflow); omit it to use 0.3",
             args.perturb_scale
         )));
     }
@@ -572,6 +604,19 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         ensure_dir(parent)?;
     }
     host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    // A state whose best cost is not finite is the states' fault, as in eval and grad
+    // (issue 25 item 10: z0 = 1e308 exited 0 with a mean cost of inf).
+    let best: Vec<f64> = solutions.iter().map(|(s, _)| s.best.cost).collect();
+    if let Some(msg) = non_finite_costs(&states, &best) {
+        return Err(Error::input(
+            &args.states,
+            format!(
+                "{} ({} lists them as inf or NaN). Pass states of the problem's scale (`host-trainer sample` draws them)",
+                msg.replace("closed-loop cost", "open-loop optimal cost"),
+                args.out.display()
+            ),
+        ));
+    }
     let count = solutions.len().max(1) as f64;
     let mean = solutions.iter().map(|(s, _)| s.best.cost).sum::<f64>() / count;
     let unconverged = solutions
@@ -662,6 +707,12 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
     Ok(())
 }
 
+/// The largest `optimal --tol`: the norm of the projected gradient of the trajectory
+/// cost, which is of the order of the costs; the default is 1e-8.
+pub const MAX_OPTIMAL_TOL: f64 = 1.0;
+/// The largest `optimal --perturb-scale`, in half-widths of the control bounds.
+pub const MAX_PERTURB_SCALE: f64 = 100.0;
+
 /// `optimal --out` must be neither its --states nor its --weights.
 fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), Error> {
     let mut inputs: Vec<(&str, &Path)> = vec![("states", &args.states)];
@@ -682,6 +733,7 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
             "--count 0 is not valid: draw at least 1 state".to_owned(),
         ));
     }
+    crate::cli::count_limit("count", &controller_core::limits::STATE_COUNT, args.count)?;
     host_support::guard::check_memory(
         &format!("--count {}", args.count),
         host_support::guard::f64_bytes(&[args.count, problem.state_dim()]),
@@ -707,6 +759,13 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
 /// them as a blob with `--element` weights, atomically. A weight that the element type
 /// cannot hold (f16 beyond ±65504) is an input error that names it.
 pub fn run_export(args: ExportArgs) -> Result<(), Error> {
+    // Issue 25 item 5: `export --weights q/weights.json --out q/weights.json` replaced
+    // the run's only f64 weights with a blob.
+    let inputs: Vec<(&str, &Path)> = [("weights", &args.weights), ("blob", &args.blob)]
+        .into_iter()
+        .filter_map(|(flag, p)| p.as_deref().map(|p| (flag, p)))
+        .collect();
+    host_support::guard::refuse_output_over_input(&args.out, &inputs)?;
     let (input, (header, params)) = match (&args.weights, &args.blob) {
         (Some(path), None) => (
             path,
@@ -714,8 +773,12 @@ pub fn run_export(args: ExportArgs) -> Result<(), Error> {
                 .map_err(|e| Error::input(path, e.to_string()))?,
         ),
         (None, Some(path)) => {
-            let bytes = std::fs::read(path)
-                .map_err(|e| Error::input(path, format!("cannot read the blob: {e}")))?;
+            let bytes = host_support::guard::read_limited(
+                path,
+                host_support::guard::MAX_BLOB_FILE_BYTES,
+                "blob the format allows",
+            )
+            .map_err(|e| Error::input(path, format!("cannot read the blob: {e}")))?;
             (
                 path,
                 crate::export::read_blob(&bytes)

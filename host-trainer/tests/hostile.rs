@@ -423,3 +423,613 @@ fn an_absurd_learning_rate_is_refused_once_and_clearly() {
     assert!(err.contains("--lr 1e308 ") && err.len() < 400, "{err}");
     assert!(!out.join("metrics.csv").exists());
 }
+
+/// Writes a file of `count` ordinary quadrotor states and returns its path.
+fn quadrotor_states(dir: &Path, count: usize) -> std::path::PathBuf {
+    let path = dir.join("states.csv");
+    let header: Vec<String> = (0..12).map(|i| format!("z{i}")).collect();
+    let mut text = header.join(",") + "\n";
+    for _ in 0..count {
+        text.push_str(&["0.1"; 12].join(","));
+        text.push('\n');
+    }
+    fs::write(&path, text).unwrap();
+    path
+}
+
+/// Issue 25 items 2 and 3: `optimal --perturbed 2⁶⁴−1` panicked with "capacity
+/// overflow" and `--perturbed 2³²−1` aborted on a 103 GB allocation; `experiment
+/// --seeds` did the same with 2⁶⁴−1 and 2³². Both flags have an upper limit from
+/// controller-core's table, and a message that names the flag (exit code 2).
+#[test]
+fn item_2_3_optimal_perturbed_and_experiment_seeds_have_limits() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 1);
+    let out = dir.path().join("optimal.csv");
+    for n in ["18446744073709551615", "4294967295", "1001"] {
+        refused(
+            &[
+                "optimal",
+                "--problem",
+                "quadrotor",
+                "--nt",
+                "4",
+                "--states",
+                p(&states),
+                "--perturbed",
+                n,
+                "--out",
+                p(&out),
+            ],
+            &[&format!("--perturbed {n}"), "perturbed starts", "1000"],
+        );
+    }
+    assert!(!out.exists());
+    let exp = dir.path().join("exp");
+    for n in ["18446744073709551615", "4294967296", "1001"] {
+        refused(
+            &[
+                "experiment",
+                "quadrotor",
+                "--smoke",
+                "--quiet",
+                "--seeds",
+                n,
+                "--out",
+                p(&exp),
+            ],
+            &[&format!("--seeds {n}"), "number of seeds", "1000"],
+        );
+    }
+    assert!(!exp.join("runs").exists());
+}
+
+/// Issue 25, the class of items 2 and 3: every count and size flag of `host-trainer`
+/// has an upper limit (controller-core's "Command-line counts"), and 2⁶⁴−1 is refused
+/// with a message that names the flag.
+#[test]
+fn item_2_3_every_count_flag_has_an_upper_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 1);
+    let s = p(&states);
+    let out = dir.path().join("out");
+    let o = p(&out);
+    let max = "18446744073709551615";
+    let train = |flag: &'static str, extra: &[&'static str]| -> Vec<String> {
+        let mut v: Vec<String> = ["train", "--problem", "quadrotor", "--out", o]
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+        v.extend(extra.iter().map(|x| x.to_string()));
+        v.extend([format!("--{flag}"), max.to_owned()]);
+        v
+    };
+    let mut cases: Vec<(String, Vec<String>)> = Vec::new();
+    for flag in [
+        "epochs",
+        "batch",
+        "val-size",
+        "checkpoint-every",
+        "val-every",
+        "chunk-size",
+        "cosine-every",
+        "threads",
+        "width",
+        "depth",
+        "rank",
+        "max-iter",
+        "nt",
+    ] {
+        cases.push((flag.to_owned(), train(flag, &[])));
+    }
+    cases.push(("bicycles".into(), {
+        let mut v = train("bicycles", &[]);
+        v[2] = "bicycles".into();
+        v
+    }));
+    cases.push((
+        "plateau-patience".into(),
+        train("plateau-patience", &["--scheduler", "plateau"]),
+    ));
+    cases.push((
+        "restart-period".into(),
+        train("restart-period", &["--scheduler", "warm-restarts"]),
+    ));
+    cases.push((
+        "restart-mult".into(),
+        train("restart-mult", &["--scheduler", "warm-restarts"]),
+    ));
+    cases.push(("unroll-k".into(), train("unroll-k", &["--mode", "jfb-k"])));
+    let tool = |cmd: &str, flag: &str, extra: &[&str]| -> (String, Vec<String>) {
+        let mut v: Vec<String> = [cmd].iter().map(|x| x.to_string()).collect();
+        v.extend(extra.iter().map(|x| x.to_string()));
+        v.extend([
+            format!("--{flag}"),
+            max.to_owned(),
+            "--out".into(),
+            o.into(),
+        ]);
+        (flag.to_owned(), v)
+    };
+    let q = ["--problem", "quadrotor"];
+    cases.push(tool(
+        "sample",
+        "count",
+        &[&q[..], &["--seed", "1"]].concat(),
+    ));
+    cases.push(tool(
+        "optimal",
+        "max-iters",
+        &[&q[..], &["--states", s]].concat(),
+    ));
+    cases.push(tool(
+        "optimal",
+        "perturbed",
+        &[&q[..], &["--states", s]].concat(),
+    ));
+    cases.push(tool(
+        "optimal",
+        "threads",
+        &[&q[..], &["--states", s]].concat(),
+    ));
+    for flag in [
+        "seeds",
+        "epochs",
+        "unroll-k",
+        "val-every",
+        "reference-states",
+        "batch",
+        "cosine-every",
+        "fp-states",
+        "threads",
+    ] {
+        cases.push(tool(
+            "experiment",
+            flag,
+            &["quadrotor", "--smoke", "--quiet"],
+        ));
+    }
+    cases.push(tool("quickstart", "epochs", &["--quiet"]));
+    cases.push(tool("quickstart", "samples", &["--quiet"]));
+    for (flag, args) in &cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run(&args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("--{flag}")),
+            "{args:?}: the message does not name --{flag}: {err}"
+        );
+    }
+    assert!(!out.exists() || fs::read_dir(&out).unwrap().count() == 0);
+}
+
+/// Issue 25 item 5: `export --weights q/weights.json --out q/weights.json` exited 0 and
+/// replaced the run's only f64 weights with a blob, and `export --blob B --out B`
+/// replaced its blob; `--out` through a symbolic link to the input too. All are
+/// refused now (exit code 2), and the inputs keep their bytes.
+#[test]
+fn item_5_export_refuses_to_overwrite_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("q");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let weights = run_dir.join("weights.json");
+    let blob = run_dir.join("controller.blob");
+    let link = dir.path().join("link.json");
+    std::os::unix::fs::symlink(&weights, &link).unwrap();
+    let before_w = fs::read(&weights).unwrap();
+    let before_b = fs::read(&blob).unwrap();
+    refused(
+        &["export", "--weights", p(&weights), "--out", p(&weights)],
+        &["same file", "--weights"],
+    );
+    refused(
+        &["export", "--weights", p(&weights), "--out", p(&link)],
+        &["same file", "--weights"],
+    );
+    refused(
+        &[
+            "export",
+            "--blob",
+            p(&blob),
+            "--element",
+            "int8",
+            "--out",
+            p(&blob),
+        ],
+        &["same file", "--blob"],
+    );
+    assert_eq!(fs::read(&weights).unwrap(), before_w);
+    assert_eq!(fs::read(&blob).unwrap(), before_b);
+    assert!(fs::symlink_metadata(&link)
+        .unwrap()
+        .file_type()
+        .is_symlink());
+}
+
+/// Issue 25 item 6: with `train.lock` a symbolic link to another file, `train` wrote its
+/// process id into that file, even when the run was then refused (a `--resume` of a
+/// finished run), because the lock was taken before the run was checked. The link is
+/// refused, and a refused run does not touch the lock at all.
+#[test]
+fn item_6_the_run_lock_follows_no_link_and_comes_after_the_checks() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &["--checkpoint-every", "1"]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let victim = dir.path().join("victim.txt");
+    fs::write(&victim, "precious").unwrap();
+    let lock = run_dir.join("train.lock");
+    let _ = fs::remove_file(&lock);
+    // A finished run, resumed: refused before the lock is taken.
+    refused(
+        &[
+            &["train"][..],
+            &TINY[..],
+            &["--quiet", "--resume", "--out", p(&run_dir)],
+        ]
+        .concat(),
+        &["already"],
+    );
+    assert!(!lock.exists(), "a refused run created the lock file");
+    // A link as the lock file: refused, and the file it points to is unchanged.
+    std::os::unix::fs::symlink(&victim, &lock).unwrap();
+    let fresh = dir.path().join("fresh");
+    fs::create_dir(&fresh).unwrap();
+    std::os::unix::fs::symlink(&victim, fresh.join("train.lock")).unwrap();
+    refused(
+        &[&["train"][..], &TINY[..], &["--quiet", "--out", p(&fresh)]].concat(),
+        &["symbolic link", "train.lock"],
+    );
+    assert_eq!(fs::read(&victim).unwrap(), b"precious");
+    assert!(!fresh.join("metrics.csv").exists());
+}
+
+/// Issue 25 item 10: `optimal` reported success on nonsense: `--tol 1e308` gave 0
+/// iterations and "Converged", a state with z0 = 1e308 exited 0 with a mean cost of
+/// inf, and `--perturb-scale 1e308` dropped the non-finite starts silently. All three
+/// are refused (exit code 2), naming the flag or the states file and its row.
+#[test]
+fn item_10_optimal_refuses_nonsense_instead_of_converging() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 1);
+    let out = dir.path().join("o.csv");
+    let base = [
+        "optimal",
+        "--problem",
+        "quadrotor",
+        "--nt",
+        "4",
+        "--threads",
+        "1",
+        "--out",
+        p(&out),
+    ];
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [base, extra].concat()
+    }
+    refused(
+        &with(&base, &["--states", p(&states), "--tol", "1e308"]),
+        &["--tol 1e308"],
+    );
+    refused(
+        &with(&base, &["--states", p(&states), "--perturb-scale", "1e308"]),
+        &["--perturb-scale 1e308"],
+    );
+    let huge = dir.path().join("huge.csv");
+    let header: Vec<String> = (0..12).map(|i| format!("z{i}")).collect();
+    let mut row = vec!["0.01".to_owned(); 12];
+    row[0] = "1e308".to_owned();
+    fs::write(&huge, format!("{}\n{}\n", header.join(","), row.join(","))).unwrap();
+    refused(
+        &with(&base, &["--states", p(&huge)]),
+        &["huge.csv", "row 1", "not finite"],
+    );
+}
+
+/// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
+/// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
+/// before the run, with the flag named.
+#[test]
+fn item_12_a_huge_penalty_weight_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    for flag in ["--hjb-penalty", "--terminal-penalty"] {
+        let out = dir.path().join(&flag[2..]);
+        let args = [
+            &["train"][..],
+            &TINY[..],
+            &["--quiet", flag, "1e308", "--out", p(&out)],
+        ]
+        .concat();
+        refused(&args, &[&format!("{flag} 1e308"), "penalty weight"]);
+        assert!(!out.exists());
+    }
+}
+
+/// Issue 25 item 13: `--min-lr` had no upper bound: `--scheduler cosine --min-lr 10`
+/// raised the rate to 7.5, `--min-lr 1e308` failed with a network error that named
+/// neither. A floor above the learning rate is refused, naming `--min-lr` and `--lr`.
+#[test]
+fn item_13_min_lr_is_at_most_the_learning_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    for v in ["10", "1e308"] {
+        let out = dir.path().join(v);
+        let args = [
+            &["train"][..],
+            &TINY[..],
+            &[
+                "--quiet",
+                "--scheduler",
+                "cosine",
+                "--lr",
+                "1e-3",
+                "--min-lr",
+                v,
+                "--out",
+                p(&out),
+            ],
+        ]
+        .concat();
+        refused(&args, &["--min-lr", "--lr"]);
+        assert!(!out.exists());
+    }
+}
+
+/// Issue 25 item 4: `train --mode jfb-k --unroll-k 100000` aborted under an
+/// address-space limit (`ulimit -v`): its memory estimate was compared with the
+/// machine's MemAvailable only. Under a 2 GiB limit, a run whose estimate is about
+/// 3 GB (far below this machine's memory) is refused with the estimate (exit code 2).
+#[test]
+fn item_4_the_memory_estimate_respects_the_address_space_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let exe = env!("CARGO_BIN_EXE_host-trainer");
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 2097152 && exec '{exe}' train --problem quadrotor --epochs 1 --batch 188 --val-size 2 --nt 4 --width 4 --threads 1 --quiet --mode jfb-k --unroll-k 100000 --out '{}'",
+            p(&out)
+        ))
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("GiB") && err.contains("ulimit"), "{err}");
+    assert!(!out.join("metrics.csv").exists());
+}
+
+/// The values a flag is fuzzed with (issue 25, the command-line fuzz test). Every
+/// numeric flag gets all ten hostile values, except where a value cannot find more than
+/// another one already does and costs seconds: a seed flag (any u64 is a valid seed and
+/// only seeds a generator) gets −1, 2⁶⁴−1 and NaN, and `quickstart` (whose accepted
+/// runs take seconds each) gets the values that its limits refuse or clap rejects, plus
+/// 2⁶⁴−1 for its seed.
+fn fuzz_values(command: &str, flag: &str) -> Vec<&'static str> {
+    use host_support::cli_fuzz::VALUES;
+    if flag.ends_with("seed") {
+        return vec!["-1", "18446744073709551615", "NaN"];
+    }
+    if command == "quickstart" {
+        return VALUES
+            .iter()
+            .copied()
+            .filter(|v| !["1", "4294967295", "4294967296"].contains(v))
+            .collect();
+    }
+    VALUES.to_vec()
+}
+
+/// The command line of one fuzz case: a tiny-budget base command of `command` with
+/// the flags `flag` needs to apply (its problem, mode or schedule), then `--flag value`.
+fn fuzz_args(command: &str, flag: &str, value: &str, inputs: &Path, out: &Path) -> Vec<String> {
+    let bicycles_only = [
+        "bicycles",
+        "wheelbase",
+        "delta-max",
+        "accel-max",
+        "radius",
+        "tracking-weight",
+        "interaction-weight",
+        "interaction-radius",
+    ];
+    let (problem, states): (&[&str], _) = if bicycles_only.contains(&flag) {
+        (
+            &["--problem", "bicycles", "--bicycles", "2"],
+            inputs.join("states_b.csv"),
+        )
+    } else {
+        (&["--problem", "quadrotor"], inputs.join("states.csv"))
+    };
+    let weights = inputs.join("weights.json");
+    let (w, s) = (p(&weights).to_owned(), p(&states).to_owned());
+    let mut v: Vec<String> = vec![command.to_owned()];
+    let mut add = |xs: &[&str]| v.extend(xs.iter().map(|x| x.to_string()));
+    let tiny = [
+        "--epochs",
+        "1",
+        "--batch",
+        "2",
+        "--val-size",
+        "2",
+        "--nt",
+        "4",
+        "--width",
+        "4",
+    ];
+    match command {
+        "train" => {
+            add(problem);
+            add(&tiny);
+            add(&["--threads", "1", "--quiet"]);
+        }
+        "grad" | "eval" => add(&["--weights", &w, "--states", &s, "--threads", "1"]),
+        "optimal" => {
+            add(problem);
+            add(&[
+                "--nt",
+                "4",
+                "--states",
+                &s,
+                "--max-iters",
+                "20",
+                "--threads",
+                "1",
+            ]);
+        }
+        "sample" => {
+            add(problem);
+            add(&["--count", "2", "--seed", "1"]);
+        }
+        "export" => add(&["--weights", &w, "--quiet"]),
+        "experiment" => add(&[
+            "quadrotor",
+            "--smoke",
+            "--quiet",
+            "--seeds",
+            "1",
+            "--modes",
+            "jfb",
+            "--threads",
+            "1",
+        ]),
+        "quickstart" => add(&["--epochs", "1", "--samples", "1", "--quiet"]),
+        _ => {}
+    }
+    match (command, flag) {
+        ("train" | "grad", "unroll-k") => add(&["--mode", "jfb-k"]),
+        ("train" | "grad", "damping") => add(&["--mode", "implicit"]),
+        ("experiment", "unroll-k") => add(&["--modes", "unrolled"]),
+        ("train", "plateau-factor" | "plateau-patience") => add(&["--scheduler", "plateau"]),
+        ("train", "restart-period" | "restart-mult") => add(&["--scheduler", "warm-restarts"]),
+        ("train", "min-lr") => add(&["--scheduler", "cosine"]),
+        _ => {}
+    }
+    let file_out = ["grad", "eval", "optimal", "sample", "export", "bench"].contains(&command);
+    let out = if file_out {
+        out.join("result")
+    } else {
+        out.join("run")
+    };
+    // A flag of the base line is given again: clap refuses a repeated flag, so drop it.
+    if let Some(i) = v.iter().position(|a| *a == format!("--{flag}")) {
+        v.drain(i..i + 2);
+    }
+    v.extend([
+        format!("--{flag}"),
+        value.to_owned(),
+        "--out".into(),
+        p(&out).into(),
+    ]);
+    v
+}
+
+/// Issue 25, the command-line fuzz test: every numeric flag of every `host-trainer`
+/// subcommand (from its clap definition) with the hostile values of [`fuzz_values`],
+/// on tiny budgets, two processes at a time. Each run must exit with 0, 1 or 2, without
+/// a panic, a signal or a hang (a 60 s watchdog), write nothing outside `--out` and
+/// change no input. It found items 2 and 3 on the commit before their fix.
+#[test]
+fn item_fuzz_every_numeric_flag_of_host_trainer() {
+    use clap::CommandFactory;
+    use host_support::cli_fuzz;
+    // HOST_TRAINER_FUZZ_EXE runs the cases against another build (the proof that the
+    // test finds items 2 and 3 on the commit before their fix); the inputs are made
+    // with this one.
+    let other = std::env::var_os("HOST_TRAINER_FUZZ_EXE").map(std::path::PathBuf::from);
+    let exe = other
+        .as_deref()
+        .unwrap_or(Path::new(env!("CARGO_BIN_EXE_host-trainer")));
+    let seed = tempfile::tempdir().unwrap();
+    let inputs = seed.path().join("in");
+    fs::create_dir(&inputs).unwrap();
+    let t = train(&seed.path().join("q"), &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    fs::copy(
+        seed.path().join("q/weights.json"),
+        inputs.join("weights.json"),
+    )
+    .unwrap();
+    quadrotor_states(&inputs, 2);
+    let row = ["0.1"; 8].join(",");
+    fs::write(
+        inputs.join("states_b.csv"),
+        format!("z0,z1,z2,z3,z4,z5,z6,z7\n{row}\n{row}\n"),
+    )
+    .unwrap();
+    let flags = cli_fuzz::numeric_flags(&host_trainer::cli::Cli::command());
+    assert!(flags.len() > 60, "only {} numeric flags found", flags.len());
+    let cases: Vec<(String, String, &str)> = flags
+        .iter()
+        .flat_map(|(c, f)| {
+            fuzz_values(c, f)
+                .into_iter()
+                .map(move |v| (c.clone(), f.clone(), v))
+        })
+        .collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let findings = std::sync::Mutex::new(Vec::<String>::new());
+    let parsed = std::sync::Mutex::new(std::collections::BTreeSet::<String>::new());
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                let sandbox = tempfile::tempdir().unwrap();
+                let inp = sandbox.path().join("in");
+                fs::create_dir(&inp).unwrap();
+                for e in fs::read_dir(&inputs).unwrap() {
+                    let e = e.unwrap();
+                    fs::copy(e.path(), inp.join(e.file_name())).unwrap();
+                }
+                let before = cli_fuzz::snapshot(sandbox.path());
+                let out = sandbox.path().join("out");
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((command, flag, value)) = cases.get(i) else {
+                        break;
+                    };
+                    fs::create_dir(&out).unwrap();
+                    let args = fuzz_args(command, flag, value, &inp, &out);
+                    let o = cli_fuzz::run(exe, &args, sandbox.path(), &[], Duration::from_secs(60));
+                    let mut found = cli_fuzz::check(&o, &args).err();
+                    fs::remove_dir_all(&out).unwrap();
+                    if found.is_none() && cli_fuzz::snapshot(sandbox.path()) != before {
+                        found = Some(format!(
+                            "{}: wrote outside --out or changed an input",
+                            args.join(" ")
+                        ));
+                        // Restore the sandbox for the next case.
+                        for (rel, bytes) in &before {
+                            if let Some(b) = bytes {
+                                fs::write(sandbox.path().join(rel), b).unwrap();
+                            }
+                        }
+                    }
+                    if !o.stderr.contains("invalid value") {
+                        parsed.lock().unwrap().insert(format!("{command} --{flag}"));
+                    }
+                    if let Some(f) = found {
+                        findings.lock().unwrap().push(f);
+                    }
+                }
+            });
+        }
+    });
+    let findings = findings.into_inner().unwrap();
+    assert!(
+        findings.is_empty(),
+        "{} findings of {} cases:\n{}",
+        findings.len(),
+        cases.len(),
+        findings.join("\n")
+    );
+    // Every flag took at least one of the values past the parser into the command.
+    let parsed = parsed.into_inner().unwrap();
+    let unparsed: Vec<String> = flags
+        .iter()
+        .map(|(c, f)| format!("{c} --{f}"))
+        .filter(|k| !parsed.contains(k))
+        .collect();
+    assert!(unparsed.is_empty(), "never parsed: {unparsed:?}");
+    eprintln!("fuzzed {} cases of {} flags", cases.len(), flags.len());
+}

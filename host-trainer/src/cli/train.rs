@@ -488,13 +488,15 @@ impl TrainArgs {
             "the number of epochs",
             self.epochs.unwrap_or(preset.epochs),
             1,
-        )?;
+        )
+        .and_then(|v| count_limit("epochs", &limits::EPOCHS, v))?;
         let batch = at_least(
             "batch",
             "the training-set size",
             self.batch.unwrap_or(preset.batch),
             1,
-        )?;
+        )
+        .and_then(|v| count_limit("batch", &limits::STATE_COUNT, v))?;
         let lr = positive("lr", "the learning rate", self.lr.unwrap_or(preset.lr))
             .and_then(|lr| within("lr", &LEARNING_RATE, lr))?;
         let seed = self.seed.unwrap_or(DEFAULT_SEED);
@@ -503,9 +505,16 @@ impl TrainArgs {
             "the validation-set size",
             self.val_size.unwrap_or(DEFAULT_VAL_SIZE),
             1,
+        )
+        .and_then(|v| count_limit("val-size", &limits::STATE_COUNT, v))?;
+        count_limit(
+            "checkpoint-every",
+            &limits::EPOCH_INTERVAL,
+            self.checkpoint_every,
         )?;
+        count_limit("cosine-every", &limits::EPOCH_INTERVAL, self.cosine_every)?;
         let val_seed = self.val_seed.unwrap_or_else(|| validation_seed(seed));
-        let scheduler = self.resolve_scheduler(&preset, epochs)?;
+        let scheduler = self.resolve_scheduler(&preset, epochs, lr)?;
         let config = TrainConfig {
             problem,
             network,
@@ -523,10 +532,12 @@ impl TrainArgs {
                 val_every: at_least(
                     "val-every",
                     "the validation interval",
-                    self.val_every.unwrap_or(preset.val_every) as usize,
+                    self.val_every.unwrap_or(preset.val_every),
                     1,
-                )? as u64,
-                chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)?,
+                )
+                .and_then(|v| count_limit("val-every", &limits::EPOCH_INTERVAL, v))?,
+                chunk_size: at_least("chunk-size", "the chunk size", self.chunk_size, 1)
+                    .and_then(|v| count_limit("chunk-size", &limits::STATE_COUNT, v))?,
                 resample: self.resample.unwrap_or(preset.resample),
                 threads: self.threads,
                 element: self.element,
@@ -540,7 +551,12 @@ impl TrainArgs {
             .map_err(|e| Error::Usage(format!("{e}; check the flag of {}", e.field)))
     }
 
-    fn resolve_scheduler(&self, preset: &Preset, epochs: u64) -> Result<SchedulerConfig, Error> {
+    fn resolve_scheduler(
+        &self,
+        preset: &Preset,
+        epochs: u64,
+        lr: f64,
+    ) -> Result<SchedulerConfig, Error> {
         let kind = self.scheduler.unwrap_or(match preset.scheduler {
             SchedulerConfig::Constant => SchedulerKind::Constant,
             SchedulerConfig::Plateau { .. } => SchedulerKind::Plateau,
@@ -608,12 +624,29 @@ impl TrainArgs {
             SchedulerKind::Plateau => PLATEAU_DEFAULTS.2,
             _ => COSINE_MIN_LR,
         };
+        // The floor is at most the learning rate (issue 25 item 13: `--scheduler cosine
+        // --min-lr 10` raised the rate to 7.5, and `--min-lr 1e308` failed in the network).
         let min_lr = || {
             non_negative(
                 "min-lr",
                 "the learning-rate floor",
                 self.min_lr.unwrap_or(default_min_lr),
             )
+            .and_then(|v| {
+                // (A default floor is kept as it was, whatever --lr.)
+                if self.min_lr.is_none() || v <= lr {
+                    Ok(v)
+                } else {
+                    Err(invalid(
+                        "min-lr",
+                        v,
+                        &format!(
+                            "the learning-rate floor must not exceed the learning rate {lr} (--lr)"
+                        ),
+                        "lower --min-lr or raise --lr",
+                    ))
+                }
+            })
         };
         match kind {
             SchedulerKind::Constant => Ok(SchedulerConfig::Constant),
@@ -630,7 +663,11 @@ impl TrainArgs {
                 }
                 Ok(SchedulerConfig::Plateau {
                     factor,
-                    patience: self.plateau_patience.unwrap_or(p0),
+                    patience: count_limit(
+                        "plateau-patience",
+                        &limits::EPOCH_INTERVAL,
+                        self.plateau_patience.unwrap_or(p0),
+                    )?,
                     min_lr: min_lr()?,
                 })
             }
@@ -645,7 +682,8 @@ impl TrainArgs {
                     "the growth of the cycle length",
                     self.restart_mult.unwrap_or(DEFAULT_RESTART_MULT),
                     1,
-                )?;
+                )
+                .and_then(|v| count_limit("restart-mult", &limits::RESTART_MULT, v))?;
                 // By default three cycles fill the run: T + mT + m²T = epochs.
                 let default_period = (epochs / (1 + mult + mult * mult)).max(1);
                 let period = at_least(
@@ -653,7 +691,8 @@ impl TrainArgs {
                     "the length of the first cycle",
                     self.restart_period.unwrap_or(default_period),
                     1,
-                )?;
+                )
+                .and_then(|v| count_limit("restart-period", &limits::EPOCH_INTERVAL, v))?;
                 Ok(SchedulerConfig::Cosine {
                     min_lr: min_lr()?,
                     period,
