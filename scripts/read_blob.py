@@ -11,7 +11,7 @@ int8 as s_i * q_ij rounded to f32).
 
 usage: read_blob.py BLOB [--json]     (standard library only)
 """
-import json, struct, sys, zlib
+import json, math, struct, sys, zlib
 
 U, F = "varint", "f64"  # postcard: integers are LEB128 varints, f64 is 8 bytes LE
 QUADROTOR = [("mass", F), ("gravity", F), ("beta", F), ("terminal_weight", F),
@@ -119,6 +119,9 @@ def pad4(n):
     return (n + 3) // 4 * 4
 
 
+F32_OVERFLOW = 2.0**128 - 2.0**103  # the smallest |x| that rounds to an infinite f32
+
+
 def f32(x):
     """x rounded to the nearest f32 (as the controller's f32 product s_i * q_ij is)."""
     return struct.unpack("<f", struct.pack("<f", x))[0]
@@ -155,6 +158,13 @@ def read_weights(blob, offset, element, net, n):
         q = struct.unpack_from(f"<{rows * cols}b", blob, pos)  # int8, row-major
         zero(blob[pos + rows * cols:pos + pad4(rows * cols)], f"the int8 values of {name}")
         pos += pad4(rows * cols)
+        if -128 in q:
+            sys.exit(f"int8 value -128 in {name}: the format stores -127 ... 127")
+        for i in range(rows):  # as the Rust decoder: every s_i * q_ij a finite f32
+            top = max(abs(v) for v in q[i * cols:(i + 1) * cols])
+            # s_i (an f32) times |q| <= 127 is exact in a Python float.
+            if not math.isfinite(scales[i]) or abs(scales[i] * top) >= F32_OVERFLOW:
+                sys.exit(f"weight of {name} row {i} is not finite (scale {scales[i]})")
         weights += [f32(scales[i] * q[i * cols + j]) for i in range(rows) for j in range(cols)]
     return weights
 

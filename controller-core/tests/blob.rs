@@ -713,3 +713,44 @@ fn gradient_modes_display_their_names() {
         ["jfb", "implicit", "unrolled(k=5)", "jfb-diag", "jfb-k(k=3)"]
     );
 }
+
+/// Issue 25, item 8: the decoder accepted int8 blobs that no tool could load (a row
+/// scale whose product with the row's largest |q| overflows f32) and the value −128,
+/// which the format excludes. Both are refused now; a scale that stays finite with
+/// every q of its row is accepted, and its weights are finite.
+#[test]
+fn item_8_int8_rows_that_overflow_and_minus_128_are_refused() {
+    let h = quad_header().with_element(controller_core::blob::ElementType::I8RowScaled);
+    let w = weights(&h);
+    let good = encode(&h, &w).unwrap();
+    let offset = Blob::decode(&good).unwrap().payload_offset();
+    let rows = h.network.width; // K0 is W × d: W scales, then W·d bytes.
+    let d = h.network.input_dim;
+    let q0 = offset + 4 * rows; // the first q of row 0
+    let q_max = good[q0..q0 + d]
+        .iter()
+        .map(|&b| (b as i8).unsigned_abs())
+        .max()
+        .unwrap();
+    assert_eq!(q_max, 127, "the writer scales each row to ±127");
+    let patched = |edit: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = good.clone();
+        edit(&mut b);
+        fix_crc(b)
+    };
+    // −128 anywhere in a row.
+    let b = patched(&|b| b[q0 + 3] = 0x80);
+    assert_eq!(decode_err(&b), BlobError::QuantizedOutOfRange { index: 3 });
+    // A scale of 3e36 with a q of 127: 3.8e38 overflows f32.
+    let b = patched(&|b| b[offset..offset + 4].copy_from_slice(&3e36f32.to_le_bytes()));
+    assert!(matches!(
+        decode_err(&b),
+        BlobError::NonFiniteWeight { index } if index < d
+    ));
+    let b = patched(&|b| b[offset..offset + 4].copy_from_slice(&1e38f32.to_le_bytes()));
+    assert!(matches!(decode_err(&b), BlobError::NonFiniteWeight { .. }));
+    // 2e36 · 127 = 2.5e38 is finite: accepted, and every weight the tools compute is.
+    let b = patched(&|b| b[offset..offset + 4].copy_from_slice(&2e36f32.to_le_bytes()));
+    let blob = Blob::decode(&b).unwrap();
+    assert!(blob.weight_iter().all(f32::is_finite));
+}

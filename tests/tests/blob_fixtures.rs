@@ -384,3 +384,69 @@ fn documented_hex_example_is_the_tiny_fixture() {
     let fixture = std::fs::read(workspace().join("tests/fixtures/tiny_bicycle.blob")).unwrap();
     assert_eq!(bytes, fixture);
 }
+
+/// Issue 25, item 8: both readers refuse an int8 row whose scale times its largest |q|
+/// overflows f32, and the value −128; both accept a scale just below the overflow.
+#[test]
+fn item_8_both_readers_refuse_unloadable_int8_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = fixtures().into_iter().next().unwrap();
+    let header = f.header.clone().with_element(ElementType::I8RowScaled);
+    let good = write_blob(&header, &f.params).unwrap();
+    let offset = Blob::decode(&good).unwrap().payload_offset();
+    let q0 = offset + 4 * header.network.width;
+    let q_max = good[q0..q0 + header.network.input_dim]
+        .iter()
+        .map(|&b| (b as i8).unsigned_abs())
+        .max()
+        .unwrap();
+    assert_eq!(q_max, 127);
+    let python = |bytes: &[u8], name: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).unwrap();
+        Command::new("python3")
+            .arg(workspace().join("scripts/read_blob.py"))
+            .arg(&path)
+            .output()
+            .unwrap()
+    };
+    let patched = |at: usize, bytes: &[u8]| {
+        let mut b = good.clone();
+        b[at..at + bytes.len()].copy_from_slice(bytes);
+        let body = b.len() - 4;
+        let crc = controller_core::blob::crc32(&b[..body]);
+        b[body..].copy_from_slice(&crc.to_le_bytes());
+        b
+    };
+    // The largest f32 scale s with s·127 finite, and the next one up.
+    let limit = f32::MAX / 127.0;
+    let finite = (limit * 127.0).is_finite();
+    let (ok, bad) = if finite {
+        (limit, f32::from_bits(limit.to_bits() + 1))
+    } else {
+        (f32::from_bits(limit.to_bits() - 1), limit)
+    };
+    assert!((ok * 127.0).is_finite() && !(bad * 127.0).is_finite());
+    for (what, bytes, accepted) in [
+        ("minus 128", patched(q0 + 1, &[0x80]), false),
+        (
+            "overflowing scale",
+            patched(offset, &bad.to_le_bytes()),
+            false,
+        ),
+        (
+            "largest finite scale",
+            patched(offset, &ok.to_le_bytes()),
+            true,
+        ),
+    ] {
+        assert_eq!(Blob::decode(&bytes).is_ok(), accepted, "{what}: Rust");
+        let out = python(&bytes, &format!("{}.blob", what.replace(' ', "_")));
+        assert_eq!(
+            out.status.success(),
+            accepted,
+            "{what}: Python: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}

@@ -102,7 +102,13 @@ pub enum BlobError {
         /// The blob's shape.
         blob: NetworkShape,
     },
-    /// A weight is NaN or ±∞.
+    /// An int8 weight is −128, outside the format's −127 … 127.
+    QuantizedOutOfRange {
+        /// Its index in the parameter vector.
+        index: usize,
+    },
+    /// A weight is NaN or ±∞ (for int8: its row scale, or the scale times the row's
+    /// largest |q|, is not a finite f32).
     NonFiniteWeight {
         /// Its index in the parameter vector.
         index: usize,
@@ -202,6 +208,10 @@ impl fmt::Display for BlobError {
                 blob.rank
             ),
             Self::NonFiniteWeight { index } => write!(f, "weight {index} is not finite"),
+            Self::QuantizedOutOfRange { index } => write!(
+                f,
+                "int8 weight {index} is −128; the format stores −127 … 127 (re-export the blob)"
+            ),
             Self::Misaligned { address } => write!(
                 f,
                 "blob payload at address {address:#x} is not 4-byte aligned (use include_blob! or AlignedBytes)"

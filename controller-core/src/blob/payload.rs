@@ -70,12 +70,34 @@ pub(super) fn check(
         ElementType::I8RowScaled => {
             for RowScaledTensor { info, start } in row_scaled_tensors(shape) {
                 if is_matrix(&info) {
+                    let values = start + 4 * info.rows;
                     for row in 0..info.rows {
-                        if !f32_at(payload, start + 4 * row).is_some_and(f32::is_finite) {
-                            return non_finite(info.offset + row * info.cols);
+                        let first = info.offset + row * info.cols;
+                        let scale = f32_at(payload, start + 4 * row)
+                            .filter(|s| s.is_finite())
+                            .ok_or(BlobError::NonFiniteWeight { index: first })?;
+                        let q = payload
+                            .get(values + row * info.cols..values + (row + 1) * info.cols)
+                            .ok_or(BlobError::InvalidPadding)?;
+                        // −128 is outside the format's −127 … 127 (the writer never makes
+                        // it: q = round(K/s) with s = max|K|/127).
+                        if let Some(j) = q.iter().position(|&b| b as i8 == i8::MIN) {
+                            return Err(BlobError::QuantizedOutOfRange { index: first + j });
+                        }
+                        // The weights s·q the controller computes must be finite: the
+                        // largest |q| of the row decides.
+                        let (j, q_max) = q
+                            .iter()
+                            .map(|&b| (b as i8).unsigned_abs())
+                            .enumerate()
+                            .fold(
+                                (0, 0u8),
+                                |best, (j, a)| if a > best.1 { (j, a) } else { best },
+                            );
+                        if !(scale * f32::from(q_max)).is_finite() {
+                            return non_finite(first + j);
                         }
                     }
-                    let values = start + 4 * info.rows;
                     let end = start + RowScaledI8::tensor_bytes(&info).unwrap_or(0);
                     zero(payload.get(values + info.len()..end))?;
                 } else if let Some(i) = (0..info.len())
