@@ -9,6 +9,8 @@
 //!   the Hamiltonian's control gradient, bounds, and the derivatives the trainer's
 //!   discrete adjoint needs.
 //! * [`models`]: the quadrotor and the multi-bicycle problems of docs/problems.md.
+//! * [`autodiff`]: forward-mode automatic differentiation (dual and hyper-dual
+//!   numbers).
 //! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ, on fixed-size
 //!   storage ([`ValueNetwork`]) or with a run-time shape
 //!   ([`value_net::RuntimeValueNetwork`]).
@@ -40,6 +42,7 @@
 #[cfg(feature = "encode")]
 extern crate alloc;
 
+pub mod autodiff;
 pub mod blob;
 pub mod controller;
 pub mod fixed_point;
