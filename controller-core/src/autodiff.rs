@@ -1,15 +1,126 @@
-//! Forward-mode automatic differentiation.
+//! Forward-mode automatic differentiation: every derivative of [`crate::Problem`] from
+//! a model's primal methods (`dynamics`, `running_cost`, `terminal_cost`) alone.
 //!
-//! [`Dual`]`<S>` (value + one tangent) and [`HyperDual`]`<S>` = `Dual<Dual<S>>` (two
-//! infinitesimals, for second derivatives), both implementing [`Real`](crate::Real):
-//! a model written generically over the scalar, evaluated over dual numbers, gives its
-//! derivatives.
+//! A model written generically over [`Real`](crate::Real) can be evaluated over dual
+//! numbers, and that gives its derivatives. This module provides
+//!
+//! * [`Dual`]`<S>` (value + one tangent) and [`HyperDual`]`<S>` = `Dual<Dual<S>>` (two
+//!   infinitesimals, for second derivatives), both implementing
+//!   [`Real`](crate::Real);
+//! * one function per derivative that [`crate::Problem`] lists ([`dynamics_vjp_z`],
+//!   [`hamiltonian_grad_u`], [`hamiltonian_hess_uu`], …), with exactly that method's
+//!   meaning, argument order and output convention (outputs overwritten; every slice
+//!   length-checked, a wrong length gives [`DimensionError`](crate::DimensionError),
+//!   never a panic), plus the model over the dual type as the first argument and an
+//!   [`AutodiffScratch`] (the caller's buffers: no allocation) as the last;
+//! * [`PrimalProblem`], the problem without its derivatives (the built-in models
+//!   implement it, any other [`crate::Problem`] is one through [`PrimalOf`]).
 //!
 //! **Why a dual type of our own.** `num-dual` is not `no_std`, and the orphan rule
 //! forbids implementing this crate's [`Real`](crate::Real) for its types anywhere but
 //! here (neither the trait nor the type would be local); the models only need the
 //! operations of [`Real`](crate::Real), so a small type does.
+//!
+//! # The mathematics
+//!
+//! Over `Dual<S>`, every quantity `x` carries `x + ẋε` with ε² = 0, and each operation
+//! applies the chain rule to the tangent (the rules: [`Dual`]).
+//! Seeding the inputs with a direction `v` (z + vε) makes every output's tangent its
+//! directional derivative along `v`. With 𝓗 = −⟨p, f⟩ − L and g = ∇_u𝓗:
+//!
+//! | function | seed (tangent of the inputs) | read | passes |
+//! |---|---|---|---|
+//! | [`dynamics_vjp_z`] (∂_z f)ᵀλ | z_i: e_i, for each i | out_i = ⟨λ, ḟ⟩ | n × f |
+//! | [`dynamics_vjp_u`] (∂_u f)ᵀλ | u_j: e_j, for each j | out_j = ⟨λ, ḟ⟩ | m × f |
+//! | [`dynamics_jvp_u`] (∂_u f)w | u: w | out = ḟ | 1 × f |
+//! | [`running_cost_grad_z`], [`running_cost_with_grad_z`] | z_i: e_i | out_i = L̇ (and L's value) | n × L |
+//! | [`running_cost_grad_u`] | u_j: e_j | out_j = L̇ | m × L |
+//! | [`terminal_cost_grad`] | z_i: e_i | out_i = Ġ | n × G |
+//! | [`hamiltonian_grad_u`] g | u_j: e_j | g_j = −⟨p, ḟ⟩ − L̇ | m × (f + L) |
+//! | [`dynamics_vjp_z_and_running_cost_grad_z`] | z_i: e_i | ⟨λ, ḟ⟩ and L̇ | n × (f + L) |
+//!
+//! A forward pass gives one column of a Jacobian, so a vector-Jacobian product costs as
+//! many passes as the Jacobian has columns (n for ∂_z, m for ∂_u); a Jacobian-vector
+//! product costs one. One pass seeded on z_i gives ∂f/∂z_i and ∂L/∂z_i together; one
+//! seeded on u_j gives ∂f/∂u_j and ∂L/∂u_j, which is why g costs m passes of (f + L)
+//! and not 2m.
+//!
+//! Over `HyperDual<S>`, `x = a + bε₁ + cε₂ + dε₁ε₂` (ε₁² = ε₂² = 0, ε₁ε₂ ≠ 0): seeding
+//! ε₁ along `v` and ε₂ along `w` gives, in the ε₁ε₂ part of a scalar output `F`, the
+//! mixed second derivative `vᵀ ∇²F w`. Applied to 𝓗:
+//!
+//! | function | ε₁ | ε₂ | read | passes |
+//! |---|---|---|---|---|
+//! | [`hamiltonian_hess_uu`] ∇²_uu𝓗 | u_j | u_k (j ≤ k) | H_jk = H_kj | m(m+1)/2 × (f + L) |
+//! | [`hamiltonian_hess_uu_diag`] | u_j | u_j | H_jj | m × (f + L) |
+//! | [`hamiltonian_grad_u_vjp_z`] (∂_z g)ᵀw | u: w | z_i | Σ_j w_j ∂²𝓗/∂u_j∂z_i | n × (f + L) |
+//!
+//! (The ε₁ε₂ part of 𝓗 is read as −⟨p, f_{ε₁ε₂}⟩ − L_{ε₁ε₂}, p a constant.)
+//!
+//! # Cost
+//!
+//! A product of duals is 3 products and an addition, of hyper-duals 9 and 5, and each
+//! elementary function also evaluates its derivative (sin evaluates cos). Measured
+//! roughly (x86-64, f64, a loaded 2-core machine), one pass of f + L costs 1–2.5
+//! primal evaluations over `Dual<f64>` and 1.5–5 over `HyperDual<f64>`. Against the
+//! hand-written derivatives, which exploit the models' structure, AD took 15–33× as
+//! long for the quadrotor's (∂_z f)ᵀλ and 60–80× for its (∂_z g)ᵀw, and 25–55× and
+//! 930–1200× for 5 bicycles' (whose hand-written (∂_z g)ᵀw is a few products per
+//! bicycle, where AD makes n = 20 hyper-dual passes through the whole running cost,
+//! pair kernels and reference trajectories included). Every pass recomputes the
+//! values: the cost of carrying one tangent at a time.
+//!
+//! # Conventions
+//!
+//! * Values are computed exactly as over `S`: a model's dual evaluation has, in its value
+//!   parts, the bits of its evaluation over `S` (for f32, except
+//!   [`Real::log_cosh_tanh`](crate::Real::log_cosh_tanh), which `f32` overrides with
+//!   its own approximation and `Dual<f32>` keeps at the trait's libm default).
+//! * Where a function has no derivative, the one of the branch taken (`max`, `min`,
+//!   `clamp_to`: the chosen argument's, `self`'s at a tie or on a bound; `abs` at 0: 0),
+//!   and constants stay constants (`sqrt(0)`, `atan2(0, 0)` of constants have tangent
+//!   0). `PartialOrd` compares values only, so model code branches as over `S`.
+//! * Non-finite inputs give non-finite outputs wherever the derivative depends on them.
+//!   For the built-in models this is tested entry by entry: with a NaN or ±∞ in any
+//!   coordinate of t, z, u, p, λ or w, every output entry that the hand-written
+//!   derivative makes non-finite is non-finite by AD too. AD may make more entries
+//!   non-finite than the hand-written code does: a NaN value times a structural zero
+//!   tangent is NaN, where the hand-written formula skips the zero.
+//!
+//! # Example
+//!
+//! ```
+//! use controller_core::autodiff::{self, scratch_len, AutodiffScratch, Dual, HyperDual};
+//! use controller_core::{Bicycles, Problem};
+//!
+//! let b = Bicycles::<f64>::new(2); // n = 8, m = 4
+//! let (bd, bh) = (b.cast::<Dual<f64>>(), b.cast::<HyperDual<f64>>());
+//! let mut first = [Dual::default(); scratch_len(8, 4)];
+//! let mut second = [HyperDual::default(); scratch_len(8, 4)];
+//! let mut scratch = AutodiffScratch::new(&mut first, &mut second);
+//!
+//! let (t, z, p, u) = (0.5, [0.3; 8], [0.1; 8], [0.2; 4]);
+//! let mut g = [0.0; 4];
+//! autodiff::hamiltonian_grad_u(&bd, t, &z, &p, &u, &mut g, &mut scratch).unwrap();
+//! let mut h = [0.0; 16];
+//! autodiff::hamiltonian_hess_uu(&bh, t, &z, &p, &u, &mut h, &mut scratch).unwrap();
+//!
+//! let (mut g_hand, mut h_hand) = ([0.0; 4], [0.0; 16]);
+//! b.hamiltonian_grad_u(t, &z, &p, &u, &mut g_hand).unwrap();
+//! b.hamiltonian_hess_uu(t, &z, &p, &u, &mut h_hand).unwrap();
+//! assert!(g.iter().zip(&g_hand).all(|(a, b)| (a - b).abs() < 1e-14));
+//! assert!(h.iter().zip(&h_hand).all(|(a, b)| (a - b).abs() < 1e-14));
+//! ```
 
+mod derivatives;
 mod dual;
+mod primal;
 
+pub use derivatives::{
+    dynamics_jvp_u, dynamics_vjp_u, dynamics_vjp_z, dynamics_vjp_z_and_running_cost_grad_z,
+    hamiltonian_grad_u, hamiltonian_grad_u_vjp_z, hamiltonian_hess_uu, hamiltonian_hess_uu_diag,
+    running_cost_grad_u, running_cost_grad_z, running_cost_with_grad_z, scratch_len,
+    terminal_cost_grad, AutodiffScratch,
+};
 pub use dual::{Dual, HyperDual};
+pub use primal::{PrimalOf, PrimalProblem};

@@ -10,7 +10,8 @@
 //!   discrete adjoint needs.
 //! * [`models`]: the quadrotor and the multi-bicycle problems of docs/problems.md.
 //! * [`autodiff`]: forward-mode automatic differentiation (dual and hyper-dual
-//!   numbers).
+//!   numbers): every derivative of [`Problem`] from a model's primal methods, for
+//!   models that bring only f, L, G and the bounds.
 //! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ, on fixed-size
 //!   storage ([`ValueNetwork`]) or with a run-time shape
 //!   ([`value_net::RuntimeValueNetwork`]).

@@ -1,0 +1,174 @@
+//! What a model must provide for automatic differentiation: [`PrimalProblem`] (the
+//! problem without its derivatives).
+
+use crate::models::{Bicycles, ProblemModel, Quadrotor};
+use crate::problem::{check_len, DimensionError, Problem};
+use crate::scalar::Real;
+
+/// An optimal control problem without its derivatives: the part of [`Problem`] that a
+/// model's author writes, with the same meaning, conventions and errors (see
+/// [`Problem`]'s methods of the same names).
+///
+/// The derivative functions of [`crate::autodiff`] need only these methods. The
+/// built-in models implement this trait (each method forwards to [`Problem`]'s), so
+/// they take `Quadrotor<Dual<f64>>` etc. as they are; any other [`Problem`] is one
+/// through [`PrimalOf`]. A new model implements this trait alone, generic over the
+/// scalar.
+///
+/// (There is no blanket impl for every [`Problem`]: it would forbid exactly that
+/// generic impl in another crate, `impl<S: Real> PrimalProblem<S> for MyModel<S>`,
+/// because a third crate could implement `Problem<ItsScalar>` for `MyModel<ItsScalar>`.)
+///
+/// Both traits have methods named `dynamics`, `running_cost`, …: where both are in
+/// scope, call them as `Problem::dynamics(&model, …)` or
+/// `PrimalProblem::dynamics(&model, …)`.
+pub trait PrimalProblem<S: Real> {
+    /// State dimension n.
+    fn state_dim(&self) -> usize;
+    /// Control dimension m.
+    fn control_dim(&self) -> usize;
+    /// Horizon T.
+    fn horizon(&self) -> S;
+    /// Number of time steps nt of the training discretization.
+    fn steps(&self) -> usize;
+    /// Dynamics `f(t, z, u)` into `out` (length n).
+    fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError>;
+    /// Running cost `L(t, z, u)`.
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError>;
+    /// Terminal cost `G(z)`.
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError>;
+    /// Lower and upper bound of control coordinate `j` (±∞ where unbounded; `None` when
+    /// `j ≥ m`).
+    fn control_bounds(&self, j: usize) -> Option<(S, S)>;
+    /// Projects `u` onto the box U in place (the default clamps each coordinate into
+    /// its [`PrimalProblem::control_bounds`], as [`Problem::project`]'s).
+    fn project(&self, u: &mut [S]) -> Result<(), DimensionError> {
+        check_len("u", u, self.control_dim())?;
+        for (j, uj) in u.iter_mut().enumerate() {
+            if let Some((lo, hi)) = self.control_bounds(j) {
+                *uj = uj.clamp_to(lo, hi);
+            }
+        }
+        Ok(())
+    }
+    /// `true` when `∇²_uu𝓗` is diagonal for every argument (see
+    /// [`Problem::hessian_is_diagonal`]): a claim about the model's structure, which
+    /// the trainer relies on; `false` by default.
+    fn hessian_is_diagonal(&self) -> bool {
+        false
+    }
+    /// Mean of the initial-state distribution into `out` (length n).
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError>;
+    /// Per-coordinate standard deviation of the initial-state distribution into `out`.
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError>;
+    /// Distance of a final state from the problem's goal, for reports.
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError>;
+}
+
+/// Implements [`PrimalProblem`] by forwarding every method to [`Problem`]'s.
+macro_rules! forward_to_problem {
+    ($(#[$doc:meta])* impl[$($gen:tt)*] for $ty:ty, $this:ident => $inner:expr) => {
+        $(#[$doc])*
+        impl<$($gen)*> PrimalProblem<S> for $ty {
+            #[inline]
+            fn state_dim(&self) -> usize {
+                let $this = self;
+                Problem::state_dim($inner)
+            }
+            #[inline]
+            fn control_dim(&self) -> usize {
+                let $this = self;
+                Problem::control_dim($inner)
+            }
+            #[inline]
+            fn horizon(&self) -> S {
+                let $this = self;
+                Problem::horizon($inner)
+            }
+            #[inline]
+            fn steps(&self) -> usize {
+                let $this = self;
+                Problem::steps($inner)
+            }
+            #[inline]
+            fn dynamics(
+                &self,
+                t: S,
+                z: &[S],
+                u: &[S],
+                out: &mut [S],
+            ) -> Result<(), DimensionError> {
+                let $this = self;
+                Problem::dynamics($inner, t, z, u, out)
+            }
+            #[inline]
+            fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+                let $this = self;
+                Problem::running_cost($inner, t, z, u)
+            }
+            #[inline]
+            fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+                let $this = self;
+                Problem::terminal_cost($inner, z)
+            }
+            #[inline]
+            fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+                let $this = self;
+                Problem::control_bounds($inner, j)
+            }
+            #[inline]
+            fn project(&self, u: &mut [S]) -> Result<(), DimensionError> {
+                let $this = self;
+                Problem::project($inner, u)
+            }
+            #[inline]
+            fn hessian_is_diagonal(&self) -> bool {
+                let $this = self;
+                Problem::hessian_is_diagonal($inner)
+            }
+            #[inline]
+            fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+                let $this = self;
+                Problem::initial_mean($inner, out)
+            }
+            #[inline]
+            fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+                let $this = self;
+                Problem::initial_std($inner, out)
+            }
+            #[inline]
+            fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+                let $this = self;
+                Problem::target_error($inner, z)
+            }
+        }
+    };
+}
+
+forward_to_problem!(impl[S: Real] for Quadrotor<S>, this => this);
+forward_to_problem!(impl[S: Real] for Bicycles<S>, this => this);
+forward_to_problem!(impl[S: Real] for ProblemModel<S>, this => this);
+
+/// Any [`Problem`] as a [`PrimalProblem`] (its derivative methods unused): for models
+/// other than the built-in ones, and for `dyn Problem`.
+///
+/// ```
+/// use controller_core::autodiff::{self, scratch_len, AutodiffScratch, Dual, PrimalOf};
+/// use controller_core::{Problem, Quadrotor};
+///
+/// let q: &dyn Problem<Dual<f64>> = &Quadrotor::<f64>::default().cast::<Dual<f64>>();
+/// let mut first = [Dual::default(); scratch_len(12, 4)];
+/// let mut out = [0.0; 12];
+/// autodiff::terminal_cost_grad(
+///     &PrimalOf(q),
+///     &[1.0; 12],
+///     &mut out,
+///     &mut AutodiffScratch::first_order(&mut first),
+/// )?;
+/// assert_eq!(out[0], -2.0); // 2 α_G (z − z_target), z_target = (2, 2, 2, 0, …)
+/// # Ok::<(), controller_core::DimensionError>(())
+/// ```
+#[derive(Clone, Copy, Debug)]
+pub struct PrimalOf<'a, P: ?Sized>(pub &'a P);
+
+forward_to_problem!(impl['a, S: Real, P: Problem<S> + ?Sized] for PrimalOf<'a, P>, this => this.0);
