@@ -14,7 +14,9 @@
 //!   never a panic), plus the model over the dual type as the first argument and an
 //!   [`AutodiffScratch`] (the caller's buffers: no allocation) as the last;
 //! * [`PrimalProblem`], the problem without its derivatives (the built-in models
-//!   implement it, any other [`crate::Problem`] is one through [`PrimalOf`]).
+//!   implement it, any other [`crate::Problem`] is one through [`PrimalOf`]),
+//!   [`GenericModel`], a model that can be rebuilt over any scalar, and [`Autodiff`],
+//!   which turns such a model into a whole [`crate::Problem`] with stack scratch.
 //!
 //! **Why a dual type of our own.** `num-dual` is not `no_std`, and the orphan rule
 //! forbids implementing this crate's [`Real`](crate::Real) for its types anywhere but
@@ -115,6 +117,7 @@
 mod derivatives;
 mod dual;
 mod primal;
+mod wrapper;
 
 pub use derivatives::{
     dynamics_jvp_u, dynamics_vjp_u, dynamics_vjp_z, dynamics_vjp_z_and_running_cost_grad_z,
@@ -123,4 +126,5 @@ pub use derivatives::{
     terminal_cost_grad, AutodiffScratch,
 };
 pub use dual::{Dual, HyperDual};
-pub use primal::{PrimalOf, PrimalProblem};
+pub use primal::{GenericModel, PrimalOf, PrimalProblem};
+pub use wrapper::Autodiff;

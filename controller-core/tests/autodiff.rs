@@ -1,6 +1,7 @@
 //! Forward-mode AD (`controller_core::autodiff`) against the models' hand-written
 //! derivatives, the elementary functions against finite differences and known
-//! derivatives, dimension errors and non-finite inputs.
+//! derivatives, dimension errors, non-finite inputs, and a model that brings only its
+//! primal methods.
 //!
 //! Tensor comparisons use the norm-relative error ‖ad − hand‖₂ / max(‖hand‖₂, FLOOR)
 //! with FLOOR = 1e-14: a tensor that is exactly zero by hand (the quadrotor's ∇_z L)
@@ -10,8 +11,10 @@
 use std::collections::BTreeMap;
 
 use controller_core::autodiff::{
-    self, scratch_len, AutodiffScratch, Dual, HyperDual, PrimalOf, PrimalProblem,
+    self, scratch_len, Autodiff, AutodiffScratch, Dual, GenericModel, HyperDual, PrimalOf,
+    PrimalProblem,
 };
+use controller_core::fixed_point::{self, FixedPointSettings, Termination};
 use controller_core::models::{Bicycles, ProblemModel, Quadrotor};
 use controller_core::{DimensionError, Problem, Real};
 use proptest::prelude::*;
@@ -310,7 +313,7 @@ fn twenty_bicycles_ad_matches_hand_written_derivatives() {
     compare_bicycles("20 bicycles", &Bicycles::new(20), 20, 25);
 }
 
-/// The same through `ProblemModel`'s dispatch.
+/// The same through `ProblemModel`'s dispatch (its casts are `GenericModel`'s).
 #[test]
 fn problem_model_ad_matches_hand_written_derivatives() {
     let mut rng = ChaCha8Rng::seed_from_u64(26);
@@ -320,7 +323,7 @@ fn problem_model_ad_matches_hand_written_derivatives() {
         ProblemModel::Bicycles(Bicycles::new(2)),
     ] {
         let (d, h): (ProblemModel<Dual<f64>>, ProblemModel<HyperDual<f64>>) =
-            (any.cast(), any.cast());
+            (any.cast_to(), any.cast_to());
         for _ in 0..30 {
             let pt = match &any {
                 ProblemModel::Quadrotor(_) => quadrotor_point(&mut rng),
@@ -338,6 +341,117 @@ fn problem_model_ad_matches_hand_written_derivatives() {
                 &mut worst,
             );
         }
+    }
+}
+
+/// Every `Problem` method of an `Autodiff` model against the hand-written model's.
+fn compare_wrapper<P: Problem<f64>, A: Problem<f64>>(model: &str, hand: &P, ad: &A, pt: &Point) {
+    let (n, m) = (hand.state_dim(), hand.control_dim());
+    assert_eq!((ad.state_dim(), ad.control_dim()), (n, m));
+    assert_eq!(ad.horizon(), hand.horizon());
+    assert_eq!(ad.steps(), hand.steps());
+    assert_eq!(ad.hessian_is_diagonal(), hand.hessian_is_diagonal());
+    assert_eq!(ad.hamiltonian_cache_len(), 0);
+    for j in 0..=m {
+        assert_eq!(ad.control_bounds(j), hand.control_bounds(j));
+    }
+    let Point {
+        t,
+        z,
+        u,
+        p,
+        lambda,
+        w,
+    } = pt;
+    let t = *t;
+    let mut worst = Worst::default();
+    let (mut hn, mut an, mut hm, mut am) = (vec![0.0; n], vec![0.0; n], vec![0.0; m], vec![0.0; m]);
+    hand.dynamics(t, z, u, &mut hn).unwrap();
+    ad.dynamics(t, z, u, &mut an).unwrap();
+    assert_eq!(bits(&an), bits(&hn));
+    assert_eq!(
+        ad.running_cost(t, z, u).unwrap().to_bits(),
+        hand.running_cost(t, z, u).unwrap().to_bits()
+    );
+    assert_eq!(ad.terminal_cost(z).unwrap(), hand.terminal_cost(z).unwrap());
+    assert_eq!(ad.target_error(z).unwrap(), hand.target_error(z).unwrap());
+    hand.initial_mean(&mut hn).unwrap();
+    ad.initial_mean(&mut an).unwrap();
+    assert_eq!(an, hn);
+    hand.initial_std(&mut hn).unwrap();
+    ad.initial_std(&mut an).unwrap();
+    assert_eq!(an, hn);
+    let (mut pu_h, mut pu_a) = (u.clone(), u.clone());
+    hand.project(&mut pu_h).unwrap();
+    ad.project(&mut pu_a).unwrap();
+    assert_eq!(pu_a, pu_h);
+
+    macro_rules! same {
+        ($what:literal, $h:ident, $a:ident, $method:ident($($arg:expr),*)) => {
+            hand.$method($($arg,)* &mut $h).unwrap();
+            ad.$method($($arg,)* &mut $a).unwrap();
+            worst.check($what, model, &$a, &$h);
+        };
+    }
+    same!("dynamics_vjp_z", hn, an, dynamics_vjp_z(t, z, u, lambda));
+    same!("dynamics_vjp_u", hm, am, dynamics_vjp_u(t, z, u, lambda));
+    same!("dynamics_jvp_u", hn, an, dynamics_jvp_u(t, z, u, w));
+    same!("running_cost_grad_z", hn, an, running_cost_grad_z(t, z, u));
+    same!("running_cost_grad_u", hm, am, running_cost_grad_u(t, z, u));
+    same!("terminal_cost_grad", hn, an, terminal_cost_grad(z));
+    same!("hamiltonian_grad_u", hm, am, hamiltonian_grad_u(t, z, p, u));
+    same!(
+        "hamiltonian_grad_u_vjp_z",
+        hn,
+        an,
+        hamiltonian_grad_u_vjp_z(t, z, p, u, w)
+    );
+    same!(
+        "hamiltonian_hess_uu_diag",
+        hm,
+        am,
+        hamiltonian_hess_uu_diag(t, z, p, u)
+    );
+    let (mut hh, mut ah) = (vec![0.0; m * m], vec![0.0; m * m]);
+    same!(
+        "hamiltonian_hess_uu",
+        hh,
+        ah,
+        hamiltonian_hess_uu(t, z, p, u)
+    );
+    let l_h = hand.running_cost_with_grad_z(t, z, u, &mut hn).unwrap();
+    let l_a = ad.running_cost_with_grad_z(t, z, u, &mut an).unwrap();
+    assert_eq!(l_a.to_bits(), l_h.to_bits());
+    worst.check("running_cost_with_grad_z", model, &an, &hn);
+}
+
+#[test]
+fn autodiff_wrapper_matches_hand_written_models() {
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let q = Quadrotor::<f64>::default();
+    let ad = Autodiff::<_, { scratch_len(12, 4) }>::new(q);
+    assert_eq!(ad.model(), &q);
+    for _ in 0..30 {
+        compare_wrapper("Autodiff<Quadrotor>", &q, &ad, &quadrotor_point(&mut rng));
+    }
+    // A capacity larger than the problem needs (20 bicycles' for 5).
+    let b = Bicycles::<f64>::new(5);
+    let ad = Autodiff::<_, { scratch_len(80, 40) }>::new(b);
+    for _ in 0..30 {
+        compare_wrapper("Autodiff<Bicycles>", &b, &ad, &bicycles_point(&mut rng, &b));
+    }
+    let any = ProblemModel::Bicycles(Bicycles::<f64>::new(3));
+    let ad = Autodiff::<_, { scratch_len(12, 6) }>::new(any);
+    let ProblemModel::Bicycles(b) = any else {
+        unreachable!()
+    };
+    for _ in 0..10 {
+        compare_wrapper(
+            "Autodiff<ProblemModel>",
+            &any,
+            &ad.clone(),
+            &bicycles_point(&mut rng, &b),
+        );
     }
 }
 
@@ -1032,6 +1146,25 @@ fn wrong_lengths_are_dimension_errors() {
             assert_eq!(r, expected, "{name}");
         }
     }
+    // The wrapper with too small a capacity reports it instead of overrunning.
+    let ad = Autodiff::<_, 10>::new(b);
+    let mut out = vec![0.0; n];
+    let e = ad
+        .dynamics_vjp_z(good.t, &good.z, &good.u, &good.lambda, &mut out)
+        .unwrap_err();
+    assert_eq!(
+        e,
+        DimensionError {
+            what: "scratch",
+            expected: len,
+            found: 10
+        }
+    );
+    let e = ad
+        .hamiltonian_grad_u_vjp_z(good.t, &good.z, &good.p, &good.u, &good.w, &mut out)
+        .unwrap_err();
+    assert_eq!(e.what, "second-order scratch");
+    assert!(ad.dynamics(good.t, &good.z, &good.u, &mut out).is_ok());
     assert_eq!(scratch_len(usize::MAX, 3), usize::MAX);
 }
 
@@ -1149,6 +1282,198 @@ where
     }
     // Every derivative reads some input, so some non-finite input reaches each.
     assert_eq!(poisoned_outputs.len(), 10, "{poisoned_outputs:?}");
+}
+
+// ---------------------------------------------------------------------------------------
+// A model that brings only its primal methods
+// ---------------------------------------------------------------------------------------
+
+/// A torque-limited pendulum, written once over the scalar: z = (θ, ω), u = (τ),
+/// f = (ω, −g sin θ − c ω + τ cos θ), L = ½τ² + k(1 − cos θ), G = θ² + ω², |τ| ≤ 2.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Pendulum<S> {
+    gravity: S,
+    damping: S,
+    weight: S,
+}
+
+impl<S: Real> autodiff::PrimalProblem<S> for Pendulum<S> {
+    fn state_dim(&self) -> usize {
+        2
+    }
+    fn control_dim(&self) -> usize {
+        1
+    }
+    fn horizon(&self) -> S {
+        S::from_f64(3.0)
+    }
+    fn steps(&self) -> usize {
+        30
+    }
+    fn dynamics(&self, _t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        let ([th, om], [tau], [o0, o1]) = (z, u, out) else {
+            return Err(DimensionError {
+                what: "z, u or out",
+                expected: 2,
+                found: z.len(),
+            });
+        };
+        *o0 = *om;
+        *o1 = -self.gravity * th.sin() - self.damping * *om + *tau * th.cos();
+        Ok(())
+    }
+    fn running_cost(&self, _t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        let ([th, _], [tau]) = (z, u) else {
+            return Err(DimensionError {
+                what: "z or u",
+                expected: 2,
+                found: z.len(),
+            });
+        };
+        Ok(S::HALF * tau.sq() + self.weight * (S::ONE - th.cos()))
+    }
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+        let [th, om] = z else {
+            return Err(DimensionError {
+                what: "z",
+                expected: 2,
+                found: z.len(),
+            });
+        };
+        Ok(th.sq() + om.sq())
+    }
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        (j == 0).then_some((-S::TWO, S::TWO))
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        out.fill(S::ZERO);
+        Ok(())
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        out.fill(S::HALF);
+        Ok(())
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        Ok(z.first().copied().unwrap_or(S::ZERO).abs())
+    }
+}
+
+impl<S: Real> GenericModel for Pendulum<S> {
+    type Scalar = S;
+    type Over<T: Real> = Pendulum<T>;
+    fn cast_to<T: Real>(&self) -> Pendulum<T> {
+        let c = |x: S| T::from_f64(x.to_f64());
+        Pendulum {
+            gravity: c(self.gravity),
+            damping: c(self.damping),
+            weight: c(self.weight),
+        }
+    }
+}
+
+/// The pendulum's derivatives by hand (in the test, not the model) against its
+/// `Autodiff` wrapper, and a control solve through the wrapper.
+#[test]
+fn a_primal_only_model_gets_every_derivative() {
+    let model = Pendulum {
+        gravity: 9.81,
+        damping: 0.3,
+        weight: 2.0,
+    };
+    let ad = Autodiff::<_, { scratch_len(2, 1) }>::new(model);
+    let (g, c, k) = (model.gravity, model.damping, model.weight);
+    let mut rng = ChaCha8Rng::seed_from_u64(51);
+    let mut worst = Worst::default();
+    for _ in 0..200 {
+        let (th, om, tau) = (
+            rng.random_range(-3.2..3.2),
+            rng.random_range(-2.0..2.0),
+            near_bound(&mut rng, 2.0),
+        );
+        let (p, l, w) = (
+            uniform(&mut rng, 2, -1.0, 1.0),
+            uniform(&mut rng, 2, -1.0, 1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let (z, u) = ([th, om], [tau]);
+        let (s, co) = (th.sin(), th.cos());
+        // ∂f/∂z = [[0, 1], [−g cos θ − τ sin θ, −c]], ∂f/∂u = [0, cos θ].
+        let fz = [[0.0, 1.0], [-g * co - tau * s, -c]];
+        let mut out2 = [0.0; 2];
+        let mut out1 = [0.0; 1];
+        ad.dynamics_vjp_z(0.0, &z, &u, &l, &mut out2).unwrap();
+        worst.check(
+            "dynamics_vjp_z",
+            "pendulum",
+            &out2,
+            &[
+                fz[0][0] * l[0] + fz[1][0] * l[1],
+                fz[0][1] * l[0] + fz[1][1] * l[1],
+            ],
+        );
+        ad.dynamics_vjp_u(0.0, &z, &u, &l, &mut out1).unwrap();
+        worst.check("dynamics_vjp_u", "pendulum", &out1, &[co * l[1]]);
+        ad.dynamics_jvp_u(0.0, &z, &u, &[w], &mut out2).unwrap();
+        worst.check("dynamics_jvp_u", "pendulum", &out2, &[0.0, co * w]);
+        ad.running_cost_grad_z(0.0, &z, &u, &mut out2).unwrap();
+        worst.check("running_cost_grad_z", "pendulum", &out2, &[k * s, 0.0]);
+        ad.running_cost_grad_u(0.0, &z, &u, &mut out1).unwrap();
+        worst.check("running_cost_grad_u", "pendulum", &out1, &[tau]);
+        ad.terminal_cost_grad(&z, &mut out2).unwrap();
+        worst.check(
+            "terminal_cost_grad",
+            "pendulum",
+            &out2,
+            &[2.0 * th, 2.0 * om],
+        );
+        // g = −p₁ cos θ − τ; ∂_τ g = −1; ∂_θ g = p₁ sin θ.
+        ad.hamiltonian_grad_u(0.0, &z, &p, &u, &mut out1).unwrap();
+        worst.check("hamiltonian_grad_u", "pendulum", &out1, &[-p[1] * co - tau]);
+        ad.hamiltonian_hess_uu(0.0, &z, &p, &u, &mut out1).unwrap();
+        worst.check("hamiltonian_hess_uu", "pendulum", &out1, &[-1.0]);
+        ad.hamiltonian_hess_uu_diag(0.0, &z, &p, &u, &mut out1)
+            .unwrap();
+        worst.check("hamiltonian_hess_uu_diag", "pendulum", &out1, &[-1.0]);
+        ad.hamiltonian_grad_u_vjp_z(0.0, &z, &p, &u, &[w], &mut out2)
+            .unwrap();
+        worst.check(
+            "hamiltonian_grad_u_vjp_z",
+            "pendulum",
+            &out2,
+            &[p[1] * s * w, 0.0],
+        );
+    }
+    worst.print("pendulum (Autodiff)");
+
+    // The wrapper is a `Problem`: the control solve runs on it. The maximiser of
+    // 𝓗 over |τ| ≤ 2 is clamp(−p₁ cos θ, −2, 2).
+    let settings = FixedPointSettings {
+        step_size: 0.5,
+        tol: 1e-12,
+        max_iter: 2000,
+        max_halvings: 20,
+    };
+    let mut scratch = vec![0.0; fixed_point::scratch_len(1)];
+    for (th, p1) in [(0.4, 1.3), (-1.0, -0.2), (0.1, -5.0)] {
+        let mut u = [0.0];
+        let r = fixed_point::fixed_point(
+            &ad,
+            0.0,
+            &[th, 0.0],
+            &[0.0, p1],
+            &mut u,
+            &settings,
+            &mut scratch,
+        )
+        .unwrap();
+        assert_eq!(r.termination, Termination::Converged);
+        let exact = (-p1 * f64::cos(th)).clamp(-2.0, 2.0);
+        assert!(
+            (u[0] - exact).abs() < 1e-10,
+            "τ* = {}, expected {exact}",
+            u[0]
+        );
+    }
 }
 
 // ---------------------------------------------------------------------------------------

@@ -1,5 +1,6 @@
 //! What a model must provide for automatic differentiation: [`PrimalProblem`] (the
-//! problem without its derivatives).
+//! problem without its derivatives) and [`GenericModel`] (the same model over another
+//! scalar type).
 
 use crate::models::{Bicycles, ProblemModel, Quadrotor};
 use crate::problem::{check_len, DimensionError, Problem};
@@ -13,7 +14,8 @@ use crate::scalar::Real;
 /// built-in models implement this trait (each method forwards to [`Problem`]'s), so
 /// they take `Quadrotor<Dual<f64>>` etc. as they are; any other [`Problem`] is one
 /// through [`PrimalOf`]. A new model implements this trait alone, generic over the
-/// scalar.
+/// scalar, plus [`GenericModel`]; [`crate::autodiff::Autodiff`] then turns it into a
+/// whole [`Problem`].
 ///
 /// (There is no blanket impl for every [`Problem`]: it would forbid exactly that
 /// generic impl in another crate, `impl<S: Real> PrimalProblem<S> for MyModel<S>`,
@@ -172,3 +174,49 @@ forward_to_problem!(impl[S: Real] for ProblemModel<S>, this => this);
 pub struct PrimalOf<'a, P: ?Sized>(pub &'a P);
 
 forward_to_problem!(impl['a, S: Real, P: Problem<S> + ?Sized] for PrimalOf<'a, P>, this => this.0);
+
+/// A model written once over the scalar type, that can be rebuilt over any other
+/// [`Real`] (its constants converted through f64, as the built-in models' `cast`):
+/// what [`crate::autodiff::Autodiff`] needs to hold the model over `S`, `Dual<S>` and
+/// `HyperDual<S>` at once.
+///
+/// ```
+/// use controller_core::autodiff::{Dual, GenericModel};
+/// use controller_core::Quadrotor;
+///
+/// let q = Quadrotor::<f64>::default();
+/// let qd: Quadrotor<Dual<f64>> = q.cast_to();
+/// assert_eq!(qd.mass, Dual::constant(q.mass));
+/// ```
+pub trait GenericModel {
+    /// The scalar of this instance.
+    type Scalar: Real;
+    /// The same model over `T`.
+    type Over<T: Real>: PrimalProblem<T>;
+    /// This model over `T`.
+    fn cast_to<T: Real>(&self) -> Self::Over<T>;
+}
+
+impl<S: Real> GenericModel for Quadrotor<S> {
+    type Scalar = S;
+    type Over<T: Real> = Quadrotor<T>;
+    fn cast_to<T: Real>(&self) -> Quadrotor<T> {
+        self.cast()
+    }
+}
+
+impl<S: Real> GenericModel for Bicycles<S> {
+    type Scalar = S;
+    type Over<T: Real> = Bicycles<T>;
+    fn cast_to<T: Real>(&self) -> Bicycles<T> {
+        self.cast()
+    }
+}
+
+impl<S: Real> GenericModel for ProblemModel<S> {
+    type Scalar = S;
+    type Over<T: Real> = ProblemModel<T>;
+    fn cast_to<T: Real>(&self) -> ProblemModel<T> {
+        self.cast()
+    }
+}

@@ -1,0 +1,266 @@
+//! [`Autodiff`]: a whole [`Problem`] from a [`GenericModel`]'s primal methods.
+
+use super::derivatives::{self, AutodiffScratch};
+use super::dual::{Dual, HyperDual};
+use super::primal::{GenericModel, PrimalProblem};
+use crate::problem::{DimensionError, Problem};
+use crate::scalar::Real;
+
+/// A model with every derivative of [`Problem`] from forward-mode AD: the trainer, the
+/// controller and the simulator take it as they take a hand-differentiated model.
+///
+/// It holds the model over `S` (for the primal methods) and its casts over
+/// [`Dual<S>`] and [`HyperDual<S>`] (built once, in [`Autodiff::new`]). Each derivative
+/// method calls the function of [`crate::autodiff`] of the same name with a scratch
+/// buffer on the stack of `L` entries over `Dual<S>` or `HyperDual<S>` (16 or 32 bytes
+/// an entry for f64, 8 or 16 for f32): `L` must be at least
+/// [`scratch_len`](super::scratch_len)`(n, m)`, else the method returns a
+/// [`DimensionError`] (`what` = `"scratch"` or `"second-order scratch"`, `expected` the
+/// length needed, `found` = `L`). No allocation, so it works on the target as on the
+/// host.
+///
+/// There is no ∇_u𝓗 cache ([`Problem::hamiltonian_cache_len`] is 0): the fixed-point
+/// loop calls [`Problem::hamiltonian_grad_u`], m passes over `Dual<S>`, per iteration.
+/// [`Problem::hessian_is_diagonal`] is the model's own claim
+/// ([`PrimalProblem::hessian_is_diagonal`]); [`Problem::hamiltonian_hess_uu`] computes
+/// every entry regardless.
+///
+/// ```
+/// use controller_core::autodiff::{scratch_len, Autodiff};
+/// use controller_core::{Problem, Quadrotor};
+///
+/// let q = Quadrotor::<f64>::default();
+/// let ad = Autodiff::<_, { scratch_len(12, 4) }>::new(q);
+/// let (z, u, lambda) = ([0.1; 12], [0.2; 4], [0.3; 12]);
+/// let (mut by_ad, mut by_hand) = ([0.0; 12], [0.0; 12]);
+/// ad.dynamics_vjp_z(0.0, &z, &u, &lambda, &mut by_ad).unwrap();
+/// q.dynamics_vjp_z(0.0, &z, &u, &lambda, &mut by_hand).unwrap();
+/// for (a, b) in by_ad.iter().zip(&by_hand) {
+///     assert!((a - b).abs() <= 1e-14);
+/// }
+/// ```
+pub struct Autodiff<G: GenericModel, const L: usize> {
+    model: G,
+    first: G::Over<Dual<G::Scalar>>,
+    second: G::Over<HyperDual<G::Scalar>>,
+}
+
+impl<G: GenericModel, const L: usize> Autodiff<G, L> {
+    /// Wraps `model`, casting it to the two dual types.
+    pub fn new(model: G) -> Self {
+        let first = model.cast_to();
+        let second = model.cast_to();
+        Self {
+            model,
+            first,
+            second,
+        }
+    }
+
+    /// The model over `S`.
+    pub fn model(&self) -> &G {
+        &self.model
+    }
+
+    /// The model over `Dual<S>`.
+    pub fn first_order(&self) -> &G::Over<Dual<G::Scalar>> {
+        &self.first
+    }
+
+    /// The model over `HyperDual<S>`.
+    pub fn second_order(&self) -> &G::Over<HyperDual<G::Scalar>> {
+        &self.second
+    }
+}
+
+impl<G, const L: usize> Clone for Autodiff<G, L>
+where
+    G: GenericModel + Clone,
+    G::Over<Dual<G::Scalar>>: Clone,
+    G::Over<HyperDual<G::Scalar>>: Clone,
+{
+    fn clone(&self) -> Self {
+        Self {
+            model: self.model.clone(),
+            first: self.first.clone(),
+            second: self.second.clone(),
+        }
+    }
+}
+
+impl<G, const L: usize> core::fmt::Debug for Autodiff<G, L>
+where
+    G: GenericModel + core::fmt::Debug,
+{
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Autodiff")
+            .field("model", &self.model)
+            .field("scratch", &L)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Runs `$call` with a first-order scratch of `L` entries on the stack.
+macro_rules! with_first {
+    (|$s:ident| $call:expr) => {{
+        let mut buf = [<Dual<S> as Real>::ZERO; L];
+        let $s = &mut AutodiffScratch::first_order(&mut buf);
+        $call
+    }};
+}
+
+/// Runs `$call` with a second-order scratch of `L` entries on the stack.
+macro_rules! with_second {
+    (|$s:ident| $call:expr) => {{
+        let mut buf = [<HyperDual<S> as Real>::ZERO; L];
+        let $s = &mut AutodiffScratch::second_order(&mut buf);
+        $call
+    }};
+}
+
+impl<S, G, const L: usize> Problem<S> for Autodiff<G, L>
+where
+    S: Real,
+    G: GenericModel<Scalar = S> + PrimalProblem<S>,
+{
+    fn state_dim(&self) -> usize {
+        PrimalProblem::state_dim(&self.model)
+    }
+    fn control_dim(&self) -> usize {
+        PrimalProblem::control_dim(&self.model)
+    }
+    fn horizon(&self) -> S {
+        PrimalProblem::horizon(&self.model)
+    }
+    fn steps(&self) -> usize {
+        PrimalProblem::steps(&self.model)
+    }
+    fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::dynamics(&self.model, t, z, u, out)
+    }
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        PrimalProblem::running_cost(&self.model, t, z, u)
+    }
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+        PrimalProblem::terminal_cost(&self.model, z)
+    }
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        PrimalProblem::control_bounds(&self.model, j)
+    }
+    fn project(&self, u: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::project(&self.model, u)
+    }
+    fn hamiltonian_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::hamiltonian_grad_u(&self.first, t, z, p, u, out, s))
+    }
+    fn dynamics_vjp_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::dynamics_vjp_z(&self.first, t, z, u, lambda, out, s))
+    }
+    fn dynamics_vjp_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        lambda: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::dynamics_vjp_u(&self.first, t, z, u, lambda, out, s))
+    }
+    fn dynamics_jvp_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::dynamics_jvp_u(&self.first, t, z, u, w, out, s))
+    }
+    fn running_cost_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::running_cost_grad_z(&self.first, t, z, u, out, s))
+    }
+    fn running_cost_with_grad_z(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<S, DimensionError> {
+        with_first!(|s| derivatives::running_cost_with_grad_z(&self.first, t, z, u, out, s))
+    }
+    fn running_cost_grad_u(
+        &self,
+        t: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::running_cost_grad_u(&self.first, t, z, u, out, s))
+    }
+    fn terminal_cost_grad(&self, z: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        with_first!(|s| derivatives::terminal_cost_grad(&self.first, z, out, s))
+    }
+    fn hamiltonian_grad_u_vjp_z(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        w: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_second!(|s| derivatives::hamiltonian_grad_u_vjp_z(&self.second, t, z, p, u, w, out, s))
+    }
+    fn hamiltonian_hess_uu(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_second!(|s| derivatives::hamiltonian_hess_uu(&self.second, t, z, p, u, out, s))
+    }
+    fn hessian_is_diagonal(&self) -> bool {
+        PrimalProblem::hessian_is_diagonal(&self.model)
+    }
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        with_second!(|s| derivatives::hamiltonian_hess_uu_diag(&self.second, t, z, p, u, out, s))
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::initial_mean(&self.model, out)
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::initial_std(&self.model, out)
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        PrimalProblem::target_error(&self.model, z)
+    }
+}
