@@ -38,6 +38,7 @@ pub fn dispatch(command: Command) -> Result<(), Error> {
         Command::Grad(a) => commands::run_grad(a),
         Command::Eval(a) => commands::run_eval(a),
         Command::Optimal(a) => commands::run_optimal(a),
+        Command::Bench(a) if a.autodiff => crate::autodiff_bench::run_autodiff_bench(&a),
         Command::Bench(a) => commands::run_bench(a),
         Command::Sample(a) => commands::run_sample(a),
         Command::Export(a) => commands::run_export(a),

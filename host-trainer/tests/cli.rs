@@ -436,6 +436,54 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
     assert_usage_error(&["bench", "--precision", "f8"], &["f8"]);
 }
 
+/// `bench --autodiff` prints, per preset, the epoch with hand-written derivatives
+/// against the same epoch with automatic differentiation (the line, not its value), and
+/// the figures as JSON.
+#[test]
+fn bench_autodiff_prints_one_line_per_preset() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("autodiff.json");
+    let o = run(&[
+        "bench",
+        "--quick",
+        "--autodiff",
+        "--presets",
+        "quadrotor,bicycles5",
+        "--out",
+        path_str(&json),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    let lines: Vec<&str> = out.lines().filter(|l| l.starts_with("autodiff ")).collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    for (line, name) in lines.iter().zip(["quadrotor", "5 bicycles"]) {
+        assert!(line.starts_with(&format!("autodiff {name}: ")), "{line}");
+        assert!(line.contains(" s per epoch hand-written, "), "{line}");
+        assert!(
+            line.contains(" s with automatic differentiation ("),
+            "{line}"
+        );
+    }
+    // Only the comparison: not the figures against the bound.
+    assert!(!out.contains("× the machine bound)"), "{out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let presets = v.as_array().unwrap();
+    assert_eq!(presets.len(), 2);
+    for p in presets {
+        let (hand, ad) = (
+            p["hand_written_seconds"].as_f64().unwrap(),
+            p["autodiff_seconds"].as_f64().unwrap(),
+        );
+        assert!(hand > 0.0 && ad > 0.0, "{p}");
+        assert!((p["ratio"].as_f64().unwrap() - ad / hand).abs() < 1e-12 * ad / hand);
+        assert!(
+            p["gradient_difference"].as_f64().unwrap().is_finite(),
+            "{p}"
+        );
+    }
+}
+
 /// `optimal --weights` adds the learned controller's closed-loop controls as a start; the
 /// weights must be for the problem given, and every state reports its best start and the
 /// spread between the starts.

@@ -136,6 +136,13 @@ pub struct BenchArgs {
     /// Also write the figures as JSON to this file.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+
+    /// Instead of the figures against the bound: time each preset's epoch with its
+    /// hand-written derivatives and with every derivative (and the solve's ∇_u𝓗) from
+    /// forward-mode automatic differentiation (controller_core::autodiff::Autodiff), and
+    /// print the ratio (one `autodiff PRESET: …` line per preset).
+    #[arg(long)]
+    pub autodiff: bool,
 }
 
 /// A training preset for `bench`.

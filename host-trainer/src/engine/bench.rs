@@ -391,6 +391,122 @@ pub fn bench_engine<P: Problem<f64> + Sync>(
     })
 }
 
+/// One epoch with the hand-written derivatives against the same epoch with every
+/// derivative from forward-mode AD ([`controller_core::autodiff::Autodiff`]): the cost of
+/// giving a model only its primal methods.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AutodiffBench {
+    /// Fastest hand-written epoch (s).
+    pub hand_seconds: f64,
+    /// Fastest epoch with the AD derivatives (s).
+    pub autodiff_seconds: f64,
+    /// Timed epochs of each (interleaved: hand-written, AD, hand-written, …).
+    pub epochs: usize,
+    /// |loss_AD − loss| / |loss| of the untimed first epoch.
+    pub loss_difference: f64,
+    /// max_i |∇_θ_AD − ∇_θ|_i / max_i |∇_θ|_i of the untimed first epoch.
+    pub gradient_difference: f64,
+}
+
+impl AutodiffBench {
+    /// The AD epoch over the hand-written one.
+    pub fn ratio(&self) -> f64 {
+        self.autodiff_seconds / self.hand_seconds
+    }
+
+    /// `autodiff NAME: X s per epoch hand-written, Y s with automatic differentiation
+    /// (R×)`, then the gradients' difference.
+    pub fn line(&self, name: &str) -> String {
+        format!(
+            "autodiff {name}: {:.3} s per epoch hand-written, {:.3} s with automatic differentiation ({:.2}×); gradient within {:.1e} of the hand-written (relative to its largest entry), loss within {:.1e}",
+            self.hand_seconds,
+            self.autodiff_seconds,
+            self.ratio(),
+            self.gradient_difference,
+            self.loss_difference
+        )
+    }
+}
+
+/// [`AutodiffBench`] of `model` under `config`: `settings` gives B, the timed epochs, the
+/// seed and θ₀'s initialisation. The model is wrapped in
+/// [`controller_core::autodiff::Autodiff`], so that the rollout's solve and the adjoint
+/// take every derivative from AD; the hand-written epoch runs exactly as
+/// [`bench_engine`]'s. Each engine runs one untimed epoch first (which also gives the
+/// differences), then the timed epochs alternate between the two, so that a load that
+/// comes and goes weighs on both alike.
+pub fn bench_autodiff(
+    model: &controller_core::ProblemModel<f64>,
+    shape: NetworkShape,
+    settings: &BenchSettings,
+    config: EngineConfig,
+) -> Result<AutodiffBench, EngineError> {
+    use controller_core::autodiff::scratch_len;
+    // The wrapper's scratch is a stack array of a length fixed at compile time: the
+    // smallest of a few that fits (the quadrotor, 5 and 20 bicycles).
+    let need = scratch_len(model.state_dim(), model.control_dim());
+    if need <= scratch_len(12, 4) {
+        compare::<{ scratch_len(12, 4) }>(model, shape, settings, config)
+    } else if need <= scratch_len(20, 10) {
+        compare::<{ scratch_len(20, 10) }>(model, shape, settings, config)
+    } else if need <= scratch_len(80, 40) {
+        compare::<{ scratch_len(80, 40) }>(model, shape, settings, config)
+    } else {
+        Err(EngineError::Settings(
+            "the autodiff bench supports problems up to 20 bicycles (n = 80, m = 40)",
+        ))
+    }
+}
+
+/// [`bench_autodiff`] with a scratch of `L` entries.
+fn compare<const L: usize>(
+    model: &controller_core::ProblemModel<f64>,
+    shape: NetworkShape,
+    settings: &BenchSettings,
+    config: EngineConfig,
+) -> Result<AutodiffBench, EngineError> {
+    if settings.batch == 0 || settings.epochs == 0 {
+        return Err(EngineError::Settings(
+            "bench needs a batch and at least one epoch",
+        ));
+    }
+    let ad = controller_core::autodiff::Autodiff::<_, L>::new(*model);
+    let theta = initial_parameters(shape, settings.seed, settings.init)?;
+    let states = sample_states(model, settings.batch, settings.seed)?;
+    let hand = Engine::new(model, shape, &theta, config)?;
+    let auto = Engine::new(&ad, shape, &theta, config)?;
+
+    let (a, b) = (
+        hand.loss_and_gradient(&states)?,
+        auto.loss_and_gradient(&states)?,
+    );
+    let largest = a.gradient.iter().fold(0.0_f64, |acc, g| acc.max(g.abs()));
+    let gradient_difference = a
+        .gradient
+        .iter()
+        .zip(&b.gradient)
+        .fold(0.0_f64, |acc, (x, y)| acc.max((x - y).abs()))
+        / largest;
+    let loss_difference = (a.loss - b.loss).abs() / a.loss.abs();
+
+    let (mut hand_seconds, mut autodiff_seconds) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..settings.epochs {
+        let start = Instant::now();
+        std::hint::black_box(hand.loss_and_gradient(&states)?);
+        hand_seconds = hand_seconds.min(start.elapsed().as_secs_f64());
+        let start = Instant::now();
+        std::hint::black_box(auto.loss_and_gradient(&states)?);
+        autodiff_seconds = autodiff_seconds.min(start.elapsed().as_secs_f64());
+    }
+    Ok(AutodiffBench {
+        hand_seconds,
+        autodiff_seconds,
+        epochs: settings.epochs,
+        loss_difference,
+        gradient_difference,
+    })
+}
+
 /// B states from ρ (mean + std · N(0, 1) per coordinate), seeded.
 fn sample_states<P: Problem<f64>>(
     problem: &P,
