@@ -116,6 +116,8 @@
 
 mod derivatives;
 mod dual;
+mod dual_n;
+pub mod lanes;
 mod primal;
 mod wrapper;
 
@@ -126,5 +128,7 @@ pub use derivatives::{
     terminal_cost_grad, AutodiffScratch,
 };
 pub use dual::{Dual, HyperDual};
+pub use dual_n::DualN;
+pub use lanes::{HyperDualN, LaneScratch};
 pub use primal::{GenericModel, PrimalOf, PrimalProblem};
-pub use wrapper::Autodiff;
+pub use wrapper::{Autodiff, DEFAULT_LANES};

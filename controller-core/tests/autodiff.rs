@@ -1550,3 +1550,165 @@ proptest! {
         compare("2 bicycles (proptest)", &b, &b.cast::<D>(), &b.cast::<H>(), &pt, &mut Worst::default());
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// Vector mode (`autodiff::lanes`, `DualN`)
+
+/// `a` and `b` agree entry by entry: equal as numbers (so +0 = −0, the one difference
+/// `DualN`'s constants allow), or both NaN.
+fn same_numbers(what: &str, a: &[f64], b: &[f64]) {
+    assert_eq!(a.len(), b.len(), "{what}");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            x == y || (x.is_nan() && y.is_nan()),
+            "{what}[{i}]: {x:e} vs {y:e}\n{a:?}\n{b:?}"
+        );
+    }
+}
+
+/// Every function of `lanes` with `K` lanes at `pt` against the scalar function of the
+/// same name: the same numbers (each lane is the `Dual` of its seed), whatever K is
+/// relative to n and m (one pass, several, a partial last one).
+fn lanes_match_scalar<G, const K: usize>(model: &G, pt: &Point)
+where
+    G: GenericModel<Scalar = f64> + Problem<f64>,
+{
+    use autodiff::{lanes, DualN, HyperDualN, LaneScratch};
+    let (n, m) = (Problem::state_dim(model), Problem::control_dim(model));
+    let first: G::Over<Dual<f64>> = model.cast_to();
+    let second: G::Over<HyperDual<f64>> = model.cast_to();
+    let lf: G::Over<DualN<f64, K>> = model.cast_to();
+    let ls: G::Over<HyperDualN<f64, K>> = model.cast_to();
+    let len = scratch_len(n, m);
+    let (mut b1, mut b2) = (vec![Dual::default(); len], vec![HyperDual::default(); len]);
+    let mut s = AutodiffScratch::new(&mut b1, &mut b2);
+    let (mut c1, mut c2) = (
+        vec![DualN::<f64, K>::default(); len],
+        vec![HyperDualN::<f64, K>::default(); len],
+    );
+    let mut ls_scratch = LaneScratch::new(&mut c1, &mut c2);
+    let Point {
+        t,
+        z,
+        u,
+        p,
+        lambda,
+        w,
+    } = pt;
+    let t = *t;
+    let (mut sn, mut ln, mut sm, mut lm) = (vec![0.0; n], vec![0.0; n], vec![0.0; m], vec![0.0; m]);
+    let s = &mut s;
+    let l = &mut ls_scratch;
+    autodiff::dynamics_vjp_z(&first, t, z, u, lambda, &mut sn, s).unwrap();
+    lanes::dynamics_vjp_z(&lf, t, z, u, lambda, &mut ln, l).unwrap();
+    same_numbers("dynamics_vjp_z", &ln, &sn);
+    autodiff::dynamics_vjp_u(&first, t, z, u, lambda, &mut sm, s).unwrap();
+    lanes::dynamics_vjp_u(&lf, t, z, u, lambda, &mut lm, l).unwrap();
+    same_numbers("dynamics_vjp_u", &lm, &sm);
+    let v_s = autodiff::running_cost_with_grad_z(&first, t, z, u, &mut sn, s).unwrap();
+    let v_l = lanes::running_cost_with_grad_z(&lf, t, z, u, &mut ln, l).unwrap();
+    assert_eq!(v_l.to_bits(), v_s.to_bits());
+    assert_eq!(
+        v_l.to_bits(),
+        Problem::running_cost(model, t, z, u).unwrap().to_bits()
+    );
+    same_numbers("running_cost_with_grad_z", &ln, &sn);
+    ln.fill(f64::NAN);
+    lanes::running_cost_grad_z(&lf, t, z, u, &mut ln, l).unwrap();
+    same_numbers("running_cost_grad_z", &ln, &sn);
+    autodiff::running_cost_grad_u(&first, t, z, u, &mut sm, s).unwrap();
+    lanes::running_cost_grad_u(&lf, t, z, u, &mut lm, l).unwrap();
+    same_numbers("running_cost_grad_u", &lm, &sm);
+    autodiff::terminal_cost_grad(&first, z, &mut sn, s).unwrap();
+    lanes::terminal_cost_grad(&lf, z, &mut ln, l).unwrap();
+    same_numbers("terminal_cost_grad", &ln, &sn);
+    autodiff::hamiltonian_grad_u(&first, t, z, p, u, &mut sm, s).unwrap();
+    lanes::hamiltonian_grad_u(&lf, t, z, p, u, &mut lm, l).unwrap();
+    same_numbers("hamiltonian_grad_u", &lm, &sm);
+    autodiff::hamiltonian_grad_u_vjp_z(&second, t, z, p, u, w, &mut sn, s).unwrap();
+    lanes::hamiltonian_grad_u_vjp_z(&ls, t, z, p, u, w, &mut ln, l).unwrap();
+    same_numbers("hamiltonian_grad_u_vjp_z", &ln, &sn);
+    let (mut sh, mut lh) = (vec![0.0; m * m], vec![f64::NAN; m * m]);
+    autodiff::hamiltonian_hess_uu(&second, t, z, p, u, &mut sh, s).unwrap();
+    lanes::hamiltonian_hess_uu(&ls, t, z, p, u, &mut lh, l).unwrap();
+    same_numbers("hamiltonian_hess_uu", &lh, &sh);
+    // H 1 against the full Hessian's row sums; for a diagonal Hessian, its diagonal
+    // (the same numbers: the bicycles' controls never meet in one operation).
+    lanes::hamiltonian_hess_uu_row_sums(&ls, t, z, p, u, &mut lm, l).unwrap();
+    let sums: Vec<f64> = sh.chunks(m).map(|row| row.iter().sum()).collect();
+    let scale = norm(&sums).max(1.0);
+    for (a, b) in lm.iter().zip(&sums) {
+        assert!(
+            (a - b).abs() <= 1e-13 * scale,
+            "row sums {lm:?} vs {sums:?}"
+        );
+    }
+    if Problem::hessian_is_diagonal(model) {
+        autodiff::hamiltonian_hess_uu_diag(&second, t, z, p, u, &mut sm, s).unwrap();
+        same_numbers("hamiltonian_hess_uu_row_sums (diagonal H)", &lm, &sm);
+    }
+}
+
+#[test]
+fn lanes_give_the_scalar_functions_numbers() {
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    let q = Quadrotor::<f64>::default();
+    for _ in 0..20 {
+        let pt = quadrotor_point(&mut rng);
+        lanes_match_scalar::<_, 1>(&q, &pt);
+        lanes_match_scalar::<_, 3>(&q, &pt);
+        lanes_match_scalar::<_, 4>(&q, &pt);
+        lanes_match_scalar::<_, 16>(&q, &pt);
+    }
+    for count in [1, 3, 5] {
+        let b = Bicycles::<f64>::new(count);
+        for _ in 0..10 {
+            let pt = bicycles_point(&mut rng, &b);
+            lanes_match_scalar::<_, 1>(&b, &pt);
+            lanes_match_scalar::<_, 3>(&b, &pt);
+            lanes_match_scalar::<_, 10>(&b, &pt);
+            lanes_match_scalar::<_, 32>(&b, &pt);
+        }
+    }
+}
+
+/// `Autodiff` with lanes other than the default, including one lane and more lanes
+/// than n + m, matches the hand-written models as the default does.
+#[test]
+fn autodiff_wrapper_with_any_lanes_matches_hand_written_models() {
+    let mut rng = ChaCha8Rng::seed_from_u64(62);
+    let q = Quadrotor::<f64>::default();
+    let b = Bicycles::<f64>::new(5);
+    let (q1, q5, q40) = (
+        Autodiff::<_, { scratch_len(12, 4) }, 1>::new(q),
+        Autodiff::<_, { scratch_len(12, 4) }, 5>::new(q),
+        Autodiff::<_, { scratch_len(12, 4) }, 40>::new(q),
+    );
+    let (b1, b7, b20) = (
+        Autodiff::<_, { scratch_len(20, 10) }, 1>::new(b),
+        Autodiff::<_, { scratch_len(20, 10) }, 7>::new(b),
+        Autodiff::<_, { scratch_len(20, 10) }, 20>::new(b),
+    );
+    for _ in 0..10 {
+        let pt = quadrotor_point(&mut rng);
+        compare_wrapper("Autodiff<Quadrotor, 1 lane>", &q, &q1, &pt);
+        compare_wrapper("Autodiff<Quadrotor, 5 lanes>", &q, &q5, &pt);
+        compare_wrapper("Autodiff<Quadrotor, 40 lanes>", &q, &q40, &pt);
+        let pt = bicycles_point(&mut rng, &b);
+        compare_wrapper("Autodiff<Bicycles, 1 lane>", &b, &b1, &pt);
+        compare_wrapper("Autodiff<Bicycles, 7 lanes>", &b, &b7, &pt);
+        compare_wrapper("Autodiff<Bicycles, 20 lanes>", &b, &b20, &pt);
+    }
+}
+
+/// Zero lanes carry no tangent: a dimension error, not a loop that never ends.
+#[test]
+fn zero_lanes_are_an_error() {
+    let q = Quadrotor::<f64>::default();
+    let ad = Autodiff::<_, { scratch_len(12, 4) }, 0>::new(q);
+    let mut out = [0.0; 12];
+    let e = ad
+        .dynamics_vjp_z(0.0, &[0.1; 12], &[0.2; 4], &[0.3; 12], &mut out)
+        .unwrap_err();
+    assert_eq!(e.what, "lanes (K)");
+}

@@ -2,6 +2,8 @@
 
 use super::derivatives::{self, AutodiffScratch};
 use super::dual::{Dual, HyperDual};
+use super::dual_n::DualN;
+use super::lanes::{self, HyperDualN, LaneScratch};
 use super::primal::{GenericModel, PrimalProblem};
 use crate::problem::{DimensionError, Problem};
 use crate::scalar::Real;
@@ -9,21 +11,32 @@ use crate::scalar::Real;
 /// A model with every derivative of [`Problem`] from forward-mode AD: the trainer, the
 /// controller and the simulator take it as they take a hand-differentiated model.
 ///
-/// It holds the model over `S` (for the primal methods) and its casts over
-/// [`Dual<S>`] and [`HyperDual<S>`] (built once, in [`Autodiff::new`]). Each derivative
-/// method calls the function of [`crate::autodiff`] of the same name with a scratch
-/// buffer on the stack of `L` entries over `Dual<S>` or `HyperDual<S>` (16 or 32 bytes
-/// an entry for f64, 8 or 16 for f32): `L` must be at least
-/// [`scratch_len`](super::scratch_len)`(n, m)`, else the method returns a
+/// It holds the model over `S` (for the primal methods) and its casts over the dual
+/// types (built once, in [`Autodiff::new`]). Each derivative method calls the function
+/// of the same name in [`crate::autodiff::lanes`] (vector mode: `K` seeds per model
+/// pass over [`DualN`]`<S, K>` or [`HyperDualN`]`<S, K>`), except
+/// [`Problem::dynamics_jvp_u`] (one direction: one pass over [`Dual<S>`]) and, for a
+/// model that does not claim a diagonal Hessian, [`Problem::hamiltonian_hess_uu_diag`]
+/// (m passes over [`HyperDual<S>`]). A model that claims one
+/// ([`PrimalProblem::hessian_is_diagonal`], which the trainer already relies on) gets
+/// its diagonal as the row sums `H 1`
+/// ([`lanes::hamiltonian_hess_uu_row_sums`](super::lanes::hamiltonian_hess_uu_row_sums)):
+/// ⌈m / K⌉ passes instead of m.
+///
+/// Scratch: a buffer on the stack of `L` entries over the pass's dual type (for f64,
+/// (K + 2)·8 bytes an entry over `DualN<f64, K>`, 2(K + 1)·8 + 8 over
+/// `HyperDualN<f64, K>`, 16 over `Dual<f64>`, 32 over `HyperDual<f64>`): `L` must be at
+/// least [`scratch_len`](super::scratch_len)`(n, m)`, else the method returns a
 /// [`DimensionError`] (`what` = `"scratch"` or `"second-order scratch"`, `expected` the
 /// length needed, `found` = `L`). No allocation, so it works on the target as on the
-/// host.
+/// host. `K` ([`DEFAULT_LANES`] unless given) trades passes for width: a pass costs
+/// about the model's values once plus `K` tangents for every operation that depends
+/// on a seeded input; `K = m` makes ∇_u𝓗 one pass (the module docs, "Cost").
 ///
 /// There is no ∇_u𝓗 cache ([`Problem::hamiltonian_cache_len`] is 0): the fixed-point
-/// loop calls [`Problem::hamiltonian_grad_u`], m passes over `Dual<S>`, per iteration.
-/// [`Problem::hessian_is_diagonal`] is the model's own claim
-/// ([`PrimalProblem::hessian_is_diagonal`]); [`Problem::hamiltonian_hess_uu`] computes
-/// every entry regardless.
+/// loop calls [`Problem::hamiltonian_grad_u`], ⌈m / K⌉ passes, per iteration.
+/// [`Problem::hessian_is_diagonal`] is the model's own claim;
+/// [`Problem::hamiltonian_hess_uu`] computes every entry regardless.
 ///
 /// ```
 /// use controller_core::autodiff::{scratch_len, Autodiff};
@@ -39,21 +52,26 @@ use crate::scalar::Real;
 ///     assert!((a - b).abs() <= 1e-14);
 /// }
 /// ```
-pub struct Autodiff<G: GenericModel, const L: usize> {
+pub struct Autodiff<G: GenericModel, const L: usize, const K: usize = DEFAULT_LANES> {
     model: G,
     first: G::Over<Dual<G::Scalar>>,
     second: G::Over<HyperDual<G::Scalar>>,
+    lanes: G::Over<DualN<G::Scalar, K>>,
+    second_lanes: G::Over<HyperDualN<G::Scalar, K>>,
 }
 
-impl<G: GenericModel, const L: usize> Autodiff<G, L> {
-    /// Wraps `model`, casting it to the two dual types.
+/// The lanes `K` of [`Autodiff`] when none is given: 8 seeds per model pass.
+pub const DEFAULT_LANES: usize = 8;
+
+impl<G: GenericModel, const L: usize, const K: usize> Autodiff<G, L, K> {
+    /// Wraps `model`, casting it to the dual types.
     pub fn new(model: G) -> Self {
-        let first = model.cast_to();
-        let second = model.cast_to();
         Self {
+            first: model.cast_to(),
+            second: model.cast_to(),
+            lanes: model.cast_to(),
+            second_lanes: model.cast_to(),
             model,
-            first,
-            second,
         }
     }
 
@@ -73,22 +91,26 @@ impl<G: GenericModel, const L: usize> Autodiff<G, L> {
     }
 }
 
-impl<G, const L: usize> Clone for Autodiff<G, L>
+impl<G, const L: usize, const K: usize> Clone for Autodiff<G, L, K>
 where
     G: GenericModel + Clone,
     G::Over<Dual<G::Scalar>>: Clone,
     G::Over<HyperDual<G::Scalar>>: Clone,
+    G::Over<DualN<G::Scalar, K>>: Clone,
+    G::Over<HyperDualN<G::Scalar, K>>: Clone,
 {
     fn clone(&self) -> Self {
         Self {
             model: self.model.clone(),
             first: self.first.clone(),
             second: self.second.clone(),
+            lanes: self.lanes.clone(),
+            second_lanes: self.second_lanes.clone(),
         }
     }
 }
 
-impl<G, const L: usize> core::fmt::Debug for Autodiff<G, L>
+impl<G, const L: usize, const K: usize> core::fmt::Debug for Autodiff<G, L, K>
 where
     G: GenericModel + core::fmt::Debug,
 {
@@ -96,6 +118,7 @@ where
         f.debug_struct("Autodiff")
             .field("model", &self.model)
             .field("scratch", &L)
+            .field("lanes", &K)
             .finish_non_exhaustive()
     }
 }
@@ -118,7 +141,25 @@ macro_rules! with_second {
     }};
 }
 
-impl<S, G, const L: usize> Problem<S> for Autodiff<G, L>
+/// Runs `$call` with a first-order lane scratch of `L` entries on the stack.
+macro_rules! with_lanes {
+    (|$s:ident| $call:expr) => {{
+        let mut buf = [<DualN<S, K> as Real>::ZERO; L];
+        let $s = &mut LaneScratch::first_order(&mut buf);
+        $call
+    }};
+}
+
+/// Runs `$call` with a second-order lane scratch of `L` entries on the stack.
+macro_rules! with_second_lanes {
+    (|$s:ident| $call:expr) => {{
+        let mut buf = [<HyperDualN<S, K> as Real>::ZERO; L];
+        let $s = &mut LaneScratch::second_order(&mut buf);
+        $call
+    }};
+}
+
+impl<S, G, const L: usize, const K: usize> Problem<S> for Autodiff<G, L, K>
 where
     S: Real,
     G: GenericModel<Scalar = S> + PrimalProblem<S>,
@@ -158,7 +199,7 @@ where
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_first!(|s| derivatives::hamiltonian_grad_u(&self.first, t, z, p, u, out, s))
+        with_lanes!(|s| lanes::hamiltonian_grad_u(&self.lanes, t, z, p, u, out, s))
     }
     fn dynamics_vjp_z(
         &self,
@@ -168,7 +209,7 @@ where
         lambda: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_first!(|s| derivatives::dynamics_vjp_z(&self.first, t, z, u, lambda, out, s))
+        with_lanes!(|s| lanes::dynamics_vjp_z(&self.lanes, t, z, u, lambda, out, s))
     }
     fn dynamics_vjp_u(
         &self,
@@ -178,7 +219,7 @@ where
         lambda: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_first!(|s| derivatives::dynamics_vjp_u(&self.first, t, z, u, lambda, out, s))
+        with_lanes!(|s| lanes::dynamics_vjp_u(&self.lanes, t, z, u, lambda, out, s))
     }
     fn dynamics_jvp_u(
         &self,
@@ -197,7 +238,7 @@ where
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_first!(|s| derivatives::running_cost_grad_z(&self.first, t, z, u, out, s))
+        with_lanes!(|s| lanes::running_cost_grad_z(&self.lanes, t, z, u, out, s))
     }
     fn running_cost_with_grad_z(
         &self,
@@ -206,7 +247,7 @@ where
         u: &[S],
         out: &mut [S],
     ) -> Result<S, DimensionError> {
-        with_first!(|s| derivatives::running_cost_with_grad_z(&self.first, t, z, u, out, s))
+        with_lanes!(|s| lanes::running_cost_with_grad_z(&self.lanes, t, z, u, out, s))
     }
     fn running_cost_grad_u(
         &self,
@@ -215,10 +256,10 @@ where
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_first!(|s| derivatives::running_cost_grad_u(&self.first, t, z, u, out, s))
+        with_lanes!(|s| lanes::running_cost_grad_u(&self.lanes, t, z, u, out, s))
     }
     fn terminal_cost_grad(&self, z: &[S], out: &mut [S]) -> Result<(), DimensionError> {
-        with_first!(|s| derivatives::terminal_cost_grad(&self.first, z, out, s))
+        with_lanes!(|s| lanes::terminal_cost_grad(&self.lanes, z, out, s))
     }
     fn hamiltonian_grad_u_vjp_z(
         &self,
@@ -229,7 +270,16 @@ where
         w: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_second!(|s| derivatives::hamiltonian_grad_u_vjp_z(&self.second, t, z, p, u, w, out, s))
+        with_second_lanes!(|s| lanes::hamiltonian_grad_u_vjp_z(
+            &self.second_lanes,
+            t,
+            z,
+            p,
+            u,
+            w,
+            out,
+            s
+        ))
     }
     fn hamiltonian_hess_uu(
         &self,
@@ -239,7 +289,7 @@ where
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_second!(|s| derivatives::hamiltonian_hess_uu(&self.second, t, z, p, u, out, s))
+        with_second_lanes!(|s| lanes::hamiltonian_hess_uu(&self.second_lanes, t, z, p, u, out, s))
     }
     fn hessian_is_diagonal(&self) -> bool {
         PrimalProblem::hessian_is_diagonal(&self.model)
@@ -252,7 +302,27 @@ where
         u: &[S],
         out: &mut [S],
     ) -> Result<(), DimensionError> {
-        with_second!(|s| derivatives::hamiltonian_hess_uu_diag(&self.second, t, z, p, u, out, s))
+        if PrimalProblem::hessian_is_diagonal(&self.model) {
+            with_second_lanes!(|s| lanes::hamiltonian_hess_uu_row_sums(
+                &self.second_lanes,
+                t,
+                z,
+                p,
+                u,
+                out,
+                s
+            ))
+        } else {
+            with_second!(|s| derivatives::hamiltonian_hess_uu_diag(
+                &self.second,
+                t,
+                z,
+                p,
+                u,
+                out,
+                s
+            ))
+        }
     }
     fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
         PrimalProblem::initial_mean(&self.model, out)

@@ -442,15 +442,18 @@ pub fn bench_autodiff(
     config: EngineConfig,
 ) -> Result<AutodiffBench, EngineError> {
     use controller_core::autodiff::scratch_len;
-    // The wrapper's scratch is a stack array of a length fixed at compile time: the
-    // smallest of a few that fits (the quadrotor, 5 and 20 bicycles).
+    // The wrapper's scratch is a stack array of a length fixed at compile time, and its
+    // lanes (seeds per model pass) a constant too: the smallest scratch of a few that
+    // fits (the quadrotor, 5 and 20 bicycles), with K = m lanes up to m = 10, so that
+    // ∇_u𝓗 is one pass (measured: K = 12 instead of 4 made the quadrotor's epoch
+    // 16 % slower, K = 20 instead of 10 the 5 bicycles' 26 %).
     let need = scratch_len(model.state_dim(), model.control_dim());
     if need <= scratch_len(12, 4) {
-        compare::<{ scratch_len(12, 4) }>(model, shape, settings, config)
+        compare::<{ scratch_len(12, 4) }, 4>(model, shape, settings, config)
     } else if need <= scratch_len(20, 10) {
-        compare::<{ scratch_len(20, 10) }>(model, shape, settings, config)
+        compare::<{ scratch_len(20, 10) }, 10>(model, shape, settings, config)
     } else if need <= scratch_len(80, 40) {
-        compare::<{ scratch_len(80, 40) }>(model, shape, settings, config)
+        compare::<{ scratch_len(80, 40) }, 10>(model, shape, settings, config)
     } else {
         Err(EngineError::Settings(
             "the autodiff bench supports problems up to 20 bicycles (n = 80, m = 40)",
@@ -458,8 +461,8 @@ pub fn bench_autodiff(
     }
 }
 
-/// [`bench_autodiff`] with a scratch of `L` entries.
-fn compare<const L: usize>(
+/// [`bench_autodiff`] with a scratch of `L` entries and `K` lanes.
+fn compare<const L: usize, const K: usize>(
     model: &controller_core::ProblemModel<f64>,
     shape: NetworkShape,
     settings: &BenchSettings,
@@ -470,7 +473,7 @@ fn compare<const L: usize>(
             "bench needs a batch and at least one epoch",
         ));
     }
-    let ad = controller_core::autodiff::Autodiff::<_, L>::new(*model);
+    let ad = controller_core::autodiff::Autodiff::<_, L, K>::new(*model);
     let theta = initial_parameters(shape, settings.seed, settings.init)?;
     let states = sample_states(model, settings.batch, settings.seed)?;
     let hand = Engine::new(model, shape, &theta, config)?;
