@@ -13,6 +13,9 @@
 //!   length-checked, a wrong length gives [`DimensionError`](crate::DimensionError),
 //!   never a panic), plus the model over the dual type as the first argument and an
 //!   [`AutodiffScratch`] (the caller's buffers: no allocation) as the last;
+//! * vector mode: [`DualN`]`<S, K>` (one value, `K` tangents) and [`lanes`], the same
+//!   functions with `K` seeds per model pass (and the same numbers), plus
+//!   [`lanes::hamiltonian_hess_uu_row_sums`], a diagonal Hessian in one pass;
 //! * [`PrimalProblem`], the problem without its derivatives (the built-in models
 //!   implement it, any other [`crate::Problem`] is one through [`PrimalOf`]),
 //!   [`GenericModel`], a model that can be rebuilt over any scalar, and [`Autodiff`],
@@ -62,15 +65,71 @@
 //! # Cost
 //!
 //! A product of duals is 3 products and an addition, of hyper-duals 9 and 5, and each
-//! elementary function also evaluates its derivative (sin evaluates cos). Measured
-//! roughly (x86-64, f64, a loaded 2-core machine), one pass of f + L costs 1–2.5
-//! primal evaluations over `Dual<f64>` and 1.5–5 over `HyperDual<f64>`. Against the
-//! hand-written derivatives, which exploit the models' structure, AD took 15–33× as
-//! long for the quadrotor's (∂_z f)ᵀλ and 60–80× for its (∂_z g)ᵀw, and 25–55× and
-//! 930–1200× for 5 bicycles' (whose hand-written (∂_z g)ᵀw is a few products per
-//! bicycle, where AD makes n = 20 hyper-dual passes through the whole running cost,
-//! pair kernels and reference trajectories included). Every pass recomputes the
-//! values: the cost of carrying one tangent at a time.
+//! elementary function also evaluates its derivative (sin evaluates cos). The scalar
+//! functions above make one model pass per seed, and every pass recomputes every value:
+//! against the hand-written derivatives, which exploit the models' structure, they took
+//! 15–33× as long for the quadrotor's (∂_z f)ᵀλ, 60–80× for its (∂_z g)ᵀw, and 25–55×
+//! and 930–1200× for 5 bicycles' (n = 20 hyper-dual passes through the whole running
+//! cost, pair kernels and reference trajectories included, for a few products per
+//! bicycle by hand).
+//!
+//! [`Autodiff`] therefore uses [`lanes`]: `K` seeds per pass over [`DualN`], so that a
+//! pass computes the values (with their `sin`, `exp`, …) once for `K` columns, and
+//! operations on constants only (most of a pass seeded on u: the bicycles' interaction
+//! and tracking terms) skip the tangents. A model that claims a diagonal Hessian gets
+//! it as `H 1` in ⌈m / K⌉ passes instead of m. With `K = m` (one pass for ∇_u𝓗, which
+//! the control solve calls at every iteration), per call on 5 bicycles (`K = 10`,
+//! x86-64, a loaded 2-core machine, roughly): ∇_u𝓗 1.2 µs (hand-written 45 ns; one
+//! primal evaluation of L alone is 0.5–0.66 µs, 30 of its 40 libm calls the reference
+//! lanes' constants), the diagonal Hessian 2.7 µs (70 ns), (∂_z g)ᵀw 6.4 µs (45–70 ns;
+//! it was about 45 µs), (∂_z f)ᵀλ 1.0 µs (110 ns), ∇_z L 1.9 µs (0.5 µs). Tried and
+//! dropped: `K = 5` (more instructions in every one of them), `K = 20` (the epoch 26 %
+//! slower: every operation that depends on a seed pays for 20 lanes), the second-order
+//! lanes' inner infinitesimal as a `DualN<S, 1>` with its own constant flag (the
+//! diagonal Hessian 40 % slower), and leaving a constant argument's terms out of
+//! `+ − · /` (the branches cost more instructions than they saved: the Hessian's pass
+//! +38 %).
+//!
+//! **An epoch** (what matters: the network's products dominate it). `host-trainer bench
+//! --autodiff` times each preset's epoch (its batch, solve, gradient mode and f32
+//! products; 3 timed epochs of each, interleaved, fastest of each) with the hand-written
+//! model and with it wrapped in `Autodiff` (quadrotor `K = 4`, 5 bicycles `K = 10`),
+//! so that every training derivative and the solve's ∇_u𝓗 come from AD:
+//!
+//! ```text
+//! cargo run --release -p host-trainer -- bench --autodiff --presets quadrotor,bicycles5
+//! ```
+//!
+//! On this 2-core machine shared with other builds (load 2.6–4.6, so the seconds vary by
+//! up to 2.7× between runs; the ratio, from interleaved epochs, much less), before
+//! vector mode (scalar passes):
+//!
+//! ```text
+//! autodiff quadrotor: 0.386 s per epoch hand-written, 0.513 s with automatic differentiation (1.33×)
+//! autodiff 5 bicycles: 0.424 s per epoch hand-written, 2.883 s with automatic differentiation (6.80×)
+//! ```
+//!
+//! and the same build against the vector-mode one, alternately at one load (2.6–3.5):
+//! quadrotor 1.49× and 1.53× before, 1.37× and 1.32× after; 5 bicycles 7.98× and 8.90×
+//! before, 2.04× and 1.84× after. At a lighter load (about 3):
+//!
+//! ```text
+//! autodiff quadrotor: 0.141 s per epoch hand-written, 0.171 s with automatic differentiation (1.21×)
+//! autodiff 5 bicycles: 0.141 s per epoch hand-written, 0.295 s with automatic differentiation (2.09×)
+//! ```
+//!
+//! (each line goes on with the gradients' difference: within 8.6e-17 and 7.9e-17 of
+//! the hand-written, relative to the largest entry; the losses within 0 and 1.3e-16).
+//! The quadrotor is within the 1.5× of issue 23; 5 bicycles are not (about 2×). What is
+//! left there is the number of passes per (sample, step), each at least one primal
+//! evaluation of the running cost: about 4.6 of ∇_u𝓗 (Newton's 1.6 iterations, the
+//! map's g after the solve, jfb's g again in the adjoint), 2.6 diagonal Hessians,
+//! two (∂_z g)ᵀw and two ∇_z L passes and one each of ∇_u L, (∂_u f)ᵀλ and (∂_z f)ᵀλ.
+//! The [`Problem`](crate::Problem) interface gives the wrapper one derivative per call
+//! and no state, so a pass cannot serve two calls (Newton's g at a candidate and its
+//! Hessian at the same point next iteration; the solve's g at u* and the adjoint's);
+//! and forward mode computes every first-order tangent of the z-only terms in a pass
+//! seeded on z, where the hand-written (∂_z g)ᵀw knows they do not depend on u.
 //!
 //! # Conventions
 //!

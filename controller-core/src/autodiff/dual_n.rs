@@ -126,7 +126,7 @@ impl<S: Real, const K: usize> DualN<S, K> {
     }
 
     /// Each lane `t ↦ f(t)`, with the value `value`; a constant stays one.
-    #[inline]
+    #[inline(always)]
     fn map(value: S, x: &Self, f: impl Fn(S) -> S) -> Self {
         let mut out = Self::constant(value);
         if x.live {
@@ -140,7 +140,7 @@ impl<S: Real, const K: usize> DualN<S, K> {
 
     /// Each lane `(a, b) ↦ f(a, b)` over the lanes of `x` and `y`, with the value
     /// `value`; constants give a constant.
-    #[inline]
+    #[inline(always)]
     fn zip_map(value: S, x: &Self, y: &Self, f: impl Fn(S, S) -> S) -> Self {
         let mut out = Self::constant(value);
         if x.live || y.live {
@@ -169,7 +169,7 @@ fn is_nan<S: Real>(x: S) -> bool {
 
 impl<S: Real, const K: usize> Add for DualN<S, K> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn add(self, rhs: Self) -> Self {
         Self::zip_map(self.value + rhs.value, &self, &rhs, |a, b| a + b)
     }
@@ -177,7 +177,7 @@ impl<S: Real, const K: usize> Add for DualN<S, K> {
 
 impl<S: Real, const K: usize> Sub for DualN<S, K> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn sub(self, rhs: Self) -> Self {
         Self::zip_map(self.value - rhs.value, &self, &rhs, |a, b| a - b)
     }
@@ -187,7 +187,7 @@ impl<S: Real, const K: usize> Mul for DualN<S, K> {
     type Output = Self;
     // The product rule adds: not a typo for `*`.
     #[allow(clippy::suspicious_arithmetic_impl)]
-    #[inline]
+    #[inline(always)]
     fn mul(self, rhs: Self) -> Self {
         let (a, b) = (self.value, rhs.value);
         // Dual's a ḃ + ȧ b, lane by lane.
@@ -199,7 +199,7 @@ impl<S: Real, const K: usize> Div for DualN<S, K> {
     type Output = Self;
     // The quotient rule subtracts and multiplies.
     #[allow(clippy::suspicious_arithmetic_impl)]
-    #[inline]
+    #[inline(always)]
     fn div(self, rhs: Self) -> Self {
         let b = rhs.value;
         let q = self.value / b;
@@ -209,7 +209,7 @@ impl<S: Real, const K: usize> Div for DualN<S, K> {
 
 impl<S: Real, const K: usize> Neg for DualN<S, K> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn neg(self) -> Self {
         Self::map(-self.value, &self, |t| -t)
     }

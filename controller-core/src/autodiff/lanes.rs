@@ -3,7 +3,7 @@
 //!
 //! Each function has the meaning, argument order, output convention and errors of the
 //! function of the same name in [`crate::autodiff`], and the same results (each lane of
-//! a [`DualN`] is the [`Dual`](super::Dual) of its seed, and the outputs are read in
+//! a [`DualN`] is the [`Dual`] of its seed, and the outputs are read in
 //! the same order, so they agree bit for bit wherever they are finite, but for the sign
 //! of a zero; [`DualN`] says where constants differ), except
 //! [`hamiltonian_hess_uu_row_sums`], which has no scalar counterpart. What changes is the cost: a function that seeds `c` inputs (n for
