@@ -11,6 +11,9 @@
 //! * [`models`]: the quadrotor and the multi-bicycle problems of docs/problems.md.
 //! * [`record`]: a problem's identity in a blob (id, name, named constants) and
 //!   [`RecordedProblem`], the trait that makes any problem type loadable from a blob.
+//! * [`autodiff`]: forward-mode automatic differentiation (dual and hyper-dual
+//!   numbers): every derivative of [`Problem`] from a model's primal methods, for
+//!   models that bring only f, L, G and the bounds.
 //! * [`value_net`]: the value network φ_θ(t, z) and its gradient ∇_zφ, on fixed-size
 //!   storage ([`ValueNetwork`]) or with a run-time shape
 //!   ([`value_net::RuntimeValueNetwork`]).
@@ -42,6 +45,7 @@
 #[cfg(feature = "encode")]
 extern crate alloc;
 
+pub mod autodiff;
 pub mod blob;
 pub mod controller;
 pub mod fixed_point;
