@@ -289,6 +289,16 @@ pub const PARAMS: Limit = Limit {
              paper's networks; it also keeps every size computed from the shape far from overflow",
 };
 
+/// The work of one closed-loop run: nt control steps at the per-step [`work_bound`].
+pub const RUN_UNITS: Limit = Limit {
+    what: "the work bound of one closed-loop run (nt control steps at the per-step bound)",
+    min: 0.0,
+    max: 1e11,
+    reason: "a simulated state must end in about a minute on a host (0.1 to 1 ns per unit); \
+             the presets' runs are at most 4e8 units (20 bicycles: 60 steps of 5.6e6) and 1000 \
+             bicycles with the preset solver 5e10",
+};
+
 /// Checks solver settings (α, tol, max_iter, max_halvings, as in
 /// `FixedPointSettings`, whose `check` calls this) against [`STEP_SIZE`], [`TOL`],
 /// [`MAX_ITER`] and [`MAX_HALVINGS`].
@@ -540,6 +550,17 @@ pub const PIL_TIMEOUT_S: Limit = Limit {
     reason: "a PIL run of a preset takes seconds; 0 would fail every run after the build, and a \
              day is longer than any",
 };
+
+/// The work bound of a closed-loop run of `steps` control steps (nt) at the per-step
+/// bound `step`, checked against [`RUN_UNITS`]: a header that passes every per-field
+/// limit can still ask for nt = 10⁵ steps of 10⁵ iterations each (minutes per state).
+pub fn check_run(step: &WorkBound, steps: usize) -> Result<u64, LimitError> {
+    let run = u64::try_from(steps)
+        .ok()
+        .and_then(|nt| nt.checked_mul(step.units))
+        .unwrap_or(u64::MAX);
+    RUN_UNITS.check(run as f64).map(|_| run)
+}
 
 #[cfg(test)]
 mod tests {

@@ -754,3 +754,30 @@ fn item_8_int8_rows_that_overflow_and_minus_128_are_refused() {
     let blob = Blob::decode(&b).unwrap();
     assert!(blob.weight_iter().all(f32::is_finite));
 }
+
+/// Issue 25, item 17: the work bound was per control step only. A header with
+/// nt = 10⁵, tol 0, max_iter = 10⁵ and 30 halvings passes every per-field limit but asks
+/// for minutes per simulated state; reading it into its problem refuses it, naming the
+/// closed-loop run, while the preset's run stays far inside the limit.
+#[test]
+fn item_17_a_whole_run_beyond_the_work_limit_is_refused() {
+    use controller_core::limits::{check_run, work_bound, RUN_UNITS};
+    let mut h = quad_header();
+    let preset = work_bound(&h).unwrap();
+    let units = check_run(&preset, 250).unwrap();
+    assert!(units as f64 * 100.0 < RUN_UNITS.max, "{units}");
+    h.solver.tol = 0.0;
+    h.solver.max_iter = 100_000;
+    h.solver.max_halvings = 30;
+    assert!(h.problem.constants.set("steps", 100_000.0));
+    assert!(h.validate().is_ok(), "every field is within its own limit");
+    let e = decode_err(&assemble(&h, &weights(&h)));
+    assert!(matches!(e, BlobError::Limit(_)), "{e}");
+    assert!(e.to_string().contains("closed-loop run"), "{e}");
+    // The same solver with the preset's nt = 250 is accepted.
+    assert!(h.problem.constants.set("steps", 250.0));
+    assert!(Blob::decode(&assemble(&h, &weights(&h)))
+        .unwrap()
+        .problem::<ProblemModel<f64>>()
+        .is_ok());
+}

@@ -370,15 +370,23 @@ pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
         h.provenance.seed, h.provenance.epochs, h.provenance.mode, h.provenance.final_loss
     );
     match controller_core::limits::work_bound(h) {
-        Some(w) => println!(
-            "work bound    {} units per control step (network {}, solve {}: at most {} iterations, {} halvings, {} evaluations of ∇_u𝓗)",
-            w.units,
-            w.network_units,
-            w.solver_units,
-            w.max_iterations,
-            w.max_halvings,
-            w.max_hamiltonian_evaluations
-        ),
+        Some(w) => {
+            println!(
+                "work bound    {} units per control step (network {}, solve {}: at most {} iterations, {} halvings, {} evaluations of ∇_u𝓗)",
+                w.units,
+                w.network_units,
+                w.solver_units,
+                w.max_iterations,
+                w.max_halvings,
+                w.max_hamiltonian_evaluations
+            );
+            println!(
+                "run bound     {} units per closed-loop run (nt = {} steps at the step bound; at most {:e})",
+                w.units.saturating_mul(model.steps() as u64),
+                model.steps(),
+                controller_core::limits::RUN_UNITS.max
+            );
+        }
         None => println!("work bound    none (the shape has no parameter count)"),
     }
     Ok(())

@@ -83,6 +83,24 @@ impl Setup {
                 .map_err(|_| Error::usage("--max-iter is too large"))?,
             max_halvings: 20,
         };
+        // The blob written at the end must load: refuse a run whose closed loop (nt
+        // steps at the per-step work bound) is beyond the limit now, not after training.
+        let step = controller_core::limits::StepDimensions {
+            network: shape,
+            state_dim: u32::try_from(n).map_err(|_| Error::usage("the state is too large"))?,
+            control_dim: u32::try_from(model.control_dim())
+                .map_err(|_| Error::usage("the control is too large"))?,
+            max_iter: fixed_point.max_iter,
+            max_halvings: fixed_point.max_halvings,
+        };
+        let bound = controller_core::limits::work_bound(step)
+            .ok_or_else(|| Error::usage("the network shape has no work bound"))?;
+        controller_core::limits::check_run(&bound, model.steps()).map_err(|e| {
+            Error::usage(format!(
+                "{e}: lower --max-iter or --nt (the controller's work per closed-loop run is \
+                 nt × (network + max_iter solver iterations))"
+            ))
+        })?;
         Ok(Self {
             model,
             shape,

@@ -741,3 +741,36 @@ fn export_flags_and_inputs_are_checked() {
     let o = run(&["train", "--help"]);
     assert!(stdout(&o).contains("--element"), "{}", stdout(&o));
 }
+
+/// Issue 25, item 17: a run whose closed loop (nt steps at the per-step work bound)
+/// is beyond the limit is refused before training, naming what to lower, instead of
+/// training and then writing a blob that no tool loads.
+#[test]
+fn item_17_a_run_beyond_the_whole_run_work_limit_is_refused_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let err = assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--nt",
+            "20000",
+            "--max-iter",
+            "100000",
+            "--epochs",
+            "1",
+            "--batch",
+            "2",
+            "--val-size",
+            "2",
+            "--width",
+            "8",
+            "--quiet",
+            "--out",
+            path_str(&out),
+        ],
+        &["closed-loop run", "--max-iter"],
+    );
+    assert!(!out.join("metrics.csv").exists(), "it trained: {err}");
+}

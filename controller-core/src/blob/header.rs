@@ -289,8 +289,9 @@ impl BlobHeader {
         Ok(())
     }
 
-    /// Checks the header against the problem its record was read into: n and m, and
-    /// the bounds against the ones the problem implies ([`bound_pattern`]; compared in
+    /// Checks the header against the problem its record was read into: n and m, the
+    /// work of a whole closed-loop run ([`limits::check_run`]: nt steps at the per-step
+    /// [`limits::work_bound`]), and the bounds against the ones the problem implies ([`bound_pattern`]; compared in
     /// `S` to within 4 ulps, so that a controller in f32 accepts the f64 header of its
     /// own problem).
     pub fn check_problem<S: Real, P: Problem<S>>(&self, problem: &P) -> Result<(), BlobError> {
@@ -304,6 +305,11 @@ impl BlobHeader {
             problem.control_dim(),
             self.control_dim as usize,
         )?;
+        // The whole run's work (nt steps at the per-step bound), which the per-field
+        // limits do not bound on their own.
+        let step =
+            limits::work_bound(self).ok_or(invalid("the network shape has no work bound"))?;
+        limits::check_run(&step, problem.steps()).map_err(BlobError::Limit)?;
         let implied = bound_pattern(problem)?;
         let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
             (None, None) => true,
