@@ -23,6 +23,8 @@
 //!   blob decoder, the trainer and the simulator apply, and the worst-case work of a
 //!   control step.
 //! * [`blob`]: the versioned, checksummed weight blob, decoded in place.
+//! * `check` (feature `check`, host only): the finite-difference check of every
+//!   derivative of a [`Problem`], for a user's crate to run on its own problem.
 //! * [`controller`]: the [`Controller`] that ties them together: one ∇_zφ, then the
 //!   bounded fixed-point loop, with a termination status on every control.
 //!
@@ -42,11 +44,13 @@
     )
 )]
 
-#[cfg(feature = "encode")]
+#[cfg(any(feature = "encode", feature = "check"))]
 extern crate alloc;
 
 pub mod autodiff;
 pub mod blob;
+#[cfg(feature = "check")]
+pub mod check;
 pub mod controller;
 pub mod fixed_point;
 pub mod limits;

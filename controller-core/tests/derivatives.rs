@@ -6,20 +6,7 @@ use controller_core::Problem;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Relative error allowed between an analytic derivative and central differences.
-const TOL: f64 = 1e-6;
-/// Finite-difference step.
-const H: f64 = 1e-6;
-
-/// A random evaluation point for a problem.
-struct Point {
-    t: f64,
-    z: Vec<f64>,
-    u: Vec<f64>,
-    p: Vec<f64>,
-    lambda: Vec<f64>,
-    w: Vec<f64>,
-}
+use controller_core::check::{check_derivatives as check, CheckError, Point, Tolerance};
 
 fn rel_err(a: &[f64], b: &[f64]) -> f64 {
     let diff: f64 = a
@@ -32,134 +19,24 @@ fn rel_err(a: &[f64], b: &[f64]) -> f64 {
     diff / scale
 }
 
-/// Central-difference gradient of a scalar function of a vector.
-fn fd_grad(x: &[f64], f: impl Fn(&[f64]) -> f64) -> Vec<f64> {
-    (0..x.len())
-        .map(|i| {
-            let mut xp = x.to_vec();
-            let mut xm = x.to_vec();
-            let h = H * x[i].abs().max(1.0);
-            xp[i] += h;
-            xm[i] -= h;
-            (f(&xp) - f(&xm)) / (2.0 * h)
-        })
-        .collect()
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-fn assert_close(what: &str, model: &str, analytic: &[f64], fd: &[f64]) {
-    let e = rel_err(analytic, fd);
-    assert!(
-        e <= TOL,
-        "{model}: {what} relative error {e:.3e} > {TOL:e}\n analytic {analytic:?}\n fd       {fd:?}"
-    );
-}
-
+/// Every derivative of `problem` at `point` against central differences of its primal
+/// methods (`controller_core::check`, the checker a user's crate runs too), at the
+/// built-in problems' tolerance (1e-6, step 1e-6); and 𝓗 against its definition.
 fn check_derivatives<P: Problem<f64>>(model: &str, problem: &P, point: &Point) {
+    if let Err(e) = check(problem, point, &Tolerance::default()) {
+        panic!("{model}: {e}");
+    }
     let n = problem.state_dim();
-    let m = problem.control_dim();
-    let Point {
-        t,
-        z,
-        u,
-        p,
-        lambda,
-        w,
-    } = point;
-    let t = *t;
-    let mut out_n = vec![0.0; n];
-    let mut out_m = vec![0.0; m];
-    let f_of = |z: &[f64], u: &[f64]| {
-        let mut f = vec![0.0; n];
-        problem.dynamics(t, z, u, &mut f).unwrap();
-        f
-    };
-    let g_of = |z: &[f64], u: &[f64]| {
-        let mut g = vec![0.0; m];
-        problem.hamiltonian_grad_u(t, z, p, u, &mut g).unwrap();
-        g
-    };
-
-    problem.dynamics_vjp_z(t, z, u, lambda, &mut out_n).unwrap();
-    let fd = fd_grad(z, |z| dot(lambda, &f_of(z, u)));
-    assert_close("(∂_z f)ᵀλ", model, &out_n, &fd);
-
-    problem.dynamics_vjp_u(t, z, u, lambda, &mut out_m).unwrap();
-    let fd = fd_grad(u, |u| dot(lambda, &f_of(z, u)));
-    assert_close("(∂_u f)ᵀλ", model, &out_m, &fd);
-
-    problem.dynamics_jvp_u(t, z, u, w, &mut out_n).unwrap();
-    let shifted = |s: f64| -> Vec<f64> { u.iter().zip(w).map(|(a, b)| a + s * b).collect() };
-    let fd: Vec<f64> = f_of(z, &shifted(H))
-        .iter()
-        .zip(f_of(z, &shifted(-H)))
-        .map(|(a, b)| (a - b) / (2.0 * H))
-        .collect();
-    assert_close("(∂_u f)w", model, &out_n, &fd);
-
-    problem.running_cost_grad_z(t, z, u, &mut out_n).unwrap();
-    let fd = fd_grad(z, |z| problem.running_cost(t, z, u).unwrap());
-    assert_close("∇_z L", model, &out_n, &fd);
-
-    problem.running_cost_grad_u(t, z, u, &mut out_m).unwrap();
-    let fd = fd_grad(u, |u| problem.running_cost(t, z, u).unwrap());
-    assert_close("∇_u L", model, &out_m, &fd);
-
-    problem.terminal_cost_grad(z, &mut out_n).unwrap();
-    let fd = fd_grad(z, |z| problem.terminal_cost(z).unwrap());
-    assert_close("∇G", model, &out_n, &fd);
-
-    problem.hamiltonian_grad_u(t, z, p, u, &mut out_m).unwrap();
-    let mut scratch = vec![0.0; n];
-    let fd = fd_grad(u, |u| {
-        let mut s = vec![0.0; n];
-        problem.hamiltonian(t, z, p, u, &mut s).unwrap()
-    });
-    assert_close("∇_u𝓗", model, &out_m, &fd);
-    // 𝓗 itself against its definition.
-    let h = problem.hamiltonian(t, z, p, u, &mut scratch).unwrap();
-    let h_def = -dot(p, &f_of(z, u)) - problem.running_cost(t, z, u).unwrap();
+    let mut f = vec![0.0; n];
+    problem
+        .dynamics(point.t, &point.z, &point.u, &mut f)
+        .unwrap();
+    let h = problem
+        .hamiltonian(point.t, &point.z, &point.p, &point.u, &mut vec![0.0; n])
+        .unwrap();
+    let h_def = -f.iter().zip(&point.p).map(|(a, b)| a * b).sum::<f64>()
+        - problem.running_cost(point.t, &point.z, &point.u).unwrap();
     assert!((h - h_def).abs() <= 1e-12 * h_def.abs().max(1.0));
-
-    problem
-        .hamiltonian_grad_u_vjp_z(t, z, p, u, w, &mut out_n)
-        .unwrap();
-    let fd = fd_grad(z, |z| dot(w, &g_of(z, u)));
-    assert_close("(∂_z g)ᵀw", model, &out_n, &fd);
-
-    let mut hess = vec![0.0; m * m];
-    problem.hamiltonian_hess_uu(t, z, p, u, &mut hess).unwrap();
-    let mut fd_hess = vec![0.0; m * m];
-    for j in 0..m {
-        let mut up = u.clone();
-        let mut um = u.clone();
-        up[j] += H;
-        um[j] -= H;
-        let (gp, gm) = (g_of(z, &up), g_of(z, &um));
-        for i in 0..m {
-            fd_hess[i * m + j] = (gp[i] - gm[i]) / (2.0 * H);
-        }
-    }
-    assert_close("∂_u g", model, &hess, &fd_hess);
-
-    problem
-        .hamiltonian_hess_uu_diag(t, z, p, u, &mut out_m)
-        .unwrap();
-    let diag: Vec<f64> = (0..m).map(|i| hess[i * m + i]).collect();
-    assert_close("diag ∂_u g", model, &out_m, &diag);
-    if problem.hessian_is_diagonal() {
-        let off: f64 = (0..m * m)
-            .filter(|k| k / m != k % m)
-            .map(|k| fd_hess[k].abs())
-            .sum();
-        assert!(
-            off <= 1e-6,
-            "{model}: claims a diagonal Hessian, off-diagonal mass {off}"
-        );
-    }
 }
 
 fn uniform(rng: &mut ChaCha8Rng, n: usize, lo: f64, hi: f64) -> Vec<f64> {
@@ -400,4 +277,97 @@ fn fused_running_cost_and_gradient_is_bit_identical() {
     assert!(b
         .running_cost_with_grad_z(0.0, &[0.0; 12], &[0.0; 5], &mut [0.0; 12])
         .is_err());
+}
+
+/// The checker can fail: a quadrotor whose (∂_z g)ᵀw is off by 1 % in one entry, and
+/// one whose ∇_u L has the wrong sign, are caught and named; a wrong slice length is an
+/// error, not a panic.
+#[test]
+fn the_derivative_checker_catches_a_wrong_derivative() {
+    struct Off {
+        q: Quadrotor<f64>,
+        which: &'static str,
+    }
+    macro_rules! forward {
+        ($($name:ident($($arg:ident: $ty:ty),*) -> $ret:ty;)*) => {$(
+            fn $name(&self, $($arg: $ty),*) -> $ret {
+                self.q.$name($($arg),*)
+            }
+        )*};
+    }
+    impl Problem<f64> for Off {
+        forward! {
+            state_dim() -> usize;
+            control_dim() -> usize;
+            horizon() -> f64;
+            steps() -> usize;
+            dynamics(t: f64, z: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            running_cost(t: f64, z: &[f64], u: &[f64]) -> Result<f64, controller_core::DimensionError>;
+            terminal_cost(z: &[f64]) -> Result<f64, controller_core::DimensionError>;
+            control_bounds(j: usize) -> Option<(f64, f64)>;
+            hamiltonian_grad_u(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            dynamics_vjp_z(t: f64, z: &[f64], u: &[f64], l: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            dynamics_vjp_u(t: f64, z: &[f64], u: &[f64], l: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            dynamics_jvp_u(t: f64, z: &[f64], u: &[f64], w: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            running_cost_grad_z(t: f64, z: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            terminal_cost_grad(z: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            hamiltonian_hess_uu(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            hamiltonian_hess_uu_diag(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            initial_mean(out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            initial_std(out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            target_error(z: &[f64]) -> Result<f64, controller_core::DimensionError>;
+        }
+        fn running_cost_grad_u(
+            &self,
+            t: f64,
+            z: &[f64],
+            u: &[f64],
+            out: &mut [f64],
+        ) -> Result<(), controller_core::DimensionError> {
+            self.q.running_cost_grad_u(t, z, u, out)?;
+            if self.which == "grad_u" {
+                out.iter_mut().for_each(|x| *x = -*x);
+            }
+            Ok(())
+        }
+        fn hamiltonian_grad_u_vjp_z(
+            &self,
+            t: f64,
+            z: &[f64],
+            p: &[f64],
+            u: &[f64],
+            w: &[f64],
+            out: &mut [f64],
+        ) -> Result<(), controller_core::DimensionError> {
+            self.q.hamiltonian_grad_u_vjp_z(t, z, p, u, w, out)?;
+            if self.which == "vjp_z" {
+                out[4] *= 1.01;
+            }
+            Ok(())
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let point = quadrotor_point(&mut rng);
+    let q = Quadrotor::<f64>::default();
+    let tol = Tolerance::default();
+    assert!(check(&Off { q, which: "none" }, &point, &tol).is_ok());
+    for (which, name) in [("grad_u", "∇_u L"), ("vjp_z", "(∂_z g)ᵀw")] {
+        match check(&Off { q, which }, &point, &tol) {
+            Err(CheckError::Mismatch {
+                derivative,
+                relative_error,
+                ..
+            }) => {
+                assert_eq!(derivative, name);
+                assert!(relative_error > tol.relative);
+            }
+            other => panic!("{which}: {other:?}"),
+        }
+    }
+    let mut short = point.clone();
+    short.z.pop();
+    assert!(matches!(
+        check(&q, &short, &tol),
+        Err(CheckError::Dimension(_))
+    ));
 }
