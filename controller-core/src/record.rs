@@ -511,13 +511,18 @@ impl ConstantValues<'_> {
 /// A problem type that a blob's [`ProblemRecord`] can name: an id, a name, and a table
 /// of its constants.
 ///
+/// It asks nothing of the mathematics: a type that also implements [`Problem`] is
+/// [`FromRecord`] (what a controller and the tools load), and a model that brings only
+/// its primal methods gets both through
+/// [`Autodiff`](crate::autodiff::Autodiff), which forwards its model's record.
+///
 /// Implement [`ID`](Self::ID), [`NAME`](Self::NAME), [`CONSTANTS`](Self::CONSTANTS),
 /// [`constant`](Self::constant) and [`from_constants`](Self::from_constants); the
 /// record conversions ([`to_record`](Self::to_record), and
 /// [`FromRecord::from_record`], implemented for every `RecordedProblem`) and every
 /// check of the constants (present, known, unique, finite, in their domain, whole where
 /// they are counts) come with the trait.
-pub trait RecordedProblem<S: Real>: Problem<S> + Sized {
+pub trait RecordedProblem<S: Real>: Sized {
     /// The problem's id in records; ids below [`USER_ID_START`] are this workspace's.
     const ID: u32;
     /// The problem's name (a valid [`Name`]).
@@ -603,7 +608,7 @@ pub trait FromRecord<S: Real>: Problem<S> + Sized {
 /// ([`RecordError::ProblemMismatch`]), and a missing, unknown, non-finite, out-of-domain
 /// or fractional-count constant ([`RecordError::Constant`]); then
 /// [`RecordedProblem::from_constants`] in the scalar `S`.
-impl<S: Real, P: RecordedProblem<S>> FromRecord<S> for P {
+impl<S: Real, P: RecordedProblem<S> + Problem<S>> FromRecord<S> for P {
     fn from_record(record: &ProblemRecord) -> Result<Self, RecordError> {
         let name = problem_name::<S, P>()?;
         if record.id != P::ID || record.name != name {

@@ -6,6 +6,7 @@ use super::dual_n::DualN;
 use super::lanes::{self, HyperDualN, LaneScratch};
 use super::primal::{GenericModel, PrimalProblem};
 use crate::problem::{DimensionError, Problem};
+use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
 /// A model with every derivative of [`Problem`] from forward-mode AD: the trainer, the
@@ -332,5 +333,27 @@ where
     }
     fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
         PrimalProblem::target_error(&self.model, z)
+    }
+}
+
+/// The record of the wrapped model: an [`Autodiff`] problem is written into a blob and
+/// read back from one as its model is (same id, name and constants), so a model that
+/// brings only its primal methods and its [`RecordedProblem`] gets a controller, a
+/// blob and the trainer's derivatives.
+impl<S, G, const L: usize, const K: usize> RecordedProblem<S> for Autodiff<G, L, K>
+where
+    S: Real,
+    G: GenericModel<Scalar = S> + RecordedProblem<S>,
+{
+    const ID: u32 = G::ID;
+    const NAME: &'static str = G::NAME;
+    const CONSTANTS: &'static [ConstantSpec] = G::CONSTANTS;
+
+    fn constant(&self, name: &str) -> Option<f64> {
+        self.model.constant(name)
+    }
+
+    fn from_constants(constants: &ConstantValues<'_>) -> Result<Self, RecordError> {
+        G::from_constants(constants).map(Self::new)
     }
 }

@@ -143,7 +143,7 @@ pub trait ToRecord: Problem<f64> {
     fn record(&self) -> Result<ProblemRecord, BlobError>;
 }
 
-impl<P: RecordedProblem<f64>> ToRecord for P {
+impl<P: RecordedProblem<f64> + Problem<f64>> ToRecord for P {
     fn record(&self) -> Result<ProblemRecord, BlobError> {
         Ok(self.to_record()?)
     }
