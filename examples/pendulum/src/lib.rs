@@ -12,10 +12,9 @@
 //! u: the maximiser has no closed form, which is what the method is for. The model
 //! writes only f, L, G, the bounds and the initial distribution (`PrimalProblem`), in
 //! any scalar; every derivative the trainer and the controller need comes from
-//! forward-mode automatic differentiation ([`PendulumProblem`], an
-//! [`Autodiff`](controller_core::autodiff::Autodiff) of the model). Its identity in a
-//! blob is a record (id [`Pendulum::ID`](controller_core::RecordedProblem::ID) = 1024,
-//! name `pendulum`, ten named constants), so blobs of this problem need no change to
+//! forward-mode automatic differentiation ([`PendulumProblem`], an `Autodiff` of the
+//! model). Its identity in a blob is a record (id 1024, name `pendulum`, eleven named
+//! constants: `RecordedProblem`), so blobs of this problem need no change to
 //! the blob format or to controller-core.
 #![no_std]
 
