@@ -327,6 +327,37 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
         },
     )?;
     let lg = engine.loss_and_gradient(states.as_flat())?;
+    // Issue 25 item 11: with every weight of A at 1e30 the value gradient overflows the
+    // Hamiltonian, every control solve is non-finite and keeps its fallback control
+    // (which `eval` scores, finitely), while the training control u* + α∇_u𝓗(u*) of the
+    // jfb modes is not finite. That is the weights' fault, not the states'.
+    let weights_fault = lg.costs.iter().any(|c| !c.is_finite())
+        && lg.counters.non_finite_solves > 0
+        && evaluate_costs(&header, &params, &states, settings, method)?
+            .iter()
+            .zip(&lg.costs)
+            .all(|(deployed, trained)| trained.is_finite() || deployed.is_finite());
+    if weights_fault {
+        let bad = lg.costs.iter().filter(|c| !c.is_finite()).count();
+        let (state, size) = largest_state(&states);
+        let weight = crate::export::largest_param(&header, &params).map_or_else(
+            String::new,
+            |(index, value, tensor)| {
+                format!(" (the largest weight is {value:e}, parameter {index} in tensor {tensor})")
+            },
+        );
+        return Err(Error::input(
+            &args.weights,
+            format!(
+                "{} of {} control solves (fixed-point iterations on ∇_u𝓗) were not finite: the value gradient ∇Φ these weights give overflows the Hamiltonian{weight}, so the {} training control and the closed-loop cost of {bad} of {} states are not finite (the states are not the cause: the deployed control law that `eval` scores keeps their costs finite, because a failed solve keeps its fallback control; the largest state, data row {} of the states file, has |z| up to {size:e}); grad.json is not written. Pass the weights.json of a training run that did not diverge",
+                lg.counters.non_finite_solves,
+                lg.counters.fixed_point_solves,
+                mode.name(),
+                states.len(),
+                state + 1
+            ),
+        ));
+    }
     if let Some(msg) = non_finite_costs(&states, &lg.costs) {
         return Err(Error::input(
             &args.states,

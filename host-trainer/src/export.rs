@@ -206,6 +206,21 @@ fn check_params(header: &BlobHeader, params: &[f64]) -> Result<Vec<TensorInfo>, 
     Ok(infos)
 }
 
+/// The parameter of largest magnitude of a flat vector checked against `header`: its
+/// index, value and tensor name (`None` for an empty or mismatched vector).
+pub fn largest_param(header: &BlobHeader, params: &[f64]) -> Option<(usize, f64, String)> {
+    let infos = tensor_infos(header).ok()?;
+    let (index, &value) = params
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    let tensor = infos
+        .iter()
+        .find(|t| t.range().contains(&index))
+        .map(|t| t.name.to_string())?;
+    Some((index, value, tensor))
+}
+
 impl WeightsFile {
     /// The file for `header` and the flat parameter vector `params` (NetworkShape
     /// order), after checking both.

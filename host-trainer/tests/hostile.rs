@@ -729,6 +729,63 @@ fn item_10_optimal_refuses_nonsense_instead_of_converging() {
     );
 }
 
+/// Issue 25 item 11: with every weight of A at 1e30, `grad` said "2 of 2 states have a
+/// closed-loop cost that is not finite … pass states of the problem's scale", while
+/// `eval` on the same pair gave a finite cost. The cause is the weights: the value
+/// gradient they give overflows the Hamiltonian, every control solve is non-finite and
+/// keeps its fallback control (which eval scores), and jfb's step from it is not finite.
+/// grad now names the weights file, the failed solves and the largest weight.
+#[test]
+fn item_11_grad_blames_the_weights_not_the_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("q");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let states = quadrotor_states(dir.path(), 2);
+    let mut json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(run_dir.join("weights.json")).unwrap()).unwrap();
+    for tensor in json["tensors"].as_array_mut().unwrap() {
+        if tensor["name"] == "A" {
+            for x in tensor["data"].as_array_mut().unwrap() {
+                *x = 1e30.into();
+            }
+        }
+    }
+    let bad = dir.path().join("bad.json");
+    fs::write(&bad, json.to_string()).unwrap();
+    let e = run(&[
+        "eval",
+        "--weights",
+        p(&bad),
+        "--states",
+        p(&states),
+        "--out",
+        p(&dir.path().join("c.csv")),
+    ]);
+    assert!(e.status.success(), "eval: {}", stderr(&e));
+    let out = dir.path().join("g.json");
+    let err = refused(
+        &[
+            "grad",
+            "--weights",
+            p(&bad),
+            "--states",
+            p(&states),
+            "--out",
+            p(&out),
+        ],
+        &[
+            "bad.json",
+            "control solves",
+            "not finite",
+            "tensor A",
+            "1e30",
+        ],
+    );
+    assert!(!err.contains("Pass states"), "{err}");
+    assert!(!out.exists());
+}
+
 /// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
 /// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
 /// before the run, with the flag named.
