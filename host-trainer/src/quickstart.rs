@@ -40,7 +40,31 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         args.epochs,
         train_dir.display()
     );
-    crate::commands::train_into(&config, &train_dir, false, args.quiet)?;
+    // Issue 25 item 14 (a): a quickstart killed after its first checkpoint was told to
+    // "add --resume", which quickstart did not have.
+    let finished = [
+        crate::metrics::SUMMARY_FILE,
+        crate::metrics::WEIGHTS_FILE,
+        crate::metrics::BLOB_FILE,
+    ]
+    .iter()
+    .all(|f| train_dir.join(f).is_file());
+    let done = args.resume
+        && finished
+        && crate::checkpoint::Checkpoint::<TrainConfig>::load_for_resume(
+            &train_dir,
+            &config,
+            TrainConfig::RESUME_MAY_DIFFER,
+        )
+        .is_ok_and(|c| c.epoch >= config.training.epochs);
+    if done {
+        println!(
+            "    {} holds a finished training; not training again",
+            train_dir.display()
+        );
+    } else {
+        crate::commands::train_into(&config, &train_dir, args.resume, args.quiet)?;
+    }
 
     let blob = train_dir.join(crate::metrics::BLOB_FILE);
     let states_path = args.out.join("states.csv");

@@ -106,3 +106,33 @@ fn quickstart_checks_its_flags_before_training() {
     assert!(start.elapsed() < std::time::Duration::from_secs(10));
     assert!(!out.join("train").exists(), "it trained first");
 }
+
+/// Issue 25 item 14 (a): a quickstart killed after its first checkpoint was told by the
+/// rerun to "add --resume", and quickstart had no --resume. Here the training's final
+/// outputs are removed after its epoch-2 checkpoint (what a kill leaves), and the rerun
+/// with 3 epochs: refused without --resume, finished with it; then --resume once more
+/// only simulates.
+#[test]
+fn item_14a_quickstart_resumes_a_stopped_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("qs");
+    let o = out.to_str().unwrap();
+    let base = ["quickstart", "--out", o, "--samples", "2", "--quiet"];
+    let (code, _, err) = host_trainer(&[&base[..], &["--epochs", "2"]].concat());
+    assert_eq!(code, 0, "{err}");
+    let train = out.join("train");
+    assert!(train.join("checkpoint.json").is_file());
+    for f in ["summary.json", "weights.json", "controller.blob"] {
+        std::fs::remove_file(train.join(f)).unwrap();
+    }
+    let (code, _, err) = host_trainer(&[&base[..], &["--epochs", "3"]].concat());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--resume"), "{err}");
+    let (code, stdout, err) = host_trainer(&[&base[..], &["--epochs", "3", "--resume"]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("summary (2 initial states)"), "{stdout}");
+    assert!(train.join("summary.json").is_file());
+    let (code, stdout, err) = host_trainer(&[&base[..], &["--epochs", "3", "--resume"]].concat());
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("not training again"), "{stdout}");
+}

@@ -19,6 +19,11 @@ pub struct QuickstartArgs {
     /// Training seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Continue a quickstart stopped during its training, from --out's
+    /// train/checkpoint.json (the same --seed; --epochs may grow); a finished training
+    /// is not repeated, only the export's simulations run again.
+    #[arg(long)]
+    pub resume: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
