@@ -147,7 +147,13 @@ pub fn load_resume_checkpoint(
 ) -> Result<Checkpoint<TrainConfig>, Error> {
     let ckpt =
         Checkpoint::<TrainConfig>::load_for_resume(out, config, TrainConfig::RESUME_MAY_DIFFER)?;
-    if ckpt.epoch >= config.training.epochs {
+    // Issue 25 item 14 (b): a finished run without its blob (its weights did not fit
+    // the element type) may be resumed to write the blob, typically with another
+    // --element; no epoch is trained.
+    let export_only = ckpt.epoch == config.training.epochs
+        && !out.join(crate::metrics::BLOB_FILE).exists()
+        && out.join(WEIGHTS_FILE).is_file();
+    if ckpt.epoch >= config.training.epochs && !export_only {
         return Err(Error::Usage(format!(
             "the checkpoint in {} has already completed {} of the {} requested epochs; pass a larger --epochs to train further",
             out.display(),

@@ -126,6 +126,16 @@ pub enum ExportError {
         /// The value.
         value: f64,
     },
+    /// A parameter beyond f16's finite range (±65504) for an f16 blob.
+    #[error("parameter {index} ({tensor}) = {value:e} does not fit in f16 (the blob's element type; its finite range is ±65504)")]
+    F16Overflow {
+        /// Index in the flat parameter vector.
+        index: usize,
+        /// The tensor it belongs to.
+        tensor: String,
+        /// The value.
+        value: f64,
+    },
     /// A file could not be read.
     #[error("could not read {}: {source}", path.display())]
     Read {
@@ -415,7 +425,23 @@ pub fn params_to_f32(params: &[f64]) -> Result<Vec<f32>, ExportError> {
 /// A blob for `header` and the f64 parameters (rounded to f32, then stored in the
 /// header's element type: `header.clone().with_element(e)` chooses it).
 pub fn write_blob(header: &BlobHeader, params: &[f64]) -> Result<Vec<u8>, ExportError> {
-    check_params(header, params)?;
+    let infos = check_params(header, params)?;
+    // Issue 25: an f16 export of 1e300 said "does not fit in f32", and one of 1e5 named
+    // neither the value nor its tensor. 65520 and beyond round to infinity in f16 (NaN is refused above).
+    if header.payload.element == blob::ElementType::F16Le {
+        if let Some(index) = params.iter().position(|v| v.abs() >= 65520.0) {
+            let tensor = infos
+                .iter()
+                .find(|t| t.range().contains(&index))
+                .map(|t| t.name.to_string())
+                .unwrap_or_default();
+            return Err(ExportError::F16Overflow {
+                index,
+                tensor,
+                value: params[index],
+            });
+        }
+    }
     let weights = params_to_f32(params)?;
     Ok(blob::encode(header, &weights)?)
 }
@@ -711,6 +737,24 @@ mod tests {
         assert!(matches!(
             write_blob(&h, &p),
             Err(ExportError::F32Overflow { .. })
+        ));
+        // Issue 25 (minor): an f16 export of 1e300 said "does not fit in f32".
+        let f16 = h.clone().with_element(blob::ElementType::F16Le);
+        match write_blob(&f16, &p) {
+            Err(e @ ExportError::F16Overflow { .. }) => {
+                assert!(
+                    e.to_string().contains("(b0) = 1e300 does not fit in f16"),
+                    "{e}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        p[h.network.width * h.network.input_dim] = 65519.0; // rounds to 65504
+        assert!(write_blob(&f16, &p).is_ok());
+        p[h.network.width * h.network.input_dim] = -65520.0;
+        assert!(matches!(
+            write_blob(&f16, &p),
+            Err(ExportError::F16Overflow { .. })
         ));
     }
 

@@ -327,8 +327,24 @@ pub fn train(
     export::save_weights_json(&out.join(metrics::WEIGHTS_FILE), &header, &params)
         .map_err(|e| Error::runtime(format!("cannot write weights.json: {e}")))?;
     let blob_header = header.clone().with_element(t.element.into());
-    export::save_blob(&out.join(metrics::BLOB_FILE), &blob_header, &params)
-        .map_err(|e| Error::runtime(format!("cannot write controller.blob: {e}")))?;
+    // Issue 25 item 14 (b): weights beyond the element type's range (f16's ±65504) are
+    // reported after metrics.csv, summary.json and the figure are written, with the ways
+    // to export the f64 weights that were kept.
+    let mut unfit = None;
+    match export::save_blob(&out.join(metrics::BLOB_FILE), &blob_header, &params) {
+        Ok(()) => {}
+        Err(
+            e @ (export::ExportError::F16Overflow { .. }
+            | export::ExportError::F32Overflow { .. }
+            | export::ExportError::Blob(controller_core::blob::BlobError::NotRepresentable {
+                ..
+            })),
+        ) => {
+            outputs.controller_blob = None;
+            unfit = Some(e);
+        }
+        Err(e) => return Err(Error::runtime(format!("cannot write controller.blob: {e}"))),
+    }
     if let Some(path) = &outputs.loss_figure {
         loss_figure::loss_figure(&rows, path)?;
     }
@@ -337,6 +353,12 @@ pub fn train(
     }
     metrics::write_metrics_csv(out, &rows)?;
     Summary::from_rows(config.clone(), &rows, resumed_from, outputs.clone()).write(out)?;
+    if let Some(e) = unfit {
+        return Err(Error::Usage(format!(
+            "the trained weights do not fit in the blob: {e}; controller.blob is not written, weights.json (f64), summary.json and metrics.csv are. Write the blob with another element type: `host-trainer train --resume --element f32 --out {dir}` (the same flags otherwise), or `host-trainer export --weights {dir}/weights.json --element f32 --out {dir}/controller.blob`",
+            dir = out.display()
+        )));
+    }
     Ok(TrainOutcome {
         params,
         metrics: rows,

@@ -786,6 +786,55 @@ fn item_11_grad_blames_the_weights_not_the_states() {
     assert!(!out.exists());
 }
 
+/// Issue 25 item 14 (b): `train --element f16` with a weight beyond f16's range trained
+/// every epoch, then failed to write controller.blob; summary.json was never written,
+/// and `--resume --element int8` was refused ("already completed"). Now the run writes
+/// its f64 weights, metrics and summary, exits 2 naming the weight and what to do, and
+/// a `--resume` with another `--element` writes the blob. (The checkpoint's offset b is
+/// set to 1e5 to get such a weight; b does not move ∇Φ.)
+#[test]
+fn item_14b_weights_beyond_f16_keep_the_run_and_resume_writes_the_blob() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &["--checkpoint-every", "1"]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let ckpt = run_dir.join("checkpoint.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&ckpt).unwrap()).unwrap();
+    let params = json["params"].as_array_mut().unwrap();
+    *params.last_mut().unwrap() = 1e5.into();
+    fs::write(&ckpt, json.to_string()).unwrap();
+    for f in ["summary.json", "weights.json", "controller.blob"] {
+        fs::remove_file(run_dir.join(f)).unwrap();
+    }
+    let mut args: Vec<&str> = vec!["train"];
+    args.extend(TINY);
+    let at = args.iter().position(|a| *a == "--epochs").unwrap();
+    args[at + 1] = "2";
+    args.extend([
+        "--quiet",
+        "--threads",
+        "1",
+        "--resume",
+        "--out",
+        p(&run_dir),
+    ]);
+    let f16 = [&args[..], &["--element", "f16"]].concat();
+    refused(
+        &f16,
+        &["f16", "65504", "(b)", "--element f32", "weights.json"],
+    );
+    assert!(run_dir.join("summary.json").is_file());
+    assert!(run_dir.join("weights.json").is_file());
+    assert!(!run_dir.join("controller.blob").exists());
+    let int8 = [&args[..], &["--element", "int8"]].concat();
+    let o = run(&int8);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(run_dir.join("controller.blob").is_file());
+    // A finished run with its blob is still refused.
+    refused(&int8, &["already completed"]);
+}
+
 /// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
 /// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
 /// before the run, with the flag named.
