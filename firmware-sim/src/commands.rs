@@ -131,6 +131,23 @@ pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Op
         .checked_add(held)
 }
 
+/// Bytes `simulate` writes for `count` states (`None` when the size overflows): per
+/// state its `trajectories.csv` rows (nt + 1 of them, n + m + 6 numbers of about 20
+/// bytes each) and its `per_state.csv` row (about 500 bytes), and 1 MiB for report.json
+/// and the figures.
+pub fn simulation_disk_estimate(model: &ProblemModel<f64>, count: usize) -> Option<u64> {
+    let (n, m) = (model.state_dim(), model.control_dim());
+    let steps = model.steps().checked_add(1)?;
+    let per_state = u64::try_from(steps.checked_mul(n.checked_add(m)?.checked_add(6)?)?)
+        .ok()?
+        .checked_mul(20)?
+        .checked_add(500)?;
+    u64::try_from(count)
+        .ok()?
+        .checked_mul(per_state)?
+        .checked_add(1 << 20)
+}
+
 /// Simulates every state of `source` through the closed loop, one at a time, handing
 /// each trajectory and its figures to `sink` as soon as it is done; nothing of a
 /// trajectory is kept here after its call.
@@ -203,6 +220,12 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     if let Some(samples) = args.samples {
         crate::cli::count_flag("samples", &controller_core::limits::STATE_COUNT, samples)?;
     }
+    host_support::guard::check_disk(
+        &args.out,
+        &what,
+        simulation_disk_estimate(&model, count),
+        "simulate fewer states, or choose an --out on a file system with more room",
+    )?;
     ensure_dir(&args.out)?;
     let method = Method::from(args.solver);
     let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;

@@ -704,3 +704,33 @@ fn item_15_a_file_longer_than_any_blob_is_refused_before_reading() {
         );
     }
 }
+
+/// Issue 25 item 16: `simulate` estimated memory but not disk (200,000 states wrote an
+/// 18.9 GB trajectories.csv). 5e7 states need about 100 GiB of outputs but little
+/// memory: refused before any file is written, with the estimate and the free space.
+/// (This assumes the test's file system has less than about 100 GiB free.)
+#[test]
+fn item_16_simulate_refuses_outputs_larger_than_the_free_disk() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let blob = fixture("quadrotor_w8.blob");
+    let args = [
+        "simulate",
+        "--blob",
+        &blob,
+        "--samples",
+        "50000000",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (code, err) = firmware_sim_within(&args, std::time::Duration::from_secs(30))
+        .expect("simulate did not return within 30 s: it simulated instead of refusing");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("free") && err.contains("GiB"), "{err}");
+    assert!(err.contains("fewer states"), "{err}");
+    assert!(
+        !out.exists(),
+        "a refused simulation created {}",
+        out.display()
+    );
+}

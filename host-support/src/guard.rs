@@ -67,6 +67,20 @@ pub enum GuardError {
         /// What to change.
         hint: String,
     },
+    /// The work's disk estimate exceeds the free space of its output directory.
+    #[error("{what} would write about {:.1} GiB into {}, and its file system has {:.1} GiB free; {hint}", gib(*.needed), dir.display(), gib(*.available))]
+    OutOfDisk {
+        /// The data that would not fit.
+        what: String,
+        /// The output directory.
+        dir: PathBuf,
+        /// Bytes needed.
+        needed: u64,
+        /// Bytes free (for an unprivileged user).
+        available: u64,
+        /// What to change.
+        hint: String,
+    },
     /// The run directory cannot be created.
     #[error(transparent)]
     Write(#[from] WriteError),
@@ -259,6 +273,51 @@ pub fn check_memory(what: &str, estimate: Option<u64>, hint: &str) -> Result<(),
         }),
         (Some(needed), Some(available)) if needed > available => Err(GuardError::OutOfMemory {
             what: what.to_owned(),
+            needed,
+            available,
+            hint: hint.to_owned(),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Bytes an unprivileged user can still write on the file system of `dir` or, when it
+/// does not exist yet, of its nearest existing ancestor (`statvfs`: `f_bavail` ·
+/// `f_frsize`); `None` when unknown.
+pub fn available_disk(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let absolute = std::path::absolute(dir).ok()?;
+    let existing = absolute.ancestors().find(|a| a.exists())?;
+    let c = std::ffi::CString::new(existing.as_os_str().as_bytes()).ok()?;
+    // SAFETY: an all-zero statvfs is a valid value of this plain C struct.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path and `st` a struct statvfs fills in.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    // The field types differ between platforms (u64 on 64-bit Linux).
+    #[allow(clippy::useless_conversion)]
+    let (free_blocks, block_size) = (u64::from(st.f_bavail), u64::from(st.f_frsize));
+    free_blocks.checked_mul(block_size)
+}
+
+/// Refuses work whose disk estimate (`None`: the size overflows) exceeds the free space
+/// of `dir`'s file system ([`available_disk`]), with both in the message (issue 25 item
+/// 16: 200,000 states wrote an 18.9 GB trajectories.csv).
+pub fn check_disk(
+    dir: &Path,
+    what: &str,
+    estimate: Option<u64>,
+    hint: &str,
+) -> Result<(), GuardError> {
+    match (estimate, available_disk(dir)) {
+        (None, _) => Err(GuardError::Unaddressable {
+            what: what.to_owned(),
+            hint: hint.to_owned(),
+        }),
+        (Some(needed), Some(available)) if needed > available => Err(GuardError::OutOfDisk {
+            what: what.to_owned(),
+            dir: dir.to_path_buf(),
             needed,
             available,
             hint: hint.to_owned(),
