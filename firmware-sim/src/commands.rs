@@ -228,6 +228,8 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     )?;
     ensure_dir(&args.out)?;
     let method = Method::from(args.solver);
+    // A SIGINT or SIGTERM removes the streamed outputs' temporaries (issue 25 item 16).
+    host_support::atomic::remove_temporaries_on_signal();
     let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;
     let mut summary = report::Summary::new();
     let mut drawn: Vec<Trajectory> = Vec::with_capacity(figures::MAX_DRAWN);

@@ -734,3 +734,55 @@ fn item_16_simulate_refuses_outputs_larger_than_the_free_disk() {
         out.display()
     );
 }
+
+/// Issue 25 item 16: a killed `simulate` left `.trajectories.csv.PID-1.tmp` (6.3 GB after
+/// 2 minutes) behind. On SIGTERM and SIGINT the temporaries are removed, and the process
+/// still ends by the signal.
+#[test]
+fn item_16_an_interrupted_simulate_removes_its_temporaries() {
+    use std::os::unix::process::ExitStatusExt;
+    for signal in ["TERM", "INT"] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("sim");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .args([
+                "simulate",
+                "--blob",
+                &fixture("quadrotor_w8.blob"),
+                "--samples",
+                "100000",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let temps = || -> Vec<String> {
+            std::fs::read_dir(&out)
+                .map(|d| {
+                    d.filter_map(|e| e.ok()?.file_name().into_string().ok())
+                        .filter(|n| n.ends_with(".tmp"))
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        // Waits (without a deadline on the result) for the streamed temporaries.
+        while temps().len() < 2 {
+            assert!(child.try_wait().unwrap().is_none(), "simulate ended early");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let kill = Command::new("kill")
+            .args([&format!("-{signal}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let status = child.wait().unwrap();
+        assert!(status.signal().is_some(), "SIG{signal}: {status:?}");
+        assert_eq!(
+            temps(),
+            Vec::<String>::new(),
+            "SIG{signal} left temporaries"
+        );
+    }
+}

@@ -13,7 +13,8 @@
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::ptr::null_mut;
+use std::sync::atomic::{AtomicPtr, AtomicU64, Ordering};
 
 use serde::Serialize;
 
@@ -138,6 +139,68 @@ pub fn write_json_compact_atomic<T: Serialize + ?Sized>(
     write_atomic(path, &bytes)
 }
 
+/// The temporaries of the [`AtomicWriter`]s alive now, as NUL-terminated paths, for the
+/// signal handler of [`remove_temporaries_on_signal`] (which may only read atomics and
+/// call `unlink`). A writer beyond the slots is simply not removed on a signal.
+static LIVE_TEMPS: [AtomicPtr<libc::c_char>; 16] = [const { AtomicPtr::new(null_mut()) }; 16];
+
+/// Registers `temp` in [`LIVE_TEMPS`]; the slot, if one was free.
+fn register_temp(temp: &Path) -> Option<usize> {
+    use std::os::unix::ffi::OsStrExt;
+    let raw = std::ffi::CString::new(temp.as_os_str().as_bytes())
+        .ok()?
+        .into_raw();
+    for (i, slot) in LIVE_TEMPS.iter().enumerate() {
+        if slot
+            .compare_exchange(null_mut(), raw, Ordering::SeqCst, Ordering::SeqCst)
+            .is_ok()
+        {
+            return Some(i);
+        }
+    }
+    // SAFETY: `raw` came from `into_raw` above and was published nowhere.
+    drop(unsafe { std::ffi::CString::from_raw(raw) });
+    None
+}
+
+/// Takes a slot of [`register_temp`] back. The path is leaked rather than freed: a
+/// signal handler on another thread may be reading it (about 100 bytes per writer).
+fn unregister_temp(slot: Option<usize>) {
+    if let Some(i) = slot {
+        LIVE_TEMPS[i].swap(null_mut(), Ordering::SeqCst);
+    }
+}
+
+extern "C" fn remove_temporaries(signal: libc::c_int) {
+    for slot in &LIVE_TEMPS {
+        let path = slot.load(Ordering::SeqCst);
+        if !path.is_null() {
+            // SAFETY: a registered path is a valid C string that is never freed;
+            // unlink is async-signal-safe.
+            unsafe { libc::unlink(path) };
+        }
+    }
+    // SAFETY: signal and raise are async-signal-safe; the default action then ends the
+    // process with this signal, as it would have without the handler.
+    unsafe {
+        libc::signal(signal, libc::SIG_DFL);
+        libc::raise(signal);
+    }
+}
+
+/// On SIGINT and SIGTERM, removes the temporaries of the live [`AtomicWriter`]s, then
+/// ends the process with the signal as before (issue 25 item 16: a killed `simulate`
+/// left a `.trajectories.csv.PID-1.tmp` of gigabytes behind). The targets keep their old
+/// content, as after any interruption.
+pub fn remove_temporaries_on_signal() {
+    let handler = remove_temporaries as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only performs async-signal-safe operations.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
 /// A file written in pieces and published atomically: the pieces go to a temporary file
 /// in the target's directory, and [`commit`](Self::commit) syncs it and renames it over
 /// the target (the recipe of [`write_atomic`]), so an output of any size can be streamed
@@ -148,16 +211,20 @@ pub struct AtomicWriter {
     path: PathBuf,
     temp: PathBuf,
     file: Option<io::BufWriter<File>>,
+    /// Its slot in [`LIVE_TEMPS`].
+    slot: Option<usize>,
 }
 
 impl AtomicWriter {
     /// Starts writing `path` (its directory must exist).
     pub fn create(path: &Path) -> Result<Self, WriteError> {
         let temp = temp_path_for(path);
+        let slot = register_temp(&temp);
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
             .open(&temp)
+            .inspect_err(|_| unregister_temp(slot))
             .map_err(|source| WriteError::Io {
                 path: path.to_path_buf(),
                 source,
@@ -166,6 +233,7 @@ impl AtomicWriter {
             path: path.to_path_buf(),
             temp,
             file: Some(io::BufWriter::with_capacity(1 << 16, file)),
+            slot,
         })
     }
 
@@ -200,10 +268,13 @@ impl AtomicWriter {
             .into_inner()
             .map_err(|e| e.into_error())
             .and_then(|f| f.sync_all());
-        if let Err(e) = synced.and_then(|()| fs::rename(&self.temp, &self.path)) {
+        let renamed = synced.and_then(|()| fs::rename(&self.temp, &self.path));
+        if let Err(e) = renamed {
             let _ = fs::remove_file(&self.temp);
+            unregister_temp(self.slot.take());
             return Err(self.io_err(e));
         }
+        unregister_temp(self.slot.take());
         sync_parent_dir(&self.path);
         Ok(())
     }
@@ -215,6 +286,7 @@ impl Drop for AtomicWriter {
             // Not committed: the target keeps its old content, the temporary goes.
             let _ = fs::remove_file(&self.temp);
         }
+        unregister_temp(self.slot.take());
     }
 }
 
