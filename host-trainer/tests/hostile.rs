@@ -835,6 +835,32 @@ fn item_14b_weights_beyond_f16_keep_the_run_and_resume_writes_the_blob() {
     refused(&int8, &["already completed"]);
 }
 
+/// Issue 25 (minor): `--unroll-k 0` was reported as "the iteration cap max_iter must
+/// be …", a flag the command line did not have.
+#[test]
+fn item_minor_unroll_k_0_names_k_not_max_iter() {
+    let dir = tempfile::tempdir().unwrap();
+    for mode in ["unrolled", "jfb-k"] {
+        let out = dir.path().join(mode);
+        let args = [
+            &["train"][..],
+            &TINY[..],
+            &[
+                "--quiet",
+                "--mode",
+                mode,
+                "--unroll-k",
+                "0",
+                "--out",
+                p(&out),
+            ],
+        ]
+        .concat();
+        let err = refused(&args, &["--unroll-k 0", "differentiated"]);
+        assert!(!err.contains("max_iter"), "{err}");
+    }
+}
+
 /// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
 /// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
 /// before the run, with the flag named.

@@ -364,12 +364,12 @@ impl GradientArgs {
         let unroll_k = match (mode, self.unroll_k) {
             (GradMode::Unrolled, k) => Some(count_within(
                 "unroll-k",
-                &limits::MAX_ITER,
+                &crate::config::UNROLL_K_LIMIT,
                 k.unwrap_or(DEFAULT_UNROLL_K),
             )?),
             (GradMode::JfbK, k) => Some(count_within(
                 "unroll-k",
-                &limits::MAX_ITER,
+                &crate::config::UNROLL_K_LIMIT,
                 k.unwrap_or(DEFAULT_JFB_STEPS),
             )?),
             (_, Some(_)) => {

@@ -238,7 +238,7 @@ impl TrainConfig {
         let g = &self.gradient;
         match (g.mode, g.unroll_k) {
             (GradMode::Unrolled | GradMode::JfbK, Some(k)) => {
-                limits::MAX_ITER
+                super::UNROLL_K_LIMIT
                     .check_count(k)
                     .map_err(|e| ConfigError::limit("gradient.unroll_k", e))?;
             }

@@ -50,6 +50,15 @@ pub const DEFAULT_VAL_SIZE: usize = 500;
 pub const DEFAULT_SEED: u64 = 0;
 /// Default checkpoint interval (epochs).
 pub const DEFAULT_CHECKPOINT_EVERY: u64 = 10;
+
+/// The bounds of K (`--unroll-k`, `gradient.unroll_k`): max_iter's, under K's own name
+/// (issue 25, minor: `--unroll-k 0` was reported as "the iteration cap max_iter must
+/// be …").
+pub const UNROLL_K_LIMIT: controller_core::limits::Limit = controller_core::limits::Limit {
+    what: "the number K of differentiated fixed-point iterations",
+    reason: "as many as one solve may take; the tape, hence the memory, grows linearly with K",
+    ..controller_core::limits::MAX_ITER
+};
 /// Default number of fixed-point iterations differentiated through in `--mode unrolled`.
 /// Not fixed by the paper: memory grows linearly with it.
 pub const DEFAULT_UNROLL_K: usize = 100;

@@ -192,7 +192,7 @@ fn validate(args: &ExperimentArgs) -> Result<(), Error> {
         count_limit("epochs", &limits::EPOCHS, e)?;
     }
     if let Some(k) = args.unroll_k {
-        count_limit("unroll-k", &limits::MAX_ITER, k)?;
+        count_limit("unroll-k", &crate::config::UNROLL_K_LIMIT, k)?;
     }
     if let Some(b) = args.batch {
         count_limit("batch", &limits::STATE_COUNT, b)?;
