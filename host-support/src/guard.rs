@@ -365,6 +365,26 @@ pub fn read_limited(path: &Path, max: u64, what: &str) -> std::io::Result<Vec<u8
     Ok(bytes)
 }
 
+/// The most characters of a command-line value a parse error echoes.
+pub const ECHO_MAX: usize = 80;
+
+/// `message` with every command-line argument longer than [`ECHO_MAX`] characters that
+/// it echoes cut to its first [`ECHO_MAX`] characters and "… (N more bytes)" (issue 25,
+/// minor: a 100 kB `--problem` value gave 100 kB of stderr).
+pub fn shorten_echoed_args(message: &str, args: &[String]) -> String {
+    let mut out = message.to_owned();
+    for arg in args {
+        let Some((cut, _)) = arg.char_indices().nth(ECHO_MAX) else {
+            continue;
+        };
+        if out.contains(arg.as_str()) {
+            let short = format!("{}… ({} more bytes)", &arg[..cut], arg.len() - cut);
+            out = out.replace(arg.as_str(), &short);
+        }
+    }
+    out
+}
+
 /// The most characters of offending input a message quotes.
 pub const QUOTE_MAX: usize = 100;
 

@@ -861,6 +861,15 @@ fn item_minor_unroll_k_0_names_k_not_max_iter() {
     }
 }
 
+/// Issue 25 (minor): command-line values were echoed whole: a 100 kB `--problem` gave
+/// 100 kB of stderr. A parse error now echoes at most 80 characters of a value.
+#[test]
+fn item_minor_a_huge_value_is_echoed_truncated() {
+    let huge = "x".repeat(100_000);
+    let err = refused(&["train", "--problem", &huge], &["--problem", "more bytes"]);
+    assert!(err.len() < 2_000, "{} bytes of stderr", err.len());
+}
+
 /// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
 /// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
 /// before the run, with the flag named.

@@ -131,6 +131,11 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
+    let args: Vec<OsString> = args.into_iter().map(Into::into).collect();
+    let echoed: Vec<String> = args
+        .iter()
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect();
     match Cli::try_parse_from(args) {
         Ok(cli) => Ok(Some(cli)),
         Err(e) => match e.kind() {
@@ -150,7 +155,9 @@ where
                 let text = e.render().to_string();
                 let text = text.trim_end();
                 let text = text.strip_prefix("error: ").unwrap_or(text);
-                Err(Error::Usage(text.to_owned()))
+                Err(Error::Usage(host_support::guard::shorten_echoed_args(
+                    text, &echoed,
+                )))
             }
         },
     }
