@@ -18,9 +18,14 @@ pub fn main() -> Result<(), Error> {
                 return Ok(());
             }
             let msg = e.to_string();
-            return Err(Error::usage(
-                msg.trim_start_matches("error: ").trim_end().to_owned(),
-            ));
+            // At most 80 characters of a value echoed (issue 25, minor).
+            let args: Vec<String> = std::env::args_os()
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect();
+            return Err(Error::usage(host_support::guard::shorten_echoed_args(
+                msg.trim_start_matches("error: ").trim_end(),
+                &args,
+            )));
         }
     };
     match cli.command {

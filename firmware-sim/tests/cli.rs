@@ -786,3 +786,14 @@ fn item_16_an_interrupted_simulate_removes_its_temporaries() {
         );
     }
 }
+
+/// Issue 25 (minor): command-line values were echoed whole by parse errors. At most 80
+/// characters of a value are echoed now.
+#[test]
+fn item_minor_a_huge_value_is_echoed_truncated() {
+    let huge = "x".repeat(100_000);
+    let (code, _, err) = firmware_sim(&["simulate", "--scenario", &huge]);
+    assert_eq!(code, 2, "{}", &err[..err.len().min(300)]);
+    assert!(err.contains("more bytes"), "{}", &err[..err.len().min(300)]);
+    assert!(err.len() < 2_000, "{} bytes of stderr", err.len());
+}
