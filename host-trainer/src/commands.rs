@@ -685,6 +685,23 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
     use crate::cli::BenchPreset;
     use crate::config::ProblemConfig;
     use crate::engine::bench::{bench_engine, BenchSettings};
+    // Issue 25 (minor): --out was checked only after the measurement.
+    if let Some(out) = &args.out {
+        let parent = out.parent().filter(|p| !p.as_os_str().is_empty());
+        if out.is_dir() {
+            return Err(Error::Usage(format!(
+                "--out {} is a directory; give the path of the JSON file to write",
+                out.display()
+            )));
+        }
+        if let Some(dir) = parent.filter(|d| !d.is_dir()) {
+            return Err(Error::Usage(format!(
+                "--out {}: the directory {} does not exist; create it, or choose another path",
+                out.display(),
+                dir.display()
+            )));
+        }
+    }
     let mut lines = Vec::new();
     let mut json = Vec::new();
     for &preset in &args.presets {

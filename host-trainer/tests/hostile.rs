@@ -870,6 +870,16 @@ fn item_minor_a_huge_value_is_echoed_truncated() {
     assert!(err.len() < 2_000, "{} bytes of stderr", err.len());
 }
 
+/// Issue 25 (minor): `bench --out` was checked only after the measurement. A missing
+/// directory or a directory as --out is refused before it (exit code 2).
+#[test]
+fn item_minor_bench_out_is_checked_before_the_measurement() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no").join("b.json");
+    refused(&["bench", "--out", p(&missing)], &["does not exist"]);
+    refused(&["bench", "--out", p(dir.path())], &["is a directory"]);
+}
+
 /// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
 /// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
 /// before the run, with the flag named.
