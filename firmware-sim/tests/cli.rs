@@ -704,3 +704,96 @@ fn item_15_a_file_longer_than_any_blob_is_refused_before_reading() {
         );
     }
 }
+
+/// Issue 25 item 16: `simulate` estimated memory but not disk (200,000 states wrote an
+/// 18.9 GB trajectories.csv). 5e7 states need about 100 GiB of outputs but little
+/// memory: refused before any file is written, with the estimate and the free space.
+/// (This assumes the test's file system has less than about 100 GiB free.)
+#[test]
+fn item_16_simulate_refuses_outputs_larger_than_the_free_disk() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let blob = fixture("quadrotor_w8.blob");
+    let args = [
+        "simulate",
+        "--blob",
+        &blob,
+        "--samples",
+        "50000000",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (code, err) = firmware_sim_within(&args, std::time::Duration::from_secs(30))
+        .expect("simulate did not return within 30 s: it simulated instead of refusing");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("free") && err.contains("GiB"), "{err}");
+    assert!(err.contains("fewer states"), "{err}");
+    assert!(
+        !out.exists(),
+        "a refused simulation created {}",
+        out.display()
+    );
+}
+
+/// Issue 25 item 16: a killed `simulate` left `.trajectories.csv.PID-1.tmp` (6.3 GB after
+/// 2 minutes) behind. On SIGTERM and SIGINT the temporaries are removed, and the process
+/// still ends by the signal.
+#[test]
+fn item_16_an_interrupted_simulate_removes_its_temporaries() {
+    use std::os::unix::process::ExitStatusExt;
+    for signal in ["TERM", "INT"] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("sim");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .args([
+                "simulate",
+                "--blob",
+                &fixture("quadrotor_w8.blob"),
+                "--samples",
+                "100000",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let temps = || -> Vec<String> {
+            std::fs::read_dir(&out)
+                .map(|d| {
+                    d.filter_map(|e| e.ok()?.file_name().into_string().ok())
+                        .filter(|n| n.ends_with(".tmp"))
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        // Waits (without a deadline on the result) for the streamed temporaries.
+        while temps().len() < 2 {
+            assert!(child.try_wait().unwrap().is_none(), "simulate ended early");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let kill = Command::new("kill")
+            .args([&format!("-{signal}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let status = child.wait().unwrap();
+        assert!(status.signal().is_some(), "SIG{signal}: {status:?}");
+        assert_eq!(
+            temps(),
+            Vec::<String>::new(),
+            "SIG{signal} left temporaries"
+        );
+    }
+}
+
+/// Issue 25 (minor): command-line values were echoed whole by parse errors. At most 80
+/// characters of a value are echoed now.
+#[test]
+fn item_minor_a_huge_value_is_echoed_truncated() {
+    let huge = "x".repeat(100_000);
+    let (code, _, err) = firmware_sim(&["simulate", "--scenario", &huge]);
+    assert_eq!(code, 2, "{}", &err[..err.len().min(300)]);
+    assert!(err.contains("more bytes"), "{}", &err[..err.len().min(300)]);
+    assert!(err.len() < 2_000, "{} bytes of stderr", err.len());
+}

@@ -147,7 +147,13 @@ pub fn load_resume_checkpoint(
 ) -> Result<Checkpoint<TrainConfig>, Error> {
     let ckpt =
         Checkpoint::<TrainConfig>::load_for_resume(out, config, TrainConfig::RESUME_MAY_DIFFER)?;
-    if ckpt.epoch >= config.training.epochs {
+    // Issue 25 item 14 (b): a finished run without its blob (its weights did not fit
+    // the element type) may be resumed to write the blob, typically with another
+    // --element; no epoch is trained.
+    let export_only = ckpt.epoch == config.training.epochs
+        && !out.join(crate::metrics::BLOB_FILE).exists()
+        && out.join(WEIGHTS_FILE).is_file();
+    if ckpt.epoch >= config.training.epochs && !export_only {
         return Err(Error::Usage(format!(
             "the checkpoint in {} has already completed {} of the {} requested epochs; pass a larger --epochs to train further",
             out.display(),
@@ -327,6 +333,37 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
         },
     )?;
     let lg = engine.loss_and_gradient(states.as_flat())?;
+    // Issue 25 item 11: with every weight of A at 1e30 the value gradient overflows the
+    // Hamiltonian, every control solve is non-finite and keeps its fallback control
+    // (which `eval` scores, finitely), while the training control u* + α∇_u𝓗(u*) of the
+    // jfb modes is not finite. That is the weights' fault, not the states'.
+    let weights_fault = lg.costs.iter().any(|c| !c.is_finite())
+        && lg.counters.non_finite_solves > 0
+        && evaluate_costs(&header, &params, &states, settings, method)?
+            .iter()
+            .zip(&lg.costs)
+            .all(|(deployed, trained)| trained.is_finite() || deployed.is_finite());
+    if weights_fault {
+        let bad = lg.costs.iter().filter(|c| !c.is_finite()).count();
+        let (state, size) = largest_state(&states);
+        let weight = crate::export::largest_param(&header, &params).map_or_else(
+            String::new,
+            |(index, value, tensor)| {
+                format!(" (the largest weight is {value:e}, parameter {index} in tensor {tensor})")
+            },
+        );
+        return Err(Error::input(
+            &args.weights,
+            format!(
+                "{} of {} control solves (fixed-point iterations on ∇_u𝓗) were not finite: the value gradient ∇Φ these weights give overflows the Hamiltonian{weight}, so the {} training control and the closed-loop cost of {bad} of {} states are not finite (the states are not the cause: the deployed control law that `eval` scores keeps their costs finite, because a failed solve keeps its fallback control; the largest state, data row {} of the states file, has |z| up to {size:e}); grad.json is not written. Pass the weights.json of a training run that did not diverge",
+                lg.counters.non_finite_solves,
+                lg.counters.fixed_point_solves,
+                mode.name(),
+                states.len(),
+                state + 1
+            ),
+        ));
+    }
     if let Some(msg) = non_finite_costs(&states, &lg.costs) {
         return Err(Error::input(
             &args.states,
@@ -648,6 +685,23 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
     use crate::cli::BenchPreset;
     use crate::config::ProblemConfig;
     use crate::engine::bench::{bench_engine, BenchSettings};
+    // Issue 25 (minor): --out was checked only after the measurement.
+    if let Some(out) = &args.out {
+        let parent = out.parent().filter(|p| !p.as_os_str().is_empty());
+        if out.is_dir() {
+            return Err(Error::Usage(format!(
+                "--out {} is a directory; give the path of the JSON file to write",
+                out.display()
+            )));
+        }
+        if let Some(dir) = parent.filter(|d| !d.is_dir()) {
+            return Err(Error::Usage(format!(
+                "--out {}: the directory {} does not exist; create it, or choose another path",
+                out.display(),
+                dir.display()
+            )));
+        }
+    }
     let mut lines = Vec::new();
     let mut json = Vec::new();
     for &preset in &args.presets {

@@ -729,6 +729,157 @@ fn item_10_optimal_refuses_nonsense_instead_of_converging() {
     );
 }
 
+/// Issue 25 item 11: with every weight of A at 1e30, `grad` said "2 of 2 states have a
+/// closed-loop cost that is not finite … pass states of the problem's scale", while
+/// `eval` on the same pair gave a finite cost. The cause is the weights: the value
+/// gradient they give overflows the Hamiltonian, every control solve is non-finite and
+/// keeps its fallback control (which eval scores), and jfb's step from it is not finite.
+/// grad now names the weights file, the failed solves and the largest weight.
+#[test]
+fn item_11_grad_blames_the_weights_not_the_states() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("q");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let states = quadrotor_states(dir.path(), 2);
+    let mut json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(run_dir.join("weights.json")).unwrap()).unwrap();
+    for tensor in json["tensors"].as_array_mut().unwrap() {
+        if tensor["name"] == "A" {
+            for x in tensor["data"].as_array_mut().unwrap() {
+                *x = 1e30.into();
+            }
+        }
+    }
+    let bad = dir.path().join("bad.json");
+    fs::write(&bad, json.to_string()).unwrap();
+    let e = run(&[
+        "eval",
+        "--weights",
+        p(&bad),
+        "--states",
+        p(&states),
+        "--out",
+        p(&dir.path().join("c.csv")),
+    ]);
+    assert!(e.status.success(), "eval: {}", stderr(&e));
+    let out = dir.path().join("g.json");
+    let err = refused(
+        &[
+            "grad",
+            "--weights",
+            p(&bad),
+            "--states",
+            p(&states),
+            "--out",
+            p(&out),
+        ],
+        &[
+            "bad.json",
+            "control solves",
+            "not finite",
+            "tensor A",
+            "1e30",
+        ],
+    );
+    assert!(!err.contains("Pass states"), "{err}");
+    assert!(!out.exists());
+}
+
+/// Issue 25 item 14 (b): `train --element f16` with a weight beyond f16's range trained
+/// every epoch, then failed to write controller.blob; summary.json was never written,
+/// and `--resume --element int8` was refused ("already completed"). Now the run writes
+/// its f64 weights, metrics and summary, exits 2 naming the weight and what to do, and
+/// a `--resume` with another `--element` writes the blob. (The checkpoint's offset b is
+/// set to 1e5 to get such a weight; b does not move ∇Φ.)
+#[test]
+fn item_14b_weights_beyond_f16_keep_the_run_and_resume_writes_the_blob() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &["--checkpoint-every", "1"]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let ckpt = run_dir.join("checkpoint.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&ckpt).unwrap()).unwrap();
+    let params = json["params"].as_array_mut().unwrap();
+    *params.last_mut().unwrap() = 1e5.into();
+    fs::write(&ckpt, json.to_string()).unwrap();
+    for f in ["summary.json", "weights.json", "controller.blob"] {
+        fs::remove_file(run_dir.join(f)).unwrap();
+    }
+    let mut args: Vec<&str> = vec!["train"];
+    args.extend(TINY);
+    let at = args.iter().position(|a| *a == "--epochs").unwrap();
+    args[at + 1] = "2";
+    args.extend([
+        "--quiet",
+        "--threads",
+        "1",
+        "--resume",
+        "--out",
+        p(&run_dir),
+    ]);
+    let f16 = [&args[..], &["--element", "f16"]].concat();
+    refused(
+        &f16,
+        &["f16", "65504", "(b)", "--element f32", "weights.json"],
+    );
+    assert!(run_dir.join("summary.json").is_file());
+    assert!(run_dir.join("weights.json").is_file());
+    assert!(!run_dir.join("controller.blob").exists());
+    let int8 = [&args[..], &["--element", "int8"]].concat();
+    let o = run(&int8);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(run_dir.join("controller.blob").is_file());
+    // A finished run with its blob is still refused.
+    refused(&int8, &["already completed"]);
+}
+
+/// Issue 25 (minor): `--unroll-k 0` was reported as "the iteration cap max_iter must
+/// be …", a flag the command line did not have.
+#[test]
+fn item_minor_unroll_k_0_names_k_not_max_iter() {
+    let dir = tempfile::tempdir().unwrap();
+    for mode in ["unrolled", "jfb-k"] {
+        let out = dir.path().join(mode);
+        let args = [
+            &["train"][..],
+            &TINY[..],
+            &[
+                "--quiet",
+                "--mode",
+                mode,
+                "--unroll-k",
+                "0",
+                "--out",
+                p(&out),
+            ],
+        ]
+        .concat();
+        let err = refused(&args, &["--unroll-k 0", "differentiated"]);
+        assert!(!err.contains("max_iter"), "{err}");
+    }
+}
+
+/// Issue 25 (minor): command-line values were echoed whole: a 100 kB `--problem` gave
+/// 100 kB of stderr. A parse error now echoes at most 80 characters of a value.
+#[test]
+fn item_minor_a_huge_value_is_echoed_truncated() {
+    let huge = "x".repeat(100_000);
+    let err = refused(&["train", "--problem", &huge], &["--problem", "more bytes"]);
+    assert!(err.len() < 2_000, "{} bytes of stderr", err.len());
+}
+
+/// Issue 25 (minor): `bench --out` was checked only after the measurement. A missing
+/// directory or a directory as --out is refused before it (exit code 2).
+#[test]
+fn item_minor_bench_out_is_checked_before_the_measurement() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no").join("b.json");
+    refused(&["bench", "--out", p(&missing)], &["does not exist"]);
+    refused(&["bench", "--out", p(dir.path())], &["is a directory"]);
+}
+
 /// Issue 25 item 12: `--hjb-penalty 1e308` (and `--terminal-penalty`) reported
 /// "Training diverged" with a finite loss. A penalty weight beyond 1e6 is refused
 /// before the run, with the flag named.
