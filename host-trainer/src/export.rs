@@ -395,9 +395,7 @@ pub fn weights_from_json(text: &str) -> Result<(BlobHeader, Vec<f64>), ExportErr
 /// ([`BlobError::UnknownProblem`]), a constant outside its domain with its name and
 /// domain ([`BlobError::Constant`]).
 pub fn built_in_problem(header: &BlobHeader) -> Result<ProblemModel<f64>, ExportError> {
-    let model = ProblemModel::from_record(&header.problem).map_err(BlobError::from)?;
-    header.check_problem(&model)?;
-    Ok(model)
+    Ok(header.read_problem()?)
 }
 
 /// Rounds the parameters to f32 (to nearest), rejecting non-finite values and values

@@ -245,9 +245,7 @@ impl<'a> Blob<'a> {
     /// ([`BlobError::Constant`]). [`decode`](Self::decode) followed by this is what a
     /// tool that loads blobs of known problems accepts.
     pub fn problem<P: FromRecord<f64>>(&self) -> Result<P, BlobError> {
-        let problem = P::from_record(&self.header.problem)?;
-        self.header.check_problem(&problem)?;
-        Ok(problem)
+        self.header.read_problem()
     }
 
     /// The format version the blob was written in (1 or 2; a version-1 header is

@@ -12,7 +12,7 @@ use crate::fixed_point::FixedPointSettings;
 use crate::limits::{self, StepDimensions};
 use crate::models::ProblemModel;
 use crate::problem::Problem;
-use crate::record::{ProblemRecord, RecordedProblem};
+use crate::record::{FromRecord, ProblemRecord, RecordedProblem};
 use crate::scalar::Real;
 use crate::value_net::NetworkShape;
 
@@ -234,7 +234,7 @@ impl BlobHeader {
     /// against the shape's parameter count. A header that passes has a finite
     /// [`crate::limits::work_bound`]. The problem itself (its id, its constants'
     /// domains, n, m and the bounds it implies) is checked when the record is read into
-    /// a problem type ([`FromRecord::from_record`](crate::record::FromRecord::from_record), then
+    /// a problem type ([`FromRecord::from_record`], then
     /// [`check_problem`](Self::check_problem)).
     pub fn validate(&self) -> Result<(), BlobError> {
         self.network.validate().map_err(|_| {
@@ -330,6 +330,16 @@ impl BlobHeader {
         } else {
             Err(invalid("bounds differ from the problem's constants"))
         }
+    }
+
+    /// The header's problem as the type `P`, in the scalar `S`: the record read into
+    /// `P` ([`FromRecord::from_record`]), then [`check_problem`](Self::check_problem).
+    /// What every host tool accepts of a header (the compiled controller reads the
+    /// record the same way but leaves out the bounds check, see its `check_header`).
+    pub fn read_problem<S: Real, P: FromRecord<S>>(&self) -> Result<P, BlobError> {
+        let problem = P::from_record(&self.problem)?;
+        self.check_problem(&problem)?;
+        Ok(problem)
     }
 
     /// The bytes the payload takes ([`ElementType::payload_bytes`] of the network;

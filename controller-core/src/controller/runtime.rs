@@ -59,8 +59,7 @@ impl<'a, S: Real, P: FromRecord<S>> RuntimeController<'a, S, P> {
     pub fn from_parts(header: BlobHeader, params: &'a [S]) -> Result<Self, BlobError> {
         header.validate()?;
         // The record's constants, read in S: each in its domain after the conversion.
-        let problem = P::from_record(&header.problem).map_err(BlobError::from)?;
-        header.check_problem(&problem)?;
+        let problem: P = header.read_problem()?;
         let n = problem.state_dim();
         if header.network.input_dim != n.saturating_add(1) {
             return Err(BlobError::DimensionMismatch {
