@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use controller_core::models::ProblemModel;
 use host_support::args::SolverMethod;
+use host_support::problems::HostProblem;
 
 use crate::error::Error;
 use crate::scenario::{MismatchParameter, Scenario};
@@ -90,19 +90,20 @@ pub struct ScenarioArgs {
     pub noise_seed: u64,
     /// disturbance: constant linear acceleration (quadrotor: on vx and vy; bicycles: on
     /// every speed).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub accel: f64,
     /// disturbance: constant angular acceleration (quadrotor: every angular rate;
     /// bicycles: every heading rate).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub torque: f64,
-    /// mismatch: which plant constant is off (mass, gravity: quadrotor; wheelbase:
-    /// bicycles). Default: mass for the quadrotor, wheelbase for the bicycles.
-    #[arg(long, value_enum)]
+    /// mismatch: which plant constant is off, by its name in the problem record (mass,
+    /// gravity: quadrotor; wheelbase: bicycles; any real constant of a registered
+    /// problem). Default: mass for the quadrotor, wheelbase for the bicycles.
+    #[arg(long, value_name = "CONSTANT")]
     pub parameter: Option<MismatchParameter>,
     /// mismatch: relative error of the plant constant (0.1 = 10% more); saturation:
     /// bounded controls are clipped to this fraction of their bounds.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub fraction: Option<f64>,
     /// saturation: |u_j| limit for unbounded controls (the quadrotor).
     #[arg(long, default_value_t = 1.0)]
@@ -129,8 +130,7 @@ impl Default for ScenarioArgs {
 
 impl ScenarioArgs {
     /// The scenario for `model`, validated.
-    pub fn resolve(&self, model: &ProblemModel<f64>) -> Result<Scenario, Error> {
-        let quad = matches!(model, ProblemModel::Quadrotor(_));
+    pub fn resolve(&self, model: &HostProblem<f64>) -> Result<Scenario, Error> {
         let s = match self.scenario {
             ScenarioKind::Nominal => Scenario::Nominal,
             ScenarioKind::Rk4 => Scenario::Rk4 {
@@ -145,11 +145,15 @@ impl ScenarioArgs {
                 torque: self.torque,
             },
             ScenarioKind::Mismatch => Scenario::Mismatch {
-                parameter: self.parameter.unwrap_or(if quad {
-                    MismatchParameter::Mass
-                } else {
-                    MismatchParameter::Wheelbase
-                }),
+                parameter: match self.parameter.or_else(|| MismatchParameter::default_for(model)) {
+                    Some(p) => p,
+                    None => {
+                        return Err(Error::usage(format!(
+                            "--scenario mismatch needs --parameter NAME for the {} problem: the name of one of its real constants",
+                            model.name()
+                        )))
+                    }
+                },
                 fraction: self.fraction.unwrap_or(0.1),
             },
             ScenarioKind::Saturation => Scenario::Saturation {

@@ -10,6 +10,7 @@ use controller_core::fixed_point::Method;
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
 use host_support::atomic::{ensure_dir, write_json_atomic};
+use host_support::problems::HostProblem;
 use host_support::states::{count_states, read_states, StateRows, StateSampler};
 use serde::Serialize;
 
@@ -44,7 +45,7 @@ pub fn load_blob(path: &Path) -> Result<LoadedBlob, Error> {
 /// (in f64, the plant's) that the commands need.
 fn load_controller(
     path: &Path,
-) -> Result<(LoadedBlob, controller_core::BlobHeader, ProblemModel<f64>), Error> {
+) -> Result<(LoadedBlob, controller_core::BlobHeader, HostProblem<f64>), Error> {
     let blob = load_blob(path)?;
     let blob_error = |source| Error::Blob {
         path: path.to_path_buf(),
@@ -53,7 +54,7 @@ fn load_controller(
     };
     let header = blob.controller().map_err(blob_error)?.header().clone();
     // The controller read the record in f32 already; in f64 it passes the same checks.
-    let model = ProblemModel::from_record(&header.problem)
+    let model = HostProblem::from_record(&header.problem)
         .map_err(|e| blob_error(controller_core::BlobError::from(e)))?;
     Ok((blob, header, model))
 }
@@ -80,7 +81,7 @@ impl StateSource {
 
 /// The initial states of `simulate` and how many there are.
 fn initial_states(
-    model: &ProblemModel<f64>,
+    model: &HostProblem<f64>,
     args: &SimulateArgs,
 ) -> Result<(StateSource, usize), Error> {
     let n = model.state_dim();
@@ -109,7 +110,7 @@ fn initial_states(
 /// trajectories the figure draws (at most [`figures::MAX_DRAWN`], each nt + 1 states,
 /// nt controls and the step reports), the one being simulated and its formatted rows
 /// (about 25 bytes per number), the latency histogram and the writers' buffers.
-pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Option<u64> {
+pub fn simulation_memory_estimate(model: &HostProblem<f64>, count: usize) -> Option<u64> {
     let (n, m) = (model.state_dim(), model.control_dim());
     let steps = model.steps().checked_add(1)?;
     // A state or control row is a Vec (24 bytes) and its values; a step's report, time
@@ -135,7 +136,7 @@ pub fn simulation_memory_estimate(model: &ProblemModel<f64>, count: usize) -> Op
 /// state its `trajectories.csv` rows (nt + 1 of them, n + m + 6 numbers of about 20
 /// bytes each) and its `per_state.csv` row (about 500 bytes), and 1 MiB for report.json
 /// and the figures.
-pub fn simulation_disk_estimate(model: &ProblemModel<f64>, count: usize) -> Option<u64> {
+pub fn simulation_disk_estimate(model: &HostProblem<f64>, count: usize) -> Option<u64> {
     let (n, m) = (model.state_dim(), model.control_dim());
     let steps = model.steps().checked_add(1)?;
     let per_state = u64::try_from(steps.checked_mul(n.checked_add(m)?.checked_add(6)?)?)
@@ -153,13 +154,13 @@ pub fn simulation_disk_estimate(model: &ProblemModel<f64>, count: usize) -> Opti
 /// trajectory is kept here after its call.
 pub fn run_states(
     blob: &LoadedBlob,
-    model: ProblemModel<f64>,
+    model: HostProblem<f64>,
     scenario: Scenario,
     source: &mut StateSource,
     method: Method,
     mut sink: impl FnMut(usize, Trajectory, StateResult) -> Result<(), Error>,
 ) -> Result<usize, Error> {
-    let lp = ClosedLoop::new(model, scenario);
+    let lp = ClosedLoop::new(model.clone(), scenario)?;
     let mut policy = blob.policy()?;
     policy.set_method(method);
     let mut z0 = vec![0.0; model.state_dim()];
@@ -233,28 +234,40 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     let mut outputs = report::Outputs::create(&args.out, model.state_dim(), model.control_dim())?;
     let mut summary = report::Summary::new();
     let mut drawn: Vec<Trajectory> = Vec::with_capacity(figures::MAX_DRAWN);
-    run_states(&blob, model, scenario, &mut source, method, |i, traj, r| {
-        outputs.add(i, &traj, &r)?;
-        summary.add(&traj, &r);
-        if drawn.len() < figures::MAX_DRAWN {
-            drawn.push(traj);
-        }
-        Ok(())
-    })?;
+    run_states(
+        &blob,
+        model.clone(),
+        scenario,
+        &mut source,
+        method,
+        |i, traj, r| {
+            outputs.add(i, &traj, &r)?;
+            summary.add(&traj, &r);
+            if drawn.len() < figures::MAX_DRAWN {
+                drawn.push(traj);
+            }
+            Ok(())
+        },
+    )?;
     let report = Report::new(&args.blob, header, scenario, method, &summary);
     outputs.finish()?;
     report.write(&args.out)?;
     let fig_dir = args.out.join("figures");
     ensure_dir(&fig_dir)?;
-    let fig = match &model {
-        ProblemModel::Quadrotor(q) => {
+    let fig = match model.built_in() {
+        Some(ProblemModel::Quadrotor(q)) => {
             let path = fig_dir.join("quadrotor.png");
             figures::quadrotor_figure(&drawn, &q.target, &path)?;
             path
         }
-        ProblemModel::Bicycles(_) => {
+        Some(b @ ProblemModel::Bicycles(_)) => {
             let path = fig_dir.join("bicycles.png");
-            figures::bicycles_figure(&drawn, &model, &path)?;
+            figures::bicycles_figure(&drawn, b, &path)?;
+            path
+        }
+        None => {
+            let path = fig_dir.join(format!("{}.png", model.name()));
+            figures::generic_figure(&drawn, &path)?;
             path
         }
     };
@@ -332,7 +345,7 @@ pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
     // What the other tools load: the record read into a built-in problem and checked
     // against the header (an unknown problem is refused with its id and name).
     let model = blob
-        .problem::<ProblemModel<f64>>()
+        .problem::<HostProblem<f64>>()
         .map_err(|source| Error::Blob {
             path: args.blob.clone(),
             context: "not a usable controller blob: ",

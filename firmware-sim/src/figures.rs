@@ -1,6 +1,7 @@
 //! Trajectory figures (PNG): the quadrotor's path in three projections and its controls
 //! over time; the bicycles' paths in the plane with start and goal marks (the paper's
-//! multi-bicycle figure).
+//! multi-bicycle figure); for any other problem the states and controls of the first
+//! trajectory against time ([`generic_figure`]).
 //!
 //! Drawing goes through host-support's figure writer (embedded font, in-memory render,
 //! atomic write), so a figure on disk is never half written. Only values that
@@ -128,17 +129,35 @@ fn path_panel(
 
 /// The controls of the first trajectory over time (one line per coordinate).
 fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<(), String> {
-    let pts = traj
-        .controls
+    time_panel(
+        area,
+        "controls of the first trajectory",
+        "control",
+        &traj.times,
+        &traj.controls,
+        names,
+    )
+}
+
+/// Coordinates of `rows` (row k at `times[k]`) against time, one line per name.
+fn time_panel(
+    area: &Area<'_>,
+    caption: &str,
+    y_desc: &str,
+    times: &[f64],
+    rows: &[Vec<f64>],
+    names: &[&str],
+) -> Result<(), String> {
+    let pts = rows
         .iter()
-        .zip(&traj.times)
+        .zip(times)
         .flat_map(|(u, &t)| u.iter().map(move |&v| (t, v)));
     let Some((tx0, tx1, y0, y1)) = bounds(pts) else {
         return Ok(());
     };
     let (y0, y1) = padded(y0, y1);
     let mut chart = ChartBuilder::on(area)
-        .caption("controls of the first trajectory", ("sans-serif", 22))
+        .caption(caption, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(55)
@@ -148,16 +167,15 @@ fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<
         .configure_mesh()
         .light_line_style(WHITE)
         .x_desc("time t")
-        .y_desc("control")
+        .y_desc(y_desc)
         .draw()
         .map_err(err)?;
     for (j, name) in names.iter().enumerate() {
         let color = PALETTE[j % PALETTE.len()];
         let mut runs = drawable_runs(
-            traj.controls
-                .iter()
-                .zip(&traj.times)
-                .map(|(u, &t)| (t, u[j])),
+            rows.iter()
+                .zip(times)
+                .filter_map(|(u, &t)| u.get(j).map(|&v| (t, v))),
         )
         .into_iter();
         // The legend entry goes with the first piece (an empty one if none is drawable).
@@ -182,6 +200,52 @@ fn controls_panel(area: &Area<'_>, traj: &Trajectory, names: &[&str]) -> Result<
         .draw()
         .map_err(err)?;
     Ok(())
+}
+
+/// How many state and control coordinates the generic figure draws at most (the first
+/// ones): more lines than colours of the palette only blur.
+pub const MAX_GENERIC_LINES: usize = 12;
+
+/// The figure of a problem without its own: the first trajectory's states and controls
+/// against time (the first [`MAX_GENERIC_LINES`] coordinates of each), labelled z0, z1, …
+/// and u0, u1, ….
+pub fn generic_figure(trajs: &[Trajectory], path: &Path) -> Result<(), PlotError> {
+    write_png(path, (1600, 1200), |root| {
+        let panels = root.split_evenly((2, 1));
+        let Some(first) = trajs.first() else {
+            return Ok(());
+        };
+        let n = first
+            .states
+            .first()
+            .map_or(0, Vec::len)
+            .min(MAX_GENERIC_LINES);
+        let m = first
+            .controls
+            .first()
+            .map_or(0, Vec::len)
+            .min(MAX_GENERIC_LINES);
+        let z: Vec<String> = (0..n).map(|i| format!("z{i}")).collect();
+        let u: Vec<String> = (0..m).map(|j| format!("u{j}")).collect();
+        let z: Vec<&str> = z.iter().map(String::as_str).collect();
+        let u: Vec<&str> = u.iter().map(String::as_str).collect();
+        time_panel(
+            &panels[0],
+            "states of the first trajectory",
+            "state",
+            &first.times,
+            &first.states,
+            &z,
+        )?;
+        time_panel(
+            &panels[1],
+            "controls of the first trajectory",
+            "control",
+            &first.times,
+            &first.controls,
+            &u,
+        )
+    })
 }
 
 /// The quadrotor figure: x–y, x–z and y–z projections of every drawn path with the

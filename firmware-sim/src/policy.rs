@@ -10,8 +10,8 @@
 
 use controller_core::blob::{AlignedBytes, Blob, BlobError, ElementType};
 use controller_core::controller::RuntimeController;
-use controller_core::models::ProblemModel;
 use controller_core::Termination;
+use host_support::problems::HostProblem;
 
 use crate::sim::{Policy, StepInfo};
 
@@ -58,7 +58,7 @@ impl LoadedBlob {
 
     /// A controller borrowing the weights: in place for an f32 blob, from the
     /// dequantized f32 buffer otherwise.
-    pub fn controller(&self) -> Result<RuntimeController<'_, f32, ProblemModel<f32>>, BlobError> {
+    pub fn controller(&self) -> Result<RuntimeController<'_, f32, HostProblem<f32>>, BlobError> {
         match &self.dequantized {
             None => RuntimeController::from_blob(self.bytes.as_bytes()),
             Some(weights) => {
@@ -76,7 +76,7 @@ impl LoadedBlob {
 
 /// The f32 controller with its warm start, converting the f64 plant state.
 pub struct BlobPolicy<'a> {
-    controller: RuntimeController<'a, f32, ProblemModel<f32>>,
+    controller: RuntimeController<'a, f32, HostProblem<f32>>,
     z: Vec<f32>,
     u: Vec<f32>,
     warm: Vec<f32>,
@@ -87,7 +87,7 @@ pub struct BlobPolicy<'a> {
 impl<'a> BlobPolicy<'a> {
     /// Wraps a controller.
     pub fn new(
-        controller: RuntimeController<'a, f32, ProblemModel<f32>>,
+        controller: RuntimeController<'a, f32, HostProblem<f32>>,
     ) -> Result<Self, BlobError> {
         let (n, m) = (controller.state_dim(), controller.control_dim());
         let scratch = vec![0.0; controller.scratch_len()];
@@ -102,7 +102,7 @@ impl<'a> BlobPolicy<'a> {
     }
 
     /// The controller.
-    pub fn controller(&self) -> &RuntimeController<'a, f32, ProblemModel<f32>> {
+    pub fn controller(&self) -> &RuntimeController<'a, f32, HostProblem<f32>> {
         &self.controller
     }
 

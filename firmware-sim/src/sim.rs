@@ -16,12 +16,13 @@ use std::time::Instant;
 use controller_core::fixed_point::Termination;
 use controller_core::models::ProblemModel;
 use controller_core::Problem;
+use host_support::problems::HostProblem;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, ScenarioError};
 
 /// What one controller call reports besides the control.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,9 +111,9 @@ pub enum SimError {
 /// states.
 pub struct ClosedLoop {
     /// The trained problem: costs and the controller's view.
-    pub model: ProblemModel<f64>,
+    pub model: HostProblem<f64>,
     /// The plant (differs under `mismatch`).
-    pub plant: ProblemModel<f64>,
+    pub plant: HostProblem<f64>,
     /// The scenario.
     pub scenario: Scenario,
     limits: Vec<(f64, f64)>,
@@ -122,18 +123,33 @@ pub struct ClosedLoop {
 }
 
 impl ClosedLoop {
-    /// Sets up the loop for `model` under `scenario`.
-    pub fn new(model: ProblemModel<f64>, scenario: Scenario) -> Self {
+    /// Sets up the loop for `model` (a built-in [`ProblemModel`] or any
+    /// [`HostProblem`]) under `scenario`.
+    ///
+    /// # Errors
+    /// A scenario that does not apply to the problem ([`Scenario::validate`]).
+    pub fn new(
+        model: impl Into<HostProblem<f64>>,
+        scenario: Scenario,
+    ) -> Result<Self, ScenarioError> {
+        let model = model.into();
+        scenario.validate(&model)?;
         let (substeps, rk4) = scenario.integration();
-        Self {
-            plant: scenario.plant_model(&model),
+        let plant = scenario
+            .plant_model(&model)
+            .map_err(|message| ScenarioError::Parameter {
+                scenario: "mismatch",
+                message,
+            })?;
+        Ok(Self {
+            plant,
             limits: scenario.actuator_limits(&model),
             disturbance: scenario.disturbance(&model),
             model,
             scenario,
             substeps,
             rk4,
-        }
+        })
     }
 
     fn derivative(&self, t: f64, z: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), SimError> {
@@ -224,10 +240,13 @@ impl ClosedLoop {
         let mut cost = 0.0;
         let mut min_dist = f64::INFINITY;
         let mut active_steps = 0usize;
-        let bicycles = matches!(self.model, ProblemModel::Bicycles(_));
+        let bicycles = match self.model.built_in() {
+            Some(ProblemModel::Bicycles(b)) => Some(b),
+            _ => None,
+        };
         for k in 0..nt {
             let t = k as f64 * h;
-            if let ProblemModel::Bicycles(b) = &self.model {
+            if let Some(b) = bicycles {
                 min_dist = min_dist.min(b.min_pairwise_distance(&z)?);
             }
             y.copy_from_slice(&z);
@@ -252,7 +271,7 @@ impl ClosedLoop {
             traj.info.push(info);
             self.advance(t, h, &mut z, &u)?;
         }
-        if let ProblemModel::Bicycles(b) = &self.model {
+        if let Some(b) = bicycles {
             min_dist = min_dist.min(b.min_pairwise_distance(&z)?);
         }
         cost += self.model.terminal_cost(&z)?;
@@ -264,7 +283,7 @@ impl ClosedLoop {
             index,
             cost,
             target_error: self.model.target_error(&z)?,
-            min_pairwise_distance: bicycles.then_some(min_dist),
+            min_pairwise_distance: bicycles.map(|_| min_dist),
             iterations_mean: iters.iter().map(|&i| i as f64).sum::<f64>() / nt.max(1) as f64,
             iterations_max: iters.iter().copied().max().unwrap_or(0),
             max_iter_steps: traj
@@ -325,7 +344,7 @@ mod tests {
         let q = Quadrotor::<f64>::default();
         let model = ProblemModel::Quadrotor(q);
         let u = vec![0.5, 0.01, -0.02, 0.0];
-        let lp = ClosedLoop::new(model, Scenario::Nominal);
+        let lp = ClosedLoop::new(model, Scenario::Nominal).unwrap();
         let z0 = vec![0.05; 12];
         let (traj, res) = lp.run(&mut Constant(u.clone(), 12), 0, &z0).unwrap();
         // Independent forward Euler with the same rule.
@@ -354,6 +373,7 @@ mod tests {
         let u = vec![0.2, 0.5, -0.1, 0.3];
         let run = |s| {
             ClosedLoop::new(model, s)
+                .unwrap()
                 .run(&mut Constant(u.clone(), 8), 0, &mean)
                 .unwrap()
                 .0
@@ -385,12 +405,13 @@ mod tests {
         let u = vec![1.0, 0.0, 0.0, 0.0];
         let run = |s| {
             ClosedLoop::new(model, s)
+                .unwrap()
                 .run(&mut Constant(u.clone(), 12), 0, &z0)
                 .unwrap()
         };
         let (nom, _) = run(Scenario::Nominal);
         let (heavy, _) = run(Scenario::Mismatch {
-            parameter: crate::scenario::MismatchParameter::Mass,
+            parameter: crate::scenario::MismatchParameter::mass(),
             fraction: 0.2,
         });
         assert!(heavy.states.last().unwrap()[2] < nom.states.last().unwrap()[2]);
@@ -412,12 +433,14 @@ mod tests {
             seed: 1,
         });
         assert_eq!(noisy.states, nom.states);
-        assert!(Scenario::Rk4 { substeps: 0 }.validate(&model).is_err());
+        assert!(Scenario::Rk4 { substeps: 0 }
+            .validate(&model.into())
+            .is_err());
         assert!(Scenario::Mismatch {
-            parameter: crate::scenario::MismatchParameter::Wheelbase,
+            parameter: crate::scenario::MismatchParameter::wheelbase(),
             fraction: 0.1
         }
-        .validate(&model)
+        .validate(&model.into())
         .is_err());
     }
 
@@ -474,7 +497,10 @@ mod tests {
         let offset = [9.81, 0.0, 0.0, 0.0];
         let run = |s| {
             let mut p = feedback(12, &offset);
-            let (traj, res) = ClosedLoop::new(model, s).run(&mut p, 0, &z0).unwrap();
+            let (traj, res) = ClosedLoop::new(model, s)
+                .unwrap()
+                .run(&mut p, 0, &z0)
+                .unwrap();
             (traj, res, p.seen)
         };
         let (nom, nom_res, nom_seen) = run(Scenario::Nominal);
@@ -539,6 +565,7 @@ mod tests {
         let z0 = vec![0.0; 12];
         let run = |s| {
             ClosedLoop::new(model, s)
+                .unwrap()
                 .run(&mut Constant(vec![0.0; 4], 12), 0, &z0)
                 .unwrap()
                 .0
@@ -549,7 +576,7 @@ mod tests {
         let nominal = run(Scenario::Nominal);
         assert!(nominal < -1.0, "free fall: {nominal}");
         let gravity = run(Scenario::Mismatch {
-            parameter: MismatchParameter::Gravity,
+            parameter: MismatchParameter::gravity(),
             fraction: 0.2,
         });
         assert!(
@@ -557,7 +584,7 @@ mod tests {
             "{gravity} vs {nominal}"
         );
         let mass = run(Scenario::Mismatch {
-            parameter: MismatchParameter::Mass,
+            parameter: MismatchParameter::mass(),
             fraction: 0.2,
         });
         assert_eq!(mass, nominal);
@@ -572,6 +599,7 @@ mod tests {
         let u = vec![0.2, 0.0, -0.1, 0.0];
         let turn = |s| {
             let traj = ClosedLoop::new(model, s)
+                .unwrap()
                 .run(&mut Constant(u.clone(), 8), 0, &z0)
                 .unwrap()
                 .0;
@@ -580,7 +608,7 @@ mod tests {
         };
         let nominal = turn(Scenario::Nominal);
         let long = turn(Scenario::Mismatch {
-            parameter: crate::scenario::MismatchParameter::Wheelbase,
+            parameter: crate::scenario::MismatchParameter::wheelbase(),
             fraction: 0.25,
         });
         for (a, b) in nominal.iter().zip(&long) {
@@ -598,6 +626,7 @@ mod tests {
         let z0 = vec![0.0, 0.0, 0.3, 1.0, 1.0, 1.0, -0.2, 0.5];
         let (accel, torque) = (0.05, -0.02);
         let traj = ClosedLoop::new(model, Scenario::Disturbance { accel, torque })
+            .unwrap()
             .run(&mut Constant(vec![0.0; 4], 8), 0, &z0)
             .unwrap()
             .0;
@@ -611,6 +640,7 @@ mod tests {
         }
         let quad = ProblemModel::Quadrotor(Quadrotor::<f64>::default());
         let traj = ClosedLoop::new(quad, Scenario::Disturbance { accel: 0.0, torque })
+            .unwrap()
             .run(&mut Constant(vec![9.81, 0.0, 0.0, 0.0], 12), 0, &[0.0; 12])
             .unwrap()
             .0;

@@ -15,6 +15,7 @@
 //! | [`args`] | command-line value types both binaries accept (`--solver`) |
 //! | [`cli_fuzz`] | the command-line fuzz harness of both binaries' tests (issue 25) |
 //! | [`alloc_counter`] | the counting global allocator (peak heap) |
+//! | [`problems`] | [`problems::HostProblem`]: the built-in problems and those a user's crate registers |
 //! | [`process`] | process set-up shared by the binaries (SIGPIPE) |
 //!
 //! Errors are typed per module ([`atomic::WriteError`], [`states::StatesError`],
@@ -27,5 +28,6 @@ pub mod cli_fuzz;
 pub mod figure;
 pub mod float_serde;
 pub mod guard;
+pub mod problems;
 pub mod process;
 pub mod states;

@@ -46,3 +46,183 @@ pub fn dispatch(command: Command) -> Result<(), Error> {
         Command::Quickstart(a) => crate::quickstart::quickstart(&a),
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// The entry point of a user's problem
+// ---------------------------------------------------------------------------------------
+
+/// The subcommands of a problem's own program ([`ProblemApp`]).
+// Parsed once per process: the size difference between the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(clap::Subcommand, Debug)]
+pub enum ProblemCommand {
+    /// Train a controller; writes metrics.csv, summary.json, weights.json, controller.blob
+    /// and figures/loss.png to --out.
+    Train(crate::cli::TrainArgs),
+    /// Compute the loss gradient of trained weights on a set of states.
+    Grad(crate::cli::GradArgs),
+    /// Evaluate trained weights: closed-loop trajectory cost of each state of a states file.
+    Eval(crate::cli::EvalArgs),
+    /// Solve the open-loop optimal control problem from each state of a states file.
+    Optimal(crate::cli::OptimalArgs),
+    /// Draw initial states from the problem's initial distribution into a states file.
+    Sample(crate::cli::SampleArgs),
+    /// Write a controller blob from trained weights with f32, f16 or int8 weights.
+    Export(crate::cli::ExportArgs),
+    /// Closed-loop simulation of a blob's controller (f32, as on the target) against the
+    /// problem's plant (f64), under a scenario.
+    Simulate(firmware_sim::cli::SimulateArgs),
+    /// Print a blob's header (problem, network, solver, provenance).
+    Inspect(firmware_sim::cli::InspectArgs),
+    /// Build the blob into the Cortex-M4F image, run it under QEMU and compare it with the
+    /// host simulation; report instructions per step, flash, RAM and stack.
+    Pil(firmware_sim::cli::PilArgs),
+}
+
+/// The command line of a problem's own program.
+#[derive(clap::Parser, Debug)]
+pub struct ProblemCli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: ProblemCommand,
+}
+
+/// The tools for one problem type of a user's crate: `train`, `grad`, `eval`,
+/// `optimal`, `sample`, `export`, `simulate`, `inspect` and `pil`, with `--problem`
+/// set to it and its constants read from `--constants FILE.json` (docs/extending.md).
+///
+/// ```no_run
+/// # struct MyProblem;
+/// # impl host_support::problems::ProblemType for MyProblem {
+/// #     type F64 = controller_core::Quadrotor<f64>;
+/// #     type F32 = controller_core::Quadrotor<f32>;
+/// # }
+/// fn main() -> std::process::ExitCode {
+///     host_trainer::app::ProblemApp::new::<MyProblem>().run()
+/// }
+/// ```
+#[derive(Debug, Clone)]
+pub struct ProblemApp {
+    entry: host_support::problems::ProblemEntry,
+    registered: Result<(), host_support::problems::RegisterError>,
+    preset: Option<crate::config::Preset>,
+}
+
+impl ProblemApp {
+    /// The program for problem type `T` (registered here for the whole process).
+    pub fn new<T: host_support::problems::ProblemType>() -> Self {
+        Self {
+            entry: host_support::problems::ProblemEntry::of::<T>(),
+            registered: host_support::problems::register::<T>(),
+            preset: None,
+        }
+    }
+
+    /// What `train` does with no other flag (default:
+    /// [`crate::config::registered_default`]).
+    pub fn preset(mut self, preset: crate::config::Preset) -> Self {
+        self.preset = Some(preset);
+        self
+    }
+
+    /// Parses the process arguments, runs the command, prints an error as one
+    /// `error: …` line; exit code 0, 1 (the work failed) or 2 (bad flags or input).
+    pub fn run(self) -> std::process::ExitCode {
+        host_support::process::restore_default_sigpipe();
+        match self.run_from(std::env::args_os()) {
+            Ok(()) => std::process::ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::ExitCode::from(e.exit_code())
+            }
+        }
+    }
+
+    /// [`ProblemApp::run`] on `args` (the first is the program name), returning the error.
+    pub fn run_from<I, T>(self, args: I) -> Result<(), Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
+        use clap::{CommandFactory, FromArgMatches};
+        self.registered.clone().map_err(|e| {
+            Error::Usage(format!("this program's problem cannot be registered: {e}"))
+        })?;
+        if let Some(p) = &self.preset {
+            crate::config::register_preset(self.entry.id, p.clone());
+        }
+        let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+        let echoed: Vec<String> = args
+            .iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect();
+        let name = self.entry.name;
+        let constants = crate::cli::constants_help(&self.entry);
+        let mut command = ProblemCli::command()
+            .name(name)
+            .about(format!(
+                "Train, export, simulate and run on the target an optimal feedback controller for the {name} problem (id {})",
+                self.entry.id
+            ))
+            .after_help(constants.clone());
+        for sub in ["train", "optimal", "sample"] {
+            let constants = constants.clone();
+            command = command.mut_subcommand(sub, |c| {
+                c.mut_arg("problem", |a| a.default_value(name).required(false))
+                    .after_help(constants)
+            });
+        }
+        let matches = match command.try_get_matches_from(args) {
+            Ok(m) => m,
+            Err(e) => {
+                return crate::cli::parse_error(
+                    e,
+                    &echoed,
+                    "train, grad, eval, optimal, sample, export, simulate, inspect, pil",
+                )
+            }
+        };
+        let cli =
+            ProblemCli::from_arg_matches(&matches).map_err(|e| Error::Usage(e.to_string()))?;
+        match cli.command {
+            ProblemCommand::Train(a) => commands::run_train(a),
+            ProblemCommand::Grad(a) => commands::run_grad(a),
+            ProblemCommand::Eval(a) => commands::run_eval(a),
+            ProblemCommand::Optimal(a) => commands::run_optimal(a),
+            ProblemCommand::Sample(a) => commands::run_sample(a),
+            ProblemCommand::Export(a) => commands::run_export(a),
+            ProblemCommand::Simulate(a) => Ok(firmware_sim::commands::simulate(&a).map(drop)?),
+            ProblemCommand::Inspect(a) => Ok(firmware_sim::commands::inspect(&a)?),
+            ProblemCommand::Pil(a) => Ok(firmware_sim::commands::run_pil(&a).map(drop)?),
+        }
+    }
+}
+
+/// `fn main` of a problem's own program: [`ProblemApp`] for the problem type (with a
+/// [`preset`](ProblemApp::preset) if given), and the counting allocator that the
+/// training summary's peak-heap figure reads.
+///
+/// ```ignore
+/// host_trainer::problem_main!(pendulum_example::PendulumType);
+/// ```
+#[macro_export]
+macro_rules! problem_main {
+    ($problem:ty) => {
+        #[global_allocator]
+        static ALLOC: $crate::host_support::alloc_counter::CountingAlloc =
+            $crate::host_support::alloc_counter::CountingAlloc;
+        fn main() -> ::std::process::ExitCode {
+            $crate::app::ProblemApp::new::<$problem>().run()
+        }
+    };
+    ($problem:ty, preset = $preset:expr) => {
+        #[global_allocator]
+        static ALLOC: $crate::host_support::alloc_counter::CountingAlloc =
+            $crate::host_support::alloc_counter::CountingAlloc;
+        fn main() -> ::std::process::ExitCode {
+            $crate::app::ProblemApp::new::<$problem>()
+                .preset($preset)
+                .run()
+        }
+    };
+}

@@ -31,8 +31,13 @@ pub fn run_autodiff_bench(args: &BenchArgs) -> Result<(), Error> {
             init: config.network.init,
             ..BenchSettings::quadrotor_preset()
         };
+        let Some(model) = setup.model.built_in() else {
+            return Err(Error::usage(
+                "bench --autodiff compares the built-in problems' hand-written derivatives; a registered problem has none here",
+            ));
+        };
         let report = bench_autodiff(
-            &setup.model,
+            model,
             setup.shape,
             &settings,
             setup.engine_config(setup.mode),

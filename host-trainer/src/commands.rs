@@ -23,6 +23,7 @@ use crate::config::TrainConfig;
 use controller_core::fixed_point::Method;
 use controller_core::Problem;
 use host_support::atomic::ensure_dir;
+use host_support::problems::HostProblem;
 
 use crate::engine::optimal::{OpenLoopSettings, OpenLoopTermination};
 use crate::engine::{Engine, EngineConfig, GradientMode, WarmStart};
@@ -260,11 +261,11 @@ fn load_weights_and_states(
 }
 
 /// The built-in problem of loaded weights (`path` names the file in the error).
-fn built_in_problem(
+fn header_problem(
     header: &controller_core::blob::BlobHeader,
     path: &Path,
-) -> Result<controller_core::ProblemModel<f64>, Error> {
-    crate::export::built_in_problem(header).map_err(|e| Error::input(path, e.to_string()))
+) -> Result<HostProblem<f64>, Error> {
+    crate::export::header_problem(header).map_err(|e| Error::input(path, e.to_string()))
 }
 
 /// The solver settings of a header with the command line's overrides.
@@ -320,7 +321,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
     let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
     let (settings, method) = solver_settings(&header, &args.solver)?;
     let mode = crate::training::engine_mode(gradient.mode, gradient.unroll_k);
-    let model = built_in_problem(&header, &args.weights)?;
+    let model = header_problem(&header, &args.weights)?;
     let engine = Engine::new(
         &model,
         header.network,
@@ -509,7 +510,7 @@ pub fn evaluate_costs(
     let mut config = EngineConfig::new(GradientMode::Implicit, settings);
     config.warm_start = WarmStart::PreviousStep;
     config.method = method;
-    let model = crate::export::built_in_problem(header)
+    let model = crate::export::header_problem(header)
         .map_err(|e| Error::Usage(format!("the weights' problem: {e}")))?;
     let engine = Engine::new(&model, header.network, params, config)?;
     Ok(engine.loss_only(states.as_flat())?.costs)
@@ -566,7 +567,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
             check_readable(path, "weights file (DIR/weights.json of a training run)")?;
             let (header, params) = crate::export::load_weights_json(path)
                 .map_err(|e| Error::input(path, e.to_string()))?;
-            let theirs = built_in_problem(&header, path)?;
+            let theirs = header_problem(&header, path)?;
             let same = theirs.state_dim() == model.state_dim()
                 && theirs.control_dim() == model.control_dim()
                 && theirs.steps() == model.steps();

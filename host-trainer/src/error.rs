@@ -69,6 +69,15 @@ pub enum Error {
 }
 
 impl Error {
+    /// The process exit code of this error: 2 when the caller can fix it (flags, input
+    /// files), 1 when the work itself failed.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Usage(_) | Error::Input { .. } => 2,
+            _ => 1,
+        }
+    }
+
     /// Shorthand for a [`Error::Usage`] from anything printable.
     pub fn usage(msg: impl Into<String>) -> Self {
         Error::Usage(msg.into())

@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 use controller_core::blob::v1::HeaderV1;
 use controller_core::blob::{self, AlignedBytes, Blob, BlobError, BlobHeader};
 use controller_core::value_net::{Tensor, TensorInfo};
-use controller_core::ProblemModel;
+use host_support::problems::HostProblem;
 use serde::{Deserialize, Serialize};
 
 use host_support::atomic::{write_atomic, WriteError};
@@ -382,19 +382,20 @@ pub fn weights_to_json(header: &BlobHeader, params: &[f64]) -> Result<String, Ex
 }
 
 /// The header and the flat parameter vector from `weights.json` text, validated, its
-/// problem one of the built-in ones ([`built_in_problem`]).
+/// problem one this program knows ([`header_problem`]).
 pub fn weights_from_json(text: &str) -> Result<(BlobHeader, Vec<f64>), ExportError> {
     let file = WeightsFile::from_json(text)?;
-    built_in_problem(&file.header)?;
+    header_problem(&file.header)?;
     let params = file.params()?;
     Ok((file.header, params))
 }
 
-/// The built-in problem of a header's record, checked against the header (n, m,
-/// bounds): a record of another problem is refused with its id and name
+/// The problem of a header's record (built in, or registered with
+/// [`host_support::problems::register`]), checked against the header (n, m, bounds): a
+/// record of another problem is refused with its id and name
 /// ([`BlobError::UnknownProblem`]), a constant outside its domain with its name and
 /// domain ([`BlobError::Constant`]).
-pub fn built_in_problem(header: &BlobHeader) -> Result<ProblemModel<f64>, ExportError> {
+pub fn header_problem(header: &BlobHeader) -> Result<HostProblem<f64>, ExportError> {
     Ok(header.read_problem()?)
 }
 
@@ -448,7 +449,7 @@ pub fn write_blob(header: &BlobHeader, params: &[f64]) -> Result<Vec<u8>, Export
 /// widened to f64.
 pub fn read_blob(bytes: &[u8]) -> Result<(BlobHeader, Vec<f64>), ExportError> {
     let blob = Blob::decode(bytes)?;
-    built_in_problem(blob.header())?;
+    header_problem(blob.header())?;
     let params = blob.weight_iter().map(f64::from).collect();
     Ok((blob.into_header(), params))
 }

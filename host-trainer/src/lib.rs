@@ -54,3 +54,7 @@ pub mod quickstart;
 pub mod training;
 
 pub use error::Error;
+/// The simulator and the PIL runner, for the programs [`app::ProblemApp`] builds.
+pub use firmware_sim;
+/// The host plumbing, with the registry of problem types ([`host_support::problems`]).
+pub use host_support;

@@ -5,7 +5,6 @@
 use std::process::ExitCode;
 
 use host_support::alloc_counter::CountingAlloc;
-use host_trainer::Error;
 
 /// Every allocation of the process is counted, so `peak_heap_bytes` is exact.
 #[global_allocator]
@@ -17,15 +16,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(exit_code(&e))
+            ExitCode::from(e.exit_code())
         }
-    }
-}
-
-/// 2 when the caller can fix it (flags, input files), 1 when the work itself failed.
-fn exit_code(e: &Error) -> u8 {
-    match e {
-        Error::Usage(_) | Error::Input { .. } => 2,
-        _ => 1,
     }
 }

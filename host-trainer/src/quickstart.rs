@@ -77,7 +77,7 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
     let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, Error> {
         let scenario = ScenarioArgs {
             scenario: kind,
-            parameter: Some(MismatchParameter::Mass),
+            parameter: Some(MismatchParameter::mass()),
             fraction: Some(0.1),
             ..ScenarioArgs::default()
         };

@@ -22,8 +22,8 @@ use std::time::Instant;
 
 use controller_core::blob::{BlobHeader, GradientMode as BlobMode, Provenance};
 use controller_core::fixed_point::{FixedPointSettings, Method};
-use controller_core::models::ProblemModel;
 use controller_core::{NetworkShape, Problem};
+use host_support::problems::HostProblem;
 
 use crate::checkpoint::{Checkpoint, Counters as RunCounters, CHECKPOINT_FORMAT_VERSION};
 use crate::config::{GradMode, TrainConfig};
@@ -42,8 +42,8 @@ use host_support::states::{epoch_seed, StateSet};
 /// Everything derived from a [`TrainConfig`] that the engine needs.
 #[derive(Clone, Debug)]
 pub struct Setup {
-    /// The problem model (controller-core's).
-    pub model: ProblemModel<f64>,
+    /// The problem model (controller-core's for a built-in problem).
+    pub model: HostProblem<f64>,
     /// The network shape.
     pub shape: NetworkShape,
     /// The fixed-point settings.
@@ -138,7 +138,7 @@ impl Setup {
                 f64::MAX
             },
         };
-        BlobHeader::new(self.model, self.shape, self.fixed_point, provenance)
+        BlobHeader::new(self.model.clone(), self.shape, self.fixed_point, provenance)
             .map_err(|e| Error::runtime(format!("cannot describe the trained controller: {e}")))
     }
 }

@@ -98,7 +98,7 @@ fn costs_of(
     states: &Path,
 ) -> Vec<f64> {
     let set = read_states(states, model.state_dim()).unwrap();
-    let lp = ClosedLoop::new(model, Scenario::Nominal);
+    let lp = ClosedLoop::new(model, Scenario::Nominal).expect("the nominal scenario applies");
     set.iter()
         .enumerate()
         .map(|(i, z0)| lp.run(policy, i, z0).unwrap().1.cost)
@@ -144,7 +144,7 @@ fn closed_loop(bytes: &[u8], states: &Path) -> Run {
     let model =
         controller_core::ProblemModel::<f64>::from_record(&controller.header().problem).unwrap();
     let set = read_states(states, model.state_dim()).unwrap();
-    let lp = ClosedLoop::new(model, Scenario::Nominal);
+    let lp = ClosedLoop::new(model, Scenario::Nominal).expect("the nominal scenario applies");
     let mut policy = blob.policy().unwrap();
     let mut run = Run {
         costs: Vec::new(),

@@ -149,7 +149,7 @@ fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
         "{name}: non-finite or non-positive figures {got:?}"
     );
     let model = controller_core::ProblemModel::<f64>::from_record(&header.problem).unwrap();
-    let lp = ClosedLoop::new(model, Scenario::Nominal);
+    let lp = ClosedLoop::new(model, Scenario::Nominal).expect("the nominal scenario applies");
     let mut zero = ZeroControl(model.state_dim(), model.control_dim());
     let idle = mean(
         set.iter()

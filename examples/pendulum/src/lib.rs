@@ -282,3 +282,31 @@ impl<S: Real> RecordedProblem<S> for Pendulum<S> {
         })
     }
 }
+
+/// What the pendulum's program (`src/bin/pendulum.rs`, feature `tools`) trains with.
+#[cfg(feature = "tools")]
+pub mod tools {
+    extern crate std;
+
+    use host_trainer::config::{registered_default, GradMode, Preset, SchedulerConfig};
+
+    /// The pendulum's training preset: the quadrotor's (the paper's JFB through the
+    /// plain gradient iteration), with a cosine schedule from 10⁻² over 300 epochs on
+    /// 100 fixed states, which fits a problem of two states in under a minute.
+    pub fn preset() -> Preset {
+        let epochs = 300;
+        Preset {
+            epochs,
+            lr: 1e-2,
+            scheduler: SchedulerConfig::Cosine {
+                min_lr: 1e-4,
+                period: epochs,
+                restart_mult: None,
+            },
+            batch: 100,
+            mode: GradMode::Jfb,
+            val_every: 25,
+            ..registered_default()
+        }
+    }
+}

@@ -43,7 +43,7 @@ pub use experiment::{
     ExperimentArgs, ExperimentKind, DEFAULT_MAX_HEAP_GIB, DEFAULT_REFERENCE_STATES,
 };
 pub use host_support::args::{BlobElement, SolverMethod};
-pub use problem::ProblemArgs;
+pub use problem::{constants_help, read_constants, ProblemArgs, ProblemChoice};
 pub use quickstart::QuickstartArgs;
 pub use tools::{BenchArgs, BenchPreset, EvalArgs, ExportArgs, GradArgs, OptimalArgs, SampleArgs};
 pub use train::{GradientArgs, NetworkArgs, SolverArgs, SolverOverrides, TrainArgs};
@@ -138,27 +138,39 @@ where
         .collect();
     match Cli::try_parse_from(args) {
         Ok(cli) => Ok(Some(cli)),
-        Err(e) => match e.kind() {
-            ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
-                // A closed stdout (e.g. `| head`) is not worth an error.
-                let _ = e.print();
-                Ok(None)
-            }
-            ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
-                let _ = e.print();
-                Err(Error::Usage(
-                    "no subcommand given; choose one of train, grad, eval, optimal, bench, sample, export, experiment, quickstart (see --help)"
-                        .to_owned(),
-                ))
-            }
-            _ => {
-                let text = e.render().to_string();
-                let text = text.trim_end();
-                let text = text.strip_prefix("error: ").unwrap_or(text);
-                Err(Error::Usage(host_support::guard::shorten_echoed_args(
-                    text, &echoed,
-                )))
-            }
-        },
+        Err(e) => parse_error(
+            e,
+            &echoed,
+            "train, grad, eval, optimal, bench, sample, export, experiment, quickstart",
+        )
+        .map(|()| None),
+    }
+}
+
+/// A clap error as this program reports it: help and the version are printed and are
+/// not errors (`Ok`); a missing subcommand prints the help and is a usage error; every
+/// other error is clap's message (without its `error: ` prefix, values echoed at most 80
+/// characters long).
+pub fn parse_error(e: clap::Error, echoed: &[String], subcommands: &str) -> Result<(), Error> {
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            // A closed stdout (e.g. `| head`) is not worth an error.
+            let _ = e.print();
+            Ok(())
+        }
+        ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            Err(Error::Usage(format!(
+                "no subcommand given; choose one of {subcommands} (see --help)"
+            )))
+        }
+        _ => {
+            let text = e.render().to_string();
+            let text = text.trim_end();
+            let text = text.strip_prefix("error: ").unwrap_or(text);
+            Err(Error::Usage(host_support::guard::shorten_echoed_args(
+                text, echoed,
+            )))
+        }
     }
 }

@@ -1,10 +1,21 @@
 //! `--problem` and the problem's constants: the flags, and their resolution into a
 //! [`ProblemConfig`] (controller-core's defaults for the constants not given).
+//!
+//! `--problem` names a built-in problem or one that the program registered
+//! ([`host_support::problems::register`]); a registered problem takes its constants from
+//! a JSON file (`--constants FILE`, every constant given) or its defaults.
 
 use std::f64::consts::FRAC_PI_2;
+use std::path::{Path, PathBuf};
 
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::Args;
 use controller_core::limits;
+use controller_core::record::{
+    check_constants, Constants, ProblemRecord, RecordError, RecordFault,
+};
+use host_support::problems::HostProblem;
+use host_support::problems::{self, ProblemEntry};
 
 use super::validate::*;
 use super::*;
@@ -14,9 +25,16 @@ use super::*;
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Problem")]
 pub struct ProblemArgs {
-    /// Optimal control problem (docs/problems.md).
-    #[arg(long, value_enum)]
-    pub problem: ProblemKind,
+    /// Optimal control problem (docs/problems.md; a program built for a problem of its
+    /// own lists it too).
+    #[arg(long, value_parser = problem_parser())]
+    pub problem: ProblemChoice,
+
+    /// A registered problem's constants: a JSON object that gives every constant by name,
+    /// e.g. {"horizon": 3.0, "steps": 60, …} (the names, defaults and domains are in
+    /// --help). Without it, the defaults.
+    #[arg(long, value_name = "FILE.json")]
+    pub constants: Option<PathBuf>,
 
     /// Number of bicycles N (1 to 1000; bicycles only). State dimension n = 4N. [default: 5]
     #[arg(long, value_name = "N")]
@@ -143,12 +161,142 @@ pub struct ProblemArgs {
     pub interaction_radius: Option<f64>,
 }
 
+/// The value of `--problem`: a built-in problem or a registered one.
+#[derive(Clone, Copy, Debug)]
+pub enum ProblemChoice {
+    /// The quadrotor or the bicycles.
+    BuiltIn(ProblemKind),
+    /// A problem type the program registered.
+    Registered(ProblemEntry),
+}
+
+impl PartialEq for ProblemChoice {
+    fn eq(&self, other: &Self) -> bool {
+        match (self, other) {
+            (Self::BuiltIn(a), Self::BuiltIn(b)) => a == b,
+            (Self::Registered(a), Self::Registered(b)) => a.id == b.id,
+            _ => false,
+        }
+    }
+}
+
+impl From<ProblemKind> for ProblemChoice {
+    fn from(kind: ProblemKind) -> Self {
+        Self::BuiltIn(kind)
+    }
+}
+
+/// `--problem`'s parser: the built-in names and those registered when the command line
+/// is built (so `--help` lists them).
+pub fn problem_parser() -> impl TypedValueParser<Value = ProblemChoice> {
+    let mut values = vec![
+        PossibleValue::new("quadrotor")
+            .help("Quadrotor with exponential running cost (n = 12, m = 4)"),
+        PossibleValue::new("bicycles")
+            .help("N bicycles swapping places on a circle (n = 4N, m = 2N)"),
+    ];
+    for e in problems::registered() {
+        values.push(PossibleValue::new(e.name).help(format!("registered problem (id {})", e.id)));
+    }
+    PossibleValuesParser::new(values).map(|name: String| match name.as_str() {
+        "quadrotor" => ProblemChoice::BuiltIn(ProblemKind::Quadrotor),
+        "bicycles" => ProblemChoice::BuiltIn(ProblemKind::Bicycles),
+        // Only the possible values above reach here.
+        other => problems::find(other)
+            .map(ProblemChoice::Registered)
+            .unwrap_or(ProblemChoice::BuiltIn(ProblemKind::Quadrotor)),
+    })
+}
+
+/// The most bytes a constants file may have (48 constants need a few KiB).
+pub const MAX_CONSTANTS_FILE_BYTES: u64 = 1 << 20;
+
+/// The record of a registered problem from a constants file: every constant given,
+/// none unknown or twice, each in its domain. The messages name the constant, its
+/// domain and default.
+pub fn read_constants(path: &Path, entry: &ProblemEntry) -> Result<ProblemRecord, Error> {
+    let bytes = host_support::guard::read_limited(path, MAX_CONSTANTS_FILE_BYTES, "constants file")
+        .map_err(|e| Error::input(path, e.to_string()))?;
+    let text = std::str::from_utf8(&bytes)
+        .map_err(|_| Error::input(path, "a constants file is JSON text (UTF-8)"))?;
+    let constants: Constants = serde_json::from_str(text).map_err(|e| {
+        Error::input(
+            path,
+            format!(
+                "not a constants file: {e}; write a JSON object of numbers, one per constant of {} (see --help)",
+                entry.name
+            ),
+        )
+    })?;
+    let mut record = entry
+        .default_record()
+        .map_err(|e| Error::input(path, e.to_string()))?;
+    record.constants = constants;
+    check_constants(&record, entry.constants).map_err(|e| constant_error(path, entry, e))?;
+    Ok(record)
+}
+
+/// A record error of a constants file, with the constant's domain and default.
+fn constant_error(path: &Path, entry: &ProblemEntry, e: RecordError) -> Error {
+    let RecordError::Constant(c) = e else {
+        return Error::input(path, e.to_string());
+    };
+    let spec = entry.constants.iter().find(|s| c.constant == *s.name);
+    let msg = match (c.fault, spec) {
+        (RecordFault::Unknown, _) => format!(
+            "constant `{}` is not a constant of {}; its constants are {}",
+            c.constant,
+            entry.name,
+            entry.constants.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
+        ),
+        (RecordFault::Missing, Some(s)) => format!(
+            "constant `{}` ({}) is missing: the file must give every constant of {} (its default is {}, its domain [{:e}, {:e}])",
+            c.constant, s.doc, entry.name, s.default, s.domain.min, s.domain.max
+        ),
+        (_, Some(s)) => format!("{c}; {} (default {})", s.doc, s.default),
+        (_, None) => c.to_string(),
+    };
+    Error::input(path, msg)
+}
+
+/// The constants of a registered problem for `--help`: name, default, domain, meaning.
+pub fn constants_help(entry: &ProblemEntry) -> String {
+    let mut s = format!(
+        "Constants of {} (id {}), for --constants FILE.json (every one given):\n",
+        entry.name, entry.id
+    );
+    for c in entry.constants {
+        s.push_str(&format!(
+            "  {:<24} default {:<10} domain [{:e}, {:e}]{}  {}\n",
+            c.name,
+            c.default,
+            c.domain.min,
+            c.domain.max,
+            if c.kind == controller_core::record::ConstantKind::Count {
+                ", whole"
+            } else {
+                ""
+            },
+            c.doc
+        ));
+    }
+    s
+}
+
 impl ProblemArgs {
+    /// The built-in problem chosen, if it is one.
+    fn kind(&self) -> Option<ProblemKind> {
+        match self.problem {
+            ProblemChoice::BuiltIn(k) => Some(k),
+            ProblemChoice::Registered(_) => None,
+        }
+    }
+
     /// Number of bicycles (validated), or `None` for the quadrotor.
     fn bicycle_count(&self) -> Result<Option<usize>, Error> {
-        match self.problem {
-            ProblemKind::Quadrotor => Ok(None),
-            ProblemKind::Bicycles => {
+        match self.kind() {
+            None | Some(ProblemKind::Quadrotor) => Ok(None),
+            Some(ProblemKind::Bicycles) => {
                 let n = self.bicycles.unwrap_or(BIKE_DEFAULT_COUNT);
                 if (1..=BIKE_MAX_COUNT).contains(&n) {
                     Ok(Some(n))
@@ -164,8 +312,71 @@ impl ProblemArgs {
         }
     }
 
+    /// A registered problem: the constants file or the defaults; the built-in problems'
+    /// constant flags are refused (they are not this problem's).
+    fn resolve_registered(&self, entry: &ProblemEntry) -> Result<ProblemConfig, Error> {
+        reject_foreign(
+            entry.name,
+            &[
+                ("bicycles", self.bicycles.is_some()),
+                ("horizon", self.horizon.is_some()),
+                ("nt", self.nt.is_some()),
+                ("terminal-weight", self.terminal_weight.is_some()),
+                ("init-std", self.init_std.is_some()),
+                ("mass", self.mass.is_some()),
+                ("gravity", self.gravity.is_some()),
+                ("beta", self.beta.is_some()),
+                ("target", self.target.is_some()),
+                ("wheelbase", self.wheelbase.is_some()),
+                ("delta-max", self.delta_max.is_some()),
+                ("accel-max", self.accel_max.is_some()),
+                ("radius", self.radius.is_some()),
+                ("tracking-weight", self.tracking_weight.is_some()),
+                ("interaction-weight", self.interaction_weight.is_some()),
+                ("interaction-radius", self.interaction_radius.is_some()),
+            ],
+        )
+        .map_err(|e| match e {
+            Error::Usage(m) => Error::Usage(format!(
+                "{m}; {}'s constants come from --constants FILE.json",
+                entry.name
+            )),
+            e => e,
+        })?;
+        let record = match &self.constants {
+            Some(path) => read_constants(path, entry)?,
+            None => entry.default_record().map_err(|e| {
+                Error::Usage(format!(
+                    "the defaults of problem {} are not valid: {e}",
+                    entry.name
+                ))
+            })?,
+        };
+        let config = ProblemConfig::from_record(&record).map_err(|e| match &self.constants {
+            Some(path) => constant_error(path, entry, e),
+            None => Error::Usage(format!(
+                "the defaults of problem {} are not usable: {e}",
+                entry.name
+            )),
+        })?;
+        checked_problem(config)
+    }
+
     /// The problem instance: the flags given, docs/problems.md's constants for the rest.
     pub fn resolve(&self) -> Result<ProblemConfig, Error> {
+        let kind = match self.problem {
+            ProblemChoice::Registered(entry) => return self.resolve_registered(&entry),
+            ProblemChoice::BuiltIn(kind) => kind,
+        };
+        if self.constants.is_some() {
+            return Err(Error::Usage(format!(
+                "--constants is for a registered problem's constants; the {}'s have their own flags (see --help)",
+                match kind {
+                    ProblemKind::Quadrotor => "quadrotor",
+                    ProblemKind::Bicycles => "bicycles",
+                }
+            )));
+        }
         let horizon = self
             .horizon
             .map(|v| within("horizon", &limits::HORIZON, v))
@@ -182,7 +393,7 @@ impl ProblemArgs {
             .init_std
             .map(|v| non_negative("init-std", "the initial standard deviation", v))
             .transpose()?;
-        match self.problem {
+        match kind {
             ProblemKind::Quadrotor => {
                 reject_foreign(
                     "quadrotor",
@@ -312,11 +523,16 @@ impl ProblemArgs {
 /// The resolved problem against controller-core's limits (the ones the blob decoder
 /// applies, so that a run's blob always loads): catches what no single flag check does.
 fn checked_problem(problem: ProblemConfig) -> Result<ProblemConfig, Error> {
-    controller_core::blob::validate_model(&problem.to_model())
-        .and_then(|()| {
-            controller_core::blob::validate_model(&problem.to_model().cast::<f32>())
-        })
-        .map_err(|e| {
+    let checked = match problem.to_model() {
+        HostProblem::BuiltIn(m) => controller_core::blob::validate_model(&m)
+            .and_then(|()| controller_core::blob::validate_model(&m.cast::<f32>())),
+        registered => registered
+            .record()
+            .and_then(|_| registered.cast::<f32>())
+            .map(drop)
+            .map_err(Into::into),
+    };
+    checked.map_err(|e| {
             Error::Usage(format!(
                 "the problem's constants are outside the limits a controller blob accepts: {e}; change the flag that sets it"
             ))

@@ -469,11 +469,7 @@ impl TrainArgs {
     /// The complete run configuration: flags, then presets, then docs/problems.md constants.
     pub fn resolve(&self) -> Result<TrainConfig, Error> {
         let problem = self.problem.resolve()?;
-        let bicycles = match &problem {
-            ProblemConfig::Bicycles(b) => b.count,
-            ProblemConfig::Quadrotor(_) => 0,
-        };
-        let preset = preset(problem.kind(), bicycles);
+        let preset = preset_of(&problem);
         let network = self.network.resolve(problem.state_dim(), preset.init)?;
         let solver = self.solver.resolve(&preset.solver)?;
         let mut gradient = self

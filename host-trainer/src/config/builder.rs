@@ -27,10 +27,10 @@ use host_support::states::validation_seed;
 use crate::config::DEFAULT_TIME_SCALE;
 
 use super::{
-    preset, BlobElement, GradMode, GradientConfig, NetworkConfig, ProblemConfig, SchedulerConfig,
-    SolverConfig, TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY, DEFAULT_DEPTH,
-    DEFAULT_JFB_STEPS, DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K, DEFAULT_VAL_SIZE,
-    DEFAULT_WIDTH,
+    preset_of, BlobElement, GradMode, GradientConfig, NetworkConfig, ProblemConfig,
+    SchedulerConfig, SolverConfig, TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY,
+    DEFAULT_DEPTH, DEFAULT_JFB_STEPS, DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K,
+    DEFAULT_VAL_SIZE, DEFAULT_WIDTH,
 };
 
 /// The largest learning rate a run accepts (a larger one diverges at the first step).
@@ -73,11 +73,7 @@ impl TrainConfig {
     /// What `train --problem …` does with no other flag: the problem's preset
     /// ([`preset()`]) and the run defaults of this module.
     pub fn preset(problem: ProblemConfig) -> TrainConfig {
-        let bicycles = match &problem {
-            ProblemConfig::Bicycles(b) => b.count,
-            ProblemConfig::Quadrotor(_) => 0,
-        };
-        let p = preset(problem.kind(), bicycles);
+        let p = preset_of(&problem);
         let rank = DEFAULT_RANK_CAP.min(problem.state_dim() + 1);
         let mut config = TrainConfig {
             problem,
@@ -185,7 +181,7 @@ impl TrainConfig {
     /// The first invalid field, with its path and requirement.
     pub fn validate(self) -> Result<Self, ConfigError> {
         let model = self.problem.to_model();
-        controller_core::blob::validate_model(&model).map_err(|e| match e {
+        controller_core::blob::ToRecord::record(&model).map_err(|e| match e {
             controller_core::BlobError::Constant(c) => ConfigError::new(
                 "problem",
                 format!("{} = {}", c.constant, c.value),
@@ -402,6 +398,6 @@ mod tests {
             SchedulerConfig::Cosine { period: 123, .. }
         ));
         assert_eq!(c.training.val_seed, validation_seed(7));
-        assert_eq!(c.problem.kind(), ProblemKind::Bicycles);
+        assert_eq!(c.problem.kind(), Some(ProblemKind::Bicycles));
     }
 }

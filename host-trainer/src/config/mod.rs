@@ -29,11 +29,12 @@ pub use builder::ConfigError;
 pub use controller_core::fixed_point::Method;
 pub use host_support::args::BlobElement;
 pub use preset::{
-    preset, Preset, BICYCLES20_EPOCHS, BICYCLES_EPOCHS, BICYCLES_VAL_EVERY, COSINE_MIN_LR,
-    QUADROTOR_VAL_EVERY,
+    preset, preset_of, register_preset, registered_default, Preset, BICYCLES20_EPOCHS,
+    BICYCLES_EPOCHS, BICYCLES_VAL_EVERY, COSINE_MIN_LR, QUADROTOR_VAL_EVERY,
 };
 pub use problem::{
-    BicyclesConfig, ProblemConfig, ProblemKind, QuadrotorConfig, BIKE_DEFAULT_COUNT, BIKE_MAX_COUNT,
+    BicyclesConfig, ProblemConfig, ProblemKind, QuadrotorConfig, RecordConfig, BIKE_DEFAULT_COUNT,
+    BIKE_MAX_COUNT,
 };
 
 // Defaults that are not part of a preset. Public so that other tools and tests use the

@@ -4,7 +4,7 @@
 use crate::network::Precision;
 use controller_core::fixed_point::Method;
 
-use super::{GradMode, InitConfig, ProblemKind, SchedulerConfig, SolverConfig};
+use super::{GradMode, InitConfig, ProblemConfig, ProblemKind, SchedulerConfig, SolverConfig};
 
 /// Validation interval of the quadrotor preset: one validation of 500 states costs about
 /// 3.3 training epochs (2.0 s against 0.6 s per epoch, measured), so every 50 epochs it
@@ -129,3 +129,43 @@ pub const BICYCLES_EPOCHS: u64 = 800;
 
 /// Epochs of the 20-bicycle preset.
 pub const BICYCLES20_EPOCHS: u64 = 2000;
+
+/// The preset of a run's problem: [`preset()`] for a built-in one, the one registered
+/// with [`register_preset`] for a registered problem, or else [`registered_default`].
+pub fn preset_of(problem: &ProblemConfig) -> Preset {
+    match problem {
+        ProblemConfig::Quadrotor(_) => preset(ProblemKind::Quadrotor, 0),
+        ProblemConfig::Bicycles(b) => preset(ProblemKind::Bicycles, b.count),
+        ProblemConfig::Record(r) => {
+            let id = r.record().id;
+            let list = match PRESETS.read() {
+                Ok(list) => list,
+                Err(poisoned) => poisoned.into_inner(),
+            };
+            list.iter()
+                .find(|(i, _)| *i == id)
+                .map(|(_, p)| p.clone())
+                .unwrap_or_else(registered_default)
+        }
+    }
+}
+
+static PRESETS: std::sync::RwLock<Vec<(u32, Preset)>> = std::sync::RwLock::new(Vec::new());
+
+/// Sets the preset of the registered problem with record id `id` (what `train` does for
+/// it with no other flag); the last call wins.
+pub fn register_preset(id: u32, preset: Preset) {
+    let mut list = match PRESETS.write() {
+        Ok(list) => list,
+        Err(poisoned) => poisoned.into_inner(),
+    };
+    list.retain(|(i, _)| *i != id);
+    list.push((id, preset));
+}
+
+/// The preset of a registered problem that registers none: the quadrotor's (the
+/// paper's: JFB through the plain gradient iteration, Adam at 10⁻³ on 50 fixed states,
+/// 600 epochs), which assumes nothing of the problem's Hessian.
+pub fn registered_default() -> Preset {
+    preset(ProblemKind::Quadrotor, 0)
+}

@@ -4,14 +4,18 @@
 //! (docs/problems.md); [`ProblemConfig`] is the serde form that `summary.json` and the
 //! checkpoints keep (field names `nt`, `delta_max`, `init_std`, as run files have always
 //! had them), converted both ways with [`ProblemConfig::from_model`] and
-//! [`ProblemConfig::to_model`].
+//! [`ProblemConfig::to_model`]. A problem type that a user's crate registered
+//! ([`host_support::problems::register`]) is [`ProblemConfig::Record`]: its record, as
+//! blobs keep it.
 
 use clap::ValueEnum;
 use controller_core::models::{
     Bicycles, ProblemModel, Quadrotor, BICYCLE_CONTROL_DIM, BICYCLE_STATE_DIM,
     QUADROTOR_CONTROL_DIM, QUADROTOR_STATE_DIM,
 };
+use controller_core::record::{ProblemRecord, RecordError};
 use controller_core::Problem;
+use host_support::problems::{HostProblem, Registered};
 use host_support::states::{sample_states, InvalidDistribution, StateSet};
 use serde::{Deserialize, Serialize};
 
@@ -80,6 +84,59 @@ pub struct BicyclesConfig {
     pub nt: usize,
 }
 
+/// A registered problem (a user's crate's, [`host_support::problems`]) with its
+/// constants: run files keep its record (`{"kind": "record", "id": …, "name": …,
+/// "constants": {…}}`), and reading one back builds the problem through the registry,
+/// so a record that this program does not know, or with a bad constant, is refused
+/// when the file is read.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ProblemRecord", into = "ProblemRecord")]
+pub struct RecordConfig(Registered<f64>);
+
+impl RecordConfig {
+    /// The registered problem of `record`: [`RecordError::UnknownProblem`] for a record
+    /// no registered type reads (built-in records included: they have their own
+    /// [`ProblemConfig`] variants).
+    pub fn new(record: &ProblemRecord) -> Result<Self, RecordError> {
+        match HostProblem::<f64>::from_record(record)? {
+            HostProblem::Registered(r) => Ok(Self(r)),
+            HostProblem::BuiltIn(_) => Err(RecordError::UnknownProblem {
+                id: record.id,
+                name: record.name,
+            }),
+        }
+    }
+
+    /// The record.
+    pub fn record(&self) -> &ProblemRecord {
+        self.0.record()
+    }
+
+    /// The problem.
+    pub fn problem(&self) -> &Registered<f64> {
+        &self.0
+    }
+}
+
+impl TryFrom<ProblemRecord> for RecordConfig {
+    type Error = String;
+    fn try_from(record: ProblemRecord) -> Result<Self, String> {
+        Self::new(&record).map_err(|e| match e {
+            RecordError::UnknownProblem { .. } => format!(
+                "{e}: this program knows {}",
+                host_support::problems::known_problems()
+            ),
+            e => e.to_string(),
+        })
+    }
+}
+
+impl From<RecordConfig> for ProblemRecord {
+    fn from(c: RecordConfig) -> Self {
+        c.record().clone()
+    }
+}
+
 /// A fully specified problem instance.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -88,6 +145,8 @@ pub enum ProblemConfig {
     Quadrotor(QuadrotorConfig),
     /// N bicycles.
     Bicycles(BicyclesConfig),
+    /// A registered problem, by its record.
+    Record(RecordConfig),
 }
 
 impl ProblemConfig {
@@ -132,40 +191,30 @@ impl ProblemConfig {
         }
     }
 
-    /// The controller-core model with these constants: the one definition of the
-    /// problem that the engine, the blob and the simulator use.
-    pub fn to_model(&self) -> ProblemModel<f64> {
+    /// The problem with these constants: the one definition of the problem that the
+    /// engine, the blob and the simulator use (controller-core's model for the built-in
+    /// problems).
+    pub fn to_model(&self) -> HostProblem<f64> {
         match self {
-            ProblemConfig::Quadrotor(q) => {
-                let mut target = [0.0; QUADROTOR_STATE_DIM];
-                for (t, &v) in target.iter_mut().zip(&q.target) {
-                    *t = v;
-                }
-                ProblemModel::Quadrotor(Quadrotor {
-                    mass: q.mass,
-                    gravity: q.gravity,
-                    beta: q.beta,
-                    terminal_weight: q.terminal_weight,
-                    target,
-                    initial_std: q.init_std,
-                    horizon: q.horizon,
-                    steps: q.nt,
-                })
-            }
-            ProblemConfig::Bicycles(b) => ProblemModel::Bicycles(Bicycles {
-                count: b.count,
-                wheelbase: b.wheelbase,
-                steer_max: b.delta_max,
-                accel_max: b.accel_max,
-                radius: b.radius,
-                tracking_weight: b.tracking_weight,
-                interaction_weight: b.interaction_weight,
-                interaction_radius: b.interaction_radius,
-                terminal_weight: b.terminal_weight,
-                initial_std: b.init_std,
-                horizon: b.horizon,
-                steps: b.nt,
-            }),
+            ProblemConfig::Quadrotor(q) => HostProblem::BuiltIn(quadrotor_model(q)),
+            ProblemConfig::Bicycles(b) => HostProblem::BuiltIn(bicycles_model(b)),
+            ProblemConfig::Record(r) => HostProblem::Registered(r.problem().clone()),
+        }
+    }
+
+    /// The registered problem of `record`, or the built-in one.
+    pub fn from_record(record: &ProblemRecord) -> Result<Self, RecordError> {
+        match ProblemModel::<f64>::from_record(record) {
+            Err(RecordError::UnknownProblem { .. }) => RecordConfig::new(record).map(Self::Record),
+            built_in => built_in.map(|m| Self::from_model(&m)),
+        }
+    }
+
+    /// The run-file form of a host problem.
+    pub fn from_host(problem: &HostProblem<f64>) -> Self {
+        match problem {
+            HostProblem::BuiltIn(m) => Self::from_model(m),
+            HostProblem::Registered(r) => Self::Record(RecordConfig(r.clone())),
         }
     }
 
@@ -194,11 +243,21 @@ impl ProblemConfig {
         sample_states(&mean, &std, count, seed)
     }
 
-    /// Which problem.
-    pub fn kind(&self) -> ProblemKind {
+    /// Which built-in problem; `None` for a registered one.
+    pub fn kind(&self) -> Option<ProblemKind> {
         match self {
-            ProblemConfig::Quadrotor(_) => ProblemKind::Quadrotor,
-            ProblemConfig::Bicycles(_) => ProblemKind::Bicycles,
+            ProblemConfig::Quadrotor(_) => Some(ProblemKind::Quadrotor),
+            ProblemConfig::Bicycles(_) => Some(ProblemKind::Bicycles),
+            ProblemConfig::Record(_) => None,
+        }
+    }
+
+    /// The problem's record name (`quadrotor`, `bicycles`, or a registered problem's).
+    pub fn name(&self) -> &str {
+        match self {
+            ProblemConfig::Quadrotor(_) => "quadrotor",
+            ProblemConfig::Bicycles(_) => "bicycles",
+            ProblemConfig::Record(r) => r.problem().entry().name,
         }
     }
 
@@ -207,6 +266,7 @@ impl ProblemConfig {
         match self {
             ProblemConfig::Quadrotor(_) => QUADROTOR_STATE_DIM,
             ProblemConfig::Bicycles(b) => BICYCLE_STATE_DIM * b.count,
+            ProblemConfig::Record(_) => self.to_model().state_dim(),
         }
     }
 
@@ -215,6 +275,7 @@ impl ProblemConfig {
         match self {
             ProblemConfig::Quadrotor(_) => QUADROTOR_CONTROL_DIM,
             ProblemConfig::Bicycles(b) => BICYCLE_CONTROL_DIM * b.count,
+            ProblemConfig::Record(_) => self.to_model().control_dim(),
         }
     }
 
@@ -223,6 +284,7 @@ impl ProblemConfig {
         match self {
             ProblemConfig::Quadrotor(q) => q.horizon,
             ProblemConfig::Bicycles(b) => b.horizon,
+            ProblemConfig::Record(_) => self.to_model().horizon(),
         }
     }
 
@@ -231,6 +293,7 @@ impl ProblemConfig {
         match self {
             ProblemConfig::Quadrotor(q) => q.nt,
             ProblemConfig::Bicycles(b) => b.nt,
+            ProblemConfig::Record(_) => self.to_model().steps(),
         }
     }
 
@@ -245,6 +308,43 @@ impl ProblemConfig {
             ProblemConfig::Quadrotor(_) => "quadrotor".to_owned(),
             ProblemConfig::Bicycles(b) if b.count == 1 => "1 bicycle".to_owned(),
             ProblemConfig::Bicycles(b) => format!("{} bicycles", b.count),
+            ProblemConfig::Record(r) => r.problem().entry().name.to_owned(),
         }
     }
+}
+
+/// The controller-core model of quadrotor constants.
+fn quadrotor_model(q: &QuadrotorConfig) -> ProblemModel<f64> {
+    let mut target = [0.0; QUADROTOR_STATE_DIM];
+    for (t, &v) in target.iter_mut().zip(&q.target) {
+        *t = v;
+    }
+    ProblemModel::Quadrotor(Quadrotor {
+        mass: q.mass,
+        gravity: q.gravity,
+        beta: q.beta,
+        terminal_weight: q.terminal_weight,
+        target,
+        initial_std: q.init_std,
+        horizon: q.horizon,
+        steps: q.nt,
+    })
+}
+
+/// The controller-core model of bicycle constants.
+fn bicycles_model(b: &BicyclesConfig) -> ProblemModel<f64> {
+    ProblemModel::Bicycles(Bicycles {
+        count: b.count,
+        wheelbase: b.wheelbase,
+        steer_max: b.delta_max,
+        accel_max: b.accel_max,
+        radius: b.radius,
+        tracking_weight: b.tracking_weight,
+        interaction_weight: b.interaction_weight,
+        interaction_radius: b.interaction_radius,
+        terminal_weight: b.terminal_weight,
+        initial_std: b.init_std,
+        horizon: b.horizon,
+        steps: b.nt,
+    })
 }

@@ -219,7 +219,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
             Some(path) => {
                 let (h, p) = crate::export::load_weights_json(path)
                     .map_err(|e| Error::input(path, e.to_string()))?;
-                let model = crate::export::built_in_problem(&h)
+                let model = crate::export::header_problem(&h)
                     .map_err(|e| Error::input(path, e.to_string()))?;
                 (model, h.network, p, h.solver, path.display().to_string())
             }

@@ -64,6 +64,8 @@ impl ExperimentProblem {
             match &mut p {
                 ProblemConfig::Quadrotor(q) => q.nt = 20,
                 ProblemConfig::Bicycles(b) => b.nt = 10,
+                // Experiments run the built-in problems only.
+                ProblemConfig::Record(_) => {}
             }
         }
         p
