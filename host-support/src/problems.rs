@@ -701,7 +701,9 @@ mod tests {
             (name == "gain").then(|| self.gain.to_f64())
         }
         fn from_constants(c: &ConstantValues<'_>) -> Result<Self, RecordError> {
-            Ok(Self { gain: c.real("gain")? })
+            Ok(Self {
+                gain: c.real("gain")?,
+            })
         }
     }
 
@@ -763,7 +765,10 @@ mod tests {
             Err(RegisterError::ReservedId { id: 0, .. })
         ));
         register::<IntegratorType>().unwrap();
-        assert!(find("quadrotor").is_none(), "built-ins are not registry entries");
+        assert!(
+            find("quadrotor").is_none(),
+            "built-ins are not registry entries"
+        );
     }
 
     #[test]

@@ -288,24 +288,40 @@ impl<S: Real> RecordedProblem<S> for Pendulum<S> {
 pub mod tools {
     extern crate std;
 
-    use host_trainer::config::{registered_default, GradMode, Preset, SchedulerConfig};
+    use host_trainer::config::{
+        registered_default, GradMode, Method, Preset, SchedulerConfig, SolverConfig,
+    };
+    use host_trainer::engine::InitConfig;
 
-    /// The pendulum's training preset: the quadrotor's (the paper's JFB through the
-    /// plain gradient iteration), with a cosine schedule from 10⁻² over 300 epochs on
-    /// 100 fixed states, which fits a problem of two states in under a minute.
+    /// The pendulum's training preset (docs/extending.md, "8. Train it"): a network of
+    /// width 32 and depth 3 (two states need no more); the control solved by Newton
+    /// steps (one control: ∇²_uu𝓗 is its own diagonal) to 10⁻⁵, and JFB through the
+    /// Newton-scaled map (`jfb-diag`, for m = 1 the exact gradient); Adam from 3·10⁻³
+    /// on a cosine schedule to 10⁻⁴ over 800 epochs, 100 fixed states, the output weights w = 0
+    /// and a tenth of A's draw at the start (the bicycles' choices). Measured: 1.001×
+    /// the open-loop optimum on 200 held-out states, about a minute on two cores.
     pub fn preset() -> Preset {
-        let epochs = 300;
+        let epochs = 800;
         Preset {
             epochs,
-            lr: 1e-2,
+            lr: 3e-3,
             scheduler: SchedulerConfig::Cosine {
                 min_lr: 1e-4,
                 period: epochs,
                 restart_mult: None,
             },
+            solver: SolverConfig {
+                alpha: 0.1,
+                tol: 1e-5,
+                max_iter: 500,
+                method: Method::Newton,
+            },
+            mode: GradMode::JfbDiag,
+            init: InitConfig::SMALL_GRADIENT,
+            width: 32,
+            depth: 3,
             batch: 100,
-            mode: GradMode::Jfb,
-            val_every: 25,
+            val_every: 50,
             ..registered_default()
         }
     }

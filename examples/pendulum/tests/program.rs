@@ -341,3 +341,45 @@ fn every_tool_runs_for_the_pendulum_from_its_own_crate() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--parameter"), "{}", stderr(&o));
 }
+
+/// docs/extending.md's tutorial with a shorter budget: the preset, cut to 150 of its
+/// 800 epochs, reaches 1.03 × the multi-start open-loop optimum on 100 held-out states
+/// (the full preset measures 1.001× on 200; docs/extending.md, section 8).
+#[test]
+fn the_tutorial_preset_comes_within_3_percent_of_the_optimum() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    ok(&[
+        "sample",
+        "--count",
+        "100",
+        "--seed",
+        "12345",
+        "--out",
+        &d("held_out.csv"),
+    ]);
+    ok(&["train", "--epochs", "150", "--quiet", "--out", &d("run")]);
+    ok(&[
+        "eval",
+        "--weights",
+        &d("run/weights.json"),
+        "--states",
+        &d("held_out.csv"),
+        "--out",
+        &d("eval.csv"),
+    ]);
+    ok(&[
+        "optimal",
+        "--states",
+        &d("held_out.csv"),
+        "--out",
+        &d("optimal.csv"),
+    ]);
+    let learned = mean_cost(Path::new(&d("eval.csv")));
+    let optimum = mean_cost(Path::new(&d("optimal.csv")));
+    let ratio = learned / optimum;
+    assert!(
+        (1.0 - 1e-6..=1.03).contains(&ratio),
+        "closed loop {learned} against the optimum {optimum}: {ratio}×"
+    );
+}

@@ -411,12 +411,13 @@ impl GradientArgs {
 
 impl NetworkArgs {
     /// The architecture for a state of dimension `n`; `init` for the flags not given.
-    pub fn resolve(&self, n: usize, init: InitConfig) -> Result<NetworkConfig, Error> {
-        let width = count_within("width", &limits::WIDTH, self.width.unwrap_or(DEFAULT_WIDTH))?;
+    pub fn resolve(&self, n: usize, preset: &Preset) -> Result<NetworkConfig, Error> {
+        let init = preset.init;
+        let width = count_within("width", &limits::WIDTH, self.width.unwrap_or(preset.width))?;
         let depth = at_least(
             "depth",
             "the network depth nTh (the residual layers are scaled by 1/(nTh − 1))",
-            self.depth.unwrap_or(DEFAULT_DEPTH),
+            self.depth.unwrap_or(preset.depth),
             2,
         )?;
         count_within("depth", &limits::DEPTH, depth)?;
@@ -470,7 +471,7 @@ impl TrainArgs {
     pub fn resolve(&self) -> Result<TrainConfig, Error> {
         let problem = self.problem.resolve()?;
         let preset = preset_of(&problem);
-        let network = self.network.resolve(problem.state_dim(), preset.init)?;
+        let network = self.network.resolve(problem.state_dim(), &preset)?;
         let solver = self.solver.resolve(&preset.solver)?;
         let mut gradient = self
             .gradient

@@ -29,8 +29,7 @@ use crate::config::DEFAULT_TIME_SCALE;
 use super::{
     preset_of, BlobElement, GradMode, GradientConfig, NetworkConfig, ProblemConfig,
     SchedulerConfig, SolverConfig, TrainConfig, TrainingConfig, DEFAULT_CHECKPOINT_EVERY,
-    DEFAULT_DEPTH, DEFAULT_JFB_STEPS, DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K,
-    DEFAULT_VAL_SIZE, DEFAULT_WIDTH,
+    DEFAULT_JFB_STEPS, DEFAULT_RANK_CAP, DEFAULT_SEED, DEFAULT_UNROLL_K, DEFAULT_VAL_SIZE,
 };
 
 /// The largest learning rate a run accepts (a larger one diverges at the first step).
@@ -78,8 +77,8 @@ impl TrainConfig {
         let mut config = TrainConfig {
             problem,
             network: NetworkConfig {
-                width: DEFAULT_WIDTH,
-                depth: DEFAULT_DEPTH,
+                width: p.width,
+                depth: p.depth,
                 rank,
                 init: p.init,
                 time_scale: DEFAULT_TIME_SCALE,

@@ -4,7 +4,10 @@
 use crate::network::Precision;
 use controller_core::fixed_point::Method;
 
-use super::{GradMode, InitConfig, ProblemConfig, ProblemKind, SchedulerConfig, SolverConfig};
+use super::{
+    GradMode, InitConfig, ProblemConfig, ProblemKind, SchedulerConfig, SolverConfig, DEFAULT_DEPTH,
+    DEFAULT_WIDTH,
+};
 
 /// Validation interval of the quadrotor preset: one validation of 500 states costs about
 /// 3.3 training epochs (2.0 s against 0.6 s per epoch, measured), so every 50 epochs it
@@ -35,6 +38,10 @@ pub struct Preset {
     pub mode: GradMode,
     /// Initialisation of w and A (not in the paper's table; see [`InitConfig`]).
     pub init: InitConfig,
+    /// Hidden width of the network ([`DEFAULT_WIDTH`] for the built-in problems).
+    pub width: usize,
+    /// Depth nTh of the network ([`DEFAULT_DEPTH`] for the built-in problems).
+    pub depth: usize,
     /// Fresh training states every epoch (the paper keeps one fixed set).
     pub resample: bool,
     /// Validation interval in epochs: the validation of 500 states stays under 10 % of
@@ -83,6 +90,8 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             },
             mode: GradMode::Jfb,
             init: InitConfig::PAPER,
+            width: DEFAULT_WIDTH,
+            depth: DEFAULT_DEPTH,
             resample: false,
             val_every: QUADROTOR_VAL_EVERY,
             precision: Precision::F32,
@@ -116,6 +125,8 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 solver,
                 mode: GradMode::JfbDiag,
                 init: InitConfig::SMALL_GRADIENT,
+                width: DEFAULT_WIDTH,
+                depth: DEFAULT_DEPTH,
                 resample,
                 val_every,
                 precision: Precision::F32,
