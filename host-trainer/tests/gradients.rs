@@ -20,7 +20,8 @@ use host_trainer::engine::{
     cosine, Engine, EngineConfig, FrozenFixedPoints, GradientMode, LossGradient, Penalties,
 };
 use host_trainer::network::init::{initial_parameters, InitConfig};
-use host_trainer::network::ParamLayout;
+use host_trainer::network::precision::{F32_GRADIENT_TOLERANCE, F32_LOSS_TOLERANCE};
+use host_trainer::network::{ParamLayout, Precision, TimeScale};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -807,21 +808,68 @@ fn damped_implicit_gradient_interpolates_away_from_the_exact_one() {
     assert!(bad.is_err());
 }
 
-/// `--precision f32`: every gradient mode, with both penalties, on both problems, within
-/// 1e-4 of the f64 gradient (issue 13's acceptance threshold), and not equal to it (the
-/// f32 products are really used). A realistic width, so that the f32 dot products have
-/// the length they have in training.
+// ---------------------------------------------------------------------------------------
+// The f32 path (`--precision f32`, every preset's default), checked as the f64 path is
+// (issue 24, item 1).
+
+/// Every gradient mode of the trainer (jfb-k with K = 3, unrolled with K = 20).
+const ALL_MODES: [GradientMode; 5] = [
+    GradientMode::Jfb,
+    GradientMode::JfbDiagonal,
+    GradientMode::JfbSteps { steps: 3 },
+    GradientMode::Implicit,
+    GradientMode::Unrolled { iterations: 20 },
+];
+
+/// ‖a_t − r_t‖₂ / ‖r_t‖₂ for every parameter tensor t, but b where its gradient is 0
+/// (then exactly 0 in both).
+fn tensor_errors(
+    label: &str,
+    shape: NetworkShape,
+    a: &[f64],
+    reference: &[f64],
+) -> Vec<(Tensor, f64)> {
+    let layout = ParamLayout::new(shape).unwrap();
+    layout
+        .tensors()
+        .iter()
+        .filter_map(|info| {
+            let (x, r) = (&a[info.range()], &reference[info.range()]);
+            if r.iter().all(|&v| v == 0.0) {
+                // b without the terminal penalty: φ's constant does not enter ∇_zφ.
+                assert_eq!(info.name, Tensor::B, "{label}: a zero f64 gradient");
+                assert!(x.iter().all(|&v| v == 0.0), "{label}: ∂/∂b ≠ 0");
+                return None;
+            }
+            Some((info.name, rel_err(x, r)))
+        })
+        .collect()
+}
+
+fn mode_label(label: &str, mode: GradientMode, penalties: Penalties) -> String {
+    let with = if penalties == Penalties::default() {
+        ""
+    } else {
+        ", penalties"
+    };
+    format!("{label} {}{with}", mode.name())
+}
+
+/// `--precision f32` against f64, tensor by tensor: in every gradient mode, on both
+/// problems, without and with both penalties, the gradient of every parameter tensor
+/// within [`F32_GRADIENT_TOLERANCE`] of the f64 one *relative to that tensor's own
+/// norm* (so a tensor that carries a small part of ‖g‖, a bias or the t-column-carrying
+/// c, is held to the same bound as K₁), the loss within [`F32_LOSS_TOLERANCE`], and the
+/// gradient not equal to f64's (the f32 products are really taken). A realistic width
+/// (64), so that the f32 dot products have the length they have in training.
 #[test]
-fn f32_products_give_the_f64_gradient_to_within_1e_4() {
+fn f32_products_give_the_f64_gradient_tensor_by_tensor() {
     fn compare_precisions<P: Problem<f64> + Sync>(
         label: &str,
         problem: &P,
         settings: FixedPointSettings<f64>,
-        mode: GradientMode,
-        penalties: Penalties,
         scale: f64,
-    ) {
-        use host_trainer::network::Precision;
+    ) -> (f64, f64) {
         let net = NetworkShape {
             input_dim: problem.state_dim() + 1,
             width: 64,
@@ -830,63 +878,455 @@ fn f32_products_give_the_f64_gradient_to_within_1e_4() {
         };
         let theta = parameters(net, 21, 0.05);
         let x0 = states(problem, 6, 22, scale);
-        let run = |precision| {
-            let config = EngineConfig {
-                penalties,
+        let (mut worst, mut worst_loss) = (0.0f64, 0.0f64);
+        let both = Penalties {
+            hjb: 0.3,
+            terminal: 0.2,
+        };
+        for mode in ALL_MODES {
+            for penalties in [Penalties::default(), both] {
+                let run = |precision| {
+                    let config = EngineConfig {
+                        penalties,
+                        precision,
+                        ..EngineConfig::new(mode, settings)
+                    };
+                    gradient(problem, net, &theta, &x0, config)
+                };
+                let (double, single) = (run(Precision::F64), run(Precision::F32));
+                let label = mode_label(label, mode, penalties);
+                let errors = tensor_errors(&label, net, &single.gradient, &double.gradient);
+                let e_loss = (single.loss - double.loss).abs() / double.loss.abs();
+                let line: Vec<String> =
+                    errors.iter().map(|(t, e)| format!("{t}={e:.1e}")).collect();
+                println!("{label}: loss {e_loss:.1e}, {}", line.join(" "));
+                for (t, e) in &errors {
+                    assert!(
+                        *e <= F32_GRADIENT_TOLERANCE,
+                        "{label}: tensor {t} of the f32 gradient off by {e:e} (bound {F32_GRADIENT_TOLERANCE:e})"
+                    );
+                    worst = worst.max(*e);
+                }
+                assert!(
+                    e_loss <= F32_LOSS_TOLERANCE,
+                    "{label}: f32 loss off by {e_loss:e}"
+                );
+                worst_loss = worst_loss.max(e_loss);
+                let whole = rel_err(&single.gradient, &double.gradient);
+                assert!(
+                    whole > 1e-12,
+                    "{label}: f32 gradient equals f64's ({whole:e}): not in f32?"
+                );
+            }
+        }
+        (worst, worst_loss)
+    }
+    let (q, b) = (quadrotor(), bicycles());
+    let (gq, lq) = compare_precisions("quadrotor", &q, FixedPointSettings::quadrotor(), 1.0);
+    let (gb, lb) = compare_precisions("3 bicycles", &b, FixedPointSettings::bicycles(), 0.1);
+    println!(
+        "worst tensor {:.2e}, worst loss {:.2e} (bounds {F32_GRADIENT_TOLERANCE:e}, {F32_LOSS_TOLERANCE:e})",
+        gq.max(gb),
+        lq.max(lb)
+    );
+}
+
+/// README.md quotes the bounds of [`f32_products_give_the_f64_gradient_tensor_by_tensor`]
+/// from `network::precision`, where the test reads them.
+#[test]
+fn the_readme_quotes_the_f32_gradient_bounds() {
+    let readme = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md"),
+    )
+    .unwrap();
+    let quote =
+        format!("every parameter tensor's gradient within {F32_GRADIENT_TOLERANCE:e} of f64's");
+    assert!(readme.contains(&quote), "README.md should say `{quote}`");
+    let quote = format!("the loss within {F32_LOSS_TOLERANCE:e}");
+    assert!(readme.contains(&quote), "README.md should say `{quote}`");
+}
+
+/// f32's machine epsilon, 2⁻²³.
+const EPS32: f64 = f32::EPSILON as f64;
+
+/// The relative FD step of the f32 checks: h_i = F32_FD_STEP · max(1, |θ_i|).
+const F32_FD_STEP: f64 = 1e-2;
+
+/// Five-point central differences of `loss` at `theta`, entry by entry:
+/// (8 (L(θ + h) − L(θ − h)) − (L(θ + 2h) − L(θ − 2h))) / 12h. The truncation is
+/// O(h⁴), and a loss known only to within ±E at every point adds at most
+/// (8 + 8 + 1 + 1) / 12 · E / h = 1.5 E / h.
+fn five_point_differences(theta: &[f64], loss: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    let mut th = theta.to_vec();
+    let mut at = |i: usize, x: f64| {
+        th[i] = x;
+        let v = loss(&th);
+        th[i] = theta[i];
+        v
+    };
+    (0..theta.len())
+        .map(|i| {
+            let h = F32_FD_STEP * theta[i].abs().max(1.0);
+            let (p1, m1) = (at(i, theta[i] + h), at(i, theta[i] - h));
+            let (p2, m2) = (at(i, theta[i] + 2.0 * h), at(i, theta[i] - 2.0 * h));
+            (8.0 * (p1 - m1) - (p2 - m2)) / (12.0 * h)
+        })
+        .collect()
+}
+
+/// The f32 training gradient against finite differences of the f32 training loss (the
+/// same function of θ, f32 products included), in every mode, on the quadrotor.
+///
+/// Not on the bicycles: f32 rounding needs steps ~1e-2 (below), and within such a step
+/// the bicycles' box constraints change their active sets, so that the loss has kinks
+/// there (measured: the same five-point difference of the *f64* bicycle loss at
+/// h = 5e-3 is off the f64 gradient by up to 3 relative in implicit, 2.4e-4 in jfb).
+/// The quadrotor's U = R⁴ gives a smooth loss. The bicycles' f32 gradient is checked
+/// against the f64 one, tensor by tensor
+/// ([`f32_products_give_the_f64_gradient_tensor_by_tensor`]), which is checked against
+/// finite differences at h = 1e-6 with its masks mixed (the f64 checks above).
+///
+/// **The tolerance, from f32 rounding.** The f32 loss is L₃₂(θ) = L(θ) + e(θ), L the
+/// exact loss and e the rounding of the f32 products. The loss's products are K_l X
+/// and K_lᵀ E, dot products of length at most W (the width), whose rounding error is
+/// within √W·u relative with high probability (u = f32::EPSILON / 2, the unit
+/// roundoff; the probabilistic bound of Higham and Mary, 2019, the worst case being
+/// W·u). The model: the loss is no more sensitive to its products' rounding than one
+/// product is, |e| ≤ η |L| with η = √W·u. It is asserted where the differences look:
+/// at θ and at the four points of one entry of every tensor, against the same loss with
+/// f64 products (whose own rounding is 2⁻²⁹ times smaller); measured |e| / |L| ≤ 1.7e-9,
+/// η = 1.7e-7.
+/// The five-point difference of L₃₂ is the derivative of L to within 1.5 η |L| / h per
+/// entry ([`five_point_differences`]) plus an O(h⁴) truncation, which
+/// [`F32_FD_TRUNCATION`] allows for (measured on the f64 loss at the same step, width
+/// 16: at most 1.5e-8 relative per tensor). The
+/// analytic f32 gradient is the f64 one within [`F32_GRADIENT_TOLERANCE`] per tensor,
+/// and the f64 one the derivative of L (the f64 checks above). So tensor t, n_t
+/// entries, must satisfy
+///
+/// ‖g₃₂,t − fd₃₂,t‖ ≤ (F32_GRADIENT_TOLERANCE + F32_FD_TRUNCATION) ‖fd₃₂,t‖
+///                    + √n_t · 1.5 η |L| / h.
+///
+/// The test also asserts that this bound is under a tenth of ‖fd₃₂,t‖ for every
+/// tensor, so that it can fail: a tensor with its sign flipped is off by 2‖g_t‖, one
+/// scaled by 1.1 by a tenth of it.
+#[test]
+fn f32_gradient_matches_finite_differences_of_the_f32_loss() {
+    fn check<P: Problem<f64> + Sync>(
+        label: &str,
+        problem: &P,
+        base: FixedPointSettings<f64>,
+        x0: &[f64],
+        seed: u64,
+    ) -> (f64, f64, f64) {
+        let net = NetworkShape {
+            input_dim: problem.state_dim() + 1,
+            width: 8,
+            depth: 2,
+            rank: 4,
+        };
+        let theta = parameters(net, seed, 0.05);
+        let eta = (net.width as f64).sqrt() * EPS32 / 2.0;
+        let layout = ParamLayout::new(net).unwrap();
+        let (mut worst_ratio, mut worst_bound, mut worst_e) = (0.0f64, 0.0f64, 0.0f64);
+        for mode in ALL_MODES {
+            let settings = if mode == GradientMode::Implicit {
+                FixedPointSettings {
+                    tol: 1e-12,
+                    max_iter: 20_000,
+                    ..base
+                }
+            } else {
+                base
+            };
+            let label = mode_label(label, mode, Penalties::default());
+            let config = |precision| EngineConfig {
                 precision,
                 ..EngineConfig::new(mode, settings)
             };
-            gradient(problem, net, &theta, &x0, config)
+            let engine = Engine::new(problem, net, &theta, config(Precision::F32)).unwrap();
+            let g = engine.loss_and_gradient(x0).unwrap();
+            // The training loss as a function of θ, with f32 or f64 products: jfb's with
+            // the fixed points (and steps) frozen at θ, the others' as they are.
+            let frozen = match mode {
+                GradientMode::Implicit | GradientMode::Unrolled { .. } => None,
+                _ => Some(engine.record_fixed_points(x0).unwrap()),
+            };
+            let loss_in = |precision, th: &[f64]| {
+                let e = Engine::new(problem, net, th, config(precision)).unwrap();
+                match &frozen {
+                    Some(f) => e.loss_with_frozen_fixed_points(x0, f).unwrap().loss,
+                    None => e.loss_only(x0).unwrap().loss,
+                }
+            };
+            let loss = |th: &[f64]| loss_in(Precision::F32, th);
+            let at_theta = loss(&theta);
+            assert!((at_theta - g.loss).abs() <= 1e-12 * g.loss.abs());
+            // The rounding model, at θ and at the points of each tensor's first entry.
+            let mut rounding_at = |th: &[f64]| {
+                let (l32, l64) = (loss(th), loss_in(Precision::F64, th));
+                let e = (l32 - l64).abs() / l64.abs();
+                assert!(e <= eta, "{label}: |L₃₂ − L₆₄| / |L| = {e:e} > η = {eta:e}");
+                worst_e = worst_e.max(e);
+            };
+            rounding_at(&theta);
+            for info in layout.tensors() {
+                let i = info.offset;
+                let h = F32_FD_STEP * theta[i].abs().max(1.0);
+                for d in [-2.0, -1.0, 1.0, 2.0] {
+                    let mut th = theta.clone();
+                    th[i] += d * h;
+                    rounding_at(&th);
+                }
+            }
+            let fd = five_point_differences(&theta, loss);
+            let noise = 1.5 * eta * g.loss.abs() / F32_FD_STEP;
+            let mut line = format!("{label}: ");
+            for info in layout.tensors() {
+                let (a, f) = (&g.gradient[info.range()], &fd[info.range()]);
+                if info.name == Tensor::B {
+                    assert!(a.iter().all(|&x| x == 0.0));
+                    assert!(
+                        f.iter().all(|x| x.abs() <= noise),
+                        "{label}: fd ∂/∂b = {f:?}"
+                    );
+                    continue;
+                }
+                let norm = f.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let diff = a
+                    .iter()
+                    .zip(f)
+                    .map(|(x, y)| (x - y).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let rounding = (info.len() as f64).sqrt() * noise;
+                let bound = (F32_GRADIENT_TOLERANCE + F32_FD_TRUNCATION) * norm + rounding;
+                line.push_str(&format!(
+                    " {}={:.1e}/{:.1e}",
+                    info.name,
+                    diff / norm,
+                    bound / norm
+                ));
+                assert!(
+                    bound <= 0.1 * norm,
+                    "{label}: tensor {}: the bound {bound:e} is not under ‖g‖/10 = {:e}: the check could not fail",
+                    info.name,
+                    0.1 * norm
+                );
+                assert!(
+                    diff <= bound,
+                    "{label}: tensor {}: ‖g₃₂ − fd₃₂‖ = {diff:e} > {bound:e} (‖fd‖ = {norm:e})",
+                    info.name
+                );
+                worst_ratio = worst_ratio.max(diff / bound);
+                worst_bound = worst_bound.max(bound / norm);
+            }
+            println!("{line}  (error / ‖fd‖, bound / ‖fd‖)");
+        }
+        (worst_ratio, worst_bound, worst_e)
+    }
+    let q = quadrotor();
+    let (rq, bq, eq) = check(
+        "quadrotor",
+        &q,
+        FixedPointSettings::quadrotor(),
+        &states(&q, 3, 51, 0.5),
+        52,
+    );
+    println!("largest error / bound {rq:.1e}, bound / ‖fd‖ {bq:.2e}, |L₃₂ − L₆₄| / |L| {eq:.1e}");
+}
+
+/// The truncation allowance of the five-point f32 differences, relative to ‖fd_t‖
+/// (see [`f32_gradient_matches_finite_differences_of_the_f32_loss`]).
+const F32_FD_TRUNCATION: f64 = 1e-6;
+
+/// A model on the clock s = c·t: horizon c·T, dynamics dz/ds = f(s/c, z, u)/c and
+/// running cost L(s/c, z, u)/c, so that its rollout (step c·h) visits the same states at
+/// the same cost as the model's, while the network is evaluated at s = c·t. Its loss,
+/// as a function of θ, is the `--time-scale c` training loss, computed without
+/// [`TimeScale`].
+#[derive(Clone, Debug)]
+struct OnScaledClock<G> {
+    model: G,
+    c: f64,
+}
+
+impl<G: controller_core::autodiff::GenericModel> controller_core::autodiff::GenericModel
+    for OnScaledClock<G>
+{
+    type Scalar = G::Scalar;
+    type Over<T: controller_core::Real> = OnScaledClock<G::Over<T>>;
+    fn cast_to<T: controller_core::Real>(&self) -> OnScaledClock<G::Over<T>> {
+        OnScaledClock {
+            model: self.model.cast_to(),
+            c: self.c,
+        }
+    }
+}
+
+impl<S: controller_core::Real, P: controller_core::autodiff::PrimalProblem<S>>
+    controller_core::autodiff::PrimalProblem<S> for OnScaledClock<P>
+{
+    fn state_dim(&self) -> usize {
+        self.model.state_dim()
+    }
+    fn control_dim(&self) -> usize {
+        self.model.control_dim()
+    }
+    fn horizon(&self) -> S {
+        S::from_f64(self.c) * self.model.horizon()
+    }
+    fn steps(&self) -> usize {
+        self.model.steps()
+    }
+    fn dynamics(
+        &self,
+        s: S,
+        z: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), controller_core::DimensionError> {
+        let c = S::from_f64(self.c);
+        self.model.dynamics(s / c, z, u, out)?;
+        for x in out.iter_mut() {
+            *x = *x / c;
+        }
+        Ok(())
+    }
+    fn running_cost(&self, s: S, z: &[S], u: &[S]) -> Result<S, controller_core::DimensionError> {
+        let c = S::from_f64(self.c);
+        Ok(self.model.running_cost(s / c, z, u)? / c)
+    }
+    fn terminal_cost(&self, z: &[S]) -> Result<S, controller_core::DimensionError> {
+        self.model.terminal_cost(z)
+    }
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        self.model.control_bounds(j)
+    }
+    fn project(&self, u: &mut [S]) -> Result<(), controller_core::DimensionError> {
+        self.model.project(u)
+    }
+    fn hessian_is_diagonal(&self) -> bool {
+        self.model.hessian_is_diagonal()
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), controller_core::DimensionError> {
+        self.model.initial_mean(out)
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), controller_core::DimensionError> {
+        self.model.initial_std(out)
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, controller_core::DimensionError> {
+        self.model.target_error(z)
+    }
+}
+
+/// `--time-scale c`: the gradient training steps on (the engine at R_c θ, pulled back
+/// by R_c, as `training::train` computes it) against central differences of the whole
+/// loss as a function of θ, that loss computed independently of [`TimeScale`]: by the
+/// engine on the same model run on the clock s = c·t ([`OnScaledClock`], its
+/// derivatives by `autodiff`, its step α scaled by c so that its map T is the model's;
+/// the bicycles solve by Newton, whose step is scale-free, for speed).
+/// A wrong factor, a wrong t-column, or a pull-back that does not match the
+/// reparametrisation all fail here, whether or not `to_network` and `pull_back` agree.
+/// Implicit mode (the loss is then the whole loss, u*_k solved to 1e-12); c = 0.25 on the
+/// quadrotor, c = 4 on three bicycles (controls on their bounds and free).
+#[test]
+fn time_scaled_training_gradient_matches_finite_differences_of_the_whole_loss() {
+    fn check<P, G>(
+        label: &str,
+        problem: &P,
+        clocked: &G,
+        c: f64,
+        base: FixedPointSettings<f64>,
+        method: controller_core::fixed_point::Method,
+        x0: &[f64],
+        seed: u64,
+    ) where
+        P: Problem<f64> + Sync,
+        G: Problem<f64> + Sync,
+    {
+        let net = shape(problem.state_dim());
+        let theta = parameters(net, seed, 0.05);
+        let settings = FixedPointSettings {
+            tol: 1e-12,
+            max_iter: 20_000,
+            ..base
         };
-        let (double, single) = (run(Precision::F64), run(Precision::F32));
-        let e = rel_err(&single.gradient, &double.gradient);
-        let e_loss = (single.loss - double.loss).abs() / double.loss.abs();
-        println!("{label}: f32 products, gradient {e:.2e}, loss {e_loss:.2e} relative to f64");
-        assert!(e < 1e-4, "{label}: f32 gradient off by {e:e}");
-        assert!(e_loss < 1e-5, "{label}: f32 loss off by {e_loss:e}");
+        // What training computes: the network at R_c θ, the gradient pulled back to θ.
+        let rc = TimeScale::new(net, c);
+        let config = EngineConfig {
+            method,
+            ..EngineConfig::new(GradientMode::Implicit, settings)
+        };
+        let mut g = gradient(problem, net, &rc.to_network(&theta), x0, config);
+        assert_eq!(g.counters.iteration_limit_hits, 0);
+        rc.pull_back(&mut g.gradient);
+        // The whole loss of θ, the network seeing c·t, without TimeScale.
+        let clocked_config = EngineConfig {
+            fixed_point: FixedPointSettings {
+                step_size: c * settings.step_size,
+                ..settings
+            },
+            ..config
+        };
+        let whole = |th: &[f64]| {
+            Engine::new(clocked, net, th, clocked_config)
+                .unwrap()
+                .loss_only(x0)
+                .unwrap()
+                .loss
+        };
+        let at_theta = whole(&theta);
         assert!(
-            e > 1e-12,
-            "{label}: f32 gradient equals f64's ({e:e}): not in f32?"
+            (at_theta - g.loss).abs() <= 1e-10 * g.loss.abs(),
+            "{label}: the clocked loss {at_theta} is not the time-scaled loss {}",
+            g.loss
+        );
+        assert_mixed_masks(label, problem, x0, g.counters.active_coordinates);
+        let fd = finite_differences(&theta, whole);
+        compare(&format!("{label}, c = {c}"), net, &g.gradient, &fd);
+        // c matters: the c = 1 gradient at the same θ is far from this one.
+        let unscaled = gradient(problem, net, &theta, x0, config);
+        let e = rel_err(&unscaled.gradient, &g.gradient);
+        assert!(
+            e > 1e-2,
+            "{label}: c = {c} changes the gradient by only {e:e}"
         );
     }
-    let (q, b) = (quadrotor(), bicycles());
-    let (none, both) = (
-        Penalties::default(),
-        Penalties {
-            hjb: 0.3,
-            terminal: 0.2,
-        },
-    );
-    let (fq, fb) = (
+    use controller_core::autodiff::{scratch_len, Autodiff};
+    use controller_core::fixed_point::Method;
+    let q = quadrotor();
+    let c = 0.25;
+    let clocked = Autodiff::<_, { scratch_len(12, 4) }>::new(OnScaledClock {
+        model: q.clone(),
+        c,
+    });
+    let x0 = states(&q, 2, 61, 0.5);
+    check(
+        "quadrotor",
+        &q,
+        &clocked,
+        c,
         FixedPointSettings::quadrotor(),
-        FixedPointSettings::bicycles(),
+        Method::Gradient,
+        &x0,
+        62,
     );
-    compare_precisions(
-        "quadrotor jfb, penalties",
-        &q,
-        fq,
-        GradientMode::Jfb,
-        both,
-        1.0,
-    );
-    compare_precisions(
-        "quadrotor implicit",
-        &q,
-        fq,
-        GradientMode::Implicit,
-        none,
-        1.0,
-    );
-    let diag = GradientMode::JfbDiagonal;
-    compare_precisions("3 bicycles jfb-diag, penalties", &b, fb, diag, both, 0.1);
-    compare_precisions(
-        "3 bicycles implicit",
+    let b = bicycles();
+    let c = 4.0;
+    let clocked = Autodiff::<_, { scratch_len(12, 6) }>::new(OnScaledClock {
+        model: b.clone(),
+        c,
+    });
+    let x0 = states(&b, 4, 63, 0.1);
+    check(
+        "3 bicycles",
         &b,
-        fb,
-        GradientMode::Implicit,
-        none,
-        0.1,
+        &clocked,
+        c,
+        FixedPointSettings::bicycles(),
+        Method::Newton,
+        &x0,
+        64,
     );
-    let unrolled = GradientMode::Unrolled { iterations: 20 };
-    compare_precisions("3 bicycles unrolled", &b, fb, unrolled, none, 0.1);
 }

@@ -15,9 +15,12 @@
 //! The f32 products run in the `gemm` crate's kernel (`network::gemm`), the f64 ones in
 //! `matrixmultiply::dgemm`. At the trainer's 128 × 128 products the f32 kernel takes
 //! 0.36–0.58× `dgemm`'s time on this machine kind, conversions not counted
-//! (`scripts/perf/gemm-shapes`); docs/perf/trainer.md has the epochs. Measured against f64: each pass within 1e-5 relative, every
-//! gradient mode within 1.7e-5, and trained controllers that score as the f64 ones do.
-//! The finite-difference checks of the gradient run with f64 products.
+//! (`scripts/perf/gemm-shapes`); docs/perf/trainer.md has the epochs. Measured against f64: each pass within 1e-5 relative, in
+//! every gradient mode every parameter tensor's gradient within
+//! [`F32_GRADIENT_TOLERANCE`] (measured 2.0e-5 at most), and trained controllers that
+//! score as the f64 ones do. The f32 gradient is also checked against finite differences
+//! of the f32 loss, at a tolerance set by f32 rounding (`host-trainer/tests/gradients.rs`,
+//! `f32_gradient_matches_finite_differences_of_the_f32_loss`).
 //!
 //! [`Precision`]'s `Default` is f64, the library's verified path (`EngineConfig::new`);
 //! the training presets choose f32 (`config::preset`).
@@ -27,6 +30,21 @@ use serde::{Deserialize, Serialize};
 use super::activation::dispatched;
 use super::error::BatchNetworkError;
 use super::gemm::{gemm, GemmError, MatMut, MatRef};
+
+/// The largest accepted relative error of the training gradient with f32 products,
+/// against the f64 one, **per parameter tensor**: ‖g_f32,t − g_f64,t‖₂ / ‖g_f64,t‖₂ for
+/// every weight matrix and bias vector t of the network, in every gradient mode (jfb,
+/// jfb-diag, jfb-k, implicit, unrolled), with and without the penalties. README.md
+/// quotes it; `host-trainer/tests/gradients.rs` asserts it
+/// (`f32_products_give_the_f64_gradient_tensor_by_tensor`, measured at most 2.0e-5, on
+/// the bicycles in implicit and unrolled mode; 1.3e-7 on the quadrotor) and checks the
+/// quote.
+pub const F32_GRADIENT_TOLERANCE: f64 = 1e-4;
+
+/// The largest accepted |L_f32 − L_f64| / |L_f64| of the training loss with f32
+/// products (same test and quote as [`F32_GRADIENT_TOLERANCE`]; measured at most
+/// 3.4e-7).
+pub const F32_LOSS_TOLERANCE: f64 = 2e-6;
 
 /// The element type of the network passes' products.
 #[derive(
