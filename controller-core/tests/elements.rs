@@ -241,6 +241,9 @@ fn controllers_read_each_element_type_in_place_and_refuse_the_others() {
     let u32_ = c32.control(0.2, &z, &mut WarmStart::new()).unwrap().u;
     let u16_ = c16.control(0.2, &z, &mut WarmStart::new()).unwrap().u;
     let u8_ = c8.control(0.2, &z, &mut WarmStart::new()).unwrap().u;
+    // Coarse, against the original f32 weights (the quantization's own effect, which a
+    // small control need not survive); per control and relative, against the
+    // dequantized twins: in_place_controllers_match_their_dequantized_f32_twins_per_control.
     for ((a, b), c) in u32_.iter().zip(&u16_).zip(&u8_) {
         assert!(
             (a - b).abs() < 1e-2 * a.abs().max(1.0),
@@ -433,4 +436,138 @@ fn hand_built_int8_storage_reports_the_parameter_index_of_a_non_finite_value() {
         let err = QuadI8::from_parts(h.clone(), storage).unwrap_err();
         assert_eq!(err, BlobError::NonFiniteWeight { index });
     }
+}
+
+/// The largest accepted |u_in-place − u_twin| / |u_twin| per control coordinate of an
+/// int8 controller against its dequantized f32 twin (the f32 controller of the values
+/// s_i q_ij): the two networks round the same numbers in another order
+/// (s_i · Σ_j q_ij x_j against Σ_j (s_i q_ij) x_j), so ∇_zφ differs by f32 rounding,
+/// and the fixed point by that times the solve's conditioning (measured at most 6.7e-5 on
+/// the quadrotor, 1.2e-5 on three bicycles).
+const INT8_TWIN_RELATIVE: f32 = 5e-4;
+/// The absolute floor of that comparison, for controls at the origin: a few f32 ulps of
+/// the largest control, far under any control a sign flip or a lost row would leave.
+const TWIN_FLOOR_ULPS: f32 = 8.0;
+
+/// In-place f16 and int8 controllers against their dequantized f32 twins, per control
+/// coordinate, relative: f16 → f32 is exact and the kernels sum in the same order, so
+/// the f16 controller's controls are its twin's to the bit; int8's within
+/// [`INT8_TWIN_RELATIVE`] of each coordinate's own magnitude (with a floor of
+/// [`TWIN_FLOOR_ULPS`] ulps of the largest control), so that a small control with its
+/// sign flipped fails. Quadrotor (unbounded controls) and three bicycles (on their
+/// bounds and free), 60 random (t, z) each.
+#[test]
+fn in_place_controllers_match_their_dequantized_f32_twins_per_control() {
+    type Bikes<'a, E> = Controller<'a, f32, Bicycles<f32>, 12, 6, 13, 8, 3, 4, E>;
+    fn twin(h: &BlobHeader, compact: &[u8]) -> AlignedBytes {
+        let deq: Vec<f32> = Blob::decode(compact).unwrap().weight_iter().collect();
+        blob(h, ElementType::F32Le, &deq)
+    }
+    fn compare<const M: usize>(
+        label: &str,
+        points: &[(f32, Vec<f32>)],
+        mut in_place: impl FnMut(f32, &[f32]) -> [f32; M],
+        mut twin: impl FnMut(f32, &[f32]) -> [f32; M],
+        exact: bool,
+    ) -> f32 {
+        let mut worst = 0.0f32;
+        let mut small = 0;
+        for (t, z) in points {
+            let (a, b) = (in_place(*t, z), twin(*t, z));
+            let scale = b.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+            small += b.iter().filter(|y| y.abs() < 0.1 * scale).count();
+            if exact {
+                assert_eq!(
+                    a.map(f32::to_bits),
+                    b.map(f32::to_bits),
+                    "{label}: {a:?} vs {b:?}"
+                );
+                continue;
+            }
+            let floor = TWIN_FLOOR_ULPS * f32::EPSILON * scale;
+            for (x, y) in a.iter().zip(&b) {
+                let e = (x - y).abs();
+                assert!(
+                    e <= INT8_TWIN_RELATIVE * y.abs() + floor,
+                    "{label}: in place {x} vs twin {y} (t = {t}, z = {z:?})"
+                );
+                if y.abs() > floor {
+                    worst = worst.max(e / y.abs());
+                }
+            }
+        }
+        println!("{label}: worst per-control relative difference {worst:.2e}, {small} controls under a tenth of the largest");
+        worst
+    }
+    let mut rng = common::SplitMix(17);
+    let mut points = |n: usize, horizon: f32, spread: f32| -> Vec<(f32, Vec<f32>)> {
+        (0..60)
+            .map(|_| {
+                let t = horizon * 0.5 * (rng.uniform() as f32 + 1.0);
+                let z = (0..n).map(|_| spread * rng.uniform() as f32).collect();
+                (t, z)
+            })
+            .collect()
+    };
+    // Quadrotor.
+    let h = quad_header();
+    let w = weights(&h, 18);
+    let qp = points(12, 2.0, 1.0);
+    let (b16, b8) = (
+        blob(&h, ElementType::F16Le, &w),
+        blob(&h, ElementType::I8RowScaled, &w),
+    );
+    let (t16, t8) = (twin(&h, &b16), twin(&h, &b8));
+    let (c16, c8) = (
+        QuadF16::from_blob(&b16).unwrap(),
+        QuadI8::from_blob(&b8).unwrap(),
+    );
+    let (ct16, ct8) = (
+        Quad::from_blob(&t16).unwrap(),
+        Quad::from_blob(&t8).unwrap(),
+    );
+    let arr = |z: &[f32]| -> [f32; 12] { z.try_into().unwrap() };
+    compare::<4>(
+        "quadrotor f16",
+        &qp,
+        |t, z| c16.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        |t, z| ct16.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        true,
+    );
+    compare::<4>(
+        "quadrotor int8",
+        &qp,
+        |t, z| c8.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        |t, z| ct8.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        false,
+    );
+    // Three bicycles.
+    let h = bikes_header();
+    let w = weights(&h, 19);
+    let bp = points(12, 2.0, 1.0);
+    let (b16, b8) = (
+        blob(&h, ElementType::F16Le, &w),
+        blob(&h, ElementType::I8RowScaled, &w),
+    );
+    let (t16, t8) = (twin(&h, &b16), twin(&h, &b8));
+    let c16 = Bikes::<&[f16]>::from_blob(&b16).unwrap();
+    let c8 = Bikes::<RowScaledI8>::from_blob(&b8).unwrap();
+    let (ct16, ct8) = (
+        Bikes::<&[f32]>::from_blob(&t16).unwrap(),
+        Bikes::<&[f32]>::from_blob(&t8).unwrap(),
+    );
+    compare::<6>(
+        "3 bicycles f16",
+        &bp,
+        |t, z| c16.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        |t, z| ct16.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        true,
+    );
+    compare::<6>(
+        "3 bicycles int8",
+        &bp,
+        |t, z| c8.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        |t, z| ct8.control(t, &arr(z), &mut WarmStart::new()).unwrap().u,
+        false,
+    );
 }
