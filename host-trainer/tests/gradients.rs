@@ -939,6 +939,8 @@ fn the_readme_quotes_the_f32_gradient_bounds() {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md"),
     )
     .unwrap();
+    // Line breaks are spaces.
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
     let quote =
         format!("every parameter tensor's gradient within {F32_GRADIENT_TOLERANCE:e} of f64's");
     assert!(readme.contains(&quote), "README.md should say `{quote}`");

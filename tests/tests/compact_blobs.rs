@@ -13,7 +13,10 @@
 //!   within [`INT8_FIXTURE_BOUND`].
 //! * [`sil_accuracy_table`] (a few seconds) prints the README's table for the trained
 //!   4×128 blobs of `docs/perf/blobs/` and checks the issue's goals on them (f16 0.2 %,
-//!   int8 1 %):
+//!   int8 1 %), the ∇_zφ errors the README quotes ([`F16_GRADIENT_BOUND`],
+//!   [`INT8_GRADIENT_BOUND`], [`INT8_OVER_F16_GRADIENT`]) and the in-place controllers
+//!   against the dequantized SIL runs ([`IN_PLACE_COST_BOUND`]);
+//!   [`the_readme_quotes_the_compact_blob_bounds`] checks the README's quotes of them:
 //!
 //!   ```text
 //!   cargo test --release -p e2e-tests --test compact_blobs -- --nocapture
@@ -37,6 +40,24 @@ const INT8_BOUND: f64 = 1e-2;
 /// fixture, 3.88e-3 on 5 bicycles), with room for another libm, not for a change of the
 /// quantization: a wrong scale or a lost row moves the cost by far more.
 const INT8_FIXTURE_BOUND: f64 = 5e-3;
+
+/// Largest accepted |J_in-place / J_dequantized − 1| on any state: the compile-time
+/// controllers that read f16 and int8 in place, in the target's arithmetic, against the
+/// SIL run of the same blob with its weights dequantized at load (README: measured
+/// 2.3e-8, the f32 pair's included). f16 is exact in both and int8 differs by f32
+/// rounding order, so this is rounding, two orders of magnitude under the quantization's
+/// own effect (f16 1.9e-5, int8 3.2e-4 on the quadrotor).
+const IN_PLACE_COST_BOUND: f64 = 1e-7;
+/// Largest accepted ∇_zφ error ‖p_e − p_f32‖₂ / ‖p_f32‖₂ of f16 at any state, at t = 0
+/// and along the f32 closed loop, on the trained 4×128 blobs (README: measured 3.8e-4 and
+/// 6.7e-4; f16's relative rounding is 2⁻¹¹ ≈ 4.9e-4 per weight).
+const F16_GRADIENT_BOUND: f64 = 1e-3;
+/// The same for int8 (README: "about 1 %"; measured median 4.3e-3 and 1.4e-2, max
+/// 9.2e-3 and 1.9e-2).
+const INT8_GRADIENT_BOUND: f64 = 2.5e-2;
+/// README: the int8 ∇_zφ error "is 10–30× that of f16" (medians along the loop:
+/// measured 18× and 28×).
+const INT8_OVER_F16_GRADIENT: (f64, f64) = (10.0, 30.0);
 
 fn workspace() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -366,12 +387,14 @@ fn sil_accuracy_table() {
         let rows = compare(&blobs.join(blob), &states.join(states_file));
         print_table(name, &rows);
         check(name, &rows, INT8_BOUND);
+        check_gradient_errors(name, &rows);
         in_place.push((name, blob, states_file));
     }
     // The same blobs under the compile-time controllers that read f16 and int8 in place
     // (the target's arithmetic: int8 as s_i · Σ_j q_ij x_j, not Σ_j (s_i q_ij) x_j):
     // their cost against the f32 blob's, and against the dequantized SIL run above.
     println!("\n| problem | element | in-place mean cost vs f32 | worst state vs f32 | worst state vs dequantized SIL |\n|---|---|---:|---:|---:|");
+    let mut worst_in_place = 0.0f64;
     for (name, blob, states_file) in in_place {
         let f32_bytes = std::fs::read(blobs.join(blob)).unwrap();
         let states = states.join(states_file);
@@ -401,6 +424,56 @@ fn sil_accuracy_table() {
                 vs_f32 <= bound,
                 "{name} {element} in place: {vs_f32:e} off f32"
             );
+            assert!(
+                vs_sil <= IN_PLACE_COST_BOUND,
+                "{name} {element} in place: {vs_sil:e} off the dequantized SIL run (bound {IN_PLACE_COST_BOUND:e})"
+            );
+            worst_in_place = worst_in_place.max(vs_sil);
         }
+    }
+    println!("in place against dequantized: worst state {worst_in_place:.2e} (bound {IN_PLACE_COST_BOUND:e})");
+}
+
+/// The trained blobs' ∇_zφ errors against the bounds README.md quotes: every point
+/// (t = 0 and along the loop) within [`F16_GRADIENT_BOUND`] and [`INT8_GRADIENT_BOUND`],
+/// and int8's median within [`INT8_OVER_F16_GRADIENT`] times f16's.
+fn check_gradient_errors(name: &str, rows: &[Row]) {
+    let row = |e| rows.iter().find(|r| r.element == e).unwrap();
+    let (f16, int8) = (row(ElementType::F16Le), row(ElementType::I8RowScaled));
+    for (r, bound) in [(f16, F16_GRADIENT_BOUND), (int8, INT8_GRADIENT_BOUND)] {
+        let worst = r.grad0_max.max(r.grad_max);
+        assert!(
+            worst <= bound,
+            "{name} {}: ∇zφ error {worst:e} over {bound:e}",
+            r.element
+        );
+        // Not zero either: the weights were quantized.
+        assert!(r.grad_median > 0.0, "{name} {}: no ∇zφ error", r.element);
+    }
+    let ratio = int8.grad_median / f16.grad_median;
+    let (lo, hi) = INT8_OVER_F16_GRADIENT;
+    assert!(
+        (lo..=hi).contains(&ratio),
+        "{name}: int8's ∇zφ error is {ratio:.1}× f16's, not {lo}–{hi}×"
+    );
+}
+
+/// README.md quotes the bounds this file asserts.
+#[test]
+fn the_readme_quotes_the_compact_blob_bounds() {
+    let readme = std::fs::read_to_string(workspace().join("README.md")).unwrap();
+    // Line breaks are spaces.
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    for quote in [
+        format!("within {IN_PLACE_COST_BOUND:e} relative on every state"),
+        format!(
+            "f16 ∇_zφ error at most {F16_GRADIENT_BOUND:e}, int8 at most {INT8_GRADIENT_BOUND:e}"
+        ),
+        format!(
+            "is {}–{}× that of f16",
+            INT8_OVER_F16_GRADIENT.0, INT8_OVER_F16_GRADIENT.1
+        ),
+    ] {
+        assert!(readme.contains(&quote), "README.md should say `{quote}`");
     }
 }
