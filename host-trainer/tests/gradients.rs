@@ -1191,7 +1191,7 @@ impl<S: controller_core::Real, P: controller_core::autodiff::PrimalProblem<S>>
         let c = S::from_f64(self.c);
         self.model.dynamics(s / c, z, u, out)?;
         for x in out.iter_mut() {
-            *x = *x / c;
+            *x /= c;
         }
         Ok(())
     }
@@ -1239,8 +1239,7 @@ fn time_scaled_training_gradient_matches_finite_differences_of_the_whole_loss() 
         problem: &P,
         clocked: &G,
         c: f64,
-        base: FixedPointSettings<f64>,
-        method: controller_core::fixed_point::Method,
+        base: EngineConfig,
         x0: &[f64],
         seed: u64,
     ) where
@@ -1252,12 +1251,12 @@ fn time_scaled_training_gradient_matches_finite_differences_of_the_whole_loss() 
         let settings = FixedPointSettings {
             tol: 1e-12,
             max_iter: 20_000,
-            ..base
+            ..base.fixed_point
         };
         // What training computes: the network at R_c θ, the gradient pulled back to θ.
         let rc = TimeScale::new(net, c);
         let config = EngineConfig {
-            method,
+            method: base.method,
             ..EngineConfig::new(GradientMode::Implicit, settings)
         };
         let mut g = gradient(problem, net, &rc.to_network(&theta), x0, config);
@@ -1299,35 +1298,30 @@ fn time_scaled_training_gradient_matches_finite_differences_of_the_whole_loss() 
     use controller_core::fixed_point::Method;
     let q = quadrotor();
     let c = 0.25;
-    let clocked = Autodiff::<_, { scratch_len(12, 4) }>::new(OnScaledClock {
-        model: q.clone(),
-        c,
-    });
+    let clocked = Autodiff::<_, { scratch_len(12, 4) }>::new(OnScaledClock { model: q, c });
     let x0 = states(&q, 2, 61, 0.5);
     check(
         "quadrotor",
         &q,
         &clocked,
         c,
-        FixedPointSettings::quadrotor(),
-        Method::Gradient,
+        EngineConfig::new(GradientMode::Implicit, FixedPointSettings::quadrotor()),
         &x0,
         62,
     );
     let b = bicycles();
     let c = 4.0;
-    let clocked = Autodiff::<_, { scratch_len(12, 6) }>::new(OnScaledClock {
-        model: b.clone(),
-        c,
-    });
+    let clocked = Autodiff::<_, { scratch_len(12, 6) }>::new(OnScaledClock { model: b, c });
     let x0 = states(&b, 4, 63, 0.1);
     check(
         "3 bicycles",
         &b,
         &clocked,
         c,
-        FixedPointSettings::bicycles(),
-        Method::Newton,
+        EngineConfig {
+            method: Method::Newton,
+            ..EngineConfig::new(GradientMode::Implicit, FixedPointSettings::bicycles())
+        },
         &x0,
         64,
     );
