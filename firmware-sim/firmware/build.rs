@@ -4,6 +4,7 @@
 use std::{env, fs, path::PathBuf};
 
 #[path = "shape_gen.rs"]
+#[allow(dead_code)] // `generate_for` is the user images' entry point (firmware-sim/src/pil.rs)
 mod shape_gen;
 
 fn main() {

@@ -259,4 +259,7 @@ pub struct PilArgs {
     /// are rebuilt.
     #[arg(long, value_name = "DIR")]
     pub build_dir: Option<PathBuf>,
+    /// A problem type of your own crate (`--problem-crate`, `--problem-type`).
+    #[command(flatten)]
+    pub problem: crate::pil::ProblemCrateArgs,
 }

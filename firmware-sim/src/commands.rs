@@ -494,11 +494,17 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     }
     let (json, log) = (args.out.join("pil.json"), args.out.join("pil.log"));
     host_support::guard::refuse_outputs_over_inputs(&[("out", &json), ("out", &log)], &inputs)?;
-    // The whole blob is checked (any element type) before anything is built.
-    let (_, header, model) = load_controller(&args.blob)?;
-    let n = model.state_dim();
+    // The whole blob is checked (any element type) before anything is built. A blob of
+    // a user's problem type (`--problem-type`) is read by the images' build scripts,
+    // which also give the initial mean and nt.
+    let user = args.problem.resolve()?;
+    let (header, model) = match &user {
+        None => load_controller(&args.blob).map(|(_, h, m)| (h, Some(m)))?,
+        Some(_) => (pil::read_header(&args.blob)?, None),
+    };
+    let n = header.state_dim as usize;
     let z0 = match &args.states {
-        Some(path) => {
+        Some(path) => Some({
             let set = read_states(path, n)?;
             set.get(args.index)
                 .ok_or_else(|| {
@@ -510,20 +516,29 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
                     ))
                 })?
                 .to_vec()
-        }
-        None => {
-            let mut mean = vec![0.0; n];
-            model.initial_mean(&mut mean)?;
-            mean
-        }
+        }),
+        None => match &model {
+            Some(model) => {
+                let mut mean = vec![0.0; n];
+                model.initial_mean(&mut mean)?;
+                Some(mean)
+            }
+            None => None,
+        },
     };
-    let steps = args.steps.unwrap_or(model.steps());
-    if steps == 0 || steps > model.steps() {
-        return Err(Error::usage(format!(
-            "--steps must be between 1 and the problem's nt = {}",
-            model.steps()
-        )));
-    }
+    let steps = match &model {
+        Some(model) => {
+            let steps = args.steps.unwrap_or(model.steps());
+            if steps == 0 || steps > model.steps() {
+                return Err(Error::usage(format!(
+                    "--steps must be between 1 and the problem's nt = {}",
+                    model.steps()
+                )));
+            }
+            Some(steps)
+        }
+        None => args.steps,
+    };
     if args.tolerance.is_nan() || args.tolerance <= 0.0 {
         return Err(Error::usage("--tolerance must be a positive number"));
     }
@@ -536,13 +551,26 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         .clone()
         .unwrap_or_else(|| args.out.join("build"));
     let method = Method::from(args.solver);
-    let build = |which| pil::build(which, &args.blob, &z0, steps, method, &target_dir);
+    let build = |which| {
+        let z0 = z0.as_deref();
+        pil::build(
+            which,
+            &args.blob,
+            z0,
+            steps,
+            method,
+            &target_dir,
+            user.as_ref(),
+        )
+    };
     let elf = build(pil::Build::Firmware)?;
     let twin = build(pil::Build::HostTwin)?;
     let lean_elf = build(pil::Build::Lean)?;
     let text = pil::run_qemu(&elf, Duration::from_secs(args.timeout))?;
     host_support::atomic::write_atomic(&args.out.join("pil.log"), text.as_bytes())?;
     let run = pil::parse_output(&text)?;
+    // A user image ran its problem's nt unless --steps was given.
+    let steps = steps.unwrap_or(run.steps.len());
     let host_text = pil::run_host_twin(&twin)?;
     host_support::atomic::write_atomic(&args.out.join("host.log"), host_text.as_bytes())?;
     let host = pil::parse_output(&host_text)?;

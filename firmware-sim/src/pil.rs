@@ -3,11 +3,28 @@
 //! `-icount shift=0` so that SysTick counts instructions), and parses what it prints.
 //!
 //! The image's output protocol is documented in `firmware-sim/firmware/src/main.rs`.
+//!
+//! # User images: a problem type of the user's crate
+//!
+//! The image crates (`firmware-sim/firmware`, `pil-host`, `lean`) compile a controller
+//! of a built-in problem, chosen by their build scripts from the blob's record. For a
+//! problem of a crate the user owns ([`UserProblem`]: `--problem-crate DIR
+//! --problem-type PATH`), [`build`] generates, under the build directory, one small
+//! wrapper crate per image (`user-images/<image>/`): the image's own `Cargo.toml`
+//! (profiles, dependencies) with its relative paths made absolute, the user's crate
+//! added as a dependency and a build dependency, its `Cargo.lock`, and a `[[bin]]`
+//! whose source is the image's own `src/main.rs`; its generated build script calls
+//! `shape_gen::generate_for::<PATH<f64>>`, so the compiled types are `PATH<f32>` (the
+//! controller's problem) and `PATH<f64>` (the plant). Cargo runs in the image's
+//! directory, so the image's `.cargo/config.toml` (target, `-Tlink.x`, target-cpu)
+//! applies too. Everything but the problem type is the built-in images' code and
+//! settings, and the built-in images themselves are built as before.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+use clap::Args;
 use serde::Serialize;
 
 /// One control step as the firmware reports it.
@@ -85,6 +102,10 @@ pub enum PilError {
     /// Building the firmware failed.
     #[error("building the firmware failed:\n{0}")]
     Build(String),
+    /// `--problem-crate` / `--problem-type` do not name a problem type that the images
+    /// can be built for, or that type refuses the blob (the caller's mistake).
+    #[error("{0}")]
+    Problem(String),
     /// QEMU failed or the firmware reported an error.
     #[error("the firmware run failed: {0}")]
     Run(String),
@@ -129,24 +150,28 @@ pub enum Build {
 }
 
 /// Builds the image (or its host twin) for `blob` with the initial state `z0`, `steps`
-/// control steps and the fixed-point `method`; returns the path of the executable. The build uses its own
-/// target directory under `target_dir`, so concurrent runs with different blobs do
-/// not overwrite each other.
+/// control steps and the fixed-point `method`; returns the path of the executable. The
+/// build uses its own target directory under `target_dir`, so concurrent runs with
+/// different blobs do not overwrite each other.
+///
+/// `problem`: `None` for a blob of a built-in problem; a [`UserProblem`] builds the
+/// image for that type (see the module docs, "User images"). `z0` and `steps` `None`:
+/// the problem's initial mean and nt, as the image's build script computes them.
 pub fn build(
     which: Build,
     blob: &Path,
-    z0: &[f64],
-    steps: usize,
+    z0: Option<&[f64]>,
+    steps: Option<usize>,
     method: controller_core::fixed_point::Method,
     target_dir: &Path,
+    problem: Option<&UserProblem>,
 ) -> Result<PathBuf, PilError> {
     let blob = std::fs::canonicalize(blob)?;
     // Cargo runs in the crate's directory: a relative target directory would be
     // resolved there, not here.
     let target_dir = &std::path::absolute(target_dir)?;
-    let z0: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let (dir, target, exe) = match which {
+    let (dir, target, mut exe) = match which {
         Build::Firmware => (
             firmware_dir(),
             Some("thumbv7em-none-eabihf"),
@@ -164,16 +189,32 @@ pub fn build(
         ),
     };
     let mut cmd = Command::new(cargo);
-    cmd.current_dir(dir)
+    cmd.current_dir(&dir)
         .args(["build", "--release", "--quiet", "--target-dir"])
         .arg(target_dir);
     if let Some(t) = target {
         cmd.args(["--target", t]);
     }
+    if let Some(user) = problem {
+        let (manifest, bin) = user_image(which, &dir, user, target_dir)?;
+        cmd.arg("--manifest-path").arg(manifest);
+        exe.set_file_name(bin);
+    }
+    match z0 {
+        Some(z0) => {
+            let z0: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
+            cmd.env("JFB_INITIAL_STATE", z0.join(","));
+        }
+        None => {
+            cmd.env_remove("JFB_INITIAL_STATE");
+        }
+    }
+    match steps {
+        Some(steps) => cmd.env("JFB_STEPS", steps.to_string()),
+        None => cmd.env_remove("JFB_STEPS"),
+    };
     let output = cmd
         .env("JFB_BLOB", &blob)
-        .env("JFB_INITIAL_STATE", z0.join(","))
-        .env("JFB_STEPS", steps.to_string())
         .env(
             "JFB_SOLVER",
             match method {
@@ -193,12 +234,369 @@ pub fn build(
         })?;
     if !output.status.success() {
         let mut msg = String::from_utf8_lossy(&output.stderr).into_owned();
+        if let Some(user) = problem {
+            if let Some(e) = user.build_error(&msg) {
+                return Err(e);
+            }
+        }
         if msg.contains("thumbv7em-none-eabihf") && msg.contains("target may not be installed") {
             msg.push_str("\nhint: rustup target add thumbv7em-none-eabihf");
         }
         return Err(PilError::Build(msg));
     }
     Ok(exe)
+}
+
+/// `--problem-crate` and `--problem-type` of `pil`: the images for a problem type of a
+/// crate the user owns (see the module docs, "User images").
+#[derive(Clone, Debug, Default, Args)]
+pub struct ProblemCrateArgs {
+    /// For a blob of a problem of your own crate: the directory of that crate (its
+    /// `Cargo.toml`; it must depend on this workspace's controller-core by path). The
+    /// images are built with it as a dependency; nothing in this workspace changes.
+    #[arg(long, value_name = "DIR", requires = "problem_type")]
+    pub problem_crate: Option<PathBuf>,
+    /// With --problem-crate: the problem type, a path generic over the scalar, as in
+    /// `pendulum_example::PendulumProblem` (the image compiles `PATH<f32>` for the
+    /// controller and `PATH<f64>` for the plant; both must read the blob's record).
+    #[arg(long, value_name = "PATH", requires = "problem_crate")]
+    pub problem_type: Option<String>,
+}
+
+impl ProblemCrateArgs {
+    /// The user's problem, checked (`None` without the flags: a built-in problem).
+    pub fn resolve(&self) -> Result<Option<UserProblem>, PilError> {
+        match (&self.problem_crate, &self.problem_type) {
+            (Some(dir), Some(ty)) => UserProblem::new(dir, ty).map(Some),
+            (None, None) => Ok(None),
+            _ => Err(PilError::Problem(
+                "--problem-crate and --problem-type go together".into(),
+            )),
+        }
+    }
+}
+
+/// A problem type of a user's crate that the images are built for.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UserProblem {
+    /// The crate's directory (canonical).
+    pub crate_dir: PathBuf,
+    /// Its package name (as in `Cargo.toml`).
+    pub package: String,
+    /// Its library's crate name (what Rust paths start with).
+    pub lib: String,
+    /// The problem type's path, generic over the scalar (`lib::Type`).
+    pub type_path: String,
+}
+
+/// A Rust identifier (not a keyword that cannot start or continue a type path here).
+fn is_identifier(s: &str) -> bool {
+    let mut chars = s.chars();
+    let head = chars
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_');
+    head && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+        && s != "_"
+        && !matches!(s, "crate" | "self" | "super" | "Self")
+}
+
+impl UserProblem {
+    /// Checks `crate_dir` (a package with a library that depends on this workspace's
+    /// controller-core by path, read with `cargo metadata`) and `type_path` (a path
+    /// `lib::…::Type` of identifiers, without generic arguments). Whether the type
+    /// exists, is generic over the scalar and reads the blob's record is found when
+    /// the image is built ([`build`] reports it as [`PilError::Problem`]).
+    pub fn new(crate_dir: &Path, type_path: &str) -> Result<Self, PilError> {
+        let shown = crate_dir.display();
+        let problem = |msg: String| PilError::Problem(format!("--problem-crate {shown}: {msg}"));
+        let dir = std::fs::canonicalize(crate_dir)
+            .map_err(|e| problem(format!("{e} (pass the directory of your problem's crate)")))?;
+        if !dir.is_dir() {
+            return Err(problem(
+                "not a directory (pass the directory of your problem's crate)".into(),
+            ));
+        }
+        let manifest = dir.join("Cargo.toml");
+        if !manifest.is_file() {
+            return Err(problem(
+                "has no Cargo.toml (pass the directory of your problem's crate)".into(),
+            ));
+        }
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let out = Command::new(cargo)
+            .args([
+                "metadata",
+                "--no-deps",
+                "--format-version",
+                "1",
+                "--manifest-path",
+            ])
+            .arg(&manifest)
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| PilError::MissingTool {
+                tool: "cargo".into(),
+                hint: e.to_string(),
+            })?;
+        if !out.status.success() {
+            let err = String::from_utf8_lossy(&out.stderr);
+            return Err(problem(format!(
+                "cargo cannot read its Cargo.toml: {}",
+                err.trim()
+            )));
+        }
+        let meta: serde_json::Value = serde_json::from_slice(&out.stdout)
+            .map_err(|e| problem(format!("cannot parse `cargo metadata`: {e}")))?;
+        let package = meta["packages"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|p| {
+                p["manifest_path"]
+                    .as_str()
+                    .and_then(|m| std::fs::canonicalize(m).ok())
+                    .is_some_and(|m| m == manifest)
+            })
+            .ok_or_else(|| {
+                problem("its Cargo.toml is a workspace's, not a package's (pass the directory of the crate that defines the problem type)".into())
+            })?;
+        let name = package["name"].as_str().unwrap_or_default().to_owned();
+        let lib = package["targets"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|t| {
+                t["kind"]
+                    .as_array()
+                    .is_some_and(|k| k.iter().any(|k| k == "lib" || k == "rlib"))
+            })
+            .and_then(|t| t["name"].as_str())
+            .map(|n| n.replace('-', "_"))
+            .ok_or_else(|| {
+                problem(format!(
+                    "the package `{name}` has no library (the images depend on it as a library: add src/lib.rs)"
+                ))
+            })?;
+        // Its problem type must implement this workspace's controller-core traits.
+        let core = std::fs::canonicalize(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../controller-core"),
+        )?;
+        let core_dep = package["dependencies"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|d| d["name"] == "controller-core" && d["kind"].is_null());
+        let same_core = core_dep
+            .and_then(|d| d["path"].as_str())
+            .and_then(|p| std::fs::canonicalize(p).ok())
+            .is_some_and(|p| p == core);
+        if !same_core {
+            let found = match core_dep {
+                None => "no dependency on controller-core".to_owned(),
+                Some(d) => format!(
+                    "controller-core from {}",
+                    d["path"]
+                        .as_str()
+                        .or(d["source"].as_str())
+                        .unwrap_or("elsewhere")
+                ),
+            };
+            return Err(problem(format!(
+                "the package `{name}` has {found}; the images need it to depend on controller-core = {{ path = \"{}\" }} (this workspace's), so that its problem type implements the images' traits",
+                core.display()
+            )));
+        }
+        let segments: Vec<&str> = type_path.split("::").collect();
+        let path_ok = segments.len() >= 2 && segments.iter().all(|s| is_identifier(s));
+        if !path_ok {
+            return Err(PilError::Problem(format!(
+                "--problem-type {type_path:?} is not a type path: give it as `{lib}::Type` (identifiers separated by `::`, without the generic scalar, e.g. `pendulum_example::PendulumProblem`)"
+            )));
+        }
+        if segments[0] != lib && segments[0] != "controller_core" {
+            return Err(PilError::Problem(format!(
+                "--problem-type {type_path}: the path must start with the crate's name `{lib}` (the library of --problem-crate {shown})"
+            )));
+        }
+        Ok(Self {
+            crate_dir: dir,
+            package: name,
+            lib,
+            type_path: type_path.to_owned(),
+        })
+    }
+
+    /// The user's mistake in a failed build's output, if it is one: a blob that the type
+    /// refuses (or a bad `--steps`), reported by the generated build script; a type that
+    /// does not compile as the images' problem.
+    fn build_error(&self, stderr: &str) -> Option<PilError> {
+        if let Some(line) = stderr
+            .lines()
+            .find_map(|l| l.trim_start().strip_prefix(USER_ERROR_MARKER))
+        {
+            return Some(PilError::Problem(line.trim().to_owned()));
+        }
+        // rustc's first error and its location, of the generated build script (which
+        // names only the type) or of the image compiled with it.
+        let first = stderr.lines().position(|l| l.starts_with("error"))?;
+        let detail: Vec<&str> = stderr.lines().skip(first).take(12).collect();
+        let compiled = stderr.contains("could not compile `jfb-");
+        compiled.then(|| {
+            PilError::Problem(format!(
+                "--problem-type {} (crate {}) is not a problem type the images can be built for: it must be a type generic over the scalar S whose `{0}<f32>` and `{0}<f64>` implement controller_core::FromRecord (as `Autodiff<Model<S>, …>` does). The compiler said:\n{}",
+                self.type_path,
+                self.crate_dir.display(),
+                detail.join("\n")
+            ))
+        })
+    }
+}
+
+/// Must equal `USER_ERROR_MARKER` of `firmware/shape_gen.rs` (checked by a test).
+const USER_ERROR_MARKER: &str = "jfb-image error: ";
+
+/// A TOML (and JSON) basic string holding `path`.
+fn toml_path(path: &Path) -> Result<String, PilError> {
+    let s = path.to_str().ok_or_else(|| {
+        PilError::Problem(format!(
+            "{}: the images' build needs UTF-8 paths",
+            path.display()
+        ))
+    })?;
+    Ok(serde_json::to_string(s).unwrap_or_default())
+}
+
+/// Writes `path` unless it already holds `contents` (an unchanged file keeps its
+/// modification time, so that Cargo does not rebuild the image).
+fn write_if_changed(path: &Path, contents: &str) -> Result<(), PilError> {
+    if std::fs::read(path).ok().as_deref() != Some(contents.as_bytes()) {
+        std::fs::write(path, contents)?;
+    }
+    Ok(())
+}
+
+/// Generates the wrapper crate of the image in `image_dir` for `user` under
+/// `target_dir` (see the module docs); returns its manifest and binary name.
+fn user_image(
+    which: Build,
+    image_dir: &Path,
+    user: &UserProblem,
+    target_dir: &Path,
+) -> Result<(PathBuf, String), PilError> {
+    let image_dir = std::fs::canonicalize(image_dir)?;
+    let image = image_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = target_dir.join("user-images").join(&image);
+    std::fs::create_dir_all(&dir)?;
+    let bin = format!("jfb-{image}-user");
+    let manifest = std::fs::read_to_string(image_dir.join("Cargo.toml"))?;
+    let user_dep = format!(
+        "{} = {{ path = {} }}",
+        user.package,
+        toml_path(&user.crate_dir)?
+    );
+    let mut out = String::from(
+        "# Generated by `firmware-sim pil --problem-crate --problem-type` from the image's\n\
+         # Cargo.toml (firmware-sim/src/pil.rs, \"User images\"): do not edit.\n",
+    );
+    let (mut deps, mut build_deps) = (false, false);
+    for line in manifest.lines() {
+        // `path = "../../controller-core"` → absolute.
+        let line = match line.split_once("path = \"") {
+            Some((head, rest)) => match rest.split_once('"') {
+                Some((rel, tail)) if Path::new(rel).is_relative() => {
+                    let abs = std::fs::canonicalize(image_dir.join(rel))?;
+                    format!("{head}path = {}{tail}", toml_path(&abs)?)
+                }
+                _ => line.to_owned(),
+            },
+            None => line.to_owned(),
+        };
+        out.push_str(&line);
+        out.push('\n');
+        match line.trim() {
+            "[dependencies]" => {
+                deps = true;
+                out.push_str(&user_dep);
+                out.push('\n');
+            }
+            "[build-dependencies]" => {
+                build_deps = true;
+                out.push_str(&user_dep);
+                out.push('\n');
+            }
+            _ => {}
+        }
+    }
+    if !deps || !build_deps {
+        return Err(PilError::Build(format!(
+            "{}: no [dependencies] or [build-dependencies] table to add the problem's crate to",
+            image_dir.join("Cargo.toml").display()
+        )));
+    }
+    out.push_str(&format!(
+        "\n[[bin]]\nname = \"{bin}\"\npath = {}\ntest = false\nbench = false\n",
+        toml_path(&image_dir.join("src/main.rs"))?
+    ));
+    write_if_changed(&dir.join("Cargo.toml"), &out)?;
+    // The image's locked dependency versions (Cargo adds the user's crate).
+    let lock = dir.join("Cargo.lock");
+    if !lock.exists() {
+        std::fs::copy(image_dir.join("Cargo.lock"), &lock)?;
+    }
+    let shape_gen = std::fs::canonicalize(firmware_dir().join("shape_gen.rs"))?;
+    let memory = std::fs::canonicalize(firmware_dir().join("memory.x"))?;
+    // The PIL and lean images link with memory.x; the host twin does not.
+    let link = if which != Build::HostTwin {
+        format!(
+            "    let out = std::path::PathBuf::from(std::env::var_os(\"OUT_DIR\").expect(\"cargo sets OUT_DIR\"));\n    \
+             std::fs::copy({memory:?}, out.join(\"memory.x\")).expect(\"copy memory.x\");\n    \
+             println!(\"cargo:rustc-link-search={{}}\", out.display());\n    \
+             println!(\"cargo:rerun-if-changed={}\");\n",
+            memory.display()
+        )
+    } else {
+        String::new()
+    };
+    let ty = &user.type_path;
+    let build_rs = format!(
+        "//! Generated by `firmware-sim pil --problem-crate --problem-type`: the image's\n\
+         //! shapes for the problem type `{ty}` (firmware-sim/firmware/shape_gen.rs).\n\n\
+         #[allow(dead_code)] // `generate` is the built-in images' entry point\n\
+         #[path = {shape_gen:?}]\nmod shape_gen;\n\n\
+         fn main() {{\n{link}    \
+         println!(\"cargo:rerun-if-changed=build.rs\");\n    \
+         println!(\"cargo:rerun-if-changed={}\");\n    \
+         shape_gen::generate_for::<{ty}<f64>>({ty:?});\n}}\n",
+        shape_gen.display()
+    );
+    write_if_changed(&dir.join("build.rs"), &build_rs)?;
+    Ok((dir.join("Cargo.toml"), bin))
+}
+
+/// The header of the blob at `path`, decoded and checked whole (CRC, header, payload)
+/// without reading its problem record into a type: for a blob of a user's problem,
+/// whose type only the images know.
+pub fn read_header(path: &Path) -> Result<controller_core::BlobHeader, crate::Error> {
+    let bytes = host_support::guard::read_limited(
+        path,
+        host_support::guard::MAX_BLOB_FILE_BYTES,
+        "blob the format allows",
+    )
+    .map_err(|source| crate::Error::BlobRead {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let bytes = controller_core::blob::AlignedBytes::from(bytes);
+    controller_core::blob::Blob::decode(bytes.as_bytes())
+        .map(|b| b.into_header())
+        .map_err(|source| crate::Error::Blob {
+            path: path.to_path_buf(),
+            context: "not a usable controller blob: ",
+            source,
+        })
 }
 
 /// Runs the host twin and returns its standard output.
