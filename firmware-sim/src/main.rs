@@ -32,6 +32,9 @@ fn exit_code(e: &Error) -> u8 {
         | Error::Blob { .. }
         | Error::Scenario(_)
         | Error::States(_) => 2,
+        // A --problem-crate / --problem-type that names no usable problem type, or a
+        // blob that the named type refuses.
+        Error::Pil(firmware_sim::pil::PilError::Problem(_)) => 2,
         Error::Guard(GuardError::Write(_)) => 1,
         Error::Guard(_) => 2,
         _ => 1,

@@ -541,10 +541,13 @@ fn user_image(
         toml_path(&image_dir.join("src/main.rs"))?
     ));
     write_if_changed(&dir.join("Cargo.toml"), &out)?;
-    // The image's locked dependency versions (Cargo adds the user's crate).
-    let lock = dir.join("Cargo.lock");
-    if !lock.exists() {
-        std::fs::copy(image_dir.join("Cargo.lock"), &lock)?;
+    // The image's locked dependency versions (Cargo adds the user's crate to the copy),
+    // copied again when the image's lockfile changes.
+    let image_lock = std::fs::read_to_string(image_dir.join("Cargo.lock"))?;
+    let copied = dir.join("Cargo.lock.image");
+    if std::fs::read_to_string(&copied).ok().as_deref() != Some(image_lock.as_str()) {
+        std::fs::write(dir.join("Cargo.lock"), &image_lock)?;
+        std::fs::write(&copied, &image_lock)?;
     }
     let shape_gen = std::fs::canonicalize(firmware_dir().join("shape_gen.rs"))?;
     let memory = std::fs::canonicalize(firmware_dir().join("memory.x"))?;
@@ -937,6 +940,25 @@ mod tests {
         assert!(parse_output(&text.replace("0.4 -0.9 1.5", "0.4 1.5")).is_err());
         assert!(parse_output(&text.replace("JFB-PIL 1", "JFB-PIL 9")).is_err());
         assert!(parse_output(&text.replace("SELFCHECK ok\n", "")).is_err());
+    }
+
+    #[test]
+    fn the_user_error_marker_is_the_one_the_build_scripts_print() {
+        let shape_gen = include_str!("../firmware/shape_gen.rs");
+        let declared = format!("pub const USER_ERROR_MARKER: &str = {USER_ERROR_MARKER:?};");
+        assert!(shape_gen.contains(&declared), "{declared}");
+        let stderr = format!("  --- stderr\n  {USER_ERROR_MARKER}b.blob: refused\n");
+        let user = UserProblem {
+            crate_dir: PathBuf::from("/c"),
+            package: "c".into(),
+            lib: "c".into(),
+            type_path: "c::P".into(),
+        };
+        match user.build_error(&stderr) {
+            Some(PilError::Problem(msg)) => assert_eq!(msg, "b.blob: refused"),
+            other => panic!("{other:?}"),
+        }
+        assert!(user.build_error("error: linker failed\n").is_none());
     }
 
     #[test]
