@@ -19,6 +19,16 @@
 //! directory, so the image's `.cargo/config.toml` (target, `-Tlink.x`, target-cpu)
 //! applies too. Everything but the problem type is the built-in images' code and
 //! settings, and the built-in images themselves are built as before.
+//!
+//! Why wrappers: Cargo cannot add a dependency from the command line, and the image
+//! must be compiled with the user's crate as one. Turning each image into a library
+//! generic over the controller type (problem, n, m, network shape, weight storage) with
+//! thin binaries would have changed the built-in images' code and their committed
+//! instruction counts for nothing; a wrapper compiles the very same `main.rs` with the
+//! same profile and locked dependencies, so a user's figures are measured exactly as
+//! the built-in ones, and the built-in images do not change at all (their generated
+//! `shape.rs`, and so their instructions per step, flash, RAM and stack, are
+//! identical).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
