@@ -106,6 +106,7 @@ pub struct ProblemApp {
     entry: host_support::problems::ProblemEntry,
     registered: Result<(), host_support::problems::RegisterError>,
     preset: Option<crate::config::Preset>,
+    firmware: Option<(&'static str, &'static str)>,
 }
 
 impl ProblemApp {
@@ -115,6 +116,7 @@ impl ProblemApp {
             entry: host_support::problems::ProblemEntry::of::<T>(),
             registered: host_support::problems::register::<T>(),
             preset: None,
+            firmware: None,
         }
     }
 
@@ -122,6 +124,15 @@ impl ProblemApp {
     /// [`crate::config::registered_default`]).
     pub fn preset(mut self, preset: crate::config::Preset) -> Self {
         self.preset = Some(preset);
+        self
+    }
+
+    /// The crate directory and the problem type (a path generic over the scalar, e.g.
+    /// `pendulum_example::PendulumProblem`) that `pil` builds its images with: the
+    /// defaults of its `--problem-crate` and `--problem-type`
+    /// ([`problem_main!`](crate::problem_main) passes the calling crate's directory).
+    pub fn firmware(mut self, crate_dir: &'static str, problem_type: &'static str) -> Self {
+        self.firmware = Some((crate_dir, problem_type));
         self
     }
 
@@ -172,6 +183,12 @@ impl ProblemApp {
                     .after_help(constants)
             });
         }
+        if let Some((dir, ty)) = self.firmware {
+            command = command.mut_subcommand("pil", |c| {
+                c.mut_arg("problem_crate", |a| a.default_value(dir))
+                    .mut_arg("problem_type", |a| a.default_value(ty))
+            });
+        }
         let matches = match command.try_get_matches_from(args) {
             Ok(m) => m,
             Err(e) => {
@@ -198,31 +215,30 @@ impl ProblemApp {
     }
 }
 
-/// `fn main` of a problem's own program: [`ProblemApp`] for the problem type (with a
-/// [`preset`](ProblemApp::preset) if given), and the counting allocator that the
-/// training summary's peak-heap figure reads.
+/// `fn main` of a problem's own program: [`ProblemApp`] for the problem type, and the
+/// counting allocator that the training summary's peak-heap figure reads. Optional:
+/// `preset = EXPR` ([`ProblemApp::preset`]) and `firmware = PATH`, the library's problem
+/// type generic over the scalar, which `pil` builds into the images with the calling
+/// crate ([`ProblemApp::firmware`]).
 ///
 /// ```ignore
-/// host_trainer::problem_main!(pendulum_example::PendulumType);
+/// host_trainer::problem_main!(
+///     Pendulum,
+///     preset = pendulum_example::tools::preset(),
+///     firmware = pendulum_example::PendulumProblem,
+/// );
 /// ```
 #[macro_export]
 macro_rules! problem_main {
-    ($problem:ty) => {
+    ($problem:ty $(, preset = $preset:expr)? $(, firmware = $firmware:path)? $(,)?) => {
         #[global_allocator]
         static ALLOC: $crate::host_support::alloc_counter::CountingAlloc =
             $crate::host_support::alloc_counter::CountingAlloc;
         fn main() -> ::std::process::ExitCode {
-            $crate::app::ProblemApp::new::<$problem>().run()
-        }
-    };
-    ($problem:ty, preset = $preset:expr) => {
-        #[global_allocator]
-        static ALLOC: $crate::host_support::alloc_counter::CountingAlloc =
-            $crate::host_support::alloc_counter::CountingAlloc;
-        fn main() -> ::std::process::ExitCode {
-            $crate::app::ProblemApp::new::<$problem>()
-                .preset($preset)
-                .run()
+            let app = $crate::app::ProblemApp::new::<$problem>();
+            $(let app = app.preset($preset);)?
+            $(let app = app.firmware(env!("CARGO_MANIFEST_DIR"), stringify!($firmware));)?
+            app.run()
         }
     };
 }

@@ -21,4 +21,8 @@ impl ProblemType for Pendulum {
     }
 }
 
-host_trainer::problem_main!(Pendulum, preset = pendulum_example::tools::preset());
+host_trainer::problem_main!(
+    Pendulum,
+    preset = pendulum_example::tools::preset(),
+    firmware = pendulum_example::PendulumProblem,
+);
