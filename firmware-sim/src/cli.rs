@@ -57,9 +57,10 @@ pub struct QuickstartArgs {
 }
 
 /// Which scenario, on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
 pub enum ScenarioKind {
     /// The training discretization exactly.
+    #[default]
     Nominal,
     /// RK4 plant with sub-steps (`--substeps`).
     Rk4,
@@ -73,76 +74,103 @@ pub enum ScenarioKind {
     Saturation,
 }
 
-/// Scenario parameters.
-#[derive(Debug, Clone, Args)]
+/// Scenario parameters. Each belongs to one scenario (two for `--fraction`); a flag of
+/// another scenario than the one chosen is refused rather than ignored.
+#[derive(Debug, Clone, Args, Default)]
 pub struct ScenarioArgs {
     /// Test condition of the closed loop.
     #[arg(long, value_enum, default_value_t = ScenarioKind::Nominal)]
     pub scenario: ScenarioKind,
-    /// rk4: RK4 sub-steps per control step.
-    #[arg(long, default_value_t = 8)]
-    pub substeps: u32,
+    /// rk4: RK4 sub-steps per control step. [default: 8]
+    #[arg(long)]
+    pub substeps: Option<u32>,
     /// noise: standard deviation of the measurement noise, per state coordinate.
-    #[arg(long, default_value_t = 0.01)]
-    pub sigma: f64,
-    /// noise: seed of the noise sequence.
-    #[arg(long, default_value_t = 0)]
-    pub noise_seed: u64,
-    /// disturbance: constant linear acceleration (quadrotor: on vx and vy; bicycles: on
-    /// every speed).
-    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
-    pub accel: f64,
-    /// disturbance: constant angular acceleration (quadrotor: every angular rate;
-    /// bicycles: every heading rate).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    pub torque: f64,
+    /// [default: 0.01]
+    #[arg(long, allow_negative_numbers = true)]
+    pub sigma: Option<f64>,
+    /// noise: seed of the noise sequence. [default: 0]
+    #[arg(long)]
+    pub noise_seed: Option<u64>,
+    /// disturbance: constant linear acceleration on the problem's linear channels
+    /// (quadrotor: vx and vy; bicycles: every speed). [default: 0.05]
+    #[arg(long, allow_negative_numbers = true)]
+    pub accel: Option<f64>,
+    /// disturbance: constant angular acceleration on the problem's angular channels
+    /// (quadrotor: every angular rate; bicycles: every heading rate). [default: 0]
+    #[arg(long, allow_negative_numbers = true)]
+    pub torque: Option<f64>,
     /// mismatch: which plant constant is off, by its name in the problem record (mass,
     /// gravity: quadrotor; wheelbase: bicycles; any real constant of a registered
     /// problem). Default: mass for the quadrotor, wheelbase for the bicycles.
     #[arg(long, value_name = "CONSTANT")]
     pub parameter: Option<MismatchParameter>,
-    /// mismatch: relative error of the plant constant (0.1 = 10% more); saturation:
-    /// bounded controls are clipped to this fraction of their bounds.
+    /// mismatch: relative error of the plant constant (0.1 = 10% more) [default: 0.1];
+    /// saturation: bounded controls are clipped to this fraction of their bounds
+    /// [default: 0.8].
     #[arg(long, allow_negative_numbers = true)]
     pub fraction: Option<f64>,
-    /// saturation: |u_j| limit for unbounded controls (the quadrotor).
-    #[arg(long, default_value_t = 1.0)]
-    pub limit: f64,
-}
-
-impl Default for ScenarioArgs {
-    /// The command line's defaults: the nominal scenario, the other parameters as
-    /// `--help` gives them.
-    fn default() -> Self {
-        Self {
-            scenario: ScenarioKind::Nominal,
-            substeps: 8,
-            sigma: 0.01,
-            noise_seed: 0,
-            accel: 0.05,
-            torque: 0.0,
-            parameter: None,
-            fraction: None,
-            limit: 1.0,
-        }
-    }
+    /// saturation: |u_j| limit for unbounded controls (the quadrotor). [default: 1]
+    #[arg(long, allow_negative_numbers = true)]
+    pub limit: Option<f64>,
 }
 
 impl ScenarioArgs {
+    /// The flags given that `scenario` does not take (issue 25, minor: `--sigma` with
+    /// the nominal scenario was ignored).
+    fn foreign_flags(&self) -> Vec<&'static str> {
+        use ScenarioKind as K;
+        let k = self.scenario;
+        let given = [
+            ("--substeps", self.substeps.is_some(), k == K::Rk4),
+            ("--sigma", self.sigma.is_some(), k == K::Noise),
+            ("--noise-seed", self.noise_seed.is_some(), k == K::Noise),
+            ("--accel", self.accel.is_some(), k == K::Disturbance),
+            ("--torque", self.torque.is_some(), k == K::Disturbance),
+            ("--parameter", self.parameter.is_some(), k == K::Mismatch),
+            (
+                "--fraction",
+                self.fraction.is_some(),
+                matches!(k, K::Mismatch | K::Saturation),
+            ),
+            ("--limit", self.limit.is_some(), k == K::Saturation),
+        ];
+        given
+            .iter()
+            .filter(|(_, present, applies)| *present && !applies)
+            .map(|(flag, _, _)| *flag)
+            .collect()
+    }
+
     /// The scenario for `model`, validated.
     pub fn resolve(&self, model: &HostProblem<f64>) -> Result<Scenario, Error> {
+        let foreign = self.foreign_flags();
+        if !foreign.is_empty() {
+            let name = self
+                .scenario
+                .to_possible_value()
+                .map(|v| v.get_name().to_owned())
+                .unwrap_or_default();
+            return Err(Error::usage(format!(
+                "{} {} not apply to --scenario {name}; remove {} or choose the scenario {} belong{} to (see --help)",
+                foreign.join(", "),
+                if foreign.len() == 1 { "does" } else { "do" },
+                if foreign.len() == 1 { "it" } else { "them" },
+                if foreign.len() == 1 { "it" } else { "they" },
+                if foreign.len() == 1 { "s" } else { "" },
+            )));
+        }
         let s = match self.scenario {
             ScenarioKind::Nominal => Scenario::Nominal,
             ScenarioKind::Rk4 => Scenario::Rk4 {
-                substeps: self.substeps,
+                substeps: self.substeps.unwrap_or(8),
             },
             ScenarioKind::Noise => Scenario::Noise {
-                sigma: self.sigma,
-                seed: self.noise_seed,
+                sigma: self.sigma.unwrap_or(0.01),
+                seed: self.noise_seed.unwrap_or(0),
             },
             ScenarioKind::Disturbance => Scenario::Disturbance {
-                accel: self.accel,
-                torque: self.torque,
+                accel: self.accel.unwrap_or(0.05),
+                torque: self.torque.unwrap_or(0.0),
             },
             ScenarioKind::Mismatch => Scenario::Mismatch {
                 parameter: match self.parameter.or_else(|| MismatchParameter::default_for(model)) {
@@ -158,7 +186,7 @@ impl ScenarioArgs {
             },
             ScenarioKind::Saturation => Scenario::Saturation {
                 fraction: self.fraction.unwrap_or(0.8),
-                limit: self.limit,
+                limit: self.limit.unwrap_or(1.0),
             },
         };
         s.validate(model)?;

@@ -797,3 +797,61 @@ fn item_minor_a_huge_value_is_echoed_truncated() {
     assert!(err.contains("more bytes"), "{}", &err[..err.len().min(300)]);
     assert!(err.len() < 2_000, "{} bytes of stderr", err.len());
 }
+
+/// Issue 25 (minor): `simulate` accepted other scenarios' flags (`--sigma` with the
+/// nominal scenario) and ignored them. They are refused, naming the flag and the
+/// scenario; the flags of the chosen scenario are accepted.
+#[test]
+fn item_minor_simulate_refuses_other_scenarios_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let blob = fixture("quadrotor_w8.blob");
+    let out = dir.path().join("sim");
+    let o = out.to_str().unwrap();
+    for (scenario, flag, value) in [
+        ("nominal", "--sigma", "0.1"),
+        ("nominal", "--fraction", "0.2"),
+        ("rk4", "--accel", "1"),
+        ("noise", "--substeps", "4"),
+        ("mismatch", "--limit", "2"),
+        ("saturation", "--parameter", "mass"),
+        ("disturbance", "--noise-seed", "3"),
+    ] {
+        let (code, _, err) = firmware_sim(&[
+            "simulate",
+            "--blob",
+            &blob,
+            "--samples",
+            "1",
+            "--scenario",
+            scenario,
+            flag,
+            value,
+            "--quiet",
+            "--out",
+            o,
+        ]);
+        assert_eq!(code, 2, "{scenario} {flag}: {err}");
+        assert!(
+            err.contains(flag) && err.contains(&format!("--scenario {scenario}")),
+            "{scenario} {flag}: {err}"
+        );
+        assert!(!out.exists(), "{scenario} {flag}: an output was written");
+    }
+    let (code, _, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &blob,
+        "--samples",
+        "1",
+        "--scenario",
+        "saturation",
+        "--fraction",
+        "0.5",
+        "--limit",
+        "2",
+        "--quiet",
+        "--out",
+        o,
+    ]);
+    assert_eq!(code, 0, "{err}");
+}

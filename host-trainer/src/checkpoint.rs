@@ -189,6 +189,13 @@ impl<C: Serialize + DeserializeOwned> Checkpoint<C> {
         }
         let ckpt: Self = serde_json::from_value(value).map_err(|e| corrupt(e.to_string()))?;
         ckpt.adam.check_len(ckpt.params.len()).map_err(&corrupt)?;
+        // Issue 25 (minor): a parameter "NaN" was only found by the first epoch, which
+        // failed with exit code 1 and did not name this file.
+        if let Some((i, v)) = ckpt.params.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(corrupt(format!(
+                "parameter {i} is {v}, and a checkpoint holds finite parameters only"
+            )));
+        }
         if ckpt.metrics.len() as u64 != ckpt.epoch {
             return Err(corrupt(format!(
                 "it records {} completed epochs but holds {} metrics rows",
@@ -433,6 +440,25 @@ mod tests {
         let err = Checkpoint::<TestConfig>::load(dir.path()).unwrap_err();
         assert!(matches!(err, CheckpointError::Corrupt { .. }), "{err}");
         assert!(err.to_string().contains("not a valid checkpoint"));
+    }
+
+    /// Issue 25 (minor): a checkpoint parameter "NaN" exited 1 at the first epoch
+    /// without naming checkpoint.json; it is refused at load, naming the file.
+    #[test]
+    fn item_minor_a_non_finite_checkpoint_parameter_names_the_checkpoint() {
+        for bad in [f64::NAN, f64::INFINITY] {
+            let dir = tempfile::tempdir().unwrap();
+            let mut ckpt = checkpoint();
+            ckpt.params[17] = bad;
+            let path = ckpt.save(dir.path()).unwrap();
+            let err = Checkpoint::<TestConfig>::load(dir.path()).unwrap_err();
+            assert!(matches!(err, CheckpointError::Corrupt { .. }), "{err}");
+            let msg = err.to_string();
+            assert!(msg.contains(&path.display().to_string()), "{msg}");
+            assert!(msg.contains("parameter 17"), "{msg}");
+            let e: crate::Error = err.into();
+            assert_eq!(e.exit_code(), 2, "{e}");
+        }
     }
 
     #[test]

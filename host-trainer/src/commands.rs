@@ -421,7 +421,8 @@ pub fn run_eval(args: EvalArgs) -> Result<(), Error> {
     configure_threads(args.threads)?;
     let (header, params, states) = load_weights_and_states(&args.weights, &args.states)?;
     let (settings, method) = solver_settings(&header, &args.solver)?;
-    let costs = evaluate_costs(&header, &params, &states, settings, method)?;
+    let evaluation = evaluate(&header, &params, &states, settings, method)?;
+    let costs = evaluation.costs;
     let mut csv = String::from("index,cost\n");
     for (i, c) in costs.iter().enumerate() {
         csv.push_str(&format!("{i},{c:?}\n"));
@@ -451,11 +452,36 @@ pub fn run_eval(args: EvalArgs) -> Result<(), Error> {
     }
     let mean = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
     eprintln!(
-        "mean closed-loop cost {mean:.6} over {} states; wrote {}",
+        "mean closed-loop cost {mean:.6} over {} states{}; wrote {}",
         costs.len(),
+        unconverged_solves(&evaluation.counters, settings.max_iter),
         args.out.display()
     );
     Ok(())
+}
+
+/// What the summary line of `eval` says of the control solves that did not converge
+/// (issue 25, minor: `eval --alpha 1e-6` doubled the cost and said nothing): empty when
+/// every solve converged.
+fn unconverged_solves(c: &crate::engine::Counters, max_iter: u32) -> String {
+    let mut parts = Vec::new();
+    if c.iteration_limit_hits > 0 {
+        parts.push(format!(
+            "{} of {} control solves stopped at --max-iter {max_iter} before the tolerance, so those controls are not the fixed point (raise --max-iter or --alpha)",
+            c.iteration_limit_hits, c.fixed_point_solves
+        ));
+    }
+    if c.non_finite_solves > 0 {
+        parts.push(format!(
+            "{} of {} control solves met a non-finite value",
+            c.non_finite_solves, c.fixed_point_solves
+        ));
+    }
+    if parts.is_empty() {
+        String::new()
+    } else {
+        format!(" (warning: {})", parts.join("; "))
+    }
 }
 
 /// `None` when every cost is finite; else a message naming the states whose closed-loop
@@ -507,13 +533,25 @@ pub fn evaluate_costs(
     settings: controller_core::fixed_point::FixedPointSettings<f64>,
     method: Method,
 ) -> Result<Vec<f64>, Error> {
+    Ok(evaluate(header, params, states, settings, method)?.costs)
+}
+
+/// [`evaluate_costs`] with the engine's counters (iterations, solves that stopped at
+/// max_iter).
+pub fn evaluate(
+    header: &controller_core::blob::BlobHeader,
+    params: &[f64],
+    states: &StateSet,
+    settings: controller_core::fixed_point::FixedPointSettings<f64>,
+    method: Method,
+) -> Result<crate::engine::Evaluation, Error> {
     let mut config = EngineConfig::new(GradientMode::Implicit, settings);
     config.warm_start = WarmStart::PreviousStep;
     config.method = method;
     let model = crate::export::header_problem(header)
         .map_err(|e| Error::Usage(format!("the weights' problem: {e}")))?;
     let engine = Engine::new(&model, header.network, params, config)?;
-    Ok(engine.loss_only(states.as_flat())?.costs)
+    Ok(engine.loss_only(states.as_flat())?)
 }
 
 /// `optimal`: checks the flags and reads the states with the problem's dimension, then

@@ -75,10 +75,11 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
     write_states(&states_path, &states)?;
 
     let sim = |kind: ScenarioKind, dir: &str| -> Result<Report, Error> {
+        let mismatch = kind == ScenarioKind::Mismatch;
         let scenario = ScenarioArgs {
             scenario: kind,
-            parameter: Some(MismatchParameter::mass()),
-            fraction: Some(0.1),
+            parameter: mismatch.then(MismatchParameter::mass),
+            fraction: mismatch.then_some(0.1),
             ..ScenarioArgs::default()
         };
         Ok(simulate(&SimulateArgs {

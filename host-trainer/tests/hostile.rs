@@ -1184,3 +1184,64 @@ fn item_fuzz_every_numeric_flag_of_host_trainer() {
     assert!(unparsed.is_empty(), "never parsed: {unparsed:?}");
     eprintln!("fuzzed {} cases of {} flags", cases.len(), flags.len());
 }
+
+/// Issue 25 (minor): `eval --alpha 1e-6` doubled the cost and reported no max_iter hits.
+/// The summary names the solves that stopped at --max-iter, and a converged run says
+/// nothing of them.
+#[test]
+fn item_minor_eval_reports_solves_that_stop_at_max_iter() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = quadrotor_states(dir.path(), 3);
+    let weights = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/fixtures/quadrotor_w8.weights.json"
+    );
+    let out = dir.path().join("eval.csv");
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--weights",
+            weights,
+            "--states",
+            p(&states),
+            "--out",
+            p(&out),
+        ];
+        args.extend(extra);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o)
+    };
+    let slow = eval(&["--alpha", "1e-6", "--max-iter", "50"]);
+    assert!(
+        slow.contains("control solves stopped at --max-iter 50 before the tolerance"),
+        "{slow}"
+    );
+    let fine = eval(&[]);
+    assert!(!fine.contains("warning"), "{fine}");
+}
+
+/// Issue 25 (minor): `experiment fixed-point --trained <a file>` ignored the file and
+/// studied the initial network. A `--trained` that is not a directory is refused.
+#[test]
+fn item_minor_experiment_trained_must_be_a_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("weights.json");
+    fs::write(&file, "{}").unwrap();
+    let out = dir.path().join("fp");
+    for trained in [p(&file), "/nonexistent/run"] {
+        refused(
+            &[
+                "experiment",
+                "fixed-point",
+                "--smoke",
+                "--trained",
+                trained,
+                "--out",
+                p(&out),
+            ],
+            &["--trained", "is not a directory"],
+        );
+    }
+    assert!(!out.exists(), "nothing was written");
+}

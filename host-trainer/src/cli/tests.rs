@@ -463,3 +463,23 @@ fn help_and_version_succeed_and_parse_errors_are_usage_errors() {
         other => panic!("{other:?}"),
     }
 }
+
+/// Issue 25 (minor): the `--tol` messages contradicted each other about 0 ("greater
+/// than 0" for 0 and −1, "between 0 and 1 (tol = 0 is allowed …)" for 1e9). Every
+/// refused value now gets the one requirement.
+#[test]
+fn item_minor_tol_messages_agree() {
+    let messages: Vec<String> = ["0", "-1", "1e9", "nan", "inf"]
+        .iter()
+        .map(|v| match train(&format!("--problem quadrotor --tol {v}")) {
+            Err(Error::Usage(m)) => m,
+            other => panic!("--tol {v}: {other:?}"),
+        })
+        .collect();
+    for m in &messages {
+        assert!(m.contains("greater than 0 and at most 1"), "{m}");
+        assert!(!m.contains("is allowed"), "{m}");
+    }
+    assert!(train("--problem quadrotor --tol 1").is_ok());
+    assert!(train("--problem quadrotor --tol 1e-12").is_ok());
+}

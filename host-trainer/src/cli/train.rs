@@ -325,13 +325,7 @@ impl SolverArgs {
                         .and_then(|v| within("alpha", &limits::STEP_SIZE, v))
                 })
                 .transpose()?,
-            tol: self
-                .tol
-                .map(|v| {
-                    positive("tol", "the fixed-point tolerance", v)
-                        .and_then(|v| within("tol", &limits::TOL, v))
-                })
-                .transpose()?,
+            tol: self.tol.map(tol_flag).transpose()?,
             max_iter: self
                 .max_iter
                 .map(|v| count_within("max-iter", &limits::MAX_ITER, v))
@@ -463,6 +457,26 @@ impl NetworkArgs {
             init: InitConfig { w, a_scale },
             time_scale,
         })
+    }
+}
+
+/// `--tol`: one message for every value it refuses (issue 25, minor: "greater than 0"
+/// and "between 0 and 1 (tol = 0 is allowed …)" contradicted each other). A blob may
+/// carry tol = 0 (every solve then runs max_iter iterations); the command line asks for
+/// a tolerance that a solve can reach.
+fn tol_flag(v: f64) -> Result<f64, Error> {
+    if v.is_finite() && v > 0.0 && limits::TOL.contains(v) {
+        Ok(v)
+    } else {
+        Err(invalid(
+            "tol",
+            v,
+            &format!(
+                "the fixed-point tolerance must be greater than 0 and at most {} (the residual is the size of the projected ∇_u𝓗: a tolerance above 1 accepts a control whose Hamiltonian gradient is as large as the controls themselves)",
+                limits::TOL.max
+            ),
+            &omit_hint("tol"),
+        ))
     }
 }
 

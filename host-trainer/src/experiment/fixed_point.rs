@@ -182,6 +182,18 @@ fn run_variant<P: Problem<f64>>(
     Ok((controls, iters, converged, secs))
 }
 
+/// `--trained` is a directory (issue 25, minor: a file was silently ignored and the
+/// study ran on the initial network).
+pub(super) fn check_trained(trained: Option<&std::path::Path>) -> Result<(), Error> {
+    match trained {
+        Some(d) if !d.is_dir() => Err(Error::Usage(format!(
+            "--trained {} is not a directory: give the directory of a `host-trainer experiment` run, whose quadrotor/, bicycles5/ and bicycles20/ hold trained runs (runs/jfb-s0/weights.json); omit --trained to study the initial network",
+            host_support::guard::quote(&d.to_string_lossy())
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Runs the fixed-point study into `--out`.
 pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
     let problems = if args.smoke {

@@ -87,6 +87,7 @@ pub use crate::cli::{
 /// `experiment`: runs the chosen experiment into `--out`.
 pub fn run_experiment(args: ExperimentArgs) -> Result<(), Error> {
     validate(&args)?;
+    fixed_point::check_trained(args.trained.as_deref())?;
     commands::configure_threads(args.threads)?;
     host_support::atomic::ensure_dir(&args.out)?;
     host_support::atomic::ensure_dir(&args.out.join("figures"))?;
