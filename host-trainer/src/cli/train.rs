@@ -472,7 +472,7 @@ fn tol_flag(v: f64) -> Result<f64, Error> {
             "tol",
             v,
             &format!(
-                "the fixed-point tolerance must be greater than 0 and at most {} (the residual is the size of the projected ∇_u𝓗: a tolerance above 1 accepts a control whose Hamiltonian gradient is as large as the controls themselves)",
+                "the fixed-point tolerance must be a finite number greater than 0 and at most {} (the residual is the size of the projected ∇_u𝓗: a tolerance above 1 accepts a control whose Hamiltonian gradient is as large as the controls themselves)",
                 limits::TOL.max
             ),
             &omit_hint("tol"),
