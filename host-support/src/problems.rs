@@ -62,7 +62,7 @@ pub struct DisturbanceChannel {
 /// Implement it on a marker type and pass that to [`register`] (or to the tools' entry
 /// point, which registers it):
 ///
-/// ```ignore
+/// ```text
 /// pub struct PendulumType;
 /// impl host_support::problems::ProblemType for PendulumType {
 ///     type F64 = PendulumProblem<f64>;

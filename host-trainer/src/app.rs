@@ -221,7 +221,7 @@ impl ProblemApp {
 /// type generic over the scalar, which `pil` builds into the images with the calling
 /// crate ([`ProblemApp::firmware`]).
 ///
-/// ```ignore
+/// ```text
 /// host_trainer::problem_main!(
 ///     Pendulum,
 ///     preset = pendulum_example::tools::preset(),
