@@ -383,3 +383,30 @@ fn the_tutorial_preset_comes_within_3_percent_of_the_optimum() {
         "closed loop {learned} against the optimum {optimum}: {ratio}×"
     );
 }
+
+/// `examples/pendulum/constants.json`, the template docs/extending.md starts from, gives
+/// every constant at its default, and the program reads it.
+#[test]
+fn the_committed_constants_file_gives_the_defaults() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/constants.json");
+    let file: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let defaults = defaults();
+    assert_eq!(file.len(), defaults.len());
+    for (name, value) in &defaults {
+        assert_eq!(file[name].as_f64(), value.as_f64(), "{name}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("s.csv");
+    ok(&[
+        "sample",
+        "--constants",
+        path,
+        "--count",
+        "2",
+        "--seed",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+}
