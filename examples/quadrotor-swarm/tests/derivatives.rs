@@ -1,0 +1,324 @@
+//! The swarm's hand-written derivatives: against central differences
+//! (`controller_core::check`) at random points for N = 1, 2 and 6; against automatic
+//! differentiation of the same primal methods (`Autodiff`) for N = 2 and 3; the cached
+//! and combined paths against the plain ones; and N = 1 against controller-core's own
+//! quadrotor, which it must coincide with.
+
+use controller_core::autodiff::{scratch_len, Autodiff, GenericModel, PrimalProblem};
+use controller_core::check::{check_derivatives, Point, Tolerance};
+use controller_core::problem::DimensionError;
+use controller_core::{Problem, Quadrotor, Real};
+use quadrotor_swarm_example::{Swarm, AGENT_CONTROL_DIM, AGENT_STATE_DIM};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A random evaluation point: states and costates of the scale training visits
+/// (positions within ±1.2: the quadrotors fly to one common target, so they stay close,
+/// and the pairs' gradient stays well above the rounding of central differences of L,
+/// whose value is dominated by the control term; angles within ±1, velocities within
+/// ±2), controls within ±1.5.
+fn point(count: usize, rng: &mut ChaCha8Rng) -> Point {
+    let (n, m) = (AGENT_STATE_DIM * count, AGENT_CONTROL_DIM * count);
+    let z = (0..n)
+        .map(|i| {
+            let s = match i % AGENT_STATE_DIM {
+                0..=2 => 1.2,
+                3..=5 => 1.0,
+                _ => 2.0,
+            };
+            rng.random_range(-s..s)
+        })
+        .collect();
+    let mut v = |len: usize, s: f64| (0..len).map(|_| rng.random_range(-s..s)).collect();
+    Point {
+        t: 1.3,
+        z,
+        u: v(m, 1.5),
+        p: v(n, 3.0),
+        lambda: v(n, 2.0),
+        w: v(m, 1.0),
+    }
+}
+
+#[test]
+fn hand_written_derivatives_pass_the_finite_difference_check() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for (count, points) in [(1, 30), (2, 20), (6, 6)] {
+        let swarm = Swarm::<f64>::with_count(count);
+        for _ in 0..points {
+            let at = point(count, &mut rng);
+            let report = check_derivatives(&swarm, &at, &Tolerance::default())
+                .unwrap_or_else(|e| panic!("N = {count}: {e}"));
+            assert!(report.worst().1 < 1e-6, "N = {count}: {report:?}");
+        }
+    }
+}
+
+#[test]
+fn pairs_closer_and_farther_than_two_radii_both_count() {
+    // The released code drops pairs farther apart than 2r; this model keeps them (L is
+    // smooth): at distance 3 the pair's term is (α_I/(2N)) exp(−9/2).
+    let swarm = Swarm::<f64>::with_count(2);
+    let u = vec![0.0; 8];
+    let l = |d: f64| {
+        let mut z = vec![0.0; 24];
+        z[12] = d;
+        Problem::running_cost(&swarm, 0.0, &z, &u).unwrap() - 1.0
+    };
+    let expected = |d: f64| 0.1 / 4.0 * (-d * d / 2.0).exp();
+    for d in [0.5, 1.9, 2.1, 3.0] {
+        assert!((l(d) - expected(d)).abs() < 1e-15, "d = {d}: {}", l(d));
+    }
+    // And across d = 2r the cost is continuous.
+    assert!((l(2.0 - 1e-9) - l(2.0 + 1e-9)).abs() < 1e-9);
+}
+
+/// The swarm's primal methods for automatic differentiation (a wrapper, so that the
+/// library type keeps one set of method names).
+#[derive(Clone, Copy, Debug)]
+struct Primal<S>(Swarm<S>);
+
+impl<S: Real> PrimalProblem<S> for Primal<S> {
+    fn state_dim(&self) -> usize {
+        Problem::state_dim(&self.0)
+    }
+    fn control_dim(&self) -> usize {
+        Problem::control_dim(&self.0)
+    }
+    fn horizon(&self) -> S {
+        self.0.horizon
+    }
+    fn steps(&self) -> usize {
+        self.0.steps
+    }
+    fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        Problem::dynamics(&self.0, t, z, u, out)
+    }
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        Problem::running_cost(&self.0, t, z, u)
+    }
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+        Problem::terminal_cost(&self.0, z)
+    }
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        Problem::control_bounds(&self.0, j)
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        Problem::initial_mean(&self.0, out)
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        Problem::initial_std(&self.0, out)
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        Problem::target_error(&self.0, z)
+    }
+}
+
+impl<S: Real> GenericModel for Primal<S> {
+    type Scalar = S;
+    type Over<T: Real> = Primal<T>;
+    fn cast_to<T: Real>(&self) -> Primal<T> {
+        Primal(self.0.cast())
+    }
+}
+
+/// Every derivative of `a` and `b` at `at`, as named vectors.
+fn derivatives<P: Problem<f64>>(p: &P, at: &Point) -> Vec<(&'static str, Vec<f64>)> {
+    let (n, m) = (p.state_dim(), p.control_dim());
+    let Point {
+        t,
+        z,
+        u,
+        p: costate,
+        lambda,
+        w,
+    } = at;
+    let t = *t;
+    let mut out = Vec::new();
+    let mut vn = vec![0.0; n];
+    let mut vm = vec![0.0; m];
+    let mut hess = vec![0.0; m * m];
+    p.dynamics_vjp_z(t, z, u, lambda, &mut vn).unwrap();
+    out.push(("(∂_z f)ᵀλ", vn.clone()));
+    p.dynamics_vjp_u(t, z, u, lambda, &mut vm).unwrap();
+    out.push(("(∂_u f)ᵀλ", vm.clone()));
+    p.dynamics_jvp_u(t, z, u, w, &mut vn).unwrap();
+    out.push(("(∂_u f)w", vn.clone()));
+    p.running_cost_grad_z(t, z, u, &mut vn).unwrap();
+    out.push(("∇_z L", vn.clone()));
+    p.running_cost_grad_u(t, z, u, &mut vm).unwrap();
+    out.push(("∇_u L", vm.clone()));
+    p.terminal_cost_grad(z, &mut vn).unwrap();
+    out.push(("∇G", vn.clone()));
+    p.hamiltonian_grad_u(t, z, costate, u, &mut vm).unwrap();
+    out.push(("∇_u𝓗", vm.clone()));
+    p.hamiltonian_grad_u_vjp_z(t, z, costate, u, w, &mut vn)
+        .unwrap();
+    out.push(("(∂_z g)ᵀw", vn.clone()));
+    p.hamiltonian_hess_uu(t, z, costate, u, &mut hess).unwrap();
+    out.push(("∂²_uu𝓗", hess.clone()));
+    p.hamiltonian_hess_uu_diag(t, z, costate, u, &mut vm)
+        .unwrap();
+    out.push(("diag ∂²_uu𝓗", vm.clone()));
+    out
+}
+
+fn assert_close(what: &str, a: &[f64], b: &[f64], tol: f64) {
+    let scale = b.iter().fold(1e-300_f64, |s, x| s.max(x.abs()));
+    let err = a
+        .iter()
+        .zip(b)
+        .fold(0.0_f64, |e, (x, y)| e.max((x - y).abs()));
+    assert_eq!(a.len(), b.len(), "{what}");
+    assert!(
+        err <= tol * scale.max(1.0),
+        "{what}: max difference {err:e} (scale {scale:e})\n  {a:?}\n  {b:?}"
+    );
+}
+
+#[test]
+fn hand_written_derivatives_equal_automatic_differentiation() {
+    type Ad2 = Autodiff<Primal<f64>, { scratch_len(24, 8) }, 8>;
+    type Ad3 = Autodiff<Primal<f64>, { scratch_len(36, 12) }, 8>;
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let ad2 = Ad2::new(Primal(Swarm::with_count(2)));
+    let ad3 = Ad3::new(Primal(Swarm::with_count(3)));
+    for _ in 0..10 {
+        for count in [2, 3] {
+            let at = point(count, &mut rng);
+            let hand = derivatives(&Swarm::<f64>::with_count(count), &at);
+            let auto = if count == 2 {
+                derivatives(&ad2, &at)
+            } else {
+                derivatives(&ad3, &at)
+            };
+            for ((name, h), (_, a)) in hand.iter().zip(&auto) {
+                assert_close(&format!("N = {count}, {name}"), h, a, 1e-12);
+            }
+        }
+    }
+}
+
+#[test]
+fn cached_and_combined_paths_equal_the_plain_ones_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    for count in [1, 4] {
+        let swarm = Swarm::<f64>::with_count(count);
+        let (n, m) = (12 * count, 4 * count);
+        for _ in 0..10 {
+            let at = point(count, &mut rng);
+            let mut cache = vec![0.0; swarm.hamiltonian_cache_len()];
+            swarm
+                .prepare_hamiltonian(at.t, &at.z, &at.p, &mut cache)
+                .unwrap();
+            let (mut g1, mut g2) = (vec![0.0; m], vec![0.0; m]);
+            swarm
+                .hamiltonian_grad_u(at.t, &at.z, &at.p, &at.u, &mut g1)
+                .unwrap();
+            swarm
+                .hamiltonian_grad_u_cached(&cache, &at.u, &mut g2)
+                .unwrap();
+            assert_eq!(g1, g2);
+            let (mut d1, mut d2) = (vec![0.0; n], vec![7.0; n]);
+            swarm
+                .running_cost_grad_z(at.t, &at.z, &at.u, &mut d1)
+                .unwrap();
+            let l = swarm
+                .running_cost_with_grad_z(at.t, &at.z, &at.u, &mut d2)
+                .unwrap();
+            assert_eq!(d1, d2);
+            assert_eq!(
+                l,
+                Problem::running_cost(&swarm, at.t, &at.z, &at.u).unwrap()
+            );
+        }
+    }
+}
+
+/// N = 1 is one of controller-core's quadrotors: β/N = β, α_G/(4N) = α_G/4, the target
+/// (2, 2, 2, 0, …), no pairs. Every method agrees with the built-in model.
+#[test]
+fn one_quadrotor_is_the_built_in_quadrotor() {
+    let swarm = Swarm::<f64>::with_count(1);
+    let quad = Quadrotor::<f64> {
+        beta: 0.5,
+        terminal_weight: 250.0,
+        horizon: 4.5,
+        steps: 160,
+        ..Quadrotor::default()
+    };
+    assert_eq!(swarm.agent(), quad);
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    for _ in 0..20 {
+        let at = point(1, &mut rng);
+        for ((name, s), (_, q)) in derivatives(&swarm, &at)
+            .iter()
+            .zip(&derivatives(&quad, &at))
+        {
+            assert_close(name, s, q, 1e-14);
+        }
+        let (mut fs, mut fq) = ([0.0; 12], [0.0; 12]);
+        Problem::dynamics(&swarm, at.t, &at.z, &at.u, &mut fs).unwrap();
+        Problem::dynamics(&quad, at.t, &at.z, &at.u, &mut fq).unwrap();
+        assert_eq!(fs, fq);
+        let ls = Problem::running_cost(&swarm, at.t, &at.z, &at.u).unwrap();
+        let lq = Problem::running_cost(&quad, at.t, &at.z, &at.u).unwrap();
+        assert!((ls - lq).abs() <= 1e-14 * lq, "{ls} {lq}");
+        let gs = Problem::terminal_cost(&swarm, &at.z).unwrap();
+        let gq = Problem::terminal_cost(&quad, &at.z).unwrap();
+        assert!((gs - gq).abs() <= 1e-13 * gq, "{gs} {gq}");
+    }
+    let (mut ms, mut mq, mut ss, mut sq) = ([1.0; 12], [1.0; 12], [1.0; 12], [1.0; 12]);
+    Problem::initial_mean(&swarm, &mut ms).unwrap();
+    Problem::initial_mean(&quad, &mut mq).unwrap();
+    Problem::initial_std(&swarm, &mut ss).unwrap();
+    Problem::initial_std(&quad, &mut sq).unwrap();
+    assert_eq!((ms, ss), (mq, sq));
+}
+
+/// For N > 1 each agent's block of f and of its products is the quadrotor's on that
+/// block alone (no coupling in f).
+#[test]
+fn each_agent_moves_as_the_built_in_quadrotor() {
+    let swarm = Swarm::<f64>::with_count(5);
+    let quad = swarm.agent();
+    let mut rng = ChaCha8Rng::seed_from_u64(15);
+    let at = point(5, &mut rng);
+    let mut f = vec![0.0; 60];
+    Problem::dynamics(&swarm, at.t, &at.z, &at.u, &mut f).unwrap();
+    let mut vjp = vec![0.0; 60];
+    swarm
+        .dynamics_vjp_z(at.t, &at.z, &at.u, &at.lambda, &mut vjp)
+        .unwrap();
+    for i in 0..5 {
+        let (s, c) = (12 * i..12 * i + 12, 4 * i..4 * i + 4);
+        let mut fi = [0.0; 12];
+        Problem::dynamics(&quad, at.t, &at.z[s.clone()], &at.u[c.clone()], &mut fi).unwrap();
+        assert_eq!(&f[s.clone()], &fi);
+        quad.dynamics_vjp_z(
+            at.t,
+            &at.z[s.clone()],
+            &at.u[c],
+            &at.lambda[s.clone()],
+            &mut fi,
+        )
+        .unwrap();
+        assert_eq!(&vjp[s], &fi);
+    }
+}
+
+#[test]
+fn wrong_lengths_are_errors_not_panics() {
+    let swarm = Swarm::<f64>::with_count(3);
+    let (z, u) = (vec![0.0; 36], vec![0.0; 12]);
+    let mut out = vec![0.0; 36];
+    assert!(Problem::dynamics(&swarm, 0.0, &z[..35], &u, &mut out).is_err());
+    assert!(Problem::dynamics(&swarm, 0.0, &z, &u[..11], &mut out).is_err());
+    assert!(Problem::running_cost(&swarm, 0.0, &z, &u[..3]).is_err());
+    let mut hess = vec![0.0; 143];
+    assert!(swarm
+        .hamiltonian_hess_uu(0.0, &z, &z, &u, &mut hess)
+        .is_err());
+    let mut cache = vec![0.0; 11];
+    assert!(swarm.prepare_hamiltonian(0.0, &z, &z, &mut cache).is_err());
+}
