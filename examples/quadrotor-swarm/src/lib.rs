@@ -116,6 +116,24 @@ pub const AGENT_CONTROL_DIM: usize = 4;
 /// The record id of this problem (1024 is the pendulum example's).
 pub const SWARM_ID: u32 = controller_core::record::USER_ID_START + 1;
 
+/// The N = 6 preset's controller, as firmware compiles it: n = 72, m = 24, the released
+/// script's network (depth 3, width 96, rank 10), f32 weights.
+pub type Swarm6Controller<'a> =
+    controller_core::Controller<'a, f32, Swarm<f32>, 72, 24, 73, 96, 3, 10>;
+/// [`Swarm6Controller`] reading binary16 weights (f32 arithmetic).
+pub type Swarm6ControllerF16<'a> = controller_core::Controller<
+    'a,
+    f32,
+    Swarm<f32>,
+    72,
+    24,
+    73,
+    96,
+    3,
+    10,
+    &'a [controller_core::value_net::f16],
+>;
+
 /// The domain of the number of quadrotors N.
 pub const COUNT: Limit = Limit {
     what: "the number of quadrotors N",
