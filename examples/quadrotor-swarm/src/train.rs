@@ -101,6 +101,9 @@ pub struct Settings {
     pub epochs: u64,
     /// Training-set size.
     pub batch: usize,
+    /// A fresh training set every epoch (seed `epoch_seed(seed, epoch)`, as
+    /// host-trainer's `--resample`) instead of one fixed set.
+    pub resample: bool,
     /// The run's seed.
     pub seed: u64,
     /// Adam's (initial) learning rate.
@@ -134,6 +137,7 @@ impl Settings {
         Self {
             epochs,
             batch: 50,
+            resample: false,
             seed: 0,
             lr: 1e-2,
             schedule: ScheduleKind::Cosine { min_lr: 1e-4 },
@@ -217,7 +221,14 @@ pub fn train(
     for epoch in 1..=settings.epochs {
         let clock = Instant::now();
         let engine = Engine::new(problem, settings.shape, &params, config)?;
-        let g = engine.loss_and_gradient(&train_states)?;
+        let fresh;
+        let states = if settings.resample {
+            fresh = sample(problem, settings.batch, epoch_seed(settings.seed, epoch))?;
+            &fresh
+        } else {
+            &train_states
+        };
+        let g = engine.loss_and_gradient(states)?;
         let validate = !val_states.is_empty()
             && (epoch % settings.val_every.max(1) == 0 || epoch == settings.epochs);
         let val_loss = if validate {

@@ -65,6 +65,9 @@ struct Args {
     /// Training-set size.
     #[arg(long, default_value_t = 50)]
     batch: usize,
+    /// A fresh training set every epoch instead of one fixed set.
+    #[arg(long)]
+    resample: bool,
     /// Seed of the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -149,6 +152,7 @@ fn run(args: Args) -> Result<(), Error> {
     let settings = Settings {
         epochs: args.epochs,
         batch: args.batch,
+        resample: args.resample,
         seed: args.seed,
         lr: args.lr,
         schedule: match args.schedule {
@@ -182,13 +186,14 @@ fn run(args: Args) -> Result<(), Error> {
         ..Settings::preset(args.count, args.epochs)
     };
     println!(
-        "swarm-train: N = {} (n = {}, m = {}), {} epochs, batch {}, seed {}, network {}x{} rank {}, \
+        "swarm-train: N = {} (n = {}, m = {}), {} epochs, batch {} (resample {}), seed {}, network {}x{} rank {}, \
          {:?}, alpha {}, tol {:e}, lr {:e} {:?}, {:?} products, init {:?}, warm start {:?}, threads {}",
         args.count,
         12 * args.count,
         4 * args.count,
         args.epochs,
         args.batch,
+        args.resample,
         args.seed,
         settings.shape.depth,
         settings.shape.width,
