@@ -269,7 +269,7 @@ impl<S: Real> Swarm<S> {
                 let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
                 let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
                 let e = (-d2 * inv_two_r2).exp();
-                total = total + e;
+                total += e;
                 if let Some(g) = grad.as_deref_mut() {
                     // ∂/∂p_i exp(−‖d‖²/(2r²)) = −exp(…) d / r², and the opposite for p_j.
                     let c = scale * e / r2;
@@ -295,7 +295,7 @@ fn position<S: Real>(zi: &[S]) -> [S; 3] {
 fn add_position<S: Real>(g: &mut [S], i: usize, d: [S; 3], c: S) {
     if let Some(block) = g.get_mut(i * AGENT_STATE_DIM..i * AGENT_STATE_DIM + 3) {
         for (gk, dk) in block.iter_mut().zip(d) {
-            *gk = *gk + c * dk;
+            *gk += c * dk;
         }
     }
 }
@@ -342,7 +342,7 @@ impl<S: Real> Problem<S> for Swarm<S> {
         for zi in z.chunks_exact(AGENT_STATE_DIM) {
             for (k, &x) in zi.iter().enumerate() {
                 let target = self.target.get(k).copied().unwrap_or(S::ZERO);
-                sum = sum + (x - target).sq();
+                sum += (x - target).sq();
             }
         }
         Ok(self.terminal_weight * sum / (S::from_f64(4.0) * self.n_agents()))
@@ -658,7 +658,7 @@ impl<S: Real> Problem<S> for Swarm<S> {
         let mut sum = S::ZERO;
         for zi in z.chunks_exact(AGENT_STATE_DIM) {
             for (&x, &t) in position(zi).iter().zip(&self.target) {
-                sum = sum + (x - t).sq();
+                sum += (x - t).sq();
             }
         }
         Ok((sum / self.n_agents()).sqrt())

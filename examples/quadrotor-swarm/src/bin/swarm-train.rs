@@ -183,7 +183,6 @@ fn run(args: Args) -> Result<(), Error> {
         },
         val_size: args.val_size,
         val_every: args.val_every,
-        ..Settings::preset(args.count, args.epochs)
     };
     println!(
         "swarm-train: N = {} (n = {}, m = {}), {} epochs, batch {} (resample {}), seed {}, network {}x{} rank {}, \
