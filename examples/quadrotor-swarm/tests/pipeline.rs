@@ -188,3 +188,39 @@ fn trains_exports_and_controls_from_its_own_crate() {
         assert!((cost16 - e).abs() <= 1e-3 * e, "state {i}: {cost16} vs {e}");
     }
 }
+
+/// The committed N = 6 blobs (README, "Results"): they load into the compiled preset
+/// controllers, carry the preset problem, converge, and the f16 weights fly the swarm
+/// as the f32 ones do.
+#[test]
+fn the_committed_six_quadrotor_blobs_load_and_fly() {
+    use quadrotor_swarm_example::{Swarm6Controller, Swarm6ControllerF16};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let read = |name: &str| AlignedBytes::from(std::fs::read(dir.join(name)).unwrap());
+    let (b32, b16) = (read("controller_f32.blob"), read("controller_f16.blob"));
+    let c32 = Swarm6Controller::from_blob(&b32).unwrap();
+    let c16 = Swarm6ControllerF16::from_blob(&b16).unwrap();
+    let problem = Swarm::<f64>::with_count(6);
+    assert_eq!(
+        Blob::decode(&b32).unwrap().problem::<Swarm<f64>>().unwrap(),
+        problem
+    );
+    assert_eq!(c16.header().problem, c32.header().problem);
+    let states = train::sample(&problem, 3, 7).unwrap();
+    for x0 in states.chunks_exact(72) {
+        let (mut w32, mut w16) = (WarmStart::new(), WarmStart::new());
+        let cost32 = closed_loop(&problem, x0, |t, z| {
+            let z: [f32; 72] = z.try_into().unwrap();
+            let out = c32.control(t as f32, &z, &mut w32).unwrap();
+            assert_ne!(out.termination, Termination::NonFinite);
+            out.u.to_vec()
+        });
+        let cost16 = closed_loop(&problem, x0, |t, z| {
+            let z: [f32; 72] = z.try_into().unwrap();
+            c16.control(t as f32, &z, &mut w16).unwrap().u.to_vec()
+        });
+        eprintln!("committed blobs: f32 {cost32:.6}, f16 {cost16:.6}");
+        // Measured: within 3e-4 relative.
+        assert!(cost32.is_finite() && (cost16 - cost32).abs() <= 2e-3 * cost32);
+    }
+}
