@@ -352,3 +352,37 @@ pub fn blob(header: &BlobHeader, params: &[f64], element: ElementType) -> Result
     let header = header.clone().with_element(element);
     Ok(host_trainer::export::write_blob(&header, params)?)
 }
+
+/// What the swarm's program (`src/bin/quadrotor-swarm.rs`) trains with no other flag:
+/// the settings of the best N = 6 run of this crate's README (17.8 min, 1.26× the
+/// optimum): the released script's network (3 × 96), fresh 50 states every epoch, JFB
+/// through the gradient iteration at α = 3 (N/2 for N = 6: see [`solver`]), Adam from
+/// 3·10⁻³ on a cosine to 10⁻⁵ over 4500 epochs, w = 0 and a tenth of A's draw at the
+/// start. For another N give `--alpha` (N/2).
+pub fn program_preset() -> host_trainer::config::Preset {
+    use host_trainer::config::{registered_default, Method, Preset, SchedulerConfig, SolverConfig};
+    let epochs = 4500;
+    Preset {
+        epochs,
+        lr: 3e-3,
+        scheduler: SchedulerConfig::Cosine {
+            min_lr: 1e-5,
+            period: epochs,
+            restart_mult: None,
+        },
+        batch: 50,
+        solver: SolverConfig {
+            alpha: 3.0,
+            tol: 1e-3,
+            max_iter: 500,
+            method: Method::Gradient,
+        },
+        mode: host_trainer::config::GradMode::Jfb,
+        init: InitConfig::SMALL_GRADIENT,
+        width: 96,
+        depth: 3,
+        resample: true,
+        val_every: 100,
+        ..registered_default()
+    }
+}

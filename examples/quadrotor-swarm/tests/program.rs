@@ -1,0 +1,168 @@
+//! The swarm's own program (`src/bin/quadrotor-swarm.rs`, `host_trainer::problem_main!`):
+//! every tool for a problem this workspace does not know, from the user's crate, with
+//! N and nt from a constants file.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use controller_core::record::RecordedProblem;
+use quadrotor_swarm_example::Swarm;
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_quadrotor-swarm"))
+        .args(args)
+        .output()
+        .expect("the program starts")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = run(args);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{args:?} failed: {err}");
+    String::from_utf8_lossy(&o.stdout).into_owned() + &err
+}
+
+fn mean_cost(csv: &Path) -> f64 {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let costs: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    costs.iter().sum::<f64>() / costs.len() as f64
+}
+
+/// Two quadrotors, 20 steps: the defaults otherwise.
+fn constants(dir: &Path) -> PathBuf {
+    let mut c: serde_json::Map<String, serde_json::Value> =
+        <Swarm<f64> as RecordedProblem<f64>>::CONSTANTS
+            .iter()
+            .map(|c| (c.name.to_owned(), serde_json::json!(c.default)))
+            .collect();
+    c.insert("count".into(), serde_json::json!(2));
+    c.insert("steps".into(), serde_json::json!(20));
+    let path = dir.join("constants.json");
+    std::fs::write(&path, serde_json::to_string(&c).unwrap()).unwrap();
+    path
+}
+
+#[test]
+fn every_tool_runs_for_the_swarm_from_its_own_crate() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let file = constants(dir.path());
+    let file = file.to_str().unwrap();
+    ok(&[
+        "sample",
+        "--constants",
+        file,
+        "--count",
+        "4",
+        "--seed",
+        "5",
+        "--out",
+        &d("held_out.csv"),
+    ]);
+    let header = std::fs::read_to_string(d("held_out.csv")).unwrap();
+    assert!(
+        header.starts_with("z0,") && header.lines().next().unwrap().ends_with(",z23"),
+        "n = 24"
+    );
+    ok(&[
+        "train",
+        "--constants",
+        file,
+        "--epochs",
+        "3",
+        "--width",
+        "16",
+        "--depth",
+        "2",
+        "--alpha",
+        "1",
+        "--batch",
+        "8",
+        "--val-size",
+        "4",
+        "--quiet",
+        "--out",
+        &d("run"),
+    ]);
+    let weights = d("run/weights.json");
+    ok(&[
+        "eval",
+        "--weights",
+        &weights,
+        "--states",
+        &d("held_out.csv"),
+        "--out",
+        &d("eval.csv"),
+    ]);
+    ok(&[
+        "optimal",
+        "--constants",
+        file,
+        "--states",
+        &d("held_out.csv"),
+        "--max-iters",
+        "200",
+        "--out",
+        &d("optimal.csv"),
+    ]);
+    let (learned, optimum) = (
+        mean_cost(Path::new(&d("eval.csv"))),
+        mean_cost(Path::new(&d("optimal.csv"))),
+    );
+    assert!(
+        learned.is_finite() && optimum.is_finite() && optimum <= learned,
+        "the open-loop optimum {optimum} is below a 3-epoch controller's {learned}"
+    );
+    ok(&[
+        "export",
+        "--weights",
+        &weights,
+        "--element",
+        "f16",
+        "--out",
+        &d("swarm_f16.blob"),
+    ]);
+    let inspect = ok(&["inspect", "--blob", &d("swarm_f16.blob")]);
+    assert!(
+        inspect.contains("quadrotor_swarm") && inspect.contains("1025"),
+        "{inspect}"
+    );
+
+    let simulate = |name: &str, extra: &[&str]| -> f64 {
+        let (blob, states, out) = (d("run/controller.blob"), d("held_out.csv"), d(name));
+        let mut args = vec![
+            "simulate", "--blob", &blob, "--states", &states, "--quiet", "--out", &out,
+        ];
+        args.extend(extra);
+        ok(&args);
+        let report: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(name).join("report.json")).unwrap(),
+        )
+        .unwrap();
+        report["cost"]["mean"].as_f64().unwrap()
+    };
+    let nominal = simulate("sim", &[]);
+    assert!(
+        (nominal - learned).abs() <= 1e-3 * learned,
+        "the f32 controller's closed loop {nominal} is not the trainer's f64 evaluation {learned}"
+    );
+    assert!(dir.path().join("sim/figures/quadrotor_swarm.png").exists());
+    let heavier = simulate(
+        "sim_mass",
+        &[
+            "--scenario",
+            "mismatch",
+            "--parameter",
+            "mass",
+            "--fraction",
+            "0.2",
+        ],
+    );
+    assert!(heavier != nominal, "a 20 % heavier swarm changes the cost");
+    let wind = simulate("sim_wind", &["--scenario", "disturbance", "--accel", "0.3"]);
+    assert!(wind != nominal, "wind on every quadrotor changes the cost");
+}
