@@ -1,5 +1,5 @@
-//! Forward-mode automatic differentiation: every derivative of [`crate::Problem`] from
-//! a model's primal methods (`dynamics`, `running_cost`, `terminal_cost`) alone.
+//! Forward-mode automatic differentiation: every derivative of [`crate::Problem`] and
+//! [`crate::TrainingProblem`] from a model's primal methods (`dynamics`, `running_cost`, `terminal_cost`) alone.
 //!
 //! A model written generically over [`Real`](crate::Real) can be evaluated over dual
 //! numbers, and that gives its derivatives. This module provides
@@ -7,7 +7,8 @@
 //! * [`Dual`]`<S>` (value + one tangent) and [`HyperDual`]`<S>` = `Dual<Dual<S>>` (two
 //!   infinitesimals, for second derivatives), both implementing
 //!   [`Real`](crate::Real);
-//! * one function per derivative that [`crate::Problem`] lists ([`dynamics_vjp_z`],
+//! * one function per derivative that [`crate::Problem`] and [`crate::TrainingProblem`]
+//!   list ([`dynamics_vjp_z`],
 //!   [`hamiltonian_grad_u`], [`hamiltonian_hess_uu`], …), with exactly that method's
 //!   meaning, argument order and output convention (outputs overwritten; every slice
 //!   length-checked, a wrong length gives [`DimensionError`](crate::DimensionError),
@@ -19,7 +20,8 @@
 //! * [`PrimalProblem`], the problem without its derivatives (the built-in models
 //!   implement it, any other [`crate::Problem`] is one through [`PrimalOf`]),
 //!   [`GenericModel`], a model that can be rebuilt over any scalar, and [`Autodiff`],
-//!   which turns such a model into a whole [`crate::Problem`] with stack scratch.
+//!   which turns such a model into a whole [`crate::Problem`] and
+//!   [`crate::TrainingProblem`] with stack scratch.
 //!
 //! **Why a dual type of our own.** `num-dual` is not `no_std`, and the orphan rule
 //! forbids implementing this crate's [`Real`](crate::Real) for its types anywhere but
@@ -125,7 +127,7 @@
 //! evaluation of the running cost: about 4.6 of ∇_u𝓗 (Newton's 1.6 iterations, the
 //! map's g after the solve, jfb's g again in the adjoint), 2.6 diagonal Hessians,
 //! two (∂_z g)ᵀw and two ∇_z L passes and one each of ∇_u L, (∂_u f)ᵀλ and (∂_z f)ᵀλ.
-//! The [`Problem`](crate::Problem) interface gives the wrapper one derivative per call
+//! The [`TrainingProblem`](crate::TrainingProblem) interface gives the wrapper one derivative per call
 //! and no state, so a pass cannot serve two calls (Newton's g at a candidate and its
 //! Hessian at the same point next iteration; the solve's g at u* and the adjoint's);
 //! and forward mode computes every first-order tangent of the z-only terms in a pass
@@ -152,7 +154,7 @@
 //!
 //! ```
 //! use controller_core::autodiff::{self, scratch_len, AutodiffScratch, Dual, HyperDual};
-//! use controller_core::{Bicycles, Problem};
+//! use controller_core::{Bicycles, Problem, TrainingProblem};
 //!
 //! let b = Bicycles::<f64>::new(2); // n = 8, m = 4
 //! let (bd, bh) = (b.cast::<Dual<f64>>(), b.cast::<HyperDual<f64>>());

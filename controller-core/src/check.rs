@@ -1,7 +1,7 @@
 //! Finite-difference checks of a problem's derivatives (feature `check`, needs `alloc`):
 //! the test the built-in problems pass, for a user's crate to run on its own problem.
 //!
-//! [`check_derivatives`] compares every derivative of the [`Problem`] trait at one
+//! [`check_derivatives`] compares every derivative of the [`TrainingProblem`] trait at one
 //! evaluation [`Point`] with central differences of the problem's own primal methods
 //! (f, L, G and ∇_u𝓗):
 //!
@@ -38,7 +38,7 @@ use alloc::vec;
 use alloc::vec::Vec;
 use core::fmt;
 
-use crate::problem::{DimensionError, Problem};
+use crate::problem::{DimensionError, TrainingProblem};
 
 /// Where the derivatives are evaluated: a time, a state, a control, a costate and the
 /// two vectors the products take (λ of length n, w of length m).
@@ -182,7 +182,7 @@ fn fd_grad(
 /// Checks every derivative of `problem` at `point` against central differences of its
 /// primal methods (see the [module documentation](self)); the report lists the
 /// relative error of each.
-pub fn check_derivatives<P: Problem<f64> + ?Sized>(
+pub fn check_derivatives<P: TrainingProblem<f64> + ?Sized>(
     problem: &P,
     point: &Point,
     tolerance: &Tolerance,

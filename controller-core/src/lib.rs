@@ -68,7 +68,7 @@ pub use controller::{
 };
 pub use fixed_point::{fixed_point, FixedPointReport, FixedPointSettings, Method, Termination};
 pub use models::{Bicycles, ProblemModel, Quadrotor};
-pub use problem::{DimensionError, Problem};
+pub use problem::{DimensionError, Problem, TrainingProblem};
 pub use record::{FromRecord, ProblemRecord, RecordedProblem};
 pub use scalar::Real;
 pub use value_net::{NetworkError, NetworkShape, ValueGradient, ValueNetwork};

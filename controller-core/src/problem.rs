@@ -17,12 +17,17 @@
 //! wrong length gives [`DimensionError`], never a panic. Output slices are overwritten,
 //! not accumulated into.
 //!
-//! Besides the primal quantities, the trait carries the derivatives that the trainer's
-//! discrete adjoint needs (docs/method.md, "The method, discretized"). Each is checked
-//! against central finite differences of the primal methods by one generic test
-//! (`tests/derivatives.rs`).
+//! [`Problem`] is what the deployed controller and a plant need: the dimensions, the
+//! bounds and the projection, ∇_u𝓗 and the diagonal of ∇²_uu𝓗 (the Newton step), and
+//! f, L, G. The derivatives that the trainer's discrete adjoint needs (docs/method.md,
+//! "The method, discretized") are [`TrainingProblem`]'s, a subtrait: see [`training`]
+//! for why the two are apart.
 
 use crate::scalar::Real;
+
+pub mod training;
+
+pub use training::TrainingProblem;
 
 /// A slice had the wrong length.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,7 +66,8 @@ pub fn check_len<S>(what: &'static str, x: &[S], expected: usize) -> Result<(), 
     }
 }
 
-/// An optimal control problem with a box-constrained control.
+/// An optimal control problem with a box-constrained control: what the deployed
+/// controller and a plant need (the training derivatives are [`TrainingProblem`]'s).
 ///
 /// Notation: `n = state_dim()`, `m = control_dim()`. Arguments named `z`, `lambda`
 /// and `p` have length `n`; `u` and `w` have length `m`.
@@ -148,93 +154,16 @@ pub trait Problem<S: Real> {
         })
     }
 
-    /// `(∂_z f)ᵀ λ` into `out` (length n).
-    fn dynamics_vjp_z(
-        &self,
-        t: S,
-        z: &[S],
-        u: &[S],
-        lambda: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
-    /// `(∂_u f)ᵀ λ` into `out` (length m).
-    fn dynamics_vjp_u(
-        &self,
-        t: S,
-        z: &[S],
-        u: &[S],
-        lambda: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
-    /// `(∂_u f) w` into `out` (length n).
-    fn dynamics_jvp_u(
-        &self,
-        t: S,
-        z: &[S],
-        u: &[S],
-        w: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
-    /// `∇_z L` into `out` (length n).
-    fn running_cost_grad_z(
-        &self,
-        t: S,
-        z: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
-    /// `L(t, z, u)`, with `∇_z L` written into `out` (length n): one evaluation for
-    /// the adjoint pass, which needs both. The result is bit for bit that of
-    /// [`Problem::running_cost`] and [`Problem::running_cost_grad_z`]; a model whose two
-    /// share work (the bicycles' interaction kernel) overrides this default.
-    fn running_cost_with_grad_z(
-        &self,
-        t: S,
-        z: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<S, DimensionError> {
-        self.running_cost_grad_z(t, z, u, out)?;
-        self.running_cost(t, z, u)
-    }
-    /// `∇_u L` into `out` (length m).
-    fn running_cost_grad_u(
-        &self,
-        t: S,
-        z: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
-    /// `∇G` into `out` (length n).
-    fn terminal_cost_grad(&self, z: &[S], out: &mut [S]) -> Result<(), DimensionError>;
-    /// `(∂_z g)ᵀ w` into `out` (length n), g = ∇_u𝓗 at (t, z, p, u).
-    #[allow(clippy::too_many_arguments)]
-    fn hamiltonian_grad_u_vjp_z(
-        &self,
-        t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        w: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
-    /// `∂_u g = ∇²_uu𝓗` into `out` (m × m, row-major).
-    fn hamiltonian_hess_uu(
-        &self,
-        t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError>;
     /// `true` when `∇²_uu𝓗` is diagonal for every argument (the controls decouple), so
-    /// that [`Problem::hamiltonian_hess_uu_diag`] is the whole Hessian.
+    /// that [`Problem::hamiltonian_hess_uu_diag`] is the whole Hessian (a claim the
+    /// trainer relies on).
     fn hessian_is_diagonal(&self) -> bool {
         false
     }
     /// The diagonal of `∇²_uu𝓗` into `out` (length m). For problems whose
-    /// [`Problem::hessian_is_diagonal`] is `true` this is the whole Hessian, and the
-    /// exact implicit gradient needs only it (no m × m storage).
+    /// [`Problem::hessian_is_diagonal`] is `true` this is the whole Hessian
+    /// ([`TrainingProblem::hamiltonian_hess_uu`]), and the exact implicit gradient needs
+    /// only it (no m × m storage). The controller's Newton step uses it.
     fn hamiltonian_hess_uu_diag(
         &self,
         t: S,

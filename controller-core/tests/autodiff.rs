@@ -16,7 +16,7 @@ use controller_core::autodiff::{
 };
 use controller_core::fixed_point::{self, FixedPointSettings, Termination};
 use controller_core::models::{Bicycles, ProblemModel, Quadrotor};
-use controller_core::{DimensionError, Problem, Real};
+use controller_core::{DimensionError, Problem, Real, TrainingProblem};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -137,7 +137,7 @@ fn compare<P0, P1, P2>(
     pt: &Point,
     worst: &mut Worst,
 ) where
-    P0: Problem<f64>,
+    P0: TrainingProblem<f64>,
     P1: PrimalProblem<Dual<f64>> + ?Sized,
     P2: PrimalProblem<HyperDual<f64>> + ?Sized,
 {
@@ -345,7 +345,12 @@ fn problem_model_ad_matches_hand_written_derivatives() {
 }
 
 /// Every `Problem` method of an `Autodiff` model against the hand-written model's.
-fn compare_wrapper<P: Problem<f64>, A: Problem<f64>>(model: &str, hand: &P, ad: &A, pt: &Point) {
+fn compare_wrapper<P: TrainingProblem<f64>, A: TrainingProblem<f64>>(
+    model: &str,
+    hand: &P,
+    ad: &A,
+    pt: &Point,
+) {
     let (n, m) = (hand.state_dim(), hand.control_dim());
     assert_eq!((ad.state_dim(), ad.control_dim()), (n, m));
     assert_eq!(ad.horizon(), hand.horizon());
@@ -462,7 +467,7 @@ fn autodiff_wrapper_matches_hand_written_models() {
 fn f32_ad_matches_f32_hand_written_derivatives() {
     fn check<P0, P1, P2>(hand: &P0, first: &P1, second: &P2, pt: &Point, worst: &mut f64)
     where
-        P0: Problem<f32>,
+        P0: TrainingProblem<f32>,
         P1: PrimalProblem<Dual<f32>>,
         P2: PrimalProblem<HyperDual<f32>>,
     {
@@ -1192,7 +1197,7 @@ fn non_finite_inputs_give_non_finite_outputs() {
 
 fn check_non_finite<P0, P1, P2>(hand: &P0, first: &P1, second: &P2, good: &Point)
 where
-    P0: Problem<f64>,
+    P0: TrainingProblem<f64>,
     P1: PrimalProblem<Dual<f64>> + ?Sized,
     P2: PrimalProblem<HyperDual<f64>> + ?Sized,
 {
@@ -1571,7 +1576,7 @@ fn same_numbers(what: &str, a: &[f64], b: &[f64]) {
 /// relative to n and m (one pass, several, a partial last one).
 fn lanes_match_scalar<G, const K: usize>(model: &G, pt: &Point)
 where
-    G: GenericModel<Scalar = f64> + Problem<f64>,
+    G: GenericModel<Scalar = f64> + TrainingProblem<f64>,
 {
     use autodiff::{lanes, DualN, HyperDualN, LaneScratch};
     let (n, m) = (Problem::state_dim(model), Problem::control_dim(model));

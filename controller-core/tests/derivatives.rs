@@ -2,7 +2,7 @@
 //! the model's own primal methods, by one generic test run for every model.
 
 use controller_core::models::{Bicycles, ProblemModel, Quadrotor};
-use controller_core::Problem;
+use controller_core::{Problem, TrainingProblem};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -22,7 +22,7 @@ fn rel_err(a: &[f64], b: &[f64]) -> f64 {
 /// Every derivative of `problem` at `point` against central differences of its primal
 /// methods (`controller_core::check`, the checker a user's crate runs too), at the
 /// built-in problems' tolerance (1e-6, step 1e-6); and 𝓗 against its definition.
-fn check_derivatives<P: Problem<f64>>(model: &str, problem: &P, point: &Point) {
+fn check_derivatives<P: TrainingProblem<f64>>(model: &str, problem: &P, point: &Point) {
     if let Err(e) = check(problem, point, &Tolerance::default()) {
         panic!("{model}: {e}");
     }
@@ -208,7 +208,7 @@ fn f32_and_f64_models_agree() {
 #[test]
 fn cached_hamiltonian_gradient_is_identical() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let check = |problem: &dyn Problem<f64>, pt: &Point| {
+    let check = |problem: &dyn TrainingProblem<f64>, pt: &Point| {
         let m = problem.control_dim();
         let len = problem.hamiltonian_cache_len();
         assert!(len <= m, "the cache must fit in m entries");
@@ -245,7 +245,7 @@ fn cached_hamiltonian_gradient_is_identical() {
 #[test]
 fn fused_running_cost_and_gradient_is_bit_identical() {
     let mut rng = ChaCha8Rng::seed_from_u64(6);
-    let check = |problem: &dyn Problem<f64>, pt: &Point| {
+    let check = |problem: &dyn TrainingProblem<f64>, pt: &Point| {
         let n = problem.state_dim();
         let (mut separate, mut fused) = (vec![0.0; n], vec![f64::NAN; n]);
         problem
@@ -306,16 +306,20 @@ fn the_derivative_checker_catches_a_wrong_derivative() {
             terminal_cost(z: &[f64]) -> Result<f64, controller_core::DimensionError>;
             control_bounds(j: usize) -> Option<(f64, f64)>;
             hamiltonian_grad_u(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            hamiltonian_hess_uu_diag(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            initial_mean(out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            initial_std(out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
+            target_error(z: &[f64]) -> Result<f64, controller_core::DimensionError>;
+        }
+    }
+    impl TrainingProblem<f64> for Off {
+        forward! {
             dynamics_vjp_z(t: f64, z: &[f64], u: &[f64], l: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
             dynamics_vjp_u(t: f64, z: &[f64], u: &[f64], l: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
             dynamics_jvp_u(t: f64, z: &[f64], u: &[f64], w: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
             running_cost_grad_z(t: f64, z: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
             terminal_cost_grad(z: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
             hamiltonian_hess_uu(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
-            hamiltonian_hess_uu_diag(t: f64, z: &[f64], p: &[f64], u: &[f64], out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
-            initial_mean(out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
-            initial_std(out: &mut [f64]) -> Result<(), controller_core::DimensionError>;
-            target_error(z: &[f64]) -> Result<f64, controller_core::DimensionError>;
         }
         fn running_cost_grad_u(
             &self,

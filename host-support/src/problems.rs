@@ -6,7 +6,7 @@
 //! into: a built-in record becomes [`HostProblem::BuiltIn`] (controller-core's
 //! [`ProblemModel`], dispatched without indirection, so the built-in problems compute
 //! exactly what they did before this module existed), a registered one
-//! [`HostProblem::Registered`] (the user's type behind an `Arc<dyn Problem>`), and any
+//! [`HostProblem::Registered`] (the user's type behind an `Arc<dyn TrainingProblem>`), and any
 //! other record is refused with [`RecordError::UnknownProblem`], naming the record's
 //! problem and listing the ones this build knows ([`known_problems`]).
 //!
@@ -30,7 +30,7 @@ use std::sync::{Arc, RwLock};
 
 use controller_core::blob::{BlobError, ToRecord};
 use controller_core::models::{ProblemModel, BUILT_IN_PROBLEMS};
-use controller_core::problem::{DimensionError, Problem};
+use controller_core::problem::{DimensionError, Problem, TrainingProblem};
 use controller_core::record::{
     ConstantSpec, FromRecord, Name, ProblemRecord, RecordError, RecordedProblem, USER_ID_START,
 };
@@ -71,9 +71,11 @@ pub struct DisturbanceChannel {
 /// ```
 pub trait ProblemType: 'static {
     /// The problem in f64: training, the optimum, the simulator's plant.
-    type F64: RecordedProblem<f64> + Problem<f64> + Send + Sync + 'static;
-    /// The problem in f32: the controller a blob loads into.
-    type F32: RecordedProblem<f32> + Problem<f32> + Send + Sync + 'static;
+    type F64: RecordedProblem<f64> + TrainingProblem<f64> + Send + Sync + 'static;
+    /// The problem in f32: the controller a blob loads into. (The controller needs only
+    /// [`Problem`]; the bound is [`TrainingProblem`] because [`HostProblem`] is one type
+    /// over both scalars. [`controller_core::autodiff::Autodiff`] gives both.)
+    type F32: RecordedProblem<f32> + TrainingProblem<f32> + Send + Sync + 'static;
 
     /// The state coordinates on which the simulator's `disturbance` scenario acts, for
     /// this instance of the problem. The default, none, makes that scenario refuse the
@@ -84,8 +86,9 @@ pub trait ProblemType: 'static {
     }
 }
 
-/// A registered problem in scalar `S`, its type erased.
-pub type SharedProblem<S> = Arc<dyn Problem<S> + Send + Sync>;
+/// A registered problem in scalar `S`, its type erased (with its training derivatives:
+/// a [`HostProblem`] serves the trainer as well as the controller and the plant).
+pub type SharedProblem<S> = Arc<dyn TrainingProblem<S> + Send + Sync>;
 
 /// What builds a registered problem from its record, in scalar `S`.
 type Builder<S> = fn(&ProblemRecord) -> Result<SharedProblem<S>, RecordError>;
@@ -448,7 +451,8 @@ impl ToRecord for HostProblem<f64> {
     }
 }
 
-/// Forwards a [`Problem`] method to the model inside a [`HostProblem`].
+/// Forwards a [`Problem`] or [`TrainingProblem`] method to the model inside a
+/// [`HostProblem`].
 macro_rules! dispatch {
     ($self:ident, $model:ident => $e:expr) => {
         match $self {
@@ -519,6 +523,31 @@ impl<S: Real> Problem<S> for HostProblem<S> {
     ) -> Result<(), DimensionError> {
         dispatch!(self, m => m.hamiltonian_grad_u_cached(cache, u, out))
     }
+    fn hessian_is_diagonal(&self) -> bool {
+        dispatch!(self, m => m.hessian_is_diagonal())
+    }
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_hess_uu_diag(t, z, p, u, out))
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.initial_mean(out))
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.initial_std(out))
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        dispatch!(self, m => m.target_error(z))
+    }
+}
+
+impl<S: Real> TrainingProblem<S> for HostProblem<S> {
     fn dynamics_vjp_z(
         &self,
         t: S,
@@ -599,28 +628,6 @@ impl<S: Real> Problem<S> for HostProblem<S> {
         out: &mut [S],
     ) -> Result<(), DimensionError> {
         dispatch!(self, m => m.hamiltonian_hess_uu(t, z, p, u, out))
-    }
-    fn hessian_is_diagonal(&self) -> bool {
-        dispatch!(self, m => m.hessian_is_diagonal())
-    }
-    fn hamiltonian_hess_uu_diag(
-        &self,
-        t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError> {
-        dispatch!(self, m => m.hamiltonian_hess_uu_diag(t, z, p, u, out))
-    }
-    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        dispatch!(self, m => m.initial_mean(out))
-    }
-    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        dispatch!(self, m => m.initial_std(out))
-    }
-    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
-        dispatch!(self, m => m.target_error(z))
     }
 }
 

@@ -4,7 +4,7 @@
 //! chunk order.
 
 use controller_core::fixed_point::FixedPointSettings;
-use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
+use controller_core::{Bicycles, NetworkShape, Quadrotor, TrainingProblem};
 use host_trainer::engine::{Engine, EngineConfig, GradientMode, LossGradient, WarmStart};
 use host_trainer::network::init::{initial_parameters, InitConfig};
 use host_trainer::network::Precision;
@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-fn states<P: Problem<f64>>(problem: &P, batch: usize, seed: u64) -> Vec<f64> {
+fn states<P: TrainingProblem<f64>>(problem: &P, batch: usize, seed: u64) -> Vec<f64> {
     let n = problem.state_dim();
     let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
     problem.initial_mean(&mut mean).unwrap();
@@ -44,7 +44,11 @@ fn bits(g: &LossGradient) -> (u64, Vec<u64>, Vec<u64>) {
 }
 
 /// Loss and gradient of a fresh run from `seed` (θ₀ and the states both from the seed).
-fn run<P: Problem<f64> + Sync>(problem: &P, config: EngineConfig, seed: u64) -> LossGradient {
+fn run<P: TrainingProblem<f64> + Sync>(
+    problem: &P,
+    config: EngineConfig,
+    seed: u64,
+) -> LossGradient {
     let n = problem.state_dim();
     let shape = NetworkShape {
         input_dim: n + 1,
@@ -60,7 +64,11 @@ fn run<P: Problem<f64> + Sync>(problem: &P, config: EngineConfig, seed: u64) -> 
         .unwrap()
 }
 
-fn check<P: Problem<f64> + Sync>(label: &str, problem: &P, settings: FixedPointSettings<f64>) {
+fn check<P: TrainingProblem<f64> + Sync>(
+    label: &str,
+    problem: &P,
+    settings: FixedPointSettings<f64>,
+) {
     for (mode, precision) in [
         (GradientMode::Jfb, Precision::F64),
         (GradientMode::Implicit, Precision::F64),

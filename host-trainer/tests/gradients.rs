@@ -15,7 +15,7 @@
 
 use controller_core::fixed_point::FixedPointSettings;
 use controller_core::value_net::Tensor;
-use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor};
+use controller_core::{Bicycles, NetworkShape, Problem, Quadrotor, TrainingProblem};
 use host_trainer::engine::{
     cosine, Engine, EngineConfig, FrozenFixedPoints, GradientMode, LossGradient, Penalties,
 };
@@ -53,7 +53,7 @@ fn parameters(shape: NetworkShape, seed: u64, spread: f64) -> Vec<f64> {
 
 /// Initial states: the problem's mean plus `scale` × N(0, 1) on the coordinates that
 /// ρ randomises.
-fn states<P: Problem<f64>>(problem: &P, batch: usize, seed: u64, scale: f64) -> Vec<f64> {
+fn states<P: TrainingProblem<f64>>(problem: &P, batch: usize, seed: u64, scale: f64) -> Vec<f64> {
     let n = problem.state_dim();
     let (mut mean, mut std) = (vec![0.0; n], vec![0.0; n]);
     problem.initial_mean(&mut mean).unwrap();
@@ -141,7 +141,7 @@ fn compare(label: &str, shape: NetworkShape, analytic: &[f64], fd: &[f64]) -> f6
 
 /// On a problem with bounds, some control coordinates must be active and some free, so
 /// that the masks D matter (the quadrotor has U = R⁴: nothing to check).
-fn assert_mixed_masks<P: Problem<f64>>(label: &str, problem: &P, x0: &[f64], active: u64) {
+fn assert_mixed_masks<P: TrainingProblem<f64>>(label: &str, problem: &P, x0: &[f64], active: u64) {
     let bounded = (0..problem.control_dim()).any(|j| {
         problem
             .control_bounds(j)
@@ -158,7 +158,7 @@ fn assert_mixed_masks<P: Problem<f64>>(label: &str, problem: &P, x0: &[f64], act
     }
 }
 
-fn gradient<P: Problem<f64> + Sync>(
+fn gradient<P: TrainingProblem<f64> + Sync>(
     problem: &P,
     shape: NetworkShape,
     theta: &[f64],
@@ -171,7 +171,7 @@ fn gradient<P: Problem<f64> + Sync>(
         .unwrap()
 }
 
-fn check_implicit<P: Problem<f64> + Sync>(
+fn check_implicit<P: TrainingProblem<f64> + Sync>(
     label: &str,
     problem: &P,
     base: FixedPointSettings<f64>,
@@ -219,7 +219,7 @@ fn check_implicit<P: Problem<f64> + Sync>(
 }
 
 /// Central differences of the jfb loss with the fixed points and steps `frozen` held.
-fn frozen_finite_differences<P: Problem<f64> + Sync>(
+fn frozen_finite_differences<P: TrainingProblem<f64> + Sync>(
     problem: &P,
     shape: NetworkShape,
     theta: &[f64],
@@ -236,7 +236,7 @@ fn frozen_finite_differences<P: Problem<f64> + Sync>(
     })
 }
 
-fn check_jfb<P: Problem<f64> + Sync>(
+fn check_jfb<P: TrainingProblem<f64> + Sync>(
     label: &str,
     problem: &P,
     mode: GradientMode,
@@ -262,7 +262,7 @@ fn check_jfb<P: Problem<f64> + Sync>(
     g.counters.active_coordinates
 }
 
-fn check_unrolled<P: Problem<f64> + Sync>(
+fn check_unrolled<P: TrainingProblem<f64> + Sync>(
     label: &str,
     problem: &P,
     settings: FixedPointSettings<f64>,
@@ -357,7 +357,7 @@ fn jfb_gradient_matches_finite_differences_of_the_frozen_loss() {
 /// over all solves is exactly the number of halvings.
 #[test]
 fn jfb_gradient_with_safeguard_halvings_matches_finite_differences() {
-    fn check<P: Problem<f64> + Sync>(
+    fn check<P: TrainingProblem<f64> + Sync>(
         label: &str,
         problem: &P,
         settings: FixedPointSettings<f64>,
@@ -524,7 +524,7 @@ fn unrolled_gradient_matches_finite_differences() {
 fn jfb_and_implicit_gradients_align_at_initialisation() {
     // Floors a little under the cosines measured at these fixed weights and states
     // (0.846 and 0.761): flipping the sign of a part of either gradient falls below them.
-    fn report<P: Problem<f64> + Sync>(
+    fn report<P: TrainingProblem<f64> + Sync>(
         label: &str,
         problem: &P,
         settings: FixedPointSettings<f64>,
@@ -643,7 +643,7 @@ fn newton_solves_give_the_gradient_iterations_loss_and_gradient() {
 /// The value-function penalties with the rollout held fixed (engine::penalty) against
 /// central differences of the same penalties on the same recorded rollout; and the
 /// training gradient is the loss's gradient plus exactly that.
-fn check_penalties<P: Problem<f64> + Sync>(
+fn check_penalties<P: TrainingProblem<f64> + Sync>(
     label: &str,
     problem: &P,
     base: FixedPointSettings<f64>,
@@ -864,7 +864,7 @@ fn mode_label(label: &str, mode: GradientMode, penalties: Penalties) -> String {
 /// (64), so that the f32 dot products have the length they have in training.
 #[test]
 fn f32_products_give_the_f64_gradient_tensor_by_tensor() {
-    fn compare_precisions<P: Problem<f64> + Sync>(
+    fn compare_precisions<P: TrainingProblem<f64> + Sync>(
         label: &str,
         problem: &P,
         settings: FixedPointSettings<f64>,
@@ -1014,7 +1014,7 @@ fn five_point_differences(theta: &[f64], loss: impl Fn(&[f64]) -> f64) -> Vec<f6
 /// scaled by 1.1 by a tenth of it.
 #[test]
 fn f32_gradient_matches_finite_differences_of_the_f32_loss() {
-    fn check<P: Problem<f64> + Sync>(
+    fn check<P: TrainingProblem<f64> + Sync>(
         label: &str,
         problem: &P,
         base: FixedPointSettings<f64>,
@@ -1243,8 +1243,8 @@ fn time_scaled_training_gradient_matches_finite_differences_of_the_whole_loss() 
         x0: &[f64],
         seed: u64,
     ) where
-        P: Problem<f64> + Sync,
-        G: Problem<f64> + Sync,
+        P: TrainingProblem<f64> + Sync,
+        G: TrainingProblem<f64> + Sync,
     {
         let net = shape(problem.state_dim());
         let theta = parameters(net, seed, 0.05);

@@ -146,7 +146,7 @@ fn dot_mixed<S: Real>(c: &[S], f: &[HyperDual<S>]) -> S {
         .fold(S::ZERO, |acc, (&ci, fi)| acc + ci * fi.tangent.tangent)
 }
 
-/// `(∂_z f)ᵀ λ` into `out` (length n), as [`crate::Problem::dynamics_vjp_z`].
+/// `(∂_z f)ᵀ λ` into `out` (length n), as [`crate::TrainingProblem::dynamics_vjp_z`].
 ///
 /// Seed z_i (tangent e_i): f's tangent is the column ∂f/∂z_i, and
 /// `out_i = ⟨λ, ∂f/∂z_i⟩`. Cost: n evaluations of f over `Dual<S>`. First-order
@@ -178,7 +178,7 @@ pub fn dynamics_vjp_z<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     Ok(())
 }
 
-/// `(∂_u f)ᵀ λ` into `out` (length m), as [`crate::Problem::dynamics_vjp_u`].
+/// `(∂_u f)ᵀ λ` into `out` (length m), as [`crate::TrainingProblem::dynamics_vjp_u`].
 ///
 /// Seed u_j: `out_j = ⟨λ, ∂f/∂u_j⟩`. Cost: m evaluations of f over `Dual<S>`.
 /// First-order scratch.
@@ -209,7 +209,7 @@ pub fn dynamics_vjp_u<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     Ok(())
 }
 
-/// `(∂_u f) w` into `out` (length n), as [`crate::Problem::dynamics_jvp_u`].
+/// `(∂_u f) w` into `out` (length n), as [`crate::TrainingProblem::dynamics_jvp_u`].
 ///
 /// Seed u along w (tangent w): f's tangent is the directional derivative `(∂_u f) w`.
 /// Cost: one evaluation of f over `Dual<S>`. First-order scratch.
@@ -239,7 +239,7 @@ pub fn dynamics_jvp_u<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     Ok(())
 }
 
-/// `∇_z L` into `out` (length n), as [`crate::Problem::running_cost_grad_z`].
+/// `∇_z L` into `out` (length n), as [`crate::TrainingProblem::running_cost_grad_z`].
 ///
 /// Seed z_i: `out_i` is L's tangent. Cost: n evaluations of L over `Dual<S>`.
 /// First-order scratch.
@@ -255,7 +255,7 @@ pub fn running_cost_grad_z<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
 }
 
 /// `L(t, z, u)`, with `∇_z L` written into `out` (length n), as
-/// [`crate::Problem::running_cost_with_grad_z`].
+/// [`crate::TrainingProblem::running_cost_with_grad_z`].
 ///
 /// The passes of [`running_cost_grad_z`]; every pass computes L's value too (a dual
 /// number's value never depends on its tangent, and each operation computes it as `S`
@@ -292,7 +292,7 @@ pub fn running_cost_with_grad_z<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     }
 }
 
-/// `∇_u L` into `out` (length m), as [`crate::Problem::running_cost_grad_u`].
+/// `∇_u L` into `out` (length m), as [`crate::TrainingProblem::running_cost_grad_u`].
 ///
 /// Seed u_j: `out_j` is L's tangent. Cost: m evaluations of L over `Dual<S>`.
 /// First-order scratch.
@@ -321,7 +321,7 @@ pub fn running_cost_grad_u<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     Ok(())
 }
 
-/// `∇G` into `out` (length n), as [`crate::Problem::terminal_cost_grad`].
+/// `∇G` into `out` (length n), as [`crate::TrainingProblem::terminal_cost_grad`].
 ///
 /// Seed z_i: `out_i` is G's tangent. Cost: n evaluations of G over `Dual<S>`.
 /// First-order scratch (it uses the first n entries, but checks for
@@ -430,7 +430,7 @@ pub fn dynamics_vjp_z_and_running_cost_grad_z<S: Real, P: PrimalProblem<Dual<S>>
 }
 
 /// `∂_u g = ∇²_uu𝓗` into `out` (m × m, row-major), as
-/// [`crate::Problem::hamiltonian_hess_uu`].
+/// [`crate::TrainingProblem::hamiltonian_hess_uu`].
 ///
 /// Hyper-dual seeds ε₁ on u_j and ε₂ on u_k (j ≤ k): the ε₁ε₂ part of
 /// 𝓗 = −⟨p, f⟩ − L is `∂²𝓗/∂u_j∂u_k`, i.e. `−⟨p, f_{ε₁ε₂}⟩ − L_{ε₁ε₂}`. The Hessian
@@ -512,7 +512,7 @@ pub fn hamiltonian_hess_uu_diag<S: Real, P: PrimalProblem<HyperDual<S>> + ?Sized
 }
 
 /// `(∂_z g)ᵀ w` into `out` (length n), g = ∇_u𝓗 at (t, z, p, u) with p held fixed, as
-/// [`crate::Problem::hamiltonian_grad_u_vjp_z`].
+/// [`crate::TrainingProblem::hamiltonian_grad_u_vjp_z`].
 ///
 /// `((∂_z g)ᵀ w)_i = Σ_j w_j ∂²𝓗/∂u_j∂z_i`: a mixed second derivative of 𝓗, one
 /// direction along w in u, the other along e_i in z. Hyper-dual seeds ε₁ along w in u

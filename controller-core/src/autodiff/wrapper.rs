@@ -1,22 +1,23 @@
-//! [`Autodiff`]: a whole [`Problem`] from a [`GenericModel`]'s primal methods.
+//! [`Autodiff`]: a whole [`Problem`] and [`TrainingProblem`] from a [`GenericModel`]'s
+//! primal methods.
 
 use super::derivatives::{self, AutodiffScratch};
 use super::dual::{Dual, HyperDual};
 use super::dual_n::DualN;
 use super::lanes::{self, HyperDualN, LaneScratch};
 use super::primal::{GenericModel, PrimalProblem};
-use crate::problem::{DimensionError, Problem};
+use crate::problem::{DimensionError, Problem, TrainingProblem};
 use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
-/// A model with every derivative of [`Problem`] from forward-mode AD: the trainer, the
+/// A model with every derivative of [`Problem`] and [`TrainingProblem`] from forward-mode AD: the trainer, the
 /// controller and the simulator take it as they take a hand-differentiated model.
 ///
 /// It holds the model over `S` (for the primal methods) and its casts over the dual
 /// types (built once, in [`Autodiff::new`]). Each derivative method calls the function
 /// of the same name in [`crate::autodiff::lanes`] (vector mode: `K` seeds per model
 /// pass over [`DualN`]`<S, K>` or [`HyperDualN`]`<S, K>`), except
-/// [`Problem::dynamics_jvp_u`] (one direction: one pass over [`Dual<S>`]) and, for a
+/// [`TrainingProblem::dynamics_jvp_u`] (one direction: one pass over [`Dual<S>`]) and, for a
 /// model that does not claim a diagonal Hessian, [`Problem::hamiltonian_hess_uu_diag`]
 /// (m passes over [`HyperDual<S>`]). A model that claims one
 /// ([`PrimalProblem::hessian_is_diagonal`], which the trainer already relies on) gets
@@ -37,11 +38,11 @@ use crate::scalar::Real;
 /// There is no ∇_u𝓗 cache ([`Problem::hamiltonian_cache_len`] is 0): the fixed-point
 /// loop calls [`Problem::hamiltonian_grad_u`], ⌈m / K⌉ passes, per iteration.
 /// [`Problem::hessian_is_diagonal`] is the model's own claim;
-/// [`Problem::hamiltonian_hess_uu`] computes every entry regardless.
+/// [`TrainingProblem::hamiltonian_hess_uu`] computes every entry regardless.
 ///
 /// ```
 /// use controller_core::autodiff::{scratch_len, Autodiff};
-/// use controller_core::{Problem, Quadrotor};
+/// use controller_core::{Quadrotor, TrainingProblem};
 ///
 /// let q = Quadrotor::<f64>::default();
 /// let ad = Autodiff::<_, { scratch_len(12, 4) }>::new(q);
@@ -202,6 +203,55 @@ where
     ) -> Result<(), DimensionError> {
         with_lanes!(|s| lanes::hamiltonian_grad_u(&self.lanes, t, z, p, u, out, s))
     }
+    fn hessian_is_diagonal(&self) -> bool {
+        PrimalProblem::hessian_is_diagonal(&self.model)
+    }
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        if PrimalProblem::hessian_is_diagonal(&self.model) {
+            with_second_lanes!(|s| lanes::hamiltonian_hess_uu_row_sums(
+                &self.second_lanes,
+                t,
+                z,
+                p,
+                u,
+                out,
+                s
+            ))
+        } else {
+            with_second!(|s| derivatives::hamiltonian_hess_uu_diag(
+                &self.second,
+                t,
+                z,
+                p,
+                u,
+                out,
+                s
+            ))
+        }
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::initial_mean(&self.model, out)
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::initial_std(&self.model, out)
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        PrimalProblem::target_error(&self.model, z)
+    }
+}
+
+impl<S, G, const L: usize, const K: usize> TrainingProblem<S> for Autodiff<G, L, K>
+where
+    S: Real,
+    G: GenericModel<Scalar = S> + PrimalProblem<S>,
+{
     fn dynamics_vjp_z(
         &self,
         t: S,
@@ -291,48 +341,6 @@ where
         out: &mut [S],
     ) -> Result<(), DimensionError> {
         with_second_lanes!(|s| lanes::hamiltonian_hess_uu(&self.second_lanes, t, z, p, u, out, s))
-    }
-    fn hessian_is_diagonal(&self) -> bool {
-        PrimalProblem::hessian_is_diagonal(&self.model)
-    }
-    fn hamiltonian_hess_uu_diag(
-        &self,
-        t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError> {
-        if PrimalProblem::hessian_is_diagonal(&self.model) {
-            with_second_lanes!(|s| lanes::hamiltonian_hess_uu_row_sums(
-                &self.second_lanes,
-                t,
-                z,
-                p,
-                u,
-                out,
-                s
-            ))
-        } else {
-            with_second!(|s| derivatives::hamiltonian_hess_uu_diag(
-                &self.second,
-                t,
-                z,
-                p,
-                u,
-                out,
-                s
-            ))
-        }
-    }
-    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        PrimalProblem::initial_mean(&self.model, out)
-    }
-    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        PrimalProblem::initial_std(&self.model, out)
-    }
-    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
-        PrimalProblem::target_error(&self.model, z)
     }
 }
 

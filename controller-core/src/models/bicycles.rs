@@ -26,7 +26,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::limits;
-use crate::problem::{check_len, DimensionError, Problem};
+use crate::problem::{check_len, DimensionError, Problem, TrainingProblem};
 use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
@@ -384,6 +384,68 @@ impl<S: Real> Problem<S> for Bicycles<S> {
         Ok(())
     }
 
+    fn hessian_is_diagonal(&self) -> bool {
+        true
+    }
+
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        _t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        self.check_z("z", z)?;
+        self.check_z("p", p)?;
+        self.check_u("u", u)?;
+        self.check_u("out", out)?;
+        for (((zb, pb), ub), ob) in z
+            .chunks_exact(BICYCLE_STATE_DIM)
+            .zip(p.chunks_exact(BICYCLE_STATE_DIM))
+            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
+            .zip(out.chunks_exact_mut(BICYCLE_CONTROL_DIM))
+        {
+            let [_, _, _, v] = block(zb);
+            let [_, _, p_psi, _] = block(pb);
+            let [delta, _] = pair(ub);
+            let c = p_psi * v / self.wheelbase;
+            ob.copy_from_slice(&[
+                -S::ONE - S::TWO * c * Self::sec2(delta) * delta.tan(),
+                -S::ONE,
+            ]);
+        }
+        Ok(())
+    }
+
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        self.check_z("out", out)?;
+        for (i, ob) in out.chunks_exact_mut(BICYCLE_STATE_DIM).enumerate() {
+            let lane = self.lane(i);
+            ob.copy_from_slice(&[lane.start[0], lane.start[1], lane.heading, lane.speed]);
+        }
+        Ok(())
+    }
+
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        self.check_z("out", out)?;
+        out.fill(self.initial_std);
+        Ok(())
+    }
+
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        let mut d = S::ZERO;
+        for (i, zb) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
+            let g = self.lane(i).goal;
+            let [x, y, _, _] = block(zb);
+            d += (x - g[0]).sq() + (y - g[1]).sq();
+        }
+        Ok((d / S::from_usize(self.count.max(1))).sqrt())
+    }
+}
+
+impl<S: Real> TrainingProblem<S> for Bicycles<S> {
     fn dynamics_vjp_z(
         &self,
         _t: S,
@@ -643,66 +705,6 @@ impl<S: Real> Problem<S> for Bicycles<S> {
             }
         }
         Ok(())
-    }
-
-    fn hessian_is_diagonal(&self) -> bool {
-        true
-    }
-
-    fn hamiltonian_hess_uu_diag(
-        &self,
-        _t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError> {
-        self.check_z("z", z)?;
-        self.check_z("p", p)?;
-        self.check_u("u", u)?;
-        self.check_u("out", out)?;
-        for (((zb, pb), ub), ob) in z
-            .chunks_exact(BICYCLE_STATE_DIM)
-            .zip(p.chunks_exact(BICYCLE_STATE_DIM))
-            .zip(u.chunks_exact(BICYCLE_CONTROL_DIM))
-            .zip(out.chunks_exact_mut(BICYCLE_CONTROL_DIM))
-        {
-            let [_, _, _, v] = block(zb);
-            let [_, _, p_psi, _] = block(pb);
-            let [delta, _] = pair(ub);
-            let c = p_psi * v / self.wheelbase;
-            ob.copy_from_slice(&[
-                -S::ONE - S::TWO * c * Self::sec2(delta) * delta.tan(),
-                -S::ONE,
-            ]);
-        }
-        Ok(())
-    }
-
-    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        self.check_z("out", out)?;
-        for (i, ob) in out.chunks_exact_mut(BICYCLE_STATE_DIM).enumerate() {
-            let lane = self.lane(i);
-            ob.copy_from_slice(&[lane.start[0], lane.start[1], lane.heading, lane.speed]);
-        }
-        Ok(())
-    }
-
-    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        self.check_z("out", out)?;
-        out.fill(self.initial_std);
-        Ok(())
-    }
-
-    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
-        self.check_z("z", z)?;
-        let mut d = S::ZERO;
-        for (i, zb) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
-            let g = self.lane(i).goal;
-            let [x, y, _, _] = block(zb);
-            d += (x - g[0]).sq() + (y - g[1]).sq();
-        }
-        Ok((d / S::from_usize(self.count.max(1))).sqrt())
     }
 }
 

@@ -9,7 +9,7 @@ pub use quadrotor::{Quadrotor, QUADROTOR_CONTROL_DIM, QUADROTOR_STATE_DIM};
 
 use serde::{Deserialize, Serialize};
 
-use crate::problem::{DimensionError, Problem};
+use crate::problem::{DimensionError, Problem, TrainingProblem};
 use crate::record::{FromRecord, ProblemRecord, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
@@ -157,6 +157,31 @@ impl<S: Real> Problem<S> for ProblemModel<S> {
     ) -> Result<(), DimensionError> {
         dispatch!(self, m => m.hamiltonian_grad_u_cached(cache, u, out))
     }
+    fn hessian_is_diagonal(&self) -> bool {
+        dispatch!(self, m => Problem::<S>::hessian_is_diagonal(m))
+    }
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.hamiltonian_hess_uu_diag(t, z, p, u, out))
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.initial_mean(out))
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.initial_std(out))
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        dispatch!(self, m => m.target_error(z))
+    }
+}
+
+impl<S: Real> TrainingProblem<S> for ProblemModel<S> {
     fn dynamics_vjp_z(
         &self,
         t: S,
@@ -237,27 +262,5 @@ impl<S: Real> Problem<S> for ProblemModel<S> {
         out: &mut [S],
     ) -> Result<(), DimensionError> {
         dispatch!(self, m => m.hamiltonian_hess_uu(t, z, p, u, out))
-    }
-    fn hessian_is_diagonal(&self) -> bool {
-        dispatch!(self, m => Problem::<S>::hessian_is_diagonal(m))
-    }
-    fn hamiltonian_hess_uu_diag(
-        &self,
-        t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError> {
-        dispatch!(self, m => m.hamiltonian_hess_uu_diag(t, z, p, u, out))
-    }
-    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        dispatch!(self, m => m.initial_mean(out))
-    }
-    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        dispatch!(self, m => m.initial_std(out))
-    }
-    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
-        dispatch!(self, m => m.target_error(z))
     }
 }

@@ -21,7 +21,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::limits;
-use crate::problem::{check_len, DimensionError, Problem};
+use crate::problem::{check_len, DimensionError, Problem, TrainingProblem};
 use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::{norm_sq, Real};
 
@@ -297,6 +297,48 @@ impl<S: Real> Problem<S> for Quadrotor<S> {
         Ok(())
     }
 
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        _t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        state(z)?;
+        check_len("p", p, QUADROTOR_STATE_DIM)?;
+        let u = control("u", u)?;
+        let out = control_mut("out", out)?;
+        let two_beta = S::TWO * self.beta;
+        let k = -two_beta * self.cost_exp(u);
+        *out = u.map(|uj| k * (S::ONE + two_beta * uj * uj));
+        Ok(())
+    }
+
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        let out = state_mut("out", out)?;
+        *out = [S::ZERO; QUADROTOR_STATE_DIM];
+        Ok(())
+    }
+
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        let out = state_mut("out", out)?;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = if i < 6 { self.initial_std } else { S::ZERO };
+        }
+        Ok(())
+    }
+
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        let z = state(z)?;
+        let d = (z[0] - self.target[0]).sq()
+            + (z[1] - self.target[1]).sq()
+            + (z[2] - self.target[2]).sq();
+        Ok(d.sqrt())
+    }
+}
+
+impl<S: Real> TrainingProblem<S> for Quadrotor<S> {
     fn dynamics_vjp_z(
         &self,
         _t: S,
@@ -478,46 +520,6 @@ impl<S: Real> Problem<S> for Quadrotor<S> {
             }
         }
         Ok(())
-    }
-
-    fn hamiltonian_hess_uu_diag(
-        &self,
-        _t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError> {
-        state(z)?;
-        check_len("p", p, QUADROTOR_STATE_DIM)?;
-        let u = control("u", u)?;
-        let out = control_mut("out", out)?;
-        let two_beta = S::TWO * self.beta;
-        let k = -two_beta * self.cost_exp(u);
-        *out = u.map(|uj| k * (S::ONE + two_beta * uj * uj));
-        Ok(())
-    }
-
-    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        let out = state_mut("out", out)?;
-        *out = [S::ZERO; QUADROTOR_STATE_DIM];
-        Ok(())
-    }
-
-    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        let out = state_mut("out", out)?;
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = if i < 6 { self.initial_std } else { S::ZERO };
-        }
-        Ok(())
-    }
-
-    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
-        let z = state(z)?;
-        let d = (z[0] - self.target[0]).sq()
-            + (z[1] - self.target[1]).sq()
-            + (z[2] - self.target[2]).sq();
-        Ok(d.sqrt())
     }
 }
 

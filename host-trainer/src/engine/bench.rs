@@ -14,7 +14,7 @@
 use std::time::Instant;
 
 use controller_core::fixed_point::FixedPointSettings;
-use controller_core::{NetworkShape, Problem};
+use controller_core::{NetworkShape, Problem, TrainingProblem};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -303,7 +303,7 @@ pub fn gemm_throughput_with(kernel: Kernel, width: usize, cols: usize) -> f64 {
 
 /// Times `settings.epochs` epochs of loss + gradient on `problem` and compares them with
 /// the GEMM bound. Runs on the current rayon pool.
-pub fn bench_epoch<P: Problem<f64> + Sync>(
+pub fn bench_epoch<P: TrainingProblem<f64> + Sync>(
     problem: &P,
     settings: &BenchSettings,
 ) -> Result<BenchReport, EngineError> {
@@ -329,7 +329,7 @@ pub fn bench_epoch<P: Problem<f64> + Sync>(
 /// [`bench_epoch`] with the engine configuration given in full (a training preset's:
 /// its solve method, damping and penalties); `settings` gives B, the epochs, the seed and
 /// θ₀'s initialisation, and `config.chunk_size` the chunks.
-pub fn bench_engine<P: Problem<f64> + Sync>(
+pub fn bench_engine<P: TrainingProblem<f64> + Sync>(
     problem: &P,
     shape: NetworkShape,
     settings: &BenchSettings,
@@ -511,7 +511,7 @@ fn compare<const L: usize, const K: usize>(
 }
 
 /// B states from ρ (mean + std · N(0, 1) per coordinate), seeded.
-fn sample_states<P: Problem<f64>>(
+fn sample_states<P: TrainingProblem<f64>>(
     problem: &P,
     batch: usize,
     seed: u64,

@@ -59,7 +59,7 @@ pub mod penalty;
 mod rollout;
 
 use controller_core::fixed_point::{FixedPointSettings, Method};
-use controller_core::{DimensionError, NetworkShape, Problem};
+use controller_core::{DimensionError, NetworkShape, TrainingProblem};
 use rayon::prelude::*;
 use thiserror::Error;
 
@@ -342,7 +342,7 @@ pub struct Engine<'a, P> {
     config: EngineConfig,
 }
 
-impl<'a, P: Problem<f64> + Sync> Engine<'a, P> {
+impl<'a, P: TrainingProblem<f64> + Sync> Engine<'a, P> {
     /// Checks that the shape, parameters, problem and settings fit together.
     pub fn new(
         problem: &'a P,

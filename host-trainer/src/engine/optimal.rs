@@ -33,7 +33,7 @@
 
 use std::collections::VecDeque;
 
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::EngineError;
 
@@ -114,7 +114,7 @@ impl Sweep {
     }
 
     /// J(u) only (the trajectory is left in `states`).
-    fn cost<P: Problem<f64>>(
+    fn cost<P: TrainingProblem<f64>>(
         &mut self,
         problem: &P,
         x0: &[f64],
@@ -139,7 +139,7 @@ impl Sweep {
     }
 
     /// J(u) and ∂J/∂u into `grad`.
-    fn cost_and_gradient<P: Problem<f64>>(
+    fn cost_and_gradient<P: TrainingProblem<f64>>(
         &mut self,
         problem: &P,
         x0: &[f64],
@@ -175,7 +175,7 @@ impl Sweep {
 }
 
 /// Bounds of every decision variable (step-major, nt × m).
-fn bounds<P: Problem<f64>>(problem: &P) -> Vec<(f64, f64)> {
+fn bounds<P: TrainingProblem<f64>>(problem: &P) -> Vec<(f64, f64)> {
     let (m, nt) = (problem.control_dim(), problem.steps());
     (0..nt * m)
         .map(|i| {
@@ -203,7 +203,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 ///
 /// `warm_start` (nt × m, e.g. the learned controller's closed-loop controls) is projected
 /// onto U and used as the first iterate; without it the solve starts from Π_U(0).
-pub fn open_loop_optimum<P: Problem<f64>>(
+pub fn open_loop_optimum<P: TrainingProblem<f64>>(
     problem: &P,
     x0: &[f64],
     warm_start: Option<&[f64]>,
@@ -445,7 +445,7 @@ impl Start {
         }
     }
 
-    fn controls<P: Problem<f64>>(&self, problem: &P) -> Option<Vec<f64>> {
+    fn controls<P: TrainingProblem<f64>>(&self, problem: &P) -> Option<Vec<f64>> {
         use rand::SeedableRng;
         use rand_distr::Distribution;
         match self {
@@ -502,7 +502,7 @@ impl MultiStartSolution {
 /// Solves from each of `starts` and keeps the lowest cost (ties: the earlier start), so
 /// the reference is the best local optimum found, and the spread of the final costs
 /// says how much the starting point mattered.
-pub fn best_of_starts<P: Problem<f64>>(
+pub fn best_of_starts<P: TrainingProblem<f64>>(
     problem: &P,
     x0: &[f64],
     starts: &[Start],

@@ -23,7 +23,7 @@
 //! second-order pass (measured: about 2× the 5-bicycle epoch); with μ_T > 0, one
 //! gradient and one value pass per sample.
 
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::{Engine, EngineError};
 use crate::network::{GradientOutput, NetworkWorkspace};
@@ -98,7 +98,7 @@ impl RolloutRecord {
 
 /// Adds ∇_θ Σ_b (P_hjb + P_T) of the `bc` samples whose states (nt + 1 blocks of bc × n)
 /// and controls (nt blocks of bc × m) are given to `grad`, and returns Σ_b (P_hjb + P_T).
-pub(super) fn add_penalties<P: Problem<f64>>(
+pub(super) fn add_penalties<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     bc: usize,
     states: &[f64],

@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use controller_core::fixed_point::{fixed_point, scratch_len, FixedPointSettings, Termination};
-use controller_core::Problem;
+use controller_core::{Problem, TrainingProblem};
 use serde::Serialize;
 
 use super::newton;
@@ -128,7 +128,7 @@ pub struct VariantStats {
 /// Controls, iterations and time of one variant on (t_k, z_k, p_k) of `count` rollouts of
 /// `nt` steps each.
 #[allow(clippy::type_complexity)]
-fn run_variant<P: Problem<f64>>(
+fn run_variant<P: TrainingProblem<f64>>(
     problem: &P,
     settings: &FixedPointSettings<f64>,
     v: SolverVariant,

@@ -32,7 +32,7 @@ use controller_core::fixed_point::newton::{
     newton_fixed_point as core_newton, DiagonalNewton, NewtonDirection, NewtonReport,
 };
 use controller_core::fixed_point::{scratch_len, FixedPointSettings};
-use controller_core::{DimensionError, Problem};
+use controller_core::{DimensionError, Problem, TrainingProblem};
 
 /// Which Newton step a problem admits (see the module documentation).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -77,7 +77,7 @@ struct DenseNewton<'s> {
     step: &'s mut [f64],
 }
 
-impl<P: Problem<f64> + ?Sized> NewtonDirection<f64, P> for DenseNewton<'_> {
+impl<P: TrainingProblem<f64> + ?Sized> NewtonDirection<f64, P> for DenseNewton<'_> {
     fn candidate(
         &mut self,
         problem: &P,
@@ -129,7 +129,7 @@ impl<P: Problem<f64> + ?Sized> NewtonDirection<f64, P> for GradientOnly {
 /// `settings` are the same as controller-core's (α of the residual and of the gradient
 /// fallback, tol, max_iter, max_halvings). Non-finite inputs give
 /// `Termination::NonFinite` with the fallback control, as controller-core does.
-pub fn newton_fixed_point<P: Problem<f64> + ?Sized>(
+pub fn newton_fixed_point<P: TrainingProblem<f64> + ?Sized>(
     problem: &P,
     t: f64,
     z: &[f64],
@@ -149,7 +149,7 @@ pub const fn newton_scratch_len(m: usize) -> usize {
 
 /// [`newton_fixed_point`] with caller-owned scratch ([`newton_scratch_len`]`(m)`
 /// entries), so that repeated solves do not allocate.
-pub fn newton_fixed_point_in<P: Problem<f64> + ?Sized>(
+pub fn newton_fixed_point_in<P: TrainingProblem<f64> + ?Sized>(
     problem: &P,
     t: f64,
     z: &[f64],

@@ -2,11 +2,11 @@
 //! maximum condition at the solution, checked with the problem's own derivatives on the
 //! returned trajectory and costates.
 
-use controller_core::{Bicycles, Problem, Quadrotor};
+use controller_core::{Bicycles, Problem, Quadrotor, TrainingProblem};
 
 use super::*;
 
-fn initial_state<P: Problem<f64>>(problem: &P, offset: f64) -> Vec<f64> {
+fn initial_state<P: TrainingProblem<f64>>(problem: &P, offset: f64) -> Vec<f64> {
     let mut x0 = vec![0.0; problem.state_dim()];
     problem.initial_mean(&mut x0).unwrap();
     for (i, x) in x0.iter_mut().enumerate() {
@@ -15,7 +15,7 @@ fn initial_state<P: Problem<f64>>(problem: &P, offset: f64) -> Vec<f64> {
     x0
 }
 
-fn check_shooting_gradient<P: Problem<f64>>(problem: &P, x0: &[f64]) {
+fn check_shooting_gradient<P: TrainingProblem<f64>>(problem: &P, x0: &[f64]) {
     let (m, nt) = (problem.control_dim(), problem.steps());
     let u: Vec<f64> = (0..nt * m)
         .map(|i| 0.3 * ((i as f64) * 0.9).cos())
@@ -62,7 +62,7 @@ fn shooting_gradient_matches_finite_differences() {
 /// Recomputes the trajectory, the costates and q_k = ∇_u L + (∂_u f)ᵀλ_{k+1} from the
 /// problem's methods, checks that they agree with the solution, and returns the worst
 /// violation of the maximum condition and the number of active coordinates.
-fn maximum_condition<P: Problem<f64>>(
+fn maximum_condition<P: TrainingProblem<f64>>(
     problem: &P,
     x0: &[f64],
     sol: &OpenLoopSolution,

@@ -15,7 +15,7 @@
 //! θ̄  += ∇_θ Σ_b ⟨p̄_b, ∇_zφ_θ(t_k, z_k,b)⟩,   λ_k += ∇²_zzφ · p̄
 //! ```
 
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::super::{Counters, Engine, EngineError, GradientMode};
 use super::map::add_map_vjp;
@@ -26,7 +26,7 @@ use crate::network::NetworkWorkspace;
 /// The reverse sweep of one chunk over a recorded tape; adds ∇_θ Σ_b J_b to `grad` and
 /// returns the running costs L_k,b it evaluated on the way (nt × bc, step-major), from
 /// which [`super::forward::total_costs`] forms J.
-pub(super) fn reverse<P: Problem<f64>>(
+pub(super) fn reverse<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     dims: Dims,
     tape: &Tape,

@@ -23,7 +23,7 @@ use controller_core::fixed_point::{
     fixed_point_observed, solve, FixedPointReport, FixedPointSettings, Iterate, StopRule,
     Termination,
 };
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::super::{Counters, Engine, EngineError, WarmStart};
 use super::frozen::Rule;
@@ -50,7 +50,7 @@ fn count_solve(c: &mut Counters, report: &FixedPointReport<f64>) {
 pub(super) enum RunningCosts {
     /// In the forward pass, which returns them.
     Forward,
-    /// In the adjoint pass, together with ∇_z L (`Problem::running_cost_with_grad_z`,
+    /// In the adjoint pass, together with ∇_z L (`TrainingProblem::running_cost_with_grad_z`,
     /// which shares the bicycles' pair kernels between the two), which returns them;
     /// the forward pass returns none.
     Adjoint,
@@ -58,7 +58,7 @@ pub(super) enum RunningCosts {
 
 /// J_b = Σ_k h L_k,b + G(z_nt,b) from the running costs L (nt × bc, step-major) of
 /// either pass and the tape's z_nt, summed over k in order whichever pass evaluated L.
-pub(super) fn total_costs<P: Problem<f64>>(
+pub(super) fn total_costs<P: TrainingProblem<f64>>(
     problem: &P,
     dims: Dims,
     tape: &Tape,
@@ -82,7 +82,7 @@ pub(super) fn total_costs<P: Problem<f64>>(
 /// with [`RunningCosts::Adjoint`]); the tape is filled (or, without recording, holds
 /// z_nt in its last z slot).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn forward<P: Problem<f64>>(
+pub(super) fn forward<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
     rule: Rule<'_>,

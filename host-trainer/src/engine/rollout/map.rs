@@ -11,13 +11,13 @@
 //! λ += (∂_z g)ᵀ w and p̄ −= (∂_u f) w, the latter since ∂_p g = −∂_u f for
 //! 𝓗 = −L − pᵀf. [`hessian_t_times`] is (∂_u g)ᵀ v, the part that stays in u.
 
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::super::EngineError;
 
 /// `mask_j = lo_j < x_j < hi_j` (NaN counts as outside); returns how many coordinates
 /// are outside.
-pub(super) fn free_mask<P: Problem<f64>>(problem: &P, x: &[f64], mask: &mut [bool]) -> u64 {
+pub(super) fn free_mask<P: TrainingProblem<f64>>(problem: &P, x: &[f64], mask: &mut [bool]) -> u64 {
     let mut active = 0;
     for (j, (mj, &xj)) in mask.iter_mut().zip(x).enumerate() {
         let (lo, hi) = problem
@@ -50,7 +50,7 @@ const MIN_CURVATURE: f64 = 1e-8;
 /// `s_j = 1/max(|∂_u g_jj|, MIN_CURVATURE)` at u: the Newton-scaled steps of the
 /// preconditioned jfb map (the diagonal of the full Hessian where it is not diagonal).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn newton_scales<P: Problem<f64>>(
+pub(super) fn newton_scales<P: TrainingProblem<f64>>(
     problem: &P,
     t: f64,
     z: &[f64],
@@ -77,7 +77,7 @@ pub(super) fn newton_scales<P: Problem<f64>>(
 /// `λ += s (∂_z g(u))ᵀ w` and `p̄ −= s (∂_u f(u)) w` at (t, z, p, u): the contribution of
 /// one application of T whose g was evaluated at `u`.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn add_map_vjp<P: Problem<f64>>(
+pub(super) fn add_map_vjp<P: TrainingProblem<f64>>(
     problem: &P,
     t: f64,
     z: &[f64],
@@ -102,7 +102,7 @@ pub(super) fn add_map_vjp<P: Problem<f64>>(
 
 /// `out ← (∂_u g(u))ᵀ v` (diagonal fast path when the problem has one).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn hessian_t_times<P: Problem<f64>>(
+pub(super) fn hessian_t_times<P: TrainingProblem<f64>>(
     problem: &P,
     t: f64,
     z: &[f64],

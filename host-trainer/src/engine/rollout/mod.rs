@@ -24,7 +24,7 @@ mod map;
 mod modes;
 mod tape;
 
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::{Counters, Engine, EngineError, GradientMode, Trajectory};
 use crate::network::NetworkWorkspace;
@@ -64,7 +64,7 @@ struct Rollout {
 
 /// Fresh buffers for `x0` (a tape for the reverse sweep if `record`) and the forward
 /// rollout under `rule`.
-fn roll_out<P: Problem<f64>>(
+fn roll_out<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
     rule: Rule<'_>,
@@ -96,7 +96,7 @@ fn roll_out<P: Problem<f64>>(
     })
 }
 
-pub(super) fn chunk_gradient<P: Problem<f64>>(
+pub(super) fn chunk_gradient<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
 ) -> Result<ChunkGradient, EngineError> {
@@ -128,7 +128,7 @@ pub(super) fn chunk_gradient<P: Problem<f64>>(
     })
 }
 
-pub(super) fn chunk_loss<P: Problem<f64>>(
+pub(super) fn chunk_loss<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
     frozen: Option<FrozenView<'_>>,
@@ -143,7 +143,7 @@ pub(super) fn chunk_loss<P: Problem<f64>>(
 }
 
 /// The states and controls of one chunk's rollout with the configured mode.
-pub(super) fn chunk_rollout<P: Problem<f64>>(
+pub(super) fn chunk_rollout<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
 ) -> Result<crate::engine::RolloutRecord, EngineError> {
@@ -156,7 +156,7 @@ pub(super) fn chunk_rollout<P: Problem<f64>>(
     })
 }
 
-pub(super) fn chunk_record<P: Problem<f64>>(
+pub(super) fn chunk_record<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
 ) -> Result<FrozenFixedPoints, EngineError> {
@@ -185,7 +185,7 @@ pub(super) fn chunk_record<P: Problem<f64>>(
     })
 }
 
-pub(super) fn single_trajectory<P: Problem<f64>>(
+pub(super) fn single_trajectory<P: TrainingProblem<f64>>(
     eng: &Engine<'_, P>,
     x0: &[f64],
 ) -> Result<Trajectory, EngineError> {

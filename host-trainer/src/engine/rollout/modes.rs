@@ -21,7 +21,7 @@
 //! u_k = u*_k; unrolled the exact gradient of K iterations from 0, jfb-k of K iterations
 //! from u*_k.
 
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 
 use super::super::linalg::solve_in_place;
 use super::super::{Counters, EngineError};
@@ -37,7 +37,7 @@ pub(super) struct At<'a> {
 }
 
 /// jfb and jfb-diag: `wk.w ← s ∘ D ū` at u* (ū in `wk.ubar`).
-pub(super) fn jfb<P: Problem<f64>>(
+pub(super) fn jfb<P: TrainingProblem<f64>>(
     problem: &P,
     at: At<'_>,
     ustar: &[f64],
@@ -59,7 +59,7 @@ pub(super) fn jfb<P: Problem<f64>>(
 /// coordinates, at u* (ū in `wk.ubar`). A singular system leaves w = 0 (on the
 /// coordinates concerned, for a diagonal Hessian) and is counted.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn implicit<P: Problem<f64>>(
+pub(super) fn implicit<P: TrainingProblem<f64>>(
     problem: &P,
     at: At<'_>,
     ustar: &[f64],
@@ -121,7 +121,7 @@ pub(super) fn implicit<P: Problem<f64>>(
 /// unrolled and jfb-k: back through sample b's recorded iterations at step k, each
 /// accepted one pushed through the map (λ in `wk.lam_new`, and `pbar`). Returns the work
 /// units (the number of recorded iterations).
-pub(super) fn unrolled<P: Problem<f64>>(
+pub(super) fn unrolled<P: TrainingProblem<f64>>(
     problem: &P,
     at: At<'_>,
     tape: &Tape,

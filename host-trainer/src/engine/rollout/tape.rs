@@ -9,7 +9,7 @@
 //! fixed-point iterations allocate nothing.
 
 use controller_core::fixed_point::scratch_len;
-use controller_core::Problem;
+use controller_core::TrainingProblem;
 use std::ops::Range;
 
 use super::super::Engine;
@@ -25,7 +25,7 @@ pub(super) struct Dims {
 }
 
 /// The sizes of the chunk whose initial states are `x0` (n × bc).
-pub(super) fn dims<P: Problem<f64>>(eng: &Engine<'_, P>, x0: &[f64]) -> Dims {
+pub(super) fn dims<P: TrainingProblem<f64>>(eng: &Engine<'_, P>, x0: &[f64]) -> Dims {
     let p = eng.problem;
     let nt = p.steps();
     let n = p.state_dim();
