@@ -8,7 +8,7 @@
 //! they need the dimensions, the bounds and the projection, ∇_u𝓗 (with its optional
 //! cache) and the diagonal of ∇²_uu𝓗 (the Newton step), f, L and G, the initial-state
 //! distribution and the target error: that is [`Problem`], and nothing in the
-//! controller ([`crate::Controller`], [`crate::RuntimeController`],
+//! controller ([`crate::Controller`], [`crate::controller::RuntimeController`],
 //! [`crate::fixed_point()`], the blob's readers) asks for more. A firmware image, or a
 //! plant written by hand, implements [`Problem`] alone.
 //!
@@ -17,7 +17,8 @@
 //! gradients of L and G, and the second-order terms of 𝓗 (the z-derivative of ∇_u𝓗,
 //! and the whole Hessian ∇²_uu𝓗 for the implicit gradient and the dense Newton
 //! direction). Those are this trait's methods; the trainer's engine, the open-loop
-//! solver and the derivative checker ([`crate::check`]) require it.
+//! solver and the derivative checker (`controller_core::check`, feature `check`)
+//! require it.
 //!
 //! # Where the derivatives come from
 //!
@@ -26,9 +27,10 @@
 //! over the scalar) by forward-mode automatic differentiation. Hand-written
 //! derivatives are overrides where speed matters: the built-in models
 //! ([`crate::Quadrotor`], [`crate::Bicycles`]) implement this trait by hand, and their
-//! derivatives equal the automatic ones to 1e-12 (`tests/autodiff.rs`). Every
-//! implementation is checked against central finite differences of the primal methods
-//! by one generic test (`tests/derivatives.rs`, through [`crate::check`]).
+//! derivatives equal the automatic ones to 1e-12 (`tests/autodiff.rs`). The
+//! hand-written ones are checked against central finite differences of the primal
+//! methods by one generic test (`tests/derivatives.rs`, through
+//! `controller_core::check`), which a user's crate can run on its own problem.
 //!
 //! Notation as in [`Problem`]: `n = state_dim()`, `m = control_dim()`; arguments named
 //! `z`, `lambda` and `p` have length `n`, `u` and `w` length `m`; output slices are

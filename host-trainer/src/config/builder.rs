@@ -70,7 +70,7 @@ impl ConfigError {
 
 impl TrainConfig {
     /// What `train --problem …` does with no other flag: the problem's preset
-    /// ([`preset()`]) and the run defaults of this module.
+    /// ([`preset_of`]) and the run defaults of this module.
     pub fn preset(problem: ProblemConfig) -> TrainConfig {
         let p = preset_of(&problem);
         let rank = DEFAULT_RANK_CAP.min(problem.state_dim() + 1);
