@@ -1,5 +1,6 @@
 //! Forward-mode automatic differentiation: every derivative of [`crate::Problem`] and
-//! [`crate::TrainingProblem`] from a model's primal methods (`dynamics`, `running_cost`, `terminal_cost`) alone.
+//! [`crate::TrainingProblem`] from a model's primal methods (`dynamics`, `running_cost`,
+//! `terminal_cost`) alone.
 //!
 //! A model written generically over [`Real`](crate::Real) can be evaluated over dual
 //! numbers, and that gives its derivatives. This module provides
@@ -127,9 +128,9 @@
 //! evaluation of the running cost: about 4.6 of ∇_u𝓗 (Newton's 1.6 iterations, the
 //! map's g after the solve, jfb's g again in the adjoint), 2.6 diagonal Hessians,
 //! two (∂_z g)ᵀw and two ∇_z L passes and one each of ∇_u L, (∂_u f)ᵀλ and (∂_z f)ᵀλ.
-//! The [`TrainingProblem`](crate::TrainingProblem) interface gives the wrapper one derivative per call
-//! and no state, so a pass cannot serve two calls (Newton's g at a candidate and its
-//! Hessian at the same point next iteration; the solve's g at u* and the adjoint's);
+//! The [`TrainingProblem`](crate::TrainingProblem) interface gives the wrapper one
+//! derivative per call and no state, so a pass cannot serve two calls (Newton's g at a
+//! candidate and its Hessian at the same point next iteration; the solve's g at u* and the adjoint's);
 //! and forward mode computes every first-order tangent of the z-only terms in a pass
 //! seeded on z, where the hand-written (∂_z g)ᵀw knows they do not depend on u.
 //!

@@ -6,9 +6,9 @@
 //! into: a built-in record becomes [`HostProblem::BuiltIn`] (controller-core's
 //! [`ProblemModel`], dispatched without indirection, so the built-in problems compute
 //! exactly what they did before this module existed), a registered one
-//! [`HostProblem::Registered`] (the user's type behind an `Arc<dyn TrainingProblem>`), and any
-//! other record is refused with [`RecordError::UnknownProblem`], naming the record's
-//! problem and listing the ones this build knows ([`known_problems`]).
+//! [`HostProblem::Registered`] (the user's type behind an `Arc<dyn TrainingProblem>`),
+//! and any other record is refused with [`RecordError::UnknownProblem`], naming the
+//! record's problem and listing the ones this build knows ([`known_problems`]).
 //!
 //! A user's problem type is registered through [`ProblemType`]: the same problem in
 //! f64 (the trainer, the plant of the simulator) and in f32 (the controller), plus

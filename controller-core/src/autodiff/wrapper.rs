@@ -10,15 +10,17 @@ use crate::problem::{DimensionError, Problem, TrainingProblem};
 use crate::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use crate::scalar::Real;
 
-/// A model with every derivative of [`Problem`] and [`TrainingProblem`] from forward-mode AD: the trainer, the
-/// controller and the simulator take it as they take a hand-differentiated model.
+/// A model with every derivative of [`Problem`] and [`TrainingProblem`] from
+/// forward-mode AD: the trainer, the controller and the simulator take it as they take
+/// a hand-differentiated model.
 ///
 /// It holds the model over `S` (for the primal methods) and its casts over the dual
 /// types (built once, in [`Autodiff::new`]). Each derivative method calls the function
 /// of the same name in [`crate::autodiff::lanes`] (vector mode: `K` seeds per model
 /// pass over [`DualN`]`<S, K>` or [`HyperDualN`]`<S, K>`), except
-/// [`TrainingProblem::dynamics_jvp_u`] (one direction: one pass over [`Dual<S>`]) and, for a
-/// model that does not claim a diagonal Hessian, [`Problem::hamiltonian_hess_uu_diag`]
+/// [`TrainingProblem::dynamics_jvp_u`] (one direction: one pass over [`Dual<S>`]) and,
+/// for a model that does not claim a diagonal Hessian,
+/// [`Problem::hamiltonian_hess_uu_diag`]
 /// (m passes over [`HyperDual<S>`]). A model that claims one
 /// ([`PrimalProblem::hessian_is_diagonal`], which the trainer already relies on) gets
 /// its diagonal as the row sums `H 1`
