@@ -106,7 +106,7 @@ pub mod train;
 use controller_core::limits::{self, Limit};
 use controller_core::problem::{check_len, DimensionError};
 use controller_core::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
-use controller_core::{Problem, Quadrotor, Real};
+use controller_core::{Problem, Quadrotor, Real, TrainingProblem};
 
 /// States per quadrotor.
 pub const AGENT_STATE_DIM: usize = 12;
@@ -422,6 +422,62 @@ impl<S: Real> Problem<S> for Swarm<S> {
         Ok(())
     }
 
+    fn hessian_is_diagonal(&self) -> bool {
+        // exp(β‖u‖²/N) couples every pair of controls.
+        false
+    }
+
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        _t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        out: &mut [S],
+    ) -> Result<(), DimensionError> {
+        let (n, m) = (self.state_dim(), self.control_dim());
+        check_len("z", z, n)?;
+        check_len("p", p, n)?;
+        check_len("u", u, m)?;
+        check_len("out", out, m)?;
+        let c = S::TWO * self.beta / self.n_agents();
+        let k = -c * self.control_exp(u);
+        for (o, &uj) in out.iter_mut().zip(u) {
+            *o = k * (S::ONE + c * uj * uj);
+        }
+        Ok(())
+    }
+
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        check_len("out", out, self.state_dim())?;
+        out.iter_mut().for_each(|o| *o = S::ZERO);
+        Ok(())
+    }
+
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        check_len("out", out, self.state_dim())?;
+        for oi in out.chunks_exact_mut(AGENT_STATE_DIM) {
+            for (k, o) in oi.iter_mut().enumerate() {
+                *o = if k < 6 { self.initial_std } else { S::ZERO };
+            }
+        }
+        Ok(())
+    }
+
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        // The root mean square over quadrotors of the position error.
+        check_len("z", z, self.state_dim())?;
+        let mut sum = S::ZERO;
+        for zi in z.chunks_exact(AGENT_STATE_DIM) {
+            for (&x, &t) in position(zi).iter().zip(&self.target) {
+                sum += (x - t).sq();
+            }
+        }
+        Ok((sum / self.n_agents()).sqrt())
+    }
+}
+
+impl<S: Real> TrainingProblem<S> for Swarm<S> {
     fn dynamics_vjp_z(
         &self,
         t: S,
@@ -608,60 +664,6 @@ impl<S: Real> Problem<S> for Swarm<S> {
             }
         }
         Ok(())
-    }
-
-    fn hessian_is_diagonal(&self) -> bool {
-        // exp(β‖u‖²/N) couples every pair of controls.
-        false
-    }
-
-    fn hamiltonian_hess_uu_diag(
-        &self,
-        _t: S,
-        z: &[S],
-        p: &[S],
-        u: &[S],
-        out: &mut [S],
-    ) -> Result<(), DimensionError> {
-        let (n, m) = (self.state_dim(), self.control_dim());
-        check_len("z", z, n)?;
-        check_len("p", p, n)?;
-        check_len("u", u, m)?;
-        check_len("out", out, m)?;
-        let c = S::TWO * self.beta / self.n_agents();
-        let k = -c * self.control_exp(u);
-        for (o, &uj) in out.iter_mut().zip(u) {
-            *o = k * (S::ONE + c * uj * uj);
-        }
-        Ok(())
-    }
-
-    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        check_len("out", out, self.state_dim())?;
-        out.iter_mut().for_each(|o| *o = S::ZERO);
-        Ok(())
-    }
-
-    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
-        check_len("out", out, self.state_dim())?;
-        for oi in out.chunks_exact_mut(AGENT_STATE_DIM) {
-            for (k, o) in oi.iter_mut().enumerate() {
-                *o = if k < 6 { self.initial_std } else { S::ZERO };
-            }
-        }
-        Ok(())
-    }
-
-    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
-        // The root mean square over quadrotors of the position error.
-        check_len("z", z, self.state_dim())?;
-        let mut sum = S::ZERO;
-        for zi in z.chunks_exact(AGENT_STATE_DIM) {
-            for (&x, &t) in position(zi).iter().zip(&self.target) {
-                sum += (x - t).sq();
-            }
-        }
-        Ok((sum / self.n_agents()).sqrt())
     }
 }
 

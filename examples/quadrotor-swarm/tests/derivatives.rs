@@ -7,7 +7,7 @@
 use controller_core::autodiff::{scratch_len, Autodiff, GenericModel, PrimalProblem};
 use controller_core::check::{check_derivatives, Point, Tolerance};
 use controller_core::problem::DimensionError;
-use controller_core::{Problem, Quadrotor, Real};
+use controller_core::{Problem, Quadrotor, Real, TrainingProblem};
 use quadrotor_swarm_example::{Swarm, AGENT_CONTROL_DIM, AGENT_STATE_DIM};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -123,7 +123,7 @@ impl<S: Real> GenericModel for Primal<S> {
 }
 
 /// Every derivative of `a` and `b` at `at`, as named vectors.
-fn derivatives<P: Problem<f64>>(p: &P, at: &Point) -> Vec<(&'static str, Vec<f64>)> {
+fn derivatives<P: TrainingProblem<f64>>(p: &P, at: &Point) -> Vec<(&'static str, Vec<f64>)> {
     let (n, m) = (p.state_dim(), p.control_dim());
     let Point {
         t,
