@@ -469,17 +469,36 @@ mod tests {
         }
     }
 
+    /// The appended file against literal bytes (written out by hand from the rows), not
+    /// against [`metrics_csv`]: both share `push_line`, so comparing them with each other
+    /// could not see an encoding fault they share.
     #[test]
-    fn appending_writes_the_same_bytes_as_rewriting() {
+    fn appending_writes_the_expected_bytes_and_those_of_rewriting() {
         let dir = tempfile::tempdir().unwrap();
         let mut rows = vec![row(1, 2.0, f64::NAN)];
         let mut csv = MetricsCsv::new(dir.path(), &rows);
-        for e in 2..=4 {
+        let mut want = String::from(
+            "epoch,train_loss,val_loss,lr,wall_time_s,work_units,network_passes,peak_heap_bytes,fp_iters_mean,fp_iters_max,max_iter_hits,cosine_jfb_implicit\n\
+             1,2.0,NaN,0.001,0.25,12500,750,1000010,7.5,21,1,\n",
+        );
+        let lines = [
+            "2,0.5,1.0,0.001,0.5,25000,1500,1000020,7.5,22,0,0.875\n",
+            "3,0.3333333333333333,1.0,0.001,0.75,37500,2250,1000030,7.5,23,1,\n",
+            "4,0.25,1.0,0.001,1.0,50000,3000,1000040,7.5,24,0,\n",
+        ];
+        for (e, line) in (2..=4).zip(lines) {
             let r = row(e, 1.0 / e as f64, 1.0);
             rows.push(r.clone());
             let path = csv.push(&r).unwrap().to_path_buf();
-            assert_eq!(std::fs::read(&path).unwrap(), metrics_csv(&rows));
+            want.push_str(line);
+            let got = std::fs::read(&path).unwrap();
+            assert_eq!(String::from_utf8_lossy(&got), want, "after epoch {e}");
+            assert_eq!(got, metrics_csv(&rows), "rewriting after epoch {e}");
         }
+        // And the reader gets the rows back.
+        let back = read_metrics_csv(&dir.path().join(METRICS_FILE)).unwrap();
+        assert_eq!(back[1..], rows[1..]);
+        assert!(back[0].val_loss.is_nan());
     }
 
     #[test]

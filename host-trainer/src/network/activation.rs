@@ -208,9 +208,63 @@ pub(super) fn isa() -> Isa {
     Isa::Baseline
 }
 
+/// Every [`Isa`] this machine can run, the baseline first.
+#[allow(dead_code)]
+pub(super) fn runnable_isas() -> Vec<Isa> {
+    let mut all = vec![Isa::Baseline];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            all.push(Isa::Avx2);
+        }
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq") {
+            all.push(Isa::Avx512);
+        }
+    }
+    all
+}
+
 /// A public batch kernel that runs `$body` compiled for the widest [`Isa`] this machine
 /// has. No FMA is enabled on purpose: the bits must not depend on the machine.
+///
+/// With `, arms $on`, the arms are those of a second function `$on(isa, …)` (unsafe: the
+/// machine must have `isa`'s features, see [`runnable_isas`]), so that a test can run
+/// each compiled arm by itself.
 macro_rules! dispatched {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident, arms $on:ident) => {
+        $(#[$doc])*
+        $vis fn $name($($arg: $ty),*) {
+            // SAFETY: `isa` detected the features of the arm it names.
+            unsafe { $on($crate::network::activation::isa(), $($arg),*) }
+        }
+
+        #[doc = concat!("[`", stringify!($name), "`] compiled for `isa`.")]
+        ///
+        /// # Safety
+        ///
+        /// This machine must have the features of `isa` (one of [`runnable_isas`]).
+        #[allow(dead_code)]
+        pub(super) unsafe fn $on(isa: $crate::network::activation::Isa, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx512dq")]
+            fn avx512($($arg: $ty),*) {
+                $body($($arg),*);
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn avx2($($arg: $ty),*) {
+                $body($($arg),*);
+            }
+            match isa {
+                // SAFETY (both arms): the caller vouches for the features.
+                #[cfg(target_arch = "x86_64")]
+                $crate::network::activation::Isa::Avx512 => unsafe { avx512($($arg),*) },
+                #[cfg(target_arch = "x86_64")]
+                $crate::network::activation::Isa::Avx2 => unsafe { avx2($($arg),*) },
+                $crate::network::activation::Isa::Baseline => $body($($arg),*),
+            }
+        }
+    };
     ($(#[$doc:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
         $(#[$doc])*
         $vis fn $name($($arg: $ty),*) {
@@ -242,12 +296,12 @@ dispatched! {
     /// A layer's activation for every column: with a = pre + bias (bias added to each
     /// column of `pre`, a W × cols column-major matrix, W = `bias.len()`), `pre ← σ(a)`
     /// and `tanh ← tanh(a)`. Columns beyond the shorter of the two slices are left alone.
-    pub fn activate(pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) => activate_body
+    pub fn activate(pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) => activate_body, arms activate_on
 }
 
 dispatched! {
     /// tanh(pre + bias) for every column into `tanh` (as [`activate`], without σ).
-    pub fn activate_tanh(pre: &[f64], bias: &[f64], tanh: &mut [f64]) => activate_tanh_body
+    pub fn activate_tanh(pre: &[f64], bias: &[f64], tanh: &mut [f64]) => activate_tanh_body, arms activate_tanh_on
 }
 
 #[cfg(test)]
@@ -350,5 +404,88 @@ mod tests {
             .iter()
             .zip(&t)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    /// Edge values: zeros, subnormals, the tiny and Taylor ranges' borders, large
+    /// arguments where tanh saturates and σ(x) = |x| − ln 2, the largest finite values,
+    /// infinities and NaN.
+    fn edge_values() -> Vec<f64> {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            f64::from_bits(1),
+            -f64::from_bits(1),
+            f64::EPSILON,
+            1e-300,
+            1e-160,
+            1e-8,
+            1.0,
+            18.0,
+            19.0625,
+            22.0,
+            354.0,
+            355.0,
+            709.0,
+            710.0,
+            1e300,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        // Around every power of two from 2⁻³⁰ to 2¹⁰, both signs, with its neighbours.
+        for e in -30..=10 {
+            let x = 2f64.powi(e);
+            xs.extend([
+                x,
+                f64::from_bits(x.to_bits() - 1),
+                f64::from_bits(x.to_bits() + 1),
+            ]);
+        }
+        let negated: Vec<f64> = xs.iter().map(|x| -x).collect();
+        xs.extend(negated);
+        xs
+    }
+
+    /// Each arm of `activate` and `activate_tanh` compiled here that this machine can run
+    /// (baseline, AVX2, AVX-512), called directly, gives the bits of the scalar
+    /// functions on the grid and the edge values, with a zero bias (so the arguments
+    /// are exactly the edge values) and a nonzero one.
+    #[test]
+    fn every_runnable_arm_equals_the_scalar_functions_to_the_bit() {
+        let mut xs = edge_values();
+        xs.extend(grid().into_iter().step_by(7));
+        let w = 5; // odd, so that the vector loops have a remainder
+        xs.truncate(xs.len() / w * w);
+        let arms = runnable_isas();
+        eprintln!("arms run on this machine: {arms:?}");
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            assert!(arms.contains(&Isa::Avx2));
+        }
+        for bias in [vec![0.0; w], vec![0.25, -0.5, 1e-9, -3.0, 20.0]] {
+            for &arm in &arms {
+                let mut sigma = xs.clone();
+                let mut t = vec![f64::NAN; xs.len()];
+                let mut t_only = vec![f64::NAN; xs.len()];
+                // SAFETY: `runnable_isas` lists only what this machine has.
+                unsafe {
+                    activate_tanh_on(arm, &xs, &bias, &mut t_only);
+                    activate_on(arm, &mut sigma, &bias, &mut t);
+                }
+                for (i, &x) in xs.iter().enumerate() {
+                    let a = x + bias[i % w];
+                    let (s, tt) = log_cosh_and_tanh(a);
+                    assert_eq!(sigma[i].to_bits(), s.to_bits(), "{arm:?} σ({a:e})");
+                    assert_eq!(t[i].to_bits(), tt.to_bits(), "{arm:?} tanh({a:e})");
+                    assert_eq!(
+                        t_only[i].to_bits(),
+                        tt.to_bits(),
+                        "{arm:?} tanh only ({a:e})"
+                    );
+                }
+            }
+        }
     }
 }

@@ -547,4 +547,107 @@ mod tests {
             Err(GemmError::Shape { .. })
         ));
     }
+
+    /// The trainer's real shapes, K (128 × 128, row-major) times 25 or 13 columns (the
+    /// batch chunks), into a column-major and a row-major C, by each kernel in f64 and
+    /// f32: a fresh product into NaN (β = 0 must not read C), then C ← A B + C.
+    ///
+    /// Against a naive triple loop in f64 on the same (rounded) inputs, whose products
+    /// are exact for f32 inputs. Any summation order of k terms errs by at most
+    /// γ_k · Σ_l |a_il b_lj| with γ_k = k u / (1 − k u), u the unit roundoff of the
+    /// kernel's scalar (FMA only lowers it); the accumulation adds one more rounding
+    /// of |C|, and in f64 the reference errs by as much again.
+    #[test]
+    fn kernels_match_a_naive_product_at_the_trainers_shapes_in_both_layouts() {
+        fn run<T: GemmScalar + Into<f64>>(kernel: Kernel, to: fn(f64) -> T, u: f64) {
+            let k = 128;
+            let a64: Vec<f64> = (0..k * k)
+                .map(|x| to((x as f64 * 0.7071).sin() * 0.3).into())
+                .collect();
+            for n in [25, 13] {
+                let b64: Vec<f64> = (0..k * n)
+                    .map(|x| to((x as f64 * 0.1173).cos() * 2.0).into())
+                    .collect();
+                // Naive f64: C_ij = Σ_l A_il B_lj, A row-major, B column-major.
+                let mut want = vec![0.0f64; k * n];
+                let mut abs = vec![0.0f64; k * n];
+                for i in 0..k {
+                    for j in 0..n {
+                        for l in 0..k {
+                            let p = a64[i * k + l] * b64[j * k + l];
+                            want[i * n + j] += p;
+                            abs[i * n + j] += p.abs();
+                        }
+                    }
+                }
+                let gamma = |m: f64| m * u / (1.0 - m * u);
+                let refs = if u < 1e-10 { 2.0 } else { 1.0 }; // f64: the reference errs too
+                let a: Vec<T> = a64.iter().map(|&x| to(x)).collect();
+                let b: Vec<T> = b64.iter().map(|&x| to(x)).collect();
+                for row_major_c in [false, true] {
+                    let at = |i: usize, j: usize| if row_major_c { i * n + j } else { j * k + i };
+                    let mut c = vec![to(f64::NAN); k * n];
+                    fn view<T>(c: &mut [T], k: usize, n: usize, row_major: bool) -> MatMut<'_, T> {
+                        if row_major {
+                            MatMut::row_major(c, k, n).unwrap()
+                        } else {
+                            MatMut::col_major(c, k, n).unwrap()
+                        }
+                    }
+                    let am = MatRef::row_major(&a, k, k).unwrap();
+                    let bm = MatRef::col_major(&b, k, n).unwrap();
+                    gemm_with(
+                        kernel,
+                        to(1.0),
+                        am,
+                        bm,
+                        to(0.0),
+                        view(&mut c, k, n, row_major_c),
+                    )
+                    .unwrap();
+                    for i in 0..k {
+                        for j in 0..n {
+                            let got: f64 = c[at(i, j)].into();
+                            let bound = refs * gamma(k as f64) * abs[i * n + j];
+                            assert!(
+                                (got - want[i * n + j]).abs() <= bound,
+                                "{kernel:?} u={u:e} n={n} row-major C={row_major_c} ({i},{j}): \
+                                 {got} vs {} (bound {bound:e})",
+                                want[i * n + j]
+                            );
+                        }
+                    }
+                    let before: Vec<f64> = c.iter().map(|&x| x.into()).collect();
+                    gemm_with(
+                        kernel,
+                        to(1.0),
+                        am,
+                        bm,
+                        to(1.0),
+                        view(&mut c, k, n, row_major_c),
+                    )
+                    .unwrap();
+                    for i in 0..k {
+                        for j in 0..n {
+                            let got: f64 = c[at(i, j)].into();
+                            let prev = before[at(i, j)];
+                            let expect = want[i * n + j] + prev;
+                            let bound =
+                                refs * gamma(k as f64 + 1.0) * (abs[i * n + j] + prev.abs())
+                                    + u * expect.abs();
+                            assert!(
+                                (got - expect).abs() <= bound,
+                                "{kernel:?} accumulate u={u:e} n={n} row-major C={row_major_c} \
+                                 ({i},{j}): {got} vs {expect} (bound {bound:e})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        for kernel in Kernel::ALL {
+            run::<f64>(kernel, |x| x, f64::EPSILON / 2.0);
+            run::<f32>(kernel, |x| x as f32, f64::from(f32::EPSILON) / 2.0);
+        }
+    }
 }
