@@ -400,14 +400,34 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
     assert!(lines[0].starts_with("quadrotor: ") && lines[1].starts_with("5 bicycles: "));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for p in v.as_array().unwrap() {
-        // The ratio is the epoch over F / (cores · best GEMM rate), recomputed here.
-        let f = p["model_gflop"].as_f64().unwrap() * 1e9;
-        let g = p["machine_gemm"]["gflops"].as_f64().unwrap() * 1e9;
-        let cores = p["cores"].as_f64().unwrap();
-        let ratio = p["epoch_seconds"].as_f64().unwrap() / (f / (cores * g));
-        assert!((ratio - p["machine_ratio"].as_f64().unwrap()).abs() < 1e-9 * ratio);
-        assert!(p["machine_bound_seconds"].as_f64().unwrap() > 0.0);
+    let presets = v.as_array().unwrap();
+    assert_eq!(presets.len(), 2);
+    // The quadrotor's F by the performance model of docs/method.md, worked out by hand:
+    // M = 2·d·W + 2·(nTh − 1)·W² = 2·13·128 + 2·3·128² = 101,632 multiply-adds, and
+    // F = 2·4M·B·nt with B = 5 (--quick) and nt = 250: 1.01632 GFLOP.
+    assert_eq!(
+        (presets[0]["batch"].as_u64(), presets[0]["steps"].as_u64()),
+        (Some(5), Some(250))
+    );
+    let f = presets[0]["model_gflop"].as_f64().unwrap();
+    assert!((f - 1.01632).abs() <= 1e-12, "quadrotor model GFLOP {f}");
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for (p, line) in presets.iter().zip(&lines) {
+        assert_eq!(p["cores"].as_u64(), Some(cores as u64), "{p}");
+        assert_eq!(p["batch"].as_u64(), Some(5), "{p}");
+        // The line prints the JSON's figures (not other quantities under their names).
+        let bound = p["machine_bound_seconds"].as_f64().unwrap();
+        let ratio = p["machine_ratio"].as_f64().unwrap();
+        assert!(bound > 0.0 && ratio > 0.0, "{p}");
+        assert!(
+            line.contains(&format!("machine bound {bound:.3} s = ")),
+            "{line} vs {p}"
+        );
+        assert!(
+            line.contains(&format!("({ratio:.1}× the machine bound)")),
+            "{line} vs {p}"
+        );
+        assert!(line.contains(&format!("({cores} cores × ")), "{line}");
         // The best rate names the linked kernel that reached it, and the line says so.
         let kernel = p["machine_gemm"]["kernel"].as_str().unwrap();
         assert!(["matrixmultiply", "gemm"].contains(&kernel), "{kernel}");
@@ -773,4 +793,210 @@ fn item_17_a_run_beyond_the_whole_run_work_limit_is_refused_before_training() {
         &["closed-loop run", "--max-iter"],
     );
     assert!(!out.join("metrics.csv").exists(), "it trained: {err}");
+}
+
+/// The tensors of a weights.json-layout document, flattened in file order.
+fn flat_tensors(doc: &serde_json::Value) -> Vec<f64> {
+    doc["tensors"]
+        .as_array()
+        .expect("a list of tensors")
+        .iter()
+        .flat_map(|t| t["data"].as_array().expect("tensor data").clone())
+        .map(|x| x.as_f64().expect("a number"))
+        .collect()
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// What `grad` and `eval` write on success is the library's own result, bit for bit:
+/// grad.json's loss, costs and gradient tensors against `Engine::loss_and_gradient`,
+/// and eval's CSV against `commands::evaluate_costs`, on the same weights and states
+/// (the cross-check against an independent implementation reads these files).
+#[test]
+fn grad_and_eval_outputs_equal_the_library_results_bit_for_bit() {
+    use controller_core::fixed_point::Method;
+    use host_trainer::engine::{Engine, EngineConfig, GradientMode};
+    use host_trainer::network::Precision;
+    let dir = tempfile::tempdir().unwrap();
+    let weights =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/quadrotor_w8.weights.json");
+    let states = dir.path().join("s.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "quadrotor",
+        "--count",
+        "3",
+        "--seed",
+        "7",
+        "--out",
+        path_str(&states),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (header, params) = host_trainer::export::load_weights_json(&weights).unwrap();
+    // The flattening below is the library's parameter order.
+    let doc: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&weights).unwrap()).unwrap();
+    assert_eq!(bits(&flat_tensors(&doc)), bits(&params));
+    let set = host_support::states::read_states(&states, header.state_dim as usize).unwrap();
+
+    let grad = dir.path().join("grad.json");
+    let o = run(&[
+        "grad",
+        "--weights",
+        path_str(&weights),
+        "--states",
+        path_str(&states),
+        "--mode",
+        "jfb",
+        "--precision",
+        "f32",
+        "--threads",
+        "1",
+        "--out",
+        path_str(&grad),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let got: serde_json::Value = serde_json::from_str(&fs::read_to_string(&grad).unwrap()).unwrap();
+    let model = host_trainer::export::header_problem(&header).unwrap();
+    let engine = Engine::new(
+        &model,
+        header.network,
+        &params,
+        EngineConfig {
+            method: Method::default(),
+            damping: 0.0,
+            precision: Precision::F32,
+            ..EngineConfig::new(GradientMode::Jfb, header.solver)
+        },
+    )
+    .unwrap();
+    let want = engine.loss_and_gradient(set.as_flat()).unwrap();
+    assert_eq!(got["mode"], "jfb");
+    assert_eq!(got["states"], 3);
+    assert_eq!(got["loss"].as_f64().unwrap().to_bits(), want.loss.to_bits());
+    let costs: Vec<f64> = serde_json::from_value(got["costs"].clone()).unwrap();
+    assert_eq!(bits(&costs), bits(&want.costs));
+    assert_eq!(flat_tensors(&got).len(), params.len());
+    assert_eq!(bits(&flat_tensors(&got)), bits(&want.gradient));
+
+    let eval = dir.path().join("eval.csv");
+    let o = run(&[
+        "eval",
+        "--weights",
+        path_str(&weights),
+        "--states",
+        path_str(&states),
+        "--threads",
+        "1",
+        "--out",
+        path_str(&eval),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = fs::read_to_string(&eval).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("index,cost"));
+    let costs: Vec<f64> = lines
+        .enumerate()
+        .map(|(i, l)| {
+            let (index, cost) = l.split_once(',').unwrap();
+            assert_eq!(index, i.to_string());
+            cost.parse().unwrap()
+        })
+        .collect();
+    let want = host_trainer::commands::evaluate_costs(
+        &header,
+        &params,
+        &set,
+        header.solver,
+        Method::Gradient,
+    )
+    .unwrap();
+    assert_eq!(want.len(), 3);
+    assert_eq!(bits(&costs), bits(&want));
+}
+
+/// A tiny quadrotor run (as tests/hostile.rs's): 4 steps, width 4, 2 states.
+const TINY_RUN: [&str; 14] = [
+    "--problem",
+    "quadrotor",
+    "--batch",
+    "2",
+    "--val-size",
+    "2",
+    "--nt",
+    "4",
+    "--width",
+    "4",
+    "--quiet",
+    "--threads",
+    "1",
+    "--checkpoint-every",
+];
+
+fn tiny_train(out: &Path, extra: &[&str]) {
+    let mut args = vec!["train"];
+    args.extend(TINY_RUN);
+    args.extend(["1", "--out", path_str(out)]);
+    args.extend(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
+/// `train --element int8` writes a row-scaled int8 blob of the trained weights (each
+/// weight within half a quantisation step of weights.json's, the step being its row's
+/// largest magnitude / 127), and the element type may change on `--resume` (it is in
+/// `RESUME_MAY_DIFFER`): 1 epoch as f32, resumed to 2 as int8, ends with the weights and
+/// the very blob bytes of an uninterrupted 2-epoch int8 run.
+#[test]
+fn train_writes_int8_blobs_and_resume_may_change_the_element_type() {
+    use controller_core::blob::{Blob, ElementType};
+    let dir = tempfile::tempdir().unwrap();
+    let straight = dir.path().join("straight");
+    tiny_train(&straight, &["--epochs", "2", "--element", "int8"]);
+    let bytes = fs::read(straight.join("controller.blob")).unwrap();
+    let blob = Blob::decode(&bytes).unwrap();
+    assert_eq!(blob.element(), ElementType::I8RowScaled);
+    let (_, params) =
+        host_trainer::export::load_weights_json(&straight.join("weights.json")).unwrap();
+    let stored: Vec<f64> = blob.weight_iter().map(f64::from).collect();
+    assert_eq!(stored.len(), params.len());
+    let largest = params.iter().fold(0.0f64, |m, p| m.max(p.abs()));
+    let mut worst: f64 = 0.0;
+    for (i, (s, p)) in stored.iter().zip(&params).enumerate() {
+        // Half a step of the coarsest row, plus f32 rounding of the scale.
+        assert!(
+            (s - p).abs() <= largest / 254.0 * (1.0 + 1e-6) + 1e-7 * p.abs(),
+            "weight {i}: int8 {s} vs {p}"
+        );
+        worst = worst.max((s - p).abs());
+    }
+    // An f32 blob would be within f32 rounding (6e-8 relative) of every weight.
+    assert!(
+        worst > 1e-5 * largest,
+        "largest error {worst:e}: not quantised"
+    );
+
+    let resumed = dir.path().join("resumed");
+    tiny_train(&resumed, &["--epochs", "1"]);
+    let f32_blob = Blob::decode(&fs::read(resumed.join("controller.blob")).unwrap())
+        .unwrap()
+        .element();
+    assert_eq!(f32_blob, ElementType::F32Le);
+    tiny_train(
+        &resumed,
+        &["--epochs", "2", "--element", "int8", "--resume"],
+    );
+    assert_eq!(
+        fs::read(resumed.join("weights.json")).unwrap(),
+        fs::read(straight.join("weights.json")).unwrap(),
+        "resumed weights differ from the uninterrupted run's"
+    );
+    assert_eq!(
+        fs::read(resumed.join("controller.blob")).unwrap(),
+        bytes,
+        "the resumed int8 blob differs from the uninterrupted run's"
+    );
 }
