@@ -52,12 +52,43 @@ fn smoke_experiment_writes_figure_tables_and_skips_on_rerun() {
     let names: Vec<&str> = modes.iter().map(|m| m["mode"].as_str().unwrap()).collect();
     assert_eq!(names, ["jfb", "jfb-diag", "implicit", "unrolled"]);
     assert_eq!(results["runs"].as_array().unwrap().len(), 8);
+    let optimum = results["reference"]["mean_optimal_cost"].as_f64().unwrap();
+    assert!(optimum > 0.0);
+    let runs = results["runs"].as_array().unwrap();
     for m in modes {
         assert_eq!(m["finished"], 2, "{m}");
-        assert!(m["final_val_loss"]["mean"].as_f64().unwrap().is_finite());
-        assert!(m["gap_percent"]["mean"].as_f64().unwrap().is_finite());
+        let mode = m["mode"].as_str().unwrap();
+        let of_mode: Vec<&serde_json::Value> = runs.iter().filter(|r| r["mode"] == mode).collect();
+        assert_eq!(of_mode.len(), 2, "{mode}");
+        for r in &of_mode {
+            // The open-loop optimum bounds every closed-loop controller from below (on
+            // the same states), so a controller trained for 2 smoke epochs is above it.
+            let learned = r["learned_reference_cost"].as_f64().unwrap();
+            let gap = r["gap_percent"].as_f64().unwrap();
+            assert!(
+                learned > optimum,
+                "{mode}: learned {learned} vs optimum {optimum}"
+            );
+            assert!(gap > 0.0, "{mode}: gap {gap} %");
+            assert!(r["final_val_loss"].as_f64().unwrap() > 0.0, "{r}");
+        }
+        // The mode's means are the means over its two runs.
+        for (key, field) in [
+            ("final_val_loss", "final_val_loss"),
+            ("gap_percent", "gap_percent"),
+        ] {
+            let mean = of_mode
+                .iter()
+                .map(|r| r[field].as_f64().unwrap())
+                .sum::<f64>()
+                / 2.0;
+            let got = m[key]["mean"].as_f64().unwrap();
+            assert!(
+                (got - mean).abs() <= 1e-12 * mean.abs(),
+                "{mode} {key}: {got} vs {mean}"
+            );
+        }
     }
-    assert!(results["reference"]["mean_optimal_cost"].as_f64().unwrap() > 0.0);
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     for mode in ["jfb", "jfb-diag", "implicit", "unrolled"] {
         assert_eq!(
