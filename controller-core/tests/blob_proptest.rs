@@ -181,3 +181,44 @@ fn the_fixtures_themselves_load() {
         assert!(QuadW8::from_blob(&bytes).is_err() && TinyBike::from_blob(&bytes).is_err());
     }
 }
+
+/// The mutations behind a valid CRC reach both outcomes: with a fixed seed, 2,000 of the
+/// property's mutations (the same strategy) decode in part and are refused in part, and
+/// some of those that decode load into a controller. Without this, a decoder that
+/// refused everything (or a strategy that only made undecodable bytes) would pass
+/// `mutations_behind_a_valid_crc_never_panic` unseen.
+#[test]
+fn mutations_behind_a_valid_crc_decode_in_part() {
+    use proptest::strategy::ValueTree;
+    use proptest::test_runner::TestRunner;
+    let mut runner = TestRunner::deterministic();
+    let strategy = (0usize..FIXTURE_COUNT, mutation());
+    let cases = 2_000;
+    let (mut decoded, mut loaded) = (0usize, 0usize);
+    for _ in 0..cases {
+        let (which, m) = strategy.new_tree(&mut runner).unwrap().current();
+        let mut bytes = apply(&FIXTURES[which], &m);
+        if bytes.len() >= 4 {
+            let end = bytes.len() - 4;
+            let crc = crc32(&bytes[..end]);
+            bytes[end..].copy_from_slice(&crc.to_le_bytes());
+        }
+        if Blob::decode(&bytes).is_ok() {
+            decoded += 1;
+            if load_everywhere(&AlignedBytes::from(bytes)) {
+                loaded += 1;
+            }
+        }
+    }
+    eprintln!("of {cases} mutations behind a valid CRC: {decoded} decode, {loaded} load");
+    // Bit flips (two of the five kinds) mostly land in the weights, which decode;
+    // truncations, insertions and deletions change the length and are refused.
+    assert!(
+        decoded * 10 >= cases && decoded * 10 <= cases * 9,
+        "{decoded} of {cases} decode: not between 10 % and 90 %"
+    );
+    assert!(
+        loaded * 20 >= cases,
+        "only {loaded} of {cases} load into a controller"
+    );
+}

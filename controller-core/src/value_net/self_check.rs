@@ -87,40 +87,53 @@ pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
 /// a word (portable path). Like [`check_f32_kernels`]: no allocation, a
 /// few KiB of stack, meant for a power-on self-test.
 pub fn check_f16_kernels() -> Result<(), KernelMismatch> {
-    check_f16_case::<8, 2>(0)?;
-    check_f16_case::<8, 4>(0)?;
-    check_f16_case::<9, 6>(0)?;
-    check_f16_case::<8, 8>(0)?;
-    check_f16_case::<16, 10>(0)?;
-    check_f16_case::<8, 12>(0)?;
-    check_f16_case::<13, 14>(0)?;
-    check_f16_case::<8, 24>(0)?;
-    check_f16_case::<11, 26>(0)?;
-    check_f16_case::<8, 36>(0)?;
-    check_f16_case::<8, 46>(0)?;
-    check_f16_case::<8, 128>(0)?;
-    check_f16_case::<10, 13>(0)?;
-    check_f16_case::<17, 7>(0)?;
-    check_f16_case::<8, 13>(0)?;
-    check_f16_case::<16, 15>(0)?;
-    check_f16_case::<8, 12>(1)?;
-    check_f16_case::<8, 13>(1)?;
+    check_f16_case::<8, 2, 0>()?;
+    check_f16_case::<8, 4, 0>()?;
+    check_f16_case::<9, 6, 0>()?;
+    check_f16_case::<8, 8, 0>()?;
+    check_f16_case::<16, 10, 0>()?;
+    check_f16_case::<8, 12, 0>()?;
+    check_f16_case::<13, 14, 0>()?;
+    check_f16_case::<8, 24, 0>()?;
+    check_f16_case::<11, 26, 0>()?;
+    check_f16_case::<8, 36, 0>()?;
+    check_f16_case::<8, 46, 0>()?;
+    check_f16_case::<8, 128, 0>()?;
+    check_f16_case::<10, 13, 0>()?;
+    check_f16_case::<17, 7, 0>()?;
+    check_f16_case::<8, 13, 0>()?;
+    check_f16_case::<16, 15, 0>()?;
+    check_f16_case::<8, 12, 1>()?;
+    check_f16_case::<8, 13, 1>()?;
     Ok(())
 }
 
-/// One f16 case; the matrix starts `offset` halves after a word-aligned start.
-fn check_f16_case<const ROWS: usize, const COLS: usize>(
-    offset: usize,
+/// One f16 case; the matrix starts `OFFSET` halves after a word-aligned start.
+fn check_f16_case<const ROWS: usize, const COLS: usize, const OFFSET: usize>(
 ) -> Result<(), KernelMismatch> {
+    // A case larger than the storage does not compile (it cannot pass unchecked).
+    const {
+        assert!(
+            OFFSET + ROWS * COLS <= CHECK_MAX,
+            "self-check case larger than CHECK_MAX"
+        )
+    };
+    let mismatch = |kernel, index| KernelMismatch {
+        kernel,
+        rows: ROWS,
+        cols: COLS,
+        index,
+    };
     // u32 storage: word-aligned, viewed as halves.
     let mut words = [0u32; CHECK_MAX / 2 + 1];
     let halves: &mut [f16] = bytemuck::cast_slice_mut(&mut words);
-    let Some(k16) = halves.get_mut(offset..offset + ROWS * COLS) else {
-        return Ok(());
+    // Never `None` (the assertion above); an error rather than a silent pass if it were.
+    let Some(k16) = halves.get_mut(OFFSET..OFFSET + ROWS * COLS) else {
+        return Err(mismatch("storage (f16)", 0));
     };
     let mut wide = [0.0f32; CHECK_MAX];
     let Some(k) = wide.get_mut(..ROWS * COLS) else {
-        return Ok(());
+        return Err(mismatch("storage (f16)", 0));
     };
     fill_check_values(k, (ROWS * 1000 + COLS) as u32 ^ 0x16);
     for (h, w) in k16.iter_mut().zip(k.iter_mut()) {
@@ -129,12 +142,6 @@ fn check_f16_case<const ROWS: usize, const COLS: usize>(
     }
     let k: &[f32] = k;
     let k16: &[f16] = k16;
-    let mismatch = |kernel, index| KernelMismatch {
-        kernel,
-        rows: ROWS,
-        cols: COLS,
-        index,
-    };
 
     let mut x = [0.0f32; COLS];
     fill_check_values(&mut x, 1 + COLS as u32);
@@ -169,7 +176,8 @@ fn check_f16_case<const ROWS: usize, const COLS: usize>(
     Ok(())
 }
 
-/// Largest ROWS·COLS of the self-check cases.
+/// Largest ROWS·COLS of the self-check cases (OFFSET + ROWS·COLS for f16), asserted at
+/// compile time for each case.
 const CHECK_MAX: usize = 1024;
 
 /// Deterministic test values in ±[2⁻³, 2³), varied in sign and magnitude.
@@ -190,18 +198,26 @@ fn first_difference(a: &[f32], b: &[f32]) -> Option<usize> {
 }
 
 fn check_kernel_case<const ROWS: usize, const COLS: usize>() -> Result<(), KernelMismatch> {
-    let mut storage = [0.0f32; CHECK_MAX];
-    let Some(k) = storage.get_mut(..ROWS * COLS) else {
-        return Ok(());
+    // A case larger than the storage does not compile (it cannot pass unchecked).
+    const {
+        assert!(
+            ROWS * COLS <= CHECK_MAX,
+            "self-check case larger than CHECK_MAX"
+        )
     };
-    fill_check_values(k, (ROWS * 1000 + COLS) as u32);
-    let k: &[f32] = k;
     let mismatch = |kernel, index| KernelMismatch {
         kernel,
         rows: ROWS,
         cols: COLS,
         index,
     };
+    let mut storage = [0.0f32; CHECK_MAX];
+    // Never `None` (the assertion above); an error rather than a silent pass if it were.
+    let Some(k) = storage.get_mut(..ROWS * COLS) else {
+        return Err(mismatch("storage", 0));
+    };
+    fill_check_values(k, (ROWS * 1000 + COLS) as u32);
+    let k: &[f32] = k;
 
     let mut x = [0.0f32; COLS];
     fill_check_values(&mut x, 1 + COLS as u32);
