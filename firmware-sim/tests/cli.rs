@@ -149,33 +149,120 @@ fn simulate_into_a_regular_file_names_the_problem() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
 
-/// `firmware-sim quickstart` runs `host-trainer quickstart` with the same flags: where
-/// that binary is built beside this one, its refusal of `--samples 0` comes back (exit
-/// code 2, before any training); where it is not, the message says how to build it.
+/// Runs a copy of the firmware-sim binary placed alone in `dir` (so that what lies beside
+/// it is what the test put there, whatever cargo built) with `args`.
+fn firmware_sim_copy_in(dir: &std::path::Path, args: &[&str]) -> (i32, String) {
+    let exe = dir.join("firmware-sim");
+    if !exe.is_file() {
+        std::fs::copy(env!("CARGO_BIN_EXE_firmware-sim"), &exe).unwrap();
+    }
+    // A file just written can be "busy" (ETXTBSY) while another test thread's forked
+    // child still holds its descriptor, until that child execs: retry briefly.
+    let mut tries = 0;
+    let out = loop {
+        match Command::new(&exe).args(args).output() {
+            Ok(out) => break out,
+            Err(e) if tries < 100 && e.raw_os_error() == Some(26) => {
+                tries += 1;
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            Err(e) => panic!("run {}: {e}", exe.display()),
+        }
+    };
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `firmware-sim quickstart` without a `host-trainer` beside it: exit code 1 and the
+/// message says how to build it; nothing trained.
 #[test]
-fn quickstart_forwards_to_the_trainer_or_says_how_to_build_it() {
+fn quickstart_without_the_trainer_says_how_to_build_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("qs");
-    let (code, _, err) = firmware_sim(&[
-        "quickstart",
-        "--samples",
-        "0",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let trainer =
-        std::path::Path::new(env!("CARGO_BIN_EXE_firmware-sim")).with_file_name("host-trainer");
-    if trainer.is_file() {
-        assert_eq!(code, 2, "{err}");
-        assert!(err.contains("--samples 0"), "{err}");
-    } else {
-        assert_eq!(code, 1, "{err}");
-        assert!(
-            err.contains("cargo run --release -p host-trainer -- quickstart"),
-            "{err}"
+    let (code, err) = firmware_sim_copy_in(
+        dir.path(),
+        &[
+            "quickstart",
+            "--samples",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("cargo run --release -p host-trainer -- quickstart"),
+        "{err}"
+    );
+    assert!(!out.exists(), "it wrote {}", out.display());
+}
+
+/// `firmware-sim quickstart` runs the `host-trainer` beside it with exactly its own
+/// flags, and keeps the meaning of its exit code (0 → 0, 2 → 2 usage, other → 1). The
+/// trainer here is a stand-in script that records its arguments.
+#[cfg(unix)]
+#[test]
+fn quickstart_forwards_its_flags_and_the_trainers_exit_code() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join("args.txt");
+    let trainer = dir.path().join("host-trainer");
+    let out = dir.path().join("qs");
+    let out = out.to_str().unwrap();
+    for (trainer_code, want) in [(0, 0), (2, 2), (3, 1)] {
+        std::fs::write(
+            &trainer,
+            format!(
+                "#!/bin/sh\nprintf '%s\\n' \"$@\" > '{}'\nexit {trainer_code}\n",
+                record.display()
+            ),
+        )
+        .unwrap();
+        std::fs::set_permissions(&trainer, std::fs::Permissions::from_mode(0o755)).unwrap();
+        // The stand-in was just written: firmware-sim's spawn of it can meet ETXTBSY
+        // like ours (see `firmware_sim_copy_in`), reported as "Text file busy".
+        let (code, err) = (0..100)
+            .map(|_| {
+                firmware_sim_copy_in(
+                    dir.path(),
+                    &[
+                        "quickstart",
+                        "--epochs",
+                        "3",
+                        "--samples",
+                        "7",
+                        "--seed",
+                        "11",
+                        "--quiet",
+                        "--out",
+                        out,
+                    ],
+                )
+            })
+            .find(|(_, err)| !err.contains("Text file busy"))
+            .expect("the stand-in trainer stays busy");
+        assert_eq!(code, want, "trainer exit {trainer_code}: {err}");
+        let args = std::fs::read_to_string(&record).unwrap();
+        assert_eq!(
+            args.lines().collect::<Vec<_>>(),
+            [
+                "quickstart",
+                "--out",
+                out,
+                "--epochs",
+                "3",
+                "--samples",
+                "7",
+                "--seed",
+                "11",
+                "--quiet"
+            ],
+            "trainer exit {trainer_code}"
         );
+        std::fs::remove_file(&record).unwrap();
     }
-    assert!(!out.join("train").exists(), "it trained");
 }
 
 /// The quadrotor fixture with its mass (the f64 after the record's name `mass`, which
