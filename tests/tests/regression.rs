@@ -9,8 +9,9 @@
 //!
 //! Besides the recorded figures, every run checks that the figures are plausible: finite,
 //! and a trained controller's mean cost below that of doing nothing (u = 0 on every
-//! step, simulated by the same closed loop); `KNOWN_IMPLAUSIBLE` lists fixtures
-//! that fail this (none today).
+//! step, simulated by the same closed loop), with no exemption: a fixture that fails
+//! this is retrained, not listed (`bicycles5_w16`, trained before the bicycle
+//! initialisation fix, was retrained by `scripts/make-regression-blobs.sh`).
 //!
 //! # Re-blessing
 //!
@@ -129,15 +130,6 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
     s / n as f64
 }
 
-/// Committed fixtures known to fail the plausibility check, with the reason. Outside
-/// bless mode their check is inverted (it fails once the fixture becomes plausible, so
-/// the entry must then go); a bless always requires plausibility.
-///
-/// None today: `bicycles5_w16`, trained before the bicycle initialisation fix (mean
-/// closed-loop cost 237.8 against 6.9 for doing nothing), was retrained with the issue-10
-/// preset by `scripts/make-regression-blobs.sh` (mean cost 6.1).
-const KNOWN_IMPLAUSIBLE: &[&str] = &[];
-
 /// Checks that hold for any sensible trained controller, recorded or not: one finite
 /// figure per state, and a mean cost below doing nothing.
 fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
@@ -157,13 +149,6 @@ fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
             .map(|(i, z0)| lp.run(&mut zero, i, z0).unwrap().1.cost),
     );
     let trained = mean(got.iter().map(|g| g.0));
-    if KNOWN_IMPLAUSIBLE.contains(&name) && !flag("BLESS_REGRESSION") {
-        assert!(
-            trained >= idle,
-            "{name}: mean cost {trained} is now below doing nothing ({idle}): remove it from KNOWN_IMPLAUSIBLE"
-        );
-        return;
-    }
     assert!(
         trained < idle,
         "{name}: the controller's mean cost {trained} is not below doing nothing ({idle})"
