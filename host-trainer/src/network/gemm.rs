@@ -562,7 +562,7 @@ mod tests {
         fn run<T: GemmScalar + Into<f64>>(kernel: Kernel, to: fn(f64) -> T, u: f64) {
             let k = 128;
             let a64: Vec<f64> = (0..k * k)
-                .map(|x| to((x as f64 * 0.7071).sin() * 0.3).into())
+                .map(|x| to((x as f64 * 0.7093).sin() * 0.3).into())
                 .collect();
             for n in [25, 13] {
                 let b64: Vec<f64> = (0..k * n)
