@@ -198,13 +198,19 @@ pub fn problem_parser() -> impl TypedValueParser<Value = ProblemChoice> {
     for e in problems::registered() {
         values.push(PossibleValue::new(e.name).help(format!("registered problem (id {})", e.id)));
     }
-    PossibleValuesParser::new(values).map(|name: String| match name.as_str() {
-        "quadrotor" => ProblemChoice::BuiltIn(ProblemKind::Quadrotor),
-        "bicycles" => ProblemChoice::BuiltIn(ProblemKind::Bicycles),
-        // Only the possible values above reach here.
+    PossibleValuesParser::new(values).try_map(|name: String| match name.as_str() {
+        "quadrotor" => Ok(ProblemChoice::BuiltIn(ProblemKind::Quadrotor)),
+        "bicycles" => Ok(ProblemChoice::BuiltIn(ProblemKind::Bicycles)),
+        // The possible values above were registered; a name that is not (any more) is
+        // an error, never another problem.
         other => problems::find(other)
             .map(ProblemChoice::Registered)
-            .unwrap_or(ProblemChoice::BuiltIn(ProblemKind::Quadrotor)),
+            .ok_or_else(|| {
+                format!(
+                    "no problem {other}; this program knows {}",
+                    problems::known_problems()
+                )
+            }),
     })
 }
 
