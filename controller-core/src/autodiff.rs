@@ -134,6 +134,19 @@
 //! and forward mode computes every first-order tangent of the z-only terms in a pass
 //! seeded on z, where the hand-written (∂_z g)ᵀw knows they do not depend on u.
 //!
+//! **A split running cost.** Where a model splits L = ℓ(t, z) + c(t, z, u)
+//! ([`PrimalProblem::control_cost`]; the bicycles do: c = ½‖u‖², ℓ their tracking and
+//! interaction terms), the passes seeded on u (∇_u𝓗, the Newton diagonal, ∇²_uu𝓗,
+//! (∂_z g)ᵀw, ∇_u L) evaluate f and c only. Counted in instructions, which do not depend
+//! on the machine's load (one rayon thread, `valgrind --tool=callgrind host-trainer bench
+//! --autodiff --quick --presets bicycles5`: B = 5, one epoch of each, the instructions of
+//! each `Engine::loss_and_gradient`): hand-written 74.7 M, AD 153.1 M (2.05×) before the
+//! split, **123.7 M (1.66×)** with it. Still above 1.5×. Tried with the split and dropped:
+//! `K = 20` (one pass for ∇_z L and (∂_z g)ᵀw instead of two, but 20 lanes in every
+//! seeded operation): 151.3 M. The lever that is left is the one above: one pass for
+//! Newton's g and diagonal at a candidate (the diagonal pass carries g in its
+//! first-order part), which needs the solve to ask for both at once.
+//!
 //! # Conventions
 //!
 //! * Values are computed exactly as over `S`: a model's dual evaluation has, in its value

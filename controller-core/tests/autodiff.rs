@@ -1717,3 +1717,171 @@ fn zero_lanes_are_an_error() {
         .unwrap_err();
     assert_eq!(e.what, "lanes (K)");
 }
+
+// ---------------------------------------------------------------------------------------
+// A running cost split into its state and control terms (`PrimalProblem::control_cost`)
+// ---------------------------------------------------------------------------------------
+
+/// The pendulum with `L = ½τ² + k(1 − cos θ)` split as `ℓ = k(1 − cos θ)`, `c = ½τ²`
+/// (`Right`), or with a `c` that leaves out L's term in u (`Wrong`: the claim that
+/// `L − c` does not depend on u is false).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SplitPendulum<S> {
+    inner: Pendulum<S>,
+    wrong: bool,
+}
+
+impl<S: Real> autodiff::PrimalProblem<S> for SplitPendulum<S> {
+    fn state_dim(&self) -> usize {
+        autodiff::PrimalProblem::state_dim(&self.inner)
+    }
+    fn control_dim(&self) -> usize {
+        autodiff::PrimalProblem::control_dim(&self.inner)
+    }
+    fn horizon(&self) -> S {
+        autodiff::PrimalProblem::horizon(&self.inner)
+    }
+    fn steps(&self) -> usize {
+        autodiff::PrimalProblem::steps(&self.inner)
+    }
+    fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError> {
+        autodiff::PrimalProblem::dynamics(&self.inner, t, z, u, out)
+    }
+    fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        autodiff::PrimalProblem::running_cost(&self.inner, t, z, u)
+    }
+    fn control_cost(&self, _t: S, _z: &[S], u: &[S]) -> Result<Option<S>, DimensionError> {
+        let [tau] = u else {
+            return Err(DimensionError {
+                what: "u",
+                expected: 1,
+                found: u.len(),
+            });
+        };
+        Ok(Some(if self.wrong {
+            S::ZERO
+        } else {
+            S::HALF * tau.sq()
+        }))
+    }
+    fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
+        autodiff::PrimalProblem::terminal_cost(&self.inner, z)
+    }
+    fn control_bounds(&self, j: usize) -> Option<(S, S)> {
+        autodiff::PrimalProblem::control_bounds(&self.inner, j)
+    }
+    fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        autodiff::PrimalProblem::initial_mean(&self.inner, out)
+    }
+    fn initial_std(&self, out: &mut [S]) -> Result<(), DimensionError> {
+        autodiff::PrimalProblem::initial_std(&self.inner, out)
+    }
+    fn target_error(&self, z: &[S]) -> Result<S, DimensionError> {
+        autodiff::PrimalProblem::target_error(&self.inner, z)
+    }
+}
+
+impl<S: Real> GenericModel for SplitPendulum<S> {
+    type Scalar = S;
+    type Over<T: Real> = SplitPendulum<T>;
+    fn cast_to<T: Real>(&self) -> SplitPendulum<T> {
+        SplitPendulum {
+            inner: GenericModel::cast_to(&self.inner),
+            wrong: self.wrong,
+        }
+    }
+}
+
+fn pendulum_points(count: usize, seed: u64) -> Vec<controller_core::check::Point> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| controller_core::check::Point {
+            t: rng.random_range(0.0..3.0),
+            z: uniform(&mut rng, 2, -3.0, 3.0),
+            u: uniform(&mut rng, 1, -1.9, 1.9),
+            p: uniform(&mut rng, 2, -1.0, 1.0),
+            lambda: uniform(&mut rng, 2, -1.0, 1.0),
+            w: uniform(&mut rng, 1, -1.0, 1.0),
+        })
+        .collect()
+}
+
+/// With the running cost split, every derivative of the `Autodiff` wrapper equals the
+/// unsplit model's to rounding (the u-derivatives now come from c alone), and the
+/// finite-difference check, which differentiates the whole L, passes.
+#[test]
+fn a_split_running_cost_gives_the_same_derivatives() {
+    let inner = Pendulum {
+        gravity: 9.81,
+        damping: 0.3,
+        weight: 2.0,
+    };
+    let whole = Autodiff::<_, { scratch_len(2, 1) }>::new(inner);
+    let split = Autodiff::<_, { scratch_len(2, 1) }>::new(SplitPendulum {
+        inner,
+        wrong: false,
+    });
+    let mut worst = Worst::default();
+    for pt in pendulum_points(100, 52) {
+        let (t, z, u, p, w) = (pt.t, &pt.z, &pt.u, &pt.p, &pt.w);
+        let (mut a, mut b) = ([0.0; 1], [0.0; 1]);
+        whole.hamiltonian_grad_u(t, z, p, u, &mut a).unwrap();
+        split.hamiltonian_grad_u(t, z, p, u, &mut b).unwrap();
+        worst.check("hamiltonian_grad_u", "pendulum", &b, &a);
+        whole.hamiltonian_hess_uu_diag(t, z, p, u, &mut a).unwrap();
+        split.hamiltonian_hess_uu_diag(t, z, p, u, &mut b).unwrap();
+        worst.check("hamiltonian_hess_uu_diag", "pendulum", &b, &a);
+        whole.hamiltonian_hess_uu(t, z, p, u, &mut a).unwrap();
+        split.hamiltonian_hess_uu(t, z, p, u, &mut b).unwrap();
+        worst.check("hamiltonian_hess_uu", "pendulum", &b, &a);
+        whole.running_cost_grad_u(t, z, u, &mut a).unwrap();
+        split.running_cost_grad_u(t, z, u, &mut b).unwrap();
+        worst.check("running_cost_grad_u", "pendulum", &b, &a);
+        let (mut a2, mut b2) = ([0.0; 2], [0.0; 2]);
+        whole
+            .hamiltonian_grad_u_vjp_z(t, z, p, u, w, &mut a2)
+            .unwrap();
+        split
+            .hamiltonian_grad_u_vjp_z(t, z, p, u, w, &mut b2)
+            .unwrap();
+        worst.check("hamiltonian_grad_u_vjp_z", "pendulum", &b2, &a2);
+        assert_eq!(
+            split.running_cost(t, z, u).unwrap().to_bits(),
+            whole.running_cost(t, z, u).unwrap().to_bits(),
+            "the value of L is the whole running cost's"
+        );
+        controller_core::check::check_derivatives(
+            &split,
+            &pt,
+            &controller_core::check::Tolerance::default(),
+        )
+        .unwrap();
+    }
+    worst.print("split running cost");
+}
+
+/// A split whose c leaves out L's term in u gives wrong u-derivatives; the
+/// finite-difference check names one.
+#[test]
+fn a_wrong_split_is_caught_by_the_derivative_check() {
+    let wrong = Autodiff::<_, { scratch_len(2, 1) }>::new(SplitPendulum {
+        inner: Pendulum {
+            gravity: 9.81,
+            damping: 0.3,
+            weight: 2.0,
+        },
+        wrong: true,
+    });
+    for pt in pendulum_points(20, 53) {
+        match controller_core::check::check_derivatives(
+            &wrong,
+            &pt,
+            &controller_core::check::Tolerance::default(),
+        ) {
+            Err(controller_core::check::CheckError::Mismatch { derivative, .. }) => {
+                assert!(derivative.contains('u'), "{derivative}")
+            }
+            other => panic!("a wrong split passed the check: {other:?}"),
+        }
+    }
+}

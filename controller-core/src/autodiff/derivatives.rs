@@ -7,7 +7,7 @@
 //! seeds, costs and conventions.
 
 use super::dual::{Dual, HyperDual};
-use super::primal::PrimalProblem;
+use super::primal::{control_part, PrimalProblem};
 use crate::problem::{check_len, DimensionError};
 use crate::scalar::Real;
 
@@ -314,7 +314,7 @@ pub fn running_cost_grad_u<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     let t = Dual::constant(t);
     for (j, o) in out.iter_mut().enumerate() {
         seed(ud, j, S::ONE);
-        let l = problem.running_cost(t, zd, ud)?;
+        let l = control_part(problem, t, zd, ud)?;
         seed(ud, j, S::ZERO);
         *o = l.tangent;
     }
@@ -376,7 +376,7 @@ pub fn hamiltonian_grad_u<S: Real, P: PrimalProblem<Dual<S>> + ?Sized>(
     for (j, o) in out.iter_mut().enumerate() {
         seed(ud, j, S::ONE);
         problem.dynamics(t, zd, ud, fd)?;
-        let l = problem.running_cost(t, zd, ud)?;
+        let l = control_part(problem, t, zd, ud)?;
         seed(ud, j, S::ZERO);
         *o = -dot_tangent(p, fd) - l.tangent;
     }
@@ -462,7 +462,7 @@ pub fn hamiltonian_hess_uu<S: Real, P: PrimalProblem<HyperDual<S>> + ?Sized>(
             seed_inner(uh, j, S::ONE);
             seed_outer(uh, k, S::ONE);
             problem.dynamics(t, zh, uh, fh)?;
-            let l = problem.running_cost(t, zh, uh)?;
+            let l = control_part(problem, t, zh, uh)?;
             seed_inner(uh, j, S::ZERO);
             seed_outer(uh, k, S::ZERO);
             let h = -dot_mixed(p, fh) - l.tangent.tangent;
@@ -503,7 +503,7 @@ pub fn hamiltonian_hess_uu_diag<S: Real, P: PrimalProblem<HyperDual<S>> + ?Sized
         seed_inner(uh, j, S::ONE);
         seed_outer(uh, j, S::ONE);
         problem.dynamics(t, zh, uh, fh)?;
-        let l = problem.running_cost(t, zh, uh)?;
+        let l = control_part(problem, t, zh, uh)?;
         seed_inner(uh, j, S::ZERO);
         seed_outer(uh, j, S::ZERO);
         *o = -dot_mixed(p, fh) - l.tangent.tangent;
@@ -544,7 +544,7 @@ pub fn hamiltonian_grad_u_vjp_z<S: Real, P: PrimalProblem<HyperDual<S>> + ?Sized
     for (i, o) in out.iter_mut().enumerate() {
         seed_outer(zh, i, S::ONE);
         problem.dynamics(t, zh, uh, fh)?;
-        let l = problem.running_cost(t, zh, uh)?;
+        let l = control_part(problem, t, zh, uh)?;
         seed_outer(zh, i, S::ZERO);
         *o = -dot_mixed(p, fh) - l.tangent.tangent;
     }

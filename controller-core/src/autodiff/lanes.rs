@@ -14,7 +14,7 @@
 
 use super::dual::Dual;
 use super::dual_n::DualN;
-use super::primal::PrimalProblem;
+use super::primal::{control_part, PrimalProblem};
 use super::scratch_len;
 use crate::problem::{check_len, DimensionError};
 use crate::scalar::Real;
@@ -287,7 +287,7 @@ pub fn running_cost_grad_u<S: Real, P: PrimalProblem<DualN<S, K>> + ?Sized, cons
     let t = DualN::constant(t);
     for start in passes::<K>(m) {
         seed(ud, start, S::ONE);
-        let l = problem.running_cost(t, zd, ud)?;
+        let l = control_part(problem, t, zd, ud)?;
         seed(ud, start, S::ZERO);
         for (k, o) in slots::<_, K>(out, start) {
             *o = lane(&l, k);
@@ -344,7 +344,7 @@ pub fn hamiltonian_grad_u<S: Real, P: PrimalProblem<DualN<S, K>> + ?Sized, const
     for start in passes::<K>(m) {
         seed(ud, start, S::ONE);
         problem.dynamics(t, zd, ud, fd)?;
-        let l = problem.running_cost(t, zd, ud)?;
+        let l = control_part(problem, t, zd, ud)?;
         seed(ud, start, S::ZERO);
         for (k, o) in slots::<_, K>(out, start) {
             *o = -dot_lane(p, fd, k) - lane(&l, k);
@@ -387,7 +387,7 @@ pub fn hamiltonian_grad_u_vjp_z<
     for start in passes::<K>(n) {
         seed(zh, start, Dual::constant(S::ONE));
         problem.dynamics(t, zh, uh, fh)?;
-        let l = problem.running_cost(t, zh, uh)?;
+        let l = control_part(problem, t, zh, uh)?;
         seed(zh, start, Dual::constant(S::ZERO));
         for (k, o) in slots::<_, K>(out, start) {
             *o = -dot_mixed_lane(p, fh, k) - eps(lane(&l, k));
@@ -426,7 +426,7 @@ pub fn hamiltonian_hess_uu<S: Real, P: PrimalProblem<HyperDualN<S, K>> + ?Sized,
         for start in (j..m).step_by(K.max(1)) {
             seed(uh, start, Dual::constant(S::ONE));
             problem.dynamics(t, zh, uh, fh)?;
-            let l = problem.running_cost(t, zh, uh)?;
+            let l = control_part(problem, t, zh, uh)?;
             seed(uh, start, Dual::constant(S::ZERO));
             for (k, _) in (start..m).take(K).enumerate() {
                 let h = -dot_mixed_lane(p, fh, k) - eps(lane(&l, k));
@@ -485,7 +485,7 @@ pub fn hamiltonian_hess_uu_row_sums<
     for start in passes::<K>(m) {
         seed(uh, start, Dual::constant(S::ONE));
         problem.dynamics(t, zh, uh, fh)?;
-        let l = problem.running_cost(t, zh, uh)?;
+        let l = control_part(problem, t, zh, uh)?;
         seed(uh, start, Dual::constant(S::ZERO));
         for (k, o) in slots::<_, K>(out, start) {
             *o = -dot_mixed_lane(p, fh, k) - eps(lane(&l, k));

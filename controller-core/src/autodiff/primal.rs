@@ -37,6 +37,30 @@ pub trait PrimalProblem<S: Real> {
     fn dynamics(&self, t: S, z: &[S], u: &[S], out: &mut [S]) -> Result<(), DimensionError>;
     /// Running cost `L(t, z, u)`.
     fn running_cost(&self, t: S, z: &[S], u: &[S]) -> Result<S, DimensionError>;
+    /// The terms of the running cost that depend on the control, where L splits as
+    ///
+    /// ```text
+    /// L(t, z, u) = ℓ(t, z) + c(t, z, u),
+    /// ```
+    ///
+    /// `Some(c(t, z, u))`; `None` (the default) when L is not split.
+    ///
+    /// Every derivative of L in u (∇_u L, ∇²_uu L, ∂_z ∇_u L) is the same derivative of c,
+    /// so the derivatives that [`super::Autodiff`] seeds on u (∇_u𝓗 at every iteration of
+    /// the control solve, the Newton diagonal, ∇²_uu𝓗, (∂_z ∇_u𝓗)ᵀw, ∇_u L) evaluate c
+    /// instead of the whole L. Where ℓ is most of L's work (the bicycles' tracking and
+    /// interaction terms: reference trajectories and a sum over pairs), that is most of
+    /// those derivatives' work. The value of L and its z-derivatives still come from
+    /// [`running_cost`](Self::running_cost).
+    ///
+    /// The claim that `L − c` does not depend on u is the model's: a c that leaves out a
+    /// term of L in u gives wrong u-derivatives, which
+    /// [`check_derivatives`](crate::check) reports (it differentiates
+    /// [`running_cost`](Self::running_cost) by finite differences).
+    fn control_cost(&self, t: S, z: &[S], u: &[S]) -> Result<Option<S>, DimensionError> {
+        let _ = (t, z, u);
+        Ok(None)
+    }
     /// Terminal cost `G(z)`.
     fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError>;
     /// Lower and upper bound of control coordinate `j` (±∞ where unbounded; `None` when
@@ -69,7 +93,8 @@ pub trait PrimalProblem<S: Real> {
 
 /// Implements [`PrimalProblem`] by forwarding every method to [`Problem`]'s.
 macro_rules! forward_to_problem {
-    ($(#[$doc:meta])* impl[$($gen:tt)*] for $ty:ty, $this:ident => $inner:expr) => {
+    ($(#[$doc:meta])* impl[$($gen:tt)*] for $ty:ty, $this:ident => $inner:expr
+     $(, control_cost($t:ident, $z:ident, $u:ident) => $control:expr)?) => {
         $(#[$doc])*
         impl<$($gen)*> PrimalProblem<S> for $ty {
             #[inline]
@@ -108,6 +133,18 @@ macro_rules! forward_to_problem {
                 let $this = self;
                 Problem::running_cost($inner, t, z, u)
             }
+            $(
+            #[inline]
+            fn control_cost(
+                &self,
+                $t: S,
+                $z: &[S],
+                $u: &[S],
+            ) -> Result<Option<S>, DimensionError> {
+                let $this = self;
+                $control
+            }
+            )?
             #[inline]
             fn terminal_cost(&self, z: &[S]) -> Result<S, DimensionError> {
                 let $this = self;
@@ -148,8 +185,15 @@ macro_rules! forward_to_problem {
 }
 
 forward_to_problem!(impl[S: Real] for Quadrotor<S>, this => this);
-forward_to_problem!(impl[S: Real] for Bicycles<S>, this => this);
-forward_to_problem!(impl[S: Real] for ProblemModel<S>, this => this);
+// The bicycles' running cost splits (`Bicycles::control_terms`); the quadrotor's is all
+// control (`L = exp(‖u‖²/…)`), so splitting it would save nothing.
+forward_to_problem!(impl[S: Real] for Bicycles<S>, this => this,
+    control_cost(_t, z, u) => this.control_terms(z, u).map(Some));
+forward_to_problem!(impl[S: Real] for ProblemModel<S>, this => this,
+control_cost(_t, z, u) => match this {
+    ProblemModel::Quadrotor(_) => Ok(None),
+    ProblemModel::Bicycles(b) => b.control_terms(z, u).map(Some),
+});
 
 /// Any [`Problem`] as a [`PrimalProblem`] (its derivative methods unused): for models
 /// other than the built-in ones, and for `dyn Problem`.
@@ -218,5 +262,21 @@ impl<S: Real> GenericModel for ProblemModel<S> {
     type Over<T: Real> = ProblemModel<T>;
     fn cast_to<T: Real>(&self) -> ProblemModel<T> {
         self.cast()
+    }
+}
+
+/// The terms of L that carry u: [`PrimalProblem::control_cost`] where the model splits L,
+/// else the whole [`PrimalProblem::running_cost`]. What every u-derivative of L is taken
+/// of.
+#[inline]
+pub(crate) fn control_part<S: Real, P: PrimalProblem<S> + ?Sized>(
+    problem: &P,
+    t: S,
+    z: &[S],
+    u: &[S],
+) -> Result<S, DimensionError> {
+    match problem.control_cost(t, z, u)? {
+        Some(c) => Ok(c),
+        None => problem.running_cost(t, z, u),
     }
 }

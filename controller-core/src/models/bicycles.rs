@@ -167,6 +167,16 @@ impl<S: Real> Bicycles<S> {
         check_len(what, u, self.m())
     }
 
+    /// The running cost's only term in u, `½‖u‖²` (the tracking and interaction terms
+    /// depend on (t, z) alone): the split that
+    /// [`PrimalProblem::control_cost`](crate::autodiff::PrimalProblem::control_cost)
+    /// describes.
+    pub(crate) fn control_terms(&self, z: &[S], u: &[S]) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        self.check_u("u", u)?;
+        Ok(S::HALF * crate::scalar::norm_sq(u))
+    }
+
     /// `1/(2r²)`, the interaction kernel's scale.
     fn kernel_scale(&self) -> S {
         S::ONE / (S::TWO * self.interaction_radius.sq())
