@@ -3,9 +3,11 @@
 
 QEMU's instruction counts are deterministic (-icount shift=0), so the committed figures
 reproduce exactly while the code that produced them is unchanged. The check allows a
-small relative tolerance on the instruction counts (median and max per control step)
-so that a slower kernel or solver fails, and so does a faster one whose docs were not
-updated. It also requires what the README says of every PIL run: the same fixed-point
+small relative tolerance on the instruction counts (median and max per control step),
+the flash and the stack high-water mark, of the PIL image and of the minimal image
+(`lean`), so that a slower or larger kernel or solver fails, and so does a faster or
+smaller one whose docs were not updated; static RAM and the blob's bytes must be equal.
+The docs quote the committed reports (scripts/check-doc-figures.py checks the quotes). It also requires what the README says of every PIL run: the same fixed-point
 iterations, and target and host agreeing to the last bit (relative state difference 0,
 identical closed-loop cost).
 
@@ -25,14 +27,36 @@ def main() -> int:
     new = json.load(open(a.new))
     old = json.load(open(a.committed))
     problems = []
-    for key in ("median", "max"):
-        n, o = new["instructions_per_step"][key], old["instructions_per_step"][key]
+    # (label, the fresh value, the committed one, relative tolerance): instruction
+    # counts, flash and stack within the tolerance; static RAM and the blob's bytes
+    # exactly. The minimal image (`lean`) the same, where the committed report has it.
+    figures = []
+
+    def image(prefix, n, o):
+        for key in ("median", "max"):
+            figures.append((f"{prefix}instructions per step ({key})",
+                            n["instructions_per_step"][key], o["instructions_per_step"][key],
+                            a.tolerance))
+        figures.append((f"{prefix}flash bytes", n["footprint"]["flash_bytes"],
+                        o["footprint"]["flash_bytes"], a.tolerance))
+        figures.append((f"{prefix}stack bytes", n["stack_bytes"], o["stack_bytes"], a.tolerance))
+        figures.append((f"{prefix}static RAM bytes", n["footprint"]["static_ram_bytes"],
+                        o["footprint"]["static_ram_bytes"], 0.0))
+        figures.append((f"{prefix}blob bytes", n["footprint"]["blob_bytes"],
+                        o["footprint"]["blob_bytes"], 0.0))
+
+    image("", new, old)
+    if "lean" in old:
+        if "lean" not in new:
+            problems.append("the committed report has a minimal image (`lean`), the new one none")
+        else:
+            image("lean image: ", new["lean"], old["lean"])
+    for name, n, o, tolerance in figures:
         rel = (n - o) / o
-        print(f"  instructions per step, {key}: {n:.0f} (committed {o:.0f}, {rel:+.2%})")
-        if abs(rel) > a.tolerance:
+        print(f"  {name}: {n:.0f} (committed {o:.0f}, {rel:+.2%})")
+        if abs(rel) > tolerance:
             problems.append(
-                f"instructions per step ({key}) {n:.0f} vs the committed {o:.0f}: "
-                f"{rel:+.2%} is beyond ±{a.tolerance:.0%}"
+                f"{name} {n:.0f} vs the committed {o:.0f}: {rel:+.2%} is beyond ±{tolerance:.0%}"
             )
     for key in ("median", "max"):
         n, o = new["iterations_per_step"][key], old["iterations_per_step"][key]

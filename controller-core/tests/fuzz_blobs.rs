@@ -14,9 +14,11 @@
 //! * for an f16 or int8 payload (a fifth of the blobs each, written to the layout of
 //!   their element type), the dequantized weights (`Blob::weight_iter`, what the host
 //!   tools load) build the same controller;
-//! * its iterations and halvings are within the bound, and its thread CPU time is
-//!   within the bound's units at 50 ns each plus 2 ms (measured worst: 9.2 ns on a
-//!   loaded machine).
+//! * its iterations and halvings are within the bound, and so is its counted work: the
+//!   problem's derivatives are called through a counting wrapper, and the evaluations of
+//!   ∇_u𝓗 and its diagonal Hessian are at most the bound's `max_hamiltonian_evaluations`
+//!   (1 + 2·max_iter), one prepared cache at most, nothing of the plant (no CPU-time
+//!   limit: it failed under coverage and sanitizer builds, and measured the machine).
 //!
 //! `FUZZ_BLOBS=N FUZZ_SEED=S cargo test --release -p controller-core --test fuzz_blobs`
 //! runs a longer campaign (the README's reliability section has the figures).
@@ -29,9 +31,13 @@ use controller_core::controller::RuntimeController;
 use controller_core::fixed_point::Method;
 use controller_core::limits::work_bound;
 use controller_core::record::{Constants, Name, ProblemRecord};
+use controller_core::record::{FromRecord, RecordError};
 use controller_core::value_net::{f16, is_matrix};
 use controller_core::Problem;
-use controller_core::{Bicycles, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor};
+use controller_core::{
+    Bicycles, DimensionError, FixedPointSettings, NetworkShape, ProblemModel, Quadrotor,
+};
+use std::cell::Cell;
 
 mod common;
 use common::{header_for, recrc, SplitMix};
@@ -57,14 +63,147 @@ const HOSTILE_F64: [f64; 16] = [
 const HOSTILE_U32: [u32; 10] = [0, 1, 2, 30, 31, 1000, 100_000, 100_001, 1 << 31, u32::MAX];
 const HOSTILE_USIZE: [usize; 10] = [0, 1, 2, 3, 64, 1000, 1001, 4097, 1 << 31, usize::MAX];
 
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec into the valid pointer given.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+/// The built-in problem with every call the controller makes to it counted: the
+/// counted work of one control step, against the bound the decoder's header gives
+/// (`limits::work_bound`), where a CPU-time limit used to stand (which coverage and
+/// sanitizer builds, or a loaded machine, break).
+struct Counting {
+    problem: ProblemModel<f32>,
+    /// Evaluations of ∇_u𝓗 (cached or not) and of its diagonal Hessian.
+    evaluations: Cell<u64>,
+    /// Calls of `prepare_hamiltonian` (once per solve at most).
+    prepares: Cell<u64>,
+    /// Calls of anything else that costs more than a field read (the dynamics, costs,
+    /// projections, …): the controller's solve makes none but projections.
+    projections: Cell<u64>,
+    others: Cell<u64>,
+}
+
+impl Counting {
+    fn reset(&self) {
+        for c in [
+            &self.evaluations,
+            &self.prepares,
+            &self.projections,
+            &self.others,
+        ] {
+            c.set(0);
+        }
+    }
+    fn count(c: &Cell<u64>) {
+        c.set(c.get() + 1);
+    }
+}
+
+impl FromRecord<f32> for Counting {
+    fn from_record(record: &ProblemRecord) -> Result<Self, RecordError> {
+        Ok(Counting {
+            problem: ProblemModel::<f32>::from_record(record)?,
+            evaluations: Cell::new(0),
+            prepares: Cell::new(0),
+            projections: Cell::new(0),
+            others: Cell::new(0),
+        })
+    }
+}
+
+impl Problem<f32> for Counting {
+    fn state_dim(&self) -> usize {
+        self.problem.state_dim()
+    }
+    fn control_dim(&self) -> usize {
+        self.problem.control_dim()
+    }
+    fn horizon(&self) -> f32 {
+        self.problem.horizon()
+    }
+    fn steps(&self) -> usize {
+        self.problem.steps()
+    }
+    fn dynamics(
+        &self,
+        t: f32,
+        z: &[f32],
+        u: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), DimensionError> {
+        Self::count(&self.others);
+        self.problem.dynamics(t, z, u, out)
+    }
+    fn running_cost(&self, t: f32, z: &[f32], u: &[f32]) -> Result<f32, DimensionError> {
+        Self::count(&self.others);
+        self.problem.running_cost(t, z, u)
+    }
+    fn terminal_cost(&self, z: &[f32]) -> Result<f32, DimensionError> {
+        Self::count(&self.others);
+        self.problem.terminal_cost(z)
+    }
+    fn control_bounds(&self, j: usize) -> Option<(f32, f32)> {
+        self.problem.control_bounds(j)
+    }
+    fn project(&self, u: &mut [f32]) -> Result<(), DimensionError> {
+        Self::count(&self.projections);
+        self.problem.project(u)
+    }
+    fn hamiltonian_grad_u(
+        &self,
+        t: f32,
+        z: &[f32],
+        p: &[f32],
+        u: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), DimensionError> {
+        Self::count(&self.evaluations);
+        self.problem.hamiltonian_grad_u(t, z, p, u, out)
+    }
+    fn hamiltonian_cache_len(&self) -> usize {
+        self.problem.hamiltonian_cache_len()
+    }
+    fn prepare_hamiltonian(
+        &self,
+        t: f32,
+        z: &[f32],
+        p: &[f32],
+        cache: &mut [f32],
+    ) -> Result<(), DimensionError> {
+        Self::count(&self.prepares);
+        self.problem.prepare_hamiltonian(t, z, p, cache)
+    }
+    fn hamiltonian_grad_u_cached(
+        &self,
+        cache: &[f32],
+        u: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), DimensionError> {
+        Self::count(&self.evaluations);
+        self.problem.hamiltonian_grad_u_cached(cache, u, out)
+    }
+    fn hessian_is_diagonal(&self) -> bool {
+        self.problem.hessian_is_diagonal()
+    }
+    fn hamiltonian_hess_uu_diag(
+        &self,
+        t: f32,
+        z: &[f32],
+        p: &[f32],
+        u: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), DimensionError> {
+        Self::count(&self.evaluations);
+        self.problem.hamiltonian_hess_uu_diag(t, z, p, u, out)
+    }
+    fn initial_mean(&self, out: &mut [f32]) -> Result<(), DimensionError> {
+        Self::count(&self.others);
+        self.problem.initial_mean(out)
+    }
+    fn initial_std(&self, out: &mut [f32]) -> Result<(), DimensionError> {
+        Self::count(&self.others);
+        self.problem.initial_std(out)
+    }
+    fn target_error(&self, z: &[f32]) -> Result<f32, DimensionError> {
+        Self::count(&self.others);
+        self.problem.target_error(z)
+    }
 }
 
 struct Fuzz {
@@ -361,6 +500,9 @@ struct Tally {
     /// Converged, IterationLimit, NonFinite.
     terminations: [u64; 3],
     max_units: u64,
+    /// The most evaluations of ∇_u𝓗 or its diagonal in one control step.
+    max_evaluations: u64,
+    /// The largest ratio of those evaluations to the bound's.
     max_ratio: f64,
 }
 
@@ -380,7 +522,7 @@ fn campaign(count: u64, seed: u64) -> Tally {
         let bound = work_bound(blob.header()).expect("every accepted header has a work bound");
         let weights_buf: Vec<f32>;
         let loaded = if blob.element() == ElementType::F32Le {
-            RuntimeController::<f32, ProblemModel<f32>>::from_blob(&bytes)
+            RuntimeController::<f32, Counting>::from_blob(&bytes)
         } else {
             tally.compact += 1;
             weights_buf = blob.weight_iter().collect();
@@ -389,9 +531,17 @@ fn campaign(count: u64, seed: u64) -> Tally {
         let Ok(mut c) = loaded else {
             continue;
         };
-        if fz.chance(0.5) {
+        let newton = fz.chance(0.5);
+        if newton {
             c.set_method(Method::Newton);
         }
+        // Evaluations per iteration: ∇_u𝓗 at the candidate, and for Newton (which runs
+        // where the Hessian is diagonal) its diagonal too.
+        let per_iteration = if newton && c.problem().hessian_is_diagonal() {
+            2
+        } else {
+            1
+        };
         let n = c.state_dim();
         let scale = [1.0f32, 1e3, 1e30][fz.below(3) as usize];
         let mut z: Vec<f32> = (0..n).map(|_| scale * fz.rng.uniform() as f32).collect();
@@ -400,9 +550,8 @@ fn campaign(count: u64, seed: u64) -> Tally {
         }
         let mut u = vec![0.0f32; c.control_dim()];
         let mut scratch = vec![0.0f32; c.scratch_len()];
-        let t0 = thread_cpu_ns();
+        c.problem().reset();
         let out = c.control(0.5, &z, &mut u, &mut scratch);
-        let ns = thread_cpu_ns() - t0;
         match out {
             Ok(r) => {
                 tally.controlled += 1;
@@ -413,17 +562,48 @@ fn campaign(count: u64, seed: u64) -> Tally {
                 );
                 assert!(r.iterations <= bound.max_iterations, "blob {k}: {r:?}");
                 assert!(r.halvings <= bound.max_halvings, "blob {k}: {r:?}");
+                // The reported iterations account for the work: one evaluation at the
+                // start, then `per_iteration` per iteration (accepted or rejected).
+                let evaluations = c.problem().evaluations.get();
+                assert!(
+                    evaluations <= 1 + per_iteration * u64::from(r.iterations),
+                    "blob {k}: {evaluations} evaluations of the Hamiltonian's derivatives in {} iterations ({r:?})",
+                    r.iterations
+                );
             }
             Err(_) => tally.control_errors += 1,
         }
-        let allowed = bound.units.saturating_mul(50).saturating_add(2_000_000);
+        // The counted work, error or not: the solve's evaluations of ∇_u𝓗 and its
+        // diagonal within the bound's, one prepared cache at most, one projection per
+        // evaluation (and per halving) at most, and nothing else of the problem called.
+        let p = c.problem();
+        let evaluations = p.evaluations.get();
         assert!(
-            ns <= allowed,
-            "blob {k}: {ns} ns of CPU for a bound of {} units",
-            bound.units
+            evaluations <= bound.max_hamiltonian_evaluations,
+            "blob {k}: {evaluations} evaluations of the Hamiltonian's derivatives for a bound of {}",
+            bound.max_hamiltonian_evaluations
         );
+        assert!(
+            p.prepares.get() <= 1,
+            "blob {k}: {} prepared caches",
+            p.prepares.get()
+        );
+        assert!(
+            p.projections.get()
+                <= bound.max_hamiltonian_evaluations + u64::from(bound.max_halvings),
+            "blob {k}: {} projections",
+            p.projections.get()
+        );
+        assert_eq!(
+            p.others.get(),
+            0,
+            "blob {k}: the solve called the model's plant functions"
+        );
+        tally.max_evaluations = tally.max_evaluations.max(evaluations);
+        tally.max_ratio = tally
+            .max_ratio
+            .max(evaluations as f64 / bound.max_hamiltonian_evaluations as f64);
         tally.max_units = tally.max_units.max(bound.units);
-        tally.max_ratio = tally.max_ratio.max(ns as f64 / bound.units as f64);
     }
     tally
 }
@@ -442,7 +622,7 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
     let start = std::time::Instant::now();
     let t = campaign(count, seed);
     eprintln!(
-        "fuzz: {} blobs (seed {seed}), {} accepted ({} version 1, {} f16 or int8), {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; worst CPU {:.3} ns per bound unit; {:.1} s",
+        "fuzz: {} blobs (seed {seed}), {} accepted ({} version 1, {} f16 or int8), {} controlled ({} converged, {} at the iteration limit, {} non-finite fallbacks), {} control errors; largest bound {} units; at most {} Hamiltonian evaluations in a step, {:.3} of the bound's at most; {:.1} s",
         t.blobs,
         t.accepted,
         t.versions[0],
@@ -453,6 +633,7 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
         t.terminations[2],
         t.control_errors,
         t.max_units,
+        t.max_evaluations,
         t.max_ratio,
         start.elapsed().as_secs_f64()
     );
@@ -463,4 +644,35 @@ fn hostile_checksummed_blobs_give_bounded_honest_controls() {
     // Both format versions reach the controller.
     assert!(t.versions.iter().all(|&v| v * 10 >= t.accepted), "{t:?}");
     assert!(t.controlled * 40 >= t.blobs, "{t:?}");
+    if (count, seed) == (100_000, 11) {
+        // The campaign is deterministic: the README quotes CI's counts, and this keeps
+        // the quote true.
+        let readme = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md"),
+        )
+        .unwrap();
+        let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+        let quote = format!(
+            "seed 11: {} accepted by the decoder, of which {} load into a controller and are controlled with a finite control; no panic, no control error; the largest work bound {:.1e} units; at most {} evaluations",
+            thousands(t.accepted),
+            thousands(t.controlled),
+            t.max_units as f64,
+            thousands(t.max_evaluations),
+        );
+        assert!(t.control_errors == 0, "{t:?}");
+        assert!(readme.contains(&quote), "README.md should say `{quote}`");
+    }
+}
+
+/// `n` with a comma every three digits, as the README writes counts.
+fn thousands(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
 }

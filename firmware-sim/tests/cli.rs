@@ -368,7 +368,6 @@ fn simulate_refuses_what_cannot_fit_and_checks_the_states_first() {
     }
     text.push_str("0.1,0.1,x,0,0,0,0,0,0,0,0,0\n");
     std::fs::write(&states, text).unwrap();
-    let start = std::time::Instant::now();
     let (code, _, err) = firmware_sim(&[
         "simulate",
         "--blob",
@@ -380,8 +379,13 @@ fn simulate_refuses_what_cannot_fit_and_checks_the_states_first() {
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("line 7 (state 6), column 3 (z2)"), "{err}");
-    assert!(start.elapsed() < std::time::Duration::from_secs(10));
-    assert!(!out.join("per_state.csv").exists() && !out.join("report.json").exists());
+    // The whole file is checked before the first state is simulated: nothing at all is
+    // written, not even the temporary files the streamed outputs start as (the counted
+    // work of the refusal, instead of a wall-clock limit).
+    let written: Vec<_> = std::fs::read_dir(&out)
+        .map(|d| d.map(|e| e.unwrap().file_name()).collect())
+        .unwrap_or_default();
+    assert!(written.is_empty(), "simulated before refusing: {written:?}");
 }
 
 /// `inspect` and `simulate` take blobs of every element type: `inspect` names the

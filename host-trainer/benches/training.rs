@@ -1,7 +1,7 @@
-//! Benchmarks of the trainer: one training epoch of the quadrotor preset (loss and JFB
-//! gradient, B = 50, nt = 250, 4 × 128; the figure `host-trainer bench` and the README
-//! quote) and the batched f64 network gradient that dominates it (W = 128, one chunk of
-//! 25 columns).
+//! Benchmarks of the trainer: one training epoch of each preset as `train` runs it (loss
+//! and gradient over the preset's batch, its gradient mode, f32 products; what
+//! `host-trainer bench` times and the README quotes) and the batched f64 network gradient
+//! (W = 128, one chunk of 25 columns).
 //!
 //! `cargo bench -p host-trainer --bench training`. `cargo test --all-targets` (the
 //! project's test command) runs each benchmark once, so they keep compiling and working.
@@ -9,11 +9,12 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use controller_core::fixed_point::FixedPointSettings;
 use controller_core::{NetworkShape, Problem, Quadrotor};
 use criterion::{criterion_group, criterion_main, Criterion};
 use host_support::states::sample_states;
-use host_trainer::engine::{initial_parameters, Engine, EngineConfig, GradientMode, InitConfig};
+use host_trainer::config::{ProblemConfig, TrainConfig};
+use host_trainer::engine::bench::PresetWorkload;
+use host_trainer::engine::{initial_parameters, InitConfig};
 use host_trainer::network::{BatchNetwork, GradientOutput, NetworkWorkspace};
 
 fn preset() -> (Quadrotor<f64>, NetworkShape, Vec<f64>, Vec<f64>) {
@@ -31,16 +32,30 @@ fn preset() -> (Quadrotor<f64>, NetworkShape, Vec<f64>, Vec<f64>) {
     (problem, shape, theta, states)
 }
 
+/// One epoch (loss and gradient over the preset's batch) of each training preset as
+/// `train` runs it: the preset's gradient mode (jfb for the quadrotor, jfb-diag for the
+/// bicycles), solve, f32 products and initialisation (`engine::bench::PresetWorkload`).
 fn epoch(c: &mut Criterion) {
-    let (problem, shape, theta, states) = preset();
-    let config = EngineConfig::new(GradientMode::Jfb, FixedPointSettings::quadrotor());
-    let engine = Engine::new(&problem, shape, &theta, config).unwrap();
     let mut group = c.benchmark_group("epoch");
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(20));
-    group.bench_function("quadrotor_preset_jfb", |b| {
-        b.iter(|| engine.loss_and_gradient(black_box(&states)).unwrap().loss)
-    });
+    for (name, problem) in [
+        ("quadrotor_preset", ProblemConfig::default_quadrotor()),
+        ("bicycles5_preset", ProblemConfig::default_bicycles(5)),
+        ("bicycles20_preset", ProblemConfig::default_bicycles(20)),
+    ] {
+        let batch = TrainConfig::preset(problem.clone()).training.batch;
+        let workload = PresetWorkload::new(problem, batch, 0).unwrap();
+        let engine = workload.engine().unwrap();
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                engine
+                    .loss_and_gradient(black_box(&workload.states))
+                    .unwrap()
+                    .loss
+            })
+        });
+    }
     group.finish();
 }
 

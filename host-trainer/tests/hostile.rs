@@ -2,9 +2,9 @@
 //! abort or a lost run. One test per defect of the issue.
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn run(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_host-trainer"))
@@ -21,15 +21,53 @@ fn p(path: &Path) -> &str {
     path.to_str().expect("temporary paths are UTF-8")
 }
 
-/// Exit code 2 within a few seconds, with every needle in stderr.
+/// Every file under `path` (or `path` itself) with its contents, in order: what a
+/// command wrote there.
+fn tree(path: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut pending = vec![path.to_path_buf()];
+    while let Some(p) = pending.pop() {
+        if p.is_dir() {
+            files.push((p.clone(), Vec::new()));
+            for entry in fs::read_dir(&p).unwrap() {
+                pending.push(entry.unwrap().path());
+            }
+        } else if p.exists() {
+            let bytes = fs::read(&p).unwrap();
+            files.push((p, bytes));
+        }
+    }
+    files.sort();
+    files
+}
+
+/// Exit code 2, with every needle in stderr, and no work done: the `--out` path is
+/// exactly as before (no file created, changed or removed). That is the counted work of
+/// a refusal (zero bytes written), where a wall-clock limit used to stand, which a
+/// loaded machine can break and a quick wrong run can pass.
 fn refused(args: &[&str], needles: &[&str]) -> String {
-    let start = Instant::now();
+    refused_with(args, needles, true)
+}
+
+/// Exit code 2 with every needle in stderr, for the refusals that come after the work
+/// and keep its outputs (the costs of the finite states, a trained run's weights).
+fn refused_after_writing(args: &[&str], needles: &[&str]) -> String {
+    refused_with(args, needles, false)
+}
+
+fn refused_with(args: &[&str], needles: &[&str], before_any_work: bool) -> String {
+    let out = args
+        .iter()
+        .position(|a| *a == "--out")
+        .and_then(|i| args.get(i + 1))
+        .map(PathBuf::from);
+    let before = out.as_deref().filter(|_| before_any_work).map(tree);
     let o = run(args);
     let err = stderr(&o);
-    assert!(
-        start.elapsed() < Duration::from_secs(20),
-        "{args:?} took {:?}",
-        start.elapsed()
+    assert_eq!(
+        out.as_deref().filter(|_| before_any_work).map(tree),
+        before,
+        "{args:?} wrote to its --out before refusing: {err}"
     );
     assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
     assert!(!err.contains("panicked"), "{args:?}: {err}");
@@ -366,7 +404,7 @@ fn states_that_overflow_are_named_not_the_weights() {
     assert!(!err.contains("K0"), "blames the weights: {err}");
     assert!(!grad_out.exists());
     let costs = dir.path().join("costs.csv");
-    let err = refused(
+    let err = refused_after_writing(
         &[
             "eval",
             "--weights",
@@ -723,7 +761,7 @@ fn item_10_optimal_refuses_nonsense_instead_of_converging() {
     let mut row = vec!["0.01".to_owned(); 12];
     row[0] = "1e308".to_owned();
     fs::write(&huge, format!("{}\n{}\n", header.join(","), row.join(","))).unwrap();
-    refused(
+    refused_after_writing(
         &with(&base, &["--states", p(&huge)]),
         &["huge.csv", "row 1", "not finite"],
     );
@@ -820,7 +858,7 @@ fn item_14b_weights_beyond_f16_keep_the_run_and_resume_writes_the_blob() {
         p(&run_dir),
     ]);
     let f16 = [&args[..], &["--element", "f16"]].concat();
-    refused(
+    refused_after_writing(
         &f16,
         &["f16", "65504", "(b)", "--element f32", "weights.json"],
     );

@@ -93,7 +93,6 @@ fn readme_quickstart_runs_on_a_smoke_budget() {
 fn quickstart_checks_its_flags_before_training() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("qs");
-    let start = std::time::Instant::now();
     let (code, _, err) = host_trainer(&[
         "quickstart",
         "--samples",
@@ -103,8 +102,8 @@ fn quickstart_checks_its_flags_before_training() {
     ]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--samples 0"), "{err}");
-    assert!(start.elapsed() < std::time::Duration::from_secs(10));
-    assert!(!out.join("train").exists(), "it trained first");
+    // Refused before any work (no wall-clock limit: the counted work is nothing written).
+    assert!(!out.exists(), "it wrote {} before refusing", out.display());
 }
 
 /// Issue 25 item 14 (a): a quickstart killed after its first checkpoint was told by the

@@ -59,6 +59,19 @@ const INT8_GRADIENT_BOUND: f64 = 2.5e-2;
 /// measured 18× and 28×).
 const INT8_OVER_F16_GRADIENT: (f64, f64) = (10.0, 30.0);
 
+/// `n` with a comma every three digits, as the README writes byte counts.
+fn thousands(n: usize) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
 fn workspace() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
@@ -372,20 +385,41 @@ fn sil_accuracy_table() {
     let states = workspace().join("tests/fixtures/regression");
     println!("{HEADER}");
     let mut in_place = Vec::new();
-    for (name, blob, states_file) in [
+    let readme = std::fs::read_to_string(workspace().join("README.md")).unwrap();
+    for (name, readme_name, blob, states_file) in [
         (
             "quadrotor 4×128",
+            "quadrotor",
             "quadrotor_4x128.blob",
             "quadrotor_states.csv",
         ),
         (
             "5 bicycles 4×128",
+            "5 bicycles",
             "bicycles5_trained_4x128.blob",
             "bicycles5_states.csv",
         ),
     ] {
         let rows = compare(&blobs.join(blob), &states.join(states_file));
         print_table(name, &rows);
+        // The README's table quotes the exported blobs' bytes (format version 2, what
+        // `host-trainer export` writes) and the mean costs, both deterministic.
+        for r in &rows {
+            let element = match r.element {
+                ElementType::F32Le => "f32",
+                ElementType::F16Le => "f16",
+                ElementType::I8RowScaled => "int8",
+            };
+            let quote = format!(
+                "| {readme_name} | {element} | {} | {:.6} |",
+                thousands(r.blob_bytes),
+                r.mean_cost
+            );
+            assert!(
+                readme.contains(&quote),
+                "README.md's table should have `{quote}`"
+            );
+        }
         check(name, &rows, INT8_BOUND);
         check_gradient_errors(name, &rows);
         in_place.push((name, blob, states_file));

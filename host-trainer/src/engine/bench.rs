@@ -391,6 +391,51 @@ pub fn bench_engine<P: TrainingProblem<f64> + Sync>(
     })
 }
 
+/// A training preset as it trains: its problem, network shape, θ₀ (the preset's
+/// initialisation, `seed`), its engine configuration (gradient mode, solve method, f32 or
+/// f64 products) and `batch` initial states from ρ. What the epoch benchmark
+/// (`benches/training.rs`) and the instruction-count gate (`examples/instruction_gate.rs`)
+/// run, so that both measure what `train` runs.
+pub struct PresetWorkload {
+    /// The resolved configuration.
+    pub setup: crate::training::Setup,
+    /// θ₀.
+    pub theta: Vec<f64>,
+    /// The initial states, `batch` × n, row by row.
+    pub states: Vec<f64>,
+}
+
+impl PresetWorkload {
+    /// The preset of `problem` (`TrainConfig::preset`) with `batch` states.
+    pub fn new(
+        problem: crate::config::ProblemConfig,
+        batch: usize,
+        seed: u64,
+    ) -> Result<Self, crate::Error> {
+        let config = crate::config::TrainConfig::preset(problem);
+        let setup = crate::training::Setup::new(&config)?;
+        let theta = initial_parameters(setup.shape, seed, config.network.init)?;
+        let states = sample_states(&setup.model, batch, seed)?;
+        Ok(Self {
+            setup,
+            theta,
+            states,
+        })
+    }
+
+    /// The engine `train` builds for this preset, at θ₀.
+    pub fn engine(
+        &self,
+    ) -> Result<Engine<'_, host_support::problems::HostProblem<f64>>, EngineError> {
+        Engine::new(
+            &self.setup.model,
+            self.setup.shape,
+            &self.theta,
+            self.setup.engine_config(self.setup.mode),
+        )
+    }
+}
+
 /// One epoch with the hand-written derivatives against the same epoch with every
 /// derivative from forward-mode AD ([`controller_core::autodiff::Autodiff`]): the cost of
 /// giving a model only its primal methods.
