@@ -8,7 +8,7 @@
 //! [`measured`] is counted (`--toggle-collect=*measured*`), on the calling thread (a
 //! one-thread rayon pool that uses it), so set-up, thread start and rayon's idle spinning
 //! stay out of the count. Without an argument it runs them all once and prints their
-//! results (the smoke test of `cargo test --all-targets`).
+//! results (`cargo test --all-targets` builds it; CI runs it under callgrind).
 
 use std::hint::black_box;
 use std::process::ExitCode;
