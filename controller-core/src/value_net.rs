@@ -101,5 +101,5 @@ pub use error::NetworkError;
 pub use half::f16;
 pub use network::{ValueGradient, ValueNetwork};
 pub use runtime::RuntimeValueNetwork;
-pub use self_check::{check_f16_kernels, check_f32_kernels, KernelMismatch};
+pub use self_check::{check_f16_kernels, check_f32_kernels, check_i8_kernels, KernelMismatch};
 pub use shape::{NetworkShape, Tensor, TensorInfo, Tensors};

@@ -201,8 +201,10 @@ fn an_f16_network_equals_the_f32_network_of_its_values_to_the_bit() {
 
 #[test]
 fn an_int8_network_matches_the_f32_network_of_its_dequantized_values() {
-    // s_i Σ q_ij x_j against Σ (s_i q_ij) x_j: the same numbers, rounded in another
-    // order, so equal up to f32 rounding.
+    // s_i 2^−e Σ q_ij X_j against Σ (s_i q_ij) x_j: the same weights, but the int8
+    // products quantize each vector they multiply to int16 with one power of two
+    // (|x_j − X_j 2^−e| ≤ max|x| / 32767, docs/embedding.md), so the two agree to about
+    // that relative to the largest entries, not to f32 rounding.
     let h = quad_header();
     let w = weights(&h, 6);
     let bytes = blob(&h, ElementType::I8RowScaled, &w);
@@ -211,6 +213,7 @@ fn an_int8_network_matches_the_f32_network_of_its_dequantized_values() {
     let net8 = Net::<RowScaledI8>::from_storage(decoded.weights_i8().unwrap()).unwrap();
     let net32 = Net::<&[f32]>::new(&deq).unwrap();
     let mut rng = common::SplitMix(10);
+    let (mut worst_g, mut worst_v) = (0.0f32, 0.0f32);
     for _ in 0..50 {
         let z: Vec<f32> = (0..12).map(|_| rng.uniform() as f32).collect();
         let (mut g8, mut g32) = ([0.0f32; 12], [0.0f32; 12]);
@@ -218,11 +221,30 @@ fn an_int8_network_matches_the_f32_network_of_its_dequantized_values() {
         let b = net32.value_gradient(0.3, &z, &mut g32).unwrap();
         let scale = g32.iter().map(|x| x.abs()).fold(1.0, f32::max);
         for (x, y) in g8.iter().zip(&g32) {
-            assert!((x - y).abs() <= 1e-5 * scale, "{x} vs {y}");
+            assert!(
+                (x - y).abs() <= INT8_ACTIVATION_RELATIVE * scale,
+                "{x} vs {y}"
+            );
+            worst_g = worst_g.max((x - y).abs() / scale);
         }
-        assert!((a.value - b.value).abs() <= 1e-5 * b.value.abs().max(1.0));
+        let dv = (a.value - b.value).abs() / b.value.abs().max(1.0);
+        assert!(
+            dv <= INT8_ACTIVATION_RELATIVE,
+            "value {} vs {}",
+            a.value,
+            b.value
+        );
+        worst_v = worst_v.max(dv);
     }
+    println!("int8 against its dequantized f32 twin: gradient {worst_g:.2e}, value {worst_v:.2e} (relative to the largest)");
 }
+
+/// The accepted difference, relative to the largest gradient entry (or |φ| ≥ 1),
+/// between an int8 network and the f32 network of its dequantized weights: the int16
+/// activations of the int8 products are exact to ½ · 2^−e ≤ max|x| / 32767 ≈ 3.1e-5 of
+/// each vector's largest entry; through four layers and back it was at most 4.8e-5
+/// here (gradient; value 4.4e-5; 50 random points).
+const INT8_ACTIVATION_RELATIVE: f32 = 5e-4;
 
 #[test]
 fn controllers_read_each_element_type_in_place_and_refuse_the_others() {
@@ -442,12 +464,20 @@ fn hand_built_int8_storage_reports_the_parameter_index_of_a_non_finite_value() {
 /// int8 controller against its dequantized f32 twin (the f32 controller of the values
 /// s_i q_ij): the two networks round the same numbers in another order
 /// (s_i · Σ_j q_ij x_j against Σ_j (s_i q_ij) x_j), so ∇_zφ differs by f32 rounding,
-/// and the fixed point by that times the solve's conditioning (measured at most 6.7e-5 on
-/// the quadrotor, 1.2e-5 on three bicycles).
-const INT8_TWIN_RELATIVE: f32 = 5e-4;
+/// and the fixed point by that times the solve's conditioning; since the int8 products
+/// quantize their vectors to int16 (see [`INT8_ACTIVATION_RELATIVE`]) the controls
+/// differ by more than f32 rounding (measured at most 1.1e-3 on the quadrotor, on a
+/// control a hundredth of the largest).
+const INT8_TWIN_RELATIVE: f32 = 5e-3;
 /// The absolute floor of that comparison, for controls at the origin: a few f32 ulps of
 /// the largest control, far under any control a sign flip or a lost row would leave.
 const TWIN_FLOOR_ULPS: f32 = 8.0;
+/// int8's absolute floor relative to the largest control: the int16 activations'
+/// error is relative to each vector's largest entry (see [`INT8_ACTIVATION_RELATIVE`]),
+/// so a control far below the largest carries it in full (measured: 3e-5 of the
+/// largest, 1.3 % of a control at 0.2 % of it). A sign flip of a control above this
+/// floor still fails.
+const INT8_TWIN_FLOOR: f32 = 2e-4;
 
 /// In-place f16 and int8 controllers against their dequantized f32 twins, per control
 /// coordinate, relative: f16 → f32 is exact and the kernels sum in the same order, so
@@ -484,7 +514,7 @@ fn in_place_controllers_match_their_dequantized_f32_twins_per_control() {
                 );
                 continue;
             }
-            let floor = TWIN_FLOOR_ULPS * f32::EPSILON * scale;
+            let floor = (TWIN_FLOOR_ULPS * f32::EPSILON).max(INT8_TWIN_FLOOR) * scale;
             for (x, y) in a.iter().zip(&b) {
                 let e = (x - y).abs();
                 assert!(

@@ -948,6 +948,13 @@ mod value_net {
     fn f16_kernel_self_check_passes() {
         assert_eq!(controller_core::value_net::check_f16_kernels(), Ok(()));
     }
+
+    /// The same for the int8 kernels (portable integer loops on the host; the SXTB16 +
+    /// SMLAD assembly on the firmware, at the start of every PIL run).
+    #[test]
+    fn i8_kernel_self_check_passes() {
+        assert_eq!(controller_core::value_net::check_i8_kernels(), Ok(()));
+    }
 }
 
 /// The run-time-shaped network against the const-generic one, value and gradient, for

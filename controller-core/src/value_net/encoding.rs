@@ -36,7 +36,10 @@
 use half::f16;
 
 pub use super::element::{Element, Load};
-use super::kernels::{dot_row, matvec, matvec_t_acc, portable_matvec, portable_matvec_t_acc};
+use super::kernels::{
+    dot_row, matvec, matvec_i8, matvec_t_acc, matvec_t_acc_i8, portable_matvec,
+    portable_matvec_t_acc,
+};
 use super::shape::{NetworkShape, Tensor, TensorInfo};
 use crate::scalar::Real;
 
@@ -157,6 +160,16 @@ pub struct RowScaledMatrix<'a> {
 impl<S: Real> MatrixView<S> for RowScaledMatrix<'_> {
     #[inline(always)]
     fn matvec<const ROWS: usize, const COLS: usize>(self, x: &[S; COLS], y: &mut [S; ROWS]) {
+        // f32: int16 activations, exact integer sums (kernels::matvec_i8).
+        if let (Some(xf), Some(yf)) = (S::as_f32_slice(x), S::as_f32_slice_mut(y)) {
+            if let (Ok(xf), Ok(yf)) = (
+                <&[f32; COLS]>::try_from(xf),
+                <&mut [f32; ROWS]>::try_from(yf),
+            ) {
+                matvec_i8(self.scales, self.values, xf, yf);
+                return;
+            }
+        }
         // y_i = s_i · Σ_j q_ij x_j.
         portable_matvec::<S, i8, ROWS, COLS>(self.values, x, y);
         for (yi, &s) in y.iter_mut().zip(self.scales) {
@@ -165,6 +178,15 @@ impl<S: Real> MatrixView<S> for RowScaledMatrix<'_> {
     }
     #[inline(always)]
     fn matvec_t_acc<const ROWS: usize, const COLS: usize>(self, v: &[S; ROWS], y: &mut [S; COLS]) {
+        if let (Some(vf), Some(yf)) = (S::as_f32_slice(v), S::as_f32_slice_mut(y)) {
+            if let (Ok(vf), Ok(yf)) = (
+                <&[f32; ROWS]>::try_from(vf),
+                <&mut [f32; COLS]>::try_from(yf),
+            ) {
+                matvec_t_acc_i8(self.scales, self.values, vf, yf);
+                return;
+            }
+        }
         // y_j += Σ_i q_ij (s_i v_i).
         let mut scaled = [S::ZERO; ROWS];
         for ((si, &vi), &s) in scaled.iter_mut().zip(v).zip(self.scales) {

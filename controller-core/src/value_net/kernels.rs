@@ -52,7 +52,7 @@ use crate::scalar::Real;
 pub(crate) mod arm;
 pub(crate) mod portable;
 
-pub(crate) use portable::{dot_row, portable_matvec, portable_matvec_t_acc};
+pub(crate) use portable::{dot_row, i8_column_dot, i8_dot, portable_matvec, portable_matvec_t_acc};
 
 /// y = K x with K: ROWS × COLS, row-major: the assembly for f32 on ARM hard-float
 /// targets, [`portable_matvec`](portable::portable_matvec) otherwise (bit-identical results).
@@ -145,6 +145,195 @@ pub(crate) fn matvec_t_acc_f16<S: Real, const ROWS: usize, const COLS: usize>(
         }
     }
     portable_matvec_t_acc(k, v, y);
+}
+
+// ---------------------------------------------------------------------------------------
+// int8 weights (one f32 scale per row), f32 network
+// ---------------------------------------------------------------------------------------
+
+/// A vector of int16 activations, 4-byte aligned: the ARM int8 kernels load them two at a
+/// time. Its values are X_j = round(x_j · 2^e) for the power of two of [`activation_scale`].
+#[repr(C, align(4))]
+pub(crate) struct Quantized<const N: usize> {
+    /// The X_j, in the order the kernel reads them (see [`quantize`]).
+    pub(crate) values: [i16; N],
+}
+
+/// The largest |X_j| allowed for a sum over `terms` int8 × int16 products: 32 767 (the
+/// int16 range) while 127 · 32 767 · terms < 2³¹ (up to 516 terms), smaller beyond, so
+/// that the i32 sums of the kernels are exact.
+pub(crate) const fn i8_activation_limit(terms: usize) -> i32 {
+    let terms = if terms == 0 { 1 } else { terms };
+    let bound = (i32::MAX as usize) / (127 * terms);
+    if bound < 32_767 {
+        bound as i32
+    } else {
+        32_767
+    }
+}
+
+/// (2^e, 2^−e) for the largest power of two 2^e with `max_abs` · 2^e ≤ `limit`
+/// (e clamped to −126 … 100, so both are normal f32; a vector below 2⁻¹⁰⁰ · limit
+/// quantizes to zeros). `None` if `max_abs` is not finite (the caller then takes the
+/// float path, which propagates the NaN or ∞).
+#[inline(always)]
+pub(crate) fn activation_scale(max_abs: f32, limit: i32) -> Option<(f32, f32)> {
+    if !max_abs.is_finite() {
+        return None;
+    }
+    let t = limit as f32 / max_abs;
+    // floor(log2 t) from the exponent field (t ≥ 2⁻¹¹⁵ is normal; +∞ for max_abs = 0
+    // has field 255 and is clamped).
+    let e = ((t.to_bits() >> 23) & 0xff) as i32 - 127;
+    let e = e.clamp(-126, 100);
+    let pow2 = |k: i32| f32::from_bits(((k + 127) as u32) << 23);
+    Some((pow2(e), pow2(-e)))
+}
+
+/// The largest |s_j v_j| (|v_j| without `scales`), `None` if one of them is not finite.
+/// Compared as integers: for non-negative floats the bit patterns order like the
+/// values, and every NaN or ∞ lies at or above 0x7f80_0000. Not generic, not inlined
+/// (one copy in the image for every shape).
+#[inline(never)]
+pub(crate) fn max_magnitude(v: &[f32], scales: Option<&[f32]>) -> Option<f32> {
+    let mut m = 0u32;
+    match scales {
+        None => {
+            for &x in v {
+                m = m.max(x.to_bits() & 0x7fff_ffff);
+            }
+        }
+        Some(scales) => {
+            for (&x, &s) in v.iter().zip(scales) {
+                m = m.max((s * x).to_bits() & 0x7fff_ffff);
+            }
+        }
+    }
+    (m < 0x7f80_0000).then(|| f32::from_bits(m))
+}
+
+/// round(a), halves away from zero, without a branch: a ± ½ (the sign copied from a)
+/// truncated (|a| ≤ the activation limit, so the result fits in i16).
+#[inline(always)]
+fn round_to_i16(a: f32) -> i16 {
+    let half = f32::from_bits(0x3f00_0000 | (a.to_bits() & 0x8000_0000));
+    (a + half) as i16
+}
+
+/// X_j = round(s_j v_j · 2^e) (v_j · 2^e without `scales`), halves away from zero
+/// (|X_j| ≤ the limit, so it fits), into `out` (as long as v).
+/// With `pair_permuted`, each group of four columns j = 4g … 4g+3 is stored in the
+/// order 4g, 4g+2, 4g+1, 4g+3 (what the ARM `matvec` kernel multiplies with the
+/// sign-extended byte pairs (q₀, q₂), (q₁, q₃) of one weight word); the last len mod 4
+/// stay in place. Both orders hold the same values. Not generic, not inlined.
+#[inline(never)]
+pub(crate) fn quantize(
+    v: &[f32],
+    scales: Option<&[f32]>,
+    mult: f32,
+    pair_permuted: bool,
+    out: &mut [i16],
+) {
+    let value = |j: usize| -> f32 {
+        let x = v.get(j).copied().unwrap_or(0.0);
+        match scales {
+            Some(s) => s.get(j).copied().unwrap_or(0.0) * x,
+            None => x,
+        }
+    };
+    let body = out.len() / 4 * 4;
+    let (head, tail) = out.split_at_mut(body);
+    for (g, o) in head.chunks_exact_mut(4).enumerate() {
+        let j = 4 * g;
+        if let [o0, o1, o2, o3] = o {
+            let (x0, x1, x2, x3) = (
+                round_to_i16(value(j) * mult),
+                round_to_i16(value(j + 1) * mult),
+                round_to_i16(value(j + 2) * mult),
+                round_to_i16(value(j + 3) * mult),
+            );
+            *o0 = x0;
+            *o3 = x3;
+            if pair_permuted {
+                (*o1, *o2) = (x2, x1);
+            } else {
+                (*o1, *o2) = (x1, x2);
+            }
+        }
+    }
+    for (k, o) in tail.iter_mut().enumerate() {
+        *o = round_to_i16(value(body + k) * mult);
+    }
+}
+
+/// s · 2^−e · acc: one output of an int8 product (the same expression on every path,
+/// so the host and the target round alike).
+#[inline(always)]
+pub(crate) fn dequantize(acc: i32, scale: f32) -> f32 {
+    acc as f32 * scale
+}
+
+/// y_i = s_i · Σ_j q_ij x_j for int8 `q` (ROWS × COLS, row-major) with row scales
+/// `scales`, computed as s_i · 2^−e · Σ_j q_ij X_j with the int16 activations
+/// X_j = round(x_j · 2^e) ([`activation_scale`], [`quantize`]): the sums are exact
+/// integers, so the ARM assembly (for COLS its blocks support) and the portable loops
+/// give the same bits. If x has a non-finite value, every y_i is NaN (the float
+/// product would be non-finite in some outputs; the network's result is refused
+/// either way).
+#[inline(always)]
+pub(crate) fn matvec_i8<const ROWS: usize, const COLS: usize>(
+    scales: &[f32],
+    q: &[i8],
+    x: &[f32; COLS],
+    y: &mut [f32; ROWS],
+) {
+    let Some((mult, inv)) =
+        max_magnitude(x, None).and_then(|m| activation_scale(m, i8_activation_limit(COLS)))
+    else {
+        y.fill(f32::NAN);
+        return;
+    };
+    let mut xq = Quantized::<COLS> { values: [0; COLS] };
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    if arm::supports_i8(COLS) {
+        quantize(x, None, mult, true, &mut xq.values);
+        arm::matvec_i8::<ROWS, COLS>(q, &xq, scales, inv, y);
+        return;
+    }
+    quantize(x, None, mult, false, &mut xq.values);
+    if COLS > 0 {
+        for ((row, yi), &s) in q.chunks_exact(COLS).zip(y.iter_mut()).zip(scales) {
+            *yi = dequantize(i8_dot(row, &xq.values), s * inv);
+        }
+    }
+}
+
+/// y_j ← y_j + Σ_i q_ij s_i v_i for int8 `q` with row scales `scales`, computed as
+/// y_j + 2^−e · Σ_i q_ij U_i with U_i = round(s_i v_i · 2^e) (see [`matvec_i8`]; the
+/// same exactness; a non-finite s_i v_i makes every y_j NaN).
+#[inline(always)]
+pub(crate) fn matvec_t_acc_i8<const ROWS: usize, const COLS: usize>(
+    scales: &[f32],
+    q: &[i8],
+    v: &[f32; ROWS],
+    y: &mut [f32; COLS],
+) {
+    let Some((mult, inv)) =
+        max_magnitude(v, Some(scales)).and_then(|m| activation_scale(m, i8_activation_limit(ROWS)))
+    else {
+        y.fill(f32::NAN);
+        return;
+    };
+    let mut uq = Quantized::<ROWS> { values: [0; ROWS] };
+    quantize(v, Some(scales), mult, false, &mut uq.values);
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    if arm::supports_i8_t(ROWS, COLS) {
+        arm::matvec_t_acc_i8::<ROWS, COLS>(q, &uq, inv, y);
+        return;
+    }
+    for (j, yj) in y.iter_mut().enumerate() {
+        *yj += dequantize(i8_column_dot(q, COLS, j, &uq.values), inv);
+    }
 }
 
 #[cfg(test)]

@@ -7,7 +7,8 @@ use core::fmt;
 use half::f16;
 
 use super::kernels::{
-    matvec, matvec_f16, matvec_t_acc, matvec_t_acc_f16, portable_matvec, portable_matvec_t_acc,
+    activation_scale, dequantize, i8_activation_limit, matvec, matvec_f16, matvec_i8, matvec_t_acc,
+    matvec_t_acc_f16, max_magnitude, portable_matvec, portable_matvec_t_acc,
 };
 
 /// A disagreement found by [`check_f32_kernels`].
@@ -174,6 +175,127 @@ fn check_f16_case<const ROWS: usize, const COLS: usize, const OFFSET: usize>(
         return Err(mismatch("portable_matvec_t_acc (f16)", i));
     }
     Ok(())
+}
+
+/// Checks the int8 kernels that [`ValueNetwork`](crate::ValueNetwork) uses for f32 with
+/// [`RowScaledI8`](crate::value_net::RowScaledI8) storage on this target (on ARM
+/// hard-float the SXTB16 + SMLAD / SMLAxy assembly, elsewhere the portable loops)
+/// against a plain-loop reference, bit for bit: the reference quantizes the
+/// activations with the same power of two (X_j = round(x_j · 2^e)), sums q_ij X_j
+/// row by row (or column by column) in i64 and applies the row scale and 2^−e the same
+/// way, so a kernel that sign-extends, pairs or accumulates any weight wrongly
+/// differs at that output.
+///
+/// 14 cases cover the assembly's 8-column loop and its 4-column step, the columns
+/// and rows it leaves to Rust (COLS mod 4, ROWS mod 4), rows that are not
+/// word-aligned (odd column counts), weights from −127 to 127 and activations of both
+/// signs. Like [`check_f32_kernels`]: no allocation, a few KiB of stack, meant for a
+/// power-on self-test.
+pub fn check_i8_kernels() -> Result<(), KernelMismatch> {
+    check_i8_case::<4, 4>()?;
+    check_i8_case::<4, 8>()?;
+    check_i8_case::<5, 12>()?;
+    check_i8_case::<8, 13>()?;
+    check_i8_case::<6, 5>()?;
+    check_i8_case::<9, 16>()?;
+    check_i8_case::<12, 7>()?;
+    check_i8_case::<7, 21>()?;
+    check_i8_case::<16, 24>()?;
+    check_i8_case::<10, 13>()?;
+    check_i8_case::<3, 9>()?;
+    check_i8_case::<8, 81>()?;
+    check_i8_case::<13, 6>()?;
+    check_i8_case::<8, 128>()?;
+    Ok(())
+}
+
+/// One int8 case (see [`check_i8_kernels`]).
+fn check_i8_case<const ROWS: usize, const COLS: usize>() -> Result<(), KernelMismatch> {
+    const {
+        assert!(
+            ROWS * COLS <= CHECK_MAX,
+            "self-check case larger than CHECK_MAX"
+        )
+    };
+    let mismatch = |kernel, index| KernelMismatch {
+        kernel,
+        rows: ROWS,
+        cols: COLS,
+        index,
+    };
+    let mut storage = [0i8; CHECK_MAX];
+    let Some(q) = storage.get_mut(..ROWS * COLS) else {
+        return Err(mismatch("storage (int8)", 0));
+    };
+    let mut state = (ROWS * 1000 + COLS) as u32 ^ 0x18;
+    for (i, w) in q.iter_mut().enumerate() {
+        state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        // The extremes ±127 and 0 explicitly, the rest spread over −127 … 127.
+        *w = match i % 11 {
+            0 => 127,
+            1 => -127,
+            2 => 0,
+            _ => (((state >> 16) % 255) as i32 - 127) as i8,
+        };
+    }
+    let q: &[i8] = q;
+    let mut scales = [0.0f32; ROWS];
+    fill_check_values(&mut scales, 5 + ROWS as u32);
+
+    let mut x = [0.0f32; COLS];
+    fill_check_values(&mut x, 1 + COLS as u32);
+    let mut reference = [0.0f32; ROWS];
+    let Some(max_x) = max_magnitude(&x, None) else {
+        return Err(mismatch("reference (int8)", 0));
+    };
+    let Some((mult, inv)) = activation_scale(max_x, i8_activation_limit(COLS)) else {
+        return Err(mismatch("reference (int8)", 0));
+    };
+    for (i, yi) in reference.iter_mut().enumerate() {
+        let mut acc = 0i64;
+        for (j, &xj) in x.iter().enumerate() {
+            acc +=
+                i64::from(q.get(i * COLS + j).copied().unwrap_or(0)) * reference_quantize(xj, mult);
+        }
+        *yi = dequantize(acc as i32, scales.get(i).copied().unwrap_or(0.0) * inv);
+    }
+    let mut fast = [f32::NAN; ROWS];
+    matvec_i8::<ROWS, COLS>(&scales, q, &x, &mut fast);
+    if let Some(i) = first_difference(&fast, &reference) {
+        return Err(mismatch("matvec_i8", i));
+    }
+
+    let mut v = [0.0f32; ROWS];
+    fill_check_values(&mut v, 2 + ROWS as u32);
+    let mut reference = [0.0f32; COLS];
+    fill_check_values(&mut reference, 3 + COLS as u32);
+    let mut fast = reference;
+    let Some(max_u) = max_magnitude(&v, Some(&scales)) else {
+        return Err(mismatch("reference (int8)", 0));
+    };
+    let Some((mult, inv)) = activation_scale(max_u, i8_activation_limit(ROWS)) else {
+        return Err(mismatch("reference (int8)", 0));
+    };
+    for (j, yj) in reference.iter_mut().enumerate() {
+        let mut acc = 0i64;
+        for (i, (&vi, &s)) in v.iter().zip(&scales).enumerate() {
+            acc += i64::from(q.get(i * COLS + j).copied().unwrap_or(0))
+                * reference_quantize(s * vi, mult);
+        }
+        *yj += dequantize(acc as i32, inv);
+    }
+    super::kernels::matvec_t_acc_i8::<ROWS, COLS>(&scales, q, &v, &mut fast);
+    if let Some(i) = first_difference(&fast, &reference) {
+        return Err(mismatch("matvec_t_acc_i8", i));
+    }
+    Ok(())
+}
+
+/// round(v · mult), halves away from zero, as the definition (not the kernels' code).
+fn reference_quantize(v: f32, mult: f32) -> i64 {
+    let a = f64::from(v) * f64::from(mult);
+    let r = if a >= 0.0 { a + 0.5 } else { a - 0.5 };
+    r as i64
 }
 
 /// Largest ROWS·COLS of the self-check cases (OFFSET + ROWS·COLS for f16), asserted at

@@ -136,6 +136,9 @@ fn main() -> ! {
     if controller_core::value_net::check_f16_kernels().is_err() {
         fail("the f16 kernel self-check failed");
     }
+    if controller_core::value_net::check_i8_kernels().is_err() {
+        fail("the int8 kernel self-check failed");
+    }
     // Paint again: the stack high-water mark is the controller's, not the self-check's.
     paint_stack();
     let t0 = SYST::get_current();

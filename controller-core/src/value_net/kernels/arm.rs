@@ -910,3 +910,304 @@ fn widen_block<'d, const COLS: usize>(
     // f32's layout.
     Some(unsafe { core::slice::from_raw_parts(dst.as_ptr().cast::<f32>(), dst.len()) })
 }
+
+// ---------------------------------------------------------------------------------------
+// int8 weights, int16 activations, exact i32 sums (DSP extension)
+// ---------------------------------------------------------------------------------------
+//
+// The network's int8 products (`super::matvec_i8`, `super::matvec_t_acc_i8`) multiply
+// the int8 weights q_ij with int16 activations X_j (x quantized with one power-of-two
+// scale per vector) and sum in i32, exactly; the row scale and the power of two are
+// applied once per output in Rust. FPv4-SP has no vector arithmetic, so a float
+// product would cost at least one VCVT and one VMLA per weight plus the byte
+// extraction (about 3.5 instructions); the ARMv7E-M DSP instructions do two products
+// in one: per word of four weights (one LDR, any alignment: LDR may be unaligned on
+// ARMv7-M, the rows of a 13- or 81-column matrix are not word-aligned) two SXTB16
+// sign-extend bytes 0 and 2, and 1 and 3 (after a rotation by 8), into halfword pairs,
+// and two SMLAD (`matvec`) or four SMLAxy (`matvec_t`) multiply and accumulate them.
+//
+// * `matvec` (acc_i = Σ_j q_ij X_j): blocks of 4 rows; per group of 4 columns one LDRD
+//   of the 4 activations (stored pair-permuted, (X₀, X₂), (X₁, X₃): see
+//   `super::quantize`), then per row LDR, 2 SXTB16, 2 SMLAD: 21 instructions per 16
+//   weights. Rows 1–3 are immediate offsets from row 0's pointer, which walks with
+//   write-back.
+// * `matvec_t` (acc_j = Σ_i q_ij U_i): strips of 4 columns down all the rows, the 4
+//   sums in registers; per 4 rows two LDR of the activation pairs (U_i, U_i+1), then
+//   per row LDR, 2 SXTB16 and 4 SMLAxy (bottom or top half of the pair), one ADDW to
+//   the next 4 rows: 31 per 16 weights.
+//
+// The last COLS mod 4 columns, ROWS mod 4 rows (`matvec`; `matvec_t`: rows beyond the
+// last 4) are summed in Rust, in i32 as well. The sums are bounded by
+// `i8_activation_limit` (|X| · 127 · terms < 2³¹), so the order does not matter and
+// the portable loops give the same integers.
+
+/// Rows per int8 `matvec` block, and per `matvec_t` loop step.
+const I8_ROWS: usize = 4;
+
+/// Whether the int8 `matvec` assembly handles `cols` columns: at least one group of 4,
+/// row offsets 3·cols within LDR's 12-bit immediate, a loop count that fits `movw`.
+pub(super) const fn supports_i8(cols: usize) -> bool {
+    cols >= 4 && 3 * cols <= 4095 && cols / 4 / 2 <= 0xffff
+}
+
+/// Whether the int8 `matvec_t` assembly handles a `rows × cols` matrix: at least 16
+/// rows (a smaller matrix, such as the 10 × D `A`, is not worth a copy of the strip
+/// kernel in flash) and 4 columns, the 4-row step 4·cols within ADDW's 12-bit
+/// immediate.
+pub(super) const fn supports_i8_t(rows: usize, cols: usize) -> bool {
+    rows >= 16 && cols >= 4 && 4 * cols <= 4095 && rows / 4 / 2 <= 0xffff
+}
+
+/// One group of 4 columns of `block_i8_dots`: the activations, then rows 1, 2, 3 (by
+/// offset) and 0 (walking).
+macro_rules! i8_matvec_step {
+    (@row $load:literal, $acc:literal) => {
+        concat!(
+            "\n", $load,
+            "\nsxtb16 {t}, {w}",
+            "\nsxtb16 {w}, {w}, ror #8",
+            "\nsmlad {", $acc, "}, {t}, {xa}, {", $acc, "}",
+            "\nsmlad {", $acc, "}, {w}, {xb}, {", $acc, "}"
+        )
+    };
+    () => {
+        concat!(
+            "ldrd {xa}, {xb}, [{x}], #8",
+            i8_matvec_step!(@row "ldr {w}, [{p}, #{c1}]", "a1"),
+            i8_matvec_step!(@row "ldr {w}, [{p}, #{c2}]", "a2"),
+            i8_matvec_step!(@row "ldr {w}, [{p}, #{c3}]", "a3"),
+            i8_matvec_step!(@row "ldr {w}, [{p}], #4", "a0"),
+        )
+    };
+}
+
+/// One step of 4 rows of `strip_i8_dots_t`: per pair of rows the activation pair,
+/// then each row's word with its activation in the bottom (`b`) or top (`t`) half.
+macro_rules! i8_matvec_t_step {
+    (@row $load:literal, $half:literal) => {
+        concat!(
+            "\n", $load,
+            "\nsxtb16 {t}, {w}",
+            "\nsxtb16 {w}, {w}, ror #8",
+            "\nsmlab", $half, " {a0}, {t}, {u}, {a0}",
+            "\nsmlat", $half, " {a2}, {t}, {u}, {a2}",
+            "\nsmlab", $half, " {a1}, {w}, {u}, {a1}",
+            "\nsmlat", $half, " {a3}, {w}, {u}, {a3}"
+        )
+    };
+    () => {
+        concat!(
+            "ldr {u}, [{up}], #4",
+            i8_matvec_t_step!(@row "ldr {w}, [{p}]", "b"),
+            i8_matvec_t_step!(@row "ldr {w}, [{p}, #{c1}]", "t"),
+            "\nldr {u}, [{up}], #4",
+            i8_matvec_t_step!(@row "ldr {w}, [{p}, #{c2}]", "b"),
+            i8_matvec_t_step!(@row "ldr {w}, [{p}, #{c3}]", "t"),
+            "\naddw {p}, {p}, #{c4}",
+        )
+    };
+}
+
+/// Σ_j q_j X_j over one row whose first `body` activations are stored pair-permuted
+/// (see `super::quantize`: a group holds X₀, X₂, X₁, X₃), the rest in place, in i32
+/// (the columns and rows the assembly leaves). Not generic and not inlined: it is
+/// off the hot path and would otherwise be copied into every shape's kernel.
+#[inline(never)]
+fn permuted_dot(row: &[i8], x: &[i16], body: usize) -> i32 {
+    let (Some((rb, rt)), Some((xb, xt))) = (row.split_at_checked(body), x.split_at_checked(body))
+    else {
+        return 0;
+    };
+    let mut acc = super::i8_dot(rt, xt);
+    for (q, x) in rb.chunks_exact(4).zip(xb.chunks_exact(4)) {
+        if let ([q0, q1, q2, q3], [x0, x2, x1, x3]) = (q, x) {
+            for (&q, &x) in [(q0, x0), (q1, x1), (q2, x2), (q3, x3)] {
+                acc = acc.wrapping_add(i32::from(q).wrapping_mul(i32::from(x)));
+            }
+        }
+    }
+    acc
+}
+
+/// y_i = s_i · 2^−e · Σ_j q_ij X_j (`x` pair-permuted, COLS [`supports_i8`]).
+#[inline(never)]
+pub(super) fn matvec_i8<const ROWS: usize, const COLS: usize>(
+    q: &[i8],
+    x: &super::Quantized<COLS>,
+    scales: &[f32],
+    inv: f32,
+    y: &mut [f32; ROWS],
+) {
+    let body = COLS / 4 * 4;
+    let full = ROWS / I8_ROWS;
+    let blocks = q.chunks_exact(I8_ROWS * COLS).take(full);
+    for ((block, yb), sb) in blocks
+        .zip(y.chunks_exact_mut(I8_ROWS))
+        .zip(scales.chunks_exact(I8_ROWS))
+    {
+        let acc = block_i8_dots::<COLS>(block, x);
+        for (((&a, yi), &s), row) in acc
+            .iter()
+            .zip(yb.iter_mut())
+            .zip(sb)
+            .zip(block.chunks_exact(COLS))
+        {
+            // The last COLS mod 4 columns (none for a constant multiple of 4).
+            let tail = if body == COLS {
+                0
+            } else {
+                row.get(body..)
+                    .zip(x.values.get(body..))
+                    .map_or(0, |(r, x)| super::i8_dot(r, x))
+            };
+            *yi = super::dequantize(a.wrapping_add(tail), s * inv);
+        }
+    }
+    for i in full * I8_ROWS..ROWS {
+        if let (Some(row), Some(yi), Some(&s)) =
+            (q.get(i * COLS..(i + 1) * COLS), y.get_mut(i), scales.get(i))
+        {
+            *yi = super::dequantize(permuted_dot(row, &x.values, body), s * inv);
+        }
+    }
+}
+
+/// y_j ← y_j + 2^−e · Σ_i q_ij U_i (`u` in natural order, [`supports_i8_t`]).
+#[inline(never)]
+pub(super) fn matvec_t_acc_i8<const ROWS: usize, const COLS: usize>(
+    q: &[i8],
+    u: &super::Quantized<ROWS>,
+    inv: f32,
+    y: &mut [f32; COLS],
+) {
+    let body_rows = ROWS / I8_ROWS * I8_ROWS;
+    let mut col0 = 0;
+    while col0 + 4 <= COLS {
+        let acc = strip_i8_dots_t::<ROWS, COLS>(q, col0, u);
+        for (c, &a) in acc.iter().enumerate() {
+            let j = col0 + c;
+            let mut tail = 0i32;
+            // (Empty when 4 divides ROWS: a constant range.)
+            for i in body_rows..ROWS {
+                if let (Some(&w), Some(&ui)) = (q.get(i * COLS + j), u.values.get(i)) {
+                    tail = tail.wrapping_add(i32::from(w).wrapping_mul(i32::from(ui)));
+                }
+            }
+            if let Some(yj) = y.get_mut(j) {
+                *yj += super::dequantize(a.wrapping_add(tail), inv);
+            }
+        }
+        col0 += 4;
+    }
+    for j in col0..COLS {
+        if let Some(yj) = y.get_mut(j) {
+            *yj += super::dequantize(super::i8_column_dot(q, COLS, j, &u.values), inv);
+        }
+    }
+}
+
+/// The 4 sums Σ_j q_ij X_j (j < 4·⌊COLS/4⌋) of one block of 4 int8 rows.
+#[inline(never)]
+fn block_i8_dots<const COLS: usize>(block: &[i8], x: &super::Quantized<COLS>) -> [i32; 4] {
+    if block.len() != I8_ROWS * COLS || !supports_i8(COLS) {
+        return [0; 4];
+    }
+    let (a0, a1, a2, a3): (i32, i32, i32, i32);
+    // SAFETY: row r of the block starts at p + r·COLS; the assembly reads 4·⌊COLS/4⌋
+    // bytes from each row (LDR, unaligned allowed on ARMv7-M; all inside `block`,
+    // whose length was just checked) and as many halves from x (8 bytes per group by
+    // LDRD from a 4-byte aligned `Quantized`, within its COLS values). It writes only
+    // its register operands; the flags are clobbered (no `preserves_flags`); no stack.
+    unsafe {
+        core::arch::asm!(
+            "movs {a0}, #0",
+            "movs {a1}, #0",
+            "movs {a2}, #0",
+            "movs {a3}, #0",
+            ".if {pairs}",
+            "movw {n}, #{pairs}",
+            "2:",
+            i8_matvec_step!(),
+            i8_matvec_step!(),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            i8_matvec_step!(),
+            ".endif",
+            p = inout(reg) block.as_ptr() => _,
+            x = inout(reg) x.values.as_ptr() => _,
+            a0 = out(reg) a0,
+            a1 = out(reg) a1,
+            a2 = out(reg) a2,
+            a3 = out(reg) a3,
+            w = out(reg) _,
+            t = out(reg) _,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            n = out(reg) _,
+            c1 = const COLS,
+            c2 = const 2 * COLS,
+            c3 = const 3 * COLS,
+            pairs = const COLS / 4 / 2,
+            odd = const COLS / 4 % 2,
+            options(nostack),
+        );
+    }
+    [a0, a1, a2, a3]
+}
+
+/// The 4 sums Σ_i q_ij U_i (i < 4·⌊ROWS/4⌋) of the columns col0 … col0+3.
+#[inline(never)]
+fn strip_i8_dots_t<const ROWS: usize, const COLS: usize>(
+    q: &[i8],
+    col0: usize,
+    u: &super::Quantized<ROWS>,
+) -> [i32; 4] {
+    if q.len() < ROWS * COLS || col0 + 4 > COLS || !supports_i8_t(ROWS, COLS) {
+        return [0; 4];
+    }
+    let (a0, a1, a2, a3): (i32, i32, i32, i32);
+    // SAFETY: the assembly reads the 4 bytes col0 … col0+3 of rows 0 … 4·⌊ROWS/4⌋ − 1
+    // at p + r·COLS (LDR, unaligned allowed; inside `q`: col0 + 4 ≤ COLS and the
+    // length was checked) and 4·⌊ROWS/4⌋ halves of u (word loads from the 4-byte
+    // aligned `Quantized`, within its ROWS values). It writes only its register
+    // operands; the flags are clobbered; no stack.
+    unsafe {
+        core::arch::asm!(
+            "movs {a0}, #0",
+            "movs {a1}, #0",
+            "movs {a2}, #0",
+            "movs {a3}, #0",
+            ".if {pairs}",
+            "movw {n}, #{pairs}",
+            "2:",
+            i8_matvec_t_step!(),
+            i8_matvec_t_step!(),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            ".endif",
+            ".if {odd}",
+            i8_matvec_t_step!(),
+            ".endif",
+            p = inout(reg) q.as_ptr().wrapping_add(col0) => _,
+            up = inout(reg) u.values.as_ptr() => _,
+            a0 = out(reg) a0,
+            a1 = out(reg) a1,
+            a2 = out(reg) a2,
+            a3 = out(reg) a3,
+            w = out(reg) _,
+            t = out(reg) _,
+            u = out(reg) _,
+            n = out(reg) _,
+            c1 = const COLS,
+            c2 = const 2 * COLS,
+            c3 = const 3 * COLS,
+            c4 = const 4 * COLS,
+            pairs = const ROWS / 4 / 2,
+            odd = const ROWS / 4 % 2,
+            options(nostack),
+        );
+    }
+    [a0, a1, a2, a3]
+}

@@ -188,3 +188,29 @@ pub(crate) fn portable_matvec_t_acc<S: Real, E: Load<S>, const ROWS: usize, cons
         col0 += 1;
     }
 }
+
+/// acc_i = Σ_j q_ij X_j for one row of int8 weights and int16 activations, exact in
+/// i32 (the callers bound |X| so that the sum cannot overflow, see
+/// [`i8_activation_limit`](super::i8_activation_limit); wrapping only keeps a wrong
+/// caller from panicking).
+#[inline(always)]
+pub(crate) fn i8_dot(row: &[i8], x: &[i16]) -> i32 {
+    row.iter().zip(x).fold(0i32, |acc, (&q, &xj)| {
+        acc.wrapping_add(i32::from(q).wrapping_mul(i32::from(xj)))
+    })
+}
+
+/// acc_j = Σ_i q_ij U_i over the rows of `k` (ROWS × COLS, row-major) for the column
+/// `j`, exact in i32 (see [`i8_dot`]).
+#[inline(always)]
+pub(crate) fn i8_column_dot(k: &[i8], cols: usize, j: usize, u: &[i16]) -> i32 {
+    if cols == 0 {
+        return 0;
+    }
+    k.chunks_exact(cols)
+        .zip(u)
+        .fold(0i32, |acc, (row, &ui)| match row.get(j) {
+            Some(&q) => acc.wrapping_add(i32::from(q).wrapping_mul(i32::from(ui))),
+            None => acc,
+        })
+}
