@@ -24,7 +24,16 @@
 //! ```
 //!
 //! so the inner loops run over the int8 values and the scales cost one multiply per
-//! row. The vectors stay in f32: they are 1.3 % of the quadrotor's parameters, and the
+//! row. For an f32 network the vector each product multiplies (x, or s ⊙ v) is itself
+//! quantized, to int16 with one power-of-two scale 2^e per vector (X_j = round(x_j 2^e),
+//! |X_j| ≤ 32 767), and the sums Σ_j q_ij X_j are exact i32: on a Cortex-M4 the DSP
+//! instructions then do two int8 × int16 products per instruction (SXTB16 + SMLAD, about
+//! 1.4–2 instructions per weight), where a float product would need a conversion and a
+//! VMLA per weight. The result, s_i 2^−e Σ_j q_ij X_j, is the same integer sum on every
+//! target, so the host and the target agree to the bit; it differs from the dequantized
+//! f32 network by the activations' quantization, at most max_j |x_j| / 32 767 per
+//! entry (about 3e-5 of the vector's largest value, a hundredth of the weights' own
+//! quantization). An f64 network computes s_i · Σ_j q_ij x_j in f64. The vectors stay in f32: they are 1.3 % of the quadrotor's parameters, and the
 //! biases set the operating point of every tanh (an 8-bit bias would move it by up to
 //! 0.4 % of the bias range).
 //!

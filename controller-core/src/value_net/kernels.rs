@@ -13,6 +13,11 @@
 //! the two are bit-identical, and so are the host and the target; `check_f32_kernels`
 //! verifies both against a plain-loop reference (on the device and in the host tests).
 //!
+//! int8 weights (f32 network): `matvec_i8` / `matvec_t_acc_i8` quantize the vector to
+//! int16 with one power of two and sum q_ij X_j exactly in i32 (the ARM assembly with
+//! SXTB16 + SMLAD / SMLAxy in `arm`, the portable loops `i8_dot` / `i8_column_dot`
+//! elsewhere; exact integers, so bit-identical); `check_i8_kernels` checks them.
+//!
 //! Portable kernels:
 //! * `portable_matvec` (y = K x): four rows per pass with four independent dot-product
 //!   accumulators, so each x value is loaded once per four weights.
