@@ -24,7 +24,16 @@
 //! ```
 //!
 //! so the inner loops run over the int8 values and the scales cost one multiply per
-//! row. The vectors stay in f32: they are 1.3 % of the quadrotor's parameters, and the
+//! row. For an f32 network the vector each product multiplies (x, or s ⊙ v) is itself
+//! quantized, to int16 with one power-of-two scale 2^e per vector (X_j = round(x_j 2^e),
+//! |X_j| ≤ 32 767), and the sums Σ_j q_ij X_j are exact i32: on a Cortex-M4 the DSP
+//! instructions then do two int8 × int16 products per instruction (SXTB16 + SMLAD, about
+//! 1.4–2 instructions per weight), where a float product would need a conversion and a
+//! VMLA per weight. The result, s_i 2^−e Σ_j q_ij X_j, is the same integer sum on every
+//! target, so the host and the target agree to the bit; it differs from the dequantized
+//! f32 network by the activations' quantization, at most max_j |x_j| / 32 767 per
+//! entry (about 3e-5 of the vector's largest value, a hundredth of the weights' own
+//! quantization). An f64 network computes s_i · Σ_j q_ij x_j in f64. The vectors stay in f32: they are 1.3 % of the quadrotor's parameters, and the
 //! biases set the operating point of every tanh (an 8-bit bias would move it by up to
 //! 0.4 % of the bias range).
 //!
@@ -36,7 +45,10 @@
 use half::f16;
 
 pub use super::element::{Element, Load};
-use super::kernels::{dot_row, matvec, matvec_t_acc, portable_matvec, portable_matvec_t_acc};
+use super::kernels::{
+    dot_row, matvec, matvec_i8, matvec_t_acc, matvec_t_acc_i8, portable_matvec,
+    portable_matvec_t_acc,
+};
 use super::shape::{NetworkShape, Tensor, TensorInfo};
 use crate::scalar::Real;
 
@@ -157,6 +169,16 @@ pub struct RowScaledMatrix<'a> {
 impl<S: Real> MatrixView<S> for RowScaledMatrix<'_> {
     #[inline(always)]
     fn matvec<const ROWS: usize, const COLS: usize>(self, x: &[S; COLS], y: &mut [S; ROWS]) {
+        // f32: int16 activations, exact integer sums (kernels::matvec_i8).
+        if let (Some(xf), Some(yf)) = (S::as_f32_slice(x), S::as_f32_slice_mut(y)) {
+            if let (Ok(xf), Ok(yf)) = (
+                <&[f32; COLS]>::try_from(xf),
+                <&mut [f32; ROWS]>::try_from(yf),
+            ) {
+                matvec_i8(self.scales, self.values, xf, yf);
+                return;
+            }
+        }
         // y_i = s_i · Σ_j q_ij x_j.
         portable_matvec::<S, i8, ROWS, COLS>(self.values, x, y);
         for (yi, &s) in y.iter_mut().zip(self.scales) {
@@ -165,6 +187,15 @@ impl<S: Real> MatrixView<S> for RowScaledMatrix<'_> {
     }
     #[inline(always)]
     fn matvec_t_acc<const ROWS: usize, const COLS: usize>(self, v: &[S; ROWS], y: &mut [S; COLS]) {
+        if let (Some(vf), Some(yf)) = (S::as_f32_slice(v), S::as_f32_slice_mut(y)) {
+            if let (Ok(vf), Ok(yf)) = (
+                <&[f32; ROWS]>::try_from(vf),
+                <&mut [f32; COLS]>::try_from(yf),
+            ) {
+                matvec_t_acc_i8(self.scales, self.values, vf, yf);
+                return;
+            }
+        }
         // y_j += Σ_i q_ij (s_i v_i).
         let mut scaled = [S::ZERO; ROWS];
         for ((si, &vi), &s) in scaled.iter_mut().zip(v).zip(self.scales) {
