@@ -17,6 +17,7 @@
 //! | [`alloc_counter`] | the counting global allocator (peak heap) |
 //! | [`problems`] | [`problems::HostProblem`]: the built-in problems and those a user's crate registers |
 //! | [`process`] | process set-up shared by the binaries (SIGPIPE) |
+//! | [`hash`] | SHA-256 of input files, as `sha256sum` prints it |
 //!
 //! Errors are typed per module ([`atomic::WriteError`], [`states::StatesError`],
 //! [`guard::GuardError`], [`figure::PlotError`]); the binaries decide the exit codes.
@@ -28,6 +29,7 @@ pub mod cli_fuzz;
 pub mod figure;
 pub mod float_serde;
 pub mod guard;
+pub mod hash;
 pub mod problems;
 pub mod process;
 pub mod states;

@@ -484,12 +484,22 @@ pub fn sample_states(
     count: usize,
     seed: u64,
 ) -> Result<StateSet, InvalidDistribution> {
-    let mut sampler = StateSampler::new(mean, std, count, seed)?;
+    sample_states_on_stream(mean, std, count, seed, 0)
+}
+
+/// [`sample_states`] on ChaCha8 stream `stream` ([`StateSampler::on_stream`]).
+pub fn sample_states_on_stream(
+    mean: &[f64],
+    std: &[f64],
+    count: usize,
+    seed: u64,
+    stream: u64,
+) -> Result<StateSet, InvalidDistribution> {
+    let mut sampler = StateSampler::on_stream(mean, std, count, seed, stream)?;
     let dim = mean.len();
-    let bytes = crate::guard::f64_bytes(&[dim, count]);
     crate::guard::check_memory(
         &format!("{count} states of dimension {dim}"),
-        bytes,
+        crate::guard::f64_bytes(&[dim, count]),
         "draw fewer states",
     )
     .map_err(|e| InvalidDistribution(e.to_string()))?;
@@ -544,6 +554,24 @@ impl StateSampler {
         })
     }
 
+    /// [`StateSampler::new`] on ChaCha8 stream `stream` of the seed's key instead of
+    /// stream 0, which every other draw of both binaries uses (training, validation and
+    /// resampled sets, `sample`, `simulate --samples`). ChaCha's block input is (key,
+    /// stream, counter), so a draw on a stream ≠ 0 never feeds the generator an input that
+    /// any of those draws feeds it, whatever their seeds: its states coincide with
+    /// theirs only through a collision of the ChaCha8 block function.
+    pub fn on_stream(
+        mean: &[f64],
+        std: &[f64],
+        count: usize,
+        seed: u64,
+        stream: u64,
+    ) -> Result<Self, InvalidDistribution> {
+        let mut sampler = Self::new(mean, std, count, seed)?;
+        sampler.rng.set_stream(stream);
+        Ok(sampler)
+    }
+
     /// The state dimension.
     pub fn dim(&self) -> usize {
         self.mean.len()
@@ -593,6 +621,28 @@ mod tests {
         let path = dir.path().join("states.csv");
         fs::write(&path, text).unwrap();
         (dir, path)
+    }
+
+    #[test]
+    fn another_stream_draws_other_states_and_a_prefix_is_a_prefix() {
+        let (mean, std) = ([0.5, -1.0], [1.0, 2.0]);
+        let main = sample_states(&mean, &std, 50, 9).unwrap();
+        let other = sample_states_on_stream(&mean, &std, 50, 9, 7).unwrap();
+        assert_eq!(other.len(), 50);
+        // No coordinate of one set appears in the other.
+        for a in main.as_flat() {
+            assert!(!other.as_flat().contains(a), "{a}");
+        }
+        // Stream 0 is the ordinary draw (StateSampler::new, one state at a time); fewer
+        // states are the first states.
+        let mut one_by_one = StateSampler::new(&mean, &std, 50, 9).unwrap();
+        let mut z = [0.0; 2];
+        for row in main.iter() {
+            assert!(one_by_one.next_into(&mut z));
+            assert_eq!(z, row);
+        }
+        let short = sample_states_on_stream(&mean, &std, 20, 9, 7).unwrap();
+        assert_eq!(short.as_flat(), &other.as_flat()[..40]);
     }
 
     #[test]

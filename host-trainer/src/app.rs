@@ -38,6 +38,7 @@ pub fn dispatch(command: Command) -> Result<(), Error> {
         Command::Grad(a) => commands::run_grad(a),
         Command::Eval(a) => commands::run_eval(a),
         Command::Optimal(a) => commands::run_optimal(a),
+        Command::Certify(a) => crate::certify::run_certify(&a).map(drop),
         Command::Bench(a) if a.autodiff => crate::autodiff_bench::run_autodiff_bench(&a),
         Command::Bench(a) => commands::run_bench(a),
         Command::Sample(a) => commands::run_sample(a),
@@ -65,6 +66,9 @@ pub enum ProblemCommand {
     Eval(crate::cli::EvalArgs),
     /// Solve the open-loop optimal control problem from each state of a states file.
     Optimal(crate::cli::OptimalArgs),
+    /// Certify a controller's optimality gap over the problem's initial distribution
+    /// (docs/certify.md): writes certificate.json, per_state.csv and figures/ratio.png.
+    Certify(crate::cli::CertifyArgs),
     /// Draw initial states from the problem's initial distribution into a states file.
     Sample(crate::cli::SampleArgs),
     /// Write a controller blob from trained weights with f32, f16 or int8 weights.
@@ -88,7 +92,7 @@ pub struct ProblemCli {
 }
 
 /// The tools for one problem type of a user's crate: `train`, `grad`, `eval`,
-/// `optimal`, `sample`, `export`, `simulate`, `inspect` and `pil`, with `--problem`
+/// `optimal`, `certify`, `sample`, `export`, `simulate`, `inspect` and `pil`, with `--problem`
 /// set to it and its constants read from `--constants FILE.json` (docs/extending.md).
 ///
 /// ```no_run
@@ -189,16 +193,15 @@ impl ProblemApp {
                     .mut_arg("problem_type", |a| a.default_value(ty))
             });
         }
-        let matches = match command.try_get_matches_from(args) {
-            Ok(m) => m,
-            Err(e) => {
-                return crate::cli::parse_error(
+        let matches =
+            match command.try_get_matches_from(args) {
+                Ok(m) => m,
+                Err(e) => return crate::cli::parse_error(
                     e,
                     &echoed,
-                    "train, grad, eval, optimal, sample, export, simulate, inspect, pil",
-                )
-            }
-        };
+                    "train, grad, eval, optimal, certify, sample, export, simulate, inspect, pil",
+                ),
+            };
         let cli =
             ProblemCli::from_arg_matches(&matches).map_err(|e| Error::Usage(e.to_string()))?;
         match cli.command {
@@ -206,6 +209,7 @@ impl ProblemApp {
             ProblemCommand::Grad(a) => commands::run_grad(a),
             ProblemCommand::Eval(a) => commands::run_eval(a),
             ProblemCommand::Optimal(a) => commands::run_optimal(a),
+            ProblemCommand::Certify(a) => crate::certify::run_certify(&a).map(drop),
             ProblemCommand::Sample(a) => commands::run_sample(a),
             ProblemCommand::Export(a) => commands::run_export(a),
             ProblemCommand::Simulate(a) => Ok(firmware_sim::commands::simulate(&a).map(drop)?),

@@ -20,6 +20,7 @@
 //! | [`cli`] | the command line (clap): flags as overrides of [`config::TrainConfig`], with messages that name the flag |
 //! | [`config`] | the run configuration as library types: [`config::TrainConfig`], presets, builder, `validate()` |
 //! | [`commands`] | the bodies of the subcommands and run-directory helpers |
+//! | [`certify`] | `host-trainer certify`: the optimality-gap certificate over the initial distribution (docs/certify.md) |
 //! | [`autodiff_bench`] | `host-trainer bench --autodiff`: the epoch with hand-written against automatic derivatives |
 //! | [`error`] | [`error::Error`] and the exit codes |
 //! | [`optim`] | Adam and the learning-rate schedules, bit-compatible with PyTorch |
@@ -37,6 +38,7 @@
 
 pub mod app;
 pub mod autodiff_bench;
+pub mod certify;
 pub mod checkpoint;
 pub mod cli;
 pub mod commands;

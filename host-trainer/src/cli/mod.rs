@@ -9,7 +9,7 @@
 //! Every check that can fail on user input produces a [`Error::Usage`] that names the
 //! flag, the value, the requirement and what to do; `main` turns it into exit code 2.
 //!
-//! Subcommands: `train`, `grad`, `eval`, `optimal`, `bench`, `sample`, `export`, `experiment` and
+//! Subcommands: `train`, `grad`, `eval`, `optimal`, `certify`, `bench`, `sample`, `export`, `experiment` and
 //! `quickstart`; their bodies are in [`crate::commands`], [`crate::experiment`] and
 //! [`crate::quickstart`], and [`crate::app`] dispatches to them.
 //!
@@ -18,10 +18,12 @@
 //! | `problem` | `--problem` and the problem's constants |
 //! | `train` | `train`: network, solver, gradient, optimisation, run |
 //! | `tools` | `grad`, `eval`, `optimal`, `bench`, `sample`, `export` |
+//! | `certify` | `certify` |
 //! | `experiment` | `experiment` |
 //! | `quickstart` | `quickstart` |
 //! | `validate` | checks of single values, with messages that name the flag |
 
+mod certify;
 mod experiment;
 mod problem;
 mod quickstart;
@@ -39,6 +41,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::*;
 use crate::error::Error;
+pub use certify::{CertifyArgs, DEFAULT_CERTIFY_TOL};
 pub use experiment::{
     ExperimentArgs, ExperimentKind, DEFAULT_MAX_HEAP_GIB, DEFAULT_REFERENCE_STATES,
 };
@@ -113,6 +116,13 @@ pub enum Command {
         after_help = "Examples:\n  host-trainer export --weights runs/quad/weights.json --element f16 --out quad_f16.blob\n  host-trainer export --blob runs/quad/controller.blob --element int8 --out quad_i8.blob\n\nCheck the result with `firmware-sim inspect --blob FILE` and `firmware-sim simulate`."
     )]
     Export(ExportArgs),
+    /// Certify a controller's optimality gap over its problem's initial distribution: N
+    /// fresh states, closed-loop cost against the multi-start optimum, and the binomial
+    /// bound ε of the fraction above R (docs/certify.md).
+    #[command(
+        after_help = "Examples:\n  host-trainer certify --weights runs/quad/weights.json --ratio 1.02 --out cert/quad\n  host-trainer certify --blob runs/quad/controller.blob --count 200 --ratio 1.05 --confidence 0.999 --out cert/quad-f32\n\nExit codes: 0 (the statement is printed), 1 when --max-epsilon is given and ε exceeds it, 2 for bad flags or input files."
+    )]
+    Certify(CertifyArgs),
     /// Run an experiment (several seeds and gradient modes, figures and result tables);
     /// rerun the same command to resume it.
     Experiment(ExperimentArgs),
@@ -141,7 +151,7 @@ where
         Err(e) => parse_error(
             e,
             &echoed,
-            "train, grad, eval, optimal, bench, sample, export, experiment, quickstart",
+            "train, grad, eval, optimal, certify, bench, sample, export, experiment, quickstart",
         )
         .map(|()| None),
     }
