@@ -1,7 +1,8 @@
 //! `host-trainer quickstart`: the whole pipeline in one command, on the quadrotor
 //! preset. It trains with JFB, exports the f32 blob, simulates it on fresh initial states
-//! nominally and with a 10 % heavier plant (through the `firmware-sim` library), and
-//! prints a summary. It lives here because this crate has both the trainer and the
+//! nominally and with a 10 % heavier plant (through the `firmware-sim` library), prints a
+//! summary, and ends with the blob's gap to the open-loop optimum on those states and a
+//! short certificate ([`crate::certify`]) on fresh ones. It lives here because this crate has both the trainer and the
 //! simulator; `firmware-sim quickstart` runs this command.
 
 use firmware_sim::cli::{ScenarioArgs, ScenarioKind, SimulateArgs};
@@ -29,6 +30,13 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         args.samples,
     )?;
     crate::cli::count_limit("epochs", &controller_core::limits::EPOCHS, args.epochs)?;
+    if args.certify_count > 0 {
+        crate::cli::count_limit(
+            "certify-count",
+            &controller_core::limits::STATE_COUNT,
+            args.certify_count,
+        )?;
+    }
     let train_dir = args.out.join("train");
     let config = TrainConfig::preset(ProblemConfig::default_quadrotor())
         .with_mode(GradMode::Jfb)
@@ -112,9 +120,88 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
             r.latency_ns.max as f64 / 1e3
         );
     }
+    gap_and_certificate(args, &blob, &states)?;
     println!(
-        "outputs: {}/train (metrics.csv, controller.blob, figures/loss.png), sil-nominal/ and sil-mismatch/ (report.json, figures/quadrotor.png)",
+        "outputs: {}/train (metrics.csv, controller.blob, figures/loss.png), sil-nominal/ and sil-mismatch/ (report.json, figures/quadrotor.png), certificate/ (certificate.json, per_state.csv, figures/ratio.png)",
         args.out.display()
     );
+    Ok(())
+}
+
+/// R of the quickstart's certificate.
+pub const QUICKSTART_RATIO: f64 = 1.05;
+/// Its confidence 1 − β.
+pub const QUICKSTART_CONFIDENCE: f64 = 0.999;
+
+/// The blob's gap to the optimum on the simulated states, then the certificate on
+/// `--certify-count` fresh ones.
+fn gap_and_certificate(
+    args: &QuickstartArgs,
+    blob: &std::path::Path,
+    states: &host_support::states::StateSet,
+) -> Result<(), Error> {
+    use crate::certify::{gap_on_states, tally, OptimumSettings};
+    use crate::engine::optimal::OpenLoopSettings;
+    let settings = OptimumSettings {
+        open_loop: OpenLoopSettings {
+            tolerance: crate::cli::DEFAULT_CERTIFY_TOL,
+            max_iter: crate::config::DEFAULT_OPTIMAL_MAX_ITERS,
+            ..OpenLoopSettings::default()
+        },
+        perturbed: 0,
+        perturb_scale: 0.3,
+        seed: args.seed,
+    };
+    let records = gap_on_states(blob, states, &settings)?;
+    let t = tally(&records, QUICKSTART_RATIO, 1.0 - QUICKSTART_CONFIDENCE)?;
+    let (worst_state, worst) = t.worst.first().copied().unwrap_or((0, f64::NAN));
+    println!(
+        "  gap to the optimum on these {} states: closed-loop cost / optimum {:.4} mean, {:.4} worst (state {worst_state}); {} of them above {QUICKSTART_RATIO}",
+        records.len(),
+        t.mean_ratio,
+        worst,
+        t.failures
+    );
+    if args.certify_count == 0 {
+        return Ok(());
+    }
+    println!(
+        "  certifying the controller on {} fresh states (host-trainer certify --blob {} --count {} --ratio {QUICKSTART_RATIO} --confidence {QUICKSTART_CONFIDENCE})",
+        args.certify_count,
+        blob.display(),
+        args.certify_count
+    );
+    // Always a new certificate: a resumed quickstart may have trained another blob, whose
+    // certificate --resume would refuse to continue.
+    let out = args.out.join("certificate");
+    for f in crate::certify::outputs(&out) {
+        match std::fs::remove_file(&f) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(Error::runtime(format!(
+                    "cannot remove the previous certificate's {}: {e}",
+                    f.display()
+                )))
+            }
+            _ => {}
+        }
+    }
+    crate::certify::certify(&crate::cli::CertifyArgs {
+        weights: None,
+        blob: Some(blob.to_path_buf()),
+        count: args.certify_count,
+        ratio: QUICKSTART_RATIO,
+        confidence: QUICKSTART_CONFIDENCE,
+        max_epsilon: None,
+        seed: args.seed,
+        perturbed: settings.perturbed,
+        perturb_scale: settings.perturb_scale,
+        tol: settings.open_loop.tolerance,
+        max_iters: settings.open_loop.max_iter,
+        solver: SolverMethod::Gradient,
+        threads: 0,
+        out,
+        resume: false,
+        quiet: true,
+    })?;
     Ok(())
 }

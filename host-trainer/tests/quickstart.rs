@@ -39,12 +39,33 @@ fn readme_quickstart_runs_on_a_smoke_budget() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("quickstart");
     args.insert(at + 1, out.to_str().unwrap().to_owned());
-    args.extend(["--epochs", "2", "--samples", "3", "--quiet"].map(str::to_owned));
+    args.extend(
+        [
+            "--epochs",
+            "2",
+            "--samples",
+            "3",
+            "--certify-count",
+            "3",
+            "--quiet",
+        ]
+        .map(str::to_owned),
+    );
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let (code, stdout, err) = host_trainer(&args);
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("summary (3 initial states)"), "{stdout}");
     assert!(stdout.contains("mass +10%"), "{stdout}");
+    // It ends with the gap to the optimum on its states and a certificate on fresh ones.
+    assert!(
+        stdout.contains("gap to the optimum on these 3 states: closed-loop cost / optimum"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("certificate: with confidence 1 − 1e-3")
+            && stdout.contains("≤ 1.05 × the optimum (N = 3,"),
+        "{stdout}"
+    );
     // "`quickstart` writes `runs/quickstart/train/` (metrics.csv, …) and …": every
     // `dir/` followed by its parenthesised file list, as written in the README.
     let section = readme
@@ -80,9 +101,9 @@ fn readme_quickstart_runs_on_a_smoke_budget() {
             }
         }
     }
-    // train/ has 5 files, each of the two sil-*/ directories 4.
+    // train/ has 5 files, each of the two sil-*/ directories 4, certificate/ 4.
     assert_eq!(
-        checked, 13,
+        checked, 17,
         "the README's list of quickstart outputs was not parsed"
     );
 }
@@ -117,7 +138,16 @@ fn item_14a_quickstart_resumes_a_stopped_training() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("qs");
     let o = out.to_str().unwrap();
-    let base = ["quickstart", "--out", o, "--samples", "2", "--quiet"];
+    let base = [
+        "quickstart",
+        "--out",
+        o,
+        "--samples",
+        "2",
+        "--certify-count",
+        "2",
+        "--quiet",
+    ];
     let (code, _, err) = host_trainer(&[&base[..], &["--epochs", "2"]].concat());
     assert_eq!(code, 0, "{err}");
     let train = out.join("train");

@@ -240,6 +240,107 @@ fn every_tool_runs_for_the_pendulum_from_its_own_crate() {
         "the open-loop optimum {optimum} is below every feedback controller's cost {learned}"
     );
 
+    // certify, with no code of the pendulum's: the f64 law and the f32 blob, each on 6
+    // fresh states; the closed-loop costs are eval's and the optima optimal's on the
+    // certificate's own states.csv.
+    for (flag, file, name) in [
+        ("--weights", weights.clone(), "cert_f64"),
+        ("--blob", d("run/controller.blob"), "cert_f32"),
+    ] {
+        let o = ok(&[
+            "certify",
+            flag,
+            &file,
+            "--count",
+            "6",
+            "--ratio",
+            "100",
+            "--confidence",
+            "0.9",
+            "--quiet",
+            "--out",
+            &d(name),
+        ]);
+        let line = stdout(&o);
+        assert!(
+            line.contains("initial distribution of the pendulum") && line.contains("N = 6"),
+            "{line}"
+        );
+        let cert: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(name).join("certificate.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(cert["count"], 6);
+        assert_eq!(cert["failures"], 0, "{cert}");
+        // k = 0: ε = 1 − β^{1/N}.
+        let eps = cert["epsilon"].as_f64().unwrap();
+        assert!((eps - (1.0 - 0.1f64.powf(1.0 / 6.0))).abs() < 1e-9, "{eps}");
+        let rows: Vec<Vec<String>> =
+            std::fs::read_to_string(dir.path().join(name).join("per_state.csv"))
+                .unwrap()
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').map(str::to_owned).collect())
+                .collect();
+        assert_eq!(rows.len(), 6);
+        let states = d(&format!("{name}/states.csv"));
+        // optimal from the same starts (u = 0 and the f64 law's closed loop).
+        ok(&[
+            "optimal",
+            "--constants",
+            file,
+            "--states",
+            &states,
+            "--weights",
+            &weights,
+            "--perturbed",
+            "0",
+            "--out",
+            &d(&format!("{name}_opt.csv")),
+        ]);
+        let reference: Vec<f64> = std::fs::read_to_string(d(&format!("{name}_opt.csv")))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+            .collect();
+        for (row, r) in rows.iter().zip(&reference) {
+            let (closed, optimum): (f64, f64) = (row[1].parse().unwrap(), row[2].parse().unwrap());
+            assert!(
+                (optimum - r).abs() <= 1e-7 * r.abs(),
+                "optimum {optimum} vs optimal's {r}"
+            );
+            assert!(
+                closed >= optimum * (1.0 - 1e-9),
+                "{closed} below the optimum {optimum}"
+            );
+        }
+        if flag == "--weights" {
+            ok(&[
+                "eval",
+                "--weights",
+                &weights,
+                "--states",
+                &states,
+                "--out",
+                &d("cert_eval.csv"),
+            ]);
+            let eval: Vec<f64> = std::fs::read_to_string(d("cert_eval.csv"))
+                .unwrap()
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+                .collect();
+            for (row, e) in rows.iter().zip(&eval) {
+                let closed: f64 = row[1].parse().unwrap();
+                assert!(
+                    (closed - e).abs() <= 1e-12 * e.abs(),
+                    "closed loop {closed} vs eval {e}"
+                );
+            }
+        }
+    }
+
     ok(&[
         "export",
         "--weights",

@@ -399,8 +399,8 @@ pub fn tally(records: &[StateRecord], r: f64, beta: f64) -> Result<Tally, Error>
 /// A fraction as a percentage with enough digits to tell it from its neighbours.
 fn percent(x: f64) -> String {
     let p = 100.0 * x;
-    if p >= 10.0 || p == 0.0 {
-        format!("{p:.1}%")
+    if p == 0.0 {
+        "0%".to_owned()
     } else if p >= 0.1 {
         format!("{p:.2}%")
     } else {

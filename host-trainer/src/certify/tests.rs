@@ -83,6 +83,7 @@ fn the_statement_quotes_beta_epsilon_and_r() {
         "with confidence 1 − 1e-6, at least 99.00% of the initial states drawn from the initial distribution of the quadrotor have closed-loop cost ≤ 1.02 × the optimum (N = 1375, k = 0 failed, ε = 1.00%)"
     );
     assert_eq!(format_beta(0.05), "5e-2");
-    assert_eq!(percent(1.0), "100.0%");
+    assert_eq!(percent(1.0), "100.00%");
+    assert_eq!(percent(0.0), "0%");
     assert_eq!(percent(0.00012), "1.20e-2%");
 }

@@ -7,7 +7,7 @@ use clap::Args;
 /// `quickstart` arguments.
 #[derive(Debug, Args, Clone)]
 pub struct QuickstartArgs {
-    /// Output directory (train/, states.csv, sil-nominal/, sil-mismatch/).
+    /// Output directory (train/, states.csv, sil-nominal/, sil-mismatch/, certificate/).
     #[arg(long, default_value = "runs/quickstart")]
     pub out: PathBuf,
     /// Training epochs (the paper's preset: 600).
@@ -19,6 +19,10 @@ pub struct QuickstartArgs {
     /// Training seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Fresh states of the closing certificate (`certify --blob … --ratio 1.05
+    /// --confidence 0.999`, into --out's certificate/); 0 leaves it out.
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    pub certify_count: usize,
     /// Continue a quickstart stopped during its training, from --out's
     /// train/checkpoint.json (the same --seed; --epochs may grow); a finished training
     /// is not repeated, only the export's simulations run again.
