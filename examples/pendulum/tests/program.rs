@@ -243,7 +243,7 @@ fn every_tool_runs_for_the_pendulum_from_its_own_crate() {
     // certify, with no code of the pendulum's: the f64 law and the f32 blob, each on 6
     // fresh states; the closed-loop costs are eval's and the optima optimal's on the
     // certificate's own states.csv.
-    for (flag, file, name) in [
+    for (flag, controller, name) in [
         ("--weights", weights.clone(), "cert_f64"),
         ("--blob", d("run/controller.blob"), "cert_f32"),
     ] {

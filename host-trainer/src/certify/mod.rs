@@ -650,7 +650,10 @@ pub fn certify(args: &CertifyArgs) -> Result<Outcome, Error> {
         Vec::new()
     };
     if records.len() > args.count {
+        // A smaller --count: the certificate of the first N states (a prefix of the
+        // stream is itself an i.i.d. sample), per_state.csv cut to match.
         records.truncate(args.count);
+        write_per_state(out, &records)?;
     }
     host_support::atomic::write_json_atomic(&out.join(INPUTS_FILE), &inputs)?;
 
