@@ -64,22 +64,27 @@ fn a_controller_trained_for_two_epochs_fails_and_resume_reevaluates() {
     let weights = p("run/weights.json");
     let cert = dir.path().join("cert");
     let args = |extra: &[&str]| {
+        let count: &[&str] = if extra.contains(&"--count") {
+            &[]
+        } else {
+            &["--count", "6"]
+        };
         let mut a = vec![
             "certify",
             "--weights",
             &weights,
-            "--count",
-            "6",
             "--confidence",
             "0.9",
             "--max-epsilon",
             "0.5",
-            "--seed",
-            "3",
             "--quiet",
             "--out",
         ];
         a.push(cert.to_str().unwrap());
+        a.extend_from_slice(count);
+        if !extra.contains(&"--seed") {
+            a.extend_from_slice(&["--seed", "3"]);
+        }
         a.extend_from_slice(extra);
         a.iter().map(|s| s.to_string()).collect::<Vec<String>>()
     };
