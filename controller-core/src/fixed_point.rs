@@ -27,8 +27,9 @@
 //!   `Π_U(0)`).
 //!
 //! [`newton`] reaches the same fixed points in far fewer iterations where `∇²_uu𝓗` is
-//! diagonal (the bicycles: 1–4 iterations instead of about 100). [`solve`] picks the
-//! iteration by [`Method`].
+//! diagonal (the bicycles: 1–4 iterations instead of about 100), or where the problem
+//! supplies its own Newton candidate ([`Problem::newton_candidate`]). [`solve`] picks
+//! the iteration by [`Method`].
 
 pub mod newton;
 
@@ -129,10 +130,12 @@ pub enum Method {
     /// The safeguarded gradient iteration u ← T(u) of docs/problems.md ([`fixed_point`]).
     #[default]
     Gradient,
-    /// Per-coordinate projected Newton steps with the gradient iteration as safeguard
-    /// ([`newton::newton_fixed_point`] with [`newton::DiagonalNewton`]), where
-    /// [`Problem::hessian_is_diagonal`]; elsewhere exactly [`Method::Gradient`]. It
-    /// stops by the same residual, so it ends at a fixed point of the same T.
+    /// Projected Newton steps with the gradient iteration as safeguard
+    /// ([`newton::newton_fixed_point`]): per coordinate ([`newton::DiagonalNewton`])
+    /// where [`Problem::hessian_is_diagonal`], else the problem's own candidate
+    /// ([`newton::ProblemNewton`]) where [`Problem::has_newton_candidate`]; elsewhere
+    /// exactly [`Method::Gradient`]. It stops by the same residual, so it ends at a
+    /// fixed point of the same T.
     Newton,
 }
 
@@ -159,6 +162,17 @@ pub fn solve<S: Real, P: Problem<S> + ?Sized>(
             u,
             settings,
             &mut newton::DiagonalNewton,
+            scratch,
+        )
+        .map(|r| r.solve),
+        Method::Newton if problem.has_newton_candidate() => newton::newton_fixed_point(
+            problem,
+            t,
+            z,
+            p,
+            u,
+            settings,
+            &mut newton::ProblemNewton,
             scratch,
         )
         .map(|r| r.solve),

@@ -173,6 +173,34 @@ pub trait Problem<S: Real> {
         out: &mut [S],
     ) -> Result<(), DimensionError>;
 
+    /// `true` when [`Problem::newton_candidate`] proposes candidates: then
+    /// [`Method::Newton`](crate::fixed_point::Method::Newton) uses them for a problem
+    /// whose Hessian is not diagonal (a dense Newton step, or a maximiser in closed
+    /// form). `false` by default, and for every built-in problem.
+    fn has_newton_candidate(&self) -> bool {
+        false
+    }
+    /// A candidate control `v` (length m; projected afterwards) near the maximiser of
+    /// `𝓗(t, z, p, ·)`, from the iterate `u` and `g = ∇_u𝓗(t, z, p, u)`: the problem's
+    /// own Newton step, for problems whose `∇²_uu𝓗` is dense but cheap to invert. The
+    /// solve ([`fixed_point::newton`](crate::fixed_point::newton)) accepts it only where
+    /// it lowers the residual r(u), so a poor candidate costs one iteration and never
+    /// changes which points are fixed points. `Ok(false)`: no candidate at this point.
+    /// Used only when [`Problem::has_newton_candidate`] is `true`; the default has none.
+    #[allow(clippy::too_many_arguments)]
+    fn newton_candidate(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        g: &[S],
+        v: &mut [S],
+    ) -> Result<bool, DimensionError> {
+        let _ = (t, z, p, u, g, v);
+        Ok(false)
+    }
+
     /// Mean of the initial-state distribution ρ into `out` (length n).
     fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError>;
     /// Per-coordinate standard deviation of ρ (independent normals) into `out`.

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 pub enum SolverMethod {
     /// The safeguarded gradient iteration u ← T(u).
     Gradient,
-    /// Safeguarded per-coordinate Newton steps (diagonal Hessian), else gradient.
+    /// Safeguarded Newton steps (diagonal Hessian, or the problem's own), else gradient.
     Newton,
 }
 

@@ -526,6 +526,20 @@ impl<S: Real> Problem<S> for HostProblem<S> {
     fn hessian_is_diagonal(&self) -> bool {
         dispatch!(self, m => m.hessian_is_diagonal())
     }
+    fn has_newton_candidate(&self) -> bool {
+        dispatch!(self, m => m.has_newton_candidate())
+    }
+    fn newton_candidate(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        g: &[S],
+        v: &mut [S],
+    ) -> Result<bool, DimensionError> {
+        dispatch!(self, m => m.newton_candidate(t, z, p, u, g, v))
+    }
     fn hamiltonian_hess_uu_diag(
         &self,
         t: S,

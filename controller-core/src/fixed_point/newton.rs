@@ -19,8 +19,9 @@
 //!
 //! Every candidate evaluated counts as an iteration, so the counts compare directly with
 //! the gradient iteration's. The core provides [`DiagonalNewton`], the per-coordinate step
-//! for problems whose `∇²_uu𝓗` is diagonal ([`Problem::hessian_is_diagonal`]); other
-//! directions (a dense Newton step, for instance) implement the trait.
+//! for problems whose `∇²_uu𝓗` is diagonal ([`Problem::hessian_is_diagonal`]), and
+//! [`ProblemNewton`], the problem's own candidate ([`Problem::newton_candidate`]: a dense
+//! Newton step, for instance); other directions implement the trait.
 
 use super::{apply_map, fallback_control, FixedPointReport, FixedPointSettings, Termination};
 use crate::problem::{check_len, DimensionError, Problem};
@@ -77,6 +78,28 @@ impl<S: Real, P: Problem<S> + ?Sized> NewtonDirection<S, P> for DiagonalNewton {
             };
         }
         Ok(true)
+    }
+}
+
+/// The problem's own candidate, [`Problem::newton_candidate`] (for a dense Hessian
+/// that the problem inverts itself); [`solve`](super::solve) uses it where
+/// [`Problem::has_newton_candidate`] is `true` and the Hessian is not diagonal.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ProblemNewton;
+
+impl<S: Real, P: Problem<S> + ?Sized> NewtonDirection<S, P> for ProblemNewton {
+    fn candidate(
+        &mut self,
+        problem: &P,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        g: &[S],
+        _step_size: S,
+        v: &mut [S],
+    ) -> Result<bool, DimensionError> {
+        problem.newton_candidate(t, z, p, u, g, v)
     }
 }
 
@@ -416,6 +439,169 @@ mod tests {
         let a = solve(Method::Newton, &q, 0.0, &z, &p, &mut ua, &s, &mut scratch).unwrap();
         let b = fixed_point(&q, 0.0, &z, &p, &mut ub, &s, &mut scratch).unwrap();
         assert_eq!((a, ua), (b, ub));
+    }
+
+    /// The quadrotor with a dense Newton candidate of its own (`good`), or one that is
+    /// not finite (`!good`): everything else forwarded.
+    struct DenseNewton {
+        q: Quadrotor<f64>,
+        good: bool,
+    }
+
+    impl Problem<f64> for DenseNewton {
+        fn state_dim(&self) -> usize {
+            12
+        }
+        fn control_dim(&self) -> usize {
+            4
+        }
+        fn horizon(&self) -> f64 {
+            self.q.horizon
+        }
+        fn steps(&self) -> usize {
+            self.q.steps
+        }
+        fn dynamics(
+            &self,
+            t: f64,
+            z: &[f64],
+            u: &[f64],
+            o: &mut [f64],
+        ) -> Result<(), DimensionError> {
+            self.q.dynamics(t, z, u, o)
+        }
+        fn running_cost(&self, t: f64, z: &[f64], u: &[f64]) -> Result<f64, DimensionError> {
+            self.q.running_cost(t, z, u)
+        }
+        fn terminal_cost(&self, z: &[f64]) -> Result<f64, DimensionError> {
+            self.q.terminal_cost(z)
+        }
+        fn control_bounds(&self, j: usize) -> Option<(f64, f64)> {
+            Problem::<f64>::control_bounds(&self.q, j)
+        }
+        #[allow(clippy::too_many_arguments)]
+        fn hamiltonian_grad_u(
+            &self,
+            t: f64,
+            z: &[f64],
+            p: &[f64],
+            u: &[f64],
+            o: &mut [f64],
+        ) -> Result<(), DimensionError> {
+            self.q.hamiltonian_grad_u(t, z, p, u, o)
+        }
+        fn hamiltonian_hess_uu_diag(
+            &self,
+            t: f64,
+            z: &[f64],
+            p: &[f64],
+            u: &[f64],
+            o: &mut [f64],
+        ) -> Result<(), DimensionError> {
+            self.q.hamiltonian_hess_uu_diag(t, z, p, u, o)
+        }
+        fn initial_mean(&self, o: &mut [f64]) -> Result<(), DimensionError> {
+            self.q.initial_mean(o)
+        }
+        fn initial_std(&self, o: &mut [f64]) -> Result<(), DimensionError> {
+            self.q.initial_std(o)
+        }
+        fn target_error(&self, z: &[f64]) -> Result<f64, DimensionError> {
+            self.q.target_error(z)
+        }
+        fn has_newton_candidate(&self) -> bool {
+            true
+        }
+        fn newton_candidate(
+            &self,
+            _t: f64,
+            _z: &[f64],
+            _p: &[f64],
+            u: &[f64],
+            g: &[f64],
+            v: &mut [f64],
+        ) -> Result<bool, DimensionError> {
+            // ∇²_uu𝓗 = −k(I + c uuᵀ), k = 2βe^{β‖u‖²}, c = 2β: by Sherman–Morrison
+            // v = u − H⁻¹g = u + (g − c u (uᵀg)/(1 + c‖u‖²))/k.
+            let c = 2.0 * self.q.beta;
+            let sq: f64 = u.iter().map(|x| x * x).sum();
+            let k = c * (self.q.beta * sq).exp();
+            let ug: f64 = u.iter().zip(g).map(|(a, b)| a * b).sum();
+            for ((vj, &uj), &gj) in v.iter_mut().zip(u).zip(g) {
+                *vj = if self.good {
+                    uj + (gj - c * uj * ug / (1.0 + c * sq)) / k
+                } else {
+                    f64::NAN
+                };
+            }
+            Ok(true)
+        }
+    }
+
+    #[test]
+    fn a_problems_own_candidate_is_used_for_a_dense_hessian() {
+        let z = [0.1; 12];
+        let mut p = [0.0; 12];
+        p[8] = -2.0;
+        p[9] = 0.3;
+        p[10] = -0.4;
+        let mut scratch = [0.0; scratch_len(4)];
+        // A small α, so that the gradient iteration needs many steps.
+        let s = FixedPointSettings {
+            step_size: 0.02,
+            tol: 1e-10,
+            ..FixedPointSettings::quadrotor()
+        };
+        let q = Quadrotor::<f64>::default();
+        let mut u_ref = [0.0; 4];
+        let reference = fixed_point(&q, 0.0, &z, &p, &mut u_ref, &s, &mut scratch).unwrap();
+        assert_eq!(reference.termination, Termination::Converged);
+        for good in [true, false] {
+            let dense = DenseNewton { q, good };
+            let mut u = [0.0; 4];
+            let r = solve(
+                Method::Newton,
+                &dense,
+                0.0,
+                &z,
+                &p,
+                &mut u,
+                &s,
+                &mut scratch,
+            )
+            .unwrap();
+            assert_eq!(r.termination, Termination::Converged, "good {good}");
+            for (a, b) in u.iter().zip(&u_ref) {
+                assert!((a - b).abs() < 1e-9, "good {good}: {a} against {b}");
+            }
+            if good {
+                // Newton's quadratic convergence against the gradient iteration's linear one.
+                assert!(
+                    r.iterations * 3 < reference.iterations,
+                    "{r:?} {reference:?}"
+                );
+            }
+            // Gradient ignores the candidate: the plain iteration, bit for bit.
+            let mut ug = [0.0; 4];
+            let g = solve(
+                Method::Gradient,
+                &dense,
+                0.0,
+                &z,
+                &p,
+                &mut ug,
+                &s,
+                &mut scratch,
+            )
+            .unwrap();
+            assert_eq!((g, ug), (reference, u_ref));
+        }
+        // The default: no candidate.
+        assert!(!Problem::<f64>::has_newton_candidate(&q));
+        let mut v = [7.0; 4];
+        assert!(!q
+            .newton_candidate(0.0, &z, &p, &[0.0; 4], &[0.0; 4], &mut v)
+            .unwrap());
     }
 
     #[test]

@@ -160,6 +160,20 @@ impl<S: Real> Problem<S> for ProblemModel<S> {
     fn hessian_is_diagonal(&self) -> bool {
         dispatch!(self, m => Problem::<S>::hessian_is_diagonal(m))
     }
+    fn has_newton_candidate(&self) -> bool {
+        dispatch!(self, m => Problem::<S>::has_newton_candidate(m))
+    }
+    fn newton_candidate(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        g: &[S],
+        v: &mut [S],
+    ) -> Result<bool, DimensionError> {
+        dispatch!(self, m => m.newton_candidate(t, z, p, u, g, v))
+    }
     fn hamiltonian_hess_uu_diag(
         &self,
         t: S,

@@ -282,6 +282,43 @@ impl<S: Real> Swarm<S> {
     }
 }
 
+/// W(x), the principal branch of Lambert's W (w e^w = x, w ≥ 0 for x ≥ 0), of
+/// x = e^{log_x}: Newton's method on w e^w − x from ln(1 + x) where x < e (from above:
+/// the function is convex and increasing), on w + ln w − ln x from ln x − ln ln x where
+/// x ≥ e (from below: concave and increasing), so each converges monotonically; at most
+/// 40 steps (quadratic convergence needs about 5), stopping when a step no longer
+/// moves w. NaN for a NaN argument, +∞ for +∞, 0 for −∞ (x = 0).
+pub fn lambert_w<S: Real>(log_x: S) -> S {
+    // NaN and +∞ are not finite; neither is −∞, whose W is 0.
+    if !log_x.is_finite() {
+        return if log_x < S::ZERO { S::ZERO } else { log_x };
+    }
+    let tiny = S::from_f64(4.0) * S::EPSILON;
+    if log_x < S::ONE {
+        let x = log_x.exp();
+        let mut w = x.ln_1p();
+        for _ in 0..40 {
+            let e = w.exp();
+            let step = (w * e - x) / (e * (S::ONE + w));
+            w -= step;
+            if !(step.abs() > tiny * w.abs()) {
+                break;
+            }
+        }
+        w
+    } else {
+        let mut w = log_x - log_x.ln();
+        for _ in 0..40 {
+            let step = (w + w.ln() - log_x) * w / (w + S::ONE);
+            w -= step;
+            if !(step.abs() > tiny * w) {
+                break;
+            }
+        }
+        w
+    }
+}
+
 /// (x, y, z) of an agent's state block (zeros for a short block, which the callers'
 /// length checks exclude).
 fn position<S: Real>(zi: &[S]) -> [S; 3] {
@@ -446,6 +483,52 @@ impl<S: Real> Problem<S> for Swarm<S> {
             *o = k * (S::ONE + c * uj * uj);
         }
         Ok(())
+    }
+
+    fn has_newton_candidate(&self) -> bool {
+        true
+    }
+
+    /// The maximiser of 𝓗 itself (so `--solver newton` converges in one candidate):
+    /// g = −b − k(u) u with b = (∂_u f)ᵀp independent of u (f is affine in u) and
+    /// k(u) = (2β/N) e^{β‖u‖²/N}, so g = 0 at u* = −s b/‖b‖ where s ≥ 0 solves
+    /// (2β/N) s e^{βs²/N} = ‖b‖, that is y e^y = x with y = 2βs²/N and
+    /// x = N‖b‖²/(2β): y = W(x), the principal branch of Lambert's W ([`lambert_w`]).
+    /// 𝓗 is strictly concave in u, so u* is its only maximiser.
+    fn newton_candidate(
+        &self,
+        t: S,
+        z: &[S],
+        p: &[S],
+        u: &[S],
+        g: &[S],
+        v: &mut [S],
+    ) -> Result<bool, DimensionError> {
+        let m = self.control_dim();
+        check_len("u", u, m)?;
+        check_len("g", g, m)?;
+        // v holds b first.
+        self.prepare_hamiltonian(t, z, p, v)?;
+        let scale = v.iter().fold(S::ZERO, |a, &b| a.max(b.abs()));
+        if !scale.is_finite() {
+            return Ok(false);
+        }
+        if scale == S::ZERO {
+            v.iter_mut().for_each(|x| *x = S::ZERO);
+            return Ok(true);
+        }
+        let norm = scale * v.iter().fold(S::ZERO, |a, &b| a + (b / scale).sq()).sqrt();
+        let n = self.n_agents();
+        // ln x without forming x (‖b‖² overflows f32 long before W(x) does).
+        let log_x = n.ln() + S::TWO * norm.ln() - (S::TWO * self.beta).ln();
+        let y = lambert_w(log_x);
+        let s = (y * n / (S::TWO * self.beta)).sqrt();
+        if !s.is_finite() {
+            return Ok(false);
+        }
+        let c = -s / norm;
+        v.iter_mut().for_each(|b| *b = c * *b);
+        Ok(true)
     }
 
     fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {

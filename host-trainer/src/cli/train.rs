@@ -69,8 +69,9 @@ pub struct SolverArgs {
 
     /// Iteration that reaches the fixed point: gradient (u ← T(u), docs/problems.md) or newton
     /// (per-coordinate Newton steps where ∇²_uu H is diagonal, as for the bicycles: the
-    /// same stopping residual in a few iterations instead of about 100; elsewhere the
-    /// gradient iteration). The unrolled gradient always differentiates the gradient
+    /// same stopping residual in a few iterations instead of about 100; or the problem's
+    /// own Newton candidate where it supplies one, `Problem::newton_candidate`; elsewhere
+    /// the gradient iteration). The unrolled gradient always differentiates the gradient
     /// iteration. [default: gradient; train on the bicycles: newton]
     #[arg(long, value_enum, value_name = "METHOD")]
     pub solver: Option<SolverMethod>,
