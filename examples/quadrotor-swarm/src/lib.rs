@@ -73,7 +73,9 @@
 //! quadrotor's per agent. The Hessian is **not** diagonal
 //! ([`Problem::hessian_is_diagonal`] is `false`, as for the built-in quadrotor): the
 //! fixed-point map is gradient ascent and does not need it; `jfb-diag` uses its diagonal
-//! and `implicit` solves with the full m × m matrix. Every derivative is checked against
+//! and `implicit` solves with the full m × m matrix. `--solver newton` uses the swarm's
+//! own candidate instead ([`Problem::newton_candidate`]): the maximiser in closed form,
+//! through Lambert's W ([`lambert_w`]). Every derivative is checked against
 //! central differences (`controller_core::check`) and against automatic
 //! differentiation of the same primal methods (`controller_core::autodiff::Autodiff`)
 //! in the crate's tests.
