@@ -303,7 +303,7 @@ pub fn lambert_w<S: Real>(log_x: S) -> S {
             let e = w.exp();
             let step = (w * e - x) / (e * (S::ONE + w));
             w -= step;
-            if !(step.abs() > tiny * w.abs()) {
+            if !step.is_finite() || step.abs() <= tiny * w.abs() {
                 break;
             }
         }
@@ -313,7 +313,7 @@ pub fn lambert_w<S: Real>(log_x: S) -> S {
         for _ in 0..40 {
             let step = (w + w.ln() - log_x) * w / (w + S::ONE);
             w -= step;
-            if !(step.abs() > tiny * w) {
+            if !step.is_finite() || step.abs() <= tiny * w {
                 break;
             }
         }
