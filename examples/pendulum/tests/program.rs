@@ -250,7 +250,7 @@ fn every_tool_runs_for_the_pendulum_from_its_own_crate() {
         let o = ok(&[
             "certify",
             flag,
-            &file,
+            &controller,
             "--count",
             "6",
             "--ratio",
