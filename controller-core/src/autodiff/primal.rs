@@ -54,9 +54,9 @@ pub trait PrimalProblem<S: Real> {
     /// [`running_cost`](Self::running_cost).
     ///
     /// The claim that `L − c` does not depend on u is the model's: a c that leaves out a
-    /// term of L in u gives wrong u-derivatives, which
-    /// [`check_derivatives`](crate::check) reports (it differentiates
-    /// [`running_cost`](Self::running_cost) by finite differences).
+    /// term of L in u gives wrong u-derivatives, which `check::check_derivatives` (the
+    /// `check` feature) reports: it differentiates
+    /// [`running_cost`](Self::running_cost) by finite differences.
     fn control_cost(&self, t: S, z: &[S], u: &[S]) -> Result<Option<S>, DimensionError> {
         let _ = (t, z, u);
         Ok(None)
