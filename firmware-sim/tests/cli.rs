@@ -110,6 +110,38 @@ fn inspect_prints_the_header() {
     assert_eq!(v["state_dim"], 12);
 }
 
+/// The work bound that README.md and docs/blob-format.md quote for the 4×128 quadrotor
+/// blob is the one `inspect` prints for it.
+#[test]
+fn the_quoted_work_bound_is_what_inspect_prints() {
+    let root = format!("{}/..", env!("CARGO_MANIFEST_DIR"));
+    let blob = format!("{root}/docs/perf/blobs/quadrotor_4x128.blob");
+    let (code, out, err) = firmware_sim(&["inspect", "--blob", &blob]);
+    assert_eq!(code, 0, "{err}");
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("work bound"))
+        .unwrap_or_else(|| panic!("no work bound in {out}"));
+    let units: String = line
+        .trim_start_matches("work bound")
+        .trim()
+        .chars()
+        .take_while(|c| c.is_ascii_digit())
+        .collect();
+    let quoted = format!(
+        "{},{:03} units",
+        units.parse::<u64>().unwrap() / 1000,
+        units.parse::<u64>().unwrap() % 1000
+    );
+    for doc in ["README.md", "docs/blob-format.md"] {
+        let text = std::fs::read_to_string(format!("{root}/{doc}")).unwrap();
+        assert!(
+            text.contains(&format!("is {quoted}")),
+            "{doc} should quote the bound `inspect` prints: {quoted}"
+        );
+    }
+}
+
 /// Output into a closed pipe (`firmware-sim … | head`) ends the process quietly: no
 /// panic trace on stderr, no exit code 101.
 #[test]
