@@ -417,25 +417,10 @@ pub struct StepDimensions {
 /// 10⁶.
 pub fn work_bound(step: impl Into<StepDimensions>) -> Option<WorkBound> {
     let step = step.into();
-    let shape = &step.network;
-    let p = shape.param_count()? as u64;
-    let (d, w, nth, r) = (
-        shape.input_dim as u64,
-        shape.width as u64,
-        shape.depth as u64,
-        shape.rank as u64,
-    );
-    let network_units = p
-        .checked_mul(2)?
-        .checked_add(r.checked_mul(d)?.checked_mul(2)?)?
-        .checked_add(w.checked_mul(nth)?.checked_mul(2 * TRANSCENDENTAL_UNITS)?)?
-        .checked_add(d.checked_mul(4)?)?;
+    let network_units = network_units(&step.network)?;
     let n = u64::from(step.state_dim);
-    let m = u64::from(step.control_dim);
     let evaluations = 1 + 2 * u64::from(step.max_iter);
-    let per_evaluation = HAMILTONIAN_UNITS_PER_CONTROL
-        .checked_mul(m)?
-        .checked_add(64)?;
+    let per_evaluation = hamiltonian_evaluation_units(step.control_dim)?;
     let solver_units = n
         .checked_add(evaluations)?
         .checked_add(u64::from(step.max_halvings))?
@@ -448,6 +433,32 @@ pub fn work_bound(step: impl Into<StepDimensions>) -> Option<WorkBound> {
         solver_units,
         units: network_units.checked_add(solver_units)?,
     })
+}
+
+/// The work of one network gradient ∇_zφ, forward and backward pass, in the units of
+/// [`work_bound`]: `2·P + 2·r·d + 2·W·nTh·TRANSCENDENTAL_UNITS + 4·d` (`None` for a shape
+/// that has no parameter count). The hosts count their work in the same units (the
+/// command-line fuzz test bounds a run by it).
+pub fn network_units(shape: &NetworkShape) -> Option<u64> {
+    let p = shape.param_count()? as u64;
+    let (d, w, nth, r) = (
+        shape.input_dim as u64,
+        shape.width as u64,
+        shape.depth as u64,
+        shape.rank as u64,
+    );
+    p.checked_mul(2)?
+        .checked_add(r.checked_mul(d)?.checked_mul(2)?)?
+        .checked_add(w.checked_mul(nth)?.checked_mul(2 * TRANSCENDENTAL_UNITS)?)?
+        .checked_add(d.checked_mul(4)?)
+}
+
+/// The work of one evaluation of ∇_u𝓗 (or its diagonal Hessian) for m controls, in the
+/// units of [`work_bound`]: `HAMILTONIAN_UNITS_PER_CONTROL·m + 64`.
+pub fn hamiltonian_evaluation_units(control_dim: u32) -> Option<u64> {
+    HAMILTONIAN_UNITS_PER_CONTROL
+        .checked_mul(u64::from(control_dim))?
+        .checked_add(64)
 }
 
 // ---------------------------------------------------------------------------------------

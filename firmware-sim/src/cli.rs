@@ -51,6 +51,10 @@ pub struct QuickstartArgs {
     /// Training seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Fresh states of the closing certificate (`host-trainer certify`, into --out's
+    /// certificate/); 0 leaves it out.
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    pub certify_count: usize,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,

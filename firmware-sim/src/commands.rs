@@ -801,6 +801,13 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         &controller_core::limits::STATE_COUNT,
         args.samples,
     )?;
+    if args.certify_count > 0 {
+        crate::cli::count_flag(
+            "certify-count",
+            &controller_core::limits::STATE_COUNT,
+            args.certify_count,
+        )?;
+    }
     let exe = std::env::current_exe()
         .ok()
         .and_then(|p| p.parent().map(|d| d.join("host-trainer")))
@@ -820,7 +827,9 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         .arg("--samples")
         .arg(args.samples.to_string())
         .arg("--seed")
-        .arg(args.seed.to_string());
+        .arg(args.seed.to_string())
+        .arg("--certify-count")
+        .arg(args.certify_count.to_string());
     if args.quiet {
         command.arg("--quiet");
     }

@@ -136,6 +136,11 @@ impl Policy for BlobPolicy<'_> {
         self.warm_valid = false;
     }
 
+    fn network_units(&self) -> u64 {
+        controller_core::limits::network_units(&self.controller.header().network)
+            .unwrap_or(u64::MAX)
+    }
+
     fn control(&mut self, t: f64, z: &[f64], u: &mut [f64]) -> StepInfo {
         for (a, &b) in self.z.iter_mut().zip(z) {
             *a = b as f32;

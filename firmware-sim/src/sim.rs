@@ -45,6 +45,12 @@ pub trait Policy {
     fn reset(&mut self);
     /// The control for the measured state `z` at time `t`, into `u`.
     fn control(&mut self, t: f64, z: &[f64], u: &mut [f64]) -> StepInfo;
+    /// The work of the one network gradient a control step evaluates, in the units of
+    /// controller-core's `limits` (charged to the process's counted work,
+    /// `host_support::work`); 0 for a policy without a network.
+    fn network_units(&self) -> u64 {
+        0
+    }
 }
 
 /// One simulated trajectory.
@@ -279,6 +285,19 @@ impl ClosedLoop {
         traj.states.push(z.clone());
 
         let iters: Vec<u32> = traj.info.iter().map(|i| i.iterations).collect();
+        host_support::work::charge(
+            policy
+                .network_units()
+                .saturating_mul(nt as u64)
+                .saturating_add(host_support::work::solves(
+                    n,
+                    m,
+                    nt as u64,
+                    iters.iter().map(|&i| u64::from(i)).sum(),
+                    0,
+                ))
+                .saturating_add(host_support::work::sweep(n, m, nt as u64)),
+        );
         let result = StateResult {
             index,
             cost,

@@ -267,6 +267,8 @@ fn quickstart_forwards_its_flags_and_the_trainers_exit_code() {
                         "7",
                         "--seed",
                         "11",
+                        "--certify-count",
+                        "5",
                         "--quiet",
                         "--out",
                         out,
@@ -289,6 +291,8 @@ fn quickstart_forwards_its_flags_and_the_trainers_exit_code() {
                 "7",
                 "--seed",
                 "11",
+                "--certify-count",
+                "5",
                 "--quiet"
             ],
             "trainer exit {trainer_code}"
@@ -689,6 +693,18 @@ fn fuzz_values(command: &str, flag: &str) -> Vec<&'static str> {
     VALUES.to_vec()
 }
 
+/// The most work units (controller-core's `limits` units, counted by the binary) one
+/// fuzz case may do: the bound on a run's time, the same on any machine. The heaviest
+/// legitimate case is a `quickstart` epoch of the quadrotor preset with one certified
+/// state, about 2.4·10¹⁰ units (mostly its validation pass); every other case is below
+/// 10⁸. A case above 10¹¹ does the work of several preset epochs on a tiny budget.
+const FUZZ_WORK_LIMIT: u64 = 100_000_000_000;
+
+/// The fuzz cases' watchdog: a guard against a loop that charges no work, never the bound
+/// on a run (that is [`FUZZ_WORK_LIMIT`]); generous, so that a loaded or slow machine never
+/// trips it.
+const WATCHDOG: std::time::Duration = std::time::Duration::from_secs(300);
+
 /// Issue 25, the command-line fuzz test: every numeric flag of every `firmware-sim`
 /// subcommand (from its clap definition) with the hostile values of [`fuzz_values`],
 /// on tiny budgets (2 sampled states of the 8-wide fixture blob), two processes at a
@@ -717,6 +733,7 @@ fn item_fuzz_every_numeric_flag_of_firmware_sim() {
         .collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let findings = std::sync::Mutex::new(Vec::<String>::new());
+    let heaviest = std::sync::Mutex::new(Vec::<(u64, String)>::new());
     std::thread::scope(|scope| {
         for _ in 0..2 {
             scope.spawn(|| {
@@ -742,7 +759,7 @@ fn item_fuzz_every_numeric_flag_of_firmware_sim() {
                     match command.as_str() {
                         "simulate" => args.extend(["--blob", b, "--samples", "2", "--quiet"]),
                         "pil" => args.extend(["--blob", b, "--states", s]),
-                        "quickstart" => args.extend(["--epochs", "1", "--samples", "1", "--quiet"]),
+                        "quickstart" => args.extend(cli_fuzz::QUICKSTART_BASE),
                         _ => {}
                     }
                     let scenario = match flag.as_str() {
@@ -763,14 +780,13 @@ fn item_fuzz_every_numeric_flag_of_firmware_sim() {
                     let run_dir = out.join("run");
                     args.extend([dashed.as_str(), value, "--out", run_dir.to_str().unwrap()]);
                     let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
-                    let o = cli_fuzz::run(
-                        exe,
-                        &args,
-                        sandbox.path(),
-                        &[("CARGO", "false")],
-                        std::time::Duration::from_secs(60),
-                    );
-                    let mut found = cli_fuzz::check(&o, &args).err();
+                    let o =
+                        cli_fuzz::run(exe, &args, sandbox.path(), &[("CARGO", "false")], WATCHDOG);
+                    let mut found = cli_fuzz::check(&o, &args, FUZZ_WORK_LIMIT).err();
+                    heaviest
+                        .lock()
+                        .unwrap()
+                        .push((o.work.unwrap_or(0), args.join(" ")));
                     std::fs::remove_dir_all(&out).unwrap();
                     if found.is_none() && cli_fuzz::snapshot(sandbox.path()) != before {
                         found = Some(format!(
@@ -791,6 +807,11 @@ fn item_fuzz_every_numeric_flag_of_firmware_sim() {
         }
     });
     let findings = findings.into_inner().unwrap();
+    let mut heaviest = heaviest.into_inner().unwrap();
+    heaviest.sort();
+    for (w, case) in heaviest.iter().rev().take(6) {
+        eprintln!("{w:>14} work units: {case}");
+    }
     assert!(
         findings.is_empty(),
         "{} findings of {} cases:\n{}",

@@ -18,6 +18,7 @@
 //! | [`problems`] | [`problems::HostProblem`]: the built-in problems and those a user's crate registers |
 //! | [`process`] | process set-up shared by the binaries (SIGPIPE) |
 //! | [`hash`] | SHA-256 of input files, as `sha256sum` prints it |
+//! | [`work`] | the process's counted work (the fuzz test's bound on a run) |
 //!
 //! Errors are typed per module ([`atomic::WriteError`], [`states::StatesError`],
 //! [`guard::GuardError`], [`figure::PlotError`]); the binaries decide the exit codes.
@@ -33,3 +34,4 @@ pub mod hash;
 pub mod problems;
 pub mod process;
 pub mod states;
+pub mod work;

@@ -144,7 +144,10 @@ impl ProblemApp {
     /// `error: …` line; exit code 0, 1 (the work failed) or 2 (bad flags or input).
     pub fn run(self) -> std::process::ExitCode {
         host_support::process::restore_default_sigpipe();
-        match self.run_from(std::env::args_os()) {
+        let result = self.run_from(std::env::args_os());
+        // The counted work, for the command-line fuzz test (only when it asks).
+        host_support::work::report();
+        match result {
             Ok(()) => std::process::ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");

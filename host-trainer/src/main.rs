@@ -12,7 +12,10 @@ static ALLOC: CountingAlloc = CountingAlloc;
 
 fn main() -> ExitCode {
     host_support::process::restore_default_sigpipe();
-    match host_trainer::app::main() {
+    let result = host_trainer::app::main();
+    // The counted work, for the command-line fuzz test (only when it asks).
+    host_support::work::report();
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");

@@ -1083,7 +1083,7 @@ fn fuzz_args(command: &str, flag: &str, value: &str, inputs: &Path, out: &Path) 
             "--threads",
             "1",
         ]),
-        "quickstart" => add(&["--epochs", "1", "--samples", "1", "--quiet"]),
+        "quickstart" => add(&host_support::cli_fuzz::QUICKSTART_BASE),
         _ => {}
     }
     match (command, flag) {
@@ -1113,6 +1113,88 @@ fn fuzz_args(command: &str, flag: &str, value: &str, inputs: &Path, out: &Path) 
     ]);
     v
 }
+
+/// Issue 25, the fuzz test's bound is counted work: a run's count grows with what its
+/// flags ask for. Every epoch of a tiny run adds about the same count (the same rollouts
+/// and gradients), and at least its forward and reverse network columns, one each per
+/// (state, step) of its batch, each of the size that controller-core's
+/// `limits::network_units` gives the run's network.
+#[test]
+fn item_fuzz_counted_work_grows_with_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let work = |epochs: &str| -> (u64, controller_core::NetworkShape) {
+        let out = dir.path().join(format!("e{epochs}"));
+        let report = dir.path().join(format!("work{epochs}"));
+        let o = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+            .args([
+                "train",
+                "--problem",
+                "quadrotor",
+                "--epochs",
+                epochs,
+                "--batch",
+                "2",
+            ])
+            .args([
+                "--val-size",
+                "2",
+                "--nt",
+                "4",
+                "--width",
+                "128",
+                "--threads",
+                "1",
+            ])
+            .args(["--quiet", "--checkpoint-every", "0", "--out", p(&out)])
+            .env(host_support::work::REPORT_VAR, &report)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let units = host_support::work::read_report(&fs::read_to_string(&report).unwrap())
+            .expect("one work report");
+        let weights: serde_json::Value =
+            serde_json::from_slice(&fs::read(out.join("weights.json")).unwrap()).unwrap();
+        let net = &weights["header"]["network"];
+        let dim = |k: &str| net[k].as_u64().unwrap() as usize;
+        let shape = controller_core::NetworkShape {
+            input_dim: dim("input_dim"),
+            width: dim("width"),
+            depth: dim("depth"),
+            rank: dim("rank"),
+        };
+        (units, shape)
+    };
+    let ((w1, shape), (w2, _), (w4, _)) = (work("1"), work("2"), work("4"));
+    assert!(w1 < w2 && w2 < w4, "{w1} {w2} {w4}");
+    let per_epoch = w2 - w1;
+    // The network columns are the same every epoch; the fixed-point iterations move with
+    // the weights, so the epochs agree to within a quarter, not exactly.
+    let later = (w4 - w2) as f64 / 2.0;
+    assert!(
+        (later / per_epoch as f64 - 1.0).abs() < 0.25,
+        "{w1} {w2} {w4}"
+    );
+    let column = controller_core::limits::network_units(&shape).unwrap();
+    // jfb: one gradient column (forward) and one second-order column (reverse) per
+    // (state, step) of the batch of 2 states × 4 steps. At width 128 the columns outweigh
+    // the solves, so a count that misses either pass falls below this.
+    assert!(
+        per_epoch >= 2 * 2 * 4 * column,
+        "{per_epoch} < 16 × {column}"
+    );
+}
+
+/// The most work units (controller-core's `limits` units, counted by the binary) one
+/// fuzz case may do: the bound on a run's time, the same on any machine. The heaviest
+/// legitimate case is a `quickstart` epoch of the quadrotor preset with one certified
+/// state, about 2.4·10¹⁰ units (mostly its validation pass); every other case is below
+/// 10⁸. A case above 10¹¹ does the work of several preset epochs on a tiny budget.
+const FUZZ_WORK_LIMIT: u64 = 100_000_000_000;
+
+/// The fuzz cases' watchdog: a guard against a loop that charges no work, never the bound
+/// on a run (that is [`FUZZ_WORK_LIMIT`]); generous, so that a loaded or slow machine never
+/// trips it.
+const WATCHDOG: Duration = Duration::from_secs(300);
 
 /// Issue 25, the command-line fuzz test: every numeric flag of every `host-trainer`
 /// subcommand (from its clap definition) with the hostile values of [`fuzz_values`],
@@ -1159,6 +1241,7 @@ fn item_fuzz_every_numeric_flag_of_host_trainer() {
         .collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let findings = std::sync::Mutex::new(Vec::<String>::new());
+    let heaviest = std::sync::Mutex::new(Vec::<(u64, String)>::new());
     let parsed = std::sync::Mutex::new(std::collections::BTreeSet::<String>::new());
     std::thread::scope(|scope| {
         for _ in 0..2 {
@@ -1179,8 +1262,12 @@ fn item_fuzz_every_numeric_flag_of_host_trainer() {
                     };
                     fs::create_dir(&out).unwrap();
                     let args = fuzz_args(command, flag, value, &inp, &out);
-                    let o = cli_fuzz::run(exe, &args, sandbox.path(), &[], Duration::from_secs(60));
-                    let mut found = cli_fuzz::check(&o, &args).err();
+                    let o = cli_fuzz::run(exe, &args, sandbox.path(), &[], WATCHDOG);
+                    let mut found = cli_fuzz::check(&o, &args, FUZZ_WORK_LIMIT).err();
+                    heaviest
+                        .lock()
+                        .unwrap()
+                        .push((o.work.unwrap_or(0), args.join(" ")));
                     fs::remove_dir_all(&out).unwrap();
                     if found.is_none() && cli_fuzz::snapshot(sandbox.path()) != before {
                         found = Some(format!(
@@ -1205,6 +1292,11 @@ fn item_fuzz_every_numeric_flag_of_host_trainer() {
         }
     });
     let findings = findings.into_inner().unwrap();
+    let mut heaviest = heaviest.into_inner().unwrap();
+    heaviest.sort();
+    for (w, case) in heaviest.iter().rev().take(6) {
+        eprintln!("{w:>14} work units: {case}");
+    }
     assert!(
         findings.is_empty(),
         "{} findings of {} cases:\n{}",

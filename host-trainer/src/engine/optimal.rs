@@ -121,6 +121,7 @@ impl Sweep {
         u: &[f64],
     ) -> Result<f64, EngineError> {
         let (n, m, nt) = (problem.state_dim(), problem.control_dim(), problem.steps());
+        host_support::work::charge(host_support::work::sweep(n, m, nt as u64));
         let h = problem.horizon() / nt as f64;
         self.states[..n].copy_from_slice(x0);
         let mut j = 0.0;
@@ -149,6 +150,8 @@ impl Sweep {
         let j = self.cost(problem, x0, u)?;
         let (n, m, nt) = (problem.state_dim(), problem.control_dim(), problem.steps());
         let h = problem.horizon() / nt as f64;
+        // The adjoint sweep (`cost` charged the forward one).
+        host_support::work::charge(host_support::work::sweep(n, m, nt as u64));
         let (zs, lam) = (&self.states, &mut self.costates);
         problem.terminal_cost_grad(&zs[nt * n..], &mut lam[nt * n..])?;
         for k in (0..nt).rev() {

@@ -86,6 +86,18 @@ fn roll_out<P: TrainingProblem<f64>>(
         &mut sc,
         &mut counters,
     )?;
+    let shape = eng.network.shape();
+    host_support::work::charge(
+        host_support::work::network(&shape, counters.gradient_passes).saturating_add(
+            host_support::work::solves(
+                d.n,
+                d.m,
+                counters.fixed_point_solves,
+                counters.fixed_point_iterations,
+                counters.step_halvings,
+            ),
+        ),
+    );
     Ok(Rollout {
         d,
         tape,
@@ -113,6 +125,18 @@ pub(super) fn chunk_gradient<P: TrainingProblem<f64>>(
         &mut gradient,
         &mut r.counters,
     )?;
+    // The reverse sweep's work: its second-order columns and one VJP through T each
+    // (roll_out charged the forward pass).
+    host_support::work::charge(
+        host_support::work::network(&eng.network.shape(), r.counters.second_order_passes)
+            .saturating_add(host_support::work::solves(
+                0,
+                r.d.m,
+                0,
+                r.counters.work_units,
+                0,
+            )),
+    );
     let costs = total_costs(eng.problem, r.d, &r.tape, &running)?;
     let penalty = if eng.config.penalties.active() {
         let (z, u) = (&r.tape.z, &r.tape.u);
