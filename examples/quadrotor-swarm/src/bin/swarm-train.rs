@@ -19,6 +19,7 @@ use std::time::Instant;
 
 use clap::{Parser, ValueEnum};
 use controller_core::blob::ElementType;
+use controller_core::NetworkShape;
 use host_trainer::engine::optimal::OpenLoopSettings;
 use host_trainer::engine::GradientMode;
 use host_trainer::network::Precision;
@@ -86,6 +87,11 @@ struct Args {
     /// Network depth nTh.
     #[arg(long, default_value_t = 3)]
     depth: usize,
+    /// Rank r of the quadratic term's A (default min(10, n + 1), the released script's).
+    /// The terminal cost is a full-rank quadratic in all n = 12N states, which a rank-10
+    /// term cannot carry beyond N = 1.
+    #[arg(long)]
+    rank: Option<usize>,
     /// Initialisation of w and A.
     #[arg(long, value_enum, default_value_t = Init::Paper)]
     init: Init,
@@ -161,7 +167,13 @@ fn run(args: Args) -> Result<(), Error> {
                 min_lr: args.min_lr,
             },
         },
-        shape: train::shape(args.count, args.width, args.depth),
+        shape: {
+            let shape = train::shape(args.count, args.width, args.depth);
+            NetworkShape {
+                rank: args.rank.unwrap_or(shape.rank),
+                ..shape
+            }
+        },
         init: match args.init {
             Init::Paper => host_trainer::engine::InitConfig::PAPER,
             Init::Small => host_trainer::engine::InitConfig::SMALL_GRADIENT,
