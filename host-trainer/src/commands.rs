@@ -786,6 +786,9 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
             "cores": report.cores,
             "machine_bound_seconds": report.machine_bound_seconds,
             "machine_ratio": report.machine_ratio(),
+            "arithmetic_gemm": report.arithmetic,
+            "arithmetic_bound_seconds": report.arithmetic_bound_seconds,
+            "arithmetic_ratio": report.arithmetic_ratio(),
             "trainer_shape_bound_seconds": report.bound_seconds,
             "threads": report.threads,
         }));

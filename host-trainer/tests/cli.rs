@@ -432,8 +432,23 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
         let kernel = p["machine_gemm"]["kernel"].as_str().unwrap();
         assert!(["matrixmultiply", "gemm"].contains(&kernel), "{kernel}");
         assert!(out.contains(&format!(" by {kernel})")), "{out}");
-        // The presets' own arithmetic.
+        // The presets' own arithmetic, and the bound at its peak (issue 26): the epoch
+        // over F / (cores × the best f32 GEMM rate), printed as the JSON has it.
         assert_eq!(p["precision"], "f32");
+        let own = p["arithmetic_bound_seconds"].as_f64().unwrap();
+        let own_ratio = p["arithmetic_ratio"].as_f64().unwrap();
+        let own_gflops = p["arithmetic_gemm"]["gflops"].as_f64().unwrap();
+        assert!(own > 0.0 && own_ratio > 0.0 && own_gflops > 0.0, "{p}");
+        assert!(
+            line.contains(&format!(
+                "f32 bound {own:.3} s ({cores} cores × {own_gflops:.1} GFLOP/s, f32 GEMM"
+            )),
+            "{line} vs {p}"
+        );
+        assert!(
+            line.contains(&format!("({own_ratio:.1}× the f32 bound)")),
+            "{line} vs {p}"
+        );
     }
     assert!(lines.iter().all(|l| l.contains("(f32 products)")), "{out}");
     // `--precision f64` times the f64 path against the same bound.
@@ -447,11 +462,19 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
-    assert!(
-        out.lines()
-            .any(|l| l.starts_with("5 bicycles: ") && l.contains("(f64 products)")),
-        "{out}"
-    );
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("5 bicycles: ") && l.contains("(f64 products)"))
+        .unwrap_or_else(|| panic!("{out}"));
+    // f64 products: the bound of their arithmetic is the f64 machine bound.
+    let ratio = |what: &str| -> String {
+        let end = line
+            .find(&format!("× the {what})"))
+            .unwrap_or_else(|| panic!("{line}"));
+        let start = line[..end].rfind('(').unwrap() + 1;
+        line[start..end].to_owned()
+    };
+    assert_eq!(ratio("f64 bound"), ratio("machine bound"), "{line}");
     assert_usage_error(&["bench", "--presets", "bicycles7"], &["bicycles7"]);
     assert_usage_error(&["bench", "--precision", "f8"], &["f8"]);
 }

@@ -106,6 +106,13 @@ pub struct BenchReport {
     /// [`bound_seconds`](Self::bound_seconds) it does not depend on the shapes the
     /// trainer chooses, so better batching or kernels count as progress against it.
     pub machine_bound_seconds: f64,
+    /// The best single-thread GEMM rate in the arithmetic the products run in (f32 for
+    /// f32 products: about twice the f64 rate on this hardware; [`machine`](Self::machine)
+    /// for f64), at any shape of [`MACHINE_SHAPES`] and by any linked kernel.
+    pub arithmetic: MachineGemm,
+    /// The bound of the products' own arithmetic: F / (cores · arithmetic.gflops), in
+    /// seconds (issue 26: an epoch is judged against the peak of what it computes in).
+    pub arithmetic_bound_seconds: f64,
     /// The epoch's loss (a sanity check that it did real work).
     pub loss: f64,
     /// Counters of the last epoch.
@@ -152,6 +159,19 @@ impl std::fmt::Display for BenchReport {
             self.cores,
             self.machine_bound_seconds
         )?;
+        writeln!(
+            f,
+            "{0} products: best {0} GEMM {1:.1} GFLOP/s (1 thread, {2}×{3}·{3}×{4}, {5}), {6} cores: bound {7:.3} s/epoch ({8:.1}× it)",
+            self.precision.name(),
+            self.arithmetic.gflops,
+            self.arithmetic.rows,
+            self.arithmetic.inner,
+            self.arithmetic.cols,
+            self.arithmetic.kernel,
+            self.cores,
+            self.arithmetic_bound_seconds,
+            self.arithmetic_ratio()
+        )?;
         write!(
             f,
             "bound at the trainer's shapes: {:.3} s/epoch; fraction of the GEMM bound {:.2} ({:.1}× the bound); fixed point: mean {:.1}, max {} iterations",
@@ -170,12 +190,27 @@ impl BenchReport {
         self.epoch_seconds / self.machine_bound_seconds
     }
 
-    /// One line for a preset, ending in "(N× the machine bound)".
+    /// The epoch over the bound of its own arithmetic (1 = at the bound).
+    pub fn arithmetic_ratio(&self) -> f64 {
+        self.epoch_seconds / self.arithmetic_bound_seconds
+    }
+
+    /// One line for a preset: the epoch against the bound of its own arithmetic, then
+    /// against the f64 machine bound, ending in "(N× the machine bound)".
     pub fn preset_line(&self, name: &str) -> String {
+        let arithmetic = self.precision.name();
         format!(
-            "{name}: {:.3} s/epoch ({} products); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{} by {}) ({:.1}× the machine bound)",
+            "{name}: {:.3} s/epoch ({arithmetic} products); {arithmetic} bound {:.3} s ({} cores × {:.1} GFLOP/s, {arithmetic} GEMM at {}×{}·{}×{} by {}) ({:.1}× the {arithmetic} bound); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{} by {}) ({:.1}× the machine bound)",
             self.epoch_seconds,
-            self.precision.name(),
+            self.arithmetic_bound_seconds,
+            self.cores,
+            self.arithmetic.gflops,
+            self.arithmetic.rows,
+            self.arithmetic.inner,
+            self.arithmetic.inner,
+            self.arithmetic.cols,
+            self.arithmetic.kernel,
+            self.arithmetic_ratio(),
             self.machine_bound_seconds,
             self.model_flops * 1e-9,
             self.cores,
@@ -222,11 +257,16 @@ pub const MACHINE_SHAPES: [(usize, usize); 7] = [
 /// trainer links ([`Kernel::ALL`]): the machine's rate, not only that of the kernel the
 /// f64 products happen to use.
 pub fn machine_gemm() -> MachineGemm {
+    machine_gemm_in::<f64>()
+}
+
+/// [`machine_gemm`] in the arithmetic `T` (f32 or f64).
+pub fn machine_gemm_in<T: GemmScalar + FromF64>() -> MachineGemm {
     Kernel::ALL
         .iter()
         .flat_map(|&kernel| {
             MACHINE_SHAPES.iter().map(move |&(w, c)| MachineGemm {
-                gflops: gemm_throughput_with(kernel, w, c),
+                gflops: gemm_throughput_in::<T>(kernel, w, c),
                 rows: w,
                 inner: w,
                 cols: c,
@@ -267,13 +307,40 @@ pub fn gemm_throughput(width: usize, cols: usize) -> f64 {
 
 /// [`gemm_throughput`] by a chosen kernel.
 pub fn gemm_throughput_with(kernel: Kernel, width: usize, cols: usize) -> f64 {
-    let a: Vec<f64> = (0..width * width)
-        .map(|i| ((i % 17) as f64 - 8.0) * 0.01)
+    gemm_throughput_in::<f64>(kernel, width, cols)
+}
+
+/// The scalars the benchmark's GEMM runs in, made from f64 test data.
+pub trait FromF64: Copy {
+    /// The nearest value of this type.
+    fn from_f64(x: f64) -> Self;
+}
+
+impl FromF64 for f64 {
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+}
+
+impl FromF64 for f32 {
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+}
+
+/// [`gemm_throughput_with`] in the arithmetic `T`.
+pub fn gemm_throughput_in<T: GemmScalar + FromF64>(
+    kernel: Kernel,
+    width: usize,
+    cols: usize,
+) -> f64 {
+    let a: Vec<T> = (0..width * width)
+        .map(|i| T::from_f64(((i % 17) as f64 - 8.0) * 0.01))
         .collect();
-    let b: Vec<f64> = (0..width * cols)
-        .map(|i| ((i % 13) as f64 - 6.0) * 0.01)
+    let b: Vec<T> = (0..width * cols)
+        .map(|i| T::from_f64(((i % 13) as f64 - 6.0) * 0.01))
         .collect();
-    let mut c = vec![0.0; width * cols];
+    let mut c = vec![T::from_f64(0.0); width * cols];
     let flops = 2.0 * (width * width * cols) as f64;
     let reps = ((2e8 / flops) as usize).clamp(20, 100_000);
     let mut best = f64::INFINITY;
@@ -284,10 +351,10 @@ pub fn gemm_throughput_with(kernel: Kernel, width: usize, cols: usize) -> f64 {
                 let br = MatRef::col_major(&b, width, cols)?;
                 gemm_with(
                     kernel,
-                    1.0,
+                    T::from_f64(1.0),
                     ar,
                     br,
-                    0.0,
+                    T::from_f64(0.0),
                     MatMut::col_major(&mut c, width, cols)?,
                 )
             });
@@ -367,6 +434,11 @@ pub fn bench_engine<P: TrainingProblem<f64> + Sync>(
     let machine = machine_gemm();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let machine_bound_seconds = model / (cores as f64 * machine.gflops * 1e9);
+    let arithmetic = match config.precision {
+        crate::network::Precision::F64 => machine,
+        crate::network::Precision::F32 => machine_gemm_in::<f32>(),
+    };
+    let arithmetic_bound_seconds = model / (cores as f64 * arithmetic.gflops * 1e9);
     Ok(BenchReport {
         batch: settings.batch,
         steps: problem.steps(),
@@ -385,6 +457,8 @@ pub fn bench_engine<P: TrainingProblem<f64> + Sync>(
         machine,
         cores,
         machine_bound_seconds,
+        arithmetic,
+        arithmetic_bound_seconds,
         loss: last.loss,
         counters: last.counters,
         precision: config.precision,
