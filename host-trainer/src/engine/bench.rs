@@ -431,12 +431,15 @@ pub fn bench_engine<P: TrainingProblem<f64> + Sync>(
     let gemm_gflops_batch = gemm_throughput(shape.width, settings.batch);
     let model = model_flops(shape, settings.batch, problem.steps());
     let bound_seconds = model / (workers as f64 * gemm_gflops * 1e9);
-    let machine = machine_gemm();
+    // The machine's rates do not depend on the preset: one sweep per process.
+    static MACHINE: std::sync::OnceLock<MachineGemm> = std::sync::OnceLock::new();
+    static MACHINE_F32: std::sync::OnceLock<MachineGemm> = std::sync::OnceLock::new();
+    let machine = *MACHINE.get_or_init(machine_gemm);
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let machine_bound_seconds = model / (cores as f64 * machine.gflops * 1e9);
     let arithmetic = match config.precision {
         crate::network::Precision::F64 => machine,
-        crate::network::Precision::F32 => machine_gemm_in::<f32>(),
+        crate::network::Precision::F32 => *MACHINE_F32.get_or_init(machine_gemm_in::<f32>),
     };
     let arithmetic_bound_seconds = model / (cores as f64 * arithmetic.gflops * 1e9);
     Ok(BenchReport {
