@@ -1,8 +1,19 @@
 #!/usr/bin/env bash
-# Trains the small controllers committed in tests/fixtures/regression/ and their initial
-# states with the current code and presets, then records their closed-loop figures
-# (tests/tests/regression.rs with BLESS_REGRESSION=1). Rerun only for a deliberate change
-# of the controller's results, and review what it prints and the diff before committing.
+# Writes the regression fixtures of tests/fixtures/regression/ (the small trained
+# controllers, their initial states and the optimal costs of those states) by running the
+# commands of tests/fixtures/regression/provenance.txt, which pin every flag the bytes
+# depend on and record the arithmetic (f32 products, f32 weights); then records the
+# controllers' closed-loop figures (tests/tests/regression.rs with BLESS_REGRESSION=1).
+# Rerun only for a deliberate change of the controllers' results (or of their recipe in
+# provenance.txt), and review what it prints and the diff before committing.
+#
+#   scripts/make-regression-blobs.sh           # write the fixtures, re-bless the figures
+#   scripts/make-regression-blobs.sh --check   # only compare the outputs with the committed
+#                                              # files, byte for byte (writes nothing)
+#
+# HT=path/to/host-trainer uses that binary instead of building the release one (the
+# bytes do not depend on the build profile: `cargo test -p e2e-tests --test regression`
+# reproduces them in the test profile).
 #
 # The bless step prints each state's recorded figures against the new ones and refuses
 # (nothing is written, the test fails) when any of them moves by more than the bound
@@ -19,19 +30,52 @@
 # prints if they change.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -p host-trainer
-T=./target/release/host-trainer
+check=0
+case "${1:-}" in
+  --check) check=1 ;;
+  "") ;;
+  *) echo "usage: $0 [--check]" >&2; exit 2 ;;
+esac
+if [ -z "${HT:-}" ]; then
+  cargo build --release --quiet -p host-trainer
+  HT=./target/release/host-trainer
+fi
+T=$(realpath "$HT")
 out=tests/fixtures/regression
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-$T train --problem quadrotor --epochs 60 --width 16 --depth 3 --batch 32 --val-size 16 \
-  --lr 0.01 --seed 1 --checkpoint-every 0 --quiet --out "$tmp/quadrotor"
-$T train --problem bicycles --bicycles 5 --epochs 40 --width 16 --depth 3 --batch 32 \
-  --val-size 16 --seed 1 --checkpoint-every 0 --quiet --out "$tmp/bicycles5"
-cp "$tmp/quadrotor/controller.blob" "$out/quadrotor_w16.blob"
-cp "$tmp/bicycles5/controller.blob" "$out/bicycles5_w16.blob"
-$T sample --problem quadrotor --count 8 --seed 21 --out "$out/quadrotor_states.csv"
-$T sample --problem bicycles --bicycles 5 --count 8 --seed 21 --out "$out/bicycles5_states.csv"
+# One entry per line: comments and blank lines dropped, indented lines joined to the
+# entry above (the format provenance.txt describes).
+entries=$(awk '/^#/ || /^[ \t]*$/ { next }
+               /^[ \t]/ { sub(/^[ \t]+/, ""); line = line " " $0; next }
+               { if (line != "") print line; line = $0 }
+               END { if (line != "") print line }' "$out/provenance.txt")
+names=()
+while read -r name command flags; do
+  # shellcheck disable=SC2086 # the flags are words by design
+  if [ "$command" = train ]; then
+    (cd "$tmp" && "$T" train $flags --out "$name.run" --quiet)
+    cp "$tmp/$name.run/controller.blob" "$tmp/$name"
+  else
+    (cd "$tmp" && "$T" "$command" $flags --out "$name" >/dev/null)
+  fi
+  names+=("$name")
+done <<< "$entries"
+if [ "$check" = 1 ]; then
+  status=0
+  for name in "${names[@]}"; do
+    if cmp -s "$tmp/$name" "$out/$name"; then
+      echo "$name: identical"
+    else
+      echo "$name: differs from the committed file" >&2
+      status=1
+    fi
+  done
+  exit "$status"
+fi
+for name in "${names[@]}"; do
+  cp "$tmp/$name" "$out/$name"
+done
 # --nocapture: the old-against-new table is printed even when the bless is accepted.
 BLESS_REGRESSION=1 BLESS_ALLOW_CHANGE="${BLESS_ALLOW_CHANGE:-0}" \
   cargo test -p e2e-tests --test regression -- --nocapture --test-threads 1

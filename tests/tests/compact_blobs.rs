@@ -10,7 +10,7 @@
 //! * [`compact_blobs_keep_the_f32_cost_on_the_regression_fixtures`] runs in every
 //!   `cargo test` on the small committed fixtures (`tests/fixtures/regression/*_w16.blob`):
 //!   f16 within [`F16_BOUND`] (the issue's 0.2 %) of the f32 cost on every state, int8
-//!   within [`INT8_FIXTURE_BOUND`].
+//!   within [`INT8_FIXTURE_BOUND`] (quadrotor) and [`INT8_BICYCLES_FIXTURE_BOUND`].
 //! * [`sil_accuracy_table`] (a few seconds) prints the README's table for the trained
 //!   4×128 blobs of `docs/perf/blobs/` and checks the issue's goals on them (f16 0.2 %,
 //!   int8 1 %), the ∇_zφ errors the README quotes ([`F16_GRADIENT_BOUND`],
@@ -36,10 +36,17 @@ const F16_BOUND: f64 = 2e-3;
 /// Largest accepted |J_int8 / J_f32 − 1| on any state of the issue's trained 4×128
 /// blobs (the issue's goal).
 const INT8_BOUND: f64 = 1e-2;
-/// The same for the small w16 fixtures (measured worst state: 1.83e-3 on the quadrotor
-/// fixture, 3.88e-3 on 5 bicycles), with room for another libm, not for a change of the
-/// quantization: a wrong scale or a lost row moves the cost by far more.
+/// The same for the small quadrotor w16 fixture (measured worst state: 1.83e-3), with
+/// room for another libm, not for a change of the quantization: a wrong scale or a lost
+/// row moves the cost by far more.
 const INT8_FIXTURE_BOUND: f64 = 5e-3;
+/// The same for the 5-bicycle w16 fixture: measured worst state 4.89e-2 (mean +1.48e-2)
+/// since its retraining in issue 24 (1.16 times the optimum, where the fixture before it
+/// was 4.6 times and lost 3.88e-3). The trained 16-wide bicycle networks lose 2-5 % on
+/// their worst state in int8 at every budget tried (200-400 epochs, batch 16-32), against
+/// 1 % for the trained 4×128 blob ([`INT8_BOUND`]); this bound is 1.5 times the
+/// measured figure, a guard against a broken quantization, not a quality goal.
+const INT8_BICYCLES_FIXTURE_BOUND: f64 = 7.5e-2;
 
 /// Largest accepted |J_in-place / J_dequantized − 1| on any state: the compile-time
 /// controllers that read f16 and int8 in place, in the target's arithmetic, against the
@@ -365,22 +372,24 @@ const HEADER: &str = "| problem | element | blob bytes | mean cost | mean cost /
 #[test]
 fn compact_blobs_keep_the_f32_cost_on_the_regression_fixtures() {
     let dir = workspace().join("tests/fixtures/regression");
-    for (name, blob, states) in [
+    for (name, blob, states, int8_bound) in [
         (
             "quadrotor_w16",
             "quadrotor_w16.blob",
             "quadrotor_states.csv",
+            INT8_FIXTURE_BOUND,
         ),
         (
             "bicycles5_w16",
             "bicycles5_w16.blob",
             "bicycles5_states.csv",
+            INT8_BICYCLES_FIXTURE_BOUND,
         ),
     ] {
         let rows = compare(&dir.join(blob), &dir.join(states));
         println!("{HEADER}");
         print_table(name, &rows);
-        check(name, &rows, INT8_FIXTURE_BOUND);
+        check(name, &rows, int8_bound);
     }
 }
 
@@ -518,6 +527,11 @@ fn the_readme_quotes_the_compact_blob_bounds() {
         format!(
             "is {}–{}× that of f16",
             INT8_OVER_F16_GRADIENT.0, INT8_OVER_F16_GRADIENT.1
+        ),
+        format!(
+            "int8 within {} % on the quadrotor and {} % on the 5 bicycles",
+            INT8_FIXTURE_BOUND * 100.0,
+            INT8_BICYCLES_FIXTURE_BOUND * 100.0
         ),
     ] {
         assert!(readme.contains(&quote), "README.md should say `{quote}`");

@@ -8,10 +8,20 @@
 //! another libm build, not for a behavioural change.
 //!
 //! Besides the recorded figures, every run checks that the figures are plausible: finite,
-//! and a trained controller's mean cost below that of doing nothing (u = 0 on every
-//! step, simulated by the same closed loop), with no exemption: a fixture that fails
-//! this is retrained, not listed (`bicycles5_w16`, trained before the bicycle
-//! initialisation fix, was retrained by `scripts/make-regression-blobs.sh`).
+//! and a trained controller's mean cost at most [`OPTIMALITY_BOUND`] times the mean
+//! optimal cost of the same states (`*_optimal.csv`, from `host-trainer optimal`), with
+//! no exemption: a fixture that fails this is retrained, not listed.
+//!
+//! # Provenance
+//!
+//! Every file of `tests/fixtures/regression` but the figures is written by a command of
+//! `tests/fixtures/regression/provenance.txt`, which gives every flag the bytes depend on
+//! (checked by [`the_provenance_pins_every_flag_of_its_commands`]) and states the
+//! arithmetic (f32 products, f32 weights). The `*_reproduces_from_its_provenance`
+//! tests run those commands in this process (the library behind the `host-trainer`
+//! binary, in this test profile) and require the committed files to be identical, byte
+//! for byte; they train with different thread counts, since the bytes must not depend on
+//! them.
 //!
 //! # Re-blessing
 //!
@@ -23,20 +33,21 @@
 //! the file just written run in bless mode as well. Review the printed table and the
 //! diff before committing.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use controller_core::blob::Blob;
-use controller_core::fixed_point::Termination;
-use controller_core::Problem;
 use firmware_sim::cli::{ScenarioArgs, SimulateArgs};
 use firmware_sim::commands::simulate;
-use firmware_sim::scenario::Scenario;
-use firmware_sim::sim::{ClosedLoop, Policy, StepInfo};
 use host_support::args::SolverMethod;
 use host_support::states::read_states;
 use serde_json::{json, Value};
 
 const TOL: f64 = 1e-6;
+
+/// The largest accepted ratio of a fixture controller's mean closed-loop cost to the mean
+/// optimal cost of the same states (issue 24: bounded by the optimum, not by doing
+/// nothing). Measured at the last bless: quadrotor_w16 1.144, bicycles5_w16 1.162.
+const OPTIMALITY_BOUND: f64 = 1.5;
 
 /// The largest change a re-bless accepts without `BLESS_ALLOW_CHANGE=1`: relative on
 /// each state's cost, absolute on its target error. Well above another libm's last bits,
@@ -104,54 +115,60 @@ fn load(
     (header, params, set)
 }
 
-/// Doing nothing: u = 0 on every step.
-struct ZeroControl(usize, usize);
-
-impl Policy for ZeroControl {
-    fn state_dim(&self) -> usize {
-        self.0
-    }
-    fn control_dim(&self) -> usize {
-        self.1
-    }
-    fn reset(&mut self) {}
-    fn control(&mut self, _t: f64, _z: &[f64], u: &mut [f64]) -> StepInfo {
-        u.fill(0.0);
-        StepInfo {
-            iterations: 0,
-            termination: Termination::Converged,
-            residual: 0.0,
-        }
-    }
-}
-
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     s / n as f64
 }
 
+/// The column `cost` of an `optimal` output (one row per state, in the states' order).
+fn optimal_costs(path: &Path) -> Vec<f64> {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e} (see provenance.txt)", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "cost").unwrap();
+    lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect()
+}
+
 /// Checks that hold for any sensible trained controller, recorded or not: one finite
-/// figure per state, and a mean cost below doing nothing.
+/// figure per state, no state below its optimal cost (the open-loop optimum bounds every
+/// control sequence of the same discrete problem from below, so a controller under it
+/// means that the optimal costs are not those of these states), and a mean cost at most
+/// [`OPTIMALITY_BOUND`] times the mean optimal cost.
 fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
-    let (header, _, set) = load(name, states);
+    let (_, _, set) = load(name, states);
     assert_eq!(got.len(), set.len(), "{name}: one figure per state");
     assert!(
         got.iter()
             .all(|(c, e)| c.is_finite() && *c > 0.0 && e.is_finite()),
         "{name}: non-finite or non-positive figures {got:?}"
     );
-    let model = controller_core::ProblemModel::<f64>::from_record(&header.problem).unwrap();
-    let lp = ClosedLoop::new(model, Scenario::Nominal).expect("the nominal scenario applies");
-    let mut zero = ZeroControl(model.state_dim(), model.control_dim());
-    let idle = mean(
-        set.iter()
-            .enumerate()
-            .map(|(i, z0)| lp.run(&mut zero, i, z0).unwrap().1.cost),
+    let optimal_file = states.replace("_states.csv", "_optimal.csv");
+    let optimal = optimal_costs(&fixtures().join(&optimal_file));
+    assert_eq!(
+        optimal.len(),
+        got.len(),
+        "{name}: one optimal cost per state"
     );
+    for (i, ((c, _), o)) in got.iter().zip(&optimal).enumerate() {
+        // 1e-6: the optimizer's own stopping tolerance, far below any real gap.
+        assert!(
+            *c >= o * (1.0 - 1e-6),
+            "{name} state {i}: closed-loop cost {c} below the optimal {o} of {optimal_file}"
+        );
+    }
     let trained = mean(got.iter().map(|g| g.0));
+    let best = mean(optimal.iter().copied());
+    eprintln!(
+        "{name}: mean cost {trained:.6}, {:.3} times the mean optimal cost {best:.6}",
+        trained / best
+    );
     assert!(
-        trained < idle,
-        "{name}: the controller's mean cost {trained} is not below doing nothing ({idle})"
+        trained <= OPTIMALITY_BOUND * best,
+        "{name}: the controller's mean cost {trained} is more than {OPTIMALITY_BOUND} times \
+         the mean optimal cost {best} ({optimal_file}); retrain it (provenance.txt)"
     );
 }
 
@@ -364,4 +381,255 @@ fn bicycles_nominal_costs_match_the_trainers_evaluation() {
             "state {i}: SIL cost {a} vs eval {b} (relative {rel:.2e})"
         );
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Provenance: the fixtures reproduce from the commands of provenance.txt
+// ---------------------------------------------------------------------------------------
+
+/// One entry of `provenance.txt`: the file it writes and the `host-trainer` arguments
+/// (subcommand first) that write it.
+struct Recipe {
+    file: String,
+    args: Vec<String>,
+}
+
+/// The entries of `provenance.txt`, in order (`#` comments and blank lines dropped,
+/// indented lines continuing the entry above; the format that
+/// `scripts/make-regression-blobs.sh` reads too).
+fn provenance() -> Vec<Recipe> {
+    let text = std::fs::read_to_string(fixtures().join("provenance.txt")).unwrap();
+    let mut entries: Vec<Vec<String>> = Vec::new();
+    for line in text.lines() {
+        if line.starts_with('#') || line.trim().is_empty() {
+            continue;
+        }
+        let words = line.split_whitespace().map(str::to_owned);
+        match entries.last_mut() {
+            Some(entry) if line.starts_with([' ', '\t']) => entry.extend(words),
+            _ => entries.push(words.collect()),
+        }
+    }
+    entries
+        .into_iter()
+        .map(|mut words| Recipe {
+            file: words.remove(0),
+            args: words,
+        })
+        .collect()
+}
+
+/// Runs `recipe` in this process into `dir`, as the script runs it in the outputs'
+/// directory: arguments that name an earlier entry's file are that file in `dir`.
+fn make(recipe: &Recipe, dir: &Path, earlier: &[String]) {
+    let mut args: Vec<std::ffi::OsString> = vec!["host-trainer".into()];
+    for a in &recipe.args {
+        args.push(if earlier.contains(a) {
+            dir.join(a).into()
+        } else {
+            a.into()
+        });
+    }
+    let train = recipe.args[0] == "train";
+    let out = dir.join(if train {
+        format!("{}.run", recipe.file)
+    } else {
+        recipe.file.clone()
+    });
+    args.extend(["--out".into(), out.clone().into()]);
+    if train {
+        args.push("--quiet".into());
+    }
+    host_trainer::app::main_from(args)
+        .unwrap_or_else(|e| panic!("{}: the command of provenance.txt failed: {e}", recipe.file));
+    if train {
+        std::fs::copy(out.join("controller.blob"), dir.join(&recipe.file)).unwrap();
+    }
+}
+
+/// Writes `file` into a temporary directory with its command of `provenance.txt` (and
+/// the earlier entries it reads, the states), on a pool of `threads` worker threads, and
+/// requires each file made to equal the committed one, byte for byte.
+fn reproduce(file: &str, threads: usize) {
+    let dir = tempfile::tempdir().unwrap();
+    let recipes = provenance();
+    let target = recipes
+        .iter()
+        .position(|r| r.file == file)
+        .unwrap_or_else(|| panic!("provenance.txt has no entry for {file}"));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let mut made = Vec::new();
+    for (i, r) in recipes.iter().enumerate().take(target + 1) {
+        if i != target && !recipes[target].args.contains(&r.file) {
+            continue;
+        }
+        let start = std::time::Instant::now();
+        pool.install(|| make(r, dir.path(), &made));
+        eprintln!(
+            "{}: made in {:.1} s on {threads} threads",
+            r.file,
+            start.elapsed().as_secs_f64()
+        );
+        made.push(r.file.clone());
+    }
+    for file in &made {
+        let new = std::fs::read(dir.path().join(file)).unwrap();
+        let committed = std::fs::read(fixtures().join(file)).unwrap();
+        let first = new.iter().zip(&committed).position(|(a, b)| a != b);
+        assert!(
+            new == committed,
+            "{file}: the command of provenance.txt writes other bytes than the committed file \
+             ({} against {} bytes, first difference at byte {first:?}); if the change is \
+             deliberate, run scripts/make-regression-blobs.sh",
+            new.len(),
+            committed.len()
+        );
+    }
+}
+
+// One test per file, so that they run side by side. The committed files were made by
+// the release binary on two worker threads; the trainings here run on one, the optimal
+// solves (parallel over the states) on three.
+
+#[test]
+fn quadrotor_blob_reproduces_from_its_provenance() {
+    reproduce("quadrotor_w16.blob", 1);
+}
+
+#[test]
+fn quadrotor_optimum_reproduces_from_its_provenance() {
+    reproduce("quadrotor_optimal.csv", 3);
+}
+
+#[test]
+fn bicycles5_blob_reproduces_from_its_provenance() {
+    reproduce("bicycles5_w16.blob", 1);
+}
+
+#[test]
+fn bicycles5_optimum_reproduces_from_its_provenance() {
+    reproduce("bicycles5_optimal.csv", 3);
+}
+
+/// Every entry of `provenance.txt` is reproduced by one of the tests above.
+#[test]
+fn every_fixture_of_the_provenance_is_reproduced() {
+    let reproduced = [
+        "quadrotor_w16.blob",
+        "quadrotor_optimal.csv",
+        "bicycles5_w16.blob",
+        "bicycles5_optimal.csv",
+    ];
+    let recipes = provenance();
+    for r in &recipes {
+        let read_by = |f: &str| {
+            recipes
+                .iter()
+                .any(|t| t.file == f && t.args.contains(&r.file))
+        };
+        assert!(
+            reproduced.contains(&r.file.as_str()) || reproduced.iter().any(|f| read_by(f)),
+            "{}: add a test that reproduces it",
+            r.file
+        );
+    }
+    // Every committed file but the recorded figures and this list comes from there.
+    for entry in std::fs::read_dir(fixtures()).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
+        assert!(
+            name.ends_with(".sil.json")
+                || name == "provenance.txt"
+                || recipes.iter().any(|r| r.file == name),
+            "{name}: not written by a command of provenance.txt"
+        );
+    }
+}
+
+/// The flags of a command that `provenance.txt` need not give (every other flag that
+/// takes a value must be given), and when: `None` always, `Some(words)` unless one of
+/// those words is given (the flags that apply only to other modes, schedules or
+/// problems; the command refuses them here).
+const UNPINNED: &[(&str, Option<&[&str]>, &str)] = &[
+    ("out", None, "the runner gives it"),
+    (
+        "threads",
+        None,
+        "the bytes do not depend on it (the reproduce tests use 1 and 3 threads, the committed files 2)",
+    ),
+    ("constants", None, "registered problems only"),
+    (
+        "weights",
+        None,
+        "optimal: the reference must not start from the controller it judges",
+    ),
+    ("bicycles", Some(&["bicycles"]), "the bicycles only"),
+    ("unroll-k", Some(&["unrolled", "jfb-k"]), "--mode unrolled and jfb-k only"),
+    ("damping", Some(&["implicit"]), "--mode implicit only"),
+    ("plateau-factor", Some(&["plateau"]), "--scheduler plateau only"),
+    ("plateau-patience", Some(&["plateau"]), "--scheduler plateau only"),
+    (
+        "min-lr",
+        Some(&["plateau", "cosine", "warm-restarts"]),
+        "not with --scheduler constant",
+    ),
+    ("restart-period", Some(&["warm-restarts"]), "--scheduler warm-restarts only"),
+    ("restart-mult", Some(&["warm-restarts"]), "--scheduler warm-restarts only"),
+];
+
+/// Every flag that takes a value, of every command of `provenance.txt`, is given there
+/// (but those of [`UNPINNED`]): a preset or a default that changes cannot change the
+/// fixtures, and a flag added to `train` later fails here until the provenance gives it.
+/// The problem constants of the other problem are refused by the commands, so only the
+/// recipe's own problem's are required.
+#[test]
+fn the_provenance_pins_every_flag_of_its_commands() {
+    let cli = <host_trainer::cli::Cli as clap::CommandFactory>::command();
+    let mut checked = 0;
+    for r in provenance() {
+        let sub = cli
+            .find_subcommand(&r.args[0])
+            .unwrap_or_else(|| panic!("{}: no subcommand {}", r.file, r.args[0]));
+        let given = |long: &str| {
+            r.args
+                .iter()
+                .any(|a| a == &format!("--{long}") || a.starts_with(&format!("--{long}=")))
+        };
+        let problem = r
+            .args
+            .iter()
+            .position(|a| a == "--problem")
+            .map(|i| r.args[i + 1].as_str());
+        for arg in sub.get_arguments() {
+            let Some(long) = arg.get_long() else { continue };
+            if !arg.get_action().takes_values() {
+                continue; // switches (--quiet, --resume, --help) change no bytes
+            }
+            let other_problem = match arg.get_help_heading() {
+                Some("Quadrotor constants") => problem != Some("quadrotor"),
+                Some("Bicycle constants") => problem != Some("bicycles"),
+                _ => false,
+            };
+            let exempt = UNPINNED.iter().any(|(name, unless, _)| {
+                *name == long
+                    && unless
+                        .is_none_or(|words| !words.iter().any(|w| r.args.iter().any(|a| a == w)))
+            });
+            if other_problem || exempt {
+                continue;
+            }
+            assert!(
+                given(long),
+                "{}: provenance.txt does not give --{long} to `{}`; pin it (its default may \
+                 change) or list it in UNPINNED with the reason",
+                r.file,
+                r.args[0]
+            );
+            checked += 1;
+        }
+    }
+    // Six commands with 13 to 53 pinned flags each.
+    assert!(checked > 100, "only {checked} flags checked");
 }
