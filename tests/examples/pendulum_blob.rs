@@ -7,7 +7,9 @@
 //! It trains exactly as the pendulum's own test does, through the library only
 //! (host-trainer's engine and Adam, JFB): network 16 wide, 2 layers, rank 3, 200 Adam
 //! steps (learning rate 1e-2) on 64 states drawn from the problem's initial
-//! distribution, seed 4; then encodes the f32 weights with the problem's record.
+//! distribution, seed 4, with f64 products; then encodes the f32 weights (element f32)
+//! with the problem's record. `tests/tests/blob_fixtures.rs` runs the same function and
+//! requires the committed file to be identical, byte for byte.
 //!
 //! ```sh
 //! cargo run -p e2e-tests --example pendulum_blob -- tests/fixtures/pendulum_w16.blob
@@ -15,8 +17,12 @@
 
 use controller_core::autodiff::PrimalProblem;
 use controller_core::blob::{encode, BlobHeader, GradientMode as BlobMode, Provenance};
+use controller_core::fixed_point::Method;
 use controller_core::{FixedPointSettings, NetworkShape};
-use host_trainer::engine::{initial_parameters, Engine, EngineConfig, GradientMode, InitConfig};
+use host_trainer::engine::{
+    initial_parameters, Engine, EngineConfig, GradientMode, InitConfig, Penalties, WarmStart,
+};
+use host_trainer::network::Precision;
 use host_trainer::optim::Adam;
 use pendulum_example::{problem, Pendulum};
 use rand::{Rng, SeedableRng};
@@ -66,14 +72,25 @@ fn states(count: usize, seed: u64) -> Vec<f64> {
         .collect()
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = std::env::args()
-        .nth(1)
-        .ok_or("usage: pendulum_blob OUT.blob")?;
+/// The blob's bytes and the final training loss: the whole recipe above, deterministic
+/// (tests/tests/blob_fixtures.rs requires the committed file to equal these bytes).
+pub fn pendulum_blob() -> Result<(Vec<u8>, f64), Box<dyn std::error::Error>> {
     let pendulum = problem::<f64>();
     let train = states(BATCH, 2);
     let mut params = initial_parameters(SHAPE, SEED, InitConfig::SMALL_GRADIENT)?;
-    let config = EngineConfig::new(GradientMode::Jfb, solver());
+    // Every setting spelled out (not EngineConfig::new's defaults, which may change):
+    // f64 products, the gradient iteration from u = 0, one chunk of 25 samples after
+    // another, no penalties.
+    let config = EngineConfig {
+        mode: GradientMode::Jfb,
+        fixed_point: solver(),
+        warm_start: WarmStart::Zero,
+        method: Method::Gradient,
+        chunk_size: 25,
+        penalties: Penalties::default(),
+        damping: 0.0,
+        precision: Precision::F64,
+    };
     let mut adam = Adam::new(params.len(), 1e-2);
     let mut loss = f64::NAN;
     for _ in 0..EPOCHS {
@@ -89,7 +106,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let header = BlobHeader::new(pendulum, SHAPE, solver(), provenance)?;
     let weights: Vec<f32> = params.iter().map(|&x| x as f32).collect();
-    std::fs::write(&out, encode(&header, &weights)?)?;
+    Ok((encode(&header, &weights)?, loss))
+}
+
+#[allow(dead_code)] // tests/tests/blob_fixtures.rs includes this file for pendulum_blob()
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let out = std::env::args()
+        .nth(1)
+        .ok_or("usage: pendulum_blob OUT.blob")?;
+    let (bytes, loss) = pendulum_blob()?;
+    std::fs::write(&out, bytes)?;
     println!(
         "{out}: pendulum, {EPOCHS} Adam steps on {BATCH} states, final training loss {loss:.6}"
     );

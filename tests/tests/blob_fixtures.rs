@@ -22,6 +22,11 @@ use controller_core::{
 };
 use host_trainer::export::{weights_to_json, write_blob};
 
+// The generator of tests/fixtures/pendulum_w16.blob (a trained controller of the user
+// problem of examples/pendulum), shared with its example binary.
+#[path = "../examples/pendulum_blob.rs"]
+mod pendulum_blob;
+
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
@@ -175,6 +180,28 @@ fn fixtures_are_up_to_date() {
             json_path.display()
         );
     }
+}
+
+/// `tests/fixtures/pendulum_w16.blob` is what its generator writes, byte for byte: 200
+/// Adam steps of the pendulum with every engine setting given (f64 products, f32
+/// weights; `tests/examples/pendulum_blob.rs`). CI's PIL step and
+/// docs/perf/pil/pendulum_w16.json measure this file.
+#[test]
+fn pendulum_fixture_reproduces_from_its_generator() {
+    let start = std::time::Instant::now();
+    let (bytes, loss) = pendulum_blob::pendulum_blob().unwrap();
+    eprintln!(
+        "pendulum_w16.blob: trained in {:.1} s, final loss {loss}",
+        start.elapsed().as_secs_f64()
+    );
+    let path = workspace().join("tests/fixtures/pendulum_w16.blob");
+    assert!(
+        std::fs::read(&path).unwrap() == bytes,
+        "{}: tests/examples/pendulum_blob.rs writes other bytes; if deliberate, run \
+         cargo run -p e2e-tests --example pendulum_blob -- tests/fixtures/pendulum_w16.blob \
+         and re-measure docs/perf/pil/pendulum_w16.json",
+        path.display()
+    );
 }
 
 /// The Python reader against the Rust decoder on every fixture in every element type
