@@ -1,14 +1,43 @@
 #!/usr/bin/env bash
 # Writes the compact PIL fixtures docs/perf/blobs/*_{f16,i8}.blob from the f32 ones
 # (same header, weights rounded to binary16 / quantized per row to int8), with
-# `host-trainer export --blob`: the quadrotor 4x128 and the trained 5- and 20-bicycle
-# controllers.
+# `host-trainer export --blob SRC --element f16|int8` (its only flags; the bytes depend on
+# nothing else): the quadrotor 4x128 and the trained 5- and 20-bicycle controllers.
+# docs/perf/blobs/provenance.md says how the f32 blobs were trained (their arithmetic).
+#
+#   scripts/make-compact-blobs.sh           # write them
+#   scripts/make-compact-blobs.sh --check   # compare with the committed files, byte for
+#                                           # byte (writes nothing; CI runs this)
+#
+# HT=path/to/host-trainer uses that binary instead of building the release one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release --quiet -p host-trainer
+check=0
+case "${1:-}" in
+  --check) check=1 ;;
+  "") ;;
+  *) echo "usage: $0 [--check]" >&2; exit 2 ;;
+esac
+if [ -z "${HT:-}" ]; then
+  cargo build --release --quiet -p host-trainer
+  HT=./target/release/host-trainer
+fi
+dir=docs/perf/blobs
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+status=0
 for src in quadrotor_4x128 bicycles5_trained_4x128 bicycles20_trained_4x128; do
-  ./target/release/host-trainer export --blob "docs/perf/blobs/$src.blob" --element f16 \
-    --out "docs/perf/blobs/${src}_f16.blob"
-  ./target/release/host-trainer export --blob "docs/perf/blobs/$src.blob" --element int8 \
-    --out "docs/perf/blobs/${src}_i8.blob"
+  for element in f16 int8; do
+    file="${src}_${element/int8/i8}.blob"
+    "$HT" export --blob "$dir/$src.blob" --element "$element" --out "$tmp/$file" --quiet
+    if [ "$check" = 0 ]; then
+      cp "$tmp/$file" "$dir/$file"
+    elif cmp -s "$tmp/$file" "$dir/$file"; then
+      echo "$file: identical"
+    else
+      echo "$file: differs from the committed file (scripts/make-compact-blobs.sh writes it)" >&2
+      status=1
+    fi
+  done
 done
+exit "$status"
