@@ -30,16 +30,8 @@
 # prints if they change.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-check=0
-case "${1:-}" in
-  --check) check=1 ;;
-  "") ;;
-  *) echo "usage: $0 [--check]" >&2; exit 2 ;;
-esac
-if [ -z "${HT:-}" ]; then
-  cargo build --release --quiet -p host-trainer
-  HT=./target/release/host-trainer
-fi
+# shellcheck source=scripts/fixture-args.sh
+. scripts/fixture-args.sh
 T=$(realpath "$HT")
 out=tests/fixtures/regression
 tmp=$(mktemp -d)
