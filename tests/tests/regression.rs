@@ -153,7 +153,9 @@ fn check_plausible(name: &str, states: &str, got: &[(f64, f64)]) {
         "{name}: one optimal cost per state"
     );
     for (i, ((c, _), o)) in got.iter().zip(&optimal).enumerate() {
-        // 1e-6: the optimizer's own stopping tolerance, far below any real gap.
+        // 1e-6 relative: room for an optimum found slightly short (the solver stops at a
+        // projected-gradient norm of 1e-8), far below the closest state's real gap
+        // (4.9 % on the quadrotor at the last bless).
         assert!(
             *c >= o * (1.0 - 1e-6),
             "{name} state {i}: closed-loop cost {c} below the optimal {o} of {optimal_file}"
