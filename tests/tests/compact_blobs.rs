@@ -168,13 +168,16 @@ fn in_place_costs(bytes: &[u8], states: &Path) -> Vec<f64> {
         }};
     }
     let quad = matches!(model, controller_core::ProblemModel::Quadrotor(_));
-    match (quad, blob.element()) {
-        (true, ElementType::F32Le) => run!(QuadrotorController, 12, 4),
-        (true, ElementType::F16Le) => run!(QuadrotorControllerF16, 12, 4),
-        (true, ElementType::I8RowScaled) => run!(QuadrotorControllerI8, 12, 4),
-        (false, ElementType::F32Le) => run!(Bicycles5Controller, 20, 10),
-        (false, ElementType::F16Le) => run!(Bicycles5ControllerF16, 20, 10),
-        (false, ElementType::I8RowScaled) => run!(Bicycles5ControllerI8, 20, 10),
+    match (quad, model.state_dim(), blob.element()) {
+        (true, _, ElementType::F32Le) => run!(QuadrotorController, 12, 4),
+        (true, _, ElementType::F16Le) => run!(QuadrotorControllerF16, 12, 4),
+        (true, _, ElementType::I8RowScaled) => run!(QuadrotorControllerI8, 12, 4),
+        (false, 80, ElementType::F32Le) => run!(Bicycles20Controller, 80, 40),
+        (false, 80, ElementType::F16Le) => run!(Bicycles20ControllerF16, 80, 40),
+        (false, 80, ElementType::I8RowScaled) => run!(Bicycles20ControllerI8, 80, 40),
+        (false, _, ElementType::F32Le) => run!(Bicycles5Controller, 20, 10),
+        (false, _, ElementType::F16Le) => run!(Bicycles5ControllerF16, 20, 10),
+        (false, _, ElementType::I8RowScaled) => run!(Bicycles5ControllerI8, 20, 10),
     }
 }
 
@@ -279,6 +282,15 @@ fn median(v: &[f64]) -> f64 {
 
 fn max(v: &[f64]) -> f64 {
     v.iter().copied().fold(0.0, f64::max)
+}
+
+/// The largest |a_i / b_i − 1| over the states.
+fn worst(a: &[f64], b: &[f64]) -> f64 {
+    max(&a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x / y - 1.0).abs())
+        .collect::<Vec<_>>())
 }
 
 /// The f32 blob at `blob` and its f16 and int8 conversions, on the states at `states`.
@@ -451,13 +463,6 @@ fn sil_accuracy_table() {
             let bytes = controller_core::blob::AlignedBytes::from(convert(&f32_bytes, element));
             let got = in_place_costs(&bytes, &states);
             let sil = closed_loop(&bytes, &states).costs;
-            let worst = |a: &[f64], b: &[f64]| {
-                max(&a
-                    .iter()
-                    .zip(b)
-                    .map(|(x, y)| (x / y - 1.0).abs())
-                    .collect::<Vec<_>>())
-            };
             let (vs_f32, vs_sil) = (worst(&got, &reference), worst(&got, &sil));
             println!(
                 "| {name} | {element} | {:+.2e} | {vs_f32:.2e} | {vs_sil:.2e} |",
@@ -487,6 +492,70 @@ fn sil_accuracy_table() {
         }
     }
     println!("in place against dequantized: worst state {worst_in_place:.2e} (bound {IN_PLACE_COST_BOUND:e}); int8 {worst_in_place_i8:.2e} (bound {INT8_IN_PLACE_COST_BOUND:e})");
+}
+
+/// Issue 28's accuracy measure for the 20-bicycle controller, in the arithmetic that
+/// ships: the committed f32, f16 and int8 blobs of docs/perf/blobs (what the PIL and lean
+/// images embed) under the compile-time controllers that read their weights in place, as
+/// the target does (int8: int16 activations, exact i32 sums), from 30 held-out states
+/// (`host-trainer sample --problem bicycles --bicycles 20 --count 30 --seed 515151`, a seed
+/// no training run uses). f16 within [`F16_BOUND`] and int8 within [`INT8_BOUND`] of the
+/// f32 controller's cost on every state; each within its bound of the dequantized SIL run
+/// of the same blob.
+#[test]
+fn twenty_bicycles_in_deployed_arithmetic_keep_the_f32_cost() {
+    let blobs = workspace().join("docs/perf/blobs");
+    let dir = tempfile::tempdir().unwrap();
+    let states = dir.path().join("held_out.csv");
+    let model =
+        controller_core::ProblemModel::Bicycles(controller_core::models::Bicycles::<f64>::new(20));
+    let n = model.state_dim();
+    let (mut mean_z, mut std_z) = (vec![0.0; n], vec![0.0; n]);
+    model.initial_mean(&mut mean_z).unwrap();
+    model.initial_std(&mut std_z).unwrap();
+    let set = host_support::states::sample_states(&mean_z, &std_z, 30, 515_151).unwrap();
+    host_support::states::write_states(&states, &set).unwrap();
+    let cost = |file: &str| {
+        let bytes =
+            controller_core::blob::AlignedBytes::from(std::fs::read(blobs.join(file)).unwrap());
+        (
+            in_place_costs(&bytes, &states),
+            closed_loop(&bytes, &states).costs,
+        )
+    };
+    let (reference, reference_sil) = cost("bicycles20_trained_4x128.blob");
+    assert!(worst(&reference, &reference_sil) <= 1e-6);
+    println!("| 20 bicycles | element | in-place mean cost | vs f32 (mean) | worst state vs f32 | worst state vs dequantized SIL |\n|---|---|---:|---:|---:|---:|");
+    for (file, element, bound, sil_bound) in [
+        (
+            "bicycles20_trained_4x128_f16.blob",
+            "f16",
+            F16_BOUND,
+            IN_PLACE_COST_BOUND,
+        ),
+        (
+            "bicycles20_trained_4x128_i8.blob",
+            "int8",
+            INT8_BOUND,
+            INT8_IN_PLACE_COST_BOUND,
+        ),
+    ] {
+        let (got, sil) = cost(file);
+        let (vs_f32, vs_sil) = (worst(&got, &reference), worst(&got, &sil));
+        println!(
+            "| 20 bicycles | {element} | {:.6} | {:+.2e} | {vs_f32:.2e} | {vs_sil:.2e} |",
+            mean(&got),
+            mean(&got) / mean(&reference) - 1.0
+        );
+        assert!(
+            vs_f32 <= bound,
+            "{element}: {vs_f32:e} off f32 (bound {bound:e})"
+        );
+        assert!(
+            vs_sil <= sil_bound,
+            "{element}: {vs_sil:e} off its SIL run (bound {sil_bound:e})"
+        );
+    }
 }
 
 /// The trained blobs' ∇_zφ errors against the bounds README.md quotes: every point
