@@ -173,9 +173,16 @@ pub const BICYCLES: Limit = Limit {
     what: "the number of bicycles N",
     min: 1.0,
     max: 1000.0,
-    reason:
-        "the interaction cost is O(N²) per step and the state has 4N entries; the paper uses 5 \
-             and 20, the scaling study 100",
+    reason: "the state has 4N entries and the interaction's cell list holds 1024 bicycles; the \
+             paper uses 5 and 20, the scaling study 100 and 1000",
+};
+
+/// K, the number of circles the bicycles are shared out over.
+pub const CIRCLES: Limit = Limit {
+    what: "the number of circles K of the bicycle layout",
+    min: 1.0,
+    max: 1000.0,
+    reason: "at most one circle per bicycle (N ≤ 1000); the presets use 1",
 };
 
 /// n, the state dimension of any problem.

@@ -356,6 +356,14 @@ pub struct ConstantSpec {
     /// The accepted values: finite and in `[domain.min, domain.max]` (the limit's reason
     /// says why).
     pub domain: Limit,
+    /// For a constant added to a problem after blobs of it were written: the value a
+    /// record without the constant stands for. A record may then omit the constant, and
+    /// [`RecordedProblem::to_record`] omits it when the problem has exactly this value,
+    /// so the records (and blobs) of problems that do not use the new constant keep
+    /// their bytes, and old blobs decode to the problem they were written for. `None`
+    /// (every constant of [`real`](Self::real) and [`count`](Self::count)): the
+    /// constant is required.
+    pub absent: Option<f64>,
 }
 
 impl ConstantSpec {
@@ -367,6 +375,7 @@ impl ConstantSpec {
             default,
             kind: ConstantKind::Real,
             domain,
+            absent: None,
         }
     }
 
@@ -378,6 +387,16 @@ impl ConstantSpec {
             default,
             kind: ConstantKind::Count,
             domain,
+            absent: None,
+        }
+    }
+
+    /// The same constant, optional in records: a record without it stands for `value`,
+    /// and a problem with exactly `value` writes none ([`absent`](Self::absent)).
+    pub const fn absent_means(self, value: f64) -> Self {
+        Self {
+            absent: Some(value),
+            ..self
         }
     }
 
@@ -474,7 +493,12 @@ pub struct ConstantValues<'r> {
 
 impl ConstantValues<'_> {
     fn lookup(&self, name: &'static str) -> Result<f64, RecordError> {
-        self.record.get(name).ok_or_else(|| {
+        let absent = self
+            .specs
+            .iter()
+            .find(|s| s.name == name)
+            .and_then(|s| s.absent);
+        self.record.get(name).or(absent).ok_or_else(|| {
             let constant = Name::new(name).unwrap_or(self.record.name);
             self.record.fault(constant, f64::NAN, RecordFault::Missing)
         })
@@ -549,6 +573,9 @@ pub trait RecordedProblem<S: Real>: Sized {
         for spec in Self::CONSTANTS {
             let constant = Name::new(spec.name).map_err(|_| invalid_spec())?;
             let value = self.constant(spec.name).unwrap_or(f64::NAN);
+            if spec.absent == Some(value) {
+                continue;
+            }
             let fault = if self.constant(spec.name).is_none() {
                 Err(RecordFault::Missing)
             } else {
@@ -571,7 +598,8 @@ fn problem_name<S: Real, P: RecordedProblem<S>>() -> Result<Name, RecordError> {
 }
 
 /// Checks a record's constants against a table: every constant known and in its
-/// domain, every constant of the table present.
+/// domain, every constant of the table present (but those with an
+/// [`absent`](ConstantSpec::absent) value).
 pub fn check_constants(
     record: &ProblemRecord,
     specs: &'static [ConstantSpec],
@@ -585,7 +613,7 @@ pub fn check_constants(
             .map_err(|fault| record.fault(c.name, c.value, fault))?;
     }
     for spec in specs {
-        if record.get(spec.name).is_none() {
+        if record.get(spec.name).is_none() && spec.absent.is_none() {
             let constant = Name::new(spec.name).map_err(|_| invalid_spec())?;
             return Err(record.fault(constant, f64::NAN, RecordFault::Missing));
         }

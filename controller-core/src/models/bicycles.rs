@@ -17,7 +17,12 @@
 //! Layout "circle swap": start `s_i = R(cos θ_i, sin θ_i)`, `θ_i = 2πi/N`, goal
 //! `g_i = R(cos(θ_i + π + π/(4N)), sin(θ_i + π + π/(4N)))`; the reference moves on the
 //! straight line from `s_i` to `g_i` at constant speed `‖g_i − s_i‖/T` with heading
-//! `atan2(g_i − s_i)`.
+//! `atan2(g_i − s_i)`. Beyond [`BICYCLES_PER_CIRCLE`] bicycles the swap is tiled: the
+//! bicycles are shared out over `circles` circles of radius R on a square grid (pitch
+//! 2R + 2r), each a circle swap of its own ([`Bicycles::lane`]).
+//!
+//! The interaction sum runs over all pairs up to [`ALL_PAIRS_MAX_COUNT`] bicycles and
+//! over a cell list beyond ([`PairSum`]), so its cost is linear in N at a fixed density.
 //!
 //! The number of bicycles is a run-time field, so the trainer and the simulator take
 //! any N; the layout is recomputed from `i` and `N` where it is needed (a few
@@ -34,6 +39,45 @@ use crate::scalar::Real;
 pub const BICYCLE_STATE_DIM: usize = 4;
 /// Control entries per bicycle: (δ, a).
 pub const BICYCLE_CONTROL_DIM: usize = 2;
+
+/// The most bicycles [`Bicycles::new`] puts on one circle: N ≤ 20 keep the single circle
+/// of the paper's presets; beyond, `circles = ⌈N/20⌉`. At R = 2 a circle of 20 starts its
+/// neighbours 2R sin(π/20) = 0.63 apart, above 2r = 0.5.
+pub const BICYCLES_PER_CIRCLE: usize = 20;
+
+/// Up to this many bicycles the interaction sum runs over all pairs in index order (the
+/// bits of the 5- and 20-bicycle presets); beyond, over a cell list ([`PairSum`]).
+pub const ALL_PAIRS_MAX_COUNT: usize = 32;
+
+/// Pairs at a squared distance of at least `CUTOFF_EXPONENT · 2r²` are left out of the
+/// cell-list sum: their kernel exp(−d²/(2r²)) is below e⁻⁴⁰ = 4.2e-18, and their
+/// gradient factor e·d/r² below 3.8e-17/r, against 1 and e^(−1/2)/r = 0.61/r at the
+/// closest pairs: below 1e-16 relative to the largest term in both.
+pub const CUTOFF_EXPONENT: f64 = 40.0;
+
+/// How [`Bicycles::interaction`] visits the pairs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PairSum {
+    /// Every pair i < j in index order: O(N²).
+    AllPairs,
+    /// The pairs in neighbouring cells of side d_c = r √(2 · [`CUTOFF_EXPONENT`]),
+    /// found by sorting the bicycles by cell (fixed storage of [`CELL_LIST_CAPACITY`]
+    /// entries on the stack, no allocation): O(N log N) for the sort and O(N) pairs at a
+    /// bounded density. Pairs at d ≥ d_c are left out; for a state with a position
+    /// that is not finite or beyond 2¹⁹ d_c from the origin, or more bicycles than the
+    /// capacity, the sum falls back to all pairs.
+    Cells,
+}
+
+/// The most bicycles the cell list holds (its stack storage: 8 bytes each, 8 KiB).
+pub const CELL_LIST_CAPACITY: usize = 1 << CELL_INDEX_BITS;
+const CELL_INDEX_BITS: u32 = 10;
+/// Bits per cell coordinate in a sort key (offset by 2^(bits − 1), so |cell| < 2¹⁹
+/// never wraps when a neighbour's coordinate is formed).
+const CELL_COORD_BITS: u32 = 21;
+const CELL_COORD_MAX: f64 = (1u64 << (CELL_COORD_BITS - 2)) as f64;
+// The trainer's limit on N must fit the cell list (else it would fall back to all pairs).
+const _: () = assert!(limits::BICYCLES.max as usize <= CELL_LIST_CAPACITY);
 
 /// The multi-bicycle problem; every constant of docs/problems.md is a field with that
 /// default (N = 5).
@@ -64,6 +108,17 @@ pub struct Bicycles<S> {
     pub horizon: S,
     /// Time steps nt (default 60).
     pub steps: usize,
+    /// Number of circles the bicycles are shared out over (1: the single circle swap of
+    /// the paper's presets; [`Bicycles::new`] takes ⌈N/20⌉). Records omit it when it is
+    /// 1, so blobs written before it existed decode to the single circle. The serde
+    /// form (the problem of blob format version 1, which predates it) leaves it out and
+    /// reads 1.
+    #[serde(skip, default = "one_circle")]
+    pub circles: usize,
+}
+
+fn one_circle() -> usize {
+    1
 }
 
 impl<S: Real> Default for Bicycles<S> {
@@ -115,6 +170,7 @@ impl<S: Real> Bicycles<S> {
             initial_std: S::from_f64(0.05),
             horizon: S::from_f64(4.0),
             steps: 60,
+            circles: count.div_ceil(BICYCLES_PER_CIRCLE).max(1),
         }
     }
 
@@ -134,12 +190,67 @@ impl<S: Real> Bicycles<S> {
             initial_std: c(self.initial_std),
             horizon: c(self.horizon),
             steps: self.steps,
+            circles: self.circles,
         }
     }
 
     /// Start, goal and reference of bicycle `i` (any `i`; meaningful for `i < N`).
+    ///
+    /// With one circle, the circle swap about the origin. With K = `circles` > 1, the
+    /// N bicycles are shared out in index order, the first N mod K circles taking
+    /// ⌊N/K⌋ + 1 and the others ⌊N/K⌋; circle k, at column k mod c and row ⌊k/c⌋ of a
+    /// grid of c = ⌈√K⌉ columns and pitch P = 2|R| + 2r centred on the origin, holds a
+    /// circle swap of its n_k bicycles about its centre.
     pub fn lane(&self, i: usize) -> Lane<S> {
-        let n = S::from_usize(self.count.max(1));
+        if self.circles <= 1 {
+            return self.swap_lane(i, self.count);
+        }
+        let (k, j, size) = self.seat(i);
+        let [cx, cy] = self.circle_centre(k);
+        let lane = self.swap_lane(j, size);
+        Lane {
+            start: [cx + lane.start[0], cy + lane.start[1]],
+            goal: [cx + lane.goal[0], cy + lane.goal[1]],
+            ..lane
+        }
+    }
+
+    /// Which circle bicycle `i` is on, its index there and that circle's size.
+    fn seat(&self, i: usize) -> (usize, usize, usize) {
+        let circles = self.circles.max(1);
+        let base = self.count / circles;
+        let rem = self.count % circles;
+        let big = rem * (base + 1);
+        if i < big {
+            (i / (base + 1), i % (base + 1), base + 1)
+        } else {
+            let rest = i - big;
+            match (rest.checked_div(base), rest.checked_rem(base)) {
+                (Some(k), Some(j)) => (rem + k, j, base),
+                // No circle holds ⌊N/K⌋ = 0 bicycles beyond the first N mod K = N.
+                _ => (rem, rest, 1),
+            }
+        }
+    }
+
+    /// The centre of circle `k` on the grid.
+    fn circle_centre(&self, k: usize) -> [S; 2] {
+        let circles = self.circles.max(1);
+        let mut cols = 1;
+        while cols * cols < circles {
+            cols += 1;
+        }
+        let rows = circles.div_ceil(cols);
+        let pitch = S::TWO * (self.radius.abs() + self.interaction_radius);
+        let at = |index: usize, of: usize| {
+            (S::from_usize(index) - S::from_usize(of - 1) * S::HALF) * pitch
+        };
+        [at(k % cols, cols), at(k / cols, rows)]
+    }
+
+    /// Bicycle `i` of a circle swap of `count` bicycles about the origin.
+    fn swap_lane(&self, i: usize, count: usize) -> Lane<S> {
+        let n = S::from_usize(count.max(1));
         let theta = S::TWO * S::PI * S::from_usize(i) / n;
         let turn = theta + S::PI + S::PI / (S::from_f64(4.0) * n);
         let start = [self.radius * theta.cos(), self.radius * theta.sin()];
@@ -187,6 +298,127 @@ impl<S: Real> Bicycles<S> {
         S::ONE / delta.cos().sq()
     }
 
+    /// How the cost functions sum the interaction: all pairs up to
+    /// [`ALL_PAIRS_MAX_COUNT`] bicycles, the cell list beyond.
+    pub fn pair_sum(&self) -> PairSum {
+        if self.count <= ALL_PAIRS_MAX_COUNT {
+            PairSum::AllPairs
+        } else {
+            PairSum::Cells
+        }
+    }
+
+    /// The interaction sum Σ_{i<j} exp(−‖pos_i − pos_j‖²/(2r²)) of state `z` (without
+    /// the weight α_W), visiting the pairs as `sum` says; with `grad`, adds its
+    /// gradient times α_W, −α_W e_ij (pos_i − pos_j)/r² at pos_i and the opposite at
+    /// pos_j, to `grad` (n entries). The cost functions call it with
+    /// [`pair_sum`](Self::pair_sum); both sums agree to rounding (docs/problems.md).
+    pub fn interaction(
+        &self,
+        z: &[S],
+        sum: PairSum,
+        mut grad: Option<&mut [S]>,
+    ) -> Result<S, DimensionError> {
+        self.check_z("z", z)?;
+        if let Some(g) = grad.as_deref() {
+            self.check_z("grad", g)?;
+        }
+        let scale = self.kernel_scale();
+        let k = S::TWO * scale * self.interaction_weight;
+        let cutoff_sq = CUTOFF_EXPONENT / scale.to_f64();
+        let mut total = S::ZERO;
+        let mut visit = |i: usize, j: usize, cutoff: bool| {
+            let (Some(zi), Some(zj)) = (block_at(z, i), block_at(z, j)) else {
+                return;
+            };
+            let (dx, dy) = delta_pos(zi, zj);
+            let d_sq = dx * dx + dy * dy;
+            if cutoff && d_sq.to_f64() >= cutoff_sq {
+                return;
+            }
+            let kernel = (-d_sq * scale).exp();
+            total += kernel;
+            if let Some(g) = grad.as_deref_mut() {
+                let e = k * kernel;
+                if let Some([gx, gy, ..]) = g.get_mut(i * BICYCLE_STATE_DIM..) {
+                    *gx -= e * dx;
+                    *gy -= e * dy;
+                }
+                if let Some([gx, gy, ..]) = g.get_mut(j * BICYCLE_STATE_DIM..) {
+                    *gx += e * dx;
+                    *gy += e * dy;
+                }
+            }
+        };
+        let cells =
+            sum == PairSum::Cells && self.cell_pairs(z, cutoff_sq.sqrt(), |i, j| visit(i, j, true));
+        if !cells {
+            for i in 0..self.count {
+                for j in i + 1..self.count {
+                    visit(i, j, false);
+                }
+            }
+        }
+        Ok(total)
+    }
+
+    /// Calls `visit(i, j)` once for every pair of bicycles in the same or neighbouring
+    /// cells of side `side`; `false` (nothing visited) when the cell list cannot hold
+    /// the state (see [`PairSum::Cells`]).
+    ///
+    /// Each bicycle gets the key (cell x, cell y, index), packed into a u64 so that one
+    /// `sort_unstable` of fixed stack storage orders the bicycles by cell, row-major.
+    /// Then each bicycle meets the later ones in its own cell and the cell above it
+    /// (one contiguous key range) and those in the three cells of the next column (a
+    /// second one): every pair of neighbouring cells is covered once, from its lower
+    /// cell.
+    #[inline(never)]
+    fn cell_pairs(&self, z: &[S], side: f64, mut visit: impl FnMut(usize, usize)) -> bool {
+        let n = self.count;
+        if n > CELL_LIST_CAPACITY || !(side.is_finite() && side > 0.0) {
+            return false;
+        }
+        let mut storage = [0u64; CELL_LIST_CAPACITY];
+        let Some(keys) = storage.get_mut(..n) else {
+            return false;
+        };
+        let offset = 1i64 << (CELL_COORD_BITS - 1);
+        for (i, (key, zb)) in keys
+            .iter_mut()
+            .zip(z.chunks_exact(BICYCLE_STATE_DIM))
+            .enumerate()
+        {
+            let [x, y, _, _] = block(zb);
+            let cx = libm::floor(x.to_f64() / side);
+            let cy = libm::floor(y.to_f64() / side);
+            // NaN fails both comparisons.
+            if !(cx.abs() < CELL_COORD_MAX && cy.abs() < CELL_COORD_MAX) {
+                return false;
+            }
+            // |c| < 2^19, so c + 2^20 is in [0, 2^21): whole and in range.
+            let cell =
+                (((cx as i64 + offset) as u64) << CELL_COORD_BITS) | (cy as i64 + offset) as u64;
+            *key = (cell << CELL_INDEX_BITS) | i as u64;
+        }
+        keys.sort_unstable();
+        let keys: &[u64] = keys;
+        let cell_of = |e: u64| e >> CELL_INDEX_BITS;
+        let index_of = |e: u64| (e & ((1 << CELL_INDEX_BITS) - 1)) as usize;
+        let first_at = |cell: u64| keys.partition_point(|&e| cell_of(e) < cell);
+        let column = 1u64 << CELL_COORD_BITS;
+        for (p, &e) in keys.iter().enumerate() {
+            let (c, i) = (cell_of(e), index_of(e));
+            let own = keys.get(p + 1..first_at(c + 2)).unwrap_or(&[]);
+            let next = keys
+                .get(first_at(c + column - 1)..first_at(c + column + 2))
+                .unwrap_or(&[]);
+            for &f in own.iter().chain(next) {
+                visit(i, index_of(f));
+            }
+        }
+        true
+    }
+
     /// The smallest distance between two bicycles' positions in state `z` (∞ for one
     /// bicycle), for reports.
     pub fn min_pairwise_distance(&self, z: &[S]) -> Result<S, DimensionError> {
@@ -208,6 +440,12 @@ fn delta_pos<S: Real>(zi: &[S], zj: &[S]) -> (S, S) {
         ([xi, yi, ..], [xj, yj, ..]) => (*xi - *xj, *yi - *yj),
         _ => (S::ZERO, S::ZERO),
     }
+}
+
+/// The block of bicycle `i`, if `z` has it.
+#[inline]
+fn block_at<S: Real>(z: &[S], i: usize) -> Option<&[S]> {
+    z.get(i * BICYCLE_STATE_DIM..(i + 1) * BICYCLE_STATE_DIM)
 }
 
 #[inline]
@@ -277,13 +515,7 @@ impl<S: Real> Problem<S> for Bicycles<S> {
                 .zip(&r)
                 .fold(S::ZERO, |acc, (&a, &b)| acc + (a - b).sq());
         }
-        let scale = self.kernel_scale();
-        let mut interaction = S::ZERO;
-        for (i, zi) in z.chunks_exact(BICYCLE_STATE_DIM).enumerate() {
-            for zj in z.chunks_exact(BICYCLE_STATE_DIM).skip(i + 1) {
-                interaction += (-dist_sq(zi, zj) * scale).exp();
-            }
-        }
+        let interaction = self.interaction(z, self.pair_sum(), None)?;
         Ok(control + self.tracking_weight * tracking + self.interaction_weight * interaction)
     }
 
@@ -564,8 +796,7 @@ impl<S: Real> TrainingProblem<S> for Bicycles<S> {
     ///
     /// Tracking: ∂/∂z_i of q‖z_i − r_i‖² is 2q(z_i − r_i). Interaction: ∂/∂pos_i of
     /// α_W exp(−‖pos_i − pos_j‖²/(2r²)) is −α_W e_ij (pos_i − pos_j)/r², and the
-    /// opposite for pos_j. Each pair is evaluated once; `split_at_mut` gives both blocks
-    /// without indexing.
+    /// opposite for pos_j. Each pair is evaluated once ([`Bicycles::interaction`]).
     fn running_cost_with_grad_z(
         &self,
         t: S,
@@ -593,35 +824,7 @@ impl<S: Real> TrainingProblem<S> for Bicycles<S> {
                 *o = two_q * (zi - ri);
             }
         }
-        let scale = self.kernel_scale();
-        let k = S::TWO * scale * self.interaction_weight;
-        let mut interaction = S::ZERO;
-        for i in 0..self.count {
-            let split = (i + 1) * BICYCLE_STATE_DIM;
-            let (head, tail) = out.split_at_mut(split.min(out.len()));
-            let (Some(oi), Some(zi)) = (
-                head.get_mut(i * BICYCLE_STATE_DIM..),
-                z.get(i * BICYCLE_STATE_DIM..split),
-            ) else {
-                continue;
-            };
-            let z_tail = z.get(split..).unwrap_or(&[]);
-            for (oj, zj) in tail
-                .chunks_exact_mut(BICYCLE_STATE_DIM)
-                .zip(z_tail.chunks_exact(BICYCLE_STATE_DIM))
-            {
-                let (dx, dy) = delta_pos(zi, zj);
-                let kernel = (-(dx * dx + dy * dy) * scale).exp();
-                interaction += kernel;
-                let e = k * kernel;
-                if let ([oxi, oyi, ..], [oxj, oyj, ..]) = (&mut *oi, oj) {
-                    *oxi -= e * dx;
-                    *oyi -= e * dy;
-                    *oxj += e * dx;
-                    *oyj += e * dy;
-                }
-            }
-        }
+        let interaction = self.interaction(z, self.pair_sum(), Some(out))?;
         Ok(control + self.tracking_weight * tracking + self.interaction_weight * interaction)
     }
 
@@ -776,6 +979,15 @@ impl<S: Real> RecordedProblem<S> for Bicycles<S> {
         ),
         ConstantSpec::real("horizon", "horizon T", 4.0, limits::HORIZON),
         ConstantSpec::count("steps", "time steps nt (h = T/nt)", 60.0, limits::STEPS),
+        // Added after blobs of the single circle existed: those omit it.
+        ConstantSpec::count(
+            "circles",
+            "number of circles K the bicycles are shared out over (1 = one circle swap; a \
+             new problem takes ⌈N/20⌉)",
+            1.0,
+            limits::CIRCLES,
+        )
+        .absent_means(1.0),
     ];
 
     fn constant(&self, name: &str) -> Option<f64> {
@@ -792,6 +1004,7 @@ impl<S: Real> RecordedProblem<S> for Bicycles<S> {
             "initial_std" => self.initial_std,
             "horizon" => self.horizon,
             "steps" => return Some(self.steps as f64),
+            "circles" => return Some(self.circles as f64),
             _ => return None,
         };
         Some(value.to_f64())
@@ -811,6 +1024,7 @@ impl<S: Real> RecordedProblem<S> for Bicycles<S> {
             initial_std: c.real("initial_std")?,
             horizon: c.real("horizon")?,
             steps: c.count("steps")?,
+            circles: c.count("circles")?,
         })
     }
 }

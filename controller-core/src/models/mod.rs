@@ -4,7 +4,10 @@
 mod bicycles;
 mod quadrotor;
 
-pub use bicycles::{Bicycles, Lane, BICYCLE_CONTROL_DIM, BICYCLE_STATE_DIM};
+pub use bicycles::{
+    Bicycles, Lane, PairSum, ALL_PAIRS_MAX_COUNT, BICYCLES_PER_CIRCLE, BICYCLE_CONTROL_DIM,
+    BICYCLE_STATE_DIM, CELL_LIST_CAPACITY, CUTOFF_EXPONENT,
+};
 pub use quadrotor::{Quadrotor, QUADROTOR_CONTROL_DIM, QUADROTOR_STATE_DIM};
 
 use serde::{Deserialize, Serialize};

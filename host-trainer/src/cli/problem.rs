@@ -133,6 +133,12 @@ pub struct ProblemArgs {
     )]
     pub radius: Option<f64>,
 
+    /// Number of circles K the bicycles are shared out over, each a circle swap of its
+    /// own on a square grid (docs/problems.md); 1 puts all N on one circle. [default:
+    /// ⌈N/20⌉, so 1 up to 20 bicycles]
+    #[arg(long, value_name = "K", help_heading = "Bicycle constants")]
+    pub circles: Option<usize>,
+
     /// Weight q of the reference-tracking term of the running cost. [default: 1.0]
     #[arg(
         long,
@@ -337,6 +343,7 @@ impl ProblemArgs {
                 ("delta-max", self.delta_max.is_some()),
                 ("accel-max", self.accel_max.is_some()),
                 ("radius", self.radius.is_some()),
+                ("circles", self.circles.is_some()),
                 ("tracking-weight", self.tracking_weight.is_some()),
                 ("interaction-weight", self.interaction_weight.is_some()),
                 ("interaction-radius", self.interaction_radius.is_some()),
@@ -409,6 +416,7 @@ impl ProblemArgs {
                         ("delta-max", self.delta_max.is_some()),
                         ("accel-max", self.accel_max.is_some()),
                         ("radius", self.radius.is_some()),
+                        ("circles", self.circles.is_some()),
                         ("tracking-weight", self.tracking_weight.is_some()),
                         ("interaction-weight", self.interaction_weight.is_some()),
                         ("interaction-radius", self.interaction_radius.is_some()),
@@ -495,6 +503,9 @@ impl ProblemArgs {
                 }
                 if let Some(v) = self.radius {
                     b.radius = within("radius", &limits::POSITIVE_CONSTANT, v)?;
+                }
+                if let Some(v) = self.circles {
+                    b.circles = within("circles", &limits::CIRCLES, v as f64)? as usize;
                 }
                 if let Some(v) = self.tracking_weight {
                     b.tracking_weight =

@@ -243,6 +243,22 @@ fn invalid_numbers_are_named() {
 }
 
 #[test]
+fn circles_default_to_one_per_twenty_bicycles_and_can_be_set() {
+    let circles = |flags: &str| match train(flags).unwrap().problem {
+        ProblemConfig::Bicycles(b) => b.circles,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(circles("--problem bicycles --bicycles 20"), 1);
+    assert_eq!(circles("--problem bicycles --bicycles 21"), 2);
+    assert_eq!(circles("--problem bicycles --bicycles 1000"), 50);
+    assert_eq!(circles("--problem bicycles --bicycles 100 --circles 1"), 1);
+    let m = usage_msg("--problem bicycles --circles 0");
+    assert!(m.contains("--circles 0") && m.contains("circles"), "{m}");
+    let m = usage_msg("--problem quadrotor --circles 2");
+    assert!(m.contains("--circles does not apply"), "{m}");
+}
+
+#[test]
 fn flags_of_the_other_problem_are_rejected() {
     let m = usage_msg("--problem quadrotor --bicycles 5 --radius 3");
     assert!(

@@ -82,6 +82,17 @@ pub struct BicyclesConfig {
     pub horizon: f64,
     /// Time steps nt.
     pub nt: usize,
+    /// Number of circles K (absent in run files of the single circle, which predate it).
+    #[serde(default = "one_circle", skip_serializing_if = "is_one_circle")]
+    pub circles: usize,
+}
+
+fn one_circle() -> usize {
+    1
+}
+
+fn is_one_circle(k: &usize) -> bool {
+    *k == 1
 }
 
 /// A registered problem (a user's crate's, [`host_support::problems`]) with its
@@ -187,6 +198,7 @@ impl ProblemConfig {
                 init_std: b.initial_std,
                 horizon: b.horizon,
                 nt: b.steps,
+                circles: b.circles,
             }),
         }
     }
@@ -346,5 +358,6 @@ fn bicycles_model(b: &BicyclesConfig) -> ProblemModel<f64> {
         initial_std: b.init_std,
         horizon: b.horizon,
         steps: b.nt,
+        circles: b.circles,
     })
 }
