@@ -145,7 +145,18 @@
 //! `K = 20` (one pass for ∇_z L and (∂_z g)ᵀw instead of two, but 20 lanes in every
 //! seeded operation): 151.3 M. The lever that is left is the one above: one pass for
 //! Newton's g and diagonal at a candidate (the diagonal pass carries g in its
-//! first-order part), which needs the solve to ask for both at once.
+//! first-order part), which needs the solve to ask for both at once. Counted from the
+//! same profile, it would save about nothing here: a solve makes 1.6 candidates on
+//! average, so the fused pass would replace about 2.6 evaluations of g by 2.6 diagonals
+//! where 1.6 are made today, one more diagonal per solve against the g's it saves.
+//!
+//! Instructions overstate the wrapper's cost: the zeroing of its stack scratch
+//! (`with_second_lanes`, 8.8 KiB for 5 bicycles) is a `rep stosb`, which callgrind counts
+//! byte by byte (about 30 M of the 407 M of that run). In time, on the idle machine
+//! (2026-12-24, five runs of `bench --autodiff --presets bicycles5,quadrotor`, the
+//! presets' batches, docs/perf/bench/2026-12-24-autodiff): 5 bicycles **1.50×** at the
+//! median (1.46–1.54×), the quadrotor 1.18× (1.08–1.25×). So 5 bicycles sit at issue 23's
+//! 1.5×, not clearly under it.
 //!
 //! # Conventions
 //!
