@@ -46,6 +46,9 @@ def main() -> int:
                         o["footprint"]["blob_bytes"], 0.0))
 
     image("", new, old)
+    # The blob's work bound (`limits::work_bound`, the figure `inspect` prints): exact.
+    if "work_bound_units" in old:
+        figures.append(("work bound units", new["work_bound_units"], old["work_bound_units"], 0.0))
     if "lean" in old:
         if "lean" not in new:
             problems.append("the committed report has a minimal image (`lean`), the new one none")

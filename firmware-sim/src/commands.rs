@@ -453,6 +453,9 @@ pub struct PilReport {
     pub first_step_instructions: u64,
     /// Instructions to load the blob (decode, CRC, finiteness).
     pub load_instructions: u64,
+    /// The blob's worst-case work per control step, `limits::work_bound` (what `inspect`
+    /// prints as "work bound"), in work units; 0 for a shape with no parameter count.
+    pub work_bound_units: u64,
     /// Fixed-point iterations per step.
     pub iterations_per_step: Stats,
     /// Flash and static RAM.
@@ -654,6 +657,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         instructions_per_step: Stats::of(run.steps.iter().map(|s| s.instructions as f64)),
         first_step_instructions: run.steps.first().map_or(0, |s| s.instructions),
         load_instructions: run.load_instructions,
+        work_bound_units: controller_core::limits::work_bound(&header).map_or(0, |w| w.units),
         iterations_per_step: Stats::of(run.steps.iter().map(|s| s.iterations as f64)),
         footprint,
         stack_bytes: run.stack_bytes,
