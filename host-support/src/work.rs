@@ -57,12 +57,16 @@ pub fn units() -> u64 {
 /// prepares and evaluates ∇_u𝓗 once to start (n + 1 evaluations' worth), every
 /// iteration at most twice, every halving once.
 pub fn solves(n: usize, m: usize, solves: u64, iterations: u64, halvings: u64) -> u64 {
-    let per = evaluation(m);
-    let evaluations = solves
+    let count = solves
         .saturating_mul(n as u64 + 1)
         .saturating_add(iterations.saturating_mul(2))
         .saturating_add(halvings);
-    evaluations.saturating_mul(per)
+    evaluations(m, count)
+}
+
+/// The work of `count` evaluations of ∇_u𝓗 (or of one VJP through it) for m controls.
+pub fn evaluations(m: usize, count: u64) -> u64 {
+    evaluation(m).saturating_mul(count)
 }
 
 /// The work of `columns` network passes (forward and backward, one state each) through

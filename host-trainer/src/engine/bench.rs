@@ -261,7 +261,7 @@ pub fn machine_gemm() -> MachineGemm {
 }
 
 /// [`machine_gemm`] in the arithmetic `T` (f32 or f64).
-pub fn machine_gemm_in<T: GemmScalar + FromF64>() -> MachineGemm {
+pub fn machine_gemm_in<T: GemmScalar + controller_core::Real>() -> MachineGemm {
     Kernel::ALL
         .iter()
         .flat_map(|&kernel| {
@@ -310,26 +310,8 @@ pub fn gemm_throughput_with(kernel: Kernel, width: usize, cols: usize) -> f64 {
     gemm_throughput_in::<f64>(kernel, width, cols)
 }
 
-/// The scalars the benchmark's GEMM runs in, made from f64 test data.
-pub trait FromF64: Copy {
-    /// The nearest value of this type.
-    fn from_f64(x: f64) -> Self;
-}
-
-impl FromF64 for f64 {
-    fn from_f64(x: f64) -> Self {
-        x
-    }
-}
-
-impl FromF64 for f32 {
-    fn from_f64(x: f64) -> Self {
-        x as f32
-    }
-}
-
 /// [`gemm_throughput_with`] in the arithmetic `T`.
-pub fn gemm_throughput_in<T: GemmScalar + FromF64>(
+pub fn gemm_throughput_in<T: GemmScalar + controller_core::Real>(
     kernel: Kernel,
     width: usize,
     cols: usize,

@@ -129,12 +129,9 @@ pub(super) fn chunk_gradient<P: TrainingProblem<f64>>(
     // (roll_out charged the forward pass).
     host_support::work::charge(
         host_support::work::network(&eng.network.shape(), r.counters.second_order_passes)
-            .saturating_add(host_support::work::solves(
-                0,
+            .saturating_add(host_support::work::evaluations(
                 r.d.m,
-                0,
                 r.counters.work_units,
-                0,
             )),
     );
     let costs = total_costs(eng.problem, r.d, &r.tape, &running)?;
