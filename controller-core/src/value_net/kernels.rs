@@ -57,7 +57,10 @@ use crate::scalar::Real;
 pub(crate) mod arm;
 pub(crate) mod portable;
 
-pub(crate) use portable::{dot_row, i8_column_dot, i8_dot, portable_matvec, portable_matvec_t_acc};
+pub(crate) use portable::{
+    dot_row, i8_column_dot, i8_dot, portable_matvec, portable_matvec_t_acc, rowwise_matvec,
+    rowwise_matvec_t_acc,
+};
 
 /// y = K x with K: ROWS × COLS, row-major: the assembly for f32 on ARM hard-float
 /// targets, [`portable_matvec`](portable::portable_matvec) otherwise (bit-identical results).
@@ -110,11 +113,18 @@ pub(crate) fn matvec_t_acc<S: Real, const ROWS: usize, const COLS: usize>(
 /// y = K x for a binary16 matrix: the kernel converts each weight to `S` as it loads it.
 /// For f32 on ARM hard-float targets and a 4-byte aligned matrix, the assembly in
 /// `arm`: for an even COLS (the 128 × 128 layers) VLDM of packed halves,
-/// VCVTB/VCVTT.F32.F16 and VMLA.F32 fused; for an odd COLS ≤ 16 (the 128 × 13 first
-/// layer) each block of 8 rows widened to f32 on the stack, then the f32 kernel;
+/// VCVTB/VCVTT.F32.F16 and VMLA.F32 fused; for an odd COLS ≤ 96 (the first layers:
+/// 128 × 13 for the quadrotor, 128 × 81 for 20 bicycles) each block of 8 rows widened
+/// to f32 on the stack, then the f32 kernel;
 /// otherwise [`portable_matvec`](portable::portable_matvec) with `E = f16`
 /// (the `half` crate's conversion). Both are exact conversions in the same summation
 /// order, so the results are bit-identical (`check_f16_kernels`).
+///
+/// On ARM, a matrix of a shape the assembly handles that is *not* word-aligned (a blob
+/// in memory at an odd halfword: never one embedded with `include_blob!`, whose
+/// payload and matrices start on words) takes [`rowwise_matvec`](portable::rowwise_matvec),
+/// one small copy for every shape, rather than an unrolled portable kernel per shape
+/// that a deployed image would carry and never run.
 #[inline(always)]
 pub(crate) fn matvec_f16<S: Real, const ROWS: usize, const COLS: usize>(
     k: &[f16],
@@ -122,9 +132,16 @@ pub(crate) fn matvec_f16<S: Real, const ROWS: usize, const COLS: usize>(
     y: &mut [S; ROWS],
 ) {
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    if arm::supports_f16_matrix(COLS) && (k.as_ptr() as usize).is_multiple_of(4) {
-        if let (Some(x), Some(y)) = (S::as_f32_slice(x), S::as_f32_slice_mut(y)) {
-            if let (Ok(x), Ok(y)) = (<&[f32; COLS]>::try_from(x), <&mut [f32; ROWS]>::try_from(y)) {
+    if arm::supports_f16_matrix(COLS) {
+        if let (Some(xf), Some(yf)) = (S::as_f32_slice(x), S::as_f32_slice_mut(y)) {
+            if !(k.as_ptr() as usize).is_multiple_of(4) {
+                portable::rowwise_matvec(k, COLS, xf, yf);
+                return;
+            }
+            if let (Ok(x), Ok(y)) = (
+                <&[f32; COLS]>::try_from(xf),
+                <&mut [f32; ROWS]>::try_from(yf),
+            ) {
                 arm::matvec_f16(k, x, y);
                 return;
             }
@@ -141,9 +158,16 @@ pub(crate) fn matvec_t_acc_f16<S: Real, const ROWS: usize, const COLS: usize>(
     y: &mut [S; COLS],
 ) {
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    if arm::supports_f16_matrix(COLS) && (k.as_ptr() as usize).is_multiple_of(4) {
-        if let (Some(v), Some(y)) = (S::as_f32_slice(v), S::as_f32_slice_mut(y)) {
-            if let (Ok(v), Ok(y)) = (<&[f32; ROWS]>::try_from(v), <&mut [f32; COLS]>::try_from(y)) {
+    if arm::supports_f16_matrix(COLS) {
+        if let (Some(vf), Some(yf)) = (S::as_f32_slice(v), S::as_f32_slice_mut(y)) {
+            if !(k.as_ptr() as usize).is_multiple_of(4) {
+                portable::rowwise_matvec_t_acc(k, COLS, vf, yf);
+                return;
+            }
+            if let (Ok(v), Ok(y)) = (
+                <&[f32; ROWS]>::try_from(vf),
+                <&mut [f32; COLS]>::try_from(yf),
+            ) {
                 arm::matvec_t_acc_f16(k, v, y);
                 return;
             }
@@ -201,36 +225,74 @@ pub(crate) fn activation_scale(max_abs: f32, limit: i32) -> Option<(f32, f32)> {
 /// (one copy in the image for every shape).
 #[inline(never)]
 pub(crate) fn max_magnitude(v: &[f32], scales: Option<&[f32]>) -> Option<f32> {
-    let mut m = 0u32;
+    // Four running maxima over groups of four (then the rest): no bounds check, and the
+    // four compares of a group do not wait for each other.
+    let mag = |x: f32| x.to_bits() & 0x7fff_ffff;
+    let mut m = [0u32; 4];
+    let mut vs = v.chunks_exact(4);
     match scales {
         None => {
-            for &x in v {
-                m = m.max(x.to_bits() & 0x7fff_ffff);
+            for x in &mut vs {
+                for (mi, &xi) in m.iter_mut().zip(x) {
+                    *mi = (*mi).max(mag(xi));
+                }
+            }
+            for &x in vs.remainder() {
+                m[0] = m[0].max(mag(x));
             }
         }
         Some(scales) => {
-            for (&x, &s) in v.iter().zip(scales) {
-                m = m.max((s * x).to_bits() & 0x7fff_ffff);
+            let mut ss = scales.chunks_exact(4);
+            for (x, s) in (&mut vs).zip(&mut ss) {
+                for ((mi, &xi), &si) in m.iter_mut().zip(x).zip(s) {
+                    *mi = (*mi).max(mag(si * xi));
+                }
+            }
+            for (&x, &s) in vs.remainder().iter().zip(ss.remainder()) {
+                m[0] = m[0].max(mag(s * x));
             }
         }
     }
+    let m = m[0].max(m[1]).max(m[2].max(m[3]));
     (m < 0x7f80_0000).then(|| f32::from_bits(m))
 }
 
 /// round(a), halves away from zero, without a branch: a ± ½ (the sign copied from a)
-/// truncated (|a| ≤ the activation limit, so the result fits in i16).
+/// truncated. The callers guarantee |a| ≤ the activation limit (≤ 32 767), so the
+/// truncation fits in i16 and goes through i32: `as i32` is one VCVT.S32.F32 on ARM
+/// (which saturates by itself), where a direct `as i16` would add three compares
+/// against the i16 range and NaN, about half of what quantizing an element costs.
+/// Both give the same value for every |a| < 32 768.
 #[inline(always)]
 fn round_to_i16(a: f32) -> i16 {
     let half = f32::from_bits(0x3f00_0000 | (a.to_bits() & 0x8000_0000));
-    (a + half) as i16
+    (a + half) as i32 as i16
+}
+
+/// Stores the four quantized values of columns 4g … 4g+3 into `o`, pair-permuted
+/// (4g, 4g+2, 4g+1, 4g+3) or in order.
+#[inline(always)]
+fn store_group(o: &mut [i16], x: [i16; 4], pair_permuted: bool) {
+    if let [o0, o1, o2, o3] = o {
+        *o0 = x[0];
+        *o3 = x[3];
+        if pair_permuted {
+            (*o1, *o2) = (x[2], x[1]);
+        } else {
+            (*o1, *o2) = (x[1], x[2]);
+        }
+    }
 }
 
 /// X_j = round(s_j v_j · 2^e) (v_j · 2^e without `scales`), halves away from zero
-/// (|X_j| ≤ the limit, so it fits), into `out` (as long as v).
+/// (|X_j| ≤ the limit, so it fits), into `out`.
 /// With `pair_permuted`, each group of four columns j = 4g … 4g+3 is stored in the
 /// order 4g, 4g+2, 4g+1, 4g+3 (what the ARM `matvec` kernel multiplies with the
 /// sign-extended byte pairs (q₀, q₂), (q₁, q₃) of one weight word); the last len mod 4
-/// stay in place. Both orders hold the same values. Not generic, not inlined.
+/// stay in place. Both orders hold the same values. `v`, `scales` and `out` have the
+/// same length (the callers' arrays); if one were shorter, outputs past it would be left
+/// as they are. The loops walk `chunks_exact` of every slice, so there is no bounds
+/// check per element. Not generic, not inlined.
 #[inline(never)]
 pub(crate) fn quantize(
     v: &[f32],
@@ -239,35 +301,33 @@ pub(crate) fn quantize(
     pair_permuted: bool,
     out: &mut [i16],
 ) {
-    let value = |j: usize| -> f32 {
-        let x = v.get(j).copied().unwrap_or(0.0);
-        match scales {
-            Some(s) => s.get(j).copied().unwrap_or(0.0) * x,
-            None => x,
-        }
-    };
-    let body = out.len() / 4 * 4;
-    let (head, tail) = out.split_at_mut(body);
-    for (g, o) in head.chunks_exact_mut(4).enumerate() {
-        let j = 4 * g;
-        if let [o0, o1, o2, o3] = o {
-            let (x0, x1, x2, x3) = (
-                round_to_i16(value(j) * mult),
-                round_to_i16(value(j + 1) * mult),
-                round_to_i16(value(j + 2) * mult),
-                round_to_i16(value(j + 3) * mult),
-            );
-            *o0 = x0;
-            *o3 = x3;
-            if pair_permuted {
-                (*o1, *o2) = (x2, x1);
-            } else {
-                (*o1, *o2) = (x1, x2);
+    let q = |x: f32| round_to_i16(x * mult);
+    let mut outs = out.chunks_exact_mut(4);
+    let mut vs = v.chunks_exact(4);
+    match scales {
+        None => {
+            for (o, x) in (&mut outs).zip(&mut vs) {
+                if let &[x0, x1, x2, x3] = x {
+                    store_group(o, [q(x0), q(x1), q(x2), q(x3)], pair_permuted);
+                }
+            }
+            for (o, &x) in outs.into_remainder().iter_mut().zip(vs.remainder()) {
+                *o = q(x);
             }
         }
-    }
-    for (k, o) in tail.iter_mut().enumerate() {
-        *o = round_to_i16(value(body + k) * mult);
+        Some(scales) => {
+            let mut ss = scales.chunks_exact(4);
+            for ((o, x), s) in (&mut outs).zip(&mut vs).zip(&mut ss) {
+                if let (&[x0, x1, x2, x3], &[s0, s1, s2, s3]) = (x, s) {
+                    let group = [q(s0 * x0), q(s1 * x1), q(s2 * x2), q(s3 * x3)];
+                    store_group(o, group, pair_permuted);
+                }
+            }
+            let rest = outs.into_remainder().iter_mut().zip(vs.remainder());
+            for ((o, &x), &s) in rest.zip(ss.remainder()) {
+                *o = q(s * x);
+            }
+        }
     }
 }
 

@@ -8,7 +8,8 @@ use half::f16;
 
 use super::kernels::{
     activation_scale, dequantize, i8_activation_limit, matvec, matvec_f16, matvec_i8, matvec_t_acc,
-    matvec_t_acc_f16, max_magnitude, portable_matvec, portable_matvec_t_acc,
+    matvec_t_acc_f16, max_magnitude, portable_matvec, portable_matvec_t_acc, rowwise_matvec,
+    rowwise_matvec_t_acc,
 };
 
 /// A disagreement found by [`check_f32_kernels`].
@@ -82,10 +83,14 @@ pub fn check_f32_kernels() -> Result<(), KernelMismatch> {
 /// the plain-loop reference on the weights widened to f32, bit for bit (f16 → f32 is
 /// exact, so every correct kernel gives the reference's bits).
 ///
-/// 18 cases cover the fused assembly's 24-column loop and its 12-, 8-, 4- and
+/// 19 cases cover the fused assembly's 24-column loop and its 12-, 8-, 4- and
 /// 2-column steps, leftover rows, odd column counts (on ARM: blocks widened to f32 on
-/// the stack, up to 16 columns; portable beyond), and matrices that start 2 bytes off
-/// a word (portable path). Like [`check_f32_kernels`]: no allocation, a
+/// the stack, up to 96 columns: 9 × 17 is past the old bound of 16), and matrices that
+/// start 2 bytes off a word (on ARM the row-by-row fallback). The row-by-row kernels
+/// are checked on every target. Each shape is a copy of every kernel in flash (a
+/// 10 × 81 case cost the PIL image 20 KiB), so the cases are few and small; the
+/// bicycles' real shapes are checked end to end by their PIL reports (target and host
+/// equal to the last bit). Like [`check_f32_kernels`]: no allocation, a
 /// few KiB of stack, meant for a power-on self-test.
 pub fn check_f16_kernels() -> Result<(), KernelMismatch> {
     check_f16_case::<8, 2, 0>()?;
@@ -104,6 +109,7 @@ pub fn check_f16_kernels() -> Result<(), KernelMismatch> {
     check_f16_case::<17, 7, 0>()?;
     check_f16_case::<8, 13, 0>()?;
     check_f16_case::<16, 15, 0>()?;
+    check_f16_case::<9, 17, 0>()?;
     check_f16_case::<8, 12, 1>()?;
     check_f16_case::<8, 13, 1>()?;
     Ok(())
@@ -150,13 +156,18 @@ fn check_f16_case<const ROWS: usize, const COLS: usize, const OFFSET: usize>(
     reference_matvec(k, COLS, &x, &mut reference);
     let mut fast = [f32::NAN; ROWS];
     let mut portable = [f32::NAN; ROWS];
+    let mut rowwise = [f32::NAN; ROWS];
     matvec_f16::<f32, ROWS, COLS>(k16, &x, &mut fast);
     portable_matvec::<f32, f16, ROWS, COLS>(k16, &x, &mut portable);
+    rowwise_matvec::<f32, f16>(k16, COLS, &x, &mut rowwise);
     if let Some(i) = first_difference(&fast, &reference) {
         return Err(mismatch("matvec_f16", i));
     }
     if let Some(i) = first_difference(&portable, &reference) {
         return Err(mismatch("portable_matvec (f16)", i));
+    }
+    if let Some(i) = first_difference(&rowwise, &reference) {
+        return Err(mismatch("rowwise_matvec (f16)", i));
     }
 
     let mut v = [0.0f32; ROWS];
@@ -165,14 +176,19 @@ fn check_f16_case<const ROWS: usize, const COLS: usize, const OFFSET: usize>(
     fill_check_values(&mut reference, 3 + COLS as u32);
     let mut fast = reference;
     let mut portable = reference;
+    let mut rowwise = reference;
     reference_matvec_t_acc(k, COLS, &v, &mut reference);
     matvec_t_acc_f16::<f32, ROWS, COLS>(k16, &v, &mut fast);
     portable_matvec_t_acc::<f32, f16, ROWS, COLS>(k16, &v, &mut portable);
+    rowwise_matvec_t_acc::<f32, f16>(k16, COLS, &v, &mut rowwise);
     if let Some(i) = first_difference(&fast, &reference) {
         return Err(mismatch("matvec_t_acc_f16", i));
     }
     if let Some(i) = first_difference(&portable, &reference) {
         return Err(mismatch("portable_matvec_t_acc (f16)", i));
+    }
+    if let Some(i) = first_difference(&rowwise, &reference) {
+        return Err(mismatch("rowwise_matvec_t_acc (f16)", i));
     }
     Ok(())
 }

@@ -804,14 +804,19 @@ fn block_matvec_t_acc_f16<const COLS: usize>(block: &[f16], v: &[f32; BLOCK], y:
 }
 
 /// Columns up to which a block of 8 binary16 rows with an odd (or otherwise unfused)
-/// column count is widened into a stack buffer (8·COLS f32, at most 512 bytes) and
-/// multiplied by the f32 block kernels.
-const WIDEN_MAX_COLS: usize = 16;
+/// column count is widened into a stack buffer (8·COLS f32, at most 3 KiB) and
+/// multiplied by the f32 block kernels. 96 covers the first layers of the bicycle
+/// presets (4N + 1 inputs: 21 columns for 5 bicycles, 81 for 20; buffers of 672 and
+/// 2 592 bytes): the portable f16 kernel they took before converts every weight in
+/// software, about 15 instructions a weight against 2.3 widened, and its unrolled
+/// copies were 11 KiB of the 20-bicycle image's flash.
+const WIDEN_MAX_COLS: usize = 96;
 
 /// Whether the f16 assembly handles a matrix with `cols` columns (4-byte aligned):
-/// fused (even `cols`, [`supports_f16`]) or, for small odd `cols` such as the
-/// quadrotor's first layer (128 × 13), block by block widened to f32 (8·cols halves
-/// from a word-aligned block start, then `block_matvec` / `block_matvec_t_acc`).
+/// fused (even `cols`, [`supports_f16`]) or, for odd `cols` up to [`WIDEN_MAX_COLS`]
+/// such as the first layers (128 × 13 for the quadrotor, 128 × 81 for 20 bicycles),
+/// block by block widened to f32 (8·cols halves from a word-aligned block start, then
+/// `block_matvec` / `block_matvec_t_acc`).
 pub(super) const fn supports_f16_matrix(cols: usize) -> bool {
     supports_f16(cols) || (cols <= WIDEN_MAX_COLS && supports(cols) && supports_f16(BLOCK * cols))
 }

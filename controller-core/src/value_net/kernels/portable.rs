@@ -5,7 +5,9 @@
 //!   order, four rows per pass with four independent accumulators;
 //! * [`portable_matvec_t_acc`]: y ← y + Kᵀ v, y_j ← y_j + Σ_i K_ij v_i with the rows
 //!   summed in order, by strips of 16 columns held in registers;
-//! * [`dot_row`]: a dot product, four elements per step.
+//! * [`dot_row`]: a dot product, four elements per step;
+//! * [`rowwise_matvec`], [`rowwise_matvec_t_acc`]: the same sums one row at a time, for
+//!   any shape in one copy (the ARM fallback for a matrix off a word boundary).
 //!
 //! See the [parent module](super) for the code-generation notes (chunked slice
 //! patterns, the `black_box` base pointer for rows 2–3) and the measured costs.
@@ -198,6 +200,41 @@ pub(crate) fn i8_dot(row: &[i8], x: &[i16]) -> i32 {
     row.iter().zip(x).fold(0i32, |acc, (&q, &xj)| {
         acc.wrapping_add(i32::from(q).wrapping_mul(i32::from(xj)))
     })
+}
+
+/// y = K x one row at a time, `cols` columns a row (a run-time length: one copy of code
+/// for every shape), each row summed by [`dot_row`]: in column order from zero, the
+/// same bits as [`portable_matvec`] and the ARM kernels. The fallback for matrices the
+/// assembly cannot take at run time (see `super::matvec_f16`), where speed does not
+/// matter and flash does. Rows past `k` or `y` are left as they are.
+#[inline(never)]
+pub(crate) fn rowwise_matvec<S: Real, E: Load<S>>(k: &[E], cols: usize, x: &[S], y: &mut [S]) {
+    if cols == 0 {
+        y.fill(S::ZERO);
+        return;
+    }
+    for (row, yi) in k.chunks_exact(cols).zip(y) {
+        *yi = dot_row(row, x);
+    }
+}
+
+/// y ← y + Kᵀ v one row at a time (see [`rowwise_matvec`]): y_j gains K_ij v_i for
+/// i = 0, 1, … in order, as in [`portable_matvec_t_acc`], so the same bits.
+#[inline(never)]
+pub(crate) fn rowwise_matvec_t_acc<S: Real, E: Load<S>>(
+    k: &[E],
+    cols: usize,
+    v: &[S],
+    y: &mut [S],
+) {
+    if cols == 0 {
+        return;
+    }
+    for (row, &vi) in k.chunks_exact(cols).zip(v) {
+        for (yj, w) in y.iter_mut().zip(row) {
+            *yj += w.load() * vi;
+        }
+    }
 }
 
 /// acc_j = Σ_i q_ij U_i over the rows of `k` (ROWS × COLS, row-major) for the column
