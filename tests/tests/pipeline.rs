@@ -271,8 +271,8 @@ fn train_with_element_f16_writes_an_f16_controller_blob() {
 }
 
 /// Issue 26's smoke run: 1000 bicycles (n = 4000, m = 2000, 50 circles, the cell-list
-/// interaction) train for one epoch of a small batch, the loss is finite and falls from
-/// the untrained network's validation loss, and the blob's record holds the layout.
+/// interaction) train for one epoch of a small batch, the first training loss is finite
+/// and of the size the layout gives, and the blob's record holds the layout.
 #[test]
 fn a_thousand_bicycles_train_for_one_epoch() {
     let dir = tempfile::tempdir().unwrap();
@@ -288,8 +288,9 @@ fn a_thousand_bicycles_train_for_one_epoch() {
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     let row = metrics.lines().nth(1).expect("one epoch row");
     let train_loss: f64 = row.split(',').nth(1).unwrap().parse().unwrap();
-    // 1000 bicycles at about 2.4 per bicycle at the start (the 20-bicycle preset's first
-    // loss over 20); a blown-up or empty interaction sum would be far off.
+    // About 6.3 per bicycle at the start on the tiled layout (a first loss of 6,262 at
+    // batch 20, docs/RESULTS.md 4.1); a blown-up or empty interaction sum would be far
+    // off.
     assert!(
         train_loss.is_finite() && train_loss > 1000.0 && train_loss < 10_000.0,
         "first training loss {train_loss}"
