@@ -229,7 +229,7 @@ impl_real!(
     cos_f32,
     tan_f32,
     libm::atan2f,
-    libm::sqrtf,
+    sqrt_f32,
     libm::fabsf,
     libm::fmaxf,
     libm::fminf,
@@ -268,52 +268,216 @@ impl_real!(
     {}
 );
 
-/// |x| up to which the f32 trigonometric functions use the short polynomials below.
+/// √x for f32. On a Cortex-M with a single-precision FPU it is one VSQRT.F32: IEEE 754
+/// square roots are correctly rounded, as libm's `sqrtf` (which the other targets
+/// call, and which on ARM would run a bit-by-bit integer routine and its table), so
+/// both give the same bits for every x ≥ 0 and ±0; a NaN for x < 0 on both.
+#[inline(always)]
+fn sqrt_f32(x: f32) -> f32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let bits: u32;
+        // SAFETY: FPU and core register moves and VSQRT on s15, which the block saves
+        // and restores on the stack (the `sreg` operand class needs a target feature
+        // that thumbv7em-none-eabihf does not enable), so no register the compiler
+        // uses changes; it touches no memory of the program.
+        unsafe {
+            core::arch::asm!(
+                "vpush {{s15}}",
+                "vmov s15, {x}",
+                "vsqrt.f32 s15, s15",
+                "vmov {y}, s15",
+                "vpop {{s15}}",
+                x = in(reg) x.to_bits(),
+                y = lateout(reg) bits,
+                options(pure, nomem, preserves_flags)
+            );
+        }
+        f32::from_bits(bits)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        libm::sqrtf(x)
+    }
+}
+
+/// |x| up to which the f32 trigonometric functions use the short polynomials below
+/// directly; beyond it, x is first reduced by multiples of π/2 ([`reduce_half_pi`]).
 const TRIG_POLY_LIMIT: f32 = core::f32::consts::FRAC_PI_4;
 
-/// sin x for f32. libm's `sinf` evaluates its kernel in double precision, which a
-/// Cortex-M4F (single-precision FPU) runs in software: about a thousand instructions a
-/// call. The models call sin, cos and tan on angles and steering angles that are small
-/// (the bicycles' |δ| ≤ δ_max = 0.5, in every fixed-point iteration), so for
-/// |x| ≤ π/4 a degree-9 Taylor polynomial in f32 (truncation error below 2e-9, i.e. well
-/// under half an ulp) is used; larger or non-finite x go to libm.
+/// sin x for f32, in f32 arithmetic only. libm's `sinf` evaluates its kernel in double
+/// precision, which a Cortex-M4F (single-precision FPU) runs in software: about a
+/// thousand instructions a call, and about 10 KB of flash for the double routines and
+/// the large-argument reduction. For |x| ≤ π/4 (the bicycles' steering angles, in every
+/// fixed-point iteration) a degree-9 Taylor polynomial in f32 (truncation error below
+/// 2e-9, well under half an ulp) is used; larger finite x are reduced to
+/// x = qπ/2 + r, |r| ≤ π/4, exactly in integer arithmetic ([`reduce_half_pi`]), and
+/// the quadrant q picks ±sin r or ±cos r. Within 1.5 ulps of the exact value for every
+/// finite x (tested against f64 libm); NaN for ±∞ and NaN.
 #[inline]
 fn sin_f32(x: f32) -> f32 {
     if libm::fabsf(x) <= TRIG_POLY_LIMIT {
-        let z = x * x;
-        if z == 0.0 {
-            // sin(±0) = ±0 (the sum below would turn −0 into +0).
-            return x;
-        }
-        let p = -1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362_880.0)));
-        x + x * z * p
+        sin_kernel(x)
     } else {
-        libm::sinf(x)
+        sin_reduced(x)
     }
 }
 
-/// cos x for f32: a degree-10 Taylor polynomial for |x| ≤ π/4 (see [`sin_f32`]).
+/// cos x for f32: a degree-10 Taylor polynomial for |x| ≤ π/4, the reduction beyond
+/// (see [`sin_f32`]).
 #[inline]
 fn cos_f32(x: f32) -> f32 {
     if libm::fabsf(x) <= TRIG_POLY_LIMIT {
-        let z = x * x;
-        1.0 + z
-            * (-0.5
-                + z * (1.0 / 24.0
-                    + z * (-1.0 / 720.0 + z * (1.0 / 40_320.0 + z * (-1.0 / 3_628_800.0)))))
+        cos_kernel(x)
     } else {
-        libm::cosf(x)
+        cos_reduced(x)
     }
 }
 
-/// tan x for f32: sin/cos of the polynomials for |x| ≤ π/4 (see [`sin_f32`]).
+/// tan x for f32: the quotient of the two polynomials, after the reduction beyond π/4
+/// (see [`sin_f32`]).
 #[inline]
 fn tan_f32(x: f32) -> f32 {
     if libm::fabsf(x) <= TRIG_POLY_LIMIT {
-        sin_f32(x) / cos_f32(x)
+        sin_kernel(x) / cos_kernel(x)
     } else {
-        libm::tanf(x)
+        tan_reduced(x)
     }
+}
+
+/// sin r for |r| ≤ π/4: x + x·z·p(z), z = x², the Taylor coefficients to x⁹.
+#[inline(always)]
+fn sin_kernel(x: f32) -> f32 {
+    let z = x * x;
+    if z == 0.0 {
+        // sin(±0) = ±0 (the sum below would turn −0 into +0).
+        return x;
+    }
+    let p = -1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362_880.0)));
+    x + x * z * p
+}
+
+/// cos r for |r| ≤ π/4: the Taylor polynomial to x¹⁰ in z = x².
+#[inline(always)]
+fn cos_kernel(x: f32) -> f32 {
+    let z = x * x;
+    1.0 + z
+        * (-0.5
+            + z * (1.0 / 24.0
+                + z * (-1.0 / 720.0 + z * (1.0 / 40_320.0 + z * (-1.0 / 3_628_800.0)))))
+}
+
+/// sin x for |x| > π/4 or x not finite.
+#[inline(never)]
+fn sin_reduced(x: f32) -> f32 {
+    sin_cos_reduced(x).0
+}
+
+/// cos x for |x| > π/4 or x not finite.
+#[inline(never)]
+fn cos_reduced(x: f32) -> f32 {
+    sin_cos_reduced(x).1
+}
+
+/// tan x for |x| > π/4 or x not finite: sin x / cos x of [`sin_cos_reduced`] (for odd
+/// quadrants that is −cos r / sin r).
+#[inline(never)]
+fn tan_reduced(x: f32) -> f32 {
+    let (s, c) = sin_cos_reduced(x);
+    s / c
+}
+
+/// (sin x, cos x) from x = ±(kπ/2 + r) ([`reduce_half_pi`]): with q = k mod 4,
+/// sin x = ±(sin r, cos r, −sin r, −cos r)[q] (the sign of x) and
+/// cos x = (cos r, −sin r, −cos r, sin r)[q]; NaN for ±∞ and NaN. One copy in the image
+/// for the three functions.
+#[inline(never)]
+fn sin_cos_reduced(x: f32) -> (f32, f32) {
+    let Some((q, r)) = reduce_half_pi(x) else {
+        return (f32::NAN, f32::NAN);
+    };
+    let (s, c) = (sin_kernel(r), cos_kernel(r));
+    let (s, c) = match q {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    };
+    (if x < 0.0 { -s } else { s }, c)
+}
+
+/// The bits of 2/π, most significant first, after 26 zero bits: bit i of this string
+/// (bit 31 − i mod 32 of word i / 32) is the bit of weight 2^(25 − i) of 2/π (0 for
+/// i ≤ 25, then 0.101000101111100… in binary). The leading zeros let one formula serve
+/// every exponent (see [`reduce_half_pi`]); 256 bits cover the largest f32.
+/// Computed with exact integer arithmetic (Machin's formula) and checked against
+/// 2/π in f64 by the tests.
+const TWO_OVER_PI_BITS: [u32; 8] = [
+    0x0000_0028,
+    0xBE60_DB93,
+    0x9105_4A7F,
+    0x09D5_F47D,
+    0x4D37_7036,
+    0xD8A5_664F,
+    0x10E4_107F,
+    0x9458_EAF7,
+];
+
+/// (q, r) with |x| = kπ/2 + r, q = k mod 4 and |r| ≤ π/4, for finite x (`None` for ±∞
+/// and NaN; (0, |x|) for |x| ≤ π/4); the Payne–Hanek reduction in integer arithmetic, so that it is the same on
+/// every target and needs no double precision.
+///
+/// |x| = m · 2^E with m < 2²⁴ an integer. Then |x| · 2/π mod 4 = m · 2^E · Σ_k b_k 2^−k
+/// mod 4, where the bits b_k with k ≤ E − 2 contribute multiples of 4 and drop out. A
+/// 96-bit window W of the bits from k = E − 1 on gives m · W · 2⁻⁹⁴ mod 4 (the bits
+/// below the window change it by less than 2⁻⁶⁸): its two integer bits are k mod 4 and
+/// its next 64 bits the fraction, rounded to the nearer multiple (q + 1 for a
+/// fraction ≥ ½). The fraction f ∈ [−½, ½) times π/2 is then formed from its top 32
+/// bits (normalized) times π/2 · 2³¹ in a 64-bit product, rounded once to f32: about
+/// half an ulp of r. The closest f32 to a multiple of π/2 is about 2⁻²⁹ away, far above
+/// the 2⁻⁶⁴ resolution of f.
+fn reduce_half_pi(x: f32) -> Option<(u32, f32)> {
+    if !x.is_finite() {
+        return None;
+    }
+    let magnitude = libm::fabsf(x);
+    if magnitude <= TRIG_POLY_LIMIT {
+        return Some((0, magnitude));
+    }
+    let bits = magnitude.to_bits();
+    let field = bits >> 23; // 126 … 254 from here on
+    let m = u64::from((bits & 0x007f_ffff) | 0x0080_0000);
+    // E = field − 150; the window starts at bit index (E − 1) + 25 = field − 126 of the
+    // table: 0 … 128.
+    let start = field.saturating_sub(126) as usize;
+    let (word, shift) = (start / 32, (start % 32) as u32);
+    let table = |i: usize| u64::from(TWO_OVER_PI_BITS.get(i).copied().unwrap_or(0));
+    let window = |i: usize| (((table(i) << 32) | table(i + 1)) >> (32 - shift)) as u32;
+    let (w2, w1, w0) = (window(word), window(word + 1), window(word + 2));
+    // P = m · W mod 2⁹⁶ in 32-bit limbs p0, p1, p2.
+    let p0 = m * u64::from(w0);
+    let p1 = m * u64::from(w1) + (p0 >> 32);
+    let p2 = (m * u64::from(w2) + (p1 >> 32)) as u32;
+    // The binary point of P · 2⁻⁹⁴ is at bit 94: q is bits 94 and 95, the fraction
+    // bits 30 … 93.
+    let fraction = (u64::from(p2 & 0x3fff_ffff) << 34)
+        | (u64::from(p1 as u32) << 2)
+        | u64::from(p0 as u32 >> 30);
+    let q = ((p2 >> 30) + (fraction >> 63) as u32) & 3;
+    // As a signed fraction of π/2 in [−½, ½): the two's complement reading.
+    let f = fraction as i64;
+    let magnitude = f.unsigned_abs();
+    if magnitude == 0 {
+        return Some((q, 0.0));
+    }
+    let lz = magnitude.leading_zeros();
+    let top = ((magnitude << lz) >> 32) as u32;
+    // π/2 · 2³¹ rounded (0xC90FDAA2); the product has its leading bit at 63 or 62.
+    let product = u64::from(top) * 0xC90F_DAA2_u64;
+    // r = product · 2⁻⁶³ · 2⁻ˡᶻ (two exact power-of-two scalings: lz ≤ 63).
+    let pow2 = |e: u32| f32::from_bits((127 - e) << 23);
+    let r = product as f32 * pow2(63) * pow2(lz);
+    Some((q, if f < 0 { -r } else { r }))
 }
 
 /// Dot product of two slices over their common length.
@@ -446,36 +610,92 @@ mod tests {
             .is_nan());
     }
 
-    /// The f32 polynomials against f64 libm: sin and cos within 1.5 ulps, tan (a
-    /// quotient of the two) within 3, on [−π/4, π/4]; libm's own results outside.
-    #[test]
-    fn f32_trigonometry_is_accurate() {
-        let ulps = |a: f32, b: f64| {
-            let ulp = (b.abs() as f32).max(f32::MIN_POSITIVE);
-            let ulp = f32::from_bits(ulp.to_bits() + 1) - ulp;
-            ((a as f64 - b).abs() / ulp as f64) as f32
-        };
-        let mut worst = [0.0f32; 3];
-        for i in 0..=200_000 {
-            let x = -core::f32::consts::FRAC_PI_4
-                + (i as f32) * (core::f32::consts::FRAC_PI_2 / 200_000.0);
+    /// The error of an f32 result against an f64 reference, in ulps of the reference.
+    fn ulps(a: f32, b: f64) -> f64 {
+        let ulp = (b.abs() as f32).max(f32::MIN_POSITIVE);
+        let ulp = f32::from_bits(ulp.to_bits() + 1) - ulp;
+        (a as f64 - b).abs() / ulp as f64
+    }
+
+    /// The worst errors (sin, cos, tan) in ulps against f64 libm over `xs`.
+    fn worst_ulps(xs: impl Iterator<Item = f32>) -> [f64; 3] {
+        let mut worst = [0.0f64; 3];
+        for x in xs {
             let xd = x as f64;
             worst[0] = worst[0].max(ulps(Real::sin(x), libm::sin(xd)));
             worst[1] = worst[1].max(ulps(Real::cos(x), libm::cos(xd)));
             worst[2] = worst[2].max(ulps(Real::tan(x), libm::tan(xd)));
         }
+        worst
+    }
+
+    /// The f32 polynomials against f64 libm: sin and cos within 1.5 ulps, tan (a
+    /// quotient of the two) within 3, on [−π/4, π/4].
+    #[test]
+    fn f32_trigonometry_is_accurate_on_the_polynomials_interval() {
+        let worst = worst_ulps((0..=200_000).map(|i| {
+            -core::f32::consts::FRAC_PI_4 + (i as f32) * (core::f32::consts::FRAC_PI_2 / 200_000.0)
+        }));
         assert!(
             worst[0] <= 1.5 && worst[1] <= 1.5 && worst[2] <= 3.0,
             "worst errors in ulps (sin, cos, tan): {worst:?}"
         );
-        for x in [1.0f32, -2.5, 10.0, 1e5] {
-            assert_eq!(Real::sin(x), libm::sinf(x));
-            assert_eq!(Real::cos(x), libm::cosf(x));
-            assert_eq!(Real::tan(x), libm::tanf(x));
-        }
         assert!(Real::sin(f32::NAN).is_nan() && Real::cos(f32::INFINITY).is_nan());
+        assert!(Real::tan(f32::NEG_INFINITY).is_nan() && Real::sin(-f32::INFINITY).is_nan());
         assert_eq!(Real::sin(0.0f32).to_bits(), 0.0f32.to_bits());
         assert_eq!(Real::sin(-0.0f32).to_bits(), (-0.0f32).to_bits());
+    }
+
+    /// Beyond π/4, through the integer reduction, against f64 libm (which reduces in
+    /// double precision, an independent method): sin and cos within 1.5 ulps, tan within
+    /// 3, over every binade up to f32::MAX (both signs), and at the f32 values nearest
+    /// the multiples kπ/2 (k ≤ 100 000), where the reduction cancels most, and at the
+    /// f32 known to lie nearest a multiple of π/2 (16 367 173 · 2⁷²).
+    #[test]
+    fn f32_trigonometry_is_accurate_beyond_the_polynomials_interval() {
+        // A fixed xorshift sequence: 64 mantissas in each of the binades 2⁻¹ … 2¹²⁷.
+        let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let binades = (126u32..=254).flat_map(move |field| {
+            (0..64).map(move |_| f32::from_bits((field << 23) | (next() as u32 & 0x007f_ffff)))
+        });
+        let near_multiples = (1..=100_000u32).flat_map(|k| {
+            let near = (k as f64 * core::f64::consts::FRAC_PI_2) as f32;
+            [near.next_down(), near, near.next_up()]
+        });
+        let special = [
+            16_367_173.0 * 2f32.powi(72),
+            f32::MAX,
+            core::f32::consts::FRAC_PI_4.next_up(),
+        ];
+        let xs = binades
+            .chain(near_multiples)
+            .chain(special)
+            .filter(|&x| x > core::f32::consts::FRAC_PI_4)
+            .flat_map(|x| [x, -x]);
+        let worst = worst_ulps(xs);
+        assert!(
+            worst[0] <= 1.5 && worst[1] <= 1.5 && worst[2] <= 3.0,
+            "worst errors in ulps (sin, cos, tan): {worst:?}"
+        );
+    }
+
+    /// The table of 2/π: its first 53 bits after the 26 leading zeros are 2/π in f64.
+    #[test]
+    fn two_over_pi_table() {
+        let mut bits = 0u64;
+        for i in 26..26 + 53 {
+            let word = super::TWO_OVER_PI_BITS[i / 32];
+            bits = (bits << 1) | u64::from((word >> (31 - i % 32)) & 1);
+        }
+        let value = bits as f64 * 2f64.powi(-53);
+        assert!((value - core::f64::consts::FRAC_2_PI).abs() <= 2f64.powi(-53));
+        assert_eq!(super::TWO_OVER_PI_BITS[0] >> 6, 0, "26 leading zero bits");
     }
 
     #[test]

@@ -52,10 +52,36 @@ impl Load<f64> for f32 {
     }
 }
 
+/// binary16 → binary32, exact: on a Cortex-M with an FPU one VCVTB.F32.F16 (every
+/// value, subnormals included; with the reset FPSCR, IEEE half precision), which is
+/// also what the f16 assembly kernels convert with, so an image carries no software
+/// conversion. The self-check (`check_f16_kernels`) compares the kernels that use it
+/// with `half`'s conversion.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+pub(crate) fn widen_f16(h: f16) -> f32 {
+    let bits: u32;
+    // SAFETY: register moves and VCVTB on s15, which the block saves and restores on
+    // the stack (see `scalar::sqrt_f32`); no memory of the program is touched.
+    unsafe {
+        core::arch::asm!(
+            "vpush {{s15}}",
+            "vmov s15, {h}",
+            "vcvtb.f32.f16 s15, s15",
+            "vmov {y}, s15",
+            "vpop {{s15}}",
+            h = in(reg) u32::from(h.to_bits()),
+            y = lateout(reg) bits,
+            options(pure, nomem, preserves_flags)
+        );
+    }
+    f32::from_bits(bits)
+}
+
 /// binary16 → binary32, exact. Normal numbers by moving the fields (a few integer
-/// instructions, where `half`'s software conversion, used on targets without a
-/// conversion instruction such as thumbv7em, takes about 20); zeros, subnormals,
-/// infinities and NaN by `half`.
+/// instructions, where `half`'s software conversion takes about 20); zeros,
+/// subnormals, infinities and NaN by `half`.
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
 pub(crate) fn widen_f16(h: f16) -> f32 {
     let bits = u32::from(h.to_bits());
