@@ -100,7 +100,12 @@ impl fmt::Display for NameError {
 impl Name {
     /// `s` as a name, or why it is not one.
     pub fn new(s: &str) -> Result<Self, NameError> {
-        let src = s.as_bytes();
+        Self::from_bytes(s.as_bytes())
+    }
+
+    /// `src` as a name, or why it is not one: the same rule as [`Name::new`] on bytes
+    /// (a name is ASCII, so it needs no UTF-8 check first).
+    pub fn from_bytes(src: &[u8]) -> Result<Self, NameError> {
         if src.is_empty() {
             return Err(NameError::Empty);
         }
@@ -117,6 +122,11 @@ impl Name {
             len: src.len() as u8,
             bytes,
         })
+    }
+
+    /// The name's bytes (ASCII).
+    pub fn as_bytes(&self) -> &[u8] {
+        self.bytes.get(..usize::from(self.len)).unwrap_or(&[])
     }
 
     /// The name as text.
@@ -143,7 +153,8 @@ impl fmt::Debug for Name {
 
 impl PartialEq<str> for Name {
     fn eq(&self, other: &str) -> bool {
-        self.as_str() == other
+        // Bytewise: the same answer as comparing texts, with no UTF-8 check.
+        self.as_bytes() == other.as_bytes()
     }
 }
 
@@ -164,8 +175,15 @@ impl<'de> Deserialize<'de> for Name {
             fn visit_str<E: de::Error>(self, v: &str) -> Result<Name, E> {
                 Name::new(v).map_err(E::custom)
             }
+            fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<Name, E> {
+                Name::from_bytes(v).map_err(E::custom)
+            }
         }
-        deserializer.deserialize_str(NameVisitor)
+        // As bytes: postcard encodes a string and a byte string alike (a length, then
+        // the bytes), and reading bytes skips the UTF-8 check that the ASCII rule makes
+        // redundant (and its code and table in firmware). Self-describing formats hand
+        // a string to `visit_str` or its bytes to `visit_bytes`.
+        deserializer.deserialize_bytes(NameVisitor)
     }
 }
 
@@ -198,7 +216,7 @@ impl Constants {
     /// Adds a constant at its place in name order; [`RecordFault::Duplicate`] if the
     /// name is already present, [`RecordFault::TooMany`] beyond [`MAX_CONSTANTS`].
     pub fn push(&mut self, name: Name, value: f64) -> Result<(), RecordFault> {
-        let at = match self.position(name.as_str()) {
+        let at = match self.position(name.as_bytes()) {
             Ok(_) => return Err(RecordFault::Duplicate),
             Err(at) => at,
         };
@@ -214,14 +232,13 @@ impl Constants {
     }
 
     /// Where `name` is (`Ok`) or would go (`Err`) in name order.
-    fn position(&self, name: &str) -> Result<usize, usize> {
-        self.0
-            .binary_search_by(|c| c.name.as_str().as_bytes().cmp(name.as_bytes()))
+    fn position(&self, name: &[u8]) -> Result<usize, usize> {
+        self.0.binary_search_by(|c| c.name.as_bytes().cmp(name))
     }
 
     /// The value of the constant called `name`.
     pub fn get(&self, name: &str) -> Option<f64> {
-        let at = self.position(name).ok()?;
+        let at = self.position(name.as_bytes()).ok()?;
         self.0.get(at).map(|c| c.value)
     }
 
@@ -243,7 +260,11 @@ impl Constants {
     /// Sets an existing constant's value (for scaling one in a simulation); `false` if
     /// there is no constant called `name`.
     pub fn set(&mut self, name: &str, value: f64) -> bool {
-        match self.position(name).ok().and_then(|at| self.0.get_mut(at)) {
+        match self
+            .position(name.as_bytes())
+            .ok()
+            .and_then(|at| self.0.get_mut(at))
+        {
             Some(c) => {
                 c.value = value;
                 true

@@ -9,8 +9,19 @@
 //! control step, 32 bytes more flash, and 12,920 more instructions (+0.7 %) for the one
 //! blob load at power-on (1,931,800 against 1,918,880).
 
-/// The CRC-32 of the `crc` crate's catalogue that blobs use.
+//!
+//! Without the `crc-table` feature (on by default) the crate's bit-at-a-time
+//! implementation is used instead: the same checksum, 1 KiB less flash, and about
+//! five times the instructions for the blob load at power-on (the control step does not
+//! compute it). The smallest images (`firmware-sim/lean`, the PIL image) leave it out.
+
+/// The CRC-32 of the `crc` crate's catalogue that blobs use: byte-wise table.
+#[cfg(feature = "crc-table")]
 const BLOB_CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// The CRC-32 of the `crc` crate's catalogue that blobs use: bit at a time, no table.
+#[cfg(not(feature = "crc-table"))]
+const BLOB_CRC: crc::Crc<u32, crc::NoTable> =
+    crc::Crc::<u32, crc::NoTable>::new(&crc::CRC_32_ISO_HDLC);
 
 /// CRC-32 (IEEE 802.3; the one of zlib, PNG and Python's `zlib.crc32`):
 /// reflected polynomial 0xEDB88320, initial value and final XOR 0xFFFFFFFF.
@@ -52,5 +63,12 @@ mod tests {
             assert_eq!(crc32(&data[..len]), bitwise(&data[..len]), "length {len}");
         }
         assert_eq!(crc32(&data), bitwise(&data));
+        // Both implementations, whichever the `crc-table` feature picks for `crc32`.
+        let no_table = crc::Crc::<u32, crc::NoTable>::new(&crc::CRC_32_ISO_HDLC);
+        let table = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        for len in [0, 1, 7, 64, 255, 256] {
+            assert_eq!(no_table.checksum(&data[..len]), bitwise(&data[..len]));
+            assert_eq!(table.checksum(&data[..len]), bitwise(&data[..len]));
+        }
     }
 }
