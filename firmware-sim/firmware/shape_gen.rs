@@ -165,6 +165,9 @@ fn emit<P: Problem<f64>>(
         .map_err(|e| format!("{}: cannot re-encode: {e}", blob_path.display()))?;
     fs::write(out.join("controller.blob"), current).expect("write the blob");
     let z0s: Vec<String> = z0.iter().map(|x| format!("{x:?}")).collect();
+    // The same state rounded to f32, for the lean image's f32 plant (which would
+    // otherwise convert the f64 one with software double routines).
+    let z0s_f32: Vec<String> = z0.iter().map(|&x| format!("{:?}", x as f32)).collect();
     let code = format!(
         "/// The compiled problem type.\npub type Model = {model_type}<f32>;\n\
          /// The plant: the same problem in f64.\npub type Plant = {model_type}<f64>;\n\
@@ -174,6 +177,7 @@ fn emit<P: Problem<f64>>(
          /// State dimension.\npub const N: usize = {n};\n/// Control dimension.\npub const M: usize = {m};\n\
          /// Control steps of the run.\npub const STEPS: usize = {steps};\n\
          /// Initial state of the run.\npub static INITIAL_STATE: [f64; {n}] = [{z0}];\n\
+         /// The initial state rounded to f32 (the lean image's; the PIL image steps an f64 plant).\n#[allow(dead_code)]\npub static INITIAL_STATE_F32: [f32; {n}] = [{z0_f32}];\n\
          /// The fixed-point method of the controller.\n\
          pub const METHOD: controller_core::fixed_point::Method = controller_core::fixed_point::Method::{method};\n",
         d = net.input_dim,
@@ -181,6 +185,7 @@ fn emit<P: Problem<f64>>(
         nth = net.depth,
         r = net.rank,
         z0 = z0s.join(", "),
+        z0_f32 = z0s_f32.join(", "),
     );
     fs::write(out.join("shape.rs"), code).expect("write shape.rs");
     Ok(())

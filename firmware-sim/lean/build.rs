@@ -12,6 +12,9 @@ fn main() {
     let manifest =
         PathBuf::from(env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     fs::copy("../firmware/memory.x", out.join("memory.x")).expect("copy memory.x");
+    // cortex-m-rt's `device` feature includes a device.x of interrupt handler names;
+    // the image's `__INTERRUPTS` names its handlers itself, so the file is empty.
+    fs::write(out.join("device.x"), "").expect("write device.x");
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=../firmware/memory.x");
     println!("cargo:rerun-if-changed=build.rs");

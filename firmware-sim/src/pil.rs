@@ -563,11 +563,14 @@ fn user_image(
     }
     let shape_gen = std::fs::canonicalize(firmware_dir().join("shape_gen.rs"))?;
     let memory = std::fs::canonicalize(firmware_dir().join("memory.x"))?;
-    // The PIL and lean images link with memory.x; the host twin does not.
+    // The PIL and lean images link with memory.x; the host twin does not. The lean
+    // image's cortex-m-rt `device` feature includes a device.x (empty: its own
+    // `__INTERRUPTS` names the handlers; firmware-sim/lean/build.rs).
     let link = if which != Build::HostTwin {
         format!(
             "    let out = std::path::PathBuf::from(std::env::var_os(\"OUT_DIR\").expect(\"cargo sets OUT_DIR\"));\n    \
              std::fs::copy({memory:?}, out.join(\"memory.x\")).expect(\"copy memory.x\");\n    \
+             std::fs::write(out.join(\"device.x\"), \"\").expect(\"write device.x\");\n    \
              println!(\"cargo:rustc-link-search={{}}\", out.display());\n    \
              println!(\"cargo:rerun-if-changed={}\");\n",
             memory.display()

@@ -33,9 +33,22 @@ mod shape {
     #![allow(dead_code)] // the lean image has no f64 plant (`Plant`)
     include!(concat!(env!("OUT_DIR"), "/shape.rs"));
 }
-use shape::{Ctrl, ELEMENT, INITIAL_STATE, M, METHOD, N, STEPS};
+use shape::{Ctrl, ELEMENT, INITIAL_STATE_F32, M, METHOD, N, STEPS};
 
 static BLOB: &[u8] = controller_core::include_blob!(concat!(env!("OUT_DIR"), "/controller.blob"));
+
+/// The device's interrupt vectors: the 32 of the MPS2 boards' CMSDK subsystem (AN385,
+/// AN386), all bound to the default handler; the image enables none. Without its
+/// `device` feature, cortex-m-rt fills the architectural maximum of 240 (960 B of
+/// flash); a board's device crate sizes the table to its device, as this does.
+#[link_section = ".vector_table.interrupts"]
+#[no_mangle]
+pub static __INTERRUPTS: [unsafe extern "C" fn(); 32] = {
+    extern "C" {
+        fn DefaultHandler();
+    }
+    [DefaultHandler; 32]
+};
 
 /// Instructions per SysTick tick under `-icount shift=0` on mps2-an386.
 const INSTRUCTIONS_PER_TICK: u32 = 40;
@@ -162,11 +175,10 @@ fn main() -> ! {
     put(b"\n");
 
     let plant = controller.problem();
-    let h = (f64::from(plant.horizon()) / STEPS.max(1) as f64) as f32;
-    let mut z = [0.0f32; N];
-    for (a, b) in z.iter_mut().zip(&INITIAL_STATE) {
-        *a = *b as f32;
-    }
+    // In f32: the same step as the quotient in f64 rounded to f32 (double rounding of
+    // a quotient through 53 bits cannot differ), without software double division.
+    let h = plant.horizon() / STEPS.max(1) as f32;
+    let mut z = INITIAL_STATE_F32;
     let mut f = [0.0f32; N];
     let mut warm = WarmStart::<f32, M>::new();
 
