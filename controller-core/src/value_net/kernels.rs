@@ -257,16 +257,17 @@ pub(crate) fn max_magnitude(v: &[f32], scales: Option<&[f32]>) -> Option<f32> {
     (m < 0x7f80_0000).then(|| f32::from_bits(m))
 }
 
-/// round(a), halves away from zero, without a branch: a ± ½ (the sign copied from a)
-/// truncated. The callers guarantee |a| ≤ the activation limit (≤ 32 767), so the
-/// truncation fits in i16 and goes through i32: `as i32` is one VCVT.S32.F32 on ARM
-/// (which saturates by itself), where a direct `as i16` would add three compares
-/// against the i16 range and NaN, about half of what quantizing an element costs.
-/// Both give the same value for every |a| < 32 768.
+/// round(a), ties to even, for |a| ≤ 2²²: a + 1.5·2²³ is rounded by the f32 addition
+/// itself (to nearest, ties to even) to an integer that lies in its low mantissa bits,
+/// so the bit pattern of the sum is 0x4B40_0000 + round(a) and its low 16 bits are
+/// round(a) as an i16 (the callers guarantee |a| ≤ the activation limit ≤ 32 767).
+/// On ARM: one VADD and one VMOV per element, and the store of the low halfword takes
+/// no conversion (before stop 27, halves away from zero: a sign copy through a core
+/// register, a VADD and a VCVT, about twice the instructions).
 #[inline(always)]
 fn round_to_i16(a: f32) -> i16 {
-    let half = f32::from_bits(0x3f00_0000 | (a.to_bits() & 0x8000_0000));
-    (a + half) as i32 as i16
+    const SHIFTER: f32 = 12_582_912.0; // 1.5 · 2²³
+    (a + SHIFTER).to_bits() as u16 as i16
 }
 
 /// Stores the four quantized values of columns 4g … 4g+3 into `o`, pair-permuted
@@ -284,8 +285,8 @@ fn store_group(o: &mut [i16], x: [i16; 4], pair_permuted: bool) {
     }
 }
 
-/// X_j = round(s_j v_j · 2^e) (v_j · 2^e without `scales`), halves away from zero
-/// (|X_j| ≤ the limit, so it fits), into `out`.
+/// X_j = round(s_j v_j · 2^e) (v_j · 2^e without `scales`), ties to even (|X_j| ≤ the
+/// limit, so it fits), into `out`.
 /// With `pair_permuted`, each group of four columns j = 4g … 4g+3 is stored in the
 /// order 4g, 4g+2, 4g+1, 4g+3 (what the ARM `matvec` kernel multiplies with the
 /// sign-extended byte pairs (q₀, q₂), (q₁, q₃) of one weight word); the last len mod 4
@@ -460,6 +461,38 @@ mod tests {
         check_kernels::<12, 16>();
         check_kernels::<128, 13>();
         check_kernels::<10, 13>();
+    }
+
+    /// The int16 activations round to nearest with ties to even (the 1.5·2²³ shifter),
+    /// in order and pair-permuted, with and without row scales; against the definition
+    /// (`libm::rint` of the exact product).
+    #[test]
+    fn quantize_rounds_to_nearest_ties_to_even() {
+        let x = [
+            0.5f32, 1.5, 2.5, -2.5, -0.5, 3.25, -3.75, 32_766.5, -32_767.0,
+        ];
+        let expected = [0i16, 2, 2, -2, 0, 3, -4, 32_766, -32_767];
+        for (&xi, &e) in x.iter().zip(&expected) {
+            assert_eq!(
+                libm::rint(f64::from(xi)) as i16,
+                e,
+                "the definition at {xi}"
+            );
+        }
+        let mut out = [7i16; 9];
+        quantize(&x, None, 1.0, false, &mut out);
+        assert_eq!(out, expected);
+        // Pair-permuted groups of four: (0, 2, 1, 3); the rest in place.
+        quantize(&x, None, 1.0, true, &mut out);
+        assert_eq!(out, [0, 2, 2, -2, 0, -4, 3, 32_766, -32_767]);
+        // With scales s_j = 2 and mult = 0.25: (2 x_j) / 4 = x_j / 2.
+        let scales = [2.0f32; 9];
+        quantize(&x, Some(&scales), 0.25, false, &mut out);
+        let halved: Vec<i16> = x
+            .iter()
+            .map(|&xi| libm::rint(f64::from(xi) / 2.0) as i16)
+            .collect();
+        assert_eq!(out.as_slice(), halved.as_slice());
     }
 
     #[test]

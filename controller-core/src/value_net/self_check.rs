@@ -307,11 +307,11 @@ fn check_i8_case<const ROWS: usize, const COLS: usize>() -> Result<(), KernelMis
     Ok(())
 }
 
-/// round(v · mult), halves away from zero, as the definition (not the kernels' code).
+/// round(v · mult), ties to even, as the definition (not the kernels' code): the
+/// product in f64 (exact: mult is a power of two) rounded by `rint` (to nearest, ties to
+/// even).
 fn reference_quantize(v: f32, mult: f32) -> i64 {
-    let a = f64::from(v) * f64::from(mult);
-    let r = if a >= 0.0 { a + 0.5 } else { a - 0.5 };
-    r as i64
+    libm::rint(f64::from(v) * f64::from(mult)) as i64
 }
 
 /// Largest ROWS·COLS of the self-check cases (OFFSET + ROWS·COLS for f16), asserted at
