@@ -4,7 +4,7 @@ pil.json) against the budgets of issue 14: flash, static RAM, stack and instruct
 control step (median and max).
 
 usage: check-lean-goal.py PIL_JSON [--flash 163840] [--ram 1024] [--stack 4096]
-                                   [--instructions 300000]
+                                   [--instructions 300000] [--max-instructions N]
 """
 import argparse
 import json
@@ -18,7 +18,11 @@ def main() -> int:
     ap.add_argument("--ram", type=int, default=1024, help="static RAM bytes (default 1 KiB)")
     ap.add_argument("--stack", type=int, default=4096, help="bytes (default 4 KiB)")
     ap.add_argument("--instructions", type=int, default=300_000, help="per control step")
+    ap.add_argument("--max-instructions", type=int, default=None,
+                    help="limit of the largest step (default: --instructions); for a goal "
+                         "stated on the median")
     a = ap.parse_args()
+    max_limit = a.instructions if a.max_instructions is None else a.max_instructions
     report = json.load(open(a.report))
     lean = report.get("lean")
     if lean is None:
@@ -30,7 +34,7 @@ def main() -> int:
         ("static RAM", lean["footprint"]["static_ram_bytes"], a.ram, "B"),
         ("stack", lean["stack_bytes"], a.stack, "B"),
         ("instructions per step (median)", ips["median"], a.instructions, ""),
-        ("instructions per step (max)", ips["max"], a.instructions, ""),
+        ("instructions per step (max)", ips["max"], max_limit, ""),
     ]
     problems = []
     for name, value, limit, unit in figures:

@@ -54,6 +54,12 @@ def main() -> int:
             problems.append("the committed report has a minimal image (`lean`), the new one none")
         else:
             image("lean image: ", new["lean"], old["lean"])
+            # The build setting of the minimal image, where the committed report has it.
+            committed_level = old["lean"].get("opt_level")
+            if committed_level is not None and new["lean"].get("opt_level") != committed_level:
+                problems.append(
+                    f"lean opt-level {new['lean'].get('opt_level')!r} vs the committed {committed_level!r}"
+                )
     for name, n, o, tolerance in figures:
         rel = (n - o) / o
         print(f"  {name}: {n:.0f} (committed {o:.0f}, {rel:+.2%})")

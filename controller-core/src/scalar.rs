@@ -311,9 +311,10 @@ const TRIG_POLY_LIMIT: f32 = core::f32::consts::FRAC_PI_4;
 /// the large-argument reduction. For |x| ≤ π/4 (the bicycles' steering angles, in every
 /// fixed-point iteration) a degree-9 Taylor polynomial in f32 (truncation error below
 /// 2e-9, well under half an ulp) is used; larger finite x are reduced to
-/// x = qπ/2 + r, |r| ≤ π/4, exactly in integer arithmetic ([`reduce_half_pi`]), and
-/// the quadrant q picks ±sin r or ±cos r. Within 1.5 ulps of the exact value for every
-/// finite x (tested against f64 libm); NaN for ±∞ and NaN.
+/// x = qπ/2 + r, |r| ≤ π/4, in integer arithmetic with 64 fraction bits
+/// ([`reduce_half_pi`]), and the quadrant q picks ±sin r or ±cos r. Within 1.5 ulps of
+/// f64 libm on every argument the tests try (every binade, and next to the first
+/// 100 000 multiples of π/2); NaN for ±∞ and NaN.
 #[inline]
 fn sin_f32(x: f32) -> f32 {
     if libm::fabsf(x) <= TRIG_POLY_LIMIT {

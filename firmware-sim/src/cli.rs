@@ -295,6 +295,14 @@ pub struct PilArgs {
     /// are rebuilt.
     #[arg(long, value_name = "DIR")]
     pub build_dir: Option<PathBuf>,
+    /// Cargo opt-level of the minimal image (`firmware-sim/lean`): "s" (its profile's,
+    /// for size), or 0–3 or "z". The controller's code is generic, so it takes this
+    /// level; 2 trades flash for instructions (the 20-bicycle int8 controller: 119.5 KB
+    /// and 298 k instructions a step at 2, 101.7 KB and 314 k at "s"). Recorded in
+    /// pil.json as `lean.opt_level`.
+    #[arg(long, value_name = "LEVEL", default_value = "s",
+          value_parser = ["0", "1", "2", "3", "s", "z"])]
+    pub lean_opt_level: String,
     /// A problem type of your own crate (`--problem-crate`, `--problem-type`).
     #[command(flatten)]
     pub problem: crate::pil::ProblemCrateArgs,

@@ -495,6 +495,8 @@ pub struct LeanReport {
     pub steps: usize,
     /// Instructions per control step.
     pub instructions_per_step: Stats,
+    /// The image's Cargo opt-level (`pil --lean-opt-level`).
+    pub opt_level: String,
 }
 
 /// `pil`: returns the report it wrote; fails when the target and the host disagree.
@@ -577,6 +579,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
             method,
             &target_dir,
             user.as_ref(),
+            Some(args.lean_opt_level.as_str()),
         )
     };
     let elf = build(pil::Build::Firmware)?;
@@ -608,6 +611,7 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
         stack_bytes: lean_run.stack_bytes,
         steps: lean_run.step_instructions.len(),
         instructions_per_step: Stats::of(lean_run.step_instructions.iter().map(|&i| i as f64)),
+        opt_level: args.lean_opt_level.clone(),
     };
     let (tol, _) = run.reference_settings;
     for (who, r) in [("firmware", &run), ("host twin", &host)] {

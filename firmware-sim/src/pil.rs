@@ -167,6 +167,9 @@ pub enum Build {
 /// `problem`: `None` for a blob of a built-in problem; a [`UserProblem`] builds the
 /// image for that type (see the module docs, "User images"). `z0` and `steps` `None`:
 /// the problem's initial mean and nt, as the image's build script computes them.
+/// `lean_opt_level`: the opt-level of the [`Build::Lean`] image (its profile's own,
+/// "s", if `None`); the other builds keep their profiles' levels.
+#[allow(clippy::too_many_arguments)] // the image's inputs, each a build setting
 pub fn build(
     which: Build,
     blob: &Path,
@@ -175,6 +178,7 @@ pub fn build(
     method: controller_core::fixed_point::Method,
     target_dir: &Path,
     problem: Option<&UserProblem>,
+    lean_opt_level: Option<&str>,
 ) -> Result<PathBuf, PilError> {
     let blob = std::fs::canonicalize(blob)?;
     // Cargo runs in the crate's directory: a relative target directory would be
@@ -222,6 +226,12 @@ pub fn build(
     match steps {
         Some(steps) => cmd.env("JFB_STEPS", steps.to_string()),
         None => cmd.env_remove("JFB_STEPS"),
+    };
+    // Cargo's profile override by environment: only for the minimal image, and never
+    // inherited from the caller's environment.
+    match (which, lean_opt_level) {
+        (Build::Lean, Some(level)) => cmd.env("CARGO_PROFILE_RELEASE_OPT_LEVEL", level),
+        _ => cmd.env_remove("CARGO_PROFILE_RELEASE_OPT_LEVEL"),
     };
     let output = cmd
         .env("JFB_BLOB", &blob)

@@ -588,6 +588,10 @@ fn item_2_3_every_count_flag_of_firmware_sim_has_a_limit() {
             "timeout",
             vec!["pil", "--blob", &blob, "--timeout", "0", "--out", o],
         ),
+        (
+            "lean-opt-level",
+            vec!["pil", "--blob", &blob, "--lean-opt-level", "4", "--out", o],
+        ),
         ("epochs", vec!["quickstart", "--epochs", max, "--out", o]),
         ("samples", vec!["quickstart", "--samples", max, "--out", o]),
     ];
