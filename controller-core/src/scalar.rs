@@ -425,8 +425,8 @@ const TWO_OVER_PI_BITS: [u32; 8] = [
 ];
 
 /// (q, r) with |x| = kπ/2 + r, q = k mod 4 and |r| ≤ π/4, for finite x (`None` for ±∞
-/// and NaN; (0, |x|) for |x| ≤ π/4); the Payne–Hanek reduction in integer arithmetic, so that it is the same on
-/// every target and needs no double precision.
+/// and NaN; (0, |x|) for |x| ≤ π/4); the Payne–Hanek reduction in integer arithmetic,
+/// so that it is the same on every target and needs no double precision.
 ///
 /// |x| = m · 2^E with m < 2²⁴ an integer. Then |x| · 2/π mod 4 = m · 2^E · Σ_k b_k 2^−k
 /// mod 4, where the bits b_k with k ≤ E − 2 contribute multiples of 4 and drop out. A
@@ -467,12 +467,12 @@ fn reduce_half_pi(x: f32) -> Option<(u32, f32)> {
     let q = ((p2 >> 30) + (fraction >> 63) as u32) & 3;
     // As a signed fraction of π/2 in [−½, ½): the two's complement reading.
     let f = fraction as i64;
-    let magnitude = f.unsigned_abs();
-    if magnitude == 0 {
+    let f_abs = f.unsigned_abs();
+    if f_abs == 0 {
         return Some((q, 0.0));
     }
-    let lz = magnitude.leading_zeros();
-    let top = ((magnitude << lz) >> 32) as u32;
+    let lz = f_abs.leading_zeros();
+    let top = ((f_abs << lz) >> 32) as u32;
     // π/2 · 2³¹ rounded (0xC90FDAA2); the product has its leading bit at 63 or 62.
     let product = u64::from(top) * 0xC90F_DAA2_u64;
     // r = product · 2⁻⁶³ · 2⁻ˡᶻ (two exact power-of-two scalings: lz ≤ 63).
