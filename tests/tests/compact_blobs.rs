@@ -501,7 +501,8 @@ fn sil_accuracy_table() {
 /// (`host-trainer sample --problem bicycles --bicycles 20 --count 30 --seed 515151`, a seed
 /// no training run uses). f16 within [`F16_BOUND`] and int8 within [`INT8_BOUND`] of the
 /// f32 controller's cost on every state; each within its bound of the dequantized SIL run
-/// of the same blob.
+/// of the same blob. Their ∇_zφ errors along the f32 closed loop within the README's
+/// bounds ([`check_gradient_errors`]), and as docs/embedding.md quotes them.
 #[test]
 fn twenty_bicycles_in_deployed_arithmetic_keep_the_f32_cost() {
     let blobs = workspace().join("docs/perf/blobs");
@@ -520,32 +521,49 @@ fn twenty_bicycles_in_deployed_arithmetic_keep_the_f32_cost() {
             controller_core::blob::AlignedBytes::from(std::fs::read(blobs.join(file)).unwrap());
         (
             in_place_costs(&bytes, &states),
-            closed_loop(&bytes, &states).costs,
+            closed_loop(&bytes, &states),
         )
     };
-    let (reference, reference_sil) = cost("bicycles20_trained_4x128.blob");
-    assert!(worst(&reference, &reference_sil) <= 1e-6);
-    println!("| 20 bicycles | element | in-place mean cost | vs f32 (mean) | worst state vs f32 | worst state vs dequantized SIL |\n|---|---|---:|---:|---:|---:|");
+    let f32_bytes = std::fs::read(blobs.join("bicycles20_trained_4x128.blob")).unwrap();
+    let (reference, reference_run) = cost("bicycles20_trained_4x128.blob");
+    assert!(worst(&reference, &reference_run.costs) <= 1e-6);
+    let initial: Vec<(f64, Vec<f64>)> = set.iter().map(|z| (0.0, z.to_vec())).collect();
+    println!("| 20 bicycles | element | in-place mean cost | vs f32 (mean) | worst state vs f32 | worst state vs dequantized SIL | ∇zφ error at t = 0: max | along the loop: median | max |\n|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    let embedding = std::fs::read_to_string(workspace().join("docs/embedding.md")).unwrap();
+    let mut rows = Vec::new();
     for (file, element, bound, sil_bound) in [
         (
             "bicycles20_trained_4x128_f16.blob",
-            "f16",
+            ElementType::F16Le,
             F16_BOUND,
             IN_PLACE_COST_BOUND,
         ),
         (
             "bicycles20_trained_4x128_i8.blob",
-            "int8",
+            ElementType::I8RowScaled,
             INT8_BOUND,
             INT8_IN_PLACE_COST_BOUND,
         ),
     ] {
+        let bytes = std::fs::read(blobs.join(file)).unwrap();
+        // The committed blob is the f32 blob converted, so the ∇zφ errors below are
+        // those of the arithmetic the images ship.
+        assert_eq!(
+            bytes,
+            convert(&f32_bytes, element),
+            "{file} is not the conversion of the f32 blob"
+        );
         let (got, sil) = cost(file);
-        let (vs_f32, vs_sil) = (worst(&got, &reference), worst(&got, &sil));
+        let (vs_f32, vs_sil) = (worst(&got, &reference), worst(&got, &sil.costs));
+        let grad = gradient_errors(&f32_bytes, &bytes, &reference_run.points);
+        let grad0 = gradient_errors(&f32_bytes, &bytes, &initial);
         println!(
-            "| 20 bicycles | {element} | {:.6} | {:+.2e} | {vs_f32:.2e} | {vs_sil:.2e} |",
+            "| 20 bicycles | {element} | {:.6} | {:+.2e} | {vs_f32:.2e} | {vs_sil:.2e} | {:.2e} | {:.2e} | {:.2e} |",
             mean(&got),
-            mean(&got) / mean(&reference) - 1.0
+            mean(&got) / mean(&reference) - 1.0,
+            max(&grad0),
+            median(&grad),
+            max(&grad),
         );
         assert!(
             vs_f32 <= bound,
@@ -555,7 +573,44 @@ fn twenty_bicycles_in_deployed_arithmetic_keep_the_f32_cost() {
             vs_sil <= sil_bound,
             "{element}: {vs_sil:e} off its SIL run (bound {sil_bound:e})"
         );
+        // docs/embedding.md's table quotes the largest error along the loop.
+        let row_start = format!("| 20 bicycles | {element} | ");
+        let row = embedding
+            .lines()
+            .find(|l| l.starts_with(&row_start))
+            .unwrap_or_else(|| panic!("docs/embedding.md has no row `{row_start}…`"));
+        let quote = format!("| {:.1e} |", max(&grad0).max(max(&grad)));
+        assert!(
+            row.contains(&quote),
+            "docs/embedding.md's row `{row_start}…` should quote the ∇zφ error `{quote}`"
+        );
+        rows.push(Row {
+            element,
+            blob_bytes: bytes.len(),
+            mean_cost: mean(&sil.costs),
+            mean_rel: mean(&sil.costs) / mean(&reference_run.costs) - 1.0,
+            max_state_rel: worst(&sil.costs, &reference_run.costs),
+            grad0_max: max(&grad0),
+            grad_median: median(&grad),
+            grad_max: max(&grad),
+        });
     }
+    check_gradient_errors("20 bicycles 4×128", &rows);
+    // And its prose the medians, maxima and their ratio.
+    let prose = embedding.split_whitespace().collect::<Vec<_>>().join(" ");
+    let (f16, int8) = (&rows[0], &rows[1]);
+    let quote = format!(
+        "f16 median {:.1e}, max {:.1e}; int8 median {:.1e}, max {:.1e} ({:.0}× f16's)",
+        f16.grad_median,
+        f16.grad_max,
+        int8.grad_median,
+        int8.grad_max,
+        int8.grad_median / f16.grad_median
+    );
+    assert!(
+        prose.contains(&quote),
+        "docs/embedding.md should say `{quote}`"
+    );
 }
 
 /// The trained blobs' ∇_zφ errors against the bounds README.md quotes: every point
