@@ -118,10 +118,11 @@ pub const AGENT_CONTROL_DIM: usize = 4;
 /// The record id of this problem (1024 is the pendulum example's).
 pub const SWARM_ID: u32 = controller_core::record::USER_ID_START + 1;
 
-/// The N = 6 preset's controller, as firmware compiles it: n = 72, m = 24, the released
-/// script's network (depth 3, width 96, rank 10), f32 weights.
+/// The N = 6 preset's controller, as firmware compiles it: n = 72, m = 24, the preset's
+/// network (depth 4, width 128, rank 10: the released script's 3 × 96 ends 6 % higher,
+/// README "Results"), f32 weights.
 pub type Swarm6Controller<'a> =
-    controller_core::Controller<'a, f32, Swarm<f32>, 72, 24, 73, 96, 3, 10>;
+    controller_core::Controller<'a, f32, Swarm<f32>, 72, 24, 73, 128, 4, 10>;
 /// [`Swarm6Controller`] reading binary16 weights (f32 arithmetic).
 pub type Swarm6ControllerF16<'a> = controller_core::Controller<
     'a,
@@ -130,8 +131,8 @@ pub type Swarm6ControllerF16<'a> = controller_core::Controller<
     72,
     24,
     73,
-    96,
-    3,
+    128,
+    4,
     10,
     &'a [controller_core::value_net::f16],
 >;

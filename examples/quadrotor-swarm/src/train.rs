@@ -354,9 +354,10 @@ pub fn blob(header: &BlobHeader, params: &[f64], element: ElementType) -> Result
 }
 
 /// What the swarm's program (`src/bin/quadrotor-swarm.rs`) trains with no other flag:
-/// the settings of the best N = 6 run of this crate's README (17.8 min, 1.26× the
-/// optimum): the released script's network (3 × 96), fresh 50 states every epoch, JFB
-/// through the gradient iteration at α = 3 (N/2 for N = 6: see [`solver`]), Adam from
+/// the settings of the best N = 6 run of this crate's README (13.7 min at 2 threads,
+/// 1.19× the optimum): a 4 × 128 network (the released script's 3 × 96 ends at 1.26×),
+/// fresh 50 states every epoch, JFB through the gradient iteration at α = 3 (N/2 for
+/// N = 6: see [`solver`]), Adam from
 /// 3·10⁻³ on a cosine to 10⁻⁵ over 4500 epochs, w = 0 and a tenth of A's draw at the
 /// start. For another N give `--alpha` (N/2).
 pub fn program_preset() -> host_trainer::config::Preset {
@@ -379,8 +380,8 @@ pub fn program_preset() -> host_trainer::config::Preset {
         },
         mode: host_trainer::config::GradMode::Jfb,
         init: InitConfig::SMALL_GRADIENT,
-        width: 96,
-        depth: 3,
+        width: 128,
+        depth: 4,
         resample: true,
         val_every: 100,
         ..registered_default()
