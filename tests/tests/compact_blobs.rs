@@ -516,16 +516,15 @@ fn twenty_bicycles_in_deployed_arithmetic_keep_the_f32_cost() {
     model.initial_std(&mut std_z).unwrap();
     let set = host_support::states::sample_states(&mean_z, &std_z, 30, 515_151).unwrap();
     host_support::states::write_states(&states, &set).unwrap();
-    let cost = |file: &str| {
-        let bytes =
-            controller_core::blob::AlignedBytes::from(std::fs::read(blobs.join(file)).unwrap());
+    let cost = |bytes: &[u8]| {
+        let bytes = controller_core::blob::AlignedBytes::from(bytes.to_vec());
         (
             in_place_costs(&bytes, &states),
             closed_loop(&bytes, &states),
         )
     };
     let f32_bytes = std::fs::read(blobs.join("bicycles20_trained_4x128.blob")).unwrap();
-    let (reference, reference_run) = cost("bicycles20_trained_4x128.blob");
+    let (reference, reference_run) = cost(&f32_bytes);
     assert!(worst(&reference, &reference_run.costs) <= 1e-6);
     let initial: Vec<(f64, Vec<f64>)> = set.iter().map(|z| (0.0, z.to_vec())).collect();
     println!("| 20 bicycles | element | in-place mean cost | vs f32 (mean) | worst state vs f32 | worst state vs dequantized SIL | ∇zφ error at t = 0: max | along the loop: median | max |\n|---|---|---:|---:|---:|---:|---:|---:|---:|");
@@ -553,7 +552,7 @@ fn twenty_bicycles_in_deployed_arithmetic_keep_the_f32_cost() {
             convert(&f32_bytes, element),
             "{file} is not the conversion of the f32 blob"
         );
-        let (got, sil) = cost(file);
+        let (got, sil) = cost(&bytes);
         let (vs_f32, vs_sil) = (worst(&got, &reference), worst(&got, &sil.costs));
         let grad = gradient_errors(&f32_bytes, &bytes, &reference_run.points);
         let grad0 = gradient_errors(&f32_bytes, &bytes, &initial);
