@@ -354,15 +354,15 @@ pub fn blob(header: &BlobHeader, params: &[f64], element: ElementType) -> Result
 }
 
 /// What the swarm's program (`src/bin/quadrotor-swarm.rs`) trains with no other flag:
-/// the settings of the best N = 6 run of this crate's README (13.7 min at 2 threads,
-/// 1.19× the optimum): a 4 × 128 network (the released script's 3 × 96 ends at 1.26×),
+/// the settings of the best N = 6 run of this crate's README (19.7 min at 2 threads,
+/// 1.16× the optimum): a 4 × 128 network (the released script's 3 × 96 ends at 1.26×),
 /// fresh 50 states every epoch, JFB through the gradient iteration at α = 3 (N/2 for
-/// N = 6: see [`solver`]), Adam from
-/// 3·10⁻³ on a cosine to 10⁻⁵ over 4500 epochs, w = 0 and a tenth of A's draw at the
+/// N = 6: see [`solver`]), Adam from 3·10⁻³ on a cosine to 10⁻⁵ over 6500 epochs (4500
+/// end at 1.19×; 6500 are what 20 minutes hold), w = 0 and a tenth of A's draw at the
 /// start. For another N give `--alpha` (N/2).
 pub fn program_preset() -> host_trainer::config::Preset {
     use host_trainer::config::{registered_default, Method, Preset, SchedulerConfig, SolverConfig};
-    let epochs = 4500;
+    let epochs = 6500;
     Preset {
         epochs,
         lr: 3e-3,
