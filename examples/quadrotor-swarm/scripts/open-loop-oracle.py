@@ -3,11 +3,13 @@
 (forward Euler, nt = 160 over T = 4.5, the N = 6 preset's constants) written again in
 PyTorch and minimised over the 160 x 24 controls by L-BFGS in float64 from u = 0.
 
-    python3 open-loop-oracle.py STATES.csv INDEX [ROUNDS]
+    python3 open-loop-oracle.py STATES.csv INDEX [ROUNDS] [--trajectory]
 
 STATES.csv is a file of `quadrotor-swarm sample` (z0..z71 columns); INDEX picks its row.
 Each round is 300 L-BFGS iterations (strong Wolfe line search); the script prints the
-cost after every round and the gradient norm at the end. Needs torch (not used by CI).
+cost after every round and the gradient norm at the end, and with --trajectory agent 0's
+state and controls every 10 steps of the solution (the plan the README compares with the
+controller's). Needs torch (not used by CI).
 """
 import csv
 import sys
@@ -50,9 +52,11 @@ def cost(z0, target, controls):
 
 
 def main():
-    rows = list(csv.DictReader(open(sys.argv[1])))
-    row = rows[int(sys.argv[2])]
-    rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 8
+    trajectory = "--trajectory" in sys.argv
+    args = [a for a in sys.argv[1:] if a != "--trajectory"]
+    rows = list(csv.DictReader(open(args[0])))
+    row = rows[int(args[1])]
+    rounds = int(args[2]) if len(args) > 2 else 8
     z0 = torch.tensor([float(row[f"z{i}"]) for i in range(12 * N)])
     target = torch.zeros(12 * N)
     for i in range(N):
@@ -74,6 +78,16 @@ def main():
         print(f"round {r + 1}: cost {cost(z0, target, controls).item():.10f}", flush=True)
     c = closure()
     print(f"final cost {c.item():.10f}, gradient norm {controls.grad.norm().item():.3e}")
+    if trajectory:
+        print("step  x y z psi theta phi vx vy vz vpsi vtheta vphi | thrust tau_psi tau_theta tau_phi")
+        with torch.no_grad():
+            z = z0
+            for k in range(NT):
+                if k % 10 == 0:
+                    state = " ".join(f"{v:6.2f}" for v in z[:12].tolist())
+                    u = " ".join(f"{v:6.2f}" for v in controls[k, :4].tolist())
+                    print(f"{k:4d} {state} | {u}")
+                z = z + H * dynamics(z, controls[k])
 
 
 if __name__ == "__main__":

@@ -119,8 +119,8 @@ pub const AGENT_CONTROL_DIM: usize = 4;
 pub const SWARM_ID: u32 = controller_core::record::USER_ID_START + 1;
 
 /// The N = 6 preset's controller, as firmware compiles it: n = 72, m = 24, the preset's
-/// network (depth 4, width 128, rank 10: the released script's 3 × 96 ends 6 % higher,
-/// README "Results"), f32 weights.
+/// network (depth 4, width 128, rank 10: the released script's 3 × 96 ends at 1.26× the
+/// optimum against the preset's 1.16×, README "Results"), f32 weights.
 pub type Swarm6Controller<'a> =
     controller_core::Controller<'a, f32, Swarm<f32>, 72, 24, 73, 128, 4, 10>;
 /// [`Swarm6Controller`] reading binary16 weights (f32 arithmetic).
