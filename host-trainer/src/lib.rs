@@ -53,6 +53,7 @@ pub mod network;
 pub mod optim;
 pub mod progress;
 pub mod quickstart;
+pub mod supervised;
 pub mod training;
 
 pub use error::Error;

@@ -182,8 +182,83 @@ pub struct TrainOutcome {
     pub validation: StateSet,
 }
 
+/// The last epoch done before this run starts (0 for a fresh run).
+fn start_after(resume: &Option<Checkpoint<TrainConfig>>) -> u64 {
+    resume.as_ref().map_or(0, |c| c.epoch)
+}
+
 fn engine_err(e: impl std::fmt::Display) -> Error {
     Error::runtime(format!("training failed: {e}"))
+}
+
+/// The supervised start's samples ([`crate::supervised`]): solves the open-loop problems
+/// and reports on stderr (unless `quiet`).
+fn supervised_samples(
+    config: &TrainConfig,
+    setup: &Setup,
+    sup: &crate::supervised::SupervisedConfig,
+    quiet: bool,
+) -> Result<crate::supervised::CostateSamples, Error> {
+    let clock = Instant::now();
+    let initial = config
+        .problem
+        .sample(sup.states, epoch_seed(config.training.seed, 0))?;
+    if !quiet {
+        eprintln!(
+            "supervised start: solving {} open-loop problems (tolerance {:e}) ...",
+            sup.states, sup.tol
+        );
+    }
+    let (samples, report) =
+        crate::supervised::costate_samples(&setup.model, initial.as_flat(), sup)
+            .map_err(engine_err)?;
+    if !quiet {
+        eprintln!(
+            "supervised start: mean open-loop cost {:.6} ({} of {} at the iteration cap, largest projected gradient {:.1e}) in {:.1} s",
+            report.mean_cost,
+            report.unconverged,
+            sup.states,
+            report.worst_gradient,
+            clock.elapsed().as_secs_f64()
+        );
+    }
+    Ok(samples)
+}
+
+/// The supervised fit of a fresh run: θ fitted to the samples' costates, reported on
+/// stderr (unless `quiet`).
+fn supervised_fit(
+    config: &TrainConfig,
+    setup: &Setup,
+    time_scale: &TimeScale,
+    sup: &crate::supervised::SupervisedConfig,
+    samples: &crate::supervised::CostateSamples,
+    params: &mut [f64],
+    quiet: bool,
+) -> Result<(), Error> {
+    let clock = Instant::now();
+    let fit = crate::supervised::fit(
+        setup.shape,
+        setup.precision,
+        time_scale,
+        params,
+        samples,
+        sup,
+        config.training.seed,
+    )
+    .map_err(engine_err)?;
+    if !quiet {
+        eprintln!(
+            "supervised start: costate fit over {} samples: error {:.4e} -> {:.4e} (mean |lambda|^2 {:.4e}) in {} steps ({:.1} s)",
+            samples.len(),
+            fit.first_loss,
+            fit.final_loss,
+            fit.target_scale,
+            sup.steps,
+            clock.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
 }
 
 /// Runs (or, with `resume`, continues) a training run into `out`.
@@ -201,24 +276,58 @@ pub fn train(
     let val_set = config.problem.sample(t.val_size, t.val_seed)?;
 
     let resumed_from = resume.as_ref().map(|c| c.epoch);
+    // θ is what Adam updates and the checkpoint stores; the network runs at R_c θ.
+    let time_scale = TimeScale::new(setup.shape, config.network.time_scale);
+    let mut fitted = false;
+    // The open-loop samples: for the fit of a fresh run, and for the guidance term of
+    // any run whose guidance has epochs left (a resumed one solves them again: they are
+    // a function of the seed).
+    let guided = t
+        .supervised
+        .as_ref()
+        .filter(|s| (start_after(&resume) + 1..=t.epochs).any(|e| s.guide_weight(e) != 0.0));
+    let clock = Instant::now();
+    let samples = match &t.supervised {
+        Some(sup) if resume.is_none() || guided.is_some() => {
+            Some(supervised_samples(config, &setup, sup, quiet)?)
+        }
+        _ => None,
+    };
     let (mut params, mut adam, mut schedule, mut rows, mut totals) = match resume {
         Some(c) => (c.params, c.adam, c.schedule, c.metrics, c.counters),
         None => {
-            let params =
+            let mut params =
                 initial_parameters(setup.shape, t.seed, config.network.init).map_err(engine_err)?;
+            let totals = RunCounters::default();
+            if let (Some(sup), Some(samples)) =
+                (t.supervised.as_ref().filter(|s| s.steps > 0), &samples)
+            {
+                supervised_fit(
+                    config,
+                    &setup,
+                    &time_scale,
+                    sup,
+                    samples,
+                    &mut params,
+                    quiet,
+                )?;
+                fitted = true;
+            }
             let n = params.len();
             (
                 params,
                 config.adam(n),
                 config.schedule(),
                 Vec::new(),
-                RunCounters::default(),
+                totals,
             )
         }
     };
+    // The solves and the fit count in the run's time (a resumed run's solves too).
+    if samples.is_some() {
+        totals.wall_time_s += clock.elapsed().as_secs_f64();
+    }
     let start_epoch = resumed_from.unwrap_or(0);
-    // θ is what Adam updates and the checkpoint stores; the network runs at R_c θ.
-    let time_scale = TimeScale::new(setup.shape, config.network.time_scale);
     let progress = EpochProgress::new(t.epochs, start_epoch, quiet);
     let train_cfg = setup.engine_config(setup.mode);
     let val_cfg = train_cfg;
@@ -238,6 +347,18 @@ pub fn train(
             ckpt.save(out).map_err(Error::from)
         };
 
+    // The fitted start is a checkpoint of its own (epoch 0), so that an interrupted run
+    // resumes without solving and fitting again.
+    if fitted && t.checkpoint_every > 0 {
+        save_checkpoint(
+            0,
+            &params,
+            adam.clone(),
+            schedule.clone(),
+            &rows,
+            totals.clone(),
+        )?;
+    }
     let mut metrics_file = metrics::MetricsCsv::new(out, &rows);
     for epoch in start_epoch + 1..=t.epochs {
         alloc_counter::reset_peak();
@@ -292,6 +413,29 @@ pub fn train(
             } else {
                 None
             };
+        if let (Some(sup), Some(samples)) = (guided, &samples) {
+            let mu = sup.guide_weight(epoch);
+            if mu != 0.0 {
+                let network = crate::network::BatchNetwork::with_precision(
+                    setup.shape,
+                    &net_params,
+                    setup.precision,
+                )
+                .map_err(engine_err)?;
+                let indices = crate::supervised::minibatch(
+                    samples.len(),
+                    sup.batch,
+                    t.seed ^ crate::supervised::GUIDE_SALT,
+                    epoch,
+                );
+                let (_, g) =
+                    crate::supervised::costate_loss_and_gradient(&network, samples, &indices)
+                        .map_err(engine_err)?;
+                for (a, &b) in lg.gradient.iter_mut().zip(&g) {
+                    *a += mu * b;
+                }
+            }
+        }
         let lr = adam.lr;
         time_scale.pull_back(&mut lg.gradient);
         adam.step(&mut params, &lg.gradient);

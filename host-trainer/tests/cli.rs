@@ -1023,3 +1023,88 @@ fn train_writes_int8_blobs_and_resume_may_change_the_element_type() {
         "the resumed int8 blob differs from the uninterrupted run's"
     );
 }
+
+#[test]
+fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
+    assert_usage_error(
+        &[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--out",
+            "x",
+            "--supervised-steps",
+            "10",
+        ],
+        &["--supervised-steps", "--supervised-start"],
+    );
+    for (flag, value) in [
+        ("--supervised-lr", "-1"),
+        ("--supervised-tol", "nan"),
+        ("--supervised-steps", "0"),
+        ("--supervised-batch", "0"),
+        ("--supervised-weight", "-1"),
+        ("--supervised-weight", "inf"),
+    ] {
+        assert_usage_error(
+            &[
+                "train",
+                "--problem",
+                "quadrotor",
+                "--out",
+                "x",
+                "--supervised-start",
+                "2",
+                flag,
+                value,
+            ],
+            &[flag],
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let train = |out: &str| {
+        run(&[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--nt",
+            "10",
+            "--horizon",
+            "1",
+            "--epochs",
+            "2",
+            "--batch",
+            "4",
+            "--val-size",
+            "2",
+            "--checkpoint-every",
+            "1",
+            "--supervised-start",
+            "2",
+            "--supervised-steps",
+            "20",
+            "--supervised-batch",
+            "8",
+            "--out",
+            out,
+        ])
+    };
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    for out in [&a, &b] {
+        let o = train(path_str(out));
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("costate fit over 20 samples"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    assert_eq!(
+        fs::read(a.join("weights.json")).unwrap(),
+        fs::read(b.join("weights.json")).unwrap(),
+        "the same seed gave other weights"
+    );
+    let summary = fs::read_to_string(a.join("summary.json")).unwrap();
+    assert!(summary.contains("\"supervised\""), "{summary}");
+}

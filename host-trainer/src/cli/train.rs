@@ -229,6 +229,61 @@ pub struct TrainArgs {
     )]
     pub terminal_penalty: f64,
 
+    /// A supervised start: before the first epoch, solve the open-loop problem from S
+    /// states of the initial distribution (from u = 0) and fit ∇_zφ to their costates
+    /// along the optimal paths, then train from there. For problems where training from
+    /// scratch settles on a worse plan (docs/method.md, "The supervised start"). 0 = off.
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 0,
+        help_heading = "Supervised start"
+    )]
+    pub supervised_start: usize,
+
+    /// Adam steps of the supervised fit. [default: 2000]
+    #[arg(long, value_name = "STEPS", help_heading = "Supervised start")]
+    pub supervised_steps: Option<u64>,
+
+    /// Samples (t_k, z_k, λ_{k+1}) per step of the supervised fit. [default: 500]
+    #[arg(long, value_name = "N", help_heading = "Supervised start")]
+    pub supervised_batch: Option<usize>,
+
+    /// Learning rate of the supervised fit (a cosine to a hundredth of it). [default: 1e-3]
+    #[arg(
+        long,
+        value_name = "LR",
+        allow_negative_numbers = true,
+        help_heading = "Supervised start"
+    )]
+    pub supervised_lr: Option<f64>,
+
+    /// Tolerance of the supervised start's open-loop solves (projected-gradient norm).
+    /// [default: 1e-6]
+    #[arg(
+        long,
+        value_name = "TOL",
+        allow_negative_numbers = true,
+        help_heading = "Supervised start"
+    )]
+    pub supervised_tol: Option<f64>,
+
+    /// Weight μ of the guidance term: during the first --supervised-epochs epochs, μ_e ∇_θE
+    /// (E the costate error on a fresh minibatch of the same samples) is added to the
+    /// training gradient, μ_e falling linearly from μ to 0. 0 = off: the fit only.
+    /// [default: 0]
+    #[arg(
+        long,
+        value_name = "MU",
+        allow_negative_numbers = true,
+        help_heading = "Supervised start"
+    )]
+    pub supervised_weight: Option<f64>,
+
+    /// Epochs of the guidance term. [default: half of --epochs]
+    #[arg(long, value_name = "EPOCHS", help_heading = "Supervised start")]
+    pub supervised_epochs: Option<u64>,
+
     /// Draw a fresh training set from the initial distribution every epoch (seeded by
     /// --seed and the epoch, so the run stays reproducible) instead of the paper's one
     /// fixed set of --batch states. [default: 20 bicycles on; 5 bicycles and quadrotor off]
@@ -553,6 +608,7 @@ impl TrainArgs {
                 resample: self.resample.unwrap_or(preset.resample),
                 threads: self.threads,
                 element: self.element,
+                supervised: self.supervised(epochs)?,
             },
         };
         // The flags were checked one by one above, with messages that name them; this is
@@ -561,6 +617,94 @@ impl TrainArgs {
         config
             .validate()
             .map_err(|e| Error::Usage(format!("{e}; check the flag of {}", e.field)))
+    }
+
+    /// The supervised start's settings, each flag checked (`None` without
+    /// --supervised-start).
+    fn supervised(
+        &self,
+        epochs: u64,
+    ) -> Result<Option<crate::supervised::SupervisedConfig>, Error> {
+        let given = [
+            ("supervised-steps", self.supervised_steps.is_some()),
+            ("supervised-batch", self.supervised_batch.is_some()),
+            ("supervised-lr", self.supervised_lr.is_some()),
+            ("supervised-tol", self.supervised_tol.is_some()),
+            ("supervised-weight", self.supervised_weight.is_some()),
+            ("supervised-epochs", self.supervised_epochs.is_some()),
+        ];
+        if self.supervised_start == 0 {
+            if let Some((name, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(Error::Usage(format!(
+                    "--{name} only applies with --supervised-start S (S > 0 open-loop problems); add that or remove --{name}"
+                )));
+            }
+            return Ok(None);
+        }
+        let states = count_limit(
+            "supervised-start",
+            &limits::STATE_COUNT,
+            self.supervised_start,
+        )?;
+        // 0 steps: no fit, the guidance term only (then it must be on).
+        let steps = match self.supervised_steps.unwrap_or(2000) {
+            0 => 0,
+            v => count_limit("supervised-steps", &limits::EPOCHS, v)?,
+        };
+        let batch = at_least(
+            "supervised-batch",
+            "the fit's batch",
+            self.supervised_batch.unwrap_or(500),
+            1,
+        )
+        .and_then(|v| count_limit("supervised-batch", &limits::STATE_COUNT, v))?;
+        let lr = positive(
+            "supervised-lr",
+            "the fit's learning rate",
+            self.supervised_lr.unwrap_or(1e-3),
+        )
+        .and_then(|lr| within("supervised-lr", &LEARNING_RATE, lr))?;
+        let tol = self.supervised_tol.unwrap_or(1e-6);
+        if !(tol.is_finite() && tol > 0.0 && tol <= 1.0) {
+            return Err(invalid(
+                "supervised-tol",
+                tol,
+                "the open-loop tolerance must be greater than 0 and at most 1",
+                &omit_hint("supervised-tol"),
+            ));
+        }
+        let weight = self.supervised_weight.unwrap_or(0.0);
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(invalid(
+                "supervised-weight",
+                weight,
+                "the guidance weight must be finite and non-negative",
+                &omit_hint("supervised-weight"),
+            ));
+        }
+        let guide_epochs = count_limit(
+            "supervised-epochs",
+            &limits::EPOCHS,
+            self.supervised_epochs.unwrap_or(epochs / 2),
+        )?;
+        if steps == 0 && (weight == 0.0 || guide_epochs == 0) {
+            return Err(invalid(
+                "supervised-steps",
+                0,
+                "without a fit (0 steps) the supervised start does nothing unless the guidance term is on",
+                "give --supervised-weight MU (> 0), or more steps",
+            ));
+        }
+        Ok(Some(crate::supervised::SupervisedConfig {
+            states,
+            steps,
+            batch,
+            lr,
+            tol,
+            max_iters: crate::config::DEFAULT_OPTIMAL_MAX_ITERS,
+            weight,
+            guide_epochs,
+        }))
     }
 
     fn resolve_scheduler(

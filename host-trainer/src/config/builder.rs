@@ -107,6 +107,7 @@ impl TrainConfig {
                 resample: p.resample,
                 threads: 0,
                 element: BlobElement::F32,
+                supervised: None,
             },
         };
         config.gradient.unroll_k = default_unroll_k(config.gradient.mode);

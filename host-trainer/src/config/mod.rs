@@ -287,6 +287,11 @@ pub struct TrainingConfig {
     /// wrote f32).
     #[serde(default)]
     pub element: BlobElement,
+    /// A supervised start (∇_zφ fitted to open-loop costates before the first epoch;
+    /// [`crate::supervised`]); absent when off, so that run files without one read and
+    /// write as before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supervised: Option<crate::supervised::SupervisedConfig>,
 }
 
 fn one() -> u64 {
