@@ -174,6 +174,11 @@ pub struct Swarm<S> {
     pub horizon: S,
     /// Time steps nt (160).
     pub steps: usize,
+    /// τ of the value prior b(t, z) = e^{−(T − t)/τ} G(z) that the controller adds to the
+    /// network's value (0: none). Not part of the problem's cost or dynamics: it shapes
+    /// the controller's value function, φ_θ + b, so that the network need not carry the
+    /// stiff terminal cost's curvature near t = T (README, "The value prior").
+    pub value_prior_time: S,
 }
 
 impl<S: Real> Default for Swarm<S> {
@@ -192,6 +197,7 @@ impl<S: Real> Default for Swarm<S> {
             initial_std: c(0.1),
             horizon: c(4.5),
             steps: 160,
+            value_prior_time: S::ZERO,
         }
     }
 }
@@ -220,6 +226,7 @@ impl<S: Real> Swarm<S> {
             initial_std: c(self.initial_std),
             horizon: c(self.horizon),
             steps: self.steps,
+            value_prior_time: c(self.value_prior_time),
         }
     }
 
@@ -247,6 +254,26 @@ impl<S: Real> Swarm<S> {
             horizon: self.horizon,
             steps: self.steps,
         }
+    }
+
+    /// c(t) = e^{−(T − t)/τ} α_G/(2N), the gain of the value prior's costate: the
+    /// controller's costate is p + c(t)(z − z*), that is ∇_z(φ_θ + b) with
+    /// b(t, z) = e^{−(T − t)/τ} G(z) (τ = [`Swarm::value_prior_time`]; 0 when τ = 0).
+    pub fn prior_gain(&self, t: S) -> S {
+        if self.value_prior_time <= S::ZERO {
+            return S::ZERO;
+        }
+        let w = (-(self.horizon - t) / self.value_prior_time).exp();
+        w * S::TWO * self.terminal_weight / (S::from_f64(4.0) * self.n_agents())
+    }
+
+    /// Agent i's costate with the value prior: p_i + c(t)(z_i − z*).
+    fn prior_costate(&self, q: &Quadrotor<S>, c: S, zi: &[S], pi: &[S]) -> [S; AGENT_STATE_DIM] {
+        let mut out = [S::ZERO; AGENT_STATE_DIM];
+        for (((o, &p), &z), &target) in out.iter_mut().zip(pi).zip(zi).zip(&q.target) {
+            *o = p + c * (z - target);
+        }
+        out
     }
 
     /// e = exp(β‖u‖²/N), the control cost.
@@ -423,7 +450,7 @@ impl<S: Real> Problem<S> for Swarm<S> {
 
     fn prepare_hamiltonian(
         &self,
-        _t: S,
+        t: S,
         z: &[S],
         p: &[S],
         cache: &mut [S],
@@ -434,12 +461,17 @@ impl<S: Real> Problem<S> for Swarm<S> {
         check_len("p", p, n)?;
         check_len("cache", cache, self.control_dim())?;
         let q = self.agent();
+        let c = self.prior_gain(t);
         for ((zi, pi), ci) in z
             .chunks_exact(AGENT_STATE_DIM)
             .zip(p.chunks_exact(AGENT_STATE_DIM))
             .zip(cache.chunks_exact_mut(AGENT_CONTROL_DIM))
         {
-            let b = q.control_gain(zi, pi)?;
+            let b = if c == S::ZERO {
+                q.control_gain(zi, pi)?
+            } else {
+                q.control_gain(zi, &self.prior_costate(&q, c, zi, pi))?
+            };
             ci.copy_from_slice(&b);
         }
         Ok(())
@@ -716,6 +748,7 @@ impl<S: Real> TrainingProblem<S> for Swarm<S> {
         check_len("w", w, m)?;
         check_len("out", out, n)?;
         let q = self.agent();
+        let c = self.prior_gain(t);
         for ((((zi, pi), ui), wi), oi) in z
             .chunks_exact(AGENT_STATE_DIM)
             .zip(p.chunks_exact(AGENT_STATE_DIM))
@@ -723,7 +756,18 @@ impl<S: Real> TrainingProblem<S> for Swarm<S> {
             .zip(w.chunks_exact(AGENT_CONTROL_DIM))
             .zip(out.chunks_exact_mut(AGENT_STATE_DIM))
         {
-            q.hamiltonian_grad_u_vjp_z(t, zi, pi, ui, wi, oi)?;
+            if c == S::ZERO {
+                q.hamiltonian_grad_u_vjp_z(t, zi, pi, ui, wi, oi)?;
+            } else {
+                // g = −(∂_u f)ᵀ(p + c(z − z*)) − …: the prior adds −c (∂_u f) w.
+                let pp = self.prior_costate(&q, c, zi, pi);
+                q.hamiltonian_grad_u_vjp_z(t, zi, &pp, ui, wi, oi)?;
+                let mut fw = [S::ZERO; AGENT_STATE_DIM];
+                q.dynamics_jvp_u(t, zi, ui, wi, &mut fw)?;
+                for (o, &x) in oi.iter_mut().zip(&fw) {
+                    *o -= c * x;
+                }
+            }
         }
         Ok(())
     }
@@ -827,6 +871,13 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
         ),
         ConstantSpec::real("horizon", "horizon T", 4.5, limits::HORIZON),
         ConstantSpec::count("steps", "time steps nt (h = T/nt)", 160.0, limits::STEPS),
+        ConstantSpec::real(
+            "value_prior_time",
+            "time τ of the controller's value prior e^{−(T − t)/τ} G(z) (0: none; not part of the problem's cost)",
+            0.0,
+            limits::NONNEGATIVE_CONSTANT,
+        )
+        .absent_means(0.0),
     ];
 
     fn constant(&self, name: &str) -> Option<f64> {
@@ -844,6 +895,7 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
             "target_z" => *self.target.get(2)?,
             "initial_std" => self.initial_std,
             "horizon" => self.horizon,
+            "value_prior_time" => self.value_prior_time,
             _ => return None,
         };
         Some(v.to_f64())
@@ -866,6 +918,7 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
             initial_std: c.real("initial_std")?,
             horizon: c.real("horizon")?,
             steps: c.count("steps")?,
+            value_prior_time: c.real("value_prior_time")?,
         })
     }
 }

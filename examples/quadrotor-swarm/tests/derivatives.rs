@@ -322,3 +322,78 @@ fn wrong_lengths_are_errors_not_panics() {
     let mut cache = vec![0.0; 11];
     assert!(swarm.prepare_hamiltonian(0.0, &z, &z, &mut cache).is_err());
 }
+
+/// The value prior (τ > 0) is the plain swarm at the costate p + c(t)(z − z*), with
+/// c(t) = e^{−(T − t)/τ} α_G/(2N); its (∂_z g)ᵀw, which gains −c (∂_u f)w, against
+/// central differences of ⟨w, g(z)⟩; and τ = 0 is the plain swarm bit for bit.
+#[test]
+fn the_value_prior_shifts_the_costate_and_its_derivative_is_checked() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for count in [1, 3] {
+        let plain = Swarm::<f64>::with_count(count);
+        let prior = Swarm {
+            value_prior_time: 0.4,
+            ..plain
+        };
+        let (n, m) = (12 * count, 4 * count);
+        for t in [0.0, 3.1, 4.4] {
+            let mut at = point(count, &mut rng);
+            at.t = t;
+            let c = (-(plain.horizon - t) / 0.4_f64).exp() * 1000.0 / (2.0 * count as f64);
+            assert!((prior.prior_gain(t) - c).abs() <= 1e-12 * c, "c({t})");
+            assert_eq!(plain.prior_gain(t), 0.0);
+            let shifted: Vec<f64> =
+                at.p.iter()
+                    .zip(&at.z)
+                    .enumerate()
+                    .map(|(k, (&p, &z))| {
+                        let target = if k % 12 < 3 { 2.0 } else { 0.0 };
+                        p + prior.prior_gain(t) * (z - target)
+                    })
+                    .collect();
+            let (mut a, mut b) = (vec![0.0; m], vec![0.0; m]);
+            prior
+                .hamiltonian_grad_u(t, &at.z, &at.p, &at.u, &mut a)
+                .unwrap();
+            plain
+                .hamiltonian_grad_u(t, &at.z, &shifted, &at.u, &mut b)
+                .unwrap();
+            assert_close(&format!("N = {count}, t = {t}: g"), &a, &b, 1e-12);
+
+            let mut vjp = vec![0.0; n];
+            prior
+                .hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut vjp)
+                .unwrap();
+            let wg = |z: &[f64]| {
+                let mut g = vec![0.0; m];
+                prior
+                    .hamiltonian_grad_u(t, z, &at.p, &at.u, &mut g)
+                    .unwrap();
+                g.iter().zip(&at.w).map(|(x, y)| x * y).sum::<f64>()
+            };
+            let fd: Vec<f64> = (0..n)
+                .map(|i| {
+                    let h = 1e-6;
+                    let (mut zp, mut zm) = (at.z.clone(), at.z.clone());
+                    zp[i] += h;
+                    zm[i] -= h;
+                    (wg(&zp) - wg(&zm)) / (2.0 * h)
+                })
+                .collect();
+            assert_close(&format!("N = {count}, t = {t}: (∂_z g)ᵀw"), &vjp, &fd, 1e-6);
+
+            let mut zero = vec![0.0; n];
+            plain
+                .hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut zero)
+                .unwrap();
+            let off = Swarm {
+                value_prior_time: 0.0,
+                ..prior
+            };
+            let mut again = vec![0.0; n];
+            off.hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut again)
+                .unwrap();
+            assert_eq!(zero, again);
+        }
+    }
+}

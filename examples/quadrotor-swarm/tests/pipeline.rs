@@ -26,9 +26,26 @@ fn the_record_round_trips_and_is_checked() {
     assert_eq!(record.id, 1025);
     assert_eq!(record.get("count"), Some(100.0));
     assert_eq!(record.get("interaction_weight"), Some(0.25));
-    assert_eq!(record.constants.len(), Swarm::<f64>::CONSTANTS.len());
+    // Every constant but the value prior's τ, which a problem without one (τ = 0) does
+    // not write, so that records from before it existed read as they did.
+    assert_eq!(record.constants.len(), Swarm::<f64>::CONSTANTS.len() - 1);
+    assert_eq!(record.get("value_prior_time"), None);
     let back = Swarm::<f64>::from_record(&record).unwrap();
     assert_eq!(back, swarm);
+    let with_prior = Swarm::<f64> {
+        value_prior_time: 0.3,
+        ..swarm
+    };
+    let prior_record = with_prior.to_record().unwrap();
+    assert_eq!(prior_record.get("value_prior_time"), Some(0.3));
+    assert_eq!(
+        Swarm::<f64>::from_record(&prior_record).unwrap(),
+        with_prior
+    );
+    let mut bad = prior_record.clone();
+    assert!(bad.constants.set("value_prior_time", -0.1));
+    let e = Swarm::<f64>::from_record(&bad).unwrap_err();
+    assert!(e.to_string().contains("`value_prior_time`"), "{e}");
     let back32 = Swarm::<f32>::from_record(&record).unwrap();
     assert_eq!(back32, swarm.cast::<f32>());
     assert_eq!(Problem::<f32>::state_dim(&back32), 1200);
