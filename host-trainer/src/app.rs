@@ -190,6 +190,17 @@ impl ProblemApp {
                     .after_help(constants)
             });
         }
+        // The epochs' default is this problem's preset, not the built-in ones that the
+        // flag's own help names.
+        let preset = self
+            .preset
+            .clone()
+            .unwrap_or_else(crate::config::registered_default);
+        let epochs_help = format!(
+            "Number of epochs (one pass over the training set = one Adam step with the default training-set size). [default: {} for the {name} problem (its preset)]",
+            preset.epochs
+        );
+        command = command.mut_subcommand("train", |c| c.mut_arg("epochs", |a| a.help(epochs_help)));
         if let Some((dir, ty)) = self.firmware {
             command = command.mut_subcommand("pil", |c| {
                 c.mut_arg("problem_crate", |a| a.default_value(dir))

@@ -166,3 +166,13 @@ fn every_tool_runs_for_the_swarm_from_its_own_crate() {
     let wind = simulate("sim_wind", &["--scenario", "disturbance", "--accel", "0.3"]);
     assert!(wind != nominal, "wind on every quadrotor changes the cost");
 }
+
+#[test]
+fn train_help_gives_this_problems_preset_epochs() {
+    let help = ok(&["train", "--help"]);
+    let epochs = quadrotor_swarm_example::train::program_preset().epochs;
+    assert!(
+        help.contains(&format!("[default: {epochs} for the quadrotor_swarm problem")),
+        "{help}"
+    );
+}
