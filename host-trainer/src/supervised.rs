@@ -94,7 +94,7 @@ const FIT_SALT: u64 = 0x5EED_F17C_0000_0000;
 pub const GUIDE_SALT: u64 = 0x5EED_6D1E_0000_0000;
 
 /// The samples of the fit: sample s is (t_k, z_k, u_k, λ_{k+1}) of one open-loop
-/// solution, at times[s], `s·n .. (s+1)·n` of `states` and `costates` and
+/// solution, at `times[s]`, `s·n .. (s+1)·n` of `states` and `costates` and
 /// `s·m .. (s+1)·m` of `controls` (the optimal u_k, not fitted: kept so that the pairing
 /// can be checked).
 #[derive(Clone, Debug, PartialEq)]
