@@ -172,7 +172,9 @@ fn train_help_gives_this_problems_preset_epochs() {
     let help = ok(&["train", "--help"]);
     let epochs = quadrotor_swarm_example::train::program_preset().epochs;
     assert!(
-        help.contains(&format!("[default: {epochs} for the quadrotor_swarm problem")),
+        help.contains(&format!(
+            "[default: {epochs} for the quadrotor_swarm problem"
+        )),
         "{help}"
     );
 }
