@@ -579,6 +579,16 @@ const UNPINNED: &[(&str, Option<&[&str]>, &str)] = &[
     ),
     ("restart-period", Some(&["warm-restarts"]), "--scheduler warm-restarts only"),
     ("restart-mult", Some(&["warm-restarts"]), "--scheduler warm-restarts only"),
+    (
+        "supervised-steps",
+        None,
+        "only with --supervised-start S > 0 (the recipes pin it to 0: no supervised start)",
+    ),
+    ("supervised-batch", None, "only with --supervised-start S > 0"),
+    ("supervised-lr", None, "only with --supervised-start S > 0"),
+    ("supervised-tol", None, "only with --supervised-start S > 0"),
+    ("supervised-weight", None, "only with --supervised-start S > 0"),
+    ("supervised-epochs", None, "only with --supervised-start S > 0"),
 ];
 
 /// Every flag that takes a value, of every command of `provenance.txt`, is given there
