@@ -91,7 +91,30 @@ pub fn minibatch(total: usize, batch: usize, seed: u64, step: u64) -> Vec<usize>
 /// The salt of the fit's minibatches.
 const FIT_SALT: u64 = 0x5EED_F17C_0000_0000;
 /// The salt of the guidance's minibatches.
-pub const GUIDE_SALT: u64 = 0x5EED_6D1E_0000_0000;
+const GUIDE_SALT: u64 = 0x5EED_6D1E_0000_0000;
+
+/// The guidance term of epoch `epoch` (1-based) of a run seeded `seed`: adds μ_e ∇_θE on
+/// the epoch's minibatch to `gradient` (the network's parameters' order; nothing when
+/// μ_e = 0).
+pub fn add_guidance(
+    network: &BatchNetwork<'_>,
+    samples: &CostateSamples,
+    config: &SupervisedConfig,
+    seed: u64,
+    epoch: u64,
+    gradient: &mut [f64],
+) -> Result<(), EngineError> {
+    let mu = config.guide_weight(epoch);
+    if mu == 0.0 {
+        return Ok(());
+    }
+    let indices = minibatch(samples.len(), config.batch, seed ^ GUIDE_SALT, epoch);
+    let (_, g) = costate_loss_and_gradient(network, samples, &indices)?;
+    for (a, &b) in gradient.iter_mut().zip(&g) {
+        *a += mu * b;
+    }
+    Ok(())
+}
 
 /// The samples of the fit: sample s is (t_k, z_k, u_k, λ_{k+1}) of one open-loop
 /// solution, at `times[s]`, `s·n .. (s+1)·n` of `states` and `costates` and
@@ -231,9 +254,12 @@ pub fn costate_loss_and_gradient(
             let mut z = Vec::with_capacity(b * n);
             let mut target = Vec::with_capacity(b * n);
             for &s in chunk {
-                times.push(samples.times[s]);
-                z.extend_from_slice(&samples.states[s * n..(s + 1) * n]);
-                target.extend_from_slice(&samples.costates[s * n..(s + 1) * n]);
+                let sample = samples.get(s).ok_or(EngineError::Settings(
+                    "a supervised sample index is out of range",
+                ))?;
+                times.push(sample.time);
+                z.extend_from_slice(sample.state);
+                target.extend_from_slice(sample.costate);
             }
             let mut p = vec![0.0; b * n];
             let mut td = vec![0.0; b];

@@ -414,27 +414,15 @@ pub fn train(
                 None
             };
         if let (Some(sup), Some(samples)) = (guided, &samples) {
-            let mu = sup.guide_weight(epoch);
-            if mu != 0.0 {
-                let network = crate::network::BatchNetwork::with_precision(
-                    setup.shape,
-                    &net_params,
-                    setup.precision,
-                )
-                .map_err(engine_err)?;
-                let indices = crate::supervised::minibatch(
-                    samples.len(),
-                    sup.batch,
-                    t.seed ^ crate::supervised::GUIDE_SALT,
-                    epoch,
-                );
-                let (_, g) =
-                    crate::supervised::costate_loss_and_gradient(&network, samples, &indices)
-                        .map_err(engine_err)?;
-                for (a, &b) in lg.gradient.iter_mut().zip(&g) {
-                    *a += mu * b;
-                }
-            }
+            crate::supervised::add_guidance(
+                engine.network(),
+                samples,
+                sup,
+                t.seed,
+                epoch,
+                &mut lg.gradient,
+            )
+            .map_err(engine_err)?;
         }
         let lr = adam.lr;
         time_scale.pull_back(&mut lg.gradient);

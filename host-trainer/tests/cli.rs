@@ -1107,4 +1107,74 @@ fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
     );
     let summary = fs::read_to_string(a.join("summary.json")).unwrap();
     assert!(summary.contains("\"supervised\""), "{summary}");
+
+    // The guidance term alone (no fit) changes the weights, reproducibly.
+    let guided = |out: &str, weight: &str| {
+        run(&[
+            "train",
+            "--problem",
+            "quadrotor",
+            "--nt",
+            "10",
+            "--horizon",
+            "1",
+            "--epochs",
+            "2",
+            "--batch",
+            "4",
+            "--val-size",
+            "2",
+            "--checkpoint-every",
+            "0",
+            "--supervised-start",
+            "2",
+            "--supervised-steps",
+            "0",
+            "--supervised-batch",
+            "8",
+            "--supervised-weight",
+            weight,
+            "--supervised-epochs",
+            "2",
+            "--out",
+            out,
+        ])
+    };
+    let plain = dir.path().join("plain");
+    let o = run(&[
+        "train",
+        "--problem",
+        "quadrotor",
+        "--nt",
+        "10",
+        "--horizon",
+        "1",
+        "--epochs",
+        "2",
+        "--batch",
+        "4",
+        "--val-size",
+        "2",
+        "--checkpoint-every",
+        "0",
+        "--out",
+        path_str(&plain),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (g1, g2) = (dir.path().join("g1"), dir.path().join("g2"));
+    for out in [&g1, &g2] {
+        let o = guided(path_str(out), "100");
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let weights = |d: &Path| fs::read(d.join("weights.json")).unwrap();
+    assert_eq!(
+        weights(&g1),
+        weights(&g2),
+        "the guided run is not reproducible"
+    );
+    assert_ne!(
+        weights(&g1),
+        weights(&plain),
+        "the guidance term changed nothing"
+    );
 }

@@ -177,7 +177,8 @@ pub struct Swarm<S> {
     /// τ of the value prior b(t, z) = e^{−(T − t)/τ} G(z) that the controller adds to the
     /// network's value (0: none). Not part of the problem's cost or dynamics: it shapes
     /// the controller's value function, φ_θ + b, so that the network need not carry the
-    /// stiff terminal cost's curvature near t = T (README, "The value prior").
+    /// stiff terminal cost's curvature near t = T (measured in the README, "Three ways to
+    /// make the stiff terminal cost trainable, tried": it does not help).
     pub value_prior_time: S,
 }
 
@@ -267,15 +268,6 @@ impl<S: Real> Swarm<S> {
         w * S::TWO * self.terminal_weight / (S::from_f64(4.0) * self.n_agents())
     }
 
-    /// Agent i's costate with the value prior: p_i + c(t)(z_i − z*).
-    fn prior_costate(&self, q: &Quadrotor<S>, c: S, zi: &[S], pi: &[S]) -> [S; AGENT_STATE_DIM] {
-        let mut out = [S::ZERO; AGENT_STATE_DIM];
-        for (((o, &p), &z), &target) in out.iter_mut().zip(pi).zip(zi).zip(&q.target) {
-            *o = p + c * (z - target);
-        }
-        out
-    }
-
     /// e = exp(β‖u‖²/N), the control cost.
     fn control_exp(&self, u: &[S]) -> S {
         let sq = u.iter().fold(S::ZERO, |a, &x| a + x * x);
@@ -351,6 +343,15 @@ pub fn lambert_w<S: Real>(log_x: S) -> S {
 
 /// (x, y, z) of an agent's state block (zeros for a short block, which the callers'
 /// length checks exclude).
+/// Agent i's costate with the value prior: p_i + c(t)(z_i − z*) ([`Swarm::prior_gain`]).
+fn prior_costate<S: Real>(q: &Quadrotor<S>, c: S, zi: &[S], pi: &[S]) -> [S; AGENT_STATE_DIM] {
+    let mut out = [S::ZERO; AGENT_STATE_DIM];
+    for (((o, &p), &z), &target) in out.iter_mut().zip(pi).zip(zi).zip(&q.target) {
+        *o = p + c * (z - target);
+    }
+    out
+}
+
 fn position<S: Real>(zi: &[S]) -> [S; 3] {
     match zi {
         [x, y, z, ..] => [*x, *y, *z],
@@ -470,7 +471,7 @@ impl<S: Real> Problem<S> for Swarm<S> {
             let b = if c == S::ZERO {
                 q.control_gain(zi, pi)?
             } else {
-                q.control_gain(zi, &self.prior_costate(&q, c, zi, pi))?
+                q.control_gain(zi, &prior_costate(&q, c, zi, pi))?
             };
             ci.copy_from_slice(&b);
         }
@@ -760,7 +761,7 @@ impl<S: Real> TrainingProblem<S> for Swarm<S> {
                 q.hamiltonian_grad_u_vjp_z(t, zi, pi, ui, wi, oi)?;
             } else {
                 // g = −(∂_u f)ᵀ(p + c(z − z*)) − …: the prior adds −c (∂_u f) w.
-                let pp = self.prior_costate(&q, c, zi, pi);
+                let pp = prior_costate(&q, c, zi, pi);
                 q.hamiltonian_grad_u_vjp_z(t, zi, &pp, ui, wi, oi)?;
                 let mut fw = [S::ZERO; AGENT_STATE_DIM];
                 q.dynamics_jvp_u(t, zi, ui, wi, &mut fw)?;

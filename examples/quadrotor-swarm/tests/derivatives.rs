@@ -325,7 +325,7 @@ fn wrong_lengths_are_errors_not_panics() {
 
 /// The value prior (τ > 0) is the plain swarm at the costate p + c(t)(z − z*), with
 /// c(t) = e^{−(T − t)/τ} α_G/(2N); its (∂_z g)ᵀw, which gains −c (∂_u f)w, against
-/// central differences of ⟨w, g(z)⟩; and τ = 0 is the plain swarm bit for bit.
+/// central differences of ⟨w, g(z)⟩; and the gain is 0 without a prior.
 #[test]
 fn the_value_prior_shifts_the_costate_and_its_derivative_is_checked() {
     let mut rng = ChaCha8Rng::seed_from_u64(17);
@@ -381,19 +381,6 @@ fn the_value_prior_shifts_the_costate_and_its_derivative_is_checked() {
                 })
                 .collect();
             assert_close(&format!("N = {count}, t = {t}: (∂_z g)ᵀw"), &vjp, &fd, 1e-6);
-
-            let mut zero = vec![0.0; n];
-            plain
-                .hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut zero)
-                .unwrap();
-            let off = Swarm {
-                value_prior_time: 0.0,
-                ..prior
-            };
-            let mut again = vec![0.0; n];
-            off.hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut again)
-                .unwrap();
-            assert_eq!(zero, again);
         }
     }
 }
