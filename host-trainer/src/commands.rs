@@ -661,19 +661,23 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
             .collect::<Result<_, _>>()?
     };
     let mut csv = String::from(
-        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread\n",
+        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread,start_costs\n",
     );
     for (i, (s, names)) in solutions.iter().enumerate() {
         let b = &s.best;
+        // Every start's final cost, in the order of the starts (zero, controller,
+        // perturbed 1, 2, …), `;`-separated: how far the starts disagree, start by start.
+        let each: Vec<String> = s.costs.iter().map(|c| format!("{c:?}")).collect();
         csv.push_str(&format!(
-            "{i},{:?},{:?},{},{:?},{},{},{:?}\n",
+            "{i},{:?},{:?},{},{:?},{},{},{:?},{}\n",
             b.cost,
             b.projected_gradient_norm,
             b.iterations,
             b.termination,
             names.get(s.best_start).copied().unwrap_or("?"),
             s.costs.len(),
-            s.spread()
+            s.spread(),
+            each.join(";")
         ));
     }
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {

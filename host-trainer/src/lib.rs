@@ -53,6 +53,7 @@ pub mod network;
 pub mod optim;
 pub mod progress;
 pub mod quickstart;
+pub mod starts;
 pub mod supervised;
 pub mod training;
 

@@ -72,6 +72,11 @@ impl EpochProgress {
         self.bar.message()
     }
 
+    /// Removes the bar (a stage of the run is over and another bar follows).
+    pub fn finish_and_clear(&self) {
+        self.bar.finish_and_clear();
+    }
+
     /// Leaves the bar at its final state with a closing message.
     pub fn finish(&self, msg: impl Into<String>) {
         self.bar.finish_with_message(msg.into());

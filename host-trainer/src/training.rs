@@ -35,9 +35,13 @@ use crate::loss_figure;
 use crate::metrics::{self, EpochMetrics, OutputPaths, Summary};
 use crate::network::TimeScale;
 use crate::progress::EpochProgress;
+use crate::starts::{candidate_seed, RunState, StartsConfig, StartsProgress};
 use host_support::alloc_counter;
 use host_support::atomic::ensure_dir;
 use host_support::states::{epoch_seed, StateSet};
+
+/// The multi-start's report in the run directory ([`crate::starts::StartsReport`]).
+pub const STARTS_FILE: &str = "starts.json";
 
 /// Everything derived from a [`TrainConfig`] that the engine needs.
 #[derive(Clone, Debug)]
@@ -261,6 +265,327 @@ fn supervised_fit(
     Ok(())
 }
 
+/// What the epochs of a run share: the problem, the validation set, where to write.
+struct RunContext<'a> {
+    config: &'a TrainConfig,
+    setup: Setup,
+    out: &'a Path,
+    val_set: StateSet,
+    time_scale: TimeScale,
+}
+
+impl RunContext<'_> {
+    /// Writes `state` as the run's checkpoint, with `extra`.
+    fn save_checkpoint(&self, state: &RunState, extra: &serde_json::Value) -> Result<(), Error> {
+        let ckpt = Checkpoint {
+            format_version: CHECKPOINT_FORMAT_VERSION,
+            config: self.config.clone(),
+            epoch: state.epoch,
+            params: state.params.clone(),
+            adam: state.adam.clone(),
+            schedule: state.schedule.clone(),
+            metrics: state.metrics.clone(),
+            counters: state.counters.clone(),
+            extra: extra.clone(),
+        };
+        ckpt.save(self.out).map(|_| ()).map_err(Error::from)
+    }
+
+    /// The validation loss at θ = `params`.
+    fn validation_loss(&self, params: &[f64]) -> Result<f64, Error> {
+        let net_params = self.time_scale.to_network(params);
+        let cfg = self.setup.engine_config(self.setup.mode);
+        let engine = Engine::new(&self.setup.model, self.setup.shape, &net_params, cfg)
+            .map_err(engine_err)?;
+        Ok(engine
+            .loss_only(self.val_set.as_flat())
+            .map_err(engine_err)?
+            .loss)
+    }
+
+    /// Epochs `state.epoch + 1 ..= until` of the run of `seed` (training set,
+    /// initialisation and fresh states are the seed's), checkpointing every
+    /// `checkpoint_every` epochs and at `until`, each checkpoint with `extra`.
+    fn epochs(
+        &self,
+        seed: u64,
+        state: &mut RunState,
+        until: u64,
+        extra: &serde_json::Value,
+        guidance: Option<(
+            &crate::supervised::SupervisedConfig,
+            &crate::supervised::CostateSamples,
+        )>,
+        progress: &EpochProgress,
+    ) -> Result<(), Error> {
+        let config = self.config;
+        let setup = &self.setup;
+        let t = &config.training;
+        let train_set = if t.resample {
+            None
+        } else {
+            Some(config.problem.sample(t.batch, seed)?)
+        };
+        let train_cfg = setup.engine_config(setup.mode);
+        let val_cfg = train_cfg;
+        let mut metrics_file = metrics::MetricsCsv::new(self.out, &state.metrics);
+        for epoch in state.epoch + 1..=until {
+            alloc_counter::reset_peak();
+            let clock = Instant::now();
+            let fresh;
+            let train_states = match &train_set {
+                Some(set) => set,
+                None => {
+                    fresh = config.problem.sample(t.batch, epoch_seed(seed, epoch))?;
+                    &fresh
+                }
+            };
+            let net_params = self.time_scale.to_network(&state.params);
+            let engine = Engine::new(&setup.model, setup.shape, &net_params, train_cfg)
+                .map_err(engine_err)?;
+            let mut lg = engine
+                .loss_and_gradient(train_states.as_flat())
+                .map_err(engine_err)?;
+            if !lg.loss.is_finite() || !lg.gradient.iter().all(|g| g.is_finite()) {
+                return Err(Error::runtime(format!(
+                    "training diverged at epoch {epoch}: the training loss is {} (the last checkpoint, if any, is intact); try a smaller --lr or --alpha",
+                    lg.loss
+                )));
+            }
+            let val_loss = if epoch % t.val_every.max(1) == 0 || epoch == t.epochs {
+                let val_engine = Engine::new(&setup.model, setup.shape, &net_params, val_cfg)
+                    .map_err(engine_err)?;
+                val_engine
+                    .loss_only(self.val_set.as_flat())
+                    .map_err(engine_err)?
+                    .loss
+            } else {
+                f64::NAN
+            };
+            let cosine_jfb_implicit =
+                if config.gradient.cosine_every > 0 && epoch % config.gradient.cosine_every == 0 {
+                    let other = |mode| -> Result<Vec<f64>, Error> {
+                        if mode == setup.mode {
+                            return Ok(lg.gradient.clone());
+                        }
+                        let e = Engine::new(
+                            &setup.model,
+                            setup.shape,
+                            &net_params,
+                            setup.engine_config(mode),
+                        )
+                        .map_err(engine_err)?;
+                        Ok(e.loss_and_gradient(train_states.as_flat())
+                            .map_err(engine_err)?
+                            .gradient)
+                    };
+                    cosine(&other(GradientMode::Jfb)?, &other(GradientMode::Implicit)?)
+                } else {
+                    None
+                };
+            if let Some((sup, samples)) = guidance {
+                crate::supervised::add_guidance(
+                    engine.network(),
+                    samples,
+                    sup,
+                    seed,
+                    epoch,
+                    &mut lg.gradient,
+                )
+                .map_err(engine_err)?;
+            }
+            let lr = state.adam.lr;
+            self.time_scale.pull_back(&mut lg.gradient);
+            state.adam.step(&mut state.params, &lg.gradient);
+            state.schedule.step_adam(lg.loss, &mut state.adam);
+            let c = &lg.counters;
+            let totals = &mut state.counters;
+            totals.wall_time_s += clock.elapsed().as_secs_f64();
+            totals.work_units += c.work_units;
+            totals.network_passes += c.network_passes();
+            state.metrics.push(EpochMetrics {
+                epoch,
+                train_loss: lg.loss,
+                val_loss,
+                lr,
+                wall_time_s: totals.wall_time_s,
+                work_units: totals.work_units,
+                network_passes: totals.network_passes,
+                peak_heap_bytes: alloc_counter::peak_bytes() as u64,
+                fp_iters_mean: c.mean_fixed_point_iterations(),
+                fp_iters_max: c.max_fixed_point_iterations as u64,
+                max_iter_hits: c.iteration_limit_hits,
+                cosine_jfb_implicit,
+            });
+            state.epoch = epoch;
+            if let Some(row) = state.metrics.last() {
+                metrics_file.push(row)?;
+            }
+            progress.epoch_done(epoch, lg.loss, state.adam.lr);
+            if t.checkpoint_every > 0 && (epoch % t.checkpoint_every == 0 || epoch == until) {
+                self.save_checkpoint(state, extra)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The start of a run without a multi-start: its checkpoint's state, or the seed's
+/// initialisation (with the supervised fit, if configured, saved as an epoch-0
+/// checkpoint), and the supervised samples where the guidance term needs them.
+fn single_start(
+    ctx: &RunContext,
+    resume: Option<Checkpoint<TrainConfig>>,
+    quiet: bool,
+) -> Result<(RunState, Option<crate::supervised::CostateSamples>), Error> {
+    let (config, setup) = (ctx.config, &ctx.setup);
+    let t = &config.training;
+    // The open-loop samples: for the fit of a fresh run, and for the guidance term of
+    // any run whose guidance has epochs left (a resumed one solves them again: they are
+    // a function of the seed).
+    let guided = t
+        .supervised
+        .as_ref()
+        .filter(|s| (start_after(&resume) + 1..=t.epochs).any(|e| s.guide_weight(e) != 0.0));
+    let clock = Instant::now();
+    let samples = match &t.supervised {
+        Some(sup) if resume.is_none() || guided.is_some() => {
+            Some(supervised_samples(config, setup, sup, quiet)?)
+        }
+        _ => None,
+    };
+    let mut fitted = false;
+    let mut state = match resume {
+        Some(c) => RunState::from_checkpoint(c),
+        None => {
+            let mut params =
+                initial_parameters(setup.shape, t.seed, config.network.init).map_err(engine_err)?;
+            if let (Some(sup), Some(samples)) =
+                (t.supervised.as_ref().filter(|s| s.steps > 0), &samples)
+            {
+                supervised_fit(
+                    config,
+                    setup,
+                    &ctx.time_scale,
+                    sup,
+                    samples,
+                    &mut params,
+                    quiet,
+                )?;
+                fitted = true;
+            }
+            fresh_state(config, params)
+        }
+    };
+    // The solves and the fit count in the run's time (a resumed run's solves too).
+    if samples.is_some() {
+        state.counters.wall_time_s += clock.elapsed().as_secs_f64();
+    }
+    // The fitted start is a checkpoint of its own (epoch 0), so that an interrupted run
+    // resumes without solving and fitting again.
+    if fitted && t.checkpoint_every > 0 {
+        ctx.save_checkpoint(&state, &serde_json::Value::Null)?;
+    }
+    Ok((state, samples))
+}
+
+/// θ at epoch 0 with a fresh optimiser and schedule.
+fn fresh_state(config: &TrainConfig, params: Vec<f64>) -> RunState {
+    let n = params.len();
+    RunState {
+        epoch: 0,
+        params,
+        adam: config.adam(n),
+        schedule: config.schedule(),
+        metrics: Vec::new(),
+        counters: RunCounters::default(),
+    }
+}
+
+/// The candidates of a multi-start ([`crate::starts`]), each resumed or started, scored
+/// on the run's validation set; returns the best one's state (every candidate's time
+/// and work in its counters), its seed and the checkpoint `extra` of the continuation,
+/// and writes `starts.json`.
+fn multi_start(
+    ctx: &RunContext,
+    starts: &StartsConfig,
+    resume: Option<Checkpoint<TrainConfig>>,
+    quiet: bool,
+) -> Result<(RunState, u64, serde_json::Value), Error> {
+    let (config, setup) = (ctx.config, &ctx.setup);
+    let t = &config.training;
+    let (mut progress, mut current) = match resume {
+        None => (StartsProgress::new(), None),
+        Some(c) => {
+            let p = StartsProgress::from_extra(&c.extra)?;
+            (p, Some(RunState::from_checkpoint(c)))
+        }
+    };
+    if progress.chosen.is_none() {
+        while progress.current < starts.count {
+            let j = progress.current;
+            let seed = candidate_seed(t.seed, j);
+            let mut state = match current.take() {
+                Some(s) => s,
+                None => fresh_state(
+                    config,
+                    initial_parameters(setup.shape, seed, config.network.init)
+                        .map_err(engine_err)?,
+                ),
+            };
+            let bar = EpochProgress::new(starts.epochs, state.epoch, quiet);
+            // A line per candidate, above the bar, or on stderr where no bar is drawn
+            // (a log file), so that a long run says where it is.
+            let say = |line: String| match (quiet, bar.is_hidden()) {
+                (true, _) => {}
+                (false, true) => eprintln!("{line}"),
+                (false, false) => bar.println(line),
+            };
+            say(format!(
+                "start {} of {} (seed {seed}): epochs {} to {} of {}",
+                j + 1,
+                starts.count,
+                state.epoch + 1,
+                starts.epochs,
+                starts.epochs
+            ));
+            let extra = progress.to_extra()?;
+            ctx.epochs(seed, &mut state, starts.epochs, &extra, None, &bar)?;
+            let score = ctx.validation_loss(&state.params)?;
+            bar.finish_and_clear();
+            say(format!(
+                "start {} of {} (seed {seed}): validation loss {score:.6}",
+                j + 1,
+                starts.count
+            ));
+            progress.finish(j, seed, score, state);
+        }
+        let (j, state) = progress.select()?;
+        current = Some(state);
+        if !quiet {
+            eprintln!(
+                "starts: continuing start {} of {} (seed {}), the lowest validation loss",
+                j + 1,
+                starts.count,
+                candidate_seed(t.seed, j)
+            );
+        }
+    }
+    let chosen = progress
+        .chosen
+        .ok_or_else(|| Error::runtime("the multi-start has no chosen candidate"))?;
+    let state = current.ok_or_else(|| Error::runtime("the multi-start has no state"))?;
+    let seed = candidate_seed(t.seed, chosen);
+    let report = crate::starts::StartsReport {
+        config: *starts,
+        candidates: &progress.finished,
+        chosen,
+        chosen_seed: seed,
+    };
+    host_support::atomic::write_json_atomic(&ctx.out.join(STARTS_FILE), &report)?;
+    Ok((state, seed, progress.to_extra()?))
+}
+
 /// Runs (or, with `resume`, continues) a training run into `out`.
 pub fn train(
     config: &TrainConfig,
@@ -272,195 +597,44 @@ pub fn train(
     let t = &config.training;
     ensure_dir(out)?;
     ensure_dir(&out.join(metrics::FIGURES_DIR))?;
-    let train_set = config.problem.sample(t.batch, t.seed)?;
     let val_set = config.problem.sample(t.val_size, t.val_seed)?;
-
     let resumed_from = resume.as_ref().map(|c| c.epoch);
     // θ is what Adam updates and the checkpoint stores; the network runs at R_c θ.
     let time_scale = TimeScale::new(setup.shape, config.network.time_scale);
-    let mut fitted = false;
-    // The open-loop samples: for the fit of a fresh run, and for the guidance term of
-    // any run whose guidance has epochs left (a resumed one solves them again: they are
-    // a function of the seed).
+    let ctx = RunContext {
+        config,
+        setup,
+        out,
+        val_set,
+        time_scale,
+    };
+    let (mut state, seed, extra, samples) = match t.starts.filter(|s| s.count > 1) {
+        Some(starts) => {
+            let (state, seed, extra) = multi_start(&ctx, &starts, resume, quiet)?;
+            (state, seed, extra, None)
+        }
+        None => {
+            let (state, samples) = single_start(&ctx, resume, quiet)?;
+            (state, t.seed, serde_json::Value::Null, samples)
+        }
+    };
+    // The guidance term, for a run whose guidance has epochs left (a resumed one solved
+    // its samples again: they are a function of the seed).
     let guided = t
         .supervised
         .as_ref()
-        .filter(|s| (start_after(&resume) + 1..=t.epochs).any(|e| s.guide_weight(e) != 0.0));
-    let clock = Instant::now();
-    let samples = match &t.supervised {
-        Some(sup) if resume.is_none() || guided.is_some() => {
-            Some(supervised_samples(config, &setup, sup, quiet)?)
-        }
-        _ => None,
-    };
-    let (mut params, mut adam, mut schedule, mut rows, mut totals) = match resume {
-        Some(c) => (c.params, c.adam, c.schedule, c.metrics, c.counters),
-        None => {
-            let mut params =
-                initial_parameters(setup.shape, t.seed, config.network.init).map_err(engine_err)?;
-            let totals = RunCounters::default();
-            if let (Some(sup), Some(samples)) =
-                (t.supervised.as_ref().filter(|s| s.steps > 0), &samples)
-            {
-                supervised_fit(
-                    config,
-                    &setup,
-                    &time_scale,
-                    sup,
-                    samples,
-                    &mut params,
-                    quiet,
-                )?;
-                fitted = true;
-            }
-            let n = params.len();
-            (
-                params,
-                config.adam(n),
-                config.schedule(),
-                Vec::new(),
-                totals,
-            )
-        }
-    };
-    // The solves and the fit count in the run's time (a resumed run's solves too).
-    if samples.is_some() {
-        totals.wall_time_s += clock.elapsed().as_secs_f64();
-    }
-    let start_epoch = resumed_from.unwrap_or(0);
-    let progress = EpochProgress::new(t.epochs, start_epoch, quiet);
-    let train_cfg = setup.engine_config(setup.mode);
-    let val_cfg = train_cfg;
-    let save_checkpoint =
-        |epoch: u64, params: &[f64], adam, schedule, rows: &[EpochMetrics], totals: RunCounters| {
-            let ckpt = Checkpoint {
-                format_version: CHECKPOINT_FORMAT_VERSION,
-                config: config.clone(),
-                epoch,
-                params: params.to_vec(),
-                adam,
-                schedule,
-                metrics: rows.to_vec(),
-                counters: totals,
-                extra: serde_json::Value::Null,
-            };
-            ckpt.save(out).map_err(Error::from)
-        };
-
-    // The fitted start is a checkpoint of its own (epoch 0), so that an interrupted run
-    // resumes without solving and fitting again.
-    if fitted && t.checkpoint_every > 0 {
-        save_checkpoint(
-            0,
-            &params,
-            adam.clone(),
-            schedule.clone(),
-            &rows,
-            totals.clone(),
-        )?;
-    }
-    let mut metrics_file = metrics::MetricsCsv::new(out, &rows);
-    for epoch in start_epoch + 1..=t.epochs {
-        alloc_counter::reset_peak();
-        let clock = Instant::now();
-        let fresh;
-        let train_states = if t.resample {
-            fresh = config.problem.sample(t.batch, epoch_seed(t.seed, epoch))?;
-            &fresh
-        } else {
-            &train_set
-        };
-        let net_params = time_scale.to_network(&params);
-        let engine =
-            Engine::new(&setup.model, setup.shape, &net_params, train_cfg).map_err(engine_err)?;
-        let mut lg = engine
-            .loss_and_gradient(train_states.as_flat())
-            .map_err(engine_err)?;
-        if !lg.loss.is_finite() || !lg.gradient.iter().all(|g| g.is_finite()) {
-            return Err(Error::runtime(format!(
-                "training diverged at epoch {epoch}: the training loss is {} (the last checkpoint, if any, is intact); try a smaller --lr or --alpha",
-                lg.loss
-            )));
-        }
-        let val_loss = if epoch % t.val_every.max(1) == 0 || epoch == t.epochs {
-            let val_engine =
-                Engine::new(&setup.model, setup.shape, &net_params, val_cfg).map_err(engine_err)?;
-            val_engine
-                .loss_only(val_set.as_flat())
-                .map_err(engine_err)?
-                .loss
-        } else {
-            f64::NAN
-        };
-        let cosine_jfb_implicit =
-            if config.gradient.cosine_every > 0 && epoch % config.gradient.cosine_every == 0 {
-                let other = |mode| -> Result<Vec<f64>, Error> {
-                    if mode == setup.mode {
-                        return Ok(lg.gradient.clone());
-                    }
-                    let e = Engine::new(
-                        &setup.model,
-                        setup.shape,
-                        &net_params,
-                        setup.engine_config(mode),
-                    )
-                    .map_err(engine_err)?;
-                    Ok(e.loss_and_gradient(train_states.as_flat())
-                        .map_err(engine_err)?
-                        .gradient)
-                };
-                cosine(&other(GradientMode::Jfb)?, &other(GradientMode::Implicit)?)
-            } else {
-                None
-            };
-        if let (Some(sup), Some(samples)) = (guided, &samples) {
-            crate::supervised::add_guidance(
-                engine.network(),
-                samples,
-                sup,
-                t.seed,
-                epoch,
-                &mut lg.gradient,
-            )
-            .map_err(engine_err)?;
-        }
-        let lr = adam.lr;
-        time_scale.pull_back(&mut lg.gradient);
-        adam.step(&mut params, &lg.gradient);
-        schedule.step_adam(lg.loss, &mut adam);
-        let c = &lg.counters;
-        totals.wall_time_s += clock.elapsed().as_secs_f64();
-        totals.work_units += c.work_units;
-        totals.network_passes += c.network_passes();
-        rows.push(EpochMetrics {
-            epoch,
-            train_loss: lg.loss,
-            val_loss,
-            lr,
-            wall_time_s: totals.wall_time_s,
-            work_units: totals.work_units,
-            network_passes: totals.network_passes,
-            peak_heap_bytes: alloc_counter::peak_bytes() as u64,
-            fp_iters_mean: c.mean_fixed_point_iterations(),
-            fp_iters_max: c.max_fixed_point_iterations as u64,
-            max_iter_hits: c.iteration_limit_hits,
-            cosine_jfb_implicit,
-        });
-        if let Some(row) = rows.last() {
-            metrics_file.push(row)?;
-        }
-        progress.epoch_done(epoch, lg.loss, adam.lr);
-        if t.checkpoint_every > 0 && (epoch % t.checkpoint_every == 0 || epoch == t.epochs) {
-            save_checkpoint(
-                epoch,
-                &params,
-                adam.clone(),
-                schedule.clone(),
-                &rows,
-                totals.clone(),
-            )?;
-        }
-    }
+        .filter(|s| (state.epoch + 1..=t.epochs).any(|e| s.guide_weight(e) != 0.0));
+    let guidance = guided.zip(samples.as_ref());
+    let progress = EpochProgress::new(t.epochs, state.epoch, quiet);
+    ctx.epochs(seed, &mut state, t.epochs, &extra, guidance, &progress)?;
+    let rows = state.metrics;
+    let params = state.params;
+    let RunContext {
+        setup,
+        time_scale,
+        val_set,
+        ..
+    } = ctx;
     progress.finish(match rows.last() {
         Some(r) => format!(
             "done: train loss {:.6}, validation loss {:.6}",
@@ -472,7 +646,8 @@ pub fn train(
     // Exports: the network's parameters R_c θ, which take t as it is.
     let params = time_scale.to_network(&params).into_owned();
     let final_loss = rows.last().map_or(f64::NAN, |r| r.train_loss);
-    let header = setup.header(t.seed, t.epochs, final_loss)?;
+    // The seed whose plain run these weights are (the chosen candidate's under --starts).
+    let header = setup.header(seed, t.epochs, final_loss)?;
     let mut outputs = OutputPaths::in_dir(out);
     export::save_weights_json(&out.join(metrics::WEIGHTS_FILE), &header, &params)
         .map_err(|e| Error::runtime(format!("cannot write weights.json: {e}")))?;

@@ -601,11 +601,11 @@ fn optimal_starts_from_the_controller_and_reports_the_spread() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread"
+        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread,start_costs"
     );
     for line in lines {
         let f: Vec<&str> = line.split(',').collect();
-        assert_eq!(f.len(), 8, "{line}");
+        assert_eq!(f.len(), 9, "{line}");
         assert!(
             ["zero", "controller", "perturbed"].contains(&f[5]),
             "{line}"
@@ -613,6 +613,15 @@ fn optimal_starts_from_the_controller_and_reports_the_spread() {
         assert_eq!(f[6], "3", "{line}");
         let spread: f64 = f[7].parse().unwrap();
         assert!(spread >= 0.0 && spread.is_finite(), "{line}");
+        // Every start's cost: three of them, the best is the row's cost, and their
+        // range is the spread.
+        let each: Vec<f64> = f[8].split(';').map(|c| c.parse().unwrap()).collect();
+        assert_eq!(each.len(), 3, "{line}");
+        let cost: f64 = f[1].parse().unwrap();
+        let lo = each.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = each.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(lo, cost, "{line}");
+        assert_eq!(hi - lo, spread, "{line}");
     }
 }
 

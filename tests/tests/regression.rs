@@ -568,6 +568,11 @@ const UNPINNED: &[(&str, Option<&[&str]>, &str)] = &[
         "optimal: the reference must not start from the controller it judges",
     ),
     ("bicycles", Some(&["bicycles"]), "the bicycles only"),
+    (
+        "start-epochs",
+        None,
+        "applies only with --starts K > 1; the fixtures pin --starts 1",
+    ),
     ("unroll-k", Some(&["unrolled", "jfb-k"]), "--mode unrolled and jfb-k only"),
     ("damping", Some(&["implicit"]), "--mode implicit only"),
     ("plateau-factor", Some(&["plateau"]), "--scheduler plateau only"),

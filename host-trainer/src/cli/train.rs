@@ -13,6 +13,9 @@ use clap::Args;
 use super::validate::*;
 use super::*;
 
+/// The most candidates `--starts` takes (each trains `--start-epochs` epochs).
+const MAX_STARTS: usize = 64;
+
 /// Value-network architecture.
 #[derive(Args, Debug, Clone, Default)]
 #[command(next_help_heading = "Network")]
@@ -283,6 +286,19 @@ pub struct TrainArgs {
     /// Epochs of the guidance term. [default: half of --epochs]
     #[arg(long, value_name = "EPOCHS", help_heading = "Supervised start")]
     pub supervised_epochs: Option<u64>,
+
+    /// Several starts, the best continued: train K candidates (the run's seed and K − 1
+    /// derived ones) for --start-epochs epochs each, score them on the run's validation
+    /// set, and continue the lowest to --epochs. The weights are those of `train --seed`
+    /// with the chosen candidate's seed (starts.json names it); the time counts all K.
+    /// 1 = off.
+    #[arg(long, value_name = "K", help_heading = "Training")]
+    pub starts: Option<usize>,
+
+    /// Epochs of each candidate of --starts before the selection. [default: a quarter
+    /// of --epochs]
+    #[arg(long, value_name = "E", help_heading = "Training")]
+    pub start_epochs: Option<u64>,
 
     /// Draw a fresh training set from the initial distribution every epoch (seeded by
     /// --seed and the epoch, so the run stays reproducible) instead of the paper's one
@@ -609,6 +625,7 @@ impl TrainArgs {
                 threads: self.threads,
                 element: self.element,
                 supervised: self.supervised(epochs)?,
+                starts: self.starts(epochs)?,
             },
         };
         // The flags were checked one by one above, with messages that name them; this is
@@ -617,6 +634,56 @@ impl TrainArgs {
         config
             .validate()
             .map_err(|e| Error::Usage(format!("{e}; check the flag of {}", e.field)))
+    }
+
+    /// The multi-start's settings, each flag checked (`None` for one start).
+    fn starts(&self, epochs: u64) -> Result<Option<crate::starts::StartsConfig>, Error> {
+        let count = self.starts.unwrap_or(1);
+        if count == 0 {
+            return Err(invalid(
+                "starts",
+                0,
+                "a run has at least one start",
+                "give --starts 1 (one start, the default) or more",
+            ));
+        }
+        if count > MAX_STARTS {
+            return Err(invalid(
+                "starts",
+                count,
+                &format!("at most {MAX_STARTS} candidates (each trains --start-epochs epochs)"),
+                "give fewer --starts",
+            ));
+        }
+        if count == 1 {
+            if self.start_epochs.is_some() {
+                return Err(Error::Usage(
+                    "--start-epochs only applies with --starts K (K > 1 candidates); add that or remove --start-epochs"
+                        .to_owned(),
+                ));
+            }
+            return Ok(None);
+        }
+        if self.supervised_start > 0 {
+            return Err(Error::Usage(
+                "--starts does not combine with --supervised-start: give one of them".to_owned(),
+            ));
+        }
+        let start_epochs = self.start_epochs.unwrap_or(epochs / 4);
+        if !(1..epochs).contains(&start_epochs) {
+            return Err(invalid(
+                "start-epochs",
+                start_epochs,
+                &format!(
+                    "each candidate trains at least 1 epoch and fewer than --epochs ({epochs}), so that the best has epochs left to continue"
+                ),
+                "give --start-epochs E with 1 <= E < --epochs",
+            ));
+        }
+        Ok(Some(crate::starts::StartsConfig {
+            count,
+            epochs: start_epochs,
+        }))
     }
 
     /// The supervised start's settings, each flag checked (`None` without

@@ -108,6 +108,7 @@ impl TrainConfig {
                 threads: 0,
                 element: BlobElement::F32,
                 supervised: None,
+                starts: None,
             },
         };
         config.gradient.unroll_k = default_unroll_k(config.gradient.mode);

@@ -292,6 +292,10 @@ pub struct TrainingConfig {
     /// write as before.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub supervised: Option<crate::supervised::SupervisedConfig>,
+    /// Several short starts, the best continued ([`crate::starts`]); absent when off,
+    /// so that run files without one read and write as before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub starts: Option<crate::starts::StartsConfig>,
 }
 
 fn one() -> u64 {
