@@ -154,7 +154,11 @@ pub fn load_resume_checkpoint(
     let export_only = ckpt.epoch == config.training.epochs
         && !out.join(crate::metrics::BLOB_FILE).exists()
         && out.join(WEIGHTS_FILE).is_file();
-    if ckpt.epoch >= config.training.epochs && !export_only {
+    // A multi-start whose candidates are whole runs (--start-epochs = --epochs) holds a
+    // finished candidate between two candidates: the run goes on with the next one.
+    let between_candidates = ckpt.epoch == config.training.epochs
+        && crate::starts::StartsProgress::from_extra(&ckpt.extra).is_ok_and(|p| p.chosen.is_none());
+    if ckpt.epoch >= config.training.epochs && !export_only && !between_candidates {
         return Err(Error::Usage(format!(
             "the checkpoint in {} has already completed {} of the {} requested epochs; pass a larger --epochs to train further",
             out.display(),
@@ -558,7 +562,7 @@ pub fn evaluate(
 /// solves each state from several starts and keeps the best (see
 /// [`crate::engine::optimal::best_of_starts`]).
 pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
-    use crate::engine::optimal::{best_of_starts, Start};
+    use crate::engine::optimal::{best_of_starts_searched, Start, StartSearch};
     let problem = args.problem.resolve()?;
     refuse_optimal_overwrite(&args)?;
     // Issue 25 item 10: --tol 1e308 stopped at 0 iterations and reported Converged with
@@ -593,6 +597,24 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         return Err(Error::Usage(format!(
             "--perturb-scale {:e} is not valid: the spread must be greater than 0 and at most {MAX_PERTURB_SCALE} half-widths of the bounds (a larger one starts from controls that overflow); omit it to use 0.3",
             args.perturb_scale
+        )));
+    }
+    crate::cli::count_limit(
+        "hops",
+        &controller_core::limits::PERTURBED_STARTS,
+        args.hops,
+    )?;
+    if args.keep == 0 {
+        return Err(Error::Usage(
+            "--keep 0 is not valid: the screen keeps at least 1 start; omit --keep to use 4"
+                .to_owned(),
+        ));
+    }
+    if !(args.hop_scale.is_finite() && args.hop_scale > 0.0 && args.hop_scale <= MAX_PERTURB_SCALE)
+    {
+        return Err(Error::Usage(format!(
+            "--hop-scale {:e} is not valid: the spread must be greater than 0 and at most {MAX_PERTURB_SCALE} half-widths of the bounds; omit it to use 0.1",
+            args.hop_scale
         )));
     }
     let states = read_states(&args.states, problem.state_dim())?;
@@ -655,8 +677,17 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
                     scale: args.perturb_scale,
                     seed: host_support::states::epoch_seed(args.seed ^ i as u64, k as u64 + 1),
                 }));
-                let names: Vec<&'static str> = starts.iter().map(Start::name).collect();
-                best_of_starts(&model, x0, &starts, &settings).map(|s| (s, names))
+                let mut names: Vec<&'static str> = starts.iter().map(Start::name).collect();
+                names.extend(std::iter::repeat_n("hop", args.hops));
+                let search = StartSearch {
+                    screen_iters: args.screen_iters,
+                    keep: args.keep,
+                    hops: args.hops,
+                    hop_scale: args.hop_scale,
+                    // Every state its own hops, apart from its perturbed starts'.
+                    seed: host_support::states::epoch_seed(args.seed ^ i as u64, u64::MAX),
+                };
+                best_of_starts_searched(&model, x0, &starts, &settings, &search).map(|s| (s, names))
             })
             .collect::<Result<_, _>>()?
     };

@@ -38,7 +38,8 @@ pub struct StartsConfig {
     /// K, the candidates (≥ 2; one candidate is a plain run and is written as no
     /// multi-start at all).
     pub count: usize,
-    /// E, the epochs each candidate trains before the selection (fewer than the run's).
+    /// E, the epochs each candidate trains before the selection (at most the run's; all
+    /// of them: K whole runs, the best kept).
     pub epochs: u64,
 }
 

@@ -756,6 +756,21 @@ fn item_10_optimal_refuses_nonsense_instead_of_converging() {
         &with(&base, &["--states", p(&states), "--perturb-scale", "1e308"]),
         &["--perturb-scale 1e308"],
     );
+    // The screen and the hops: a screen that keeps nothing, a hop of no or infinite
+    // spread, more hops than the limit.
+    refused(
+        &with(&base, &["--states", p(&states), "--keep", "0"]),
+        &["--keep 0"],
+    );
+    for scale in ["0", "nan", "1e308"] {
+        let args = with(&base, &["--states", p(&states), "--hop-scale", scale]);
+        let err = refused(&args, &["--hop-scale"]);
+        assert!(err.contains("not valid"), "{err}");
+    }
+    refused(
+        &with(&base, &["--states", p(&states), "--hops", "100000"]),
+        &["--hops", "100000"],
+    );
     let huge = dir.path().join("huge.csv");
     let header: Vec<String> = (0..12).map(|i| format!("z{i}")).collect();
     let mut row = vec!["0.01".to_owned(); 12];

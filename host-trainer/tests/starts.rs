@@ -224,8 +224,8 @@ fn the_starts_flags_are_checked() {
         (&["--starts", "65"], &["--starts 65", "at most 64"]),
         (&["--start-epochs", "2"], &["--start-epochs", "--starts K"]),
         (
-            &["--starts", "2", "--start-epochs", "5"],
-            &["--start-epochs 5", "fewer than --epochs (5)"],
+            &["--starts", "2", "--start-epochs", "6"],
+            &["--start-epochs 6", "at most --epochs (5)"],
         ),
         (
             &["--starts", "2", "--start-epochs", "0"],
@@ -248,4 +248,36 @@ fn the_starts_flags_are_checked() {
         }
         assert!(!out.exists(), "{extra:?} touched the output directory");
     }
+}
+
+#[test]
+fn whole_runs_as_candidates_keep_the_best_of_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let multi = dir.path().join("multi");
+    let flags = ["--epochs", "4", "--nt", "40", "--batch", "12"];
+    let o = train(
+        &multi,
+        &[&flags[..], &["--starts", "2", "--start-epochs", "4"]].concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = read_json(&multi.join("starts.json"));
+    let scores: Vec<f64> = report["candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["validation_loss"].as_f64().unwrap())
+        .collect();
+    let chosen = report["chosen"].as_u64().unwrap() as usize;
+    assert_eq!(chosen, if scores[1] < scores[0] { 1 } else { 0 });
+    let plain = dir.path().join("plain");
+    let seed = report["chosen_seed"].as_u64().unwrap().to_string();
+    let o = train(&plain, &[&flags[..], &["--seed", &seed]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        fs::read(multi.join("weights.json")).unwrap(),
+        fs::read(plain.join("weights.json")).unwrap()
+    );
+    // No epoch beyond the candidates: the kept run is the whole run.
+    let summary = read_json(&multi.join("summary.json"));
+    assert_eq!(summary["epochs_completed"], 4);
 }

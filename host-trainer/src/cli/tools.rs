@@ -103,6 +103,32 @@ pub struct OptimalArgs {
     #[arg(long, value_name = "SEED", default_value_t = 0)]
     pub seed: u64,
 
+    /// Screen the starts: each runs this many iterations, and only the --keep lowest are
+    /// solved on to the tolerance (the others report their screened cost). 0 = off:
+    /// every start to the tolerance.
+    #[arg(long, value_name = "ITERS", default_value_t = 0)]
+    pub screen_iters: usize,
+
+    /// Starts kept after the --screen-iters screen.
+    #[arg(long, value_name = "K", default_value_t = 4)]
+    pub keep: usize,
+
+    /// Rounds of basin hopping after the starts: the best solution so far plus
+    /// --hop-scale × N(0, 1) × each control's half-width is solved again and kept where
+    /// it ends lower (the problems with many local optima, such as the 20 bicycles'
+    /// passing orders, have better ones near the best).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub hops: usize,
+
+    /// Spread of a hop's perturbation, in half-widths of the bounds (1 where unbounded).
+    #[arg(
+        long,
+        value_name = "SCALE",
+        default_value_t = 0.1,
+        allow_negative_numbers = true
+    )]
+    pub hop_scale: f64,
+
     /// Worker threads; 0 = one per CPU core.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,

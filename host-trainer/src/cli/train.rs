@@ -295,8 +295,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "K", help_heading = "Training")]
     pub starts: Option<usize>,
 
-    /// Epochs of each candidate of --starts before the selection. [default: a quarter
-    /// of --epochs]
+    /// Epochs of each candidate of --starts before the selection; --epochs makes the
+    /// candidates whole runs and keeps the best. [default: a quarter of --epochs]
     #[arg(long, value_name = "E", help_heading = "Training")]
     pub start_epochs: Option<u64>,
 
@@ -670,14 +670,14 @@ impl TrainArgs {
             ));
         }
         let start_epochs = self.start_epochs.unwrap_or(epochs / 4);
-        if !(1..epochs).contains(&start_epochs) {
+        if !(1..=epochs).contains(&start_epochs) {
             return Err(invalid(
                 "start-epochs",
                 start_epochs,
                 &format!(
-                    "each candidate trains at least 1 epoch and fewer than --epochs ({epochs}), so that the best has epochs left to continue"
+                    "each candidate trains at least 1 epoch and at most --epochs ({epochs}) (E = --epochs: K whole runs, the best kept)"
                 ),
-                "give --start-epochs E with 1 <= E < --epochs",
+                "give --start-epochs E with 1 <= E <= --epochs",
             ));
         }
         Ok(Some(crate::starts::StartsConfig {

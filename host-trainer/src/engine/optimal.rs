@@ -449,33 +449,63 @@ impl Start {
     }
 
     fn controls<P: TrainingProblem<f64>>(&self, problem: &P) -> Option<Vec<f64>> {
-        use rand::SeedableRng;
-        use rand_distr::Distribution;
         match self {
             Start::Zero => None,
             Start::Controls(u) => Some(u.clone()),
-            Start::Perturbed { scale, seed } => {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(*seed);
-                let normal = rand_distr::StandardNormal;
-                let b = bounds(problem);
-                let dim = problem.steps() * problem.control_dim();
-                Some(
-                    (0..dim)
-                        .map(|i| {
-                            let (lo, hi) = b[i % b.len().max(1)];
-                            let half = if lo.is_finite() && hi.is_finite() {
-                                0.5 * (hi - lo)
-                            } else {
-                                1.0
-                            };
-                            let xi: f64 = normal.sample(&mut rng);
-                            scale * half * xi
-                        })
-                        .collect(),
-                )
-            }
+            Start::Perturbed { scale, seed } => Some(perturbation(problem, *scale, *seed)),
         }
     }
+}
+
+/// `scale` × N(0, 1) per control coordinate, times the half-width of its bounds (1 where
+/// unbounded), drawn from `seed`: a perturbed start, or a hop's step.
+fn perturbation<P: TrainingProblem<f64>>(problem: &P, scale: f64, seed: u64) -> Vec<f64> {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let normal = rand_distr::StandardNormal;
+    let b = bounds(problem);
+    let dim = problem.steps() * problem.control_dim();
+    (0..dim)
+        .map(|i| {
+            let (lo, hi) = b[i % b.len().max(1)];
+            let half = if lo.is_finite() && hi.is_finite() {
+                0.5 * (hi - lo)
+            } else {
+                1.0
+            };
+            let xi: f64 = normal.sample(&mut rng);
+            scale * half * xi
+        })
+        .collect()
+}
+
+/// How [`best_of_starts_searched`] spends its solves beyond one per start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartSearch {
+    /// Iterations every start runs before the screen; 0 = no screen (every start is
+    /// solved to the tolerance).
+    pub screen_iters: usize,
+    /// The starts with the lowest cost after the screen that are solved to the tolerance.
+    pub keep: usize,
+    /// Rounds of basin hopping: the best solution so far, perturbed by `hop_scale`, is
+    /// solved again and replaces it where it ends lower.
+    pub hops: usize,
+    /// Spread of a hop's perturbation, in half-widths of the bounds (1 where unbounded).
+    pub hop_scale: f64,
+    /// Seed of the hops' perturbations (hop k draws from `epoch_seed(seed, k)`).
+    pub seed: u64,
+}
+
+impl StartSearch {
+    /// One solve per start to the tolerance, no hops: [`best_of_starts`].
+    pub const NONE: Self = Self {
+        screen_iters: 0,
+        keep: usize::MAX,
+        hops: 0,
+        hop_scale: 0.1,
+        seed: 0,
+    };
 }
 
 /// The best of several open-loop solves from one initial state.
@@ -521,6 +551,93 @@ pub fn best_of_starts<P: TrainingProblem<f64>>(
         if better {
             best = Some((sol, i));
         }
+    }
+    let (best, best_start) = best.ok_or(EngineError::Settings(
+        "the open-loop reference needs at least one start",
+    ))?;
+    Ok(MultiStartSolution {
+        best,
+        best_start,
+        costs,
+    })
+}
+
+/// [`best_of_starts`] with a screen and basin hopping ([`StartSearch`]).
+///
+/// 1. **Screen** (where `screen_iters > 0` and there are more starts than `keep`): every
+///    start runs `screen_iters` iterations; the `keep` lowest (ties: the earlier) are
+///    solved on to the tolerance from where they stopped, the others are dropped with
+///    their screened cost (an upper bound of where they would have ended).
+/// 2. **Hops**: `hops` times, the best solution's controls plus a perturbation
+///    ([`StartSearch::hop_scale`] half-widths, seeded by the hop) are solved to the
+///    tolerance; a lower cost replaces the best.
+///
+/// `costs` lists every start's last cost in the order of `starts`, then each hop's, so
+/// its length is `starts.len() + hops` and the best index may name a hop.
+pub fn best_of_starts_searched<P: TrainingProblem<f64>>(
+    problem: &P,
+    x0: &[f64],
+    starts: &[Start],
+    settings: &OpenLoopSettings,
+    search: &StartSearch,
+) -> Result<MultiStartSolution, EngineError> {
+    if starts.is_empty() {
+        return Err(EngineError::Settings(
+            "the open-loop reference needs at least one start",
+        ));
+    }
+    let screened = search.screen_iters > 0 && starts.len() > search.keep.max(1);
+    let mut costs = Vec::with_capacity(starts.len() + search.hops);
+    let mut best: Option<(OpenLoopSolution, usize)> = None;
+    let consider =
+        |sol: OpenLoopSolution, i: usize, best: &mut Option<(OpenLoopSolution, usize)>| {
+            if best.as_ref().is_none_or(|(b, _)| sol.cost < b.cost) {
+                *best = Some((sol, i));
+            }
+        };
+    if screened {
+        let short = OpenLoopSettings {
+            max_iter: search.screen_iters.min(settings.max_iter),
+            ..*settings
+        };
+        let mut partial = Vec::with_capacity(starts.len());
+        for start in starts {
+            let warm = start.controls(problem);
+            partial.push(open_loop_optimum(problem, x0, warm.as_deref(), &short)?);
+        }
+        costs.extend(partial.iter().map(|p| p.cost));
+        let mut order: Vec<usize> = (0..partial.len()).collect();
+        // A stable sort: ties keep the earlier start; a NaN cost sorts last.
+        order.sort_by(|&a, &b| partial[a].cost.total_cmp(&partial[b].cost));
+        for &i in order.iter().take(search.keep.max(1)) {
+            let p = &partial[i];
+            let sol = if p.termination == OpenLoopTermination::IterationLimit {
+                open_loop_optimum(problem, x0, Some(&p.controls), settings)?
+            } else {
+                p.clone()
+            };
+            costs[i] = sol.cost;
+            consider(sol, i, &mut best);
+        }
+    } else {
+        for (i, start) in starts.iter().enumerate() {
+            let warm = start.controls(problem);
+            let sol = open_loop_optimum(problem, x0, warm.as_deref(), settings)?;
+            costs.push(sol.cost);
+            consider(sol, i, &mut best);
+        }
+    }
+    for k in 0..search.hops {
+        let Some((b, _)) = &best else { break };
+        let step = perturbation(
+            problem,
+            search.hop_scale,
+            host_support::states::epoch_seed(search.seed, k as u64 + 1),
+        );
+        let u: Vec<f64> = b.controls.iter().zip(&step).map(|(u, d)| u + d).collect();
+        let sol = open_loop_optimum(problem, x0, Some(&u), settings)?;
+        costs.push(sol.cost);
+        consider(sol, starts.len() + k, &mut best);
     }
     let (best, best_start) = best.ok_or(EngineError::Settings(
         "the open-loop reference needs at least one start",

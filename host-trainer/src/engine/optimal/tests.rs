@@ -236,3 +236,96 @@ fn best_of_starts_keeps_the_lowest_cost_and_reports_the_spread() {
     assert!(p(3).iter().all(|x| x.is_finite()) && p(3).iter().any(|&x| x != 0.0));
     assert!(best_of_starts(&b, &x0, &[], &settings).is_err());
 }
+
+/// The screen runs every start `screen_iters` iterations and solves only the `keep`
+/// lowest on, from where they stopped; the hops re-solve the best plus a perturbation
+/// and keep a lower cost; with neither, it is `best_of_starts`. Each step is checked
+/// against the same solves made one by one here.
+#[test]
+fn the_screen_keeps_the_lowest_and_the_hops_only_improve() {
+    let b = Bicycles {
+        steps: 12,
+        horizon: 1.0,
+        ..Bicycles::new(3)
+    };
+    let x0 = initial_state(&b, 0.05);
+    let settings = OpenLoopSettings {
+        max_iter: 400,
+        ..OpenLoopSettings::default()
+    };
+    let starts: Vec<Start> = (0..5)
+        .map(|k| Start::Perturbed {
+            scale: 0.6,
+            seed: 11 + k,
+        })
+        .collect();
+    // Nothing on: the plain multi-start, bit for bit.
+    let plain = best_of_starts(&b, &x0, &starts, &settings).unwrap();
+    let none = best_of_starts_searched(&b, &x0, &starts, &settings, &StartSearch::NONE).unwrap();
+    assert_eq!(none, plain);
+
+    // The screen by hand: 3 iterations each, the 2 lowest solved on.
+    let short = OpenLoopSettings {
+        max_iter: 3,
+        ..settings
+    };
+    let partial: Vec<OpenLoopSolution> = starts
+        .iter()
+        .map(|s| open_loop_optimum(&b, &x0, s.controls(&b).as_deref(), &short).unwrap())
+        .collect();
+    let mut order: Vec<usize> = (0..starts.len()).collect();
+    order.sort_by(|&i, &j| partial[i].cost.total_cmp(&partial[j].cost));
+    let mut expected: Vec<f64> = partial.iter().map(|p| p.cost).collect();
+    for &i in &order[..2] {
+        expected[i] = open_loop_optimum(&b, &x0, Some(&partial[i].controls), &settings)
+            .unwrap()
+            .cost;
+    }
+    let search = StartSearch {
+        screen_iters: 3,
+        keep: 2,
+        hops: 0,
+        ..StartSearch::NONE
+    };
+    let screened = best_of_starts_searched(&b, &x0, &starts, &settings, &search).unwrap();
+    assert_eq!(screened.costs, expected);
+    assert!(order[..2].contains(&screened.best_start));
+    // The dropped starts are the ones that were higher at the screen.
+    for &i in &order[2..] {
+        assert_eq!(screened.costs[i], partial[i].cost);
+        assert!(partial[i].cost >= partial[order[1]].cost);
+    }
+
+    // Hops: one more cost each, the best is the lowest of all, never above the
+    // starts' best, reproducible from the seed and different with another.
+    let hops = StartSearch {
+        hops: 4,
+        hop_scale: 0.5,
+        seed: 5,
+        ..StartSearch::NONE
+    };
+    let hopped = best_of_starts_searched(&b, &x0, &starts, &settings, &hops).unwrap();
+    assert_eq!(hopped.costs.len(), starts.len() + 4);
+    assert_eq!(hopped.costs[..starts.len()], plain.costs[..]);
+    let min = hopped.costs.iter().copied().fold(f64::INFINITY, f64::min);
+    assert_eq!(hopped.best.cost, min);
+    assert_eq!(hopped.costs[hopped.best_start], min);
+    assert!(hopped.best.cost <= plain.best.cost);
+    // The first hop starts from the starts' best plus its perturbation.
+    let step = perturbation(&b, 0.5, host_support::states::epoch_seed(5, 1));
+    let u: Vec<f64> = plain
+        .best
+        .controls
+        .iter()
+        .zip(&step)
+        .map(|(u, d)| u + d)
+        .collect();
+    let first = open_loop_optimum(&b, &x0, Some(&u), &settings).unwrap();
+    assert_eq!(hopped.costs[starts.len()], first.cost);
+    let again = best_of_starts_searched(&b, &x0, &starts, &settings, &hops).unwrap();
+    assert_eq!(again, hopped);
+    let other = StartSearch { seed: 6, ..hops };
+    let moved = best_of_starts_searched(&b, &x0, &starts, &settings, &other).unwrap();
+    assert_ne!(moved.costs[starts.len()..], hopped.costs[starts.len()..]);
+    assert!(best_of_starts_searched(&b, &x0, &[], &settings, &hops).is_err());
+}
