@@ -26,22 +26,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{Checkpoint, Counters};
-use crate::config::TrainConfig;
+pub use crate::config::StartsConfig;
 use crate::error::Error;
 use crate::metrics::EpochMetrics;
 use crate::optim::{Adam, Schedule};
 use host_support::states::epoch_seed;
-
-/// The multi-start of a run: `count` candidates of `epochs` epochs each.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct StartsConfig {
-    /// K, the candidates (≥ 2; one candidate is a plain run and is written as no
-    /// multi-start at all).
-    pub count: usize,
-    /// E, the epochs each candidate trains before the selection (at most the run's; all
-    /// of them: K whole runs, the best kept).
-    pub epochs: u64,
-}
 
 /// Salt of the candidates' seeds, so that they are not the seeds of the run's epochs.
 const SEED_SALT: u64 = 0x5354_4152_5453_0001;
@@ -75,7 +64,7 @@ pub struct RunState {
 
 impl RunState {
     /// The state a checkpoint holds.
-    pub fn from_checkpoint(c: Checkpoint<TrainConfig>) -> Self {
+    pub fn from_checkpoint<C>(c: Checkpoint<C>) -> Self {
         Self {
             epoch: c.epoch,
             params: c.params,

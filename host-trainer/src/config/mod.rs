@@ -295,7 +295,19 @@ pub struct TrainingConfig {
     /// Several short starts, the best continued ([`crate::starts`]); absent when off,
     /// so that run files without one read and write as before.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub starts: Option<crate::starts::StartsConfig>,
+    pub starts: Option<StartsConfig>,
+}
+
+/// The multi-start of a run (`train --starts K --start-epochs E`, [`crate::starts`]):
+/// `count` candidates of `epochs` epochs each.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StartsConfig {
+    /// K, the candidates (≥ 2; one candidate is a plain run and is written as no
+    /// multi-start at all).
+    pub count: usize,
+    /// E, the epochs each candidate trains before the selection (at most the run's; all
+    /// of them: K whole runs, the best kept).
+    pub epochs: u64,
 }
 
 fn one() -> u64 {

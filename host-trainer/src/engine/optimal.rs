@@ -541,25 +541,7 @@ pub fn best_of_starts<P: TrainingProblem<f64>>(
     starts: &[Start],
     settings: &OpenLoopSettings,
 ) -> Result<MultiStartSolution, EngineError> {
-    let mut best: Option<(OpenLoopSolution, usize)> = None;
-    let mut costs = Vec::with_capacity(starts.len());
-    for (i, start) in starts.iter().enumerate() {
-        let warm = start.controls(problem);
-        let sol = open_loop_optimum(problem, x0, warm.as_deref(), settings)?;
-        costs.push(sol.cost);
-        let better = best.as_ref().is_none_or(|(b, _)| sol.cost < b.cost);
-        if better {
-            best = Some((sol, i));
-        }
-    }
-    let (best, best_start) = best.ok_or(EngineError::Settings(
-        "the open-loop reference needs at least one start",
-    ))?;
-    Ok(MultiStartSolution {
-        best,
-        best_start,
-        costs,
-    })
+    best_of_starts_searched(problem, x0, starts, settings, &StartSearch::NONE)
 }
 
 /// [`best_of_starts`] with a screen and basin hopping ([`StartSearch`]).

@@ -259,10 +259,8 @@ fn the_screen_keeps_the_lowest_and_the_hops_only_improve() {
             seed: 11 + k,
         })
         .collect();
-    // Nothing on: the plain multi-start, bit for bit.
+    // Without a screen or hops (`best_of_starts`, checked against single solves above).
     let plain = best_of_starts(&b, &x0, &starts, &settings).unwrap();
-    let none = best_of_starts_searched(&b, &x0, &starts, &settings, &StartSearch::NONE).unwrap();
-    assert_eq!(none, plain);
 
     // The screen by hand: 3 iterations each, the 2 lowest solved on.
     let short = OpenLoopSettings {
