@@ -551,7 +551,10 @@ fn multi_start(
             ));
             let extra = progress.to_extra()?;
             ctx.epochs(seed, &mut state, starts.epochs, &extra, None, &bar)?;
+            // The score's rollout counts in the candidate's (and so the run's) time.
+            let clock = Instant::now();
             let score = ctx.validation_loss(&state.params)?;
+            state.counters.wall_time_s += clock.elapsed().as_secs_f64();
             bar.finish_and_clear();
             say(format!(
                 "start {} of {} (seed {seed}): validation loss {score:.6}",
