@@ -1071,8 +1071,9 @@ fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
         );
     }
     let dir = tempfile::tempdir().unwrap();
-    let train = |out: &str| {
-        run(&[
+    // A 2-epoch quadrotor run of 10 steps into `out`, then `extra`.
+    let tiny = |out: &str, extra: &[&str]| {
+        let mut args = vec![
             "train",
             "--problem",
             "quadrotor",
@@ -1086,17 +1087,26 @@ fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
             "4",
             "--val-size",
             "2",
-            "--checkpoint-every",
-            "1",
-            "--supervised-start",
-            "2",
-            "--supervised-steps",
-            "20",
-            "--supervised-batch",
-            "8",
             "--out",
             out,
-        ])
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let train = |out: &str| {
+        tiny(
+            out,
+            &[
+                "--checkpoint-every",
+                "1",
+                "--supervised-start",
+                "2",
+                "--supervised-steps",
+                "20",
+                "--supervised-batch",
+                "8",
+            ],
+        )
     };
     let a = dir.path().join("a");
     let b = dir.path().join("b");
@@ -1119,56 +1129,26 @@ fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
 
     // The guidance term alone (no fit) changes the weights, reproducibly.
     let guided = |out: &str, weight: &str| {
-        run(&[
-            "train",
-            "--problem",
-            "quadrotor",
-            "--nt",
-            "10",
-            "--horizon",
-            "1",
-            "--epochs",
-            "2",
-            "--batch",
-            "4",
-            "--val-size",
-            "2",
-            "--checkpoint-every",
-            "0",
-            "--supervised-start",
-            "2",
-            "--supervised-steps",
-            "0",
-            "--supervised-batch",
-            "8",
-            "--supervised-weight",
-            weight,
-            "--supervised-epochs",
-            "2",
-            "--out",
+        tiny(
             out,
-        ])
+            &[
+                "--checkpoint-every",
+                "0",
+                "--supervised-start",
+                "2",
+                "--supervised-steps",
+                "0",
+                "--supervised-batch",
+                "8",
+                "--supervised-weight",
+                weight,
+                "--supervised-epochs",
+                "2",
+            ],
+        )
     };
     let plain = dir.path().join("plain");
-    let o = run(&[
-        "train",
-        "--problem",
-        "quadrotor",
-        "--nt",
-        "10",
-        "--horizon",
-        "1",
-        "--epochs",
-        "2",
-        "--batch",
-        "4",
-        "--val-size",
-        "2",
-        "--checkpoint-every",
-        "0",
-        "--out",
-        path_str(&plain),
-    ]);
+    let o = tiny(path_str(&plain), &["--checkpoint-every", "0"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (g1, g2) = (dir.path().join("g1"), dir.path().join("g2"));
     for out in [&g1, &g2] {

@@ -499,3 +499,23 @@ fn item_minor_tol_messages_agree() {
     assert!(train("--problem quadrotor --tol 1").is_ok());
     assert!(train("--problem quadrotor --tol 1e-12").is_ok());
 }
+
+/// `--starts K` without `--start-epochs` gives each candidate a quarter of the run, and
+/// at least one epoch; one start is no multi-start at all.
+#[test]
+fn the_starts_default_to_a_quarter_of_the_run() {
+    use crate::config::StartsConfig;
+    let c = train("--problem quadrotor --epochs 100 --starts 3").unwrap();
+    assert_eq!(
+        c.training.starts,
+        Some(StartsConfig {
+            count: 3,
+            epochs: 25
+        })
+    );
+    // A run shorter than 4 epochs: candidates of 1 epoch, not a refused --start-epochs 0.
+    let c = train("--problem quadrotor --epochs 3 --starts 2").unwrap();
+    assert_eq!(c.training.starts.map(|s| s.epochs), Some(1));
+    let c = train("--problem quadrotor --starts 1").unwrap();
+    assert_eq!(c.training.starts, None);
+}

@@ -669,7 +669,8 @@ impl TrainArgs {
                 "--starts does not combine with --supervised-start: give one of them".to_owned(),
             ));
         }
-        let start_epochs = self.start_epochs.unwrap_or(epochs / 4);
+        // A quarter of the run, and at least one epoch (a run of fewer than 4 epochs).
+        let start_epochs = self.start_epochs.unwrap_or((epochs / 4).max(1));
         if !(1..=epochs).contains(&start_epochs) {
             return Err(invalid(
                 "start-epochs",

@@ -176,17 +176,24 @@ fn warm_start_is_projected_and_improved() {
     assert!(open_loop_optimum(&b, &x0, Some(&warm[1..]), &OpenLoopSettings::default()).is_err());
 }
 
-/// The multi-start reference keeps the lowest of its starts' costs, names that start, and
-/// its spread is the range of those costs; perturbed starts are reproducible from their
-/// seed and lie in the box.
-#[test]
-fn best_of_starts_keeps_the_lowest_cost_and_reports_the_spread() {
+/// Three bicycles on a short grid and a state near their start: solves of a few
+/// milliseconds whose starts end at different costs.
+fn three_bicycles() -> (Bicycles<f64>, Vec<f64>) {
     let b = Bicycles {
         steps: 12,
         horizon: 1.0,
         ..Bicycles::new(3)
     };
     let x0 = initial_state(&b, 0.05);
+    (b, x0)
+}
+
+/// The multi-start reference keeps the lowest of its starts' costs, names that start, and
+/// its spread is the range of those costs; perturbed starts are reproducible from their
+/// seed and lie in the box.
+#[test]
+fn best_of_starts_keeps_the_lowest_cost_and_reports_the_spread() {
+    let (b, x0) = three_bicycles();
     let settings = OpenLoopSettings {
         max_iter: 300,
         ..OpenLoopSettings::default()
@@ -243,12 +250,7 @@ fn best_of_starts_keeps_the_lowest_cost_and_reports_the_spread() {
 /// against the same solves made one by one here.
 #[test]
 fn the_screen_keeps_the_lowest_and_the_hops_only_improve() {
-    let b = Bicycles {
-        steps: 12,
-        horizon: 1.0,
-        ..Bicycles::new(3)
-    };
-    let x0 = initial_state(&b, 0.05);
+    let (b, x0) = three_bicycles();
     let settings = OpenLoopSettings {
         max_iter: 400,
         ..OpenLoopSettings::default()
