@@ -370,7 +370,8 @@ pub const HAMILTONIAN_UNITS_PER_CONTROL: u64 = 64;
 /// [`WorkBound::units`] = 466,840).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WorkBound {
-    /// Work of the one network gradient ∇_zφ (forward and backward pass).
+    /// Work of the one network gradient ∇_zφ (forward and backward pass; K passes for a
+    /// network shared over K blocks).
     pub network_units: u64,
     /// The most fixed-point iterations (`max_iter`; the Newton solve counts every
     /// candidate as one).
@@ -409,23 +410,32 @@ pub struct StepDimensions {
 /// Pass a `&BlobHeader` or a [`StepDimensions`].
 ///
 /// ```text
-/// network = 2·P + 2·r·d + 2·W·nTh·TRANSCENDENTAL_UNITS + 4·d       (P parameters)
+/// network = K·(2·P + 2·r·d + 2·W·nTh·TRANSCENDENTAL_UNITS + 4·d)   (P parameters)
 /// solve   = (n + 1 + 2·max_iter + max_halvings) · (HAMILTONIAN_UNITS_PER_CONTROL·m + 64)
 /// ```
 ///
-/// The network term is one forward pass (one multiply-add per weight, two
+/// K = n/(d − 1) is 1 for a network over the whole state and the number of blocks of
+/// a shared one (`value_net::shared`), which is evaluated once per block. The network
+/// term is one forward pass (one multiply-add per weight, two
 /// transcendentals per unit) and one backward pass of the same size, plus the
 /// quadratic term's A s and Aᵀ(A s). The solve term charges every possible evaluation
 /// of ∇_u𝓗 (one to start, at most two per iteration: the Newton candidate's Hessian
 /// and gradient), every halving (one map application) and the once-per-solve
 /// preparation (at most n + 1 evaluations' worth). With the limits of this module the
 /// bound is at most about 2.6·10¹⁰ units (1000 bicycles with max_iter = 10⁵; the network
-/// term is at most about 8·10⁷, a 2²⁴-parameter network); every preset's bound is below
-/// 10⁶.
+/// term is at most about 8·10⁷ per block, a 2²⁴-parameter network, K times that for a
+/// network shared over K blocks, which [`RUN_UNITS`] caps over a run); every preset's
+/// bound is below 10⁶.
 pub fn work_bound(step: impl Into<StepDimensions>) -> Option<WorkBound> {
     let step = step.into();
-    let network_units = network_units(&step.network)?;
     let n = u64::from(step.state_dim);
+    // A network shared over K = n/(d − 1) blocks is evaluated K times.
+    let blocks = match step.network.state_dim() as u64 {
+        0 => 1,
+        nb if n.is_multiple_of(nb) => (n / nb).max(1),
+        _ => 1,
+    };
+    let network_units = network_units(&step.network)?.checked_mul(blocks)?;
     let evaluations = 1 + 2 * u64::from(step.max_iter);
     let per_evaluation = hamiltonian_evaluation_units(step.control_dim)?;
     let solver_units = n

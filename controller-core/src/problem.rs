@@ -66,6 +66,19 @@ pub fn check_len<S>(what: &'static str, x: &[S], expected: usize) -> Result<(), 
     }
 }
 
+/// Checks the arguments of [`Problem::block_offset`]: `k < blocks` and `out` of length
+/// n / `blocks` (`blocks` must divide n).
+pub fn check_block<S>(n: usize, blocks: usize, k: usize, out: &[S]) -> Result<(), DimensionError> {
+    if blocks == 0 || !n.is_multiple_of(blocks) || k >= blocks {
+        return Err(DimensionError {
+            what: "block index k",
+            expected: blocks,
+            found: k,
+        });
+    }
+    check_len("block offset", out, n / blocks)
+}
+
 /// An optimal control problem with a box-constrained control: what the deployed
 /// controller and a plant need (the training derivatives are [`TrainingProblem`]'s).
 ///
@@ -199,6 +212,39 @@ pub trait Problem<S: Real> {
     ) -> Result<bool, DimensionError> {
         let _ = (t, z, p, u, g, v);
         Ok(false)
+    }
+
+    /// K, the number of state blocks that one value network may be shared over; 1 (the
+    /// default) when the state has no such structure.
+    ///
+    /// A problem whose state is K equal, contiguous blocks z = (z₀, …, z_{K−1}) of n/K
+    /// coordinates, each of which would see the same problem after a shift by an offset
+    /// o_k ([`Problem::block_offset`]), may declare K > 1. A value network of input
+    /// dimension n/K + 1 is then evaluated as
+    ///
+    /// ```text
+    /// φ(t, z) = Σ_k ψ_θ(t, z_k − o_k),     ∇_{z_k}φ = ∇ψ_θ(t, z_k − o_k)
+    /// ```
+    ///
+    /// ([`value_net::shared`](crate::value_net::shared), docs/method.md, "A value
+    /// network shared over blocks"): one set of weights learns the blocks' common value
+    /// function, the weights do not grow with K, and a blob says which by its input
+    /// dimension alone (n + 1: one network over the whole state; n/K + 1: shared). The
+    /// tiled bicycles declare their circles. K must divide n; a K that does not is
+    /// treated as 1.
+    fn value_blocks(&self) -> usize {
+        1
+    }
+
+    /// o_k, the offset subtracted from block k before the shared network sees it, into
+    /// `out` (length n/K with K = [`Problem::value_blocks`]). The default is zero.
+    /// Errors: `k ≥ K`, or `out` of the wrong length.
+    fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+        check_block(self.state_dim(), self.value_blocks(), k, out)?;
+        for o in out.iter_mut() {
+            *o = S::ZERO;
+        }
+        Ok(())
     }
 
     /// Mean of the initial-state distribution ρ into `out` (length n).

@@ -90,6 +90,7 @@ mod network;
 mod runtime;
 mod self_check;
 mod shape;
+pub mod shared;
 
 pub use activation::{
     log_cosh_activation, log_cosh_derivative, log_cosh_second_derivative, log_cosh_with_derivative,

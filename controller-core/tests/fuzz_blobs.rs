@@ -575,7 +575,8 @@ fn campaign(count: u64, seed: u64) -> Tally {
         }
         // The counted work, error or not: the solve's evaluations of ∇_u𝓗 and its
         // diagonal within the bound's, one prepared cache at most, one projection per
-        // evaluation (and per halving) at most, and nothing else of the problem called.
+        // evaluation (and per halving) at most besides the warm start's (projected
+        // before the first evaluation), and nothing else of the problem called.
         let p = c.problem();
         let evaluations = p.evaluations.get();
         assert!(
@@ -590,7 +591,7 @@ fn campaign(count: u64, seed: u64) -> Tally {
         );
         assert!(
             p.projections.get()
-                <= bound.max_hamiltonian_evaluations + u64::from(bound.max_halvings),
+                <= 1 + bound.max_hamiltonian_evaluations + u64::from(bound.max_halvings),
             "blob {k}: {} projections",
             p.projections.get()
         );

@@ -388,6 +388,19 @@ pub fn inspect(args: &InspectArgs) -> Result<(), Error> {
         h.activation,
         h.payload.len,
     );
+    let n = model.state_dim();
+    if let Some(k) = controller_core::value_net::shared::network_blocks(
+        n,
+        model.value_blocks(),
+        h.network.input_dim,
+    )
+    .filter(|&k| k > 1)
+    {
+        println!(
+            "  shared      one network over each of the problem's {k} blocks of {} states (input n/K + 1; φ = Σ_k ψ(t, z_k − o_k))",
+            n / k
+        );
+    }
     println!(
         "payload       element {}, {} bytes at offset {} ({})",
         blob.element(),

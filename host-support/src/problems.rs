@@ -529,6 +529,12 @@ impl<S: Real> Problem<S> for HostProblem<S> {
     fn has_newton_candidate(&self) -> bool {
         dispatch!(self, m => m.has_newton_candidate())
     }
+    fn value_blocks(&self) -> usize {
+        dispatch!(self, m => m.value_blocks())
+    }
+    fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.block_offset(k, out))
+    }
     fn newton_candidate(
         &self,
         t: S,

@@ -311,7 +311,9 @@ pub struct FitReport {
 
 /// Fits θ (in place; the parameters that Adam updates, the network runs at R_c θ) to the
 /// samples, as the module documentation says.
-pub fn fit(
+#[allow(clippy::too_many_arguments)]
+pub fn fit<P: controller_core::Problem<f64> + ?Sized>(
+    problem: &P,
     shape: NetworkShape,
     precision: Precision,
     time_scale: &TimeScale,
@@ -333,7 +335,8 @@ pub fn fit(
     for step in 0..config.steps {
         let indices = minibatch(total, batch, seed ^ FIT_SALT, step);
         let params = time_scale.to_network(theta);
-        let network = BatchNetwork::with_precision(shape, &params, precision)?;
+        let network =
+            BatchNetwork::with_precision(shape, &params, precision)?.for_problem(problem)?;
         let (loss, mut grad) = costate_loss_and_gradient(&network, samples, &indices)?;
         if step == 0 {
             first_loss = loss;
@@ -348,7 +351,7 @@ pub fn fit(
         adam.lr = schedule.step();
     }
     let params = time_scale.to_network(theta);
-    let network = BatchNetwork::with_precision(shape, &params, precision)?;
+    let network = BatchNetwork::with_precision(shape, &params, precision)?.for_problem(problem)?;
     let all: Vec<usize> = (0..total).collect();
     let (final_loss, _) = costate_loss_and_gradient(&network, samples, &all)?;
     let target_scale = samples.costates.iter().map(|l| l * l).sum::<f64>() / total as f64;

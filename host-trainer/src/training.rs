@@ -71,8 +71,12 @@ impl Setup {
     pub fn new(config: &TrainConfig) -> Result<Self, Error> {
         let model = config.problem.to_model();
         let n = model.state_dim();
+        let input_dim = config
+            .network
+            .input_dim(&model)
+            .ok_or_else(|| Error::usage(crate::config::SHARED_NEEDS_BLOCKS))?;
         let shape = NetworkShape {
-            input_dim: n + 1,
+            input_dim,
             width: config.network.width,
             depth: config.network.depth,
             rank: config.network.rank,
@@ -242,6 +246,7 @@ fn supervised_fit(
 ) -> Result<(), Error> {
     let clock = Instant::now();
     let fit = crate::supervised::fit(
+        &setup.model,
         setup.shape,
         setup.precision,
         time_scale,

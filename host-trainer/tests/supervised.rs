@@ -154,16 +154,28 @@ fn the_fit_lowers_the_costate_error_the_same_way_at_any_thread_count() {
     let (p, s) = samples();
     let shape = shape(p.state_dim());
     let scale = TimeScale::new(shape, 1.0);
+    // The fit from θ₀ of seed 3 with minibatch seed `seed`.
+    let fitted = |seed: u64| {
+        let mut theta = initial_parameters(shape, 3, InitConfig::PAPER).unwrap();
+        let report = fit(
+            &p,
+            shape,
+            Precision::F64,
+            &scale,
+            &mut theta,
+            &s,
+            &config(),
+            seed,
+        )
+        .unwrap();
+        (theta, report)
+    };
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
-        pool.install(|| {
-            let mut theta = initial_parameters(shape, 3, InitConfig::PAPER).unwrap();
-            let report = fit(shape, Precision::F64, &scale, &mut theta, &s, &config(), 5).unwrap();
-            (theta, report)
-        })
+        pool.install(|| fitted(5))
     };
     let (theta1, report1) = run(1);
     let (theta2, report2) = run(2);
@@ -175,10 +187,6 @@ fn the_fit_lowers_the_costate_error_the_same_way_at_any_thread_count() {
         "{report1:?}"
     );
     assert!(report1.final_loss < report1.first_loss, "{report1:?}");
-    let (theta3, _) = {
-        let mut theta = initial_parameters(shape, 3, InitConfig::PAPER).unwrap();
-        let r = fit(shape, Precision::F64, &scale, &mut theta, &s, &config(), 6).unwrap();
-        (theta, r)
-    };
+    let (theta3, _) = fitted(6);
     assert_ne!(theta1, theta3, "the seed does not reach the minibatches");
 }

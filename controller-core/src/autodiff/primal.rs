@@ -83,6 +83,19 @@ pub trait PrimalProblem<S: Real> {
     fn hessian_is_diagonal(&self) -> bool {
         false
     }
+    /// K, the state blocks one value network may be shared over
+    /// ([`Problem::value_blocks`]); 1 by default.
+    fn value_blocks(&self) -> usize {
+        1
+    }
+    /// o_k, the offset of block k ([`Problem::block_offset`]); zero by default.
+    fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+        crate::problem::check_block(self.state_dim(), self.value_blocks(), k, out)?;
+        for o in out.iter_mut() {
+            *o = S::ZERO;
+        }
+        Ok(())
+    }
     /// Mean of the initial-state distribution into `out` (length n).
     fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError>;
     /// Per-coordinate standard deviation of the initial-state distribution into `out`.
@@ -164,6 +177,16 @@ macro_rules! forward_to_problem {
             fn hessian_is_diagonal(&self) -> bool {
                 let $this = self;
                 Problem::hessian_is_diagonal($inner)
+            }
+            #[inline]
+            fn value_blocks(&self) -> usize {
+                let $this = self;
+                Problem::value_blocks($inner)
+            }
+            #[inline]
+            fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+                let $this = self;
+                Problem::block_offset($inner, k, out)
             }
             #[inline]
             fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {

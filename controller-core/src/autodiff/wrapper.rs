@@ -238,6 +238,12 @@ where
             ))
         }
     }
+    fn value_blocks(&self) -> usize {
+        PrimalProblem::value_blocks(&self.model)
+    }
+    fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+        PrimalProblem::block_offset(&self.model, k, out)
+    }
     fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
         PrimalProblem::initial_mean(&self.model, out)
     }

@@ -14,7 +14,7 @@ use crate::models::ProblemModel;
 use crate::problem::Problem;
 use crate::record::{FromRecord, ProblemRecord, RecordedProblem};
 use crate::scalar::Real;
-use crate::value_net::NetworkShape;
+use crate::value_net::{shared, NetworkShape};
 
 /// The activation function of the value network.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -120,7 +120,8 @@ pub struct BlobHeader {
     pub state_dim: u32,
     /// m, which must equal the problem's control dimension.
     pub control_dim: u32,
-    /// The value network's dimensions (input_dim = n + 1).
+    /// The value network's dimensions (input_dim = n + 1, or n/K + 1 for a network shared
+    /// over the problem's K blocks: `value_net::shared`).
     pub network: NetworkShape,
     /// The activation (always [`Activation::LogCosh`]).
     pub activation: Activation,
@@ -248,11 +249,16 @@ impl BlobHeader {
         limits::CONTROL_DIM
             .check_count(m)
             .map_err(BlobError::Limit)?;
-        check_dim(
-            "network input_dim vs n + 1",
-            n.saturating_add(1),
-            self.network.input_dim,
-        )?;
+        // d = n + 1, or n/K + 1 for a network shared over K blocks (K ≥ 2 dividing
+        // n; whether the problem has those blocks is checked with the problem).
+        let nb = self.network.state_dim();
+        if nb == 0 || !n.is_multiple_of(nb) {
+            return Err(BlobError::DimensionMismatch {
+                what: "network input_dim vs n + 1 (or n/K + 1, shared over K blocks)",
+                expected: n.saturating_add(1),
+                found: self.network.input_dim,
+            });
+        }
         self.solver.check().map_err(BlobError::Limit)?;
         if !self.provenance.final_loss.is_finite() {
             return Err(invalid("provenance: final loss must be finite"));
@@ -305,6 +311,11 @@ impl BlobHeader {
             problem.control_dim(),
             self.control_dim as usize,
         )?;
+        shared::blocks_for(&self.network, problem).map_err(|_| BlobError::DimensionMismatch {
+            what: "network input_dim vs the problem's n + 1 (or n/K + 1, shared over its K blocks)",
+            expected: problem.state_dim().saturating_add(1),
+            found: self.network.input_dim,
+        })?;
         // The whole run's work (nt steps at the per-step bound), which the per-field
         // limits do not bound on their own.
         let step =

@@ -12,7 +12,7 @@ use crate::fixed_point::{
 };
 use crate::problem::{check_len, Problem};
 use crate::scalar::Real;
-use crate::value_net::{NetworkError, RuntimeValueNetwork};
+use crate::value_net::{shared, NetworkError, RuntimeValueNetwork};
 
 use super::ControlError;
 use crate::record::FromRecord;
@@ -38,6 +38,9 @@ pub struct RuntimeControlReport<S> {
 pub struct RuntimeController<'a, S, P> {
     problem: P,
     network: RuntimeValueNetwork<'a, S>,
+    /// The blocks the network is shared over (1: one network over the whole state;
+    /// [`shared`]).
+    blocks: usize,
     settings: FixedPointSettings<S>,
     method: Method,
     header: BlobHeader,
@@ -61,13 +64,12 @@ impl<'a, S: Real, P: FromRecord<S>> RuntimeController<'a, S, P> {
         // The record's constants, read in S: each in its domain after the conversion.
         let problem: P = header.read_problem()?;
         let n = problem.state_dim();
-        if header.network.input_dim != n.saturating_add(1) {
-            return Err(BlobError::DimensionMismatch {
-                what: "network input dimension (n + 1)",
+        let blocks = shared::network_blocks(n, problem.value_blocks(), header.network.input_dim)
+            .ok_or(BlobError::DimensionMismatch {
+                what: "network input dimension (n + 1, or n/K + 1 shared over the problem's K blocks)",
                 expected: n.saturating_add(1),
                 found: header.network.input_dim,
-            });
-        }
+            })?;
         let settings = header.solver.cast::<S>();
         if !settings.is_valid() {
             return Err(BlobError::InvalidHeader {
@@ -89,6 +91,7 @@ impl<'a, S: Real, P: FromRecord<S>> RuntimeController<'a, S, P> {
         Ok(Self {
             problem,
             network,
+            blocks,
             settings,
             method: Method::Gradient,
             header,
@@ -111,8 +114,25 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
     /// and the solver's.
     pub fn scratch_len(&self) -> usize {
         self.state_dim()
-            .saturating_add(RuntimeValueNetwork::<S>::scratch_len(&self.network.shape()))
+            .saturating_add(self.network_scratch_len())
             .saturating_add(scratch_len(self.control_dim()))
+    }
+
+    /// The network's part of the scratch (a shared network also shifts each block).
+    fn network_scratch_len(&self) -> usize {
+        let shape = self.network.shape();
+        if self.blocks > 1 {
+            shared::scratch_len(&shape)
+        } else {
+            RuntimeValueNetwork::<S>::scratch_len(&shape)
+        }
+    }
+
+    /// The blocks the network is shared over: 1 for a network over the whole state
+    /// (input dimension n + 1), K for one shared over the problem's K blocks
+    /// ([`shared`]).
+    pub fn blocks(&self) -> usize {
+        self.blocks
     }
 
     /// The control at (t, z) into `u`, which holds the warm start on entry (zeros for
@@ -130,9 +150,21 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
         check_len("u", u, self.control_dim())?;
         check_len("scratch", scratch, self.scratch_len())?;
         let (p, rest) = scratch.split_at_mut(n);
-        let (net_scratch, solver_scratch) =
-            rest.split_at_mut(RuntimeValueNetwork::<S>::scratch_len(&self.network.shape()));
-        let value = match self.network.value_gradient(t, z, p, net_scratch) {
+        let (net_scratch, solver_scratch) = rest.split_at_mut(self.network_scratch_len());
+        let gradient = if self.blocks > 1 {
+            shared::value_gradient(
+                &self.network,
+                &self.problem,
+                self.blocks,
+                t,
+                z,
+                p,
+                net_scratch,
+            )
+        } else {
+            self.network.value_gradient(t, z, p, net_scratch)
+        };
+        let value = match gradient {
             Ok(vg) => vg.value,
             Err(NetworkError::NonFinite | NetworkError::NonFiniteResult) => {
                 fallback_control(&self.problem, u)?;

@@ -660,6 +660,33 @@ impl<S: Real> Problem<S> for Bicycles<S> {
         Ok(())
     }
 
+    /// The circles, when they hold N/K bicycles each (N = 100 and 1000: 20 each): in
+    /// its centre's frame every circle is then the same circle swap, so one value
+    /// network can serve all of them. Uneven circles (and one circle) give 1.
+    fn value_blocks(&self) -> usize {
+        let k = self.circles;
+        if k > 1 && k <= self.count && self.count.is_multiple_of(k) {
+            k
+        } else {
+            1
+        }
+    }
+
+    /// (c_x, c_y, 0, 0) for each bicycle of circle k, c its centre.
+    fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+        let blocks = Problem::<S>::value_blocks(self);
+        crate::problem::check_block(self.n(), blocks, k, out)?;
+        let centre = if blocks > 1 {
+            self.circle_centre(k)
+        } else {
+            [S::ZERO; 2]
+        };
+        for ob in out.chunks_exact_mut(BICYCLE_STATE_DIM) {
+            ob.copy_from_slice(&[centre[0], centre[1], S::ZERO, S::ZERO]);
+        }
+        Ok(())
+    }
+
     fn initial_mean(&self, out: &mut [S]) -> Result<(), DimensionError> {
         self.check_z("out", out)?;
         for (i, ob) in out.chunks_exact_mut(BICYCLE_STATE_DIM).enumerate() {

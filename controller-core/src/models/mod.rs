@@ -166,6 +166,12 @@ impl<S: Real> Problem<S> for ProblemModel<S> {
     fn has_newton_candidate(&self) -> bool {
         dispatch!(self, m => Problem::<S>::has_newton_candidate(m))
     }
+    fn value_blocks(&self) -> usize {
+        dispatch!(self, m => Problem::<S>::value_blocks(m))
+    }
+    fn block_offset(&self, k: usize, out: &mut [S]) -> Result<(), DimensionError> {
+        dispatch!(self, m => m.block_offset(k, out))
+    }
     fn newton_candidate(
         &self,
         t: S,

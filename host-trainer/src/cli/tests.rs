@@ -77,6 +77,7 @@ fn quadrotor_preset() {
             rank: 10,
             init: InitConfig::PAPER,
             time_scale: 1.0,
+            shared: false,
         }
     );
     assert_eq!(c.gradient.mode, GradMode::Jfb);
@@ -175,6 +176,7 @@ fn flags_override_presets() {
             rank: 2,
             init: InitConfig::PAPER,
             time_scale: 1.0,
+            shared: false,
         }
     );
     assert_eq!(c.gradient.unroll_k, Some(7));
@@ -228,6 +230,20 @@ fn invalid_numbers_are_named() {
     assert!(m.contains("--init-w NaN") && m.contains("finite"), "{m}");
     let m = usage_msg("--problem quadrotor --rank 14");
     assert!(m.contains("n + 1 = 13"), "{m}");
+    let m = usage_msg("--problem bicycles --bicycles 100 --value-network shared --rank 82");
+    assert!(m.contains("n/K + 1 = 81"), "{m}");
+    // Sharing needs blocks: not the quadrotor, not one circle, not unequal circles.
+    for flags in [
+        "--problem quadrotor --value-network shared",
+        "--problem bicycles --bicycles 100 --circles 1 --value-network shared",
+        "--problem bicycles --bicycles 50 --value-network shared",
+    ] {
+        let m = usage_msg(flags);
+        assert!(
+            m.contains("--value-network shared") && m.contains("blocks"),
+            "{m}"
+        );
+    }
     let m = usage_msg("--problem bicycles --bicycles 1001");
     assert!(m.contains("between 1 and 1000"), "{m}");
     let m = usage_msg("--problem bicycles --bicycles 0");

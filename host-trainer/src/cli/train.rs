@@ -49,6 +49,23 @@ pub struct NetworkArgs {
     /// controller.blob take t as before). 1e-3 ≤ c ≤ 1e3. [default: 1]
     #[arg(long, value_name = "C")]
     pub time_scale: Option<f64>,
+
+    /// What the value network sees: `whole`, one network over the whole state (input
+    /// n + 1), or `shared`, one network ψ shared over the problem's K equal blocks,
+    /// φ(t, z) = Σ_k ψ(t, z_k − o_k) (input n/K + 1; the bicycles on K > 1 circles of
+    /// equal size, e.g. --bicycles 100 or 1000, each circle in its centre's frame;
+    /// docs/method.md). [default: whole]
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub value_network: Option<ValueNetworkKind>,
+}
+
+/// `--value-network`: one network over the whole state, or one shared over blocks.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ValueNetworkKind {
+    /// One network over the whole state (input dimension n + 1).
+    Whole,
+    /// One network shared over the problem's K blocks (input dimension n/K + 1).
+    Shared,
 }
 
 /// Fixed-point solver of the control (u* = T(u*)).
@@ -476,9 +493,24 @@ impl GradientArgs {
 }
 
 impl NetworkArgs {
-    /// The architecture for a state of dimension `n`; `init` for the flags not given.
-    pub fn resolve(&self, n: usize, preset: &Preset) -> Result<NetworkConfig, Error> {
+    /// The architecture for a state of dimension `n` made of `blocks` equal blocks
+    /// (`Problem::value_blocks`); `preset` for the flags not given.
+    pub fn resolve(
+        &self,
+        n: usize,
+        blocks: usize,
+        preset: &Preset,
+    ) -> Result<NetworkConfig, Error> {
         let init = preset.init;
+        let shared = self.value_network == Some(ValueNetworkKind::Shared);
+        if shared && !(blocks > 1 && n.is_multiple_of(blocks)) {
+            return Err(Error::Usage(format!(
+                "--value-network shared: {}",
+                crate::config::SHARED_NEEDS_BLOCKS
+            )));
+        }
+        // The network's state: the whole one, or one block of n/K.
+        let n = if shared { n / blocks } else { n };
         let width = count_within("width", &limits::WIDTH, self.width.unwrap_or(preset.width))?;
         let depth = at_least(
             "depth",
@@ -493,9 +525,13 @@ impl NetworkArgs {
             return Err(invalid(
                 "rank",
                 rank,
-                &format!(
-                    "the rank r of A must be between 1 and n + 1 = {max_rank} for this problem"
-                ),
+                &if shared {
+                    format!("the rank r of A must be between 1 and the shared network's input dimension n/K + 1 = {max_rank} for this problem")
+                } else {
+                    format!(
+                        "the rank r of A must be between 1 and n + 1 = {max_rank} for this problem"
+                    )
+                },
                 &omit_hint("rank"),
             ));
         }
@@ -528,6 +564,7 @@ impl NetworkArgs {
             rank,
             init: InitConfig { w, a_scale },
             time_scale,
+            shared,
         })
     }
 }
@@ -557,7 +594,8 @@ impl TrainArgs {
     pub fn resolve(&self) -> Result<TrainConfig, Error> {
         let problem = self.problem.resolve()?;
         let preset = preset_of(&problem);
-        let network = self.network.resolve(problem.state_dim(), &preset)?;
+        let blocks = controller_core::Problem::<f64>::value_blocks(&problem.to_model());
+        let network = self.network.resolve(problem.state_dim(), blocks, &preset)?;
         let solver = self.solver.resolve(&preset.solver)?;
         let mut gradient = self
             .gradient

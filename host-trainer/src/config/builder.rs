@@ -82,6 +82,7 @@ impl TrainConfig {
                 rank,
                 init: p.init,
                 time_scale: DEFAULT_TIME_SCALE,
+                shared: false,
             },
             solver: p.solver,
             gradient: GradientConfig {
@@ -190,7 +191,6 @@ impl TrainConfig {
             ),
             e => ConfigError::new("problem", "", e.to_string()),
         })?;
-        let n = self.problem.state_dim();
         let net = &self.network;
         limits::WIDTH
             .check_count(net.width)
@@ -205,11 +205,14 @@ impl TrainConfig {
                 "at least 2 (the residual layers are scaled by 1/(nTh − 1))",
             ));
         }
-        if !(1..=n + 1).contains(&net.rank) {
+        let d = net
+            .input_dim(&self.problem.to_model())
+            .ok_or_else(|| ConfigError::new("network.shared", true, super::SHARED_NEEDS_BLOCKS))?;
+        if !(1..=d).contains(&net.rank) {
             return Err(ConfigError::new(
                 "network.rank",
                 net.rank,
-                format!("between 1 and n + 1 = {}", n + 1),
+                format!("between 1 and the network's input dimension d = {d}"),
             ));
         }
         if !(net.init.w.is_finite() && net.init.a_scale.is_finite() && net.init.a_scale > 0.0) {

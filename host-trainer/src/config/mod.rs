@@ -135,7 +135,32 @@ pub struct NetworkConfig {
         skip_serializing_if = "is_unit_time_scale"
     )]
     pub time_scale: f64,
+    /// One network ψ shared over the problem's K blocks, φ(t, z) = Σ_k ψ(t, z_k − o_k)
+    /// (`controller_core::value_net::shared`), instead of one over the whole state;
+    /// absent (false) from run files written before this setting.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub shared: bool,
 }
+
+impl NetworkConfig {
+    /// The network's input dimension d for `problem`: n + 1, or n/K + 1 when shared
+    /// over its K = `Problem::value_blocks` blocks (`None`: shared, but the problem has
+    /// no blocks).
+    pub fn input_dim<P: controller_core::Problem<f64> + ?Sized>(
+        &self,
+        problem: &P,
+    ) -> Option<usize> {
+        let n = problem.state_dim();
+        if !self.shared {
+            return Some(n + 1);
+        }
+        let k = problem.value_blocks();
+        (k > 1 && n.is_multiple_of(k)).then(|| n / k + 1)
+    }
+}
+
+/// Why a shared network is refused for a problem without blocks.
+pub const SHARED_NEEDS_BLOCKS: &str = "a value network shared over blocks needs a problem whose     state is K > 1 equal blocks (Problem::value_blocks; the bicycles on K circles of equal size,     e.g. --bicycles 100); use --value-network whole";
 
 /// The default factor on the time input.
 pub const DEFAULT_TIME_SCALE: f64 = 1.0;

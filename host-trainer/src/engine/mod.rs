@@ -351,12 +351,13 @@ impl<'a, P: TrainingProblem<f64> + Sync> Engine<'a, P> {
         config: EngineConfig,
     ) -> Result<Self, EngineError> {
         let network = BatchNetwork::with_precision(shape, params, config.precision)?;
-        if shape.state_dim() != problem.state_dim() {
-            return Err(EngineError::StateDimension {
+        // d = n + 1, or n/K + 1 for a network shared over the problem's K blocks.
+        let network = network
+            .for_problem(problem)
+            .map_err(|_| EngineError::StateDimension {
                 network: shape.state_dim(),
                 problem: problem.state_dim(),
-            });
-        }
+            })?;
         if !config.fixed_point.is_valid() {
             return Err(EngineError::Settings(
                 "the fixed-point step size must be positive and the tolerance non-negative",

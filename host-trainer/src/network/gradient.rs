@@ -16,7 +16,7 @@
 use super::activation::{activate, activate_tanh};
 use super::gemm::{gemm, MatMut, MatRef};
 use super::{
-    check_len, dot, fill_inputs, BatchNetwork, BatchNetworkError, GradientOutput, NetworkWorkspace,
+    check_len, dot, sum_blocks, BatchNetwork, BatchNetworkError, GradientOutput, NetworkWorkspace,
 };
 
 impl BatchNetwork<'_> {
@@ -29,21 +29,29 @@ impl BatchNetwork<'_> {
         times: &[f64],
         states: &[f64],
         ws: &mut NetworkWorkspace,
-        out: GradientOutput<'_>,
+        mut out: GradientOutput<'_>,
     ) -> Result<(), BatchNetworkError> {
         let cols = self.columns(times, states, ws)?;
         let (n, d, w, r) = self.dims();
+        let blocks = self.columns_per_state();
         check_len("grad_z", out.grad_z, n * cols)?;
-        check_len("time_derivative", out.time_derivative, cols)?;
+        check_len("time_derivative", out.time_derivative, times.len())?;
         if let Some(v) = &out.value {
-            check_len("value", v, cols)?;
+            check_len("value", v, times.len())?;
         }
+        // A shared network's per-block ∂_tψ and ψ, summed over the blocks at the end.
+        let (time_derivative, value) = if blocks > 1 {
+            let v = out.value.is_some().then(|| &mut ws.block_value[..cols]);
+            (&mut ws.block_time[..cols], v)
+        } else {
+            (&mut *out.time_derivative, out.value.as_deref_mut())
+        };
         let depth = self.layers.len();
         let gamma = self.step();
         let (wb, db, rb) = (w * cols, d * cols, r * cols);
 
         let s = &mut ws.s[..db];
-        fill_inputs(s, times, states, n);
+        self.fill_inputs(s, times, states);
         let s = &ws.s[..db];
         let pre = &mut ws.pre[..wb];
         let h = &mut ws.h[..wb];
@@ -51,7 +59,7 @@ impl BatchNetwork<'_> {
         // Forward, keeping tanh(a_i) for the reverse pass.
         for (l, (layer, tanh)) in self.layers.iter().zip(ws.tanh.iter_mut()).enumerate() {
             let tanh = &mut tanh[..wb];
-            if l == 0 && (depth > 1 || out.value.is_some()) {
+            if l == 0 && (depth > 1 || value.is_some()) {
                 // h₀ = σ(K₀ s + b₀), evaluated in place.
                 self.layer_product(0, s, cols, h, &mut ws.single)?;
                 activate(h, layer.bias, tanh);
@@ -59,7 +67,7 @@ impl BatchNetwork<'_> {
             }
             // a_l − b_l = K_l s (l = 0) or K_l h_{l−1}.
             self.layer_product(l, if l == 0 { s } else { &*h }, cols, pre, &mut ws.single)?;
-            if l + 1 < depth || out.value.is_some() {
+            if l + 1 < depth || value.is_some() {
                 activate(pre, layer.bias, tanh);
                 for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
                     *hj += gamma * sigma;
@@ -73,7 +81,7 @@ impl BatchNetwork<'_> {
         // Head: φ = wᵀh + ½‖As‖² + cᵀs + b.
         let as_ = &mut ws.as_[..rb];
         self.head_product(s, cols, as_)?;
-        if let Some(value) = out.value {
+        if let Some(value) = value {
             for (((v, hc), ac), sc) in value
                 .iter_mut()
                 .zip(h.chunks_exact(w))
@@ -115,11 +123,17 @@ impl BatchNetwork<'_> {
         for ((gs, gz), td) in grad_s
             .chunks_exact(d)
             .zip(out.grad_z.chunks_exact_mut(n))
-            .zip(out.time_derivative.iter_mut())
+            .zip(time_derivative.iter_mut())
         {
             let (z_part, t_part) = gs.split_at(n);
             gz.copy_from_slice(z_part);
             *td = t_part.first().copied().unwrap_or(0.0);
+        }
+        if blocks > 1 {
+            sum_blocks(&ws.block_time[..cols], blocks, out.time_derivative);
+            if let Some(v) = out.value {
+                sum_blocks(&ws.block_value[..cols], blocks, v);
+            }
         }
         Ok(())
     }

@@ -96,10 +96,11 @@ mod second_order;
 pub mod time_scale;
 mod workspace;
 
+use controller_core::value_net::shared;
 #[cfg(test)]
 use controller_core::value_net::Tensor;
 use controller_core::value_net::TensorInfo;
-use controller_core::{NetworkError, NetworkShape};
+use controller_core::{NetworkError, NetworkShape, Problem};
 
 use gemm::{gemm, MatMut, MatRef};
 
@@ -141,6 +142,54 @@ pub struct BatchNetwork<'a> {
     b: f64,
     /// The layer matrices in f32 for [`Precision::F32`]; `None` for f64 passes.
     single: Option<SingleWeights>,
+    /// The blocks the network is shared over (`None`: one network over the whole
+    /// state).
+    blocks: Option<Blocks>,
+}
+
+/// The blocks of a problem that one network is shared over
+/// (`controller_core::value_net::shared`): φ(t, z) = Σ_k ψ_θ(t, z_k − o_k).
+///
+/// Every pass then runs ψ on K block columns per state, column b·K + k holding
+/// (z_k − o_k, t_b) of state b. Since the blocks are contiguous in z, the n × B
+/// column-major states, gradients and cotangents are already the n_b × KB block columns;
+/// only the inputs s (shifted), the per-state scalars ∂_tφ and φ (summed over the
+/// blocks, in order k = 0, 1, …) and the per-state weights and time cotangents
+/// (repeated for each block) differ from the network over the whole state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Blocks {
+    count: usize,
+    /// o_k for k = 0 … K − 1, n_b each.
+    offsets: Vec<f64>,
+}
+
+impl Blocks {
+    /// The blocks that a network of `shape` is shared over for `problem`: `None` for an
+    /// input dimension of n + 1, the problem's K blocks and their offsets for n/K + 1.
+    ///
+    /// Errors: any other input dimension (the network does not fit the problem).
+    pub fn of<P: Problem<f64> + ?Sized>(
+        shape: NetworkShape,
+        problem: &P,
+    ) -> Result<Option<Self>, BatchNetworkError> {
+        let count = shared::blocks_for(&shape, problem)?;
+        if count == 1 {
+            return Ok(None);
+        }
+        let nb = shape.state_dim();
+        let mut offsets = vec![0.0; count * nb];
+        for (k, o) in offsets.chunks_exact_mut(nb).enumerate() {
+            problem
+                .block_offset(k, o)
+                .map_err(|_| NetworkError::InvalidShape)?;
+        }
+        Ok(Some(Self { count, offsets }))
+    }
+
+    /// K, the number of blocks.
+    pub fn count(&self) -> usize {
+        self.count
+    }
 }
 
 impl<'a> BatchNetwork<'a> {
@@ -205,7 +254,37 @@ impl<'a> BatchNetwork<'a> {
             c,
             b,
             single,
+            blocks: None,
         })
+    }
+
+    /// The network fitted to `problem`: unchanged when its input dimension is n + 1,
+    /// shared over the problem's K blocks when it is n/K + 1 ([`Blocks`]); the passes
+    /// then take and return whole states (n × B) as before.
+    ///
+    /// Errors: an input dimension that is neither.
+    pub fn for_problem<P: Problem<f64> + ?Sized>(
+        mut self,
+        problem: &P,
+    ) -> Result<Self, BatchNetworkError> {
+        self.blocks = Blocks::of(self.layout.shape, problem)?;
+        Ok(self)
+    }
+
+    /// The blocks the network is shared over (`None`: the whole state).
+    pub fn blocks(&self) -> Option<&Blocks> {
+        self.blocks.as_ref()
+    }
+
+    /// K: the network columns per state (1 for a network over the whole state, the
+    /// number of blocks for a shared one): what a pass's work scales with.
+    pub fn columns_per_state(&self) -> usize {
+        self.blocks.as_ref().map_or(1, |b| b.count)
+    }
+
+    /// The state dimension n the passes take: n_b · K.
+    pub fn state_dim(&self) -> usize {
+        self.layout.shape.state_dim() * self.columns_per_state()
     }
 
     /// The precision of the passes' products.
@@ -220,7 +299,11 @@ impl<'a> BatchNetwork<'a> {
     /// A workspace for up to `capacity` columns of this network, with the f32 scratch
     /// when the network's products are f32.
     pub fn workspace(&self, capacity: usize) -> Result<NetworkWorkspace, BatchNetworkError> {
-        NetworkWorkspace::with_precision(self.layout.shape, capacity, self.precision())
+        let (shape, precision) = (self.layout.shape, self.precision());
+        match self.columns_per_state() {
+            1 => NetworkWorkspace::with_precision(shape, capacity, precision),
+            k => NetworkWorkspace::for_blocks(shape, capacity.saturating_mul(k), precision),
+        }
     }
 
     /// The shape.
@@ -243,7 +326,8 @@ impl<'a> BatchNetwork<'a> {
         1.0 / (self.layout.shape.depth.saturating_sub(1).max(1)) as f64
     }
 
-    /// Checks the workspace and returns the number of columns B.
+    /// Checks the workspace and returns the number of network columns: B, or K·B block
+    /// columns for a network shared over K blocks.
     fn columns(
         &self,
         times: &[f64],
@@ -253,8 +337,12 @@ impl<'a> BatchNetwork<'a> {
         if ws.shape != self.layout.shape {
             return Err(BatchNetworkError::WorkspaceShape);
         }
+        let k = self.columns_per_state();
+        if k > 1 && ws.block_time.len() < ws.capacity {
+            return Err(BatchNetworkError::WorkspaceShape);
+        }
         let n = self.layout.shape.state_dim();
-        let cols = times.len();
+        let cols = times.len() * k;
         check_len("states", states, n * cols)?;
         if cols > ws.capacity {
             return Err(BatchNetworkError::Capacity {
@@ -368,13 +456,57 @@ fn add_column_sums(acc: &mut [f64], m: &[f64]) {
     }
 }
 
-/// Writes s_b = (z_b, t_b) into the columns of `s` (d × B).
-fn fill_inputs(s: &mut [f64], times: &[f64], states: &[f64], n: usize) {
-    let d = n + 1;
-    for ((sc, zc), &t) in s.chunks_exact_mut(d).zip(states.chunks_exact(n)).zip(times) {
-        let (sz, st) = sc.split_at_mut(n);
-        sz.copy_from_slice(zc);
-        st.fill(t);
+impl BatchNetwork<'_> {
+    /// Writes the network's input columns into `s` (d × columns): s_b = (z_b, t_b), or
+    /// for K blocks the block columns s_{bK+k} = (z_{b,k} − o_k, t_b).
+    fn fill_inputs(&self, s: &mut [f64], times: &[f64], states: &[f64]) {
+        let n = self.layout.shape.state_dim();
+        let d = n + 1;
+        let Some(blocks) = &self.blocks else {
+            for ((sc, zc), &t) in s.chunks_exact_mut(d).zip(states.chunks_exact(n)).zip(times) {
+                let (sz, st) = sc.split_at_mut(n);
+                sz.copy_from_slice(zc);
+                st.fill(t);
+            }
+            return;
+        };
+        let columns = s.chunks_exact_mut(d).zip(states.chunks_exact(n));
+        let per_state = times
+            .iter()
+            .flat_map(|t| std::iter::repeat_n(t, blocks.count));
+        let offsets = blocks.offsets.chunks_exact(n).cycle();
+        for (((sc, zc), &t), o) in columns.zip(per_state).zip(offsets) {
+            let (sz, st) = sc.split_at_mut(n);
+            for ((x, &zj), &oj) in sz.iter_mut().zip(zc).zip(o) {
+                *x = zj - oj;
+            }
+            st.fill(t);
+        }
+    }
+
+    /// The per-state values of per-column scalars `x` (one per column): `x` itself for a
+    /// network over the whole state; for K blocks each state's K values repeated
+    /// (weights, time cotangents), into `buf`.
+    fn per_column<'b>(&self, x: &'b [f64], buf: &'b mut [f64]) -> &'b [f64] {
+        let Some(blocks) = &self.blocks else {
+            return x;
+        };
+        let k = blocks.count;
+        let buf = &mut buf[..x.len() * k];
+        for (chunk, &v) in buf.chunks_exact_mut(k).zip(x) {
+            chunk.fill(v);
+        }
+        buf
+    }
+}
+
+/// out_b = Σ_k x_{bK+k} over the K block columns of each state, summed in order from
+/// the first (so K = 1 copies bit for bit).
+fn sum_blocks(x: &[f64], k: usize, out: &mut [f64]) {
+    for (o, chunk) in out.iter_mut().zip(x.chunks_exact(k)) {
+        let mut it = chunk.iter();
+        let first = it.next().copied().unwrap_or(0.0);
+        *o = it.fold(first, |acc, &v| acc + v);
     }
 }
 
@@ -383,5 +515,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+#[cfg(test)]
+mod shared_tests;
 #[cfg(test)]
 mod tests;

@@ -15,9 +15,7 @@
 //! K̄_l needs h_{l−1}.
 
 use super::activation::activate;
-use super::{
-    add_column_sums, check_len, fill_inputs, BatchNetwork, BatchNetworkError, NetworkWorkspace,
-};
+use super::{add_column_sums, check_len, BatchNetwork, BatchNetworkError, NetworkWorkspace};
 
 impl BatchNetwork<'_> {
     /// The parameter gradient of the value itself: adds ∇_θ Σ_b c_b φ_θ(t_b, z_b) to
@@ -39,8 +37,10 @@ impl BatchNetwork<'_> {
         param_grad: &mut [f64],
     ) -> Result<(), BatchNetworkError> {
         let cols = self.columns(times, states, ws)?;
-        let (n, d, w, r) = self.dims();
-        check_len("weights", weights, cols)?;
+        let (_, d, w, r) = self.dims();
+        check_len("weights", weights, times.len())?;
+        // A shared network: every block column has its state's weight.
+        let weights = self.per_column(weights, &mut ws.block_value);
         check_len("param_grad", param_grad, self.layout.count)?;
         let gamma = self.step();
         let (wb, db, rb) = (w * cols, d * cols, r * cols);
@@ -48,7 +48,7 @@ impl BatchNetwork<'_> {
         let lay = &self.layout;
 
         let s = &mut ws.s[..db];
-        fill_inputs(s, times, states, n);
+        self.fill_inputs(s, times, states);
         let s = &ws.s[..db];
         // Forward, keeping every layer's output h_l (in the first half of ws.x[l]) and
         // tanh(a_l).

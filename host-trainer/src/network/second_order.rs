@@ -33,9 +33,7 @@
 
 use super::activation::{activate, activate_tanh};
 use super::gemm::{gemm, MatMut, MatRef};
-use super::{
-    add_column_sums, check_len, fill_inputs, BatchNetwork, BatchNetworkError, NetworkWorkspace,
-};
+use super::{add_column_sums, check_len, BatchNetwork, BatchNetworkError, NetworkWorkspace};
 
 impl BatchNetwork<'_> {
     /// The second-order pass: for cotangents p̄_b (n × B column-major), adds
@@ -74,8 +72,9 @@ impl BatchNetwork<'_> {
         let (n, d, w, r) = self.dims();
         check_len("cotangents", cotangents, n * cols)?;
         if let Some(tc) = time_cotangents {
-            check_len("time_cotangents", tc, cols)?;
+            check_len("time_cotangents", tc, times.len())?;
         }
+        let blocks = self.columns_per_state();
         check_len("hvp", hvp, n * cols)?;
         check_len("param_grad", param_grad, self.layout.count)?;
         let gamma = self.step();
@@ -86,7 +85,7 @@ impl BatchNetwork<'_> {
         let sv = &mut ws.sv[..2 * db];
         {
             let (s, v) = sv.split_at_mut(db);
-            fill_inputs(s, times, states, n);
+            self.fill_inputs(s, times, states);
             for (b, (vc, pc)) in v
                 .chunks_exact_mut(d)
                 .zip(cotangents.chunks_exact(n))
@@ -94,7 +93,8 @@ impl BatchNetwork<'_> {
             {
                 let (vz, vt) = vc.split_at_mut(n);
                 vz.copy_from_slice(pc);
-                let tau = time_cotangents.and_then(|tc| tc.get(b)).copied();
+                // Each block column has its state's time cotangent.
+                let tau = time_cotangents.and_then(|tc| tc.get(b / blocks)).copied();
                 vt.fill(tau.unwrap_or(0.0));
             }
         }

@@ -32,14 +32,15 @@ fn random_batch(cols: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
     (times, states)
 }
 
-fn gradient(
+/// (∇_zφ, ∂_tφ, φ) of a batch network (shared over blocks or not) at `states`.
+pub(super) fn gradient(
     net: &BatchNetwork<'_>,
     times: &[f64],
     states: &[f64],
 ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let cols = times.len();
     let mut ws = net.workspace(cols).unwrap();
-    let (mut gz, mut td, mut v) = (vec![0.0; N * cols], vec![0.0; cols], vec![0.0; cols]);
+    let (mut gz, mut td, mut v) = (vec![0.0; states.len()], vec![0.0; cols], vec![0.0; cols]);
     net.value_gradient(
         times,
         states,

@@ -37,6 +37,10 @@ pub struct NetworkWorkspace {
     pub(super) sbar: Vec<f64>,
     // The f32 operands of `Precision::F32` (empty for f64).
     pub(super) single: SingleScratch,
+    // A network shared over blocks: per-block scalars (∂_tψ, ψ, a weight per column)
+    // before their sums over the blocks (empty for a network over the whole state).
+    pub(super) block_time: Vec<f64>,
+    pub(super) block_value: Vec<f64>,
 }
 
 impl NetworkWorkspace {
@@ -81,10 +85,26 @@ impl NetworkWorkspace {
                 Precision::F64 => SingleScratch::default(),
                 Precision::F32 => SingleScratch::new(d, w, b),
             },
+            block_time: Vec::new(),
+            block_value: Vec::new(),
         })
     }
 
-    /// The number of columns the workspace holds.
+    /// [`with_precision`](Self::with_precision) for a network shared over blocks:
+    /// `capacity` counts block columns, and the per-block scalars get their buffers.
+    pub(super) fn for_blocks(
+        shape: NetworkShape,
+        capacity: usize,
+        precision: Precision,
+    ) -> Result<Self, BatchNetworkError> {
+        let mut ws = Self::with_precision(shape, capacity, precision)?;
+        ws.block_time = vec![0.0; capacity];
+        ws.block_value = vec![0.0; capacity];
+        Ok(ws)
+    }
+
+    /// The number of columns the workspace holds (block columns for a network shared
+    /// over blocks: K per state).
     pub fn capacity(&self) -> usize {
         self.capacity
     }
@@ -105,6 +125,8 @@ impl NetworkWorkspace {
             &self.gbar,
             &self.asv,
             &self.sbar,
+            &self.block_time,
+            &self.block_value,
         ];
         let nested = [&self.tanh, &self.x, &self.sig2, &self.adot];
         let elements: usize = flat.iter().map(|v| v.len()).sum::<usize>()

@@ -87,16 +87,16 @@ fn roll_out<P: TrainingProblem<f64>>(
         &mut counters,
     )?;
     let shape = eng.network.shape();
+    let per_state = eng.network.columns_per_state() as u64;
     host_support::work::charge(
-        host_support::work::network(&shape, counters.gradient_passes).saturating_add(
-            host_support::work::solves(
+        host_support::work::network(&shape, counters.gradient_passes.saturating_mul(per_state))
+            .saturating_add(host_support::work::solves(
                 d.n,
                 d.m,
                 counters.fixed_point_solves,
                 counters.fixed_point_iterations,
                 counters.step_halvings,
-            ),
-        ),
+            )),
     );
     Ok(Rollout {
         d,
@@ -128,11 +128,16 @@ pub(super) fn chunk_gradient<P: TrainingProblem<f64>>(
     // The reverse sweep's work: its second-order columns and one VJP through T each
     // (roll_out charged the forward pass).
     host_support::work::charge(
-        host_support::work::network(&eng.network.shape(), r.counters.second_order_passes)
-            .saturating_add(host_support::work::evaluations(
-                r.d.m,
-                r.counters.work_units,
-            )),
+        host_support::work::network(
+            &eng.network.shape(),
+            r.counters
+                .second_order_passes
+                .saturating_mul(eng.network.columns_per_state() as u64),
+        )
+        .saturating_add(host_support::work::evaluations(
+            r.d.m,
+            r.counters.work_units,
+        )),
     );
     let costs = total_costs(eng.problem, r.d, &r.tape, &running)?;
     let penalty = if eng.config.penalties.active() {
