@@ -37,7 +37,7 @@ run() { # name, command...
 run bicycles5 "$ht" train --problem bicycles --bicycles 5
 run bicycles20 "$ht" train --problem bicycles --bicycles 20
 run bicycles100 "$ht" train --problem bicycles --bicycles 100
-run bicycles1000 "$ht" train --problem bicycles --bicycles 1000 --batch 20
+run bicycles1000 "$ht" train --problem bicycles --bicycles 1000
 run swarm6 "$qs" train
 run swarm100 "$qs" train --constants "$out/swarm100.json" --alpha 50
 

@@ -285,6 +285,10 @@ fn a_thousand_bicycles_train_for_one_epoch() {
     let (header, _) = load_weights_json(&run.join("weights.json")).unwrap();
     assert_eq!(header.state_dim, 4000);
     assert_eq!(header.problem.get("circles"), Some(50.0));
+    // The preset shares one network over the 50 circles of 20: one circle's 80 states
+    // and the time.
+    assert!(config.network.shared);
+    assert_eq!(header.network.input_dim, 81);
     let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     let row = metrics.lines().nth(1).expect("one epoch row");
     let train_loss: f64 = row.split(',').nth(1).unwrap().parse().unwrap();

@@ -23,6 +23,10 @@ fn train_without_flags_is_the_librarys_preset() {
             "--problem bicycles --bicycles 20",
             ProblemConfig::default_bicycles(20),
         ),
+        (
+            "--problem bicycles --bicycles 100",
+            ProblemConfig::default_bicycles(100),
+        ),
     ] {
         assert_eq!(
             train(flags).unwrap(),
@@ -155,6 +159,52 @@ fn bicycle_presets() {
     // Small problems cap the default rank at n + 1.
     let c = train("--problem bicycles --bicycles 1").unwrap();
     assert_eq!(c.network.rank, 5);
+}
+
+#[test]
+fn bicycles_on_circles_of_20_share_one_network_over_the_circles() {
+    // The 20-bicycle recipe per circle: 200 circles of fresh states per epoch.
+    for (n, batch) in [(100, 40), (1000, 4), (40, 100)] {
+        let c = train(&format!("--problem bicycles --bicycles {n}")).unwrap();
+        assert!(c.network.shared, "{n} bicycles");
+        assert_eq!(
+            (c.training.epochs, c.training.lr, c.training.batch),
+            (BICYCLES20_EPOCHS, 5e-3, batch),
+            "{n} bicycles"
+        );
+        assert!(c.training.resample);
+        assert_eq!(c.training.val_every, crate::config::SHARED_VAL_EVERY);
+        let setup = crate::training::Setup::new(&c).unwrap();
+        assert_eq!(
+            setup.shape.input_dim, 81,
+            "{n} bicycles: one circle's 80 states"
+        );
+        let whole = train(&format!(
+            "--problem bicycles --bicycles {n} --value-network whole"
+        ))
+        .unwrap();
+        assert!(!whole.network.shared);
+        assert_eq!(
+            crate::training::Setup::new(&whole).unwrap().shape.input_dim,
+            4 * n + 1
+        );
+    }
+    // Uneven circles (50: 17, 17, 16), one circle, and 20 or fewer: one network over the
+    // whole state, and the flag that asks for sharing is refused (cli tests above).
+    for flags in [
+        "--bicycles 50",
+        "--bicycles 100 --circles 1",
+        "--bicycles 20",
+        "--bicycles 5",
+    ] {
+        let c = train(&format!("--problem bicycles {flags}")).unwrap();
+        assert!(!c.network.shared, "{flags}");
+    }
+    let c = train("--problem bicycles --bicycles 50").unwrap();
+    assert_eq!(
+        (c.training.epochs, c.training.batch),
+        (BICYCLES_EPOCHS, 200)
+    );
 }
 
 #[test]

@@ -54,7 +54,8 @@ pub struct NetworkArgs {
     /// n + 1), or `shared`, one network ψ shared over the problem's K equal blocks,
     /// φ(t, z) = Σ_k ψ(t, z_k − o_k) (input n/K + 1; the bicycles on K > 1 circles of
     /// equal size, e.g. --bicycles 100 or 1000, each circle in its centre's frame;
-    /// docs/method.md). [default: whole]
+    /// docs/method.md). [default: shared for the bicycles beyond 20 on circles of 20
+    /// (N = 40, 60, …, 100, …, 1000), whole otherwise]
     #[arg(long, value_enum, value_name = "KIND")]
     pub value_network: Option<ValueNetworkKind>,
 }
@@ -502,8 +503,13 @@ impl NetworkArgs {
         preset: &Preset,
     ) -> Result<NetworkConfig, Error> {
         let init = preset.init;
-        let shared = self.value_network == Some(ValueNetworkKind::Shared);
-        if shared && !(blocks > 1 && n.is_multiple_of(blocks)) {
+        let has_blocks = blocks > 1 && n.is_multiple_of(blocks);
+        // The preset shares where the problem has blocks; the flag insists.
+        let shared = match self.value_network {
+            Some(kind) => kind == ValueNetworkKind::Shared,
+            None => preset.shared && has_blocks,
+        };
+        if shared && !has_blocks {
             return Err(Error::Usage(format!(
                 "--value-network shared: {}",
                 crate::config::SHARED_NEEDS_BLOCKS

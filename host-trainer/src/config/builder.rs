@@ -73,7 +73,14 @@ impl TrainConfig {
     /// ([`preset_of`]) and the run defaults of this module.
     pub fn preset(problem: ProblemConfig) -> TrainConfig {
         let p = preset_of(&problem);
-        let rank = DEFAULT_RANK_CAP.min(problem.state_dim() + 1);
+        let blocks = controller_core::Problem::<f64>::value_blocks(&problem.to_model());
+        let shared = p.shared && blocks > 1;
+        let block_dim = if shared {
+            problem.state_dim() / blocks
+        } else {
+            problem.state_dim()
+        };
+        let rank = DEFAULT_RANK_CAP.min(block_dim + 1);
         let mut config = TrainConfig {
             problem,
             network: NetworkConfig {
@@ -82,7 +89,7 @@ impl TrainConfig {
                 rank,
                 init: p.init,
                 time_scale: DEFAULT_TIME_SCALE,
-                shared: false,
+                shared,
             },
             solver: p.solver,
             gradient: GradientConfig {

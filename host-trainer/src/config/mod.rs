@@ -30,7 +30,7 @@ pub use controller_core::fixed_point::Method;
 pub use host_support::args::BlobElement;
 pub use preset::{
     preset, preset_of, register_preset, registered_default, Preset, BICYCLES20_EPOCHS,
-    BICYCLES_EPOCHS, BICYCLES_VAL_EVERY, COSINE_MIN_LR, QUADROTOR_VAL_EVERY,
+    BICYCLES_EPOCHS, BICYCLES_VAL_EVERY, COSINE_MIN_LR, QUADROTOR_VAL_EVERY, SHARED_VAL_EVERY,
 };
 pub use problem::{
     BicyclesConfig, ProblemConfig, ProblemKind, QuadrotorConfig, RecordConfig, BIKE_DEFAULT_COUNT,

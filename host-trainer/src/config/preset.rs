@@ -3,6 +3,8 @@
 
 use crate::network::Precision;
 use controller_core::fixed_point::Method;
+use controller_core::models::BICYCLES_PER_CIRCLE;
+use controller_core::{Bicycles, Problem};
 
 use super::{
     GradMode, InitConfig, ProblemConfig, ProblemKind, SchedulerConfig, SolverConfig, DEFAULT_DEPTH,
@@ -19,6 +21,13 @@ pub const QUADROTOR_VAL_EVERY: u64 = 50;
 /// so every 10 epochs took 10.3 % and 8 % of the runs (docs/perf/trainer.md); every 20
 /// keeps them near 5 % and 4 %.
 pub const BICYCLES_VAL_EVERY: u64 = 20;
+
+/// Validation interval of the shared-network bicycle presets (N > 20 on circles of 20):
+/// an epoch trains 200 circles of states, like the 20-bicycle preset's, while a
+/// validation state holds N/20 circles: one validation of 500 states costs about 3 of
+/// the 100 bicycles' epochs (2.1 s against 0.65 s, measured beside other work), so
+/// every 250 epochs it is about 1 % of the run.
+pub const SHARED_VAL_EVERY: u64 = 250;
 
 /// The training preset of a problem: what `train` does with no other flag
 /// (docs/problems.md, "Training presets"; the evidence is in docs/RESULTS.md, section 8).
@@ -53,13 +62,21 @@ pub struct Preset {
     /// controllers that score as the f64 ones do on held-out states (docs/perf/trainer.md);
     /// `--precision f64` is the path the finite-difference checks verify.
     pub precision: Precision,
+    /// One value network shared over the problem's blocks where it has them
+    /// (`--value-network`; docs/method.md, "A value network shared over blocks"): the
+    /// bicycles beyond 20 on circles of 20 (N = 100: 1.024 × the optimum on held-out
+    /// states, docs/RESULTS.md 4.1).
+    pub shared: bool,
 }
 
 /// The final learning rate of the cosine schedules (the bicycle presets' too).
 pub const COSINE_MIN_LR: f64 = 1e-5;
 
 /// The preset for `kind` (and, for the bicycles, their number: 20 bicycles have their own
-/// preset, every other N uses the 5-bicycle one).
+/// preset; N > 20 on circles of 20 each, N = 40, 60, …, 100, …, 1000, the 20-bicycle one
+/// per circle with one value network shared over the circles; every other N the
+/// 5-bicycle one). It assumes the default circles (`--circles` other than ⌈N/20⌉ may
+/// leave no blocks to share over: the network is then over the whole state).
 ///
 /// The quadrotor's is the paper's. The bicycles' departs from the paper's in five ways,
 /// each measured in docs/RESULTS.md, section 8:
@@ -95,6 +112,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             resample: false,
             val_every: QUADROTOR_VAL_EVERY,
             precision: Precision::F32,
+            shared: false,
         },
         ProblemKind::Bicycles => {
             let solver = SolverConfig {
@@ -108,8 +126,22 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             // the held-out and on the validation states, and 200 states as well as 300
             // at two thirds of the epoch). 20 bicycles: fresh states every epoch
             // (RESULTS 8.3).
+            // Circles of 20 (N = 40, 60, …, 100, …, 1000): the 20-bicycle preset, per
+            // circle, with one network shared over the circles and 200 circles of
+            // training states per epoch.
+            let circles = Problem::<f64>::value_blocks(&Bicycles::<f64>::new(bicycles));
+            let per_circle = bicycles.checked_div(circles).unwrap_or(0);
+            let shared = circles > 1 && per_circle == BICYCLES_PER_CIRCLE;
             let (epochs, lr, batch, val_every, resample) = if bicycles == 20 {
                 (BICYCLES20_EPOCHS, 5e-3, 200, BICYCLES_VAL_EVERY, true)
+            } else if shared {
+                (
+                    BICYCLES20_EPOCHS,
+                    5e-3,
+                    (200 / circles).max(1),
+                    SHARED_VAL_EVERY,
+                    true,
+                )
             } else {
                 (BICYCLES_EPOCHS, 3e-3, 200, BICYCLES_VAL_EVERY, false)
             };
@@ -130,6 +162,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 resample,
                 val_every,
                 precision: Precision::F32,
+                shared,
             }
         }
     }
