@@ -16,7 +16,8 @@
 //! [`BlobError`]: [`BlobError::ShapeMismatch`] for another network shape,
 //! [`BlobError::ProblemMismatch`] for another problem,
 //! [`BlobError::DimensionMismatch`] for another n or m (e.g. a 5-bicycle blob in a
-//! 20-bicycle controller), [`BlobError::InvalidCompiledShape`] when `D ≠ N + 1`.
+//! 20-bicycle controller), [`BlobError::InvalidCompiledShape`] when D − 1 does not divide N (D = N + 1, or
+//! N/K + 1 for a network shared over the problem's K blocks).
 //!
 //! # Example
 //!
@@ -92,7 +93,9 @@ use crate::models::{Bicycles, Quadrotor};
 use crate::problem::{DimensionError, Problem};
 use crate::record::FromRecord;
 use crate::scalar::Real;
-use crate::value_net::{f16, Encoding, NetworkError, NetworkShape, RowScaledI8, ValueNetwork};
+use crate::value_net::{
+    f16, shared, Encoding, NetworkError, NetworkShape, RowScaledI8, ValueNetwork,
+};
 
 mod runtime;
 pub use runtime::{RuntimeControlReport, RuntimeController};
@@ -203,7 +206,7 @@ impl From<DimensionError> for ControlError {
 /// The deployable controller.
 ///
 /// `S` scalar, `P` the compiled problem type (any [`RecordedProblem`](crate::RecordedProblem), such as
-/// [`Quadrotor`] or [`Bicycles`], or [`ProblemModel`] for either built-in one), `N` = n, `M` = m, `D` = n + 1, `W` width, `NTH` depth, `R` rank of
+/// [`Quadrotor`] or [`Bicycles`], or [`ProblemModel`] for either built-in one), `N` = n, `M` = m, `D` = n + 1 (or n/K + 1 for a network shared over the problem's K blocks, `value_net::shared`), `W` width, `NTH` depth, `R` rank of
 /// the value network. Holds the problem (constants from the blob), the network borrowing
 /// the weights, the solver settings and the header.
 #[derive(Clone, Debug)]
@@ -327,7 +330,9 @@ impl<
     where
         P: FromRecord<S>,
     {
-        if D != N.saturating_add(1) || M == 0 || Self::SHAPE.validate().is_err() {
+        // D = N + 1, or N/K + 1 for a network shared over K blocks.
+        let fits = D >= 2 && N > 0 && N.is_multiple_of(D - 1);
+        if !fits || M == 0 || Self::SHAPE.validate().is_err() {
             return Err(BlobError::InvalidCompiledShape);
         }
         header.validate()?;
@@ -351,6 +356,15 @@ impl<
             }
         };
         dim("state dimension n (compiled N)", N, problem.state_dim())?;
+        // A shared network needs the problem's own K blocks.
+        if shared::network_blocks(N, problem.value_blocks(), D).is_none() {
+            return Err(BlobError::DimensionMismatch {
+                what:
+                    "network input dimension (N + 1, or N/K + 1 shared over the problem's K blocks)",
+                expected: N.saturating_add(1),
+                found: D,
+            });
+        }
         dim("control dimension m (compiled M)", M, problem.control_dim())?;
         dim(
             "header state_dim vs the problem's n",
@@ -413,7 +427,23 @@ impl<
         warm: &mut WarmStart<S, M>,
     ) -> Result<ControlOutput<S, M>, ControlError> {
         let mut p = [S::ZERO; N];
-        let value = match self.network.value_gradient(t, z, &mut p) {
+        let gradient = if D == N + 1 {
+            self.network.value_gradient(t, z, &mut p)
+        } else {
+            // Shared over K = N/(D − 1) blocks (`value_net::shared`): one pass per block
+            // on z_k − o_k, in D-sized buffers (the last entry unused).
+            let (mut shifted, mut offset) = ([S::ZERO; D], [S::ZERO; D]);
+            let nb = D.saturating_sub(1);
+            shared::sum_over_blocks(
+                &self.problem,
+                z,
+                &mut p,
+                &mut shifted[..nb],
+                &mut offset[..nb],
+                |zk, gk| self.network.value_gradient(t, zk, gk),
+            )
+        };
+        let value = match gradient {
             Ok(vg) => vg.value,
             Err(NetworkError::NonFinite | NetworkError::NonFiniteResult) => {
                 return self.fallback(warm);

@@ -1,7 +1,7 @@
 //! A value network shared over a problem's blocks (`value_net::shared`): which networks
 //! are shared, that the bicycles' blocks are the same problem in their centres' frames,
 //! the gradient against finite differences, and blobs of shared networks through the
-//! run-time controller, the compiled one and the work bound.
+//! run-time controller, the compiled one (firmware's) and the work bound.
 
 mod common;
 
@@ -177,7 +177,7 @@ fn shared_header(problem: ProblemModel<f64>, input_dim: usize) -> Result<BlobHea
 }
 
 #[test]
-fn a_shared_blob_runs_in_the_runtime_controller_and_nowhere_it_does_not_fit() {
+fn a_shared_blob_runs_in_both_controllers_and_nowhere_it_does_not_fit() {
     let problem = Bicycles::<f64>::new(40);
     let header = shared_header(ProblemModel::Bicycles(problem), 81).unwrap();
     // The work bound counts the network once per block.
@@ -218,9 +218,26 @@ fn a_shared_blob_runs_in_the_runtime_controller_and_nowhere_it_does_not_fit() {
     bad[120] = f32::INFINITY;
     let r = c32.control(0.5, &bad, &mut u32_, &mut s32).unwrap();
     assert_eq!(r.termination, Termination::NonFinite);
-    // The compiled controller evaluates networks over the whole state only.
+    // The compiled controller (firmware) with D = N/K + 1: the same controls.
+    let compiled =
+        Controller::<f32, Bicycles<f32>, 160, 80, 81, 8, 3, 4>::from_blob(bytes.as_bytes())
+            .unwrap();
+    let z_arr: [f32; 160] = z32.clone().try_into().unwrap();
+    let c = compiled.control_cold(0.5, &z_arr).unwrap();
+    let mut u_rt = vec![0.0f32; 80];
+    let rt = c32.control(0.5, &z32, &mut u_rt, &mut s32).unwrap();
+    assert_eq!(c.termination, rt.termination);
+    for (x, y) in c.u.iter().zip(&u_rt) {
+        assert!((x - y).abs() <= 1e-4 * x.abs().max(1e-2), "{x} vs {y}");
+    }
+    assert!((c.value - rt.value).abs() <= 1e-4 * rt.value.abs().max(1.0));
+    let mut bad_arr = z_arr;
+    bad_arr[7] = f32::NAN;
+    let r = compiled.control_cold(0.5, &bad_arr).unwrap();
+    assert_eq!(r.termination, Termination::NonFinite);
+    // A compiled shape that divides no N is refused before the blob is read.
     assert!(matches!(
-        Controller::<f32, Bicycles<f32>, 160, 80, 81, 8, 3, 4>::from_blob(bytes.as_bytes()),
+        Controller::<f32, Bicycles<f32>, 160, 80, 72, 8, 3, 4>::from_blob(bytes.as_bytes()),
         Err(BlobError::InvalidCompiledShape)
     ));
     assert!(matches!(
@@ -252,6 +269,10 @@ fn a_shared_blob_runs_in_the_runtime_controller_and_nowhere_it_does_not_fit() {
     let b6 = AlignedBytes::from(common::assemble(&six, &to_f32(&p6)));
     assert!(matches!(
         RuntimeController::<f32, ProblemModel<f32>>::from_blob(b6.as_bytes()),
+        Err(BlobError::DimensionMismatch { .. })
+    ));
+    assert!(matches!(
+        Controller::<f32, Quadrotor<f32>, 12, 4, 7, 8, 3, 4>::from_blob(b6.as_bytes()),
         Err(BlobError::DimensionMismatch { .. })
     ));
     let wrong = BlobHeader::new(

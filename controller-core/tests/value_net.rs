@@ -6,7 +6,7 @@
 mod value_net {
     use controller_core::value_net::{
         log_cosh_activation, log_cosh_derivative, log_cosh_second_derivative,
-        log_cosh_with_derivative, NetworkError, NetworkShape, Tensor, ValueNetwork,
+        log_cosh_with_derivative, NetworkError, NetworkShape, Tensor, TensorInfo, ValueNetwork,
     };
     use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
@@ -298,6 +298,32 @@ mod value_net {
             .value(t, &z)
             .unwrap();
         assert!((v2 - v0 - 0.5 * t).abs() < 1e-12);
+    }
+
+    /// A shape from an untrusted blob may validate with 2⁴⁰ one-wide layers: a tensor's
+    /// place is computed, not walked to (the walk took minutes and made the proptest
+    /// below hang when it drew such a shape).
+    #[test]
+    fn a_tensor_of_a_shape_of_billions_of_layers_is_found_at_once() {
+        let depth = 1usize << 40;
+        let shape = NetworkShape {
+            input_dim: 2,
+            width: 1,
+            depth,
+            rank: 1,
+        };
+        assert!(shape.validate().is_ok());
+        // K0 (1 × 2), b0, then 2⁴⁰ − 1 layers of K (1 × 1) and b: 3 + 2(2⁴⁰ − 1), then w.
+        let head = 3 + 2 * (depth - 1);
+        let at = |name| shape.tensor(name).map(|t| (t.rows, t.cols, t.offset));
+        assert_eq!(at(Tensor::W), Some((1, 1, head)));
+        assert_eq!(at(Tensor::A), Some((1, 2, head + 1)));
+        assert_eq!(at(Tensor::C), Some((2, 1, head + 3)));
+        assert_eq!(at(Tensor::B), Some((1, 1, head + 5)));
+        assert_eq!(shape.param_count(), Some(head + 6));
+        assert_eq!(at(Tensor::K(depth - 1)), Some((1, 1, head - 2)));
+        assert_eq!(at(Tensor::Bias(depth - 1)), Some((1, 1, head - 1)));
+        assert_eq!(at(Tensor::K(depth)), None);
     }
 
     #[test]
@@ -784,7 +810,17 @@ mod value_net {
                     prop_assert!(shape.tensors().is_err());
                 }
             }
-            let _ = shape.tensor(Tensor::A);
+            // Every tensor's place, in constant time, as the walk gives it.
+            let walked: Vec<TensorInfo> = match shape.tensors() {
+                Ok(t) if nth <= 1 << 12 => t.collect(),
+                _ => Vec::new(),
+            };
+            for info in &walked {
+                prop_assert_eq!(shape.tensor(info.name), Some(*info));
+            }
+            let a = shape.tensor(Tensor::A);
+            prop_assert_eq!(a.is_some(), shape.validate().is_ok());
+            prop_assert!(shape.tensor(Tensor::K(nth)).is_none());
         }
     }
 

@@ -135,7 +135,8 @@ pub enum BlobError {
         /// The element type.
         element: ElementType,
     },
-    /// The controller's const parameters are inconsistent (D ≠ N + 1, or a shape that
+    /// The controller's const parameters are inconsistent (D − 1 does not divide N: D is
+    /// N + 1, or N/K + 1 for a network shared over K blocks; or a shape that
     /// [`NetworkShape::validate`] rejects).
     InvalidCompiledShape,
     /// A header value is outside the limits of [`crate::limits`] (solver settings,
@@ -227,7 +228,7 @@ impl fmt::Display for BlobError {
             ),
             Self::InvalidCompiledShape => write!(
                 f,
-                "the controller's compiled dimensions are inconsistent (D must be N + 1)"
+                "the controller's compiled dimensions are inconsistent (D must be N + 1, or N/K + 1 for a network shared over K blocks)"
             ),
             Self::Limit(e) => write!(f, "invalid blob header: {e}"),
         }

@@ -124,8 +124,46 @@ impl NetworkShape {
 
     /// The position, shape and offset of one tensor, or `None` if the shape is invalid or
     /// has no such tensor (e.g. `K(l)` with l ≥ nTh).
+    ///
+    /// Computed from the shape in constant time, not by walking [`tensors`](Self::tensors):
+    /// a shape from an untrusted blob may validate with billions of 1-wide layers, and
+    /// a walk to `A` would then take minutes.
     pub fn tensor(&self, name: Tensor) -> Option<TensorInfo> {
-        self.tensors().ok()?.find(|info| info.name == name)
+        self.validate().ok()?;
+        let (d, w, r, depth) = (self.input_dim, self.width, self.rank, self.depth);
+        // The validated count fits in usize, so every partial sum below does; checked
+        // arithmetic keeps that obviously panic-free.
+        let layer = w.checked_mul(w)?.checked_add(w)?;
+        let residual_start = w.checked_mul(d)?.checked_add(w)?;
+        let layer_start = |l: usize| match l {
+            0 => Some(0),
+            _ => residual_start.checked_add((l - 1).checked_mul(layer)?),
+        };
+        let head = layer_start(depth)?;
+        let info = |rows, cols, offset| TensorInfo {
+            name,
+            rows,
+            cols,
+            offset,
+        };
+        Some(match name {
+            Tensor::K(l) if l < depth => info(w, if l == 0 { d } else { w }, layer_start(l)?),
+            Tensor::Bias(l) if l < depth => {
+                let cols = if l == 0 { d } else { w };
+                info(w, 1, layer_start(l)?.checked_add(w.checked_mul(cols)?)?)
+            }
+            Tensor::K(_) | Tensor::Bias(_) => return None,
+            Tensor::W => info(w, 1, head),
+            Tensor::A => info(r, d, head.checked_add(w)?),
+            Tensor::C => info(d, 1, head.checked_add(w)?.checked_add(r.checked_mul(d)?)?),
+            Tensor::B => info(
+                1,
+                1,
+                head.checked_add(w)?
+                    .checked_add(r.checked_mul(d)?)?
+                    .checked_add(d)?,
+            ),
+        })
     }
 }
 

@@ -109,6 +109,28 @@ pub fn value_gradient<S: Real, P: Problem<S> + ?Sized>(
     }
     let (shifted, rest) = scratch.split_at_mut(nb);
     let (offset, net_scratch) = rest.split_at_mut(nb);
+    sum_over_blocks(problem, z, grad_z, shifted, offset, |zk, gk| {
+        network.value_gradient(t, zk, gk, net_scratch)
+    })
+}
+
+/// Σ_k of `pass`(z_k − o_k, ∇ into grad_z's block k) over the blocks of `problem`, in
+/// order k = 0, 1, …: the sum of [`value_gradient`], for any evaluation of ψ (the
+/// run-time network's, or the compiled controller's `ValueNetwork`). The block length
+/// n_b is `shifted.len()` (= `offset.len()`); z and `grad_z` are whole blocks of it.
+/// The first error of `pass` stops the sum.
+pub fn sum_over_blocks<S: Real, P: Problem<S> + ?Sized>(
+    problem: &P,
+    z: &[S],
+    grad_z: &mut [S],
+    shifted: &mut [S],
+    offset: &mut [S],
+    mut pass: impl FnMut(&[S], &mut [S]) -> Result<ValueGradient<S>, NetworkError>,
+) -> Result<ValueGradient<S>, NetworkError> {
+    let nb = shifted.len();
+    if nb == 0 || offset.len() != nb || !z.len().is_multiple_of(nb) || grad_z.len() != z.len() {
+        return Err(NetworkError::InvalidShape);
+    }
     let mut sum = ValueGradient {
         value: S::ZERO,
         time_derivative: S::ZERO,
@@ -124,7 +146,7 @@ pub fn value_gradient<S: Real, P: Problem<S> + ?Sized>(
         for ((s, &x), &o) in shifted.iter_mut().zip(zk).zip(offset.iter()) {
             *s = x - o;
         }
-        let part = network.value_gradient(t, shifted, gk, net_scratch)?;
+        let part = pass(shifted, gk)?;
         sum.value += part.value;
         sum.time_derivative += part.time_derivative;
     }
