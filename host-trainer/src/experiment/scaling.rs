@@ -80,6 +80,15 @@ fn train_config(
 ) -> Result<TrainConfig, Error> {
     let val = if args.smoke { 4 } else { SCALING_VAL_SIZE };
     let mut c = run_config(problem, mode, seed, args, Some(epochs), Some(batch))?;
+    // The study follows one network over the whole state at every N (what the method
+    // costs as n grows), so N = 100, whose preset shares one network over its circles,
+    // runs the recipe of the presets without blocks.
+    if c.network.shared {
+        let whole = crate::config::preset(crate::config::ProblemKind::Bicycles, 5);
+        c.network.shared = false;
+        c.training.lr = whole.lr;
+        c.training.resample = whole.resample;
+    }
     if !args.smoke {
         // Validate only at the end of the budget.
         c = c.with_validation(val, epochs);
@@ -128,7 +137,7 @@ pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
     }
     let results = run_all("scaling", &specs, &args.out, args)?;
     let mut md = format!(
-        "# Scaling with the number of bicycles\n\n{} epochs per run, batch {batch}, validation set {} (scored after the last epoch), width {}, the bicycle presets otherwise (lr 3e-3, except 5e-3 at N = 20){}.\n\n",
+        "# Scaling with the number of bicycles\n\n{} epochs per run, batch {batch}, validation set {} (scored after the last epoch), width {}, the bicycle presets otherwise (lr 3e-3, except 5e-3 at N = 20), one network over the whole state at every N{}.\n\n",
         epochs,
         specs[0].config.training.val_size,
         specs[0].config.network.width,
@@ -250,6 +259,35 @@ pub fn run(args: &ExperimentArgs) -> Result<(), Error> {
 mod tests {
     use super::*;
     use crate::experiment::report::tests::{assert_sorted_keys, sample_budget};
+
+    #[test]
+    fn every_count_runs_one_network_over_the_whole_state() {
+        let args = crate::experiment::tests::default_args(crate::cli::ExperimentKind::Scaling);
+        let at = |n| {
+            train_config(
+                &args,
+                ExperimentProblem::Bicycles(n),
+                GradMode::Jfb,
+                0,
+                20,
+                50,
+            )
+            .unwrap()
+        };
+        // 100 bicycles' preset shares one network over the circles; the study does not.
+        let c = at(100);
+        assert!(!c.network.shared);
+        assert_eq!((c.training.lr, c.training.resample), (3e-3, false));
+        assert_eq!(
+            c,
+            TrainConfig {
+                problem: c.problem.clone(),
+                ..at(50)
+            }
+            .with_seed(0)
+        );
+        assert_eq!(at(20).training.lr, 5e-3);
+    }
 
     #[test]
     fn results_serialise_with_sorted_keys() {
