@@ -151,19 +151,16 @@ impl<'a, S: Real, P: Problem<S>> RuntimeController<'a, S, P> {
         check_len("scratch", scratch, self.scratch_len())?;
         let (p, rest) = scratch.split_at_mut(n);
         let (net_scratch, solver_scratch) = rest.split_at_mut(self.network_scratch_len());
-        let gradient = if self.blocks > 1 {
-            shared::value_gradient(
-                &self.network,
-                &self.problem,
-                self.blocks,
-                t,
-                z,
-                p,
-                net_scratch,
-            )
-        } else {
-            self.network.value_gradient(t, z, p, net_scratch)
-        };
+        // K = 1 is the network over the whole state (shared::value_gradient's own path).
+        let gradient = shared::value_gradient(
+            &self.network,
+            &self.problem,
+            self.blocks,
+            t,
+            z,
+            p,
+            net_scratch,
+        );
         let value = match gradient {
             Ok(vg) => vg.value,
             Err(NetworkError::NonFinite | NetworkError::NonFiniteResult) => {
