@@ -500,6 +500,14 @@ impl<S: Real> Problem<S> for Swarm<S> {
         false
     }
 
+    /// The agents: every quadrotor has the same dynamics and the same target, so
+    /// `train --value-network shared` can give φ(t, z) = Σ_i ψ(t, z_i) with one ψ of
+    /// 13 inputs (offsets 0: the agents share one frame). The sum is an ansatz: the
+    /// control cost exp(β‖u‖²/N) and the pairwise term couple the agents.
+    fn value_blocks(&self) -> usize {
+        self.count
+    }
+
     fn hamiltonian_hess_uu_diag(
         &self,
         _t: S,

@@ -178,3 +178,89 @@ fn train_help_gives_this_problems_preset_epochs() {
         "{help}"
     );
 }
+
+/// The swarm declares its agents as blocks (`Problem::value_blocks`): `--value-network
+/// shared` trains one ψ of 12 + 1 inputs for every quadrotor, and the blob it exports
+/// is read back as shared over N blocks and flies.
+#[test]
+fn the_agents_share_one_value_network_on_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let file = constants(dir.path());
+    let file = file.to_str().unwrap();
+    ok(&[
+        "sample",
+        "--constants",
+        file,
+        "--count",
+        "3",
+        "--seed",
+        "5",
+        "--out",
+        &d("s.csv"),
+    ]);
+    ok(&[
+        "train",
+        "--constants",
+        file,
+        "--epochs",
+        "2",
+        "--width",
+        "8",
+        "--depth",
+        "2",
+        "--alpha",
+        "1",
+        "--batch",
+        "4",
+        "--val-size",
+        "2",
+        "--value-network",
+        "shared",
+        "--quiet",
+        "--out",
+        &d("run"),
+    ]);
+    let weights: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("run/weights.json")).unwrap()).unwrap();
+    assert_eq!(
+        weights["header"]["network"]["input_dim"],
+        serde_json::json!(13),
+        "the weights give ψ the 12 states of one quadrotor and t"
+    );
+    let inspect = ok(&["inspect", "--blob", &d("run/controller.blob")]);
+    assert!(
+        inspect.contains("over each of the problem's 2 blocks of 12 states"),
+        "{inspect}"
+    );
+    ok(&[
+        "eval",
+        "--weights",
+        &d("run/weights.json"),
+        "--states",
+        &d("s.csv"),
+        "--out",
+        &d("eval.csv"),
+    ]);
+    ok(&[
+        "simulate",
+        "--blob",
+        &d("run/controller.blob"),
+        "--states",
+        &d("s.csv"),
+        "--quiet",
+        "--out",
+        &d("sim"),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("sim/report.json")).unwrap())
+            .unwrap();
+    let (flown, evaluated) = (
+        report["cost"]["mean"].as_f64().unwrap(),
+        mean_cost(Path::new(&d("eval.csv"))),
+    );
+    assert!(
+        (flown - evaluated).abs() <= 1e-3 * evaluated,
+        "the shared f32 controller's closed loop {flown} is not the trainer's evaluation {evaluated}"
+    );
+}
