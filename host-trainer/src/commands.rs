@@ -663,11 +663,35 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         ..OpenLoopSettings::default()
     };
     let rows = states.to_rows();
-    let solutions: Vec<_> = {
+    // Issue 26: a run of hours lost everything when interrupted. Every finished state's
+    // row goes to OUT.partial at once; --resume reads them back (crate::partial).
+    let partial_file = crate::partial::partial_path(&args.out);
+    let key = optimal_run_key(&args)?;
+    let resumed = read_optimal_partial(&args, &partial_file, &key, rows.len())?;
+    let kept = resumed.rows.len();
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ensure_dir(parent)?;
+    }
+    let pending: Vec<usize> = (0..rows.len())
+        .filter(|i| !resumed.rows.contains_key(i))
+        .collect();
+    let progress = indicatif::ProgressBar::with_draw_target(
+        Some(rows.len() as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "[{elapsed_precise}] {bar:30.cyan/blue} state {pos}/{len} ETA {eta_precise}",
+    ) {
+        progress.set_style(style.progress_chars("=> "));
+    }
+    progress.set_position(kept as u64);
+    let finished = std::sync::Mutex::new(resumed);
+    {
         use rayon::prelude::*;
-        rows.par_iter()
-            .enumerate()
-            .map(|(i, x0)| {
+        pending
+            .par_iter()
+            .map(|&i| -> Result<(), Error> {
+                let x0 = &rows[i];
                 let mut starts = vec![Start::Zero];
                 if let Some(engine) = &controller {
                     let tr = engine.trajectory(x0)?;
@@ -687,37 +711,43 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
                     // Every state its own hops, apart from its perturbed starts'.
                     seed: host_support::states::epoch_seed(args.seed ^ i as u64, u64::MAX),
                 };
-                best_of_starts_searched(&model, x0, &starts, &settings, &search).map(|s| (s, names))
+                let solution = best_of_starts_searched(&model, x0, &starts, &settings, &search)?;
+                let row = optimal_row(i, &solution, &names);
+                // A poisoned lock only means another state's thread panicked; its rows
+                // are still whole.
+                let mut done = finished.lock().unwrap_or_else(|e| e.into_inner());
+                done.rows.insert(i, row);
+                host_support::atomic::write_atomic(
+                    &partial_file,
+                    done.to_text(&key, OPTIMAL_HEADER).as_bytes(),
+                )?;
+                progress.inc(1);
+                Ok(())
             })
-            .collect::<Result<_, _>>()?
-    };
-    let mut csv = String::from(
-        "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread,start_costs\n",
-    );
-    for (i, (s, names)) in solutions.iter().enumerate() {
-        let b = &s.best;
-        // Every start's final cost, in the order of the starts (zero, controller,
-        // perturbed 1, 2, …), `;`-separated: how far the starts disagree, start by start.
-        let each: Vec<String> = s.costs.iter().map(|c| format!("{c:?}")).collect();
-        csv.push_str(&format!(
-            "{i},{:?},{:?},{},{:?},{},{},{:?},{}\n",
-            b.cost,
-            b.projected_gradient_norm,
-            b.iterations,
-            b.termination,
-            names.get(s.best_start).copied().unwrap_or("?"),
-            s.costs.len(),
-            s.spread(),
-            each.join(";")
-        ));
+            .collect::<Result<(), Error>>()?;
     }
-    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        ensure_dir(parent)?;
+    progress.finish_and_clear();
+    let finished = finished.into_inner().unwrap_or_else(|e| e.into_inner());
+    let mut csv = format!("{OPTIMAL_HEADER}\n");
+    let mut summary = Vec::with_capacity(rows.len());
+    for row in finished.rows.values() {
+        csv.push_str(row);
+        csv.push('\n');
+        summary.push(OptimalRowSummary::parse(row));
     }
     host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    match std::fs::remove_file(&partial_file) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => eprintln!(
+            "warning: could not remove {} ({e}); {} is complete",
+            partial_file.display(),
+            args.out.display()
+        ),
+    }
     // A state whose best cost is not finite is the states' fault, as in eval and grad
     // (issue 25 item 10: z0 = 1e308 exited 0 with a mean cost of inf).
-    let best: Vec<f64> = solutions.iter().map(|(s, _)| s.best.cost).collect();
+    let best: Vec<f64> = summary.iter().map(|r| r.cost).collect();
     if let Some(msg) = non_finite_costs(&states, &best) {
         return Err(Error::input(
             &args.states,
@@ -728,28 +758,152 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
             ),
         ));
     }
-    let count = solutions.len().max(1) as f64;
-    let mean = solutions.iter().map(|(s, _)| s.best.cost).sum::<f64>() / count;
-    let unconverged = solutions
+    let count = summary.len().max(1) as f64;
+    let mean = best.iter().sum::<f64>() / count;
+    let limit = format!("{:?}", OpenLoopTermination::IterationLimit);
+    let unconverged = summary.iter().filter(|r| r.termination == limit).count();
+    let worst_pg = summary
         .iter()
-        .filter(|(s, _)| s.best.termination == OpenLoopTermination::IterationLimit)
-        .count();
-    let worst_pg = solutions
-        .iter()
-        .map(|(s, _)| s.best.projected_gradient_norm)
+        .map(|r| r.projected_gradient_norm)
         .fold(0.0, f64::max);
-    let worst_spread = solutions
-        .iter()
-        .map(|(s, _)| s.spread())
-        .fold(0.0, f64::max);
+    let worst_spread = summary.iter().map(|r| r.spread).fold(0.0, f64::max);
+    let resumed_note = if kept > 0 {
+        format!(
+            "; {kept} of them from {} of the interrupted run",
+            partial_file.display()
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "mean open-loop optimal cost {mean:.6} over {} states, best of {} starts each ({unconverged} stopped at --max-iters before the tolerance {:e}; largest projected-gradient norm {worst_pg:.1e}; largest spread between starts {worst_spread:.2e}); wrote {}",
-        solutions.len(),
-        solutions.first().map_or(0, |(s, _)| s.costs.len()),
+        "mean open-loop optimal cost {mean:.6} over {} states{resumed_note}, best of {} starts each ({unconverged} stopped at --max-iters before the tolerance {:e}; largest projected-gradient norm {worst_pg:.1e}; largest spread between starts {worst_spread:.2e}); wrote {}",
+        summary.len(),
+        summary.first().map_or(0, |r| r.starts),
         args.tol,
         args.out.display()
     );
     Ok(())
+}
+
+/// The columns of `optimal`'s CSV.
+const OPTIMAL_HEADER: &str = "index,cost,projected_gradient_norm,iterations,termination,best_start,starts,start_spread,start_costs";
+
+/// One state's row of `optimal`'s CSV (without its newline).
+fn optimal_row(
+    i: usize,
+    s: &crate::engine::optimal::MultiStartSolution,
+    names: &[&'static str],
+) -> String {
+    let b = &s.best;
+    // Every start's final cost, in the order of the starts (zero, controller,
+    // perturbed 1, 2, …), `;`-separated: how far the starts disagree, start by start.
+    let each: Vec<String> = s.costs.iter().map(|c| format!("{c:?}")).collect();
+    format!(
+        "{i},{:?},{:?},{},{:?},{},{},{:?},{}",
+        b.cost,
+        b.projected_gradient_norm,
+        b.iterations,
+        b.termination,
+        names.get(s.best_start).copied().unwrap_or("?"),
+        s.costs.len(),
+        s.spread(),
+        each.join(";")
+    )
+}
+
+/// What the closing summary of `optimal` reads from a row (written by [`optimal_row`],
+/// now or by the interrupted run: the partial file's rows were checked on reading).
+struct OptimalRowSummary {
+    cost: f64,
+    projected_gradient_norm: f64,
+    termination: String,
+    starts: usize,
+    spread: f64,
+}
+
+impl OptimalRowSummary {
+    fn parse(row: &str) -> Self {
+        let fields: Vec<&str> = row.split(',').collect();
+        let number = |k: usize| {
+            fields
+                .get(k)
+                .and_then(|f| f.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        Self {
+            cost: number(1),
+            projected_gradient_norm: number(2),
+            termination: fields.get(4).map_or(String::new(), |f| (*f).to_owned()),
+            starts: fields.get(6).and_then(|f| f.parse().ok()).unwrap_or(0),
+            spread: number(7),
+        }
+    }
+}
+
+/// The key of an `optimal` run (crate::partial::run_key): every flag that changes a row
+/// (not --threads, --out or --resume) and the bytes of the states, weights and constants
+/// files.
+fn optimal_run_key(args: &OptimalArgs) -> Result<String, Error> {
+    let description = format!(
+        "{:?} tol {:?} max_iters {} perturbed {} perturb_scale {:?} seed {} screen_iters {} keep {} hops {} hop_scale {:?} weights {}",
+        args.problem,
+        args.tol,
+        args.max_iters,
+        args.perturbed,
+        args.perturb_scale,
+        args.seed,
+        args.screen_iters,
+        args.keep,
+        args.hops,
+        args.hop_scale,
+        args.weights.is_some(),
+    );
+    let read = |path: &Path| std::fs::read(path).map_err(|e| Error::input(path, e.to_string()));
+    let mut inputs = vec![read(&args.states)?];
+    if let Some(w) = &args.weights {
+        inputs.push(read(w)?);
+    }
+    if let Some(c) = &args.problem.constants {
+        inputs.push(read(c)?);
+    }
+    let views: Vec<&[u8]> = inputs.iter().map(Vec::as_slice).collect();
+    Ok(crate::partial::run_key(&description, &views))
+}
+
+/// The rows an interrupted run left in `partial_file`: with --resume, read and checked
+/// against this run's key; without it, the file must not exist (it is refused, not
+/// overwritten).
+fn read_optimal_partial(
+    args: &OptimalArgs,
+    partial_file: &Path,
+    key: &str,
+    states: usize,
+) -> Result<crate::partial::Partial, Error> {
+    let exists = partial_file.exists();
+    if !args.resume {
+        if exists {
+            return Err(Error::Usage(format!(
+                "{} holds the states an interrupted `optimal` run finished; pass --resume (with the same flags and files) to keep them and solve the rest, or remove the file to start again",
+                partial_file.display()
+            )));
+        }
+        return Ok(crate::partial::Partial::default());
+    }
+    if !exists {
+        eprintln!(
+            "--resume: {} does not exist, so every state is solved",
+            partial_file.display()
+        );
+        return Ok(crate::partial::Partial::default());
+    }
+    let text = std::fs::read_to_string(partial_file)
+        .map_err(|e| Error::input(partial_file, e.to_string()))?;
+    crate::partial::Partial::parse(&text, key, OPTIMAL_HEADER, states).map_err(|e| {
+        Error::input(
+            partial_file,
+            format!("{e}; pass the flags and files of the run it belongs to, or remove it to start again"),
+        )
+    })
 }
 
 /// `bench`: seconds per epoch of the quadrotor preset against the bound set by this
@@ -850,8 +1004,10 @@ fn refuse_optimal_overwrite(args: &OptimalArgs) -> Result<(), Error> {
     if let Some(w) = &args.weights {
         inputs.push(("weights", w));
     }
+    host_support::guard::refuse_output_over_input(&args.out, &inputs)?;
     Ok(host_support::guard::refuse_output_over_input(
-        &args.out, &inputs,
+        &crate::partial::partial_path(&args.out),
+        &inputs,
     )?)
 }
 

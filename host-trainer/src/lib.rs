@@ -24,6 +24,7 @@
 //! | [`autodiff_bench`] | `host-trainer bench --autodiff`: the epoch with hand-written against automatic derivatives |
 //! | [`error`] | [`error::Error`] and the exit codes |
 //! | [`optim`] | Adam and the learning-rate schedules, bit-compatible with PyTorch |
+//! | [`partial`] | `optimal`'s partial results (OUT.partial), so that `--resume` loses nothing |
 //! | [`checkpoint`] | resumable checkpoints, exact f64 round trips |
 //! | [`loss_figure`] | the four-panel loss figure of a run (PNG) |
 //! | [`metrics`] | `metrics.csv`, `summary.json`, the run-directory layout |
@@ -51,6 +52,7 @@ pub mod loss_figure;
 pub mod metrics;
 pub mod network;
 pub mod optim;
+pub mod partial;
 pub mod progress;
 pub mod quickstart;
 pub mod starts;

@@ -1167,3 +1167,116 @@ fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
         "the guidance term changed nothing"
     );
 }
+
+/// `optimal` keeps every finished state in OUT.partial: killed part-way, `--resume`
+/// solves only the rest and writes the bytes of the uninterrupted run; without
+/// `--resume`, or with other flags, the partial file is refused and left as it was.
+#[test]
+fn an_interrupted_optimal_resumes_to_the_same_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let states = dir.path().join("s.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "bicycles",
+        "--count",
+        "6",
+        "--seed",
+        "9",
+        "--out",
+        path_str(&states),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let flags = |out: &Path| -> Vec<String> {
+        [
+            "optimal",
+            "--problem",
+            "bicycles",
+            "--states",
+            path_str(&states),
+            "--perturbed",
+            "1",
+            "--max-iters",
+            "400",
+            "--out",
+            path_str(out),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let full = dir.path().join("full.csv");
+    let mut args = flags(&full);
+    args.extend(["--threads".into(), "1".into()]);
+    let o = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        !dir.path().join("full.csv.partial").exists(),
+        "removed on success"
+    );
+
+    // The same run, killed once its first state is in the partial file.
+    let cut = dir.path().join("cut.csv");
+    let partial = dir.path().join("cut.csv.partial");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(&args[..args.len() - 4])
+        .args(["--out", path_str(&cut), "--threads", "1"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let rows = |text: &str| text.lines().count().saturating_sub(2);
+    let start = std::time::Instant::now();
+    loop {
+        if fs::read_to_string(&partial).is_ok_and(|t| rows(&t) >= 1) {
+            break;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before a partial file with a row was seen"
+        );
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "no partial file after 2 minutes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!cut.exists(), "the killed run wrote no output");
+    let kept = fs::read_to_string(&partial).unwrap();
+    assert!((1..6).contains(&rows(&kept)), "{kept}");
+
+    // Not resumed: refused, the partial file untouched.
+    assert_usage_error(
+        &flags(&cut).iter().map(String::as_str).collect::<Vec<_>>(),
+        &["cut.csv.partial", "--resume"],
+    );
+    assert_eq!(fs::read_to_string(&partial).unwrap(), kept);
+    // Resumed with another flag: refused, untouched.
+    let mut other = flags(&cut);
+    other[6] = "2".into(); // --perturbed 2
+    other.push("--resume".into());
+    assert_usage_error(
+        &other.iter().map(String::as_str).collect::<Vec<_>>(),
+        &["another run"],
+    );
+    assert_eq!(fs::read_to_string(&partial).unwrap(), kept);
+    // Resumed (at another thread count): the uninterrupted run's bytes.
+    let mut resume = flags(&cut);
+    resume.extend(["--resume".into(), "--threads".into(), "2".into()]);
+    let o = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(&resume)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("{} of them from", rows(&kept))),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(fs::read(&cut).unwrap(), fs::read(&full).unwrap());
+    assert!(!partial.exists(), "removed once the output is whole");
+}

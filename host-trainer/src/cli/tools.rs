@@ -133,6 +133,13 @@ pub struct OptimalArgs {
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,
 
+    /// Continue an interrupted run: keep the states that OUT.partial (rewritten after
+    /// every state) holds and solve only the others; the result is the file an
+    /// uninterrupted run writes. Without it an existing OUT.partial is refused, not
+    /// overwritten.
+    #[arg(long)]
+    pub resume: bool,
+
     /// Output CSV file: optimal cost per state, in input order.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
