@@ -565,6 +565,14 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
     use crate::engine::optimal::{best_of_starts_searched, Start, StartSearch};
     let problem = args.problem.resolve()?;
     refuse_optimal_overwrite(&args)?;
+    // Found with --resume: a directory as --out failed only at the end, after every
+    // solve, with exit code 1 and a stray partial file.
+    if args.out.is_dir() {
+        return Err(Error::Usage(format!(
+            "--out {} is a directory; give the path of the CSV file to write",
+            args.out.display()
+        )));
+    }
     // Issue 25 item 10: --tol 1e308 stopped at 0 iterations and reported Converged with
     // a projected gradient of 271; --perturb-scale 1e308 dropped the non-finite starts
     // and reported a spread of 0.

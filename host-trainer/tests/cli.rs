@@ -1168,6 +1168,13 @@ fn the_supervised_start_flags_are_checked_and_a_run_with_one_is_reproducible() {
     );
 }
 
+/// OUT.partial for OUT.
+fn partial_of(out: &Path) -> std::path::PathBuf {
+    let mut name = out.as_os_str().to_owned();
+    name.push(".partial");
+    name.into()
+}
+
 /// `optimal` keeps every finished state in OUT.partial: killed part-way, `--resume`
 /// solves only the rest and writes the bytes of the uninterrupted run; without
 /// `--resume`, or with other flags, the partial file is refused and left as it was.
@@ -1205,6 +1212,15 @@ fn an_interrupted_optimal_resumes_to_the_same_file() {
         .map(|s| s.to_string())
         .collect()
     };
+    // A directory as the output: refused before any solve, nothing written beside it.
+    assert_usage_error(
+        &flags(dir.path())
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+        &["is a directory"],
+    );
+    assert!(!partial_of(dir.path()).exists());
     let full = dir.path().join("full.csv");
     let mut args = flags(&full);
     args.extend(["--threads".into(), "1".into()]);
