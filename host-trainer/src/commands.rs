@@ -693,7 +693,12 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         progress.set_style(style.progress_chars("=> "));
     }
     progress.set_position(kept as u64);
-    let finished = std::sync::Mutex::new(resumed);
+    let finished = std::sync::Mutex::new(crate::partial::PartialFile::new(
+        partial_file.clone(),
+        &key,
+        OPTIMAL_HEADER,
+        resumed,
+    ));
     {
         use rayon::prelude::*;
         pending
@@ -723,19 +728,20 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
                 let row = optimal_row(i, &solution, &names);
                 // A poisoned lock only means another state's thread panicked; its rows
                 // are still whole.
-                let mut done = finished.lock().unwrap_or_else(|e| e.into_inner());
-                done.rows.insert(i, row);
-                host_support::atomic::write_atomic(
-                    &partial_file,
-                    done.to_text(&key, OPTIMAL_HEADER).as_bytes(),
-                )?;
+                finished
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .record(i, row)?;
                 progress.inc(1);
                 Ok(())
             })
             .collect::<Result<(), Error>>()?;
     }
     progress.finish_and_clear();
-    let finished = finished.into_inner().unwrap_or_else(|e| e.into_inner());
+    let finished = finished
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_partial();
     let mut csv = format!("{OPTIMAL_HEADER}\n");
     let mut summary = Vec::with_capacity(rows.len());
     for row in finished.rows.values() {

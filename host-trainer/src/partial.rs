@@ -1,9 +1,12 @@
 //! The partial results of `optimal`, so that an interrupted run loses nothing.
 //!
 //! One state's open-loop solve can take minutes (20 bicycles: about 2 minutes for 24
-//! starts; 1000 bicycles: tens of minutes), and a run over many states hours. After each
-//! state, `optimal` rewrites `OUT.partial` atomically with every row finished so far; on
-//! success it writes `OUT` and removes `OUT.partial`. `optimal --resume` reads the rows
+//! starts; 1000 bicycles: tens of minutes), and a run over many states hours. When its
+//! first state is done, `optimal` writes `OUT.partial` (atomically: the key, the header
+//! and every row it has), then appends each further row as it finishes, one whole line
+//! per write, so the file grows with the rows and not with their square; on success it
+//! writes `OUT` and removes `OUT.partial`. A kill during an append leaves at most an
+//! unterminated last line, which reading drops. `optimal --resume` reads the rows
 //! back and solves only the other states. Each state's solve depends only on the state,
 //! its row index and the flags (its perturbed starts and hops are seeded by the row), so a
 //! resumed run writes the same bytes as an uninterrupted one.
@@ -20,7 +23,11 @@
 //! ```
 
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
 use std::path::{Path, PathBuf};
+
+use host_support::atomic::{write_atomic, WriteError};
 
 /// The first line's text before the key.
 const KEY_PREFIX: &str = "# host-trainer optimal partial results, key ";
@@ -93,12 +100,18 @@ impl Partial {
         text
     }
 
-    /// Reads a partial file's text written by [`to_text`](Self::to_text) for `key`, with
-    /// `states` states and rows of `columns` fields. Every row must start with a distinct
-    /// index below `states`, and have finite-or-not numbers where the header has them (a
-    /// row is only ever written whole, by an atomic rename, so anything else is damage).
+    /// Reads a partial file's text written by [`PartialFile`] for `key`, with `states`
+    /// states and rows of the header's fields. An unterminated last line (an append cut
+    /// by a kill) is dropped; every other row must start with a distinct index below
+    /// `states` and have a number (finite or not) as its cost: rows are written whole, so
+    /// anything else is damage.
     pub fn parse(text: &str, key: &str, header: &str, states: usize) -> Result<Self, PartialError> {
-        let mut lines = text.lines();
+        // Only whole lines: a row is written with its newline last.
+        let whole = match text.rfind('\n') {
+            Some(end) => &text[..=end],
+            None => "",
+        };
+        let mut lines = whole.lines();
         let found = lines
             .next()
             .and_then(|l| l.strip_prefix(KEY_PREFIX))
@@ -128,6 +141,62 @@ impl Partial {
             }
         }
         Ok(Self { rows })
+    }
+}
+
+/// A partial file being written: the rows so far, and the file once it exists.
+#[derive(Debug)]
+pub struct PartialFile {
+    path: PathBuf,
+    key: String,
+    header: String,
+    partial: Partial,
+    file: Option<File>,
+}
+
+impl PartialFile {
+    /// A partial file at `path` that starts with the rows of `partial` (a resumed run's);
+    /// nothing is written before the first [`record`](Self::record).
+    pub fn new(path: PathBuf, key: &str, header: &str, partial: Partial) -> Self {
+        Self {
+            path,
+            key: key.to_owned(),
+            header: header.to_owned(),
+            partial,
+            file: None,
+        }
+    }
+
+    /// Keeps state `index`'s `row` and puts it in the file: the first one writes the
+    /// whole file atomically (dropping whatever a killed run left unterminated), the
+    /// later ones append their line.
+    pub fn record(&mut self, index: usize, row: String) -> Result<(), WriteError> {
+        let io = |source| WriteError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        let line = format!("{row}\n");
+        self.partial.rows.insert(index, row);
+        match &mut self.file {
+            Some(file) => file.write_all(line.as_bytes()).map_err(io),
+            None => {
+                write_atomic(
+                    &self.path,
+                    self.partial.to_text(&self.key, &self.header).as_bytes(),
+                )?;
+                let file = std::fs::OpenOptions::new()
+                    .append(true)
+                    .open(&self.path)
+                    .map_err(io)?;
+                self.file = Some(file);
+                Ok(())
+            }
+        }
+    }
+
+    /// The rows: the resumed ones and every one recorded.
+    pub fn into_partial(self) -> Partial {
+        self.partial
     }
 }
 
@@ -181,6 +250,44 @@ mod tests {
         assert!(Partial::parse(&cost, "k1", HEADER, 3).is_err());
         let other_header = text.replace(HEADER, "index,y,x");
         assert!(Partial::parse(&other_header, "k1", HEADER, 3).is_err());
+    }
+
+    #[test]
+    fn an_append_cut_by_a_kill_is_dropped() {
+        let mut p = Partial::default();
+        p.rows.insert(0, "0,1.0,a".into());
+        let text = p.to_text("k", HEADER);
+        let cut = format!("{text}1,2.0,b");
+        assert_eq!(Partial::parse(&cut, "k", HEADER, 3), Ok(p.clone()));
+        let cut_in_key = &text[..10];
+        assert_eq!(
+            Partial::parse(cut_in_key, "k", HEADER, 3),
+            Err(PartialError::NotPartial)
+        );
+    }
+
+    #[test]
+    fn a_partial_file_appends_its_rows_and_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("o.csv.partial");
+        let mut resumed = Partial::default();
+        resumed.rows.insert(2, "2,3.0,c".into());
+        let mut file = PartialFile::new(path.clone(), "k", HEADER, resumed);
+        assert!(!path.exists(), "nothing before the first row");
+        file.record(0, "0,1.0,a".into()).unwrap();
+        file.record(1, "1,2.0,b".into()).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let read = Partial::parse(&text, "k", HEADER, 3).unwrap();
+        assert_eq!(read, file.into_partial());
+        assert_eq!(read.rows.len(), 3);
+        // A killed run's unterminated line is gone once the next run writes.
+        std::fs::write(&path, format!("{text}9,")).unwrap();
+        let mut again = PartialFile::new(path.clone(), "k", HEADER, read.clone());
+        assert!(!again.partial.rows.contains_key(&9));
+        again.record(1, "1,2.0,b".into()).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(!text.contains("9,"), "{text}");
+        assert_eq!(Partial::parse(&text, "k", HEADER, 3), Ok(read));
     }
 
     #[test]

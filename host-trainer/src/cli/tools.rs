@@ -133,8 +133,8 @@ pub struct OptimalArgs {
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub threads: usize,
 
-    /// Continue an interrupted run: keep the states that OUT.partial (rewritten after
-    /// every state) holds and solve only the others; the result is the file an
+    /// Continue an interrupted run: keep the states that OUT.partial (each state's row
+    /// as it finishes) holds and solve only the others; the result is the file an
     /// uninterrupted run writes. Without it an existing OUT.partial is refused, not
     /// overwritten.
     #[arg(long)]
