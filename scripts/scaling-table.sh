@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
 # The time and memory columns of docs/RESULTS.md section 4.2 (the scaling table):
-# seconds per epoch and peak heap of each row's training, measured by 4-epoch runs.
+# seconds per epoch and peak heap of each row's training, measured by 10-epoch runs.
 #
 #   scripts/scaling-table.sh OUT_DIR [THREADS]
 #
-# Builds the release binaries, runs each row's `train` for 4 epochs (validation of 10
-# states only after the last one), and prints one markdown row per problem: the mean of
-# epochs 2 and 3 (the first epoch pays for the allocations, the last for the validation)
+# Builds the release binaries, runs each row's `train` for 10 epochs (validation of 10
+# states only after the last one), and prints one markdown row per problem: the median
+# of epochs 2 to 9 (the first epoch pays for the allocations, the last for the
+# validation; a median of eight, because one epoch on a 2-core machine can be 30 % off)
 # and the trainer's own peak heap (`peak_heap_bytes` of summary.json), and writes them to
 # OUT_DIR/scaling.json (docs/results/scaling/ keeps the quoted run's). Run it on an idle
-# machine: the seconds per epoch are wall times. About half a minute on 2 cores once built.
+# machine: the seconds per epoch are wall times. About a minute on 2 cores once built.
 set -euo pipefail
 out=${1:?usage: scripts/scaling-table.sh OUT_DIR [THREADS]}
 threads=${2:-2}
@@ -19,7 +20,7 @@ cargo build --release -q -p host-trainer -p quadrotor-swarm-example
 ht=target/release/host-trainer
 qs=target/release/quadrotor-swarm
 mkdir -p "$out"
-common=(--epochs 4 --val-every 1000 --val-size 10 --checkpoint-every 0 --threads "$threads" --quiet)
+common=(--epochs 10 --val-every 1000 --val-size 10 --checkpoint-every 0 --threads "$threads" --quiet)
 
 # The swarm at N = 100: every constant of the preset, count 100 (α = N/2 by flag).
 cat >"$out/swarm100.json" <<'JSON'
@@ -42,7 +43,7 @@ run swarm6 "$qs" train
 run swarm100 "$qs" train --constants "$out/swarm100.json" --alpha 50
 
 python3 - "$out" <<'PY'
-import csv, json, sys
+import csv, json, statistics, sys
 out = sys.argv[1]
 table = {}
 print("| row | n | batch | seconds per epoch | peak heap (MiB) |")
@@ -51,7 +52,8 @@ for name, n in [("bicycles5", 20), ("bicycles20", 80), ("bicycles100", 400),
                 ("bicycles1000", 4000), ("swarm6", 72), ("swarm100", 1200)]:
     rows = list(csv.DictReader(open(f"{out}/{name}/metrics.csv")))
     wall = [float(r["wall_time_s"]) for r in rows]
-    per_epoch = (wall[2] - wall[0]) / 2  # epochs 2 and 3
+    # Epochs 2..9: wall[k] is the time at the end of epoch k + 1.
+    per_epoch = statistics.median(wall[k] - wall[k - 1] for k in range(1, len(wall) - 1))
     summary = json.load(open(f"{out}/{name}/summary.json"))
     batch = summary["config"]["training"]["batch"]
     heap = summary["peak_heap_bytes"] / 2**20
