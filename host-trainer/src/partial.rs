@@ -125,19 +125,17 @@ impl Partial {
         let columns = header.split(',').count();
         let mut rows = BTreeMap::new();
         for (k, line) in lines.enumerate() {
-            let bad = PartialError::BadRow { line: k + 3 };
+            // A row is whole when it has the header's columns, an index in range and a
+            // number for the cost, and its index is not already taken.
             let fields: Vec<&str> = line.split(',').collect();
-            if fields.len() != columns {
-                return Err(bad);
-            }
-            let index: usize = fields[0]
-                .parse()
-                .map_err(|_| PartialError::BadRow { line: k + 3 })?;
-            if index >= states || fields[1].parse::<f64>().is_err() {
-                return Err(bad);
-            }
-            if rows.insert(index, line.to_owned()).is_some() {
-                return Err(bad);
+            let index = (fields.len() == columns)
+                .then_some(())
+                .and_then(|()| fields.first()?.parse::<usize>().ok())
+                .filter(|&i| i < states)
+                .filter(|_| fields.get(1).is_some_and(|c| c.parse::<f64>().is_ok()));
+            match index {
+                Some(i) if rows.insert(i, line.to_owned()).is_none() => {}
+                _ => return Err(PartialError::BadRow { line: k + 3 }),
             }
         }
         Ok(Self { rows })
