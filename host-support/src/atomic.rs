@@ -30,6 +30,16 @@ pub enum WriteError {
         #[source]
         source: io::Error,
     },
+    /// The target exists and is not a regular file (a directory, a device, a FIFO, a
+    /// socket, or a link to one): replacing it by a rename would destroy it (as root,
+    /// `--out /dev/null` replaced the system's /dev/null with a file).
+    #[error("{} is {what}, not a regular file; an output replaces its file, so give the path of a file to write", path.display())]
+    NotAFile {
+        /// The target.
+        path: PathBuf,
+        /// What it is ("a directory", "a device, FIFO or socket", …).
+        what: &'static str,
+    },
     /// The value could not be serialized (for example a path that is not valid UTF-8).
     #[error("could not serialize the content of {}: {msg}", path.display())]
     Serialize {
@@ -55,16 +65,79 @@ fn temp_path_for(path: &Path) -> PathBuf {
     path.with_file_name(temp_name)
 }
 
+/// Refuses a target that exists and is not a regular file, nor a link to one (a link to
+/// a regular file, or a dangling one, is replaced by the new file, as documented in
+/// [`crate::guard::refuse_outputs_over_inputs`]).
+pub fn refuse_non_file(path: &Path) -> Result<(), WriteError> {
+    let Ok(meta) = fs::symlink_metadata(path) else {
+        return Ok(()); // Nothing there yet (or not reachable: the write will say why).
+    };
+    let kind = if meta.file_type().is_symlink() {
+        match fs::metadata(path) {
+            Ok(target) if target.is_dir() => Some("a link to a directory"),
+            Ok(target) if !target.is_file() => Some("a link to a device, FIFO or socket"),
+            _ => None,
+        }
+    } else if meta.is_dir() {
+        Some("a directory")
+    } else if !meta.is_file() {
+        Some("a device, FIFO or socket")
+    } else {
+        None
+    };
+    match kind {
+        Some(what) => Err(WriteError::NotAFile {
+            path: path.to_path_buf(),
+            what,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks, before any work, that [`write_atomic`] will be able to write `path`: that it is
+/// not a directory or a special file ([`refuse_non_file`]), and that a temporary file can
+/// be created beside it (its directory exists, is writable and takes a name this long).
+/// The probe is created and removed at once; the target is not touched.
+pub fn probe_writable(path: &Path) -> Result<(), WriteError> {
+    refuse_non_file(path)?;
+    probe_temp(&temp_path_for(path)).map_err(|source| WriteError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Checks that a file can be created in the directory `dir` (a probe, removed at once).
+pub fn probe_dir_writable(dir: &Path) -> Result<(), WriteError> {
+    let temp = dir.join(format!(
+        ".probe.{}-{}.tmp",
+        std::process::id(),
+        TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    probe_temp(&temp).map_err(|source| WriteError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+fn probe_temp(temp: &Path) -> io::Result<()> {
+    let file = OpenOptions::new().write(true).create_new(true).open(temp)?;
+    drop(file);
+    let _ = fs::remove_file(temp);
+    Ok(())
+}
+
 /// Writes `bytes` to `path` atomically: readers see either the old file or the complete
 /// new one, never a prefix.
 ///
-/// The parent directory must exist. On error the temporary file is removed and the target
-/// is untouched.
+/// The parent directory must exist, and the target, if it exists, must be a regular file
+/// ([`refuse_non_file`]). On error the temporary file is removed and the target is
+/// untouched.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let io_err = |source| WriteError::Io {
         path: path.to_path_buf(),
         source,
     };
+    refuse_non_file(path)?;
     let temp = temp_path_for(path);
     // `create_new` refuses to follow or clobber anything that already has this name.
     let result = OpenOptions::new()
@@ -218,6 +291,7 @@ pub struct AtomicWriter {
 impl AtomicWriter {
     /// Starts writing `path` (its directory must exist).
     pub fn create(path: &Path) -> Result<Self, WriteError> {
+        refuse_non_file(path)?;
         let temp = temp_path_for(path);
         let slot = register_temp(&temp);
         let file = OpenOptions::new()
@@ -346,13 +420,13 @@ mod tests {
     #[test]
     fn failed_rename_removes_the_temporary_and_keeps_the_target() {
         let dir = tempfile::tempdir().unwrap();
-        // A non-empty directory as the target: the temporary can be written, the rename
-        // over it must fail.
+        // A non-empty directory as the target: refused before the temporary is made
+        // (`refuse_non_file`), and were it not, the rename over it would fail.
         let target = dir.path().join("blocked");
         fs::create_dir(&target).unwrap();
         fs::write(target.join("keep"), b"x").unwrap();
         let err = write_atomic(&target, b"data").unwrap_err();
-        assert!(matches!(err, WriteError::Io { .. }));
+        assert!(matches!(err, WriteError::NotAFile { .. }), "{err}");
         assert!(err.to_string().contains("blocked"));
         assert_eq!(dir_entries(dir.path()), vec!["blocked".to_owned()]);
         assert_eq!(fs::read(target.join("keep")).unwrap(), b"x");
@@ -368,6 +442,38 @@ mod tests {
             msg.contains("file.json") && msg.contains("directory exists"),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn a_special_file_is_never_replaced() {
+        use std::os::unix::fs::FileTypeExt;
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("fifo");
+        assert!(std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success());
+        let link = dir.path().join("null-link");
+        std::os::unix::fs::symlink("/dev/null", &link).unwrap();
+        for target in [&fifo, &link, &dir.path().to_path_buf()] {
+            let e = write_atomic(target, b"x").unwrap_err();
+            assert!(matches!(e, WriteError::NotAFile { .. }), "{e}");
+            assert!(AtomicWriter::create(target).is_err());
+        }
+        assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        // A link to a regular file is still replaced by the new file (the documented rule).
+        let real = dir.path().join("real");
+        std::fs::write(&real, "old").unwrap();
+        let to_real = dir.path().join("to-real");
+        std::os::unix::fs::symlink(&real, &to_real).unwrap();
+        write_atomic(&to_real, b"new").unwrap();
+        assert_eq!(std::fs::read_to_string(&real).unwrap(), "old");
+        assert_eq!(std::fs::read_to_string(&to_real).unwrap(), "new");
     }
 
     #[test]

@@ -47,6 +47,18 @@ pub enum GuardError {
         /// The input path.
         input: PathBuf,
     },
+    /// An output that the command could not write, found before its work (issue 25's
+    /// second pass: `eval`, `grad`, `sample`, `export`, `train` and `simulate` did all
+    /// their work first, then failed on a directory, a read-only place or a device).
+    #[error("--{flag} {}: {reason}", path.display())]
+    Unwritable {
+        /// The flag, without dashes (`out`).
+        flag: String,
+        /// The path that cannot be written (the flag's, or a file inside it).
+        path: PathBuf,
+        /// Why, and what to do.
+        reason: String,
+    },
     /// The work's size overflows the address space.
     #[error("{what} would need more memory than can be addressed; {hint}")]
     Unaddressable {
@@ -171,6 +183,88 @@ pub fn lock_run_dir(dir: &Path) -> Result<RunLock, GuardError> {
     let _ = file.set_len(0);
     let _ = writeln!(file, "{}", std::process::id());
     Ok(RunLock { _file: file, path })
+}
+
+/// Checks, before the work, that the file output `path` of `--flag` can be written
+/// atomically: not a directory, device or FIFO, and a temporary can be made beside it
+/// ([`crate::atomic::probe_writable`]); or, where its directory does not exist yet (the
+/// commands create it), that the directory can be created. The target is not touched.
+pub fn check_output_file(flag: &str, path: &Path) -> Result<(), GuardError> {
+    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(parent) if !parent.exists() && fs_entry(parent).is_none() => {
+            check_creatable(flag, parent)
+        }
+        Some(parent) if !parent.is_dir() => Err(not_a_directory(flag, parent)),
+        _ => crate::atomic::probe_writable(path).map_err(|e| unwritable(flag, path, e)),
+    }
+}
+
+/// Checks, before the work, that the directory output `dir` of `--flag` and the files
+/// `files` (paths relative to it, such as `figures/loss.png`) can be written: `dir` is a
+/// directory or can be created, and every listed file passes [`check_output_file`].
+pub fn check_output_dir(flag: &str, dir: &Path, files: &[&str]) -> Result<(), GuardError> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(GuardError::Unwritable {
+                flag: flag.to_owned(),
+                path: dir.to_path_buf(),
+                reason: "is a file, not a directory; give a directory for the outputs".to_owned(),
+            });
+        }
+    } else {
+        check_creatable(flag, dir)?;
+    }
+    for file in files {
+        check_output_file(flag, &dir.join(file))?;
+    }
+    Ok(())
+}
+
+/// Something at `path` (a dangling link included), without following it.
+fn fs_entry(path: &Path) -> Option<std::fs::Metadata> {
+    std::fs::symlink_metadata(path).ok()
+}
+
+fn not_a_directory(flag: &str, path: &Path) -> GuardError {
+    GuardError::Unwritable {
+        flag: flag.to_owned(),
+        path: path.to_path_buf(),
+        reason: "is a file, not a directory; move it away, or choose another output path"
+            .to_owned(),
+    }
+}
+
+/// The directory `dir` does not exist: its nearest existing ancestor must be a
+/// directory in which it can be created.
+fn check_creatable(flag: &str, dir: &Path) -> Result<(), GuardError> {
+    let mut ancestor = dir.parent();
+    while let Some(a) = ancestor.filter(|a| !a.as_os_str().is_empty() && fs_entry(a).is_none()) {
+        ancestor = a.parent();
+    }
+    let base = ancestor
+        .filter(|a| !a.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !base.is_dir() {
+        return Err(not_a_directory(flag, base));
+    }
+    crate::atomic::probe_dir_writable(base).map_err(|e| unwritable(flag, dir, e))
+}
+
+fn unwritable(flag: &str, path: &Path, e: WriteError) -> GuardError {
+    let reason = match e {
+        WriteError::NotAFile { what, .. } => {
+            format!("is {what}, not a regular file; give the path of a file to write")
+        }
+        WriteError::Io { source, .. } => format!(
+            "cannot be written ({source}); check that its directory exists and is writable, or choose another path"
+        ),
+        WriteError::Serialize { msg, .. } => format!("cannot be written ({msg})"),
+    };
+    GuardError::Unwritable {
+        flag: flag.to_owned(),
+        path: path.to_path_buf(),
+        reason,
+    }
 }
 
 /// Refuses an output path that is one of the inputs: [`refuse_outputs_over_inputs`]
@@ -411,6 +505,52 @@ pub fn quote(text: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unwritable_outputs_are_found_before_the_work_and_left_alone() {
+        use std::os::unix::fs::FileTypeExt;
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let file = d.join("f");
+        std::fs::write(&file, "keep").unwrap();
+        let fifo = d.join("fifo");
+        assert!(std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success());
+        let reason = |r: Result<(), GuardError>| match r {
+            Err(GuardError::Unwritable { reason, .. }) => reason,
+            other => panic!("not refused: {other:?}"),
+        };
+        // Files: a new one, an existing one, one in a directory still to be made.
+        check_output_file("out", &d.join("new.csv")).unwrap();
+        check_output_file("out", &file).unwrap();
+        check_output_file("out", &d.join("a/b/new.csv")).unwrap();
+        assert!(reason(check_output_file("out", d)).contains("is a directory"));
+        assert!(reason(check_output_file("out", &fifo)).contains("device, FIFO or socket"));
+        assert!(reason(check_output_file("out", Path::new("/dev/null"))).contains("device"));
+        assert!(reason(check_output_file("out", &file.join("x.csv"))).contains("is a file"));
+        assert!(reason(check_output_file("out", &file.join("a/x.csv"))).contains("is a file"));
+        let long = d.join("n".repeat(300));
+        assert!(reason(check_output_file("out", &long)).contains("cannot be written"));
+        // Directories: new, existing, a file in the way, a directory where a file goes.
+        check_output_dir("out", &d.join("run"), &["figures/loss.png"]).unwrap();
+        check_output_dir("out", d, &["f", "figures/loss.png"]).unwrap();
+        assert!(reason(check_output_dir("out", &file, &[])).contains("is a file"));
+        assert!(reason(check_output_dir("out", &file.join("run"), &[])).contains("is a file"));
+        std::fs::create_dir(d.join("blob")).unwrap();
+        assert!(reason(check_output_dir("out", d, &["blob"])).contains("is a directory"));
+        // Nothing was touched, and no probe is left behind.
+        assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+        let mut names: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["blob", "f", "fifo"]);
+    }
 
     #[test]
     fn quote_truncates_and_escapes() {

@@ -26,7 +26,48 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use controller_core::limits::STATE_COUNT;
+
 use crate::atomic::{write_atomic, WriteError};
+
+/// The longest line a states file may have: 1 MiB, ten times a state of the largest
+/// accepted dimension (4,000 coordinates of 25 characters). Without a bound a file with
+/// no line break (/dev/zero, a pipe) grew the csv reader's buffer until memory ran out.
+pub const LINE_LIMIT_BYTES: usize = 1 << 20;
+
+/// A reader that fails once a line (the bytes since the last `\n`) exceeds
+/// [`LINE_LIMIT_BYTES`]; it records the line, so that the error names it.
+struct LineLimited<R> {
+    inner: R,
+    /// Bytes since the last line break.
+    run: usize,
+    /// 1-based number of the line being read.
+    line: u64,
+    /// The line that went over the limit, once one has.
+    overlong: Option<u64>,
+}
+
+impl<R: io::Read> io::Read for LineLimited<R> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.overlong.is_some() {
+            return Err(io::Error::new(io::ErrorKind::InvalidData, "line too long"));
+        }
+        let got = self.inner.read(buf)?;
+        for &b in &buf[..got] {
+            if b == b'\n' {
+                self.run = 0;
+                self.line += 1;
+            } else {
+                self.run += 1;
+                if self.run > LINE_LIMIT_BYTES {
+                    self.overlong = Some(self.line);
+                    return Err(io::Error::new(io::ErrorKind::InvalidData, "line too long"));
+                }
+            }
+        }
+        Ok(got)
+    }
+}
 
 /// XOR-ed into the training seed to get the default validation seed, so that the two sets
 /// are independent draws while both follow from the one `--seed` ("5EED" for seed, "7A11DA7E"
@@ -181,6 +222,14 @@ pub enum StatesErrorKind {
     },
     /// The header is there but no state follows.
     NoStates,
+    /// A line is longer than [`LINE_LIMIT_BYTES`] (a file that is not a states file, or a
+    /// stream without line breaks such as /dev/zero).
+    LineTooLong {
+        /// 1-based line number in the file.
+        line: u64,
+    },
+    /// The file has more lines than a states file may have ([`STATE_COUNT`]'s maximum).
+    TooManyStates,
     /// The CSV structure itself is broken (for example invalid UTF-8 or unbalanced
     /// quotes).
     Csv(String),
@@ -245,6 +294,16 @@ impl fmt::Display for StatesErrorKind {
             StatesErrorKind::NoStates => {
                 write!(f, "the file has a header but no states; add at least one row")
             }
+            StatesErrorKind::LineTooLong { line } => write!(
+                f,
+                "line {line} is longer than {} MiB, which no state of an accepted dimension needs; is it a states file? {FORMAT}",
+                LINE_LIMIT_BYTES >> 20
+            ),
+            StatesErrorKind::TooManyStates => write!(
+                f,
+                "the file has more than {:e} lines; {} are accepted at most ({}); split it into smaller files",
+                STATE_COUNT.max, STATE_COUNT.what, STATE_COUNT.reason
+            ),
             StatesErrorKind::Csv(msg) => {
                 write!(f, "not a valid CSV file: {}", crate::guard::quote(msg))
             }
@@ -297,7 +356,7 @@ pub fn parse_states(path: &Path, text: &[u8], n: Option<usize>) -> Result<StateS
 /// stream over a file too large to hold (`firmware-sim simulate`).
 pub struct StateRows<R: io::Read> {
     path: PathBuf,
-    records: csv::StringRecordsIntoIter<R>,
+    records: csv::StringRecordsIntoIter<LineLimited<R>>,
     dim: usize,
     rows: usize,
     index: u64,
@@ -327,11 +386,16 @@ impl<R: io::Read> StateRows<R> {
             // Row lengths are checked here, with a better message than the csv crate's.
             .flexible(true)
             .trim(csv::Trim::All)
-            .from_reader(reader)
+            .from_reader(LineLimited {
+                inner: reader,
+                run: 0,
+                line: 1,
+                overlong: None,
+            })
             .into_records();
         let header_record = match records.next() {
             None => return Err(err(StatesErrorKind::Empty)),
-            Some(r) => r.map_err(|e| err(StatesErrorKind::Csv(e.to_string())))?,
+            Some(r) => r.map_err(|e| err(csv_error_kind(&records, e)))?,
         };
         let found: Vec<String> = header_record
             .iter()
@@ -386,7 +450,11 @@ impl<R: io::Read> StateRows<R> {
                 return Ok(false);
             };
             self.index += 1;
-            let record = record.map_err(|e| self.error(StatesErrorKind::Csv(e.to_string())))?;
+            // Blank lines count: an endless stream of them must end too.
+            if self.index as f64 > STATE_COUNT.max {
+                return Err(self.error(StatesErrorKind::TooManyStates));
+            }
+            let record = record.map_err(|e| self.error(csv_error_kind(&self.records, e)))?;
             let line = record.position().map_or(self.index + 1, |p| p.line());
             // A blank line (for example a trailing one) is skipped, not a short row.
             if record.len() == 1 && record.get(0) == Some("") {
@@ -417,6 +485,18 @@ impl<R: io::Read> StateRows<R> {
             self.rows = row;
             return Ok(true);
         }
+    }
+}
+
+/// The kind of a csv reader's error: [`StatesErrorKind::LineTooLong`] when the line
+/// limit stopped it, else the csv crate's message.
+fn csv_error_kind<R: io::Read>(
+    records: &csv::StringRecordsIntoIter<LineLimited<R>>,
+    e: csv::Error,
+) -> StatesErrorKind {
+    match records.reader().get_ref().overlong {
+        Some(line) => StatesErrorKind::LineTooLong { line },
+        None => StatesErrorKind::Csv(e.to_string()),
     }
 }
 
@@ -730,6 +810,41 @@ mod tests {
             ref other => panic!("unexpected {other}"),
         }
         assert!(err.to_string().contains("line 3 (state 2) has 1 values"));
+    }
+
+    #[test]
+    fn a_line_without_end_is_refused_in_bounded_memory() {
+        use std::io::Read;
+        // /dev/zero as a states file: no line break ever. The reader must stop after
+        // the limit, not grow its buffer until memory runs out.
+        let endless = std::io::repeat(0);
+        let e = StateRows::from_reader(Path::new("/dev/zero"), endless, Some(2))
+            .err()
+            .expect("an endless line is not a header");
+        assert!(
+            matches!(e.kind, StatesErrorKind::LineTooLong { line: 1 }),
+            "{e}"
+        );
+        assert!(e.to_string().contains("longer than 1 MiB"), "{e}");
+        // The same after a good header and one good row: the error names line 3.
+        let text = b"z0,z1\n1,2\n".chain(std::io::repeat(b'7'));
+        let mut rows = StateRows::from_reader(Path::new("s.csv"), text, Some(2)).unwrap();
+        let mut state = [0.0; 2];
+        assert!(rows.next_into(&mut state).unwrap());
+        assert_eq!(state, [1.0, 2.0]);
+        let e = rows.next_into(&mut state).unwrap_err();
+        assert!(
+            matches!(e.kind, StatesErrorKind::LineTooLong { line: 3 }),
+            "{e}"
+        );
+        // A long line within the limit is still read (a wide state).
+        let n = 30_000;
+        let mut csv = header(n).join(",");
+        csv.push('\n');
+        csv.push_str(&vec!["-1.2345678901234567e-3"; n].join(","));
+        csv.push('\n');
+        let set = parse_states(Path::new("w.csv"), csv.as_bytes(), Some(n)).unwrap();
+        assert_eq!(set.len(), 1);
     }
 
     #[test]
