@@ -545,6 +545,15 @@ pub const PERTURBED_STARTS: Limit = Limit {
              one quadrotor state); the default is 2",
 };
 
+/// The number of basin hops of the open-loop reference (`optimal --hops`).
+pub const HOPS: Limit = Limit {
+    what: "the number of basin hops",
+    min: 0.0,
+    max: 1000.0,
+    reason: "every hop is one more trajectory optimisation per state, from the best point so \
+             far; the default is 0",
+};
+
 /// The iteration cap of the open-loop trajectory optimizer (`optimal --max-iters`).
 pub const OPTIMIZER_ITERATIONS: Limit = Limit {
     what: "the optimizer's iteration cap",

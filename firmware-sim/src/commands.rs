@@ -200,6 +200,21 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
             args.out.display()
         )));
     }
+    // Every file it writes, before the simulation (a directory named report.json failed
+    // it after the last state, leaving the new CSVs beside the old report).
+    let figure = format!(
+        "figures/{}.png",
+        match model.built_in() {
+            Some(ProblemModel::Quadrotor(_)) => "quadrotor",
+            Some(ProblemModel::Bicycles(_)) => "bicycles",
+            None => model.name(),
+        }
+    );
+    host_support::guard::check_output_dir(
+        "out",
+        &args.out,
+        &["report.json", "per_state.csv", "trajectories.csv", &figure],
+    )?;
     // Every file simulate writes, against every file it reads (issue 25 item 5).
     let outputs = simulation_outputs(&args.out);
     let mut inputs: Vec<(&str, &Path)> = vec![("blob", &args.blob)];
@@ -573,6 +588,11 @@ pub fn run_pil(args: &PilArgs) -> Result<PilReport, Error> {
     if args.tolerance.is_nan() || args.tolerance <= 0.0 {
         return Err(Error::usage("--tolerance must be a positive number"));
     }
+    host_support::guard::check_output_dir(
+        "out",
+        &args.out,
+        &["pil.log", "host.log", "lean.log", "pil.json"],
+    )?;
     ensure_dir(&args.out)?;
 
     // The target under QEMU, and its host twin: the same closed-loop code and the same

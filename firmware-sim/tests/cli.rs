@@ -181,6 +181,32 @@ fn simulate_into_a_regular_file_names_the_problem() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
 
+/// The second pass of issue 25's audit: `simulate` into a directory whose report.json
+/// is a directory ran the whole simulation, failed with exit code 1 and left the new
+/// CSVs beside the old report. It is refused before the first state, writing nothing.
+#[test]
+fn simulate_checks_every_output_before_the_simulation() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    std::fs::create_dir_all(out.join("report.json")).unwrap();
+    let (code, _, err) = firmware_sim(&[
+        "simulate",
+        "--blob",
+        &fixture("quadrotor_w8.blob"),
+        "--samples",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("report.json") && err.contains("is a directory"),
+        "{err}"
+    );
+    assert!(!out.join("per_state.csv").exists());
+    assert!(!out.join("trajectories.csv").exists());
+}
+
 /// Runs a copy of the firmware-sim binary placed alone in `dir` (so that what lies beside
 /// it is what the test put there, whatever cargo built) with `args`.
 fn firmware_sim_copy_in(dir: &std::path::Path, args: &[&str]) -> (i32, String) {

@@ -90,7 +90,17 @@ impl fmt::Display for ConfigDifference {
             f,
             "`{}` is {} in the checkpoint but {} now",
             self.field, self.checkpoint, self.current
-        )
+        )?;
+        // Nobody sets the period: the cosine takes it from --epochs (the presets' and the
+        // swarm's schedule), so say which flag changed it.
+        if self.field.ends_with("scheduler.period") {
+            write!(
+                f,
+                " (the cosine schedule's period is the run's --epochs, so a cosine run resumes with its own --epochs {})",
+                self.checkpoint
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -189,6 +199,13 @@ impl<C: Serialize + DeserializeOwned> Checkpoint<C> {
         }
         let ckpt: Self = serde_json::from_value(value).map_err(|e| corrupt(e.to_string()))?;
         ckpt.adam.check_len(ckpt.params.len()).map_err(&corrupt)?;
+        ckpt.adam.check_state().map_err(&corrupt)?;
+        let wall = ckpt.counters.wall_time_s;
+        if !(wall.is_finite() && wall >= 0.0) {
+            return Err(corrupt(format!(
+                "its wall time is {wall} s, not a finite number ≥ 0"
+            )));
+        }
         // Issue 25 (minor): a parameter "NaN" was only found by the first epoch, which
         // failed with exit code 1 and did not name this file.
         if let Some((i, v)) = ckpt.params.iter().enumerate().find(|(_, v)| !v.is_finite()) {

@@ -71,6 +71,22 @@ pub fn check_run_dir(out: &Path, resume: bool) -> Result<(), Error> {
             out.display()
         )));
     }
+    // Every file the run writes, before the first epoch (a directory named
+    // controller.blob or figures/loss.png failed the run after its last epoch).
+    let figure = format!("{FIGURES_DIR}/{}", crate::metrics::LOSS_FIGURE_FILE);
+    host_support::guard::check_output_dir(
+        "out",
+        out,
+        &[
+            METRICS_FILE,
+            SUMMARY_FILE,
+            WEIGHTS_FILE,
+            crate::metrics::BLOB_FILE,
+            crate::metrics::CHECKPOINT_FILE,
+            crate::training::STARTS_FILE,
+            &figure,
+        ],
+    )?;
     if !resume {
         let existing: Vec<&str> = [CHECKPOINT_FILE, SUMMARY_FILE, WEIGHTS_FILE]
             .into_iter()
@@ -317,6 +333,7 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
         &args.out,
         &[("weights", &args.weights), ("states", &args.states)],
     )?;
+    host_support::guard::check_output_file("out", &args.out)?;
     check_readable(
         &args.weights,
         "weights file (DIR/weights.json of a training run)",
@@ -399,6 +416,9 @@ pub fn run_grad(args: GradArgs) -> Result<(), Error> {
         "work_units": lg.counters.work_units,
         "tensors": tensors.get("tensors").cloned().unwrap_or(serde_json::Value::Null),
     });
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ensure_dir(parent)?;
+    }
     host_support::atomic::write_json_atomic(&args.out, &doc)?;
     eprintln!(
         "loss {:.10} over {} states ({} gradient); wrote {}",
@@ -418,6 +438,7 @@ pub fn run_eval(args: EvalArgs) -> Result<(), Error> {
         &args.out,
         &[("weights", &args.weights), ("states", &args.states)],
     )?;
+    host_support::guard::check_output_file("out", &args.out)?;
     check_readable(
         &args.weights,
         "weights file (DIR/weights.json of a training run)",
@@ -431,10 +452,7 @@ pub fn run_eval(args: EvalArgs) -> Result<(), Error> {
     for (i, c) in costs.iter().enumerate() {
         csv.push_str(&format!("{i},{c:?}\n"));
     }
-    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        ensure_dir(parent)?;
-    }
-    host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
+    // A refused evaluation writes nothing: the previous --out stays as it was.
     if let Some(msg) = non_finite_costs(&states, &costs) {
         let finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
         let rest = if finite.is_empty() {
@@ -449,11 +467,15 @@ pub fn run_eval(args: EvalArgs) -> Result<(), Error> {
         return Err(Error::input(
             &args.states,
             format!(
-                "{msg} ({} lists them as inf or NaN; {rest}). The states are outside the range this controller keeps finite: pass states of the problem's scale (`host-trainer sample` draws them)",
+                "{msg} ({rest}; {} was not written). The states are outside the range this controller keeps finite: pass states of the problem's scale (`host-trainer sample` draws them)",
                 args.out.display()
             ),
         ));
     }
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ensure_dir(parent)?;
+    }
+    host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
     let mean = costs.iter().sum::<f64>() / costs.len().max(1) as f64;
     eprintln!(
         "mean closed-loop cost {mean:.6} over {} states{}; wrote {}",
@@ -567,12 +589,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
     refuse_optimal_overwrite(&args)?;
     // Found with --resume: a directory as --out failed only at the end, after every
     // solve, with exit code 1 and a stray partial file.
-    if args.out.is_dir() {
-        return Err(Error::Usage(format!(
-            "--out {} is a directory; give the path of the CSV file to write",
-            args.out.display()
-        )));
-    }
+    host_support::guard::check_output_file("out", &args.out)?;
     // Issue 25 item 10: --tol 1e308 stopped at 0 iterations and reported Converged with
     // a projected gradient of 271; --perturb-scale 1e308 dropped the non-finite starts
     // and reported a spread of 0.
@@ -607,11 +624,7 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
             args.perturb_scale
         )));
     }
-    crate::cli::count_limit(
-        "hops",
-        &controller_core::limits::PERTURBED_STARTS,
-        args.hops,
-    )?;
+    crate::cli::count_limit("hops", &controller_core::limits::HOPS, args.hops)?;
     if args.keep == 0 {
         return Err(Error::Usage(
             "--keep 0 is not valid: the screen keeps at least 1 start; omit --keep to use 4"
@@ -749,6 +762,21 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
         csv.push('\n');
         summary.push(OptimalRowSummary::parse(row));
     }
+    // A state whose best cost is not finite is the states' fault, as in eval and grad
+    // (issue 25 item 10: z0 = 1e308 exited 0 with a mean cost of inf). Then --out is not
+    // written (its previous content stays) and the partial file keeps the solved rows.
+    let best: Vec<f64> = summary.iter().map(|r| r.cost).collect();
+    if let Some(msg) = non_finite_costs(&states, &best) {
+        return Err(Error::input(
+            &args.states,
+            format!(
+                "{}; {} was not written (the rows are in {}: remove it before solving other states). Pass states of the problem's scale (`host-trainer sample` draws them)",
+                msg.replace("closed-loop cost", "open-loop optimal cost"),
+                args.out.display(),
+                partial_file.display()
+            ),
+        ));
+    }
     host_support::atomic::write_atomic(&args.out, csv.as_bytes())?;
     match std::fs::remove_file(&partial_file) {
         Ok(()) => {}
@@ -758,19 +786,6 @@ pub fn run_optimal(args: OptimalArgs) -> Result<(), Error> {
             partial_file.display(),
             args.out.display()
         ),
-    }
-    // A state whose best cost is not finite is the states' fault, as in eval and grad
-    // (issue 25 item 10: z0 = 1e308 exited 0 with a mean cost of inf).
-    let best: Vec<f64> = summary.iter().map(|r| r.cost).collect();
-    if let Some(msg) = non_finite_costs(&states, &best) {
-        return Err(Error::input(
-            &args.states,
-            format!(
-                "{} ({} lists them as inf or NaN). Pass states of the problem's scale (`host-trainer sample` draws them)",
-                msg.replace("closed-loop cost", "open-loop optimal cost"),
-                args.out.display()
-            ),
-        ));
     }
     let count = summary.len().max(1) as f64;
     let mean = best.iter().sum::<f64>() / count;
@@ -912,12 +927,74 @@ fn read_optimal_partial(
     }
     let text = std::fs::read_to_string(partial_file)
         .map_err(|e| Error::input(partial_file, e.to_string()))?;
-    crate::partial::Partial::parse(&text, key, OPTIMAL_HEADER, states).map_err(|e| {
+    let partial = crate::partial::Partial::parse(&text, key, OPTIMAL_HEADER, states).map_err(|e| {
         Error::input(
             partial_file,
             format!("{e}; pass the flags and files of the run it belongs to, or remove it to start again"),
         )
-    })
+    })?;
+    // The key says whose rows they are, not that they are intact: a row that `optimal`
+    // cannot have written (a NaN or a cost below its own starts', an unknown
+    // termination) is refused before any solve, not found after all of them.
+    for (index, row) in &partial.rows {
+        check_optimal_row(row, args.max_iters, args.hops + args.screen_iters).map_err(|why| {
+            Error::input(
+                partial_file,
+                format!("the row of state {index} is not one `optimal` writes ({why}); remove the file to start again"),
+            )
+        })?;
+    }
+    Ok(partial)
+}
+
+/// Checks a row of `optimal`'s CSV (as [`optimal_row`] writes it) for consistency: a
+/// finite cost no higher than any start's (the lowest of them without hops or a screen,
+/// `searched` = 0: only those can end below every start's recorded cost), a finite projected-gradient norm, a known termination, at
+/// most `max_iters` iterations and one cost per start.
+fn check_optimal_row(row: &str, max_iters: usize, searched: usize) -> Result<(), String> {
+    let fields: Vec<&str> = row.split(',').collect();
+    let number = |k: usize| fields.get(k).and_then(|f| f.parse::<f64>().ok());
+    let cost = number(1)
+        .filter(|c| c.is_finite())
+        .ok_or("its cost is not a finite number")?;
+    number(2)
+        .filter(|g| g.is_finite() && *g >= 0.0)
+        .ok_or("its projected-gradient norm is not a finite number ≥ 0")?;
+    fields
+        .get(3)
+        .and_then(|f| f.parse::<usize>().ok())
+        .filter(|&i| i <= max_iters)
+        .ok_or_else(|| {
+            format!("its iteration count is not a whole number ≤ --max-iters {max_iters}")
+        })?;
+    let known = [
+        OpenLoopTermination::Converged,
+        OpenLoopTermination::IterationLimit,
+        OpenLoopTermination::Stalled,
+    ]
+    .map(|t| format!("{t:?}"));
+    if !fields.get(4).is_some_and(|t| known.iter().any(|k| k == t)) {
+        return Err("its termination is not one of Converged, IterationLimit, Stalled".to_owned());
+    }
+    let start_costs: Vec<f64> = fields
+        .get(8)
+        .map(|c| c.split(';').map(str::parse).collect::<Result<_, _>>())
+        .unwrap_or(Ok(Vec::new()))
+        .map_err(|_| "a start cost is not a number")?;
+    if fields.get(6).and_then(|f| f.parse::<usize>().ok()) != Some(start_costs.len()) {
+        return Err("its number of starts is not the number of its start costs".to_owned());
+    }
+    // (A start that diverged may have a NaN cost; the best is below every other one.)
+    if start_costs.iter().any(|&c| c < cost) {
+        return Err("its cost is above one of its starts' costs".to_owned());
+    }
+    if searched == 0 && !start_costs.contains(&cost) {
+        return Err(
+            "its cost is none of its starts' costs, and only hops or a screen find others"
+                .to_owned(),
+        );
+    }
+    Ok(())
 }
 
 /// `bench`: seconds per epoch of the quadrotor preset against the bound set by this
@@ -943,6 +1020,7 @@ pub fn run_bench(args: BenchArgs) -> Result<(), Error> {
                 dir.display()
             )));
         }
+        host_support::guard::check_output_file("out", out)?;
     }
     let mut lines = Vec::new();
     let mut json = Vec::new();
@@ -1035,6 +1113,7 @@ pub fn run_sample(args: SampleArgs) -> Result<(), Error> {
         ));
     }
     crate::cli::count_limit("count", &controller_core::limits::STATE_COUNT, args.count)?;
+    host_support::guard::check_output_file("out", &args.out)?;
     host_support::guard::check_memory(
         &format!("--count {}", args.count),
         host_support::guard::f64_bytes(&[args.count, problem.state_dim()]),
@@ -1067,6 +1146,7 @@ pub fn run_export(args: ExportArgs) -> Result<(), Error> {
         .filter_map(|(flag, p)| p.as_deref().map(|p| (flag, p)))
         .collect();
     host_support::guard::refuse_output_over_input(&args.out, &inputs)?;
+    host_support::guard::check_output_file("out", &args.out)?;
     let (input, (header, params)) = match (&args.weights, &args.blob) {
         (Some(path), None) => (
             path,
@@ -1112,6 +1192,9 @@ pub fn run_export(args: ExportArgs) -> Result<(), Error> {
         .map(|(w, &p)| (f64::from(w) - p).abs())
         .fold(0.0_f64, f64::max);
     let payload = blob.payload_bytes().len();
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ensure_dir(parent)?;
+    }
     host_support::atomic::write_atomic(&args.out, &bytes)?;
     if !args.quiet {
         println!(
@@ -1132,6 +1215,67 @@ mod tests {
     use super::*;
     use crate::config::ProblemConfig;
     use std::f64::consts::{PI, TAU};
+
+    /// The rows of an interrupted `optimal` that `--resume` keeps: the ones it writes,
+    /// and none that it cannot have written (the audit's NaN, −5 and "Bogus" rows were
+    /// kept, and the NaN one failed the run after all its solves).
+    #[test]
+    fn resume_keeps_only_rows_that_optimal_writes() {
+        let good = "3,1.25,1e-9,40,Converged,perturbed,3,0.5,1.75;1.25;1.5";
+        assert_eq!(check_optimal_row(good, 100, 0), Ok(()));
+        let hopped = "3,1.0,1e-9,40,Converged,perturbed,3,0.5,1.75;1.25;1.5";
+        assert_eq!(
+            check_optimal_row(hopped, 100, 2),
+            Ok(()),
+            "a hop went lower"
+        );
+        assert!(check_optimal_row(hopped, 100, 0)
+            .unwrap_err()
+            .contains("none of its starts"));
+        let nan_start = "3,1.25,1e-9,40,Converged,zero,3,0.5,NaN;1.25;1.5";
+        assert_eq!(
+            check_optimal_row(nan_start, 100, 0),
+            Ok(()),
+            "a diverged start"
+        );
+        for (row, why) in [
+            (
+                "3,NaN,1e-9,40,Converged,zero,3,0.5,NaN;NaN;NaN",
+                "cost is not a finite",
+            ),
+            (
+                "3,-5,1e-9,40,Converged,zero,3,0.5,1.75;1.25;1.5",
+                "none of its starts",
+            ),
+            (
+                "3,1.5,1e-9,40,Converged,zero,3,0.5,1.75;1.25;1.5",
+                "above one of its starts",
+            ),
+            (
+                "3,1.25,1e-9,40,Bogus,zero,3,0.5,1.75;1.25;1.5",
+                "termination",
+            ),
+            (
+                "3,1.25,1e-9,101,Converged,zero,3,0.5,1.75;1.25;1.5",
+                "--max-iters 100",
+            ),
+            (
+                "3,1.25,inf,40,Converged,zero,3,0.5,1.75;1.25;1.5",
+                "projected-gradient",
+            ),
+            (
+                "3,1.25,1e-9,40,Converged,zero,2,0.5,1.75;1.25;1.5",
+                "number of starts",
+            ),
+            (
+                "3,1.25,1e-9,40,Converged,zero,3,0.5,1.75;x;1.5",
+                "not a number",
+            ),
+        ] {
+            let e = check_optimal_row(row, 100, 0).unwrap_err();
+            assert!(e.contains(why), "{row}: {e}");
+        }
+    }
 
     #[test]
     fn quadrotor_distribution_matches_problems_md() {

@@ -87,6 +87,48 @@ impl Adam {
         Ok(())
     }
 
+    /// Checks a state read from outside (a checkpoint) for values that no run of Adam
+    /// produces: a rate that is negative or not finite, betas outside [0, 1), an eps that
+    /// is not positive, moments that are not finite (or a negative second moment), a step
+    /// count beyond 2⁵³ (where the bias correction's powers stop being exact). (A
+    /// checkpoint edited to lr = −1 trained uphill and exited 0.)
+    pub fn check_state(&self) -> Result<(), String> {
+        if !(self.lr.is_finite() && self.lr >= 0.0) {
+            return Err(format!(
+                "the Adam learning rate is {}, not a finite number ≥ 0",
+                self.lr
+            ));
+        }
+        for (name, beta) in [("beta1", self.beta1), ("beta2", self.beta2)] {
+            if !(0.0..1.0).contains(&beta) {
+                return Err(format!("Adam's {name} is {beta}, not in [0, 1)"));
+            }
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return Err(format!(
+                "Adam's eps is {}, not a finite number > 0",
+                self.eps
+            ));
+        }
+        if let Some((i, m)) = self.m.iter().enumerate().find(|(_, m)| !m.is_finite()) {
+            return Err(format!("Adam's first moment {i} is {m}, not finite"));
+        }
+        if let Some((i, v)) = self
+            .v
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(format!(
+                "Adam's second moment {i} is {v}, not a finite number ≥ 0"
+            ));
+        }
+        if self.step > 1 << 53 {
+            return Err(format!("the Adam step count {} is beyond 2^53", self.step));
+        }
+        Ok(())
+    }
+
     /// One Adam update of `params` along the loss gradient `grad` (descent).
     ///
     /// # Panics

@@ -38,6 +38,28 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         )?;
     }
     let train_dir = args.out.join("train");
+    // Every output after the training, checked before it (a file named sil-nominal was
+    // found only after the 600 epochs).
+    host_support::guard::check_output_file("out", &args.out.join("states.csv"))?;
+    for dir in ["sil-nominal", "sil-mismatch"] {
+        host_support::guard::check_output_dir(
+            "out",
+            &args.out.join(dir),
+            &[
+                "report.json",
+                "per_state.csv",
+                "trajectories.csv",
+                "figures/quadrotor.png",
+            ],
+        )?;
+    }
+    if args.certify_count > 0 {
+        host_support::guard::check_output_dir(
+            "out",
+            &args.out.join("certificate"),
+            &crate::certify::OUTPUT_FILES,
+        )?;
+    }
     let config = TrainConfig::preset(ProblemConfig::default_quadrotor())
         .with_mode(GradMode::Jfb)
         .with_epochs(args.epochs)

@@ -165,6 +165,17 @@ fn a_controller_trained_for_two_epochs_fails_and_resume_reevaluates() {
     let (code, _, err) = run(&["--ratio", "1.02"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("already holds a certificate"), "{err}");
+    // A smaller N is refused, and the solved rows stay (it cut them to N before).
+    let (code, _, err) = run(&["--ratio", "1e6", "--resume", "--count", "3"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("already holds 8 solved states"), "{err}");
+    assert_eq!(rows(&cert.join("per_state.csv")), more);
+    // Rows without the inputs they belong to are not silently started over.
+    std::fs::remove_file(cert.join("inputs.json")).unwrap();
+    let (code, _, err) = run(&["--ratio", "1e6", "--resume", "--count", "8"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no inputs.json"), "{err}");
+    assert_eq!(rows(&cert.join("per_state.csv")), more);
 }
 
 /// The committed trained quadrotor blob (600 epochs, docs/perf/blobs) passes where the

@@ -334,7 +334,9 @@ fn messages_quote_little_and_escape_control_characters() {
     let dir = tempfile::tempdir().unwrap();
     let states = dir.path().join("s.csv");
     let mut text = String::from("z0,z1,z2,z3,z4,z5,z6,z7,z8,z9,z10,z11\n");
-    text.push_str(&"9".repeat(1 << 20));
+    // 100 kB: long enough to be cut, short of the 1 MiB line limit (a longer line is
+    // refused as such before its cells are read).
+    text.push_str(&"9".repeat(100_000));
     text.push_str("x,0,0,0,0,0,0,0,0,0,0,0\n");
     fs::write(&states, &text).unwrap();
     let out = dir.path().join("o.csv");
@@ -404,7 +406,11 @@ fn states_that_overflow_are_named_not_the_weights() {
     assert!(!err.contains("K0"), "blames the weights: {err}");
     assert!(!grad_out.exists());
     let costs = dir.path().join("costs.csv");
-    let err = refused_after_writing(
+    // A refused evaluation writes nothing (it replaced a previous --out with the rows
+    // of the refused run; the second pass of issue 25's audit): the message names the
+    // state and gives the others' mean.
+    fs::write(&costs, "index,cost\n0,1.5\n").unwrap();
+    let err = refused(
         &[
             "eval",
             "--weights",
@@ -419,22 +425,11 @@ fn states_that_overflow_are_named_not_the_weights() {
             "data row 2",
             "1e308",
             "mean over the 1 others",
+            "was not written",
         ],
     );
     assert!(!err.contains("mean closed-loop cost inf"), "{err}");
-    // The per-state costs are written, the overflowed one as what it is.
-    let text = fs::read_to_string(&costs).unwrap();
-    let rows: Vec<&str> = text.lines().collect();
-    assert_eq!(rows.len(), 3, "{text}");
-    let first: f64 = rows[1].split(',').nth(1).unwrap().parse().unwrap();
-    assert!(first.is_finite(), "{text}");
-    assert!(!rows[2]
-        .split(',')
-        .nth(1)
-        .unwrap()
-        .parse::<f64>()
-        .unwrap()
-        .is_finite());
+    assert_eq!(fs::read_to_string(&costs).unwrap(), "index,cost\n0,1.5\n");
 }
 
 /// Defect 6: `train --lr 1e308` said "value network: value network: …". The learning
@@ -769,16 +764,16 @@ fn item_10_optimal_refuses_nonsense_instead_of_converging() {
     }
     refused(
         &with(&base, &["--states", p(&states), "--hops", "100000"]),
-        &["--hops", "100000"],
+        &["--hops", "100000", "basin hops"],
     );
     let huge = dir.path().join("huge.csv");
     let header: Vec<String> = (0..12).map(|i| format!("z{i}")).collect();
     let mut row = vec!["0.01".to_owned(); 12];
     row[0] = "1e308".to_owned();
     fs::write(&huge, format!("{}\n{}\n", header.join(","), row.join(","))).unwrap();
-    refused_after_writing(
+    refused(
         &with(&base, &["--states", p(&huge)]),
-        &["huge.csv", "row 1", "not finite"],
+        &["huge.csv", "row 1", "not finite", "was not written"],
     );
 }
 
@@ -1389,4 +1384,231 @@ fn item_minor_experiment_trained_must_be_a_directory() {
         );
     }
     assert!(!out.exists(), "nothing was written");
+}
+
+/// The second pass of issue 25's audit (2026-12-25): an `--out` that cannot be written
+/// (a directory, a path under a file, a FIFO or device, a file inside a run directory
+/// that is a directory) is refused before the work, with exit code 2, and the thing in
+/// the way is left as it was. Before, `eval`, `grad`, `sample` and `export` did all
+/// their work and then failed with exit code 1, `train` trained every epoch first, and
+/// the atomic rename replaced a FIFO (or, as root, /dev/null) with a regular file.
+#[test]
+fn second_pass_an_unusable_out_is_refused_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let w = run_dir.join("weights.json");
+    let states = dir.path().join("s.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "quadrotor",
+        "--count",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        p(&states),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a_dir = dir.path().join("a-dir");
+    fs::create_dir(&a_dir).unwrap();
+    let a_file = dir.path().join("a-file");
+    fs::write(&a_file, "keep").unwrap();
+    let under_file = a_file.join("x.csv");
+    let fifo = dir.path().join("fifo");
+    let made = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(made.success());
+    let commands = |out: &Path| -> Vec<Vec<String>> {
+        let s = |v: &[&str]| v.iter().map(|x| (*x).to_owned()).collect::<Vec<_>>();
+        vec![
+            s(&[
+                "eval",
+                "--weights",
+                p(&w),
+                "--states",
+                p(&states),
+                "--out",
+                p(out),
+            ]),
+            s(&[
+                "grad",
+                "--weights",
+                p(&w),
+                "--states",
+                p(&states),
+                "--out",
+                p(out),
+            ]),
+            s(&[
+                "sample",
+                "--problem",
+                "quadrotor",
+                "--count",
+                "2",
+                "--seed",
+                "1",
+                "--out",
+                p(out),
+            ]),
+            s(&["export", "--weights", p(&w), "--out", p(out)]),
+            s(&[
+                "optimal",
+                "--problem",
+                "quadrotor",
+                "--nt",
+                "4",
+                "--states",
+                p(&states),
+                "--out",
+                p(out),
+            ]),
+        ]
+    };
+    for (out, needle) in [
+        (&a_dir, "is a directory, not a regular file"),
+        (&under_file, "is a file, not a directory"),
+    ] {
+        for args in commands(out) {
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            refused(&args, &[needle, "--out"]);
+        }
+    }
+    // (Not `refused`: its snapshot of --out would read the FIFO and block.)
+    for args in commands(&fifo) {
+        let o = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("a device, FIFO or socket"), "{args:?}: {err}");
+    }
+    use std::os::unix::fs::FileTypeExt;
+    assert!(
+        fs::metadata(&fifo).unwrap().file_type().is_fifo(),
+        "the FIFO was replaced"
+    );
+    assert_eq!(fs::read_to_string(&a_file).unwrap(), "keep");
+    // A run directory with a directory where its blob goes: refused before epoch 1.
+    let run2 = dir.path().join("run2");
+    fs::create_dir_all(run2.join("controller.blob")).unwrap();
+    let mut args = vec!["train"];
+    args.extend(TINY);
+    args.extend(["--quiet", "--threads", "1", "--out", p(&run2)]);
+    refused(&args, &["controller.blob", "is a directory"]);
+    assert!(!run2.join("metrics.csv").exists());
+}
+
+/// A states file without line breaks (/dev/zero, a pipe) grew the reader's buffer
+/// without bound (2 GB after 6 s, then an abort); a line beyond 1 MiB is now refused.
+#[test]
+fn second_pass_a_states_stream_without_lines_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let out = dir.path().join("costs.csv");
+    refused(
+        &[
+            "eval",
+            "--weights",
+            p(&run_dir.join("weights.json")),
+            "--states",
+            "/dev/zero",
+            "--out",
+            p(&out),
+        ],
+        &["/dev/zero", "longer than 1 MiB"],
+    );
+}
+
+/// A checkpoint edited to values no run of Adam has (a negative rate trained uphill and
+/// exited 0) is refused on --resume, naming the checkpoint; and a cosine run resumed with
+/// another --epochs is told which flag changed the period.
+#[test]
+fn second_pass_an_impossible_checkpoint_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &["--checkpoint-every", "1"]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let ckpt = run_dir.join("checkpoint.json");
+    let good = fs::read_to_string(&ckpt).unwrap();
+    let mut value: serde_json::Value = serde_json::from_str(&good).unwrap();
+    value["adam"]["lr"] = serde_json::json!(-1.0);
+    fs::write(&ckpt, serde_json::to_string(&value).unwrap()).unwrap();
+    let mut args = vec!["train"];
+    args.extend(TINY);
+    let epochs = args.iter().position(|a| *a == "--epochs").unwrap();
+    args[epochs + 1] = "2";
+    args.extend(["--quiet", "--threads", "1"]);
+    args.extend(["--checkpoint-every", "1", "--resume", "--out", p(&run_dir)]);
+    let weights = fs::read(run_dir.join("weights.json")).unwrap();
+    let o = run(&args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("checkpoint.json") && err.contains("learning rate is -1"),
+        "{err}"
+    );
+    assert_eq!(fs::read(run_dir.join("weights.json")).unwrap(), weights);
+    // The cosine's period is --epochs (the bicycles' preset schedule).
+    let cos = dir.path().join("cos");
+    let base = [
+        "train",
+        "--problem",
+        "bicycles",
+        "--bicycles",
+        "2",
+        "--batch",
+        "2",
+        "--val-size",
+        "2",
+        "--nt",
+        "4",
+        "--width",
+        "4",
+        "--quiet",
+        "--threads",
+        "1",
+        "--checkpoint-every",
+        "1",
+    ];
+    let mut first = base.to_vec();
+    first.extend(["--epochs", "1", "--out", p(&cos)]);
+    let o = run(&first);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut more = base.to_vec();
+    more.extend(["--epochs", "2", "--resume", "--out", p(&cos)]);
+    let o = run(&more);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("resumes with its own --epochs 1"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+/// `--circles` beyond the number of bicycles was accepted (empty circles spread the
+/// layout); it is refused, naming both.
+#[test]
+fn second_pass_more_circles_than_bicycles_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("s.csv");
+    refused(
+        &[
+            "sample",
+            "--problem",
+            "bicycles",
+            "--bicycles",
+            "5",
+            "--circles",
+            "6",
+            "--count",
+            "1",
+            "--seed",
+            "0",
+            "--out",
+            p(&out),
+        ],
+        &["--circles 6", "5 bicycles"],
+    );
 }

@@ -60,6 +60,14 @@ pub const STATES_FILE: &str = "states.csv";
 pub const INPUTS_FILE: &str = "inputs.json";
 /// The ratio's empirical distribution.
 pub const FIGURE_FILE: &str = "figures/ratio.png";
+/// Every file `certify` writes into its `--out` directory.
+pub const OUTPUT_FILES: [&str; 5] = [
+    CERTIFICATE_FILE,
+    PER_STATE_FILE,
+    STATES_FILE,
+    INPUTS_FILE,
+    FIGURE_FILE,
+];
 /// The ChaCha8 stream of the certificate's states ("CE27" for certify, issue 27): any
 /// value but 0, the stream of every other draw.
 pub const CERTIFICATE_STREAM: u64 = 0xCE27;
@@ -527,6 +535,7 @@ fn check_flags(args: &CertifyArgs) -> Result<f64, Error> {
             args.out.display()
         )));
     }
+    host_support::guard::check_output_dir("out", &args.out, &OUTPUT_FILES)?;
     Ok(beta)
 }
 
@@ -644,16 +653,28 @@ pub fn certify(args: &CertifyArgs) -> Result<Outcome, Error> {
     host_support::atomic::ensure_dir(out)?;
     host_support::atomic::ensure_dir(&out.join("figures"))?;
     let _lock = host_support::guard::lock_run_dir(out)?;
+    if args.resume && !out.join(INPUTS_FILE).exists() && out.join(PER_STATE_FILE).exists() {
+        // Without inputs.json nothing says which controller and states the rows are of;
+        // starting again would overwrite them without a word.
+        return Err(Error::Usage(format!(
+            "--resume: {} holds {PER_STATE_FILE} but no {INPUTS_FILE}, so it cannot tell which controller, states and optimizer the rows are of; remove {PER_STATE_FILE} and {CERTIFICATE_FILE} to start again, or choose another --out directory",
+            out.display()
+        )));
+    }
     let mut records = if args.resume && out.join(INPUTS_FILE).exists() {
         load_previous(out, &inputs)?
     } else {
         Vec::new()
     };
     if records.len() > args.count {
-        // A smaller --count: the certificate of the first N states (a prefix of the
-        // stream is itself an i.i.d. sample), per_state.csv cut to match.
-        records.truncate(args.count);
-        write_per_state(out, &records)?;
+        // Cutting per_state.csv to a smaller --count would throw solved states away.
+        return Err(Error::Usage(format!(
+            "--resume with --count {}: {} already holds {} solved states; pass --count {} or more (a larger --count continues the same stream of states), or choose another --out directory for a smaller certificate",
+            args.count,
+            out.display(),
+            records.len(),
+            records.len()
+        )));
     }
     host_support::atomic::write_json_atomic(&out.join(INPUTS_FILE), &inputs)?;
 

@@ -531,6 +531,14 @@ impl ProblemArgs {
                 if let Some(v) = nt {
                     b.nt = v;
                 }
+                // K > N leaves circles empty, the layout spread for bicycles that are not
+                // there (the limit's reason says so; nothing checked it).
+                if b.circles > b.count {
+                    return Err(Error::Usage(format!(
+                        "--circles {} is more than the {} bicycles: at most one circle per bicycle; omit --circles for ⌈N/20⌉",
+                        b.circles, b.count
+                    )));
+                }
                 checked_problem(ProblemConfig::Bicycles(b))
             }
         }

@@ -89,6 +89,7 @@ pub fn run_experiment(args: ExperimentArgs) -> Result<(), Error> {
     validate(&args)?;
     fixed_point::check_trained(args.trained.as_deref())?;
     commands::configure_threads(args.threads)?;
+    host_support::guard::check_output_dir("out", &args.out, &["results.json", "results.md"])?;
     host_support::atomic::ensure_dir(&args.out)?;
     host_support::atomic::ensure_dir(&args.out.join("figures"))?;
     match args.kind {
