@@ -250,7 +250,8 @@ impl fmt::Display for StatesErrorKind {
         match self {
             StatesErrorKind::Io(e) => write!(
                 f,
-                "cannot read the states file: {e}; check the path (create one with `host-trainer sample`)"
+                "cannot read the states file: {e}; check the path (create one with `{} sample`)",
+                program_name()
             ),
             StatesErrorKind::Empty => write!(f, "the file is empty; {FORMAT}"),
             StatesErrorKind::BadHeader { found, expected_dim } => {
@@ -485,6 +486,28 @@ impl<R: io::Read> StateRows<R> {
             self.rows = row;
             return Ok(true);
         }
+    }
+}
+
+/// The program whose `sample` command makes a states file for this process: a user's
+/// problem program (such as `quadrotor-swarm`) has its own, which `host-trainer sample`
+/// cannot replace (it does not know the registered problem); for `host-trainer`,
+/// `firmware-sim` (which has no `sample`) and cargo's test harnesses it is
+/// `host-trainer`.
+fn program_name() -> String {
+    let invoked = std::env::args_os().next().and_then(|a| {
+        Path::new(&a)
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+    });
+    // A test harness is named `crate-<16 hex digits>`.
+    let harness = |n: &str| {
+        n.rsplit_once('-')
+            .is_some_and(|(_, h)| h.len() == 16 && h.bytes().all(|b| b.is_ascii_hexdigit()))
+    };
+    match invoked {
+        Some(n) if !n.is_empty() && n != "firmware-sim" && !harness(&n) => n,
+        _ => "host-trainer".to_owned(),
     }
 }
 

@@ -487,6 +487,13 @@ pub fn load_weights_json(path: &Path) -> Result<(BlobHeader, Vec<f64>), ExportEr
     };
     let bytes = host_support::guard::read_limited(path, max, "weights.json the limits allow")
         .map_err(read)?;
+    // A blob where weights.json goes said "invalid utf-8 sequence"; say what it is.
+    if bytes.starts_with(&controller_core::blob::MAGIC) {
+        return Err(read(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "this is a controller blob, not a weights.json: pass the DIR/weights.json of the training run (a blob keeps f32, f16 or int8 weights only; `export --blob` reads one)",
+        )));
+    }
     let text = String::from_utf8(bytes)
         .map_err(|e| read(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?;
     weights_from_json(&text)

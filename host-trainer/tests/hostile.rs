@@ -1612,3 +1612,39 @@ fn second_pass_more_circles_than_bicycles_is_refused() {
         &["--circles 6", "5 bicycles"],
     );
 }
+
+/// A blob given where weights.json goes said "invalid utf-8 sequence"; it is named as a
+/// blob, with the file to pass instead.
+#[test]
+fn second_pass_a_blob_as_weights_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let states = dir.path().join("s.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "quadrotor",
+        "--count",
+        "1",
+        "--seed",
+        "1",
+        "--out",
+        p(&states),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("e.csv");
+    refused(
+        &[
+            "eval",
+            "--weights",
+            p(&run_dir.join("controller.blob")),
+            "--states",
+            p(&states),
+            "--out",
+            p(&out),
+        ],
+        &["this is a controller blob", "weights.json"],
+    );
+}

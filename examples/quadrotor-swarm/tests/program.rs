@@ -179,6 +179,24 @@ fn train_help_gives_this_problems_preset_epochs() {
     );
 }
 
+/// A missing states file points at this program's own `sample` (it said `host-trainer
+/// sample`, which cannot draw the swarm's states).
+#[test]
+fn a_missing_states_file_points_at_this_programs_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.csv");
+    let o = run(&[
+        "optimal",
+        "--states",
+        dir.path().join("none.csv").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("`quadrotor-swarm sample`"), "{err}");
+}
+
 /// The swarm declares its agents as blocks (`Problem::value_blocks`): `--value-network
 /// shared` trains one ψ of 12 + 1 inputs for every quadrotor, and the blob it exports
 /// is read back as shared over N blocks and flies.
