@@ -1386,6 +1386,28 @@ fn item_minor_experiment_trained_must_be_a_directory() {
     assert!(!out.exists(), "nothing was written");
 }
 
+/// A one-epoch quadrotor run's weights.json and a states file of `count` states for it,
+/// in `dir`.
+fn tiny_weights_and_states(dir: &Path, count: &str) -> (PathBuf, PathBuf) {
+    let run_dir = dir.join("run");
+    let t = train(&run_dir, &[]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let states = dir.join("s.csv");
+    let o = run(&[
+        "sample",
+        "--problem",
+        "quadrotor",
+        "--count",
+        count,
+        "--seed",
+        "1",
+        "--out",
+        p(&states),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (run_dir.join("weights.json"), states)
+}
+
 /// The second pass of issue 25's audit (2026-12-25): an `--out` that cannot be written
 /// (a directory, a path under a file, a FIFO or device, a file inside a run directory
 /// that is a directory) is refused before the work, with exit code 2, and the thing in
@@ -1395,23 +1417,7 @@ fn item_minor_experiment_trained_must_be_a_directory() {
 #[test]
 fn second_pass_an_unusable_out_is_refused_before_the_work() {
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = dir.path().join("run");
-    let t = train(&run_dir, &[]);
-    assert!(t.status.success(), "{}", stderr(&t));
-    let w = run_dir.join("weights.json");
-    let states = dir.path().join("s.csv");
-    let o = run(&[
-        "sample",
-        "--problem",
-        "quadrotor",
-        "--count",
-        "2",
-        "--seed",
-        "1",
-        "--out",
-        p(&states),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (w, states) = tiny_weights_and_states(dir.path(), "2");
     let a_dir = dir.path().join("a-dir");
     fs::create_dir(&a_dir).unwrap();
     let a_file = dir.path().join("a-file");
@@ -1618,28 +1624,13 @@ fn second_pass_more_circles_than_bicycles_is_refused() {
 #[test]
 fn second_pass_a_blob_as_weights_is_named() {
     let dir = tempfile::tempdir().unwrap();
-    let run_dir = dir.path().join("run");
-    let t = train(&run_dir, &[]);
-    assert!(t.status.success(), "{}", stderr(&t));
-    let states = dir.path().join("s.csv");
-    let o = run(&[
-        "sample",
-        "--problem",
-        "quadrotor",
-        "--count",
-        "1",
-        "--seed",
-        "1",
-        "--out",
-        p(&states),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (w, states) = tiny_weights_and_states(dir.path(), "1");
     let out = dir.path().join("e.csv");
     refused(
         &[
             "eval",
             "--weights",
-            p(&run_dir.join("controller.blob")),
+            p(&w.with_file_name("controller.blob")),
             "--states",
             p(&states),
             "--out",
