@@ -948,9 +948,10 @@ fn read_optimal_partial(
 }
 
 /// Checks a row of `optimal`'s CSV (as [`optimal_row`] writes it) for consistency: a
-/// finite cost no higher than any start's (the lowest of them without hops or a screen,
-/// `searched` = 0: only those can end below every start's recorded cost), a finite projected-gradient norm, a known termination, at
-/// most `max_iters` iterations and one cost per start.
+/// finite cost no higher than any start's, and equal to the lowest of them when
+/// `searched` is 0 (no hops or screen, which alone can end below every recorded start);
+/// a finite projected-gradient norm; a known termination; at most `max_iters`
+/// iterations; one cost per start.
 fn check_optimal_row(row: &str, max_iters: usize, searched: usize) -> Result<(), String> {
     let fields: Vec<&str> = row.split(',').collect();
     let number = |k: usize| fields.get(k).and_then(|f| f.parse::<f64>().ok());
