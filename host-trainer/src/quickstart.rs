@@ -65,6 +65,33 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         .with_epochs(args.epochs)
         .with_seed(args.seed)
         .validate()?;
+    // The two simulations' outputs and the states file, against the free space, before
+    // the training (`--samples 1e7` trained, wrote 1.4 GB of states, then was refused by
+    // simulate's own estimate).
+    let model = config.problem.to_model();
+    let per_simulation = firmware_sim::commands::simulation_disk_estimate(&model, args.samples);
+    let states_bytes = host_support::guard::f64_bytes(&[
+        args.samples,
+        controller_core::Problem::state_dim(&model),
+        3,
+    ]);
+    host_support::guard::check_disk(
+        &args.out,
+        &format!("--samples {}", args.samples),
+        per_simulation
+            .and_then(|b| b.checked_mul(2))
+            .zip(states_bytes)
+            .and_then(|(a, b)| a.checked_add(b)),
+        "simulate fewer states (--samples), or choose an --out on a file system with more room",
+    )?;
+    host_support::guard::check_memory(
+        &format!("--samples {}", args.samples),
+        host_support::guard::f64_bytes(&[
+            args.samples,
+            controller_core::Problem::state_dim(&model),
+        ]),
+        "simulate fewer states (--samples)",
+    )?;
     println!(
         "1/3 training the quadrotor preset with JFB ({} epochs) into {}",
         args.epochs,

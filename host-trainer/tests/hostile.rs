@@ -1639,3 +1639,27 @@ fn second_pass_a_blob_as_weights_is_named() {
         &["this is a controller blob", "weights.json"],
     );
 }
+
+/// `quickstart --samples 1e7` trained, wrote 1.4 GB of states and only then was refused
+/// by simulate's disk estimate; the estimate of its two simulations and the states file
+/// now comes before the training.
+#[test]
+fn second_pass_quickstart_checks_its_simulations_before_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("qs");
+    refused(
+        &[
+            "quickstart",
+            "--epochs",
+            "1",
+            "--samples",
+            "100000000",
+            "--certify-count",
+            "1",
+            "--out",
+            p(&out),
+        ],
+        &["--samples 100000000", "GiB"],
+    );
+    assert!(!out.exists());
+}
