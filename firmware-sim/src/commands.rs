@@ -173,15 +173,25 @@ pub fn run_states(
     Ok(i)
 }
 
-/// The files `simulate` writes into `out`.
-fn simulation_outputs(out: &Path) -> Vec<std::path::PathBuf> {
-    let fig = out.join("figures");
-    vec![
-        out.join("report.json"),
-        out.join("per_state.csv"),
-        out.join("trajectories.csv"),
-        fig.join("quadrotor.png"),
-        fig.join("bicycles.png"),
+/// The figure `simulate` draws for `model`, relative to `--out`: the built-in problems'
+/// own drawings, or the generic one named after a registered problem.
+pub fn simulation_figure(model: &HostProblem<f64>) -> String {
+    let name = match model.built_in() {
+        Some(ProblemModel::Quadrotor(_)) => "quadrotor",
+        Some(ProblemModel::Bicycles(_)) => "bicycles",
+        None => model.name(),
+    };
+    format!("figures/{name}.png")
+}
+
+/// Every file `simulate` writes into `--out` for `model`, relative to it (checked before
+/// the simulation, here and by `quickstart`).
+pub fn simulation_files(model: &HostProblem<f64>) -> [String; 4] {
+    [
+        "report.json".to_owned(),
+        "per_state.csv".to_owned(),
+        "trajectories.csv".to_owned(),
+        simulation_figure(model),
     ]
 }
 
@@ -201,22 +211,12 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
         )));
     }
     // Every file it writes, before the simulation (a directory named report.json failed
-    // it after the last state, leaving the new CSVs beside the old report).
-    let figure = format!(
-        "figures/{}.png",
-        match model.built_in() {
-            Some(ProblemModel::Quadrotor(_)) => "quadrotor",
-            Some(ProblemModel::Bicycles(_)) => "bicycles",
-            None => model.name(),
-        }
-    );
-    host_support::guard::check_output_dir(
-        "out",
-        &args.out,
-        &["report.json", "per_state.csv", "trajectories.csv", &figure],
-    )?;
-    // Every file simulate writes, against every file it reads (issue 25 item 5).
-    let outputs = simulation_outputs(&args.out);
+    // it after the last state, leaving the new CSVs beside the old report), and against
+    // every file it reads (issue 25 item 5).
+    let files = simulation_files(&model);
+    let names: Vec<&str> = files.iter().map(String::as_str).collect();
+    host_support::guard::check_output_dir("out", &args.out, &names)?;
+    let outputs: Vec<std::path::PathBuf> = files.iter().map(|f| args.out.join(f)).collect();
     let mut inputs: Vec<(&str, &Path)> = vec![("blob", &args.blob)];
     if let Some(states) = &args.states {
         inputs.push(("states", states));
@@ -267,25 +267,15 @@ pub fn simulate(args: &SimulateArgs) -> Result<Report, Error> {
     let report = Report::new(&args.blob, header, scenario, method, &summary);
     outputs.finish()?;
     report.write(&args.out)?;
-    let fig_dir = args.out.join("figures");
-    ensure_dir(&fig_dir)?;
-    let fig = match model.built_in() {
-        Some(ProblemModel::Quadrotor(q)) => {
-            let path = fig_dir.join("quadrotor.png");
-            figures::quadrotor_figure(&drawn, &q.target, &path)?;
-            path
-        }
-        Some(b @ ProblemModel::Bicycles(_)) => {
-            let path = fig_dir.join("bicycles.png");
-            figures::bicycles_figure(&drawn, b, &path)?;
-            path
-        }
-        None => {
-            let path = fig_dir.join(format!("{}.png", model.name()));
-            figures::generic_figure(&drawn, &path)?;
-            path
-        }
-    };
+    let fig = args.out.join(simulation_figure(&model));
+    if let Some(fig_dir) = fig.parent() {
+        ensure_dir(fig_dir)?;
+    }
+    match model.built_in() {
+        Some(ProblemModel::Quadrotor(q)) => figures::quadrotor_figure(&drawn, &q.target, &fig)?,
+        Some(b @ ProblemModel::Bicycles(_)) => figures::bicycles_figure(&drawn, b, &fig)?,
+        None => figures::generic_figure(&drawn, &fig)?,
+    }
     if !args.quiet {
         print_summary(&report, &args.out, &fig);
     }

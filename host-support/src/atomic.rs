@@ -108,12 +108,8 @@ pub fn probe_writable(path: &Path) -> Result<(), WriteError> {
 
 /// Checks that a file can be created in the directory `dir` (a probe, removed at once).
 pub fn probe_dir_writable(dir: &Path) -> Result<(), WriteError> {
-    let temp = dir.join(format!(
-        ".probe.{}-{}.tmp",
-        std::process::id(),
-        TEMP_COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    probe_temp(&temp).map_err(|source| WriteError::Io {
+    // The temporary that a file named `probe` in `dir` would be written through.
+    probe_temp(&temp_path_for(&dir.join("probe"))).map_err(|source| WriteError::Io {
         path: dir.to_path_buf(),
         source,
     })

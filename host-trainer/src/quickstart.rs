@@ -38,20 +38,19 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
         )?;
     }
     let train_dir = args.out.join("train");
+    let config = TrainConfig::preset(ProblemConfig::default_quadrotor())
+        .with_mode(GradMode::Jfb)
+        .with_epochs(args.epochs)
+        .with_seed(args.seed)
+        .validate()?;
     // Every output after the training, checked before it (a file named sil-nominal was
     // found only after the 600 epochs).
+    let model = config.problem.to_model();
     host_support::guard::check_output_file("out", &args.out.join("states.csv"))?;
+    let files = firmware_sim::commands::simulation_files(&model);
+    let names: Vec<&str> = files.iter().map(String::as_str).collect();
     for dir in ["sil-nominal", "sil-mismatch"] {
-        host_support::guard::check_output_dir(
-            "out",
-            &args.out.join(dir),
-            &[
-                "report.json",
-                "per_state.csv",
-                "trajectories.csv",
-                "figures/quadrotor.png",
-            ],
-        )?;
+        host_support::guard::check_output_dir("out", &args.out.join(dir), &names)?;
     }
     if args.certify_count > 0 {
         host_support::guard::check_output_dir(
@@ -60,15 +59,9 @@ pub fn quickstart(args: &QuickstartArgs) -> Result<(), Error> {
             &crate::certify::OUTPUT_FILES,
         )?;
     }
-    let config = TrainConfig::preset(ProblemConfig::default_quadrotor())
-        .with_mode(GradMode::Jfb)
-        .with_epochs(args.epochs)
-        .with_seed(args.seed)
-        .validate()?;
     // The two simulations' outputs and the states file, against the free space, before
     // the training (`--samples 1e7` trained, wrote 1.4 GB of states, then was refused by
     // simulate's own estimate).
-    let model = config.problem.to_model();
     let per_simulation = firmware_sim::commands::simulation_disk_estimate(&model, args.samples);
     let states_bytes = host_support::guard::f64_bytes(&[
         args.samples,

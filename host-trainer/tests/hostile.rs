@@ -1541,14 +1541,26 @@ fn second_pass_an_impossible_checkpoint_is_refused() {
     let mut value: serde_json::Value = serde_json::from_str(&good).unwrap();
     value["adam"]["lr"] = serde_json::json!(-1.0);
     fs::write(&ckpt, serde_json::to_string(&value).unwrap()).unwrap();
-    let mut args = vec!["train"];
-    args.extend(TINY);
-    let epochs = args.iter().position(|a| *a == "--epochs").unwrap();
-    args[epochs + 1] = "2";
-    args.extend(["--quiet", "--threads", "1"]);
-    args.extend(["--checkpoint-every", "1", "--resume", "--out", p(&run_dir)]);
+    // The tiny run again, resumed to 2 epochs.
+    let resumed = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["train"];
+        args.extend(TINY);
+        let epochs = args.iter().position(|a| *a == "--epochs").unwrap();
+        args[epochs + 1] = "2";
+        args.extend([
+            "--quiet",
+            "--threads",
+            "1",
+            "--checkpoint-every",
+            "1",
+            "--resume",
+        ]);
+        args.extend(extra);
+        args.extend(["--out", p(out)]);
+        run(&args)
+    };
     let weights = fs::read(run_dir.join("weights.json")).unwrap();
-    let o = run(&args);
+    let o = resumed(&run_dir, &[]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
@@ -1556,35 +1568,12 @@ fn second_pass_an_impossible_checkpoint_is_refused() {
         "{err}"
     );
     assert_eq!(fs::read(run_dir.join("weights.json")).unwrap(), weights);
-    // The cosine's period is --epochs (the bicycles' preset schedule).
+    // The cosine's period is --epochs (the bicycles' and the swarm's preset schedule).
     let cos = dir.path().join("cos");
-    let base = [
-        "train",
-        "--problem",
-        "bicycles",
-        "--bicycles",
-        "2",
-        "--batch",
-        "2",
-        "--val-size",
-        "2",
-        "--nt",
-        "4",
-        "--width",
-        "4",
-        "--quiet",
-        "--threads",
-        "1",
-        "--checkpoint-every",
-        "1",
-    ];
-    let mut first = base.to_vec();
-    first.extend(["--epochs", "1", "--out", p(&cos)]);
-    let o = run(&first);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let mut more = base.to_vec();
-    more.extend(["--epochs", "2", "--resume", "--out", p(&cos)]);
-    let o = run(&more);
+    let cosine = ["--scheduler", "cosine"];
+    let t = train(&cos, &[&cosine[..], &["--checkpoint-every", "1"]].concat());
+    assert!(t.status.success(), "{}", stderr(&t));
+    let o = resumed(&cos, &cosine);
     assert_eq!(o.status.code(), Some(2));
     assert!(
         stderr(&o).contains("resumes with its own --epochs 1"),
