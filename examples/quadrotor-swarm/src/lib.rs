@@ -82,8 +82,10 @@
 //!
 //! # Record
 //!
-//! Id 1025, name `quadrotor_swarm`, thirteen constants ([`RecordedProblem`]), the
-//! number of quadrotors `count` among them as a count.
+//! Id 1025, name `quadrotor_swarm`, thirteen constants of the problem
+//! ([`RecordedProblem`]), the number of quadrotors `count` among them as a count, and two
+//! of the controller's value priors, `value_prior_time` and `riccati_prior` ([`riccati`]),
+//! which a record leaves out when they are 0 (so blobs without a prior keep their bytes).
 #![no_std]
 #![deny(missing_docs)]
 #![cfg_attr(
@@ -102,6 +104,7 @@
 #[cfg(feature = "train")]
 extern crate std;
 
+pub mod riccati;
 #[cfg(feature = "train")]
 pub mod train;
 
@@ -109,6 +112,7 @@ use controller_core::limits::{self, Limit};
 use controller_core::problem::{check_len, DimensionError};
 use controller_core::record::{ConstantSpec, ConstantValues, RecordError, RecordedProblem};
 use controller_core::{Problem, Quadrotor, Real, TrainingProblem};
+use riccati::{RiccatiGain, RiccatiModel};
 
 /// States per quadrotor.
 pub const AGENT_STATE_DIM: usize = 12;
@@ -146,6 +150,14 @@ pub const COUNT: Limit = Limit {
              presets use 6 and 100",
 };
 
+/// The domain of the Riccati prior's weight w.
+pub const RICCATI_WEIGHT: Limit = Limit {
+    what: "the weight w of the Riccati value prior",
+    min: 0.0,
+    max: 1.0,
+    reason: "0 leaves the prior out, 1 is the linear-quadratic model's whole value",
+};
+
 /// The swarm problem; every constant is a field, with the released code's defaults
 /// ([`Swarm::default`]: N = 6).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -180,6 +192,10 @@ pub struct Swarm<S> {
     /// stiff terminal cost's curvature near t = T (measured in the README, "Three ways to
     /// make the stiff terminal cost trainable, tried": it does not help).
     pub value_prior_time: S,
+    /// Weight w of the Riccati value prior w Σ_i ½ (z_i − z*)ᵀ P(T − t) (z_i − z*) that the
+    /// controller adds to the network's value (0: none; [`riccati`]). Like τ, not part
+    /// of the problem's cost or dynamics.
+    pub riccati_prior: S,
 }
 
 impl<S: Real> Default for Swarm<S> {
@@ -199,6 +215,7 @@ impl<S: Real> Default for Swarm<S> {
             horizon: c(4.5),
             steps: 160,
             value_prior_time: S::ZERO,
+            riccati_prior: S::ZERO,
         }
     }
 }
@@ -228,6 +245,7 @@ impl<S: Real> Swarm<S> {
             horizon: c(self.horizon),
             steps: self.steps,
             value_prior_time: c(self.value_prior_time),
+            riccati_prior: c(self.riccati_prior),
         }
     }
 
@@ -266,6 +284,34 @@ impl<S: Real> Swarm<S> {
         }
         let w = (-(self.horizon - t) / self.value_prior_time).exp();
         w * S::TWO * self.terminal_weight / (S::from_f64(4.0) * self.n_agents())
+    }
+
+    /// w P(T − t), the Riccati prior's gain at time t (zero when w = 0; [`riccati`]).
+    pub fn riccati_gain(&self, t: S) -> RiccatiGain<S> {
+        let w = self.riccati_prior.to_f64();
+        if w == 0.0 {
+            return RiccatiGain::zero();
+        }
+        let model = RiccatiModel {
+            count: self.count as f64,
+            mass: self.mass.to_f64(),
+            gravity: self.gravity.to_f64(),
+            beta: self.beta.to_f64(),
+            terminal_weight: self.terminal_weight.to_f64(),
+            step: self.horizon.to_f64() / self.steps.max(1) as f64,
+        };
+        model.gain(w, (self.horizon - t).to_f64())
+    }
+
+    /// Both priors at time t.
+    fn value_prior(&self, t: S) -> ValuePrior<S> {
+        let c = self.prior_gain(t);
+        let riccati = self.riccati_gain(t);
+        ValuePrior {
+            active: c != S::ZERO || self.riccati_prior != S::ZERO,
+            c,
+            riccati,
+        }
     }
 
     /// e = exp(β‖u‖²/N), the control cost.
@@ -343,13 +389,44 @@ pub fn lambert_w<S: Real>(log_x: S) -> S {
 
 /// (x, y, z) of an agent's state block (zeros for a short block, which the callers'
 /// length checks exclude).
-/// Agent i's costate with the value prior: p_i + c(t)(z_i − z*) ([`Swarm::prior_gain`]).
-fn prior_costate<S: Real>(q: &Quadrotor<S>, c: S, zi: &[S], pi: &[S]) -> [S; AGENT_STATE_DIM] {
-    let mut out = [S::ZERO; AGENT_STATE_DIM];
-    for (((o, &p), &z), &target) in out.iter_mut().zip(pi).zip(zi).zip(&q.target) {
-        *o = p + c * (z - target);
+/// The value priors at one time: the costate shift c(t)(z_i − z*) + w (P (z_i − z*) + a).
+struct ValuePrior<S> {
+    /// Whether either prior is on (the plain path is taken otherwise, bit for bit).
+    active: bool,
+    /// c(t) of the exponential prior ([`Swarm::prior_gain`]).
+    c: S,
+    /// w P(T − t) of the Riccati prior ([`Swarm::riccati_gain`]).
+    riccati: RiccatiGain<S>,
+}
+
+impl<S: Real> ValuePrior<S> {
+    /// Agent i's costate with the priors: p_i + c(t)(z_i − z*) + w (P (z_i − z*) + a).
+    fn costate(&self, q: &Quadrotor<S>, zi: &[S], pi: &[S]) -> [S; AGENT_STATE_DIM] {
+        let mut e = [S::ZERO; AGENT_STATE_DIM];
+        for ((x, &z), &target) in e.iter_mut().zip(zi).zip(&q.target) {
+            *x = z - target;
+        }
+        let mut out = [S::ZERO; AGENT_STATE_DIM];
+        for ((o, &p), &x) in out.iter_mut().zip(pi).zip(&e) {
+            *o = p + self.c * x;
+        }
+        self.riccati.add_product(&e, &mut out);
+        self.riccati.add_affine(&mut out);
+        out
     }
-    out
+
+    /// `out −= (c I + w P) v`: the priors' part of (∂_z g)ᵀw with v = (∂_u f) w (P is
+    /// symmetric).
+    fn subtract_transpose(&self, v: &[S], out: &mut [S]) {
+        let mut pv = [S::ZERO; AGENT_STATE_DIM];
+        for (x, &vk) in pv.iter_mut().zip(v) {
+            *x = self.c * vk;
+        }
+        self.riccati.add_product(v, &mut pv);
+        for (o, &x) in out.iter_mut().zip(&pv) {
+            *o -= x;
+        }
+    }
 }
 
 fn position<S: Real>(zi: &[S]) -> [S; 3] {
@@ -462,16 +539,16 @@ impl<S: Real> Problem<S> for Swarm<S> {
         check_len("p", p, n)?;
         check_len("cache", cache, self.control_dim())?;
         let q = self.agent();
-        let c = self.prior_gain(t);
+        let prior = self.value_prior(t);
         for ((zi, pi), ci) in z
             .chunks_exact(AGENT_STATE_DIM)
             .zip(p.chunks_exact(AGENT_STATE_DIM))
             .zip(cache.chunks_exact_mut(AGENT_CONTROL_DIM))
         {
-            let b = if c == S::ZERO {
-                q.control_gain(zi, pi)?
+            let b = if prior.active {
+                q.control_gain(zi, &prior.costate(&q, zi, pi))?
             } else {
-                q.control_gain(zi, &prior_costate(&q, c, zi, pi))?
+                q.control_gain(zi, pi)?
             };
             ci.copy_from_slice(&b);
         }
@@ -757,7 +834,7 @@ impl<S: Real> TrainingProblem<S> for Swarm<S> {
         check_len("w", w, m)?;
         check_len("out", out, n)?;
         let q = self.agent();
-        let c = self.prior_gain(t);
+        let prior = self.value_prior(t);
         for ((((zi, pi), ui), wi), oi) in z
             .chunks_exact(AGENT_STATE_DIM)
             .zip(p.chunks_exact(AGENT_STATE_DIM))
@@ -765,17 +842,16 @@ impl<S: Real> TrainingProblem<S> for Swarm<S> {
             .zip(w.chunks_exact(AGENT_CONTROL_DIM))
             .zip(out.chunks_exact_mut(AGENT_STATE_DIM))
         {
-            if c == S::ZERO {
-                q.hamiltonian_grad_u_vjp_z(t, zi, pi, ui, wi, oi)?;
-            } else {
-                // g = −(∂_u f)ᵀ(p + c(z − z*)) − …: the prior adds −c (∂_u f) w.
-                let pp = prior_costate(&q, c, zi, pi);
+            if prior.active {
+                // g = −(∂_u f)ᵀ(p + (cI + wP)(z − z*)) − …: the priors add
+                // −(cI + wP)(∂_u f) w.
+                let pp = prior.costate(&q, zi, pi);
                 q.hamiltonian_grad_u_vjp_z(t, zi, &pp, ui, wi, oi)?;
                 let mut fw = [S::ZERO; AGENT_STATE_DIM];
                 q.dynamics_jvp_u(t, zi, ui, wi, &mut fw)?;
-                for (o, &x) in oi.iter_mut().zip(&fw) {
-                    *o -= c * x;
-                }
+                prior.subtract_transpose(&fw, oi);
+            } else {
+                q.hamiltonian_grad_u_vjp_z(t, zi, pi, ui, wi, oi)?;
             }
         }
         Ok(())
@@ -887,6 +963,13 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
             limits::NONNEGATIVE_CONSTANT,
         )
         .absent_means(0.0),
+        ConstantSpec::real(
+            "riccati_prior",
+            "weight w of the controller's Riccati value prior w Σ_i ½ (z_i − z*)ᵀ P(T − t) (z_i − z*), P of the linearisation at hover (0: none; not part of the problem's cost)",
+            0.0,
+            RICCATI_WEIGHT,
+        )
+        .absent_means(0.0),
     ];
 
     fn constant(&self, name: &str) -> Option<f64> {
@@ -905,6 +988,7 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
             "initial_std" => self.initial_std,
             "horizon" => self.horizon,
             "value_prior_time" => self.value_prior_time,
+            "riccati_prior" => self.riccati_prior,
             _ => return None,
         };
         Some(v.to_f64())
@@ -928,6 +1012,7 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
             horizon: c.real("horizon")?,
             steps: c.count("steps")?,
             value_prior_time: c.real("value_prior_time")?,
+            riccati_prior: c.real("riccati_prior")?,
         })
     }
 }

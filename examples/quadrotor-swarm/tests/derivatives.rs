@@ -8,6 +8,7 @@ use controller_core::autodiff::{scratch_len, Autodiff, GenericModel, PrimalProbl
 use controller_core::check::{check_derivatives, Point, Tolerance};
 use controller_core::problem::DimensionError;
 use controller_core::{Problem, Quadrotor, Real, TrainingProblem};
+use quadrotor_swarm_example::riccati::RiccatiModel;
 use quadrotor_swarm_example::{Swarm, AGENT_CONTROL_DIM, AGENT_STATE_DIM};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -335,7 +336,6 @@ fn the_value_prior_shifts_the_costate_and_its_derivative_is_checked() {
             value_prior_time: 0.4,
             ..plain
         };
-        let (n, m) = (12 * count, 4 * count);
         for t in [0.0, 3.1, 4.4] {
             let mut at = point(count, &mut rng);
             at.t = t;
@@ -351,36 +351,278 @@ fn the_value_prior_shifts_the_costate_and_its_derivative_is_checked() {
                         p + prior.prior_gain(t) * (z - target)
                     })
                     .collect();
-            let (mut a, mut b) = (vec![0.0; m], vec![0.0; m]);
-            prior
-                .hamiltonian_grad_u(t, &at.z, &at.p, &at.u, &mut a)
-                .unwrap();
-            plain
-                .hamiltonian_grad_u(t, &at.z, &shifted, &at.u, &mut b)
-                .unwrap();
-            assert_close(&format!("N = {count}, t = {t}: g"), &a, &b, 1e-12);
-
-            let mut vjp = vec![0.0; n];
-            prior
-                .hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut vjp)
-                .unwrap();
-            let wg = |z: &[f64]| {
-                let mut g = vec![0.0; m];
-                prior
-                    .hamiltonian_grad_u(t, z, &at.p, &at.u, &mut g)
-                    .unwrap();
-                g.iter().zip(&at.w).map(|(x, y)| x * y).sum::<f64>()
-            };
-            let fd: Vec<f64> = (0..n)
-                .map(|i| {
-                    let h = 1e-6;
-                    let (mut zp, mut zm) = (at.z.clone(), at.z.clone());
-                    zp[i] += h;
-                    zm[i] -= h;
-                    (wg(&zp) - wg(&zm)) / (2.0 * h)
-                })
-                .collect();
-            assert_close(&format!("N = {count}, t = {t}: (∂_z g)ᵀw"), &vjp, &fd, 1e-6);
+            check_shifted_costate(
+                &prior,
+                &plain,
+                &at,
+                &shifted,
+                &format!("N = {count}, t = {t}"),
+            );
         }
     }
+}
+
+/// The Riccati prior's P(τ) and a(τ) (without the lead) against their definitions, from
+/// the model's own functions and not from the chains the prior is written with:
+/// P(0) = q I with q = α_G/(2N) the curvature of G and a(0) = 0, P symmetric positive
+/// definite, dP/dτ = AᵀP + PA − P B R⁻¹ Bᵀ P and da/dτ = Aᵀa − P B R⁻¹ (Bᵀa + ℓ)
+/// (central differences in τ), with A and B the central-difference Jacobians of the
+/// quadrotor's dynamics at hover over the target, R the diagonal of
+/// ∂²L/∂u² = −∂²𝓗/∂u² of agent 0 and ℓ agent 0's ∂L/∂u, both at every agent's hover
+/// control.
+#[test]
+#[allow(clippy::needless_range_loop)] // matrices written as in the equations
+fn the_riccati_prior_solves_the_riccati_equation_of_the_hover_linearisation() {
+    for count in [1, 6] {
+        let swarm = Swarm::<f64> {
+            riccati_prior: 1.0,
+            ..Swarm::with_count(count)
+        };
+        let quad = swarm.agent();
+        let hover_thrust = swarm.mass * swarm.gravity;
+        let mut z_star = [0.0; 12];
+        z_star[..3].copy_from_slice(&swarm.target);
+        let u_h = [hover_thrust, 0.0, 0.0, 0.0];
+        let f = |z: &[f64], u: &[f64]| {
+            let mut out = [0.0; 12];
+            Problem::dynamics(&quad, 0.0, z, u, &mut out).unwrap();
+            out
+        };
+        let h = 1e-6;
+        let mut a_mat = [[0.0; 12]; 12];
+        for j in 0..12 {
+            let (mut zp, mut zm) = (z_star, z_star);
+            zp[j] += h;
+            zm[j] -= h;
+            let (fp, fm) = (f(&zp, &u_h), f(&zm, &u_h));
+            for i in 0..12 {
+                a_mat[i][j] = (fp[i] - fm[i]) / (2.0 * h);
+            }
+        }
+        let a = a_mat;
+        let mut b = [[0.0; 4]; 12];
+        for j in 0..4 {
+            let (mut up, mut um) = (u_h, u_h);
+            up[j] += h;
+            um[j] -= h;
+            let (fp, fm) = (f(&z_star, &up), f(&z_star, &um));
+            for i in 0..12 {
+                b[i][j] = (fp[i] - fm[i]) / (2.0 * h);
+            }
+        }
+        let (n, m) = (12 * count, 4 * count);
+        let hover: Vec<f64> = (0..m)
+            .map(|k| if k % 4 == 0 { hover_thrust } else { 0.0 })
+            .collect();
+        let mut hess = vec![0.0; m * m];
+        swarm
+            .hamiltonian_hess_uu(0.0, &vec![0.0; n], &vec![0.0; n], &hover, &mut hess)
+            .unwrap();
+        let r: Vec<f64> = (0..4).map(|j| -hess[j * m + j]).collect();
+        let mut grad_u = vec![0.0; m];
+        swarm
+            .running_cost_grad_u(0.0, &vec![0.0; n], &hover, &mut grad_u)
+            .unwrap();
+        let ell = &grad_u[..4];
+
+        let model = RiccatiModel {
+            count: count as f64,
+            mass: swarm.mass,
+            gravity: swarm.gravity,
+            beta: swarm.beta,
+            terminal_weight: swarm.terminal_weight,
+            step: 0.0,
+        };
+        let at = |tau: f64| model.gain::<f64>(1.0, tau).dense();
+        let affine = |tau: f64| model.gain::<f64>(1.0, tau).affine();
+        assert_eq!(affine(0.0), [0.0; 12]);
+        let q = swarm.terminal_weight / (2.0 * count as f64);
+        let p0 = at(0.0);
+        for i in 0..12 {
+            for j in 0..12 {
+                let want = if i == j { q } else { 0.0 };
+                assert!(
+                    (p0[i][j] - want).abs() <= 1e-9 * q,
+                    "N = {count}: P(0)[{i}][{j}]"
+                );
+            }
+        }
+        for tau in [0.05, 0.3, 1.0, 2.5, 4.5] {
+            let p = at(tau);
+            let dt = 1e-5 * tau;
+            let (pp, pm) = (at(tau + dt), at(tau - dt));
+            let scale = p.iter().flatten().fold(0.0_f64, |s, x| s.max(x.abs()));
+            for i in 0..12 {
+                for j in 0..12 {
+                    assert!((p[i][j] - p[j][i]).abs() <= 1e-12 * scale, "symmetric");
+                    let mut rhs = 0.0;
+                    for k in 0..12 {
+                        rhs += a[k][i] * p[k][j] + p[i][k] * a[k][j];
+                        for l in 0..12 {
+                            let bb: f64 = (0..4).map(|c| b[k][c] * b[l][c] / r[c]).sum();
+                            rhs -= p[i][k] * bb * p[l][j];
+                        }
+                    }
+                    let fd = (pp[i][j] - pm[i][j]) / (2.0 * dt);
+                    assert!(
+                        (fd - rhs).abs() <= 1e-5 * scale.max(1.0),
+                        "N = {count}, τ = {tau}: dP/dτ[{i}][{j}] = {fd:e}, the equation's {rhs:e}"
+                    );
+                }
+            }
+            let a = affine(tau);
+            let (ap, am) = (affine(tau + dt), affine(tau - dt));
+            // s = R⁻¹ (Bᵀa + ℓ), then da/dτ = Aᵀa − P B s.
+            let sv: Vec<f64> = (0..4)
+                .map(|c| ((0..12).map(|k| b[k][c] * a[k]).sum::<f64>() + ell[c]) / r[c])
+                .collect();
+            let a_scale = a.iter().fold(1e-3_f64, |s, x| s.max(x.abs()));
+            for i in 0..12 {
+                let mut rhs: f64 = (0..12).map(|k| a_mat_t(&a_mat, i, k) * a[k]).sum();
+                for k in 0..12 {
+                    rhs -= p[i][k] * (0..4).map(|c| b[k][c] * sv[c]).sum::<f64>();
+                }
+                let fd = (ap[i] - am[i]) / (2.0 * dt);
+                assert!(
+                    (fd - rhs).abs() <= 1e-5 * a_scale.max(scale),
+                    "N = {count}, τ = {tau}: da/dτ[{i}] = {fd:e}, the equation's {rhs:e}"
+                );
+            }
+            // Positive definite: the diagonal is positive and P's Cholesky exists, tried
+            // here as xᵀPx > 0 on the unit vectors and random directions.
+            let mut rng = ChaCha8Rng::seed_from_u64(23);
+            for _ in 0..20 {
+                let x: Vec<f64> = (0..12).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let quad: f64 = (0..12)
+                    .map(|i| (0..12).map(|j| x[i] * p[i][j] * x[j]).sum::<f64>())
+                    .sum();
+                assert!(quad > 0.0, "N = {count}, τ = {tau}: xᵀPx = {quad:e}");
+            }
+        }
+        assert_eq!(
+            Swarm::<f64>::with_count(count).riccati_gain(1.0).dense(),
+            [[0.0; 12]; 12]
+        );
+    }
+}
+
+/// (Aᵀ)_ik.
+fn a_mat_t(a: &[[f64; 12]; 12], i: usize, k: usize) -> f64 {
+    a[k][i]
+}
+
+/// With the lead, the gain of each chain's driven coordinate stays within one Euler
+/// step, h (b²/r) P_ll ≤ 1, at every step of the horizon (the continuous P(0) = qI gives
+/// about 12 at N = 6); the driven coordinates are v_z (b = 1/M) and the three angular
+/// rates (b = 1), r the curvature of L at hover as in the test above.
+#[test]
+fn the_riccati_prior_never_asks_for_more_than_one_euler_step() {
+    for count in [1, 6, 100] {
+        let swarm = Swarm::<f64> {
+            riccati_prior: 1.0,
+            ..Swarm::with_count(count)
+        };
+        let h = swarm.horizon / swarm.steps as f64;
+        let c = 2.0 * swarm.beta / count as f64;
+        let thrust = swarm.mass * swarm.gravity;
+        let k_h = c * (swarm.beta * thrust * thrust).exp();
+        let r_thrust = k_h * (1.0 + c * thrust * thrust);
+        let driven = [
+            (8, 1.0 / swarm.mass, r_thrust),
+            (9, 1.0, k_h),
+            (10, 1.0, k_h),
+            (11, 1.0, k_h),
+        ];
+        let mut largest = 0.0_f64;
+        for k in 0..=swarm.steps {
+            let p = swarm.riccati_gain(k as f64 * h).dense();
+            for &(i, b, r) in &driven {
+                let rate = h * b * b / r * p[i][i];
+                assert!(
+                    rate > 0.0 && rate <= 1.0,
+                    "N = {count}, step {k}, coordinate {i}: {rate}"
+                );
+                largest = largest.max(rate);
+            }
+        }
+        // Not vacuous: near t = T the rate is of the bound's order (0.36–0.38 measured
+        // at N = 1, 6 and 100).
+        assert!(largest > 0.25, "N = {count}: {largest}");
+    }
+}
+
+/// The Riccati prior (w > 0) is the plain swarm at the costate p + w (P (z − z*) + a),
+/// agent by agent; its (∂_z g)ᵀw, which gains −w P (∂_u f)w, against central
+/// differences of ⟨w, g(z)⟩, alone and with the exponential prior. (The other
+/// derivatives do not see the prior: it enters through the costate only.)
+#[test]
+fn the_riccati_prior_shifts_the_costate_and_its_derivatives_are_checked() {
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    for count in [1, 3] {
+        let plain = Swarm::<f64>::with_count(count);
+        for (w, tau_exp) in [(0.6, 0.0), (1.0, 0.4)] {
+            let prior = Swarm {
+                riccati_prior: w,
+                value_prior_time: tau_exp,
+                ..plain
+            };
+            for t in [0.0, 3.1, 4.4] {
+                let mut at = point(count, &mut rng);
+                at.t = t;
+                let gain = prior.riccati_gain(t).dense();
+                let affine = prior.riccati_gain(t).affine();
+                let c = prior.prior_gain(t);
+                let mut shifted = at.p.clone();
+                for (i, s) in shifted.iter_mut().enumerate() {
+                    let (agent, k) = (i / 12, i % 12);
+                    let e = |j: usize| at.z[12 * agent + j] - if j < 3 { 2.0 } else { 0.0 };
+                    *s += c * e(k) + (0..12).map(|j| gain[k][j] * e(j)).sum::<f64>() + affine[k];
+                }
+                let what = format!("N = {count}, w = {w}, t = {t}");
+                check_shifted_costate(&prior, &plain, &at, &shifted, &what);
+            }
+        }
+    }
+}
+
+/// A prior's swarm `prior` at `at` is the plain swarm at the costate `shifted`
+/// (g to 1e-12), and its (∂_z g)ᵀw equals central differences of ⟨w, g(z)⟩.
+fn check_shifted_costate(
+    prior: &Swarm<f64>,
+    plain: &Swarm<f64>,
+    at: &Point,
+    shifted: &[f64],
+    what: &str,
+) {
+    let (n, m) = (at.z.len(), at.u.len());
+    let t = at.t;
+    let (mut a, mut b) = (vec![0.0; m], vec![0.0; m]);
+    prior
+        .hamiltonian_grad_u(t, &at.z, &at.p, &at.u, &mut a)
+        .unwrap();
+    plain
+        .hamiltonian_grad_u(t, &at.z, shifted, &at.u, &mut b)
+        .unwrap();
+    assert_close(&format!("{what}: g"), &a, &b, 1e-12);
+    let mut vjp = vec![0.0; n];
+    prior
+        .hamiltonian_grad_u_vjp_z(t, &at.z, &at.p, &at.u, &at.w, &mut vjp)
+        .unwrap();
+    let wg = |z: &[f64]| {
+        let mut g = vec![0.0; m];
+        prior
+            .hamiltonian_grad_u(t, z, &at.p, &at.u, &mut g)
+            .unwrap();
+        g.iter().zip(&at.w).map(|(x, y)| x * y).sum::<f64>()
+    };
+    let fd: Vec<f64> = (0..n)
+        .map(|i| {
+            let h = 1e-6;
+            let (mut zp, mut zm) = (at.z.clone(), at.z.clone());
+            zp[i] += h;
+            zm[i] -= h;
+            (wg(&zp) - wg(&zm)) / (2.0 * h)
+        })
+        .collect();
+    assert_close(&format!("{what}: (∂_z g)ᵀw"), &vjp, &fd, 1e-6);
 }

@@ -26,10 +26,11 @@ fn the_record_round_trips_and_is_checked() {
     assert_eq!(record.id, 1025);
     assert_eq!(record.get("count"), Some(100.0));
     assert_eq!(record.get("interaction_weight"), Some(0.25));
-    // Every constant but the value prior's τ, which a problem without one (τ = 0) does
-    // not write, so that records from before it existed read as they did.
-    assert_eq!(record.constants.len(), Swarm::<f64>::CONSTANTS.len() - 1);
+    // Every constant but the value priors' τ and w, which a problem without them (0)
+    // does not write, so that records from before they existed read as they did.
+    assert_eq!(record.constants.len(), Swarm::<f64>::CONSTANTS.len() - 2);
     assert_eq!(record.get("value_prior_time"), None);
+    assert_eq!(record.get("riccati_prior"), None);
     let back = Swarm::<f64>::from_record(&record).unwrap();
     assert_eq!(back, swarm);
     let with_prior = Swarm::<f64> {
@@ -46,6 +47,22 @@ fn the_record_round_trips_and_is_checked() {
     assert!(bad.constants.set("value_prior_time", -0.1));
     let e = Swarm::<f64>::from_record(&bad).unwrap_err();
     assert!(e.to_string().contains("`value_prior_time`"), "{e}");
+    let with_riccati = Swarm::<f64> {
+        riccati_prior: 0.5,
+        ..swarm
+    };
+    let riccati_record = with_riccati.to_record().unwrap();
+    assert_eq!(riccati_record.get("riccati_prior"), Some(0.5));
+    assert_eq!(
+        Swarm::<f64>::from_record(&riccati_record).unwrap(),
+        with_riccati
+    );
+    for outside in [-0.1, 1.5] {
+        let mut bad = riccati_record.clone();
+        assert!(bad.constants.set("riccati_prior", outside));
+        let e = Swarm::<f64>::from_record(&bad).unwrap_err();
+        assert!(e.to_string().contains("`riccati_prior`"), "{e}");
+    }
     let back32 = Swarm::<f32>::from_record(&record).unwrap();
     assert_eq!(back32, swarm.cast::<f32>());
     assert_eq!(Problem::<f32>::state_dim(&back32), 1200);
