@@ -141,7 +141,10 @@ impl ProblemEntry {
         }
     }
 
-    /// The record of the problem with every constant at its default.
+    /// The record of the problem with every constant at its default, but those whose
+    /// default is the value their absence stands for ([`ConstantSpec::absent`]): a record
+    /// leaves them out, as [`RecordedProblem::to_record`] does, so that a run with the
+    /// defaults writes the bytes it wrote before such a constant was added.
     pub fn default_record(&self) -> Result<ProblemRecord, RecordError> {
         let mut record = ProblemRecord {
             id: self.id,
@@ -149,6 +152,9 @@ impl ProblemEntry {
             constants: Default::default(),
         };
         for spec in self.constants {
+            if spec.absent == Some(spec.default) {
+                continue;
+            }
             let name = Name::new(spec.name).map_err(|_| RecordError::InvalidSpec)?;
             record
                 .constants

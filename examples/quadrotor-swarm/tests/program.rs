@@ -282,3 +282,42 @@ fn the_agents_share_one_value_network_on_request() {
         "the shared f32 controller's closed loop {flown} is not the trainer's evaluation {evaluated}"
     );
 }
+
+/// A run whose constants file gives the value priors at 0 (what their absence stands
+/// for) writes the record of the problem without them, as `Swarm::to_record` does and a
+/// run without the file does: one problem, one record, and blobs of runs without a
+/// prior keep the bytes they had before the priors existed.
+#[test]
+fn constants_at_their_absent_value_are_left_out_of_the_record() {
+    use controller_core::blob::{AlignedBytes, Blob};
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let file = constants(dir.path());
+    let given: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(given["riccati_prior"], serde_json::json!(0.0));
+    assert_eq!(given["value_prior_time"], serde_json::json!(0.0));
+    let train = |constants: Option<&str>, out: &str| {
+        let mut args = vec!["train", "--epochs", "1", "--width", "8", "--depth", "2"];
+        args.extend(["--batch", "4", "--val-size", "2", "--quiet", "--out", out]);
+        if let Some(c) = constants {
+            args.extend(["--constants", c]);
+        }
+        ok(&args);
+        AlignedBytes::from(std::fs::read(dir.path().join(out).join("controller.blob")).unwrap())
+    };
+    let with_file = train(Some(file.to_str().unwrap()), &d("file"));
+    let blob = Blob::decode(&with_file).unwrap();
+    let swarm = Swarm::<f64> {
+        count: 2,
+        steps: 20,
+        ..Swarm::default()
+    };
+    assert_eq!(blob.header().problem, swarm.to_record().unwrap());
+    assert_eq!(blob.header().problem.get("riccati_prior"), None);
+    let defaults = train(None, &d("defaults"));
+    assert_eq!(
+        Blob::decode(&defaults).unwrap().header().problem,
+        Swarm::<f64>::default().to_record().unwrap()
+    );
+}
