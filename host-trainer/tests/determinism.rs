@@ -74,6 +74,7 @@ fn check<P: TrainingProblem<f64> + Sync>(
         (GradientMode::Implicit, Precision::F64),
         (GradientMode::Unrolled { iterations: 5 }, Precision::F64),
         (GradientMode::Jfb, Precision::F32),
+        (GradientMode::Jfb, Precision::F32Act),
     ] {
         let config = EngineConfig {
             // 10 samples in chunks of 4: three chunks, the last one short.

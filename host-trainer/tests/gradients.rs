@@ -893,30 +893,37 @@ fn f32_products_give_the_f64_gradient_tensor_by_tensor() {
                     };
                     gradient(problem, net, &theta, &x0, config)
                 };
-                let (double, single) = (run(Precision::F64), run(Precision::F32));
-                let label = mode_label(label, mode, penalties);
-                let errors = tensor_errors(&label, net, &single.gradient, &double.gradient);
-                let e_loss = (single.loss - double.loss).abs() / double.loss.abs();
-                let line: Vec<String> =
-                    errors.iter().map(|(t, e)| format!("{t}={e:.1e}")).collect();
-                println!("{label}: loss {e_loss:.1e}, {}", line.join(" "));
-                for (t, e) in &errors {
-                    assert!(
+                let double = run(Precision::F64);
+                for precision in [Precision::F32, Precision::F32Act] {
+                    let single = run(precision);
+                    let label = format!(
+                        "{} {}",
+                        mode_label(label, mode, penalties),
+                        precision.name()
+                    );
+                    let errors = tensor_errors(&label, net, &single.gradient, &double.gradient);
+                    let e_loss = (single.loss - double.loss).abs() / double.loss.abs();
+                    let line: Vec<String> =
+                        errors.iter().map(|(t, e)| format!("{t}={e:.1e}")).collect();
+                    println!("{label}: loss {e_loss:.1e}, {}", line.join(" "));
+                    for (t, e) in &errors {
+                        assert!(
                         *e <= F32_GRADIENT_TOLERANCE,
                         "{label}: tensor {t} of the f32 gradient off by {e:e} (bound {F32_GRADIENT_TOLERANCE:e})"
                     );
-                    worst = worst.max(*e);
+                        worst = worst.max(*e);
+                    }
+                    assert!(
+                        e_loss <= F32_LOSS_TOLERANCE,
+                        "{label}: f32 loss off by {e_loss:e}"
+                    );
+                    worst_loss = worst_loss.max(e_loss);
+                    let whole = rel_err(&single.gradient, &double.gradient);
+                    assert!(
+                        whole > 1e-12,
+                        "{label}: f32 gradient equals f64's ({whole:e}): not in f32?"
+                    );
                 }
-                assert!(
-                    e_loss <= F32_LOSS_TOLERANCE,
-                    "{label}: f32 loss off by {e_loss:e}"
-                );
-                worst_loss = worst_loss.max(e_loss);
-                let whole = rel_err(&single.gradient, &double.gradient);
-                assert!(
-                    whole > 1e-12,
-                    "{label}: f32 gradient equals f64's ({whole:e}): not in f32?"
-                );
             }
         }
         (worst, worst_loss)

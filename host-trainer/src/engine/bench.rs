@@ -421,7 +421,9 @@ pub fn bench_engine<P: TrainingProblem<f64> + Sync>(
     let machine_bound_seconds = model / (cores as f64 * machine.gflops * 1e9);
     let arithmetic = match config.precision {
         crate::network::Precision::F64 => machine,
-        crate::network::Precision::F32 => *MACHINE_F32.get_or_init(machine_gemm_in::<f32>),
+        crate::network::Precision::F32 | crate::network::Precision::F32Act => {
+            *MACHINE_F32.get_or_init(machine_gemm_in::<f32>)
+        }
     };
     let arithmetic_bound_seconds = model / (cores as f64 * arithmetic.gflops * 1e9);
     Ok(BenchReport {

@@ -292,6 +292,8 @@ macro_rules! dispatched {
 }
 pub(super) use dispatched;
 
+pub mod single;
+
 dispatched! {
     /// A layer's activation for every column: with a = pre + bias (bias added to each
     /// column of `pre`, a W × cols column-major matrix, W = `bias.len()`), `pre ← σ(a)`

@@ -13,7 +13,6 @@
 //! ∇_sφ = (∇_zφ, ∂_tφ) since s = (z, t). Neither h_L nor σ(a_L) is needed unless φ is
 //! asked for, so without it the last layer evaluates tanh only.
 
-use super::activation::{activate, activate_tanh};
 use super::gemm::{gemm, MatMut, MatRef};
 use super::{
     check_len, dot, sum_blocks, BatchNetwork, BatchNetworkError, GradientOutput, NetworkWorkspace,
@@ -62,19 +61,19 @@ impl BatchNetwork<'_> {
             if l == 0 && (depth > 1 || value.is_some()) {
                 // h₀ = σ(K₀ s + b₀), evaluated in place.
                 self.layer_product(0, s, cols, h, &mut ws.single)?;
-                activate(h, layer.bias, tanh);
+                self.activate(h, layer.bias, tanh);
                 continue;
             }
             // a_l − b_l = K_l s (l = 0) or K_l h_{l−1}.
             self.layer_product(l, if l == 0 { s } else { &*h }, cols, pre, &mut ws.single)?;
             if l + 1 < depth || value.is_some() {
-                activate(pre, layer.bias, tanh);
+                self.activate(pre, layer.bias, tanh);
                 for (hj, &sigma) in h.iter_mut().zip(pre.iter()) {
                     *hj += gamma * sigma;
                 }
             } else {
                 // The last layer's σ only enters φ.
-                activate_tanh(pre, layer.bias, tanh);
+                self.activate_tanh(pre, layer.bias, tanh);
             }
         }
 

@@ -140,8 +140,11 @@ pub struct BatchNetwork<'a> {
     a: &'a [f64],
     c: &'a [f64],
     b: f64,
-    /// The layer matrices in f32 for [`Precision::F32`]; `None` for f64 passes.
+    /// The layer matrices in f32 for [`Precision::F32`] and [`Precision::F32Act`];
+    /// `None` for f64 passes.
     single: Option<SingleWeights>,
+    /// σ and tanh in f32 ([`Precision::F32Act`]).
+    single_activations: bool,
     /// The blocks the network is shared over (`None`: one network over the whole
     /// state).
     blocks: Option<Blocks>,
@@ -239,7 +242,7 @@ impl<'a> BatchNetwork<'a> {
             .ok_or(NetworkError::InvalidShape)?;
         let single = match precision {
             Precision::F64 => None,
-            Precision::F32 => Some(SingleWeights::new(
+            Precision::F32 | Precision::F32Act => Some(SingleWeights::new(
                 layers
                     .iter()
                     .zip(&layout.layers)
@@ -254,6 +257,7 @@ impl<'a> BatchNetwork<'a> {
             c,
             b,
             single,
+            single_activations: precision.single_activations(),
             blocks: None,
         })
     }
@@ -287,12 +291,30 @@ impl<'a> BatchNetwork<'a> {
         self.layout.shape.state_dim() * self.columns_per_state()
     }
 
-    /// The precision of the passes' products.
+    /// The precision of the passes' products and activations.
     pub fn precision(&self) -> Precision {
-        if self.single.is_some() {
-            Precision::F32
+        match (self.single.is_some(), self.single_activations) {
+            (false, _) => Precision::F64,
+            (true, false) => Precision::F32,
+            (true, true) => Precision::F32Act,
+        }
+    }
+
+    /// A layer's activation ([`activation::activate`]), in f32 for [`Precision::F32Act`].
+    fn activate(&self, pre: &mut [f64], bias: &[f64], tanh: &mut [f64]) {
+        if self.single_activations {
+            activation::single::activate(pre, bias, tanh);
         } else {
-            Precision::F64
+            activation::activate(pre, bias, tanh);
+        }
+    }
+
+    /// tanh of a layer ([`activation::activate_tanh`]), in f32 for [`Precision::F32Act`].
+    fn activate_tanh(&self, pre: &[f64], bias: &[f64], tanh: &mut [f64]) {
+        if self.single_activations {
+            activation::single::activate_tanh(pre, bias, tanh);
+        } else {
+            activation::activate_tanh(pre, bias, tanh);
         }
     }
 

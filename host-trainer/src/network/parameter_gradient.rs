@@ -14,7 +14,6 @@
 //! Every layer's output h_l is kept (in the first half of the workspace's X_l), since
 //! K̄_l needs h_{l−1}.
 
-use super::activation::activate;
 use super::{add_column_sums, check_len, BatchNetwork, BatchNetworkError, NetworkWorkspace};
 
 impl BatchNetwork<'_> {
@@ -61,11 +60,11 @@ impl BatchNetwork<'_> {
             if l == 0 {
                 // h₀ = σ(K₀ s + b₀), evaluated in place.
                 self.layer_product(l, s, cols, h, &mut ws.single)?;
-                activate(h, layer.bias, tanh);
+                self.activate(h, layer.bias, tanh);
             } else {
                 let hp = &x_prev[l - 1][..wb];
                 self.layer_product(l, hp, cols, pre, &mut ws.single)?;
-                activate(pre, layer.bias, tanh);
+                self.activate(pre, layer.bias, tanh);
                 // h_l = h_{l−1} + γ σ(a_l).
                 for ((hj, &hpj), &sigma) in h.iter_mut().zip(hp).zip(pre.iter()) {
                     *hj = hpj + gamma * sigma;

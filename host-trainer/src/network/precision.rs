@@ -57,15 +57,32 @@ pub enum Precision {
     F64,
     /// The W-sized products in f32, widened into f64; everything else in f64.
     F32,
+    /// The W-sized products in f32 as with f32, and the activations σ and tanh in f32 too,
+    /// widened into the same f64 buffers; everything else in f64
+    // (`network::activation::single`).
+    #[serde(rename = "f32-act")]
+    #[value(name = "f32-act")]
+    F32Act,
 }
 
 impl Precision {
-    /// The command-line spelling (`f64`, `f32`).
+    /// The command-line spelling (`f64`, `f32`, `f32-act`).
     pub fn name(self) -> &'static str {
         match self {
             Self::F64 => "f64",
             Self::F32 => "f32",
+            Self::F32Act => "f32-act",
         }
+    }
+
+    /// Whether the W-sized products run in f32.
+    pub fn single_products(self) -> bool {
+        matches!(self, Self::F32 | Self::F32Act)
+    }
+
+    /// Whether the activations run in f32.
+    pub fn single_activations(self) -> bool {
+        self == Self::F32Act
     }
 }
 

@@ -31,7 +31,6 @@
 //! K̄_i += E_i X_{i−1}ᵀ (`add_weight_gradient`), [μ | β] += K_iᵀ E_i
 //! (`add_input_cotangent`).
 
-use super::activation::{activate, activate_tanh};
 use super::gemm::{gemm, MatMut, MatRef};
 use super::{add_column_sums, check_len, BatchNetwork, BatchNetworkError, NetworkWorkspace};
 
@@ -122,9 +121,9 @@ impl BatchNetwork<'_> {
             // layer evaluates tanh alone and σ stays unused in y_p (and x_p unwritten).
             let last = l + 1 == depth;
             if last {
-                activate_tanh(y_p, layer.bias, tanh);
+                self.activate_tanh(y_p, layer.bias, tanh);
             } else {
-                activate(y_p, layer.bias, tanh);
+                self.activate(y_p, layer.bias, tanh);
             }
             // σ'' = 1 − tanh²: one transcendental fewer than `log_cosh_second_derivative`;
             // the absolute error (≤ 2⁻⁵²) is all a gradient needs (the lost relative

@@ -83,7 +83,7 @@ impl NetworkWorkspace {
             sbar: z(d * b),
             single: match precision {
                 Precision::F64 => SingleScratch::default(),
-                Precision::F32 => SingleScratch::new(d, w, b),
+                Precision::F32 | Precision::F32Act => SingleScratch::new(d, w, b),
             },
             block_time: Vec::new(),
             block_value: Vec::new(),
