@@ -305,7 +305,9 @@ impl<'de> Deserialize<'de> for Constants {
                 // Bounded by MAX_CONSTANTS: a hostile length is refused at the first
                 // entry beyond it, before more input is read.
                 while let Some((name, value)) = map.next_entry::<Name, f64>()? {
-                    out.push(name, value).map_err(de::Error::custom)?;
+                    out.push(name, value).map_err(|fault| {
+                        de::Error::custom(format_args!("constant `{name}` {fault}"))
+                    })?;
                 }
                 Ok(out)
             }

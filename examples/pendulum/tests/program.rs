@@ -133,6 +133,11 @@ fn a_bad_constants_file_is_refused_with_the_constant_and_its_domain() {
             "{\"damping\": \"a lot\"}".to_owned(),
             vec!["not a constants file"],
         ),
+        (
+            "twice",
+            "{\"damping\": 0.1, \"damping\": 0.2}".to_owned(),
+            vec!["constant `damping` appears twice"],
+        ),
     ];
     for (what, text, needles) in cases {
         let file = write_json(
