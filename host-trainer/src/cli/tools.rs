@@ -161,8 +161,9 @@ pub struct BenchArgs {
     )]
     pub presets: Vec<BenchPreset>,
 
-    /// Arithmetic of the network passes' products, as `train --precision` (the bound
-    /// stays the f64 one). [default: each preset's]
+    /// Arithmetic of the network passes' products, as `train --precision` (each line
+    /// states the bound in that arithmetic's GEMM rate, then the f64 machine bound).
+    /// [default: each preset's]
     #[arg(long, value_enum, value_name = "P")]
     pub precision: Option<crate::network::Precision>,
 
