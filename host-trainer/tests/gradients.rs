@@ -855,7 +855,8 @@ fn mode_label(label: &str, mode: GradientMode, penalties: Penalties) -> String {
     format!("{label} {}{with}", mode.name())
 }
 
-/// `--precision f32` against f64, tensor by tensor: in every gradient mode, on both
+/// `--precision f32` and `--precision f32-act` (the activations in f32 too) against f64,
+/// tensor by tensor: in every gradient mode, on both
 /// problems, without and with both penalties, the gradient of every parameter tensor
 /// within [`F32_GRADIENT_TOLERANCE`] of the f64 one *relative to that tensor's own
 /// norm* (so a tensor that carries a small part of ‖g‖, a bias or the t-column-carrying

@@ -22,6 +22,13 @@
 //! of the f32 loss, at a tolerance set by f32 rounding (`host-trainer/tests/gradients.rs`,
 //! `f32_gradient_matches_finite_differences_of_the_f32_loss`).
 //!
+//! With [`Precision::F32Act`] the activations σ and tanh are evaluated in f32 as well
+//! (`network::activation::single`: the argument a = K h + b rounded to f32 once, σ(a)
+//! and tanh(a) widened into the same f64 buffers), which halves their cost, the largest
+//! after the products. The same tests hold it to the same bounds: every parameter
+//! tensor's gradient within [`F32_GRADIENT_TOLERANCE`] of f64's (measured 2.4e-5 at
+//! most), the loss within [`F32_LOSS_TOLERANCE`] (measured 5.3e-7).
+//!
 //! [`Precision`]'s `Default` is f64, the library's verified path (`EngineConfig::new`);
 //! the training presets choose f32 (`config::preset`).
 
@@ -37,13 +44,13 @@ use super::gemm::{gemm, GemmError, MatMut, MatRef};
 /// jfb-diag, jfb-k, implicit, unrolled), with and without the penalties. README.md
 /// quotes it; `host-trainer/tests/gradients.rs` asserts it
 /// (`f32_products_give_the_f64_gradient_tensor_by_tensor`, measured at most 2.0e-5, on
-/// the bicycles in implicit and unrolled mode; 1.3e-7 on the quadrotor) and checks the
-/// quote.
+/// the bicycles in implicit and unrolled mode, 2.4e-5 with [`Precision::F32Act`]; 1.3e-7
+/// on the quadrotor) and checks the quote.
 pub const F32_GRADIENT_TOLERANCE: f64 = 1e-4;
 
 /// The largest accepted |L_f32 − L_f64| / |L_f64| of the training loss with f32
 /// products (same test and quote as [`F32_GRADIENT_TOLERANCE`]; measured at most
-/// 3.4e-7).
+/// 3.4e-7, 5.3e-7 with [`Precision::F32Act`]).
 pub const F32_LOSS_TOLERANCE: f64 = 2e-6;
 
 /// The element type of the network passes' products.
