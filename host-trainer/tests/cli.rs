@@ -434,7 +434,7 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
         assert!(out.contains(&format!(" by {kernel})")), "{out}");
         // The presets' own arithmetic, and the bound at its peak (issue 26): the epoch
         // over F / (cores × the best f32 GEMM rate), printed as the JSON has it.
-        assert_eq!(p["precision"], "f32");
+        assert_eq!(p["precision"], "f32-act");
         let own = p["arithmetic_bound_seconds"].as_f64().unwrap();
         let own_ratio = p["arithmetic_ratio"].as_f64().unwrap();
         let own_gflops = p["arithmetic_gemm"]["gflops"].as_f64().unwrap();
@@ -450,7 +450,12 @@ fn bench_prints_one_line_per_preset_against_the_machine_bound() {
             "{line} vs {p}"
         );
     }
-    assert!(lines.iter().all(|l| l.contains("(f32 products)")), "{out}");
+    assert!(
+        lines
+            .iter()
+            .all(|l| l.contains("(f32 products, f32 activations)")),
+        "{out}"
+    );
     // `--precision f64` times the f64 path against the same bound.
     let o = run(&[
         "bench",

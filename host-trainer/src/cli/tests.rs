@@ -385,11 +385,18 @@ fn penalties_and_damping_are_validated_and_recorded() {
 #[test]
 fn precision_is_recorded_and_older_run_files_read_as_f64() {
     use crate::network::Precision;
-    // Every preset trains with f32 products; --precision f64 is the verified path.
+    // Every preset trains with f32 products and f32 activations (f32-act); --precision
+    // f64 is the verified path.
     for problem in ["quadrotor", "bicycles", "bicycles --bicycles 20"] {
         let c = train(&format!("--problem {problem}")).unwrap();
-        assert_eq!(c.gradient.precision, Precision::F32, "{problem}");
+        assert_eq!(c.gradient.precision, Precision::F32Act, "{problem}");
     }
+    // A registered problem's default keeps f64 activations (they are measured on the
+    // built-in problems only).
+    assert_eq!(
+        crate::config::registered_default().precision,
+        Precision::F32
+    );
     let c = train("--problem bicycles --precision f64").unwrap();
     assert_eq!(c.gradient.precision, Precision::F64);
     let json = serde_json::to_string(&c).unwrap();

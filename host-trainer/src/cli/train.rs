@@ -124,11 +124,13 @@ pub struct GradientArgs {
 
     /// Arithmetic of the network passes' large products (K_l X, K_lᵀ E, E Xᵀ): f32,
     /// widened into f64, with the activations, the rollout, the solve, the adjoint and
-    /// every sum across steps and samples still in f64; or f64 throughout, the path the
-    /// finite-difference checks verify. f32 makes an epoch 1.45–1.67× faster; its
-    /// gradient is within 2e-5 of f64's and its trained controllers score as the f64
-    /// ones do (docs/perf/trainer.md). Validation uses the same arithmetic. The paper
-    /// trains in f32 throughout. [default: train: f32; grad: f64]
+    /// every sum across steps and samples still in f64; f32-act, the same with the
+    /// activations σ and tanh in f32 too; or f64 throughout, the path the
+    /// finite-difference checks verify. f32 makes an epoch 1.45–1.67× faster than f64;
+    /// the gradients are within 2.4e-5 of f64's and the trained controllers score as the
+    /// f64 ones do (docs/perf/trainer.md). Validation uses the same arithmetic. The
+    /// paper trains in f32 throughout. [default: train: f32-act for the built-in
+    /// problems, f32 for a registered one; grad: f64]
     #[arg(long, value_enum, value_name = "P")]
     pub precision: Option<crate::network::Precision>,
 }

@@ -57,10 +57,12 @@ pub struct Preset {
     /// the run (measured: one validation costs about 3.3 quadrotor training epochs and
     /// 0.5 bicycle epochs).
     pub val_every: u64,
-    /// The arithmetic of the network passes' products: f32 for every preset (issue 13):
-    /// 1.45–1.67× faster per epoch than f64 products, with gradients within 2e-5 of f64's and trained
-    /// controllers that score as the f64 ones do on held-out states (docs/perf/trainer.md);
-    /// `--precision f64` is the path the finite-difference checks verify.
+    /// The arithmetic of the network passes: f32 products (issue 13: 1.45–1.67× faster
+    /// per epoch than f64 products) and, since 2026-12-25, f32 activations (issue 26,
+    /// goal 6: `f32-act`), for every built-in preset, with gradients within 2.4e-5 of
+    /// f64's and trained controllers that score as the f32 and f64 ones do on held-out
+    /// states (docs/perf/trainer.md); `--precision f64` is the path the
+    /// finite-difference checks verify. [`registered_default`] keeps `f32`.
     pub precision: Precision,
     /// One value network shared over the problem's blocks where it has them
     /// (`--value-network`; docs/method.md, "A value network shared over blocks"): the
@@ -111,7 +113,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
             depth: DEFAULT_DEPTH,
             resample: false,
             val_every: QUADROTOR_VAL_EVERY,
-            precision: Precision::F32,
+            precision: Precision::F32Act,
             shared: false,
         },
         ProblemKind::Bicycles => {
@@ -161,7 +163,7 @@ pub fn preset(kind: ProblemKind, bicycles: usize) -> Preset {
                 depth: DEFAULT_DEPTH,
                 resample,
                 val_every,
-                precision: Precision::F32,
+                precision: Precision::F32Act,
                 shared,
             }
         }
@@ -209,7 +211,13 @@ pub fn register_preset(id: u32, preset: Preset) {
 
 /// The preset of a registered problem that registers none: the quadrotor's (the
 /// paper's: JFB through the plain gradient iteration, Adam at 10⁻³ on 50 fixed states,
-/// 600 epochs), which assumes nothing of the problem's Hessian.
+/// 600 epochs), which assumes nothing of the problem's Hessian, with f32 products and
+/// f64 activations (`--precision f32`): f32 activations are measured on the built-in
+/// problems only (docs/perf/trainer.md), so a problem of a user's keeps the arithmetic
+/// its runs were made with until it chooses.
 pub fn registered_default() -> Preset {
-    preset(ProblemKind::Quadrotor, 0)
+    Preset {
+        precision: Precision::F32,
+        ..preset(ProblemKind::Quadrotor, 0)
+    }
 }

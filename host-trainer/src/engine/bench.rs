@@ -162,7 +162,7 @@ impl std::fmt::Display for BenchReport {
         writeln!(
             f,
             "{0} products: best {0} GEMM {1:.1} GFLOP/s (1 thread, {2}×{3}·{3}×{4}, {5}), {6} cores: bound {7:.3} s/epoch ({8:.1}× it)",
-            self.precision.name(),
+            self.precision.product_element(),
             self.arithmetic.gflops,
             self.arithmetic.rows,
             self.arithmetic.inner,
@@ -198,9 +198,14 @@ impl BenchReport {
     /// One line for a preset: the epoch against the bound of its own arithmetic, then
     /// against the f64 machine bound, ending in "(N× the machine bound)".
     pub fn preset_line(&self, name: &str) -> String {
-        let arithmetic = self.precision.name();
+        let arithmetic = self.precision.product_element();
+        let activations = if self.precision.single_activations() {
+            ", f32 activations"
+        } else {
+            ""
+        };
         format!(
-            "{name}: {:.3} s/epoch ({arithmetic} products); {arithmetic} bound {:.3} s ({} cores × {:.1} GFLOP/s, {arithmetic} GEMM at {}×{}·{}×{} by {}) ({:.1}× the {arithmetic} bound); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{} by {}) ({:.1}× the machine bound)",
+            "{name}: {:.3} s/epoch ({arithmetic} products{activations}); {arithmetic} bound {:.3} s ({} cores × {:.1} GFLOP/s, {arithmetic} GEMM at {}×{}·{}×{} by {}) ({:.1}× the {arithmetic} bound); machine bound {:.3} s = {:.2} GFLOP / ({} cores × {:.1} GFLOP/s, f64 GEMM at {}×{}·{}×{} by {}) ({:.1}× the machine bound)",
             self.epoch_seconds,
             self.arithmetic_bound_seconds,
             self.cores,

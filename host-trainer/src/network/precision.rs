@@ -1,5 +1,6 @@
-//! The arithmetic of the network's large products: f32 (the training presets' default)
-//! or f64 (the path the finite-difference checks verify).
+//! The arithmetic of the network's large products: f32 (with the activations in f32 too,
+//! the built-in training presets' default) or f64 (the path the finite-difference checks
+//! verify).
 //!
 //! With [`Precision::F32`] the W × W and W × d products of every pass (K_l X,
 //! K_lᵀ E and E Xᵀ, three quarters of an epoch's instructions) run in single precision:
@@ -30,7 +31,8 @@
 //! most), the loss within [`F32_LOSS_TOLERANCE`] (measured 5.3e-7).
 //!
 //! [`Precision`]'s `Default` is f64, the library's verified path (`EngineConfig::new`);
-//! the training presets choose f32 (`config::preset`).
+//! the built-in training presets choose f32-act, a registered problem's default f32
+//! (`config::preset`).
 
 use serde::{Deserialize, Serialize};
 
@@ -79,6 +81,15 @@ impl Precision {
             Self::F64 => "f64",
             Self::F32 => "f32",
             Self::F32Act => "f32-act",
+        }
+    }
+
+    /// The element type of the W-sized products: `f32` for f32 and f32-act, `f64`.
+    pub fn product_element(self) -> &'static str {
+        if self.single_products() {
+            "f32"
+        } else {
+            "f64"
         }
     }
 
