@@ -15,7 +15,10 @@
 //!
 //! that is the gradient of φ_θ + w Σ_i (½ (z_i − z*)ᵀ P (z_i − z*) + aᵀ(z_i − z*)), and
 //! the network learns what the linear-quadratic model misses (the nonlinearity, the
-//! coupling of the agents through exp(β‖u‖²/N) and the interaction).
+//! coupling of the agents through exp(β‖u‖²/N) and the interaction). Measured at N = 6
+//! (the crate's README, "Three ways to make the stiff terminal cost trainable"), it does
+//! not help: its linear gains are wrong at the tilts the plan reaches, and the network
+//! spends its training cancelling them.
 //!
 //! # The model
 //!
