@@ -334,6 +334,20 @@ impl ProblemRecord {
         self.constants.get(name)
     }
 
+    /// Leaves out every constant at the value its absence stands for
+    /// ([`ConstantSpec::absent`] of `specs`), as [`RecordedProblem::to_record`] writes
+    /// none: one problem, one record, whether it was built from a typed problem, from
+    /// defaults or from a constants file.
+    pub fn omit_absent(&mut self, specs: &[ConstantSpec]) {
+        self.constants.0.retain(|c| {
+            let absent = specs
+                .iter()
+                .find(|s| c.name == *s.name)
+                .and_then(|s| s.absent);
+            absent != Some(c.value)
+        });
+    }
+
     /// The checks that need no knowledge of the problem: every value finite (names are
     /// unique and well formed by construction).
     pub fn validate(&self) -> Result<(), RecordError> {
@@ -732,3 +746,38 @@ impl fmt::Display for RecordError {
 }
 
 impl core::error::Error for RecordError {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `omit_absent` drops a constant exactly at its absent value and keeps it at any
+    /// other, and keeps every constant without an absent value.
+    #[test]
+    fn omit_absent_drops_only_constants_at_their_absent_value() {
+        static SPECS: [ConstantSpec; 2] = [
+            ConstantSpec::real("horizon", "T", 1.0, crate::limits::HORIZON),
+            ConstantSpec::real("prior", "w", 0.0, crate::limits::NONNEGATIVE_CONSTANT)
+                .absent_means(0.0),
+        ];
+        let record = |prior: f64| {
+            let mut constants = Constants::new();
+            constants.push(Name::new("horizon").unwrap(), 2.0).unwrap();
+            constants.push(Name::new("prior").unwrap(), prior).unwrap();
+            ProblemRecord {
+                id: USER_ID_START,
+                name: Name::new("p").unwrap(),
+                constants,
+            }
+        };
+        let mut at_absent = record(0.0);
+        at_absent.omit_absent(&SPECS);
+        assert_eq!(
+            (at_absent.get("horizon"), at_absent.get("prior")),
+            (Some(2.0), None)
+        );
+        let mut other = record(0.5);
+        other.omit_absent(&SPECS);
+        assert_eq!(other, record(0.5));
+    }
+}

@@ -152,15 +152,13 @@ impl ProblemEntry {
             constants: Default::default(),
         };
         for spec in self.constants {
-            if spec.absent == Some(spec.default) {
-                continue;
-            }
             let name = Name::new(spec.name).map_err(|_| RecordError::InvalidSpec)?;
             record
                 .constants
                 .push(name, spec.default)
                 .map_err(|_| RecordError::InvalidSpec)?;
         }
+        record.omit_absent(self.constants);
         Ok(record)
     }
 }

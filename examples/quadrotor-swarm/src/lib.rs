@@ -192,9 +192,10 @@ pub struct Swarm<S> {
     /// stiff terminal cost's curvature near t = T (measured in the README, "Three ways to
     /// make the stiff terminal cost trainable, tried": it does not help).
     pub value_prior_time: S,
-    /// Weight w of the Riccati value prior w Σ_i ½ (z_i − z*)ᵀ P(T − t) (z_i − z*) that the
-    /// controller adds to the network's value (0: none; [`riccati`]). Like τ, not part
-    /// of the problem's cost or dynamics.
+    /// Weight w of the Riccati value prior w Σ_i (½ e_iᵀ P(T − t) e_i + a(T − t)ᵀ e_i),
+    /// e_i = z_i − z*, that the controller adds to the network's value (0: none;
+    /// [`riccati`]). Like τ, not part of the problem's cost or dynamics; measured in the
+    /// README: it does not help either.
     pub riccati_prior: S,
 }
 
@@ -286,7 +287,8 @@ impl<S: Real> Swarm<S> {
         w * S::TWO * self.terminal_weight / (S::from_f64(4.0) * self.n_agents())
     }
 
-    /// w P(T − t), the Riccati prior's gain at time t (zero when w = 0; [`riccati`]).
+    /// w P(T − t) and w a(T − t), the Riccati prior's gain and affine term at time t
+    /// (zero when w = 0; [`riccati`]).
     pub fn riccati_gain(&self, t: S) -> RiccatiGain<S> {
         let w = self.riccati_prior.to_f64();
         if w == 0.0 {
@@ -387,15 +389,13 @@ pub fn lambert_w<S: Real>(log_x: S) -> S {
     }
 }
 
-/// (x, y, z) of an agent's state block (zeros for a short block, which the callers'
-/// length checks exclude).
 /// The value priors at one time: the costate shift c(t)(z_i − z*) + w (P (z_i − z*) + a).
 struct ValuePrior<S> {
     /// Whether either prior is on (the plain path is taken otherwise, bit for bit).
     active: bool,
     /// c(t) of the exponential prior ([`Swarm::prior_gain`]).
     c: S,
-    /// w P(T − t) of the Riccati prior ([`Swarm::riccati_gain`]).
+    /// w P(T − t) and w a(T − t) of the Riccati prior ([`Swarm::riccati_gain`]).
     riccati: RiccatiGain<S>,
 }
 
@@ -429,6 +429,8 @@ impl<S: Real> ValuePrior<S> {
     }
 }
 
+/// (x, y, z) of an agent's state block (zeros for a short block, which the callers'
+/// length checks exclude).
 fn position<S: Real>(zi: &[S]) -> [S; 3] {
     match zi {
         [x, y, z, ..] => [*x, *y, *z],
@@ -965,7 +967,7 @@ impl<S: Real> RecordedProblem<S> for Swarm<S> {
         .absent_means(0.0),
         ConstantSpec::real(
             "riccati_prior",
-            "weight w of the controller's Riccati value prior w Σ_i ½ (z_i − z*)ᵀ P(T − t) (z_i − z*), P of the linearisation at hover (0: none; not part of the problem's cost)",
+            "weight w of the controller's Riccati value prior w Σ_i (½ e_iᵀ P(T − t) e_i + a(T − t)ᵀ e_i), e_i = z_i − z*, the linear-quadratic value at hover (0: none; not part of the problem's cost)",
             0.0,
             RICCATI_WEIGHT,
         )

@@ -131,7 +131,7 @@ pub struct RiccatiModel {
     pub step: f64,
 }
 
-/// P(τ) of one agent, chain by chain (module docs), times the prior's weight.
+/// P(τ) and a(τ) of one agent, chain by chain (module docs), times the prior's weight.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RiccatiGain<S> {
     blocks: [[[S; 4]; 4]; 4],

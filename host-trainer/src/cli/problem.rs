@@ -245,17 +245,7 @@ pub fn read_constants(path: &Path, entry: &ProblemEntry) -> Result<ProblemRecord
         .map_err(|e| Error::input(path, e.to_string()))?;
     record.constants = constants;
     check_constants(&record, entry.constants).map_err(|e| constant_error(path, entry, e))?;
-    // A constant given at the value its absence stands for is left out, as the default
-    // record and `RecordedProblem::to_record` leave it out: one problem, one record.
-    let mut kept = Constants::new();
-    for c in record.constants.iter() {
-        let spec = entry.constants.iter().find(|s| c.name == *s.name);
-        if spec.and_then(|s| s.absent) != Some(c.value) {
-            kept.push(c.name, c.value)
-                .map_err(|f| Error::input(path, format!("constant `{}`: {f}", c.name)))?;
-        }
-    }
-    record.constants = kept;
+    record.omit_absent(entry.constants);
     Ok(record)
 }
 
